@@ -1,0 +1,15 @@
+"""native: a handwritten numpy/scipy pipeline for 2D SLAM least squares.
+
+Depends on numpy and scipy (and `sparseqr` for the QR solvers) only.
+"""
+
+from .dataset import Dataset as Dataset
+from .dataset import DatasetError as DatasetError
+from .dataset import IterationRecord as IterationRecord
+from .dataset import Result as Result
+from .dataset import StateLayout as StateLayout
+from .dataset import from_arrays as from_arrays
+from .dataset import load as load
+from .dataset import save as save
+from .noise import sqrt_information as sqrt_information
+from .noise import whiten as whiten

@@ -1,0 +1,633 @@
+"""Dataset schema shared by both pipelines: the `Dataset` type, loading, validation,
+the state layout and the result type.
+
+This is the only module of `native` that `slam_gtsam` may import. It holds no solver
+math: just the contract both sides agree on.
+
+The ``.npz`` schema (CMU 16-833 course files, and files written by `native.simulate`)::
+
+    gt_traj        (n_poses, 2)      ground-truth robot positions [m]
+    gt_landmarks   (n_landmarks, 2)  ground-truth landmark positions [m]
+    odom           (n_poses-1, 2)    r[t+1] - r[t] + noise, global frame [m]
+    observations   (n_obs, 4)        rows [pose_idx, landmark_idx, m1, m2]; indices as floats
+    sigma_odom     (2, 2)            odometry covariance [m^2]
+    sigma_landmark (2, 2)            landmark-measurement covariance
+    model          ()  optional      'linear' or 'bearing_range' (written by the simulator)
+
+Linear model: ``(m1, m2) = l - r`` [m]. Bearing-range model: ``(m1, m2) = (bearing [rad],
+range [m])``, bearing ``atan2(ly - ry, lx - rx)`` of a robot that always faces +x; measured
+bearings need not be wrapped. MATLAB meta keys (``__header__``, ``__version__``,
+``__globals__``) and other unknown keys are ignored.
+
+The state vector::
+
+    x = [r0x, r0y, r1x, r1y, ..., l0x, l0y, l1x, l1y, ...]     (n_cols = 2 (n_poses + n_landmarks))
+
+The cost convention, written once for the whole project::
+
+    cost = sum_i || whitened_residual_i ||^2 = sum_i || Sigma_i^{-1/2} (z_i - h_i(x)) ||^2
+
+GTSAM's ``graph.error(values)`` is half of it.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, get_args
+
+import numpy as np
+
+Model = Literal["linear", "bearing_range"]
+"""Measurement model of a dataset's landmark observations."""
+
+MODELS: tuple[str, ...] = get_args(Model)
+
+ModelSource = Literal["argument", "file", "filename"]
+"""Where a dataset's model came from: the caller, the file's ``model`` key, or its name."""
+
+REQUIRED_KEYS: tuple[str, ...] = (
+    "gt_traj",
+    "gt_landmarks",
+    "odom",
+    "observations",
+    "sigma_odom",
+    "sigma_landmark",
+)
+
+INDEX_TOLERANCE = 1e-9
+"""Largest distance from an integer that a float-stored index may have (they are exact in
+the course files; anything further is a corrupt table, not rounding)."""
+
+
+class DatasetError(ValueError):
+    """A dataset that cannot be used; the message is one line naming the key and the problem."""
+
+
+# --------------------------------------------------------------------------------------
+# State layout
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Column order of the state vector: all poses first, then all landmarks.
+
+    Nobody else does index arithmetic on ``x``: ask the layout.
+    """
+
+    n_poses: int
+    """Number of robot positions (each 2 columns)."""
+    n_landmarks: int
+    """Number of landmark positions (each 2 columns)."""
+
+    @property
+    def n_cols(self) -> int:
+        """Number of state entries, ``2 (n_poses + n_landmarks)``."""
+        return 2 * (self.n_poses + self.n_landmarks)
+
+    @property
+    def landmark_offset(self) -> int:
+        """Column of landmark 0's x coordinate, ``2 n_poses``."""
+        return 2 * self.n_poses
+
+    def pose_slice(self, i: int) -> slice:
+        """Columns of pose ``i``."""
+        if not 0 <= i < self.n_poses:
+            raise IndexError(f"pose {i} out of range [0, {self.n_poses})")
+        return slice(2 * i, 2 * i + 2)
+
+    def landmark_slice(self, j: int) -> slice:
+        """Columns of landmark ``j``."""
+        if not 0 <= j < self.n_landmarks:
+            raise IndexError(f"landmark {j} out of range [0, {self.n_landmarks})")
+        return slice(self.landmark_offset + 2 * j, self.landmark_offset + 2 * j + 2)
+
+    def pose_columns(self, i: np.ndarray) -> np.ndarray:
+        """First (x) column of each pose index in ``i``; shape of ``i``. Vectorized."""
+        return 2 * np.asarray(i, dtype=np.int64)
+
+    def landmark_columns(self, j: np.ndarray) -> np.ndarray:
+        """First (x) column of each landmark index in ``j``; shape of ``j``. Vectorized."""
+        return self.landmark_offset + 2 * np.asarray(j, dtype=np.int64)
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Split a state into copies of ``(trajectory (n_poses, 2), landmarks (n_landmarks, 2))``."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.shape != (self.n_cols,):
+            raise ValueError(f"state has {x.size} entries, layout expects {self.n_cols}")
+        off = self.landmark_offset
+        return x[:off].reshape(-1, 2).copy(), x[off:].reshape(-1, 2).copy()
+
+    def join(self, trajectory: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
+        """Inverse of `split`: a new state of shape ``(n_cols,)``."""
+        trajectory = np.asarray(trajectory, dtype=float)
+        landmarks = np.asarray(landmarks, dtype=float)
+        if trajectory.shape != (self.n_poses, 2) or landmarks.shape != (self.n_landmarks, 2):
+            raise ValueError(
+                f"expected trajectory ({self.n_poses}, 2) and landmarks ({self.n_landmarks}, 2), "
+                f"got {trajectory.shape} and {landmarks.shape}"
+            )
+        return np.concatenate([trajectory.reshape(-1), landmarks.reshape(-1)])
+
+    def n_rows(self, n_observations: int) -> int:
+        """Rows of the whitened system: prior (2) + odometry 2 (n_poses-1) + 2 n_observations."""
+        return 2 * self.n_poses + 2 * n_observations
+
+
+# --------------------------------------------------------------------------------------
+# Dataset
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Dataset:
+    """A validated 2D SLAM dataset. Arrays are read-only copies; nothing here is mutated.
+
+    Build one with `load` (from a file) or `from_arrays` (from memory); both validate.
+    """
+
+    name: str
+    """Short name for reports, the file stem by default (``2d_linear``)."""
+    model: Model
+    """Measurement model of the landmark observations."""
+    gt_traj: np.ndarray
+    """Ground-truth robot positions, shape (n_poses, 2) [m]."""
+    gt_landmarks: np.ndarray
+    """Ground-truth landmark positions, shape (n_landmarks, 2) [m]."""
+    odom: np.ndarray
+    """Odometry ``r[t+1] - r[t]`` + noise in the global frame, shape (n_poses - 1, 2) [m]."""
+    pose_idx: np.ndarray
+    """Pose index of each observation, int64, shape (n_obs,)."""
+    landmark_idx: np.ndarray
+    """Landmark index of each observation (after any dropping), int64, shape (n_obs,)."""
+    measurements: np.ndarray
+    """``(m1, m2)`` of each observation, shape (n_obs, 2): ``l - r`` [m] for the linear
+    model, ``(bearing [rad], range [m])`` for bearing-range."""
+    sigma_odom: np.ndarray
+    """Odometry covariance, symmetric positive definite, shape (2, 2)."""
+    sigma_landmark: np.ndarray
+    """Landmark-measurement covariance, SPD, shape (2, 2); for bearing-range in the order
+    (bearing, range)."""
+    landmark_ids: np.ndarray
+    """Landmark index in the source file of each landmark here, int64, shape (n_landmarks,);
+    ``arange(n_landmarks)`` unless unobserved landmarks were dropped."""
+    path: Path | None = None
+    """File the dataset came from, if any."""
+    model_source: ModelSource = "argument"
+    """How `model` was decided (see `resolve_model`)."""
+
+    @property
+    def n_poses(self) -> int:
+        """Number of robot positions."""
+        return int(self.gt_traj.shape[0])
+
+    @property
+    def n_landmarks(self) -> int:
+        """Number of landmarks."""
+        return int(self.gt_landmarks.shape[0])
+
+    @property
+    def n_observations(self) -> int:
+        """Number of landmark observations."""
+        return int(self.measurements.shape[0])
+
+    @property
+    def n_odometry(self) -> int:
+        """Number of odometry measurements, ``n_poses - 1``."""
+        return int(self.odom.shape[0])
+
+    @property
+    def layout(self) -> StateLayout:
+        """Column layout of this dataset's state."""
+        return StateLayout(self.n_poses, self.n_landmarks)
+
+    @property
+    def n_rows(self) -> int:
+        """Rows of the whitened system, ``M = 2 (n_odom + 1) + 2 n_obs``."""
+        return self.layout.n_rows(self.n_observations)
+
+    @property
+    def n_cols(self) -> int:
+        """Columns of the whitened system, ``N = 2 (n_poses + n_landmarks)``."""
+        return self.layout.n_cols
+
+    @property
+    def observations(self) -> np.ndarray:
+        """The observation table in the file's form, shape (n_obs, 4), indices as floats."""
+        return np.column_stack([self.pose_idx, self.landmark_idx, self.measurements])
+
+    @property
+    def gt_state(self) -> np.ndarray:
+        """Ground truth as a state vector, shape (n_cols,)."""
+        return self.layout.join(self.gt_traj, self.gt_landmarks)
+
+    def summary(self) -> str:
+        """One line: name, model, sizes."""
+        return (
+            f"{self.name}: {self.model}, {self.n_poses} poses, {self.n_landmarks} landmarks, "
+            f"{self.n_observations} observations (A is {self.n_rows} x {self.n_cols})"
+        )
+
+    def to_npz_dict(self) -> dict[str, np.ndarray]:
+        """Arrays in the course schema plus ``model``, ready for ``np.savez``."""
+        return {
+            "gt_traj": self.gt_traj,
+            "gt_landmarks": self.gt_landmarks,
+            "odom": self.odom,
+            "observations": self.observations,
+            "sigma_odom": self.sigma_odom,
+            "sigma_landmark": self.sigma_landmark,
+            "model": np.array(self.model),
+        }
+
+
+def save(dataset: Dataset, path: str | Path) -> Path:
+    """Write ``dataset`` in the course schema (plus ``model``) to an uncompressed ``.npz``."""
+    path = Path(path)
+    np.savez(path, **dataset.to_npz_dict())
+    return path
+
+
+def resolve_model(
+    requested: str | None, file_model: str | None, name: str
+) -> tuple[Model, ModelSource]:
+    """Decide the measurement model, most explicit first.
+
+    1. ``requested`` (``--model``) when given;
+    2. the file's own ``model`` key (written by `native.simulate`);
+    3. the file name: a stem containing ``nonlinear`` is bearing-range, one containing
+       ``linear`` otherwise is linear (the course names ``2d_linear*``, ``2d_nonlinear``).
+
+    Anything else is an error asking for ``--model``: guessing would silently solve the
+    wrong problem.
+    """
+    if requested is not None:
+        if requested not in MODELS:
+            raise DatasetError(f"unknown model {requested!r}; choose one of {', '.join(MODELS)}")
+        return requested, "argument"  # type: ignore[return-value]
+    if file_model is not None:
+        if file_model not in MODELS:
+            raise DatasetError(
+                f"key 'model': unknown model {file_model!r}; expected one of {', '.join(MODELS)}"
+            )
+        return file_model, "file"  # type: ignore[return-value]
+    stem = name.lower()
+    if "nonlinear" in stem:
+        return "bearing_range", "filename"
+    if "linear" in stem:
+        return "linear", "filename"
+    raise DatasetError(
+        f"cannot tell the measurement model of {name!r} (no 'model' key, name says neither "
+        "'linear' nor 'nonlinear'); pass --model linear or --model bearing_range"
+    )
+
+
+def load(
+    path: str | Path,
+    model: str | None = None,
+    *,
+    drop_unobserved: bool = False,
+) -> Dataset:
+    """Load and validate a dataset file.
+
+    Parameters
+    ----------
+    path : str or Path
+        An ``.npz`` in the course schema (see the module docstring).
+    model : {'linear', 'bearing_range'}, optional
+        Measurement model; when omitted, decided by `resolve_model`.
+    drop_unobserved : bool
+        Remove landmarks that no observation sees (they make ``AᵀA`` singular) instead of
+        raising; `Dataset.landmark_ids` keeps their original indices.
+
+    Returns
+    -------
+    Dataset
+
+    Raises
+    ------
+    DatasetError
+        One line naming the file, the key and the problem.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file")
+    if path.is_dir():
+        raise DatasetError(f"{path}: is a directory, expected an .npz file")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            if not isinstance(npz, Mapping):
+                raise DatasetError(f"{path}: not an .npz archive (a single .npy array?)")
+            arrays = {k: _read_member(npz, k, path) for k in npz.files if not k.startswith("__")}
+    except DatasetError:
+        raise
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+        raise DatasetError(f"{path}: not a readable .npz file ({_one_line(exc)})") from None
+    file_model = arrays.pop("model", None)
+    model_text = _model_key(file_model, path) if file_model is not None else None
+    resolved, source = resolve_model(model, model_text, path.stem)
+    try:
+        return _build(arrays, path.stem, resolved, source, path, drop_unobserved)
+    except DatasetError as exc:
+        raise DatasetError(f"{path}: {exc}") from None
+
+
+def from_arrays(
+    arrays: Mapping[str, Any],
+    model: str,
+    *,
+    name: str = "dataset",
+    drop_unobserved: bool = False,
+) -> Dataset:
+    """Validate in-memory arrays in the course schema and build a `Dataset`.
+
+    ``arrays`` holds the keys listed in the module docstring (``model`` is ignored here:
+    the argument decides). Same checks and errors as `load`.
+    """
+    resolved, source = resolve_model(model, None, name)
+    data = {k: v for k, v in arrays.items() if not k.startswith("__") and k != "model"}
+    return _build(data, name, resolved, source, None, drop_unobserved)
+
+
+def unobserved_landmarks(n_landmarks: int, landmark_idx: np.ndarray) -> np.ndarray:
+    """Indices in ``range(n_landmarks)`` that no observation mentions, sorted, int64."""
+    seen = np.zeros(n_landmarks, dtype=bool)
+    seen[np.asarray(landmark_idx, dtype=np.int64)] = True
+    return np.flatnonzero(~seen)
+
+
+# --------------------------------------------------------------------------------------
+# Validation helpers
+# --------------------------------------------------------------------------------------
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def _read_member(npz: Any, key: str, path: Path) -> np.ndarray:
+    try:
+        return np.asarray(npz[key])
+    except ValueError as exc:  # object arrays refuse to load without pickle
+        if "pickle" in str(exc).lower():
+            raise DatasetError(
+                f"{path}: key {key!r} holds Python objects; only numeric arrays are accepted"
+            ) from None
+        raise DatasetError(f"{path}: key {key!r} is unreadable ({_one_line(exc)})") from None
+    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        raise DatasetError(f"{path}: key {key!r} is unreadable ({_one_line(exc)})") from None
+
+
+def _model_key(value: np.ndarray, path: Path) -> str:
+    if value.shape != () or value.dtype.kind not in "US":
+        raise DatasetError(f"{path}: key 'model' must be a string, got {value.dtype} {value.shape}")
+    return str(value.item().decode() if value.dtype.kind == "S" else value.item())
+
+
+def _numeric(arrays: Mapping[str, Any], key: str, shape: tuple[int | None, ...]) -> np.ndarray:
+    if key not in arrays:
+        raise DatasetError(f"missing key {key!r}")
+    value = np.asarray(arrays[key])
+    if value.dtype == object:
+        raise DatasetError(f"key {key!r} holds Python objects; only numeric arrays are accepted")
+    if value.dtype.kind not in "fiub":
+        raise DatasetError(f"key {key!r} must be numeric, got dtype {value.dtype}")
+    expected = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+    if value.ndim != len(shape) or any(s is not None and s != v for s, v in zip(shape, value.shape)):
+        raise DatasetError(f"key {key!r} has shape {value.shape}, expected {expected}")
+    value = value.astype(float)
+    if not np.all(np.isfinite(value)):
+        bad = np.argwhere(~np.isfinite(value))[0]
+        raise DatasetError(f"key {key!r} has a non-finite value at index {tuple(int(b) for b in bad)}")
+    return value
+
+
+def _index_column(values: np.ndarray, name: str, upper: int, what: str) -> np.ndarray:
+    rounded = np.rint(values)
+    off = np.abs(values - rounded) > INDEX_TOLERANCE
+    if off.any():
+        row = int(np.flatnonzero(off)[0])
+        raise DatasetError(
+            f"key 'observations': {name} in row {row} is {values[row]!r}, not an integer"
+        )
+    bad = (rounded < 0) | (rounded >= upper)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise DatasetError(
+            f"key 'observations': {name} {int(rounded[row])} in row {row} is out of range "
+            f"[0, {upper}) ({upper} {what})"
+        )
+    return rounded.astype(np.int64)
+
+
+def _covariance(arrays: Mapping[str, Any], key: str) -> np.ndarray:
+    sigma = _numeric(arrays, key, (2, 2))
+    if not np.allclose(sigma, sigma.T, rtol=1e-12, atol=0.0):
+        raise DatasetError(f"key {key!r} is not symmetric: {sigma.tolist()}")
+    sigma = 0.5 * (sigma + sigma.T)
+    eig = np.linalg.eigvalsh(sigma)
+    if eig[0] <= 0.0 or eig[0] <= 1e-14 * eig[-1]:
+        raise DatasetError(
+            f"key {key!r} is not positive definite (eigenvalues {eig[0]:.3g}, {eig[1]:.3g})"
+        )
+    return sigma
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+def _build(
+    arrays: Mapping[str, Any],
+    name: str,
+    model: Model,
+    source: ModelSource,
+    path: Path | None,
+    drop_unobserved: bool,
+) -> Dataset:
+    gt_traj = _numeric(arrays, "gt_traj", (None, 2))
+    gt_landmarks = _numeric(arrays, "gt_landmarks", (None, 2))
+    odom = _numeric(arrays, "odom", (None, 2))
+    observations = _numeric(arrays, "observations", (None, 4))
+    sigma_odom = _covariance(arrays, "sigma_odom")
+    sigma_landmark = _covariance(arrays, "sigma_landmark")
+    n_poses, n_landmarks = gt_traj.shape[0], gt_landmarks.shape[0]
+    if n_poses < 1:
+        raise DatasetError("key 'gt_traj' is empty: at least one pose is needed")
+    if odom.shape[0] != n_poses - 1:
+        raise DatasetError(
+            f"key 'odom' has {odom.shape[0]} rows, expected n_poses - 1 = {n_poses - 1}"
+        )
+    if observations.shape[0] == 0:
+        raise DatasetError("key 'observations' is empty: no landmark measurements")
+    if n_landmarks == 0:
+        raise DatasetError("key 'gt_landmarks' is empty but observations refer to landmarks")
+    pose_idx = _index_column(observations[:, 0], "pose index", n_poses, "poses")
+    landmark_idx = _index_column(observations[:, 1], "landmark index", n_landmarks, "landmarks")
+    measurements = observations[:, 2:4]
+    if model == "bearing_range":
+        short = measurements[:, 1] <= 0.0
+        if short.any():
+            row = int(np.flatnonzero(short)[0])
+            raise DatasetError(
+                f"key 'observations': range {measurements[row, 1]!r} in row {row} is not "
+                "positive (bearing-range model)"
+            )
+    landmark_ids = np.arange(n_landmarks, dtype=np.int64)
+    missing = unobserved_landmarks(n_landmarks, landmark_idx)
+    if missing.size:
+        if not drop_unobserved:
+            shown = ", ".join(str(int(j)) for j in missing[:10]) + (" ..." if missing.size > 10 else "")
+            raise DatasetError(
+                f"{missing.size} landmark(s) never observed (indices {shown}): the system is "
+                "rank-deficient; drop them explicitly (--drop-unobserved)"
+            )
+        keep = np.setdiff1d(landmark_ids, missing)
+        remap = np.full(n_landmarks, -1, dtype=np.int64)
+        remap[keep] = np.arange(keep.size)
+        landmark_idx = remap[landmark_idx]
+        gt_landmarks = gt_landmarks[keep]
+        landmark_ids = keep
+    return Dataset(
+        name=name,
+        model=model,
+        gt_traj=_readonly(gt_traj),
+        gt_landmarks=_readonly(gt_landmarks),
+        odom=_readonly(odom),
+        pose_idx=_readonly(pose_idx),
+        landmark_idx=_readonly(landmark_idx),
+        measurements=_readonly(measurements),
+        sigma_odom=_readonly(sigma_odom),
+        sigma_landmark=_readonly(sigma_landmark),
+        landmark_ids=_readonly(landmark_ids),
+        path=path,
+        model_source=source,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------
+
+Backend = Literal["native", "gtsam", "external"]
+"""Which pipeline produced a result (``external``: a user's own code, e.g. homework)."""
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """One iteration of an iterative solver (Gauss-Newton, LM, Dogleg)."""
+
+    iteration: int
+    """1-based iteration number."""
+    cost_before: float
+    """Cost at the start of the iteration (project convention: Σ‖whitened residual‖²)."""
+    cost_after: float
+    """Cost at the iterate the solver keeps after this iteration."""
+    step_norm: float
+    """‖Δx‖₂ of the step taken [m]; NaN where the backend does not expose it."""
+    accepted: bool = True
+    """False when the step raised the cost and was rejected (LM) or reported (plain GN)."""
+    damping: float | None = None
+    """Levenberg-Marquardt λ used for the step, if any."""
+    timings: Mapping[str, float] = field(default_factory=dict)
+    """Seconds per phase of this iteration (e.g. ``linearize``, ``solve``)."""
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain-JSON form (NaN becomes None)."""
+        return {
+            "iteration": self.iteration,
+            "cost_before": _json_float(self.cost_before),
+            "cost_after": _json_float(self.cost_after),
+            "step_norm": _json_float(self.step_norm),
+            "accepted": self.accepted,
+            "damping": self.damping,
+            "timings": {k: float(v) for k, v in self.timings.items()},
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """An estimate from either pipeline, in one shape so `compare` can set them side by side."""
+
+    backend: Backend
+    """Pipeline that produced it."""
+    method: str
+    """Solver name as the user chose it (``lu_colamd``; ``gn/colamd/multifrontal_cholesky``)."""
+    model: Model
+    """Measurement model solved."""
+    trajectory: np.ndarray
+    """Estimated robot positions, shape (n_poses, 2) [m]."""
+    landmarks: np.ndarray
+    """Estimated landmark positions, shape (n_landmarks, 2) [m]."""
+    cost: float
+    """Final cost Σ‖whitened residual‖² (twice GTSAM's ``graph.error``)."""
+    iterations: int = 1
+    """Linear solves performed (1 for a direct linear solve)."""
+    converged: bool = True
+    """Whether the stopping rule that ended the run was a convergence test."""
+    timings: Mapping[str, float] = field(default_factory=dict)
+    """Seconds per phase (``build``, ``factorize``, ``solve``, ``linearize``, ``total``, ...)."""
+    trace: tuple[IterationRecord, ...] = ()
+    """Per-iteration records of iterative solvers; empty for a direct solve."""
+    factor: Any = None
+    """Triangular factor used (``U`` of LU or ``R`` of QR) as a scipy sparse matrix, if any."""
+    factor_nnz: int | None = None
+    """Non-zeros of the factor (also for backends that do not hand the matrix out)."""
+    notes: tuple[str, ...] = ()
+    """Human-readable remarks (a cost increase, a fallback, a skipped check)."""
+
+    def __post_init__(self) -> None:
+        traj = np.asarray(self.trajectory, dtype=float)
+        lms = np.asarray(self.landmarks, dtype=float)
+        if traj.ndim != 2 or traj.shape[1] != 2:
+            raise ValueError(f"trajectory must have shape (n_poses, 2), got {traj.shape}")
+        if lms.ndim != 2 or lms.shape[1] != 2:
+            raise ValueError(f"landmarks must have shape (n_landmarks, 2), got {lms.shape}")
+        object.__setattr__(self, "trajectory", _readonly(traj))
+        object.__setattr__(self, "landmarks", _readonly(lms))
+        object.__setattr__(self, "timings", dict(self.timings))
+        object.__setattr__(self, "trace", tuple(self.trace))
+        if self.factor_nnz is None and self.factor is not None and hasattr(self.factor, "nnz"):
+            object.__setattr__(self, "factor_nnz", int(self.factor.nnz))
+
+    @property
+    def label(self) -> str:
+        """``backend:method``, unique within a comparison."""
+        return f"{self.backend}:{self.method}"
+
+    @property
+    def state(self) -> np.ndarray:
+        """The estimate as a state vector (poses, then landmarks), shape (n_cols,)."""
+        return StateLayout(len(self.trajectory), len(self.landmarks)).join(
+            self.trajectory, self.landmarks
+        )
+
+    def to_json_dict(self, *, include_estimate: bool = True) -> dict[str, Any]:
+        """Plain-JSON form; field names are documented in the README ("JSON output")."""
+        out: dict[str, Any] = {
+            "backend": self.backend,
+            "method": self.method,
+            "model": self.model,
+            "cost": _json_float(self.cost),
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "timings": {k: float(v) for k, v in self.timings.items()},
+            "factor_nnz": self.factor_nnz,
+            "notes": list(self.notes),
+        }
+        if self.trace:
+            out["trace"] = [r.to_json_dict() for r in self.trace]
+        if include_estimate:
+            out["trajectory"] = self.trajectory.tolist()
+            out["landmarks"] = self.landmarks.tolist()
+        return out
+
+
+def _json_float(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
