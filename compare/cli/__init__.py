@@ -1,0 +1,67 @@
+"""The ``slam-xcheck`` command: argument parsing and exit codes only.
+
+Each subcommand lives in its own module here with two functions::
+
+    add_arguments(parser: argparse.ArgumentParser) -> None
+    run(args: argparse.Namespace) -> int          # the exit code
+
+``run`` builds a config, calls a library function that returns a result object, prints it
+and maps it to an exit code. Known errors (`native.DatasetError`, `UsageError`) become one
+line on stderr and exit code 2; nothing known ends in a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from native.dataset import DatasetError
+
+SUBCOMMANDS: dict[str, str] = {}
+"""Subcommand name -> one-line help; the module is ``compare.cli.<name>``."""
+
+EXIT_OK, EXIT_DISAGREE, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class UsageError(Exception):
+    """A request that cannot be carried out as asked (one line, exit code 2)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="slam-xcheck",
+        description="Solve 2D SLAM least squares natively and with GTSAM, and prove they agree.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_text in SUBCOMMANDS.items():
+        module = importlib.import_module(f"compare.cli.{name}")
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``slam-xcheck``; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    run = getattr(args, "_run", None)
+    if run is None:
+        parser.print_help()
+        return EXIT_OK
+    try:
+        return int(run(args))
+    except (DatasetError, UsageError) as exc:
+        print(f"slam-xcheck: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("slam-xcheck: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
