@@ -11,5 +11,8 @@ from .dataset import StateLayout as StateLayout
 from .dataset import from_arrays as from_arrays
 from .dataset import load as load
 from .dataset import save as save
+from .linear_system import PriorWeight as PriorWeight
+from .linear_system import assemble_whitened_system as assemble_whitened_system
+from .linear_system import build_linear_system as build_linear_system
 from .noise import sqrt_information as sqrt_information
 from .noise import whiten as whiten
