@@ -16,3 +16,10 @@ from .linear_system import assemble_whitened_system as assemble_whitened_system
 from .linear_system import build_linear_system as build_linear_system
 from .noise import sqrt_information as sqrt_information
 from .noise import whiten as whiten
+from .solvers import METHODS as METHODS
+from .solvers import LinearSolution as LinearSolution
+from .solvers import ProblemTooLarge as ProblemTooLarge
+from .solvers import SolverName as SolverName
+from .solvers import SolverUnavailable as SolverUnavailable
+from .solvers import available_methods as available_methods
+from .solvers import solve as solve

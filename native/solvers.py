@@ -1,0 +1,455 @@
+"""Sparse least-squares solvers for ``min_x ||A x - b||^2``: every method of the course, and more.
+
+Two families::
+
+    normal equations   (A^T A) x = A^T b       default, pinv, lu*, cholmod
+    QR of A itself     A E = Q R,  R x' = Q^T b,  x = E x'      qr, qr_colamd
+
+Factorizing ``A^T A`` squares the condition number (the weak unit prior makes the map's
+rigid offset ill-conditioned, cond(A^T A) ~ 1e9 on the course files) but works on the small
+N x N matrix; QR works on the tall M x N ``A`` and keeps cond(A).
+
+Why the column ordering matters: the fill-in of the triangular factor (and so its memory and
+the time to compute it) depends on the elimination order of the variables. The natural
+order (poses, then landmarks) eliminates every pose before any landmark, which couples the
+landmarks seen from a stretch of trajectory into dense blocks. COLAMD (approximate minimum
+degree on the columns of the matrix it is given) usually fills much less. Caveat, measured on
+``2d_linear``: SuperLU's ``COLAMD`` orders the columns of ``A^T A`` as if for
+``(A^T A)^T (A^T A)`` and fills *more* than NATURAL there (nnz(U) 420k vs 166k); the
+ordering meant for a symmetric matrix is ``MMD_AT_PLUS_A`` (`solve_lu_mmd`, 119k), or AMD /
+METIS in CHOLMOD. SPQR's COLAMD orders the columns of ``A``, which is the right thing for QR.
+
+Every solver returns a `LinearSolution` with ``x`` in the *original* variable order.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, get_args
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
+
+SolverName = Literal[
+    "default",
+    "pinv",
+    "lu",
+    "lu_colamd",
+    "qr",
+    "qr_colamd",
+    "lu_colamd_manual",
+    "lu_mmd",
+    "cholmod",
+]
+"""Name of a linear least-squares method (see the ``solve_<name>`` functions)."""
+
+METHODS: tuple[str, ...] = get_args(SolverName)
+"""All method names, in display order (the course's first)."""
+
+COURSE_METHODS: tuple[str, ...] = ("default", "pinv", "qr", "lu", "qr_colamd", "lu_colamd")
+"""The methods of the course's ``linear.py`` (its ``--method`` choices)."""
+
+INSTALL_SPARSEQR = (
+    "QR needs the 'sparseqr' package: apt-get install libsuitesparse-dev, then pip install sparseqr"
+)
+INSTALL_CHOLMOD = (
+    "cholmod needs scikit-sparse: apt-get install libsuitesparse-dev, then "
+    "pip install 'scikit-sparse==0.4.16'"
+)
+
+PINV_MEMORY_FACTOR = 6
+"""Dense N x N double arrays alive at once in `solve_pinv`: A^T A, the pseudo-inverse and
+the SVD's U, s, V^T plus LAPACK work space (measured peak ~5.5 N^2 doubles)."""
+
+PINV_MEMORY_MARGIN = 0.5
+"""Fraction of the available memory `solve_pinv` allows itself (the rest is for everything
+else on the machine, and for the sparse problem it came from)."""
+
+
+class SolverUnavailable(RuntimeError):
+    """A method whose optional dependency is not installed; the message says what to install."""
+
+
+class ProblemTooLarge(ValueError):
+    """A method that would not fit in memory for this problem; the message gives the sizes."""
+
+
+@dataclass(frozen=True)
+class LinearSolution:
+    """Output of one linear least-squares solve."""
+
+    x: np.ndarray
+    """Solution, shape (N,), in the original variable order (poses, then landmarks)."""
+    factor: Any = None
+    """Triangular factor used, a scipy sparse array, or None (``default``, ``pinv``): ``U``
+    of an LU of the permuted ``A^T A``, ``R`` of a QR of the permuted ``A``, or ``L`` of a
+    Cholesky factorization of the permuted ``A^T A``."""
+    factor_name: Literal["U", "R", "L"] | None = None
+    """Which factor `factor` is."""
+    factor_nnz: int | None = None
+    """Stored non-zeros of `factor` (None when there is none)."""
+    timings: Mapping[str, float] = field(default_factory=dict)
+    """Seconds per phase: ``normal_equations`` (forming A^T A and A^T b), ``factorize``,
+    ``solve`` (triangular solves and permutations; for ``default``, SuperLU's factorize
+    and solve together, which spsolve does not separate)."""
+    column_permutation: np.ndarray | None = None
+    """``p`` (N,) with factor column ``k`` belonging to original variable ``p[k]``: the
+    factor is of ``A[:, p]`` (QR) or of ``(A^T A)[p][:, p]`` after the row permutation (LU,
+    Cholesky). None means the identity or not applicable."""
+    row_permutation: np.ndarray | None = None
+    """For LU: ``perm_r`` of SuperLU (row ``i`` of ``A^T A`` goes to row ``perm_r[i]``)."""
+
+    @property
+    def seconds(self) -> float:
+        """Total solver time, the sum of `timings` [s]."""
+        return float(sum(self.timings.values()))
+
+
+# --------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------
+
+
+def _normal_equations(
+    A: scipy.sparse.sparray, b: np.ndarray
+) -> tuple[scipy.sparse.csc_array, np.ndarray, float]:
+    """``(A^T A as CSC, A^T b, seconds)``."""
+    t0 = time.perf_counter()
+    A = scipy.sparse.csr_array(A)
+    AtA = (A.T @ A).tocsc()
+    Atb = A.T @ np.asarray(b, dtype=float)
+    return AtA, Atb, time.perf_counter() - t0
+
+
+def _import_sparseqr() -> Any:
+    try:
+        return importlib.import_module("sparseqr")
+    except (ImportError, OSError):  # OSError: a missing libspqr behind the cffi module
+        raise SolverUnavailable(INSTALL_SPARSEQR) from None
+
+
+def _import_cholmod() -> Any:
+    try:
+        return importlib.import_module("sksparse.cholmod")
+    except (ImportError, OSError):
+        raise SolverUnavailable(INSTALL_CHOLMOD) from None
+
+
+def _available_memory_bytes() -> int | None:
+    """``MemAvailable`` from /proc/meminfo, else the free physical pages, else None."""
+    meminfo = Path("/proc/meminfo")
+    try:
+        for line in meminfo.read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        import os
+
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def pinv_memory_bytes(n_cols: int) -> int:
+    """Estimated peak memory of `solve_pinv` for ``N = n_cols`` [bytes]."""
+    return PINV_MEMORY_FACTOR * 8 * n_cols * n_cols
+
+
+def _lu_solution(
+    AtA: scipy.sparse.csc_array, Atb: np.ndarray, t_normal: float, **splu_kwargs: Any
+) -> LinearSolution:
+    t0 = time.perf_counter()
+    lu = scipy.sparse.linalg.splu(AtA, **splu_kwargs)
+    t1 = time.perf_counter()
+    x = lu.solve(Atb)
+    t2 = time.perf_counter()
+    U = scipy.sparse.csr_array(lu.U)
+    return LinearSolution(
+        x=x,
+        factor=U,
+        factor_name="U",
+        factor_nnz=int(U.nnz),
+        timings={"normal_equations": t_normal, "factorize": t1 - t0, "solve": t2 - t1},
+        column_permutation=np.argsort(lu.perm_c),
+        row_permutation=np.asarray(lu.perm_r).copy(),
+    )
+
+
+def _qr_solution(A: scipy.sparse.sparray, b: np.ndarray, ordering_name: str) -> LinearSolution:
+    sparseqr = _import_sparseqr()
+    ordering = getattr(sparseqr.lib, f"SPQR_ORDERING_{ordering_name}")
+    n = A.shape[1]
+    t0 = time.perf_counter()
+    # SuiteSparseQR_C with econ = N: A[:, E] = Q R, z = Q^T b (first N entries), R (N, N).
+    z, R, E, rank = sparseqr.rz(
+        scipy.sparse.coo_matrix(A), np.asarray(b, dtype=float), ordering=ordering
+    )
+    t1 = time.perf_counter()
+    if rank < n:
+        raise np.linalg.LinAlgError(
+            f"SPQR found A rank-deficient (rank {rank} < {n} columns): unobserved variables?"
+        )
+    R = scipy.sparse.csr_array(R)
+    x_perm = scipy.sparse.linalg.spsolve_triangular(R, np.asarray(z).ravel(), lower=False)
+    perm = np.arange(n) if E is None else np.asarray(E, dtype=np.int64)
+    x = np.empty(n)
+    x[perm] = x_perm
+    t2 = time.perf_counter()
+    return LinearSolution(
+        x=x,
+        factor=R,
+        factor_name="R",
+        factor_nnz=int(R.nnz),
+        timings={"factorize": t1 - t0, "solve": t2 - t1},
+        column_permutation=None if E is None else perm.copy(),
+    )
+
+
+# --------------------------------------------------------------------------------------
+# The solvers
+# --------------------------------------------------------------------------------------
+
+
+def solve_default(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
+    """``scipy.sparse.linalg.spsolve(A^T A, A^T b)``, the course's reference.
+
+    Factorizes ``A^T A`` (SuperLU with its default COLAMD ordering) inside spsolve, so
+    there is no factor to return and factorize/solve are timed together as ``solve``.
+    """
+    AtA, Atb, t_normal = _normal_equations(A, b)
+    t0 = time.perf_counter()
+    x = scipy.sparse.linalg.spsolve(AtA, Atb)
+    return LinearSolution(
+        x=np.asarray(x, dtype=float),
+        timings={"normal_equations": t_normal, "solve": time.perf_counter() - t0},
+    )
+
+
+def solve_pinv(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
+    """``x = pinv(A^T A) A^T b`` with a dense SVD, as the course does.
+
+    Densifies the N x N ``A^T A``: O(N^3) time and ~6 N^2 doubles of memory, no factor.
+
+    Raises
+    ------
+    ProblemTooLarge
+        When `pinv_memory_bytes` exceeds `PINV_MEMORY_MARGIN` of the available memory.
+    """
+    n = A.shape[1]
+    need = pinv_memory_bytes(n)
+    available = _available_memory_bytes()
+    if available is not None and need > PINV_MEMORY_MARGIN * available:
+        raise ProblemTooLarge(
+            f"pinv needs a dense {n} x {n} pseudo-inverse (~{need / 1e9:.1f} GB) but only "
+            f"{available / 1e9:.1f} GB are available; use lu_colamd, qr_colamd or cholmod"
+        )
+    AtA, Atb, t_normal = _normal_equations(A, b)
+    t0 = time.perf_counter()
+    pinv = np.linalg.pinv(AtA.toarray())
+    t1 = time.perf_counter()
+    x = pinv @ Atb
+    return LinearSolution(
+        x=x,
+        timings={
+            "normal_equations": t_normal,
+            "factorize": t1 - t0,
+            "solve": time.perf_counter() - t1,
+        },
+    )
+
+
+def solve_lu(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
+    """SuperLU of ``A^T A`` in the natural column order (``permc_spec='NATURAL'``); returns U.
+
+    Poses are eliminated before landmarks, so U fills wherever landmarks share poses.
+    """
+    AtA, Atb, t_normal = _normal_equations(A, b)
+    return _lu_solution(AtA, Atb, t_normal, permc_spec="NATURAL")
+
+
+def solve_lu_colamd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
+    """SuperLU of ``A^T A`` with ``permc_spec='COLAMD'`` (the course's method); returns U.
+
+    COLAMD here orders for ``(A^T A)^T (A^T A)``, not for the symmetric ``A^T A``: on the
+    course's ``2d_linear`` it fills more than NATURAL. See `solve_lu_mmd`.
+    """
+    AtA, Atb, t_normal = _normal_equations(A, b)
+    return _lu_solution(AtA, Atb, t_normal, permc_spec="COLAMD")
+
+
+def solve_lu_mmd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
+    """SuperLU of ``A^T A`` with ``permc_spec='MMD_AT_PLUS_A'``; returns U.
+
+    Minimum degree on the pattern of ``A^T A + (A^T A)^T``, the ordering made for a
+    symmetric matrix: the least fill of the SuperLU methods (119k vs 420k nnz(U) for COLAMD
+    on ``2d_linear``), though MMD itself takes longer to compute than COLAMD.
+    """
+    AtA, Atb, t_normal = _normal_equations(A, b)
+    return _lu_solution(AtA, Atb, t_normal, permc_spec="MMD_AT_PLUS_A")
+
+
+def solve_lu_colamd_manual(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
+    """The course bonus: SuperLU COLAMD of ``A^T A``, then our own permuted triangular solves.
+
+    SuperLU computes ``Pr (A^T A) Pc = L U``. With ``y = Pc^T x``::
+
+        L w = Pr A^T b       (forward substitution; L has a unit diagonal)
+        U y = w              (back substitution)
+        x   = Pc y
+
+    where ``(Pr v)[perm_r[i]] = v[i]`` and ``(Pc y)[j] = y[perm_c[j]]``. The triangular
+    solves use `scipy.sparse.linalg.spsolve_triangular`; the permutations are applied here.
+    """
+    AtA, Atb, t_normal = _normal_equations(A, b)
+    t0 = time.perf_counter()
+    lu = scipy.sparse.linalg.splu(AtA, permc_spec="COLAMD")
+    t1 = time.perf_counter()
+    L = scipy.sparse.csr_array(lu.L)
+    U = scipy.sparse.csr_array(lu.U)
+    rhs = np.empty_like(Atb)
+    rhs[lu.perm_r] = Atb  # Pr A^T b
+    w = scipy.sparse.linalg.spsolve_triangular(L, rhs, lower=True, unit_diagonal=True)
+    y = scipy.sparse.linalg.spsolve_triangular(U, w, lower=False)
+    x = y[lu.perm_c]  # Pc y
+    t2 = time.perf_counter()
+    return LinearSolution(
+        x=x,
+        factor=U,
+        factor_name="U",
+        factor_nnz=int(U.nnz),
+        timings={"normal_equations": t_normal, "factorize": t1 - t0, "solve": t2 - t1},
+        column_permutation=np.argsort(lu.perm_c),
+        row_permutation=np.asarray(lu.perm_r).copy(),
+    )
+
+
+def solve_qr(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
+    """SuiteSparseQR of ``A`` itself in the natural column order; returns R.
+
+    ``Q`` is never formed: SPQR applies ``Q^T`` to ``b`` while factorizing, then
+    ``R x = Q^T b`` is solved by back substitution. ``||A x - b||^2 = ||R x - z||^2 + ||e||^2``.
+    """
+    return _qr_solution(A, b, "NATURAL")
+
+
+def solve_qr_colamd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
+    """SuiteSparseQR of ``A E`` with E from COLAMD on the columns of ``A``; returns R.
+
+    ``||A x - b||^2 = ||R E^T x - z||^2 + ||e||^2``: solve ``R x' = z``, then ``x = E x'``
+    (``x[E[k]] = x'[k]``). Much less fill in R than the natural order.
+    """
+    return _qr_solution(A, b, "COLAMD")
+
+
+def solve_cholmod(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
+    """CHOLMOD simplicial Cholesky ``(A^T A)[p][:, p] = L L^T`` with AMD ordering; returns L.
+
+    The symmetric positive-definite ``A^T A`` is what Cholesky is for: half the work of LU
+    and an ordering (AMD) made for symmetric matrices. Simplicial rather than supernodal:
+    Debian's SuiteSparse links the reference BLAS, which makes the supernodal BLAS-3 path
+    4x slower at course sizes (2d_linear: 9 ms vs 38 ms). Needs scikit-sparse
+    (`SolverUnavailable` otherwise).
+    """
+    cholmod = _import_cholmod()
+    AtA, Atb, t_normal = _normal_equations(A, b)
+    t0 = time.perf_counter()
+    chol = cholmod.cholesky(AtA, mode="simplicial", ordering_method="amd")
+    t1 = time.perf_counter()
+    x = chol(Atb)
+    t2 = time.perf_counter()
+    L = scipy.sparse.csr_array(chol.L())
+    return LinearSolution(
+        x=np.asarray(x, dtype=float).ravel(),
+        factor=L,
+        factor_name="L",
+        factor_nnz=int(L.nnz),
+        timings={"normal_equations": t_normal, "factorize": t1 - t0, "solve": t2 - t1},
+        column_permutation=np.asarray(chol.P(), dtype=np.int64),
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Registry and dispatch
+# --------------------------------------------------------------------------------------
+
+_SOLVERS: dict[str, Callable[[scipy.sparse.sparray, np.ndarray], LinearSolution]] = {
+    "default": solve_default,
+    "pinv": solve_pinv,
+    "lu": solve_lu,
+    "lu_colamd": solve_lu_colamd,
+    "qr": solve_qr,
+    "qr_colamd": solve_qr_colamd,
+    "lu_colamd_manual": solve_lu_colamd_manual,
+    "lu_mmd": solve_lu_mmd,
+    "cholmod": solve_cholmod,
+}
+assert tuple(_SOLVERS) == METHODS
+
+
+def method_requirement(method: str) -> str | None:
+    """One line saying what ``method`` needs installed, or None if it needs nothing extra."""
+    if method in ("qr", "qr_colamd"):
+        return INSTALL_SPARSEQR
+    if method == "cholmod":
+        return INSTALL_CHOLMOD
+    return None
+
+
+def is_available(method: str) -> bool:
+    """Whether ``method``'s optional dependency (if any) can be imported."""
+    try:
+        if method in ("qr", "qr_colamd"):
+            _import_sparseqr()
+        elif method == "cholmod":
+            _import_cholmod()
+    except SolverUnavailable:
+        return False
+    return method in _SOLVERS
+
+
+def available_methods() -> tuple[str, ...]:
+    """The methods of `METHODS` whose dependencies are installed, in display order."""
+    return tuple(m for m in METHODS if is_available(m))
+
+
+def solve(A: scipy.sparse.sparray, b: np.ndarray, method: SolverName | str) -> LinearSolution:
+    """Solve ``min_x ||A x - b||^2`` with the named method.
+
+    Parameters
+    ----------
+    A : scipy sparse array, shape (M, N)
+        Whitened system matrix of full column rank.
+    b : ndarray, shape (M,)
+        Whitened right-hand side.
+    method : str
+        One of `METHODS`.
+
+    Returns
+    -------
+    LinearSolution
+
+    Raises
+    ------
+    ValueError
+        Unknown method, or shapes that do not match.
+    SolverUnavailable
+        The method's optional dependency is not installed.
+    ProblemTooLarge
+        ``pinv`` on a problem whose dense matrices would not fit in memory.
+    """
+    b = np.asarray(b, dtype=float)
+    if A.ndim != 2 or b.shape != (A.shape[0],):
+        raise ValueError(f"A has shape {A.shape} and b {b.shape}; expected (M, N) and (M,)")
+    solver = _SOLVERS.get(method)
+    if solver is None:
+        raise ValueError(f"unknown solver {method!r}; choose one of {', '.join(METHODS)}")
+    solution = solver(A, b)
+    assert solution.x.shape == (A.shape[1],), solution.x.shape
+    return solution
