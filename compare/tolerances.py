@@ -1,0 +1,114 @@
+"""How close two estimates must be to count as agreeing: the `Tolerances` record.
+
+Every number here is a measured solver-to-solver spread times a safety margin, kept far
+below the change that a real implementation fault makes (a wrong sign, a swapped index or
+a missing prior moves the estimate by >= ~1e-4 m on every dataset we ship). Each field's
+docstring says what was measured (every native solver against GTSAM, `compare.run_matrix`)
+and the margin taken; rerun the measurement when a backend changes.
+
+Shape and offset are judged separately (see `compare.agreement`)::
+
+    offset  o = a_r0 - b_r0                              translation between the estimates
+    shape   s_i = (a_i - a_r0) - (b_i - b_r0)            everything but the gauge
+    pass    |o| <= offset_abs
+            max_i |s_i| <= shape_abs + shape_rel * extent,   extent = max_i |b_i - b_r0|
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+COST_FLOOR = 1.0
+"""Costs below this are compared absolutely: the relative cost difference is
+``|ca - cb| / max(|ca|, |cb|, COST_FLOOR)``. One unit of cost is one whitened measurement
+at one standard deviation, so below it the relative difference stops meaning anything
+(noise-free synthetic data has a cost of ~1e-20)."""
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Agreement tolerances between two estimates of the same problem.
+
+    Absolute tolerances are in metres; relative ones are dimensionless. Override them in
+    ``pyproject.toml`` (``[tool.slam-xcheck.tolerances]``) or on the command line
+    (``--tol shape_abs=1e-6``); see `compare.config.load_tolerances`.
+    """
+
+    shape_abs: float = 1e-7
+    """Largest allowed distance [m] between corresponding variables once each estimate's
+    own pose 0 is subtracted (the gauge-free shape of the map). Measured spread between
+    GTSAM and every native solver: ~1e-12 m on the course files. 1e-7 m leaves five orders
+    of magnitude for larger or worse-conditioned problems and is still three orders below
+    the ~1e-4 m a fault causes."""
+
+    shape_rel: float = 1e-10
+    """Part of the shape tolerance that grows with the map: ``shape_rel * extent`` is added
+    to `shape_abs`, where extent [m] is the largest distance of a variable from pose 0 in
+    the reference. Rounding error in positions scales with their magnitude (a few ulp of a
+    100 m coordinate is ~1e-14 m); 1e-10 per metre adds 1e-8 m on a 100 m map."""
+
+    offset_abs: float = 1e-5
+    """Largest allowed translation [m] between the two estimates, measured at pose 0
+    (``|a_r0 - b_r0|``; the shape criteria see everything else). Every factor but the unit
+    prior sees only differences, so this direction has the smallest eigenvalue of AᵀA
+    (cond(AᵀA) ~1e9 on 400k measurements): solvers on the normal equations land 4.3e-9 m (course
+    ``2d_linear``) up to ~1e-6 m (large problems) apart here while agreeing on the shape.
+    1e-5 m covers that with a 10x margin and stays below a fault's ~1e-4 m."""
+
+    cost_rel: float = 1e-8
+    """Largest allowed relative difference of the final costs, ``|ca - cb| /
+    max(|ca|, |cb|, COST_FLOOR)``. At the optimum the cost is flat (first order in the
+    estimate's error squared), so agreeing estimates agree on the cost to ~1e-12; a fault
+    that changes the estimate changes the cost by far more than 1e-8."""
+
+    linearization_rel: float = 1e-9
+    """Largest allowed difference between one factor's information blocks AᵢᵀAᵢ, Aᵢᵀbᵢ from
+    the two backends, relative to the largest entry of that factor's block. Measured:
+    ~1e-12 (the blocks are invariant to the choice of whitening square root, so only
+    rounding separates them); 1e-9 allows for the bearing Jacobian's 1/r² at short range."""
+
+    iteration_cost_rel: float = 1e-6
+    """Largest allowed relative difference (with `COST_FLOOR`) of the cost after each
+    Gauss-Newton iteration when both runs start from the same point. Early iterates are far
+    from the optimum where the cost is not flat, so small step differences show at first
+    order; 1e-6 still separates a fault (which changes the first iteration's cost by
+    percent) from rounding."""
+
+    marginal_rel: float = 1e-6
+    """Largest allowed difference between the 2×2 marginal covariance blocks of the two
+    backends, relative to the largest entry of that block. Measured ~1e-10; the blocks
+    carry the poorly-determined gauge (they are dominated by the offset's variance), so
+    rounding is amplified by cond(AᵀA) and the margin is generous."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"tolerance {f.name} must be a number, got {value!r}")
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"tolerance {f.name} must be finite and >= 0, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The field names, in declaration order (the keys accepted in configs)."""
+        return tuple(f.name for f in fields(cls))
+
+    def with_overrides(self, overrides: dict[str, float]) -> Tolerances:
+        """A copy with some fields replaced; unknown names raise ``ValueError``."""
+        unknown = sorted(set(overrides) - set(self.names()))
+        if unknown:
+            raise ValueError(
+                f"unknown tolerance {', '.join(unknown)}; known: {', '.join(self.names())}"
+            )
+        return replace(self, **overrides)
+
+    def shape_tolerance(self, extent: float) -> float:
+        """The shape tolerance [m] for a map whose variables lie within ``extent`` [m] of pose 0."""
+        return self.shape_abs + self.shape_rel * extent
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain-JSON form, one key per field."""
+        return asdict(self)
