@@ -1,0 +1,59 @@
+"""Small datasets made inside the tests (never files from elsewhere)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from native.dataset import Dataset, from_arrays
+
+
+def random_covariance(rng: np.random.Generator, scale: float, *, full: bool = True) -> np.ndarray:
+    """A random SPD 2x2 covariance with standard deviations ~``scale``; correlated if ``full``."""
+    sd = scale * rng.uniform(0.5, 2.0, size=2)
+    rho = rng.uniform(-0.8, 0.8) if full else 0.0
+    return np.array([[sd[0] ** 2, rho * sd[0] * sd[1]], [rho * sd[0] * sd[1], sd[1] ** 2]])
+
+
+def random_linear_arrays(
+    rng: np.random.Generator,
+    n_poses: int = 6,
+    n_landmarks: int = 4,
+    n_observations: int = 15,
+    *,
+    full_covariance: bool = True,
+    sigma_odom_scale: float = 0.05,
+    sigma_landmark_scale: float = 0.1,
+) -> dict[str, np.ndarray]:
+    """Course-schema arrays of a random linear problem; every landmark is observed."""
+    assert n_observations >= n_landmarks
+    gt_traj = np.cumsum(rng.normal(0.0, 1.0, size=(n_poses, 2)), axis=0)
+    gt_landmarks = rng.uniform(-5.0, 5.0, size=(n_landmarks, 2))
+    sigma_odom = random_covariance(rng, sigma_odom_scale, full=full_covariance)
+    sigma_landmark = random_covariance(rng, sigma_landmark_scale, full=full_covariance)
+    odom = np.diff(gt_traj, axis=0) + rng.multivariate_normal(
+        np.zeros(2), sigma_odom, size=n_poses - 1
+    )
+    landmark_idx = np.concatenate(
+        [np.arange(n_landmarks), rng.integers(0, n_landmarks, size=n_observations - n_landmarks)]
+    )
+    rng.shuffle(landmark_idx)
+    pose_idx = rng.integers(0, n_poses, size=n_observations)
+    measurements = (
+        gt_landmarks[landmark_idx]
+        - gt_traj[pose_idx]
+        + rng.multivariate_normal(np.zeros(2), sigma_landmark, size=n_observations)
+    )
+    observations = np.column_stack([pose_idx, landmark_idx, measurements]).astype(float)
+    return {
+        "gt_traj": gt_traj,
+        "gt_landmarks": gt_landmarks,
+        "odom": odom,
+        "observations": observations,
+        "sigma_odom": sigma_odom,
+        "sigma_landmark": sigma_landmark,
+    }
+
+
+def random_linear_dataset(rng: np.random.Generator, **kwargs: object) -> Dataset:
+    """`random_linear_arrays` validated into a `Dataset` named ``random_linear``."""
+    return from_arrays(random_linear_arrays(rng, **kwargs), "linear", name="random_linear")  # type: ignore[arg-type]
