@@ -157,18 +157,38 @@ def _available_memory_bytes() -> int | None:
         return None
 
 
+def _bytes_text(n_bytes: float) -> str:
+    """``1.2 GB``, ``340 MB``, ``12 kB``."""
+    for unit, size in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n_bytes >= size:
+            return f"{n_bytes / size:.3g} {unit}"
+    return f"{n_bytes:.0f} B"
+
+
 def pinv_memory_bytes(n_cols: int) -> int:
     """Estimated peak memory of `solve_pinv` for ``N = n_cols`` [bytes]."""
     return PINV_MEMORY_FACTOR * 8 * n_cols * n_cols
 
 
+def _superlu_substitution(lu: scipy.sparse.linalg.SuperLU, rhs: np.ndarray) -> np.ndarray:
+    """SuperLU's own permuted forward/back substitution."""
+    return lu.solve(rhs)
+
+
 def _lu_solution(
-    AtA: scipy.sparse.csc_array, Atb: np.ndarray, t_normal: float, **splu_kwargs: Any
+    AtA: scipy.sparse.csc_array,
+    Atb: np.ndarray,
+    t_normal: float,
+    permc_spec: str,
+    substitute: Callable[[scipy.sparse.linalg.SuperLU, np.ndarray], np.ndarray] = (
+        _superlu_substitution
+    ),
 ) -> LinearSolution:
+    """Factorize ``A^T A`` with SuperLU and solve with ``substitute(lu, A^T b)``."""
     t0 = time.perf_counter()
-    lu = scipy.sparse.linalg.splu(AtA, **splu_kwargs)
+    lu = scipy.sparse.linalg.splu(AtA, permc_spec=permc_spec)
     t1 = time.perf_counter()
-    x = lu.solve(Atb)
+    x = substitute(lu, Atb)
     t2 = time.perf_counter()
     U = scipy.sparse.csr_array(lu.U)
     return LinearSolution(
@@ -180,6 +200,36 @@ def _lu_solution(
         column_permutation=np.argsort(lu.perm_c),
         row_permutation=np.asarray(lu.perm_r).copy(),
     )
+
+
+def permuted_lu_substitution(lu: scipy.sparse.linalg.SuperLU, rhs: np.ndarray) -> np.ndarray:
+    """Solve ``M x = rhs`` from SuperLU's ``Pr M Pc = L U`` with our own substitutions.
+
+    With ``y = Pc^T x``::
+
+        L w = Pr rhs         (forward substitution; L has a unit diagonal)
+        U y = w              (back substitution)
+        x   = Pc y
+
+    where ``(Pr v)[perm_r[i]] = v[i]`` and ``(Pc y)[j] = y[perm_c[j]]``.
+
+    Parameters
+    ----------
+    lu : scipy.sparse.linalg.SuperLU
+        Factorization of an (N, N) matrix ``M``.
+    rhs : ndarray, shape (N,)
+
+    Returns
+    -------
+    ndarray, shape (N,)
+    """
+    L = scipy.sparse.csr_array(lu.L)
+    U = scipy.sparse.csr_array(lu.U)
+    permuted_rhs = np.empty_like(rhs)
+    permuted_rhs[lu.perm_r] = rhs  # Pr rhs
+    w = scipy.sparse.linalg.spsolve_triangular(L, permuted_rhs, lower=True, unit_diagonal=True)
+    y = scipy.sparse.linalg.spsolve_triangular(U, w, lower=False)
+    return y[lu.perm_c]  # Pc y
 
 
 def _qr_solution(A: scipy.sparse.sparray, b: np.ndarray, ordering_name: str) -> LinearSolution:
@@ -247,8 +297,9 @@ def solve_pinv(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     available = _available_memory_bytes()
     if available is not None and need > PINV_MEMORY_MARGIN * available:
         raise ProblemTooLarge(
-            f"pinv needs a dense {n} x {n} pseudo-inverse (~{need / 1e9:.1f} GB) but only "
-            f"{available / 1e9:.1f} GB are available; use lu_colamd, qr_colamd or cholmod"
+            f"pinv needs dense {n} x {n} matrices (~{_bytes_text(need)}) but only "
+            f"{_bytes_text(available)} of memory are available; use lu_colamd, qr_colamd "
+            "or cholmod"
         )
     AtA, Atb, t_normal = _normal_equations(A, b)
     t0 = time.perf_counter()
@@ -271,7 +322,7 @@ def solve_lu(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     Poses are eliminated before landmarks, so U fills wherever landmarks share poses.
     """
     AtA, Atb, t_normal = _normal_equations(A, b)
-    return _lu_solution(AtA, Atb, t_normal, permc_spec="NATURAL")
+    return _lu_solution(AtA, Atb, t_normal, "NATURAL")
 
 
 def solve_lu_colamd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
@@ -281,7 +332,7 @@ def solve_lu_colamd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     course's ``2d_linear`` it fills more than NATURAL. See `solve_lu_mmd`.
     """
     AtA, Atb, t_normal = _normal_equations(A, b)
-    return _lu_solution(AtA, Atb, t_normal, permc_spec="COLAMD")
+    return _lu_solution(AtA, Atb, t_normal, "COLAMD")
 
 
 def solve_lu_mmd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
@@ -292,42 +343,19 @@ def solve_lu_mmd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     on ``2d_linear``), though MMD itself takes longer to compute than COLAMD.
     """
     AtA, Atb, t_normal = _normal_equations(A, b)
-    return _lu_solution(AtA, Atb, t_normal, permc_spec="MMD_AT_PLUS_A")
+    return _lu_solution(AtA, Atb, t_normal, "MMD_AT_PLUS_A")
 
 
 def solve_lu_colamd_manual(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     """The course bonus: SuperLU COLAMD of ``A^T A``, then our own permuted triangular solves.
 
-    SuperLU computes ``Pr (A^T A) Pc = L U``. With ``y = Pc^T x``::
-
-        L w = Pr A^T b       (forward substitution; L has a unit diagonal)
-        U y = w              (back substitution)
-        x   = Pc y
-
-    where ``(Pr v)[perm_r[i]] = v[i]`` and ``(Pc y)[j] = y[perm_c[j]]``. The triangular
-    solves use `scipy.sparse.linalg.spsolve_triangular`; the permutations are applied here.
+    SuperLU computes ``Pr (A^T A) Pc = L U``; `permuted_lu_substitution` applies ``Pr``
+    and ``Pc`` itself around `scipy.sparse.linalg.spsolve_triangular`, instead of calling
+    ``lu.solve``. Same factor as `solve_lu_colamd`; slower solve phase (Python-level
+    triangular solves), identical x up to rounding.
     """
     AtA, Atb, t_normal = _normal_equations(A, b)
-    t0 = time.perf_counter()
-    lu = scipy.sparse.linalg.splu(AtA, permc_spec="COLAMD")
-    t1 = time.perf_counter()
-    L = scipy.sparse.csr_array(lu.L)
-    U = scipy.sparse.csr_array(lu.U)
-    rhs = np.empty_like(Atb)
-    rhs[lu.perm_r] = Atb  # Pr A^T b
-    w = scipy.sparse.linalg.spsolve_triangular(L, rhs, lower=True, unit_diagonal=True)
-    y = scipy.sparse.linalg.spsolve_triangular(U, w, lower=False)
-    x = y[lu.perm_c]  # Pc y
-    t2 = time.perf_counter()
-    return LinearSolution(
-        x=x,
-        factor=U,
-        factor_name="U",
-        factor_nnz=int(U.nnz),
-        timings={"normal_equations": t_normal, "factorize": t1 - t0, "solve": t2 - t1},
-        column_permutation=np.argsort(lu.perm_c),
-        row_permutation=np.asarray(lu.perm_r).copy(),
-    )
+    return _lu_solution(AtA, Atb, t_normal, "COLAMD", permuted_lu_substitution)
 
 
 def solve_qr(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
