@@ -1,0 +1,421 @@
+"""Parent side of the homework worker: start it, send it calls, read its answers.
+
+The student's code runs only in the child (`compare.homework.worker`); one child serves all
+the checks of a folder. Each request has a timeout; a child that times out or dies (memory
+limit, segfault) is killed and a new one is started for the next request, so one bad call
+costs one failed line, not the whole report card.
+
+Arguments of a call are given as Python values and wrapped here:
+
+* an ndarray goes by `.npz` (``Arr``-like; pass a plain ndarray);
+* a scipy sparse matrix arrives in the child as a ``scipy.sparse.csr_matrix`` (the course's
+  type: ``*`` is the matrix product there);
+* `Item` marks a per-item argument of a batched ("map") call;
+* `Stash` names a value the child kept from an earlier call (``keep=``);
+* ints, floats, strings and None go inline.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import protocol
+
+DEFAULT_TIMEOUT = 120.0
+"""Seconds one request may take (a dense ``pinv`` of the course's 2d_linear takes tens)."""
+
+DEFAULT_MEMORY_LIMIT = 8 * 2**30
+"""Address-space limit of the child [bytes]: the course's template allocates a dense
+107k x 2.2k ``A`` (1.9 GB) before converting it to CSR, and BLAS threads reserve more."""
+
+STARTUP_TIMEOUT = 60.0
+"""Seconds the child may take to import numpy, scipy and matplotlib and answer ``hello``."""
+
+LOG_TAIL = 400
+"""Characters of the child's output shown when it dies."""
+
+
+@dataclass(frozen=True)
+class Item:
+    """A per-item argument of a map call: item ``k`` gets ``values[k]``."""
+
+    values: np.ndarray
+    """Stacked per-item values, shape (K, ...); integer arrays arrive as Python ints."""
+
+
+@dataclass(frozen=True)
+class Stash:
+    """A value the child kept from an earlier call, or one element of it."""
+
+    name: str
+    """The ``keep=`` name of the earlier call."""
+    part: int | None = None
+    """Index into a returned tuple (``0`` for ``A`` of ``(A, b)``), or None for all of it."""
+
+
+@dataclass(frozen=True)
+class CallOutcome:
+    """What one request to the child produced."""
+
+    ok: bool
+    """The call returned normally."""
+    value: Any = None
+    """The decoded return value (see `protocol.decode`), None on failure."""
+    types: Any = None
+    """Type names of the returned value, nested like it."""
+    error: str | None = None
+    """Last line of the exception (or the timeout / crash) on failure."""
+    where: str | None = None
+    """``file.py:line in function`` of the innermost student frame of the failure."""
+    item: int | None = None
+    """For a map call that failed: the item index."""
+    seconds: float = float("nan")
+    """Time inside the child's call (excluding transfer)."""
+    mutated: tuple[int, ...] = ()
+    """Positions of array arguments the call changed in place."""
+    stand_ins_used: tuple[str, ...] = ()
+    """Stand-in attributes the call used (``tyro.cli``)."""
+    shim_calls: tuple[str, ...] = ()
+    """How the call used the ``sparseqr.rz`` shim, if it did."""
+    extra: Mapping[str, Any] = field(default_factory=dict)
+    """Other reply fields (``notes``, ``stage`` of the Gauss-Newton loop, ``functions``)."""
+    timed_out: bool = False
+    """The child was killed after the timeout."""
+    crashed: bool = False
+    """The child died during the call."""
+
+
+class WorkerError(RuntimeError):
+    """The child could not be started at all (one line)."""
+
+
+class Worker:
+    """One child process serving a student folder; a context manager.
+
+    Parameters
+    ----------
+    folder : Path
+        The student's folder (``linear.py``, ``solvers.py``, ``nonlinear.py``, ``utils.py``).
+    timeout : float
+        Default seconds per request.
+    memory_limit : int
+        ``RLIMIT_AS`` of the child [bytes]; 0 for none.
+    """
+
+    def __init__(
+        self,
+        folder: Path,
+        *,
+        timeout: float = DEFAULT_TIMEOUT,
+        memory_limit: int = DEFAULT_MEMORY_LIMIT,
+    ) -> None:
+        self.folder = Path(folder).resolve()
+        self.timeout = timeout
+        self.memory_limit = memory_limit
+        self._ids = itertools.count()
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._tmp = Path(tempfile.mkdtemp(prefix="slam-xcheck-homework-"))
+        self.restarts = 0
+        """Children started after the first (timeouts, crashes)."""
+        self.supplied: dict[str, str] = {}
+        """Stand-in modules supplied so far: name -> importing file."""
+        self.files: tuple[str, ...] = ()
+        """Course modules present in the folder (from the child's ``hello``)."""
+
+    # -- lifetime -----------------------------------------------------------------------
+
+    def __enter__(self) -> Worker:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def start(self) -> None:
+        """Start the child and wait for its ``hello``."""
+        env = dict(os.environ)
+        env["MPLBACKEND"] = "Agg"
+        env["PYTHONBREAKPOINT"] = "0"
+        env.pop("DISPLAY", None)
+        env["PYTHONDONTWRITEBYTECODE"] = "1"  # never leave __pycache__ in the student's folder
+        project_root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = project_root + os.pathsep + env.get("PYTHONPATH", "")
+        self._proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "compare.homework.worker",
+                str(self.folder),
+                str(self._tmp),
+                str(int(self.memory_limit)),
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            env=env,
+            cwd=self._tmp,
+            start_new_session=True,
+        )
+        hello = self._request({"op": "hello"}, timeout=STARTUP_TIMEOUT)
+        if not hello.ok:
+            self.close()
+            raise WorkerError(f"the worker process did not start: {hello.error}")
+        self.files = tuple(hello.extra.get("files", ()))
+
+    def close(self) -> None:
+        """Stop the child and remove the scratch folder."""
+        self._stop()
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def _stop(self) -> None:
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        if proc.poll() is None:
+            try:
+                proc.stdin.write(protocol.dumps({"op": "quit"}))  # type: ignore[union-attr]
+                proc.stdin.flush()  # type: ignore[union-attr]
+                proc.wait(timeout=2)
+            except (OSError, subprocess.TimeoutExpired):
+                self._kill(proc)
+        for stream in (proc.stdin, proc.stdout):
+            if stream is not None:
+                stream.close()
+
+    @staticmethod
+    def _kill(proc: subprocess.Popen[bytes]) -> None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            proc.kill()
+        proc.wait()
+
+    # -- requests -----------------------------------------------------------------------
+
+    def _log_tail(self) -> str:
+        path = self._tmp / "student_output.log"
+        try:
+            text = path.read_text(errors="replace")
+        except OSError:
+            return ""
+        return " ".join(text[-LOG_TAIL:].split())
+
+    def _request(
+        self,
+        msg: dict[str, Any],
+        *,
+        arrays: Mapping[str, np.ndarray] | None = None,
+        timeout: float | None = None,
+    ) -> CallOutcome:
+        if self._proc is None or self._proc.poll() is not None:
+            if self._proc is not None:
+                self._stop()
+            if msg.get("op") != "hello":
+                self.restarts += 1
+                self.start()
+        proc = self._proc
+        assert proc is not None
+        assert proc.stdin is not None
+        assert proc.stdout is not None
+        msg = dict(msg, id=next(self._ids))
+        in_path = None
+        if arrays:
+            in_path = self._tmp / f"in_{msg['id']}.npz"
+            np.savez(in_path, **arrays)
+            msg["inputs"] = str(in_path)
+        limit = self.timeout if timeout is None else timeout
+        try:
+            proc.stdin.write(protocol.dumps(msg))
+            proc.stdin.flush()
+            line = self._read_line(proc, limit)
+        except TimeoutError:
+            self._kill(proc)
+            self._stop()
+            return CallOutcome(False, error=f"timed out after {limit:g} s", timed_out=True)
+        except (BrokenPipeError, EOFError):
+            code = proc.wait()
+            self._stop()
+            return CallOutcome(False, error=self._death(code), crashed=True)
+        finally:
+            if in_path is not None:
+                in_path.unlink(missing_ok=True)
+        reply = protocol.loads(line)
+        self.supplied.update(reply.pop("supplied", {}))
+        return self._outcome(reply)
+
+    def _death(self, code: int) -> str:
+        if code < 0:
+            name = signal.Signals(-code).name
+            text = f"the worker process died ({name})"
+            if -code in (signal.SIGKILL, signal.SIGSEGV, signal.SIGABRT):
+                text += f"; memory limit {self.memory_limit / 2**30:.3g} GiB?"
+        else:
+            text = f"the worker process exited with status {code}"
+        tail = self._log_tail()
+        return f"{text}; last output: {tail}" if tail else text
+
+    @staticmethod
+    def _read_line(proc: subprocess.Popen[bytes], limit: float) -> bytes:
+        stdout = proc.stdout
+        assert stdout is not None
+        deadline = time.monotonic() + limit
+        fd = stdout.fileno()
+        chunks = []
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError
+            ready, _, _ = select.select([fd], [], [], remaining)
+            if not ready:
+                raise TimeoutError
+            chunk = os.read(fd, 1 << 16)
+            if not chunk:
+                raise EOFError
+            chunks.append(chunk)
+            if chunk.endswith(b"\n"):
+                return b"".join(chunks)
+
+    def _outcome(self, reply: dict[str, Any]) -> CallOutcome:
+        value = types = None
+        out_path = reply.pop("outputs", None)
+        if reply.get("ok") and "value" in reply:
+            meta = reply.pop("value")
+            arrays: Mapping[str, np.ndarray] = {}
+            if out_path is not None:
+                with np.load(out_path, allow_pickle=False) as npz:
+                    arrays = {k: npz[k] for k in npz.files}
+            value = protocol.decode(meta, arrays)
+            types = reply.pop("item_type", None) or protocol.types_of(meta)
+        elif out_path is not None:
+            with np.load(out_path, allow_pickle=False) as npz:
+                value = {k: npz[k] for k in npz.files}
+        if out_path is not None:
+            Path(out_path).unlink(missing_ok=True)
+        error = reply.pop("error", None)
+        if reply.pop("memory", False):
+            error = f"{error} (memory limit {self.memory_limit / 2**30:.3g} GiB)"
+        known = {"id", "ok", "where", "item", "seconds", "mutated", "stand_ins_used", "shim_calls"}
+        return CallOutcome(
+            ok=bool(reply.get("ok")) and error is None,
+            value=value,
+            types=types,
+            error=error,
+            where=reply.get("where"),
+            item=reply.get("item"),
+            seconds=float(reply.get("seconds", float("nan"))),
+            mutated=tuple(reply.get("mutated", ())),
+            stand_ins_used=tuple(reply.get("stand_ins_used", ())),
+            shim_calls=tuple(reply.get("shim_calls", ())),
+            extra={k: v for k, v in reply.items() if k not in known},
+        )
+
+    # -- public calls -----------------------------------------------------------------
+
+    def import_module(
+        self, module: str, functions: Sequence[str] = (), *, fresh: bool = False
+    ) -> CallOutcome:
+        """Import a student module; ``extra['functions']`` describes each named function
+        (None when absent): file, signature, globals it reads (`worker.global_references`)."""
+        return self._request(
+            {"op": "import", "module": module, "functions": list(functions), "fresh": fresh}
+        )
+
+    def call(
+        self,
+        module: str,
+        function: str,
+        *args: Any,
+        map: int | None = None,
+        fresh: bool = False,
+        keep: str | None = None,
+        timeout: float | None = None,
+        **kwargs: Any,
+    ) -> CallOutcome:
+        """Call ``module.function(*args, **kwargs)`` in the child.
+
+        With ``map=K`` the function is called K times, `Item` arguments taking their k-th
+        value, and the K (numeric, equally shaped) results come back stacked, shape (K, ...).
+        ``fresh`` re-imports the student's modules first; ``keep`` stashes the returned value
+        in the child under that name (see `Stash`).
+        """
+        arrays: dict[str, np.ndarray] = {}
+        specs = [_spec(a, arrays, f"a{i}") for i, a in enumerate(args)]
+        kw = {k: _spec(v, arrays, f"k_{k}") for k, v in kwargs.items()}
+        msg = {
+            "op": "call",
+            "module": module,
+            "function": function,
+            "args": specs,
+            "kwargs": kw,
+            "map": map,
+            "fresh": fresh,
+            "keep": keep,
+        }
+        return self._request(msg, arrays=arrays, timeout=timeout)
+
+    def gauss_newton(
+        self,
+        arrays: Mapping[str, np.ndarray],
+        n_poses: int,
+        n_landmarks: int,
+        method: str,
+        iterations: int,
+        *,
+        timeout: float | None = None,
+    ) -> CallOutcome:
+        """Run the course's Gauss-Newton loop with the student's functions (see
+        `worker.Worker.op_gauss_newton`); ``value['states']`` has shape (iterations+1, N)."""
+        msg = {
+            "op": "gauss_newton",
+            "n_poses": int(n_poses),
+            "n_landmarks": int(n_landmarks),
+            "method": method,
+            "iterations": int(iterations),
+            "fresh": True,
+        }
+        return self._request(msg, arrays=arrays, timeout=timeout)
+
+    def drop(self, *names: str) -> None:
+        """Forget stashed values in the child."""
+        if self._proc is not None and self._proc.poll() is None:
+            self._request({"op": "drop", "names": list(names)})
+
+
+def _spec(value: Any, arrays: dict[str, np.ndarray], key: str) -> dict[str, Any]:
+    import scipy.sparse as sp
+
+    if isinstance(value, Item):
+        arrays[key] = np.asarray(value.values)
+        return {"item": key}
+    if isinstance(value, Stash):
+        return {"stash": value.name, "part": value.part}
+    if sp.issparse(value):
+        csr = sp.csr_array(value)
+        csr.sum_duplicates()
+        arrays[f"{key}.data"] = csr.data
+        arrays[f"{key}.indices"] = csr.indices
+        arrays[f"{key}.indptr"] = csr.indptr
+        arrays[f"{key}.shape"] = np.asarray(csr.shape, dtype=np.int64)
+        return {"csr": key}
+    if isinstance(value, np.ndarray):
+        arrays[key] = value
+        return {"array": key}
+    if isinstance(value, (np.integer, np.floating)):
+        return {"value": value.item()}
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return {"value": value}
+    raise TypeError(f"cannot send a {type(value).__name__} to the worker")
