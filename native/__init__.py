@@ -3,6 +3,10 @@
 Depends on numpy and scipy (and `sparseqr` for the QR solvers) only.
 """
 
+from .bearing_range import ZeroRangeError as ZeroRangeError
+from .bearing_range import bearing_range as bearing_range
+from .bearing_range import bearing_range_D_pose_landmark as bearing_range_D_pose_landmark
+from .bearing_range import wrap_angle as wrap_angle
 from .dataset import Dataset as Dataset
 from .dataset import DatasetError as DatasetError
 from .dataset import IterationRecord as IterationRecord
@@ -11,9 +15,14 @@ from .dataset import StateLayout as StateLayout
 from .dataset import from_arrays as from_arrays
 from .dataset import load as load
 from .dataset import save as save
+from .gauss_newton import GaussNewtonConfig as GaussNewtonConfig
+from .gauss_newton import gauss_newton as gauss_newton
+from .initialization import initial_state as initial_state
 from .linear_system import PriorWeight as PriorWeight
 from .linear_system import assemble_whitened_system as assemble_whitened_system
 from .linear_system import build_linear_system as build_linear_system
+from .linearization import cost as cost
+from .linearization import linearize as linearize
 from .noise import sqrt_information as sqrt_information
 from .noise import whiten as whiten
 from .solvers import METHODS as METHODS
