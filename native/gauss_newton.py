@@ -26,7 +26,7 @@ step is rejected, lambda grows by ``damping_factor`` and the same linearization 
 again (lambda shrinks by the same factor after each accepted step).
 
 Reference: CMU 16-833 "Linear and Nonlinear SLAM Solvers", section 2; Nocedal & Wright,
-*Numerical Optimization* (2nd ed.), sections 10.3 (Gauss-Newton) and 10.3/4.1 (LM).
+*Numerical Optimization* (2nd ed.), section 10.3 (Gauss-Newton, Levenberg-Marquardt).
 """
 
 from __future__ import annotations

@@ -22,6 +22,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from .dataset import MODELS, Dataset, DatasetError, Result, load
 from .gauss_newton import GaussNewtonConfig, gauss_newton
 from .initialization import initial_state
@@ -88,9 +90,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def write_figures(
-    dataset: Dataset, results: Sequence[Result], directory: Path, *, initial=None
+    dataset: Dataset,
+    results: Sequence[Result],
+    directory: Path,
+    *,
+    initial: np.ndarray | None = None,
 ) -> list[Path]:
-    """Before/after per result and one cost-per-iteration figure in ``directory``."""
+    """Before/after per result and one cost-per-iteration figure in ``directory``.
+
+    ``initial`` (n_cols,) is the common starting state; default the course initialization.
+    Files: ``<dataset>_<gn|lm>_<method>_before_after.png`` and ``<dataset>_cost.png``.
+    """
     from .convergence_plots import plot_before_after, plot_cost
 
     start = initial_state(dataset) if initial is None else initial
