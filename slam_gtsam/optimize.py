@@ -1,0 +1,370 @@
+"""Solve a dataset with GTSAM and return the shared `native.dataset.Result`.
+
+Two paths, chosen by `GtsamConfig.optimizer` in `solve` (one dispatch):
+
+``direct`` (linear model)
+    linearize the graph once at the initial point, eliminate the `GaussianFactorGraph`
+    into a Bayes tree (multifrontal) or Bayes net (sequential) with Cholesky or QR, back
+    substitute: ``x = x0 + δ``. The same calls as ``GaussianFactorGraph.optimize(ordering[,
+    gtsam.EliminateQR])``, split so each phase is timed.
+``gn`` / ``lm`` / ``dogleg``
+    GTSAM's optimizer with explicit parameters (ordering, linear solver, tolerances,
+    iteration cap), driven by a manual ``iterate()`` loop that mirrors
+    ``NonlinearOptimizer::defaultOptimize`` and records the cost after every iteration.
+
+Costs are in the project's units, ``cost = 2 · graph.error`` (GTSAM's error is ½Σ‖·‖²),
+evaluated at the (x, y) estimate with headings 0 (see `graph.course_cost`).
+
+Timings [s]: ``build`` (graph), ``ordering``, then ``linearize``/``eliminate``/
+``back_substitute`` (direct) or ``optimize`` (the whole iterate loop; GTSAM's optimizers
+linearize inside ``iterate()``, so no separate ``linearize`` figure exists there), and
+``total`` (the whole call, including validation and result assembly; for iterative runs
+it excludes the one extra elimination at the estimate that counts ``factor_nnz``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import gtsam
+import numpy as np
+
+from native.dataset import Dataset, DatasetError, IterationRecord, Result
+
+from .config import ConfigError, GtsamConfig, LinearSolver, OrderingName, assert_never
+from .errors import check_constrained, gtsam_errors
+from .graph import FactorGraph, build_graph, course_cost
+from .initialization import initial_state
+from .keys import n_keys, natural_ordering
+from .values import headings, state_from_values, values_from_state
+
+_SOLVER_TYPE: dict[str, str] = {
+    "multifrontal_cholesky": "MULTIFRONTAL_CHOLESKY",
+    "multifrontal_qr": "MULTIFRONTAL_QR",
+    "sequential_cholesky": "SEQUENTIAL_CHOLESKY",
+    "sequential_qr": "SEQUENTIAL_QR",
+}
+_OPTIMIZER_NAME = {"gn": "Gauss-Newton", "lm": "Levenberg-Marquardt", "dogleg": "Dogleg"}
+
+
+def solve(
+    dataset: Dataset, config: GtsamConfig | None = None, initial: np.ndarray | None = None
+) -> Result:
+    """Solve ``dataset`` with GTSAM.
+
+    Parameters
+    ----------
+    dataset : Dataset
+    config : GtsamConfig, optional
+        Optimizer, ordering, linear solver, tolerances, prior weight, heading hold;
+        default ``GtsamConfig()``.
+    initial : ndarray, shape (n_cols,), optional
+        Initial state in native column order [m]; default `initial_state` (chained
+        odometry, first observation). The direct linear solve gives the same answer from
+        any start (up to rounding); iterative runs start exactly here.
+
+    Returns
+    -------
+    Result
+        ``backend='gtsam'``, ``method=config.label`` (optimizer resolved), trajectory
+        (n_poses, 2), landmarks (n_landmarks, 2), cost, iterations, trace, timings,
+        factor_nnz (non-zeros of the eliminated factor's ``[R S]`` blocks, θ included).
+
+    Raises
+    ------
+    DatasetError
+        An unconstrained variable, or an optimizer that does not apply to the model.
+    GtsamError
+        GTSAM failed (indeterminant system, ...); one line naming the variable.
+    """
+    start = time.perf_counter()
+    try:
+        config = (config or GtsamConfig()).resolved(dataset.model)
+    except ConfigError as exc:
+        raise DatasetError(f"{dataset.name}: {exc}") from None
+    check_constrained(dataset)
+    x0 = initial_state(dataset) if initial is None else _initial(dataset, initial)
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    fg = build_graph(
+        dataset,
+        config.prior,
+        heading_sigma=config.heading_sigma,
+        odometry_heading_sigma=config.odometry_heading_sigma,
+    )
+    timings["build"] = time.perf_counter() - t
+    optimizer = config.optimizer
+    if optimizer == "direct":
+        x, nnz, trace, converged, notes = _solve_direct(dataset, fg, config, x0, timings)
+    elif optimizer in ("gn", "lm", "dogleg"):
+        x, ordering, trace, converged, notes = _solve_iterative(dataset, fg, config, x0, timings)
+        nnz = None
+    else:  # pragma: no cover - resolved() never leaves None
+        assert_never(optimizer)  # type: ignore[arg-type]
+    cost = course_cost(dataset, fg.graph, x)
+    timings["total"] = time.perf_counter() - start
+    if nnz is None:
+        # GTSAM's optimizers keep their Bayes tree to themselves: eliminate once more at the
+        # estimate with the same ordering and solver, after the clock has stopped.
+        nnz = _factor_nnz_at(dataset, fg.graph, x, ordering, config.linear_solver)
+    trajectory, landmarks = dataset.layout.split(x)
+    return Result(
+        backend="gtsam",
+        method=config.label,
+        model=dataset.model,
+        trajectory=trajectory,
+        landmarks=landmarks,
+        cost=cost,
+        iterations=max(len(trace), 1),
+        converged=converged,
+        timings=timings,
+        trace=tuple(trace),
+        factor=None,
+        factor_nnz=nnz,
+        notes=tuple(notes),
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Orderings and elimination
+# --------------------------------------------------------------------------------------
+
+
+def ordering_for(
+    name: OrderingName,
+    dataset: Dataset,
+    graph: gtsam.NonlinearFactorGraph | gtsam.GaussianFactorGraph,
+) -> gtsam.Ordering:
+    """The elimination ordering ``name`` for a nonlinear or linearized graph of ``dataset``.
+
+    COLAMD and METIS come from GTSAM (``Ordering.Colamd*``/``Ordering.Metis*``);
+    ``natural`` is the explicit sorted-key (= native column) `natural_ordering`.
+    """
+    linear = isinstance(graph, gtsam.GaussianFactorGraph)
+    if name == "colamd":
+        ordering = (
+            gtsam.Ordering.ColamdGaussianFactorGraph(graph)
+            if linear
+            else gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+        )
+    elif name == "metis":
+        ordering = (
+            gtsam.Ordering.MetisGaussianFactorGraph(graph)
+            if linear
+            else gtsam.Ordering.MetisNonlinearFactorGraph(graph)
+        )
+    elif name == "natural":
+        ordering = natural_ordering(dataset.layout)
+    else:
+        assert_never(name)
+    assert ordering.size() == n_keys(dataset.layout), (ordering.size(), n_keys(dataset.layout))
+    return ordering
+
+
+def eliminate(
+    linear: gtsam.GaussianFactorGraph, ordering: gtsam.Ordering, solver: LinearSolver
+) -> gtsam.GaussianBayesTree | gtsam.GaussianBayesNet:
+    """Eliminate a linearized graph: Bayes tree (multifrontal) or Bayes net (sequential).
+
+    Cholesky is GTSAM's default elimination function (``EliminatePreferCholesky``, which
+    falls back to QR only for constrained noise models); QR passes ``gtsam.EliminateQR``.
+    """
+    if solver == "multifrontal_cholesky":
+        return linear.eliminateMultifrontal(ordering)
+    if solver == "multifrontal_qr":
+        return linear.eliminateMultifrontal(ordering, gtsam.EliminateQR)
+    if solver == "sequential_cholesky":
+        return linear.eliminateSequential(ordering)
+    if solver == "sequential_qr":
+        return linear.eliminateSequential(ordering, gtsam.EliminateQR)
+    assert_never(solver)
+
+
+def factor_nnz(bayes: gtsam.GaussianBayesTree | gtsam.GaussianBayesNet) -> int:
+    """Non-zeros of the triangular factor: ``[R S]`` of every conditional (clique or variable).
+
+    For bearing-range graphs this counts the θ rows and columns too (3 per pose).
+    """
+    if isinstance(bayes, gtsam.GaussianBayesNet):
+        conditionals = (bayes.at(k) for k in range(bayes.size()))
+    else:
+        conditionals = (clique.conditional() for clique in _cliques(bayes))
+    return int(sum(np.count_nonzero(c.R()) + np.count_nonzero(c.S()) for c in conditionals))
+
+
+def _cliques(tree: gtsam.GaussianBayesTree) -> list[gtsam.GaussianBayesTreeClique]:
+    stack = list(tree.roots())
+    out = []
+    while stack:
+        clique = stack.pop()
+        out.append(clique)
+        stack.extend(clique[k] for k in range(clique.nrChildren()))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Direct (linear model)
+# --------------------------------------------------------------------------------------
+
+
+def _solve_direct(
+    dataset: Dataset,
+    fg: FactorGraph,
+    config: GtsamConfig,
+    x0: np.ndarray,
+    timings: dict[str, float],
+) -> tuple[np.ndarray, int, list[IterationRecord], bool, list[str]]:
+    keys = list(range(n_keys(dataset.layout)))
+    values = values_from_state(dataset, x0)
+    with gtsam_errors(dataset, "linearizing"):
+        t = time.perf_counter()
+        linear = fg.graph.linearize(values)
+        timings["linearize"] = time.perf_counter() - t
+    with gtsam_errors(dataset, f"computing the {config.ordering} ordering"):
+        t = time.perf_counter()
+        ordering = ordering_for(config.ordering, dataset, linear)
+        timings["ordering"] = time.perf_counter() - t
+    with gtsam_errors(dataset, f"eliminating ({config.linear_solver})"):
+        t = time.perf_counter()
+        bayes = eliminate(linear, ordering, config.linear_solver)
+        timings["eliminate"] = time.perf_counter() - t
+        t = time.perf_counter()
+        delta = bayes.optimize()
+        timings["back_substitute"] = time.perf_counter() - t
+    x = x0 + np.asarray(delta.vector(keys), dtype=float).reshape(-1)
+    return x, factor_nnz(bayes), [], True, []
+
+
+# --------------------------------------------------------------------------------------
+# Iterative (GN, LM, Dogleg)
+# --------------------------------------------------------------------------------------
+
+
+def optimizer_params(
+    config: GtsamConfig, ordering: gtsam.Ordering
+) -> gtsam.NonlinearOptimizerParams:
+    """GTSAM parameters for ``config`` (optimizer resolved) with an explicit ordering."""
+    optimizer = config.optimizer
+    if optimizer == "gn":
+        params = gtsam.GaussNewtonParams()
+    elif optimizer == "lm":
+        params = gtsam.LevenbergMarquardtParams()
+    elif optimizer == "dogleg":
+        params = gtsam.DoglegParams()
+    else:
+        raise ValueError(f"optimizer {optimizer!r} has no GTSAM parameters")
+    params.setOrdering(ordering)
+    params.setLinearSolverType(_SOLVER_TYPE[config.linear_solver])
+    params.setMaxIterations(config.max_iterations)
+    params.setRelativeErrorTol(config.relative_error_tol)
+    params.setAbsoluteErrorTol(config.absolute_error_tol)
+    params.setErrorTol(0.0)
+    return params
+
+
+def _make_optimizer(
+    config: GtsamConfig,
+    graph: gtsam.NonlinearFactorGraph,
+    values: gtsam.Values,
+    params: gtsam.NonlinearOptimizerParams,
+) -> gtsam.NonlinearOptimizer:
+    if config.optimizer == "gn":
+        return gtsam.GaussNewtonOptimizer(graph, values, params)
+    if config.optimizer == "lm":
+        return gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    return gtsam.DoglegOptimizer(graph, values, params)
+
+
+def _solve_iterative(
+    dataset: Dataset,
+    fg: FactorGraph,
+    config: GtsamConfig,
+    x0: np.ndarray,
+    timings: dict[str, float],
+) -> tuple[np.ndarray, gtsam.Ordering, list[IterationRecord], bool, list[str]]:
+    assert config.optimizer in _OPTIMIZER_NAME
+    name = _OPTIMIZER_NAME[config.optimizer]
+    graph = fg.graph
+    with gtsam_errors(dataset, f"computing the {config.ordering} ordering"):
+        t = time.perf_counter()
+        ordering = ordering_for(config.ordering, dataset, graph)
+        timings["ordering"] = time.perf_counter() - t
+    params = optimizer_params(config, ordering)
+    trace: list[IterationRecord] = []
+    notes: list[str] = []
+    converged = False
+    with gtsam_errors(dataset, name):
+        t = time.perf_counter()
+        optimizer = _make_optimizer(config, graph, values_from_state(dataset, x0), params)
+        x = x0
+        cost = course_cost(dataset, graph, x)
+        error = optimizer.error()
+        while optimizer.iterations() < config.max_iterations:
+            damping = optimizer.lambda_() if config.optimizer == "lm" else None
+            t_iter = time.perf_counter()
+            optimizer.iterate()
+            elapsed = time.perf_counter() - t_iter
+            new_error = optimizer.error()
+            values = optimizer.values()
+            x_new = state_from_values(dataset, values)
+            cost_new = course_cost(dataset, graph, x_new)
+            step_norm = float(np.linalg.norm(x_new - x))
+            trace.append(
+                IterationRecord(
+                    iteration=len(trace) + 1,
+                    cost_before=cost,
+                    cost_after=cost_new,
+                    step_norm=step_norm,
+                    # LM/Dogleg leave the values unchanged when they reject every step;
+                    # plain GN always steps, and a cost increase is reported here.
+                    accepted=step_norm > 0.0 and not cost_new > cost,
+                    damping=damping,
+                    timings={"iterate": elapsed},
+                )
+            )
+            x, cost = x_new, cost_new
+            if not math.isfinite(new_error):
+                notes.append(f"{name}: error became non-finite at iteration {len(trace)}")
+                break
+            if gtsam.checkConvergence(params, error, new_error):
+                converged = True
+                break
+            error = new_error
+        timings["optimize"] = time.perf_counter() - t
+    if not converged and math.isfinite(error):
+        notes.append(
+            f"{name} stopped at max_iterations={config.max_iterations} before the "
+            "error-decrease tolerances were met"
+        )
+    if dataset.model == "bearing_range":
+        theta = headings(dataset, optimizer.values())
+        notes.append(
+            f"heading hold (σθ = {config.heading_sigma:g} rad): max |θ| = "
+            f"{float(np.max(np.abs(theta))):.2g} rad at the estimate"
+        )
+    return x, ordering, trace, converged, notes
+
+
+def _factor_nnz_at(
+    dataset: Dataset,
+    graph: gtsam.NonlinearFactorGraph,
+    x: np.ndarray,
+    ordering: gtsam.Ordering,
+    solver: LinearSolver,
+) -> int:
+    with gtsam_errors(dataset, f"eliminating ({solver})"):
+        linear = graph.linearize(values_from_state(dataset, x))
+        return factor_nnz(eliminate(linear, ordering, solver))
+
+
+def _initial(dataset: Dataset, initial: np.ndarray) -> np.ndarray:
+    x0 = np.array(initial, dtype=float).reshape(-1)
+    if x0.shape != (dataset.n_cols,):
+        raise DatasetError(
+            f"{dataset.name}: initial state has {x0.size} entries, expected n_cols = "
+            f"{dataset.n_cols}"
+        )
+    if not np.all(np.isfinite(x0)):
+        raise DatasetError(f"{dataset.name}: initial state has a non-finite entry")
+    return x0
