@@ -19,7 +19,9 @@ from collections.abc import Sequence
 
 from native.dataset import DatasetError
 
-SUBCOMMANDS: dict[str, str] = {}
+SUBCOMMANDS: dict[str, str] = {
+    "solve": "solve a dataset with one or more methods: timing, cost, RMSE, figures, JSON",
+}
 """Subcommand name -> one-line help; the module is ``compare.cli.<name>``."""
 
 EXIT_OK, EXIT_DISAGREE, EXIT_BAD_INPUT = 0, 1, 2
