@@ -64,7 +64,8 @@ INSTALL_CHOLMOD = (
 
 PINV_MEMORY_FACTOR = 6
 """Dense N x N double arrays alive at once in `solve_pinv`: A^T A, the pseudo-inverse and
-the SVD's U, s, V^T plus LAPACK work space (measured peak ~5.5 N^2 doubles)."""
+the SVD's U, s, V^T plus LAPACK work space (measured at N = 2200: peak 5.0 N^2 doubles by
+tracemalloc, 6.1 N^2 by peak RSS)."""
 
 PINV_MEMORY_MARGIN = 0.5
 """Fraction of the available memory `solve_pinv` allows itself (the rest is for everything
