@@ -203,6 +203,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_methods(args.method)
         if args.repeats < 1:
             raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
+        if args.blas_threads < 0:
+            raise ValueError(f"--blas-threads must be >= 0, got {args.blas_threads}")
         dataset = load(args.data, drop_unobserved=args.drop_unobserved)
         if dataset.model != "linear":
             raise ValueError(
