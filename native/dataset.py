@@ -318,6 +318,14 @@ def load(
     if path.is_dir():
         raise DatasetError(f"{path}: is a directory, expected an .npz file")
     try:
+        # Decide by signature first: np.load returns a bare ndarray for .npy (no context
+        # manager), and for anything else suggests allow_pickle, which we never use.
+        with path.open("rb") as fh:
+            magic = fh.read(6)
+        if magic.startswith(b"\x93NUMPY"):
+            raise DatasetError(f"{path}: a single .npy array, expected an .npz archive")
+        if not magic.startswith(b"PK"):
+            raise DatasetError(f"{path}: not an .npz file (no zip signature)")
         with np.load(path, allow_pickle=False) as npz:
             if not isinstance(npz, Mapping):
                 raise DatasetError(f"{path}: not an .npz archive (a single .npy array?)")

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from native.dataset import Dataset, from_arrays
+from native.dataset import Dataset, Model, from_arrays
+from native.simulate import SimulationConfig, simulate
 
 
 def random_covariance(rng: np.random.Generator, scale: float, *, full: bool = True) -> np.ndarray:
@@ -57,3 +60,52 @@ def random_linear_arrays(
 def random_linear_dataset(rng: np.random.Generator, **kwargs: object) -> Dataset:
     """`random_linear_arrays` validated into a `Dataset` named ``random_linear``."""
     return from_arrays(random_linear_arrays(rng, **kwargs), "linear", name="random_linear")  # type: ignore[arg-type]
+
+
+def tiny_config(
+    model: Model,
+    rng: np.random.Generator,
+    n_poses: int = 8,
+    n_landmarks: int = 4,
+    full_cov: bool = True,
+) -> SimulationConfig:
+    """A small `SimulationConfig` whose seed and covariances are drawn from ``rng``.
+
+    A 4 m x 4 m area, 0.4 m steps, a 3 m sensor radius (most poses see most landmarks);
+    covariances from `random_covariance` (odometry scale 0.02 m, landmark scale 0.05).
+    """
+    return SimulationConfig(
+        name=f"tiny_{model}",
+        model=model,
+        n_poses=n_poses,
+        n_landmarks=n_landmarks,
+        area=(4.0, 4.0),
+        step_length=0.4,
+        turn_sigma=0.5,
+        sensor_radius=3.0,
+        sigma_odom=random_covariance(rng, 0.02, full=full_cov),
+        sigma_landmark=random_covariance(rng, 0.05, full=full_cov),
+        seed=int(rng.integers(2**31)),
+    )
+
+
+def tiny_dataset(
+    model: Model,
+    rng: np.random.Generator,
+    n_poses: int = 8,
+    n_landmarks: int = 4,
+    full_cov: bool = True,
+) -> Dataset:
+    """A small simulated dataset of either model (see `tiny_config`), ``r_0 = 0``."""
+    return simulate(tiny_config(model, rng, n_poses, n_landmarks, full_cov))
+
+
+def npz_arrays(dataset: Dataset) -> dict[str, np.ndarray]:
+    """Writable copies of ``dataset``'s arrays in the course schema (plus ``model``)."""
+    return {k: np.array(v, copy=True) for k, v in dataset.to_npz_dict().items()}
+
+
+def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> Path:
+    """``np.savez`` of ``arrays`` to ``path`` (object arrays are pickled into it)."""
+    np.savez(path, **arrays)
+    return path

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from native.dataset import DatasetError
 
 SUBCOMMANDS: dict[str, str] = {
+    "simulate": "simulate a dataset in the course schema and save it as .npz",
     "solve": "solve a dataset with one or more methods: timing, cost, RMSE, figures, JSON",
 }
 """Subcommand name -> one-line help; the module is ``compare.cli.<name>``."""

@@ -1,0 +1,500 @@
+"""Simulated 2D SLAM datasets in the course schema, and the project's own datasets.
+
+A simulation draws, in this order and all from one ``np.random.default_rng(seed)``:
+
+1. the ground-truth trajectory (``random_walk``: heading changes, then steps; ``loop``: no
+   draws, an ellipse walked at constant speed);
+2. the landmarks, uniform in the observable part of the area (see below);
+3. odometry noise, then measurement noise, each ``L @ n`` with ``n ~ N(0, I)`` and
+   ``L`` the lower Cholesky factor of the covariance (full, correlated covariances work).
+
+Measurements follow the project's models (see `native.dataset`)::
+
+    odom_t  = r_{t+1} - r_t + e_o,                      e_o ~ N(0, sigma_odom)
+    linear:         z = l - r + e_l,                    e_l ~ N(0, sigma_landmark)
+    bearing_range:  z = (atan2(ly - ry, lx - rx), ||l - r||) + e_l
+
+The true bearing lies in (-pi, pi]; the *measured* bearing is not wrapped after adding
+noise, exactly like the course file (some fall below -pi), so a solver that forgets to wrap
+its bearing residual is visibly wrong. A measured range that noise makes negative is
+reflected (``|range|``): a range sensor reports a distance. This only happens for a
+landmark within a few sigma of the robot.
+
+Pose ``i`` observes landmark ``j`` when ``||l_j - r_i|| <= sensor_radius``; with
+``max_observations_per_pose`` only the nearest ones are kept. Every landmark is observed, so
+the dataset always validates (an unobserved landmark makes the system rank-deficient):
+
+- landmarks are drawn uniformly from the part of the area within ``sensor_radius`` of the
+  trajectory (uniform candidates in the area, those no pose could see rejected; batches of
+  candidates come from the same generator, so the result is still a function of the seed);
+- a landmark that the cap removes from every pose that sees it is observed once, from its
+  nearest pose (which then exceeds the cap by one).
+
+Observations are sorted by pose, then landmark, like the course files.
+
+Finally all positions are shifted so that the first pose is at the origin: the prior of the
+least-squares problem anchors ``r_0`` at 0, and ground truth must agree with it.
+
+Regenerate the committed datasets with ``python -m native.simulate --regenerate data/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, get_args
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .dataset import MODELS, Dataset, Model, from_arrays, save
+
+Trajectory = Literal["random_walk", "loop"]
+"""Shape of the ground-truth trajectory."""
+
+TRAJECTORIES: tuple[str, ...] = get_args(Trajectory)
+
+Covariance = tuple[tuple[float, float], tuple[float, float]]
+"""A 2×2 covariance as nested tuples (hashable, so configs stay frozen values)."""
+
+LOOP_FILL = 0.7
+"""Fraction of the area's width and height spanned by the loop's ellipse: leaves room for
+landmarks outside the loop as well as inside."""
+
+RADIUS_MARGIN = 1e-9
+"""Relative margin by which a placed landmark lies inside the sensor radius, so that the
+observation search (a different distance computation) is sure to find it."""
+
+MAX_CANDIDATES_PER_LANDMARK = 10_000
+"""Landmark candidates drawn per landmark before giving up (acceptance below 0.01 %)."""
+
+_ELLIPSE_SAMPLES = 4096
+"""Polyline points used to parametrize the loop's ellipse by arc length."""
+
+
+def _covariance(value: object, name: str) -> Covariance:
+    sigma = np.asarray(value, dtype=float)
+    if sigma.size == 4:
+        sigma = sigma.reshape(2, 2)
+    if sigma.shape != (2, 2):
+        raise ValueError(f"{name} must be 2x2 (or 4 numbers), got shape {sigma.shape}")
+    if not np.all(np.isfinite(sigma)):
+        raise ValueError(f"{name} has non-finite entries: {sigma.tolist()}")
+    if sigma[0, 1] != sigma[1, 0]:
+        raise ValueError(f"{name} is not symmetric: {sigma.tolist()}")
+    if np.linalg.eigvalsh(sigma)[0] <= 0.0:
+        raise ValueError(f"{name} is not positive definite: {sigma.tolist()}")
+    return ((float(sigma[0, 0]), float(sigma[0, 1])), (float(sigma[1, 0]), float(sigma[1, 1])))
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Everything that decides a simulated dataset; equal configs give identical arrays.
+
+    Covariances may be given as any 2×2 array-like (or 4 numbers, row-major); they are
+    stored as nested tuples. Invalid values raise `ValueError` with a one-line message.
+    """
+
+    model: Model = "linear"
+    """Landmark measurement model: ``linear`` (``l - r``) or ``bearing_range``."""
+    trajectory: Trajectory = "random_walk"
+    """``random_walk`` (smoothly turning, reflected at the area's edges) or ``loop`` (an
+    ellipse walked round at constant speed, revisiting its start every lap)."""
+    n_poses: int = 100
+    """Number of robot positions."""
+    n_landmarks: int = 20
+    """Number of landmarks."""
+    area: tuple[float, float] = (10.0, 5.0)
+    """Width and height of the rectangle holding trajectory and landmarks [m] (before the
+    shift that puts the first pose at the origin)."""
+    step_length: float = 0.1
+    """Distance between consecutive poses [m] (exact for the loop; for the random walk a
+    step that hits the area's edge is reflected and may come out shorter)."""
+    turn_sigma: float = 0.2
+    """Standard deviation of the random walk's heading change per step [rad]; 0 walks
+    straight (until reflected). Unused by the loop."""
+    sensor_radius: float = 2.0
+    """Landmarks within this distance of a pose are observed from it [m]."""
+    max_observations_per_pose: int | None = None
+    """Keep only the nearest this many landmarks of each pose; None keeps all in range."""
+    sigma_odom: Covariance = ((1e-4, 0.0), (0.0, 1e-4))
+    """Odometry covariance [m²], SPD, full (correlated) allowed. The default, 1 cm per axis
+    per step, is the order of the course files'."""
+    sigma_landmark: Covariance = ((0.0025, 0.0), (0.0, 0.0025))
+    """Landmark-measurement covariance, SPD, full allowed: [m²] for ``linear``,
+    (bearing [rad], range [m]) for ``bearing_range``. The default, 0.05 per component, is
+    the course's ``2d_nonlinear`` noise and sensible for both models."""
+    seed: int = 0
+    """Seed of `numpy.random.default_rng`."""
+    name: str = "simulated"
+    """Name of the resulting dataset (the file stem when saved by `regenerate`)."""
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise ValueError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
+        if self.trajectory not in TRAJECTORIES:
+            raise ValueError(
+                f"trajectory must be one of {', '.join(TRAJECTORIES)}, got {self.trajectory!r}"
+            )
+        for field_name, minimum in (("n_poses", 1), ("n_landmarks", 1), ("seed", 0)):
+            value = getattr(self, field_name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
+                raise ValueError(f"{field_name} must be an integer, got {value!r}")
+            if value < minimum:
+                raise ValueError(f"{field_name} must be >= {minimum}, got {value}")
+            object.__setattr__(self, field_name, int(value))
+        cap = self.max_observations_per_pose
+        if cap is not None:
+            if not isinstance(cap, (int, np.integer)) or isinstance(cap, bool) or cap < 1:
+                raise ValueError(f"max_observations_per_pose must be None or >= 1, got {cap!r}")
+            object.__setattr__(self, "max_observations_per_pose", int(cap))
+        area = tuple(float(a) for a in np.asarray(self.area, dtype=float).reshape(-1))
+        if len(area) != 2 or not all(np.isfinite(a) and a > 0 for a in area):
+            raise ValueError(f"area must be two positive numbers (width, height), got {self.area}")
+        object.__setattr__(self, "area", area)
+        for field_name in ("step_length", "sensor_radius"):
+            value = float(getattr(self, field_name))
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{field_name} must be positive, got {value}")
+            object.__setattr__(self, field_name, value)
+        turn = float(self.turn_sigma)
+        if not (np.isfinite(turn) and turn >= 0):
+            raise ValueError(f"turn_sigma must be >= 0, got {turn}")
+        object.__setattr__(self, "turn_sigma", turn)
+        object.__setattr__(self, "sigma_odom", _covariance(self.sigma_odom, "sigma_odom"))
+        object.__setattr__(
+            self, "sigma_landmark", _covariance(self.sigma_landmark, "sigma_landmark")
+        )
+        if self.trajectory == "loop":
+            perimeter = _ellipse_perimeter(*_loop_axes(self.area))
+            length = (self.n_poses - 1) * self.step_length
+            if length < perimeter:
+                raise ValueError(
+                    f"loop does not close: {self.n_poses - 1} steps of {self.step_length} m "
+                    f"cover {length:.3g} m, one lap is {perimeter:.3g} m; add poses or lengthen "
+                    "the step"
+                )
+
+
+# --------------------------------------------------------------------------------------
+# Trajectories
+# --------------------------------------------------------------------------------------
+
+
+def _fold(u: np.ndarray, width: float) -> np.ndarray:
+    """Reflect coordinates into [0, width] (a triangle wave: continuous, piecewise isometric)."""
+    return width - np.abs(np.mod(u, 2.0 * width) - width)
+
+
+def random_walk(config: SimulationConfig, rng: np.random.Generator) -> np.ndarray:
+    """Smoothly turning walk from the area's centre, reflected at its edges.
+
+    Heading ``theta_t = sum_{s <= t} dtheta_s`` with ``dtheta ~ N(0, turn_sigma²)``, the
+    first step along +x; steps of ``step_length`` along the heading.
+
+    Returns
+    -------
+    ndarray, shape (n_poses, 2)
+        Positions in the area ``[0, w] x [0, h]`` [m].
+    """
+    width, height = config.area
+    turns = rng.normal(0.0, config.turn_sigma, size=config.n_poses - 1)
+    turns[:1] = 0.0
+    heading = np.cumsum(turns)
+    steps = config.step_length * np.column_stack([np.cos(heading), np.sin(heading)])
+    start = np.array([[width / 2, height / 2]])
+    unfolded = np.vstack([start, start + np.cumsum(steps, axis=0)])
+    return np.column_stack([_fold(unfolded[:, 0], width), _fold(unfolded[:, 1], height)])
+
+
+def _loop_axes(area: tuple[float, float]) -> tuple[float, float]:
+    return LOOP_FILL * area[0] / 2.0, LOOP_FILL * area[1] / 2.0
+
+
+def _ellipse_polyline(a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """Angles and cumulative arc length of a closed ellipse polyline."""
+    phi = np.linspace(0.0, 2.0 * np.pi, _ELLIPSE_SAMPLES + 1)
+    seg = np.hypot(np.diff(a * np.cos(phi)), np.diff(b * np.sin(phi)))
+    return phi, np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def _ellipse_perimeter(a: float, b: float) -> float:
+    return float(_ellipse_polyline(a, b)[1][-1])
+
+
+def loop(config: SimulationConfig) -> np.ndarray:
+    """An ellipse round the area's centre walked counter-clockwise at constant speed.
+
+    Starts at the ellipse's right-most point and passes it again every lap (``LOOP_FILL``
+    of the area). Consecutive poses are ``step_length`` apart along the curve.
+
+    Returns
+    -------
+    ndarray, shape (n_poses, 2)
+        Positions in the area ``[0, w] x [0, h]`` [m].
+    """
+    a, b = _loop_axes(config.area)
+    phi, arc = _ellipse_polyline(a, b)
+    s = np.mod(np.arange(config.n_poses) * config.step_length, arc[-1])
+    angle = np.interp(s, arc, phi)
+    centre = np.array(config.area) / 2.0
+    return centre + np.column_stack([a * np.cos(angle), b * np.sin(angle)])
+
+
+# --------------------------------------------------------------------------------------
+# Observations
+# --------------------------------------------------------------------------------------
+
+
+def place_landmarks(
+    trajectory: np.ndarray, config: SimulationConfig, rng: np.random.Generator
+) -> np.ndarray:
+    """Landmarks uniform in the area's part within ``sensor_radius`` of ``trajectory``.
+
+    Rejection sampling: batches of ``max(2 n_landmarks, 256)`` uniform candidates in the
+    area, keeping those within ``(1 - RADIUS_MARGIN) sensor_radius`` of some pose, until
+    ``n_landmarks`` are kept (the first ones, in draw order).
+
+    Parameters
+    ----------
+    trajectory : ndarray, shape (n_poses, 2)
+        Positions in the area ``[0, w] x [0, h]`` [m].
+    config : SimulationConfig
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    ndarray, shape (n_landmarks, 2)
+        [m], area coordinates.
+
+    Raises
+    ------
+    ValueError
+        When fewer than one candidate in `MAX_CANDIDATES_PER_LANDMARK` is accepted: the
+        sensor discs cover almost none of the area.
+    """
+    tree = cKDTree(trajectory)
+    reach = (1.0 - RADIUS_MARGIN) * config.sensor_radius
+    batch = max(2 * config.n_landmarks, 256)
+    budget = MAX_CANDIDATES_PER_LANDMARK * config.n_landmarks
+    kept: list[np.ndarray] = []
+    n_kept = n_drawn = 0
+    while n_kept < config.n_landmarks and n_drawn < budget:
+        candidates = rng.uniform((0.0, 0.0), config.area, size=(batch, 2))
+        distance, _ = tree.query(candidates, distance_upper_bound=config.sensor_radius)
+        accepted = candidates[distance <= reach]
+        kept.append(accepted)
+        n_kept += accepted.shape[0]
+        n_drawn += batch
+    if n_kept < config.n_landmarks:
+        raise ValueError(
+            f"only {n_kept} of {n_drawn} landmark candidates lie within sensor_radius "
+            f"{config.sensor_radius} m of the trajectory; enlarge the radius or shrink the area"
+        )
+    return np.concatenate(kept)[: config.n_landmarks]
+
+
+def observed_pairs(
+    trajectory: np.ndarray,
+    landmarks: np.ndarray,
+    sensor_radius: float,
+    max_per_pose: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which pose observes which landmark (see the module docstring). Vectorized.
+
+    Parameters
+    ----------
+    trajectory : ndarray, shape (n_poses, 2)
+    landmarks : ndarray, shape (n_landmarks, 2)
+        Each within ``sensor_radius`` of some pose (as `place_landmarks` draws them).
+    sensor_radius : float
+        [m]
+    max_per_pose : int, optional
+        Keep each pose's nearest ``max_per_pose`` landmarks only.
+
+    Returns
+    -------
+    pose_idx, landmark_idx : ndarray of int64, shape (n_obs,)
+        Sorted by pose, then landmark; every landmark appears at least once.
+    """
+    pose_tree, landmark_tree = cKDTree(trajectory), cKDTree(landmarks)
+    pairs = pose_tree.sparse_distance_matrix(landmark_tree, sensor_radius, output_type="ndarray")
+    pose_idx, landmark_idx = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+    if max_per_pose is not None:
+        order = np.lexsort((landmark_idx, pairs["v"], pose_idx))
+        pose_idx, landmark_idx = pose_idx[order], landmark_idx[order]
+        starts = np.searchsorted(pose_idx, pose_idx, side="left")
+        keep = np.arange(pose_idx.size) - starts < max_per_pose
+        pose_idx, landmark_idx = pose_idx[keep], landmark_idx[keep]
+    seen = np.zeros(len(landmarks), dtype=bool)
+    seen[landmark_idx] = True
+    unseen = np.flatnonzero(~seen)
+    if unseen.size:
+        distance, nearest = pose_tree.query(landmarks[unseen], distance_upper_bound=sensor_radius)
+        if not np.all(np.isfinite(distance)):
+            far = unseen[~np.isfinite(distance)]
+            raise ValueError(
+                f"landmarks {far[:10].tolist()} are beyond sensor_radius of every pose"
+            )
+        pose_idx = np.concatenate([pose_idx, np.asarray(nearest, dtype=np.int64)])
+        landmark_idx = np.concatenate([landmark_idx, unseen])
+    order = np.lexsort((landmark_idx, pose_idx))
+    return pose_idx[order], landmark_idx[order]
+
+
+def _correlated_noise(rng: np.random.Generator, sigma: Covariance, n: int) -> np.ndarray:
+    """``n`` draws of N(0, sigma), shape (n, 2), via the lower Cholesky factor."""
+    chol = np.linalg.cholesky(np.array(sigma))
+    return rng.standard_normal((n, 2)) @ chol.T
+
+
+def true_measurements(model: Model, relative: np.ndarray) -> np.ndarray:
+    """Noise-free measurements of landmarks at ``relative = l - r``, shape (n, 2).
+
+    ``linear``: ``relative`` itself [m]; ``bearing_range``: ``(atan2(dy, dx) in (-pi, pi]
+    [rad], ||relative|| [m])``.
+    """
+    if model == "linear":
+        return relative.copy()
+    return np.column_stack(
+        [np.arctan2(relative[:, 1], relative[:, 0]), np.hypot(relative[:, 0], relative[:, 1])]
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Simulation
+# --------------------------------------------------------------------------------------
+
+
+def simulate(config: SimulationConfig) -> Dataset:
+    """Draw a dataset (see the module docstring for every step and its order).
+
+    Parameters
+    ----------
+    config : SimulationConfig
+
+    Returns
+    -------
+    Dataset
+        Validated by `native.dataset.from_arrays`, named ``config.name``; ``r_0 = 0``.
+    """
+    rng = np.random.default_rng(config.seed)
+    trajectory = random_walk(config, rng) if config.trajectory == "random_walk" else loop(config)
+    landmarks = place_landmarks(trajectory, config, rng)
+    origin = trajectory[0].copy()
+    trajectory, landmarks = trajectory - origin, landmarks - origin
+    pose_idx, landmark_idx = observed_pairs(
+        trajectory, landmarks, config.sensor_radius, config.max_observations_per_pose
+    )
+    odom = np.diff(trajectory, axis=0) + _correlated_noise(
+        rng, config.sigma_odom, config.n_poses - 1
+    )
+    relative = landmarks[landmark_idx] - trajectory[pose_idx]
+    measurements = true_measurements(config.model, relative) + _correlated_noise(
+        rng, config.sigma_landmark, pose_idx.size
+    )
+    if config.model == "bearing_range":
+        measurements[:, 1] = np.abs(measurements[:, 1])
+    arrays = {
+        "gt_traj": trajectory,
+        "gt_landmarks": landmarks,
+        "odom": odom,
+        "observations": np.column_stack([pose_idx, landmark_idx, measurements]),
+        "sigma_odom": np.array(config.sigma_odom),
+        "sigma_landmark": np.array(config.sigma_landmark),
+    }
+    return from_arrays(arrays, config.model, name=config.name)
+
+
+# --------------------------------------------------------------------------------------
+# The project's own datasets
+# --------------------------------------------------------------------------------------
+
+PROJECT_DATASETS: Mapping[str, SimulationConfig] = {
+    "sim_linear": SimulationConfig(
+        name="sim_linear",
+        model="linear",
+        trajectory="random_walk",
+        n_poses=300,
+        n_landmarks=40,
+        area=(6.0, 4.0),
+        step_length=0.1,
+        turn_sigma=0.25,
+        sensor_radius=1.5,
+        sigma_odom=((4e-4, 1.5e-4), (1.5e-4, 1e-4)),
+        sigma_landmark=((0.01, -0.006), (-0.006, 0.02)),
+        seed=3,
+    ),
+    "sim_linear_loop": SimulationConfig(
+        name="sim_linear_loop",
+        model="linear",
+        trajectory="loop",
+        n_poses=250,
+        n_landmarks=50,
+        area=(6.0, 4.0),
+        step_length=0.1,
+        sensor_radius=1.3,
+        sigma_odom=((2.5e-4, -1e-4), (-1e-4, 1e-4)),
+        sigma_landmark=((4e-3, 2.4e-3), (2.4e-3, 9e-3)),
+        seed=1,
+    ),
+    "sim_bearing_range": SimulationConfig(
+        name="sim_bearing_range",
+        model="bearing_range",
+        trajectory="random_walk",
+        n_poses=150,
+        n_landmarks=20,
+        area=(10.0, 5.0),
+        step_length=0.12,
+        turn_sigma=0.25,
+        sensor_radius=3.5,
+        sigma_odom=((1e-4, -4e-5), (-4e-5, 4e-5)),
+        sigma_landmark=((0.0025, 0.0012), (0.0012, 0.0064)),
+        seed=3,
+    ),
+}
+"""The datasets committed to ``data/`` (file ``data/<name>.npz``), by name. See
+``data/README.md`` for why each covariance is what it is."""
+
+
+def regenerate(directory: str | Path, names: Sequence[str] | None = None) -> list[Path]:
+    """Write `PROJECT_DATASETS` (all, or ``names``) to ``directory/<name>.npz``.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    chosen = list(PROJECT_DATASETS) if names is None else list(names)
+    unknown = [n for n in chosen if n not in PROJECT_DATASETS]
+    if unknown:
+        raise ValueError(
+            f"unknown project dataset(s) {', '.join(unknown)}; known: {', '.join(PROJECT_DATASETS)}"
+        )
+    return [save(simulate(PROJECT_DATASETS[n]), directory / f"{n}.npz") for n in chosen]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m native.simulate --regenerate DIR [NAME ...]``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m native.simulate",
+        description="Regenerate the project's simulated datasets (data/).",
+    )
+    parser.add_argument("--regenerate", metavar="DIR", required=True, type=Path)
+    parser.add_argument("names", nargs="*", help="datasets to write (default: all)")
+    args = parser.parse_args(argv)
+    try:
+        paths = regenerate(args.regenerate, args.names or None)
+    except ValueError as exc:
+        parser.error(str(exc))
+    for path in paths:
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
