@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,11 @@ from .initialization import initial_state
 from .linear_system import PriorWeight
 from .linearization import cost, linearize
 from .solvers import SolverName, solve
+
+LinearizeFn = Callable[..., tuple[scipy.sparse.csr_array, np.ndarray]]
+"""``(dataset, x, *, prior) -> (A, b)``, the signature of `native.linearization.linearize`."""
+CostFn = Callable[..., float]
+"""``(dataset, x, *, prior) -> cost``, the signature of `native.linearization.cost`."""
 
 
 @dataclass(frozen=True)
@@ -123,10 +129,12 @@ def _damped(
     return scipy.sparse.csr_array(A_aug), np.concatenate([b, np.zeros(n)])
 
 
-def _trial_cost(dataset: Dataset, x: np.ndarray, prior: PriorWeight) -> tuple[float, str | None]:
+def _trial_cost(
+    dataset: Dataset, x: np.ndarray, prior: PriorWeight, cost_fn: CostFn = cost
+) -> tuple[float, str | None]:
     """Cost at a trial point, ``inf`` (with the reason) where the model is undefined."""
     try:
-        return cost(dataset, x, prior=prior), None
+        return cost_fn(dataset, x, prior=prior), None
     except ZeroRangeError as exc:
         return math.inf, str(exc)
 
@@ -137,6 +145,8 @@ def gauss_newton(
     method: SolverName | str = "lu_colamd",
     config: GaussNewtonConfig = GaussNewtonConfig(),
     initial: np.ndarray | None = None,
+    linearize_fn: LinearizeFn = linearize,
+    cost_fn: CostFn = cost,
 ) -> Result:
     """Minimize the project cost by Gauss-Newton (or LM) from ``initial``.
 
@@ -151,6 +161,10 @@ def gauss_newton(
     initial : ndarray, shape (n_cols,), optional
         Starting state [m]; default `native.initialization.initial_state` (odometry chain,
         landmarks from their first observation). Not modified.
+    linearize_fn, cost_fn : callable, optional
+        Stand-ins for `native.linearization.linearize` and `~native.linearization.cost`
+        with the same signatures (``(dataset, x, *, prior)``), e.g. deliberately faulty
+        ones that show a cross-check failing. Default: the real ones.
 
     Returns
     -------
@@ -187,7 +201,7 @@ def gauss_newton(
     while True:
         if relinearize:  # at the start and after every accepted step; LM retries reuse A, b
             t0 = time.perf_counter()
-            A, b = linearize(dataset, x, prior=config.prior)
+            A, b = linearize_fn(dataset, x, prior=config.prior)
             t_linearize = time.perf_counter() - t0
             totals["linearize"] += t_linearize
             c = float(b @ b)
@@ -213,7 +227,7 @@ def gauss_newton(
         dx = solution.x
         x_trial = x + dx
         t0 = time.perf_counter()
-        c_trial, undefined = _trial_cost(dataset, x_trial, config.prior)
+        c_trial, undefined = _trial_cost(dataset, x_trial, config.prior, cost_fn)
         t_cost = time.perf_counter() - t0
         totals["solve"] += t_solve
         totals["cost"] += t_cost
