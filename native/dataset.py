@@ -318,26 +318,28 @@ def load(
     if path.is_dir():
         raise DatasetError(f"{path}: is a directory, expected an .npz file")
     try:
-        # Decide by signature first: np.load returns a bare ndarray for .npy (no context
-        # manager), and for anything else suggests allow_pickle, which we never use.
+        # Through our own file object: decide by signature first (np.load returns a bare
+        # ndarray for .npy, and for other files suggests allow_pickle, which we never use),
+        # and close the file even when np.load fails on a truncated zip (it leaks it).
         with path.open("rb") as fh:
             magic = fh.read(6)
-        if magic.startswith(b"\x93NUMPY"):
-            raise DatasetError(f"{path}: a single .npy array, expected an .npz archive")
-        if not magic.startswith(b"PK"):
-            raise DatasetError(f"{path}: not an .npz file (no zip signature)")
-        with np.load(path, allow_pickle=False) as npz:
-            if not isinstance(npz, Mapping):
-                raise DatasetError(f"{path}: not an .npz archive (a single .npy array?)")
-            arrays = {k: _read_member(npz, k, path) for k in npz.files if not k.startswith("__")}
+            if magic.startswith(b"\x93NUMPY"):
+                raise DatasetError(f"{path}: a single .npy array, expected an .npz archive")
+            if not magic.startswith(b"PK"):
+                raise DatasetError(f"{path}: not an .npz file (no zip signature)")
+            fh.seek(0)
+            with np.load(fh, allow_pickle=False) as npz:
+                arrays = {
+                    k: _read_member(npz, k, path) for k in npz.files if not k.startswith("__")
+                }
     except DatasetError:
         raise
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
         raise DatasetError(f"{path}: not a readable .npz file ({_one_line(exc)})") from None
     file_model = arrays.pop("model", None)
     model_text = _model_key(file_model, path) if file_model is not None else None
-    resolved, source = resolve_model(model, model_text, path.stem)
     try:
+        resolved, source = resolve_model(model, model_text, path.stem)
         return _build(arrays, path.stem, resolved, source, path, drop_unobserved)
     except DatasetError as exc:
         raise DatasetError(f"{path}: {exc}") from None
@@ -420,7 +422,7 @@ def _index_column(values: np.ndarray, name: str, upper: int, what: str) -> np.nd
     if off.any():
         row = int(np.flatnonzero(off)[0])
         raise DatasetError(
-            f"key 'observations': {name} in row {row} is {values[row]!r}, not an integer"
+            f"key 'observations': {name} in row {row} is {float(values[row])!r}, not an integer"
         )
     bad = (rounded < 0) | (rounded >= upper)
     if bad.any():
@@ -484,7 +486,7 @@ def _build(
         if short.any():
             row = int(np.flatnonzero(short)[0])
             raise DatasetError(
-                f"key 'observations': range {measurements[row, 1]!r} in row {row} is not "
+                f"key 'observations': range {float(measurements[row, 1])!r} in row {row} is not "
                 "positive (bearing-range model)"
             )
     landmark_ids = np.arange(n_landmarks, dtype=np.int64)
