@@ -39,9 +39,6 @@ PriorWeight = Literal["unit", "odom"]
 whitens it with ``Sigma_odom^{-1/2}`` (course errata). The estimate is the same either way
 (the prior residual is zero at the optimum); marginal covariances are not."""
 
-_BLOCK_ROW = np.repeat(np.arange(2), 4)  # (8,) row within a 2x4 block, row-major
-_BLOCK_COL = np.tile(np.arange(4), 2)  # (8,) column within a 2x4 block, row-major
-
 
 def odometry_measurement(r_t: np.ndarray, r_next: np.ndarray) -> np.ndarray:
     """Predicted odometry ``h_o = r_next - r_t`` in the global frame.
@@ -134,7 +131,8 @@ def assemble_whitened_system(
     """Scatter already-whitened blocks into the sparse system ``A (M, N)``, ``b (M,)``.
 
     Model-agnostic: the linear model and the linearized bearing-range model both call it.
-    One COO build, converted to CSR at the end; exact zeros are not stored.
+    One COO build, converted to CSR at the end. Entries that are zero in every block of a
+    kind (prior, odometry, observations) are not stored.
 
     Parameters
     ----------
@@ -172,43 +170,33 @@ def assemble_whitened_system(
     assert np.shape(obs_landmark_idx) == (n_obs,)
     m_rows, n_cols = layout.n_rows(n_obs), layout.n_cols
 
-    # Prior: rows 0:2, columns of pose 0.
-    prior_rows = np.repeat(np.arange(2), 2)
-    prior_cols = np.tile(np.arange(2), 2)
-
-    # Odometry t: rows 2 + 2t + (0, 1); block columns (pose t | pose t+1).
+    # The prior's 2x2 block on rows 0:2 and pose 0; then odometry t = 0..n_odom-1 on rows
+    # 2 + 2t, acting on (pose t | pose t+1); then observation k on rows 2 n_poses + 2k,
+    # acting on (pose | landmark).
+    index = np.int32 if max(m_rows, n_cols) < 2**31 and 8 * m_rows < 2**31 else np.int64
     t = np.arange(n_odom)
-    odom_first_row = 2 + 2 * t
-    odom_block_cols = _block_columns(layout.pose_columns(t), layout.pose_columns(t + 1))
-
-    # Observation k: rows 2 n_poses + 2k + (0, 1); block columns (pose | landmark).
-    k = np.arange(n_obs)
-    obs_first_row = 2 * layout.n_poses + 2 * k
-    obs_block_cols = _block_columns(
-        layout.pose_columns(obs_pose_idx), layout.landmark_columns(obs_landmark_idx)
-    )
-
-    rows = np.concatenate(
-        [
-            prior_rows,
-            (odom_first_row[:, None] + _BLOCK_ROW[None, :]).ravel(),
-            (obs_first_row[:, None] + _BLOCK_ROW[None, :]).ravel(),
-        ]
-    )
-    cols = np.concatenate([prior_cols, odom_block_cols.ravel(), obs_block_cols.ravel()])
-    vals = np.concatenate(
-        [
-            np.asarray(prior_sqrt_info, dtype=float).ravel(),
-            odom_jacobians.reshape(-1),
-            obs_jacobians.reshape(-1),
-        ]
-    )
-    # Exact zeros (the off-diagonal of a diagonal Sigma^{-1/2}) are not stored, as in the
-    # course's dense-then-CSR build: they would only add structural fill to A^T A.
-    keep = vals != 0.0
-    A = scipy.sparse.coo_array(
-        (vals[keep], (rows[keep], cols[keep])), shape=(m_rows, n_cols)
-    ).tocsr()
+    triplets = [
+        _block_triplets(
+            np.zeros(1, dtype=index),
+            np.zeros(1, dtype=index),
+            np.zeros(1, dtype=index),
+            np.hstack([prior_sqrt_info, np.zeros((2, 2))])[None],
+        ),
+        _block_triplets(
+            (2 + 2 * t).astype(index),
+            layout.pose_columns(t).astype(index),
+            layout.pose_columns(t + 1).astype(index),
+            odom_jacobians,
+        ),
+        _block_triplets(
+            (2 * layout.n_poses + 2 * np.arange(n_obs)).astype(index),
+            layout.pose_columns(obs_pose_idx).astype(index),
+            layout.landmark_columns(obs_landmark_idx).astype(index),
+            obs_jacobians,
+        ),
+    ]
+    rows, cols, vals = (np.concatenate(parts) for parts in zip(*triplets, strict=True))
+    A = scipy.sparse.coo_array((vals, (rows, cols)), shape=(m_rows, n_cols)).tocsr()
     b = np.concatenate(
         [
             np.asarray(prior_residual, dtype=float).reshape(2),
@@ -221,10 +209,36 @@ def assemble_whitened_system(
     return A, b
 
 
-def _block_columns(first: np.ndarray, second: np.ndarray) -> np.ndarray:
-    """Columns of the 8 entries of each row-major 2x4 block acting on (first | second); (n, 8)."""
-    base = np.column_stack([first, first + 1, second, second + 1])  # (n, 4)
-    return base[:, _BLOCK_COL]
+_ENTRY_ROW = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+"""Row within a 2x4 block of each of its 8 entries, row-major."""
+_ENTRY_COL = np.array([0, 1, 2, 3, 0, 1, 2, 3])
+"""Column within a 2x4 block of each of its 8 entries, row-major."""
+
+
+def _block_triplets(
+    first_row: np.ndarray, first_col: np.ndarray, second_col: np.ndarray, blocks: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """COO triplets of ``n`` 2x4 blocks on rows ``first_row + (0, 1)`` and columns
+    ``(first_col + (0, 1) | second_col + (0, 1))``; entries that are zero in every block
+    (the off-diagonal of a diagonal Sigma^{-1/2}) are left out, as in the course's
+    dense-then-CSR build: they would only add structural fill to A^T A."""
+    n = len(blocks)
+    flat = blocks.reshape(n, 8)
+    shared = n > 0 and flat.strides[0] == 0  # one block broadcast to all (linear model)
+    pattern = flat[0] != 0.0 if shared else np.any(flat, axis=0)
+    stored = np.flatnonzero(pattern)
+    k = stored.size
+    rows = np.repeat(first_row, k) + np.tile(_ENTRY_ROW[stored].astype(first_row.dtype), n)
+    cols = np.empty((n, k), dtype=first_row.dtype)
+    for j, entry in enumerate(_ENTRY_COL[stored]):
+        np.add(first_col if entry < 2 else second_col, entry % 2, out=cols[:, j])
+    if shared:
+        vals = np.broadcast_to(flat[0, stored], (n, k)).ravel()
+    elif k == 8:
+        vals = flat.ravel()
+    else:
+        vals = flat[:, stored].ravel()
+    return rows, cols.ravel(), vals
 
 
 def build_linear_system(
