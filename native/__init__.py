@@ -25,7 +25,6 @@ from .linearization import cost as cost
 from .linearization import linearize as linearize
 from .noise import sqrt_information as sqrt_information
 from .noise import whiten as whiten
-from .simulate import SimulationConfig as SimulationConfig
 from .solvers import METHODS as METHODS
 from .solvers import LinearSolution as LinearSolution
 from .solvers import ProblemTooLarge as ProblemTooLarge

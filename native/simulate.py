@@ -6,7 +6,8 @@ A simulation draws, in this order and all from one ``np.random.default_rng(seed)
    draws, an ellipse walked at constant speed);
 2. the landmarks, uniform in the observable part of the area (see below);
 3. odometry noise, then measurement noise, each ``L @ n`` with ``n ~ N(0, I)`` and
-   ``L`` the lower Cholesky factor of the covariance (full, correlated covariances work).
+   ``L`` the lower Cholesky factor of the covariance (full, correlated covariances work),
+   computed element-wise so that the result does not depend on the BLAS.
 
 Measurements follow the project's models (see `native.dataset`)::
 
@@ -319,15 +320,20 @@ def observed_pairs(
     pose_idx, landmark_idx : ndarray of int64, shape (n_obs,)
         Sorted by pose, then landmark; every landmark appears at least once.
     """
+    n_poses, n_landmarks = len(trajectory), len(landmarks)
     pose_tree, landmark_tree = cKDTree(trajectory), cKDTree(landmarks)
-    pairs = pose_tree.sparse_distance_matrix(landmark_tree, sensor_radius, output_type="ndarray")
-    pose_idx, landmark_idx = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
-    if max_per_pose is not None:
-        order = np.lexsort((landmark_idx, pairs["v"], pose_idx))
-        pose_idx, landmark_idx = pose_idx[order], landmark_idx[order]
-        starts = np.searchsorted(pose_idx, pose_idx, side="left")
-        keep = np.arange(pose_idx.size) - starts < max_per_pose
-        pose_idx, landmark_idx = pose_idx[keep], landmark_idx[keep]
+    if max_per_pose is None:
+        pairs = pose_tree.sparse_distance_matrix(
+            landmark_tree, sensor_radius, output_type="ndarray"
+        )
+        pose_idx, landmark_idx = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+    else:
+        k = min(max_per_pose, n_landmarks)
+        distance, nearest = landmark_tree.query(trajectory, k=k, distance_upper_bound=sensor_radius)
+        distance, nearest = distance.reshape(n_poses, k), nearest.reshape(n_poses, k)
+        found = np.isfinite(distance)
+        pose_idx = np.broadcast_to(np.arange(n_poses, dtype=np.int64)[:, None], (n_poses, k))
+        pose_idx, landmark_idx = pose_idx[found], nearest[found].astype(np.int64)
     seen = np.zeros(len(landmarks), dtype=bool)
     seen[landmark_idx] = True
     unseen = np.flatnonzero(~seen)
@@ -340,14 +346,26 @@ def observed_pairs(
             )
         pose_idx = np.concatenate([pose_idx, np.asarray(nearest, dtype=np.int64)])
         landmark_idx = np.concatenate([landmark_idx, unseen])
-    order = np.lexsort((landmark_idx, pose_idx))
+    order = np.argsort(pose_idx * n_landmarks + landmark_idx)  # pairs are unique
     return pose_idx[order], landmark_idx[order]
 
 
 def _correlated_noise(rng: np.random.Generator, sigma: Covariance, n: int) -> np.ndarray:
-    """``n`` draws of N(0, sigma), shape (n, 2), via the lower Cholesky factor."""
-    chol = np.linalg.cholesky(np.array(sigma))
-    return rng.standard_normal((n, 2)) @ chol.T
+    """``n`` draws of N(0, sigma), shape (n, 2): ``L @ z`` with ``z ~ N(0, I)`` and
+    ``L = [[l00, 0], [l10, l11]]`` the lower Cholesky factor.
+
+    Written out element by element instead of LAPACK and a BLAS product, so the bits do
+    not depend on the BLAS build or its threads (the committed datasets must regenerate
+    identically)::
+
+        l00 = sqrt(s00),  l10 = s10 / l00,  l11 = sqrt(s11 - l10^2)
+    """
+    (s00, _), (s10, s11) = sigma
+    l00 = np.sqrt(s00)
+    l10 = s10 / l00
+    l11 = np.sqrt(s11 - l10 * l10)
+    z = rng.standard_normal((n, 2))
+    return np.column_stack([l00 * z[:, 0], l10 * z[:, 0] + l11 * z[:, 1]])
 
 
 def true_measurements(model: Model, relative: np.ndarray) -> np.ndarray:
