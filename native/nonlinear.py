@@ -51,6 +51,31 @@ def trace_table(result: Result) -> str:
     return "\n".join(lines)
 
 
+def run_gauss_newton(
+    dataset: Dataset,
+    method: str,
+    *,
+    config: GaussNewtonConfig = GaussNewtonConfig(),  # noqa: B008  (frozen)
+    repeats: int = 1,
+) -> tuple[Result, list[float]]:
+    """`gauss_newton` ``repeats`` times from the course initialization.
+
+    Returns
+    -------
+    result : Result
+        The last run's (all runs are identical but for their timings).
+    seconds : list of float
+        Time to convergence of each run, ``timings['total']`` [s].
+    """
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    seconds = []
+    for _ in range(repeats):
+        result = gauss_newton(dataset, method=method, config=config)
+        seconds.append(float(result.timings["total"]))
+    return result, seconds
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The course's flags plus Gauss-Newton and figure options."""
     parser = argparse.ArgumentParser(

@@ -4,6 +4,7 @@ independent `scipy.optimize.least_squares` oracle, accuracy, and the course-styl
 from __future__ import annotations
 
 import itertools
+import json
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ import scipy.linalg
 import scipy.optimize
 from conftest import course_path
 
+from compare.cli import main as slam_xcheck_main
 from native import load
 from native.gauss_newton import GaussNewtonConfig, gauss_newton
 from native.linearization import linearize, whitened_residual
@@ -205,3 +207,55 @@ def test_course_cli_bad_file_is_one_line(
     assert "Traceback" not in err
     assert bad.name in err
     assert "npz" in err.split(bad.name, 1)[1]
+
+
+def test_slam_xcheck_solve_bearing_range_runs_gauss_newton(
+    dataset, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    methods = ["lu_colamd", *[m for m in ("qr_colamd",) if m in available_methods()]]
+    json_path, plot_dir = tmp_path / "out.json", tmp_path / "figures"
+    argv = ["solve", str(dataset.path), "--model", "bearing_range", "--method", *methods]
+    code = slam_xcheck_main([*argv, "--plot", str(plot_dir), "--json", str(json_path)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    for method in methods:
+        assert f"native:gn/{method}: 6 iteration(s), final cost 1555.18964" in out, out
+        assert (plot_dir / f"2d_nonlinear_gn_{method}_before_after.png").is_file()
+    assert "RMSE poses" in out
+    assert (plot_dir / "2d_nonlinear_cost.png").is_file()
+    document = json.loads(json_path.read_text())
+    for entry, method in zip(document["results"], methods, strict=True):
+        assert entry["method"] == f"gn/{method}"
+        assert entry["converged"] is True
+        assert entry["iterations"] == len(entry["trace"]) == 6
+        assert {"linearize", "solve", "total"} <= set(entry["timings"])
+        state = np.concatenate([np.ravel(entry["trajectory"]), np.ravel(entry["landmarks"])])
+        recomputed = float(np.sum(whitened_residual(dataset, state) ** 2))
+        assert entry["cost"] == pytest.approx(recomputed, rel=1e-12)
+        assert entry["rmse_poses"] == pytest.approx(
+            rmse(np.array(entry["trajectory"]), dataset.gt_traj)
+        )
+
+
+def test_slam_xcheck_solve_linear_through_gauss_newton_is_one_step(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = course_path("2d_linear_loop")
+    json_path = tmp_path / "out.json"
+    code = slam_xcheck_main(["solve", str(path), "--gauss-newton", "--json", str(json_path)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    entry = json.loads(json_path.read_text())["results"][0]
+    assert entry["method"] == "gn/lu_colamd"
+    assert entry["iterations"] == 1
+    assert entry["converged"] is True
+
+
+def test_slam_xcheck_solve_bad_max_iterations_is_one_line(
+    dataset, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = slam_xcheck_main(["solve", str(dataset.path), "--max-iterations", "0"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1, err
+    assert "--max-iterations" in err

@@ -5,11 +5,20 @@
     slam-xcheck solve DATA --method M [M ...] [--repeats K] [--plot DIR] [--json FILE]
                       [--model linear|bearing_range] [--drop-unobserved] [--backend native]
                       [--prior unit|odom] [--blas-threads N] [--show]
+                      [--gauss-newton] [--lm] [--max-iterations N]
 
 Prints the solve table (`native.summary.solve_table`): per method the median/min/max solve
 time over K repeats, nnz of the factor, the final cost and the RMSE of poses and landmarks
 against ground truth. ``--plot DIR`` writes ``estimate.png`` and one
 ``spy_<backend>_<method>.png`` per factor; windows open only with ``--show``.
+
+The model (``--model``, else the file's ``model`` key, else its name: ``*nonlinear*`` is
+bearing-range) decides the algorithm: a bearing-range dataset is solved by Gauss-Newton
+(`native.gauss_newton`, ``--lm`` for Levenberg-Marquardt), each ``--method`` being the
+linear solver of every step; ``--gauss-newton`` runs a linear dataset through the same loop
+(one step). Those results are ``gn/<method>`` (``lm/<method>``); their per-iteration trace
+is printed, their seconds are the time to convergence, and ``--plot`` adds
+``<name>_<gn|lm>_<method>_before_after.png`` and ``<name>_cost.png`` (cost per iteration).
 
 JSON output (``--json FILE``)::
 
@@ -25,7 +34,9 @@ JSON output (``--json FILE``)::
           "iterations": int, "converged": bool,
           "timings": {"build", "normal_equations", "factorize", "solve", "total"}: median s,
           "factor_nnz": int or null,    # non-zeros of U (LU), R (QR) or L (Cholesky)
-          "notes": [str],               # e.g. "factor U: LU of A^T A"
+          "notes": [str],               # e.g. "factor U: LU of A^T A"; GN: stopping reason
+          "trace": [{"iteration", "cost_before", "cost_after", "step_norm", "accepted",
+                     "damping", "timings": {"linearize", "solve", "cost"}}],   # GN only
           "trajectory": [[x, y], ...],  # (n_poses, 2) [m]
           "landmarks": [[x, y], ...],   # (n_landmarks, 2) [m]
           "seconds": {"median", "min", "max", "samples": [...]},   # solve time per repeat
@@ -52,7 +63,10 @@ import numpy as np
 from compare.cli import EXIT_OK, UsageError
 from compare.machine import pinned_blas_threads
 from native.dataset import MODELS, Dataset, Result, load
+from native.gauss_newton import GaussNewtonConfig
 from native.linear import show_figures, solve_linear, write_figures
+from native.nonlinear import run_gauss_newton, trace_table
+from native.nonlinear import write_figures as write_convergence_figures
 from native.solvers import METHODS, ProblemTooLarge, SolverUnavailable
 from native.summary import TimingStats, rmse, solve_table
 
@@ -91,29 +105,51 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pin BLAS thread pools to N threads while timing (0: library default; default 1)",
     )
     parser.add_argument("--show", action="store_true", help="also open the figures in windows")
+    parser.add_argument(
+        "--gauss-newton",
+        action="store_true",
+        help="solve a linear dataset by Gauss-Newton too (bearing-range always is)",
+    )
+    parser.add_argument("--lm", action="store_true", help="Levenberg-Marquardt damping (GN)")
+    parser.add_argument(
+        "--max-iterations",
+        type=int,
+        default=GaussNewtonConfig.max_iterations,
+        metavar="N",
+        help=f"most Gauss-Newton steps (default {GaussNewtonConfig.max_iterations})",
+    )
 
 
 def solve_native(
-    dataset: Dataset, method: str, repeats: int, prior: str = "unit"
+    dataset: Dataset,
+    method: str,
+    repeats: int,
+    prior: str = "unit",
+    gn_config: GaussNewtonConfig | None = None,
 ) -> tuple[Result, list[float]]:
-    """One native result and its per-repeat solve seconds, for either model."""
-    if dataset.model == "bearing_range":
-        raise UsageError(
-            "the bearing-range model is solved by Gauss-Newton (native.gauss_newton), which "
-            "`slam-xcheck solve` does not run yet; use a linear dataset"
-        )
+    """One native result and its per-repeat seconds: Gauss-Newton for a bearing-range
+    dataset (or whenever ``gn_config`` is given), a direct linear solve otherwise."""
+    if dataset.model == "bearing_range" or gn_config is not None:
+        config = gn_config or GaussNewtonConfig(prior=prior)  # type: ignore[arg-type]
+        return run_gauss_newton(dataset, method, config=config, repeats=repeats)
     return solve_linear(dataset, method, repeats=repeats, prior=prior)  # type: ignore[arg-type]
 
 
 def solve_all(
-    dataset: Dataset, methods: Sequence[str], *, backend: str, repeats: int, prior: str
+    dataset: Dataset,
+    methods: Sequence[str],
+    *,
+    backend: str,
+    repeats: int,
+    prior: str,
+    gn_config: GaussNewtonConfig | None = None,
 ) -> tuple[list[Result], dict[str, list[float]]]:
     """Every method on one backend; results and repeat seconds keyed by `Result.label`."""
     results: list[Result] = []
     seconds: dict[str, list[float]] = {}
     for method in methods:
         if backend == "native":
-            result, samples = solve_native(dataset, method, repeats, prior)
+            result, samples = solve_native(dataset, method, repeats, prior, gn_config)
         else:
             raise UsageError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
         results.append(result)
@@ -171,6 +207,14 @@ def run(args: argparse.Namespace) -> int:
     if args.blas_threads < 0:
         raise UsageError(f"--blas-threads must be >= 0, got {args.blas_threads}")
     dataset = load(args.data, model=args.model, drop_unobserved=args.drop_unobserved)
+    gn_config = None
+    if dataset.model == "bearing_range" or args.gauss_newton:
+        try:
+            gn_config = GaussNewtonConfig(
+                max_iterations=args.max_iterations, lm=args.lm, prior=args.prior
+            )
+        except ValueError as exc:
+            raise UsageError(str(exc).replace("max_iterations", "--max-iterations")) from None
     limit = args.blas_threads or None
     try:
         with pinned_blas_threads(limit):
@@ -180,17 +224,28 @@ def run(args: argparse.Namespace) -> int:
                 backend=args.backend,
                 repeats=args.repeats,
                 prior=args.prior,
+                gn_config=gn_config,
             )
     except (SolverUnavailable, ProblemTooLarge) as exc:
         raise UsageError(str(exc)) from None
     except np.linalg.LinAlgError as exc:
         raise UsageError(f"{dataset.name}: {exc}") from None
+    except ValueError as exc:  # e.g. a landmark estimate on top of its robot (GN)
+        raise UsageError(f"{dataset.name}: {exc}") from None
     threads = "library default" if limit is None else f"{limit} (threadpoolctl)"
     print(f"BLAS threads: {threads}")
+    iterative = results if gn_config is not None else []
+    for result in iterative:
+        print(f"{result.label}: {result.iterations} iteration(s), final cost {result.cost:.10g}")
+        print(trace_table(result))
+        print("\n".join(f"  {note}" for note in result.notes))
     print(solve_table(dataset, results, seconds))
     try:
         if args.plot is not None:
-            for path in write_figures(dataset, results, args.plot):
+            paths = write_figures(dataset, results, args.plot)
+            if iterative:
+                paths += write_convergence_figures(dataset, iterative, args.plot)
+            for path in paths:
                 print(f"wrote {path}")
         if args.json is not None:
             document = to_json_document(
