@@ -18,6 +18,7 @@ from .dataset import save as save
 from .gauss_newton import GaussNewtonConfig as GaussNewtonConfig
 from .gauss_newton import gauss_newton as gauss_newton
 from .initialization import initial_state as initial_state
+from .linear import solve_linear as solve_linear
 from .linear_system import PriorWeight as PriorWeight
 from .linear_system import assemble_whitened_system as assemble_whitened_system
 from .linear_system import build_linear_system as build_linear_system
@@ -32,3 +33,5 @@ from .solvers import SolverName as SolverName
 from .solvers import SolverUnavailable as SolverUnavailable
 from .solvers import available_methods as available_methods
 from .solvers import solve as solve
+from .summary import rmse as rmse
+from .summary import solve_table as solve_table
