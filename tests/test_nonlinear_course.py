@@ -29,8 +29,9 @@ ORACLE_COST_RTOL = 1e-9
 minimum, where the cost is flat to second order."""
 
 ORACLE_STATE_ATOL = 1e-8
-"""State vs the oracle [m]: both stop a few 1e-10 m from the minimum (measured 4.5e-10:
-our cost test fires with the next GN step ~1e-9 m), so 1e-8 leaves a margin of 20."""
+"""State vs the oracle [m]. The oracle runs to the minimum; our default cost test stops with
+the next Gauss-Newton step still to take: measured 4.5e-10 m from the oracle on
+2d_nonlinear, 2.4e-9 m on data/sim_bearing_range (whose next step is 2.4e-9 m)."""
 
 RMSE_SIGMA_FACTOR = 3.0
 """RMSE against ground truth must stay below this multiple of the RMS standard deviation
@@ -259,3 +260,24 @@ def test_slam_xcheck_solve_bad_max_iterations_is_one_line(
     assert code == 2
     assert err.count("\n") == 1, err
     assert "--max-iterations" in err
+
+
+def test_committed_bearing_range_dataset_matches_least_squares_oracle() -> None:
+    """The project's own bearing-range file has correlated, anisotropic covariances."""
+    path = Path(__file__).resolve().parents[1] / "data" / "sim_bearing_range.npz"
+    sim = load(path)
+    assert sim.model == "bearing_range"
+    assert sim.sigma_landmark[0, 1] != 0.0
+    reference = gauss_newton(sim, method="lu_colamd")
+    assert reference.converged, reference.notes
+    for method in ("default", "lu", *[m for m in ("qr_colamd",) if m in available_methods()]):
+        other = gauss_newton(sim, method=method)
+        np.testing.assert_allclose(other.state, reference.state, rtol=0, atol=SOLVER_STATE_ATOL)
+    oracle = _oracle(path)
+    assert oracle.success, oracle.message
+    print(
+        f"{sim.name}: cost {reference.cost:.15g} vs {2 * oracle.cost:.15g}, "
+        f"max |x - x_oracle| {np.abs(reference.state - oracle.x).max():.2g} m"
+    )
+    assert reference.cost == pytest.approx(2.0 * oracle.cost, rel=ORACLE_COST_RTOL)
+    np.testing.assert_allclose(reference.state, oracle.x, rtol=0, atol=ORACLE_STATE_ATOL)
