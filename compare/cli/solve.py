@@ -33,6 +33,8 @@ JSON output (``--json FILE``)::
           "cost": float,                # sum of squared whitened residuals ||A x - b||^2
           "iterations": int, "converged": bool,
           "timings": {"build", "normal_equations", "factorize", "solve", "total"}: median s,
+                                        # GN: {"linearize", "solve", "factorize", "cost",
+                                        #      "total"} summed over the iterations of one run
           "factor_nnz": int or null,    # non-zeros of U (LU), R (QR) or L (Cholesky)
           "notes": [str],               # e.g. "factor U: LU of A^T A"; GN: stopping reason
           "trace": [{"iteration", "cost_before", "cost_after", "step_norm", "accepted",
