@@ -87,16 +87,25 @@ class GtsamConfig:
     """Stop when ``error_before - error_after <= absolute_error_tol`` (GTSAM's error, ½ of
     the project's cost). GTSAM's default is 1e-5; 1e-12 lets the relative rule decide on
     every course file, and only stops runs whose error is already ~0 (noise-free data)."""
+    lm_lambda_initial: float = 1e-5
+    """Levenberg-Marquardt's initial damping λ (GTSAM's default, kept). LM damps with λ·I,
+    and the map's rigid offset is so weakly determined by the unit prior (eigenvalue
+    ~1/n_variables) that the damped steps leave part of it uncorrected once the cost can no
+    longer see it: |r0| ends 1.7e-6 m (``2d_linear``) / 2.2e-7 m (``2d_linear_loop``) from
+    the undamped solution while the shape agrees to 3e-10 m. 1e-7 brings the offset to
+    ~3e-10 m. GN, Dogleg and the direct solve have no damping and agree to ~1e-10 m."""
     prior: PriorWeight = "unit"
     """Weight of the prior on pose 0; same meaning as native's ``prior``."""
     heading_sigma: float = HEADING_SIGMA
     """Bearing-range only. Standard deviation [rad] of the `PoseRotationPrior2D` at heading
     0 on every pose: the course robot has no heading (it always faces +x), GTSAM's `Pose2`
     does. A free heading makes the system indeterminant; a hard constraint (0.0, GTSAM's
-    `noiseModel.Constrained`) solves but makes `Marginals` return all-zero pose blocks; the
-    soft 1e-6 rad gives correct marginals and moves x/y by ~2e-11 m on ``2d_nonlinear``
-    (the effect scales as σ²; tested against an exact heading-free formulation to < 1e-8 m).
-    Larger values let bearings rotate the robot: 1e-4 moves x/y by 2e-7 m."""
+    `noiseModel.Constrained`) solves but breaks `Marginals` for poses (all-zero blocks per
+    key, wrong ones from a joint marginal: 0.1 m² off on ``2d_nonlinear``); the soft
+    1e-6 rad gives the course's (x, y) marginals to ~1e-10 and moves x/y by ~2e-11 m on
+    ``2d_nonlinear`` (the effect scales as σ²; tested against an exact heading-free
+    formulation to < 1e-8 m). Larger values let bearings rotate the robot: 1e-4 moves x/y
+    by 2e-7 m."""
     odometry_heading_sigma: float = HEADING_SIGMA
     """Bearing-range only. Standard deviation [rad] of the heading component of each
     `BetweenFactorPose2` odometry factor (measured heading change 0); its (x, y) block is
@@ -112,6 +121,8 @@ class GtsamConfig:
             raise ConfigError(f"max_iterations must be an integer, got {self.max_iterations!r}")
         if self.max_iterations < 1:
             raise ConfigError(f"max_iterations must be at least 1, got {self.max_iterations}")
+        if not (isinstance(self.lm_lambda_initial, int | float) and self.lm_lambda_initial > 0):
+            raise ConfigError(f"lm_lambda_initial must be > 0, got {self.lm_lambda_initial!r}")
         for name in ("relative_error_tol", "absolute_error_tol"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and value >= 0.0):

@@ -4,8 +4,8 @@ GTSAM eliminates the graph linearized at ``x`` (multifrontal Cholesky, COLAMD) a
 the marginals from the Bayes tree, through ``jointMarginalCovariance`` over chunks of
 `MARGINAL_CHUNK` variables (the diagonal blocks of each joint). For bearing-range poses the
 3×3 ``Pose2`` marginal is cut to its (x, y) block; with the heading held by σθ = 1e-6 rad
-that block is the course's (x, y) marginal (a hard constraint would make GTSAM return zeros
-here; see `GtsamConfig.heading_sigma`).
+that block is the course's (x, y) marginal (a hard constraint would make GTSAM's pose blocks
+zero or wrong; see `GtsamConfig.heading_sigma`).
 """
 
 from __future__ import annotations

@@ -250,6 +250,7 @@ def optimizer_params(
         params = gtsam.GaussNewtonParams()
     elif optimizer == "lm":
         params = gtsam.LevenbergMarquardtParams()
+        params.setlambdaInitial(config.lm_lambda_initial)
     elif optimizer == "dogleg":
         params = gtsam.DoglegParams()
     else:
