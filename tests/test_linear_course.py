@@ -16,6 +16,7 @@ from native import solvers
 from native.dataset import save
 from native.linear import main, solve_linear
 from native.linear_system import build_linear_system
+from native.summary import TimingStats, rmse, solve_table
 
 COST_RTOL = 1e-12
 """The cost is recomputed from the same A, b and x: only summation order differs."""
@@ -130,3 +131,40 @@ def test_course_command_on_loop_file(capsys: pytest.CaptureFixture[str]) -> None
     out = capsys.readouterr().out
     for method in methods:
         assert f"{method} takes" in out
+
+
+def test_rmse_of_known_offsets() -> None:
+    truth = np.zeros((4, 2))
+    estimate = np.array([[3.0, 4.0], [0.0, 0.0], [0.0, 5.0], [-5.0, 0.0]])  # distances 5,0,5,5
+    np.testing.assert_allclose(rmse(estimate, truth), np.sqrt(75.0 / 4.0), rtol=1e-15)
+    with pytest.raises(ValueError, match=r"\(n, 2\)"):
+        rmse(estimate, truth[:3])
+
+
+def test_timing_stats() -> None:
+    stats = TimingStats.of([0.3, 0.1, 0.2, 0.5])
+    assert (stats.median, stats.minimum, stats.maximum, stats.repeats) == (0.25, 0.1, 0.5, 4)
+    with pytest.raises(ValueError, match="no timings"):
+        TimingStats.of([])
+
+
+def test_solve_table_rows(small_dataset) -> None:
+    results, seconds = [], {}
+    for method in ("lu", "default"):
+        result, samples = solve_linear(small_dataset, method, repeats=2)
+        results.append(result)
+        seconds[result.label] = samples
+    table = solve_table(small_dataset, results, seconds)
+    lines = table.splitlines()
+    assert lines[0].startswith(small_dataset.name)
+    assert "2 repeat(s)" in lines[0]
+    assert lines[1].split()[0] == "method"
+    lu_row = next(line for line in lines if line.startswith("native:lu "))
+    cells = lu_row.split()
+    assert int(cells[4]) == results[0].factor_nnz
+    np.testing.assert_allclose(float(cells[5]), results[0].cost, rtol=1e-9)
+    np.testing.assert_allclose(
+        float(cells[6]), rmse(results[0].trajectory, small_dataset.gt_traj), atol=1e-6
+    )
+    default_row = next(line for line in lines if line.startswith("native:default"))
+    assert default_row.split()[4] == "-"

@@ -21,6 +21,7 @@ from native.solvers import (
     available_methods,
     solve,
 )
+from native.summary import rmse
 
 LSTSQ_ATOL = 1e-9
 """Small random problems (cond(A^T A) ~1e4, |x| ~10 m): every method matches lstsq to ~1e-12;
@@ -193,7 +194,7 @@ def test_mismatched_shapes_are_refused() -> None:
 
 def test_pinv_refuses_problem_that_does_not_fit(monkeypatch: pytest.MonkeyPatch) -> None:
     A, b = small_problem(0)
-    monkeypatch.setattr(solvers, "_available_memory_bytes", lambda: 1000)
+    monkeypatch.setattr(solvers, "available_memory_bytes", lambda: 1000)
     with pytest.raises(ProblemTooLarge, match=r"dense 26 x 26 .* available"):
         solve(A, b, "pinv")
 
@@ -223,10 +224,6 @@ def test_cholmod_without_scikit_sparse(monkeypatch: pytest.MonkeyPatch) -> None:
 # --------------------------------------------------------------------------------------
 # Course files
 # --------------------------------------------------------------------------------------
-
-
-def rmse(estimate: np.ndarray, truth: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.sum((estimate - truth) ** 2, axis=1))))
 
 
 def expected_rmse(A: scipy.sparse.sparray, n_poses: int) -> tuple[float, float]:
