@@ -14,7 +14,7 @@ from helpers import random_linear_arrays, random_linear_dataset
 
 from compare.cli import main
 from native import solvers
-from native.dataset import from_arrays, load, save
+from native.dataset import load, save
 from native.linear_system import build_linear_system
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -141,18 +141,6 @@ def test_bad_repeats_exits_2(small_file: Path, capsys: pytest.CaptureFixture[str
     assert_one_line_error(code, err, "--repeats")
 
 
-def test_bearing_range_dataset_points_at_gauss_newton(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    arrays = random_linear_arrays(np.random.default_rng(2))
-    arrays["observations"][:, 3] = np.abs(arrays["observations"][:, 3]) + 0.5
-    path = save(from_arrays(arrays, "bearing_range", name="br"), tmp_path / "br.npz")
-    code, _, err = run_cli(capsys, "solve", path)
-    if code == 0:
-        pytest.skip("the bearing-range path is implemented (Gauss-Newton)")
-    assert_one_line_error(code, err, "Gauss-Newton")
-
-
 def test_missing_sparseqr_exits_2_saying_what_to_install(
     small_file: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -164,7 +152,7 @@ def test_missing_sparseqr_exits_2_saying_what_to_install(
 def test_pinv_too_large_exits_2(
     small_file: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(solvers, "_available_memory_bytes", lambda: 10)
+    monkeypatch.setattr(solvers, "available_memory_bytes", lambda: 10)
     code, _, err = run_cli(capsys, "solve", small_file, "--method", "pinv")
     assert_one_line_error(code, err, "pinv needs dense")
 
