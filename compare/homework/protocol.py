@@ -32,6 +32,11 @@ import numpy as np
 MAX_REPR = 200
 """Characters of ``repr`` kept for a value the format cannot carry."""
 
+DENSE_AS_SPARSE = 1_000_000
+"""A 2-D array with more entries than this travels as its non-zeros (a dense course ``A``
+of 2d_linear is 1.9 GB, its non-zeros 6 MB); the parent receives a sparse matrix and the
+type name still says ``numpy.ndarray``."""
+
 
 @dataclass(frozen=True)
 class SuperLUParts:
@@ -101,6 +106,12 @@ def encode(value: Any, arrays: dict[str, np.ndarray], key: str) -> dict[str, Any
         }
     if isinstance(value, np.ndarray) or type(value).__module__.startswith("numpy"):
         arr = np.asarray(value)
+        if arr.ndim == 2 and arr.size > DENSE_AS_SPARSE and arr.dtype.kind in "biuf":
+            rows, cols = np.nonzero(arr)  # a dense A: ship its non-zeros only
+            arrays[f"{key}.row"] = rows.astype(np.int64)
+            arrays[f"{key}.col"] = cols.astype(np.int64)
+            arrays[f"{key}.data"] = arr[rows, cols].astype(float)
+            return {"kind": "sparse", "key": key, "shape": list(arr.shape), "type": tname}
         if arr.dtype.kind in "biufc":
             arrays[key] = np.array(arr)
             return {"kind": "array", "key": key, "type": tname}

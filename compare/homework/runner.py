@@ -135,6 +135,14 @@ class Worker:
         """Stand-in modules supplied so far: name -> importing file."""
         self.files: tuple[str, ...] = ()
         """Course modules present in the folder (from the child's ``hello``)."""
+        self.python_version = ""
+        """Python version of the child."""
+        self.numpy_version = ""
+        """numpy version of the child."""
+        self.shim_calls: dict[str, None] = {}
+        """Every distinct way the student's code called the ``sparseqr.rz`` shim."""
+        self.stand_ins_used: dict[str, None] = {}
+        """Stand-in attributes any call used."""
 
     # -- lifetime -----------------------------------------------------------------------
 
@@ -175,6 +183,8 @@ class Worker:
             self.close()
             raise WorkerError(f"the worker process did not start: {hello.error}")
         self.files = tuple(hello.extra.get("files", ()))
+        self.python_version = str(hello.extra.get("python", ""))
+        self.numpy_version = str(hello.extra.get("numpy", ""))
 
     def close(self) -> None:
         """Stop the child and remove the scratch folder."""
@@ -308,6 +318,8 @@ class Worker:
         error = reply.pop("error", None)
         if reply.pop("memory", False):
             error = f"{error} (memory limit {self.memory_limit / 2**30:.3g} GiB)"
+        self.shim_calls.update(dict.fromkeys(reply.get("shim_calls", ())))
+        self.stand_ins_used.update(dict.fromkeys(reply.get("stand_ins_used", ())))
         known = {"id", "ok", "where", "item", "seconds", "mutated", "stand_ins_used", "shim_calls"}
         return CallOutcome(
             ok=bool(reply.get("ok")) and error is None,

@@ -1,0 +1,148 @@
+"""``slam-xcheck homework``: check a course-API implementation against GTSAM.
+
+::
+
+    slam-xcheck homework DIR [--data FILE ...] [--model linear|bearing_range]
+                             [--report DIR] [--json FILE] [--method M ...]
+                             [--checks GROUP ...] [--iterations N] [--timeout S]
+                             [--memory-limit GIB] [--quiet]
+
+``DIR`` holds the student's ``linear.py``, ``solvers.py``, ``nonlinear.py`` and ``utils.py``
+(unmodified; any subset). Their code runs in a child process (`compare.homework.runner`):
+timeouts, a memory limit, matplotlib's Agg backend, no windows, the ``sparseqr.rz``
+``permc_spec`` shim, stand-ins for script-only modules such as ``tyro`` and ``ipdb``.
+
+Without ``--data`` the checks run on the project's own datasets (``data/*.npz``: anisotropic,
+correlated covariances, which the course files' isotropic ones would hide); the model of
+each file is decided as in ``slam-xcheck solve`` (``--model``, the file's ``model`` key, its
+name).
+
+Prints the report card (function, check, verdict, detail; diagnoses under failed lines).
+``--report DIR`` writes ``DIR/report.md`` with the figures (the student's estimate against
+GTSAM's, the spy of each factor); ``--json FILE`` the card as JSON::
+
+    {"folder", "passed", "counts": {"pass", "fail", "skip"}, "datasets": [name, ...],
+     "lines": [{"function", "check", "verdict", "dataset", "detail", "diagnosis": [str],
+                "figures": [path], "seconds"}],
+     "notes": [str], "seconds", "environment": {"python", "numpy"}}
+
+Exit code 0 when every check passes, 1 when any fails, 2 when the folder or a data file
+cannot be used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
+from compare.homework.check import (
+    CHECK_GROUPS,
+    GAUSS_NEWTON_ITERATIONS,
+    HomeworkConfig,
+    HomeworkError,
+    check_homework,
+)
+from compare.homework.checks_solvers import METHODS
+from compare.homework.runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT
+from native.dataset import MODELS, load
+
+PROJECT_DATA = Path(__file__).resolve().parents[2] / "data"
+"""The project's own datasets (``data/*.npz``), the default ``--data``."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``slam-xcheck homework``."""
+    parser.add_argument("folder", metavar="DIR", help="folder with the student's course files")
+    parser.add_argument(
+        "--data",
+        nargs="+",
+        metavar="FILE",
+        type=Path,
+        help="dataset files (default: the project's data/*.npz)",
+    )
+    parser.add_argument("--model", choices=MODELS, help="measurement model of every --data file")
+    parser.add_argument(
+        "--report", metavar="DIR", type=Path, help="write report.md and figures into DIR"
+    )
+    parser.add_argument("--json", metavar="FILE", type=Path, help="write the card as JSON")
+    parser.add_argument(
+        "--method",
+        nargs="+",
+        choices=METHODS,
+        default=list(METHODS),
+        help="solver methods to check and drive the scripts with (default: all)",
+    )
+    parser.add_argument(
+        "--checks",
+        nargs="+",
+        choices=CHECK_GROUPS,
+        default=list(CHECK_GROUPS),
+        help="check groups to run (default: all)",
+    )
+    parser.add_argument(
+        "--iterations",
+        type=int,
+        default=GAUSS_NEWTON_ITERATIONS,
+        help="Gauss-Newton iterations of the course's loop (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=DEFAULT_TIMEOUT,
+        help="seconds one call of the student's code may take (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--memory-limit",
+        type=float,
+        default=DEFAULT_MEMORY_LIMIT / 2**30,
+        metavar="GIB",
+        help="address-space limit of the student's process (default: %(default)s GiB)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
+
+
+def _datasets(args: argparse.Namespace) -> list:
+    files = args.data
+    if files is None:
+        files = sorted(PROJECT_DATA.glob("*.npz"))
+        if not files:
+            raise UsageError(f"no datasets in {PROJECT_DATA}; pass --data FILE ...")
+    return [load(f, args.model) for f in files]
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the checks, print the card, write the report and JSON; the exit code."""
+    datasets = _datasets(args)
+    start = time.perf_counter()
+
+    def progress(message: str) -> None:
+        print(f"[{time.perf_counter() - start:6.1f} s] {message}", file=sys.stderr)
+
+    try:
+        config = HomeworkConfig(
+            methods=tuple(args.method),
+            groups=tuple(args.checks),
+            iterations=args.iterations,
+            timeout=args.timeout,
+            memory_limit=int(args.memory_limit * 2**30),
+            report_dir=args.report,
+            progress=None if args.quiet else progress,
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        card = check_homework(args.folder, datasets, config)
+    except HomeworkError as exc:
+        raise UsageError(str(exc)) from None
+    print(card.pretty_str())
+    if args.report is not None:
+        args.report.mkdir(parents=True, exist_ok=True)
+        (args.report / "report.md").write_text(card.to_markdown())
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(card.to_json_dict(), indent=2) + "\n")
+    return EXIT_OK if card.passed else EXIT_DISAGREE

@@ -1,0 +1,222 @@
+"""`check_homework`: run every check of a student folder and collect the report card."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, get_args
+
+from native.dataset import Dataset
+
+from .card import CheckLine, ReportCard
+from .checks_end_to_end import check_gauss_newton, check_linear_end_to_end
+from .checks_isolation import check_isolation, check_utils
+from .checks_linear import check_linear_module
+from .checks_nonlinear import (
+    check_bearing_range,
+    check_init_states,
+    check_jacobian,
+    check_nonlinear_system,
+    check_odometry,
+    check_warp2pi,
+    probe_states,
+)
+from .checks_solvers import METHODS, check_solvers
+from .figures import Figures
+from .reference import Reference
+from .runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT, Worker, WorkerError
+from .standins import SCRIPT_ONLY_MODULES
+from .worker import COURSE_MODULES
+
+CheckGroup = Literal["linear", "solvers", "nonlinear", "end_to_end", "isolation"]
+"""Groups of checks: ``linear`` (linear.create_linear_system), ``solvers``, ``nonlinear``
+(function probes, init_states, create_linear_system at several points), ``end_to_end``
+(the scripts' pipelines vs GTSAM), ``isolation`` (dependence on arguments only, utils)."""
+
+CHECK_GROUPS: tuple[str, ...] = get_args(CheckGroup)
+
+GAUSS_NEWTON_ITERATIONS = 10
+"""Iterations of the course's loop (its ``nonlinear.py`` runs 10)."""
+
+
+class HomeworkError(Exception):
+    """The folder cannot be checked at all (one line; the CLI's exit code 2)."""
+
+
+@dataclass(frozen=True)
+class HomeworkConfig:
+    """How `check_homework` runs."""
+
+    methods: tuple[str, ...] = METHODS
+    """Solver methods to check and to drive the scripts with."""
+    groups: tuple[str, ...] = CHECK_GROUPS
+    """Check groups to run (`CheckGroup`)."""
+    iterations: int = GAUSS_NEWTON_ITERATIONS
+    """Gauss-Newton iterations of the course's loop."""
+    timeout: float = DEFAULT_TIMEOUT
+    """Seconds one call of the student's code may take."""
+    memory_limit: int = DEFAULT_MEMORY_LIMIT
+    """Address-space limit of the worker process [bytes]."""
+    report_dir: Path | None = None
+    """Where figures are written (None: no figures)."""
+    seed: int = 16833
+    """Seed of the probe states and perturbed points."""
+    progress: Callable[[str], None] | None = field(default=None, compare=False)
+    """Called with a short message before each stage (the CLI prints them to stderr)."""
+
+    def __post_init__(self) -> None:
+        unknown = [g for g in self.groups if g not in CHECK_GROUPS]
+        if unknown:
+            raise ValueError(
+                f"unknown check group(s) {', '.join(unknown)}; known: {', '.join(CHECK_GROUPS)}"
+            )
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad:
+            raise ValueError(f"unknown method(s) {', '.join(bad)}; known: {', '.join(METHODS)}")
+        if self.iterations < 1:
+            raise ValueError(f"iterations must be at least 1, got {self.iterations}")
+        if self.timeout <= 0:
+            raise ValueError(f"timeout must be positive, got {self.timeout}")
+
+
+def check_homework(
+    folder: str | Path, datasets: Sequence[Dataset], config: HomeworkConfig | None = None
+) -> ReportCard:
+    """Check a student's course files against GTSAM, function by function.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Folder holding the student's ``linear.py``, ``solvers.py``, ``nonlinear.py``,
+        ``utils.py`` (any subset; absent files' checks are skipped).
+    datasets : sequence of Dataset
+        Linear datasets drive ``linear.py`` and the solvers; bearing-range ones drive
+        ``nonlinear.py``.
+    config : HomeworkConfig, optional
+
+    Returns
+    -------
+    ReportCard
+
+    Raises
+    ------
+    HomeworkError
+        The folder does not exist, holds none of the course files, or the worker process
+        cannot start.
+    """
+    config = HomeworkConfig() if config is None else config
+    say = config.progress or (lambda message: None)
+    start = time.perf_counter()
+    path = Path(folder)
+    if not path.is_dir():
+        raise HomeworkError(f"{folder}: not a folder")
+    present = [m for m in COURSE_MODULES if (path / f"{m}.py").is_file()]
+    if not present:
+        raise HomeworkError(
+            f"{folder}: none of {', '.join(m + '.py' for m in COURSE_MODULES)} is there"
+        )
+    linear_refs = [Reference(d) for d in datasets if d.model == "linear"]
+    nonlinear_refs = [Reference(d) for d in datasets if d.model == "bearing_range"]
+    figures = Figures(config.report_dir)
+    groups = set(config.groups)
+    lines: list[CheckLine] = []
+
+    def skip(function: str, why: str) -> None:
+        lines.append(CheckLine(function, "all checks", "skip", "", why))
+
+    try:
+        worker = Worker(path, timeout=config.timeout, memory_limit=config.memory_limit)
+        worker.start()
+    except WorkerError as exc:
+        raise HomeworkError(f"{folder}: {exc}") from None
+    try:
+        has = set(worker.files)
+        if "linear" in groups:
+            if "linear" not in has:
+                skip("linear.py", "not in the folder")
+            elif not linear_refs:
+                skip("linear.py", "no linear dataset given")
+            else:
+                say("linear.create_linear_system")
+                lines += check_linear_module(worker, linear_refs)
+        if "solvers" in groups:
+            if "solvers" not in has:
+                skip("solvers.py", "not in the folder")
+            else:
+                say("solvers")
+                smallest = sorted(linear_refs, key=lambda r: r.dataset.n_rows)[:1]
+                lines += check_solvers(worker, smallest, config.methods, figures=figures)
+        if "nonlinear" in groups:
+            if "nonlinear" not in has:
+                skip("nonlinear.py", "not in the folder")
+            else:
+                say("nonlinear functions at probe states")
+                probes = probe_states(config.seed)
+                lines.append(check_warp2pi(worker))
+                lines.append(check_odometry(worker, probes))
+                br_lines, z = check_bearing_range(worker, probes)
+                lines += br_lines
+                lines += check_jacobian(worker, probes, z)
+                for ref in nonlinear_refs:
+                    say(f"nonlinear.init_states, create_linear_system on {ref.dataset.name}")
+                    lines.append(check_init_states(worker, ref.dataset))
+                    lines += check_nonlinear_system(worker, ref, config.seed)
+        if "end_to_end" in groups:
+            if {"linear", "solvers"} <= has:
+                for ref in linear_refs:
+                    say(f"linear script on {ref.dataset.name}")
+                    lines += check_linear_end_to_end(worker, ref, config.methods, figures)
+            elif linear_refs:
+                skip("linear (script)", "needs linear.py and solvers.py")
+            if {"nonlinear", "solvers"} <= has:
+                for ref in nonlinear_refs:
+                    say(f"Gauss-Newton on {ref.dataset.name}")
+                    lines += check_gauss_newton(
+                        worker, ref, config.methods, config.iterations, figures
+                    )
+            elif nonlinear_refs:
+                skip("nonlinear (script)", "needs nonlinear.py and solvers.py")
+        if "isolation" in groups:
+            say("dependence on arguments only")
+            lines += check_isolation(worker, [m for m in COURSE_MODULES if m in has])
+            if "utils" in has:
+                lines.append(check_utils(worker))
+        notes = _notes(worker, present)
+        environment = {"python": worker.python_version, "numpy": worker.numpy_version}
+    finally:
+        worker.close()
+    return ReportCard(
+        folder=str(folder),
+        datasets=tuple(d.name for d in datasets),
+        lines=tuple(lines),
+        notes=tuple(notes),
+        seconds=time.perf_counter() - start,
+        environment=environment,
+    )
+
+
+def _notes(worker: Worker, present: Sequence[str]) -> list[str]:
+    notes = []
+    absent = [m + ".py" for m in COURSE_MODULES if m not in present]
+    if absent:
+        notes.append(f"not in the folder: {', '.join(absent)} (their checks were skipped)")
+    for name, importer in sorted(worker.supplied.items()):
+        what = SCRIPT_ONLY_MODULES.get(name, "script-only module")
+        notes.append(
+            f"'{name}' ({what}) is not installed: imported by {importer}, it was stood in "
+            "by a do-nothing module"
+        )
+    if worker.stand_ins_used:
+        notes.append("checked functions used stand-ins: " + ", ".join(worker.stand_ins_used))
+    if worker.shim_calls:
+        notes.append(
+            "sparseqr.rz was answered by the compatibility shim for the course's fork "
+            f"(z as (N, 1)): {', '.join(worker.shim_calls)}"
+        )
+    if worker.restarts:
+        notes.append(
+            f"the worker process was restarted {worker.restarts} time(s) after a timeout or crash"
+        )
+    return notes

@@ -1,0 +1,172 @@
+"""End to end: the student's pipeline as their own script runs it, against GTSAM's optimum.
+
+* Linear files: ``A, b = create_linear_system(...)`` then ``x, _ = solve(A, b, method)``
+  (the ``solve`` that ``linear.py`` imports) for each method.
+* Bearing-range files: the course's Gauss-Newton loop (`worker.Worker.op_gauss_newton`:
+  ``init_states``, ``vectorize_state``, then ``iterations`` times ``create_linear_system`` and
+  ``solve``, ``x = x + dx``) for each method.
+
+The final state is compared with `compare.agreement.agree` (shape, offset, cost).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+import numpy as np
+
+from native.dataset import Result
+
+from .card import CheckLine
+from .checks_solvers import agreement_line
+from .common import call_failure, fmt, stand_in_remarks
+from .figures import Figures
+from .reference import Reference
+from .runner import Stash, Worker
+
+
+def _figure(figures: Figures, ref: Reference, x: np.ndarray, method: str, key: str):
+    if not figures.enabled or not np.all(np.isfinite(x)):
+        return ()
+    d = ref.dataset
+    traj, lms = d.layout.split(x)
+    student = Result("external", f"student {method}", d.model, traj, lms, ref.cost(x))
+    return figures.estimate(d, [student, ref.solution], key)
+
+
+def check_linear_end_to_end(
+    worker: Worker, ref: Reference, methods: Sequence[str], figures: Figures
+) -> list[CheckLine]:
+    """The linear script: the student's system solved by the student's ``solve``."""
+    d = ref.dataset
+    stash = f"e2e:{d.name}"
+    module = "linear"
+    info = worker.import_module("linear", ["solve"], fresh=True)
+    if info.ok and not info.extra.get("functions", {}).get("solve"):
+        module = "solvers"
+    built = worker.call(
+        "linear",
+        "create_linear_system",
+        np.array(d.odom),
+        np.array(d.observations),
+        np.array(d.sigma_odom),
+        np.array(d.sigma_landmark),
+        d.n_poses,
+        d.n_landmarks,
+        keep=stash,
+    )
+    lines: list[CheckLine] = []
+    for k, method in enumerate(methods):
+        check = f"linear script with {method!r}: x vs GTSAM"
+        function = f"{module}.solve"
+        if not built.ok:
+            lines.append(
+                call_failure(function, check, built, d.name, "create_linear_system failed")
+            )
+            continue
+        out = worker.call(module, "solve", Stash(stash, 0), Stash(stash, 1), method)
+        if not out.ok:
+            lines.append(call_failure(function, check, out, d.name))
+            continue
+        x = _state(out.value, d.n_cols)
+        if x is None:
+            lines.append(
+                CheckLine(
+                    function,
+                    check,
+                    "fail",
+                    d.name,
+                    f"solve returned {out.types!r}; expected (x (N,), factor)",
+                )
+            )
+            continue
+        line = agreement_line(function, check, ref, x, method, out.seconds, stand_in_remarks(out))
+        if k == 0 or line.failed:
+            figs = _figure(figures, ref, x, method, f"{d.name}-linear-{method}")
+            line = CheckLine(
+                line.function,
+                line.check,
+                line.verdict,
+                line.dataset,
+                line.detail,
+                line.diagnosis,
+                figs,
+                line.seconds,
+            )
+        lines.append(line)
+    worker.drop(stash)
+    return lines
+
+
+def check_gauss_newton(
+    worker: Worker, ref: Reference, methods: Sequence[str], iterations: int, figures: Figures
+) -> list[CheckLine]:
+    """The nonlinear script: the course's Gauss-Newton loop with each method."""
+    d = ref.dataset
+    arrays = {
+        "odom": np.array(d.odom),
+        "observations": np.array(d.observations),
+        "sigma_odom": np.array(d.sigma_odom),
+        "sigma_landmark": np.array(d.sigma_landmark),
+    }
+    lines: list[CheckLine] = []
+    for k, method in enumerate(methods):
+        function = "nonlinear (script)"
+        check = f"Gauss-Newton, {iterations} iterations, {method!r}: x vs GTSAM"
+        out = worker.gauss_newton(arrays, d.n_poses, d.n_landmarks, method, iterations)
+        states = out.value.get("states") if isinstance(out.value, dict) else None
+        if not out.ok:
+            stage = out.extra.get("stage")
+            lines.append(call_failure(function, check, out, d.name, stage or ""))
+            continue
+        if states is None or states.shape[1] != d.n_cols:
+            lines.append(
+                CheckLine(function, check, "fail", d.name, "the loop produced no state of length N")
+            )
+            continue
+        x = states[-1]
+        remarks = list(out.extra.get("notes", [])) + stand_in_remarks(out)
+        line = agreement_line(function, check, ref, x, method, out.seconds, remarks)
+        if line.failed:
+            costs = [ref.cost(s) for s in states]
+            trace = ", ".join(fmt(c) for c in costs)
+            extra = [f"cost per iteration: {trace}"]
+            if any(b > a * (1 + 1e-9) for a, b in itertools.pairwise(costs)):
+                extra.append(
+                    "the cost increases during the loop: the step is not a descent "
+                    "direction (a sign or a Jacobian is wrong)"
+                )
+            line = CheckLine(
+                line.function,
+                line.check,
+                line.verdict,
+                line.dataset,
+                line.detail,
+                (*line.diagnosis, *extra),
+                line.figures,
+                line.seconds,
+            )
+        if k == 0 or line.failed:
+            figs = _figure(figures, ref, x, method, f"{d.name}-gauss-newton-{method}")
+            line = CheckLine(
+                line.function,
+                line.check,
+                line.verdict,
+                line.dataset,
+                line.detail,
+                line.diagnosis,
+                figs,
+                line.seconds,
+            )
+        lines.append(line)
+    return lines
+
+
+def _state(value: object, n: int) -> np.ndarray | None:
+    x = value[0] if isinstance(value, tuple) and value else value
+    try:
+        arr = np.asarray(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return None
+    return arr if arr.size == n else None

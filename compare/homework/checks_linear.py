@@ -1,0 +1,319 @@
+"""Checks of ``create_linear_system``: shape, prior, then every measurement's block vs GTSAM.
+
+Used for ``linear.create_linear_system`` (at x = 0) and for
+``nonlinear.create_linear_system(x, ...)`` (at the initial and at perturbed points): both
+must return the course's ``(A, b)``, row order prior / odometry / observations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from native.dataset import Dataset
+from native.noise import sqrt_information
+
+from .blocks import FactorTable, StudentRows, block_errors, compare_factors, whole_system
+from .card import CheckLine
+from .common import call_failure, first_failing, fmt, stand_in_remarks, type_remarks
+from .diagnosis import diagnose
+from .reference import Reference
+from .runner import CallOutcome, Worker
+from .tolerances import BLOCK_RTOL
+
+LINEAR_FUNCTION = "linear.create_linear_system"
+KIND_TITLES = {"prior": "prior", "odometry": "odometry", "observation": "observation"}
+
+
+@dataclass(frozen=True)
+class SystemCheck:
+    """What the block comparison of one returned system found (for the end-to-end checks)."""
+
+    lines: tuple[CheckLine, ...]
+    """The card lines."""
+    usable: bool
+    """The system had the right shape and could be cut into blocks."""
+
+
+def system_lines(
+    function: str,
+    dataset: Dataset,
+    table: FactorTable,
+    outcome: CallOutcome,
+    *,
+    point: str = "",
+    detailed: bool = True,
+    ref_system: tuple[object, np.ndarray] | None = None,
+) -> SystemCheck:
+    """Card lines for one returned ``(A, b)`` against the reference ``table``.
+
+    Parameters
+    ----------
+    function : str
+        ``linear.create_linear_system`` or ``nonlinear.create_linear_system``.
+    dataset : Dataset
+    table : FactorTable
+        GTSAM's blocks at the same point.
+    outcome : CallOutcome
+        The student's call.
+    point : str
+        Where the system was built (``at the initial state``), for the check names.
+    detailed : bool
+        One line each for shape, prior, odometry and observations (True), or a single
+        line for all of it (False; the perturbed points).
+    ref_system : (A, b), optional
+        GTSAM's whole system, to tell a different row order from wrong blocks.
+    """
+    suffix = f" {point}" if point else ""
+    name = dataset.name
+    if not outcome.ok:
+        return SystemCheck(
+            (call_failure(function, f"builds (A, b){suffix}", outcome, name),), False
+        )
+    value = outcome.value
+    if not (isinstance(value, tuple) and len(value) == 2):
+        return SystemCheck(
+            (
+                CheckLine(
+                    function,
+                    f"returns (A, b){suffix}",
+                    "fail",
+                    name,
+                    f"returned {outcome.types!r}, expected a pair (A, b)",
+                ),
+            ),
+            False,
+        )
+    A, b = value
+    M, N = dataset.n_rows, dataset.n_cols
+    remarks = type_remarks(outcome.types, ("scipy.sparse", "numpy.ndarray"))
+    remarks += stand_in_remarks(outcome)
+    shape_a = getattr(A, "shape", None)
+    b_arr = np.asarray(b, dtype=float) if isinstance(b, np.ndarray) else None
+    problems = []
+    if not (sp.issparse(A) or isinstance(A, np.ndarray)) or shape_a is None:
+        problems.append(f"A is a {outcome.types[0]!s}, not a matrix")
+    elif tuple(shape_a) != (M, N):
+        problems.append(f"A is {shape_a[0]} x {shape_a[1]}, expected M x N = {M} x {N}")
+    if b_arr is None:
+        problems.append(f"b is a {outcome.types[1]!s}, not an array")
+    elif b_arr.size != M or (b_arr.ndim == 2 and 1 not in b_arr.shape) or b_arr.ndim > 2:
+        problems.append(f"b has shape {b_arr.shape}, expected ({M},)")
+    elif b_arr.ndim == 2:
+        remarks.append(f"b has shape {b_arr.shape}; the course's is ({M},)")
+    lines: list[CheckLine] = []
+    shape_line = CheckLine(
+        function,
+        f"shape of (A, b){suffix}",
+        "fail" if problems else "pass",
+        name,
+        "; ".join(problems) if problems else f"A {M} x {N}, b ({M},), nnz(A) = {_nnz(A)}",
+        tuple(_shape_diagnosis(problems, shape_a, dataset) + remarks),
+        seconds=outcome.seconds,
+    )
+    if detailed or problems:
+        lines.append(shape_line)
+    can_cut = shape_a is not None and len(shape_a) == 2 and shape_a[1] == N and b_arr is not None
+    if not can_cut:
+        lines.append(
+            CheckLine(
+                function,
+                f"blocks vs GTSAM{suffix}",
+                "skip",
+                name,
+                "not checkable: the number of columns differs from N",
+            )
+        )
+        return SystemCheck(tuple(lines), False)
+    student = StudentRows.from_system(A, b_arr, M)
+    c, errors = compare_factors(student, table)
+    failed = errors.failed
+    prior_ok, prior_note = _prior_verdict(table, c, dataset)
+    failed[0] = not prior_ok
+    kinds = ("prior", "odometry", "observation")
+    findings_by_kind = {}
+    for kind in kinds:
+        ks = np.flatnonzero((table.kind == kind) & failed)
+        if ks.size:
+            findings_by_kind[kind] = diagnose(
+                table,
+                student,
+                ks,
+                kind=kind,
+                sigma_odom=dataset.sigma_odom,
+                sigma_landmark=dataset.sigma_landmark,
+                n_poses=dataset.n_poses,
+                n_landmarks=dataset.n_landmarks,
+                student_cut=c,
+            )
+    order_note = []
+    if failed.any() and ref_system is not None:
+        d_gram, d_grad = whole_system(student, *ref_system)
+        if d_gram <= BLOCK_RTOL and d_grad <= BLOCK_RTOL:
+            order_note.append(
+                "the whole system's AᵀA and Aᵀb match GTSAM's: the rows are right but not "
+                "in the course's order (prior, odometry, observations in file order)"
+            )
+    if detailed:
+        for kind in kinds:
+            mask = table.kind == kind
+            if not mask.any():
+                continue
+            lines.append(
+                _kind_line(
+                    function,
+                    kind,
+                    table,
+                    errors,
+                    failed,
+                    mask,
+                    suffix,
+                    name,
+                    findings_by_kind.get(kind, []),
+                    prior_note if kind == "prior" else [],
+                    order_note,
+                )
+            )
+    else:
+        n_fail = int(failed.sum())
+        worst = errors.worst if n_fail else max(errors.worst, 0.0)
+        diag = [f.message for kind in kinds for f in findings_by_kind.get(kind, [])]
+        first = first_failing(failed)
+        detail = (
+            f"{n_fail} of {table.n} blocks differ; first: {table.describe(first)}"
+            if first is not None
+            else f"{table.n} blocks (prior, {int((table.kind == 'odometry').sum())} odometry, "
+            f"{int((table.kind == 'observation').sum())} observation), worst rel. error "
+            f"{fmt(worst)}"
+        )
+        lines.append(
+            CheckLine(
+                function,
+                f"blocks AᵢᵀAᵢ, Aᵢᵀbᵢ vs GTSAM{suffix}",
+                "fail" if n_fail or problems else "pass",
+                name,
+                detail,
+                tuple(diag + order_note + (prior_note if not n_fail else [])),
+                seconds=outcome.seconds,
+            )
+        )
+    return SystemCheck(tuple(lines), not problems)
+
+
+def _kind_line(
+    function: str,
+    kind: str,
+    table: FactorTable,
+    errors,
+    failed: np.ndarray,
+    mask: np.ndarray,
+    suffix: str,
+    name: str,
+    findings,
+    notes: Sequence[str],
+    order_note: Sequence[str],
+) -> CheckLine:
+    n = int(mask.sum())
+    bad = failed & mask
+    n_bad = int(bad.sum())
+    title = "prior rows 0–1" if kind == "prior" else f"{kind} blocks AᵢᵀAᵢ, Aᵢᵀbᵢ vs GTSAM"
+    worst_gram = float(np.max(errors.gram[mask]))
+    worst_grad = float(np.max(errors.grad[mask]))
+    if n_bad:
+        first = first_failing(bad)
+        assert first is not None
+        detail = (
+            f"{n_bad} of {n} differ (worst AᵀA {fmt(worst_gram)}, Aᵀb {fmt(worst_grad)}); "
+            f"first: {table.describe(first)}: AᵀA {fmt(float(errors.gram[first]))}, "
+            f"Aᵀb {fmt(float(errors.grad[first]))}"
+        )
+        diagnosis = tuple([f.message for f in findings] + list(order_note))
+    else:
+        detail = f"{n} block(s), worst rel. error AᵀA {fmt(worst_gram)}, Aᵀb {fmt(worst_grad)}"
+        diagnosis = tuple(notes)
+    return CheckLine(function, title + suffix, "fail" if n_bad else "pass", name, detail, diagnosis)
+
+
+def _prior_verdict(table: FactorTable, c, dataset: Dataset) -> tuple[bool, list[str]]:
+    """The prior passes as GTSAM's (unit weight, b = -r0), or as an equivalent course
+    convention: b = 0 (anchors the step, equal at the course's start r0 = 0), or the
+    errata's Σ_odom weight."""
+    gram_s, grad_s = c.gram[:1], c.grad[:1]
+    stray_e, stray_g = c.stray_energy[:1], c.stray_grad[:1]
+    gram_r, grad_r = table.gram[:1], table.grad[:1]
+    W = sqrt_information(dataset.sigma_odom)
+    info = np.zeros((1, 4, 4))
+    info[0, :2, :2] = W.T @ W
+    g_odom = np.zeros((1, 4))
+    g_odom[0, :2] = (W.T @ W) @ table.error[0]
+    variants = [
+        ("", gram_r, grad_r),
+        (
+            "prior b = 0 (anchors the step at pose 0, not the pose; the same as GTSAM's "
+            "b = -r0 wherever r0 = 0, as at the course's start)",
+            gram_r,
+            np.zeros((1, 4)),
+        ),
+        (
+            "prior whitened with Σ_odom^(-1/2) (the course errata's weight; same estimate)",
+            info,
+            g_odom,
+        ),
+        ("prior whitened with Σ_odom^(-1/2) and b = 0", info, np.zeros((1, 4))),
+    ]
+    for note, g, v in variants:
+        err = block_errors(gram_s, grad_s, g, v, stray_e, stray_g)
+        if err.gram[0] <= BLOCK_RTOL and err.grad[0] <= BLOCK_RTOL:
+            return True, [note] if note else []
+    return False, []
+
+
+def _shape_diagnosis(problems: list[str], shape_a, dataset: Dataset) -> list[str]:
+    if not problems or shape_a is None or len(shape_a) != 2:
+        return []
+    M = dataset.n_rows
+    rows, cols = shape_a
+    out = []
+    if rows == M - 2:
+        out.append("2 rows short: the prior rows (0–1) are missing")
+    elif rows == M - 2 * dataset.n_observations:
+        out.append("the observation rows are missing")
+    elif rows == 2 * dataset.n_odometry + 2 * dataset.n_observations:
+        out.append("M computed without the prior: use M = 2 (n_odom + 1) + 2 n_obs")
+    if cols == 2 * dataset.n_poses:
+        out.append("N counts the poses only: use N = 2 (n_poses + n_landmarks)")
+    elif cols == dataset.n_poses + dataset.n_landmarks:
+        out.append("N counts variables, not coordinates: use N = 2 (n_poses + n_landmarks)")
+    return out
+
+
+def _nnz(A: object) -> int:
+    if sp.issparse(A):
+        return int(sp.csr_array(A).count_nonzero())
+    return int(np.count_nonzero(A))
+
+
+def check_linear_module(worker: Worker, references: Sequence[Reference]) -> list[CheckLine]:
+    """``linear.create_linear_system`` on every linear dataset; the system is kept in the
+    worker (``keep='linear:<name>'``) for the end-to-end solves."""
+    lines: list[CheckLine] = []
+    for ref in references:
+        d = ref.dataset
+        outcome = worker.call(
+            "linear",
+            "create_linear_system",
+            np.array(d.odom),
+            np.array(d.observations),
+            np.array(d.sigma_odom),
+            np.array(d.sigma_landmark),
+            d.n_poses,
+            d.n_landmarks,
+            fresh=True,
+            keep=f"linear:{d.name}",
+        )
+        result = system_lines(LINEAR_FUNCTION, d, ref.table, outcome, ref_system=ref.system)
+        lines.extend(result.lines)
+    return lines

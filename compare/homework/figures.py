@@ -1,0 +1,45 @@
+"""Figures of the homework report: the student's estimate against GTSAM's, and the spy of
+the student's factor. Written only when a report folder is given (`Figures(None)` draws
+nothing)."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from native.dataset import Dataset, Result
+from native.plots import plot_estimate, plot_factor_spy
+
+
+class Figures:
+    """Writes PNGs into ``directory`` and returns their names relative to the report."""
+
+    def __init__(self, directory: Path | None, subdir: str = "figures") -> None:
+        self.directory = None if directory is None else Path(directory)
+        self.subdir = subdir
+
+    def _path(self, key: str) -> tuple[Path, str]:
+        assert self.directory is not None
+        name = re.sub(r"[^A-Za-z0-9_.-]+", "_", key) + ".png"
+        return self.directory / self.subdir / name, f"{self.subdir}/{name}"
+
+    def estimate(self, dataset: Dataset, results: Sequence[Result], key: str) -> tuple[str, ...]:
+        """The estimates over the ground truth; () when no report is written."""
+        if self.directory is None:
+            return ()
+        path, rel = self._path(key)
+        plot_estimate(dataset, results, path)
+        return (rel,)
+
+    def spy(self, factor: Any, key: str, title: str) -> str:
+        """The sparsity of a factor (call only when a report is written)."""
+        path, rel = self._path(key)
+        plot_factor_spy(factor, path, title)
+        return rel
+
+    @property
+    def enabled(self) -> bool:
+        """True when figures are written."""
+        return self.directory is not None
