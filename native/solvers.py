@@ -141,7 +141,7 @@ def _import_cholmod() -> Any:
         raise SolverUnavailable(INSTALL_CHOLMOD) from None
 
 
-def _available_memory_bytes() -> int | None:
+def available_memory_bytes() -> int | None:
     """``MemAvailable`` from /proc/meminfo, else the free physical pages, else None."""
     meminfo = Path("/proc/meminfo")
     try:
@@ -188,10 +188,10 @@ def _lu_solution(
     """Factorize ``A^T A`` with SuperLU and solve with ``substitute(lu, A^T b)``."""
     t0 = time.perf_counter()
     lu = scipy.sparse.linalg.splu(AtA, permc_spec=permc_spec)
+    U = lu.U  # CSC, exported from SuperLU's storage: part of the factorization's cost
     t1 = time.perf_counter()
     x = substitute(lu, Atb)
     t2 = time.perf_counter()
-    U = scipy.sparse.csr_array(lu.U)
     return LinearSolution(
         x=x,
         factor=U,
@@ -224,12 +224,10 @@ def permuted_lu_substitution(lu: scipy.sparse.linalg.SuperLU, rhs: np.ndarray) -
     -------
     ndarray, shape (N,)
     """
-    L = scipy.sparse.csr_array(lu.L)
-    U = scipy.sparse.csr_array(lu.U)
     permuted_rhs = np.empty_like(rhs)
     permuted_rhs[lu.perm_r] = rhs  # Pr rhs
-    w = scipy.sparse.linalg.spsolve_triangular(L, permuted_rhs, lower=True, unit_diagonal=True)
-    y = scipy.sparse.linalg.spsolve_triangular(U, w, lower=False)
+    w = scipy.sparse.linalg.spsolve_triangular(lu.L, permuted_rhs, lower=True, unit_diagonal=True)
+    y = scipy.sparse.linalg.spsolve_triangular(lu.U, w, lower=False)
     return y[lu.perm_c]  # Pc y
 
 
@@ -295,7 +293,7 @@ def solve_pinv(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     """
     n = A.shape[1]
     need = pinv_memory_bytes(n)
-    available = _available_memory_bytes()
+    available = available_memory_bytes()
     if available is not None and need > PINV_MEMORY_MARGIN * available:
         raise ProblemTooLarge(
             f"pinv needs dense {n} x {n} matrices (~{_bytes_text(need)}) but only "
@@ -390,10 +388,10 @@ def solve_cholmod(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     AtA, Atb, t_normal = _normal_equations(A, b)
     t0 = time.perf_counter()
     chol = cholmod.cholesky(AtA, mode="simplicial", ordering_method="amd")
+    L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
     t1 = time.perf_counter()
     x = chol(Atb)
     t2 = time.perf_counter()
-    L = scipy.sparse.csr_array(chol.L())
     return LinearSolution(
         x=np.asarray(x, dtype=float).ravel(),
         factor=L,
