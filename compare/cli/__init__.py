@@ -22,6 +22,7 @@ from native.dataset import DatasetError
 SUBCOMMANDS: dict[str, str] = {
     "simulate": "simulate a dataset in the course schema and save it as .npz",
     "solve": "solve a dataset with one or more methods: timing, cost, RMSE, figures, JSON",
+    "bench": "time native and GTSAM side by side (the course's tables), or --scaling",
     "homework": "check a course-API implementation (linear.py, solvers.py, ...) against GTSAM",
 }
 """Subcommand name -> one-line help; the module is ``compare.cli.<name>``."""
