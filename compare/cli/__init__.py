@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, str] = {
     "solve": "solve a dataset with one or more methods: timing, cost, RMSE, figures, JSON",
     "bench": "time native and GTSAM side by side (the course's tables), or --scaling",
     "homework": "check a course-API implementation (linear.py, solvers.py, ...) against GTSAM",
+    "compare": "native vs GTSAM on datasets: agreement table, diagnosis, faults, report",
 }
 """Subcommand name -> one-line help; the module is ``compare.cli.<name>``."""
 
@@ -50,8 +51,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``slam-xcheck``; returns the exit code."""
+    """Entry point of ``slam-xcheck``; returns the exit code.
+
+    With no arguments it runs the main job, ``slam-xcheck compare data/*.npz --report
+    out/report`` (`compare.cli.compare.main_job_argv`).
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:
+        from .compare import main_job_argv
+
+        argv = main_job_argv()
+        print(f"slam-xcheck: no arguments, running: slam-xcheck {' '.join(argv)}", file=sys.stderr)
     parser = build_parser()
     args = parser.parse_args(argv)
     run = getattr(args, "_run", None)

@@ -1,0 +1,406 @@
+"""``slam-xcheck compare``: native against GTSAM on one or more datasets, with exit codes.
+
+::
+
+    slam-xcheck compare DATA... [--model M] [--json FILE] [--report DIR] [--tol NAME=VALUE ...]
+                        [--inject FAULT] [--list-faults] [--methods M ...]
+                        [--gtsam-configs LABEL ... | --all-gtsam] [--reference LABEL]
+                        [--prior unit|odom] [--marginals N] [--blas-threads N] [--verbose]
+
+For each dataset runs `compare.matrix.run_matrix` (with ``--inject``: `compare.faults.inject`,
+the same matrix with the fault in every native run), prints its agreement table and the
+diagnosis, and exits with::
+
+    0   every check on every dataset agrees
+    1   some check disagrees (with --inject: the fault was caught)
+    2   bad input or usage (one line on stderr)
+
+Default matrix: every installed native solver (``pinv`` only up to
+`compare.matrix.PINV_MAX_COLS` columns; ``--methods ... pinv`` runs it anyway) against the
+default GTSAM configuration; ``--all-gtsam`` runs every configuration that applies to the
+model. Tolerances: `compare.config.load_tolerances` (``[tool.slam-xcheck]`` of the nearest
+``pyproject.toml``), then ``--tol`` overrides. Progress goes to stderr.
+
+JSON output (``--json FILE``)::
+
+    {
+      "passed": bool,                       # the exit code is 0 exactly when true
+      "tolerances": {...},                  # compare.Tolerances fields
+      "fault": null | {"name", "title", "mistake", "factor_kinds", "models", "shows_when"},
+      "datasets": [
+        {"name", "path", "model", "n_poses", "n_landmarks", "n_observations", "n_rows",
+         "n_cols", "seconds",
+         "matrix": MatrixResult.to_json_dict(),     # the figures of the printed table
+         "diagnosis": Diagnosis.to_json_dict(),
+         "fault_status": null | "detected" | "no effect" | "not applicable" | ...}
+      ]
+    }
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import slam_gtsam
+from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
+from compare.config import load_tolerances, parse_overrides
+from compare.diagnostics import Diagnosis, diagnose, linearization_breakdown
+from compare.faults import FaultReport, catalogue_table, fault_json_dict, get_fault, inject
+from compare.machine import pinned_blas_threads
+from compare.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS, MatrixResult, run_matrix
+from compare.tolerances import Tolerances
+from native.dataset import MODELS, Dataset, load
+from native.initialization import initial_state
+from native.linearization import linearize
+from native.solvers import METHODS, available_methods
+from slam_gtsam import GtsamConfig
+
+REPO_DATA_DIR = Path(__file__).resolve().parents[2] / "data"
+"""The project's own datasets (``data/*.npz``), compared by ``slam-xcheck`` with no arguments."""
+
+DEFAULT_REPORT_DIR = Path("out") / "report"
+"""Where ``slam-xcheck`` with no arguments writes its report (relative to the current
+directory)."""
+
+
+def main_job_argv() -> list[str]:
+    """The command ``slam-xcheck`` runs when given no arguments::
+
+    slam-xcheck compare data/*.npz --report out/report
+    """
+    files = sorted(str(p) for p in REPO_DATA_DIR.glob("*.npz"))
+    return ["compare", *files, "--report", str(DEFAULT_REPORT_DIR)]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``slam-xcheck compare``."""
+    parser.add_argument("data", nargs="*", type=Path, metavar="DATA", help="dataset .npz files")
+    parser.add_argument("--model", choices=MODELS, help="measurement model (default: per file)")
+    parser.add_argument(
+        "--drop-unobserved", action="store_true", help="drop landmarks no observation sees"
+    )
+    parser.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
+    parser.add_argument("--report", type=Path, metavar="DIR", help="write report.md and PNGs")
+    parser.add_argument(
+        "--tol",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="NAME=VALUE",
+        help=f"tolerance overrides; names: {', '.join(Tolerances.names())}",
+    )
+    parser.add_argument("--inject", metavar="FAULT", help="inject a fault into the native side")
+    parser.add_argument("--list-faults", action="store_true", help="list the faults and exit")
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        metavar="M",
+        help=f"native solvers (default: every installed one; pinv only up to {PINV_MAX_COLS} "
+        f"columns); any of {', '.join(METHODS)}",
+    )
+    configs = parser.add_mutually_exclusive_group()
+    configs.add_argument(
+        "--gtsam-configs",
+        nargs="+",
+        metavar="LABEL",
+        help="GTSAM configurations as OPTIMIZER/ORDERING/LINEAR_SOLVER, e.g. "
+        "gn/natural/sequential_qr; 'default' for the default (the default)",
+    )
+    configs.add_argument(
+        "--all-gtsam", action="store_true", help="every GTSAM configuration of the model"
+    )
+    parser.add_argument(
+        "--reference",
+        metavar="LABEL",
+        help="reference result (default: the first GTSAM configuration)",
+    )
+    parser.add_argument(
+        "--prior", choices=("unit", "odom"), default="unit", help="prior weight on pose 0"
+    )
+    parser.add_argument(
+        "--marginals",
+        type=int,
+        default=MARGINAL_VARIABLES,
+        metavar="N",
+        help=f"compare marginals of up to N poses and N landmarks (0: skip; default "
+        f"{MARGINAL_VARIABLES})",
+    )
+    parser.add_argument(
+        "--blas-threads",
+        type=int,
+        default=1,
+        metavar="N",
+        help="pin BLAS thread pools to N threads (0: library default; default 1)",
+    )
+    parser.add_argument("--verbose", "-v", action="store_true", help="print every check in full")
+
+
+@dataclass(frozen=True)
+class DatasetComparison:
+    """One dataset's comparison: what was run, the verdicts and the diagnosis."""
+
+    dataset: Dataset
+    """The dataset."""
+    matrix: MatrixResult
+    """Every result and check."""
+    diagnosis: Diagnosis
+    """Where it disagrees, in words."""
+    fault: FaultReport | None
+    """With ``--inject``: what the fault did (None otherwise)."""
+    seconds: float
+    """Wall time of the comparison [s]."""
+    notes: tuple[str, ...] = ()
+    """Remarks about the defaults (``pinv`` left out)."""
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """One entry of the JSON document's ``datasets``."""
+        d = self.dataset
+        return {
+            "name": d.name,
+            "path": None if d.path is None else str(d.path),
+            "model": d.model,
+            "n_poses": d.n_poses,
+            "n_landmarks": d.n_landmarks,
+            "n_observations": d.n_observations,
+            "n_rows": d.n_rows,
+            "n_cols": d.n_cols,
+            "seconds": self.seconds,
+            "notes": list(self.notes),
+            "matrix": self.matrix.to_json_dict(),
+            "diagnosis": self.diagnosis.to_json_dict(),
+            "fault_status": None if self.fault is None else self.fault.status,
+        }
+
+
+def parse_gtsam_configs(labels: Sequence[str]) -> tuple[GtsamConfig, ...]:
+    """``OPTIMIZER/ORDERING/LINEAR_SOLVER`` labels (or ``default``) as `GtsamConfig`s.
+
+    Shorter labels keep the defaults of the missing parts (``lm`` = ``lm/colamd/
+    multifrontal_cholesky``); ``default`` as the optimizer picks the model's default.
+
+    Raises
+    ------
+    UsageError
+        A part that is not a known choice (one line).
+    """
+    out = []
+    for label in labels:
+        parts = label.split("/")
+        if len(parts) > 3 or not all(parts):
+            raise UsageError(
+                f"--gtsam-configs {label!r}: expected OPTIMIZER/ORDERING/LINEAR_SOLVER, "
+                "e.g. gn/colamd/multifrontal_cholesky"
+            )
+        fields: dict[str, Any] = {}
+        if parts[0] != "default":
+            fields["optimizer"] = parts[0]
+        if len(parts) > 1:
+            fields["ordering"] = parts[1]
+        if len(parts) > 2:
+            fields["linear_solver"] = parts[2]
+        try:
+            out.append(GtsamConfig(**fields))
+        except slam_gtsam.ConfigError as exc:
+            raise UsageError(f"--gtsam-configs {label!r}: {exc}") from None
+    return tuple(out)
+
+
+def compare_dataset(
+    dataset: Dataset,
+    *,
+    methods: Sequence[str] | None,
+    configs: Sequence[GtsamConfig] | None,
+    tol: Tolerances,
+    fault_name: str | None,
+    reference: str | None,
+    prior: str,
+    marginal_variables: int | None,
+) -> DatasetComparison:
+    """Run the matrix (or the fault injection) on one dataset and diagnose it."""
+    start = time.perf_counter()
+    notes: list[str] = []
+    if methods is None and "pinv" in available_methods() and dataset.n_cols > PINV_MAX_COLS:
+        notes.append(
+            f"pinv left out: N = {dataset.n_cols} > {PINV_MAX_COLS} columns makes its dense "
+            "inverse the slowest step; --methods ... pinv runs it"
+        )
+    fault_report = None
+    try:
+        if fault_name is not None:
+            fault_report = inject(
+                dataset,
+                fault_name,
+                methods,
+                configs,
+                tol,
+                prior=prior,  # type: ignore[arg-type]
+                marginal_variables=marginal_variables,
+            )
+        if fault_report is not None and fault_report.matrix is not None:
+            matrix = fault_report.matrix
+            diagnosis = fault_report.diagnosis
+            assert diagnosis is not None
+        else:
+            if fault_report is not None:
+                notes.append(fault_report.headline() + "; ran the unmodified code")
+            matrix = run_matrix(
+                dataset,
+                methods,
+                configs,
+                reference,
+                tol,
+                prior=prior,  # type: ignore[arg-type]
+                marginal_variables=marginal_variables,
+            )
+            kinds = ()
+            if matrix.linearization is not None and not matrix.linearization.passed:
+                x0 = _start_point(dataset)
+                A, b = linearize(dataset, x0, prior=prior)  # type: ignore[arg-type]
+                kinds = linearization_breakdown(dataset, x0, A, b, tol, prior=prior)
+            diagnosis = diagnose(matrix, kinds)
+    except (slam_gtsam.GtsamError, ValueError) as exc:
+        raise UsageError(f"{dataset.name}: {' '.join(str(exc).split())}") from None
+    return DatasetComparison(
+        dataset, matrix, diagnosis, fault_report, time.perf_counter() - start, tuple(notes)
+    )
+
+
+def format_comparison(comparison: DatasetComparison, *, verbose: bool = False) -> str:
+    """The printed block of one dataset: agreement table, notes, fault verdict, diagnosis."""
+    text = comparison.matrix.pretty_str()
+    summary, _, details = text.partition("\n\n")
+    lines = [comparison.dataset.summary(), *summary.splitlines()]
+    lines += [f"  note: {n}" for n in comparison.notes]
+    if comparison.fault is not None and comparison.fault.matrix is not None:
+        lines.append(f"  {comparison.fault.headline()}")
+        lines.append(f"  mistake: {comparison.fault.fault.mistake}")
+    lines += ["  " + line for line in comparison.diagnosis.pretty_str().splitlines()]
+    if verbose and details:
+        lines += ["", details]
+    return "\n".join(lines)
+
+
+def to_json_document(
+    comparisons: Sequence[DatasetComparison], tol: Tolerances, fault_name: str | None
+) -> dict[str, Any]:
+    """The ``--json`` document (fields in the module docstring)."""
+    return {
+        "passed": all(c.matrix.passed for c in comparisons),
+        "tolerances": tol.to_json_dict(),
+        "fault": None if fault_name is None else fault_json_dict(get_fault(fault_name)),
+        "datasets": [c.to_json_dict() for c in comparisons],
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    """Compare every dataset, print, write JSON and the report; map to an exit code."""
+    if args.list_faults:
+        print(catalogue_table())
+        return EXIT_OK
+    if not args.data:
+        raise UsageError(
+            "no DATA given: pass one or more .npz files (slam-xcheck with no arguments "
+            f"compares {REPO_DATA_DIR}/*.npz)"
+        )
+    if args.inject is not None:
+        try:
+            get_fault(args.inject)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    methods = _methods(args.methods)
+    if args.marginals < 0:
+        raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
+    tol = load_tolerances(overrides=parse_overrides(args.tol))
+    explicit = parse_gtsam_configs(args.gtsam_configs) if args.gtsam_configs else None
+    datasets = [load(p, args.model, drop_unobserved=args.drop_unobserved) for p in args.data]
+
+    comparisons: list[DatasetComparison] = []
+    with pinned_blas_threads(args.blas_threads or None):
+        for k, dataset in enumerate(datasets, 1):
+            configs = slam_gtsam.configurations(dataset.model) if args.all_gtsam else explicit
+            n_configs = 1 if configs is None else len(configs)
+            _progress(
+                f"[{k}/{len(datasets)}] {dataset.name}: comparing ({n_configs} GTSAM "
+                f"configuration{'s' if n_configs != 1 else ''}) ..."
+            )
+            comparison = compare_dataset(
+                dataset,
+                methods=methods,
+                configs=configs,
+                tol=tol,
+                fault_name=args.inject,
+                reference=args.reference,
+                prior=args.prior,
+                marginal_variables=args.marginals or None,
+            )
+            verdict = "agree" if comparison.matrix.passed else "DISAGREE"
+            _progress(
+                f"[{k}/{len(datasets)}] {dataset.name}: {verdict} ({comparison.seconds:.2f} s)"
+            )
+            comparisons.append(comparison)
+            print(format_comparison(comparison, verbose=args.verbose))
+            print()
+
+    passed = all(c.matrix.passed for c in comparisons)
+    n_bad = sum(not c.matrix.passed for c in comparisons)
+    print(
+        f"{len(comparisons)} dataset(s): "
+        + ("everything agrees" if passed else f"{n_bad} disagree(s)")
+        + ("" if args.inject is None else f" (fault {args.inject} injected)")
+    )
+    if args.json is not None:
+        _write_json(args.json, to_json_document(comparisons, tol, args.inject))
+        print(f"wrote {args.json}")
+    if args.report is not None:
+        from compare.report import write_report
+
+        _progress(f"writing the report to {args.report} ...")
+        path = write_report(comparisons, args.report, tol=tol, progress=_progress)
+        print(f"wrote {path}")
+    return EXIT_OK if passed else EXIT_DISAGREE
+
+
+def _methods(requested: Sequence[str] | None) -> tuple[str, ...] | None:
+    if requested is None:
+        return None
+    unknown = [m for m in requested if m not in METHODS]
+    if unknown:
+        raise UsageError(f"unknown method {unknown[0]!r}; choose from {', '.join(METHODS)}")
+    return tuple(dict.fromkeys(requested))
+
+
+def _start_point(dataset: Dataset) -> np.ndarray:
+    """The matrix's common start point: 0 (linear), `initial_state` (bearing-range)."""
+    return np.zeros(dataset.n_cols) if dataset.model == "linear" else initial_state(dataset)
+
+
+def _write_json(path: Path, document: dict[str, Any]) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(_finite(document), indent=2, allow_nan=False) + "\n")
+    except OSError as exc:
+        raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every NaN or infinite float replaced by None (strict JSON)."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _progress(message: str) -> None:
+    print(f"slam-xcheck compare: {message}", file=sys.stderr, flush=True)
