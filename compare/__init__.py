@@ -10,4 +10,13 @@ from .agreement import agree as agree
 from .agreement import assert_agreement as assert_agreement
 from .config import ConfigError as ConfigError
 from .config import load_tolerances as load_tolerances
+from .iterations import IterationCheck as IterationCheck
+from .iterations import compare_iterations as compare_iterations
+from .linearization import LinearizationCheck as LinearizationCheck
+from .linearization import compare_linearization as compare_linearization
+from .marginals import MarginalCheck as MarginalCheck
+from .marginals import compare_marginals as compare_marginals
+from .marginals import native_marginals as native_marginals
+from .matrix import MatrixResult as MatrixResult
+from .matrix import run_matrix as run_matrix
 from .tolerances import Tolerances as Tolerances

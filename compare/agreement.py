@@ -295,7 +295,6 @@ def assert_agreement(a: Result, b: Result, tol: Tolerances | None = None) -> Agr
 
 def format_criteria(criteria: Sequence[Criterion], indent: str = "  ") -> list[str]:
     """Table lines (header first) for any criteria: name, value, tolerance, result, detail."""
-    header = ("criterion", "value", "tolerance", "result", "detail")
     rows = [
         (
             c.name,
@@ -306,14 +305,19 @@ def format_criteria(criteria: Sequence[Criterion], indent: str = "  ") -> list[s
         )
         for c in criteria
     ]
-    widths = [max(len(r[k]) for r in (header, *rows)) for k in range(4)]
-    return [
-        indent
-        + "  ".join(cell.ljust(w) for cell, w in zip(row[:4], widths, strict=True))
-        + "  "
-        + row[4]
-        for row in (header, *rows)
-    ]
+    return format_table(("criterion", "value", "tolerance", "result", "detail"), rows, indent)
+
+
+def format_table(
+    header: Sequence[str], rows: Sequence[Sequence[str]], indent: str = "  "
+) -> list[str]:
+    """Left-aligned text table lines, header first; the last column is not padded."""
+    widths = [max(len(r[k]) for r in (header, *rows)) for k in range(len(header) - 1)]
+    lines = []
+    for row in (header, *rows):
+        cells = "  ".join(cell.ljust(w) for cell, w in zip(row[:-1], widths, strict=True))
+        lines.append(f"{indent}{cells}  {row[-1]}")
+    return lines
 
 
 def relative_cost_difference(cost_a: float, cost_b: float) -> float:

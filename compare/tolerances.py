@@ -38,49 +38,60 @@ class Tolerances:
 
     shape_abs: float = 1e-7
     """Largest allowed distance [m] between corresponding variables once each estimate's
-    own pose 0 is subtracted (the gauge-free shape of the map). Measured spread between
-    GTSAM and every native solver: ~1e-12 m on the course files. 1e-7 m leaves five orders
-    of magnitude for larger or worse-conditioned problems and is still three orders below
-    the ~1e-4 m a fault causes."""
+    own pose 0 is subtracted (the gauge-free shape of the map). Measured (every native
+    solver × every GTSAM configuration, course files and ``data/``): ≤ 1.2e-12 m for direct
+    solves of the linear model, ≤ 2.8e-11 m for Gauss-Newton on bearing-range (GTSAM's soft
+    heading hold), and up to 2.2e-9 m where GTSAM's Dogleg or LM stops on its error
+    tolerance before the last digits settle (``sim_bearing_range``, Dogleg + sequential
+    QR). 1e-7 m is 45x the worst of these and 1000x below the ~1e-4 m a fault causes."""
 
     shape_rel: float = 1e-10
     """Part of the shape tolerance that grows with the map: ``shape_rel * extent`` is added
     to `shape_abs`, where extent [m] is the largest distance of a variable from pose 0 in
     the reference. Rounding error in positions scales with their magnitude (a few ulp of a
-    100 m coordinate is ~1e-14 m); 1e-10 per metre adds 1e-8 m on a 100 m map."""
+    100 m coordinate is ~1e-14 m); 1e-10 per metre adds 1e-8 m on a 100 m map and 1e-9 m
+    on the course's ~11 m ``2d_linear``."""
 
     offset_abs: float = 1e-5
     """Largest allowed translation [m] between the two estimates, measured at pose 0
     (``|a_r0 - b_r0|``; the shape criteria see everything else). Every factor but the unit
     prior sees only differences, so this direction has the smallest eigenvalue of AᵀA
-    (cond(AᵀA) ~1e9 on 400k measurements): solvers on the normal equations land 4.3e-9 m (course
-    ``2d_linear``) up to ~1e-6 m (large problems) apart here while agreeing on the shape.
-    1e-5 m covers that with a 10x margin and stays below a fault's ~1e-4 m."""
+    (cond(AᵀA) ~1e9 on 400k measurements). Measured: direct solves on the normal equations
+    land ≤ 6.4e-9 m apart on the course ``2d_linear`` and ≤ 9.1e-9 m on ``data/`` while
+    agreeing on the shape to 1e-12 (QR on A: ≤ 2.2e-9 m); GTSAM's Levenberg-Marquardt,
+    whose damping λI swamps the tiny gauge eigenvalue, stops 1.5e-6 m off on
+    ``2d_linear_loop`` (LM + METIS + QR). 1e-5 m covers that with a 6x margin and stays
+    below a fault's ~1e-4 m."""
 
-    cost_rel: float = 1e-8
+    cost_rel: float = 1e-10
     """Largest allowed relative difference of the final costs, ``|ca - cb| /
-    max(|ca|, |cb|, COST_FLOOR)``. At the optimum the cost is flat (first order in the
-    estimate's error squared), so agreeing estimates agree on the cost to ~1e-12; a fault
-    that changes the estimate changes the cost by far more than 1e-8."""
+    max(|ca|, |cb|, COST_FLOOR)``. At the optimum the cost is flat (second order in the
+    estimate's error), so agreeing estimates agree on it to rounding: measured ≤ 2.8e-15
+    over every pair. 1e-10 leaves 3e4 of margin; a missing or mis-weighted factor changes
+    the cost by far more."""
 
     linearization_rel: float = 1e-9
     """Largest allowed difference between one factor's information blocks AᵢᵀAᵢ, Aᵢᵀbᵢ from
-    the two backends, relative to the largest entry of that factor's block. Measured:
-    ~1e-12 (the blocks are invariant to the choice of whitening square root, so only
-    rounding separates them); 1e-9 allows for the bearing Jacobian's 1/r² at short range."""
+    the two backends, relative to the factor's own scale (see `compare.linearization`).
+    Measured ≤ 1.4e-14: the blocks are invariant to the whitening square root, so only
+    rounding separates them. 1e-9 allows for the bearing Jacobian's 1/r² at short range
+    and is 1e7 below a sign or index fault (relative error ~1)."""
 
     iteration_cost_rel: float = 1e-6
     """Largest allowed relative difference (with `COST_FLOOR`) of the cost after each
     Gauss-Newton iteration when both runs start from the same point. Early iterates are far
-    from the optimum where the cost is not flat, so small step differences show at first
-    order; 1e-6 still separates a fault (which changes the first iteration's cost by
-    percent) from rounding."""
+    from the optimum where the cost is not flat, so rounding in the step shows at first
+    order: measured ≤ 3.1e-9 (``sim_bearing_range``, GTSAM with METIS), start costs ≤ 2e-16.
+    1e-6 is 300x that and still separates a fault, which changes the first iteration's
+    cost by percent."""
 
     marginal_rel: float = 1e-6
     """Largest allowed difference between the 2×2 marginal covariance blocks of the two
-    backends, relative to the largest entry of that block. Measured ~1e-10; the blocks
-    carry the poorly-determined gauge (they are dominated by the offset's variance), so
-    rounding is amplified by cond(AᵀA) and the margin is generous."""
+    backends, relative to the largest entry of that block. The blocks carry the
+    poorly-determined gauge (with the unit prior every variable's marginal is ~1 m² plus its
+    local uncertainty), so rounding is amplified by cond(AᵀA): measured ≤ 1.4e-10 on the
+    course files and 7.6e-9 on ``sim_linear_loop``. 1e-6 is 130x the worst; a covariance
+    fault changes the local part by ≥ 1e-4 relative."""
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -1,0 +1,452 @@
+"""The agreement matrix: every native solver × every GTSAM configuration on one dataset.
+
+One call solves the dataset with each requested native method and GTSAM configuration,
+then judges::
+
+    versus reference   every result against the one chosen reference (`agree`)
+    cells              every native result against every GTSAM result (`agree`)
+    linearization      native's A, b against GTSAM's factors at the common start point
+    iterations         bearing-range: every native Gauss-Newton run against every GTSAM
+                       ``gn`` run, cost after each iteration (both start from the same x0)
+    marginals          2×2 blocks from native's AᵀA (at its solution) against GTSAM's
+
+Work is not repeated: for the linear model native's whitened system is built once and
+handed to each solver (the linearization check reuses it); for bearing-range every run
+starts from native's `initial_state`, passed to GTSAM as ``initial``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import scipy.sparse
+
+import slam_gtsam
+from native.dataset import Dataset, Result
+from native.gauss_newton import GaussNewtonConfig, gauss_newton
+from native.initialization import initial_state
+from native.linear_system import PriorWeight, build_linear_system
+from native.linearization import linearize
+from native.solvers import ProblemTooLarge, SolverUnavailable, available_methods, solve
+from slam_gtsam import GtsamConfig
+
+from .agreement import Agreement, agree, format_table
+from .iterations import IterationCheck, compare_iterations
+from .linearization import LinearizationCheck, compare_linearization
+from .marginals import MarginalCheck, compare_marginals, native_marginals
+from .tolerances import Tolerances
+
+PINV_MAX_COLS = 1000
+"""``pinv`` joins the default native methods only up to this many state columns: it
+inverts the dense N×N AᵀA (on ``2d_linear``, N = 2200: ~1 s and 230 MB, against ~0.1 s for
+the sparse methods). Ask for it by name to run it anyway."""
+
+MARGINAL_VARIABLES = 100
+"""Default number of poses and of landmarks whose marginals are compared, evenly spaced
+(all of them when there are fewer). Each costs two sparse solves per side."""
+
+
+@dataclass(frozen=True)
+class MatrixResult:
+    """Everything `run_matrix` computed on one dataset."""
+
+    dataset: str
+    """Dataset name."""
+    model: str
+    """Measurement model."""
+    reference: str
+    """Label of the reference result."""
+    results: tuple[Result, ...]
+    """Native results (in method order), then GTSAM results (in configuration order)."""
+    versus_reference: tuple[Agreement, ...]
+    """Every other result against the reference."""
+    cells: tuple[Agreement, ...]
+    """Every native result against every GTSAM result, native-major."""
+    linearization: LinearizationCheck | None
+    """Native's system against GTSAM's factors at the common start point (None if skipped)."""
+    iterations: tuple[IterationCheck, ...]
+    """Bearing-range: native Gauss-Newton vs GTSAM ``gn`` runs; empty for the linear model."""
+    marginals: MarginalCheck | None
+    """Native vs GTSAM marginal blocks at their solutions (None if skipped)."""
+    skipped: tuple[str, ...]
+    """Methods or configurations not run, each with the reason."""
+    timings: dict[str, float] = field(default_factory=dict)
+    """Seconds per phase: ``native``, ``gtsam``, ``linearization``, ``marginals``, ``compare``."""
+
+    @property
+    def checks(self) -> tuple[Any, ...]:
+        """Every verdict object (each has ``passed`` and ``pretty_str()``)."""
+        extra = tuple(c for c in (self.linearization, self.marginals) if c is not None)
+        return (*self.versus_reference, *self.cells, *self.iterations, *extra)
+
+    @property
+    def passed(self) -> bool:
+        """True when every check passed."""
+        return all(c.passed for c in self.checks)
+
+    def result(self, label: str) -> Result:
+        """The result with this label (``native:qr_colamd``)."""
+        for r in self.results:
+            if r.label == label:
+                return r
+        raise KeyError(f"no result {label!r}; have {', '.join(r.label for r in self.results)}")
+
+    def cell(self, native_label: str, gtsam_label: str) -> Agreement:
+        """The agreement of one native result with one GTSAM result, by label."""
+        for c in self.cells:
+            if c.a_label == native_label and c.b_label == gtsam_label:
+                return c
+        raise KeyError(f"no cell {native_label} x {gtsam_label}")
+
+    def worst_figures(self) -> dict[str, tuple[float, str]]:
+        """Per criterion name, the largest value over every check and which pair it was.
+
+        This is how the defaults in `Tolerances` were measured.
+        """
+        worst: dict[str, tuple[float, str]] = {}
+        for check in self.checks:
+            for c in check.criteria:
+                if c.name not in worst or not c.value <= worst[c.name][0]:
+                    worst[c.name] = (c.value, f"{check.a_label} vs {check.b_label}")
+        return worst
+
+    def pretty_str(self) -> str:
+        """Summary table against the reference, then every failing check in full."""
+        n_native = sum(r.backend == "native" for r in self.results)
+        n_gtsam = len(self.results) - n_native
+        verdict = "AGREE" if self.passed else "DISAGREE"
+        lines = [
+            f"{self.dataset} ({self.model}): {verdict} — {n_native} native x {n_gtsam} GTSAM, "
+            f"reference {self.reference}"
+        ]
+        lines += _summary_table(self.versus_reference)
+        failing_cells = [c for c in self.cells if not c.passed]
+        lines.append(
+            f"  cells native x GTSAM: {len(self.cells) - len(failing_cells)} of "
+            f"{len(self.cells)} agree"
+            + (f"; worst shape {_worst_shape(self.cells):.2e} m" if self.cells else "")
+        )
+        for check in (self.linearization, self.marginals):
+            if check is not None:
+                first = check.pretty_str().splitlines()[0]
+                lines.append(f"  {first} ({_figures(check.criteria)})")
+        if self.iterations:
+            bad = [c for c in self.iterations if not c.passed]
+            worst = max(max(c.relative) for c in self.iterations)
+            lines.append(
+                f"  iterations: {len(self.iterations) - len(bad)} of {len(self.iterations)} "
+                f"run pairs agree at every iteration (worst relative cost {worst:.2e})"
+            )
+        lines += [f"  skipped {s}" for s in self.skipped]
+        details = [*self.versus_reference, *failing_cells, *self.iterations]
+        details += [c for c in (self.linearization, self.marginals) if c is not None]
+        for check in details:
+            if not check.passed:
+                lines += ["", check.pretty_str()]
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.pretty_str()
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain-JSON form (results without their estimates)."""
+        return {
+            "dataset": self.dataset,
+            "model": self.model,
+            "reference": self.reference,
+            "passed": self.passed,
+            "results": [r.to_json_dict(include_estimate=False) for r in self.results],
+            "versus_reference": [a.to_json_dict() for a in self.versus_reference],
+            "cells": [a.to_json_dict() for a in self.cells],
+            "linearization": None
+            if self.linearization is None
+            else self.linearization.to_json_dict(),
+            "iterations": [c.to_json_dict() for c in self.iterations],
+            "marginals": None if self.marginals is None else self.marginals.to_json_dict(),
+            "skipped": list(self.skipped),
+            "timings": dict(self.timings),
+        }
+
+
+def default_native_methods(dataset: Dataset) -> tuple[str, ...]:
+    """Every installed native method, without ``pinv`` above `PINV_MAX_COLS` columns."""
+    return tuple(m for m in available_methods() if m != "pinv" or dataset.n_cols <= PINV_MAX_COLS)
+
+
+def run_matrix(
+    dataset: Dataset,
+    native_methods: Sequence[str] | None = None,
+    gtsam_configs: Sequence[GtsamConfig] | None = None,
+    reference: str | None = None,
+    tol: Tolerances | None = None,
+    *,
+    prior: PriorWeight = "unit",
+    gauss_newton_config: GaussNewtonConfig | None = None,
+    check_linearization: bool = True,
+    marginal_variables: int | None = MARGINAL_VARIABLES,
+) -> MatrixResult:
+    """Solve ``dataset`` natively and with GTSAM in every requested way and judge it all.
+
+    Parameters
+    ----------
+    dataset : Dataset
+    native_methods : sequence of str, optional
+        Native linear solvers (`native.solvers.METHODS`); for bearing-range each drives a
+        Gauss-Newton run. Default `default_native_methods`.
+    gtsam_configs : sequence of GtsamConfig, optional
+        GTSAM configurations; default the single default configuration. Pass
+        ``slam_gtsam.configurations(dataset.model)`` for all of them; configurations that
+        do not apply to the model are skipped with the reason.
+    reference : str, optional
+        Label of the reference result (``gtsam:direct/colamd/multifrontal_cholesky``,
+        ``native:qr_colamd``), or just ``native`` / ``gtsam`` for the first of that
+        backend. Default: the first GTSAM result.
+    tol : Tolerances, optional
+    prior : {'unit', 'odom'}
+        Weight of the prior on pose 0, the same for both sides (overrides the configs').
+    gauss_newton_config : GaussNewtonConfig, optional
+        Native Gauss-Newton stopping rules (bearing-range); its ``prior`` is set to ``prior``.
+    check_linearization : bool
+        Compare the per-factor linearizations at the start point.
+    marginal_variables : int or None
+        Compare the marginals of up to this many poses and as many landmarks (evenly
+        spaced); None skips the marginal check.
+
+    Returns
+    -------
+    MatrixResult
+
+    Raises
+    ------
+    ValueError
+        Unknown reference label or native method, or nothing left to compare.
+    """
+    tol = Tolerances() if tol is None else tol
+    methods = tuple(default_native_methods(dataset) if native_methods is None else native_methods)
+    configs = tuple((GtsamConfig(),) if gtsam_configs is None else gtsam_configs)
+    skipped: list[str] = []
+    timings: dict[str, float] = {}
+
+    x0 = np.zeros(dataset.n_cols) if dataset.model == "linear" else initial_state(dataset)
+    t = time.perf_counter()
+    native_results, system = _native_results(
+        dataset, methods, x0, prior, gauss_newton_config, skipped
+    )
+    timings["native"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    gtsam_results, gtsam_configs_run = _gtsam_results(dataset, configs, x0, prior, skipped)
+    timings["gtsam"] = time.perf_counter() - t
+
+    results = (*native_results, *gtsam_results)
+    if not results:
+        raise ValueError(f"{dataset.name}: no method or configuration could be run")
+    ref = _pick_reference(results, reference)
+
+    t = time.perf_counter()
+    versus = tuple(agree(r, ref, tol) for r in results if r is not ref)
+    cells = tuple(agree(n, g, tol) for n in native_results for g in gtsam_results)
+    iterations: tuple[IterationCheck, ...] = ()
+    if dataset.model == "bearing_range":
+        iterations = tuple(
+            compare_iterations(n, g, tol)
+            for n in native_results
+            for g in gtsam_results
+            if n.method.startswith("gn/") and g.method.startswith("gn/")
+        )
+    timings["compare"] = time.perf_counter() - t
+
+    linearization = None
+    if check_linearization:
+        t = time.perf_counter()
+        A, b = system if system is not None else linearize(dataset, x0, prior=prior)
+        reference_blocks = slam_gtsam.linearize_factors(dataset, x0, prior=prior)
+        linearization = compare_linearization(A, b, reference_blocks, tol)
+        timings["linearization"] = time.perf_counter() - t
+
+    marginals = None
+    if marginal_variables is not None and native_results and gtsam_results:
+        t = time.perf_counter()
+        marginals = _compare_marginals(
+            dataset,
+            native_results[0],
+            system,
+            gtsam_results[0],
+            gtsam_configs_run[0],
+            marginal_variables,
+            tol,
+        )
+        timings["marginals"] = time.perf_counter() - t
+
+    return MatrixResult(
+        dataset=dataset.name,
+        model=dataset.model,
+        reference=ref.label,
+        results=results,
+        versus_reference=versus,
+        cells=cells,
+        linearization=linearization,
+        iterations=iterations,
+        marginals=marginals,
+        skipped=tuple(skipped),
+        timings=timings,
+    )
+
+
+def spaced_ids(n: int, count: int) -> np.ndarray:
+    """Up to ``count`` evenly spaced indices in ``[0, n)``, first and last included; int64."""
+    if count >= n:
+        return np.arange(n, dtype=np.int64)
+    if count <= 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.unique(np.linspace(0, n - 1, count).round().astype(np.int64))
+
+
+# --------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------
+
+
+def _native_results(
+    dataset: Dataset,
+    methods: tuple[str, ...],
+    x0: np.ndarray,
+    prior: PriorWeight,
+    gn_config: GaussNewtonConfig | None,
+    skipped: list[str],
+) -> tuple[tuple[Result, ...], tuple[scipy.sparse.csr_array, np.ndarray] | None]:
+    """Native results, and the linear model's (A, b) built once (None for bearing-range)."""
+    out: list[Result] = []
+    system = None
+    if dataset.model == "linear":
+        t = time.perf_counter()
+        system = build_linear_system(dataset, prior=prior)
+        t_build = time.perf_counter() - t
+    else:
+        config = GaussNewtonConfig(prior=prior) if gn_config is None else gn_config
+        config = replace(config, prior=prior)
+    for method in methods:
+        try:
+            if system is not None:
+                out.append(_linear_result(dataset, system, method, t_build))
+            else:
+                out.append(gauss_newton(dataset, method=method, config=config, initial=x0))
+        except (SolverUnavailable, ProblemTooLarge) as exc:
+            skipped.append(f"native:{method}: {exc}")
+    return tuple(out), system
+
+
+def _linear_result(
+    dataset: Dataset, system: tuple[scipy.sparse.csr_array, np.ndarray], method: str, t_build: float
+) -> Result:
+    """One native linear solve of the shared system as a `Result` (cost ``‖A x − b‖²``)."""
+    A, b = system
+    solution = solve(A, b, method)
+    residual = A @ solution.x - b
+    trajectory, landmarks = dataset.layout.split(solution.x)
+    return Result(
+        backend="native",
+        method=method,
+        model=dataset.model,
+        trajectory=trajectory,
+        landmarks=landmarks,
+        cost=float(residual @ residual),
+        timings={"build": t_build, **solution.timings, "total": t_build + solution.seconds},
+        factor=solution.factor,
+        factor_nnz=solution.factor_nnz,
+    )
+
+
+def _gtsam_results(
+    dataset: Dataset,
+    configs: tuple[GtsamConfig, ...],
+    x0: np.ndarray,
+    prior: PriorWeight,
+    skipped: list[str],
+) -> tuple[tuple[Result, ...], tuple[GtsamConfig, ...]]:
+    """GTSAM results and the resolved configurations that produced them."""
+    results, used = [], []
+    for config in configs:
+        try:
+            config = replace(config, prior=prior).resolved(dataset.model)
+        except slam_gtsam.ConfigError as exc:
+            skipped.append(f"gtsam:{config.label}: {exc}")
+            continue
+        results.append(slam_gtsam.solve(dataset, config, initial=x0))
+        used.append(config)
+    return tuple(results), tuple(used)
+
+
+def _pick_reference(results: tuple[Result, ...], reference: str | None) -> Result:
+    if reference is None:
+        gtsam = [r for r in results if r.backend == "gtsam"]
+        return gtsam[0] if gtsam else results[0]
+    for r in results:
+        if reference in (r.label, r.backend, r.method):
+            return r
+    raise ValueError(
+        f"unknown reference {reference!r}; choose one of {', '.join(r.label for r in results)}"
+    )
+
+
+def _compare_marginals(
+    dataset: Dataset,
+    native_result: Result,
+    system: tuple[scipy.sparse.csr_array, np.ndarray] | None,
+    gtsam_result: Result,
+    config: GtsamConfig,
+    count: int,
+    tol: Tolerances,
+) -> MarginalCheck:
+    """Native blocks from AᵀA at its own solution vs GTSAM's at its own solution.
+
+    The linear model's A does not depend on the state, so the shared ``system`` is reused.
+    """
+    pose_ids = spaced_ids(dataset.n_poses, count)
+    landmark_ids = spaced_ids(dataset.n_landmarks, count)
+    if system is not None:
+        A = system[0]
+    else:
+        A, _ = linearize(dataset, native_result.state, prior=config.prior)
+    native = native_marginals(A, dataset.layout, pose_ids, landmark_ids)
+    reference = slam_gtsam.marginals(
+        dataset,
+        gtsam_result.state,
+        pose_ids,
+        landmark_ids,
+        config.prior,
+        heading_sigma=config.heading_sigma,
+        odometry_heading_sigma=config.odometry_heading_sigma,
+    )
+    return compare_marginals(
+        native, reference, tol, labels=(native_result.label, gtsam_result.label)
+    )
+
+
+def _summary_table(agreements: Sequence[Agreement]) -> list[str]:
+    rows = [
+        (
+            a.a_label,
+            *(f"{c.value:.2e}" for c in a.criteria),
+            "ok" if a.passed else "FAIL: " + ", ".join(c.name for c in a.failed),
+        )
+        for a in agreements
+    ]
+    header = ("versus reference", "pose shape", "landmark shape", "offset", "cost rel", "verdict")
+    return format_table(header, rows)
+
+
+def _worst_shape(agreements: Sequence[Agreement]) -> float:
+    return max(max(a.pose_shape.max_abs, a.landmark_shape.max_abs) for a in agreements)
+
+
+def _json_or_none(check: Any) -> dict[str, Any] | None:
+    return None if check is None else check.to_json_dict()
+
+
+def _figures(criteria: Sequence[Any]) -> str:
+    return ", ".join(f"{c.name} {c.value:.2e}" for c in criteria if c.name != "factor count")
