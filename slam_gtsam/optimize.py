@@ -18,8 +18,9 @@ evaluated at the (x, y) estimate with headings 0 (see `graph.course_cost`).
 Timings [s]: ``build`` (graph), ``ordering``, then ``linearize``/``eliminate``/
 ``back_substitute`` (direct) or ``optimize`` (the whole iterate loop; GTSAM's optimizers
 linearize inside ``iterate()``, so no separate ``linearize`` figure exists there), and
-``total`` (the whole call, including validation and result assembly; for iterative runs
-it excludes the one extra elimination at the estimate that counts ``factor_nnz``).
+``total`` (the whole call, including validation and the cost; it excludes assembling
+`Result.factor` from the conditionals and, for iterative runs, the one extra elimination at
+the estimate that produces it).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from native.dataset import Dataset, DatasetError, IterationRecord, Result
 
 from .config import ConfigError, GtsamConfig, LinearSolver, OrderingName, assert_never
 from .errors import check_constrained, gtsam_errors
+from .factor import triangular_factor
 from .graph import FactorGraph, build_graph, course_cost
 from .initialization import initial_state
 from .keys import n_keys, natural_ordering
@@ -69,7 +71,8 @@ def solve(
     Result
         ``backend='gtsam'``, ``method=config.label`` (optimizer resolved), trajectory
         (n_poses, 2), landmarks (n_landmarks, 2), cost, iterations, trace, timings,
-        factor_nnz (non-zeros of the eliminated factor's ``[R S]`` blocks, θ included).
+        factor (GTSAM's upper-triangular R in elimination order as a scipy CSR matrix, see
+        `slam_gtsam.factor`) and its nnz.
 
     Raises
     ------
@@ -96,18 +99,27 @@ def solve(
     timings["build"] = time.perf_counter() - t
     optimizer = config.optimizer
     if optimizer == "direct":
-        x, nnz, trace, converged, notes = _solve_direct(dataset, fg, config, x0, timings)
+        x, (bayes, ordering), trace, converged, notes = _solve_direct(
+            dataset, fg, config, x0, timings
+        )
     elif optimizer in ("gn", "lm", "dogleg"):
         x, ordering, trace, converged, notes = _solve_iterative(dataset, fg, config, x0, timings)
-        nnz = None
+        bayes = None
     else:  # pragma: no cover - resolved() never leaves None
         assert_never(optimizer)  # type: ignore[arg-type]
     cost = course_cost(dataset, fg.graph, x)
     timings["total"] = time.perf_counter() - start
-    if nnz is None:
+    if bayes is None:
         # GTSAM's optimizers keep their Bayes tree to themselves: eliminate once more at the
         # estimate with the same ordering and solver, after the clock has stopped.
-        nnz = _factor_nnz_at(dataset, fg.graph, x, ordering, config.linear_solver)
+        with gtsam_errors(dataset, f"eliminating ({config.linear_solver})"):
+            linear = fg.graph.linearize(values_from_state(dataset, x))
+            bayes = eliminate(linear, ordering, config.linear_solver)
+    factor = triangular_factor(dataset, bayes, ordering)
+    notes.append(
+        "factor: GTSAM's R in its elimination order"
+        + (" (3 columns per pose: x, y, θ)" if dataset.model == "bearing_range" else "")
+    )
     trajectory, landmarks = dataset.layout.split(x)
     return Result(
         backend="gtsam",
@@ -120,8 +132,8 @@ def solve(
         converged=converged,
         timings=timings,
         trace=tuple(trace),
-        factor=None,
-        factor_nnz=nnz,
+        factor=factor,
+        factor_nnz=int(factor.nnz),
         notes=tuple(notes),
     )
 
@@ -181,28 +193,6 @@ def eliminate(
     assert_never(solver)
 
 
-def factor_nnz(bayes: gtsam.GaussianBayesTree | gtsam.GaussianBayesNet) -> int:
-    """Non-zeros of the triangular factor: ``[R S]`` of every conditional (clique or variable).
-
-    For bearing-range graphs this counts the θ rows and columns too (3 per pose).
-    """
-    if isinstance(bayes, gtsam.GaussianBayesNet):
-        conditionals = (bayes.at(k) for k in range(bayes.size()))
-    else:
-        conditionals = (clique.conditional() for clique in _cliques(bayes))
-    return int(sum(np.count_nonzero(c.R()) + np.count_nonzero(c.S()) for c in conditionals))
-
-
-def _cliques(tree: gtsam.GaussianBayesTree) -> list[gtsam.GaussianBayesTreeClique]:
-    stack = list(tree.roots())
-    out = []
-    while stack:
-        clique = stack.pop()
-        out.append(clique)
-        stack.extend(clique[k] for k in range(clique.nrChildren()))
-    return out
-
-
 # --------------------------------------------------------------------------------------
 # Direct (linear model)
 # --------------------------------------------------------------------------------------
@@ -214,7 +204,13 @@ def _solve_direct(
     config: GtsamConfig,
     x0: np.ndarray,
     timings: dict[str, float],
-) -> tuple[np.ndarray, int, list[IterationRecord], bool, list[str]]:
+) -> tuple[
+    np.ndarray,
+    tuple[gtsam.GaussianBayesTree | gtsam.GaussianBayesNet, gtsam.Ordering],
+    list[IterationRecord],
+    bool,
+    list[str],
+]:
     keys = list(range(n_keys(dataset.layout)))
     values = values_from_state(dataset, x0)
     with gtsam_errors(dataset, "linearizing"):
@@ -233,7 +229,7 @@ def _solve_direct(
         delta = bayes.optimize()
         timings["back_substitute"] = time.perf_counter() - t
     x = x0 + np.asarray(delta.vector(keys), dtype=float).reshape(-1)
-    return x, factor_nnz(bayes), [], True, []
+    return x, (bayes, ordering), [], True, []
 
 
 # --------------------------------------------------------------------------------------
@@ -345,18 +341,6 @@ def _solve_iterative(
             f"{float(np.max(np.abs(theta))):.2g} rad at the estimate"
         )
     return x, ordering, trace, converged, notes
-
-
-def _factor_nnz_at(
-    dataset: Dataset,
-    graph: gtsam.NonlinearFactorGraph,
-    x: np.ndarray,
-    ordering: gtsam.Ordering,
-    solver: LinearSolver,
-) -> int:
-    with gtsam_errors(dataset, f"eliminating ({solver})"):
-        linear = graph.linearize(values_from_state(dataset, x))
-        return factor_nnz(eliminate(linear, ordering, solver))
 
 
 def _initial(dataset: Dataset, initial: np.ndarray) -> np.ndarray:

@@ -10,18 +10,23 @@ import gtsam
 import numpy as np
 import pytest
 import scipy.optimize
+import scipy.sparse
 from conftest import course_path
 from helpers import random_linear_dataset, tiny_dataset
 
 from native.dataset import Dataset, DatasetError, load
 from slam_gtsam import (
     GtsamConfig,
+    build_graph,
     configurations,
     initial_state,
     linear_system,
     marginals,
     solve,
+    values_from_state,
 )
+from slam_gtsam.factor import factor_columns
+from slam_gtsam.optimize import ordering_for
 
 CHI2_SIGMAS = 5.0
 """The estimation error e = x̂ - x_true of a correctly weighted least-squares problem has
@@ -148,6 +153,32 @@ def test_direct_timings_and_factor():
     assert result.iterations == 1
     assert result.trace == ()
     assert 0 < result.factor_nnz < load(course_path("2d_linear_loop")).n_cols ** 2
+
+
+@pytest.mark.parametrize(
+    "config",
+    [c for c in configurations("linear") if c.optimizer == "direct" or c.ordering == "natural"],
+    ids=lambda c: c.label.replace("/", "-"),
+)
+def test_factor_is_the_triangular_root_of_the_information(config):
+    """Rᵀ R = Pᵀ AᵀA P, with P the ordering GTSAM eliminated in."""
+    rng = np.random.default_rng(48)
+    dataset = random_linear_dataset(rng, n_poses=9, n_landmarks=5, n_observations=25)
+    result = solve(dataset, config)
+    r = result.factor
+    assert r.shape == (dataset.n_cols, dataset.n_cols)
+    assert scipy.sparse.tril(r, k=-1).nnz == 0
+    assert result.factor_nnz == r.nnz
+    graph = build_graph(dataset).graph
+    if config.optimizer == "direct":
+        graph = graph.linearize(values_from_state(dataset, result.state))
+    perm = factor_columns(dataset, ordering_for(config.ordering, dataset, graph))
+    np.testing.assert_array_equal(np.sort(perm), np.arange(dataset.n_cols))
+    a, _ = linear_system(dataset, result.state)
+    information = (a.T @ a).toarray()[np.ix_(perm, perm)]
+    np.testing.assert_allclose(
+        (r.T @ r).toarray(), information, rtol=0, atol=1e-10 * np.abs(information).max()
+    )
 
 
 def test_initial_state_of_wrong_size_is_reported():
