@@ -13,6 +13,8 @@ from conftest import REPO, course_path
 from helpers import random_linear_dataset
 
 from native import solvers
+from native.benchmark import course_style_build
+from native.benchmark import main as benchmark_main
 from native.dataset import save
 from native.linear import main, solve_linear
 from native.linear_system import build_linear_system
@@ -168,3 +170,18 @@ def test_solve_table_rows(small_dataset) -> None:
     )
     default_row = next(line for line in lines if line.startswith("native:default"))
     assert default_row.split()[4] == "-"
+
+
+def test_benchmark_baseline_builds_the_same_system(small_dataset) -> None:
+    A_course, b_course = course_style_build(small_dataset)
+    A, b = build_linear_system(small_dataset)
+    np.testing.assert_allclose(A_course.toarray(), A.toarray(), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(b_course, b, rtol=1e-12, atol=1e-12)
+
+
+def test_benchmark_runs_on_a_small_file(small_file: Path, capsys) -> None:
+    assert benchmark_main([str(small_file), "--repeats", "1", "--methods", "lu", "default"]) == 0
+    out = capsys.readouterr().out
+    assert "speed-up native (median) vs course-style" in out
+    assert re.search(r"^lu\s+[0-9.]+\s+[0-9.]+", out, re.MULTILINE), out
+    assert "BLAS threads: 1" in out
