@@ -42,9 +42,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -53,14 +51,12 @@ import numpy as np
 import slam_gtsam
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.config import load_tolerances, parse_overrides
-from compare.diagnostics import Diagnosis, diagnose, linearization_breakdown
-from compare.faults import FaultReport, catalogue_table, fault_json_dict, get_fault, inject
+from compare.faults import catalogue_table, fault_json_dict, get_fault
 from compare.machine import pinned_blas_threads
-from compare.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS, MatrixResult, run_matrix
+from compare.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
+from compare.report import DatasetComparison, compare_dataset, write_report
 from compare.tolerances import Tolerances
 from native.dataset import MODELS, Dataset, load
-from native.initialization import initial_state
-from native.linearization import linearize
 from native.solvers import METHODS, available_methods
 from slam_gtsam import GtsamConfig
 
@@ -144,43 +140,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--verbose", "-v", action="store_true", help="print every check in full")
 
 
-@dataclass(frozen=True)
-class DatasetComparison:
-    """One dataset's comparison: what was run, the verdicts and the diagnosis."""
-
-    dataset: Dataset
-    """The dataset."""
-    matrix: MatrixResult
-    """Every result and check."""
-    diagnosis: Diagnosis
-    """Where it disagrees, in words."""
-    fault: FaultReport | None
-    """With ``--inject``: what the fault did (None otherwise)."""
-    seconds: float
-    """Wall time of the comparison [s]."""
-    notes: tuple[str, ...] = ()
-    """Remarks about the defaults (``pinv`` left out)."""
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """One entry of the JSON document's ``datasets``."""
-        d = self.dataset
-        return {
-            "name": d.name,
-            "path": None if d.path is None else str(d.path),
-            "model": d.model,
-            "n_poses": d.n_poses,
-            "n_landmarks": d.n_landmarks,
-            "n_observations": d.n_observations,
-            "n_rows": d.n_rows,
-            "n_cols": d.n_cols,
-            "seconds": self.seconds,
-            "notes": list(self.notes),
-            "matrix": self.matrix.to_json_dict(),
-            "diagnosis": self.diagnosis.to_json_dict(),
-            "fault_status": None if self.fault is None else self.fault.status,
-        }
-
-
 def parse_gtsam_configs(labels: Sequence[str]) -> tuple[GtsamConfig, ...]:
     """``OPTIMIZER/ORDERING/LINEAR_SOLVER`` labels (or ``default``) as `GtsamConfig`s.
 
@@ -212,66 +171,6 @@ def parse_gtsam_configs(labels: Sequence[str]) -> tuple[GtsamConfig, ...]:
         except slam_gtsam.ConfigError as exc:
             raise UsageError(f"--gtsam-configs {label!r}: {exc}") from None
     return tuple(out)
-
-
-def compare_dataset(
-    dataset: Dataset,
-    *,
-    methods: Sequence[str] | None,
-    configs: Sequence[GtsamConfig] | None,
-    tol: Tolerances,
-    fault_name: str | None,
-    reference: str | None,
-    prior: str,
-    marginal_variables: int | None,
-) -> DatasetComparison:
-    """Run the matrix (or the fault injection) on one dataset and diagnose it."""
-    start = time.perf_counter()
-    notes: list[str] = []
-    if methods is None and "pinv" in available_methods() and dataset.n_cols > PINV_MAX_COLS:
-        notes.append(
-            f"pinv left out: N = {dataset.n_cols} > {PINV_MAX_COLS} columns makes its dense "
-            "inverse the slowest step; --methods ... pinv runs it"
-        )
-    fault_report = None
-    try:
-        if fault_name is not None:
-            fault_report = inject(
-                dataset,
-                fault_name,
-                methods,
-                configs,
-                tol,
-                prior=prior,  # type: ignore[arg-type]
-                marginal_variables=marginal_variables,
-            )
-        if fault_report is not None and fault_report.matrix is not None:
-            matrix = fault_report.matrix
-            diagnosis = fault_report.diagnosis
-            assert diagnosis is not None
-        else:
-            if fault_report is not None:
-                notes.append(fault_report.headline() + "; ran the unmodified code")
-            matrix = run_matrix(
-                dataset,
-                methods,
-                configs,
-                reference,
-                tol,
-                prior=prior,  # type: ignore[arg-type]
-                marginal_variables=marginal_variables,
-            )
-            kinds = ()
-            if matrix.linearization is not None and not matrix.linearization.passed:
-                x0 = _start_point(dataset)
-                A, b = linearize(dataset, x0, prior=prior)  # type: ignore[arg-type]
-                kinds = linearization_breakdown(dataset, x0, A, b, tol, prior=prior)
-            diagnosis = diagnose(matrix, kinds)
-    except (slam_gtsam.GtsamError, ValueError) as exc:
-        raise UsageError(f"{dataset.name}: {' '.join(str(exc).split())}") from None
-    return DatasetComparison(
-        dataset, matrix, diagnosis, fault_report, time.perf_counter() - start, tuple(notes)
-    )
 
 
 def format_comparison(comparison: DatasetComparison, *, verbose: bool = False) -> str:
@@ -332,16 +231,20 @@ def run(args: argparse.Namespace) -> int:
                 f"[{k}/{len(datasets)}] {dataset.name}: comparing ({n_configs} GTSAM "
                 f"configuration{'s' if n_configs != 1 else ''}) ..."
             )
-            comparison = compare_dataset(
-                dataset,
-                methods=methods,
-                configs=configs,
-                tol=tol,
-                fault_name=args.inject,
-                reference=args.reference,
-                prior=args.prior,
-                marginal_variables=args.marginals or None,
-            )
+            try:
+                comparison = compare_dataset(
+                    dataset,
+                    methods=methods,
+                    configs=configs,
+                    tol=tol,
+                    fault=args.inject,
+                    reference=args.reference,
+                    prior=args.prior,
+                    marginal_variables=args.marginals or None,
+                    notes=_default_notes(dataset, methods),
+                )
+            except (slam_gtsam.GtsamError, ValueError) as exc:
+                raise UsageError(f"{dataset.name}: {' '.join(str(exc).split())}") from None
             verdict = "agree" if comparison.matrix.passed else "DISAGREE"
             _progress(
                 f"[{k}/{len(datasets)}] {dataset.name}: {verdict} ({comparison.seconds:.2f} s)"
@@ -361,10 +264,9 @@ def run(args: argparse.Namespace) -> int:
         _write_json(args.json, to_json_document(comparisons, tol, args.inject))
         print(f"wrote {args.json}")
     if args.report is not None:
-        from compare.report import write_report
-
         _progress(f"writing the report to {args.report} ...")
-        path = write_report(comparisons, args.report, tol=tol, progress=_progress)
+        command = "slam-xcheck " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
+        path = write_report(comparisons, args.report, tol=tol, command=command, progress=_progress)
         print(f"wrote {path}")
     return EXIT_OK if passed else EXIT_DISAGREE
 
@@ -378,9 +280,14 @@ def _methods(requested: Sequence[str] | None) -> tuple[str, ...] | None:
     return tuple(dict.fromkeys(requested))
 
 
-def _start_point(dataset: Dataset) -> np.ndarray:
-    """The matrix's common start point: 0 (linear), `initial_state` (bearing-range)."""
-    return np.zeros(dataset.n_cols) if dataset.model == "linear" else initial_state(dataset)
+def _default_notes(dataset: Dataset, methods: Sequence[str] | None) -> list[str]:
+    """Say so when the default matrix leaves ``pinv`` out."""
+    if methods is None and "pinv" in available_methods() and dataset.n_cols > PINV_MAX_COLS:
+        return [
+            f"pinv left out: N = {dataset.n_cols} > {PINV_MAX_COLS} columns makes its dense "
+            "inverse the slowest step; --methods ... pinv runs it"
+        ]
+    return []
 
 
 def _write_json(path: Path, document: dict[str, Any]) -> None:

@@ -1,0 +1,789 @@
+"""The comparison of a dataset, and the report directory a student can paste from.
+
+`compare_dataset` runs one dataset's matrix (or a fault injection) and diagnoses it;
+`write_report` turns any number of them into ``report.md`` and its PNGs::
+
+    report.md                       everything below, figures linked relative to it
+    chi2.png                        final cost / (M - N) per dataset, with the χ² band
+    <name>_estimate.png             ground truth, native and GTSAM trajectory + landmarks
+    <name>_difference.png           per-pose and per-landmark |native - GTSAM|, log scale
+    <name>_ellipses.png             3σ marginal covariance ellipses from both backends
+    <name>_factors.png              spy plots of native's triangular factors (U, R, L)
+    <name>_cost.png                 bearing-range: cost per iteration, native and GTSAM
+    <name>_agreement.png            with several GTSAM configurations: the cell matrix
+
+χ² consistency: with correct covariances the final cost of a least-squares problem with M
+residuals and N unknowns is χ²-distributed with M - N degrees of freedom::
+
+    E[cost] = M - N,    sd[cost] = sqrt(2 (M - N)),    z = (cost - (M - N)) / sd
+
+The conditioning section measures the course's QR-versus-LU lesson: cond(A) from the
+extreme eigenvalues of AᵀA (Lanczos, shift-invert at 0 for the smallest), and for every
+native solver the distance of its pose 0 from the prior's origin. Every factor but the
+prior sees position differences only, so the exact optimum puts pose 0 on the prior's mean
+(0, 0): ``|r0|`` is each solver's error in the gauge, the direction of AᵀA's smallest
+eigenvalue, while its shape error is judged against GTSAM.
+
+Reference: CMU 16-833 "Linear and Nonlinear SLAM Solvers" (timing tables "<method> takes
+<t>s on average", the QR-versus-LU discussion).
+"""
+
+from __future__ import annotations
+
+import datetime
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
+from matplotlib.figure import Figure
+from matplotlib.patches import Ellipse
+from matplotlib.ticker import LogFormatter, NullFormatter
+
+import slam_gtsam
+from native.convergence_plots import cost_figure
+from native.dataset import Dataset, Result
+from native.initialization import initial_state
+from native.linear_system import PriorWeight
+from native.linearization import linearize
+from native.plots import estimate_figure, factor_spy_figure
+from native.summary import solve_rows
+
+from .diagnostics import Diagnosis, diagnose, linearization_breakdown
+from .faults import FaultReport, inject
+from .marginals import MarginalBlocks, native_marginals
+from .matrix import MatrixResult, run_matrix, spaced_ids
+from .tolerances import Tolerances
+
+Progress = Callable[[str], None]
+"""Receives one line of progress (the CLI prints it on stderr)."""
+
+QR_METHODS: frozenset[str] = frozenset({"qr", "qr_colamd"})
+"""Native methods that factor A itself; every other one works on AᵀA."""
+
+ELLIPSE_SIGMA = 3.0
+"""Ellipses are drawn at this many standard deviations."""
+
+ELLIPSE_POSES = 25
+"""Poses with an ellipse (evenly spaced); each costs two solves per backend."""
+
+ELLIPSE_LANDMARKS = 40
+"""Landmarks with an ellipse (evenly spaced)."""
+
+ELLIPSE_SIZE = 0.03
+"""The largest ellipse is magnified to this fraction of the map's extent (the course's
+covariances are centimetres on a 10 m map: invisible unmagnified)."""
+
+LOG_FLOOR = 1e-17
+"""Differences below this [m] are drawn at it on log axes (exact zeros have no log)."""
+
+
+@dataclass(frozen=True)
+class DatasetComparison:
+    """One dataset's comparison: the verdicts, the diagnosis and what a fault did."""
+
+    dataset: Dataset
+    """The dataset."""
+    matrix: MatrixResult
+    """Every result and check."""
+    diagnosis: Diagnosis
+    """Where it disagrees, in words."""
+    fault: FaultReport | None = None
+    """With an injected fault: what it did (None otherwise)."""
+    seconds: float = 0.0
+    """Wall time of the comparison [s]."""
+    notes: tuple[str, ...] = ()
+    """Remarks about what was run (``pinv`` left out, a fault not applicable)."""
+    prior: PriorWeight = "unit"
+    """Prior weight both sides used."""
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain-JSON form: the dataset's sizes, the matrix, the diagnosis, the fault status."""
+        d = self.dataset
+        return {
+            "name": d.name,
+            "path": None if d.path is None else str(d.path),
+            "model": d.model,
+            "n_poses": d.n_poses,
+            "n_landmarks": d.n_landmarks,
+            "n_observations": d.n_observations,
+            "n_rows": d.n_rows,
+            "n_cols": d.n_cols,
+            "seconds": self.seconds,
+            "notes": list(self.notes),
+            "matrix": self.matrix.to_json_dict(),
+            "diagnosis": self.diagnosis.to_json_dict(),
+            "fault_status": None if self.fault is None else self.fault.status,
+        }
+
+
+def start_point(dataset: Dataset) -> np.ndarray:
+    """The matrix's common start: 0 (linear), `native.initial_state` (bearing-range); (N,)."""
+    return np.zeros(dataset.n_cols) if dataset.model == "linear" else initial_state(dataset)
+
+
+def compare_dataset(
+    dataset: Dataset,
+    *,
+    methods: Sequence[str] | None = None,
+    configs: Sequence[slam_gtsam.GtsamConfig] | None = None,
+    tol: Tolerances | None = None,
+    fault: str | None = None,
+    reference: str | None = None,
+    prior: PriorWeight = "unit",
+    marginal_variables: int | None = None,
+    notes: Sequence[str] = (),
+) -> DatasetComparison:
+    """Run one dataset's matrix, or inject ``fault``, and diagnose the outcome.
+
+    Parameters
+    ----------
+    dataset : Dataset
+    methods, configs, reference, prior, marginal_variables
+        As `compare.matrix.run_matrix` (``reference`` is ignored with a fault: the faulty
+        native side is always judged against the first GTSAM result).
+    tol : Tolerances, optional
+    fault : str, optional
+        A `compare.faults.FAULTS` name. Where it does not apply, the unmodified code runs
+        and a note says so.
+    notes : sequence of str
+        Remarks to carry into the report.
+
+    Returns
+    -------
+    DatasetComparison
+    """
+    start = time.perf_counter()
+    tol = Tolerances() if tol is None else tol
+    notes = list(notes)
+    fault_report = None
+    if fault is not None:
+        fault_report = inject(
+            dataset,
+            fault,
+            methods,
+            configs,
+            tol,
+            prior=prior,
+            marginal_variables=marginal_variables,
+        )
+    if fault_report is not None and fault_report.matrix is not None:
+        matrix = fault_report.matrix
+        diagnosis = fault_report.diagnosis
+        assert diagnosis is not None
+    else:
+        if fault_report is not None:
+            notes.append(fault_report.headline() + "; ran the unmodified code")
+        matrix = run_matrix(
+            dataset,
+            methods,
+            configs,
+            reference,
+            tol,
+            prior=prior,
+            marginal_variables=marginal_variables,
+        )
+        kinds = ()
+        if matrix.linearization is not None and not matrix.linearization.passed:
+            x0 = start_point(dataset)
+            A, b = linearize(dataset, x0, prior=prior)
+            kinds = linearization_breakdown(dataset, x0, A, b, tol, prior=prior)
+        diagnosis = diagnose(matrix, kinds)
+    return DatasetComparison(
+        dataset, matrix, diagnosis, fault_report, time.perf_counter() - start, tuple(notes), prior
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Measurements behind the report
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Conditioning:
+    """The QR-versus-normal-equations lesson, measured on one dataset."""
+
+    cond_A: float
+    """2-norm condition number of the whitened A at the solution (NaN if not measured)."""
+    gauge: dict[str, float] = field(default_factory=dict)
+    """``|r0|`` [m] of every result by label: its distance from the exact gauge."""
+    shape: dict[str, float] = field(default_factory=dict)
+    """Worst shape difference [m] of every result against the reference, by label."""
+
+    @property
+    def cond_AtA(self) -> float:
+        """``cond(A)²``, the condition number the normal equations work with."""
+        return self.cond_A**2
+
+    def family(self, labels: Sequence[str], qr: bool) -> list[str]:
+        """The native labels of the QR family (``qr=True``) or of the AᵀA family."""
+        out = []
+        for label in labels:
+            backend, _, method = label.partition(":")
+            base = method.split("[", 1)[0].removeprefix("gn/").removeprefix("lm/")
+            if backend == "native" and (base in QR_METHODS) == qr:
+                out.append(label)
+        return out
+
+
+def conditioning(comparison: DatasetComparison) -> Conditioning:
+    """Measure `Conditioning` for one comparison (unmodified A at the reference solution)."""
+    matrix, dataset = comparison.matrix, comparison.dataset
+    ref = matrix.result(matrix.reference)
+    x = start_point(dataset) if dataset.model == "linear" else ref.state
+    cond = float("nan")
+    if np.all(np.isfinite(x)):
+        A, _ = linearize(dataset, x, prior=comparison.prior)
+        cond = condition_number(A)
+    gauge = {r.label: float(np.hypot(*r.trajectory[0])) for r in matrix.results}
+    shape = {
+        a.a_label: max(a.pose_shape.max_abs, a.landmark_shape.max_abs)
+        for a in matrix.versus_reference
+    }
+    return Conditioning(cond, gauge, shape)
+
+
+def condition_number(A: scipy.sparse.sparray) -> float:
+    """``cond(A) = sqrt(λmax / λmin)`` of ``AᵀA`` by Lanczos; NaN when it does not converge.
+
+    The smallest eigenvalue comes from shift-invert at 0 (one sparse factorization of AᵀA),
+    so this needs AᵀA non-singular.
+    """
+    A = scipy.sparse.csr_array(A)
+    H = (A.T @ A).tocsc()
+    try:
+        lmax = scipy.sparse.linalg.eigsh(H, k=1, which="LA", return_eigenvectors=False)[0]
+        lmin = scipy.sparse.linalg.eigsh(H, k=1, sigma=0.0, which="LM", return_eigenvectors=False)[
+            0
+        ]
+    except (scipy.sparse.linalg.ArpackError, RuntimeError, ValueError):
+        return float("nan")
+    if not lmin > 0.0:
+        return float("nan")
+    return float(np.sqrt(lmax / lmin))
+
+
+# --------------------------------------------------------------------------------------
+# Figures (matplotlib's object API only: nothing opens a window)
+# --------------------------------------------------------------------------------------
+
+
+def chi2_figure(comparisons: Sequence[DatasetComparison]) -> Figure:
+    """Final cost / (M - N) per dataset, with the 2σ band of a χ²(M - N) variable."""
+    fig = Figure(figsize=(max(5.0, 1.3 * len(comparisons) + 2.0), 4.5))
+    fig.subplots_adjust(bottom=0.25, top=0.9, left=0.14, right=0.97)
+    ax = fig.add_subplot()
+    for k, c in enumerate(comparisons):
+        dof = c.dataset.n_rows - c.dataset.n_cols
+        cost = c.matrix.result(c.matrix.reference).cost
+        band = 2.0 * np.sqrt(2.0 / dof)
+        ax.errorbar(k, cost / dof, yerr=band, fmt="o", color=f"C{k}", capsize=5)
+    ax.axhline(1.0, color="0.4", lw=0.8, ls="--")
+    ax.set_xticks(range(len(comparisons)), [c.dataset.name for c in comparisons], rotation=20)
+    ax.set_ylabel("final cost / (M − N)")
+    ax.set_title("χ² consistency (bars: ±2σ of χ²(M − N) / (M − N))")
+    ax.grid(True, lw=0.3)
+    return fig
+
+
+def difference_figure(matrix: MatrixResult) -> Figure:
+    """Per-variable distance of every result from the reference, raw and shape, log scale."""
+    ref = matrix.result(matrix.reference)
+    others = [r for r in matrix.results if r is not ref]
+    fig = Figure(figsize=(12, 7))
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.91, wspace=0.22, hspace=0.1)
+    axes = fig.subplots(2, 2, sharex="col")
+    for k, r in enumerate(others):
+        style = {"color": f"C{k % 10}", "lw": 0.8, "label": r.label}
+        if r.backend == "gtsam":
+            style["ls"] = "--"
+        for col, (a, b) in enumerate(
+            ((r.trajectory, ref.trajectory), (r.landmarks, ref.landmarks))
+        ):
+            raw = np.linalg.norm(a - b, axis=1)
+            shape = np.linalg.norm((a - r.trajectory[0]) - (b - ref.trajectory[0]), axis=1)
+            marker = "" if col == 0 else "."
+            axes[0, col].plot(np.maximum(raw, LOG_FLOOR), marker=marker, **style)
+            axes[1, col].plot(np.maximum(shape, LOG_FLOOR), marker=marker, **style)
+    for row, what in enumerate(("raw |a − b|", "shape |(a − a_r0) − (b − b_r0)|")):
+        for col, kind in enumerate(("pose", "landmark")):
+            ax = axes[row, col]
+            ax.set_yscale("log")
+            # Plain-text labels (1e-09): mathtext ones made text layout the slowest step.
+            ax.yaxis.set_major_formatter(LogFormatter(labelOnlyBase=True))
+            ax.yaxis.set_minor_formatter(NullFormatter())
+            ax.set_ylabel(f"{what} [m]")
+            ax.grid(True, lw=0.3)
+            if row == 1:
+                ax.set_xlabel(f"{kind} index")
+    axes[0, 0].set_title("poses")
+    axes[0, 1].set_title("landmarks")
+    if others:
+        axes[0, 0].legend(loc="best", fontsize="x-small")
+    fig.suptitle(f"{matrix.dataset}: difference from {matrix.reference}")
+    return fig
+
+
+def ellipse_figure(
+    dataset: Dataset,
+    native_blocks: MarginalBlocks,
+    gtsam_blocks: slam_gtsam.MarginalBlocks,
+    native_result: Result,
+    reference: Result,
+) -> Figure:
+    """3σ ellipses of each variable's covariance relative to pose 0, from both backends.
+
+    The prior only sees pose 0 and everything else only differences, so pose 0's offset
+    and the map's shape are independent: every marginal is ``Σ_ii = Σ_00 + C_i`` with
+    ``C_i = Cov(x_i - r_0)``. The raw marginals are therefore all ~``Σ_00`` (1 m² for the
+    unit prior) and look alike; ``C_i = Σ_ii - Σ_00`` shows what the measurements determine.
+    Both block sets must include pose 0.
+    """
+    fig = Figure(figsize=(8, 7))
+    ax = fig.add_subplot()
+    ax.plot(*reference.trajectory.T, color="0.6", lw=0.8, label=f"{reference.label} trajectory")
+    centres_native = np.vstack(
+        [
+            native_result.trajectory[native_blocks.pose_ids],
+            native_result.landmarks[native_blocks.landmark_ids],
+        ]
+    )
+    centres_gtsam = np.vstack(
+        [
+            reference.trajectory[gtsam_blocks.pose_ids],
+            reference.landmarks[gtsam_blocks.landmark_ids],
+        ]
+    )
+    covs = []
+    for blocks in (native_blocks, gtsam_blocks):
+        first = np.flatnonzero(np.asarray(blocks.pose_ids) == 0)
+        assert first.size, "the marginal blocks must include pose 0"
+        gauge = blocks.poses[first[0]]
+        covs.append(np.concatenate([blocks.poses, blocks.landmarks]) - gauge)
+    covs_native, covs_gtsam = covs
+    extent = float(np.ptp(np.vstack([reference.trajectory, reference.landmarks]), axis=0).max())
+    largest = ELLIPSE_SIGMA * float(np.sqrt(np.max(np.linalg.eigvalsh(covs_gtsam))))
+    magnify = max(1.0, float(10 ** np.floor(np.log10(ELLIPSE_SIZE * extent / largest))))
+    for centres, covs, style in (
+        (centres_native, covs_native, {"ec": "C0", "ls": "-", "lw": 1.2}),
+        (centres_gtsam, covs_gtsam, {"ec": "C3", "ls": "--", "lw": 1.0}),
+    ):
+        for centre, cov in zip(centres, covs, strict=True):
+            w, v = np.linalg.eigh(cov)
+            width, height = 2 * ELLIPSE_SIGMA * magnify * np.sqrt(np.maximum(w, 0.0))
+            angle = float(np.degrees(np.arctan2(v[1, 1], v[0, 1])))
+            ax.add_patch(Ellipse(centre, height, width, angle=angle, fill=False, **style))
+    ax.plot([], [], color="C0", lw=1.2, label=f"{native_result.label}")
+    ax.plot([], [], color="C3", ls="--", lw=1.0, label=f"{reference.label}")
+    ax.scatter(*reference.landmarks.T, s=8, color="0.3", label="landmarks")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(
+        f"{dataset.name}: {ELLIPSE_SIGMA:g}σ covariance relative to pose 0, magnified ×{magnify:g}"
+    )
+    ax.legend(loc="best", fontsize="small")
+    ax.grid(True, lw=0.3)
+    return fig
+
+
+def factors_figure(results: Sequence[Result]) -> Figure | None:
+    """Spy plots of the results' triangular factors, side by side; None if none has one.
+
+    A factor with the same sparsity pattern as one already drawn (``lu_colamd_manual``
+    reuses ``lu_colamd``'s) is named in that one's title instead of drawn again.
+    """
+    with_factor: list[Result] = []
+    same_as: dict[str, list[str]] = {}
+    for r in results:
+        if r.factor is None:
+            continue
+        twin = next((o for o in with_factor if _same_pattern(o.factor, r.factor)), None)
+        if twin is None:
+            with_factor.append(r)
+        else:
+            same_as.setdefault(twin.label, []).append(r.label.partition(":")[2])
+    if not with_factor:
+        return None
+    cols = min(4, len(with_factor))
+    rows = int(np.ceil(len(with_factor) / cols))
+    fig = Figure(figsize=(4.2 * cols, 4.4 * rows))
+    subfigs = np.atleast_1d(fig.subfigures(rows, cols)).ravel()
+    for sub, result in zip(subfigs, with_factor, strict=False):
+        twins = same_as.get(result.label)
+        title = result.label + (f" (= {', '.join(twins)})" if twins else "")
+        factor_spy_figure(result.factor, title, figure=sub)
+    return fig
+
+
+def _same_pattern(a: Any, b: Any) -> bool:
+    """Whether two sparse matrices have the same shape and non-zero pattern."""
+    if a.shape != b.shape or a.nnz != b.nnz:
+        return False
+    a, b = scipy.sparse.csr_array(a, copy=True), scipy.sparse.csr_array(b, copy=True)
+    a.sort_indices()  # on copies: the results' factors are never touched
+    b.sort_indices()
+    return bool(np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices))
+
+
+def agreement_figure(matrix: MatrixResult) -> Figure:
+    """The cell matrix: worst shape difference of every native × GTSAM pair (log10)."""
+    natives = [r.label for r in matrix.results if r.backend == "native"]
+    gtsams = [r.label for r in matrix.results if r.backend == "gtsam"]
+    values = np.full((len(natives), len(gtsams)), np.nan)
+    failed = np.zeros_like(values, dtype=bool)
+    for cell in matrix.cells:
+        i, j = natives.index(cell.a_label), gtsams.index(cell.b_label)
+        values[i, j] = max(cell.pose_shape.max_abs, cell.landmark_shape.max_abs, LOG_FLOOR)
+        failed[i, j] = not cell.passed
+    fig = Figure(figsize=(max(6.0, 0.35 * len(gtsams) + 4.0), 0.45 * len(natives) + 2.5))
+    ax = fig.add_subplot()
+    image = ax.imshow(np.log10(values), aspect="auto", cmap="viridis")
+    fig.colorbar(image, ax=ax, label="log10 worst shape difference [m]")
+    for i, j in zip(*np.nonzero(failed), strict=True):
+        ax.text(j, i, "x", ha="center", va="center", color="red", fontsize=9)
+    ax.set_yticks(range(len(natives)), [n.removeprefix("native:") for n in natives])
+    ax.set_xticks(
+        range(len(gtsams)), [g.removeprefix("gtsam:") for g in gtsams], rotation=90, fontsize=7
+    )
+    ax.set_title(f"{matrix.dataset}: native × GTSAM (x: disagrees)")
+    return fig
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=100)
+    return path
+
+
+# --------------------------------------------------------------------------------------
+# report.md
+# --------------------------------------------------------------------------------------
+
+
+def write_report(
+    comparisons: Sequence[DatasetComparison],
+    directory: str | Path,
+    *,
+    tol: Tolerances | None = None,
+    command: str | None = None,
+    progress: Progress | None = None,
+) -> Path:
+    """Write ``report.md`` and its PNGs for ``comparisons`` into ``directory``.
+
+    Parameters
+    ----------
+    comparisons : sequence of DatasetComparison
+        One per dataset (from `compare_dataset`).
+    directory : str or Path
+        Created if missing; existing files of the same names are overwritten.
+    tol : Tolerances, optional
+        The tolerances used (shown in the report).
+    command : str, optional
+        The command line that produced the comparisons (shown in the report).
+    progress : callable, optional
+        Receives a line per figure written.
+
+    Returns
+    -------
+    Path
+        ``directory / 'report.md'``.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    tol = Tolerances() if tol is None else tol
+    say = progress or (lambda _message: None)
+    stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
+    lines = [
+        "# slam-xcheck report: native against GTSAM",
+        "",
+        f"Generated {stamp}" + (f" by `{command}`" if command else "") + ".",
+        "",
+        "Tolerances: "
+        + ", ".join(f"`{k}` = {v:g}" for k, v in tol.to_json_dict().items())
+        + " (see `compare/tolerances.py` for what each means and why).",
+        "",
+    ]
+    lines += _summary_section(comparisons, directory)
+    conditions = {}
+    for c in comparisons:
+        say(f"report: {c.dataset.name}")
+        conditions[c.dataset.name] = conditioning(c)
+        lines += _dataset_section(c, directory)
+    lines += _conditioning_section(comparisons, conditions)
+    path = directory / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
+    out += ["| " + " | ".join(row) + " |" for row in rows]
+    return [*out, ""]
+
+
+def _summary_section(comparisons: Sequence[DatasetComparison], directory: Path) -> list[str]:
+    rows = []
+    for c in comparisons:
+        d, m = c.dataset, c.matrix
+        dof = d.n_rows - d.n_cols
+        cost = m.result(m.reference).cost
+        z = (cost - dof) / np.sqrt(2.0 * dof)
+        rows.append(
+            (
+                d.name,
+                d.model,
+                str(d.n_poses),
+                str(d.n_landmarks),
+                str(d.n_observations),
+                str(d.n_rows),
+                str(d.n_cols),
+                str(dof),
+                f"{cost:.6g}",
+                f"{cost / dof:.4f}",
+                f"{z:+.2f}",
+                "agree" if m.passed else "**DISAGREE**",
+            )
+        )
+    _save(chi2_figure(comparisons), directory / "chi2.png")
+    header = (
+        "dataset",
+        "model",
+        "poses",
+        "landmarks",
+        "observations",
+        "M",
+        "N",
+        "M − N",
+        "final cost",
+        "cost / (M − N)",
+        "z",
+        "verdict",
+    )
+    return [
+        "## Datasets and χ² consistency",
+        "",
+        *_md_table(header, rows),
+        "With correct covariances the final cost Σ‖whitened residual‖² is χ²-distributed with "
+        "M − N degrees of freedom: mean M − N, standard deviation √(2(M − N)). `z` is the "
+        "final cost's distance from that mean in standard deviations; |z| ≲ 2 says the noise "
+        "model fits the data, a large positive z that the covariances are too small (or the "
+        "model wrong), a large negative one that they are too large. The final cost is the "
+        "reference's.",
+        "",
+        "![χ² consistency](chi2.png)",
+        "",
+    ]
+
+
+def _dataset_section(c: DatasetComparison, directory: Path) -> list[str]:
+    d, m = c.dataset, c.matrix
+    name = d.name
+    ref = m.result(m.reference)
+    natives = [r for r in m.results if r.backend == "native"]
+    finite = [r for r in natives if np.all(np.isfinite(r.state))]
+    lines = [f"## {name}", "", f"{d.summary()}. Reference: `{m.reference}`.", ""]
+    lines += [f"> {n}" for n in c.notes] + ([""] if c.notes else [])
+    if c.fault is not None and c.fault.matrix is not None:
+        lines += [
+            f"**Fault injected into native: `{c.fault.fault.name}`** ({c.fault.fault.title}): "
+            f"{c.fault.fault.mistake}. Status: **{c.fault.status}**.",
+            "",
+        ]
+    lines += ["### Agreement matrix", ""]
+    rows = []
+    for a in m.versus_reference:
+        result = m.result(a.a_label)
+        rows.append(
+            (
+                f"`{a.a_label}`",
+                *(f"{x.value:.2e}" for x in a.criteria),
+                f"{np.hypot(*result.trajectory[0]):.1e}",
+                "ok" if a.passed else "**FAIL**: " + ", ".join(x.name for x in a.failed),
+            )
+        )
+    header = (
+        "result",
+        "pose shape [m]",
+        "landmark shape [m]",
+        "offset [m]",
+        "cost rel",
+        "|r0| [m]",
+    )
+    lines += _md_table((*header, "verdict"), rows)
+    for check in (m.linearization, m.marginals):
+        if check is not None:
+            lines.append(f"- {check.pretty_str().splitlines()[0]}")
+    if m.iterations:
+        good = sum(x.passed for x in m.iterations)
+        lines.append(
+            f"- iterations: {good} of {len(m.iterations)} run pairs agree at every iteration"
+        )
+    lines += [f"- skipped {s}" for s in m.skipped]
+    lines += ["", f"**Diagnosis:** {c.diagnosis.summary}", ""]
+    lines += [f"- {detail}" for detail in c.diagnosis.details] + [""]
+    if len([r for r in m.results if r.backend == "gtsam"]) > 1 and m.cells:
+        _save(agreement_figure(m), directory / f"{name}_agreement.png")
+        lines += [f"![{name} agreement matrix]({name}_agreement.png)", ""]
+
+    lines += ["### Timing", ""]
+    solve = solve_rows(d, m.results, {r.label: [r.timings.get("total", np.nan)] for r in m.results})
+    lines += _md_table(
+        ("method", "average seconds", "factor nnz", "cost", "RMSE poses [m]", "RMSE landmarks [m]"),
+        [
+            (
+                f"`{row.label}`",
+                f"{row.timing.median:.4f}",
+                "-" if row.factor_nnz is None else str(row.factor_nnz),
+                f"{row.cost:.10g}",
+                f"{row.rmse_poses:.6f}",
+                f"{row.rmse_landmarks:.6f}",
+            )
+            for row in solve
+        ],
+    )
+    lines += [
+        "One run each, the whole solve (native: build + solve; GTSAM: graph, ordering, "
+        "elimination, back substitution or the optimizer loop). `slam-xcheck bench` repeats "
+        "and splits the phases.",
+        "",
+    ]
+
+    lines += ["### Figures", ""]
+    shown = ([finite[0]] if finite else []) + [ref]
+    _save(estimate_figure(d, shown), directory / f"{name}_estimate.png")
+    lines += [f"![{name} estimates]({name}_estimate.png)", ""]
+    _save(difference_figure(m), directory / f"{name}_difference.png")
+    lines += [f"![{name} per-pose difference]({name}_difference.png)", ""]
+    ellipses = _ellipses(c, finite[0] if finite else None, ref)
+    if ellipses is not None:
+        _save(ellipses, directory / f"{name}_ellipses.png")
+        lines += [
+            f"![{name} covariance ellipses]({name}_ellipses.png)",
+            "",
+            "Ellipses: marginal covariances from native's AᵀA (solid) and `gtsam.Marginals` "
+            "(dashed), minus pose 0's. The prior sees pose 0 alone and every other factor "
+            "differences only, so each marginal is pose 0's (the gauge: 1 m² for the unit "
+            "prior) plus the covariance relative to pose 0 drawn here.",
+            "",
+        ]
+    spy = factors_figure(natives)
+    if spy is not None:
+        _save(spy, directory / f"{name}_factors.png")
+        lines += [f"![{name} factors]({name}_factors.png)", ""]
+    iterative = [r for r in m.results if r.trace and np.isfinite(r.cost)]
+    if d.model == "bearing_range" and iterative:
+        _save(cost_figure(iterative), directory / f"{name}_cost.png")
+        lines += [f"![{name} cost per iteration]({name}_cost.png)", ""]
+    return lines
+
+
+def _ellipses(c: DatasetComparison, native: Result | None, ref: Result) -> Figure | None:
+    """The ellipse figure, or None when either side has no marginals (a singular faulty AᵀA)."""
+    if native is None or not np.all(np.isfinite(ref.state)):
+        return None
+    d = c.dataset
+    pose_ids = spaced_ids(d.n_poses, ELLIPSE_POSES)
+    landmark_ids = spaced_ids(d.n_landmarks, ELLIPSE_LANDMARKS)
+    A, _ = linearize(d, start_point(d) if d.model == "linear" else native.state, prior=c.prior)
+    try:
+        native_blocks = native_marginals(A, d.layout, pose_ids, landmark_ids)
+        gtsam_blocks = slam_gtsam.marginals(d, ref.state, pose_ids, landmark_ids, c.prior)
+    except (RuntimeError, ValueError):
+        return None
+    return ellipse_figure(d, native_blocks, gtsam_blocks, native, ref)
+
+
+def _conditioning_section(
+    comparisons: Sequence[DatasetComparison], conditions: dict[str, Conditioning]
+) -> list[str]:
+    rows, paragraphs = [], []
+    for c in comparisons:
+        cond = conditions[c.dataset.name]
+        labels = [r.label for r in c.matrix.results]
+        qr, ne = cond.family(labels, qr=True), cond.family(labels, qr=False)
+        qr_gauge = max((cond.gauge[k] for k in qr), default=np.nan)
+        ne_gauge = max((cond.gauge[k] for k in ne), default=np.nan)
+        qr_shape = max((cond.shape.get(k, np.nan) for k in qr), default=np.nan)
+        ne_shape = max((cond.shape.get(k, np.nan) for k in ne), default=np.nan)
+        ref_gauge = cond.gauge.get(c.matrix.reference, np.nan)
+        rows.append(
+            (
+                c.dataset.name,
+                f"{cond.cond_A:.2e}",
+                f"{cond.cond_AtA:.2e}",
+                f"{qr_gauge:.1e}",
+                f"{ne_gauge:.1e}",
+                f"{ref_gauge:.1e}",
+                f"{qr_shape:.1e}",
+                f"{ne_shape:.1e}",
+            )
+        )
+        paragraphs.append(_conditioning_sentence(c, cond, qr_gauge, ne_gauge, qr_shape, ne_shape))
+    header = (
+        "dataset",
+        "cond(A)",
+        "cond(AᵀA)",
+        "QR: max abs(r0) [m]",
+        "AᵀA: max abs(r0) [m]",
+        "reference abs(r0) [m]",
+        "QR: max shape diff [m]",
+        "AᵀA: max shape diff [m]",
+    )
+    eps = float(np.finfo(float).eps)
+    return [
+        "## Why QR on A is better conditioned than LU or Cholesky on AᵀA",
+        "",
+        "The normal equations AᵀA x = Aᵀb have the condition number cond(AᵀA) = cond(A)²; QR "
+        "factors A itself and works with cond(A). A backward-stable solver's relative error is "
+        f"about ε·cond (ε = {eps:.1e}), so LU or Cholesky of AᵀA can lose twice as many digits "
+        "as QR of A. Here the ill-conditioned direction is known: every factor but the unit "
+        "prior sees position differences only, so the map's rigid offset (the gauge) rests on "
+        "the prior alone. The exact optimum puts pose 0 on the prior's mean (0, 0), so |r0| "
+        "is each solver's error in that direction, while the shape (everything after "
+        "subtracting each estimate's own pose 0) is well determined and agrees with GTSAM "
+        "either way. Measured (QR: `qr`, `qr_colamd`; AᵀA: every other native solver; the "
+        "reference is GTSAM's):",
+        "",
+        *_md_table(header, rows),
+        *[p + "\n" for p in paragraphs],
+    ]
+
+
+def _conditioning_sentence(
+    c: DatasetComparison,
+    cond: Conditioning,
+    qr_gauge: float,
+    ne_gauge: float,
+    qr_shape: float,
+    ne_shape: float,
+) -> str:
+    """One measured paragraph per dataset; its conclusion follows the numbers."""
+    eps = float(np.finfo(float).eps)
+    name = c.dataset.name
+    if not (np.isfinite(qr_gauge) and np.isfinite(ne_gauge)):
+        return f"- **{name}**: not every solver family ran (or finished), so no comparison."
+    text = (
+        f"- **{name}**: cond(A) ≈ {cond.cond_A:.2g}, so ε·cond(A) ≈ {eps * cond.cond_A:.1e} "
+        f"and ε·cond(AᵀA) ≈ {eps * cond.cond_AtA:.1e}. QR lands pose 0 within "
+        f"{qr_gauge:.1e} m of the origin, the AᵀA solvers within {ne_gauge:.1e} m"
+    )
+    if c.dataset.model == "bearing_range":
+        text += (
+            "; Gauss-Newton solves for a correction whose last step is tiny, so the final "
+            "iterate carries the linear solver's error only in proportion to that step"
+        )
+    if qr_gauge * 3.0 < ne_gauge:
+        text += (
+            f": {ne_gauge / max(qr_gauge, 1e-300):.0f}× further, while both agree with GTSAM "
+            f"on the shape to {max(qr_shape, ne_shape):.1e} m — the lesson, measured."
+        )
+    else:
+        text += (
+            f": no clear advantage for QR here (shape differences {qr_shape:.1e} vs "
+            f"{ne_shape:.1e} m); the offset error is already at rounding level."
+        )
+    return text
