@@ -21,15 +21,16 @@ its bearing residual is visibly wrong. A measured range that noise makes negativ
 reflected (``|range|``): a range sensor reports a distance. This only happens for a
 landmark within a few sigma of the robot.
 
-Pose ``i`` observes landmark ``j`` when ``||l_j - r_i|| <= sensor_radius``; with
-``max_observations_per_pose`` only the nearest ones are kept. Every landmark is observed, so
-the dataset always validates (an unobserved landmark makes the system rank-deficient):
+Pose ``i`` observes landmark ``j`` when ``min_range <= ||l_j - r_i|| <= sensor_radius``;
+with ``max_observations_per_pose`` only the nearest ones are kept. Every landmark is
+observed, so the dataset always validates (an unobserved landmark makes the system
+rank-deficient):
 
-- landmarks are drawn uniformly from the part of the area within ``sensor_radius`` of the
-  trajectory (uniform candidates in the area, those no pose could see rejected; batches of
-  candidates come from the same generator, so the result is still a function of the seed);
+- landmarks are drawn uniformly from the part of the area that some pose can see (uniform
+  candidates in the area, those no pose could see rejected; batches of candidates come
+  from the same generator, so the result is still a function of the seed);
 - a landmark that the cap removes from every pose that sees it is observed once, from its
-  nearest pose (which then exceeds the cap by one).
+  nearest pose that can see it (which then exceeds the cap by one).
 
 Observations are sorted by pose, then landmark, like the course files.
 
@@ -65,8 +66,8 @@ LOOP_FILL = 0.7
 landmarks outside the loop as well as inside."""
 
 RADIUS_MARGIN = 1e-9
-"""Relative margin by which a placed landmark lies inside the sensor radius, so that the
-observation search (a different distance computation) is sure to find it."""
+"""Relative margin by which a placed landmark lies inside the sensor's range interval, so
+that the observation search (a different distance computation) is sure to find it."""
 
 MAX_CANDIDATES_PER_LANDMARK = 10_000
 """Landmark candidates drawn per landmark before giving up (acceptance below 0.01 %)."""
@@ -118,6 +119,14 @@ class SimulationConfig:
     straight (until reflected). Unused by the loop."""
     sensor_radius: float = 2.0
     """Landmarks within this distance of a pose are observed from it [m]."""
+    min_range: float = 0.25
+    """Landmarks closer than this to a pose are not observed from it [m] (a sensor's blind
+    zone). A bearing-range observation from a few centimetres makes the problem
+    non-convex: the bearing swings by radians for centimetres of position error. Measured
+    on a 25 803-observation simulation with no blind zone (the closest at 9 mm): native
+    Gauss-Newton and GTSAM stopped 2.6 cm apart at costs 0.3 % apart; with 0.1 m or 0.25 m
+    both agree to 1e-10 m. The default is 5 σ of the default range noise, so a measured
+    range is never negative. The committed datasets use 0, as the course files do."""
     max_observations_per_pose: int | None = None
     """Keep only the nearest this many landmarks of each pose; None keeps all in range."""
     sigma_odom: Covariance = ((1e-4, 0.0), (0.0, 1e-4))
@@ -160,6 +169,13 @@ class SimulationConfig:
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{field_name} must be positive, got {value}")
             object.__setattr__(self, field_name, value)
+        min_range = float(self.min_range)
+        if not (np.isfinite(min_range) and 0 <= min_range < self.sensor_radius):
+            raise ValueError(
+                f"min_range must be >= 0 and below sensor_radius {self.sensor_radius}, "
+                f"got {min_range}"
+            )
+        object.__setattr__(self, "min_range", min_range)
         turn = float(self.turn_sigma)
         if not (np.isfinite(turn) and turn >= 0):
             raise ValueError(f"turn_sigma must be >= 0, got {turn}")
@@ -249,14 +265,51 @@ def loop(config: SimulationConfig) -> np.ndarray:
 # --------------------------------------------------------------------------------------
 
 
+def nearest_in_range(
+    tree: cKDTree, points: np.ndarray, k: int, min_range: float, max_range: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` nearest tree points of each point at a distance in ``[min_range, max_range]``.
+
+    Parameters
+    ----------
+    tree : scipy.spatial.cKDTree
+        Over ``n`` points.
+    points : ndarray, shape (m, 2)
+    k : int
+    min_range, max_range : float
+        [m]
+
+    Returns
+    -------
+    distance : ndarray, shape (m, k)
+        Ascending per row; ``inf`` where fewer than ``k`` points are in range [m].
+    index : ndarray of int64, shape (m, k)
+        Tree indices; ``n`` where ``distance`` is ``inf``.
+    """
+    m = len(points)
+    inner = np.zeros(m, dtype=np.int64)
+    if min_range > 0.0:
+        closer = np.nextafter(min_range, 0.0)  # query_ball_point counts distance <= r
+        inner = np.asarray(tree.query_ball_point(points, closer, return_length=True))
+    width = k + int(inner.max(initial=0))
+    distance, index = tree.query(points, k=width, distance_upper_bound=max_range)
+    distance, index = distance.reshape(m, width), index.reshape(m, width)
+    columns = inner[:, None] + np.arange(k)  # skip each row's points closer than min_range
+    distance = np.take_along_axis(distance, columns, axis=1)
+    index = np.take_along_axis(index, columns, axis=1).astype(np.int64)
+    distance[distance < min_range] = np.inf  # rounding at the boundary: never keep one
+    index[~np.isfinite(distance)] = tree.n
+    return distance, index
+
+
 def place_landmarks(
     trajectory: np.ndarray, config: SimulationConfig, rng: np.random.Generator
 ) -> np.ndarray:
-    """Landmarks uniform in the area's part within ``sensor_radius`` of ``trajectory``.
+    """Landmarks uniform in the part of the area that some pose of ``trajectory`` sees.
 
     Rejection sampling: batches of ``max(2 n_landmarks, 256)`` uniform candidates in the
-    area, keeping those within ``(1 - RADIUS_MARGIN) sensor_radius`` of some pose, until
-    ``n_landmarks`` are kept (the first ones, in draw order).
+    area, keeping those with a pose at a distance in ``[min_range, sensor_radius]`` (shrunk
+    by `RADIUS_MARGIN`), until ``n_landmarks`` are kept (the first ones, in draw order).
 
     Parameters
     ----------
@@ -277,6 +330,7 @@ def place_landmarks(
         sensor discs cover almost none of the area.
     """
     tree = cKDTree(trajectory)
+    near = (1.0 + RADIUS_MARGIN) * config.min_range
     reach = (1.0 - RADIUS_MARGIN) * config.sensor_radius
     batch = max(2 * config.n_landmarks, 256)
     budget = MAX_CANDIDATES_PER_LANDMARK * config.n_landmarks
@@ -284,8 +338,8 @@ def place_landmarks(
     n_kept = n_drawn = 0
     while n_kept < config.n_landmarks and n_drawn < budget:
         candidates = rng.uniform((0.0, 0.0), config.area, size=(batch, 2))
-        distance, _ = tree.query(candidates, distance_upper_bound=config.sensor_radius)
-        accepted = candidates[distance <= reach]
+        distance, _ = nearest_in_range(tree, candidates, 1, near, reach)
+        accepted = candidates[np.isfinite(distance[:, 0])]
         kept.append(accepted)
         n_kept += accepted.shape[0]
         n_drawn += batch
@@ -302,6 +356,7 @@ def observed_pairs(
     landmarks: np.ndarray,
     sensor_radius: float,
     max_per_pose: int | None = None,
+    min_range: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which pose observes which landmark (see the module docstring). Vectorized.
 
@@ -309,16 +364,23 @@ def observed_pairs(
     ----------
     trajectory : ndarray, shape (n_poses, 2)
     landmarks : ndarray, shape (n_landmarks, 2)
-        Each within ``sensor_radius`` of some pose (as `place_landmarks` draws them).
+        Each seen by some pose (as `place_landmarks` draws them).
     sensor_radius : float
-        [m]
+        Largest observed distance [m].
     max_per_pose : int, optional
         Keep each pose's nearest ``max_per_pose`` landmarks only.
+    min_range : float
+        Smallest observed distance [m].
 
     Returns
     -------
     pose_idx, landmark_idx : ndarray of int64, shape (n_obs,)
         Sorted by pose, then landmark; every landmark appears at least once.
+
+    Raises
+    ------
+    ValueError
+        Naming landmarks that no pose sees at a distance in ``[min_range, sensor_radius]``.
     """
     n_poses, n_landmarks = len(trajectory), len(landmarks)
     pose_tree, landmark_tree = cKDTree(trajectory), cKDTree(landmarks)
@@ -326,25 +388,25 @@ def observed_pairs(
         pairs = pose_tree.sparse_distance_matrix(
             landmark_tree, sensor_radius, output_type="ndarray"
         )
+        pairs = pairs[pairs["v"] >= min_range]
         pose_idx, landmark_idx = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
     else:
         k = min(max_per_pose, n_landmarks)
-        distance, nearest = landmark_tree.query(trajectory, k=k, distance_upper_bound=sensor_radius)
-        distance, nearest = distance.reshape(n_poses, k), nearest.reshape(n_poses, k)
+        distance, nearest = nearest_in_range(landmark_tree, trajectory, k, min_range, sensor_radius)
         found = np.isfinite(distance)
         pose_idx = np.broadcast_to(np.arange(n_poses, dtype=np.int64)[:, None], (n_poses, k))
-        pose_idx, landmark_idx = pose_idx[found], nearest[found].astype(np.int64)
-    seen = np.zeros(len(landmarks), dtype=bool)
+        pose_idx, landmark_idx = pose_idx[found], nearest[found]
+    seen = np.zeros(n_landmarks, dtype=bool)
     seen[landmark_idx] = True
     unseen = np.flatnonzero(~seen)
     if unseen.size:
-        distance, nearest = pose_tree.query(landmarks[unseen], distance_upper_bound=sensor_radius)
+        distance, nearest = nearest_in_range(
+            pose_tree, landmarks[unseen], 1, min_range, sensor_radius
+        )
         if not np.all(np.isfinite(distance)):
-            far = unseen[~np.isfinite(distance)]
-            raise ValueError(
-                f"landmarks {far[:10].tolist()} are beyond sensor_radius of every pose"
-            )
-        pose_idx = np.concatenate([pose_idx, np.asarray(nearest, dtype=np.int64)])
+            far = unseen[~np.isfinite(distance[:, 0])]
+            raise ValueError(f"landmarks {far[:10].tolist()} are not in range of any pose")
+        pose_idx = np.concatenate([pose_idx, nearest[:, 0]])
         landmark_idx = np.concatenate([landmark_idx, unseen])
     order = np.argsort(pose_idx * n_landmarks + landmark_idx)  # pairs are unique
     return pose_idx[order], landmark_idx[order]
@@ -404,7 +466,11 @@ def simulate(config: SimulationConfig) -> Dataset:
     origin = trajectory[0].copy()
     trajectory, landmarks = trajectory - origin, landmarks - origin
     pose_idx, landmark_idx = observed_pairs(
-        trajectory, landmarks, config.sensor_radius, config.max_observations_per_pose
+        trajectory,
+        landmarks,
+        config.sensor_radius,
+        config.max_observations_per_pose,
+        config.min_range,
     )
     odom = np.diff(trajectory, axis=0) + _correlated_noise(
         rng, config.sigma_odom, config.n_poses - 1
@@ -443,6 +509,7 @@ PROJECT_DATASETS: Mapping[str, SimulationConfig] = {
         sensor_radius=1.5,
         sigma_odom=((4e-4, 1.5e-4), (1.5e-4, 1e-4)),
         sigma_landmark=((0.01, -0.006), (-0.006, 0.02)),
+        min_range=0.0,
         seed=3,
     ),
     "sim_linear_loop": SimulationConfig(
@@ -456,6 +523,7 @@ PROJECT_DATASETS: Mapping[str, SimulationConfig] = {
         sensor_radius=1.3,
         sigma_odom=((2.5e-4, -1e-4), (-1e-4, 1e-4)),
         sigma_landmark=((4e-3, 2.4e-3), (2.4e-3, 9e-3)),
+        min_range=0.0,
         seed=1,
     ),
     "sim_bearing_range": SimulationConfig(
@@ -470,6 +538,7 @@ PROJECT_DATASETS: Mapping[str, SimulationConfig] = {
         sensor_radius=3.5,
         sigma_odom=((1e-4, -4e-5), (-4e-5, 4e-5)),
         sigma_landmark=((0.0025, 0.0012), (0.0012, 0.0064)),
+        min_range=0.0,
         seed=3,
     ),
 }

@@ -294,32 +294,48 @@ def test_simulate_is_deterministic_and_seeded(model: str, trajectory: str) -> No
     assert a.model == model
 
 
-def test_observations_are_sorted_within_radius_and_cover_every_landmark() -> None:
-    config = SimulationConfig(n_poses=300, n_landmarks=60, sensor_radius=1.5, seed=4)
+@pytest.mark.parametrize("min_range", [0.0, 0.4])
+def test_observations_are_sorted_in_range_and_cover_every_landmark(min_range: float) -> None:
+    config = SimulationConfig(
+        n_poses=300, n_landmarks=60, sensor_radius=1.5, min_range=min_range, seed=4
+    )
     d = simulate(config)
     key = d.pose_idx * d.n_landmarks + d.landmark_idx
     assert np.all(np.diff(key) > 0), "not sorted by (pose, landmark) or duplicated"
-    assert np.linalg.norm(_relative(d), axis=1).max() <= config.sensor_radius
+    distance = np.linalg.norm(_relative(d), axis=1)
+    assert distance.max() <= config.sensor_radius
+    assert distance.min() >= min_range
     np.testing.assert_array_equal(np.unique(d.landmark_idx), np.arange(d.n_landmarks))
     # Exactly the pairs in range (brute force).
     dist = np.linalg.norm(d.gt_landmarks[None] - d.gt_traj[:, None], axis=2)
-    expected_pose, expected_landmark = np.nonzero(dist <= config.sensor_radius)
+    expected_pose, expected_landmark = np.nonzero(
+        (dist >= min_range) & (dist <= config.sensor_radius)
+    )
     np.testing.assert_array_equal(d.pose_idx, expected_pose)
     np.testing.assert_array_equal(d.landmark_idx, expected_landmark)
 
 
-def test_max_observations_per_pose_keeps_the_nearest() -> None:
+@pytest.mark.parametrize("min_range", [0.0, 0.5])
+def test_max_observations_per_pose_keeps_the_nearest(min_range: float) -> None:
     cap = 2
     config = SimulationConfig(
-        n_poses=120, n_landmarks=40, sensor_radius=2.5, max_observations_per_pose=cap, seed=5
+        n_poses=120,
+        n_landmarks=40,
+        sensor_radius=2.5,
+        min_range=min_range,
+        max_observations_per_pose=cap,
+        seed=5,
     )
     d = simulate(config)
     np.testing.assert_array_equal(np.unique(d.landmark_idx), np.arange(d.n_landmarks))
-    assert np.linalg.norm(_relative(d), axis=1).max() <= config.sensor_radius
+    distance = np.linalg.norm(_relative(d), axis=1)
+    assert distance.max() <= config.sensor_radius
+    assert distance.min() >= min_range
     dist = np.linalg.norm(d.gt_landmarks[None] - d.gt_traj[:, None], axis=2)
+    visible = (dist >= min_range) & (dist <= config.sensor_radius)
     nearest = []  # brute force: each pose's `cap` nearest landmarks in range
     for i in range(d.n_poses):
-        in_range = np.flatnonzero(dist[i] <= config.sensor_radius)
+        in_range = np.flatnonzero(visible[i])
         nearest.append(set(in_range[np.argsort(dist[i, in_range], kind="stable")][:cap].tolist()))
     capped = set().union(*nearest)
     extra = []
@@ -330,7 +346,7 @@ def test_max_observations_per_pose_keeps_the_nearest() -> None:
     # The only additions: landmarks the cap cut everywhere, once each, from their nearest pose.
     assert sorted(j for _, j in extra) == sorted(set(range(d.n_landmarks)) - capped)
     for i, j in extra:
-        assert i == int(np.argmin(dist[:, j]))
+        assert i == int(np.argmin(np.where(visible[:, j], dist[:, j], np.inf)))
 
 
 def test_observed_pairs_rescues_capped_landmark_from_its_nearest_pose() -> None:
@@ -339,6 +355,24 @@ def test_observed_pairs_rescues_capped_landmark_from_its_nearest_pose() -> None:
     pose_idx, landmark_idx = observed_pairs(trajectory, landmarks, 2.0, max_per_pose=1)
     np.testing.assert_array_equal(pose_idx, [0, 1, 1])
     np.testing.assert_array_equal(landmark_idx, [0, 1, 2])
+    # Blind zone 0.2 m: both poses' nearest visible landmark is 2; landmark 0 is rescued by
+    # pose 1 (0.9 m; pose 0 is 0.1 m away, too close) and landmark 1 by pose 0 (1.1 m).
+    pose_idx, landmark_idx = observed_pairs(trajectory, landmarks, 2.0, 1, min_range=0.2)
+    np.testing.assert_array_equal(pose_idx, [0, 0, 1, 1])
+    np.testing.assert_array_equal(landmark_idx, [1, 2, 0, 2])
+
+
+def test_observed_pairs_names_landmarks_nobody_sees() -> None:
+    with pytest.raises(ValueError, match=r"landmarks \[1\] are not in range of any pose"):
+        observed_pairs(np.zeros((2, 2)), np.array([[1.0, 0.0], [0.05, 0.0]]), 2.0, 1, 0.1)
+
+
+def test_default_blind_zone_keeps_observations_away_from_the_robot() -> None:
+    config = SimulationConfig(model="bearing_range", n_poses=400, n_landmarks=60, seed=9)
+    d = simulate(config)
+    distance = np.linalg.norm(_relative(d), axis=1)
+    assert distance.min() >= config.min_range == 0.25
+    assert np.all(d.measurements[:, 1] > 0)
 
 
 @pytest.mark.parametrize(
@@ -438,6 +472,8 @@ def test_tiny_dataset_helper() -> None:
         ({"step_length": 0.0}, "step_length must be positive"),
         ({"sensor_radius": float("nan")}, "sensor_radius must be positive"),
         ({"turn_sigma": -0.1}, "turn_sigma must be >= 0"),
+        ({"min_range": -0.1}, "min_range must be >= 0 and below sensor_radius"),
+        ({"min_range": 2.0}, "min_range must be >= 0 and below sensor_radius 2.0"),
         ({"max_observations_per_pose": 0}, "max_observations_per_pose"),
         ({"sigma_odom": (1.0, 2.0, 3.0)}, "sigma_odom must be 2x2"),
         ({"sigma_odom": ((1.0, 0.2), (0.3, 1.0))}, "sigma_odom is not symmetric"),
@@ -457,7 +493,7 @@ def test_config_normalizes_covariances_to_tuples() -> None:
 
 
 def test_unreachable_sensor_radius_is_an_error() -> None:
-    config = SimulationConfig(n_poses=2, area=(1000.0, 1000.0), sensor_radius=0.01)
+    config = SimulationConfig(n_poses=2, area=(1000.0, 1000.0), sensor_radius=0.01, min_range=0)
     with pytest.raises(ValueError, match="within sensor_radius"):
         simulate(config)
 

@@ -27,6 +27,7 @@ _FIELDS: dict[str, str] = {
     "step": "step_length",
     "turn_sigma": "turn_sigma",
     "radius": "sensor_radius",
+    "min_range": "min_range",
     "max_obs_per_pose": "max_observations_per_pose",
     "sigma_odom": "sigma_odom",
     "sigma_landmark": "sigma_landmark",
@@ -78,6 +79,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         metavar="M",
         help=f"sensor radius [m] (default {d.sensor_radius:g})",
+    )
+    parser.add_argument(
+        "--min-range",
+        type=float,
+        metavar="M",
+        help=f"blind zone: nearer landmarks are not observed [m] (default {d.min_range:g})",
     )
     parser.add_argument(
         "--max-obs-per-pose",
