@@ -117,8 +117,8 @@ def check_homework(
         raise HomeworkError(
             f"{folder}: none of {', '.join(m + '.py' for m in COURSE_MODULES)} is there"
         )
-    linear_refs = [Reference(d) for d in datasets if d.model == "linear"]
-    nonlinear_refs = [Reference(d) for d in datasets if d.model == "bearing_range"]
+    linear_refs = [Reference.of(d) for d in datasets if d.model == "linear"]
+    nonlinear_refs = [Reference.of(d) for d in datasets if d.model == "bearing_range"]
     figures = Figures(config.report_dir)
     groups = set(config.groups)
     lines: list[CheckLine] = []

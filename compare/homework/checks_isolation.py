@@ -194,7 +194,10 @@ def check_isolation(worker: Worker, modules: Sequence[str]) -> list[CheckLine]:
                     problems.append(text + " instead of an argument")
                 else:
                     remarks.append(text)
-            problems.extend(_dynamic(worker, module, name, inputs.get((module, name))))
+            dynamic = _dynamic(worker, module, name, inputs.get((module, name)))
+            if refs.get("unbound"):  # the NameError is already explained
+                dynamic = [p for p in dynamic if "NameError" not in p]
+            problems.extend(dynamic)
         if problems:
             lines.append(
                 CheckLine(

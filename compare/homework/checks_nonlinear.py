@@ -36,6 +36,10 @@ from .tolerances import FD_ATOL, FD_STEP, FUNCTION_ATOL, FUNCTION_RTOL, INIT_ATO
 
 PROBE_POSES = 7
 PROBE_LANDMARKS = 5
+HYPOTHESIS_SHARE = 0.99
+"""A diagnosis of a probe function must reproduce what it returns at (almost) every probe,
+passing ones included: "off by π" explains the probes behind the robot only if it is also
+what the function returns in front of it."""
 PERTURBATION = 0.3
 """Standard deviation [m] of the perturbed linearization point around the initial state:
 residuals of many sigmas, a few degrees of bearing change."""
@@ -242,7 +246,7 @@ def _bearing_diagnosis(z, z_ref, probes: Probes, bad) -> list[str]:
         ok = (np.abs(wrap_angle(z[:, 0] - alt[:, 0])) <= 1e-6) & (
             np.abs(z[:, 1] - alt[:, 1]) <= 1e-6 * (1 + alt[:, 1])
         )
-        if (ok & bad).sum() >= max(1, bad.sum() // 2):
+        if ok.mean() >= HYPOTHESIS_SHARE:
             out.append(f"{text} ({int((ok & bad).sum())} of {int(bad.sum())} failing probes)")
     if not out:
         rb = np.abs(wrap_angle(z[:, 0] - theta)) > 1e-6
@@ -315,7 +319,7 @@ def _jacobian_diagnosis(J, H, bad) -> list[str]:
         ok = np.abs(J - alt).reshape(len(J), -1).max(axis=1) <= 1e-6 * (
             1 + np.abs(alt).reshape(len(J), -1).max(axis=1)
         )
-        if (ok & bad).sum() >= max(1, bad.sum() // 2):
+        if ok.mean() >= HYPOTHESIS_SHARE:
             out.append(f"{text} ({int((ok & bad).sum())} of {int(bad.sum())} failing probes)")
     if not out:
         rows = [

@@ -86,6 +86,14 @@ def small_systems() -> tuple[SmallSystem, ...]:
         if np.any(lu.perm_r != np.arange(N)):
             out.append(SmallSystem(f"SuperLU row pivoting ({M} x {N})", A, rng.normal(size=M)))
             break
+    rng = np.random.default_rng(11)
+    M, N = 24, 8
+    dominant = np.vstack([np.eye(N), 0.05 * rng.normal(size=(M - N, N))])
+    out.append(
+        SmallSystem(
+            f"well-scaled, no pivoting ({M} x {N})", sp.csr_array(dominant), rng.normal(size=M)
+        )
+    )
     rng = np.random.default_rng(7)
     N = 8
     square = rng.normal(size=(N, N)) + 3 * np.eye(N)
@@ -165,16 +173,21 @@ def _small_line(worker: Worker, method: str, systems: Sequence[SmallSystem]) -> 
                 f"{system.name}: x has {x.size} entries, expected {ref.size}",
             )
         errs.append((float(np.linalg.norm(x - ref) / np.linalg.norm(ref)), system.name))
-    worst, name = max(errs)
+    worst = max(e for e, _ in errs)
     failed = not worst <= SOLVE_RTOL
     diagnosis = []
     if failed:
-        diagnosis.append(f"wrong x on the {name} system (relative error {fmt(worst)})")
-        if "pivoting" in name and all(e <= SOLVE_RTOL for e, n in errs if n != name):
-            diagnosis.append(
-                "only the system where SuperLU pivots rows fails: the solve ignores the row "
-                "permutation (use lu.solve, or apply perm_r/perm_c when solving with L and U)"
-            )
+        bad = {n for e, n in errs if not e <= SOLVE_RTOL}
+        diagnosis.append(f"wrong x on: {', '.join(sorted(bad))}")
+        kind = FACTOR_KIND[method]
+        if kind is not None and kind[0] == "U":
+            pivots = {sy.name for sy in systems if _pivots(sy.A, kind[1])}
+            if bad <= pivots and pivots != {sy.name for sy in systems}:
+                diagnosis.append(
+                    "exactly the systems on which SuperLU pivots rows fail: the solve ignores "
+                    "the row permutation (use lu.solve, or apply perm_r and perm_c around the "
+                    "triangular solves with L and U)"
+                )
         if "colamd" in method:
             diagnosis.append(
                 "a column-permuted factorization solves for the permuted unknowns: map them "
@@ -256,6 +269,12 @@ def agreement_line(
         figures,
         seconds,
     )
+
+
+def _pivots(A: sp.csr_array, ordering: str) -> bool:
+    """Whether SuperLU pivots rows of ``AᵀA`` with this column ordering."""
+    lu = spla.splu(sp.csc_matrix(A.T @ A), permc_spec=ordering)
+    return bool(np.any(lu.perm_r != lu.perm_c))
 
 
 def _logdet(AtA: sp.csc_array) -> float:

@@ -164,11 +164,19 @@ def diagnose(
             continue
         idx = np.flatnonzero(todo)
         c = cut(student, hyp.pairs[idx], hyp.columns[idx])
+        moved = hyp.name == "row offset"
+        # A moved measurement may share its new rows with leftovers of the one it
+        # overwrote (COO entries add up): judge it at its own columns only.
         err = block_errors(
-            c.gram, c.grad, hyp.gram[idx], hyp.grad[idx], c.stray_energy, c.stray_grad
+            c.gram,
+            c.grad,
+            hyp.gram[idx],
+            hyp.grad[idx],
+            None if moved else c.stray_energy,
+            None if moved else c.stray_grad,
         )
         ok = (err.gram <= HYPOTHESIS_RTOL) & (err.grad <= HYPOTHESIS_RTOL)
-        if hyp.name == "row offset":
+        if moved:
             ok &= ~c.empty  # an empty pair holds nothing
         if not ok.any():
             continue
@@ -176,25 +184,22 @@ def diagnose(
         explained[hit] = True
         findings.append(Finding(hyp.name, hyp.message(left[hit]), int(hit.size)))
 
-    # -- What the rows of the still-unexplained measurements hold instead. --------------
-    rest = left[~explained]
-    if rest.size:
-        empty = student_cut.empty[rest]
-        if empty.any():
-            ks = rest[empty]
-            findings.append(
-                Finding(
-                    "rows left zero",
-                    f"{ks.size} {kind} row pair(s) left zero: {_ids(table, ks)} "
-                    f"({_rows(int(ks[0]))} hold nothing)",
-                    int(ks.size),
-                )
+    # -- Rows that hold nothing, and what the others hold instead. ----------------------
+    empty = student_cut.empty[left]
+    if empty.any():
+        ks = left[empty]
+        findings.append(
+            Finding(
+                "rows left zero",
+                f"{ks.size} {kind} row pair(s) left zero: the rows of {_ids(table, ks)} "
+                f"({_rows(int(ks[0]))}, ...) hold nothing",
+                int((empty & ~explained).sum()),
             )
-        occupied = rest[~empty]
-        held = _holders(table, student, occupied, occupied)
+        )
+    occupied = left[~explained & ~empty]
+    if occupied.size:
+        held = _holders(table, student, group, occupied)
         if held:
-            pairs = np.array([p for p, _ in held])
-            holders = np.array([q for _, q in held])
             text = "; ".join(
                 f"{_rows(int(p))} ({table.describe(int(p))}) hold {table.describe(int(q))}"
                 for p, q in held[:MAX_EXAMPLES]
@@ -208,8 +213,7 @@ def diagnose(
                     len(held),
                 )
             )
-            done = np.isin(occupied, pairs[holders >= 0])
-            occupied = occupied[~done]
+            occupied = occupied[~np.isin(occupied, [p for p, _ in held])]
         if occupied.size:
             findings.append(_unrecognised(table, student_cut, occupied, kind))
     return sorted(findings, key=lambda f: -f.count)
@@ -236,7 +240,7 @@ def _holders(
     ok = (cand_q >= 0) & (cand_q < table.n) & (cand_q != cand_p)
     cand_p, cand_q = cand_p[ok], cand_q[ok]
     c = cut(student, cand_p, table.columns[cand_q])
-    err = block_errors(c.gram, c.grad, gram[cand_q], grad[cand_q], c.stray_energy, c.stray_grad)
+    err = block_errors(c.gram, c.grad, gram[cand_q], grad[cand_q])
     match = (err.gram <= HYPOTHESIS_RTOL) & (err.grad <= HYPOTHESIS_RTOL) & ~c.empty
     for p, q in zip(cand_p[match].tolist(), cand_q[match].tolist(), strict=True):
         found.setdefault(p, q)
@@ -304,10 +308,6 @@ def _placement_hypotheses(
             (
                 "pose index off by one (columns of pose i+1)",
                 blocks(2 * (pose + 1), lm0 + 2 * other),
-            ),
-            (
-                "robot and landmark columns swapped (l's entries at r's columns and vice versa)",
-                blocks(lm0 + 2 * other, 2 * pose),
             ),
         ]
     else:  # odometry t: poses (t, t+1)
@@ -412,8 +412,8 @@ def _value_hypotheses(
     hyp(
         "sign flip",
         f"sign flip: AᵀA matches but Aᵀb has the opposite sign: the {kind} Jacobian is -H "
-        "(or b = h(x) - z instead of z - h(x); for a linear measurement [-I, I] also what "
-        "swapping its two variables' columns gives)",
+        "(or b = h(x) - z instead of z - h(x); for a function of l - r, as both of the "
+        "course's measurements are, also what swapping the two variables' columns gives)",
         gram_r,
         -grad_r,
     )
@@ -447,6 +447,26 @@ def _value_hypotheses(
                 g,
                 v,
             )
+        e_pi = e.copy()
+        e_pi[:, 0] = np.mod(e[:, 0] + 2 * np.pi, 2 * np.pi) - np.pi
+        g, v = _info_blocks(H, info, e_pi)
+        hyp(
+            "bearing off by π",
+            "the predicted bearing is off by π (arctan(dy/dx) instead of arctan2(dy, dx), or "
+            "the angle from the landmark to the robot)",
+            gram_r,
+            v,
+        )
+        e_02 = e.copy()
+        e_02[:, 0] = np.mod(e[:, 0], 2 * np.pi)
+        g, v = _info_blocks(H, info, e_02)
+        hyp(
+            "bearing wrapped to [0, 2π)",
+            "bearing residual wrapped to [0, 2π) instead of [-π, π) (check warp2pi)",
+            gram_r,
+            v,
+            e[:, 0] < 0,
+        )
         unwrapped = np.abs(e_raw[:, 0] - e[:, 0]) > 1.0
         g, v = _info_blocks(H, info, e_raw)
         hyp(

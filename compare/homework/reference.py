@@ -9,7 +9,7 @@ measurements for the function probes.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -127,6 +127,13 @@ class Reference:
     def solution(self) -> Result:
         """GTSAM's optimum (direct solve for linear, Gauss-Newton to convergence otherwise)."""
         return slam_gtsam.solve(self.dataset, slam_gtsam.GtsamConfig())
+
+    @staticmethod
+    @lru_cache(maxsize=16)
+    def of(dataset: Dataset) -> Reference:
+        """The `Reference` of a dataset object, shared by every check of it (datasets are
+        immutable and hashed by identity)."""
+        return Reference(dataset)
 
     def cost(self, x: np.ndarray) -> float:
         """The project's cost Σ‖whitened residual‖² at ``x`` (twice GTSAM's error)."""

@@ -113,7 +113,7 @@ class Worker:
             "python": sys.version.split()[0],
             "numpy": np.__version__,
             "files": [m for m in COURSE_MODULES if (self.student_dir / f"{m}.py").is_file()],
-            "shim": bool(shims._original is not None),
+            "shim": shims.installed(),
         }
 
     def op_import(self, msg: dict[str, Any]) -> dict[str, Any]:

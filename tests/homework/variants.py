@@ -1,0 +1,261 @@
+"""Broken (and equivalent-but-different) course implementations, made from ``correct/``.
+
+Each variant is the correct implementation with a few textual edits — the mistake a
+student makes — written into a fresh folder by `make_variant`. `VARIANTS` also records
+what the report card must say about it: the line that fails and a phrase of its diagnosis.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+CORRECT = Path(__file__).resolve().parent / "correct"
+"""The correct implementation (course API, written for these tests)."""
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A modified copy of ``correct/`` and what the card must report."""
+
+    edits: tuple[tuple[str, str, str], ...]
+    """(file, old text, new text); each old text must occur exactly once."""
+    groups: tuple[str, ...]
+    """Check groups that show the mistake (the tests run only these)."""
+    expect: tuple[tuple[str, str, str], ...] = ()
+    """(function, words of the check, words of the diagnosis) of lines that must fail."""
+    methods: tuple[str, ...] = ("default",)
+    """Solver methods to run."""
+
+
+_LINEAR_ODOM_BLOCKS = "    add_blocks(odom_rows, 2 * t, 2 * (t + 1), sqrt_inv_odom)\n"
+_LINEAR_ODOM_B = "(np.asarray(odoms) @ sqrt_inv_odom.T)"
+_LU_SOLVE = """def solve_lu(A, b):
+    lu = splu(csc_matrix(A.T @ A), permc_spec="NATURAL")
+    x = lu.solve(A.T @ b)
+    return x, lu.U
+"""
+
+VARIANTS: dict[str, Variant] = {
+    "wrong_covariance": Variant(
+        (
+            ("linear.py", _LINEAR_ODOM_BLOCKS, _LINEAR_ODOM_BLOCKS.replace("_odom)", "_obs)")),
+            ("linear.py", _LINEAR_ODOM_B, _LINEAR_ODOM_B.replace("_odom", "_obs")),
+        ),
+        ("linear",),
+        (("linear.create_linear_system", "odometry blocks", "whitened with Σ_landmark"),),
+    ),
+    "sign_flip": Variant(
+        (("linear.py", "H = np.hstack([-W, W])", "H = np.hstack([W, -W])"),),
+        ("linear",),
+        (
+            ("linear.create_linear_system", "odometry blocks", "sign flip"),
+            ("linear.create_linear_system", "observation blocks", "sign flip"),
+        ),
+    ),
+    "row_offset": Variant(
+        (
+            (
+                "linear.py",
+                "obs_rows = 2 * (n_odom + 1) + 2 * np.arange(n_obs)",
+                "obs_rows = 2 * n_odom + 2 * np.arange(n_obs)",
+            ),
+            (
+                "linear.py",
+                "b[2 * (n_odom + 1) :] = (observations",
+                "b[2 * n_odom : 2 * n_odom + 2 * n_obs] = (observations",
+            ),
+        ),
+        ("linear",),
+        (
+            ("linear.create_linear_system", "observation blocks", "row offset off by 1"),
+            ("linear.create_linear_system", "observation blocks", "left zero"),
+            ("linear.create_linear_system", "odometry blocks", "overwritten"),
+        ),
+    ),
+    "wrong_column": Variant(
+        (
+            (
+                "linear.py",
+                "2 * n_poses + 2 * landmark, sqrt_inv_obs)",
+                "2 * n_poses + 2 * landmark - 2, sqrt_inv_obs)",
+            ),
+        ),
+        ("linear",),
+        (
+            (
+                "linear.create_linear_system",
+                "observation blocks",
+                "landmark index off by one (columns of landmark j-1)",
+            ),
+        ),
+    ),
+    "missing_whitening": Variant(
+        (
+            (
+                "linear.py",
+                "sqrt_inv_odom = np.linalg.inv(scipy.linalg.sqrtm(sigma_odom))",
+                "sqrt_inv_odom = np.eye(2)",
+            ),
+            (
+                "linear.py",
+                "sqrt_inv_obs = np.linalg.inv(scipy.linalg.sqrtm(sigma_observation))",
+                "sqrt_inv_obs = np.eye(2)",
+            ),
+        ),
+        ("linear",),
+        (
+            ("linear.create_linear_system", "odometry blocks", "missing whitening"),
+            ("linear.create_linear_system", "observation blocks", "missing whitening"),
+        ),
+    ),
+    "bearing_not_wrapped": Variant(
+        (("nonlinear.py", "        residual[0] = warp2pi(residual[0])\n", ""),),
+        ("nonlinear",),
+        (("nonlinear.create_linear_system", "shifted by ±2π", "not wrapped"),),
+    ),
+    "jacobian_bearing_sign": Variant(
+        (
+            (
+                "nonlinear.py",
+                "[dy / q, -dx / q, -dy / q, dx / q],",
+                "[-dy / q, dx / q, dy / q, -dx / q],",
+            ),
+        ),
+        ("nonlinear",),
+        (
+            ("nonlinear.compute_meas_obs_jacobian", "vs GTSAM", "bearing row has the wrong sign"),
+            (
+                "nonlinear.create_linear_system",
+                "observation blocks",
+                "bearing row of the measurement Jacobian",
+            ),
+        ),
+    ),
+    "landmark_offset_missing": Variant(
+        (
+            (
+                "nonlinear.py",
+                "put(row, [2 * i, 2 * n_poses + 2 * j], sqrt_inv_obs @ H)",
+                "put(row, [2 * i, 2 * j], sqrt_inv_obs @ H)",
+            ),
+        ),
+        ("nonlinear",),
+        (
+            (
+                "nonlinear.create_linear_system",
+                "observation blocks",
+                "the 2·n_poses landmark offset is missing",
+            ),
+        ),
+    ),
+    "arctan_quadrant": Variant(
+        (("nonlinear.py", "np.arctan2(d[1], d[0])", "np.arctan(d[1] / d[0])"),),
+        ("nonlinear",),
+        (
+            ("nonlinear.bearing_range_estimation", "vs GTSAM", "arctan(dy / dx)"),
+            ("nonlinear.create_linear_system", "observation blocks", "off by π"),
+        ),
+    ),
+    "init_from_last_observation": Variant(
+        (
+            (
+                "nonlinear.py",
+                "_, first = np.unique(landmark, return_index=True)",
+                "_, first = np.unique(landmark[::-1], return_index=True)\n"
+                "    first = len(landmark) - 1 - first",
+            ),
+        ),
+        ("nonlinear",),
+        (("nonlinear.init_states", "course's rule", "last observation"),),
+    ),
+    "warp_to_0_2pi": Variant(
+        (
+            (
+                "nonlinear.py",
+                "return angle_rad - 2 * np.pi * np.floor((angle_rad + np.pi) / (2 * np.pi))",
+                "return angle_rad % (2 * np.pi)",
+            ),
+        ),
+        ("nonlinear",),
+        (
+            ("nonlinear.warp2pi", "range", "[0, 2π)"),
+            ("nonlinear.create_linear_system", "observation blocks", "wrapped to [0, 2π)"),
+        ),
+    ),
+    "lu_ignores_row_pivoting": Variant(
+        (
+            (
+                "solvers.py",
+                _LU_SOLVE,
+                _LU_SOLVE.replace(
+                    "    x = lu.solve(A.T @ b)\n",
+                    "    y = spsolve_triangular(csr_matrix(lu.L), A.T @ b, lower=True)\n"
+                    "    x = spsolve_triangular(csr_matrix(lu.U), y, lower=False)\n",
+                ),
+            ),
+        ),
+        ("solvers",),
+        (
+            ("solvers.solve_lu", "small general systems", "row permutation"),
+            ("solvers.solve", "'lu'", "shape"),
+        ),
+        ("lu",),
+    ),
+    "qr_colamd_unpermuted": Variant(
+        (("solvers.py", "    x = permutation_vector_to_matrix(E) @ y\n", "    x = y\n"),),
+        ("solvers",),
+        (
+            ("solvers.solve_qr_colamd", "small general systems", "map them back"),
+            ("solvers.solve", "'qr_colamd'", "shape"),
+        ),
+        ("qr_colamd",),
+    ),
+    "reads_script_global": Variant(
+        (
+            (
+                "nonlinear.py",
+                "sqrt_inv_obs = np.linalg.inv(scipy.linalg.sqrtm(sigma_observation))",
+                "sqrt_inv_obs = np.linalg.inv(scipy.linalg.sqrtm(sigma_landmark))",
+            ),
+        ),
+        ("isolation",),
+        (("nonlinear.py", "depends only on its arguments", "reaches for 'sigma_landmark'"),),
+    ),
+}
+"""Broken variants, one per diagnosis the checker knows, by name."""
+
+EQUIVALENT = Variant(
+    (
+        # The course's nonlinear starter leaves the prior's b at 0.
+        ("nonlinear.py", "b[0:2] = -x[0:2]", "b[0:2] = 0.0"),
+        # Bearings in [0, 2π): the residual is wrapped anyway.
+        ("nonlinear.py", "np.arctan2(d[1], d[0])", "np.arctan2(d[1], d[0]) % (2 * np.pi)"),
+        # The course errata's prior weight Σ_odom^(-1/2).
+        (
+            "linear.py",
+            "rows.append(np.array([0, 1]))\n    cols.append(np.array([0, 1]))\n"
+            "    vals.append(np.ones(2))",
+            "rows.append(np.array([0, 0, 1, 1]))\n    cols.append(np.array([0, 1, 0, 1]))\n"
+            "    vals.append(sqrt_inv_odom.reshape(-1))",
+        ),
+    ),
+    ("linear", "nonlinear", "isolation"),
+)
+"""Different from ``correct/`` but not wrong: nothing may be flagged."""
+
+
+def make_variant(variant: Variant, folder: Path) -> Path:
+    """Copy ``correct/`` into ``folder`` and apply the variant's edits; returns ``folder``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for source in CORRECT.glob("*.py"):
+        shutil.copy(source, folder / source.name)
+    for name, old, new in variant.edits:
+        path = folder / name
+        text = path.read_text()
+        count = text.count(old)
+        if count != 1:
+            raise AssertionError(f"{name}: edit text occurs {count} times: {old!r}")
+        path.write_text(text.replace(old, new))
+    return folder

@@ -1,0 +1,55 @@
+"""Each broken course implementation is caught, with the right diagnosis, and an equivalent
+but different one is not flagged."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import DATA_DIR
+from homework.variants import EQUIVALENT, VARIANTS, make_variant
+
+import native
+from compare.homework.check import HomeworkConfig, check_homework
+
+
+@pytest.fixture(scope="module")
+def datasets() -> list[native.Dataset]:
+    """One anisotropic, correlated dataset per model (the course files' isotropic
+    covariances would hide a covariance mix-up)."""
+    return [
+        native.load(DATA_DIR / "sim_linear.npz"),
+        native.load(DATA_DIR / "sim_bearing_range.npz"),
+    ]
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_broken_variant_is_caught_with_its_diagnosis(name, datasets, tmp_path):
+    variant = VARIANTS[name]
+    folder = make_variant(variant, tmp_path / name)
+    card = check_homework(
+        folder, datasets, HomeworkConfig(groups=variant.groups, methods=variant.methods)
+    )
+    print(card.pretty_str())
+    assert not card.passed
+    for function, check, words in variant.expect:
+        lines = [ln for ln in card.failures() if ln.function == function and check in ln.check]
+        assert lines, f"no failed line {function} / {check!r}:\n{card.pretty_str()}"
+        assert any(words in d for ln in lines for d in ln.diagnosis), (
+            f"{function} / {check!r}: no diagnosis mentions {words!r}:\n{card.pretty_str()}"
+        )
+    # Nothing else is blamed: every failed line is about the function the variant broke.
+    broken = {f for f, _, _ in variant.expect}
+    others = [ln for ln in card.failures() if ln.function not in broken]
+    assert not others, "\n".join(f"{ln.function}: {ln.check}: {ln.detail}" for ln in others)
+
+
+def test_equivalent_variant_passes_with_remarks(datasets, tmp_path):
+    folder = make_variant(EQUIVALENT, tmp_path / "equivalent")
+    card = check_homework(
+        folder, datasets, HomeworkConfig(groups=EQUIVALENT.groups, methods=("default",))
+    )
+    print(card.pretty_str())
+    assert card.passed, card.pretty_str()
+    remarks = " ".join(d for ln in card.lines for d in ln.diagnosis)
+    assert "prior b = 0" in remarks
+    assert "Σ_odom^(-1/2) (the course errata's weight" in remarks
+    assert "bearings outside [-π, π]" in remarks
