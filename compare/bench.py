@@ -9,8 +9,11 @@ For every dataset `run_bench` measures, with BLAS pinned to one thread (see
 - native solve: each method of `native.solve` on that system (linear model), or
   `native.gauss_newton` to convergence with that method per step (bearing-range);
 - GTSAM: `slam_gtsam.solve` for each configuration of `slam_gtsam.configurations`
-  (ordering × linear solver; optimizer too for bearing-range), its own phase split
-  (graph build, linearize, ordering, eliminate/optimize);
+  (ordering × linear solver, the ``direct`` solves for the linear model; optimizer ×
+  ordering × linear solver for bearing-range), timed by its own ``total`` with its phase
+  split (graph build, linearize, ordering, eliminate or optimize). ``total`` ends before
+  the extra elimination that `slam_gtsam.solve` runs after an iterative optimizer only to
+  count the factor's non-zeros, which is not GTSAM's work;
 - end to end, interleaved in one process so both see the same machine state: native
   load → build → solve against GTSAM load → graph build → linearize → optimize, and their
   ratio.
@@ -48,7 +51,8 @@ JSON document (`BenchReport.to_json_dict`; every time in seconds, every size a c
                         (build, linearize, ordering, eliminate, total, ...); ordering and
                         method as slam_gtsam labels them
       fill_in[]         {backend, method, ordering, factor, factor_nnz, fill_ratio
-                        (factor_nnz / nnz_information)}
+                        (factor_nnz / nnz_information), configurations (every method or
+                        GTSAM configuration with this ordering and factor size)}
       end_to_end[]      {backend, method, time: stats}: load → build → solve
       ratios[]          {native, gtsam, ratio}: GTSAM's median end-to-end time over
                         native's (>1: native is faster)
@@ -95,6 +99,18 @@ NATIVE_ORDERINGS: dict[str, str] = {
     "cholmod": "CHOLMOD default (AMD, or METIS when better)",
 }
 """What decides the elimination order of each native method (for the fill-in table)."""
+
+NATIVE_FACTORS: dict[str, str] = {
+    "lu": "U",
+    "lu_colamd": "U",
+    "lu_colamd_manual": "U",
+    "lu_mmd": "U",
+    "qr": "R",
+    "qr_colamd": "R",
+    "cholmod": "L",
+}
+"""Which triangular factor each native method keeps (``U`` of LU, ``R`` of QR, ``L`` of
+Cholesky); ``default`` and ``pinv`` keep none."""
 
 FASTEST = "fastest"
 """End-to-end selector: the method (or configuration) with the smallest median solve time;
@@ -321,22 +337,30 @@ class DatasetBench:
     """Remarks for the reader."""
 
     def fill_in(self) -> list[dict[str, Any]]:
-        """Rows of the fill-in table: every measured method with a factor."""
+        """Rows of the fill-in table: every native method with a factor, and one row per
+        GTSAM ordering and factor size (its optimizers and linear solvers give the same
+        factor pattern, listed under ``configurations``)."""
         base = self.sizes.get("nnz_information") or 0
-        rows = []
+        rows: list[dict[str, Any]] = []
+        seen: dict[tuple[str, str, int], dict[str, Any]] = {}
         for m in (*self.native, *self.gtsam):
             if m.factor_nnz is None:
                 continue
-            rows.append(
-                {
-                    "backend": m.backend,
-                    "method": m.method,
-                    "ordering": m.ordering,
-                    "factor": m.factor,
-                    "factor_nnz": m.factor_nnz,
-                    "fill_ratio": m.factor_nnz / base if base else None,
-                }
-            )
+            key = (m.backend, m.ordering, m.factor_nnz)
+            if m.backend == "gtsam" and key in seen:
+                seen[key]["configurations"].append(m.method)
+                continue
+            row = {
+                "backend": m.backend,
+                "method": m.method,
+                "ordering": m.ordering,
+                "factor": m.factor,
+                "factor_nnz": m.factor_nnz,
+                "fill_ratio": m.factor_nnz / base if base else None,
+                "configurations": [m.method],
+            }
+            seen[key] = row
+            rows.append(row)
         return rows
 
     def ratios(self) -> list[dict[str, Any]]:
@@ -477,6 +501,11 @@ def _bench_one(item: str | Path | Dataset, config: BenchConfig, say: Progress) -
 
     end_to_end = _end_to_end(dataset, path, native_rows, gtsam_rows, gtsam_configs, config, say)
     notes.extend(_ordering_notes(native_rows))
+    if dataset.model == "bearing_range" and gtsam_rows:
+        notes.append(
+            "GTSAM's bearing-range factor counts the held heading θ too (Pose2: 3 unknowns "
+            "per pose against native's 2), so its nnz is not directly comparable"
+        )
     return DatasetBench(
         name=dataset.name,
         path=str(path) if path is not None else None,
@@ -544,7 +573,7 @@ def _bench_native(
         factor, nnz, iterations = value.factor_name, value.factor_nnz, 1
     else:
         cost, iterations, nnz = value.cost, value.iterations, value.factor_nnz
-        factor = _factor_name(value.factor)
+        factor = NATIVE_FACTORS.get(method) if nnz is not None else None
     return MethodBench(
         "native",
         method,
@@ -556,18 +585,6 @@ def _bench_native(
         iterations=iterations,
         cost=cost,
     )
-
-
-def _factor_name(factor: Any) -> str | None:
-    """``U``/``R``/``L`` guessed from a factor's triangle (for results that only hold it)."""
-    if factor is None or not hasattr(factor, "tocoo"):
-        return None
-    coo = factor.tocoo()
-    if np.all(coo.row <= coo.col):
-        return "U/R"
-    if np.all(coo.row >= coo.col):
-        return "L"
-    return None
 
 
 # --------------------------------------------------------------------------------------
@@ -659,8 +676,9 @@ def _gtsam_ordering(gcfg: Any) -> str:
 
 
 def _gtsam_factor(gcfg: Any) -> str:
-    solver = str(getattr(gcfg, "linear_solver", "")).lower()
-    return "R" if "qr" in solver else "R (Cholesky)"
+    """GTSAM's conditionals hold ``[R S]`` blocks: upper triangular whether they come from
+    Cholesky or QR."""
+    return "R"
 
 
 def _gtsam_dataset_phases(rows: Sequence[MethodBench]) -> dict[str, TimingStats]:
@@ -876,7 +894,12 @@ def _render(report: BenchReport, *, markdown: bool) -> str:
                 [
                     [
                         r["backend"],
-                        r["method"],
+                        r["method"]
+                        + (
+                            f" (and {len(r['configurations']) - 1} more)"
+                            if len(r["configurations"]) > 1
+                            else ""
+                        ),
                         r["ordering"],
                         r["factor"] or "-",
                         _fmt_n(r["factor_nnz"]),

@@ -145,7 +145,11 @@ class ScalingConfig:
     """Largest N for dense ``pinv`` (N x N SVD: O(N³); 2d_linear's N = 2,200 takes ~5 s)."""
     natural_max_measurements: int = 30_000
     """Largest rung for NATURAL orderings: eliminating every pose before any landmark fills
-    the factor toward n_poses x n_landmarks entries."""
+    the factor toward n_poses x n_landmarks entries (linear model: measured 1.3M nnz, 2 s
+    for SuperLU and 6 s for SPQR at 30k; t ∝ n^3)."""
+    natural_max_measurements_bearing_range: int = 10_000
+    """The same for bearing-range, where Gauss-Newton factorizes ~7 times: at 30k NATURAL
+    took 56 s (SuperLU) and 71 s (GTSAM)."""
     min_range: float = 0.3
     """Bearing-range only: observations whose true range is below this [m] are dropped. A
     landmark a few cm from the robot has a bearing Jacobian ~1/range that makes Gauss-Newton
@@ -276,7 +280,8 @@ class Slope:
     method: str
     """Method or ordering; ``*`` for phases pooled over methods (build, linearize)."""
     phase: str
-    """Phase name, or ``peak_rss``."""
+    """Phase name, or ``peak_rss_extra`` (peak minus the child's baseline after imports,
+    which would flatten the slope at the small end)."""
     slope: float
     """Least-squares ``s`` in ``t ∝ n^s`` over all rungs measured."""
     slope_top: float | None
@@ -318,7 +323,12 @@ class ScalingReport:
         for r in self.runs:
             if r.model != model or r.series != series or not r.ok:
                 continue
-            value = r.peak_rss_bytes if phase == "peak_rss" else r.phases.get(phase)
+            if phase == "peak_rss":
+                value = r.peak_rss_bytes
+            elif phase == "peak_rss_extra":  # what the run itself added to the baseline
+                value = (r.peak_rss_bytes or 0) - (r.baseline_rss_bytes or 0)
+            else:
+                value = r.phases.get(phase)
             if value is not None and value > 0:
                 pts.append((r.n_measurements, float(value)))
         return sorted(pts)
@@ -345,7 +355,7 @@ class ScalingReport:
             for s in series:
                 backend, method = s.split(":", 1)
                 phases = ("ordering", "eliminate") if backend == "gtsam" else ()
-                phases += ("solve", "end_to_end", "peak_rss")
+                phases += ("solve", "end_to_end", "peak_rss_extra")
                 if model != "linear":
                     phases += ("solve_per_iteration",)
                 for phase in phases:
@@ -503,11 +513,16 @@ def skip_reason(
             f"dense pinv: N = {problem.n_cols:,} columns needs ~{gb:.1f} GB of N x N matrices "
             f"and an O(N³) SVD (limit N <= {config.pinv_max_cols:,})"
         )
-    if series in NATURAL_METHODS and problem.n_measurements > config.natural_max_measurements:
+    natural_cap = (
+        config.natural_max_measurements
+        if problem.model == "linear"
+        else config.natural_max_measurements_bearing_range
+    )
+    if series in NATURAL_METHODS and problem.n_measurements > natural_cap:
         return (
             "NATURAL ordering eliminates every pose before any landmark: the factor fills "
             f"toward n_poses x n_landmarks = {problem.n_poses * problem.n_landmarks:,} entries "
-            f"(limit {config.natural_max_measurements:,} measurements)"
+            f"(limit {natural_cap:,} measurements)"
         )
     if not history:
         return None
@@ -921,6 +936,21 @@ def _fmt_s(seconds: float | None) -> str:
     return f"{seconds:.1e}"
 
 
+_TABLE_PHASES = frozenset(
+    {"load", "build", "linearize", "ordering", "solve", "end_to_end", "pipeline", "gn.total"}
+)
+
+
+def _split(phases: Mapping[str, float]) -> str:
+    """Where the solve time goes: the solver's own phases not already in the table."""
+    parts = [
+        f"{k.split('.', 1)[-1]} {_fmt_s(v)}"
+        for k, v in phases.items()
+        if k not in _TABLE_PHASES and k != "solve_per_iteration"
+    ]
+    return ", ".join(parts)
+
+
 def _render(report: ScalingReport) -> str:
     lines = [report.machine.header(), ""]
     for model in report.config.models:
@@ -935,7 +965,7 @@ def _render(report: ScalingReport) -> str:
             )
             cols = ("load", "build", "linear.", "order.", "solve", "e2e", "peak")
             header = f"    {'series':<18} " + " ".join(f"{c:>7}" for c in cols)
-            header += f" {'nnz':>11} {'it':>3}"
+            header += f" {'nnz':>11} {'it':>3}  split of solve"
             lines.append(header)
             for r in (r for r in report.runs if r.model == model and r.target == p.target):
                 if not r.ok:
@@ -948,7 +978,7 @@ def _render(report: ScalingReport) -> str:
                     f"{_fmt_s(ph.get('linearize')):>7} {_fmt_s(ph.get('ordering')):>7} "
                     f"{_fmt_s(ph.get('solve')):>7} {_fmt_s(ph.get('end_to_end')):>7} {peak:>7} "
                     f"{(f'{r.factor_nnz:,}' if r.factor_nnz else '-'):>11} "
-                    f"{(r.iterations if r.iterations is not None else '-')!s:>3}"
+                    f"{(r.iterations if r.iterations is not None else '-')!s:>3}  {_split(ph)}"
                 )
         lines.append("")
     slopes = report.slopes()

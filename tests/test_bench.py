@@ -308,7 +308,7 @@ def test_scaling_ladder_two_smallest_rungs(
     code = main(
         [
             "bench", "--scaling", "--max-measurements", str(smallest[-1]), "--quiet",
-            "--methods", "lu_colamd", "lu_mmd", "--gtsam", "metis", "--sample-seconds", "0",
+            "--methods", "lu_mmd", "--gtsam", "metis", "--sample-seconds", "0",
             "--plot", str(plot), "--json", str(out),
         ]
     )  # fmt: skip
@@ -326,7 +326,7 @@ def test_scaling_ladder_two_smallest_rungs(
     for p in problems:
         np.testing.assert_allclose(p["n_measurements"], p["target"], rtol=SIZE_RTOL)
     runs = {(r["model"], r["target"], r["backend"], r["method"]): r for r in doc["runs"]}
-    assert len(runs) == 2 * len(smallest) * 3
+    assert len(runs) == 2 * len(smallest) * 2
     for key, r in runs.items():
         assert r["status"] == "ok", (key, r["reason"])
         assert r["peak_rss_bytes"] > r["baseline_rss_bytes"] > 0, r
@@ -337,5 +337,6 @@ def test_scaling_ladder_two_smallest_rungs(
             np.testing.assert_allclose(costs, costs[0], rtol=COST_RTOL)
     slope_keys = {(s["model"], s["backend"], s["method"], s["phase"]) for s in doc["slopes"]}
     assert ("linear", "native", "*", "build") in slope_keys
+    assert ("linear", "native", "lu_mmd", "peak_rss_extra") in slope_keys
     assert ("bearing_range", "gtsam", "metis", "end_to_end") in slope_keys
-    assert any(t["name"].startswith("native build + lu_colamd") for t in doc["targets"])
+    assert any(t["name"].startswith("native build + lu_mmd") for t in doc["targets"])
