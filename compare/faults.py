@@ -30,6 +30,10 @@ weight (the course's hard-coded identity), so their diagnosis names exactly thos
 A faulty run that raises (a singular system without the prior, a landmark estimate on its
 robot) is not an error of this module: it becomes a `Result` with NaN estimate and cost
 and the failure in its notes, which every agreement criterion then fails.
+
+Entry points: `inject` (one fault on one dataset, judged: `FaultReport`) and
+`compare_dataset` (one dataset's matrix with or without a fault, diagnosed:
+`DatasetComparison`, what ``slam-xcheck compare`` prints and `compare.report` draws).
 """
 
 from __future__ import annotations
@@ -63,12 +67,19 @@ from native.linear_system import (
     odometry_measurement,
     prior_sqrt_information,
 )
+from native.linearization import linearize
 from native.noise import sqrt_information, whiten
 from native.solvers import ProblemTooLarge, SolverUnavailable, solve
 from slam_gtsam import GtsamConfig
 
 from .agreement import Agreement, agree, format_table
-from .diagnostics import Diagnosis, KindCheck, diagnose, linearization_by_kind
+from .diagnostics import (
+    Diagnosis,
+    KindCheck,
+    diagnose,
+    linearization_breakdown,
+    linearization_by_kind,
+)
 from .iterations import compare_iterations
 from .linearization import compare_linearization
 from .marginals import compare_marginals, native_marginals
@@ -341,6 +352,11 @@ def faulty_cost(
 # --------------------------------------------------------------------------------------
 
 
+def start_point(dataset: Dataset) -> np.ndarray:
+    """The matrix's common start: 0 (linear), `native.initial_state` (bearing-range); (N,)."""
+    return np.zeros(dataset.n_cols) if dataset.model == "linear" else initial_state(dataset)
+
+
 def fault_method(method: str, fault: Fault | None) -> str:
     """`Result.method` of a run with ``fault``: ``lu_colamd[sigma_inverse]``."""
     return method if fault is None else f"{method}[{fault.name}]"
@@ -510,7 +526,7 @@ def _run_faulty_matrix(
         check_linearization=False,
         marginal_variables=None,
     )
-    x0 = np.zeros(dataset.n_cols) if dataset.model == "linear" else initial_state(dataset)
+    x0 = start_point(dataset)
     skipped = list(base.skipped)
     t = time.perf_counter()
     natives: list[Result] = []
@@ -762,3 +778,119 @@ def fault_json_dict(fault: Fault) -> dict[str, Any]:
         "models": list(fault.models),
         "shows_when": fault.shows_when,
     }
+
+
+# --------------------------------------------------------------------------------------
+# One dataset, with or without a fault
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DatasetComparison:
+    """One dataset's comparison: the verdicts, the diagnosis and what a fault did."""
+
+    dataset: Dataset
+    """The dataset."""
+    matrix: MatrixResult
+    """Every result and check."""
+    diagnosis: Diagnosis
+    """Where it disagrees, in words."""
+    fault: FaultReport | None = None
+    """With an injected fault: what it did (None otherwise)."""
+    seconds: float = 0.0
+    """Wall time of the comparison [s]."""
+    notes: tuple[str, ...] = ()
+    """Remarks about what was run (``pinv`` left out, a fault not applicable)."""
+    prior: PriorWeight = "unit"
+    """Prior weight both sides used."""
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain-JSON form: the dataset's sizes, the matrix, the diagnosis, the fault status."""
+        d = self.dataset
+        return {
+            "name": d.name,
+            "path": None if d.path is None else str(d.path),
+            "model": d.model,
+            "n_poses": d.n_poses,
+            "n_landmarks": d.n_landmarks,
+            "n_observations": d.n_observations,
+            "n_rows": d.n_rows,
+            "n_cols": d.n_cols,
+            "seconds": self.seconds,
+            "notes": list(self.notes),
+            "matrix": self.matrix.to_json_dict(),
+            "diagnosis": self.diagnosis.to_json_dict(),
+            "fault_status": None if self.fault is None else self.fault.status,
+        }
+
+
+def compare_dataset(
+    dataset: Dataset,
+    *,
+    methods: Sequence[str] | None = None,
+    configs: Sequence[slam_gtsam.GtsamConfig] | None = None,
+    tol: Tolerances | None = None,
+    fault: str | None = None,
+    reference: str | None = None,
+    prior: PriorWeight = "unit",
+    marginal_variables: int | None = None,
+    notes: Sequence[str] = (),
+) -> DatasetComparison:
+    """Run one dataset's matrix, or inject ``fault``, and diagnose the outcome.
+
+    Parameters
+    ----------
+    dataset : Dataset
+    methods, configs, reference, prior, marginal_variables
+        As `compare.matrix.run_matrix` (``reference`` is ignored with a fault: the faulty
+        native side is always judged against the first GTSAM result).
+    tol : Tolerances, optional
+    fault : str, optional
+        A `compare.faults.FAULTS` name. Where it does not apply, the unmodified code runs
+        and a note says so.
+    notes : sequence of str
+        Remarks to carry into the report.
+
+    Returns
+    -------
+    DatasetComparison
+    """
+    start = time.perf_counter()
+    tol = Tolerances() if tol is None else tol
+    notes = list(notes)
+    fault_report = None
+    if fault is not None:
+        fault_report = inject(
+            dataset,
+            fault,
+            methods,
+            configs,
+            tol,
+            prior=prior,
+            marginal_variables=marginal_variables,
+        )
+    if fault_report is not None and fault_report.matrix is not None:
+        matrix = fault_report.matrix
+        diagnosis = fault_report.diagnosis
+        assert diagnosis is not None
+    else:
+        if fault_report is not None:
+            notes.append(fault_report.headline() + "; ran the unmodified code")
+        matrix = run_matrix(
+            dataset,
+            methods,
+            configs,
+            reference,
+            tol,
+            prior=prior,
+            marginal_variables=marginal_variables,
+        )
+        kinds = ()
+        if matrix.linearization is not None and not matrix.linearization.passed:
+            x0 = start_point(dataset)
+            A, b = linearize(dataset, x0, prior=prior)
+            kinds = linearization_breakdown(dataset, x0, A, b, tol, prior=prior)
+        diagnosis = diagnose(matrix, kinds)
+    return DatasetComparison(
+        dataset, matrix, diagnosis, fault_report, time.perf_counter() - start, tuple(notes), prior
+    )

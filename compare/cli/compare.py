@@ -51,10 +51,15 @@ import numpy as np
 import slam_gtsam
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.config import load_tolerances, parse_overrides
-from compare.faults import catalogue_table, fault_json_dict, get_fault
+from compare.faults import (
+    DatasetComparison,
+    catalogue_table,
+    compare_dataset,
+    fault_json_dict,
+    get_fault,
+)
 from compare.machine import pinned_blas_threads
 from compare.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
-from compare.report import DatasetComparison, compare_dataset, write_report
 from compare.tolerances import Tolerances
 from native.dataset import MODELS, Dataset, load
 from native.solvers import METHODS, available_methods
@@ -264,6 +269,8 @@ def run(args: argparse.Namespace) -> int:
         _write_json(args.json, to_json_document(comparisons, tol, args.inject))
         print(f"wrote {args.json}")
     if args.report is not None:
+        from compare.report import write_report  # matplotlib only when a report is asked for
+
         _progress(f"writing the report to {args.report} ...")
         command = "slam-xcheck " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
         path = write_report(comparisons, args.report, tol=tol, command=command, progress=_progress)
