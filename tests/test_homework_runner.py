@@ -144,3 +144,19 @@ def test_import_that_exits_is_a_failed_import(tmp_path):
         out = worker.import_module("utils", ["vectorize_state"], fresh=True)
     assert not out.ok
     assert "sys.exit(3)" in out.error
+
+
+def test_the_students_process_imports_neither_gtsam_nor_the_checker(tmp_path):
+    probe = (CORRECT / "utils.py").read_text() + textwrap.dedent(
+        """
+        import sys
+
+        def loaded():
+            return [m for m in ("gtsam", "slam_gtsam", "compare", "native") if m in sys.modules]
+        """
+    )
+    folder = _folder(tmp_path, utils=probe)
+    with Worker(folder) as worker:
+        out = worker.call("utils", "loaded")
+    assert out.ok, out.error
+    assert out.value == ()

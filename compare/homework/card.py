@@ -7,6 +7,8 @@ linked (`ReportCard.to_markdown`), and plain JSON (`ReportCard.to_json_dict`).
 from __future__ import annotations
 
 import math
+import shutil
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -25,7 +27,7 @@ class CheckLine:
     function: str
     """The student's function, ``module.name`` (``linear.create_linear_system``)."""
     check: str
-    """What was checked, short (``odometry blocks AᵢᵀAᵢ, Aᵢᵀbᵢ vs GTSAM``)."""
+    """What was checked, short (``odometry blocks vs GTSAM``)."""
     verdict: Verdict
     """Outcome of the check."""
     dataset: str = ""
@@ -102,34 +104,50 @@ class ReportCard:
 
     # -- rendering ----------------------------------------------------------------------
 
-    def pretty_str(self, *, width: int = 100) -> str:
-        """The terminal table: verdict, function, check, dataset, figures; diagnoses below
-        their line."""
-        headers = ("", "function", "check", "dataset", "detail")
-        rows = [
-            (VERDICT_MARK[ln.verdict], ln.function, ln.check, ln.dataset, ln.detail)
-            for ln in self.lines
-        ]
-        widths = [
-            max(len(h), *(len(r[i]) for r in rows)) if rows else len(h)
-            for i, h in enumerate(headers)
-        ]
-        widths[4] = min(widths[4], max(20, width - sum(widths[:4]) - 8))
+    def pretty_str(self, *, width: int | None = None) -> str:
+        """The terminal table: verdict, function, check, dataset and the measured detail
+        (on its own line when it does not fit); diagnoses and figures under their line.
+
+        ``width`` defaults to the terminal's (100 when not a terminal)."""
+        width = width or shutil.get_terminal_size((100, 24)).columns
+        headers = ("", "function", "check", "dataset")
+        rows = [(VERDICT_MARK[ln.verdict], ln.function, ln.check, ln.dataset) for ln in self.lines]
+        widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(headers)]
+        lead = sum(widths) + 2 * len(widths)
+        indent = " " * (widths[0] + 2)
+        wrap = textwrap.TextWrapper(
+            width=max(40, width),
+            initial_indent=indent + "→ ",
+            subsequent_indent=indent + "  ",
+            break_on_hyphens=False,
+        )
+        detail_wrap = textwrap.TextWrapper(
+            width=max(40, width),
+            initial_indent=indent + "  ",
+            subsequent_indent=indent + "  ",
+            break_on_hyphens=False,
+        )
         out = [f"slam-xcheck homework {self.folder}"]
-        out.append("  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True)))
+        out.append("  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True)) + "  detail")
         for line, row in zip(self.lines, rows, strict=True):
-            detail = row[4] if len(row[4]) <= widths[4] else row[4][: widths[4] - 1] + "…"
-            cells = (*row[:4], detail)
-            out.append("  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip())
-            if line.failed or line.diagnosis:
-                indent = " " * (widths[0] + 2)
-                if line.failed and len(row[4]) > widths[4]:
-                    out.append(f"{indent}  {row[4]}")
-                out.extend(f"{indent}→ {d}" for d in line.diagnosis)
-                out.extend(f"{indent}  figure: {f}" for f in line.figures if line.failed)
+            head = "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True))
+            if lead + len(line.detail) <= width:
+                out.append(f"{head}  {line.detail}".rstrip())
+            else:
+                out.append(head.rstrip())
+                out.extend(detail_wrap.wrap(line.detail))
+            for d in line.diagnosis:
+                out.extend(wrap.wrap(d))
+            if line.failed:
+                out.extend(f"{indent}  figure: {f}" for f in line.figures)
         if self.notes:
             out.append("notes:")
-            out.extend(f"  - {n}" for n in self.notes)
+            for n in self.notes:
+                out.extend(
+                    textwrap.wrap(
+                        n, width=max(40, width), initial_indent="  - ", subsequent_indent="    "
+                    )
+                )
         out.append(
             self.summary() + (f" in {self.seconds:.1f} s" if math.isfinite(self.seconds) else "")
         )

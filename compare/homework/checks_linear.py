@@ -192,7 +192,7 @@ def system_lines(
         lines.append(
             CheckLine(
                 function,
-                f"blocks AᵢᵀAᵢ, Aᵢᵀbᵢ vs GTSAM{suffix}",
+                f"blocks vs GTSAM{suffix}",
                 "fail" if n_fail or problems else "pass",
                 name,
                 detail,
@@ -219,7 +219,7 @@ def _kind_line(
     n = int(mask.sum())
     bad = failed & mask
     n_bad = int(bad.sum())
-    title = "prior rows 0–1" if kind == "prior" else f"{kind} blocks AᵢᵀAᵢ, Aᵢᵀbᵢ vs GTSAM"
+    title = "prior rows 0–1" if kind == "prior" else f"{kind} blocks vs GTSAM"
     worst_gram = float(np.max(errors.gram[mask]))
     worst_grad = float(np.max(errors.grad[mask]))
     if n_bad:
@@ -232,7 +232,7 @@ def _kind_line(
         )
         diagnosis = tuple([f.message for f in findings] + list(order_note))
     else:
-        detail = f"{n} block(s), worst rel. error AᵀA {fmt(worst_gram)}, Aᵀb {fmt(worst_grad)}"
+        detail = f"{n} block(s), worst rel. error AᵢᵀAᵢ {fmt(worst_gram)}, Aᵢᵀbᵢ {fmt(worst_grad)}"
         diagnosis = tuple(notes)
     return CheckLine(function, title + suffix, "fail" if n_bad else "pass", name, detail, diagnosis)
 

@@ -160,13 +160,10 @@ class Worker:
         env["PYTHONBREAKPOINT"] = "0"
         env.pop("DISPLAY", None)
         env["PYTHONDONTWRITEBYTECODE"] = "1"  # never leave __pycache__ in the student's folder
-        project_root = str(Path(__file__).resolve().parents[2])
-        env["PYTHONPATH"] = project_root + os.pathsep + env.get("PYTHONPATH", "")
         self._proc = subprocess.Popen(
             [
                 sys.executable,
-                "-m",
-                "compare.homework.worker",
+                str(Path(__file__).with_name("worker.py")),
                 str(self.folder),
                 str(self._tmp),
                 str(int(self.memory_limit)),

@@ -162,17 +162,3 @@ def install(student_dir: str) -> StandInFinder:
     finder = StandInFinder(student_dir)
     sys.meta_path.append(finder)
     return finder
-
-
-def installed(name: str) -> bool:
-    """True when a real module ``name`` can be imported (ignoring stand-ins)."""
-    for finder in sys.meta_path:
-        if isinstance(finder, StandInFinder):
-            continue
-        try:
-            spec = finder.find_spec(name, None)  # type: ignore[call-arg]
-        except (ImportError, AttributeError, ValueError):
-            continue
-        if spec is not None:
-            return True
-    return False

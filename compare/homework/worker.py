@@ -13,9 +13,10 @@ Started by `compare.homework.runner.Worker`, never imported by the parent. It
 * answers ``call`` requests: one call, or a batch ("map") of calls with per-item
   arguments; results go to an ``.npz`` written by this module (`protocol.encode`).
 
-Usage::
+Usage (the runner starts it as a file, so that the ``compare`` package and GTSAM are not
+imported into the student's process)::
 
-    python -m compare.homework.worker STUDENT_DIR WORK_DIR MEMORY_LIMIT_BYTES
+    python compare/homework/worker.py STUDENT_DIR WORK_DIR MEMORY_LIMIT_BYTES
 """
 
 from __future__ import annotations
@@ -35,7 +36,23 @@ from typing import Any
 
 import numpy as np
 
-from . import protocol, shims, standins
+if __package__:
+    from . import protocol, shims, standins
+else:  # run as a file (how the runner starts it): load the siblings without importing
+    # the `compare` package, whose __init__ pulls in GTSAM and every check.
+    import importlib.util
+
+    def _sibling(name: str) -> types.ModuleType:
+        path = Path(__file__).with_name(f"{name}.py")
+        spec = importlib.util.spec_from_file_location(f"_slam_xcheck_homework_{name}", path)
+        assert spec is not None
+        assert spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module
+        spec.loader.exec_module(module)
+        return module
+
+    protocol, shims, standins = (_sibling(n) for n in ("protocol", "shims", "standins"))
 
 COURSE_MODULES: tuple[str, ...] = ("linear", "solvers", "nonlinear", "utils")
 """The student's files, by module name."""
@@ -496,6 +513,8 @@ def _serve(worker: Worker, rfile: Any, wfile: Any) -> None:
 
 def main(argv: list[str]) -> int:
     """Entry point; see the module docstring."""
+    here = str(Path(__file__).resolve().parent)
+    sys.path[:] = [p for p in sys.path if p and str(Path(p).resolve()) != here]
     student_dir = Path(argv[0]).resolve()
     work_dir = Path(argv[1]).resolve()
     memory_limit = int(argv[2]) if len(argv) > 2 else 0

@@ -1,0 +1,96 @@
+"""The block comparison and its diagnoses, on systems built here (no worker process)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from conftest import DATA_DIR
+
+import native
+from compare.homework.checks_linear import system_lines
+from compare.homework.reference import Reference
+from compare.homework.runner import CallOutcome
+from native.noise import sqrt_information
+
+
+@pytest.fixture(scope="module")
+def ref() -> Reference:
+    return Reference.of(native.load(DATA_DIR / "sim_linear.npz"))
+
+
+def course_system(ref: Reference, *, obs_sigma=None, odom_rows_shift=0, flip_obs_b=False):
+    """The course's (A, b) from the reference's unwhitened blocks, with optional mistakes."""
+    d, t = ref.dataset, ref.table
+    W = np.zeros((t.n, 2, 2))
+    W[t.kind == "prior"] = np.eye(2)
+    W[t.kind == "odometry"] = sqrt_information(d.sigma_odom)
+    W[t.kind == "observation"] = sqrt_information(
+        d.sigma_landmark if obs_sigma is None else obs_sigma
+    )
+    J = np.einsum("krs,ksj->krj", W, t.H)
+    b = np.einsum("krs,ks->kr", W, t.error)
+    if flip_obs_b:
+        b[t.kind == "observation"] *= -1
+    pair = np.arange(t.n)
+    pair[t.kind == "observation"] += odom_rows_shift
+    keep = (pair >= 0) & (pair < t.n)
+    rows = (2 * pair[:, None, None] + np.arange(2)[None, :, None]).repeat(4, axis=2)
+    cols = np.broadcast_to(t.columns[:, None, :], J.shape)
+    used = (cols >= 0) & keep[:, None, None]
+    A = sp.coo_array((J[used], (rows[used], cols[used])), shape=(d.n_rows, d.n_cols)).tocsr()
+    bb = np.zeros(d.n_rows)
+    bb[(2 * pair[keep, None] + np.arange(2)).reshape(-1)] = b[keep].reshape(-1)
+    return A, bb
+
+
+def run(ref: Reference, A, b):
+    outcome = CallOutcome(True, (A, b), ("scipy.sparse._csr.csr_array", "numpy.ndarray"))
+    result = system_lines("linear.create_linear_system", ref.dataset, ref.table, outcome)
+    return {line.check: line for line in result.lines}
+
+
+def test_the_course_system_passes_every_block(ref):
+    lines = run(ref, *course_system(ref))
+    assert [line.verdict for line in lines.values()] == ["pass"] * 4
+
+
+def test_observations_whitened_with_sigma_odom_name_the_factor(ref):
+    d = ref.dataset
+    lines = run(ref, *course_system(ref, obs_sigma=d.sigma_odom))
+    line = lines["observation blocks vs GTSAM"]
+    assert line.verdict == "fail"
+    ratio = np.trace(d.sigma_landmark) / np.trace(d.sigma_odom)
+    expected = (
+        f"observation rows whitened with Σ_odom instead of Σ_landmark (AᵀA off by a factor "
+        f"{ratio:.3g} = tr Σ_landmark / tr Σ_odom)"
+    )
+    assert any(expected in text for text in line.diagnosis), line.diagnosis
+    assert lines["odometry blocks vs GTSAM"].verdict == "pass"
+
+
+def test_observations_two_rows_late_overwrite_nothing_and_leave_rows_zero(ref):
+    lines = run(ref, *course_system(ref, odom_rows_shift=0))
+    assert lines["observation blocks vs GTSAM"].verdict == "pass"
+    A, b = course_system(ref, odom_rows_shift=-1)
+    lines = run(ref, A, b)
+    text = " ".join(lines["observation blocks vs GTSAM"].diagnosis)
+    assert "row offset off by 1 measurement(s)" in text
+    assert "left zero" in text
+    assert "overwritten by another measurement" in " ".join(
+        lines["odometry blocks vs GTSAM"].diagnosis
+    )
+
+
+def test_opposite_b_is_a_sign_flip(ref):
+    lines = run(ref, *course_system(ref, flip_obs_b=True))
+    (text,) = lines["observation blocks vs GTSAM"].diagnosis
+    assert text.startswith("sign flip: AᵀA matches but Aᵀb has the opposite sign")
+
+
+def test_wrong_shape_is_explained(ref):
+    A, b = course_system(ref)
+    lines = run(ref, sp.csr_array(A)[2:], b[2:])
+    line = lines["shape of (A, b)"]
+    assert line.verdict == "fail"
+    assert "2 rows short: the prior rows (0–1) are missing" in line.diagnosis
