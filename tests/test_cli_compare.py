@@ -1,0 +1,287 @@
+"""``slam-xcheck compare`` and the no-argument main job: exit codes, table, JSON, report."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import COURSE_FILES, DATA_DIR, REPO, course_path
+from helpers import random_linear_dataset
+
+import slam_gtsam
+from compare.cli import main
+from compare.faults import FAULT_NAMES
+from native.dataset import save
+
+QUICK = ("--methods", "lu_colamd", "qr_colamd", "--marginals", "10")
+"""Two solver families and a few marginals: the CLI's paths, not the numerics (those are
+the agreement and fault tests)."""
+
+ROW = re.compile(
+    r"^\s+((?:native|gtsam):\S+)\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)\s+(ok|FAIL.*)$", re.MULTILINE
+)
+"""A row of the printed agreement table: label, pose shape, landmark shape, offset, cost."""
+
+
+@pytest.fixture
+def small_file(tmp_path: Path) -> Path:
+    dataset = random_linear_dataset(
+        np.random.default_rng(3), n_poses=12, n_landmarks=6, n_observations=40
+    )
+    return save(dataset, tmp_path / "small_linear.npz")
+
+
+def run_cli(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def assert_usage_error(code: int, err: str, *fragments: str) -> None:
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+def test_compare_agrees_exit_0_and_json_holds_the_table(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = DATA_DIR / "sim_linear_loop.npz"
+    json_path = tmp_path / "out" / "compare.json"
+    code, out, err = run_cli(capsys, "compare", data, *QUICK, "--json", json_path)
+    assert code == 0, out + err
+    assert "AGREE" in out
+    assert "everything agrees" in out
+    assert "sim_linear_loop: agree" in err  # progress on stderr
+    document = json.loads(json_path.read_text())
+    assert document["passed"] is True
+    (entry,) = document["datasets"]
+    assert entry["name"] == "sim_linear_loop"
+    printed = {m[0]: m[1:5] for m in ROW.findall(out)}
+    versus = entry["matrix"]["versus_reference"]
+    assert set(printed) == {a["a"] for a in versus}
+    for agreement in versus:
+        values = [f"{c['value']:.2e}" for c in agreement["criteria"]]
+        assert list(printed[agreement["a"]]) == values, agreement["a"]
+    labels = [r["backend"] + ":" + r["method"] for r in entry["matrix"]["results"]]
+    assert labels[:2] == ["native:lu_colamd", "native:qr_colamd"]
+    assert labels[2].startswith("gtsam:direct/")
+
+
+def test_compare_injected_fault_exits_1_with_the_diagnosis(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = DATA_DIR / "sim_linear.npz"
+    json_path = tmp_path / "fault.json"
+    code, out, _ = run_cli(
+        capsys, "compare", data, *QUICK, "--inject", "odometry_reversed", "--json", json_path
+    )
+    assert code == 1, out
+    assert "DISAGREE" in out
+    assert "native:lu_colamd[odometry_reversed]" in out
+    assert "odometry factors differ (first: odometry 0, poses 0 -> 1)" in out
+    assert "the prior and landmark factors agree" in out
+    document = json.loads(json_path.read_text())
+    assert document["passed"] is False
+    assert document["fault"]["name"] == "odometry_reversed"
+    (entry,) = document["datasets"]
+    assert entry["fault_status"] == "detected"
+    assert entry["diagnosis"]["differing_kinds"] == ["odometry"]
+
+
+def test_compare_fault_not_applicable_runs_unmodified(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run_cli(
+        capsys, "compare", DATA_DIR / "sim_linear.npz", *QUICK, "--inject", "bearing_unwrapped"
+    )
+    assert code == 0, out
+    assert "NOT APPLICABLE" in out
+    assert "ran the unmodified code" in out
+
+
+def test_compare_list_faults(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run_cli(capsys, "compare", "--list-faults")
+    assert code == 0
+    for name in FAULT_NAMES:
+        assert re.search(rf"^{name}\s", out, re.MULTILINE), name
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragments"),
+    [
+        (["compare", "missing.npz"], ["missing.npz", "no such file"]),
+        (["compare"], ["no DATA given"]),
+        (["compare", "{data}", "--inject", "sign"], ["unknown fault 'sign'", "jacobian_sign"]),
+        (["compare", "{data}", "--methods", "svd"], ["unknown method 'svd'"]),
+        (["compare", "{data}", "--tol", "shape=1e-3"], ["unknown tolerance shape"]),
+        (["compare", "{data}", "--tol", "shape_abs=big"], ["'big' is not a number"]),
+        (["compare", "{data}", "--tol", "shape_abs"], ["expected NAME=VALUE"]),
+        (["compare", "{data}", "--gtsam-configs", "gn/amd"], ["ordering must be one of"]),
+        (["compare", "{data}", "--gtsam-configs", "a/b/c/d"], ["OPTIMIZER/ORDERING"]),
+        (["compare", "{data}", "--marginals", "-1"], ["--marginals must be >= 0"]),
+        (["compare", "{data}", "--reference", "gtsam:nope"], ["unknown reference"]),
+    ],
+)
+def test_compare_bad_input_exits_2_with_one_line(
+    argv: list[str], fragments: list[str], small_file: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = [a.replace("{data}", str(small_file)) for a in argv]
+    code = main(argv)
+    err = capsys.readouterr().err
+    err = "\n".join(
+        line for line in err.splitlines() if not line.startswith("slam-xcheck compare:")
+    )
+    assert_usage_error(code, err, *fragments)
+
+
+def test_compare_tolerance_overrides_and_pyproject(
+    small_file: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    project = tmp_path / "project"
+    project.mkdir()
+    (project / "pyproject.toml").write_text(
+        "[tool.slam-xcheck.tolerances]\ncost_rel = 0.5\nshape_rel = 0.0\n"
+    )
+    monkeypatch.chdir(project)
+    json_path = tmp_path / "tol.json"
+    code, out, _ = run_cli(
+        capsys, "compare", small_file, *QUICK, "--tol", "shape_abs=2e-7", "--json", json_path
+    )
+    assert code == 0, out
+    tol = json.loads(json_path.read_text())["tolerances"]
+    assert tol["cost_rel"] == 0.5  # from the file
+    assert tol["shape_abs"] == 2e-7  # from the command line
+    assert tol["shape_rel"] == 0.0
+    # Zero tolerances flag the rounding-level differences: exit 1, not 0.
+    code, out, _ = run_cli(
+        capsys, "compare", small_file, *QUICK, "--tol", "shape_abs=0", "offset_abs=0"
+    )
+    assert code == 1, out
+
+
+def test_compare_gtsam_configurations(small_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    json_path = small_file.with_suffix(".json")
+    code, out, _ = run_cli(
+        capsys,
+        "compare",
+        small_file,
+        "--methods",
+        "cholmod",
+        "--marginals",
+        "0",
+        "--gtsam-configs",
+        "direct/natural/sequential_qr",
+        "lm",
+        "--json",
+        json_path,
+    )
+    assert code == 0, out
+    results = json.loads(json_path.read_text())["datasets"][0]["matrix"]["results"]
+    assert [r["method"] for r in results if r["backend"] == "gtsam"] == [
+        "direct/natural/sequential_qr",
+        "lm/colamd/multifrontal_cholesky",
+    ]
+    code, out, _ = run_cli(
+        capsys,
+        "compare",
+        small_file,
+        "--methods",
+        "cholmod",
+        "--marginals",
+        "0",
+        "--all-gtsam",
+        "--json",
+        json_path,
+    )
+    assert code == 0, out
+    results = json.loads(json_path.read_text())["datasets"][0]["matrix"]["results"]
+    n_gtsam = sum(r["backend"] == "gtsam" for r in results)
+    assert n_gtsam == len(slam_gtsam.configurations("linear"))
+
+
+def test_compare_report_directory(
+    small_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    report = tmp_path / "report"
+    code, out, _ = run_cli(
+        capsys,
+        "compare",
+        small_file,
+        DATA_DIR / "sim_bearing_range.npz",
+        *QUICK,
+        "--report",
+        report,
+    )
+    assert code == 0, out
+    text = (report / "report.md").read_text()
+    for heading in (
+        "## Datasets and χ² consistency",
+        "## small_linear",
+        "## sim_bearing_range",
+        "### Agreement matrix",
+        "### Timing",
+        "## Why QR on A is better conditioned than LU or Cholesky on AᵀA",
+    ):
+        assert heading in text, heading
+    assert "| method | average seconds |" in text
+    for png in re.findall(r"\]\(([^)]+\.png)\)", text):
+        assert (report / png).read_bytes().startswith(b"\x89PNG"), png
+    assert "sim_bearing_range_cost.png" in text  # cost per iteration: bearing-range only
+    assert "small_linear_cost.png" not in text
+
+
+def test_compare_exit_code_in_a_real_process(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "compare",
+            "compare",
+            str(DATA_DIR / "sim_linear.npz"),
+            *QUICK,
+            "--inject",
+            "missing_prior",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "prior factors differ" in proc.stdout
+
+
+def test_main_job_without_arguments(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run_cli(capsys)
+    assert code == 0, out + err
+    assert "running: slam-xcheck compare" in err
+    for name in ("sim_linear", "sim_linear_loop", "sim_bearing_range"):
+        assert f"{name} (" in out
+    assert "3 dataset(s): everything agrees" in out
+    report = tmp_path / "out" / "report" / "report.md"
+    assert report.is_file()
+    assert f"wrote {Path('out') / 'report' / 'report.md'}" in out
+    assert (report.parent / "chi2.png").is_file()
+    assert (REPO / "data").resolve() == DATA_DIR.resolve()
+
+
+def test_compare_course_files_agree(capsys: pytest.CaptureFixture[str]) -> None:
+    paths = [course_path(name) for name in COURSE_FILES]
+    code, out, _ = run_cli(capsys, "compare", *paths)
+    assert code == 0, out
+    assert "3 dataset(s): everything agrees" in out
+    assert "pinv left out: N = 2200 > 1000 columns" in out
