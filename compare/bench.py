@@ -787,23 +787,48 @@ def _end_to_end(
 # --------------------------------------------------------------------------------------
 
 
+_SUPERLU_ORDERING = {"lu": "NATURAL", "lu_mmd": "MMD_AT_PLUS_A"}
+
+
 def _ordering_notes(rows: Sequence[MethodBench]) -> list[str]:
     """The COLAMD explanation, with this dataset's numbers when they were measured."""
-    nnz = {r.method: r.factor_nnz for r in rows if r.factor_nnz is not None}
-    if "lu_colamd" not in nnz:
+    by = {r.method: r for r in rows if r.factor_nnz is not None and r.time is not None}
+    colamd = by.get("lu_colamd")
+    if colamd is None:
         return []
-    parts = [f"{nnz['lu_colamd']:,} with COLAMD"]
-    if "lu" in nnz:
-        parts.append(f"{nnz['lu']:,} with NATURAL")
-    if "lu_mmd" in nnz:
-        parts.append(f"{nnz['lu_mmd']:,} with MMD_AT_PLUS_A")
-    return [
+    assert colamd.factor_nnz is not None
+    assert colamd.time is not None
+    others = [by[m] for m in ("lu", "lu_mmd") if m in by]
+    parts = [f"{colamd.factor_nnz:,} with COLAMD"]
+    parts += [f"{r.factor_nnz:,} with {_SUPERLU_ORDERING[r.method]}" for r in others]
+    text = (
         "splu(AᵀA, permc_spec='COLAMD') orders the columns for (AᵀA)ᵀ(AᵀA), not for the "
-        f"symmetric AᵀA: nnz(U) = {' vs '.join(parts)}. The fill-in (and its flops), not "
-        "reordering overhead, is what makes lu_colamd slow where it is; MMD_AT_PLUS_A "
-        "(lu_mmd) and CHOLMOD's AMD/METIS order for AᵀA itself, and SPQR's COLAMD orders the "
-        "columns of A, which is right for QR."
-    ]
+        f"symmetric AᵀA: nnz(U) = {' vs '.join(parts)}."
+    )
+    least = min(others, key=lambda r: r.factor_nnz or 0, default=None)
+    if least is not None and least.factor_nnz:
+        ratio = colamd.factor_nnz / least.factor_nnz
+        text += f" COLAMD's U holds {ratio:.2f}x the non-zeros of {least.method}'s."
+        faster = [r for r in others if r.time is not None and r.time.median < colamd.time.median]
+        if faster and ratio >= 1.5:
+            best = min(faster, key=lambda r: r.time.median)  # type: ignore[union-attr]
+            assert best.time is not None
+            text += (
+                " That fill and its flops, not reordering overhead, are why lu_colamd "
+                f"({_fmt_s(colamd.time.median)}) is slower than {best.method} "
+                f"({_fmt_s(best.time.median)}) here."
+            )
+        elif ratio >= 1.5:
+            text += (
+                f" lu_colamd ({_fmt_s(colamd.time.median)}) is still the fastest SuperLU "
+                "ordering here: at this size computing the better ordering costs more than "
+                "the fill it saves."
+            )
+    text += (
+        " MMD_AT_PLUS_A (lu_mmd) and CHOLMOD's AMD/METIS order for AᵀA itself; SPQR's COLAMD "
+        "orders the columns of A, which is right for QR."
+    )
+    return [text]
 
 
 def _fmt_s(seconds: float) -> str:
