@@ -28,7 +28,7 @@ def test_correct_implementation_passes_every_line_on_project_data(tmp_path):
         "solvers.solve_qr_colamd",
         "nonlinear.compute_meas_obs_jacobian",
         "nonlinear.init_states",
-        "nonlinear (script)",
+        "nonlinear.py (script)",
         "utils.py",
     ):
         assert name in functions

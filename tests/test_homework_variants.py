@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 from conftest import DATA_DIR
-from homework.variants import EQUIVALENT, VARIANTS, make_variant
+from homework.variants import DENSE_STYLE, EQUIVALENT, VARIANTS, make_variant
 
 import native
 from compare.homework.check import HomeworkConfig, check_homework
@@ -53,3 +53,24 @@ def test_equivalent_variant_passes_with_remarks(datasets, tmp_path):
     assert "prior b = 0" in remarks
     assert "Σ_odom^(-1/2) (the course errata's weight" in remarks
     assert "bearings outside [-π, π]" in remarks
+
+
+def test_course_template_style_dense_system_passes(datasets, tmp_path):
+    folder = make_variant(DENSE_STYLE, tmp_path / "dense")
+    card = check_homework(
+        folder, datasets[:1], HomeworkConfig(groups=DENSE_STYLE.groups, methods=("lu",))
+    )
+    print(card.pretty_str())
+    assert card.passed, card.pretty_str()
+
+
+def test_absent_files_are_skipped_and_said(datasets, tmp_path):
+    folder = make_variant(VARIANTS["wrong_covariance"], tmp_path / "partial")
+    (folder / "nonlinear.py").unlink()
+    card = check_homework(folder, datasets[1:], HomeworkConfig(groups=("nonlinear", "end_to_end")))
+    assert card.passed
+    assert {(ln.function, ln.verdict) for ln in card.lines} == {
+        ("nonlinear.py", "skip"),
+        ("nonlinear.py (script)", "skip"),
+    }
+    assert "not in the folder: nonlinear.py (their checks were skipped)" in card.notes

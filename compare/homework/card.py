@@ -196,7 +196,7 @@ class ReportCard:
         return "\n".join(out)
 
     def to_json_dict(self) -> dict[str, Any]:
-        """Plain-JSON form (see the README's "homework" section)."""
+        """Plain-JSON form (the schema is in `compare.cli.homework`)."""
         return {
             "folder": self.folder,
             "passed": self.passed,

@@ -169,7 +169,7 @@ def check_homework(
                     say(f"linear script on {ref.dataset.name}")
                     lines += check_linear_end_to_end(worker, ref, config.methods, figures)
             elif linear_refs:
-                skip("linear (script)", "needs linear.py and solvers.py")
+                skip("linear.py (script)", "needs linear.py and solvers.py")
             if {"nonlinear", "solvers"} <= has:
                 for ref in nonlinear_refs:
                     say(f"Gauss-Newton on {ref.dataset.name}")
@@ -177,7 +177,7 @@ def check_homework(
                         worker, ref, config.methods, config.iterations, figures
                     )
             elif nonlinear_refs:
-                skip("nonlinear (script)", "needs nonlinear.py and solvers.py")
+                skip("nonlinear.py (script)", "needs nonlinear.py and solvers.py")
         if "isolation" in groups:
             say("dependence on arguments only")
             lines += check_isolation(worker, [m for m in COURSE_MODULES if m in has])

@@ -112,7 +112,7 @@ def check_gauss_newton(
     }
     lines: list[CheckLine] = []
     for k, method in enumerate(methods):
-        function = "nonlinear (script)"
+        function = "nonlinear.py (script)"
         check = f"Gauss-Newton, {iterations} iterations, {method!r}: x vs GTSAM"
         out = worker.gauss_newton(arrays, d.n_poses, d.n_landmarks, method, iterations)
         states = out.value.get("states") if isinstance(out.value, dict) else None

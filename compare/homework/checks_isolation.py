@@ -194,10 +194,11 @@ def check_isolation(worker: Worker, modules: Sequence[str]) -> list[CheckLine]:
                     problems.append(text + " instead of an argument")
                 else:
                     remarks.append(text)
-            dynamic = _dynamic(worker, module, name, inputs.get((module, name)))
+            dynamic, notes = _dynamic(worker, module, name, inputs.get((module, name)))
             if refs.get("unbound"):  # the NameError is already explained
                 dynamic = [p for p in dynamic if "NameError" not in p]
             problems.extend(dynamic)
+            remarks.extend(notes)
         if problems:
             lines.append(
                 CheckLine(
@@ -223,33 +224,36 @@ def check_isolation(worker: Worker, modules: Sequence[str]) -> list[CheckLine]:
     return lines
 
 
-def _dynamic(worker: Worker, module: str, name: str, pair: tuple | None) -> list[str]:
+def _dynamic(
+    worker: Worker, module: str, name: str, pair: tuple | None
+) -> tuple[list[str], list[str]]:
+    """(problems, remarks) of calling ``name`` on B, A, then B again from a fresh import."""
     if pair is None:
-        return []
+        return [], []
     a, b = pair
     first = worker.call(module, name, *b, fresh=True)
     if not first.ok:
         if first.error and "NameError" in first.error:
-            return [f"{name} raises {first.error} when called on its own (fresh import)"]
+            return [f"{name} raises {first.error} when called on its own (fresh import)"], []
+        where = f" at {first.where}" if first.where else ""
         return [
-            f"{name} raises on an input of other sizes than the course's: {first.error}"
-            + (f" at {first.where}" if first.where else "")
-        ]
+            f"{name} raises on an input of other sizes than the course's: {first.error}{where}"
+        ], []
     worker.call(module, name, *a)
     again = worker.call(module, name, *b)
     if not again.ok:
-        return [f"{name} raises after another call: {again.error}: it keeps state between calls"]
+        return [
+            f"{name} raises after another call: {again.error}: it keeps state between calls"
+        ], []
     if not _same(first.value, again.value):
         return [
             f"{name} returns a different answer for the same input after being called "
             "with another one: it keeps state between calls (a cache or a global)"
-        ]
+        ], []
     if first.mutated:
-        return [
-            f"{name} changes its argument(s) {', '.join(str(i + 1) for i in first.mutated)} "
-            "in place"
-        ]
-    return []
+        which = ", ".join(str(i + 1) for i in first.mutated)
+        return [], [f"{name} changes its argument(s) {which} in place (the caller's arrays)"]
+    return [], []
 
 
 def check_utils(worker: Worker) -> CheckLine:

@@ -226,6 +226,33 @@ VARIANTS: dict[str, Variant] = {
 }
 """Broken variants, one per diagnosis the checker knows, by name."""
 
+_LINEAR_DENSE_STYLE = '''def create_linear_system(
+    odoms, observations, sigma_odom, sigma_observation, n_poses, n_landmarks
+):
+    """Course-template style: a dense A filled row by row, converted to CSR at the end."""
+    n_odom = len(odoms)
+    n_obs = len(observations)
+    M = (n_odom + 1) * 2 + n_obs * 2
+    N = n_poses * 2 + n_landmarks * 2
+    A = np.zeros((M, N))
+    b = np.zeros((M,))
+    sqrt_inv_odom = np.linalg.inv(scipy.linalg.sqrtm(sigma_odom))
+    sqrt_inv_obs = np.linalg.inv(scipy.linalg.sqrtm(sigma_observation))
+    A[0:2, 0:2] = np.eye(2)
+    for t in range(n_odom):
+        r = 2 + 2 * t
+        A[r : r + 2, 2 * t : 2 * t + 2] = -sqrt_inv_odom
+        A[r : r + 2, 2 * t + 2 : 2 * t + 4] = sqrt_inv_odom
+        b[r : r + 2] = sqrt_inv_odom @ odoms[t]
+    for k in range(n_obs):
+        i, j = int(observations[k, 0]), int(observations[k, 1])
+        r = 2 * (n_odom + 1) + 2 * k
+        A[r : r + 2, 2 * i : 2 * i + 2] = -sqrt_inv_obs
+        A[r : r + 2, 2 * (n_poses + j) : 2 * (n_poses + j) + 2] = sqrt_inv_obs
+        b[r : r + 2] = sqrt_inv_obs @ observations[k, 2:4]
+    return csr_matrix(A), b
+'''
+
 EQUIVALENT = Variant(
     (
         # The course's nonlinear starter leaves the prior's b at 0.
@@ -245,6 +272,19 @@ EQUIVALENT = Variant(
 )
 """Different from ``correct/`` but not wrong: nothing may be flagged."""
 
+DENSE_STYLE = Variant(
+    (
+        (
+            "linear.py",
+            "from scipy.sparse import coo_matrix\n",
+            "from scipy.sparse import coo_matrix, csr_matrix\n",
+        ),
+        ("linear.py", "<whole create_linear_system>", _LINEAR_DENSE_STYLE),
+    ),
+    ("linear", "end_to_end"),
+)
+"""``create_linear_system`` written like the course's template (dense ``A``, loops)."""
+
 
 def make_variant(variant: Variant, folder: Path) -> Path:
     """Copy ``correct/`` into ``folder`` and apply the variant's edits; returns ``folder``."""
@@ -254,6 +294,10 @@ def make_variant(variant: Variant, folder: Path) -> Path:
     for name, old, new in variant.edits:
         path = folder / name
         text = path.read_text()
+        if old == "<whole create_linear_system>":
+            start = text.index("def create_linear_system(")
+            end = text.index("    return A.tocsr(), b\n", start) + len("    return A.tocsr(), b\n")
+            old = text[start:end]
         count = text.count(old)
         if count != 1:
             raise AssertionError(f"{name}: edit text occurs {count} times: {old!r}")
