@@ -380,8 +380,9 @@ def solve_cholmod(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
 
     The symmetric positive-definite ``A^T A`` is what Cholesky is for: half the work of LU
     and an ordering (AMD) made for symmetric matrices. Simplicial rather than supernodal:
-    Debian's SuiteSparse links the reference BLAS, which makes the supernodal BLAS-3 path
-    4x slower at course sizes (2d_linear: 9 ms vs 38 ms). Needs scikit-sparse
+    at course sizes the supernodal BLAS-3 path does not pay off, least of all with the
+    reference BLAS Debian's SuiteSparse links (2d_linear, CPU time: simplicial 9 ms,
+    supernodal 17 ms; with OpenBLAS 11 vs 15 ms). Needs scikit-sparse
     (`SolverUnavailable` otherwise).
     """
     cholmod = _import_cholmod()
