@@ -934,6 +934,8 @@ def _render(report: BenchReport, *, markdown: bool) -> str:
                 ],
                 markdown,
             )
+            if markdown:
+                lines.append("")
             lines.append(f"(nnz(triu(AᵀA)) = {base:,}: the least a Cholesky-type factor can hold)")
             lines.append("")
         if d.end_to_end:
@@ -954,12 +956,16 @@ def _render(report: BenchReport, *, markdown: bool) -> str:
                 ],
                 markdown,
             )
+            if markdown:
+                lines.append("")
+            bullet = "- " if markdown else ""
             lines += [
-                f"GTSAM {r['gtsam']} / native {r['native']}: {r['ratio']:.1f}x" for r in d.ratios()
+                f"{bullet}GTSAM {r['gtsam']} / native {r['native']}: {r['ratio']:.1f}x"
+                for r in d.ratios()
             ]
             lines.append("")
         for note in d.notes:
-            lines.append(f"note: {note}")
+            lines.append(f"{'- ' if markdown else ''}note: {note}")
         if d.notes:
             lines.append("")
     if markdown:
