@@ -153,7 +153,7 @@ def condition_number(A: scipy.sparse.sparray) -> float:
 
 
 def chi2_figure(comparisons: Sequence[DatasetComparison]) -> Figure:
-    """Final cost / (M - N) per dataset, with the 2σ band of a χ²(M - N) variable."""
+    """Final cost / (M - N) per dataset against the 2σ band of a χ²(M - N) variable."""
     fig = Figure(figsize=(max(5.0, 1.3 * len(comparisons) + 2.0), 4.5))
     fig.subplots_adjust(bottom=0.25, top=0.9, left=0.14, right=0.97)
     ax = fig.add_subplot()
@@ -161,11 +161,16 @@ def chi2_figure(comparisons: Sequence[DatasetComparison]) -> Figure:
         dof = c.dataset.n_rows - c.dataset.n_cols
         cost = c.matrix.result(c.matrix.reference).cost
         band = 2.0 * np.sqrt(2.0 / dof)
-        ax.errorbar(k, cost / dof, yerr=band, fmt="o", color=f"C{k}", capsize=5)
+        ax.errorbar(k, 1.0, yerr=band, color="0.55", capsize=8, lw=1.5)
+        ax.plot(k, cost / dof, "o", color=f"C{k}", ms=8)
     ax.axhline(1.0, color="0.4", lw=0.8, ls="--")
-    ax.set_xticks(range(len(comparisons)), [c.dataset.name for c in comparisons], rotation=20)
+    ax.set_xlim(-0.6, len(comparisons) - 0.4)
+    ax.set_xticks(range(len(comparisons)), [c.dataset.name for c in comparisons])
+    for label in ax.get_xticklabels():
+        label.set_rotation(20)
+        label.set_horizontalalignment("right")
     ax.set_ylabel("final cost / (M − N)")
-    ax.set_title("χ² consistency (bars: ±2σ of χ²(M − N) / (M − N))")
+    ax.set_title("χ² consistency (grey: 1 ± 2σ of χ²(M − N) / (M − N))")
     ax.grid(True, lw=0.3)
     return fig
 

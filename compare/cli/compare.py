@@ -246,7 +246,7 @@ def run(args: argparse.Namespace) -> int:
                     reference=args.reference,
                     prior=args.prior,
                     marginal_variables=args.marginals or None,
-                    notes=_default_notes(dataset, methods),
+                    notes=_default_notes(dataset, methods, args.reference, args.inject),
                 )
             except (slam_gtsam.GtsamError, ValueError) as exc:
                 raise UsageError(f"{dataset.name}: {' '.join(str(exc).split())}") from None
@@ -287,14 +287,22 @@ def _methods(requested: Sequence[str] | None) -> tuple[str, ...] | None:
     return tuple(dict.fromkeys(requested))
 
 
-def _default_notes(dataset: Dataset, methods: Sequence[str] | None) -> list[str]:
-    """Say so when the default matrix leaves ``pinv`` out."""
+def _default_notes(
+    dataset: Dataset, methods: Sequence[str] | None, reference: str | None, fault: str | None
+) -> list[str]:
+    """Say so when the default matrix leaves ``pinv`` out, or a fault overrides --reference."""
+    notes = []
     if methods is None and "pinv" in available_methods() and dataset.n_cols > PINV_MAX_COLS:
-        return [
+        notes.append(
             f"pinv left out: N = {dataset.n_cols} > {PINV_MAX_COLS} columns makes its dense "
             "inverse the slowest step; --methods ... pinv runs it"
-        ]
-    return []
+        )
+    if reference is not None and fault is not None:
+        notes.append(
+            f"--reference {reference} ignored: with --inject the faulty native side is judged "
+            "against the first GTSAM configuration"
+        )
+    return notes
 
 
 def _write_json(path: Path, document: dict[str, Any]) -> None:
