@@ -31,6 +31,7 @@ from compare.faults import (
     solve_with_fault,
 )
 from compare.matrix import run_matrix
+from compare.tolerances import Tolerances
 from native.dataset import load
 from native.initialization import initial_state
 from native.linearization import cost, linearize
@@ -238,3 +239,19 @@ def test_fault_catalogue_table_and_json(tmp_path: Path) -> None:
     assert loaded["status"] == "detected"
     assert loaded["diagnosis"]["differing_kinds"] == ["odometry", "landmark"]
     assert loaded["fault"]["name"] == "sigma_inverse"
+
+
+def test_diagnosis_blames_the_solver_when_every_factor_agrees() -> None:
+    # pinv's dense SVD leaves ~2e-11 m in the shape of sim_linear, the sparse solvers
+    # ~3e-13 m: a 1e-12 m shape tolerance fails pinv alone, with every factor agreeing.
+    dataset = project("sim_linear")
+    tol = Tolerances(shape_abs=1e-12, shape_rel=0.0)
+    matrix = run_matrix(dataset, ("pinv", "lu_colamd", "cholmod"), tol=tol, marginal_variables=None)
+    diagnosis = diagnose(matrix)
+    assert matrix.linearization is not None
+    assert matrix.linearization.passed
+    assert diagnosis.failing_results == ("native:pinv",), matrix.pretty_str()
+    assert diagnosis.differing_kinds == ()
+    assert diagnosis.summary.startswith("every factor agrees at the start point"), diagnosis
+    assert "native:pinv disagree(s)" in diagnosis.summary
+    assert "2 other native solver(s) agree" in diagnosis.summary
