@@ -10,6 +10,14 @@ from .agreement import agree as agree
 from .agreement import assert_agreement as assert_agreement
 from .config import ConfigError as ConfigError
 from .config import load_tolerances as load_tolerances
+from .diagnostics import Diagnosis as Diagnosis
+from .diagnostics import diagnose as diagnose
+from .faults import FAULTS as FAULTS
+from .faults import DatasetComparison as DatasetComparison
+from .faults import Fault as Fault
+from .faults import FaultReport as FaultReport
+from .faults import compare_dataset as compare_dataset
+from .faults import inject as inject
 from .iterations import IterationCheck as IterationCheck
 from .iterations import compare_iterations as compare_iterations
 from .linearization import LinearizationCheck as LinearizationCheck
