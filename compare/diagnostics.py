@@ -17,7 +17,7 @@ the order a person debugging an implementation would look::
                     that fail name the solver
 
 The one-line summary reads like ``odometry factors differ (first: odometry 0, poses
-0 -> 1) — the prior and landmark factors agree``.
+0→1) — the prior and landmark factors agree``.
 """
 
 from __future__ import annotations
@@ -316,11 +316,11 @@ def _factor_verdict(
 
 
 def _first_name(m: FactorMismatch) -> str:
-    """``odometry 0, poses 0 -> 1``; ``landmark 17 (pose 3, landmark 5)``; ``prior (pose 0)``."""
+    """``odometry 0, poses 0→1``, ``observation 17, pose 3 → landmark 5``, ``prior on pose 0``."""
     if m.kind == "odometry":
-        return f"odometry {m.index}, poses {m.pose_id} -> {m.other_id}"
+        return f"odometry {m.index}, poses {m.pose_id}→{m.other_id}"
     if m.kind == "landmark":
-        return f"observation {m.index}, pose {m.pose_id} -> landmark {m.other_id}"
+        return f"observation {m.index}, pose {m.pose_id} → landmark {m.other_id}"
     return "prior on pose 0"
 
 

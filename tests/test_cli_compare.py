@@ -87,7 +87,7 @@ def test_compare_injected_fault_exits_1_with_the_diagnosis(
     assert code == 1, out
     assert "DISAGREE" in out
     assert "native:lu_colamd[odometry_reversed]" in out
-    assert "odometry factors differ (first: odometry 0, poses 0 -> 1)" in out
+    assert "odometry factors differ (first: odometry 0, poses 0→1)" in out
     assert "the prior and landmark factors agree" in out
     document = json.loads(json_path.read_text())
     assert document["passed"] is False
