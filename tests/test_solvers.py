@@ -10,6 +10,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 from conftest import course_path
 from helpers import random_linear_dataset
+from threadpoolctl import threadpool_limits
 
 from native import solvers
 from native.dataset import load
@@ -258,7 +259,10 @@ def course_system(request: pytest.FixtureRequest):
 def test_course_methods_equal_each_other(course_system, method: str) -> None:
     skip_if_unavailable(method)
     dataset, A, b, reference = course_system
-    x = solve(A, b, method).x
+    # One BLAS thread: pinv's dense SVD with OpenBLAS's 2 threads on this shared 2-core
+    # machine took 3.6x longer (2d_linear under load: 32 s vs 8.8 s).
+    with threadpool_limits(limits=1):
+        x = solve(A, b, method).x
     diff = (x - reference).reshape(-1, 2)
     print(f"{dataset.name} {method}: max |x - x_lu_mmd| = {np.abs(diff).max():.3g} m")
     np.testing.assert_allclose(x, reference, rtol=0, atol=COURSE_STATE_ATOL)
