@@ -57,14 +57,14 @@ def check_linear_end_to_end(
         keep=stash,
     )
     lines: list[CheckLine] = []
+    if not built.ok:
+        worker.drop(stash)
+        return [
+            call_failure("linear.py (script)", "A, b = create_linear_system(...)", built, d.name)
+        ]
     for k, method in enumerate(methods):
         check = f"linear script with {method!r}: x vs GTSAM"
         function = f"{module}.solve"
-        if not built.ok:
-            lines.append(
-                call_failure(function, check, built, d.name, "create_linear_system failed")
-            )
-            continue
         out = worker.call(module, "solve", Stash(stash, 0), Stash(stash, 1), method)
         if not out.ok:
             lines.append(call_failure(function, check, out, d.name))
@@ -117,8 +117,10 @@ def check_gauss_newton(
         out = worker.gauss_newton(arrays, d.n_poses, d.n_landmarks, method, iterations)
         states = out.value.get("states") if isinstance(out.value, dict) else None
         if not out.ok:
-            stage = out.extra.get("stage")
-            lines.append(call_failure(function, check, out, d.name, stage or ""))
+            stage = out.extra.get("stage") or ""
+            lines.append(call_failure(function, check, out, d.name, stage))
+            if stage in ("init_states", "vectorize_state"):
+                break  # the same for every method
             continue
         if states is None or states.shape[1] != d.n_cols:
             lines.append(

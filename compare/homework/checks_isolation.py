@@ -265,7 +265,7 @@ def check_utils(worker: Worker) -> CheckLine:
         "utils", "vectorize_state", np.array(d.gt_traj), np.array(d.gt_landmarks), fresh=True
     )
     function = "utils.vectorize_state / devectorize_state"
-    check = "layout [r0x, r0y, ..., l0x, l0y, ...] and round trip"
+    check = "layout (poses, then landmarks) and round trip"
     if not v.ok:
         return CheckLine(function, check, "fail", "", f"vectorize_state: {v.error}")
     x = np.asarray(v.value, dtype=float).reshape(-1)

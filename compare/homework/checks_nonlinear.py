@@ -333,7 +333,7 @@ def _jacobian_diagnosis(J, H, bad) -> list[str]:
 
 def _fd_line(worker: Worker, probes: Probes, J: np.ndarray, z_student) -> CheckLine:
     function = "nonlinear.compute_meas_obs_jacobian"
-    check = "Jacobian vs central differences of bearing_range_estimation"
+    check = "Jacobian vs central differences of its own prediction"
     if z_student is None:
         return CheckLine(function, check, "skip", "", "bearing_range_estimation failed")
     keep = probes.label != "large coordinates"  # 1e3-sized coordinates: FD rounding ~1e-7
@@ -492,7 +492,7 @@ def check_warp2pi(worker: Worker) -> CheckLine:
 def check_init_states(worker: Worker, dataset: Dataset) -> CheckLine:
     """``init_states`` vs the course's rule on one dataset."""
     function = "nonlinear.init_states"
-    check = "vs the course's rule (chained odometry, first observation)"
+    check = "vs the course's rule"
     d = dataset
     out = worker.call(
         "nonlinear",

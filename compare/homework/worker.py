@@ -490,6 +490,13 @@ def _serve(worker: Worker, rfile: Any, wfile: Any) -> None:
                 "where": _where(exc.exc, worker.student_dir),
                 "stand_ins_used": sorted(set(standins.used)),
             }
+        except SystemExit as exc:
+            reply = {
+                "id": msg.get("id"),
+                "ok": False,
+                "error": f"the call ran sys.exit({exc.code!r})",
+                "where": _where(exc, worker.student_dir),
+            }
         except MemoryError as exc:
             reply = {
                 "id": msg.get("id"),

@@ -80,11 +80,10 @@ def create_linear_system(
 
     def put(row, col_blocks, block):
         # block (2, 2 * len(col_blocks)) at rows row..row+1 and the given 2-column blocks.
-        c = np.concatenate([np.arange(c0, c0 + 2) for c0 in col_blocks])
-        rr, cc = np.meshgrid(np.arange(row, row + 2), c, indexing="ij")
-        rows.append(rr.reshape(-1))
-        cols.append(cc.reshape(-1))
-        vals.append(np.asarray(block).reshape(-1))
+        c = [c0 + d for c0 in col_blocks for d in (0, 1)]
+        rows.extend([row] * len(c) + [row + 1] * len(c))
+        cols.extend(c + c)
+        vals.extend(np.asarray(block).reshape(-1).tolist())
 
     # Prior anchoring pose 0 at the origin.
     put(0, [0], np.eye(2))
@@ -106,9 +105,7 @@ def create_linear_system(
         residual[0] = warp2pi(residual[0])
         b[row : row + 2] = sqrt_inv_obs @ residual
 
-    A = coo_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(M, N)
-    )
+    A = coo_matrix((vals, (rows, cols)), shape=(M, N))
     return A.tocsr(), b
 
 
