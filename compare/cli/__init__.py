@@ -35,16 +35,23 @@ class UsageError(Exception):
     """A request that cannot be carried out as asked (one line, exit code 2)."""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full parser with every registered subcommand."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser with every registered subcommand.
+
+    With ``command``, only that subcommand's module is imported and given its arguments
+    (the others keep their one-line help): ``slam-xcheck compare`` then does not pay for
+    importing matplotlib and the homework checker (~0.6 s).
+    """
     parser = argparse.ArgumentParser(
         prog="slam-xcheck",
         description="Solve 2D SLAM least squares natively and with GTSAM, and prove they agree.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, help_text in SUBCOMMANDS.items():
-        module = importlib.import_module(f"compare.cli.{name}")
         p = sub.add_parser(name, help=help_text, description=help_text)
+        if command is not None and name != command:
+            continue
+        module = importlib.import_module(f"compare.cli.{name}")
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser
@@ -62,7 +69,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         argv = main_job_argv()
         print(f"slam-xcheck: no arguments, running: slam-xcheck {' '.join(argv)}", file=sys.stderr)
-    parser = build_parser()
+    parser = build_parser(argv[0] if argv and argv[0] in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
     run = getattr(args, "_run", None)
     if run is None:
