@@ -270,6 +270,11 @@ def diagnose(matrix: MatrixResult, kinds: Sequence[KindCheck] | None = None) -> 
         summary = f"{_kinds_phrase(differing)} differ" + (f" (first: {shown})" if shown else "")
         if agreeing:
             summary += f" — the {_kinds_phrase(agreeing)} agree"
+    elif matrix.linearization is not None and not matrix.linearization.passed:
+        bad = [c for c in matrix.linearization.criteria if not c.passed]
+        summary = "the linearizations cannot be matched factor by factor: " + "; ".join(
+            f"{c.name}: {c.detail}" for c in bad
+        )
     elif matrix.linearization is not None and failing:
         summary = (
             "every factor agrees at the start point, so the difference arises in the solve: "

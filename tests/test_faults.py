@@ -11,6 +11,7 @@ isotropic, so the correlation fault cannot show there.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -30,6 +31,7 @@ from compare.faults import (
     inject,
     solve_with_fault,
 )
+from compare.linearization import compare_linearization
 from compare.matrix import run_matrix
 from compare.tolerances import Tolerances
 from native.dataset import load
@@ -255,3 +257,18 @@ def test_diagnosis_blames_the_solver_when_every_factor_agrees() -> None:
     assert diagnosis.summary.startswith("every factor agrees at the start point"), diagnosis
     assert "native:pinv disagree(s)" in diagnosis.summary
     assert "2 other native solver(s) agree" in diagnosis.summary
+
+
+def test_diagnosis_when_rows_cannot_be_matched_to_factors() -> None:
+    # A system with a factor's rows missing cannot be split by factor type: the diagnosis
+    # says so instead of claiming that every factor agrees.
+    dataset = project("sim_linear")
+    matrix = run_matrix(dataset, ("lu_colamd",), marginal_variables=None)
+    A, b = linearize(dataset, start(dataset))
+    blocks = slam_gtsam.linearize_factors(dataset, start(dataset))
+    truncated = compare_linearization(A[:-2], b[:-2], blocks)
+    broken = dataclasses.replace(matrix, linearization=truncated)
+    diagnosis = diagnose(broken)
+    assert not diagnosis.passed
+    assert diagnosis.summary.startswith("the linearizations cannot be matched"), diagnosis
+    assert "factor count" in diagnosis.summary
