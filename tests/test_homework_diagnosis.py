@@ -19,7 +19,9 @@ def ref() -> Reference:
     return Reference.of(native.load(DATA_DIR / "sim_linear.npz"))
 
 
-def course_system(ref: Reference, *, obs_sigma=None, odom_rows_shift=0, flip_obs_b=False):
+def course_system(
+    ref: Reference, *, obs_sigma=None, odom_rows_shift=0, flip_obs_b=False, swap_indices=False
+):
     """The course's (A, b) from the reference's unwhitened blocks, with optional mistakes."""
     d, t = ref.dataset, ref.table
     W = np.zeros((t.n, 2, 2))
@@ -36,7 +38,13 @@ def course_system(ref: Reference, *, obs_sigma=None, odom_rows_shift=0, flip_obs
     pair[t.kind == "observation"] += odom_rows_shift
     keep = (pair >= 0) & (pair < t.n)
     rows = (2 * pair[:, None, None] + np.arange(2)[None, :, None]).repeat(4, axis=2)
-    cols = np.broadcast_to(t.columns[:, None, :], J.shape)
+    columns = t.columns.copy()
+    if swap_indices:  # pose columns from j, landmark columns from i (where both exist)
+        d_obs = (t.kind == "observation") & (t.pose_id < d.n_landmarks)
+        i, j = t.pose_id[d_obs], t.other_id[d_obs]
+        lm = 2 * d.n_poses + 2 * i
+        columns[d_obs] = np.column_stack([2 * j, 2 * j + 1, lm, lm + 1])
+    cols = np.broadcast_to(columns[:, None, :], J.shape)
     used = (cols >= 0) & keep[:, None, None]
     A = sp.coo_array((J[used], (rows[used], cols[used])), shape=(d.n_rows, d.n_cols)).tocsr()
     bb = np.zeros(d.n_rows)
@@ -94,3 +102,21 @@ def test_wrong_shape_is_explained(ref):
     line = lines["shape of (A, b)"]
     assert line.verdict == "fail"
     assert "2 rows short: the prior rows (0–1) are missing" in line.diagnosis
+
+
+def test_pose_and_landmark_indices_swapped(ref):
+    lines = run(ref, *course_system(ref, swap_indices=True))
+    line = lines["observation blocks vs GTSAM"]
+    assert line.verdict == "fail"
+    swapped = int(
+        np.sum(
+            (ref.table.kind == "observation")
+            & (ref.table.pose_id < ref.dataset.n_landmarks)
+            & (ref.table.pose_id != ref.table.other_id)
+        )
+    )
+    expected = (
+        "wrong column: pose and landmark indices swapped (pose columns from j, landmark "
+        f"columns from i); {swapped} observation block(s)"
+    )
+    assert any(text.startswith(expected) for text in line.diagnosis), line.diagnosis
