@@ -60,7 +60,7 @@ class GtsamConfig:
     The stopping rule is GTSAM's own (`gtsam.checkConvergence`, as in
     ``NonlinearOptimizer::defaultOptimize``): stop when an iteration decreases the error by
     at most ``relative_error_tol`` relatively or ``absolute_error_tol`` absolutely (an
-    increase always stops), or after ``max_iterations``.
+    increase always stops), or after ``max_iterations``; plus one of ours, ``step_tol``.
     """
 
     optimizer: Optimizer | None = None
@@ -73,20 +73,32 @@ class GtsamConfig:
     """Elimination algorithm; multifrontal Cholesky is GTSAM's default."""
     max_iterations: int = 100
     """Iteration cap of ``gn``/``lm``/``dogleg`` (ignored by ``direct``). A safety net, not
-    the stopping rule: on the course files every optimizer stops on the tolerances in at
-    most a few dozen iterations (Dogleg's trust region needs the most on ``2d_linear``)."""
-    relative_error_tol: float = 1e-12
-    """Stop when ``(error_before - error_after) / error_before <= relative_error_tol``.
-    GTSAM's default is 1e-5 (`GTSAM_DEFAULT_TOLERANCE`), which stops Gauss-Newton on
-    ``2d_nonlinear`` after 3 iterations, before it reaches the optimum to the 1e-9 m that
-    the cross-check needs. 1e-12 is about 100x the relative rounding noise of an error
-    summed over thousands of factors, so the run stops once iterations no longer change
-    anything measurable, and Gauss-Newton's quadratic convergence has by then put the
-    estimate at the optimum to rounding."""
-    absolute_error_tol: float = 1e-12
+    the stopping rule: on the course files and the project's datasets every optimizer stops
+    on the error rule within 8 iterations."""
+    relative_error_tol: float = 0.0
+    """Stop when ``(error_before - error_after) / error_before <= relative_error_tol``
+    (0 disables the test, as in GTSAM). GTSAM's default is 1e-5
+    (`GTSAM_DEFAULT_TOLERANCE`): Gauss-Newton then stops after 3 iterations on
+    ``2d_nonlinear``, 7e-6 m short of the optimum. Any positive value stops early for a
+    deeper reason: the error resolves the estimate only to ~√ε of its scale (a step of
+    δ whitened units changes it by δ²/2), while these non-zero-residual problems converge
+    linearly (×~30 per Gauss-Newton iteration). Measured against the exact optimum:
+    1e-12 leaves GN 4.2e-10 m short on ``2d_nonlinear`` and 2.3e-9 m on
+    ``sim_bearing_range``; with 0 it runs one or two iterations more, to 2.5e-11 and
+    5e-11 m (the heading-hold floor)."""
+    absolute_error_tol: float = 0.0
     """Stop when ``error_before - error_after <= absolute_error_tol`` (GTSAM's error, ½ of
-    the project's cost). GTSAM's default is 1e-5; 1e-12 lets the relative rule decide on
-    every course file, and only stops runs whose error is already ~0 (noise-free data)."""
+    the project's cost; GTSAM's default 1e-5). With 0 the run stops at the first iteration
+    that does not lower the error, i.e. once the changes are at rounding level; that last
+    iteration is in the trace (``accepted=False``) and its estimate is kept, being at the
+    optimum to rounding (LM/Dogleg keep their previous values when they reject a step)."""
+    step_tol: float = 1e-10
+    """Also stop when an iteration moves no coordinate by more than this [m] (max |Δx|,
+    headings excluded). Not one of GTSAM's rules: it stops the rounding-level iterations
+    that the error rule cannot tell from progress (Gauss-Newton on the linear model would
+    otherwise take 2-6 iterations at random, ~0.4 s each on ``2d_linear``). 1e-10 m is
+    below every agreement figure of the project (direct solvers spread 2e-10 m on
+    ``2d_linear``) and above the heading-hold floor (~3e-11 m)."""
     lm_lambda_initial: float = 1e-5
     """Levenberg-Marquardt's initial damping λ (GTSAM's default, kept). LM damps with λ·I,
     and the map's rigid offset is so weakly determined by the unit prior (eigenvalue
@@ -123,7 +135,7 @@ class GtsamConfig:
             raise ConfigError(f"max_iterations must be at least 1, got {self.max_iterations}")
         if not (isinstance(self.lm_lambda_initial, int | float) and self.lm_lambda_initial > 0):
             raise ConfigError(f"lm_lambda_initial must be > 0, got {self.lm_lambda_initial!r}")
-        for name in ("relative_error_tol", "absolute_error_tol"):
+        for name in ("relative_error_tol", "absolute_error_tol", "step_tol"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and value >= 0.0):
                 raise ConfigError(f"{name} must be a non-negative number, got {value!r}")

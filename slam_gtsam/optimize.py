@@ -10,7 +10,8 @@ Two paths, chosen by `GtsamConfig.optimizer` in `solve` (one dispatch):
 ``gn`` / ``lm`` / ``dogleg``
     GTSAM's optimizer with explicit parameters (ordering, linear solver, tolerances,
     iteration cap), driven by a manual ``iterate()`` loop that mirrors
-    ``NonlinearOptimizer::defaultOptimize`` and records the cost after every iteration.
+    ``NonlinearOptimizer::defaultOptimize`` (plus `GtsamConfig.step_tol`) and records the
+    cost after every iteration.
 
 Costs are in the project's units, ``cost = 2 · graph.error`` (GTSAM's error is ½Σ‖·‖²),
 evaluated at the (x, y) estimate with headings 0 (see `graph.course_cost`).
@@ -306,6 +307,7 @@ def _solve_iterative(
             values = optimizer.values()
             x_new = state_from_values(dataset, values)
             cost_new = course_cost(dataset, graph, x_new)
+            x_before = x
             step_norm = float(np.linalg.norm(x_new - x))
             trace.append(
                 IterationRecord(
@@ -325,6 +327,9 @@ def _solve_iterative(
                 notes.append(f"{name}: error became non-finite at iteration {len(trace)}")
                 break
             if gtsam.checkConvergence(params, error, new_error):
+                converged = True
+                break
+            if np.abs(x_new - x_before).max() <= config.step_tol:
                 converged = True
                 break
             error = new_error

@@ -254,16 +254,16 @@ def _exact_graph(dataset: Dataset) -> gtsam.NonlinearFactorGraph:
 
 
 def _solve_exact(dataset: Dataset) -> np.ndarray:
+    """Gauss-Newton on `_exact_graph` for a fixed 15 iterations: no stopping rule, so it
+    runs into rounding (it converges ×~30 per iteration here)."""
     graph = _exact_graph(dataset)
     values = gtsam.Values()
     for k, p in enumerate(initial_state(dataset).reshape(-1, 2)):
         values.insert(k, p)
-    params = gtsam.GaussNewtonParams()
-    params.setRelativeErrorTol(1e-14)
-    params.setAbsoluteErrorTol(1e-14)
-    params.setMaxIterations(50)
-    out = gtsam.GaussNewtonOptimizer(graph, values, params).optimize()
-    return gtsam.utilities.extractPoint2(out).reshape(-1)
+    optimizer = gtsam.GaussNewtonOptimizer(graph, values, gtsam.GaussNewtonParams())
+    for _ in range(15):
+        optimizer.iterate()
+    return gtsam.utilities.extractPoint2(optimizer.values()).reshape(-1)
 
 
 def test_heading_hold_moves_xy_less_than_tolerance(nonlinear_course_file):
