@@ -496,7 +496,7 @@ def _dataset_section(c: DatasetComparison, directory: Path) -> list[str]:
         "landmark shape [m]",
         "offset [m]",
         "cost rel",
-        "|r0| [m]",
+        "‖r0‖ [m]",
     )
     lines += _md_table((*header, "verdict"), rows)
     for check in (m.linearization, m.marginals):
@@ -509,7 +509,10 @@ def _dataset_section(c: DatasetComparison, directory: Path) -> list[str]:
         )
     lines += [f"- skipped {s}" for s in m.skipped]
     lines += ["", f"**Diagnosis:** {c.diagnosis.summary}", ""]
-    lines += [f"- {detail}" for detail in c.diagnosis.details] + [""]
+    lines += [
+        f"  - {detail.strip()}" if detail.startswith(" ") else f"- {detail}"
+        for detail in c.diagnosis.details
+    ] + [""]
     if len([r for r in m.results if r.backend == "gtsam"]) > 1 and m.cells:
         _save(agreement_figure(m), directory / f"{name}_agreement.png")
         lines += [f"![{name} agreement matrix]({name}_agreement.png)", ""]
@@ -612,9 +615,9 @@ def _conditioning_section(
         "dataset",
         "cond(A)",
         "cond(AᵀA)",
-        "QR: max abs(r0) [m]",
-        "AᵀA: max abs(r0) [m]",
-        "reference abs(r0) [m]",
+        "QR: max ‖r0‖ [m]",
+        "AᵀA: max ‖r0‖ [m]",
+        "reference ‖r0‖ [m]",
         "QR: max shape diff [m]",
         "AᵀA: max shape diff [m]",
     )
@@ -627,7 +630,7 @@ def _conditioning_section(
         f"about ε·cond (ε = {eps:.1e}), so LU or Cholesky of AᵀA can lose twice as many digits "
         "as QR of A. Here the ill-conditioned direction is known: every factor but the unit "
         "prior sees position differences only, so the map's rigid offset (the gauge) rests on "
-        "the prior alone. The exact optimum puts pose 0 on the prior's mean (0, 0), so |r0| "
+        "the prior alone. The exact optimum puts pose 0 on the prior's mean (0, 0), so ‖r0‖ "
         "is each solver's error in that direction, while the shape (everything after "
         "subtracting each estimate's own pose 0) is well determined and agrees with GTSAM "
         "either way. Measured (QR: `qr`, `qr_colamd`; AᵀA: every other native solver; the "
