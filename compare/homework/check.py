@@ -164,17 +164,22 @@ def check_homework(
                     lines.append(check_init_states(worker, ref.dataset))
                     lines += check_nonlinear_system(worker, ref, config.seed)
         if "end_to_end" in groups:
+            failing = list(dict.fromkeys(ln.function for ln in lines if ln.failed))
+            linear_suspects = [f for f in failing if f.startswith(("linear.", "solvers."))]
+            nonlinear_suspects = [f for f in failing if not f.startswith("linear.")]
             if {"linear", "solvers"} <= has:
                 for ref in linear_refs:
                     say(f"linear script on {ref.dataset.name}")
-                    lines += check_linear_end_to_end(worker, ref, config.methods, figures)
+                    lines += check_linear_end_to_end(
+                        worker, ref, config.methods, figures, linear_suspects
+                    )
             elif linear_refs:
                 skip("linear.py (script)", "needs linear.py and solvers.py")
             if {"nonlinear", "solvers"} <= has:
                 for ref in nonlinear_refs:
                     say(f"Gauss-Newton on {ref.dataset.name}")
                     lines += check_gauss_newton(
-                        worker, ref, config.methods, config.iterations, figures
+                        worker, ref, config.methods, config.iterations, figures, nonlinear_suspects
                     )
             elif nonlinear_refs:
                 skip("nonlinear.py (script)", "needs nonlinear.py and solvers.py")

@@ -35,10 +35,31 @@ def _figure(figures: Figures, ref: Reference, x: np.ndarray, method: str, key: s
     return figures.estimate(d, [student, ref.solution], key)
 
 
+def _suspects(line: CheckLine, suspects: Sequence[str]) -> CheckLine:
+    if not line.failed or not suspects:
+        return line
+    hint = f"failing above, the likely cause: {', '.join(suspects)}"
+    return CheckLine(
+        line.function,
+        line.check,
+        line.verdict,
+        line.dataset,
+        line.detail,
+        (*line.diagnosis, hint),
+        line.figures,
+        line.seconds,
+    )
+
+
 def check_linear_end_to_end(
-    worker: Worker, ref: Reference, methods: Sequence[str], figures: Figures
+    worker: Worker,
+    ref: Reference,
+    methods: Sequence[str],
+    figures: Figures,
+    suspects: Sequence[str] = (),
 ) -> list[CheckLine]:
-    """The linear script: the student's system solved by the student's ``solve``."""
+    """The linear script: the student's system solved by the student's ``solve``.
+    ``suspects``: functions whose own checks failed (named on failed lines)."""
     d = ref.dataset
     stash = f"e2e:{d.name}"
     module = "linear"
@@ -63,8 +84,8 @@ def check_linear_end_to_end(
             call_failure("linear.py (script)", "A, b = create_linear_system(...)", built, d.name)
         ]
     for k, method in enumerate(methods):
-        check = f"linear script with {method!r}: x vs GTSAM"
-        function = f"{module}.solve"
+        check = f"solve(A, b, {method!r}) as {module}.py calls it: x vs GTSAM"
+        function = "linear.py (script)"
         out = worker.call(module, "solve", Stash(stash, 0), Stash(stash, 1), method)
         if not out.ok:
             lines.append(call_failure(function, check, out, d.name))
@@ -96,13 +117,19 @@ def check_linear_end_to_end(
             )
         lines.append(line)
     worker.drop(stash)
-    return lines
+    return [_suspects(line, suspects) for line in lines]
 
 
 def check_gauss_newton(
-    worker: Worker, ref: Reference, methods: Sequence[str], iterations: int, figures: Figures
+    worker: Worker,
+    ref: Reference,
+    methods: Sequence[str],
+    iterations: int,
+    figures: Figures,
+    suspects: Sequence[str] = (),
 ) -> list[CheckLine]:
-    """The nonlinear script: the course's Gauss-Newton loop with each method."""
+    """The nonlinear script: the course's Gauss-Newton loop with each method.
+    ``suspects``: functions whose own checks failed (named on failed lines)."""
     d = ref.dataset
     arrays = {
         "odom": np.array(d.odom),
@@ -162,7 +189,7 @@ def check_gauss_newton(
                 line.seconds,
             )
         lines.append(line)
-    return lines
+    return [_suspects(line, suspects) for line in lines]
 
 
 def _state(value: object, n: int) -> np.ndarray | None:
