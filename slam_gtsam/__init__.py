@@ -5,6 +5,9 @@ idiom (camelCase, pybind objects) stays inside this package: the public function
 return numpy arrays and `native.dataset` types.
 """
 
+from .config import LINEAR_SOLVERS as LINEAR_SOLVERS
+from .config import OPTIMIZERS as OPTIMIZERS
+from .config import ORDERINGS as ORDERINGS
 from .config import ConfigError as ConfigError
 from .config import GtsamConfig as GtsamConfig
 from .config import configurations as configurations

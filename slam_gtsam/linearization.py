@@ -16,7 +16,8 @@ columns are d/d(rx, ry) in the native sense; Σ_odom's block-diagonal embedding 
 odometry (x, y) rows whitened by Σ_odom alone.
 
 Two access paths, for two uses: `linearize_factors` reads each `JacobianFactor` (blocks,
-keys, b), `linear_system` reads the whole graph through ``sparseJacobian_()``.
+keys, b), `linear_system` reads the whole graph through ``sparseJacobian_()``; a test holds
+them equal.
 """
 
 from __future__ import annotations
@@ -97,8 +98,9 @@ def linearize_factors(dataset: Dataset, x: np.ndarray, prior: PriorWeight = "uni
     Returns
     -------
     FactorBlocks
-        Read factor by factor from each linearized `JacobianFactor` (its keys, ``getA()``,
-        ``getb()``); the key of every block is checked against the dataset.
+        Read factor by factor from each linearized `JacobianFactor` (its keys and its
+        whitened ``jacobian()`` = (A, b)); the keys of every block are checked against the
+        dataset.
     """
     check_constrained(dataset)
     fg = build_graph(dataset, prior)
@@ -110,13 +112,13 @@ def linearize_factors(dataset: Dataset, x: np.ndarray, prior: PriorWeight = "uni
     keys = np.full((n, 2), -1, dtype=np.int64)
     # Pose2 blocks are (x, y, θ): keep each key's first two columns and the first two rows.
     dim = 3 if dataset.model == "bearing_range" else 2
-    jacobian_factor = gtsam.JacobianFactor
     n_poses = dataset.n_poses
+    at = linear.at
     for k in range(n):
-        factor = jacobian_factor(linear.at(k))
-        a = factor.getA()
+        factor = at(k)
+        a, b = factor.jacobian()  # whitened [A | b] of this JacobianFactor, keys' order
         factor_keys = factor.keys()
-        rhs[k] = factor.getb()[:2]
+        rhs[k] = b[:2]
         keys[k, : len(factor_keys)] = factor_keys
         if dim == 2:
             jacobians[k, :, : a.shape[1]] = a
