@@ -276,3 +276,14 @@ def test_indeterminant_system_becomes_one_line_naming_the_variable():
 def test_course_files_have_every_variable_constrained(course_file):
     dataset = load(course_file)
     check_constrained(dataset, build_graph(dataset).graph)
+
+
+def test_degenerate_start_is_reported_through_solve():
+    # Every landmark on top of its robot: bearing and its Jacobian are undefined there,
+    # GTSAM finds the system indeterminant and solve() says where in one line.
+    dataset = tiny_dataset("bearing_range", np.random.default_rng(22))
+    with pytest.raises(
+        GtsamError, match=r"Gauss-Newton: indeterminant .* near landmark \d+"
+    ) as info:
+        solve(dataset, initial=np.zeros(dataset.n_cols))
+    assert "\n" not in str(info.value)
