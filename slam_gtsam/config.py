@@ -108,6 +108,12 @@ class GtsamConfig:
     ~3e-10 m. GN, Dogleg and the direct solve have no damping and agree to ~1e-10 m."""
     prior: PriorWeight = "unit"
     """Weight of the prior on pose 0; same meaning as native's ``prior``."""
+    factor: bool = True
+    """Hand out GTSAM's triangular factor as `Result.factor` (and its nnz). Assembling it
+    is outside the timed phases but not free: ~35 ms on ``2d_linear``, and for iterative
+    runs one more elimination at the estimate (GTSAM's optimizers do not expose theirs),
+    up to seconds with QR on the natural ordering. False leaves ``factor`` and
+    ``factor_nnz`` None."""
     heading_sigma: float = HEADING_SIGMA
     """Bearing-range only. Standard deviation [rad] of the `PoseRotationPrior2D` at heading
     0 on every pose: the course robot has no heading (it always faces +x), GTSAM's `Pose2`

@@ -73,7 +73,7 @@ def solve(
         ``backend='gtsam'``, ``method=config.label`` (optimizer resolved), trajectory
         (n_poses, 2), landmarks (n_landmarks, 2), cost, iterations, trace, timings,
         factor (GTSAM's upper-triangular R in elimination order as a scipy CSR matrix, see
-        `slam_gtsam.factor`) and its nnz.
+        `slam_gtsam.factor`) and its nnz, unless ``config.factor`` is False.
 
     Raises
     ------
@@ -110,17 +110,19 @@ def solve(
         assert_never(optimizer)  # type: ignore[arg-type]
     cost = course_cost(dataset, fg.graph, x)
     timings["total"] = time.perf_counter() - start
-    if bayes is None:
-        # GTSAM's optimizers keep their Bayes tree to themselves: eliminate once more at the
-        # estimate with the same ordering and solver, after the clock has stopped.
-        with gtsam_errors(dataset, f"eliminating ({config.linear_solver})"):
-            linear = fg.graph.linearize(values_from_state(dataset, x))
-            bayes = eliminate(linear, ordering, config.linear_solver)
-    factor = triangular_factor(dataset, bayes, ordering)
-    notes.append(
-        "factor: GTSAM's R in its elimination order"
-        + (" (3 columns per pose: x, y, θ)" if dataset.model == "bearing_range" else "")
-    )
+    factor = None
+    if config.factor:
+        if bayes is None:
+            # GTSAM's optimizers keep their Bayes tree to themselves: eliminate once more at
+            # the estimate with the same ordering and solver, after the clock has stopped.
+            with gtsam_errors(dataset, f"eliminating ({config.linear_solver})"):
+                linear = fg.graph.linearize(values_from_state(dataset, x))
+                bayes = eliminate(linear, ordering, config.linear_solver)
+        factor = triangular_factor(dataset, bayes, ordering)
+        notes.append(
+            "factor: GTSAM's R in its elimination order"
+            + (" (3 columns per pose: x, y, θ)" if dataset.model == "bearing_range" else "")
+        )
     trajectory, landmarks = dataset.layout.split(x)
     return Result(
         backend="gtsam",
@@ -134,7 +136,7 @@ def solve(
         timings=timings,
         trace=tuple(trace),
         factor=factor,
-        factor_nnz=int(factor.nnz),
+        factor_nnz=None if factor is None else int(factor.nnz),
         notes=tuple(notes),
     )
 

@@ -391,3 +391,14 @@ def test_marginals_reject_unknown_ids():
     dataset = random_linear_dataset(np.random.default_rng(47))
     with pytest.raises(ValueError, match="landmark id 99"):
         marginals(dataset, solve(dataset).state, landmark_ids=[99])
+
+
+def test_factor_can_be_left_out():
+    dataset = random_linear_dataset(np.random.default_rng(49))
+    for optimizer in ("direct", "gn"):
+        result = solve(dataset, GtsamConfig(optimizer=optimizer, factor=False))
+        assert result.factor is None
+        assert result.factor_nnz is None
+        np.testing.assert_array_equal(
+            result.state, solve(dataset, GtsamConfig(optimizer=optimizer)).state
+        )
