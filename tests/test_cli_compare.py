@@ -126,6 +126,7 @@ def test_compare_list_faults(capsys: pytest.CaptureFixture[str]) -> None:
         (["compare", "{data}", "--gtsam-configs", "gn/amd"], ["ordering must be one of"]),
         (["compare", "{data}", "--gtsam-configs", "a/b/c/d"], ["OPTIMIZER/ORDERING"]),
         (["compare", "{data}", "--marginals", "-1"], ["--marginals must be >= 0"]),
+        (["compare", "--tol", "shape_abs=1", "{data}"], ["put the DATA files before --tol"]),
         (["compare", "{data}", "--reference", "gtsam:nope"], ["unknown reference"]),
     ],
 )

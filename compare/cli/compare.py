@@ -210,6 +210,17 @@ def run(args: argparse.Namespace) -> int:
     if args.list_faults:
         print(catalogue_table())
         return EXIT_OK
+    for option, values in (
+        ("--tol", args.tol),
+        ("--methods", args.methods),
+        ("--gtsam-configs", args.gtsam_configs),
+    ):
+        swallowed = [v for v in values or () if v.endswith(".npz")]
+        if swallowed:
+            raise UsageError(
+                f"{option} took the dataset {swallowed[0]!r} as one of its values; put the "
+                f"DATA files before {option} (or end its list with --)"
+            )
     if not args.data:
         raise UsageError(
             "no DATA given: pass one or more .npz files (slam-xcheck with no arguments "
