@@ -21,6 +21,9 @@ default GTSAM configuration; ``--all-gtsam`` runs every configuration that appli
 model. Tolerances: `compare.config.load_tolerances` (``[tool.slam-xcheck]`` of the nearest
 ``pyproject.toml``), then ``--tol`` overrides. Progress goes to stderr.
 
+``slam-xcheck`` with no arguments runs the main job (`main_job_argv`): every ``data/*.npz``
+of the project, the report written to ``out/report/report.md`` below the current directory.
+
 JSON output (``--json FILE``)::
 
     {
