@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import MODELS, Dataset, DatasetError, Result, load
+from .dataset import MODELS, Dataset, DatasetError, IterationRecord, Result, load
 from .gauss_newton import GaussNewtonConfig, gauss_newton
 from .initialization import initial_state
 from .solvers import METHODS, ProblemTooLarge, SolverUnavailable
@@ -44,11 +44,17 @@ def trace_table(result: Result) -> str:
         damping = "-" if r.damping is None else f"{r.damping:.1e}"
         lines.append(
             f"{r.iteration:>4}  {r.cost_before:>18.10f}  {r.cost_after:>18.10f}  "
-            f"{r.step_norm:>9.2e}  {damping:>8}  {1e3 * r.timings.get('linearize', 0.0):>14.3f}  "
-            f"{1e3 * r.timings.get('solve', 0.0):>10.3f}  "
+            f"{r.step_norm:>9.2e}  {damping:>8}  {_milliseconds(r, 'linearize'):>14}  "
+            f"{_milliseconds(r, 'solve'):>10}  "
             f"{'accepted' if r.accepted else 'REJECTED (cost increase)'}"
         )
     return "\n".join(lines)
+
+
+def _milliseconds(record: IterationRecord, phase: str) -> str:
+    """A phase's time in ms, or ``-`` where the backend does not time it per iteration."""
+    seconds = record.timings.get(phase)
+    return "-" if seconds is None else f"{1e3 * seconds:.3f}"
 
 
 def run_gauss_newton(

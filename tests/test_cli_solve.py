@@ -190,3 +190,71 @@ def test_course_loop_file_all_course_methods(
     assert code == 0, err
     assert len([line for line in out.splitlines() if line.startswith("native:")]) == len(methods)
     assert (tmp_path / "estimate.png").is_file()
+
+
+GTSAM_NATIVE_ATOL = 1e-7
+"""GTSAM's direct solve and native LU land within ~1e-9 m of each other on these small
+problems (the gauge offset dominates); 1e-7 m leaves room without hiding a real mismatch
+(a wrong factor moves estimates by >= 1e-4 m)."""
+
+
+def test_gtsam_backend_one_result_per_ordering(
+    small_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    json_path = tmp_path / "gtsam.json"
+    code, out, err = run_cli(
+        capsys,
+        "solve",
+        small_file,
+        "--backend",
+        "gtsam",
+        "--ordering",
+        "colamd",
+        "metis",
+        "natural",
+        "--linear-solver",
+        "multifrontal_cholesky",
+        "sequential_qr",
+        "--json",
+        json_path,
+    )
+    assert code == 0, err
+    document = json.loads(json_path.read_text())
+    labels = [r["method"] for r in document["results"]]
+    assert len(labels) == 6, labels
+    for label in labels:
+        assert f"gtsam:{label}" in out
+    dataset = load(small_file)
+    A, b = build_linear_system(dataset)
+    x_native = solvers.solve(A, b, "lu").x
+    for entry in document["results"]:
+        assert entry["backend"] == "gtsam"
+        x = np.concatenate([np.ravel(entry["trajectory"]), np.ravel(entry["landmarks"])])
+        np.testing.assert_allclose(x, x_native, rtol=0, atol=GTSAM_NATIVE_ATOL)
+        residual = A @ x - b
+        np.testing.assert_allclose(entry["cost"], residual @ residual, rtol=1e-9)
+
+
+def test_gtsam_backend_bearing_range_optimizers(capsys: pytest.CaptureFixture[str]) -> None:
+    data = Path(__file__).resolve().parents[1] / "data" / "sim_bearing_range.npz"
+    code, out, err = run_cli(
+        capsys, "solve", data, "--backend", "gtsam", "--optimizer", "gn", "lm", "dogleg"
+    )
+    assert code == 0, err
+    for optimizer in ("gn", "lm", "dogleg"):
+        assert f"gtsam:{optimizer}/colamd/multifrontal_cholesky" in out
+
+
+def test_gtsam_backend_rejects_native_flags(
+    small_file: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, _, err = run_cli(capsys, "solve", small_file, "--backend", "gtsam", "--method", "lu")
+    assert_one_line_error(code, err, "--method", "--optimizer")
+    code, _, err = run_cli(capsys, "solve", small_file, "--optimizer", "gn")
+    assert_one_line_error(code, err, "--optimizer", "gtsam")
+
+
+def test_gtsam_backend_direct_on_bearing_range_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    data = Path(__file__).resolve().parents[1] / "data" / "sim_bearing_range.npz"
+    code, _, err = run_cli(capsys, "solve", data, "--backend", "gtsam", "--optimizer", "direct")
+    assert_one_line_error(code, err, "direct")

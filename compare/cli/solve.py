@@ -62,6 +62,7 @@ from typing import Any
 
 import numpy as np
 
+import slam_gtsam
 from compare.cli import EXIT_OK, UsageError
 from compare.machine import pinned_blas_threads
 from native.dataset import MODELS, Dataset, Result, load
@@ -72,7 +73,7 @@ from native.nonlinear import write_figures as write_convergence_figures
 from native.solvers import METHODS, ProblemTooLarge, SolverUnavailable
 from native.summary import TimingStats, rmse, solve_table
 
-BACKENDS = ("native",)
+BACKENDS = ("native", "gtsam")
 """Pipelines ``--backend`` accepts."""
 
 
@@ -82,9 +83,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--method",
         nargs="+",
-        default=["lu_colamd"],
+        default=None,
         metavar="M",
-        help=f"one or more of: {', '.join(METHODS)} (default: lu_colamd)",
+        help=f"native solvers, one or more of: {', '.join(METHODS)} (default: lu_colamd)",
     )
     parser.add_argument("--repeats", type=int, default=1, metavar="K", help="timed repeats")
     parser.add_argument("--plot", type=Path, metavar="DIR", help="write PNG figures here")
@@ -95,7 +96,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--drop-unobserved", action="store_true", help="drop landmarks no observation sees"
     )
-    parser.add_argument("--backend", choices=BACKENDS, default="native", help="pipeline")
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="native",
+        help="pipeline: native (numpy/scipy, --method) or gtsam (factor graph, --optimizer, "
+        "--ordering, --linear-solver; one result per combination)",
+    )
+    parser.add_argument(
+        "--optimizer",
+        nargs="+",
+        choices=slam_gtsam.OPTIMIZERS,
+        metavar="OPT",
+        help="GTSAM optimizers: direct (linear model: eliminate once), gn, lm, dogleg "
+        "(default: direct for linear, gn for bearing-range)",
+    )
+    parser.add_argument(
+        "--ordering",
+        nargs="+",
+        choices=slam_gtsam.ORDERINGS,
+        default=["colamd"],
+        metavar="ORD",
+        help=f"GTSAM elimination orderings: {', '.join(slam_gtsam.ORDERINGS)} (default colamd)",
+    )
+    parser.add_argument(
+        "--linear-solver",
+        nargs="+",
+        choices=slam_gtsam.LINEAR_SOLVERS,
+        default=["multifrontal_cholesky"],
+        metavar="LS",
+        help=f"GTSAM linear solvers: {', '.join(slam_gtsam.LINEAR_SOLVERS)} "
+        "(default multifrontal_cholesky)",
+    )
     parser.add_argument(
         "--prior", choices=("unit", "odom"), default="unit", help="prior weight on pose 0"
     )
@@ -137,6 +169,43 @@ def solve_native(
     return solve_linear(dataset, method, repeats=repeats, prior=prior)  # type: ignore[arg-type]
 
 
+def gtsam_configs(args: argparse.Namespace, dataset: Dataset) -> list[slam_gtsam.GtsamConfig]:
+    """Every combination of ``--optimizer`` x ``--ordering`` x ``--linear-solver``."""
+    optimizers = args.optimizer or [None]
+    configs = []
+    for optimizer in optimizers:
+        for ordering in args.ordering:
+            for linear_solver in args.linear_solver:
+                try:
+                    config = slam_gtsam.GtsamConfig(
+                        optimizer=optimizer,
+                        ordering=ordering,
+                        linear_solver=linear_solver,
+                        prior=args.prior,
+                        max_iterations=args.max_iterations,
+                    ).resolved(dataset.model)
+                except slam_gtsam.ConfigError as exc:
+                    raise UsageError(str(exc)) from None
+                configs.append(config)
+    return configs
+
+
+def solve_gtsam(
+    dataset: Dataset, config: slam_gtsam.GtsamConfig, repeats: int
+) -> tuple[Result, list[float]]:
+    """One GTSAM result and the total seconds (build, linearize, optimize) of each repeat."""
+    samples: list[float] = []
+    result = None
+    for _ in range(repeats):
+        try:
+            result = slam_gtsam.solve(dataset, config)
+        except slam_gtsam.GtsamError as exc:
+            raise UsageError(f"{dataset.name}: {exc}") from None
+        samples.append(float(result.timings["total"]))
+    assert result is not None
+    return result, samples
+
+
 def solve_all(
     dataset: Dataset,
     methods: Sequence[str],
@@ -145,15 +214,20 @@ def solve_all(
     repeats: int,
     prior: str,
     gn_config: GaussNewtonConfig | None = None,
+    configs: Sequence[slam_gtsam.GtsamConfig] = (),
 ) -> tuple[list[Result], dict[str, list[float]]]:
-    """Every method on one backend; results and repeat seconds keyed by `Result.label`."""
+    """Every method (native) or configuration (gtsam) on one backend; results and repeat
+    seconds keyed by `Result.label`."""
     results: list[Result] = []
     seconds: dict[str, list[float]] = {}
-    for method in methods:
-        if backend == "native":
-            result, samples = solve_native(dataset, method, repeats, prior, gn_config)
-        else:
-            raise UsageError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if backend == "native":
+        runs = [lambda m=m: solve_native(dataset, m, repeats, prior, gn_config) for m in methods]
+    elif backend == "gtsam":
+        runs = [lambda c=c: solve_gtsam(dataset, c, repeats) for c in configs]
+    else:
+        raise UsageError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    for run_one in runs:
+        result, samples = run_one()
         results.append(result)
         seconds[result.label] = samples
     return results, seconds
@@ -201,6 +275,14 @@ def to_json_document(
 
 def run(args: argparse.Namespace) -> int:
     """Load, solve with each method, print the table, write figures and JSON."""
+    if args.backend == "gtsam" and args.method is not None:
+        raise UsageError(
+            "--method picks native solvers; with --backend gtsam use --optimizer, --ordering "
+            "and --linear-solver"
+        )
+    if args.backend == "native" and args.optimizer is not None:
+        raise UsageError("--optimizer applies to --backend gtsam only")
+    args.method = args.method or ["lu_colamd"]
     unknown = [m for m in args.method if m not in METHODS]
     if unknown:
         raise UsageError(f"unknown method {unknown[0]!r}; choose from {', '.join(METHODS)}")
@@ -209,8 +291,9 @@ def run(args: argparse.Namespace) -> int:
     if args.blas_threads < 0:
         raise UsageError(f"--blas-threads must be >= 0, got {args.blas_threads}")
     dataset = load(args.data, model=args.model, drop_unobserved=args.drop_unobserved)
+    configs = gtsam_configs(args, dataset) if args.backend == "gtsam" else []
     gn_config = None
-    if dataset.model == "bearing_range" or args.gauss_newton:
+    if args.backend == "native" and (dataset.model == "bearing_range" or args.gauss_newton):
         try:
             gn_config = GaussNewtonConfig(
                 max_iterations=args.max_iterations, lm=args.lm, prior=args.prior
@@ -227,6 +310,7 @@ def run(args: argparse.Namespace) -> int:
                 repeats=args.repeats,
                 prior=args.prior,
                 gn_config=gn_config,
+                configs=configs,
             )
     except (SolverUnavailable, ProblemTooLarge) as exc:
         raise UsageError(str(exc)) from None
@@ -236,7 +320,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"{dataset.name}: {exc}") from None
     threads = "library default" if limit is None else f"{limit} (threadpoolctl)"
     print(f"BLAS threads: {threads}")
-    iterative = results if gn_config is not None else []
+    iterative = [r for r in results if r.trace]
     for result in iterative:
         print(f"{result.label}: {result.iterations} iteration(s), final cost {result.cost:.10g}")
         print(trace_table(result))
