@@ -114,7 +114,7 @@ class StateLayout:
         return self.landmark_offset + 2 * np.asarray(j, dtype=np.int64)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Split a state into copies of ``(trajectory (n_poses, 2), landmarks (n_landmarks, 2))``."""
+        """Copies of ``trajectory (n_poses, 2)`` and ``landmarks (n_landmarks, 2)`` from ``x``."""
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.shape != (self.n_cols,):
             raise ValueError(f"state has {x.size} entries, layout expects {self.n_cols}")
@@ -407,12 +407,16 @@ def _numeric(arrays: Mapping[str, Any], key: str, shape: tuple[int | None, ...])
     if value.dtype.kind not in "fiub":
         raise DatasetError(f"key {key!r} must be numeric, got dtype {value.dtype}")
     expected = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
-    if value.ndim != len(shape) or any(s is not None and s != v for s, v in zip(shape, value.shape)):
+    fits = value.ndim == len(shape) and all(
+        s is None or s == v for s, v in zip(shape, value.shape, strict=True)
+    )
+    if not fits:
         raise DatasetError(f"key {key!r} has shape {value.shape}, expected {expected}")
     value = value.astype(float)
     if not np.all(np.isfinite(value)):
         bad = np.argwhere(~np.isfinite(value))[0]
-        raise DatasetError(f"key {key!r} has a non-finite value at index {tuple(int(b) for b in bad)}")
+        where = tuple(int(b) for b in bad)
+        raise DatasetError(f"key {key!r} has a non-finite value at index {where}")
     return value
 
 
@@ -493,7 +497,8 @@ def _build(
     missing = unobserved_landmarks(n_landmarks, landmark_idx)
     if missing.size:
         if not drop_unobserved:
-            shown = ", ".join(str(int(j)) for j in missing[:10]) + (" ..." if missing.size > 10 else "")
+            shown = ", ".join(str(int(j)) for j in missing[:10])
+            shown += " ..." if missing.size > 10 else ""
             raise DatasetError(
                 f"{missing.size} landmark(s) never observed (indices {shown}): the system is "
                 "rank-deficient; drop them explicitly (--drop-unobserved)"

@@ -125,9 +125,9 @@ class SimulationConfig:
     non-convex: the bearing swings by radians for centimetres of position error. Measured
     on a 25 803-observation simulation with no blind zone (the closest at 9 mm): native
     Gauss-Newton and GTSAM stopped 2.6 cm apart at costs 0.3 % apart; with 0.1 m or 0.25 m
-    they agree to 4e-9 m or better (8k to 89k observations). The default is 5 σ of the default range noise, so a measured
-    range is practically never reflected (see above). The committed datasets use 0, as the
-    course files do."""
+    they agree to 4e-9 m or better (8k to 89k observations). The default is 5 σ of the
+    default range noise, so a measured range is practically never reflected (see above).
+    The committed datasets use 0, as the course files do."""
     max_observations_per_pose: int | None = None
     """Keep only the nearest this many landmarks of each pose; None keeps all in range."""
     sigma_odom: Covariance = ((1e-4, 0.0), (0.0, 1e-4))
