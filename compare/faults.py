@@ -56,7 +56,6 @@ from native.bearing_range import (
 )
 from native.dataset import MODELS, Dataset, Model, Result
 from native.gauss_newton import GaussNewtonConfig, gauss_newton
-from native.initialization import initial_state
 from native.linear_system import (
     PriorWeight,
     assemble_whitened_system,
@@ -69,7 +68,7 @@ from native.linear_system import (
 )
 from native.linearization import linearize
 from native.noise import sqrt_information, whiten
-from native.solvers import ProblemTooLarge, SolverUnavailable, solve
+from native.solvers import ProblemTooLarge, SolverUnavailable
 from slam_gtsam import GtsamConfig
 
 from .agreement import Agreement, agree, format_table
@@ -80,15 +79,15 @@ from .diagnostics import (
     linearization_breakdown,
     linearization_by_kind,
 )
-from .iterations import compare_iterations
 from .linearization import compare_linearization
-from .marginals import compare_marginals, native_marginals
 from .matrix import (
     MARGINAL_VARIABLES,
     MatrixResult,
+    NativeSide,
     default_native_methods,
+    linear_result,
     run_matrix,
-    spaced_ids,
+    start_point,
 )
 from .tolerances import Tolerances
 
@@ -352,11 +351,6 @@ def faulty_cost(
 # --------------------------------------------------------------------------------------
 
 
-def start_point(dataset: Dataset) -> np.ndarray:
-    """The matrix's common start: 0 (linear), `native.initial_state` (bearing-range); (N,)."""
-    return np.zeros(dataset.n_cols) if dataset.model == "linear" else initial_state(dataset)
-
-
 def fault_method(method: str, fault: Fault | None) -> str:
     """`Result.method` of a run with ``fault``: ``lu_colamd[sigma_inverse]``."""
     return method if fault is None else f"{method}[{fault.name}]"
@@ -437,24 +431,10 @@ def _solve_linear_system(
     """The linear model: build the (faulty) system at x = 0, solve it once."""
     t0 = time.perf_counter()
     if fault is None:
-        A, b = build_linear_system(dataset, prior=prior)
+        system = build_linear_system(dataset, prior=prior)
     else:
-        A, b = faulty_linearize(fault, dataset, np.zeros(dataset.n_cols), prior=prior)
-    t_build = time.perf_counter() - t0
-    solution = solve(A, b, method)
-    residual = A @ solution.x - b
-    trajectory, landmarks = dataset.layout.split(solution.x)
-    return Result(
-        backend="native",
-        method=method,
-        model=dataset.model,
-        trajectory=trajectory,
-        landmarks=landmarks,
-        cost=float(residual @ residual),
-        timings={"build": t_build, **solution.timings, "total": t_build + solution.seconds},
-        factor=solution.factor,
-        factor_nnz=solution.factor_nnz,
-    )
+        system = faulty_linearize(fault, dataset, np.zeros(dataset.n_cols), prior=prior)
+    return linear_result(dataset, system, method, time.perf_counter() - t0)
 
 
 def _failed_result(dataset: Dataset, method: str, exc: BaseException, seconds: float) -> Result:
@@ -494,10 +474,11 @@ def _run_faulty_matrix(
 ) -> tuple[MatrixResult, tuple[KindCheck, ...]]:
     """`compare.matrix.run_matrix` with ``fault`` injected into every native run.
 
-    GTSAM runs unmodified (`run_matrix` with no native method) and its first result is
-    the reference; the native side, the linearization check (faulty ``A, b`` at the common
-    start point), the iteration checks and the marginals (faulty ``AᵀA`` at the faulty
-    solution) are then judged exactly as `run_matrix` judges the unmodified ones.
+    The native side is `solve_with_fault` with the fault (`compare.matrix.NativeSide`);
+    GTSAM runs unmodified and its first result is the reference. Everything is then judged
+    exactly as `run_matrix` judges the unmodified native side: the linearization check
+    (faulty ``A, b`` at the common start point, also split by factor type here), the
+    iteration checks and the marginals (faulty ``AᵀA`` at the faulty solution).
 
     Parameters
     ----------
@@ -517,99 +498,39 @@ def _run_faulty_matrix(
         The linearization check split by factor type (empty when not checked).
     """
     tol = Tolerances() if tol is None else tol
-    base = run_matrix(
+    x0 = start_point(dataset)
+    faulty_side = NativeSide(
+        solve=partial(
+            solve_with_fault,
+            dataset,
+            fault,
+            prior=prior,
+            gauss_newton_config=gauss_newton_config,
+            initial=None if dataset.model == "linear" else x0,
+        ),
+        linearize=partial(faulty_linearize, fault),
+    )
+    matrix = run_matrix(
         dataset,
-        native_methods=(),
-        gtsam_configs=gtsam_configs,
-        tol=tol,
+        native_methods,
+        gtsam_configs,
+        "gtsam",
+        tol,
         prior=prior,
         check_linearization=False,
-        marginal_variables=None,
+        marginal_variables=marginal_variables,
+        native=faulty_side,
     )
-    x0 = start_point(dataset)
-    skipped = list(base.skipped)
+    if not check_linearization:
+        return matrix, ()
+    # run_matrix's own check, done here to split the same A, b and GTSAM blocks by kind.
     t = time.perf_counter()
-    natives: list[Result] = []
-    for method in native_methods:
-        try:
-            natives.append(
-                solve_with_fault(
-                    dataset,
-                    fault,
-                    method,
-                    prior=prior,
-                    gauss_newton_config=gauss_newton_config,
-                    initial=None if dataset.model == "linear" else x0,
-                )
-            )
-        except (SolverUnavailable, ProblemTooLarge) as exc:
-            skipped.append(f"native:{method}: {exc}")
-    timings = {**base.timings, "native": time.perf_counter() - t}
-    gtsam_results = base.results
-    ref = base.result(base.reference)
-
-    t = time.perf_counter()
-    versus = (*(agree(n, ref, tol) for n in natives), *base.versus_reference)
-    cells = tuple(agree(n, g, tol) for n in natives for g in gtsam_results)
-    iterations = tuple(
-        compare_iterations(n, g, tol)
-        for n in natives
-        for g in gtsam_results
-        if n.trace and n.method.startswith("gn/") and g.method.startswith("gn/")
-    )
-    timings["compare"] = timings.get("compare", 0.0) + time.perf_counter() - t
-
-    linearization, kinds = None, ()
-    if check_linearization:
-        t = time.perf_counter()
-        A, b = faulty_linearize(fault, dataset, x0, prior=prior)
-        blocks = slam_gtsam.linearize_factors(dataset, x0, prior=prior)
-        linearization = compare_linearization(A, b, blocks, tol, labels=("native", "gtsam"))
-        kinds = linearization_by_kind(A, b, blocks, tol)
-        timings["linearization"] = time.perf_counter() - t
-
-    marginals = None
-    finite = [n for n in natives if np.isfinite(n.cost)]
-    if marginal_variables is not None and finite:
-        t = time.perf_counter()
-        pose_ids = spaced_ids(dataset.n_poses, marginal_variables)
-        landmark_ids = spaced_ids(dataset.n_landmarks, marginal_variables)
-        A_sol, _ = faulty_linearize(fault, dataset, finite[0].state, prior=prior)
-        config = replace(GtsamConfig() if not gtsam_configs else gtsam_configs[0], prior=prior)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error")
-                native_blocks = native_marginals(A_sol, dataset.layout, pose_ids, landmark_ids)
-            marginals = compare_marginals(
-                native_blocks,
-                slam_gtsam.marginals(
-                    dataset,
-                    ref.state,
-                    pose_ids,
-                    landmark_ids,
-                    prior,
-                    heading_sigma=config.heading_sigma,
-                    odometry_heading_sigma=config.odometry_heading_sigma,
-                ),
-                tol,
-                labels=(finite[0].label, ref.label),
-            )
-        except (RuntimeError, ValueError, Warning) as exc:  # a singular faulty AᵀA
-            skipped.append(f"marginals of {finite[0].label}: {' '.join(str(exc).split())}")
-        timings["marginals"] = time.perf_counter() - t
-
-    matrix = replace(
-        base,
-        results=(*natives, *gtsam_results),
-        versus_reference=versus,
-        cells=cells,
-        linearization=linearization,
-        iterations=iterations,
-        marginals=marginals,
-        skipped=tuple(skipped),
-        timings=timings,
-    )
-    return matrix, kinds
+    A, b = faulty_linearize(fault, dataset, x0, prior=prior)
+    blocks = slam_gtsam.linearize_factors(dataset, x0, prior=prior)
+    linearization = compare_linearization(A, b, blocks, tol, labels=("native", "gtsam"))
+    kinds = linearization_by_kind(A, b, blocks, tol)
+    timings = {**matrix.timings, "linearization": time.perf_counter() - t}
+    return replace(matrix, linearization=linearization, timings=timings), kinds
 
 
 def changes_answer(

@@ -18,7 +18,8 @@ starts from native's `initial_state`, passed to GTSAM as ``initial``.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -27,7 +28,7 @@ import scipy.sparse
 
 import slam_gtsam
 from native.dataset import Dataset, Result
-from native.gauss_newton import GaussNewtonConfig, gauss_newton
+from native.gauss_newton import GaussNewtonConfig, LinearizeFn, gauss_newton
 from native.initialization import initial_state
 from native.linear_system import PriorWeight, build_linear_system
 from native.linearization import linearize
@@ -48,6 +49,20 @@ the sparse methods). Ask for it by name to run it anyway."""
 MARGINAL_VARIABLES = 100
 """Default number of poses and of landmarks whose marginals are compared, evenly spaced
 (all of them when there are fewer). Each costs two sparse solves per side."""
+
+
+@dataclass(frozen=True)
+class NativeSide:
+    """A stand-in for native's pipeline in `run_matrix`, e.g. one with a fault injected
+    (`compare.faults`)."""
+
+    solve: Callable[[str], Result]
+    """``method -> Result``: one run with native linear solver ``method`` from
+    `start_point`. May raise `native.solvers.SolverUnavailable` or ``ProblemTooLarge``
+    (the method is then skipped with the reason)."""
+    linearize: LinearizeFn
+    """``(dataset, x, *, prior) -> (A, b)``, the linearization `solve` uses: the
+    linearization check at the start point and the marginals at the solution use it."""
 
 
 @dataclass(frozen=True)
@@ -73,7 +88,7 @@ class MatrixResult:
     marginals: MarginalCheck | None
     """Native vs GTSAM marginal blocks at their solutions (None if skipped)."""
     skipped: tuple[str, ...]
-    """Methods or configurations not run, each with the reason."""
+    """Methods, configurations or checks not run, each with the reason."""
     timings: dict[str, float] = field(default_factory=dict)
     """Seconds per phase: ``native``, ``gtsam``, ``linearization``, ``marginals``, ``compare``."""
 
@@ -188,6 +203,7 @@ def run_matrix(
     gauss_newton_config: GaussNewtonConfig | None = None,
     check_linearization: bool = True,
     marginal_variables: int | None = MARGINAL_VARIABLES,
+    native: NativeSide | None = None,
 ) -> MatrixResult:
     """Solve ``dataset`` natively and with GTSAM in every requested way and judge it all.
 
@@ -214,7 +230,13 @@ def run_matrix(
         Compare the per-factor linearizations at the start point.
     marginal_variables : int or None
         Compare the marginals of up to this many poses and as many landmarks (evenly
-        spaced); None skips the marginal check.
+        spaced) of the first native result with a finite cost; None skips the marginal
+        check. A native ``AᵀA`` that cannot be factorized (singular, a warning) skips it
+        with the reason.
+    native : NativeSide, optional
+        Run the native side this way instead of native's own pipeline (the linear
+        model's system built once and solved by each method, Gauss-Newton from
+        `start_point` for bearing-range); ``gauss_newton_config`` then does not apply.
 
     Returns
     -------
@@ -231,11 +253,16 @@ def run_matrix(
     skipped: list[str] = []
     timings: dict[str, float] = {}
 
-    x0 = np.zeros(dataset.n_cols) if dataset.model == "linear" else initial_state(dataset)
+    x0 = start_point(dataset)
     t = time.perf_counter()
-    native_results, system = _native_results(
-        dataset, methods, x0, prior, gauss_newton_config, skipped
-    )
+    if native is None:
+        native_results, system = _native_results(
+            dataset, methods, x0, prior, gauss_newton_config, skipped
+        )
+        linearize_fn: LinearizeFn = linearize
+    else:
+        native_results, system = _stand_in_results(native, methods, skipped), None
+        linearize_fn = native.linearize
     timings["native"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -256,29 +283,32 @@ def run_matrix(
             compare_iterations(n, g, tol)
             for n in native_results
             for g in gtsam_results
-            if n.method.startswith("gn/") and g.method.startswith("gn/")
+            if n.trace and n.method.startswith("gn/") and g.method.startswith("gn/")
         )
     timings["compare"] = time.perf_counter() - t
 
     linearization = None
     if check_linearization:
         t = time.perf_counter()
-        A, b = system if system is not None else linearize(dataset, x0, prior=prior)
+        A, b = system if system is not None else linearize_fn(dataset, x0, prior=prior)
         reference_blocks = slam_gtsam.linearize_factors(dataset, x0, prior=prior)
         linearization = compare_linearization(A, b, reference_blocks, tol)
         timings["linearization"] = time.perf_counter() - t
 
     marginals = None
-    if marginal_variables is not None and native_results and gtsam_results:
+    finite = [n for n in native_results if np.isfinite(n.cost)]
+    if marginal_variables is not None and finite and gtsam_results:
         t = time.perf_counter()
         marginals = _compare_marginals(
             dataset,
-            native_results[0],
+            finite[0],
             system,
+            linearize_fn,
             gtsam_results[0],
             gtsam_configs_run[0],
             marginal_variables,
             tol,
+            skipped,
         )
         timings["marginals"] = time.perf_counter() - t
 
@@ -294,6 +324,51 @@ def run_matrix(
         marginals=marginals,
         skipped=tuple(skipped),
         timings=timings,
+    )
+
+
+def start_point(dataset: Dataset) -> np.ndarray:
+    """The matrix's common start: 0 (linear), `native.initial_state` (bearing-range); (N,)."""
+    return np.zeros(dataset.n_cols) if dataset.model == "linear" else initial_state(dataset)
+
+
+def linear_result(
+    dataset: Dataset,
+    system: tuple[scipy.sparse.csr_array, np.ndarray],
+    method: str,
+    t_build: float = 0.0,
+) -> Result:
+    """One native linear solve of a built whitened system as a `Result`.
+
+    Parameters
+    ----------
+    dataset : Dataset
+    system : (A, b)
+        ``A`` scipy sparse, shape (M, N), and ``b``, shape (M,): the whitened system.
+    method : str
+        Native linear solver (`native.solvers.METHODS`).
+    t_build : float
+        Seconds spent building ``system``, charged to ``timings['build']`` and ``total``.
+
+    Returns
+    -------
+    Result
+        ``backend='native'``, ``cost = ||A x - b||²``, the solver's timings and factor.
+    """
+    A, b = system
+    solution = solve(A, b, method)
+    residual = A @ solution.x - b
+    trajectory, landmarks = dataset.layout.split(solution.x)
+    return Result(
+        backend="native",
+        method=method,
+        model=dataset.model,
+        trajectory=trajectory,
+        landmarks=landmarks,
+        cost=float(residual @ residual),
+        timings={"build": t_build, **solution.timings, "total": t_build + solution.seconds},
+        factor=solution.factor,
+        factor_nnz=solution.factor_nnz,
     )
 
 
@@ -332,7 +407,7 @@ def _native_results(
     for method in methods:
         try:
             if system is not None:
-                out.append(_linear_result(dataset, system, method, t_build))
+                out.append(linear_result(dataset, system, method, t_build))
             else:
                 out.append(gauss_newton(dataset, method=method, config=config, initial=x0))
         except (SolverUnavailable, ProblemTooLarge) as exc:
@@ -340,25 +415,17 @@ def _native_results(
     return tuple(out), system
 
 
-def _linear_result(
-    dataset: Dataset, system: tuple[scipy.sparse.csr_array, np.ndarray], method: str, t_build: float
-) -> Result:
-    """One native linear solve of the shared system as a `Result` (cost ``‖A x − b‖²``)."""
-    A, b = system
-    solution = solve(A, b, method)
-    residual = A @ solution.x - b
-    trajectory, landmarks = dataset.layout.split(solution.x)
-    return Result(
-        backend="native",
-        method=method,
-        model=dataset.model,
-        trajectory=trajectory,
-        landmarks=landmarks,
-        cost=float(residual @ residual),
-        timings={"build": t_build, **solution.timings, "total": t_build + solution.seconds},
-        factor=solution.factor,
-        factor_nnz=solution.factor_nnz,
-    )
+def _stand_in_results(
+    native: NativeSide, methods: tuple[str, ...], skipped: list[str]
+) -> tuple[Result, ...]:
+    """``native.solve`` of every method; one that cannot run at all is skipped."""
+    out: list[Result] = []
+    for method in methods:
+        try:
+            out.append(native.solve(method))
+        except (SolverUnavailable, ProblemTooLarge) as exc:
+            skipped.append(f"native:{method}: {exc}")
+    return tuple(out)
 
 
 def _gtsam_results(
@@ -388,6 +455,8 @@ def _pick_reference(results: tuple[Result, ...], reference: str | None) -> Resul
     for r in results:
         if reference in (r.label, r.backend, r.method):
             return r
+    if reference in ("native", "gtsam"):
+        raise ValueError(f"no {reference} result could be run to be the reference")
     raise ValueError(
         f"unknown reference {reference!r}; choose one of {', '.join(r.label for r in results)}"
     )
@@ -397,22 +466,33 @@ def _compare_marginals(
     dataset: Dataset,
     native_result: Result,
     system: tuple[scipy.sparse.csr_array, np.ndarray] | None,
+    linearize_fn: LinearizeFn,
     gtsam_result: Result,
     config: GtsamConfig,
     count: int,
     tol: Tolerances,
-) -> MarginalCheck:
+    skipped: list[str],
+) -> MarginalCheck | None:
     """Native blocks from AᵀA at its own solution vs GTSAM's at its own solution.
 
-    The linear model's A does not depend on the state, so the shared ``system`` is reused.
+    The linear model's A does not depend on the state, so the shared ``system`` is reused;
+    otherwise ``linearize_fn`` gives A at the solution. A native ``AᵀA`` that cannot be
+    factorized is a skipped check (None).
     """
     pose_ids = spaced_ids(dataset.n_poses, count)
     landmark_ids = spaced_ids(dataset.n_landmarks, count)
     if system is not None:
         A = system[0]
     else:
-        A, _ = linearize(dataset, native_result.state, prior=config.prior)
-    native = native_marginals(A, dataset.layout, pose_ids, landmark_ids)
+        A, _ = linearize_fn(dataset, native_result.state, prior=config.prior)
+    try:
+        # A singular AᵀA (a faulty native side) warns, then returns garbage: a failure.
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            native = native_marginals(A, dataset.layout, pose_ids, landmark_ids)
+    except (RuntimeError, ValueError, Warning) as exc:
+        skipped.append(f"marginals of {native_result.label}: {' '.join(str(exc).split())}")
+        return None
     reference = slam_gtsam.marginals(
         dataset,
         gtsam_result.state,

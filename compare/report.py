@@ -50,9 +50,9 @@ from native.linearization import linearize
 from native.plots import estimate_figure, factor_spy_figure
 from native.summary import solve_rows
 
-from .faults import DatasetComparison, start_point
+from .faults import DatasetComparison
 from .marginals import MarginalBlocks, native_marginals
-from .matrix import MatrixResult, spaced_ids
+from .matrix import MatrixResult, spaced_ids, start_point
 from .tolerances import Tolerances
 
 Progress = Callable[[str], None]
