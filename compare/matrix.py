@@ -130,7 +130,7 @@ class MatrixResult:
         return worst
 
     def pretty_str(self) -> str:
-        """Summary table against the reference, then every failing check in full."""
+        """Summary table against the reference, then every failing check in full (once)."""
         n_native = sum(r.backend == "native" for r in self.results)
         n_gtsam = len(self.results) - n_native
         verdict = "AGREE" if self.passed else "DISAGREE"
@@ -157,7 +157,10 @@ class MatrixResult:
                 f"run pairs agree at every iteration (worst relative cost {worst:.2e})"
             )
         lines += [f"  skipped {s}" for s in self.skipped]
-        details = [*self.versus_reference, *failing_cells, *self.iterations]
+        # A cell against the reference is the same pair as a row above: show it once.
+        shown = {(a.a_label, a.b_label) for a in self.versus_reference}
+        new_cells = [c for c in failing_cells if (c.a_label, c.b_label) not in shown]
+        details = [*self.versus_reference, *new_cells, *self.iterations]
         details += [c for c in (self.linearization, self.marginals) if c is not None]
         for check in details:
             if not check.passed:

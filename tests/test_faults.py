@@ -243,6 +243,22 @@ def test_fault_catalogue_table_and_json(tmp_path: Path) -> None:
     assert loaded["fault"]["name"] == "sigma_inverse"
 
 
+def test_fault_matrix_prints_each_failing_pair_once() -> None:
+    # With one GTSAM configuration every cell is a pair already judged against the
+    # reference; with two, the cells against the other configuration are new pairs.
+    dataset = project("sim_linear")
+    configs = (slam_gtsam.GtsamConfig(), slam_gtsam.GtsamConfig(ordering="natural"))
+    for gtsam_configs in (configs[:1], configs):
+        report = inject(dataset, "odometry_reversed", FAST_METHODS, gtsam_configs)
+        assert report.matrix is not None
+        text = report.matrix.pretty_str()
+        failing = [*report.matrix.versus_reference, *report.matrix.cells]
+        assert not any(a.passed for a in failing[: len(FAST_METHODS)]), text
+        for a in failing:
+            if not a.passed:
+                assert text.count(f"\n{a.a_label} vs {a.b_label}: ") == 1, text
+
+
 def test_diagnosis_blames_the_solver_when_every_factor_agrees() -> None:
     # pinv's dense SVD leaves ~2e-11 m in the shape of sim_linear, the sparse solvers
     # ~3e-13 m: a 1e-12 m shape tolerance fails pinv alone, with every factor agreeing.
