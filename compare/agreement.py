@@ -66,11 +66,59 @@ class Criterion:
         """Plain-JSON form (NaN becomes None)."""
         return {
             "name": self.name,
-            "value": _json_float(self.value),
+            "value": json_float(self.value),
             "tolerance": float(self.tolerance),
             "unit": self.unit,
             "passed": self.passed,
             "detail": self.detail,
+        }
+
+
+class Check:
+    """What every check record shares (`Agreement`, `LinearizationCheck`, `IterationCheck`,
+    `MarginalCheck`): a first side judged against a reference by criteria.
+
+    Subclasses are frozen dataclasses with these three fields and a ``pretty_str()``.
+    """
+
+    a_label: str
+    """What the first side is."""
+    b_label: str
+    """What the reference is."""
+    criteria: tuple[Criterion, ...]
+    """The pass/fail tests."""
+
+    @property
+    def passed(self) -> bool:
+        """True when every criterion passed."""
+        return all(c.passed for c in self.criteria)
+
+    @property
+    def failed(self) -> tuple[Criterion, ...]:
+        """The criteria that did not pass."""
+        return tuple(c for c in self.criteria if not c.passed)
+
+    def pretty_str(self) -> str:
+        """A readable table (each check its own)."""
+        raise NotImplementedError
+
+    def __str__(self) -> str:
+        return self.pretty_str()
+
+    def _header(self, disagreement: str, title: str = "") -> list[str]:
+        """``<title> a vs b: AGREE`` (or ``disagreement``), then the criteria table."""
+        verdict = "AGREE" if self.passed else disagreement
+        prefix = f"{title} " if title else ""
+        header = f"{prefix}{self.a_label} vs {self.b_label}: {verdict}"
+        return [header, *format_criteria(self.criteria)]
+
+    def _json_head(self) -> dict[str, Any]:
+        """The JSON fields every check has: ``a``, ``b``, ``passed``, ``criteria``."""
+        return {
+            "a": self.a_label,
+            "b": self.b_label,
+            "passed": self.passed,
+            "criteria": [c.to_json_dict() for c in self.criteria],
         }
 
 
@@ -103,14 +151,14 @@ class VariableDifference:
         return {
             "kind": self.kind,
             "count": self.count,
-            "max_abs": _json_float(self.max_abs),
-            "rms": _json_float(self.rms),
+            "max_abs": json_float(self.max_abs),
+            "rms": json_float(self.rms),
             "worst_index": self.worst_index,
         }
 
 
 @dataclass(frozen=True)
-class Agreement:
+class Agreement(Check):
     """The verdict of `agree`: every criterion, and the figures behind them."""
 
     a_label: str
@@ -146,48 +194,30 @@ class Agreement:
     tolerances: Tolerances
     """The limits the criteria were judged with."""
 
-    @property
-    def passed(self) -> bool:
-        """True when every criterion passed."""
-        return all(c.passed for c in self.criteria)
-
-    @property
-    def failed(self) -> tuple[Criterion, ...]:
-        """The criteria that did not pass."""
-        return tuple(c for c in self.criteria if not c.passed)
-
     def pretty_str(self) -> str:
         """A readable table: a header line, one row per criterion, the raw differences."""
-        verdict = "AGREE" if self.passed else f"DISAGREE ({len(self.failed)} failed)"
-        lines = [f"{self.a_label} vs {self.b_label}: {verdict}"]
-        lines += format_criteria(self.criteria)
+        lines = self._header(f"DISAGREE ({len(self.failed)} failed)")
         lines.append(
             f"  raw difference (shape + offset): poses {self.poses.describe()}; "
             f"landmarks {self.landmarks.describe()}"
         )
         return "\n".join(lines)
 
-    def __str__(self) -> str:
-        return self.pretty_str()
-
     def to_json_dict(self) -> dict[str, Any]:
         """Plain-JSON form holding the same figures as `pretty_str`."""
         return {
-            "a": self.a_label,
-            "b": self.b_label,
-            "passed": self.passed,
-            "criteria": [c.to_json_dict() for c in self.criteria],
+            **self._json_head(),
             "poses": self.poses.to_json_dict(),
             "landmarks": self.landmarks.to_json_dict(),
             "pose_shape": self.pose_shape.to_json_dict(),
             "landmark_shape": self.landmark_shape.to_json_dict(),
-            "offset": [_json_float(v) for v in self.offset],
-            "translation": [_json_float(v) for v in self.translation],
-            "r0_a": [_json_float(v) for v in self.r0_a],
-            "r0_b": [_json_float(v) for v in self.r0_b],
-            "extent": _json_float(self.extent),
-            "cost_a": _json_float(self.cost_a),
-            "cost_b": _json_float(self.cost_b),
+            "offset": [json_float(v) for v in self.offset],
+            "translation": [json_float(v) for v in self.translation],
+            "r0_a": [json_float(v) for v in self.r0_a],
+            "r0_b": [json_float(v) for v in self.r0_b],
+            "extent": json_float(self.extent),
+            "cost_a": json_float(self.cost_a),
+            "cost_b": json_float(self.cost_b),
             "tolerances": self.tolerances.to_json_dict(),
         }
 
@@ -367,5 +397,6 @@ def _with_unit(value: float, unit: str) -> str:
     return f"{text} {unit}" if unit else text
 
 
-def _json_float(v: float) -> float | None:
+def json_float(v: float) -> float | None:
+    """``float(v)``, or None for NaN and infinities (JSON has neither)."""
     return float(v) if np.isfinite(v) else None

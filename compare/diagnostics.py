@@ -76,7 +76,7 @@ class KindCheck:
     @property
     def failed_aspects(self) -> tuple[str, ...]:
         """Names of the failing per-factor criteria (information, gradient, structure)."""
-        return tuple(c.name for c in self.check.criteria if not c.passed)
+        return tuple(c.name for c in self.check.failed)
 
     def explanation(self) -> str:
         """What the failing aspects point at, one phrase; empty when the type agrees."""
@@ -271,9 +271,8 @@ def diagnose(matrix: MatrixResult, kinds: Sequence[KindCheck] | None = None) -> 
         if agreeing:
             summary += f" — the {_kinds_phrase(agreeing)} agree"
     elif matrix.linearization is not None and not matrix.linearization.passed:
-        bad = [c for c in matrix.linearization.criteria if not c.passed]
         summary = "the linearizations cannot be matched factor by factor: " + "; ".join(
-            f"{c.name}: {c.detail}" for c in bad
+            f"{c.name}: {c.detail}" for c in matrix.linearization.failed
         )
     elif matrix.linearization is not None and failing:
         summary = (

@@ -22,12 +22,12 @@ import numpy as np
 
 from native.dataset import Result
 
-from .agreement import Criterion, format_criteria, relative_cost_difference
+from .agreement import Check, Criterion, json_float, relative_cost_difference
 from .tolerances import Tolerances
 
 
 @dataclass(frozen=True)
-class IterationCheck:
+class IterationCheck(Check):
     """Cost after each iteration of two runs, and where they part."""
 
     a_label: str
@@ -45,16 +45,9 @@ class IterationCheck:
     criteria: tuple[Criterion, ...]
     """Start cost, iteration costs."""
 
-    @property
-    def passed(self) -> bool:
-        """True when every criterion passed."""
-        return all(c.passed for c in self.criteria)
-
     def pretty_str(self) -> str:
         """Criteria, then one line per iteration with both costs."""
-        verdict = "AGREE" if self.passed else f"DISAGREE from iteration {self.first_divergence}"
-        lines = [f"iterations {self.a_label} vs {self.b_label}: {verdict}"]
-        lines += format_criteria(self.criteria)
+        lines = self._header(f"DISAGREE from iteration {self.first_divergence}", "iterations")
         n = max(len(self.costs_a), len(self.costs_b))
         for k in range(n):
             ca = f"{self.costs_a[k]:.12g}" if k < len(self.costs_a) else "-"
@@ -64,20 +57,14 @@ class IterationCheck:
             lines.append(f"    iteration {k:2d}: {ca:>20s} {cb:>20s}  {rel}{mark}")
         return "\n".join(lines)
 
-    def __str__(self) -> str:
-        return self.pretty_str()
-
     def to_json_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
         return {
-            "a": self.a_label,
-            "b": self.b_label,
-            "passed": self.passed,
-            "costs_a": [_json_float(c) for c in self.costs_a],
-            "costs_b": [_json_float(c) for c in self.costs_b],
-            "relative": [_json_float(e) for e in self.relative],
+            **self._json_head(),
+            "costs_a": [json_float(c) for c in self.costs_a],
+            "costs_b": [json_float(c) for c in self.costs_b],
+            "relative": [json_float(e) for e in self.relative],
             "first_divergence": self.first_divergence,
-            "criteria": [c.to_json_dict() for c in self.criteria],
         }
 
 
@@ -152,7 +139,3 @@ def compare_iterations(a: Result, b: Result, tol: Tolerances | None = None) -> I
         first_divergence=first,
         criteria=criteria,
     )
-
-
-def _json_float(v: float) -> float | None:
-    return float(v) if np.isfinite(v) else None

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse
 
-from .agreement import Criterion, format_criteria
+from .agreement import Check, Criterion, json_float
 from .tolerances import Tolerances
 
 SCALE_FLOOR = 1e-300
@@ -100,7 +100,7 @@ class FactorMismatch:
             "pose_id": self.pose_id,
             "other_id": self.other_id,
             "columns": self.columns.tolist(),
-            "relative_error": _json_float(self.relative_error),
+            "relative_error": json_float(self.relative_error),
             "information_a": self.information_a.tolist(),
             "information_b": self.information_b.tolist(),
             "gradient_a": self.gradient_a.tolist(),
@@ -110,7 +110,7 @@ class FactorMismatch:
 
 
 @dataclass(frozen=True)
-class LinearizationCheck:
+class LinearizationCheck(Check):
     """Agreement of the per-factor information contributions of two linearizations."""
 
     a_label: str
@@ -125,36 +125,23 @@ class LinearizationCheck:
     """The first factors beyond tolerance, in measurement order."""
 
     @property
-    def passed(self) -> bool:
-        """True when every criterion passed."""
-        return all(c.passed for c in self.criteria)
-
-    @property
     def n_mismatched(self) -> int:
         """Factors beyond tolerance in all."""
         return sum(self.mismatched_by_kind.values())
 
     def pretty_str(self) -> str:
         """A readable table, the mismatch count per type, then the first mismatching factors."""
-        verdict = "AGREE" if self.passed else "DISAGREE"
-        lines = [f"linearization {self.a_label} vs {self.b_label}: {verdict}"]
-        lines += format_criteria(self.criteria)
+        lines = self._header("DISAGREE", "linearization")
         if self.n_mismatched:
             counts = ", ".join(f"{k} {n}" for k, n in self.mismatched_by_kind.items() if n)
             lines.append(f"  factors beyond tolerance: {counts}; first {len(self.mismatches)}:")
             lines += ["  " + m.describe().replace("\n", "\n  ") for m in self.mismatches]
         return "\n".join(lines)
 
-    def __str__(self) -> str:
-        return self.pretty_str()
-
     def to_json_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
         return {
-            "a": self.a_label,
-            "b": self.b_label,
-            "passed": self.passed,
-            "criteria": [c.to_json_dict() for c in self.criteria],
+            **self._json_head(),
             "mismatched_by_kind": dict(self.mismatched_by_kind),
             "mismatches": [m.to_json_dict() for m in self.mismatches],
         }
@@ -292,7 +279,3 @@ def _criterion(
         f"(pose {int(reference.pose_id[f])}, other {int(reference.other_id[f])}); "
         f"{n_bad} of {errors.size} beyond tolerance",
     )
-
-
-def _json_float(v: float) -> float | None:
-    return float(v) if np.isfinite(v) else None

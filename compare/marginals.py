@@ -27,7 +27,7 @@ import scipy.sparse.linalg
 
 from native.dataset import StateLayout
 
-from .agreement import Criterion, format_criteria
+from .agreement import Check, Criterion
 from .tolerances import Tolerances
 
 BATCH_VARIABLES = 256
@@ -155,7 +155,7 @@ class BlockMismatch:
 
 
 @dataclass(frozen=True)
-class MarginalCheck:
+class MarginalCheck(Check):
     """Agreement of two sets of marginal blocks of the same variables."""
 
     a_label: str
@@ -169,26 +169,16 @@ class MarginalCheck:
     n_mismatched: int
     """How many variables are beyond tolerance in all."""
 
-    @property
-    def passed(self) -> bool:
-        """True when every criterion passed."""
-        return all(c.passed for c in self.criteria)
-
     def pretty_str(self) -> str:
         """A readable table, then the first mismatching blocks."""
-        verdict = "AGREE" if self.passed else f"DISAGREE ({self.n_mismatched} blocks)"
-        lines = [f"marginals {self.a_label} vs {self.b_label}: {verdict}"]
-        lines += format_criteria(self.criteria)
+        lines = self._header(f"DISAGREE ({self.n_mismatched} blocks)", "marginals")
         lines += [f"  {m.describe()}" for m in self.mismatches]
         return "\n".join(lines)
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
         return {
-            "a": self.a_label,
-            "b": self.b_label,
-            "passed": self.passed,
-            "criteria": [c.to_json_dict() for c in self.criteria],
+            **self._json_head(),
             "n_mismatched": self.n_mismatched,
             "mismatches": [
                 {

@@ -35,7 +35,7 @@ from native.linearization import linearize
 from native.solvers import ProblemTooLarge, SolverUnavailable, available_methods, solve
 from slam_gtsam import GtsamConfig
 
-from .agreement import Agreement, agree, format_table
+from .agreement import Agreement, Check, Criterion, agree, format_table
 from .iterations import IterationCheck, compare_iterations
 from .linearization import LinearizationCheck, compare_linearization
 from .marginals import MarginalCheck, compare_marginals, native_marginals
@@ -93,8 +93,8 @@ class MatrixResult:
     """Seconds per phase: ``native``, ``gtsam``, ``linearization``, ``marginals``, ``compare``."""
 
     @property
-    def checks(self) -> tuple[Any, ...]:
-        """Every verdict object (each has ``passed`` and ``pretty_str()``)."""
+    def checks(self) -> tuple[Check, ...]:
+        """Every verdict object (each has ``passed``, ``criteria`` and ``pretty_str()``)."""
         extra = tuple(c for c in (self.linearization, self.marginals) if c is not None)
         return (*self.versus_reference, *self.cells, *self.iterations, *extra)
 
@@ -531,5 +531,5 @@ def _json_or_none(check: Any) -> dict[str, Any] | None:
     return None if check is None else check.to_json_dict()
 
 
-def _figures(criteria: Sequence[Any]) -> str:
+def _figures(criteria: Sequence[Criterion]) -> str:
     return ", ".join(f"{c.name} {c.value:.2e}" for c in criteria if c.name != "factor count")
