@@ -223,7 +223,7 @@ def diagnose(matrix: MatrixResult, kinds: Sequence[KindCheck] | None = None) -> 
     Parameters
     ----------
     matrix : MatrixResult
-        From `compare.matrix.run_matrix` or `compare.faults.run_faulty_matrix`.
+        From `compare.matrix.run_matrix`, or `compare.faults.inject` (``FaultReport.matrix``).
     kinds : sequence of KindCheck, optional
         The linearization split by factor type (`linearization_by_kind`); without it the
         factor types come from ``matrix.linearization``'s counts and its first mismatch.

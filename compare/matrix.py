@@ -180,11 +180,9 @@ class MatrixResult:
             "results": [r.to_json_dict(include_estimate=False) for r in self.results],
             "versus_reference": [a.to_json_dict() for a in self.versus_reference],
             "cells": [a.to_json_dict() for a in self.cells],
-            "linearization": None
-            if self.linearization is None
-            else self.linearization.to_json_dict(),
+            "linearization": _json_or_none(self.linearization),
             "iterations": [c.to_json_dict() for c in self.iterations],
-            "marginals": None if self.marginals is None else self.marginals.to_json_dict(),
+            "marginals": _json_or_none(self.marginals),
             "skipped": list(self.skipped),
             "timings": dict(self.timings),
         }
@@ -527,7 +525,7 @@ def _worst_shape(agreements: Sequence[Agreement]) -> float:
     return max(max(a.pose_shape.max_abs, a.landmark_shape.max_abs) for a in agreements)
 
 
-def _json_or_none(check: Any) -> dict[str, Any] | None:
+def _json_or_none(check: LinearizationCheck | MarginalCheck | None) -> dict[str, Any] | None:
     return None if check is None else check.to_json_dict()
 
 
