@@ -21,6 +21,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -256,14 +257,10 @@ def run_matrix(
 
     x0 = start_point(dataset)
     t = time.perf_counter()
+    system = None
     if native is None:
-        native_results, system = _native_results(
-            dataset, methods, x0, prior, gauss_newton_config, skipped
-        )
-        linearize_fn: LinearizeFn = linearize
-    else:
-        native_results, system = _stand_in_results(native, methods, skipped), None
-        linearize_fn = native.linearize
+        native, system = _native_pipeline(dataset, x0, prior, gauss_newton_config)
+    native_results = _run_methods(native, methods, skipped)
     timings["native"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -291,7 +288,7 @@ def run_matrix(
     linearization = None
     if check_linearization:
         t = time.perf_counter()
-        A, b = system if system is not None else linearize_fn(dataset, x0, prior=prior)
+        A, b = system if system is not None else native.linearize(dataset, x0, prior=prior)
         reference_blocks = slam_gtsam.linearize_factors(dataset, x0, prior=prior)
         linearization = compare_linearization(A, b, reference_blocks, tol)
         timings["linearization"] = time.perf_counter() - t
@@ -304,7 +301,7 @@ def run_matrix(
             dataset,
             finite[0],
             system,
-            linearize_fn,
+            native.linearize,
             gtsam_results[0],
             gtsam_configs_run[0],
             marginal_variables,
@@ -387,36 +384,27 @@ def spaced_ids(n: int, count: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------
 
 
-def _native_results(
-    dataset: Dataset,
-    methods: tuple[str, ...],
-    x0: np.ndarray,
-    prior: PriorWeight,
-    gn_config: GaussNewtonConfig | None,
-    skipped: list[str],
-) -> tuple[tuple[Result, ...], tuple[scipy.sparse.csr_array, np.ndarray] | None]:
-    """Native results, and the linear model's (A, b) built once (None for bearing-range)."""
-    out: list[Result] = []
-    system = None
+def _native_pipeline(
+    dataset: Dataset, x0: np.ndarray, prior: PriorWeight, gn_config: GaussNewtonConfig | None
+) -> tuple[NativeSide, tuple[scipy.sparse.csr_array, np.ndarray] | None]:
+    """Native's own pipeline, and the linear model's (A, b) built once (None for
+    bearing-range, whose runs are Gauss-Newton from ``x0``)."""
     if dataset.model == "linear":
         t = time.perf_counter()
         system = build_linear_system(dataset, prior=prior)
         t_build = time.perf_counter() - t
-    else:
-        config = GaussNewtonConfig(prior=prior) if gn_config is None else gn_config
-        config = replace(config, prior=prior)
-    for method in methods:
-        try:
-            if system is not None:
-                out.append(linear_result(dataset, system, method, t_build))
-            else:
-                out.append(gauss_newton(dataset, method=method, config=config, initial=x0))
-        except (SolverUnavailable, ProblemTooLarge) as exc:
-            skipped.append(f"native:{method}: {exc}")
-    return tuple(out), system
+        solve_system = partial(linear_result, dataset, system, t_build=t_build)
+        return NativeSide(solve=solve_system, linearize=linearize), system
+    config = GaussNewtonConfig(prior=prior) if gn_config is None else gn_config
+    config = replace(config, prior=prior)
+
+    def run_gauss_newton(method: str) -> Result:
+        return gauss_newton(dataset, method=method, config=config, initial=x0)
+
+    return NativeSide(solve=run_gauss_newton, linearize=linearize), None
 
 
-def _stand_in_results(
+def _run_methods(
     native: NativeSide, methods: tuple[str, ...], skipped: list[str]
 ) -> tuple[Result, ...]:
     """``native.solve`` of every method; one that cannot run at all is skipped."""
