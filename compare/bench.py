@@ -96,7 +96,7 @@ NATIVE_ORDERINGS: dict[str, str] = {
     "lu_mmd": "SuperLU MMD_AT_PLUS_A",
     "qr": "SPQR NATURAL",
     "qr_colamd": "SPQR COLAMD (on the columns of A)",
-    "cholmod": "CHOLMOD default (AMD, or METIS when better)",
+    "cholmod": "CHOLMOD AMD (simplicial, as native.solvers configures it)",
 }
 """What decides the elimination order of each native method (for the fill-in table)."""
 
@@ -789,6 +789,10 @@ def _end_to_end(
 
 _SUPERLU_ORDERING = {"lu": "NATURAL", "lu_mmd": "MMD_AT_PLUS_A"}
 
+CLEARLY_FASTER = 0.8
+"""The ordering note blames COLAMD's fill for a slowdown only when another SuperLU ordering
+is at least 20% faster: repeat-to-repeat noise on this shared VM is ~5-10%."""
+
 
 def _ordering_notes(rows: Sequence[MethodBench]) -> list[str]:
     """The COLAMD explanation, with this dataset's numbers when they were measured."""
@@ -809,7 +813,11 @@ def _ordering_notes(rows: Sequence[MethodBench]) -> list[str]:
     if least is not None and least.factor_nnz:
         ratio = colamd.factor_nnz / least.factor_nnz
         text += f" COLAMD's U holds {ratio:.2f}x the non-zeros of {least.method}'s."
-        faster = [r for r in others if r.time is not None and r.time.median < colamd.time.median]
+        faster = [
+            r
+            for r in others
+            if r.time is not None and r.time.median < CLEARLY_FASTER * colamd.time.median
+        ]
         if faster and ratio >= 1.5:
             best = min(faster, key=lambda r: r.time.median)  # type: ignore[union-attr]
             assert best.time is not None
