@@ -153,9 +153,9 @@ class ScalingConfig:
     min_range: float = 0.3
     """Bearing-range only: observations whose true range is below this [m] are dropped. A
     landmark a few cm from the robot has a bearing Jacobian ~1/range that makes Gauss-Newton
-    overshoot near the optimum (measured: on the 30k rung GN's 7th step raised the cost by
-    0.3%), which turns a scaling study into a study of one bad observation; ~4% of the
-    observations go."""
+    overshoot near the optimum (measured on a 30k rung of an earlier simulator version: GN's
+    7th step raised the cost by 0.3%), which turns a scaling study into a study of one bad
+    observation; ~4% of the observations go."""
     min_sample_seconds: float = 1.0
     """A child repeats its pipeline until this much time has passed..."""
     max_repeats: int = 5
