@@ -96,7 +96,7 @@ NATIVE_ORDERINGS: dict[str, str] = {
     "lu_mmd": "SuperLU MMD_AT_PLUS_A",
     "qr": "SPQR NATURAL",
     "qr_colamd": "SPQR COLAMD (on the columns of A)",
-    "cholmod": "CHOLMOD AMD (simplicial, as native.solvers configures it)",
+    "cholmod": "CHOLMOD simplicial, AMD (METIS from 100k unknowns)",
 }
 """What decides the elimination order of each native method (for the fill-in table)."""
 

@@ -31,6 +31,7 @@ from .solvers import LinearSolution as LinearSolution
 from .solvers import ProblemTooLarge as ProblemTooLarge
 from .solvers import SolverName as SolverName
 from .solvers import SolverUnavailable as SolverUnavailable
+from .solvers import SymbolicCache as SymbolicCache
 from .solvers import available_methods as available_methods
 from .solvers import solve as solve
 from .summary import rmse as rmse

@@ -44,7 +44,7 @@ from .dataset import Dataset, IterationRecord, Result
 from .initialization import initial_state
 from .linear_system import PriorWeight
 from .linearization import cost, linearize
-from .solvers import SolverName, solve
+from .solvers import SolverName, SymbolicCache, solve
 
 LinearizeFn = Callable[..., tuple[scipy.sparse.csr_array, np.ndarray]]
 """``(dataset, x, *, prior) -> (A, b)``, the signature of `native.linearization.linearize`."""
@@ -193,6 +193,7 @@ def gauss_newton(
     records: list[IterationRecord] = []
     notes: list[str] = []
     totals = {"linearize": 0.0, "solve": 0.0, "factorize": 0.0, "cost": 0.0}
+    symbolic = SymbolicCache()  # every step has the same sparsity pattern: order once
     factor, factor_nnz = None, None
     converged, n_solves, n_rejected = False, 0, 0
     stop = ""
@@ -221,7 +222,7 @@ def gauss_newton(
 
         t0 = time.perf_counter()
         A_s, b_s = (A, b) if damping is None else _damped(A, b, damping)
-        solution = solve(A_s, b_s, method)
+        solution = solve(A_s, b_s, method, reuse=symbolic)
         t_solve = time.perf_counter() - t0
         n_solves += 1
         dx = solution.x
@@ -231,7 +232,9 @@ def gauss_newton(
         t_cost = time.perf_counter() - t0
         totals["solve"] += t_solve
         totals["cost"] += t_cost
-        totals["factorize"] += float(solution.timings.get("factorize", 0.0))
+        totals["factorize"] += float(
+            solution.timings.get("analyze", 0.0) + solution.timings.get("factorize", 0.0)
+        )
         step_norm = float(np.linalg.norm(dx))
         timings = {"linearize": t_linearize, "solve": t_solve, "cost": t_cost}
         t_linearize = 0.0  # charged to the first solve of this linearization only

@@ -24,6 +24,7 @@ Every solver returns a `LinearSolution` with ``x`` in the *original* variable or
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import time
 from collections.abc import Callable, Mapping
@@ -375,30 +376,91 @@ def solve_qr_colamd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     return _qr_solution(A, b, "COLAMD")
 
 
-def solve_cholmod(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
-    """CHOLMOD simplicial Cholesky ``(A^T A)[p][:, p] = L L^T`` with AMD ordering; returns L.
+CHOLMOD_METIS_MIN_COLS = 100_000
+"""From this many unknowns on, `solve_cholmod` orders with METIS instead of AMD. Measured on
+simulated bearing-range problems (simplicial factorization, reference BLAS): at N = 6,600
+AMD analyses in 14 ms and factorizes in 6 ms against METIS's 36 + 7 ms; at N = 66,000,
+AMD 0.23 + 0.42 s against METIS 0.65 + 0.15 s; at N = 220,000 AMD 0.70 + 4.9 s against
+METIS 2.3 + 1.1 s (nnz(L) 15.1M vs 12.2M). METIS's analysis is dear and its fill is
+lower: for one solve at N = 220,000 it is about even on the linear model (AMD 1.8 s, METIS
+2.0 s) and faster on bearing-range; with a `SymbolicCache` reusing the analysis over
+Gauss-Newton's iterations it wins clearly (1e6-measurement bearing-range ladder rung:
+Gauss-Newton 21 s against 75 s with AMD re-analysed every step)."""
+
+
+class SymbolicCache:
+    """Keeps CHOLMOD's symbolic analysis (ordering, elimination tree) of the last sparsity
+    pattern, so that a sequence of solves with one pattern — Gauss-Newton's iterations —
+    orders once.
+
+    The analysis depends on the non-zero pattern only; a matrix with another pattern gets a
+    fresh analysis. Create one per run and pass it to `solve` (``reuse=``); solvers other
+    than ``cholmod`` ignore it. Results are identical with or without it: only the time
+    of the repeated analyses goes.
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple[Any, ...] | None = None
+        self._symbolic: Any = None
+        self.hits = 0
+        """Solves that reused a stored analysis."""
+
+    def analysis(
+        self, cholmod: Any, AtA: scipy.sparse.csc_array, ordering: str
+    ) -> tuple[Any, bool]:
+        """CHOLMOD's symbolic factor of ``AtA`` (stored or new) and whether it was reused."""
+        key = (
+            AtA.shape,
+            ordering,
+            hashlib.blake2b(np.ascontiguousarray(AtA.indptr)).digest(),
+            hashlib.blake2b(np.ascontiguousarray(AtA.indices)).digest(),
+        )
+        if key == self._key:
+            self.hits += 1
+            return self._symbolic, True
+        self._symbolic = cholmod.analyze(AtA, mode="simplicial", ordering_method=ordering)
+        self._key = key
+        return self._symbolic, False
+
+
+def solve_cholmod(
+    A: scipy.sparse.sparray, b: np.ndarray, *, reuse: SymbolicCache | None = None
+) -> LinearSolution:
+    """CHOLMOD simplicial Cholesky ``(A^T A)[p][:, p] = L L^T``; returns L.
 
     The symmetric positive-definite ``A^T A`` is what Cholesky is for: half the work of LU
-    and an ordering (AMD) made for symmetric matrices. Simplicial rather than supernodal:
-    at course sizes the supernodal BLAS-3 path does not pay off, least of all with the
-    reference BLAS Debian's SuiteSparse links (2d_linear, CPU time: simplicial 9 ms,
-    supernodal 17 ms; with OpenBLAS 11 vs 15 ms). Needs scikit-sparse
+    and an ordering made for symmetric matrices — AMD, or METIS from
+    `CHOLMOD_METIS_MIN_COLS` unknowns on. Simplicial rather than supernodal: at course
+    sizes the supernodal BLAS-3 path does not pay off, least of all with the reference
+    BLAS Debian's SuiteSparse links (2d_linear, CPU time: simplicial 9 ms, supernodal
+    17 ms; with OpenBLAS 11 vs 15 ms), and at 220k unknowns simplicial METIS factorizes in
+    1.1 s against supernodal's 1.6 s. With ``reuse`` the symbolic analysis of a repeated
+    sparsity pattern is done once (timings ``analyze`` then 0). Needs scikit-sparse
     (`SolverUnavailable` otherwise).
     """
     cholmod = _import_cholmod()
     AtA, Atb, t_normal = _normal_equations(A, b)
+    ordering = "metis" if AtA.shape[1] >= CHOLMOD_METIS_MIN_COLS else "amd"
     t0 = time.perf_counter()
-    chol = cholmod.cholesky(AtA, mode="simplicial", ordering_method="amd")
-    L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
+    cache = reuse if reuse is not None else SymbolicCache()
+    symbolic, _ = cache.analysis(cholmod, scipy.sparse.csc_array(AtA), ordering)
     t1 = time.perf_counter()
-    x = chol(Atb)
+    chol = symbolic.cholesky(AtA)
+    L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
     t2 = time.perf_counter()
+    x = chol(Atb)
+    t3 = time.perf_counter()
     return LinearSolution(
         x=np.asarray(x, dtype=float).ravel(),
         factor=L,
         factor_name="L",
         factor_nnz=int(L.nnz),
-        timings={"normal_equations": t_normal, "factorize": t1 - t0, "solve": t2 - t1},
+        timings={
+            "normal_equations": t_normal,
+            "analyze": t1 - t0,
+            "factorize": t2 - t1,
+            "solve": t3 - t2,
+        },
         column_permutation=np.asarray(chol.P(), dtype=np.int64),
     )
 
@@ -447,7 +509,13 @@ def available_methods() -> tuple[str, ...]:
     return tuple(m for m in METHODS if is_available(m))
 
 
-def solve(A: scipy.sparse.sparray, b: np.ndarray, method: SolverName | str) -> LinearSolution:
+def solve(
+    A: scipy.sparse.sparray,
+    b: np.ndarray,
+    method: SolverName | str,
+    *,
+    reuse: SymbolicCache | None = None,
+) -> LinearSolution:
     """Solve ``min_x ||A x - b||^2`` with the named method.
 
     Parameters
@@ -458,6 +526,9 @@ def solve(A: scipy.sparse.sparray, b: np.ndarray, method: SolverName | str) -> L
         Whitened right-hand side.
     method : str
         One of `METHODS`.
+    reuse : SymbolicCache, optional
+        Keeps the symbolic analysis across calls with one sparsity pattern (``cholmod``
+        only; the others ignore it).
 
     Returns
     -------
@@ -478,6 +549,6 @@ def solve(A: scipy.sparse.sparray, b: np.ndarray, method: SolverName | str) -> L
     solver = _SOLVERS.get(method)
     if solver is None:
         raise ValueError(f"unknown solver {method!r}; choose one of {', '.join(METHODS)}")
-    solution = solver(A, b)
+    solution = solve_cholmod(A, b, reuse=reuse) if method == "cholmod" else solver(A, b)
     assert solution.x.shape == (A.shape[1],), solution.x.shape
     return solution

@@ -158,6 +158,35 @@ def test_cholmod_identity() -> None:
     )
 
 
+def test_cholmod_symbolic_cache_reuses_one_pattern_only() -> None:
+    """A `SymbolicCache` orders once per sparsity pattern; answers are unchanged."""
+    skip_if_unavailable("cholmod")
+    A, b = small_problem(7)
+    cache = solvers.SymbolicCache()
+    first = solve(A, b, "cholmod", reuse=cache)
+    scaled = solve(2.0 * A, b, "cholmod", reuse=cache)  # same pattern, other values
+    assert cache.hits == 1
+    np.testing.assert_allclose(scaled.x, 0.5 * first.x, rtol=1e-12, atol=1e-12)
+    fresh = solve(2.0 * A, b, "cholmod")
+    np.testing.assert_allclose(scaled.x, fresh.x, rtol=0, atol=1e-12)
+    other, b_other = small_problem(8)  # another pattern: a new analysis, not a stale one
+    expected = np.linalg.lstsq(other.toarray(), b_other, rcond=None)[0]
+    np.testing.assert_allclose(
+        solve(other, b_other, "cholmod", reuse=cache).x, expected, rtol=0, atol=LSTSQ_ATOL
+    )
+    assert cache.hits == 1
+
+
+def test_cholmod_orders_with_metis_on_large_problems(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Above `CHOLMOD_METIS_MIN_COLS` the ordering switches to METIS; the answer does not."""
+    skip_if_unavailable("cholmod")
+    A, b = small_problem(9)
+    amd = solve(A, b, "cholmod")
+    monkeypatch.setattr(solvers, "CHOLMOD_METIS_MIN_COLS", 1)
+    metis = solve(A, b, "cholmod")
+    np.testing.assert_allclose(metis.x, amd.x, rtol=0, atol=LSTSQ_ATOL)
+
+
 def test_manual_lu_equals_superlu_solve() -> None:
     for seed in range(3):
         A, b = small_problem(10 + seed)
