@@ -10,7 +10,7 @@ import math
 import shutil
 import textwrap
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 Verdict = Literal["pass", "fail", "skip"]
@@ -47,6 +47,10 @@ class CheckLine:
     def failed(self) -> bool:
         """True for a failed check."""
         return self.verdict == "fail"
+
+    def with_diagnosis(self, *extra: str) -> CheckLine:
+        """This line with ``extra`` appended to its diagnosis (a new line; frozen)."""
+        return replace(self, diagnosis=(*self.diagnosis, *extra))
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""

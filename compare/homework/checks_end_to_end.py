@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -38,17 +39,7 @@ def _figure(figures: Figures, ref: Reference, x: np.ndarray, method: str, key: s
 def _suspects(line: CheckLine, suspects: Sequence[str]) -> CheckLine:
     if not line.failed or not suspects:
         return line
-    hint = f"failing above, the likely cause: {', '.join(suspects)}"
-    return CheckLine(
-        line.function,
-        line.check,
-        line.verdict,
-        line.dataset,
-        line.detail,
-        (*line.diagnosis, hint),
-        line.figures,
-        line.seconds,
-    )
+    return line.with_diagnosis(f"failing above, the likely cause: {', '.join(suspects)}")
 
 
 def check_linear_end_to_end(
@@ -105,16 +96,7 @@ def check_linear_end_to_end(
         line = agreement_line(function, check, ref, x, method, out.seconds, stand_in_remarks(out))
         if k == 0 or line.failed:
             figs = _figure(figures, ref, x, method, f"{d.name}-linear-{method}")
-            line = CheckLine(
-                line.function,
-                line.check,
-                line.verdict,
-                line.dataset,
-                line.detail,
-                line.diagnosis,
-                figs,
-                line.seconds,
-            )
+            line = replace(line, figures=figs)
         lines.append(line)
     worker.drop(stash)
     return [_suspects(line, suspects) for line in lines]
@@ -166,28 +148,10 @@ def check_gauss_newton(
                     "the cost increases during the loop: the step is not a descent "
                     "direction (a sign or a Jacobian is wrong)"
                 )
-            line = CheckLine(
-                line.function,
-                line.check,
-                line.verdict,
-                line.dataset,
-                line.detail,
-                (*line.diagnosis, *extra),
-                line.figures,
-                line.seconds,
-            )
+            line = line.with_diagnosis(*extra)
         if k == 0 or line.failed:
             figs = _figure(figures, ref, x, method, f"{d.name}-gauss-newton-{method}")
-            line = CheckLine(
-                line.function,
-                line.check,
-                line.verdict,
-                line.dataset,
-                line.detail,
-                line.diagnosis,
-                figs,
-                line.seconds,
-            )
+            line = replace(line, figures=figs)
         lines.append(line)
     return [_suspects(line, suspects) for line in lines]
 

@@ -206,16 +206,9 @@ def check_bearing_range(
     outside = np.abs(z[:, 0]) > np.pi + 1e-12
     line = _items_line(function, check, bad, probes, worst, diagnosis + remarks)
     if not bad.any() and outside.any():
-        line = CheckLine(
-            line.function,
-            line.check,
-            line.verdict,
-            line.dataset,
-            line.detail,
-            (
-                f"bearings outside [-π, π] ({int(outside.sum())} probes): fine, as "
-                "create_linear_system wraps the residual",
-            ),
+        line = line.with_diagnosis(
+            f"bearings outside [-π, π] ({int(outside.sum())} probes): fine, as "
+            "create_linear_system wraps the residual"
         )
     return [line], z
 
