@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from native.dataset import Dataset, Model, from_arrays
 from native.simulate import SimulationConfig, simulate
@@ -109,3 +110,22 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> Path:
     """``np.savez`` of ``arrays`` to ``path`` (object arrays are pickled into it)."""
     np.savez(path, **arrays)
     return path
+
+
+def run_cli(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
+    """Run ``slam-xcheck ARGV`` in-process: exit code, stdout, stderr."""
+    from compare.cli import main
+
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def assert_one_line_error(code: int, err: str, *fragments: str) -> None:
+    """Exit code 2 with exactly one stderr line, no traceback, holding every fragment."""
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]

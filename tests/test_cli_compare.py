@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import COURSE_FILES, DATA_DIR, REPO, course_path
-from helpers import random_linear_dataset
+from helpers import assert_one_line_error, random_linear_dataset, run_cli
 
 import slam_gtsam
 from compare.cli import main
@@ -34,21 +34,6 @@ def small_file(tmp_path: Path) -> Path:
         np.random.default_rng(3), n_poses=12, n_landmarks=6, n_observations=40
     )
     return save(dataset, tmp_path / "small_linear.npz")
-
-
-def run_cli(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def assert_usage_error(code: int, err: str, *fragments: str) -> None:
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
 
 
 def test_compare_agrees_exit_0_and_json_holds_the_table(
@@ -139,7 +124,7 @@ def test_compare_bad_input_exits_2_with_one_line(
     err = "\n".join(
         line for line in err.splitlines() if not line.startswith("slam-xcheck compare:")
     )
-    assert_usage_error(code, err, *fragments)
+    assert_one_line_error(code, err, *fragments)
 
 
 def test_compare_tolerance_overrides_and_pyproject(

@@ -10,9 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import course_path
-from helpers import random_linear_arrays, random_linear_dataset
+from helpers import assert_one_line_error, random_linear_arrays, random_linear_dataset, run_cli
 
-from compare.cli import main
 from native import solvers
 from native.dataset import load, save
 from native.linear_system import build_linear_system
@@ -28,21 +27,6 @@ def small_file(tmp_path: Path) -> Path:
         np.random.default_rng(0), n_poses=12, n_landmarks=6, n_observations=40
     )
     return save(dataset, tmp_path / "small.npz")
-
-
-def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def assert_one_line_error(code: int, err: str, *fragments: str) -> None:
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
 
 
 def test_solve_prints_table_and_writes_figures_and_json(
