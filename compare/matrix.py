@@ -31,6 +31,7 @@ import slam_gtsam
 from native.dataset import Dataset, Result
 from native.gauss_newton import GaussNewtonConfig, LinearizeFn, gauss_newton
 from native.initialization import initial_state
+from native.linear import solution_result
 from native.linear_system import PriorWeight, build_linear_system
 from native.linearization import linearize
 from native.solvers import ProblemTooLarge, SolverUnavailable, available_methods, solve
@@ -355,19 +356,8 @@ def linear_result(
     """
     A, b = system
     solution = solve(A, b, method)
-    residual = A @ solution.x - b
-    trajectory, landmarks = dataset.layout.split(solution.x)
-    return Result(
-        backend="native",
-        method=method,
-        model=dataset.model,
-        trajectory=trajectory,
-        landmarks=landmarks,
-        cost=float(residual @ residual),
-        timings={"build": t_build, **solution.timings, "total": t_build + solution.seconds},
-        factor=solution.factor,
-        factor_nnz=solution.factor_nnz,
-    )
+    timings = {"build": t_build, **solution.timings, "total": t_build + solution.seconds}
+    return solution_result(dataset, method, system, solution, timings)
 
 
 def spaced_ids(n: int, count: int) -> np.ndarray:

@@ -19,14 +19,15 @@ import argparse
 import contextlib
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from .dataset import Dataset, DatasetError, Result, load
 from .linear_system import PriorWeight, build_linear_system
-from .solvers import METHODS, ProblemTooLarge, SolverUnavailable, solve
+from .solvers import METHODS, LinearSolution, ProblemTooLarge, SolverUnavailable, solve
 
 FACTOR_OF = {"U": "LU of A^T A", "R": "QR of A", "L": "Cholesky of A^T A"}
 """What each factor name factorizes, for result notes and figure titles."""
@@ -79,24 +80,38 @@ def solve_linear(
         for phase, value in {"build": t_build, **solution.timings}.items():
             phases.setdefault(phase, []).append(value)
         phases.setdefault("total", []).append(t_build + solution.seconds)
-    residual = A @ solution.x - b
-    trajectory, landmarks = dataset.layout.split(solution.x)
     notes = ()
     if solution.factor_name is not None:
         notes = (f"factor {solution.factor_name}: {FACTOR_OF[solution.factor_name]}",)
-    result = Result(
+    timings = {phase: float(np.median(values)) for phase, values in phases.items()}
+    return solution_result(dataset, method, (A, b), solution, timings, notes), seconds
+
+
+def solution_result(
+    dataset: Dataset,
+    method: str,
+    system: tuple[Any, np.ndarray],
+    solution: LinearSolution,
+    timings: Mapping[str, float],
+    notes: tuple[str, ...] = (),
+) -> Result:
+    """A linear solve of ``system = (A (M, N), b (M,))`` as a native `Result`:
+    ``cost = ||A x - b||²``, the estimate split by the dataset's layout, the solver's factor."""
+    A, b = system
+    residual = A @ solution.x - b
+    trajectory, landmarks = dataset.layout.split(solution.x)
+    return Result(
         backend="native",
         method=method,
         model=dataset.model,
         trajectory=trajectory,
         landmarks=landmarks,
         cost=float(residual @ residual),
-        timings={phase: float(np.median(values)) for phase, values in phases.items()},
+        timings=timings,
         factor=solution.factor,
         factor_nnz=solution.factor_nnz,
         notes=notes,
     )
-    return result, seconds
 
 
 @contextlib.contextmanager
