@@ -21,7 +21,7 @@ from native.dataset import Result
 
 from .card import CheckLine
 from .checks_solvers import agreement_line
-from .common import call_failure, fmt, stand_in_remarks
+from .common import call_failure, fmt, linear_system_args, stand_in_remarks
 from .figures import Figures
 from .reference import Reference
 from .runner import Stash, Worker
@@ -60,12 +60,7 @@ def check_linear_end_to_end(
     built = worker.call(
         "linear",
         "create_linear_system",
-        np.array(d.odom),
-        np.array(d.observations),
-        np.array(d.sigma_odom),
-        np.array(d.sigma_landmark),
-        d.n_poses,
-        d.n_landmarks,
+        *linear_system_args(d),
         keep=stash,
     )
     lines: list[CheckLine] = []

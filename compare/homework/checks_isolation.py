@@ -26,7 +26,7 @@ from native.dataset import Dataset, from_arrays
 
 from .card import CheckLine
 from .checks_solvers import METHODS, small_systems
-from .common import fmt
+from .common import fmt, linear_system_args
 from .protocol import Opaque, SuperLUParts
 from .runner import Worker
 
@@ -75,17 +75,6 @@ def tiny_dataset(model: str, n_poses: int, n_landmarks: int, seed: int) -> Datas
     return from_arrays(arrays, model, name=f"tiny_{model}_{n_poses}x{n_landmarks}")
 
 
-def _system_args(d: Dataset) -> tuple:
-    return (
-        np.array(d.odom),
-        np.array(d.observations),
-        np.array(d.sigma_odom),
-        np.array(d.sigma_landmark),
-        d.n_poses,
-        d.n_landmarks,
-    )
-
-
 def probe_inputs() -> dict[tuple[str, str], tuple[tuple, tuple]]:
     """(module, function) -> (input A, input B), argument tuples."""
     la, lb = tiny_dataset("linear", 4, 3, 1), tiny_dataset("linear", 6, 2, 2)
@@ -93,8 +82,11 @@ def probe_inputs() -> dict[tuple[str, str], tuple[tuple, tuple]]:
     xa, xb = na.gt_state + 0.01, nb.gt_state - 0.02
     s1, s2 = small_systems()[0], small_systems()[-1]
     out: dict[tuple[str, str], tuple[tuple, tuple]] = {
-        ("linear", "create_linear_system"): (_system_args(la), _system_args(lb)),
-        ("nonlinear", "create_linear_system"): ((xa, *_system_args(na)), (xb, *_system_args(nb))),
+        ("linear", "create_linear_system"): (linear_system_args(la), linear_system_args(lb)),
+        ("nonlinear", "create_linear_system"): (
+            (xa, *linear_system_args(na)),
+            (xb, *linear_system_args(nb)),
+        ),
         ("nonlinear", "init_states"): (
             (np.array(na.odom), np.array(na.observations), na.n_poses, na.n_landmarks),
             (np.array(nb.odom), np.array(nb.observations), nb.n_poses, nb.n_landmarks),

@@ -18,7 +18,14 @@ from native.noise import sqrt_information
 
 from .blocks import FactorTable, StudentRows, block_errors, compare_factors, whole_system
 from .card import CheckLine
-from .common import call_failure, first_failing, fmt, stand_in_remarks, type_remarks
+from .common import (
+    call_failure,
+    first_failing,
+    fmt,
+    linear_system_args,
+    stand_in_remarks,
+    type_remarks,
+)
 from .diagnosis import diagnose
 from .reference import Reference
 from .runner import CallOutcome, Worker
@@ -305,12 +312,7 @@ def check_linear_module(worker: Worker, references: Sequence[Reference]) -> list
         outcome = worker.call(
             "linear",
             "create_linear_system",
-            np.array(d.odom),
-            np.array(d.observations),
-            np.array(d.sigma_odom),
-            np.array(d.sigma_landmark),
-            d.n_poses,
-            d.n_landmarks,
+            *linear_system_args(d),
             fresh=True,
             keep=f"linear:{d.name}",
         )

@@ -6,6 +6,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from native.dataset import Dataset
+
 from .card import CheckLine
 from .runner import CallOutcome
 
@@ -71,3 +73,17 @@ def first_failing(mask: np.ndarray) -> int | None:
     """Index of the first True, or None."""
     idx = np.flatnonzero(mask)
     return int(idx[0]) if idx.size else None
+
+
+def linear_system_args(d: Dataset) -> tuple:
+    """The course API's ``create_linear_system`` arguments for dataset ``d``: ``odoms``,
+    ``observations``, ``sigma_odom``, ``sigma_observation`` (fresh writable copies),
+    ``n_poses``, ``n_landmarks``."""
+    return (
+        np.array(d.odom),
+        np.array(d.observations),
+        np.array(d.sigma_odom),
+        np.array(d.sigma_landmark),
+        d.n_poses,
+        d.n_landmarks,
+    )
