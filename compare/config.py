@@ -21,8 +21,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from compare.cli import UsageError
-
+from .errors import UsageError
 from .tolerances import Tolerances
 
 SECTION = "slam-xcheck"

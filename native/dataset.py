@@ -1,8 +1,8 @@
-"""Dataset schema shared by both pipelines: the `Dataset` type, loading, validation,
-the state layout and the result type.
+"""Dataset schema shared by both pipelines: the `Dataset` type, loading and validation.
 
-This is the only module of `native` that `slam_gtsam` may import. It holds no solver
-math: just the contract both sides agree on.
+With `native.layout` (the state layout) and `native.results` (run identity, results,
+marginal blocks) it is the schema that `slam_gtsam` may import from `native`: no solver
+math, just the contract both sides agree on. Those modules' names are re-exported here.
 
 The ``.npz`` schema (CMU 16-833 course files, and files written by `native.simulate`)::
 
@@ -34,16 +34,22 @@ from __future__ import annotations
 
 import zipfile
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any, Literal
 
 import numpy as np
 
-Model = Literal["linear", "bearing_range"]
-"""Measurement model of a dataset's landmark observations."""
-
-MODELS: tuple[str, ...] = get_args(Model)
+from .layout import StateLayout as StateLayout
+from .results import FACTOR_KINDS as FACTOR_KINDS
+from .results import MODELS as MODELS
+from .results import Backend as Backend
+from .results import FactorKind as FactorKind
+from .results import IterationRecord as IterationRecord
+from .results import MarginalBlocks as MarginalBlocks
+from .results import Model as Model
+from .results import Result as Result
+from .results import RunId as RunId
 
 ModelSource = Literal["argument", "file", "filename"]
 """Where a dataset's model came from: the caller, the file's ``model`` key, or its name."""
@@ -64,77 +70,6 @@ the course files; anything further is a corrupt table, not rounding)."""
 
 class DatasetError(ValueError):
     """A dataset that cannot be used; the message is one line naming the key and the problem."""
-
-
-# --------------------------------------------------------------------------------------
-# State layout
-# --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class StateLayout:
-    """Column order of the state vector: all poses first, then all landmarks.
-
-    Nobody else does index arithmetic on ``x``: ask the layout.
-    """
-
-    n_poses: int
-    """Number of robot positions (each 2 columns)."""
-    n_landmarks: int
-    """Number of landmark positions (each 2 columns)."""
-
-    @property
-    def n_cols(self) -> int:
-        """Number of state entries, ``2 (n_poses + n_landmarks)``."""
-        return 2 * (self.n_poses + self.n_landmarks)
-
-    @property
-    def landmark_offset(self) -> int:
-        """Column of landmark 0's x coordinate, ``2 n_poses``."""
-        return 2 * self.n_poses
-
-    def pose_slice(self, i: int) -> slice:
-        """Columns of pose ``i``."""
-        if not 0 <= i < self.n_poses:
-            raise IndexError(f"pose {i} out of range [0, {self.n_poses})")
-        return slice(2 * i, 2 * i + 2)
-
-    def landmark_slice(self, j: int) -> slice:
-        """Columns of landmark ``j``."""
-        if not 0 <= j < self.n_landmarks:
-            raise IndexError(f"landmark {j} out of range [0, {self.n_landmarks})")
-        return slice(self.landmark_offset + 2 * j, self.landmark_offset + 2 * j + 2)
-
-    def pose_columns(self, i: np.ndarray) -> np.ndarray:
-        """First (x) column of each pose index in ``i``; shape of ``i``. Vectorized."""
-        return 2 * np.asarray(i, dtype=np.int64)
-
-    def landmark_columns(self, j: np.ndarray) -> np.ndarray:
-        """First (x) column of each landmark index in ``j``; shape of ``j``. Vectorized."""
-        return self.landmark_offset + 2 * np.asarray(j, dtype=np.int64)
-
-    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Copies of ``trajectory (n_poses, 2)`` and ``landmarks (n_landmarks, 2)`` from ``x``."""
-        x = np.asarray(x, dtype=float).reshape(-1)
-        if x.shape != (self.n_cols,):
-            raise ValueError(f"state has {x.size} entries, layout expects {self.n_cols}")
-        off = self.landmark_offset
-        return x[:off].reshape(-1, 2).copy(), x[off:].reshape(-1, 2).copy()
-
-    def join(self, trajectory: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
-        """Inverse of `split`: a new state of shape ``(n_cols,)``."""
-        trajectory = np.asarray(trajectory, dtype=float)
-        landmarks = np.asarray(landmarks, dtype=float)
-        if trajectory.shape != (self.n_poses, 2) or landmarks.shape != (self.n_landmarks, 2):
-            raise ValueError(
-                f"expected trajectory ({self.n_poses}, 2) and landmarks ({self.n_landmarks}, 2), "
-                f"got {trajectory.shape} and {landmarks.shape}"
-            )
-        return np.concatenate([trajectory.reshape(-1), landmarks.reshape(-1)])
-
-    def n_rows(self, n_observations: int) -> int:
-        """Rows of the whitened system: prior (2) + odometry 2 (n_poses-1) + 2 n_observations."""
-        return 2 * self.n_poses + 2 * n_observations
 
 
 # --------------------------------------------------------------------------------------
@@ -524,125 +459,3 @@ def _build(
         path=path,
         model_source=source,
     )
-
-
-# --------------------------------------------------------------------------------------
-# Results
-# --------------------------------------------------------------------------------------
-
-Backend = Literal["native", "gtsam", "external"]
-"""Which pipeline produced a result (``external``: a user's own code, e.g. homework)."""
-
-
-@dataclass(frozen=True)
-class IterationRecord:
-    """One iteration of an iterative solver (Gauss-Newton, LM, Dogleg)."""
-
-    iteration: int
-    """1-based iteration number."""
-    cost_before: float
-    """Cost at the start of the iteration (project convention: Σ‖whitened residual‖²)."""
-    cost_after: float
-    """Cost at the iterate the solver keeps after this iteration."""
-    step_norm: float
-    """‖Δx‖₂ of the step taken [m]; NaN where the backend does not expose it."""
-    accepted: bool = True
-    """False when the step raised the cost and was rejected (LM) or reported (plain GN)."""
-    damping: float | None = None
-    """Levenberg-Marquardt λ used for the step, if any."""
-    timings: Mapping[str, float] = field(default_factory=dict)
-    """Seconds per phase of this iteration (e.g. ``linearize``, ``solve``)."""
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """Plain-JSON form (NaN becomes None)."""
-        return {
-            "iteration": self.iteration,
-            "cost_before": _json_float(self.cost_before),
-            "cost_after": _json_float(self.cost_after),
-            "step_norm": _json_float(self.step_norm),
-            "accepted": self.accepted,
-            "damping": self.damping,
-            "timings": {k: float(v) for k, v in self.timings.items()},
-        }
-
-
-@dataclass(frozen=True, eq=False)
-class Result:
-    """An estimate from either pipeline, in one shape so `compare` can set them side by side."""
-
-    backend: Backend
-    """Pipeline that produced it."""
-    method: str
-    """Solver name as the user chose it (``lu_colamd``; ``gn/colamd/multifrontal_cholesky``)."""
-    model: Model
-    """Measurement model solved."""
-    trajectory: np.ndarray
-    """Estimated robot positions, shape (n_poses, 2) [m]."""
-    landmarks: np.ndarray
-    """Estimated landmark positions, shape (n_landmarks, 2) [m]."""
-    cost: float
-    """Final cost Σ‖whitened residual‖² (twice GTSAM's ``graph.error``)."""
-    iterations: int = 1
-    """Linear solves performed (1 for a direct linear solve)."""
-    converged: bool = True
-    """Whether the stopping rule that ended the run was a convergence test."""
-    timings: Mapping[str, float] = field(default_factory=dict)
-    """Seconds per phase (``build``, ``factorize``, ``solve``, ``linearize``, ``total``, ...)."""
-    trace: tuple[IterationRecord, ...] = ()
-    """Per-iteration records of iterative solvers; empty for a direct solve."""
-    factor: Any = None
-    """Triangular factor used (``U`` of LU or ``R`` of QR) as a scipy sparse matrix, if any."""
-    factor_nnz: int | None = None
-    """Non-zeros of the factor (also for backends that do not hand the matrix out)."""
-    notes: tuple[str, ...] = ()
-    """Human-readable remarks (a cost increase, a fallback, a skipped check)."""
-
-    def __post_init__(self) -> None:
-        traj = np.asarray(self.trajectory, dtype=float)
-        lms = np.asarray(self.landmarks, dtype=float)
-        if traj.ndim != 2 or traj.shape[1] != 2:
-            raise ValueError(f"trajectory must have shape (n_poses, 2), got {traj.shape}")
-        if lms.ndim != 2 or lms.shape[1] != 2:
-            raise ValueError(f"landmarks must have shape (n_landmarks, 2), got {lms.shape}")
-        object.__setattr__(self, "trajectory", _readonly(traj))
-        object.__setattr__(self, "landmarks", _readonly(lms))
-        object.__setattr__(self, "timings", dict(self.timings))
-        object.__setattr__(self, "trace", tuple(self.trace))
-        if self.factor_nnz is None and self.factor is not None and hasattr(self.factor, "nnz"):
-            object.__setattr__(self, "factor_nnz", int(self.factor.nnz))
-
-    @property
-    def label(self) -> str:
-        """``backend:method``, unique within a comparison."""
-        return f"{self.backend}:{self.method}"
-
-    @property
-    def state(self) -> np.ndarray:
-        """The estimate as a state vector (poses, then landmarks), shape (n_cols,)."""
-        return StateLayout(len(self.trajectory), len(self.landmarks)).join(
-            self.trajectory, self.landmarks
-        )
-
-    def to_json_dict(self, *, include_estimate: bool = True) -> dict[str, Any]:
-        """Plain-JSON form; field names are documented in the README ("JSON output")."""
-        out: dict[str, Any] = {
-            "backend": self.backend,
-            "method": self.method,
-            "model": self.model,
-            "cost": _json_float(self.cost),
-            "iterations": self.iterations,
-            "converged": self.converged,
-            "timings": {k: float(v) for k, v in self.timings.items()},
-            "factor_nnz": self.factor_nnz,
-            "notes": list(self.notes),
-        }
-        if self.trace:
-            out["trace"] = [r.to_json_dict() for r in self.trace]
-        if include_estimate:
-            out["trajectory"] = self.trajectory.tolist()
-            out["landmarks"] = self.landmarks.tolist()
-        return out
-
-
-def _json_float(v: float) -> float | None:
-    return float(v) if np.isfinite(v) else None

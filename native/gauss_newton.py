@@ -40,7 +40,7 @@ import numpy as np
 import scipy.sparse
 
 from .bearing_range import ZeroRangeError
-from .dataset import Dataset, IterationRecord, Result
+from .dataset import Dataset, IterationRecord, Result, RunId
 from .initialization import initial_state
 from .linear_system import PriorWeight
 from .linearization import cost, linearize
@@ -286,8 +286,7 @@ def gauss_newton(
     trajectory, landmarks = layout.split(x)
     totals["total"] = time.perf_counter() - t_start
     return Result(
-        backend="native",
-        method=f"{'lm' if config.lm else 'gn'}/{method}",
+        run=RunId("native", method, "lm" if config.lm else "gn"),
         model=dataset.model,
         trajectory=trajectory,
         landmarks=landmarks,

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .dataset import Dataset, DatasetError, Result, load
+from .dataset import Dataset, DatasetError, Result, RunId, load
 from .linear_system import PriorWeight, build_linear_system
 from .solvers import METHODS, LinearSolution, ProblemTooLarge, SolverUnavailable, solve
 
@@ -101,8 +101,7 @@ def solution_result(
     residual = A @ solution.x - b
     trajectory, landmarks = dataset.layout.split(solution.x)
     return Result(
-        backend="native",
-        method=method,
+        run=RunId("native", method),
         model=dataset.model,
         trajectory=trajectory,
         landmarks=landmarks,

@@ -37,6 +37,19 @@ Observations are sorted by pose, then landmark, like the course files.
 Finally all positions are shifted so that the first pose is at the origin: the prior of the
 least-squares problem anchors ``r_0`` at 0, and ground truth must agree with it.
 
+Determinism: the same `SimulationConfig` gives the same dataset, to this guarantee —
+
+- integers and structure exactly: shapes, which pose observes which landmark, in which
+  order (the index columns of ``observations`` are exact integers stored as floats);
+- floats to within `REGENERATION_MAX_ULP` units in the last place, on any machine. numpy
+  picks SIMD loops for ``arctan2``, ``hypot``, ``sin``/``cos`` at run time (AVX-512, AVX2,
+  baseline), and they round differently by an ULP or so: a file written on an AVX-512
+  machine and regenerated on an AVX2-only one differs in ~2 % of its bearings by 1-2 ULP
+  (≤ 8.9e-16 rad);
+- bit for bit only on the same numpy build and CPU kind. ``python -m native.simulate
+  --verify data/`` checks that stronger property for maintenance (it says by how many
+  ULP each key differs); the tests check the guarantee above.
+
 Regenerate the committed datasets with ``python -m native.simulate --regenerate data/``.
 """
 
@@ -555,33 +568,124 @@ def regenerate(directory: str | Path, names: Sequence[str] | None = None) -> lis
     list of Path
         The files written.
     """
+    chosen = _chosen(names)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
+    return [save(simulate(PROJECT_DATASETS[n]), directory / f"{n}.npz") for n in chosen]
+
+
+def _chosen(names: Sequence[str] | None) -> list[str]:
     chosen = list(PROJECT_DATASETS) if names is None else list(names)
     unknown = [n for n in chosen if n not in PROJECT_DATASETS]
     if unknown:
         raise ValueError(
             f"unknown project dataset(s) {', '.join(unknown)}; known: {', '.join(PROJECT_DATASETS)}"
         )
-    return [save(simulate(PROJECT_DATASETS[n]), directory / f"{n}.npz") for n in chosen]
+    return chosen
+
+
+REGENERATION_MAX_ULP = 4
+"""Largest difference, in units in the last place, between a float of a committed dataset
+and the same float regenerated on another machine (measured: 1 ULP between AVX-512 and
+AVX2 builds of numpy's ``arctan2``; 4 leaves room for a chain of such functions)."""
+
+
+def ulp_difference(actual: np.ndarray, expected: np.ndarray) -> int:
+    """Largest distance between matching floats, in units in the last place of ``expected``.
+
+    Parameters
+    ----------
+    actual, expected : ndarray of float64, the same shape
+
+    Returns
+    -------
+    int
+        0 for bit-identical arrays; a huge number when a sign or a non-finite value differs.
+    """
+    x = np.ascontiguousarray(actual, dtype=np.float64)
+    y = np.ascontiguousarray(expected, dtype=np.float64)
+    if x.shape != y.shape:
+        raise ValueError(f"shapes differ: {x.shape} and {y.shape}")
+    if not np.array_equal(np.isfinite(x), np.isfinite(y)) or np.any(
+        (np.signbit(x) != np.signbit(y)) & (x != y)
+    ):
+        return 2**63 - 1
+    # Same sign: the magnitudes' bit patterns are ordered like the floats themselves.
+    a = np.abs(x).view(np.int64)
+    b = np.abs(y).view(np.int64)
+    finite = np.isfinite(x)
+    return int(np.max(np.abs(a[finite] - b[finite]), initial=0))
+
+
+def dataset_differences(
+    actual: Mapping[str, np.ndarray], expected: Mapping[str, np.ndarray]
+) -> dict[str, str]:
+    """Per key, how ``actual`` differs from ``expected`` (empty: bit-identical).
+
+    Values are one-line descriptions: ``"missing"``, ``"shape (3, 2) != (4, 2)"``,
+    ``"3 ULP"`` (floats), ``"differs"`` (anything else).
+    """
+    out: dict[str, str] = {}
+    for key in sorted(set(actual) | set(expected)):
+        if key not in actual or key not in expected:
+            out[key] = "missing" if key not in actual else "unexpected"
+            continue
+        a, b = np.asarray(actual[key]), np.asarray(expected[key])
+        if a.shape != b.shape or a.dtype != b.dtype:
+            out[key] = f"shape {a.shape} {a.dtype} != {b.shape} {b.dtype}"
+        elif a.dtype.kind == "f":
+            ulp = ulp_difference(a, b)
+            if ulp:
+                out[key] = f"{ulp} ULP"
+        elif not np.array_equal(a, b):
+            out[key] = "differs"
+    return out
+
+
+def verify(directory: str | Path, names: Sequence[str] | None = None) -> dict[str, dict[str, str]]:
+    """Regenerate `PROJECT_DATASETS` (all, or ``names``) in memory and compare them bit for
+    bit with ``directory/<name>.npz``: per dataset, `dataset_differences` (empty: identical)."""
+    chosen = _chosen(names)
+    out = {}
+    for name in chosen:
+        with np.load(Path(directory) / f"{name}.npz", allow_pickle=False) as npz:
+            committed = {k: npz[k] for k in npz.files}
+        out[name] = dataset_differences(simulate(PROJECT_DATASETS[name]).to_npz_dict(), committed)
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m native.simulate --regenerate DIR [NAME ...]``."""
+    """``python -m native.simulate (--regenerate DIR | --verify DIR) [NAME ...]``.
+
+    ``--verify`` exits 0 when every file regenerates bit for bit, 1 otherwise (printing by
+    how many ULP each key differs), 2 for a missing file or an unknown name.
+    """
     parser = argparse.ArgumentParser(
         prog="python -m native.simulate",
-        description="Regenerate the project's simulated datasets (data/).",
+        description="Regenerate the project's simulated datasets (data/), or check that "
+        "they regenerate bit for bit on this machine (a maintenance check: across CPU kinds "
+        f"floats may differ by up to {REGENERATION_MAX_ULP} ULP, see native.simulate).",
     )
-    parser.add_argument("--regenerate", metavar="DIR", required=True, type=Path)
-    parser.add_argument("names", nargs="*", help="datasets to write (default: all)")
+    mode = parser.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--regenerate", metavar="DIR", type=Path, help="write the files to DIR")
+    mode.add_argument("--verify", metavar="DIR", type=Path, help="compare with DIR's files")
+    parser.add_argument("names", nargs="*", help="datasets (default: all)")
     args = parser.parse_args(argv)
     try:
-        paths = regenerate(args.regenerate, args.names or None)
-    except ValueError as exc:
-        parser.error(str(exc))
-    for path in paths:
-        print(f"wrote {path}")
-    return 0
+        if args.verify is not None:
+            report = verify(args.verify, args.names or None)
+        else:
+            paths = regenerate(args.regenerate, args.names or None)
+    except (ValueError, OSError) as exc:
+        parser.error(" ".join(str(exc).split()))
+    if args.verify is None:
+        for path in paths:
+            print(f"wrote {path}")
+        return 0
+    for name, differences in report.items():
+        detail = ", ".join(f"{k}: {v}" for k, v in differences.items())
+        print(f"{name}: {'bit-identical' if not differences else 'differs (' + detail + ')'}")
+    return 0 if not any(report.values()) else 1
 
 
 if __name__ == "__main__":

@@ -445,8 +445,14 @@ def solve_cholmod(
     cache = reuse if reuse is not None else SymbolicCache()
     symbolic, _ = cache.analysis(cholmod, scipy.sparse.csc_array(AtA), ordering)
     t1 = time.perf_counter()
-    chol = symbolic.cholesky(AtA)
-    L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
+    try:  # CHOLMOD reports a matrix that is not positive definite at L() at the latest
+        chol = symbolic.cholesky(AtA)
+        L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
+    except cholmod.CholmodError as exc:  # not positive definite: singular in double precision
+        raise np.linalg.LinAlgError(
+            f"CHOLMOD could not factorize AᵀA ({' '.join(str(exc).split())}): the normal "
+            "equations are singular or too ill-conditioned in double precision"
+        ) from exc
     t2 = time.perf_counter()
     x = chol(Atb)
     t3 = time.perf_counter()

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dataset import Dataset, Result
+from .timing import TimingStats
 
 
 def rmse(estimate: np.ndarray, truth: np.ndarray) -> float:
@@ -34,28 +35,6 @@ def rmse(estimate: np.ndarray, truth: np.ndarray) -> float:
     if estimate.shape[0] == 0:
         return float("nan")
     return float(np.sqrt(np.mean(np.sum((estimate - truth) ** 2, axis=1))))
-
-
-@dataclass(frozen=True)
-class TimingStats:
-    """Wall-clock statistics of repeated runs."""
-
-    median: float
-    """Median over the repeats [s]."""
-    minimum: float
-    """Fastest repeat [s]."""
-    maximum: float
-    """Slowest repeat [s]."""
-    repeats: int
-    """Number of repeats."""
-
-    @classmethod
-    def of(cls, seconds: Sequence[float]) -> TimingStats:
-        """Statistics of a non-empty sequence of durations [s]."""
-        values = np.asarray(seconds, dtype=float)
-        if values.size == 0:
-            raise ValueError("no timings")
-        return cls(float(np.median(values)), float(values.min()), float(values.max()), values.size)
 
 
 @dataclass(frozen=True)

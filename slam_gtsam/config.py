@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Literal, NoReturn, get_args
 
-from native.dataset import MODELS, Model
+from native.dataset import MODELS, Model, RunId
 
 Optimizer = Literal["direct", "gn", "lm", "dogleg"]
 """``direct``: linearize once and eliminate the `GaussianFactorGraph` (linear model only);
@@ -176,6 +176,15 @@ class GtsamConfig:
         """``optimizer/ordering/linear_solver``, e.g. ``gn/colamd/multifrontal_cholesky``
         (``default/…`` while `optimizer` is None); used as `Result.method`."""
         return f"{self.optimizer or 'default'}/{self.ordering}/{self.linear_solver}"
+
+    @property
+    def run_id(self) -> RunId:
+        """The typed identity of a run with this configuration (`Result.run`); its method
+        is `label`. Resolve the configuration first (`resolved`): an unset optimizer is
+        ``direct`` for the linear model and ``gn`` otherwise."""
+        if self.optimizer is None:
+            raise ValueError("resolve the GTSAM configuration for a model before running it")
+        return RunId("gtsam", self.linear_solver, self.optimizer, self.ordering)
 
 
 def configurations(model: Model, **overrides: object) -> tuple[GtsamConfig, ...]:

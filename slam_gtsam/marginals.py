@@ -10,12 +10,10 @@ zero or wrong; see `GtsamConfig.heading_sigma`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import gtsam
 import numpy as np
 
-from native.dataset import Dataset
+from native.dataset import Dataset, MarginalBlocks
 
 from .config import HEADING_SIGMA, PriorWeight
 from .errors import check_constrained, gtsam_errors
@@ -27,20 +25,6 @@ MARGINAL_CHUNK = 200
 """Variables per ``jointMarginalCovariance`` call. Measured on ``2d_linear`` (all 1100
 variables): per-key ``marginalCovariance`` 8.1 s, chunks of 200 2.2 s, one joint of all
 2.2 s; chunking keeps the dense joint at most 400 x 400 (600 x 600 with Pose2)."""
-
-
-@dataclass(frozen=True, eq=False)
-class MarginalBlocks:
-    """Marginal covariance blocks [m²] of chosen variables."""
-
-    pose_ids: np.ndarray
-    """Poses asked for, int64 (k,)."""
-    poses: np.ndarray
-    """Their (x, y) marginal covariances, shape (k, 2, 2)."""
-    landmark_ids: np.ndarray
-    """Landmarks asked for, int64 (m,)."""
-    landmarks: np.ndarray
-    """Their marginal covariances, shape (m, 2, 2)."""
 
 
 def marginals(

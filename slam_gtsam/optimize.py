@@ -125,8 +125,7 @@ def solve(
         )
     trajectory, landmarks = dataset.layout.split(x)
     return Result(
-        backend="gtsam",
-        method=config.label,
+        run=config.run_id,
         model=dataset.model,
         trajectory=trajectory,
         landmarks=landmarks,

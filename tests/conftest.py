@@ -9,12 +9,49 @@ otherwise the test is skipped with the reason.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 import matplotlib
 import pytest
 
 matplotlib.use("Agg")
+
+T = TypeVar("T")
+
+_SESSION_CACHE: dict[str, tuple[bool, Any]] = {}
+
+
+class CachedFailure(Exception):
+    """An expensive computation that already failed in this session (not re-run)."""
+
+
+def session_cache(key: str, compute: Callable[[], T]) -> T:
+    """``compute()`` once per test session under ``key``; later calls return the same value.
+
+    A ``compute`` that raised is remembered as well: every later call raises
+    `CachedFailure` naming the first error at once, so a broken `run_matrix` fails its
+    ~400 agreement cells in milliseconds instead of re-running for each.
+    """
+    if key not in _SESSION_CACHE:
+        try:
+            _SESSION_CACHE[key] = (True, compute())
+        except Exception as exc:
+            _SESSION_CACHE[key] = (False, exc)
+            raise
+    ok, value = _SESSION_CACHE[key]
+    if not ok:
+        raise CachedFailure(f"{key} already failed in this session: {value!r}") from value
+    return value
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the agreement suite (`tests/test_agreement_*.py`) ``agreement``: ``-m agreement``
+    then selects exactly what ``-k agreement`` selects (every test name there contains it)."""
+    for item in items:
+        if item.path.name.startswith("test_agreement_"):
+            item.add_marker(pytest.mark.agreement)
 
 REPO = Path(__file__).resolve().parents[1]
 DATA_DIR = REPO / "data"

@@ -2,8 +2,11 @@
 every native solver against every GTSAM configuration (cells), every result against the
 reference, the per-factor linearization, the Gauss-Newton iterations and the marginals.
 
-Every test name here contains ``agreement``: ``pytest -k agreement`` runs exactly these.
-Each dataset is solved once per session (`run_matrix`), the tests only read the verdicts.
+Every test name here contains ``agreement`` and carries the ``agreement`` marker
+(`conftest.pytest_collection_modifyitems`): ``pytest -k agreement`` and ``pytest -m
+agreement`` run exactly these. Each dataset is solved once per session (`run_matrix`,
+through `conftest.session_cache`, which remembers failures too), the tests only read the
+verdicts.
 
 GTSAM configurations: all of them (`slam_gtsam.configurations`) on ``2d_nonlinear``,
 ``sim_linear`` and ``sim_bearing_range``. On the loops the natural ordering is left out
@@ -25,13 +28,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from conftest import DATA_DIR, course_path
+from conftest import DATA_DIR, course_path, session_cache
 
 import slam_gtsam
 from compare import Tolerances, assert_agreement, run_matrix
-from compare.machine import pinned_blas_threads
-from compare.matrix import MatrixResult
-from native.dataset import Model, load
+from compare.bench.machine import pinned_blas_threads
+from compare.checks.matrix import MatrixResult
+from native.dataset import Model, RunId, load
 from native.solvers import available_methods
 from slam_gtsam import GtsamConfig
 
@@ -128,22 +131,22 @@ CASES: tuple[Case, ...] = (
 )
 CASE_BY_NAME = {c.name: c for c in CASES}
 
-_MATRICES: dict[str, MatrixResult] = {}
-
-
 def matrix_of(name: str) -> MatrixResult:
-    """The dataset's full matrix, solved on first use and kept for the session."""
-    if name not in _MATRICES:
-        case = CASE_BY_NAME[name]
+    """The dataset's full matrix, solved once per session (`conftest.session_cache`): a
+    run that raised is remembered too, and every later test of it fails at once."""
+    case = CASE_BY_NAME[name]
+
+    def solve() -> MatrixResult:
         dataset = load(case.path())
         assert dataset.model == case.model, (dataset.model, case.model)
         with pinned_blas_threads(1):  # 2 shared cores: a threaded dense pinv only contends
-            _MATRICES[name] = run_matrix(dataset, case.methods, case.configs, tol=TOLERANCES)
-    return _MATRICES[name]
+            return run_matrix(dataset, case.methods, case.configs, tol=TOLERANCES)
+
+    return session_cache(f"agreement-matrix:{name}", solve)
 
 
 def _native_label(case: Case, method: str) -> str:
-    return f"native:{method}" if case.model == "linear" else f"native:gn/{method}"
+    return RunId("native", method, None if case.model == "linear" else "gn").label
 
 
 def _config_id(config: GtsamConfig) -> str:
@@ -161,9 +164,8 @@ CELLS = [
 @pytest.mark.parametrize(("name", "method", "config"), CELLS)
 def test_agreement_cell(name: str, method: str, config: GtsamConfig) -> None:
     """One native solver against one GTSAM configuration: shape, offset and cost."""
-    case = CASE_BY_NAME[name]
     matrix = matrix_of(name)
-    cell = matrix.cell(_native_label(case, method), f"gtsam:{config.label}")
+    cell = matrix.cell(_native_label(CASE_BY_NAME[name], method), config.run_id.label)
     assert_agreement(matrix.result(cell.a_label), matrix.result(cell.b_label), TOLERANCES)
 
 
@@ -173,7 +175,7 @@ def test_agreement_versus_reference(name: str) -> None:
     matrix = matrix_of(name)
     failing = [a.pretty_str() for a in matrix.versus_reference if not a.passed]
     assert not failing, "\n\n".join(failing)
-    assert matrix.reference == f"gtsam:{CASE_BY_NAME[name].configs[0].label}"
+    assert matrix.reference == CASE_BY_NAME[name].configs[0].run_id.label
     assert not matrix.skipped, matrix.skipped
 
 

@@ -14,10 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compare.bench import BenchConfig, TimingStats, measure, run_bench
-from compare.cli import main
-from compare.machine import classify_blas, machine_info, pinned_blas_threads
-from compare.scaling import (
+from compare.bench.machine import classify_blas, machine_info, pinned_blas_threads
+from compare.bench.runner import BenchConfig, run_bench
+from compare.bench.scaling import (
     Problem,
     Run,
     ScalingConfig,
@@ -25,8 +24,10 @@ from compare.scaling import (
     simulation_config,
     skip_reason,
 )
+from compare.cli import main
 from native.dataset import save
 from native.simulate import SimulationConfig, simulate
+from native.timing import TimingStats, measure
 
 COST_RTOL = 1e-6
 """Every solver minimizes the same least-squares problem; on a tiny well-conditioned one

@@ -15,7 +15,7 @@ import pytest
 import scipy.sparse
 from helpers import tiny_dataset
 
-import compare.matrix
+import compare.checks.matrix
 import slam_gtsam
 from compare import (
     Tolerances,
@@ -25,12 +25,12 @@ from compare import (
     native_marginals,
     run_matrix,
 )
-from compare.marginals import MarginalBlocks
-from compare.matrix import spaced_ids
+from compare.checks.matrix import spaced_ids
 from native.gauss_newton import gauss_newton
 from native.initialization import initial_state
 from native.linear_system import build_linear_system
 from native.linearization import linearize
+from native.results import MarginalBlocks
 
 ORACLE_ATOL = 1e-10
 """[m²] A dense inverse of a ~40×40 AᵀA vs sparse per-block solves: rounding only. Absolute
@@ -309,8 +309,8 @@ def test_matrix_reference_choice_and_cells(linear):
 
 def test_matrix_skips_what_does_not_apply(bearing, monkeypatch):
     dataset, _ = bearing
-    monkeypatch.setattr(compare.matrix, "PINV_MAX_COLS", 4)
-    assert "pinv" not in compare.matrix.default_native_methods(dataset)
+    monkeypatch.setattr(compare.checks.matrix, "PINV_MAX_COLS", 4)
+    assert "pinv" not in compare.checks.matrix.default_native_methods(dataset)
     configs = (slam_gtsam.GtsamConfig(optimizer="direct"), slam_gtsam.GtsamConfig(optimizer="gn"))
     result = run_matrix(dataset, ["lu_colamd"], configs)
     assert [r.label for r in result.results] == [

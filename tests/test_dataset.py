@@ -20,6 +20,7 @@ from native.dataset import (
     DatasetError,
     IterationRecord,
     Result,
+    RunId,
     StateLayout,
     from_arrays,
     load,
@@ -506,8 +507,7 @@ def test_layout_rejects_bad_indices_and_shapes() -> None:
 
 def _result(**changes) -> Result:
     fields = {
-        "backend": "native",
-        "method": "lu_colamd",
+        "run": RunId("native", "lu_colamd"),
         "model": "linear",
         "trajectory": np.arange(6.0).reshape(3, 2),
         "landmarks": np.ones((2, 2)),
@@ -538,6 +538,7 @@ def test_result_label_state_and_factor_nnz() -> None:
     factor = scipy.sparse.csr_array(np.triu(np.ones((4, 4))))
     result = _result(factor=factor)
     assert result.label == "native:lu_colamd"
+    assert (result.backend, result.method) == ("native", "lu_colamd")
     assert result.factor_nnz == 10
     np.testing.assert_array_equal(result.state, np.concatenate([np.arange(6.0), np.ones(4)]))
 
@@ -548,6 +549,14 @@ def test_result_json_dict() -> None:
     out = json.loads(json.dumps(result.to_json_dict()))
     assert out["cost"] is None
     assert (out["backend"], out["method"], out["model"]) == ("native", "lu_colamd", "linear")
+    assert out["run"] == {
+        "backend": "native",
+        "optimizer": None,
+        "ordering": None,
+        "solver": "lu_colamd",
+        "fault": None,
+        "label": "native:lu_colamd",
+    }
     assert out["timings"] == {"total": 0.5}
     assert out["trajectory"] == np.arange(6.0).reshape(3, 2).tolist()
     assert out["landmarks"] == [[1.0, 1.0], [1.0, 1.0]]
@@ -572,3 +581,18 @@ def test_result_from_a_dataset_is_a_dataset_shape() -> None:
     d: Dataset = tiny_dataset("linear", np.random.default_rng(4))
     result = _result(trajectory=d.gt_traj, landmarks=d.gt_landmarks)
     np.testing.assert_array_equal(result.state, d.gt_state)
+
+
+@pytest.mark.parametrize(
+    ("run", "method"),
+    [
+        (RunId("native", "qr_colamd"), "qr_colamd"),
+        (RunId("native", "lu_colamd", "gn"), "gn/lu_colamd"),
+        (RunId("native", "lu_colamd", "lm", fault="sigma_inverse"), "lm/lu_colamd[sigma_inverse]"),
+        (RunId("gtsam", "multifrontal_qr", "direct", "metis"), "direct/metis/multifrontal_qr"),
+    ],
+)
+def test_run_id_derives_its_labels(run: RunId, method: str) -> None:
+    assert run.method == method
+    assert run.label == f"{run.backend}:{method}"
+    assert _result(run=run).label == run.label

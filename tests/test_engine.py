@@ -12,7 +12,7 @@ import pytest
 
 from compare import ConfigError, Tolerances, agree, assert_agreement, load_tolerances
 from compare.config import find_pyproject, parse_overrides
-from native.dataset import Result
+from native.dataset import Result, RunId
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -25,7 +25,11 @@ EXACT = 1e-12
 
 def _result(traj: np.ndarray, lms: np.ndarray, cost: float = COST, method: str = "ref") -> Result:
     return Result(
-        backend="native", method=method, model="linear", trajectory=traj, landmarks=lms, cost=cost
+        run=RunId("native", method),
+        model="linear",
+        trajectory=traj,
+        landmarks=lms,
+        cost=cost,
     )
 
 
@@ -166,8 +170,7 @@ def test_engine_refuses_results_of_different_problems(reference):
     with pytest.raises(ValueError, match="not the same problem"):
         agree(shorter, reference)
     other_model = Result(
-        backend="gtsam",
-        method="gn",
+        run=RunId("gtsam", "multifrontal_cholesky", "gn", "colamd"),
         model="bearing_range",
         trajectory=reference.trajectory,
         landmarks=reference.landmarks,

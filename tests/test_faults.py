@@ -20,7 +20,9 @@ import pytest
 from conftest import DATA_DIR, course_path
 
 import slam_gtsam
-from compare.diagnostics import diagnose
+from compare.checks.diagnostics import diagnose
+from compare.checks.linearization import compare_linearization
+from compare.checks.matrix import run_matrix
 from compare.faults import (
     FAULT_NAMES,
     FAULTS,
@@ -31,8 +33,6 @@ from compare.faults import (
     inject,
     solve_with_fault,
 )
-from compare.linearization import compare_linearization
-from compare.matrix import run_matrix
 from compare.tolerances import Tolerances
 from native.dataset import load
 from native.initialization import initial_state

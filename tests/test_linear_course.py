@@ -146,7 +146,7 @@ def test_rmse_of_known_offsets() -> None:
 def test_timing_stats() -> None:
     stats = TimingStats.of([0.3, 0.1, 0.2, 0.5])
     assert (stats.median, stats.minimum, stats.maximum, stats.repeats) == (0.25, 0.1, 0.5, 4)
-    with pytest.raises(ValueError, match="no timings"):
+    with pytest.raises(ValueError, match="at least one sample"):
         TimingStats.of([])
 
 

@@ -20,11 +20,14 @@ from native.linear_system import build_linear_system
 from native.noise import sqrt_information
 from native.simulate import (
     PROJECT_DATASETS,
+    REGENERATION_MAX_ULP,
     SimulationConfig,
     main,
     observed_pairs,
     regenerate,
     simulate,
+    ulp_difference,
+    verify,
 )
 
 MAX_COMMITTED_BYTES = 1_000_000
@@ -55,9 +58,19 @@ def _committed(name: str) -> dict[str, np.ndarray]:
 
 
 def _assert_same_arrays(actual: dict[str, np.ndarray], expected: dict[str, np.ndarray]) -> None:
+    """The simulator's determinism guarantee (`native.simulate`): keys, shapes, dtypes and
+    every integer-valued entry exactly (the index columns, the origin), other floats within
+    `REGENERATION_MAX_ULP` (numpy's SIMD transcendental loops differ by CPU kind)."""
     assert sorted(actual) == sorted(expected)
     for key in expected:
-        np.testing.assert_array_equal(actual[key], expected[key], err_msg=f"key {key!r}")
+        a, b = np.asarray(actual[key]), np.asarray(expected[key])
+        assert (a.shape, a.dtype) == (b.shape, b.dtype), key
+        if b.dtype.kind != "f":
+            np.testing.assert_array_equal(a, b, err_msg=f"key {key!r}")
+            continue
+        integral = b == np.round(b)
+        np.testing.assert_array_equal(a[integral], b[integral], err_msg=f"key {key!r}")
+        assert ulp_difference(a, b) <= REGENERATION_MAX_ULP, (key, ulp_difference(a, b))
 
 
 def _relative(dataset):
@@ -84,6 +97,27 @@ def test_regenerate_entry_point_writes_identical_files(tmp_path: Path, capsys) -
     for name in PROJECT_DATASETS:
         with np.load(tmp_path / f"{name}.npz", allow_pickle=False) as npz:
             _assert_same_arrays({k: npz[k] for k in npz.files}, _committed(name))
+
+
+def test_ulp_difference_counts_units_in_the_last_place() -> None:
+    x = np.array([1.0, -2.5, 1e-300, np.pi])
+    assert ulp_difference(x, x.copy()) == 0
+    assert ulp_difference(np.nextafter(x, np.inf), x) == 1
+    assert ulp_difference(np.nextafter(np.nextafter(x, -np.inf), -np.inf), x) == 2
+    assert ulp_difference(np.array([-0.0]), np.array([0.0])) == 0
+    assert ulp_difference(np.array([-1.0]), np.array([1.0])) > 2**60
+
+
+def test_verify_reports_bit_differences(tmp_path: Path, capsys) -> None:
+    (path,) = regenerate(tmp_path, ["sim_linear"])
+    assert verify(tmp_path, ["sim_linear"]) == {"sim_linear": {}}
+    with np.load(path) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    arrays["odom"] = np.nextafter(arrays["odom"], np.inf)
+    np.savez(path, **arrays)
+    assert verify(tmp_path, ["sim_linear"]) == {"sim_linear": {"odom": "1 ULP"}}
+    assert main(["--verify", str(tmp_path), "sim_linear"]) == 1
+    assert "odom: 1 ULP" in capsys.readouterr().out
 
 
 def test_regenerate_rejects_unknown_names(tmp_path: Path) -> None:

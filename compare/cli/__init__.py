@@ -6,8 +6,10 @@ Each subcommand lives in its own module here with two functions::
     run(args: argparse.Namespace) -> int          # the exit code
 
 ``run`` builds a config, calls a library function that returns a result object, prints it
-and maps it to an exit code. Known errors (`native.DatasetError`, `UsageError`) become one
-line on stderr and exit code 2; nothing known ends in a traceback.
+and maps it to an exit code (`compare.errors`). The tool's own input errors
+(`native.DatasetError`, `compare.errors.CompareError`, `slam_gtsam.ConfigError`) become one
+line on stderr and exit code 2; an unexpected exception is a bug: its traceback, then one
+line "internal error" and exit code 3. Ctrl-C prints one line and exits 130.
 """
 
 from __future__ import annotations
@@ -15,9 +17,23 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import traceback
 from collections.abc import Sequence
 
 from native.dataset import DatasetError
+
+from ..errors import EXIT_BAD_INPUT as EXIT_BAD_INPUT
+from ..errors import EXIT_DISAGREE as EXIT_DISAGREE
+from ..errors import EXIT_INTERNAL as EXIT_INTERNAL
+from ..errors import EXIT_INTERRUPTED as EXIT_INTERRUPTED
+from ..errors import EXIT_OK as EXIT_OK
+from ..errors import CompareError
+from ..errors import UsageError as UsageError
+
+EXIT_CODES_HELP = (
+    "exit codes: 0 success (agreement), 1 disagreement or a failed check, 2 bad input, "
+    "3 internal error (a bug: please report it with the traceback), 130 interrupted"
+)
 
 SUBCOMMANDS: dict[str, str] = {
     "simulate": "simulate a dataset in the course schema and save it as .npz",
@@ -28,11 +44,23 @@ SUBCOMMANDS: dict[str, str] = {
 }
 """Subcommand name -> one-line help; the module is ``compare.cli.<name>``."""
 
-EXIT_OK, EXIT_DISAGREE, EXIT_BAD_INPUT = 0, 1, 2
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("slam-xcheck")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        return "unknown (not installed)"
 
 
-class UsageError(Exception):
-    """A request that cannot be carried out as asked (one line, exit code 2)."""
+def _input_errors() -> tuple[type[BaseException], ...]:
+    """The tool's own input errors (exit 2); slam_gtsam's only if it is already imported."""
+    errors: list[type[BaseException]] = [DatasetError, CompareError]
+    gtsam_side = sys.modules.get("slam_gtsam")
+    if gtsam_side is not None:
+        errors.append(gtsam_side.ConfigError)
+    return tuple(errors)
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -45,10 +73,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="slam-xcheck",
         description="Solve 2D SLAM least squares natively and with GTSAM, and prove they agree.",
+        epilog=EXIT_CODES_HELP,
     )
+    parser.add_argument("--version", action="version", version=f"slam-xcheck {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, help_text in SUBCOMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        p = sub.add_parser(name, help=help_text, description=help_text, epilog=EXIT_CODES_HELP)
         if command is not None and name != command:
             continue
         module = importlib.import_module(f"compare.cli.{name}")
@@ -58,12 +88,20 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``slam-xcheck``; returns the exit code.
+    """Entry point of ``slam-xcheck``; returns the exit code (`compare.errors`).
 
     With no arguments it runs the main job, ``slam-xcheck compare data/*.npz --report
-    out/report`` (`compare.cli.compare.main_job_argv`).
+    out/report`` (`compare.cli.compare.main_job_argv`). Ctrl-C at any moment, while the
+    subcommand's modules are still being imported included, is one line and exit 130.
     """
-    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return _main(list(sys.argv[1:] if argv is None else argv))
+    except KeyboardInterrupt:
+        print("slam-xcheck: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _main(argv: list[str]) -> int:
     if not argv:
         from .compare import main_job_argv
 
@@ -77,12 +115,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_OK
     try:
         return int(run(args))
-    except (DatasetError, UsageError) as exc:
-        print(f"slam-xcheck: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print("slam-xcheck: interrupted", file=sys.stderr)
-        return 130
+        raise
+    except Exception as exc:
+        if isinstance(exc, _input_errors()):
+            print(f"slam-xcheck: error: {' '.join(str(exc).split())}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        traceback.print_exc()
+        print(
+            f"slam-xcheck: internal error: {type(exc).__name__}: {' '.join(str(exc).split())}"
+            " (a bug of slam-xcheck; the traceback is above)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

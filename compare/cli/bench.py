@@ -93,7 +93,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the tables or the ladder; print, write the files; exit code."""
-    from compare.bench import stderr_progress
+    from compare.bench.runner import stderr_progress
 
     threads = _threads(args.blas_threads)
     progress = None if args.quiet else stderr_progress()
@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         return _run_scaling(args, threads, progress)
     if not args.data:
         raise UsageError("give one or more DATA files, or --scaling")
-    from compare.bench import BenchConfig, run_bench
+    from compare.bench.runner import BenchConfig, run_bench
     from native.solvers import METHODS
 
     if args.repeats < 1:
@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_scaling(args: argparse.Namespace, threads: int | None, progress: Any) -> int:
-    from compare.scaling import ScalingConfig, run_scaling
+    from compare.bench.scaling import ScalingConfig, run_scaling
 
     fields: dict[str, Any] = {"blas_threads": threads}
     if args.max_measurements is not None:

@@ -52,17 +52,12 @@ from typing import Any
 import numpy as np
 
 import slam_gtsam
+from compare.bench.machine import pinned_blas_threads
+from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.config import load_tolerances, parse_overrides
-from compare.faults import (
-    DatasetComparison,
-    catalogue_table,
-    compare_dataset,
-    fault_json_dict,
-    get_fault,
-)
-from compare.machine import pinned_blas_threads
-from compare.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
+from compare.faults import catalogue_table, fault_json_dict, get_fault
+from compare.pipeline import DatasetComparison, compare_dataset
 from compare.tolerances import Tolerances
 from native.dataset import MODELS, Dataset, load
 from native.solvers import METHODS, available_methods

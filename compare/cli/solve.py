@@ -63,8 +63,8 @@ from typing import Any
 import numpy as np
 
 import slam_gtsam
+from compare.bench.machine import pinned_blas_threads
 from compare.cli import EXIT_OK, UsageError
-from compare.machine import pinned_blas_threads
 from native.dataset import MODELS, Dataset, Result, load
 from native.gauss_newton import GaussNewtonConfig
 from native.linear import show_figures, solve_linear, write_figures

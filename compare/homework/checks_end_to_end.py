@@ -17,7 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from native.dataset import Result
+from native.dataset import Result, RunId
 
 from .card import CheckLine
 from .checks_solvers import agreement_line
@@ -32,7 +32,7 @@ def _figure(figures: Figures, ref: Reference, x: np.ndarray, method: str, key: s
         return ()
     d = ref.dataset
     traj, lms = d.layout.split(x)
-    student = Result("external", f"student {method}", d.model, traj, lms, ref.cost(x))
+    student = Result(RunId("external", f"student {method}"), d.model, traj, lms, ref.cost(x))
     return figures.estimate(d, [student, ref.solution], key)
 
 

@@ -26,8 +26,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from compare.agreement import agree
-from native.dataset import Result
+from compare.checks.agreement import agree
+from native.dataset import Result, RunId
 
 from .card import CheckLine
 from .common import call_failure, fmt, stand_in_remarks
@@ -244,7 +244,7 @@ def agreement_line(
             f"x has {int((~np.isfinite(x)).sum())} non-finite entries",
         )
     traj, lms = d.layout.split(x)
-    student = Result("external", method, d.model, traj, lms, ref.cost(x))
+    student = Result(RunId("external", method), d.model, traj, lms, ref.cost(x))
     verdict = agree(student, ref.solution)
     shape = max((c.value for c in verdict.criteria if "shape" in c.name), default=np.nan)
     offset = next((c.value for c in verdict.criteria if c.name == "offset"), np.nan)

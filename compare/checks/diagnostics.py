@@ -30,12 +30,12 @@ import numpy as np
 import scipy.sparse
 
 import slam_gtsam
-from native.dataset import Dataset
+from native.dataset import FACTOR_KINDS, Dataset
 
+from ..tolerances import Tolerances
 from .agreement import Agreement, Criterion
-from .linearization import FACTOR_KINDS, FactorMismatch, LinearizationCheck, compare_linearization
+from .linearization import FactorMismatch, LinearizationCheck, compare_linearization
 from .matrix import MatrixResult
-from .tolerances import Tolerances
 
 ASPECT_MEANING: dict[str, str] = {
     "information AᵢᵀAᵢ": "the Jacobian or the noise weights (whitening)",

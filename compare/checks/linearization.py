@@ -26,14 +26,13 @@ from typing import Any
 import numpy as np
 import scipy.sparse
 
+from native.results import FACTOR_KINDS
+
+from ..tolerances import Tolerances
 from .agreement import Check, Criterion, json_float
-from .tolerances import Tolerances
 
 SCALE_FLOOR = 1e-300
 """Guards the relative errors of an all-zero factor block against 0/0."""
-
-FACTOR_KINDS: tuple[str, ...] = ("prior", "odometry", "landmark")
-"""Factor types in measurement order."""
 
 
 @dataclass(frozen=True)

@@ -22,8 +22,8 @@ import numpy as np
 
 from native.dataset import Result
 
+from ..tolerances import Tolerances
 from .agreement import Check, Criterion, json_float, relative_cost_difference
-from .tolerances import Tolerances
 
 
 @dataclass(frozen=True)

@@ -34,14 +34,15 @@ from native.initialization import initial_state
 from native.linear import solution_result
 from native.linear_system import PriorWeight, build_linear_system
 from native.linearization import linearize
+from native.marginals import native_marginals
 from native.solvers import ProblemTooLarge, SolverUnavailable, available_methods, solve
 from slam_gtsam import GtsamConfig
 
+from ..tolerances import Tolerances
 from .agreement import Agreement, Check, Criterion, agree, format_table
 from .iterations import IterationCheck, compare_iterations
 from .linearization import LinearizationCheck, compare_linearization
-from .marginals import MarginalCheck, compare_marginals, native_marginals
-from .tolerances import Tolerances
+from .marginals import MarginalCheck, compare_marginals
 
 PINV_MAX_COLS = 1000
 """``pinv`` joins the default native methods only up to this many state columns: it
@@ -282,7 +283,7 @@ def run_matrix(
             compare_iterations(n, g, tol)
             for n in native_results
             for g in gtsam_results
-            if n.trace and n.method.startswith("gn/") and g.method.startswith("gn/")
+            if n.trace and n.run.optimizer == "gn" and g.run.optimizer == "gn"
         )
     timings["compare"] = time.perf_counter() - t
 

@@ -63,6 +63,8 @@ from typing import Any
 
 import numpy as np
 
+from native.timing import phase_stats
+
 from .machine import (
     DEFAULT_BLAS_THREADS,
     MachineInfo,
@@ -650,7 +652,7 @@ def run_child(task: Mapping[str, Any], timeout: float) -> dict[str, Any]:
     root = str(Path(__file__).resolve().parents[1])
     env = dict(os.environ)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    cmd = [sys.executable, "-c", "from compare.scaling import child_main; child_main()"]
+    cmd = [sys.executable, "-c", "from compare.bench.scaling import child_main; child_main()"]
     try:
         proc = subprocess.run(
             cmd,
@@ -729,8 +731,7 @@ def _measure_task(task: Mapping[str, Any]) -> dict[str, Any]:
             if elapsed >= task["min_sample_seconds"] or len(samples) >= task["max_repeats"]:
                 break
         peak = peak_rss_bytes()
-    names = [k for k in samples[0] if all(k in s for s in samples)]
-    phases = {k: float(np.median([s[k] for s in samples])) for k in names}
+    phases = {k: stats.median for k, stats in phase_stats(samples).items()}
     if extra.get("iterations"):
         phases["solve_per_iteration"] = phases["solve"] / extra["iterations"]
     return {

@@ -47,13 +47,14 @@ import slam_gtsam
 from native.convergence_plots import cost_figure
 from native.dataset import Dataset, Result
 from native.linearization import linearize
+from native.marginals import native_marginals
 from native.plots import estimate_figure, factor_spy_figure
+from native.results import MarginalBlocks
 from native.summary import solve_rows
 
-from .faults import DatasetComparison
-from .marginals import MarginalBlocks, native_marginals
-from .matrix import MatrixResult, spaced_ids, start_point
-from .tolerances import Tolerances
+from ..checks.matrix import MatrixResult, spaced_ids, start_point
+from ..pipeline import DatasetComparison
+from ..tolerances import Tolerances
 
 Progress = Callable[[str], None]
 """Receives one line of progress (the CLI prints it on stderr)."""
@@ -99,15 +100,11 @@ class Conditioning:
         """``cond(A)²``, the condition number the normal equations work with."""
         return self.cond_A**2
 
-    def family(self, labels: Sequence[str], qr: bool) -> list[str]:
-        """The native labels of the QR family (``qr=True``) or of the AᵀA family."""
-        out = []
-        for label in labels:
-            backend, _, method = label.partition(":")
-            base = method.split("[", 1)[0].removeprefix("gn/").removeprefix("lm/")
-            if backend == "native" and (base in QR_METHODS) == qr:
-                out.append(label)
-        return out
+    def family(self, results: Sequence[Result], qr: bool) -> list[str]:
+        """Labels of the native results of the QR family (``qr=True``) or the AᵀA family."""
+        return [
+            r.label for r in results if r.backend == "native" and (r.run.solver in QR_METHODS) == qr
+        ]
 
 
 def conditioning(comparison: DatasetComparison) -> Conditioning:
@@ -591,8 +588,7 @@ def _conditioning_section(
     rows, paragraphs = [], []
     for c in comparisons:
         cond = conditions[c.dataset.name]
-        labels = [r.label for r in c.matrix.results]
-        qr, ne = cond.family(labels, qr=True), cond.family(labels, qr=False)
+        qr, ne = cond.family(c.matrix.results, qr=True), cond.family(c.matrix.results, qr=False)
         qr_gauge = max((cond.gauge[k] for k in qr), default=np.nan)
         ne_gauge = max((cond.gauge[k] for k in ne), default=np.nan)
         qr_shape = max((cond.shape.get(k, np.nan) for k in qr), default=np.nan)

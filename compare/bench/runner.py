@@ -64,10 +64,9 @@ JSON document (`BenchReport.to_json_dict`; every time in seconds, every size a c
 from __future__ import annotations
 
 import gc
-import statistics
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -78,6 +77,7 @@ import scipy.sparse
 from native.dataset import Dataset, load
 from native.linear_system import build_linear_system
 from native.solvers import ProblemTooLarge, SolverUnavailable, available_methods, solve
+from native.timing import TimingStats, measure, phase_stats, time_call
 
 from .machine import DEFAULT_BLAS_THREADS, MachineInfo, machine_info, pinned_blas_threads
 
@@ -115,95 +115,6 @@ Cholesky); ``default`` and ``pinv`` keep none."""
 FASTEST = "fastest"
 """End-to-end selector: the method (or configuration) with the smallest median solve time;
 ``fastest:METIS`` restricts GTSAM's choice to one ordering."""
-
-
-# --------------------------------------------------------------------------------------
-# Timing
-# --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class TimingStats:
-    """Wall-clock samples of one measured thing."""
-
-    samples: tuple[float, ...]
-    """Each repeat's time [s], in the order measured."""
-
-    @property
-    def median(self) -> float:
-        """Median of the samples [s] (the number to quote: robust to a noisy neighbour)."""
-        return float(statistics.median(self.samples))
-
-    @property
-    def min(self) -> float:
-        """Fastest sample [s]."""
-        return float(min(self.samples))
-
-    @property
-    def max(self) -> float:
-        """Slowest sample [s]."""
-        return float(max(self.samples))
-
-    @property
-    def mean(self) -> float:
-        """Average [s]: the course's "average time"."""
-        return float(statistics.fmean(self.samples))
-
-    @classmethod
-    def of(cls, samples: Iterable[float]) -> TimingStats:
-        """Stats of the given samples (at least one)."""
-        values = tuple(float(s) for s in samples)
-        if not values:
-            raise ValueError("TimingStats needs at least one sample")
-        return cls(values)
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """``{median, min, max, mean, repeats, samples}``."""
-        return {
-            "median": self.median,
-            "min": self.min,
-            "max": self.max,
-            "mean": self.mean,
-            "repeats": len(self.samples),
-            "samples": list(self.samples),
-        }
-
-
-def time_call(fn: Callable[[], Any]) -> tuple[float, Any]:
-    """Run ``fn`` once after a garbage collection; ``(seconds, its return value)``."""
-    gc.collect()
-    t0 = time.perf_counter()
-    value = fn()
-    return time.perf_counter() - t0, value
-
-
-def measure(fn: Callable[[], Any], repeats: int, warmup: int = 0) -> tuple[TimingStats, Any]:
-    """Time ``fn`` ``repeats`` times after ``warmup`` untimed calls.
-
-    Returns
-    -------
-    stats : TimingStats
-    value
-        What the last call returned (its factor, nnz, ...).
-    """
-    if repeats < 1:
-        raise ValueError(f"repeats must be >= 1, got {repeats}")
-    value = None
-    for _ in range(warmup):
-        value = fn()
-    samples = []
-    for _ in range(repeats):
-        seconds, value = time_call(fn)
-        samples.append(seconds)
-    return TimingStats.of(samples), value
-
-
-def _phase_stats(timings: Sequence[Mapping[str, float]]) -> dict[str, TimingStats]:
-    """Per-phase stats from the ``timings`` dicts of repeated runs (phases seen in all)."""
-    if not timings:
-        return {}
-    names = [k for k in timings[0] if all(k in t for t in timings)]
-    return {k: TimingStats.of(t[k] for t in timings) for k in names}
 
 
 # --------------------------------------------------------------------------------------
@@ -579,7 +490,7 @@ def _bench_native(
         method,
         ordering,
         time=stats,
-        phases=_phase_stats(timings),
+        phases=phase_stats(timings),
         factor=factor,
         factor_nnz=nnz,
         iterations=iterations,
@@ -653,7 +564,7 @@ def _bench_gtsam(
                 # slam_gtsam's own total: after it, solve() re-eliminates once to count the
                 # factor's non-zeros for iterative optimizers, which is not GTSAM's work.
                 time=TimingStats.of(t["total"] for t in timings),
-                phases=_phase_stats(timings),
+                phases=phase_stats(timings),
                 factor=_gtsam_factor(gcfg),
                 factor_nnz=result.factor_nnz,
                 iterations=result.iterations,

@@ -36,7 +36,7 @@ import numpy as np
 
 from native.dataset import Result
 
-from .tolerances import COST_FLOOR, Tolerances
+from ..tolerances import COST_FLOOR, Tolerances
 
 VariableKind = Literal["pose", "landmark"]
 """Which block of the state a variable belongs to."""

@@ -1,0 +1,25 @@
+"""The checks: each sets a native result or linearization beside GTSAM's and judges it.
+
+`agreement` (estimates and cost), `linearization` (per-factor ``AᵢᵀAᵢ``, ``Aᵢᵀbᵢ``),
+`iterations` (per-iteration cost), `marginals` (2×2 covariance blocks), `matrix` (every
+native solver × GTSAM configuration, with all of the above) and `diagnostics` (where a
+failing matrix disagrees, in words). A new check is one module here returning a
+`agreement.Check` record, called from `matrix.run_matrix`.
+"""
+
+from .agreement import Agreement as Agreement
+from .agreement import Check as Check
+from .agreement import Criterion as Criterion
+from .agreement import VariableDifference as VariableDifference
+from .agreement import agree as agree
+from .agreement import assert_agreement as assert_agreement
+from .diagnostics import Diagnosis as Diagnosis
+from .diagnostics import diagnose as diagnose
+from .iterations import IterationCheck as IterationCheck
+from .iterations import compare_iterations as compare_iterations
+from .linearization import LinearizationCheck as LinearizationCheck
+from .linearization import compare_linearization as compare_linearization
+from .marginals import MarginalCheck as MarginalCheck
+from .marginals import compare_marginals as compare_marginals
+from .matrix import MatrixResult as MatrixResult
+from .matrix import run_matrix as run_matrix

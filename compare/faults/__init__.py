@@ -1,0 +1,22 @@
+"""Typical implementation faults, injected into the native side to prove the checks can fail.
+
+`catalogue` lists them (`FAULTS`), `linearization` is native's linearization with one of
+them injected, `injection` runs the faulty native side against GTSAM and judges the
+outcome (`inject` → `FaultReport`).
+"""
+
+from .catalogue import FAULT_NAMES as FAULT_NAMES
+from .catalogue import FAULTS as FAULTS
+from .catalogue import Fault as Fault
+from .catalogue import FaultName as FaultName
+from .catalogue import UnknownFault as UnknownFault
+from .catalogue import catalogue_table as catalogue_table
+from .catalogue import get_fault as get_fault
+from .injection import FaultReport as FaultReport
+from .injection import FaultStatus as FaultStatus
+from .injection import changes_answer as changes_answer
+from .injection import fault_json_dict as fault_json_dict
+from .injection import inject as inject
+from .injection import solve_with_fault as solve_with_fault
+from .linearization import faulty_cost as faulty_cost
+from .linearization import faulty_linearize as faulty_linearize

@@ -1,0 +1,115 @@
+"""Marginal covariances: 2×2 blocks of ``(AᵀA)⁻¹`` from one sparse factorization.
+
+At the solution the information matrix is ``H = AᵀA`` (whitened, so ``Σ_x = H⁻¹``). The
+marginal covariance of variable ``v`` (columns ``c, c+1``) is the 2×2 diagonal block of
+``H⁻¹``, obtained without ever forming ``H⁻¹``::
+
+    H = P_r⁻¹ L U P_c⁻¹           one sparse factorization (SuperLU, MMD on AᵀA + (AᵀA)ᵀ)
+    H X = E                       E = the 2 unit columns of each wanted variable, in batches
+    Σ_v = X[c:c+2, k:k+2]         the block of variable v (k its column in E)
+
+Cost: two triangular solves per wanted column; memory ``N × 2 batch`` doubles, never
+``N × N``.
+
+Reference: CMU 16-833 "Linear and Nonlinear SLAM Solvers" (Σ = (AᵀA)⁻¹ for whitened A);
+GTSAM ``Marginals`` computes the same blocks from its Bayes tree (`compare.checks.marginals`
+sets the two side by side).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
+
+from .layout import StateLayout
+from .results import MarginalBlocks
+
+BATCH_VARIABLES = 256
+"""Variables whose marginal blocks are solved for at once: 512 right-hand sides of N
+doubles (4.5 MB on course ``2d_linear``), enough to amortize SuperLU's per-call overhead."""
+
+
+def chosen_variables(
+    layout: StateLayout,
+    poses: Sequence[int] | np.ndarray | None = None,
+    landmarks: Sequence[int] | np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(pose_ids, landmark_ids)`` as int64 arrays; None means all of that kind.
+
+    Raises
+    ------
+    ValueError
+        An index out of range (one line).
+    """
+    pose_ids = _ids(poses, layout.n_poses, "pose")
+    landmark_ids = _ids(landmarks, layout.n_landmarks, "landmark")
+    return pose_ids, landmark_ids
+
+
+def native_marginals(
+    A: scipy.sparse.sparray,
+    layout: StateLayout,
+    poses: Sequence[int] | np.ndarray | None = None,
+    landmarks: Sequence[int] | np.ndarray | None = None,
+    *,
+    batch: int = BATCH_VARIABLES,
+) -> MarginalBlocks:
+    """Marginal 2×2 covariance blocks of ``(AᵀA)⁻¹`` for chosen variables.
+
+    Parameters
+    ----------
+    A : scipy sparse array, shape (M, N)
+        Whitened Jacobian at the solution (native's ``A``; for the linear model the
+        system itself).
+    layout : StateLayout
+        Column layout; ``N == layout.n_cols``.
+    poses, landmarks : sequence of int, optional
+        Which variables; None means all of that kind, ``[]`` none.
+    batch : int
+        Variables per batch of solves (see `BATCH_VARIABLES`).
+
+    Returns
+    -------
+    MarginalBlocks
+    """
+    assert A.shape[1] == layout.n_cols, (A.shape, layout.n_cols)
+    pose_ids, landmark_ids = chosen_variables(layout, poses, landmarks)
+    first_cols = np.concatenate(
+        [layout.pose_columns(pose_ids), layout.landmark_columns(landmark_ids)]
+    )
+    blocks = np.empty((first_cols.size, 2, 2))
+    if first_cols.size:
+        A = scipy.sparse.csr_array(A)
+        H = (A.T @ A).tocsc()
+        lu = scipy.sparse.linalg.splu(
+            H, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+        )
+        for start in range(0, first_cols.size, batch):
+            blocks[start : start + batch] = _diagonal_blocks(lu, first_cols[start : start + batch])
+    blocks = 0.5 * (blocks + blocks.transpose(0, 2, 1))
+    n_p = pose_ids.size
+    return MarginalBlocks(pose_ids, blocks[:n_p], landmark_ids, blocks[n_p:])
+
+
+def _diagonal_blocks(lu: Any, first_cols: np.ndarray) -> np.ndarray:
+    """The 2×2 blocks of H⁻¹ at ``(c, c)`` for each first column ``c``; shape (k, 2, 2)."""
+    k = first_cols.size
+    cols = (first_cols[:, None] + np.arange(2)[None, :]).ravel()  # (2k,)
+    rhs = np.zeros((lu.shape[0], 2 * k))
+    rhs[cols, np.arange(2 * k)] = 1.0
+    X = lu.solve(rhs)[cols]  # (2k, 2k): rows and columns of the wanted variables
+    return np.einsum("iaib->iab", X.reshape(k, 2, k, 2))
+
+
+def _ids(requested: Sequence[int] | np.ndarray | None, n: int, what: str) -> np.ndarray:
+    if requested is None:
+        return np.arange(n, dtype=np.int64)
+    ids = np.asarray(requested, dtype=np.int64).reshape(-1)
+    bad = (ids < 0) | (ids >= n)
+    if bad.any():
+        raise ValueError(f"{what} {int(ids[bad][0])} out of range [0, {n})")
+    return ids

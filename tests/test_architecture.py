@@ -1,0 +1,157 @@
+"""The README's import rules, read from the sources (AST), and the agreement selection.
+
+- `native` imports neither gtsam, nor `slam_gtsam`, nor `compare`;
+- `slam_gtsam` imports from `native` only its schema modules (`SCHEMA_MODULES`), never
+  native's math, and never `compare`;
+- nothing outside `compare` imports `compare` (its own modules and the tests may).
+
+That independence is what the cross-check is worth: GTSAM's answer must not come from
+native's code, nor native's from GTSAM's.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import REPO
+
+SCHEMA_MODULES = frozenset(
+    {"native.dataset", "native.layout", "native.results", "native.pose_graph"}
+)
+"""The modules of `native` that `slam_gtsam` may import: types and validation, no math."""
+
+PACKAGES = ("native", "slam_gtsam", "compare")
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _imports(path: Path) -> list[tuple[int, str]]:
+    """``(line, absolute module name)`` of every import in ``path`` (relative ones resolved)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    package = _module_name(path).split(".")
+    if path.name != "__init__.py":
+        package = package[:-1]
+    found: list[tuple[int, str]] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found += [(node.lineno, alias.name) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                module = ".".join([*base, node.module] if node.module else base)
+            else:
+                module = node.module or ""
+            found.append((node.lineno, module))
+            # ``from native import dataset`` imports the submodule native.dataset
+            found += [(node.lineno, f"{module}.{alias.name}") for alias in node.names]
+    return found
+
+
+def _sources(package: str) -> list[Path]:
+    return sorted((REPO / package).rglob("*.py"))
+
+
+def _top(module: str) -> str:
+    return module.split(".", 1)[0]
+
+
+def _violations(package: str) -> list[str]:
+    out = []
+    for path in _sources(package):
+        for line, module in _imports(path):
+            where = f"{path.relative_to(REPO)}:{line} imports {module}"
+            top = _top(module)
+            if package == "native" and top in ("gtsam", "slam_gtsam", "compare"):
+                out.append(where)
+            if package == "slam_gtsam":
+                if top == "compare":
+                    out.append(where)
+                if (
+                    top == "native"
+                    and module != "native"
+                    and not any(module == m or module.startswith(m + ".") for m in SCHEMA_MODULES)
+                ):
+                    # ``from native.dataset import X`` also yields native.dataset.X: allowed
+                    out.append(where)
+                if module == "native":
+                    out.append(where + " (the package root re-exports native's math)")
+    return out
+
+
+@pytest.mark.parametrize("package", ["native", "slam_gtsam"])
+def test_import_rules(package: str) -> None:
+    assert _sources(package), f"no sources found for {package}"
+    assert not _violations(package), "\n".join(_violations(package))
+
+
+def test_nothing_imports_compare() -> None:
+    offenders = [
+        f"{path.relative_to(REPO)}:{line} imports {module}"
+        for package in ("native", "slam_gtsam")
+        for path in _sources(package)
+        for line, module in _imports(path)
+        if _top(module) == "compare"
+    ]
+    assert not offenders, "\n".join(offenders)
+
+
+def test_the_rule_checker_catches_a_violation(tmp_path: Path, monkeypatch) -> None:
+    """The checker itself can fail: a native module importing gtsam and a slam_gtsam module
+    importing native's math are both reported."""
+    fake = tmp_path / "repo"
+    (fake / "native").mkdir(parents=True)
+    (fake / "slam_gtsam").mkdir()
+    (fake / "native" / "bad.py").write_text("import gtsam\n")
+    (fake / "slam_gtsam" / "bad.py").write_text(
+        "from native.dataset import Dataset\nfrom native.solvers import solve\n"
+        "from native import linearization\n"
+    )
+    monkeypatch.setattr(sys.modules[__name__], "REPO", fake)
+    assert _violations("native") == ["native/bad.py:1 imports gtsam"]
+    assert _violations("slam_gtsam") == [
+        "slam_gtsam/bad.py:2 imports native.solvers",
+        "slam_gtsam/bad.py:2 imports native.solvers.solve",
+        "slam_gtsam/bad.py:3 imports native (the package root re-exports native's math)",
+        "slam_gtsam/bad.py:3 imports native.linearization",
+    ]
+
+
+def _collected(*selection: str) -> set[str]:
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "--collect-only",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            *selection,
+        ],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    return {line for line in out.splitlines() if "::" in line}
+
+
+def test_selection_of_the_backend_suite_by_name_and_by_marker_is_the_same() -> None:
+    by_name = _collected("-k", "agreement")
+    by_marker = _collected("-m", "agreement")
+    assert by_name, "no agreement tests collected"
+    assert by_name == by_marker, sorted(by_name ^ by_marker)[:10]
+    assert all("/test_agreement_" in node for node in by_name)
+    # (this test's own name must not contain the word, or -k would select it)
