@@ -18,7 +18,7 @@ from native.dataset import Dataset
 from native.linear_system import PriorWeight
 from native.linearization import linearize
 
-from .checks.diagnostics import Diagnosis, diagnose, linearization_breakdown
+from .checks.diagnostics import Diagnosis, KindCheck, diagnose, linearization_breakdown
 from .checks.matrix import MatrixResult, run_matrix, start_point
 from .faults import FaultReport, inject
 from .tolerances import Tolerances
@@ -81,7 +81,7 @@ def compare_dataset(
     ----------
     dataset : Dataset
     methods, configs, reference, prior, marginal_variables
-        As `compare.matrix.run_matrix` (``reference`` is ignored with a fault: the faulty
+        As `compare.checks.matrix.run_matrix` (``reference`` is ignored with a fault: the faulty
         native side is always judged against the first GTSAM result).
     tol : Tolerances, optional
     fault : str, optional
@@ -124,7 +124,7 @@ def compare_dataset(
             prior=prior,
             marginal_variables=marginal_variables,
         )
-        kinds = ()
+        kinds: tuple[KindCheck, ...] = ()
         if matrix.linearization is not None and not matrix.linearization.passed:
             x0 = start_point(dataset)
             A, b = linearize(dataset, x0, prior=prior)

@@ -6,7 +6,7 @@ a missing prior moves the estimate by >= ~1e-4 m on every dataset we ship). Each
 docstring says what was measured (every native solver against GTSAM, `compare.run_matrix`)
 and the margin taken; rerun the measurement when a backend changes.
 
-Shape and offset are judged separately (see `compare.agreement`)::
+Shape and offset are judged separately (see `compare.checks.agreement`)::
 
     offset  o = a_r0 - b_r0                              translation between the estimates
     shape   s_i = (a_i - a_r0) - (b_i - b_r0)            everything but the gauge
@@ -72,7 +72,7 @@ class Tolerances:
 
     linearization_rel: float = 1e-9
     """Largest allowed difference between one factor's information blocks AᵢᵀAᵢ, Aᵢᵀbᵢ from
-    the two backends, relative to the factor's own scale (see `compare.linearization`).
+    the two backends, relative to the factor's own scale (see `compare.checks.linearization`).
     Measured ≤ 1.4e-14: the blocks are invariant to the whitening square root, so only
     rounding separates them. 1e-9 allows for the bearing Jacobian's 1/r² at short range
     and is 1e7 below a sign or index fault (relative error ~1)."""

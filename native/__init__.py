@@ -18,7 +18,6 @@ from .dataset import save as save
 from .gauss_newton import GaussNewtonConfig as GaussNewtonConfig
 from .gauss_newton import gauss_newton as gauss_newton
 from .initialization import initial_state as initial_state
-from .linear import solve_linear as solve_linear
 from .linear_system import PriorWeight as PriorWeight
 from .linear_system import assemble_whitened_system as assemble_whitened_system
 from .linear_system import build_linear_system as build_linear_system
@@ -36,3 +35,14 @@ from .solvers import available_methods as available_methods
 from .solvers import solve as solve
 from .summary import rmse as rmse
 from .summary import solve_table as solve_table
+
+
+def __getattr__(name: str) -> object:
+    # `solve_linear` lives in the course entry point `native.linear`; importing it here
+    # eagerly would make ``python -m native.linear`` warn that the module is already in
+    # sys.modules, so it is resolved on first use (PEP 562).
+    if name == "solve_linear":
+        from .linear import solve_linear
+
+        return solve_linear
+    raise AttributeError(f"module 'native' has no attribute {name!r}")

@@ -22,7 +22,8 @@ def _draw_estimate(
 ) -> None:
     ax.plot(*dataset.gt_traj.T, color="0.35", lw=1.0, label="ground truth trajectory")
     ax.scatter(
-        *dataset.gt_landmarks.T,
+        dataset.gt_landmarks[:, 0],
+        dataset.gt_landmarks[:, 1],
         s=40,
         marker="o",
         facecolors="none",
@@ -30,7 +31,9 @@ def _draw_estimate(
         label="ground truth landmarks",
     )
     ax.plot(*trajectory.T, color="C3", lw=0.9, label="estimate trajectory")
-    ax.scatter(*landmarks.T, s=16, marker="x", color="C3", label="estimate landmarks")
+    ax.scatter(
+        landmarks[:, 0], landmarks[:, 1], s=16, marker="x", color="C3", label="estimate landmarks"
+    )
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")

@@ -182,7 +182,8 @@ class Dataset:
 def save(dataset: Dataset, path: str | Path) -> Path:
     """Write ``dataset`` in the course schema (plus ``model``) to an uncompressed ``.npz``."""
     path = Path(path)
-    np.savez(path, **dataset.to_npz_dict())
+    arrays: dict[str, Any] = dict(dataset.to_npz_dict())
+    np.savez(path, **arrays)
     return path
 
 

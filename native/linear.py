@@ -80,7 +80,7 @@ def solve_linear(
         for phase, value in {"build": t_build, **solution.timings}.items():
             phases.setdefault(phase, []).append(value)
         phases.setdefault("total", []).append(t_build + solution.seconds)
-    notes = ()
+    notes: tuple[str, ...] = ()
     if solution.factor_name is not None:
         notes = (f"factor {solution.factor_name}: {FACTOR_OF[solution.factor_name]}",)
     timings = {phase: float(np.median(values)) for phase, values in phases.items()}

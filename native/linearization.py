@@ -57,8 +57,8 @@ def _observation_blocks(
     """Unwhitened observation residuals (n_obs, 2) and, if asked, Jacobians (n_obs, 2, 4)."""
     if dataset.model == "linear":
         residual = dataset.measurements - landmark_measurement(robot, landmark)
-        jac = np.broadcast_to(landmark_jacobian(), (dataset.n_observations, 2, 4))
-        return residual, (jac if jacobians else None)
+        linear_jac = np.broadcast_to(landmark_jacobian(), (dataset.n_observations, 2, 4))
+        return residual, (linear_jac if jacobians else None)
     try:
         residual = bearing_range_residual(dataset.measurements, bearing_range(robot, landmark))
         jac = bearing_range_D_pose_landmark(robot, landmark) if jacobians else None

@@ -34,7 +34,8 @@ def estimate_figure(
     ax = fig.add_subplot()
     ax.plot(*dataset.gt_traj.T, color="0.3", lw=1.0, label="ground truth trajectory")
     ax.scatter(
-        *dataset.gt_landmarks.T,
+        dataset.gt_landmarks[:, 0],
+        dataset.gt_landmarks[:, 1],
         s=40,
         marker="o",
         facecolors="none",
@@ -47,7 +48,14 @@ def estimate_figure(
         line_label = f"{result.label} (x: landmarks)" if several else f"{result.label} trajectory"
         marker_label = "_hidden" if several else f"{result.label} landmarks"
         ax.plot(*result.trajectory.T, color=color, lw=0.8, label=line_label)
-        ax.scatter(*result.landmarks.T, s=14, marker="x", color=color, label=marker_label)
+        ax.scatter(
+            result.landmarks[:, 0],
+            result.landmarks[:, 1],
+            s=14,
+            marker="x",
+            color=color,
+            label=marker_label,
+        )
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -83,7 +91,7 @@ def factor_spy_figure(factor: Any, title: str, figure: Figure | None = None) -> 
     ax.set_xlim(-0.5, n_cols - 0.5)
     ax.set_ylim(n_rows - 0.5, -0.5)
     ax.set_aspect("equal")
-    ax.set_title(f"{title} ({n_rows} x {n_cols}, nnz = {int(stored.sum())})")
+    ax.set_title(f"{title}\n{n_rows} x {n_cols}, nnz = {int(stored.sum()):,}", fontsize=9)
     return fig
 
 

@@ -412,8 +412,8 @@ class SymbolicCache:
         key = (
             AtA.shape,
             ordering,
-            hashlib.blake2b(np.ascontiguousarray(AtA.indptr)).digest(),
-            hashlib.blake2b(np.ascontiguousarray(AtA.indices)).digest(),
+            hashlib.blake2b(np.ascontiguousarray(AtA.indptr).tobytes()).digest(),
+            hashlib.blake2b(np.ascontiguousarray(AtA.indices).tobytes()).digest(),
         )
         if key == self._key:
             self.hits += 1

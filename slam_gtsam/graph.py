@@ -90,20 +90,21 @@ def build_graph(
             pose_keys, landmark_keys, dataset.measurements.tolist(), strict=True
         ):
             add(bearing_range(i, j, landmark(bearing), rng, noise.landmark))
-        rotation_prior, zero = gtsam.PoseRotationPrior2D, gtsam.Rot2(0.0)
+        rotation_prior, zero, heading = gtsam.PoseRotationPrior2D, gtsam.Rot2(0.0), noise.heading
+        assert heading is not None  # noise_models gives Pose2 graphs a heading model
         for i in range(n_poses):
-            add(rotation_prior(i, zero, noise.heading))
+            add(rotation_prior(i, zero, heading))
         n_heading = n_poses
     else:
         add(gtsam.PriorFactorPoint2(0, np.zeros(2), noise.prior))
-        between, odometry = gtsam.BetweenFactorPoint2, noise.odometry
+        between_points, odometry = gtsam.BetweenFactorPoint2, noise.odometry
         for t, d in enumerate(np.ascontiguousarray(dataset.odom)):
-            add(between(t, t + 1, d, odometry))
-        landmark = noise.landmark
+            add(between_points(t, t + 1, d, odometry))
+        landmark_noise = noise.landmark
         for i, j, m in zip(
             pose_keys, landmark_keys, np.ascontiguousarray(dataset.measurements), strict=True
         ):
-            add(between(i, j, m, landmark))
+            add(between_points(i, j, m, landmark_noise))
         n_heading = 0
     n_measurements = 1 + dataset.n_odometry + dataset.n_observations
     assert graph.size() == n_measurements + n_heading, (graph.size(), n_measurements, n_heading)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import cast
 
 import gtsam
 import numpy as np
@@ -155,19 +156,16 @@ def ordering_for(
     COLAMD and METIS come from GTSAM (``Ordering.Colamd*``/``Ordering.Metis*``);
     ``natural`` is the explicit sorted-key (= native column) `natural_ordering`.
     """
-    linear = isinstance(graph, gtsam.GaussianFactorGraph)
     if name == "colamd":
-        ordering = (
-            gtsam.Ordering.ColamdGaussianFactorGraph(graph)
-            if linear
-            else gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
-        )
+        if isinstance(graph, gtsam.GaussianFactorGraph):
+            ordering = gtsam.Ordering.ColamdGaussianFactorGraph(graph)
+        else:
+            ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
     elif name == "metis":
-        ordering = (
-            gtsam.Ordering.MetisGaussianFactorGraph(graph)
-            if linear
-            else gtsam.Ordering.MetisNonlinearFactorGraph(graph)
-        )
+        if isinstance(graph, gtsam.GaussianFactorGraph):
+            ordering = gtsam.Ordering.MetisGaussianFactorGraph(graph)
+        else:
+            ordering = gtsam.Ordering.MetisNonlinearFactorGraph(graph)
     elif name == "natural":
         ordering = natural_ordering(dataset.layout)
     else:
@@ -244,11 +242,13 @@ def optimizer_params(
 ) -> gtsam.NonlinearOptimizerParams:
     """GTSAM parameters for ``config`` (optimizer resolved) with an explicit ordering."""
     optimizer = config.optimizer
+    params: gtsam.NonlinearOptimizerParams
     if optimizer == "gn":
         params = gtsam.GaussNewtonParams()
     elif optimizer == "lm":
-        params = gtsam.LevenbergMarquardtParams()
-        params.setlambdaInitial(config.lm_lambda_initial)
+        lm_params = gtsam.LevenbergMarquardtParams()
+        lm_params.setlambdaInitial(config.lm_lambda_initial)
+        params = lm_params
     elif optimizer == "dogleg":
         params = gtsam.DoglegParams()
     else:
@@ -268,11 +268,14 @@ def _make_optimizer(
     values: gtsam.Values,
     params: gtsam.NonlinearOptimizerParams,
 ) -> gtsam.NonlinearOptimizer:
+    # `optimizer_params` made ``params`` of the optimizer's own class; the stubs only know
+    # the base class here.
     if config.optimizer == "gn":
-        return gtsam.GaussNewtonOptimizer(graph, values, params)
+        return gtsam.GaussNewtonOptimizer(graph, values, cast(gtsam.GaussNewtonParams, params))
     if config.optimizer == "lm":
-        return gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-    return gtsam.DoglegOptimizer(graph, values, params)
+        lm_params = cast(gtsam.LevenbergMarquardtParams, params)
+        return gtsam.LevenbergMarquardtOptimizer(graph, values, lm_params)
+    return gtsam.DoglegOptimizer(graph, values, cast(gtsam.DoglegParams, params))
 
 
 def _solve_iterative(
@@ -300,7 +303,11 @@ def _solve_iterative(
         cost = course_cost(dataset, graph, x)
         error = optimizer.error()
         while optimizer.iterations() < config.max_iterations:
-            damping = optimizer.lambda_() if config.optimizer == "lm" else None
+            damping = (
+                cast(gtsam.LevenbergMarquardtOptimizer, optimizer).lambda_()
+                if config.optimizer == "lm"
+                else None
+            )
             t_iter = time.perf_counter()
             optimizer.iterate()
             elapsed = time.perf_counter() - t_iter

@@ -53,6 +53,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if item.path.name.startswith("test_agreement_"):
             item.add_marker(pytest.mark.agreement)
 
+
 REPO = Path(__file__).resolve().parents[1]
 DATA_DIR = REPO / "data"
 COURSE_FILES = ("2d_linear", "2d_linear_loop", "2d_nonlinear")

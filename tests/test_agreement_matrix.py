@@ -131,6 +131,7 @@ CASES: tuple[Case, ...] = (
 )
 CASE_BY_NAME = {c.name: c for c in CASES}
 
+
 def matrix_of(name: str) -> MatrixResult:
     """The dataset's full matrix, solved once per session (`conftest.session_cache`): a
     run that raised is remembered too, and every later test of it fails at once."""

@@ -35,8 +35,10 @@ from compare.faults import (
 )
 from compare.tolerances import Tolerances
 from native.dataset import load
+from native.gauss_newton import GaussNewtonConfig
 from native.initialization import initial_state
 from native.linearization import cost, linearize
+from slam_gtsam import GtsamConfig
 
 PROJECT_FILES = ("sim_linear", "sim_linear_loop", "sim_bearing_range")
 FAST_METHODS = ("lu_colamd", "qr_colamd")
@@ -288,3 +290,34 @@ def test_diagnosis_when_rows_cannot_be_matched_to_factors() -> None:
     assert not diagnosis.passed
     assert diagnosis.summary.startswith("the linearizations cannot be matched"), diagnosis
     assert "factor count" in diagnosis.summary
+
+
+def test_fault_with_levenberg_marquardt_is_judged_against_the_same_optimizer(
+    nonlinear_course_file,
+) -> None:
+    """Run identity is typed: an LM run's unmodified twin is an LM run of the same solver
+    (the label ``lm/lu_colamd`` was once parsed back as a solver name, the clean run failed
+    with "unknown solver" and an isotropic dataset's no-op fault was reported "missed")."""
+    dataset = load(nonlinear_course_file)
+    lm = GaussNewtonConfig(lm=True)
+    gtsam_lm = (GtsamConfig(optimizer="lm", ordering="colamd"),)
+    report = inject(
+        dataset, "correlation_ignored", ("lu_colamd",), gtsam_lm, gauss_newton_config=lm
+    )
+    assert report.status == "no effect", report.pretty_str()
+    assert report.effect is not None
+    assert report.effect.passed
+    assert report.matrix is not None
+    (faulty,) = [r for r in report.matrix.results if r.backend == "native"]
+    assert (faulty.run.optimizer, faulty.run.solver, faulty.run.fault) == (
+        "lm",
+        "lu_colamd",
+        "correlation_ignored",
+    )
+    assert faulty.label == "native:lm/lu_colamd[correlation_ignored]"
+
+
+def test_solve_with_fault_refuses_an_unknown_solver_instead_of_a_nan_result() -> None:
+    dataset = load(DATA_DIR / "sim_bearing_range.npz")
+    with pytest.raises(ValueError, match="unknown solver 'gn/lu_colamd'"):
+        solve_with_fault(dataset, get_fault("sigma_inverse"), "gn/lu_colamd")

@@ -185,3 +185,17 @@ def test_benchmark_runs_on_a_small_file(small_file: Path, capsys) -> None:
     assert "speed-up native (median) vs course-style" in out
     assert re.search(r"^lu\s+[0-9.]+\s+[0-9.]+", out, re.MULTILINE), out
     assert "BLAS threads: 1" in out
+
+
+@pytest.mark.parametrize("module", ["native.linear", "native.nonlinear", "native.simulate"])
+def test_course_entry_points_run_without_a_runtime_warning(module: str) -> None:
+    """``python -m native.linear`` once warned "found in sys.modules" on every run (the
+    package imported its own entry point)."""
+    done = subprocess.run(
+        [sys.executable, "-W", "error::RuntimeWarning", "-m", module, "--help"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "RuntimeWarning" not in done.stderr

@@ -1,7 +1,7 @@
 """The course's timing tables, for native and GTSAM side by side on any dataset.
 
 For every dataset `run_bench` measures, with BLAS pinned to one thread (see
-`compare.machine`), each phase ``repeats`` times after ``warmup`` untimed runs:
+`compare.bench.machine`), each phase ``repeats`` times after ``warmup`` untimed runs:
 
 - ``load``: `native.load` of the file (the same loader feeds both pipelines);
 - native build: `native.build_linear_system` (linear model) or `native.linearize` at the
@@ -32,7 +32,7 @@ Why splu's COLAMD fills so much::
 JSON document (`BenchReport.to_json_dict`; every time in seconds, every size a count)::
 
     schema              "slam-xcheck.bench/1"
-    machine             compare.machine.MachineInfo.to_json_dict(): cpu_model, logical_cores,
+    machine             compare.bench.machine.MachineInfo.to_json_dict(): cpu_model, logical_cores,
                         usable_cores, memory_total_bytes, load_average, platform, python,
                         versions {dist: version|null}, blas [{library, blas, path, threads,
                         source}], blas_thread_limit, environment {var: value}
@@ -138,7 +138,7 @@ class BenchConfig:
     model: str | None = None
     """Measurement model for files that do not say (``--model``); None: from the file."""
     blas_threads: int | None = DEFAULT_BLAS_THREADS
-    """BLAS/OpenMP thread limit while timing (see `compare.machine.DEFAULT_BLAS_THREADS`);
+    """BLAS/OpenMP thread limit while timing (see `compare.bench.machine.DEFAULT_BLAS_THREADS`);
     None leaves the libraries' defaults."""
     end_to_end_native: tuple[str, ...] = (FASTEST, "lu_colamd")
     """Native methods timed end to end (``fastest`` = least median solve time)."""

@@ -35,7 +35,7 @@ polluted by fixed overheads at the small end).
 JSON document (`ScalingReport.to_json_dict`; seconds, bytes, counts)::
 
     schema          "slam-xcheck.scaling/1"
-    machine         compare.machine.MachineInfo.to_json_dict()
+    machine         compare.bench.machine.MachineInfo.to_json_dict()
     config          the ScalingConfig fields
     problems[]      {model, target, n_poses, n_landmarks, n_observations, n_measurements,
                      n_rows, n_cols, simulate_seconds}
@@ -131,7 +131,7 @@ class ScalingConfig:
     seed: int = 0
     """Simulation seed (the same for every rung)."""
     blas_threads: int | None = DEFAULT_BLAS_THREADS
-    """BLAS/OpenMP thread limit in every child (see `compare.machine`)."""
+    """BLAS/OpenMP thread limit in every child (see `compare.bench.machine`)."""
     time_budget_seconds: float = 300.0
     """Skip a method at a rung when its extrapolated end-to-end time exceeds this [s]."""
     timeout_seconds: float = 900.0
@@ -649,7 +649,7 @@ def run_child(task: Mapping[str, Any], timeout: float) -> dict[str, Any]:
 
     The child is this interpreter running `child_main`; it is killed after ``timeout`` s.
     """
-    root = str(Path(__file__).resolve().parents[1])
+    root = str(Path(__file__).resolve().parents[2])
     env = dict(os.environ)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     cmd = [sys.executable, "-c", "from compare.bench.scaling import child_main; child_main()"]
@@ -673,6 +673,8 @@ def run_child(task: Mapping[str, Any], timeout: float) -> dict[str, Any]:
         reason = f"killed by signal {-proc.returncode}"
         if -proc.returncode == 9:
             reason += " (out of memory?)"
+    elif any(ln.startswith("Traceback") for ln in err):
+        raise RuntimeError(f"scaling child failed unexpectedly: {err[-1]}")
     else:
         reason = err[-1] if err else f"exit code {proc.returncode}"
     return {"status": "failed", "reason": reason}
@@ -695,9 +697,21 @@ def child_main() -> None:
             "status": "failed",
             "reason": f"out of memory (address-space limit {limit / 2**30:.1f} GiB)",
         }
-    except Exception as exc:  # any failure is reported to the parent as one line
+    except _expected_failures() as exc:  # the method cannot solve this rung: one line
         out = {"status": "failed", "reason": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
+    # anything else is a bug: its traceback goes to stderr and the child exits non-zero
     print(json.dumps(out), flush=True)
+
+
+def _expected_failures() -> tuple[type[BaseException], ...]:
+    """What a rung may legitimately raise: a solver that is missing, refuses the size, or
+    finds the system singular; GTSAM's own failure (`slam_gtsam.GtsamError`)."""
+    import numpy
+
+    from native.solvers import ProblemTooLarge, SolverUnavailable
+    from slam_gtsam import GtsamError
+
+    return (numpy.linalg.LinAlgError, ProblemTooLarge, SolverUnavailable, GtsamError)
 
 
 def _measure_task(task: Mapping[str, Any]) -> dict[str, Any]:

@@ -1,6 +1,6 @@
 """Turning failed checks into a diagnosis: which factor type, which aspect, which solver.
 
-The checks of `compare.matrix` say *that* two sides differ; this module says *where*, in
+The checks of `compare.checks.matrix` say *that* two sides differ; this module says *where*, in
 the order a person debugging an implementation would look::
 
     1. factors      the linearization at the common start point, split by factor type
@@ -44,7 +44,7 @@ ASPECT_MEANING: dict[str, str] = {
     "structure": "the factor acts on the wrong variables (an index error)",
 }
 """What a failing per-factor criterion points at (criterion names of
-`compare.linearization.compare_linearization`)."""
+`compare.checks.linearization.compare_linearization`)."""
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class KindCheck:
     n_factors: int
     """Factors of this type."""
     check: LinearizationCheck
-    """`compare.linearization.compare_linearization` over these factors only."""
+    """`compare.checks.linearization.compare_linearization` over these factors only."""
 
     @property
     def passed(self) -> bool:
@@ -223,7 +223,8 @@ def diagnose(matrix: MatrixResult, kinds: Sequence[KindCheck] | None = None) -> 
     Parameters
     ----------
     matrix : MatrixResult
-        From `compare.matrix.run_matrix`, or `compare.faults.inject` (``FaultReport.matrix``).
+        From `compare.checks.matrix.run_matrix`, or `compare.faults.inject`
+        (``FaultReport.matrix``).
     kinds : sequence of KindCheck, optional
         The linearization split by factor type (`linearization_by_kind`); without it the
         factor types come from ``matrix.linearization``'s counts and its first mismatch.

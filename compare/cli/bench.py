@@ -7,18 +7,18 @@
     slam-xcheck bench --scaling [--max-measurements N] [--plot FILE] [--json FILE]
 
 Tables go to stdout, progress to stderr (``--quiet`` silences it). The JSON fields are
-documented in `compare.bench` (tables) and `compare.scaling` (ladder).
+documented in `compare.bench.runner` (tables) and `compare.bench.scaling` (ladder).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
 from compare.cli import EXIT_OK, UsageError
+from compare.cli.output import SCHEMAS, write_json, write_text_atomic
 
 DEFAULT_PLOT = "scaling.png"
 """Where ``--scaling`` writes its plot unless ``--plot`` says otherwise."""
@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     )
     report = run_bench(args.data, config, progress=progress)
     sys.stdout.write(report.text())
-    _write(args.json, json.dumps(report.to_json_dict(), indent=1) + "\n")
+    _write_json(args.json, report.to_json_dict())
     _write(args.markdown, report.markdown())
     return EXIT_OK
 
@@ -156,7 +156,7 @@ def _run_scaling(args: argparse.Namespace, threads: int | None, progress: Any) -
     sys.stdout.write(report.text())
     plot = report.plot(args.plot or Path(DEFAULT_PLOT))
     print(f"plot: {plot}")
-    _write(args.json, json.dumps(report.to_json_dict(), indent=1) + "\n")
+    _write_json(args.json, report.to_json_dict())
     return EXIT_OK
 
 
@@ -186,9 +186,13 @@ def _threads(text: str) -> int | None:
 def _write(path: Path | None, text: str) -> None:
     if path is None:
         return
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    write_text_atomic(path, text)
+    print(f"wrote {path}", file=sys.stderr)
+
+
+def _write_json(path: Path | None, document: dict[str, Any]) -> None:
+    if path is None:
+        return
+    kind = "scaling" if document.get("schema") == SCHEMAS["scaling"] else "bench"
+    write_json(path, kind, document, indent=1)
     print(f"wrote {path}", file=sys.stderr)

@@ -7,16 +7,16 @@
                         [--gtsam-configs LABEL ... | --all-gtsam] [--reference LABEL]
                         [--prior unit|odom] [--marginals N] [--blas-threads N] [--verbose]
 
-For each dataset runs `compare.matrix.run_matrix` (with ``--inject``: `compare.faults.inject`,
-the same matrix with the fault in every native run), prints its agreement table and the
-diagnosis, and exits with::
+For each dataset runs `compare.checks.matrix.run_matrix` (with ``--inject``:
+`compare.faults.inject`, the same matrix with the fault in every native run), prints its
+agreement table and the diagnosis, and exits with::
 
     0   every check on every dataset agrees
     1   some check disagrees (with --inject: the fault was caught)
     2   bad input or usage (one line on stderr)
 
 Default matrix: every installed native solver (``pinv`` only up to
-`compare.matrix.PINV_MAX_COLS` columns; ``--methods ... pinv`` runs it anyway) against the
+`compare.checks.matrix.PINV_MAX_COLS` columns; ``--methods ... pinv`` runs it anyway) against the
 default GTSAM configuration; ``--all-gtsam`` runs every configuration that applies to the
 model. Tolerances: `compare.config.load_tolerances` (``[tool.slam-xcheck]`` of the nearest
 ``pyproject.toml``), then ``--tol`` overrides. Progress goes to stderr.
@@ -43,18 +43,16 @@ JSON output (``--json FILE``)::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 import slam_gtsam
 from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
+from compare.cli.output import write_json
 from compare.config import load_tolerances, parse_overrides
 from compare.faults import catalogue_table, fault_json_dict, get_fault
 from compare.pipeline import DatasetComparison, compare_dataset
@@ -275,7 +273,7 @@ def run(args: argparse.Namespace) -> int:
         + ("" if args.inject is None else f" (fault {args.inject} injected)")
     )
     if args.json is not None:
-        _write_json(args.json, to_json_document(comparisons, tol, args.inject))
+        write_json(args.json, "compare", to_json_document(comparisons, tol, args.inject))
         print(f"wrote {args.json}")
     if args.report is not None:
         from compare.report import write_report  # matplotlib only when a report is asked for
@@ -312,25 +310,6 @@ def _default_notes(
             "against the first GTSAM configuration"
         )
     return notes
-
-
-def _write_json(path: Path, document: dict[str, Any]) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(_finite(document), indent=2, allow_nan=False) + "\n")
-    except OSError as exc:
-        raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None
-
-
-def _finite(value: Any) -> Any:
-    """``value`` with every NaN or infinite float replaced by None (strict JSON)."""
-    if isinstance(value, float):
-        return value if np.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
 
 
 def _progress(message: str) -> None:

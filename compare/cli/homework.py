@@ -33,12 +33,12 @@ cannot be used.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
+from compare.cli.output import write_json
 from compare.homework.check import (
     CHECK_GROUPS,
     GAUSS_NEWTON_ITERATIONS,
@@ -143,6 +143,5 @@ def run(args: argparse.Namespace) -> int:
         args.report.mkdir(parents=True, exist_ok=True)
         (args.report / "report.md").write_text(card.to_markdown())
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(card.to_json_dict(), indent=2) + "\n")
+        write_json(args.json, "homework", card.to_json_dict())
     return EXIT_OK if card.passed else EXIT_DISAGREE

@@ -55,7 +55,6 @@ and exit code 2.
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -65,6 +64,7 @@ import numpy as np
 import slam_gtsam
 from compare.bench.machine import pinned_blas_threads
 from compare.cli import EXIT_OK, UsageError
+from compare.cli.output import write_json
 from native.dataset import MODELS, Dataset, Result, load
 from native.gauss_newton import GaussNewtonConfig
 from native.linear import show_figures, solve_linear, write_figures
@@ -337,8 +337,7 @@ def run(args: argparse.Namespace) -> int:
             document = to_json_document(
                 dataset, results, seconds, repeats=args.repeats, blas_threads=limit
             )
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(document, indent=1) + "\n")
+            write_json(args.json, "solve", document, indent=1)
             print(f"wrote {args.json}")
     except OSError as exc:
         raise UsageError(

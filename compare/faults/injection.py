@@ -51,6 +51,7 @@ from native.bearing_range import ZeroRangeError
 from native.dataset import Dataset, Result, RunId
 from native.gauss_newton import GaussNewtonConfig, gauss_newton
 from native.linear_system import PriorWeight, build_linear_system
+from native.results import Optimizer
 from native.solvers import METHODS, ProblemTooLarge, SolverUnavailable
 from slam_gtsam import GtsamConfig
 
@@ -84,7 +85,9 @@ bug — propagates."""
 
 def _run_id(dataset: Dataset, fault: Fault | None, method: str, config: GaussNewtonConfig) -> RunId:
     """Identity of a (faulty) native run: the same as the unmodified run's, plus the fault."""
-    optimizer = None if dataset.model == "linear" else ("lm" if config.lm else "gn")
+    optimizer: Optimizer | None = None
+    if dataset.model != "linear":
+        optimizer = "lm" if config.lm else "gn"
     return RunId("native", method, optimizer, fault=None if fault is None else fault.name)
 
 
@@ -206,9 +209,9 @@ def _run_faulty_matrix(
     check_linearization: bool = True,
     marginal_variables: int | None = MARGINAL_VARIABLES,
 ) -> tuple[MatrixResult, tuple[KindCheck, ...]]:
-    """`compare.matrix.run_matrix` with ``fault`` injected into every native run.
+    """`compare.checks.matrix.run_matrix` with ``fault`` injected into every native run.
 
-    The native side is `solve_with_fault` with the fault (`compare.matrix.NativeSide`);
+    The native side is `solve_with_fault` with the fault (`compare.checks.matrix.NativeSide`);
     GTSAM runs unmodified and its first result is the reference. Everything is then judged
     exactly as `run_matrix` judges the unmodified native side: the linearization check
     (faulty ``A, b`` at the common start point, also split by factor type here), the
@@ -222,7 +225,7 @@ def _run_faulty_matrix(
     native_methods : sequence of str
         Native linear solvers, each run with the fault.
     gtsam_configs, tol, prior, gauss_newton_config, check_linearization, marginal_variables
-        As `compare.matrix.run_matrix`.
+        As `compare.checks.matrix.run_matrix`.
 
     Returns
     -------
@@ -324,7 +327,7 @@ class FaultReport:
     matrix: MatrixResult | None = None
     """The faulty native side against GTSAM; None when not applicable."""
     diagnosis: Diagnosis | None = None
-    """`compare.diagnostics.diagnose` of `matrix`."""
+    """`compare.checks.diagnostics.diagnose` of `matrix`."""
     effect: Agreement | None = None
     """Faulty against unmodified native (first method): whether the fault changes the
     answer here. None when not applicable or no native method ran."""
@@ -391,9 +394,9 @@ def inject(
     fault : Fault or str
         A catalogue entry or its name.
     native_methods : sequence of str, optional
-        Native solvers run with the fault; default `compare.matrix.default_native_methods`.
+        Native solvers run with the fault; default `compare.checks.matrix.default_native_methods`.
     gtsam_configs, tol, prior, gauss_newton_config, marginal_variables
-        As `compare.matrix.run_matrix`.
+        As `compare.checks.matrix.run_matrix`.
 
     Returns
     -------

@@ -6,7 +6,7 @@
   ``init_states``, ``vectorize_state``, then ``iterations`` times ``create_linear_system`` and
   ``solve``, ``x = x + dx``) for each method.
 
-The final state is compared with `compare.agreement.agree` (shape, offset, cost).
+The final state is compared with `compare.checks.agreement.agree` (shape, offset, cost).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Checks of ``solvers.py``: each method's ``x`` and its returned factor.
 
 * ``solve(A, b, method)`` on GTSAM's own system of a linear dataset: ``x`` against GTSAM's
-  solution (`compare.agreement.agree`: shape, offset and cost).
+  solution (`compare.checks.agreement.agree`: shape, offset and cost).
 * ``solve_<method>(A, b)`` on small general systems that SLAM matrices may not exercise: one
   where SuperLU must pivot rows of ``AᵀA`` (a badly scaled column), and a square one. The
   oracle is ``numpy.linalg.lstsq``.
