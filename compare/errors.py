@@ -6,6 +6,8 @@
     1    compare/homework: something disagrees / a check fails
     2    bad input or an impossible request (one line on stderr naming the problem)
     3    internal error: a bug in slam-xcheck (traceback, then one line on stderr)
+    4    valid input that double precision cannot solve reliably (one line: the dataset,
+         the solver, the estimated condition number, which solver family still works)
     130  interrupted (Ctrl-C)
 
 Only the tool's own input errors map to 2: `CompareError` and its subclasses, and the
@@ -23,6 +25,8 @@ EXIT_BAD_INPUT = 2
 """Bad input or an impossible request."""
 EXIT_INTERNAL = 3
 """An unexpected exception: a bug of slam-xcheck."""
+EXIT_NUMERICS = 4
+"""Valid input that double precision cannot solve reliably (`NumericalFailure`)."""
 EXIT_INTERRUPTED = 130
 """Ctrl-C (128 + SIGINT)."""
 
@@ -31,5 +35,10 @@ class CompareError(Exception):
     """Root of the errors `compare` raises on purpose."""
 
 
-class UsageError(CompareError):
+class UsageError(CompareError, ValueError):
     """A request that cannot be carried out as asked (one line, exit code 2)."""
+
+
+class NumericalFailure(CompareError):
+    """A valid dataset whose system a solver could not factorize or solve reliably in double
+    precision (exit code 4); the message names the dataset, the solver and the likely cause."""

@@ -13,15 +13,28 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 import slam_gtsam
+from native.bearing_range import ZeroRangeError
+from native.conditioning import condition_number, digits_kept
 from native.dataset import Dataset
 from native.linear_system import PriorWeight
 from native.linearization import linearize
 
 from .checks.diagnostics import Diagnosis, KindCheck, diagnose, linearization_breakdown
 from .checks.matrix import MatrixResult, run_matrix, start_point
+from .errors import NumericalFailure
 from .faults import FaultReport, inject
 from .tolerances import Tolerances
+
+NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (
+    np.linalg.LinAlgError,  # a native factorization failed (singular, not positive definite)
+    slam_gtsam.GtsamError,  # GTSAM's elimination failed (indeterminant system)
+    ZeroRangeError,  # an iterate put a landmark on its robot: the bearing is undefined
+)
+"""What a valid dataset can make the solvers raise: `numerical_failure` turns each into a
+one-line `NumericalFailure` (exit code 4)."""
 
 
 @dataclass(frozen=True)
@@ -133,3 +146,32 @@ def compare_dataset(
     return DatasetComparison(
         dataset, matrix, diagnosis, fault_report, time.perf_counter() - start, tuple(notes), prior
     )
+
+
+def numerical_failure(
+    dataset: Dataset, exc: BaseException, *, prior: PriorWeight = "unit"
+) -> NumericalFailure:
+    """A one-line `NumericalFailure` for ``exc`` (one of `NUMERICAL_ERRORS`) on ``dataset``:
+    the dataset, the failure (which names the solver), the estimated condition number at the
+    start point and which solver family still works."""
+    message = " ".join(str(exc).split()) or type(exc).__name__
+    if message.startswith(f"{dataset.name}: "):
+        message = message[len(dataset.name) + 2 :]  # GTSAM's messages name it already
+    try:
+        A, _ = linearize(dataset, start_point(dataset), prior=prior)
+        cond = condition_number(A)
+    except (ZeroRangeError, ValueError):
+        cond = float("nan")
+    qr = "QR on A (--method qr_colamd; GTSAM --linear-solver multifrontal_qr)"
+    if not np.isfinite(cond):
+        advice = (
+            "AᵀA is singular or too ill-conditioned to estimate in double precision; "
+            f"{qr} may still solve it"
+        )
+    else:
+        normal, on_a = digits_kept(cond**2), digits_kept(cond)
+        advice = (
+            f"estimated cond(A) = {cond:.1e}, cond(AᵀA) = {cond**2:.1e} at the start point: "
+            f"the normal equations keep ~{normal:.0f} digits, {qr} ~{on_a:.0f}"
+        )
+    return NumericalFailure(f"{dataset.name}: {message}; {advice}")

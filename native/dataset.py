@@ -68,6 +68,12 @@ INDEX_TOLERANCE = 1e-9
 the course files; anything further is a corrupt table, not rounding)."""
 
 
+MAX_BEARING_MAGNITUDE = 1e9
+"""Largest accepted |measured bearing| [rad]. Measured bearings need not be wrapped, but a
+double holds an angle of magnitude b only to ~b·1.1e-16 rad: at 1e9 rad that is 1.2e-7 rad
+(the wrapped residual then carries that much rounding), beyond it the angle is noise."""
+
+
 class DatasetError(ValueError):
     """A dataset that cannot be used; the message is one line naming the key and the problem."""
 
@@ -428,6 +434,15 @@ def _build(
             raise DatasetError(
                 f"key 'observations': range {float(measurements[row, 1])!r} in row {row} is not "
                 "positive (bearing-range model)"
+            )
+        huge = np.abs(measurements[:, 0]) > MAX_BEARING_MAGNITUDE
+        if huge.any():
+            row = int(np.flatnonzero(huge)[0])
+            value = float(measurements[row, 0])
+            raise DatasetError(
+                f"key 'observations': bearing {value:.3g} rad in row {row} is beyond "
+                f"±{MAX_BEARING_MAGNITUDE:.0e} rad: a double resolves an angle that large only "
+                f"to {np.spacing(abs(value)):.1g} rad; store it wrapped"
             )
     landmark_ids = np.arange(n_landmarks, dtype=np.int64)
     missing = unobserved_landmarks(n_landmarks, landmark_idx)

@@ -188,7 +188,13 @@ def _lu_solution(
 ) -> LinearSolution:
     """Factorize ``A^T A`` with SuperLU and solve with ``substitute(lu, A^T b)``."""
     t0 = time.perf_counter()
-    lu = scipy.sparse.linalg.splu(AtA, permc_spec=permc_spec)
+    try:
+        lu = scipy.sparse.linalg.splu(AtA, permc_spec=permc_spec)
+    except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
+        raise np.linalg.LinAlgError(
+            f"SuperLU ({permc_spec}) could not factorize AᵀA ({exc}): the normal equations "
+            "are singular in double precision"
+        ) from exc
     U = lu.U  # CSC, exported from SuperLU's storage: part of the factorization's cost
     t1 = time.perf_counter()
     x = substitute(lu, Atb)

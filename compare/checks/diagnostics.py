@@ -34,7 +34,7 @@ from native.dataset import FACTOR_KINDS, Dataset
 
 from ..tolerances import Tolerances
 from .agreement import Agreement, Criterion
-from .linearization import FactorMismatch, LinearizationCheck, compare_linearization
+from .linearization import FactorMismatch, LinearizationCheck, compare_linearization, rhs_rounding
 from .matrix import MatrixResult
 
 ASPECT_MEANING: dict[str, str] = {
@@ -111,6 +111,7 @@ def linearization_by_kind(
     tol: Tolerances | None = None,
     *,
     max_listed: int = 3,
+    rounding: np.ndarray | None = None,
 ) -> tuple[KindCheck, ...]:
     """`compare_linearization` per factor type, in `FACTOR_KINDS` order.
 
@@ -124,6 +125,8 @@ def linearization_by_kind(
     tol : Tolerances, optional
     max_listed : int
         Mismatching factors kept per type.
+    rounding : ndarray, shape (n_factors,), optional
+        As `compare_linearization` (`rhs_rounding` of the dataset).
 
     Returns
     -------
@@ -135,7 +138,7 @@ def linearization_by_kind(
     b = np.asarray(b, dtype=float)
     kinds = np.asarray(reference.kind).astype(str)
     if A.shape[0] != 2 * kinds.size:  # rows cannot be matched: one whole-system verdict
-        whole = compare_linearization(A, b, reference, tol)
+        whole = compare_linearization(A, b, reference, tol, rounding=None)
         return (KindCheck("all", kinds.size, whole),)
     out = []
     for kind in FACTOR_KINDS:
@@ -152,7 +155,14 @@ def linearization_by_kind(
             jacobians=reference.jacobians[factors],
             rhs=reference.rhs[factors],
         )
-        check = compare_linearization(A[rows], b[rows], subset, tol, max_listed=max_listed)
+        check = compare_linearization(
+            A[rows],
+            b[rows],
+            subset,
+            tol,
+            max_listed=max_listed,
+            rounding=None if rounding is None else np.asarray(rounding)[factors],
+        )
         out.append(KindCheck(kind, int(factors.size), check))
     return tuple(out)
 
@@ -168,7 +178,8 @@ def linearization_breakdown(
 ) -> tuple[KindCheck, ...]:
     """`linearization_by_kind` of native's ``A, b`` at ``x`` against GTSAM's at ``x``."""
     reference = slam_gtsam.linearize_factors(dataset, x, prior=prior)  # type: ignore[arg-type]
-    return linearization_by_kind(A, b, reference, tol)
+    rounding = rhs_rounding(dataset, prior)  # type: ignore[arg-type]
+    return linearization_by_kind(A, b, reference, tol, rounding=rounding)
 
 
 @dataclass(frozen=True)

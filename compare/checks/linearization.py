@@ -26,10 +26,18 @@ from typing import Any
 import numpy as np
 import scipy.sparse
 
+from native.dataset import Dataset
+from native.linear_system import PriorWeight
+from native.noise import sqrt_information
 from native.results import FACTOR_KINDS
 
 from ..tolerances import Tolerances
 from .agreement import Check, Criterion, json_float
+
+ROUNDING_FACTOR = 8.0
+"""Multiple of the measurement's own rounding (`rhs_rounding`) that a gradient difference
+may reach before it counts: computing ``z - h`` and wrapping it each round once at the
+magnitude of ``z``; 8 leaves room for the Jacobian product."""
 
 SCALE_FLOOR = 1e-300
 """Guards the relative errors of an all-zero factor block against 0/0."""
@@ -154,6 +162,7 @@ def compare_linearization(
     *,
     labels: tuple[str, str] = ("native", "gtsam"),
     max_listed: int = 5,
+    rounding: np.ndarray | None = None,
 ) -> LinearizationCheck:
     """Compare a whitened system ``A, b`` factor by factor with reference factor blocks.
 
@@ -173,6 +182,11 @@ def compare_linearization(
         Names of the two sides for the table.
     max_listed : int
         How many mismatching factors to keep with their blocks.
+    rounding : ndarray, shape (n,), optional
+        Per factor, the rounding its whitened right-hand side carries from the magnitude of
+        its measurement (`rhs_rounding`): a gradient difference within `ROUNDING_FACTOR`
+        times ``rounding · ‖Aᵢ‖`` is rounding, not a mismatch (a bearing stored as
+        b + 2π·10⁵ carries ~1e-10 rad of it). None: no allowance.
 
     Returns
     -------
@@ -216,7 +230,12 @@ def compare_linearization(
     h_scale = np.maximum(np.abs(info_b).max(axis=(1, 2)), SCALE_FLOOR)
     g_scale = np.sqrt(h_scale) * np.maximum(np.abs(rhs_b).max(axis=1), 1.0)
     err_info = np.abs(info_a - info_b).max(axis=(1, 2)) / h_scale
-    err_grad = np.abs(grad_a - grad_b).max(axis=1) / g_scale
+    grad_diff = np.abs(grad_a - grad_b).max(axis=1)
+    if rounding is not None:
+        allowance = ROUNDING_FACTOR * np.asarray(rounding, dtype=float)
+        allowance = allowance * np.sqrt((blocks_b**2).sum(axis=(1, 2)))
+        grad_diff = np.maximum(grad_diff - allowance, 0.0)
+    err_grad = grad_diff / g_scale
     # Rounding leaves ~1e-16 relative in row_sq - extracted; count only real stray entries.
     err_stray = np.where(stray > 1e-12 * row_sq, stray / h_scale, 0.0)
     worst = np.fmax(np.fmax(err_info, err_grad), err_stray)
@@ -278,3 +297,20 @@ def _criterion(
         f"(pose {int(reference.pose_id[f])}, other {int(reference.other_id[f])}); "
         f"{n_bad} of {errors.size} beyond tolerance",
     )
+
+
+def rhs_rounding(dataset: Dataset, prior: PriorWeight = "unit") -> np.ndarray:
+    """Per factor (measurement order), the rounding of its whitened residual that the
+    magnitude of its measurement alone causes: ``eps · max|zᵢ| · ‖Wᵢ‖₂``.
+
+    Differences of that size between two correct implementations are rounding: a bearing
+    stored unwrapped as 1e6 rad is known to ~1e-10 rad only. Shape (1 + n_odometry +
+    n_observations,); the prior (z = 0) has none.
+    """
+    eps = np.finfo(float).eps
+    w_odom = float(np.linalg.norm(sqrt_information(dataset.sigma_odom), 2))
+    w_lm = float(np.linalg.norm(sqrt_information(dataset.sigma_landmark), 2))
+    odom = eps * np.abs(dataset.odom).max(axis=1, initial=0.0) * w_odom
+    obs = eps * np.abs(dataset.measurements).max(axis=1, initial=0.0) * w_lm
+    del prior  # the prior's measurement is 0 whatever its weight
+    return np.concatenate([[0.0], odom, obs])

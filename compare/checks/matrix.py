@@ -38,10 +38,11 @@ from native.marginals import native_marginals
 from native.solvers import ProblemTooLarge, SolverUnavailable, available_methods, solve
 from slam_gtsam import GtsamConfig
 
+from ..errors import UsageError
 from ..tolerances import Tolerances
 from .agreement import Agreement, Check, Criterion, agree, format_table
 from .iterations import IterationCheck, compare_iterations
-from .linearization import LinearizationCheck, compare_linearization
+from .linearization import LinearizationCheck, compare_linearization, rhs_rounding
 from .marginals import MarginalCheck, compare_marginals
 
 PINV_MAX_COLS = 1000
@@ -271,7 +272,7 @@ def run_matrix(
 
     results = (*native_results, *gtsam_results)
     if not results:
-        raise ValueError(f"{dataset.name}: no method or configuration could be run")
+        raise UsageError(f"{dataset.name}: no method or configuration could be run")
     ref = _pick_reference(results, reference)
 
     t = time.perf_counter()
@@ -292,7 +293,9 @@ def run_matrix(
         t = time.perf_counter()
         A, b = system if system is not None else native.linearize(dataset, x0, prior=prior)
         reference_blocks = slam_gtsam.linearize_factors(dataset, x0, prior=prior)
-        linearization = compare_linearization(A, b, reference_blocks, tol)
+        linearization = compare_linearization(
+            A, b, reference_blocks, tol, rounding=rhs_rounding(dataset, prior)
+        )
         timings["linearization"] = time.perf_counter() - t
 
     marginals = None
@@ -436,8 +439,8 @@ def _pick_reference(results: tuple[Result, ...], reference: str | None) -> Resul
         if reference in (r.label, r.backend, r.method):
             return r
     if reference in ("native", "gtsam"):
-        raise ValueError(f"no {reference} result could be run to be the reference")
-    raise ValueError(
+        raise UsageError(f"no {reference} result could be run to be the reference")
+    raise UsageError(
         f"unknown reference {reference!r}; choose one of {', '.join(r.label for r in results)}"
     )
 

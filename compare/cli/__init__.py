@@ -26,13 +26,15 @@ from ..errors import EXIT_BAD_INPUT as EXIT_BAD_INPUT
 from ..errors import EXIT_DISAGREE as EXIT_DISAGREE
 from ..errors import EXIT_INTERNAL as EXIT_INTERNAL
 from ..errors import EXIT_INTERRUPTED as EXIT_INTERRUPTED
+from ..errors import EXIT_NUMERICS as EXIT_NUMERICS
 from ..errors import EXIT_OK as EXIT_OK
-from ..errors import CompareError
+from ..errors import CompareError, NumericalFailure
 from ..errors import UsageError as UsageError
 
 EXIT_CODES_HELP = (
     "exit codes: 0 success (agreement), 1 disagreement or a failed check, 2 bad input, "
-    "3 internal error (a bug: please report it with the traceback), 130 interrupted"
+    "3 internal error (a bug: please report it with the traceback), 4 valid input that "
+    "double precision cannot solve reliably, 130 interrupted"
 )
 
 SUBCOMMANDS: dict[str, str] = {
@@ -118,6 +120,9 @@ def _main(argv: list[str]) -> int:
     except KeyboardInterrupt:
         raise
     except Exception as exc:
+        if isinstance(exc, NumericalFailure):
+            print(f"slam-xcheck: cannot solve reliably: {exc}", file=sys.stderr)
+            return EXIT_NUMERICS
         if isinstance(exc, _input_errors()):
             print(f"slam-xcheck: error: {' '.join(str(exc).split())}", file=sys.stderr)
             return EXIT_BAD_INPUT

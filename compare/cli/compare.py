@@ -55,7 +55,12 @@ from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.cli.output import write_json
 from compare.config import load_tolerances, parse_overrides
 from compare.faults import catalogue_table, fault_json_dict, get_fault
-from compare.pipeline import DatasetComparison, compare_dataset
+from compare.pipeline import (
+    NUMERICAL_ERRORS,
+    DatasetComparison,
+    compare_dataset,
+    numerical_failure,
+)
 from compare.tolerances import Tolerances
 from native.dataset import MODELS, Dataset, load
 from native.solvers import METHODS, available_methods
@@ -255,8 +260,8 @@ def run(args: argparse.Namespace) -> int:
                     marginal_variables=args.marginals or None,
                     notes=_default_notes(dataset, methods, args.reference, args.inject),
                 )
-            except (slam_gtsam.GtsamError, ValueError) as exc:
-                raise UsageError(f"{dataset.name}: {' '.join(str(exc).split())}") from None
+            except NUMERICAL_ERRORS as exc:
+                raise numerical_failure(dataset, exc, prior=args.prior) from None
             verdict = "agree" if comparison.matrix.passed else "DISAGREE"
             _progress(
                 f"[{k}/{len(datasets)}] {dataset.name}: {verdict} ({comparison.seconds:.2f} s)"

@@ -55,19 +55,22 @@ and exit code 2.
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 import slam_gtsam
 from compare.bench.machine import pinned_blas_threads
+from compare.checks.matrix import start_point
 from compare.cli import EXIT_OK, UsageError
 from compare.cli.output import write_json
+from compare.pipeline import NUMERICAL_ERRORS, numerical_failure
+from native.conditioning import condition_number, normal_equations_warning
 from native.dataset import MODELS, Dataset, Result, load
 from native.gauss_newton import GaussNewtonConfig
 from native.linear import show_figures, solve_linear, write_figures
+from native.linearization import linearize
 from native.nonlinear import run_gauss_newton, trace_table
 from native.nonlinear import write_figures as write_convergence_figures
 from native.solvers import METHODS, ProblemTooLarge, SolverUnavailable
@@ -314,10 +317,11 @@ def run(args: argparse.Namespace) -> int:
             )
     except (SolverUnavailable, ProblemTooLarge) as exc:
         raise UsageError(str(exc)) from None
-    except np.linalg.LinAlgError as exc:
-        raise UsageError(f"{dataset.name}: {exc}") from None
-    except ValueError as exc:  # e.g. a landmark estimate on top of its robot (GN)
-        raise UsageError(f"{dataset.name}: {exc}") from None
+    except NUMERICAL_ERRORS as exc:  # valid input, unreliable in double precision: exit 4
+        raise numerical_failure(dataset, exc, prior=args.prior) from None
+    warning = _conditioning_warning(dataset, args.method, args.prior, args.backend)
+    if warning is not None:
+        print(f"slam-xcheck solve: warning: {dataset.name}: {warning}", file=sys.stderr)
     threads = "library default" if limit is None else f"{limit} (threadpoolctl)"
     print(f"BLAS threads: {threads}")
     iterative = [r for r in results if r.trace]
@@ -346,3 +350,18 @@ def run(args: argparse.Namespace) -> int:
     if args.show:
         show_figures(dataset, results)
     return EXIT_OK
+
+
+NORMAL_EQUATION_METHODS = frozenset(METHODS) - {"qr", "qr_colamd"}
+"""Native methods that solve the normal equations AᵀA (they square cond(A))."""
+
+
+def _conditioning_warning(
+    dataset: Dataset, methods: Sequence[str], prior: str, backend: str
+) -> str | None:
+    """`native.conditioning.normal_equations_warning` when a normal-equation method ran
+    natively (one sparse factorization and two Lanczos runs: ~0.2 s on ``2d_linear``)."""
+    if backend != "native" or not NORMAL_EQUATION_METHODS.intersection(methods):
+        return None
+    A, _ = linearize(dataset, start_point(dataset), prior=prior)  # type: ignore[arg-type]
+    return normal_equations_warning(condition_number(A))

@@ -57,7 +57,7 @@ from slam_gtsam import GtsamConfig
 
 from ..checks.agreement import Agreement, agree
 from ..checks.diagnostics import Diagnosis, KindCheck, diagnose, linearization_by_kind
-from ..checks.linearization import compare_linearization
+from ..checks.linearization import compare_linearization, rhs_rounding
 from ..checks.matrix import (
     MARGINAL_VARIABLES,
     MatrixResult,
@@ -67,6 +67,7 @@ from ..checks.matrix import (
     run_matrix,
     start_point,
 )
+from ..errors import UsageError
 from ..tolerances import Tolerances
 from .catalogue import Fault, get_fault
 from .linearization import faulty_cost, faulty_linearize
@@ -75,7 +76,6 @@ FAULT_EFFECTS: tuple[type[BaseException], ...] = (
     Warning,  # escalated below: a singular matrix warns, then returns garbage
     ArithmeticError,  # overflow or division by zero in the faulty arithmetic
     np.linalg.LinAlgError,  # a singular system (SPQR rank, CHOLMOD not positive definite)
-    RuntimeError,  # SuperLU's "Factor is exactly singular"
     ZeroRangeError,  # a landmark estimate on its robot: the bearing is undefined
 )
 """What a fault may make the native pipeline raise: findings of the faulty run (a NaN
@@ -133,7 +133,7 @@ def solve_with_fault(
     if fault is not None and not fault.applies_to(dataset.model):
         raise ValueError(f"fault {fault.name} does not apply to the {dataset.model} model")
     if method not in METHODS:
-        raise ValueError(f"unknown solver {method!r}; choose one of {', '.join(METHODS)}")
+        raise UsageError(f"unknown solver {method!r}; choose one of {', '.join(METHODS)}")
     config = replace(gauss_newton_config or GaussNewtonConfig(), prior=prior)
     run = _run_id(dataset, fault, method, config)
     start = time.perf_counter()
@@ -264,8 +264,11 @@ def _run_faulty_matrix(
     t = time.perf_counter()
     A, b = faulty_linearize(fault, dataset, x0, prior=prior)
     blocks = slam_gtsam.linearize_factors(dataset, x0, prior=prior)
-    linearization = compare_linearization(A, b, blocks, tol, labels=("native", "gtsam"))
-    kinds = linearization_by_kind(A, b, blocks, tol)
+    rounding = rhs_rounding(dataset, prior)
+    linearization = compare_linearization(
+        A, b, blocks, tol, labels=("native", "gtsam"), rounding=rounding
+    )
+    kinds = linearization_by_kind(A, b, blocks, tol, rounding=rounding)
     timings = {**matrix.timings, "linearization": time.perf_counter() - t}
     return replace(matrix, linearization=linearization, timings=timings), kinds
 

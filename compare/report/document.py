@@ -36,11 +36,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse
-import scipy.sparse.linalg
 from matplotlib.figure import Figure
 
 import slam_gtsam
+from native.conditioning import condition_number
 from native.convergence_plots import cost_figure
 from native.dataset import Result
 from native.linearization import linearize
@@ -115,26 +114,6 @@ def conditioning(comparison: DatasetComparison) -> Conditioning:
         for a in matrix.versus_reference
     }
     return Conditioning(cond, gauge, shape)
-
-
-def condition_number(A: scipy.sparse.sparray) -> float:
-    """``cond(A) = sqrt(λmax / λmin)`` of ``AᵀA`` by Lanczos; NaN when it does not converge.
-
-    The smallest eigenvalue comes from shift-invert at 0 (one sparse factorization of AᵀA),
-    so this needs AᵀA non-singular.
-    """
-    A = scipy.sparse.csr_array(A)
-    H = (A.T @ A).tocsc()
-    try:
-        lmax = scipy.sparse.linalg.eigsh(H, k=1, which="LA", return_eigenvectors=False)[0]
-        lmin = scipy.sparse.linalg.eigsh(H, k=1, sigma=0.0, which="LM", return_eigenvectors=False)[
-            0
-        ]
-    except (scipy.sparse.linalg.ArpackError, RuntimeError, ValueError):
-        return float("nan")
-    if not lmin > 0.0:
-        return float("nan")
-    return float(np.sqrt(lmax / lmin))
 
 
 def _save(fig: Figure, path: Path) -> Path:
