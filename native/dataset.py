@@ -32,13 +32,14 @@ GTSAM's ``graph.error(values)`` is half of it.
 
 from __future__ import annotations
 
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
 
 import numpy as np
+
+from .npz_reader import DEFAULT_LIMITS, NpzError, ReadLimits, read_npz
 
 Model = Literal["linear", "bearing_range"]
 """Measurement model of a dataset's landmark observations."""
@@ -290,6 +291,7 @@ def load(
     model: str | None = None,
     *,
     drop_unobserved: bool = False,
+    limits: ReadLimits = DEFAULT_LIMITS,
 ) -> Dataset:
     """Load and validate a dataset file.
 
@@ -302,6 +304,9 @@ def load(
     drop_unobserved : bool
         Remove landmarks that no observation sees (they make ``AᵀA`` singular) instead of
         raising; `Dataset.landmark_ids` keeps their original indices.
+    limits : ReadLimits
+        Sizes the file may declare (`native.npz_reader`): checked before anything is
+        decompressed; keys outside the schema are never decompressed.
 
     Returns
     -------
@@ -313,29 +318,10 @@ def load(
         One line naming the file, the key and the problem.
     """
     path = Path(path)
-    if not path.exists():
-        raise DatasetError(f"{path}: no such file")
-    if path.is_dir():
-        raise DatasetError(f"{path}: is a directory, expected an .npz file")
     try:
-        # Through our own file object: decide by signature first (np.load returns a bare
-        # ndarray for .npy, and for other files suggests allow_pickle, which we never use),
-        # and close the file even when np.load fails on a truncated zip (it leaks it).
-        with path.open("rb") as fh:
-            magic = fh.read(6)
-            if magic.startswith(b"\x93NUMPY"):
-                raise DatasetError(f"{path}: a single .npy array, expected an .npz archive")
-            if not magic.startswith(b"PK"):
-                raise DatasetError(f"{path}: not an .npz file (no zip signature)")
-            fh.seek(0)
-            with np.load(fh, allow_pickle=False) as npz:
-                arrays = {
-                    k: _read_member(npz, k, path) for k in npz.files if not k.startswith("__")
-                }
-    except DatasetError:
-        raise
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
-        raise DatasetError(f"{path}: not a readable .npz file ({_one_line(exc)})") from None
+        arrays = read_npz(path, (*REQUIRED_KEYS, "model"), limits)
+    except NpzError as exc:
+        raise DatasetError(str(exc)) from None
     file_model = arrays.pop("model", None)
     model_text = _model_key(file_model, path) if file_model is not None else None
     try:
@@ -379,19 +365,6 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
-def _read_member(npz: Any, key: str, path: Path) -> np.ndarray:
-    try:
-        return np.asarray(npz[key])
-    except ValueError as exc:  # object arrays refuse to load without pickle
-        if "pickle" in str(exc).lower():
-            raise DatasetError(
-                f"{path}: key {key!r} holds Python objects; only numeric arrays are accepted"
-            ) from None
-        raise DatasetError(f"{path}: key {key!r} is unreadable ({_one_line(exc)})") from None
-    except (zipfile.BadZipFile, EOFError, OSError) as exc:
-        raise DatasetError(f"{path}: key {key!r} is unreadable ({_one_line(exc)})") from None
-
-
 def _model_key(value: np.ndarray, path: Path) -> str:
     if value.shape != () or value.dtype.kind not in "US":
         raise DatasetError(f"{path}: key 'model' must be a string, got {value.dtype} {value.shape}")
@@ -432,10 +405,15 @@ def _index_column(values: np.ndarray, name: str, upper: int, what: str) -> np.nd
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
         raise DatasetError(
-            f"key 'observations': {name} {int(rounded[row])} in row {row} is out of range "
+            f"key 'observations': {name} {_index_text(rounded[row])} in row {row} is out of range "
             f"[0, {upper}) ({upper} {what})"
         )
     return rounded.astype(np.int64)
+
+
+def _index_text(value: float) -> str:
+    """An index for a message: its digits, or ``1e+300`` rather than 301 of them."""
+    return str(int(value)) if abs(value) < 1e15 else f"{value:.3g}"
 
 
 def _covariance(arrays: Mapping[str, Any], key: str) -> np.ndarray:

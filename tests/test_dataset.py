@@ -185,6 +185,7 @@ def test_non_finite_value(tmp_path: Path, arrays, key: str, index: tuple, bad: f
         (1, -2.0, "landmark index -2 in row 2 is out of range [0, 3)"),
         (0, 6.0, "pose index 6 in row 2 is out of range [0, 6)"),
         (1, 3.0, "landmark index 3 in row 2 is out of range [0, 3)"),
+        (1, 1e300, "landmark index 1e+300 in row 2 is out of range [0, 3)"),  # not 301 digits
         (0, 1.5, "pose index in row 2 is 1.5, not an integer"),
         (1, 0.999, "landmark index in row 2 is 0.999, not an integer"),
     ],
