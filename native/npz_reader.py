@@ -77,6 +77,8 @@ def read_npz(
     path: str | Path,
     keys: Iterable[str] | None = None,
     limits: ReadLimits = DEFAULT_LIMITS,
+    *,
+    follow_symlinks: bool = True,
 ) -> dict[str, np.ndarray]:
     """Read arrays from an ``.npz`` archive, checking every size before decompressing.
 
@@ -89,6 +91,9 @@ def read_npz(
         absent from the result. None reads every member.
     limits : ReadLimits
         Size limits (`DEFAULT_LIMITS`).
+    follow_symlinks : bool
+        False refuses a symbolic link as the last component (a file written by someone
+        else, such as the homework sandbox).
 
     Returns
     -------
@@ -102,7 +107,7 @@ def read_npz(
         declared size or ``.npy`` shape is over a limit, an object dtype, a corrupt archive.
     """
     path = Path(path)
-    with _open_regular(path) as fh:
+    with _open_regular(path, follow_symlinks) as fh:
         size = os.fstat(fh.fileno()).st_size
         if size > limits.max_file_bytes:
             raise NpzError(
@@ -130,15 +135,20 @@ def read_npz(
             raise NpzError(f"{path}: not a readable .npz file ({_one_line(exc)})") from None
 
 
-def _open_regular(path: Path) -> BinaryIO:
+def _open_regular(path: Path, follow_symlinks: bool) -> BinaryIO:
     """Open for reading without ever blocking (a FIFO would), then refuse non-regular files."""
+    flags = os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
+    if not follow_symlinks:
+        flags |= os.O_NOFOLLOW
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+        fd = os.open(path, flags)
     except FileNotFoundError:
         raise NpzError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise NpzError(f"{path}: is a directory, expected an .npz file") from None
     except OSError as exc:
+        if not follow_symlinks and path.is_symlink():
+            raise NpzError(f"{path}: is a symbolic link; refused unread") from None
         raise NpzError(f"{path}: cannot be opened ({_one_line(exc)})") from None
     mode = os.fstat(fd).st_mode
     if not stat.S_ISREG(mode):

@@ -5,12 +5,17 @@
     slam-xcheck homework DIR [--data FILE ...] [--model linear|bearing_range]
                              [--report DIR] [--json FILE] [--method M ...]
                              [--checks GROUP ...] [--iterations N] [--timeout S]
-                             [--memory-limit GIB] [--quiet]
+                             [--memory-limit GIB] [--unsandboxed] [--quiet]
 
 ``DIR`` holds the student's ``linear.py``, ``solvers.py``, ``nonlinear.py`` and ``utils.py``
-(unmodified; any subset). Their code runs in a child process (`compare.homework.runner`):
-timeouts, a memory limit, matplotlib's Agg backend, no windows, the ``sparseqr.rz``
-``permc_spec`` shim, stand-ins for script-only modules such as ``tyro`` and ``ipdb``.
+(unmodified; any subset). Their code runs in a child process (`compare.homework.runner`)
+inside a bubblewrap sandbox (`compare.homework.sandbox`; no network, read-only system, one
+private scratch folder, an empty environment, its own PID namespace, none of this project's
+packages importable; the README's "Grading untrusted submissions"): timeouts, a memory limit,
+matplotlib's Agg backend, no windows, the ``sparseqr.rz`` ``permc_spec`` shim, stand-ins for
+script-only modules such as ``tyro`` and ``ipdb``. Where the sandbox cannot be created the
+run is refused (exit 2) unless ``--unsandboxed`` is given; the card and the JSON's
+``environment.sandbox`` say what the code ran in.
 
 Without ``--data`` the checks run on the project's own datasets (``data/*.npz``: anisotropic,
 correlated covariances, which the course files' isotropic ones would hide); the model of
@@ -24,7 +29,7 @@ GTSAM's, the spy of each factor); ``--json FILE`` the card as JSON::
     {"folder", "passed", "counts": {"pass", "fail", "skip"}, "datasets": [name, ...],
      "lines": [{"function", "check", "verdict", "dataset", "detail", "diagnosis": [str],
                 "figures": [path], "seconds"}],
-     "notes": [str], "seconds", "environment": {"python", "numpy"}}
+     "notes": [str], "seconds", "environment": {"python", "numpy", "sandbox"}}
 
 Exit code 0 when every check passes, 1 when any fails, 2 when the folder or a data file
 cannot be used.
@@ -100,7 +105,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=DEFAULT_MEMORY_LIMIT / 2**30,
         metavar="GIB",
-        help="address-space limit of the student's process (default: %(default)s GiB)",
+        help="memory of the submission: address space of each of its processes and their "
+        "summed resident memory (default: %(default)s GiB)",
+    )
+    parser.add_argument(
+        "--unsandboxed",
+        action="store_true",
+        help="run the student's code without the bubblewrap sandbox, with your privileges "
+        "(the default refuses a machine that cannot create the sandbox)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
 
@@ -129,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
             iterations=args.iterations,
             timeout=args.timeout,
             memory_limit=int(args.memory_limit * 2**30),
+            unsandboxed=args.unsandboxed,
             report_dir=args.report,
             progress=None if args.quiet else progress,
         )

@@ -27,6 +27,7 @@ from .checks_solvers import METHODS, check_solvers
 from .figures import Figures
 from .reference import Reference
 from .runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT, Worker, WorkerError
+from .sandbox import SandboxError, probe
 from .standins import SCRIPT_ONLY_MODULES
 from .worker import COURSE_MODULES
 
@@ -58,7 +59,11 @@ class HomeworkConfig:
     timeout: float = DEFAULT_TIMEOUT
     """Seconds one call of the student's code may take."""
     memory_limit: int = DEFAULT_MEMORY_LIMIT
-    """Address-space limit of the worker process [bytes]."""
+    """Memory of the submission [bytes]: ``RLIMIT_AS`` of each process, and the bound on
+    their summed resident memory (`compare.homework.runner.Worker`)."""
+    unsandboxed: bool = False
+    """Run the student's code without the sandbox, with the grader's privileges (the card
+    says so). Without it, a machine that cannot create the sandbox is refused."""
     report_dir: Path | None = None
     """Where figures are written (None: no figures)."""
     seed: int = 16833
@@ -126,8 +131,14 @@ def check_homework(
     def skip(function: str, why: str) -> None:
         lines.append(CheckLine(function, "all checks", "skip", "", why))
 
+    sandbox = _sandbox(folder, config.unsandboxed)
     try:
-        worker = Worker(path, timeout=config.timeout, memory_limit=config.memory_limit)
+        worker = Worker(
+            path,
+            timeout=config.timeout,
+            memory_limit=config.memory_limit,
+            sandbox=not config.unsandboxed,
+        )
         worker.start()
     except WorkerError as exc:
         raise HomeworkError(f"{folder}: {exc}") from None
@@ -189,7 +200,12 @@ def check_homework(
             if "utils" in has:
                 lines.append(check_utils(worker))
         notes = _notes(worker, present)
-        environment = {"python": worker.python_version, "numpy": worker.numpy_version}
+        notes.insert(0, f"UNSANDBOXED: {sandbox}" if config.unsandboxed else f"sandbox: {sandbox}")
+        environment = {
+            "python": worker.python_version,
+            "numpy": worker.numpy_version,
+            "sandbox": sandbox,
+        }
     finally:
         worker.close()
     return ReportCard(
@@ -200,6 +216,23 @@ def check_homework(
         seconds=time.perf_counter() - start,
         environment=environment,
     )
+
+
+def _sandbox(folder: str | Path, unsandboxed: bool) -> str:
+    """What the student's code runs in, for the card; `HomeworkError` when the sandbox
+    cannot be created and ``unsandboxed`` does not allow running without it."""
+    try:
+        version = probe()
+    except SandboxError as exc:
+        if not unsandboxed:
+            raise HomeworkError(
+                f"{folder}: cannot sandbox the student's code: {exc}; pass --unsandboxed to "
+                "run it with your own privileges"
+            ) from None
+        return f"none (--unsandboxed; the sandbox is unavailable: {exc})"
+    if unsandboxed:
+        return f"none (--unsandboxed; {version} was available)"
+    return f"{version}: namespaces, read-only system, private scratch (README threat model)"
 
 
 def _notes(worker: Worker, present: Sequence[str]) -> list[str]:

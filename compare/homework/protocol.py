@@ -19,11 +19,20 @@ A returned Python value is *encoded* into a JSON ``meta`` tree plus named arrays
 
 This module imports only the standard library, numpy and (lazily) scipy: the worker loads
 it before any student code.
+
+The worker is the student's process, so nothing it sends is trusted: the parent reads a
+reply line of at most `MAX_REPLY_BYTES`, parses it, and refuses a tree deeper than
+`MAX_DEPTH` or with more than `MAX_NODES` values (`check_tree`) before looking inside; the
+arrays are read with size limits (`REPLY_LIMITS`). `encode` keeps an honest reply within
+those bounds: a list of more than `MAX_ITEMS` numbers travels as an array, anything larger
+or deeper as `Opaque`.
 """
 
 from __future__ import annotations
 
 import json
+import reprlib
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +40,24 @@ import numpy as np
 
 MAX_REPR = 200
 """Characters of ``repr`` kept for a value the format cannot carry."""
+
+MAX_ITEMS = 64
+"""Items of a returned tuple or list sent one by one (the course returns 2-4); a longer
+numeric sequence is sent as one array, any other as `Opaque`."""
+
+MAX_DEPTH = 16
+"""Nesting of a reply's JSON tree the parent accepts (a tuple in a tuple: 4 levels)."""
+
+MAX_NODES = 20_000
+"""Values (objects, lists, scalars) in one reply the parent accepts."""
+
+MAX_REPLY_BYTES = 8 * 2**20
+"""Length of one reply line the parent reads [bytes]; arrays travel in files."""
+
+
+class ProtocolError(ValueError):
+    """A reply the parent refuses to look inside (one line)."""
+
 
 DENSE_AS_SPARSE = 1_000_000
 """A 2-D array with more entries than this travels as its non-zeros (a dense course ``A``
@@ -77,8 +104,9 @@ def _is_sparse(value: Any) -> bool:
     return bool(sp.issparse(value))
 
 
-def encode(value: Any, arrays: dict[str, np.ndarray], key: str) -> dict[str, Any]:
-    """Encode ``value``; arrays go into ``arrays`` under names starting with ``key``."""
+def encode(value: Any, arrays: dict[str, np.ndarray], key: str, depth: int = 0) -> dict[str, Any]:
+    """Encode ``value``; arrays go into ``arrays`` under names starting with ``key``.
+    ``depth``: tuples this one is nested in."""
     tname = type_name(value)
     if value is None:
         return {"kind": "none", "type": tname}
@@ -95,8 +123,8 @@ def encode(value: Any, arrays: dict[str, np.ndarray], key: str) -> dict[str, Any
             "kind": "superlu",
             "key": key,
             "type": tname,
-            "L": encode(value.L, arrays, f"{key}.L"),
-            "U": encode(value.U, arrays, f"{key}.U"),
+            "L": encode(value.L, arrays, f"{key}.L", depth + 1),
+            "U": encode(value.U, arrays, f"{key}.U", depth + 1),
         }
     if isinstance(value, (bool, int, float, np.bool_, np.integer, np.floating)):
         return {
@@ -115,10 +143,33 @@ def encode(value: Any, arrays: dict[str, np.ndarray], key: str) -> dict[str, Any
         if arr.dtype.kind in "biufc":
             arrays[key] = np.array(arr)
             return {"kind": "array", "key": key, "type": tname}
-    if isinstance(value, (tuple, list)):
-        items = [encode(v, arrays, f"{key}.{i}") for i, v in enumerate(value)]
-        return {"kind": "tuple", "items": items, "type": tname}
-    return {"kind": "opaque", "type": tname, "repr": repr(value)[:MAX_REPR]}
+    if isinstance(value, (tuple, list)) and depth < MAX_DEPTH // 4:
+        if len(value) <= MAX_ITEMS:
+            items = [encode(v, arrays, f"{key}.{i}", depth + 1) for i, v in enumerate(value)]
+            return {"kind": "tuple", "items": items, "type": tname}
+        try:
+            arr = np.asarray(value)
+        except (ValueError, TypeError, RecursionError, MemoryError):
+            arr = None
+        if arr is not None and arr.dtype.kind in "biuf":
+            arrays[key] = arr
+            return {"kind": "array", "key": key, "type": tname}
+    return {"kind": "opaque", "type": tname, "repr": _short_repr(value)}
+
+
+def _short_repr(value: Any) -> str:
+    """A ``repr`` bounded in length however large or deep the value is."""
+    try:
+        text = _REPR.repr(value)
+    except Exception:  # the student's own __repr__ may raise anything
+        text = f"<{type_name(value)}>"
+    return text[:MAX_REPR]
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel = 3
+_REPR.maxother = MAX_REPR
+_REPR.maxstring = MAX_REPR
 
 
 def decode(meta: dict[str, Any], arrays: Any) -> Any:
@@ -166,8 +217,31 @@ def dumps(message: dict[str, Any]) -> bytes:
 
 
 def loads(line: bytes) -> dict[str, Any]:
-    """Parse one protocol line."""
-    out = json.loads(line.decode())
+    """Parse one protocol line (`ProtocolError` for anything but a JSON object)."""
+    try:
+        out = json.loads(line.decode())
+    except RecursionError:
+        raise ProtocolError("the reply is nested too deeply to parse") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ProtocolError(f"the reply is not JSON ({exc})") from None
     if not isinstance(out, dict):
-        raise ValueError("protocol line is not a JSON object")
+        raise ProtocolError("the reply is not a JSON object")
     return out
+
+
+def check_tree(value: Any, max_depth: int = MAX_DEPTH, max_nodes: int = MAX_NODES) -> None:
+    """Refuse (`ProtocolError`) a parsed reply deeper than ``max_depth`` or with more than
+    ``max_nodes`` values; iterative, so a hostile tree cannot exhaust the stack."""
+    todo: deque[tuple[Any, int]] = deque([(value, 1)])
+    nodes = 0
+    while todo:
+        item, depth = todo.pop()
+        nodes += 1
+        if nodes > max_nodes:
+            raise ProtocolError(f"the reply holds more than {max_nodes} values")
+        if depth > max_depth:
+            raise ProtocolError(f"the reply is nested deeper than {max_depth} levels")
+        if isinstance(item, dict):
+            todo.extend((v, depth + 1) for v in item.values())
+        elif isinstance(item, list):
+            todo.extend((v, depth + 1) for v in item)

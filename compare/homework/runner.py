@@ -1,7 +1,8 @@
 """Parent side of the homework worker: start it, send it calls, read its answers.
 
-The student's code runs only in the child (`compare.homework.worker`); one child serves all
-the checks of a folder. Each request has a timeout; a child that times out or dies (memory
+The student's code runs only in the child (`compare.homework.worker`), inside the bubblewrap
+sandbox of `compare.homework.sandbox` unless ``sandbox=False``; one child serves all the
+checks of a folder. Each request has a timeout; a child that times out or dies (memory
 limit, segfault) is killed and a new one is started for the next request, so one bad call
 costs one failed line, not the whole report card.
 
@@ -17,6 +18,7 @@ Arguments of a call are given as Python values and wrapped here:
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import select
@@ -24,7 +26,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -33,7 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from . import protocol
+from native.npz_reader import NpzError, ReadLimits, read_npz
+
+from . import protocol, sandbox
 
 DEFAULT_TIMEOUT = 120.0
 """Seconds one request may take (a dense ``pinv`` of the course's 2d_linear takes tens)."""
@@ -47,6 +50,13 @@ STARTUP_TIMEOUT = 60.0
 
 LOG_TAIL = 400
 """Characters of the child's output shown when it dies."""
+
+MAX_TEXT = 500
+"""Characters of an error or location string taken from a reply."""
+
+REPLY_LIMITS = ReadLimits(max_array_bytes=2**30, max_total_bytes=2 * 2**30, max_members=4096)
+"""What the grader reads of the arrays a reply names: a course ``A`` of 10**6 rows travels
+as ~50 MB of triplets; more than this is refused before it is inflated."""
 
 
 @dataclass(frozen=True)
@@ -113,7 +123,11 @@ class Worker:
     timeout : float
         Default seconds per request.
     memory_limit : int
-        ``RLIMIT_AS`` of the child [bytes]; 0 for none.
+        Memory of the submission [bytes]: ``RLIMIT_AS`` of each of its processes, and the
+        bound on their summed resident memory that the grader enforces; 0 for none.
+    sandbox : bool
+        Run the child in the bubblewrap sandbox (`compare.homework.sandbox`); False runs it
+        with the grader's privileges.
     """
 
     def __init__(
@@ -122,13 +136,16 @@ class Worker:
         *,
         timeout: float = DEFAULT_TIMEOUT,
         memory_limit: int = DEFAULT_MEMORY_LIMIT,
+        sandbox: bool = True,
     ) -> None:
         self.folder = Path(folder).resolve()
         self.timeout = timeout
         self.memory_limit = memory_limit
+        self.sandboxed = sandbox
         self._ids = itertools.count()
         self._proc: subprocess.Popen[bytes] | None = None
-        self._tmp = Path(tempfile.mkdtemp(prefix="slam-xcheck-homework-"))
+        self._scratch, self._lock = _make_scratch(sandbox)
+        self._tmp = self._scratch.work
         self.restarts = 0
         """Children started after the first (timeouts, crashes)."""
         self.supplied: dict[str, str] = {}
@@ -153,28 +170,40 @@ class Worker:
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
-    def start(self) -> None:
-        """Start the child and wait for its ``hello``."""
+    def _command(self) -> tuple[list[str], dict[str, str] | None]:
+        """The child's command line and environment (None: bwrap's ``--setenv`` sets it)."""
+        memory = str(int(self.memory_limit))
+        if self.sandboxed:
+            args = [str(sandbox.STUDENT), str(sandbox.SCRATCH), memory]
+            args += ["--inbox", str(sandbox.INBOX), "--nproc", str(sandbox.MAX_PROCESSES)]
+            if os.geteuid() == 0:
+                args += ["--uid", str(sandbox.SANDBOX_UID)]
+            here = Path(__file__).resolve().parent
+            return sandbox.sandbox_command(here, self.folder, self._scratch, args), None
         env = dict(os.environ)
         env["MPLBACKEND"] = "Agg"
         env["PYTHONBREAKPOINT"] = "0"
         env.pop("DISPLAY", None)
         env["PYTHONDONTWRITEBYTECODE"] = "1"  # never leave __pycache__ in the student's folder
-        self._proc = subprocess.Popen(
-            [
-                sys.executable,
-                str(Path(__file__).with_name("worker.py")),
-                str(self.folder),
-                str(self._tmp),
-                str(int(self.memory_limit)),
-            ],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            env=env,
-            cwd=self._tmp,
-            start_new_session=True,
-        )
+        worker = str(Path(__file__).with_name("worker.py"))
+        args = [str(self.folder), str(self._tmp), memory, "--inbox", str(self._scratch.inbox)]
+        return [sys.executable, worker, *args], env
+
+    def start(self) -> None:
+        """Start the child and wait for its ``hello``."""
+        command, env = self._command()
+        try:
+            self._proc = subprocess.Popen(
+                command,
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                env=env,
+                cwd=self._tmp,
+                start_new_session=True,
+            )
+        except (OSError, sandbox.SandboxError) as exc:
+            raise WorkerError(f"the worker process did not start: {exc}") from None
         hello = self._request({"op": "hello"}, timeout=STARTUP_TIMEOUT)
         if not hello.ok:
             self.close()
@@ -184,9 +213,12 @@ class Worker:
         self.numpy_version = str(hello.extra.get("numpy", ""))
 
     def close(self) -> None:
-        """Stop the child and remove the scratch folder."""
+        """Stop the child (and every process it left), remove the scratch folder."""
         self._stop()
-        shutil.rmtree(self._tmp, ignore_errors=True)
+        shutil.rmtree(self._scratch.root, ignore_errors=True)
+        if self._lock >= 0:
+            os.close(self._lock)
+            self._lock = -1
 
     def _stop(self) -> None:
         proc, self._proc = self._proc, None
@@ -198,28 +230,34 @@ class Worker:
                 proc.stdin.flush()  # type: ignore[union-attr]
                 proc.wait(timeout=2)
             except (OSError, subprocess.TimeoutExpired):
-                self._kill(proc)
+                pass
+        self._kill(proc)  # whatever is left: children the student's code started
         for stream in (proc.stdin, proc.stdout):
             if stream is not None:
                 stream.close()
 
     @staticmethod
     def _kill(proc: subprocess.Popen[bytes]) -> None:
-        try:
+        """SIGKILL the child's whole process tree (in the sandbox that includes the PID
+        namespace's init, whose death makes the kernel kill the rest), then reap it."""
+        tree = sandbox.process_tree(proc.pid) if proc.poll() is None else []
+        with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            proc.kill()
+        for pid in tree:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.kill(pid, signal.SIGKILL)
         proc.wait()
+        deadline = time.monotonic() + 5.0
+        while tree and time.monotonic() < deadline:
+            tree = [pid for pid in tree if os.path.exists(f"/proc/{pid}")]
+            if tree:
+                time.sleep(0.01)
 
     # -- requests -----------------------------------------------------------------------
 
     def _log_tail(self) -> str:
-        path = self._tmp / "student_output.log"
-        try:
-            text = path.read_text(errors="replace")
-        except OSError:
-            return ""
-        return " ".join(text[-LOG_TAIL:].split())
+        text = sandbox.read_tail(self._tmp / "student_output.log", LOG_TAIL)
+        return " ".join(text.decode(errors="replace").split())
 
     def _request(
         self,
@@ -241,9 +279,9 @@ class Worker:
         msg = dict(msg, id=next(self._ids))
         in_path = None
         if arrays:
-            in_path = self._tmp / f"in_{msg['id']}.npz"
+            in_path = self._scratch.inbox / f"in_{msg['id']}.npz"  # the child cannot write here
             np.savez(in_path, **arrays)
-            msg["inputs"] = str(in_path)
+            msg["inputs"] = in_path.name
         limit = self.timeout if timeout is None else timeout
         try:
             proc.stdin.write(protocol.dumps(msg))
@@ -253,6 +291,14 @@ class Worker:
             self._kill(proc)
             self._stop()
             return CallOutcome(False, error=f"timed out after {limit:g} s", timed_out=True)
+        except _OverMemory as exc:
+            self._kill(proc)
+            self._stop()
+            return CallOutcome(False, error=str(exc), crashed=True)
+        except protocol.ProtocolError as exc:
+            self._kill(proc)
+            self._stop()
+            return CallOutcome(False, error=str(exc), crashed=True)
         except (BrokenPipeError, EOFError):
             code = proc.wait()
             self._stop()
@@ -260,9 +306,19 @@ class Worker:
         finally:
             if in_path is not None:
                 in_path.unlink(missing_ok=True)
-        reply = protocol.loads(line)
-        self.supplied.update(reply.pop("supplied", {}))
-        return self._outcome(reply)
+        try:
+            reply = protocol.loads(line)
+            protocol.check_tree(reply)
+            self.supplied.update(_text_dict(reply.pop("supplied", {})))
+            return self._outcome(reply)
+        except (protocol.ProtocolError, NpzError, KeyError, TypeError, ValueError) as exc:
+            # The student's code can write to the protocol pipe: after a reply that is not
+            # the worker's, nothing later on the stream can be trusted either.
+            self._kill(proc)
+            self._stop()
+            return CallOutcome(
+                False, error=f"unusable reply from the worker: {_short(exc)}", crashed=True
+            )
 
     def _death(self, code: int) -> str:
         if code < 0:
@@ -275,44 +331,67 @@ class Worker:
         tail = self._log_tail()
         return f"{text}; last output: {tail}" if tail else text
 
-    @staticmethod
-    def _read_line(proc: subprocess.Popen[bytes], limit: float) -> bytes:
+    def _read_line(self, proc: subprocess.Popen[bytes], limit: float) -> bytes:
+        """One reply line, at most `protocol.MAX_REPLY_BYTES`; while waiting, the summed
+        resident memory of the child's process tree is held under the memory limit."""
         stdout = proc.stdout
         assert stdout is not None
         deadline = time.monotonic() + limit
         fd = stdout.fileno()
-        chunks = []
+        chunks: list[bytes] = []
+        size = 0
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise TimeoutError
-            ready, _, _ = select.select([fd], [], [], remaining)
+            ready, _, _ = select.select([fd], [], [], min(remaining, sandbox.POLL_SECONDS))
             if not ready:
-                raise TimeoutError
+                self._check_memory(proc)
+                continue
             chunk = os.read(fd, 1 << 16)
             if not chunk:
                 raise EOFError
             chunks.append(chunk)
+            size += len(chunk)
+            if size > protocol.MAX_REPLY_BYTES:
+                raise protocol.ProtocolError(
+                    f"the reply was over {protocol.MAX_REPLY_BYTES / 2**20:g} MiB; refused unread"
+                )
             if chunk.endswith(b"\n"):
                 return b"".join(chunks)
 
+    def _check_memory(self, proc: subprocess.Popen[bytes]) -> None:
+        if self.memory_limit <= 0:
+            return
+        used = sandbox.tree_rss(proc.pid)
+        if used > self.memory_limit:
+            raise _OverMemory(
+                f"the submission's processes held {used / 2**30:.3g} GiB together, over the "
+                f"memory limit of {self.memory_limit / 2**30:.3g} GiB; killed"
+            )
+
+    def _read_outputs(self, name: Any) -> dict[str, np.ndarray]:
+        """The arrays of a reply, from a plain file the child wrote in its scratch folder."""
+        if not isinstance(name, str) or Path(name).name != name or not name.endswith(".npz"):
+            raise protocol.ProtocolError(f"reply names an output file {str(name)[:80]!r}")
+        path = self._tmp / name
+        try:
+            return read_npz(path, limits=REPLY_LIMITS, follow_symlinks=False)
+        finally:
+            path.unlink(missing_ok=True)
+
     def _outcome(self, reply: dict[str, Any]) -> CallOutcome:
         value = types = None
-        out_path = reply.pop("outputs", None)
+        out_name = reply.pop("outputs", None)
+        arrays = {} if out_name is None else self._read_outputs(out_name)
         if reply.get("ok") and "value" in reply:
             meta = reply.pop("value")
-            arrays: Mapping[str, np.ndarray] = {}
-            if out_path is not None:
-                with np.load(out_path, allow_pickle=False) as npz:
-                    arrays = {k: npz[k] for k in npz.files}
             value = protocol.decode(meta, arrays)
             types = reply.pop("item_type", None) or protocol.types_of(meta)
-        elif out_path is not None:
-            with np.load(out_path, allow_pickle=False) as npz:
-                value = {k: npz[k] for k in npz.files}
-        if out_path is not None:
-            Path(out_path).unlink(missing_ok=True)
+        elif out_name is not None:
+            value = arrays
         error = reply.pop("error", None)
+        error = None if error is None else _short(error)
         if reply.pop("memory", False):
             error = f"{error} (memory limit {self.memory_limit / 2**30:.3g} GiB)"
         self.shim_calls.update(dict.fromkeys(reply.get("shim_calls", ())))
@@ -323,7 +402,7 @@ class Worker:
             value=value,
             types=types,
             error=error,
-            where=reply.get("where"),
+            where=None if reply.get("where") is None else _short(reply["where"]),
             item=reply.get("item"),
             seconds=float(reply.get("seconds", float("nan"))),
             mutated=tuple(reply.get("mutated", ())),
@@ -402,6 +481,29 @@ class Worker:
         """Forget stashed values in the child."""
         if self._proc is not None and self._proc.poll() is None:
             self._request({"op": "drop", "names": list(names)})
+
+
+class _OverMemory(Exception):
+    """The submission's processes together passed the memory limit."""
+
+
+def _make_scratch(sandboxed: bool) -> tuple[sandbox.Scratch, int]:
+    try:
+        return sandbox.make_scratch(sandboxed)
+    except OSError as exc:
+        raise WorkerError(f"cannot create a scratch folder: {exc}") from None
+
+
+def _short(value: Any) -> str:
+    """A reply's text, bounded (`MAX_TEXT`) and on one line."""
+    text = " ".join(str(value)[: MAX_TEXT * 2].split())
+    return text if len(text) <= MAX_TEXT else text[: MAX_TEXT - 3] + "..."
+
+
+def _text_dict(value: Any) -> dict[str, str]:
+    if not isinstance(value, dict):
+        return {}
+    return {_short(k): _short(v) for k, v in value.items()}
 
 
 def _spec(value: Any, arrays: dict[str, np.ndarray], key: str) -> dict[str, Any]:

@@ -14,9 +14,13 @@ Started by `compare.homework.runner.Worker`, never imported by the parent. It
   arguments; results go to an ``.npz`` written by this module (`protocol.encode`).
 
 Usage (the runner starts it as a file, so that the ``compare`` package and GTSAM are not
-imported into the student's process)::
+imported into the student's process; in the sandbox, `compare.homework.sandbox`, only its
+four files are visible at all)::
 
-    python compare/homework/worker.py STUDENT_DIR WORK_DIR MEMORY_LIMIT_BYTES
+    python worker.py STUDENT_DIR WORK_DIR MEMORY_LIMIT_BYTES [--inbox DIR] [--uid UID] [--nproc N]
+
+``--uid`` drops root before any student code runs, ``--nproc`` sets ``RLIMIT_NPROC``,
+``--inbox`` is where request files are read (default ``WORK_DIR``).
 """
 
 from __future__ import annotations
@@ -90,9 +94,11 @@ SCRIPT_NAMES: frozenset[str] = frozenset(
 class Worker:
     """State of the child: the student folder, imported modules, stashed values."""
 
-    def __init__(self, student_dir: Path, work_dir: Path) -> None:
+    def __init__(self, student_dir: Path, work_dir: Path, inbox: Path | None = None) -> None:
         self.student_dir = student_dir
         self.work_dir = work_dir
+        self.inbox = work_dir if inbox is None else inbox
+        """Where the grader's input files are (read-only in the sandbox)."""
         self.stash: dict[str, Any] = {}
 
     # -- imports ----------------------------------------------------------------------
@@ -184,7 +190,7 @@ class Worker:
         fn = getattr(module, msg["function"], None)
         if fn is None:
             raise AttributeError(f"{msg['module']}.py defines no {msg['function']!r}")
-        inputs = _load_inputs(msg.get("inputs"))
+        inputs = _load_inputs(self.inbox, msg.get("inputs"))
         arg_specs = msg.get("args", [])
         kw_specs = msg.get("kwargs", {})
         standins.used.clear()
@@ -233,7 +239,7 @@ class Worker:
         if arrays:
             out_path = self.work_dir / f"out_{msg['id']}.npz"
             np.savez(out_path, **arrays)
-            reply["outputs"] = str(out_path)
+            reply["outputs"] = out_path.name
         return reply
 
     def op_gauss_newton(self, msg: dict[str, Any]) -> dict[str, Any]:
@@ -248,7 +254,7 @@ class Worker:
             x = x + dx
         """
         nonlinear = self.module("nonlinear", bool(msg.get("fresh", False)))
-        inputs = _load_inputs(msg["inputs"])
+        inputs = _load_inputs(self.inbox, msg["inputs"])
         odom, obs = np.array(inputs["odom"]), np.array(inputs["observations"])
         s_odom, s_obs = np.array(inputs["sigma_odom"]), np.array(inputs["sigma_landmark"])
         n_poses, n_landmarks = int(msg["n_poses"]), int(msg["n_landmarks"])
@@ -295,7 +301,7 @@ class Worker:
         if states and all(s.shape == states[0].shape for s in states):
             out_path = self.work_dir / f"out_{msg['id']}.npz"
             np.savez(out_path, states=np.stack(states))
-            reply["outputs"] = str(out_path)
+            reply["outputs"] = out_path.name
         return reply
 
     def op_drop(self, msg: dict[str, Any]) -> dict[str, Any]:
@@ -321,10 +327,10 @@ class ItemError(Exception):
 # ------------------------------------------------------------------------------------------
 
 
-def _load_inputs(path: str | None) -> Any:
-    if not path:
+def _load_inputs(inbox: Path, name: str | None) -> Any:
+    if not name:
         return {}
-    with np.load(path, allow_pickle=False) as npz:
+    with np.load(inbox / Path(name).name, allow_pickle=False) as npz:
         return {k: npz[k] for k in npz.files}
 
 
@@ -518,13 +524,53 @@ def _serve(worker: Worker, rfile: Any, wfile: Any) -> None:
         wfile.flush()
 
 
+def _arguments(argv: list[str]) -> Any:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="worker.py")
+    parser.add_argument("student_dir", type=Path)
+    parser.add_argument("work_dir", type=Path)
+    parser.add_argument("memory_limit", type=int, nargs="?", default=0)
+    parser.add_argument("--inbox", type=Path, help="folder of the grader's input files")
+    parser.add_argument("--uid", type=int, help="drop to this user and group (when root)")
+    parser.add_argument("--nproc", type=int, help="RLIMIT_NPROC")
+    return parser.parse_args(argv)
+
+
+def _confine(uid: int | None, nproc: int | None) -> None:
+    """Drop root to ``uid`` (the sandbox gives exactly the capabilities for it), bound the
+    process count, and die with the parent (a change of user clears that, so it comes
+    after)."""
+    if uid is not None and os.getuid() == 0:
+        os.setgroups([])
+        os.setgid(uid)
+        os.setuid(uid)
+        if os.getuid() == 0 or os.geteuid() == 0:  # pragma: no cover - setuid never "fails"
+            raise SystemExit("worker: could not drop root")
+    if nproc is not None:
+        resource.setrlimit(resource.RLIMIT_NPROC, (nproc, nproc))
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+
+
 def main(argv: list[str]) -> int:
     """Entry point; see the module docstring."""
+    args = _arguments(argv)
+    _confine(args.uid, args.nproc)
     here = str(Path(__file__).resolve().parent)
     sys.path[:] = [p for p in sys.path if p and str(Path(p).resolve()) != here]
-    student_dir = Path(argv[0]).resolve()
-    work_dir = Path(argv[1]).resolve()
-    memory_limit = int(argv[2]) if len(argv) > 2 else 0
+    student_dir = args.student_dir.resolve()
+    work_dir = args.work_dir.resolve()
     # Private copies of the protocol pipes; fds 0-2 go to /dev/null and the log.
     rfile = os.fdopen(os.dup(0), "rb")
     wfile = os.fdopen(os.dup(1), "wb")
@@ -537,8 +583,8 @@ def main(argv: list[str]) -> int:
     sys.stdout = os.fdopen(1, "w", buffering=1)
     sys.stderr = os.fdopen(2, "w", buffering=1)
     os.chdir(work_dir)
-    _prepare(student_dir, memory_limit)
-    _serve(Worker(student_dir, work_dir), rfile, wfile)
+    _prepare(student_dir, args.memory_limit)
+    _serve(Worker(student_dir, work_dir, args.inbox), rfile, wfile)
     return 0
 
 
