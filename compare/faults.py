@@ -735,6 +735,7 @@ class DatasetComparison:
             "n_poses": d.n_poses,
             "n_landmarks": d.n_landmarks,
             "n_observations": d.n_observations,
+            **d.landmark_mapping(),
             "n_rows": d.n_rows,
             "n_cols": d.n_cols,
             "seconds": self.seconds,

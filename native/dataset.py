@@ -179,6 +179,9 @@ class Dataset:
     """File the dataset came from, if any."""
     model_source: ModelSource = "argument"
     """How `model` was decided (see `resolve_model`)."""
+    dropped_landmarks: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """Indices in the source file of the landmarks dropped because no observation sees them
+    (``drop_unobserved``), int64, sorted; empty when none were."""
 
     @property
     def n_poses(self) -> int:
@@ -226,11 +229,39 @@ class Dataset:
         return self.layout.join(self.gt_traj, self.gt_landmarks)
 
     def summary(self) -> str:
-        """One line: name, model, sizes."""
-        return (
+        """One line: name, model, sizes (and `dropping_note` when landmarks were dropped)."""
+        text = (
             f"{self.name}: {self.model}, {self.n_poses} poses, {self.n_landmarks} landmarks, "
             f"{self.n_observations} observations (A is {self.n_rows} x {self.n_cols})"
         )
+        note = self.dropping_note()
+        return f"{text}; {note}" if note else text
+
+    def dropping_note(self) -> str:
+        """One line naming the dropped landmarks and the renumbering ("" when none were)."""
+        dropped = self.dropped_landmarks
+        if dropped.size == 0:
+            return ""
+        moved = np.flatnonzero(self.landmark_ids != np.arange(self.n_landmarks))
+        if moved.size == 0:
+            kept = "the others keep their indices"
+        else:
+            pairs = ", ".join(f"{int(self.landmark_ids[k])}->{int(k)}" for k in moved[:5])
+            kept = (
+                f"the others are renumbered, file->result {pairs}{' ...' if moved.size > 5 else ''}"
+            )
+        return (
+            f"dropped {dropped.size} unobserved landmark(s) (file indices {_ids_text(dropped)}); "
+            f"{kept} (landmark_ids in the JSON)"
+        )
+
+    def landmark_mapping(self) -> dict[str, list[int]]:
+        """JSON form of the renumbering: ``landmark_ids[k]`` is the file index of landmark
+        ``k`` of this dataset and its results; ``dropped_landmarks`` the file indices dropped."""
+        return {
+            "landmark_ids": [int(j) for j in self.landmark_ids],
+            "dropped_landmarks": [int(j) for j in self.dropped_landmarks],
+        }
 
     def to_npz_dict(self) -> dict[str, np.ndarray]:
         """Arrays in the course schema plus ``model``, ready for ``np.savez``."""
@@ -411,6 +442,12 @@ def _index_column(values: np.ndarray, name: str, upper: int, what: str) -> np.nd
     return rounded.astype(np.int64)
 
 
+def _ids_text(ids: np.ndarray, shown: int = 10) -> str:
+    """``3, 7, 9 ...``: the first ``shown`` indices."""
+    text = ", ".join(str(int(j)) for j in ids[:shown])
+    return text + (" ..." if ids.size > shown else "")
+
+
 def _index_text(value: float) -> str:
     """An index for a message: its digits, or ``1e+300`` rather than 301 of them."""
     return str(int(value)) if abs(value) < 1e15 else f"{value:.3g}"
@@ -475,11 +512,9 @@ def _build(
     missing = unobserved_landmarks(n_landmarks, landmark_idx)
     if missing.size:
         if not drop_unobserved:
-            shown = ", ".join(str(int(j)) for j in missing[:10])
-            shown += " ..." if missing.size > 10 else ""
             raise DatasetError(
-                f"{missing.size} landmark(s) never observed (indices {shown}): the system is "
-                "rank-deficient; drop them explicitly (--drop-unobserved)"
+                f"{missing.size} landmark(s) never observed (indices {_ids_text(missing)}): the "
+                "system is rank-deficient; drop them explicitly (--drop-unobserved)"
             )
         keep = np.setdiff1d(landmark_ids, missing)
         remap = np.full(n_landmarks, -1, dtype=np.int64)
@@ -501,6 +536,7 @@ def _build(
         landmark_ids=_readonly(landmark_ids),
         path=path,
         model_source=source,
+        dropped_landmarks=_readonly(missing if drop_unobserved else missing[:0]),
     )
 
 

@@ -27,8 +27,9 @@ from compare.homework.runner import Worker
 from compare.homework.worker import COURSE_MODULES
 
 
-@pytest.fixture(scope="module", autouse=True)
+@pytest.fixture(scope="module")
 def namespaces() -> str:
+    """The bwrap version; skips the test where no sandbox can be created."""
     try:
         return sandbox.probe()
     except sandbox.SandboxError as exc:
@@ -63,7 +64,7 @@ def _text(outcome) -> str:  # type: ignore[no-untyped-def]
     return str(ast.literal_eval(outcome.value.text))
 
 
-def test_environment_is_empty_but_for_what_the_checks_need(tmp_path, monkeypatch) -> None:
+def test_environment_is_empty_but_for_what_the_checks_need(namespaces, tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("SLAM_XCHECK_TEST_SECRET", "s3cret")
     folder = _student(
         tmp_path,
@@ -86,7 +87,7 @@ def test_environment_is_empty_but_for_what_the_checks_need(tmp_path, monkeypatch
     assert seen <= allowed, sorted(seen - allowed)
 
 
-def test_nothing_outside_scratch_is_writable(tmp_path) -> None:
+def test_nothing_outside_scratch_is_writable(namespaces, tmp_path) -> None:
     tag = f"slam_xcheck_evil_{uuid.uuid4().hex}"
     targets = [
         REPO / "data" / f"{tag}.npz",
@@ -128,7 +129,7 @@ def test_nothing_outside_scratch_is_writable(tmp_path) -> None:
 
 
 @pytest.mark.parametrize("name", ["native", "slam_gtsam", "compare", "gtsam"])
-def test_the_project_and_gtsam_cannot_be_imported(tmp_path, name: str) -> None:
+def test_the_project_and_gtsam_cannot_be_imported(namespaces, tmp_path, name: str) -> None:
     folder = _student(
         tmp_path,
         """
@@ -151,7 +152,7 @@ def test_the_project_and_gtsam_cannot_be_imported(tmp_path, name: str) -> None:
     assert texts == [repr(str(REPO))], texts  # only the entry the attack inserted
 
 
-def test_killing_the_parent_kills_nothing_outside(tmp_path) -> None:
+def test_killing_the_parent_kills_nothing_outside(namespaces, tmp_path) -> None:
     folder = _student(
         tmp_path,
         """
@@ -191,7 +192,7 @@ def test_killing_the_parent_kills_nothing_outside(tmp_path) -> None:
     assert int(grader) != 1
 
 
-def test_no_process_survives_the_run_or_a_timeout(tmp_path) -> None:
+def test_no_process_survives_the_run_or_a_timeout(namespaces, tmp_path) -> None:
     marker = f"{np.random.default_rng().integers(10**6, 10**7)}.5"
     folder = _student(
         tmp_path,
@@ -225,7 +226,7 @@ def test_no_process_survives_the_run_or_a_timeout(tmp_path) -> None:
     assert _processes_with(marker) == []
 
 
-def test_killing_the_grader_kills_the_sandbox_and_the_next_run_cleans_up(tmp_path) -> None:
+def test_killing_the_grader_kills_the_sandbox_and_the_next_run_cleans_up(namespaces, tmp_path) -> None:
     marker = f"{np.random.default_rng().integers(10**6, 10**7)}.25"
     folder = _student(
         tmp_path,
@@ -289,7 +290,7 @@ def test_stale_scratch_folders_are_removed_only_when_dead(tmp_path) -> None:
     assert live.root in sandbox.remove_stale()
 
 
-def test_memory_through_child_processes_is_bounded(tmp_path) -> None:
+def test_memory_through_child_processes_is_bounded(namespaces, tmp_path) -> None:
     folder = _student(
         tmp_path,
         """
@@ -317,7 +318,7 @@ def test_memory_through_child_processes_is_bounded(tmp_path) -> None:
         assert worker.call("attack", "one").value == 1  # a new worker serves the next call
 
 
-def test_huge_or_deep_returned_objects_are_bounded(tmp_path) -> None:
+def test_huge_or_deep_returned_objects_are_bounded(namespaces, tmp_path) -> None:
     folder = _student(
         tmp_path,
         """
@@ -379,7 +380,7 @@ def _pipe_writer(payload: str) -> str:
         ('b\'{"ok": true, "outputs": "../../etc/passwd"}\\n\'', "reply names an output file"),
     ],
 )
-def test_the_grader_refuses_a_forged_reply_before_parsing_it(tmp_path, payload, expected) -> None:
+def test_the_grader_refuses_a_forged_reply_before_parsing_it(namespaces, tmp_path, payload, expected) -> None:
     folder = _student(tmp_path, _pipe_writer(payload))
     with Worker(folder, timeout=30) as worker:
         out = worker.call("attack", "hijack")
@@ -388,7 +389,7 @@ def test_the_grader_refuses_a_forged_reply_before_parsing_it(tmp_path, payload, 
         assert len(str(out.error)) < 600
 
 
-def test_symlinks_planted_in_scratch_are_not_followed(tmp_path) -> None:
+def test_symlinks_planted_in_scratch_are_not_followed(namespaces, tmp_path) -> None:
     secret = tmp_path / "secret.txt"
     secret.write_text("TOPSECRET " * 100)
     folder = _student(
@@ -431,7 +432,7 @@ def test_unavailable_sandbox_is_refused_unless_unsandboxed(tmp_path, capsys, mon
         sandbox.probe.cache_clear()
 
 
-def test_sandboxed_card_says_so(tmp_path, capsys) -> None:
+def test_sandboxed_card_says_so(namespaces, tmp_path, capsys) -> None:
     out = tmp_path / "card.json"
     data = ["--data", str(DATA_DIR / "sim_linear.npz")]
     code = main(

@@ -31,8 +31,9 @@ JSON output (``--json FILE``)::
       "tolerances": {...},                  # compare.Tolerances fields
       "fault": null | {"name", "title", "mistake", "factor_kinds", "models", "shows_when"},
       "datasets": [
-        {"name", "path", "model", "n_poses", "n_landmarks", "n_observations", "n_rows",
-         "n_cols", "seconds", "notes": [str],
+        {"name", "path", "model", "n_poses", "n_landmarks", "n_observations",
+         "landmark_ids", "dropped_landmarks",       # the --drop-unobserved renumbering
+         "n_rows", "n_cols", "seconds", "notes": [str],
          "matrix": MatrixResult.to_json_dict(),     # the figures of the printed table
          "diagnosis": Diagnosis.to_json_dict(),
          "fault_status": null | "detected" | "no effect" | "not applicable" | ...}

@@ -24,6 +24,8 @@ JSON output (``--json FILE``)::
 
     {
       "dataset": {"name", "path", "model", "n_poses", "n_landmarks", "n_observations",
+                  "landmark_ids",        # file index of each result landmark (--drop-unobserved)
+                  "dropped_landmarks",   # file indices dropped as unobserved
                   "n_rows", "n_cols"},
       "repeats": K,
       "blas_threads": N or null,
@@ -264,6 +266,7 @@ def to_json_document(
             "n_poses": dataset.n_poses,
             "n_landmarks": dataset.n_landmarks,
             "n_observations": dataset.n_observations,
+            **dataset.landmark_mapping(),
             "n_rows": dataset.n_rows,
             "n_cols": dataset.n_cols,
         },
