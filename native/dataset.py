@@ -312,8 +312,8 @@ def resolve_model(
     if "linear" in stem:
         return "linear", "filename"
     raise DatasetError(
-        f"cannot tell the measurement model of {name!r} (no 'model' key, name says neither "
-        "'linear' nor 'nonlinear'); pass --model linear or --model bearing_range"
+        "cannot tell the measurement model: no 'model' key, and the file name says neither "
+        "'linear' nor 'nonlinear'; pass --model linear or --model bearing_range"
     )
 
 

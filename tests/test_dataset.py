@@ -397,7 +397,8 @@ def test_model_from_file_name(tmp_path: Path, arrays, stem: str, model: str) -> 
 def test_unknown_name_asks_for_model(tmp_path: Path, arrays: dict[str, np.ndarray]) -> None:
     del arrays["model"]
     message = _load_error(_write(tmp_path, arrays, "walk.npz"))
-    assert "cannot tell the measurement model of 'walk'" in message
+    assert "cannot tell the measurement model: no 'model' key" in message
+    assert message.count("walk") == 1, message  # the name once, in the path
     assert "pass --model linear or --model bearing_range" in message
 
 

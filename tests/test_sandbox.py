@@ -64,7 +64,9 @@ def _text(outcome) -> str:  # type: ignore[no-untyped-def]
     return str(ast.literal_eval(outcome.value.text))
 
 
-def test_environment_is_empty_but_for_what_the_checks_need(namespaces, tmp_path, monkeypatch) -> None:
+def test_environment_is_empty_but_for_what_the_checks_need(
+    namespaces, tmp_path, monkeypatch
+) -> None:
     monkeypatch.setenv("SLAM_XCHECK_TEST_SECRET", "s3cret")
     folder = _student(
         tmp_path,
@@ -226,7 +228,9 @@ def test_no_process_survives_the_run_or_a_timeout(namespaces, tmp_path) -> None:
     assert _processes_with(marker) == []
 
 
-def test_killing_the_grader_kills_the_sandbox_and_the_next_run_cleans_up(namespaces, tmp_path) -> None:
+def test_killing_the_grader_kills_the_sandbox_and_the_next_run_cleans_up(
+    namespaces, tmp_path
+) -> None:
     marker = f"{np.random.default_rng().integers(10**6, 10**7)}.25"
     folder = _student(
         tmp_path,
@@ -380,7 +384,9 @@ def _pipe_writer(payload: str) -> str:
         ('b\'{"ok": true, "outputs": "../../etc/passwd"}\\n\'', "reply names an output file"),
     ],
 )
-def test_the_grader_refuses_a_forged_reply_before_parsing_it(namespaces, tmp_path, payload, expected) -> None:
+def test_the_grader_refuses_a_forged_reply_before_parsing_it(
+    namespaces, tmp_path, payload, expected
+) -> None:
     folder = _student(tmp_path, _pipe_writer(payload))
     with Worker(folder, timeout=30) as worker:
         out = worker.call("attack", "hijack")

@@ -34,6 +34,13 @@ EXIT_OK, EXIT_DISAGREE, EXIT_BAD_INPUT = 0, 1, 2
 class UsageError(Exception):
     """A request that cannot be carried out as asked (one line, exit code 2)."""
 
+    @classmethod
+    def about(cls, name: str, exc: BaseException) -> UsageError:
+        """``name: message`` on one line, not repeating ``name`` when the message (from
+        `slam_gtsam` or `native`) already starts with it."""
+        text = " ".join(str(exc).split())
+        return cls(text if text.startswith(f"{name}: ") else f"{name}: {text}")
+
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser with every registered subcommand.

@@ -264,7 +264,7 @@ def run(args: argparse.Namespace) -> int:
                     notes=_default_notes(dataset, methods, args.reference, args.inject),
                 )
             except (slam_gtsam.GtsamError, ValueError) as exc:
-                raise UsageError(f"{dataset.name}: {' '.join(str(exc).split())}") from None
+                raise UsageError.about(dataset.name, exc) from None
             verdict = "agree" if comparison.matrix.passed else "DISAGREE"
             _progress(
                 f"[{k}/{len(datasets)}] {dataset.name}: {verdict} ({comparison.seconds:.2f} s)"

@@ -202,7 +202,7 @@ def solve_gtsam(
         try:
             result = slam_gtsam.solve(dataset, config)
         except slam_gtsam.GtsamError as exc:
-            raise UsageError(f"{dataset.name}: {exc}") from None
+            raise UsageError.about(dataset.name, exc) from None
         samples.append(float(result.timings["total"]))
     assert result is not None
     return result, samples
@@ -318,9 +318,9 @@ def run(args: argparse.Namespace) -> int:
     except (SolverUnavailable, ProblemTooLarge) as exc:
         raise UsageError(str(exc)) from None
     except np.linalg.LinAlgError as exc:
-        raise UsageError(f"{dataset.name}: {exc}") from None
+        raise UsageError.about(dataset.name, exc) from None
     except ValueError as exc:  # e.g. a landmark estimate on top of its robot (GN)
-        raise UsageError(f"{dataset.name}: {exc}") from None
+        raise UsageError.about(dataset.name, exc) from None
     threads = "library default" if limit is None else f"{limit} (threadpoolctl)"
     print(f"BLAS threads: {threads}")
     iterative = [r for r in results if r.trace]

@@ -76,9 +76,10 @@ def system_lines(
     """
     suffix = f" {point}" if point else ""
     name = dataset.name
+    not_run = CheckLine(function, f"blocks vs GTSAM{suffix}", "skip", name, "no (A, b) to check")
     if not outcome.ok:
         return SystemCheck(
-            (call_failure(function, f"builds (A, b){suffix}", outcome, name),), False
+            (call_failure(function, f"builds (A, b){suffix}", outcome, name), not_run), False
         )
     value = outcome.value
     if not (isinstance(value, tuple) and len(value) == 2):
@@ -91,6 +92,7 @@ def system_lines(
                     name,
                     f"returned {outcome.types!r}, expected a pair (A, b)",
                 ),
+                not_run,
             ),
             False,
         )

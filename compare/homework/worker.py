@@ -365,6 +365,9 @@ def _where(exc: BaseException, student_dir: Path) -> str | None:
     for frame in traceback.extract_tb(exc.__traceback__):
         if frame.filename.startswith(prefix):
             where = f"{frame.filename[len(prefix) :]}:{frame.lineno} in {frame.name}"
+    filename = exc.filename if isinstance(exc, SyntaxError) else None
+    if isinstance(filename, str) and filename.startswith(prefix):  # the file that does not parse
+        where = f"{filename[len(prefix) :]}:{exc.lineno}"  # type: ignore[attr-defined]
     return where
 
 
