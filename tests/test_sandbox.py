@@ -294,6 +294,31 @@ def test_stale_scratch_folders_are_removed_only_when_dead(tmp_path) -> None:
     assert live.root in sandbox.remove_stale()
 
 
+def test_the_number_of_processes_is_bounded(namespaces, tmp_path) -> None:
+    folder = _student(
+        tmp_path,
+        """
+        import os, time
+        def fork_bomb(n):
+            started = 0
+            for _ in range(n):
+                try:
+                    pid = os.fork()
+                except OSError:
+                    break
+                if pid == 0:
+                    time.sleep(30)
+                    os._exit(0)
+                started += 1
+            return started
+        """,
+    )
+    with Worker(folder, timeout=60) as worker:
+        started = worker.call("attack", "fork_bomb", 500)
+    assert started.ok, started.error
+    assert 0 < started.value < sandbox.MAX_PROCESSES, started.value
+
+
 def test_memory_through_child_processes_is_bounded(namespaces, tmp_path) -> None:
     folder = _student(
         tmp_path,
