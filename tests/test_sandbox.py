@@ -23,7 +23,7 @@ from homework.variants import CORRECT
 
 from compare.cli import main
 from compare.homework import protocol, sandbox
-from compare.homework.runner import Worker
+from compare.homework.runner import Worker, WorkerError
 from compare.homework.worker import COURSE_MODULES
 
 
@@ -479,3 +479,16 @@ def test_only_the_course_dependencies_are_visible() -> None:
     assert not names & sandbox.HIDDEN
     assert not any(n.endswith(".pth") or n.startswith("__editable__") for n in names)
     assert set(COURSE_MODULES) == {"linear", "solvers", "nonlinear", "utils"}
+
+
+def test_a_sandbox_that_fails_to_start_says_why(namespaces, monkeypatch) -> None:
+    original = sandbox.sandbox_command
+
+    def with_a_missing_bind(*args, **kwargs):  # type: ignore[no-untyped-def]
+        command = original(*args, **kwargs)
+        end = command.index("--")
+        return [*command[:end], "--ro-bind", "/nonexistent-slam-xcheck", "/x", *command[end:]]
+
+    monkeypatch.setattr(sandbox, "sandbox_command", with_a_missing_bind)
+    with pytest.raises(WorkerError, match="Can't find source path /nonexistent-slam-xcheck"):
+        Worker(CORRECT).start()

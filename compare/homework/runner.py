@@ -193,16 +193,19 @@ class Worker:
         """Start the child and wait for its ``hello``."""
         command, env = self._command()
         try:
-            self._proc = subprocess.Popen(
-                command,
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.DEVNULL,
-                env=env,
-                cwd=self._tmp,
-                start_new_session=True,
-            )
+            # bwrap's own complaints (a bind that fails) go to a file the sandbox cannot see
+            with open(self._scratch.root / "sandbox.log", "ab") as errors:
+                self._proc = subprocess.Popen(
+                    command,
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    stderr=errors,
+                    env=env,
+                    cwd=self._tmp,
+                    start_new_session=True,
+                )
         except (OSError, sandbox.SandboxError) as exc:
+            self.close()
             raise WorkerError(f"the worker process did not start: {exc}") from None
         hello = self._request({"op": "hello"}, timeout=STARTUP_TIMEOUT)
         if not hello.ok:
@@ -329,6 +332,9 @@ class Worker:
         else:
             text = f"the worker process exited with status {code}"
         tail = self._log_tail()
+        if not tail:
+            raw = sandbox.read_tail(self._scratch.root / "sandbox.log", LOG_TAIL)
+            tail = " ".join(raw.decode(errors="replace").split())
         return f"{text}; last output: {tail}" if tail else text
 
     def _read_line(self, proc: subprocess.Popen[bytes], limit: float) -> bytes:
