@@ -1,7 +1,8 @@
 """slam-xcheck homework: check a course-API implementation against GTSAM, function by function.
 
-The student's files run in a child process (`compare.homework.worker`), which imports this
-package; the public names are therefore resolved lazily (PEP 562), so that the child never
+The student's files run in a child process (`compare.homework.worker`, started as a file
+inside the bubblewrap sandbox of `compare.homework.sandbox`, where this package is not even
+visible); the public names are resolved lazily (PEP 562), so that importing a submodule never
 imports GTSAM or the checks::
 
     from compare.homework import check_homework, HomeworkConfig
@@ -24,6 +25,7 @@ _PUBLIC: dict[str, str] = {
     "Worker": "runner",
     "CallOutcome": "runner",
     "compat_rz": "shims",
+    "SandboxError": "sandbox",
 }
 """Public name -> the submodule that defines it."""
 
