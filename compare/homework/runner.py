@@ -271,7 +271,10 @@ class Worker:
     ) -> CallOutcome:
         if self._proc is None or self._proc.poll() is not None:
             if self._proc is not None:
+                code = self._proc.wait()
                 self._stop()
+                if msg.get("op") == "hello":  # died while starting (bwrap refused, say)
+                    return CallOutcome(False, error=self._death(code), crashed=True)
             if msg.get("op") != "hello":
                 self.restarts += 1
                 self.start()
