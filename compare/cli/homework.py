@@ -32,7 +32,7 @@ GTSAM's, the spy of each factor); ``--json FILE`` the card as JSON::
      "notes": [str], "seconds", "environment": {"python", "numpy", "sandbox"}}
 
 Exit code 0 when every check passes, 1 when any fails, 2 when the folder or a data file
-cannot be used.
+cannot be used, or the sandbox cannot be created and ``--unsandboxed`` was not given.
 """
 
 from __future__ import annotations
