@@ -38,6 +38,13 @@ class CompareError(Exception):
 class UsageError(CompareError, ValueError):
     """A request that cannot be carried out as asked (one line, exit code 2)."""
 
+    @classmethod
+    def about(cls, name: str, exc: BaseException) -> UsageError:
+        """``name: message`` on one line, not repeating ``name`` when the message (from
+        `slam_gtsam` or `native`) already starts with it."""
+        text = " ".join(str(exc).split())
+        return cls(text if text.startswith(f"{name}: ") else f"{name}: {text}")
+
 
 class NumericalFailure(CompareError):
     """A valid dataset whose system a solver could not factorize or solve reliably in double

@@ -66,6 +66,7 @@ class DatasetComparison:
             "n_poses": d.n_poses,
             "n_landmarks": d.n_landmarks,
             "n_observations": d.n_observations,
+            **d.landmark_mapping(),
             "n_rows": d.n_rows,
             "n_cols": d.n_cols,
             "seconds": self.seconds,
@@ -157,13 +158,17 @@ def numerical_failure(
     message = " ".join(str(exc).split()) or type(exc).__name__
     if message.startswith(f"{dataset.name}: "):
         message = message[len(dataset.name) + 2 :]  # GTSAM's messages name it already
-    try:
+    cond = float("nan")
+    if not isinstance(exc, ZeroRangeError):
         A, _ = linearize(dataset, start_point(dataset), prior=prior)
         cond = condition_number(A)
-    except (ZeroRangeError, ValueError):
-        cond = float("nan")
     qr = "QR on A (--method qr_colamd; GTSAM --linear-solver multifrontal_qr)"
-    if not np.isfinite(cond):
+    if isinstance(exc, ZeroRangeError):
+        advice = (
+            "a landmark estimate coincides with its robot, where the bearing and its "
+            "Jacobian are undefined: no solver can linearize there"
+        )
+    elif not np.isfinite(cond):
         advice = (
             "AᵀA is singular or too ill-conditioned to estimate in double precision; "
             f"{qr} may still solve it"

@@ -32,15 +32,15 @@ GTSAM's ``graph.error(values)`` is half of it.
 
 from __future__ import annotations
 
-import zipfile
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from .layout import StateLayout as StateLayout
+from .npz_reader import DEFAULT_LIMITS, NpzError, ReadLimits, read_npz
 from .results import FACTOR_KINDS as FACTOR_KINDS
 from .results import MODELS as MODELS
 from .results import Backend as Backend
@@ -119,6 +119,9 @@ class Dataset:
     """File the dataset came from, if any."""
     model_source: ModelSource = "argument"
     """How `model` was decided (see `resolve_model`)."""
+    dropped_landmarks: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """Indices in the source file of the landmarks dropped because no observation sees them
+    (``drop_unobserved``), int64, sorted; empty when none were."""
 
     @property
     def n_poses(self) -> int:
@@ -166,11 +169,39 @@ class Dataset:
         return self.layout.join(self.gt_traj, self.gt_landmarks)
 
     def summary(self) -> str:
-        """One line: name, model, sizes."""
-        return (
+        """One line: name, model, sizes (and `dropping_note` when landmarks were dropped)."""
+        text = (
             f"{self.name}: {self.model}, {self.n_poses} poses, {self.n_landmarks} landmarks, "
             f"{self.n_observations} observations (A is {self.n_rows} x {self.n_cols})"
         )
+        note = self.dropping_note()
+        return f"{text}; {note}" if note else text
+
+    def dropping_note(self) -> str:
+        """One line naming the dropped landmarks and the renumbering ("" when none were)."""
+        dropped = self.dropped_landmarks
+        if dropped.size == 0:
+            return ""
+        moved = np.flatnonzero(self.landmark_ids != np.arange(self.n_landmarks))
+        if moved.size == 0:
+            kept = "the others keep their indices"
+        else:
+            pairs = ", ".join(f"{int(self.landmark_ids[k])}->{int(k)}" for k in moved[:5])
+            kept = (
+                f"the others are renumbered, file->result {pairs}{' ...' if moved.size > 5 else ''}"
+            )
+        return (
+            f"dropped {dropped.size} unobserved landmark(s) (file indices {_ids_text(dropped)}); "
+            f"{kept} (landmark_ids in the JSON)"
+        )
+
+    def landmark_mapping(self) -> dict[str, list[int]]:
+        """JSON form of the renumbering: ``landmark_ids[k]`` is the file index of landmark
+        ``k`` of this dataset and its results; ``dropped_landmarks`` the file indices dropped."""
+        return {
+            "landmark_ids": [int(j) for j in self.landmark_ids],
+            "dropped_landmarks": [int(j) for j in self.dropped_landmarks],
+        }
 
     def to_npz_dict(self) -> dict[str, np.ndarray]:
         """Arrays in the course schema plus ``model``, ready for ``np.savez``."""
@@ -222,8 +253,8 @@ def resolve_model(
     if "linear" in stem:
         return "linear", "filename"
     raise DatasetError(
-        f"cannot tell the measurement model of {name!r} (no 'model' key, name says neither "
-        "'linear' nor 'nonlinear'); pass --model linear or --model bearing_range"
+        "cannot tell the measurement model: no 'model' key, and the file name says neither "
+        "'linear' nor 'nonlinear'; pass --model linear or --model bearing_range"
     )
 
 
@@ -232,6 +263,7 @@ def load(
     model: str | None = None,
     *,
     drop_unobserved: bool = False,
+    limits: ReadLimits = DEFAULT_LIMITS,
 ) -> Dataset:
     """Load and validate a dataset file.
 
@@ -244,6 +276,9 @@ def load(
     drop_unobserved : bool
         Remove landmarks that no observation sees (they make ``AᵀA`` singular) instead of
         raising; `Dataset.landmark_ids` keeps their original indices.
+    limits : ReadLimits
+        Sizes the file may declare (`native.npz_reader`): checked before anything is
+        decompressed; keys outside the schema are never decompressed.
 
     Returns
     -------
@@ -255,29 +290,10 @@ def load(
         One line naming the file, the key and the problem.
     """
     path = Path(path)
-    if not path.exists():
-        raise DatasetError(f"{path}: no such file")
-    if path.is_dir():
-        raise DatasetError(f"{path}: is a directory, expected an .npz file")
     try:
-        # Through our own file object: decide by signature first (np.load returns a bare
-        # ndarray for .npy, and for other files suggests allow_pickle, which we never use),
-        # and close the file even when np.load fails on a truncated zip (it leaks it).
-        with path.open("rb") as fh:
-            magic = fh.read(6)
-            if magic.startswith(b"\x93NUMPY"):
-                raise DatasetError(f"{path}: a single .npy array, expected an .npz archive")
-            if not magic.startswith(b"PK"):
-                raise DatasetError(f"{path}: not an .npz file (no zip signature)")
-            fh.seek(0)
-            with np.load(fh, allow_pickle=False) as npz:
-                arrays = {
-                    k: _read_member(npz, k, path) for k in npz.files if not k.startswith("__")
-                }
-    except DatasetError:
-        raise
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
-        raise DatasetError(f"{path}: not a readable .npz file ({_one_line(exc)})") from None
+        arrays = read_npz(path, (*REQUIRED_KEYS, "model"), limits)
+    except NpzError as exc:
+        raise DatasetError(str(exc)) from None
     file_model = arrays.pop("model", None)
     model_text = _model_key(file_model, path) if file_model is not None else None
     try:
@@ -321,19 +337,6 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
-def _read_member(npz: Any, key: str, path: Path) -> np.ndarray:
-    try:
-        return np.asarray(npz[key])
-    except ValueError as exc:  # object arrays refuse to load without pickle
-        if "pickle" in str(exc).lower():
-            raise DatasetError(
-                f"{path}: key {key!r} holds Python objects; only numeric arrays are accepted"
-            ) from None
-        raise DatasetError(f"{path}: key {key!r} is unreadable ({_one_line(exc)})") from None
-    except (zipfile.BadZipFile, EOFError, OSError) as exc:
-        raise DatasetError(f"{path}: key {key!r} is unreadable ({_one_line(exc)})") from None
-
-
 def _model_key(value: np.ndarray, path: Path) -> str:
     if value.shape != () or value.dtype.kind not in "US":
         raise DatasetError(f"{path}: key 'model' must be a string, got {value.dtype} {value.shape}")
@@ -374,10 +377,21 @@ def _index_column(values: np.ndarray, name: str, upper: int, what: str) -> np.nd
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
         raise DatasetError(
-            f"key 'observations': {name} {int(rounded[row])} in row {row} is out of range "
+            f"key 'observations': {name} {_index_text(rounded[row])} in row {row} is out of range "
             f"[0, {upper}) ({upper} {what})"
         )
     return rounded.astype(np.int64)
+
+
+def _ids_text(ids: np.ndarray, shown: int = 10) -> str:
+    """``3, 7, 9 ...``: the first ``shown`` indices."""
+    text = ", ".join(str(int(j)) for j in ids[:shown])
+    return text + (" ..." if ids.size > shown else "")
+
+
+def _index_text(value: float) -> str:
+    """An index for a message: its digits, or ``1e+300`` rather than 301 of them."""
+    return str(int(value)) if abs(value) < 1e15 else f"{value:.3g}"
 
 
 def _covariance(arrays: Mapping[str, Any], key: str) -> np.ndarray:
@@ -448,11 +462,9 @@ def _build(
     missing = unobserved_landmarks(n_landmarks, landmark_idx)
     if missing.size:
         if not drop_unobserved:
-            shown = ", ".join(str(int(j)) for j in missing[:10])
-            shown += " ..." if missing.size > 10 else ""
             raise DatasetError(
-                f"{missing.size} landmark(s) never observed (indices {shown}): the system is "
-                "rank-deficient; drop them explicitly (--drop-unobserved)"
+                f"{missing.size} landmark(s) never observed (indices {_ids_text(missing)}): the "
+                "system is rank-deficient; drop them explicitly (--drop-unobserved)"
             )
         keep = np.setdiff1d(landmark_ids, missing)
         remap = np.full(n_landmarks, -1, dtype=np.int64)
@@ -474,4 +486,5 @@ def _build(
         landmark_ids=_readonly(landmark_ids),
         path=path,
         model_source=source,
+        dropped_landmarks=_readonly(missing if drop_unobserved else missing[:0]),
     )

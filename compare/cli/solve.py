@@ -24,6 +24,8 @@ JSON output (``--json FILE``)::
 
     {
       "dataset": {"name", "path", "model", "n_poses", "n_landmarks", "n_observations",
+                  "landmark_ids",        # file index of each result landmark (--drop-unobserved)
+                  "dropped_landmarks",   # file indices dropped as unobserved
                   "n_rows", "n_cols"},
       "repeats": K,
       "blas_threads": N or null,
@@ -203,7 +205,7 @@ def solve_gtsam(
         try:
             result = slam_gtsam.solve(dataset, config)
         except slam_gtsam.GtsamError as exc:
-            raise UsageError(f"{dataset.name}: {exc}") from None
+            raise UsageError.about(dataset.name, exc) from None
         samples.append(float(result.timings["total"]))
     assert result is not None
     return result, samples
@@ -267,6 +269,7 @@ def to_json_document(
             "n_poses": dataset.n_poses,
             "n_landmarks": dataset.n_landmarks,
             "n_observations": dataset.n_observations,
+            **dataset.landmark_mapping(),
             "n_rows": dataset.n_rows,
             "n_cols": dataset.n_cols,
         },
