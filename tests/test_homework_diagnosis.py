@@ -20,18 +20,33 @@ def ref() -> Reference:
 
 
 def course_system(
-    ref: Reference, *, obs_sigma=None, odom_rows_shift=0, flip_obs_b=False, swap_indices=False
+    ref: Reference,
+    *,
+    obs_sigma=None,
+    odom_rows_shift=0,
+    flip_obs_b=False,
+    swap_indices=False,
+    odom_W=None,
+    odom_W_b=None,
+    prior_W=None,
+    obs_entry_flip=None,
 ):
-    """The course's (A, b) from the reference's unwhitened blocks, with optional mistakes."""
+    """The course's (A, b) from the reference's unwhitened blocks, with optional mistakes:
+    ``odom_W`` / ``odom_W_b`` whiten the odometry rows of A / of b, ``prior_W`` weights the
+    prior, ``obs_entry_flip`` (row, col) negates one entry of every observation block."""
     d, t = ref.dataset, ref.table
     W = np.zeros((t.n, 2, 2))
-    W[t.kind == "prior"] = np.eye(2)
-    W[t.kind == "odometry"] = sqrt_information(d.sigma_odom)
+    W[t.kind == "prior"] = np.eye(2) if prior_W is None else prior_W
+    W[t.kind == "odometry"] = sqrt_information(d.sigma_odom) if odom_W is None else odom_W
     W[t.kind == "observation"] = sqrt_information(
         d.sigma_landmark if obs_sigma is None else obs_sigma
     )
     J = np.einsum("krs,ksj->krj", W, t.H)
+    if odom_W_b is not None:
+        W[t.kind == "odometry"] = odom_W_b
     b = np.einsum("krs,ks->kr", W, t.error)
+    if obs_entry_flip is not None:
+        J[t.kind == "observation", obs_entry_flip[0], obs_entry_flip[1]] *= -1
     if flip_obs_b:
         b[t.kind == "observation"] *= -1
     pair = np.arange(t.n)
@@ -120,3 +135,90 @@ def test_pose_and_landmark_indices_swapped(ref):
         f"columns from i); {swapped} observation block(s)"
     )
     assert any(text.startswith(expected) for text in line.diagnosis), line.diagnosis
+
+
+def _diagnosis(line) -> str:
+    assert line.verdict == "fail", line
+    return " ".join(line.diagnosis)
+
+
+def test_a_and_b_whitened_with_different_covariances_are_named(ref):
+    d = ref.dataset
+    lines = run(
+        ref,
+        *course_system(
+            ref,
+            odom_W=sqrt_information(d.sigma_landmark),
+            odom_W_b=sqrt_information(d.sigma_odom),
+        ),
+    )
+    text = _diagnosis(lines["odometry blocks vs GTSAM"])
+    assert text.startswith(
+        "A and b whitened differently: odometry rows of A whitened with Σ_landmark^(-1/2), "
+        "b with Σ_odom^(-1/2)"
+    ), text
+    assert "reproduced to" in text
+
+
+def test_diagonal_only_whitening_is_named_on_a_correlated_covariance(ref):
+    d = ref.dataset
+    W = sqrt_information(d.sigma_odom)
+    assert abs(W[0, 1]) > 1e-3 * abs(W[0, 0]), "the dataset must have a correlated Σ_odom"
+    lines = run(ref, *course_system(ref, odom_W=np.diag(np.diag(W)), odom_W_b=np.diag(np.diag(W))))
+    text = _diagnosis(lines["odometry blocks vs GTSAM"])
+    assert "whitened with only the diagonal of Σ_odom^(-1/2)" in text, text
+    assert "structure: a failing odometry block holds 4 non-zero(s)" in text, text
+
+
+def test_cholesky_factor_used_untransposed_is_named(ref):
+    C = np.linalg.cholesky(np.linalg.inv(ref.dataset.sigma_odom))
+    lines = run(ref, *course_system(ref, odom_W=C, odom_W_b=C))
+    assert "cholesky(Σ_odom⁻¹) untransposed" in _diagnosis(lines["odometry blocks vs GTSAM"])
+
+
+@pytest.mark.parametrize("root", ["cholesky", "cholesky_of_information", "rotated"])
+def test_every_valid_square_root_passes(ref, root):
+    sigma = ref.dataset.sigma_odom
+    if root == "cholesky":
+        W = np.linalg.inv(np.linalg.cholesky(sigma))
+    elif root == "cholesky_of_information":
+        W = np.linalg.cholesky(np.linalg.inv(sigma)).T
+    else:
+        c, s = np.cos(0.7), np.sin(0.7)
+        W = np.array([[c, -s], [s, c]]) @ sqrt_information(sigma)
+    lines = run(ref, *course_system(ref, odom_W=W))
+    assert [line.verdict for line in lines.values()] == ["pass"] * 4
+
+
+def test_one_entry_sign_flip_is_named(ref):
+    lines = run(ref, *course_system(ref, obs_entry_flip=(1, 2)))
+    text = _diagnosis(lines["observation blocks vs GTSAM"])
+    assert "sign flip of one entry: A[1, 2] of every observation block" in text, text
+
+
+@pytest.mark.parametrize("scale", [100.0, 1e-3])
+def test_any_spd_prior_weight_passes_with_a_note(ref, scale):
+    lines = run(ref, *course_system(ref, prior_W=scale * np.eye(2)))
+    line = lines["prior rows 0–1"]
+    assert line.verdict == "pass", line
+    assert any(f"prior weight {scale:.4g}·I, not I" in d for d in line.diagnosis), line
+    assert any("only the marginal covariances differ" in d for d in line.diagnosis)
+    P = np.array([[2.0, 0.5], [0.0, 3.0]])
+    lines = run(ref, *course_system(ref, prior_W=P))
+    assert lines["prior rows 0–1"].verdict == "pass"
+    assert "prior weight P with PᵀP" in " ".join(lines["prior rows 0–1"].diagnosis)
+
+
+def test_a_singular_prior_weight_fails_and_says_so(ref):
+    lines = run(ref, *course_system(ref, prior_W=np.array([[1.0, 0.0], [0.0, 0.0]])))
+    assert "the prior's weight is singular" in _diagnosis(lines["prior rows 0–1"])
+
+
+def test_an_unrecognised_mistake_says_what_was_tried(ref):
+    rng = np.random.default_rng(3)
+    lines = run(ref, *course_system(ref, odom_W=rng.normal(size=(2, 2))))
+    text = _diagnosis(lines["odometry blocks vs GTSAM"])
+    assert "differ in a way no diagnosis recognises" in text, text
+    for family in ("whitening (A, b)", "sign flip", "row offset", "wrong column"):
+        assert family in text, text
+    assert "closest:" in text, text

@@ -134,6 +134,8 @@ class Cut:
     """Σ v² of the row pair's entries outside the factor's columns, shape (m,)."""
     stray_grad: np.ndarray
     """‖Σ v b‖ contribution of those entries to Aᵀb, shape (m,)."""
+    stray_count: np.ndarray
+    """Number of those entries, int64, shape (m,)."""
 
     @property
     def gram(self) -> np.ndarray:
@@ -165,11 +167,12 @@ def cut(student: StudentRows, pairs: np.ndarray, columns: np.ndarray) -> Cut:
     sub = np.zeros((m, 2, 4))
     stray = np.zeros(m)
     stray_g2 = np.zeros(m)
+    stray_n = np.zeros(m, dtype=np.int64)
     rhs = np.zeros((m, 2))
     valid = (pairs >= 0) & (2 * pairs + 1 < student.b.size)
     rhs[valid] = student.b[2 * pairs[valid, None] + np.arange(2)]
     if m == 0:
-        return Cut(sub, rhs, stray, stray)
+        return Cut(sub, rhs, stray, stray, stray_n)
     # Map every student entry to the requests that name its row pair.
     order = np.argsort(pairs, kind="stable")
     sorted_pairs = pairs[order]
@@ -188,9 +191,10 @@ def cut(student: StudentRows, pairs: np.ndarray, columns: np.ndarray) -> Cut:
     lc = match.argmax(axis=1)
     np.add.at(sub, (req[has], r_local[has], lc[has]), v[has])
     np.add.at(stray, req[~has], v[~has] ** 2)
+    np.add.at(stray_n, req[~has], 1)
     # Stray entries contribute v * b_row to Aᵀb at their own columns.
     np.add.at(stray_g2, req[~has], (v[~has] * rhs[req[~has], r_local[~has]]) ** 2)
-    return Cut(sub, rhs, stray, np.sqrt(stray_g2))
+    return Cut(sub, rhs, stray, np.sqrt(stray_g2), stray_n)
 
 
 @dataclass(frozen=True)

@@ -14,9 +14,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from native.dataset import Dataset
-from native.noise import sqrt_information
 
-from .blocks import FactorTable, StudentRows, block_errors, compare_factors, whole_system
+from .blocks import FactorTable, StudentRows, compare_factors, whole_system
 from .card import CheckLine
 from .common import (
     call_failure,
@@ -27,6 +26,7 @@ from .common import (
     type_remarks,
 )
 from .diagnosis import diagnose
+from .equivalence import prior_verdict
 from .reference import Reference
 from .runner import CallOutcome, Worker
 from .tolerances import BLOCK_RTOL
@@ -138,7 +138,7 @@ def system_lines(
     student = StudentRows.from_system(A, b_arr, M)
     c, errors = compare_factors(student, table)
     failed = errors.failed
-    prior_ok, prior_note = _prior_verdict(table, c, dataset)
+    prior_ok, prior_note = prior_verdict(table, c, dataset.sigma_odom)
     failed[0] = not prior_ok
     kinds = ("prior", "odometry", "observation")
     findings_by_kind = {}
@@ -242,40 +242,6 @@ def _kind_line(
         detail = f"{n} block(s), worst rel. error AᵢᵀAᵢ {fmt(worst_gram)}, Aᵢᵀbᵢ {fmt(worst_grad)}"
         diagnosis = tuple(notes)
     return CheckLine(function, title + suffix, "fail" if n_bad else "pass", name, detail, diagnosis)
-
-
-def _prior_verdict(table: FactorTable, c, dataset: Dataset) -> tuple[bool, list[str]]:
-    """The prior passes as GTSAM's (unit weight, b = -r0), or as an equivalent course
-    convention: b = 0 (anchors the step, equal at the course's start r0 = 0), or the
-    errata's Σ_odom weight."""
-    gram_s, grad_s = c.gram[:1], c.grad[:1]
-    stray_e, stray_g = c.stray_energy[:1], c.stray_grad[:1]
-    gram_r, grad_r = table.gram[:1], table.grad[:1]
-    W = sqrt_information(dataset.sigma_odom)
-    info = np.zeros((1, 4, 4))
-    info[0, :2, :2] = W.T @ W
-    g_odom = np.zeros((1, 4))
-    g_odom[0, :2] = (W.T @ W) @ table.error[0]
-    variants = [
-        ("", gram_r, grad_r),
-        (
-            "prior b = 0 (anchors the step at pose 0, not the pose; the same as GTSAM's "
-            "b = -r0 wherever r0 = 0, as at the course's start)",
-            gram_r,
-            np.zeros((1, 4)),
-        ),
-        (
-            "prior whitened with Σ_odom^(-1/2) (the course errata's weight; same estimate)",
-            info,
-            g_odom,
-        ),
-        ("prior whitened with Σ_odom^(-1/2) and b = 0", info, np.zeros((1, 4))),
-    ]
-    for note, g, v in variants:
-        err = block_errors(gram_s, grad_s, g, v, stray_e, stray_g)
-        if err.gram[0] <= BLOCK_RTOL and err.grad[0] <= BLOCK_RTOL:
-            return True, [note] if note else []
-    return False, []
 
 
 def _shape_diagnosis(problems: list[str], shape_a, dataset: Dataset) -> list[str]:

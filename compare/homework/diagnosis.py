@@ -1,34 +1,29 @@
 """Recognising what is wrong in a student's blocks, not only that something is.
 
-Each diagnosis is a *hypothesis* about the mistake, turned into the blocks it would
-produce, and tested on the failing measurements (`blocks.block_errors` within
-`HYPOTHESIS_RTOL`). A measurement is explained by the first hypothesis that reproduces it;
-the report names each hypothesis with how many measurements it explains and an example.
+Each diagnosis is a *hypothesis* about the mistake (`hypotheses`: the families, listed),
+turned into the blocks it would produce and tested on the failing measurements
+(`blocks.block_errors` within `HYPOTHESIS_RTOL`). A measurement is explained by the first
+hypothesis that reproduces it; the report names each hypothesis with how many
+measurements it explains, an example and the evidence (how exactly it reproduces them,
+and the ratio of ``AᵀA`` traces). The search is bounded: when nothing matches, the card
+says how many hypotheses of which families were tried, and which came closest.
 
-Placement (rows, columns), tested by cutting the student's rows elsewhere::
+Order of the search (the likelier story first where two hypotheses give the same blocks)::
 
-    row offset       measurement q sits in row pair q + d (d = ±1..±3): the rows it should
-                     own are left zero or overwritten by another measurement
-    same rows        every measurement of a kind written into one row pair
-    wrong column     pose/landmark indices swapped, landmark offset missing or using
-                     n_landmarks, index off by one
+    row placement    measurement q in row pair q + d (d = ±1..±3)
+    signs, bearings  b = h - z, a half of H negated, a row of H negated, bearing off by π,
+                     wrapped to [0, 2π), not wrapped, range residual wrapped
+    whitening        A = W_A H, b = W_b e over every pair (W_A, W_b) of the family
+    rows             one entry of A or b negated, halves transposed, parts kept
+    columns          swapped / shifted / 1-based indices
 
-Values (right rows and columns), tested against rebuilt blocks ``G = Hᵀ C⁻¹ H``,
-``g = Hᵀ C⁻¹ e`` (``H`` unwhitened, ``e = z - h``)::
-
-    wrong covariance        C = the other measurement's Σ
-    missing whitening       C = I
-    Σ⁻¹ for Σ^{-1/2}        C = Σ²        (A = Σ⁻¹ H)
-    Σ^{1/2} for Σ^{-1/2}    C = Σ⁻¹
-    b (or A) not whitened   g = Hᵀ Σ^{-1/2} e  (or G = HᵀH)
-    sign flip               g = -g_ref; one variable's half negated
-    bearing row sign        H with its bearing (or range) row negated
-    bearing not wrapped     e with the raw bearing difference
+The structure of ``A`` (non-zeros per block against the course's ``Σ^{-1/2} H``) is added
+as evidence when it differs.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +31,15 @@ import numpy as np
 from native.noise import sqrt_information
 
 from .blocks import Cut, FactorTable, StudentRows, block_errors, cut
+from .hypotheses import (
+    Hypothesis,
+    counted,
+    covariance_names,
+    placement_hypotheses,
+    row_hypotheses,
+    sign_and_bearing_hypotheses,
+    whitening_family,
+)
 from .tolerances import HYPOTHESIS_RTOL
 
 MAX_EXAMPLES = 3
@@ -43,6 +47,10 @@ MAX_EXAMPLES = 3
 
 ROW_SHIFTS: tuple[int, ...] = (-1, 1, -2, 2, -3, 3)
 """Row-pair offsets tried for the row-offset diagnosis (most likely first)."""
+
+NNZ_RTOL = 1e-12
+"""An entry of the course's ``Σ^{-1/2} H`` below this fraction of the block's largest is a
+structural zero (for the non-zero pattern evidence)."""
 
 
 @dataclass(frozen=True)
@@ -57,31 +65,24 @@ class Finding:
     """Failing measurements it explains."""
 
 
-@dataclass(frozen=True)
-class Hypothesis:
-    """A suspected mistake: where the student's blocks would be, and what they would hold."""
+@dataclass
+class _Search:
+    """Bookkeeping of one search: what was tried, what came closest."""
 
-    name: str
-    """Short name (``row offset``)."""
-    message: Callable[[np.ndarray], str]
-    """Sentence for the explained measurements (indices into the table)."""
-    pairs: np.ndarray
-    """Student row pair to cut for each failing measurement, shape (m,)."""
-    columns: np.ndarray
-    """Columns to cut at, shape (m, 4)."""
-    gram: np.ndarray
-    """Expected ``AᵢᵀAᵢ`` under the hypothesis, shape (m, 4, 4)."""
-    grad: np.ndarray
-    """Expected ``Aᵢᵀbᵢ``, shape (m, 4)."""
-    valid: np.ndarray | None = None
-    """Measurements the hypothesis applies to (others cannot match), shape (m,)."""
+    tried: Counter[str]
+    best: tuple[float, str] = (np.inf, "")
+
+    def saw(self, name: str, errors: np.ndarray, label: str) -> None:
+        self.tried[name] += 1
+        if errors.size:
+            e = float(np.median(errors))
+            if e < self.best[0]:
+                self.best = (e, label)
 
 
-def _info_blocks(H: np.ndarray, C_inv: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``Hᵀ C⁻¹ H`` and ``Hᵀ C⁻¹ e`` for a stack of H (m, 2, 4), one C⁻¹ (2, 2), e (m, 2)."""
-    gram = np.einsum("kri,rs,ksj->kij", H, C_inv, H)
-    grad = np.einsum("kri,rs,ks->ki", H, C_inv, e)
-    return gram, grad
+def _rows_blocks(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``JᵀJ`` and ``Jᵀr`` of rows J (m, 2, 4), r (m, 2)."""
+    return np.einsum("kri,krj->kij", J, J), np.einsum("kri,kr->ki", J, r)
 
 
 def _ids(table: FactorTable, ks: np.ndarray) -> str:
@@ -92,6 +93,14 @@ def _ids(table: FactorTable, ks: np.ndarray) -> str:
 
 def _rows(p: int) -> str:
     return f"rows {2 * p}–{2 * p + 1}"
+
+
+def _evidence(err: np.ndarray, gram_s: np.ndarray, gram_r: np.ndarray) -> str:
+    """``reproduced to 3e-16; AᵀA trace ratio 0.944``."""
+    tr_s = np.trace(gram_s, axis1=1, axis2=2)
+    tr_r = np.trace(gram_r, axis1=1, axis2=2)
+    ratio = float(np.median(tr_s / np.where(tr_r > 0, tr_r, 1.0)))
+    return f" [reproduced to {float(np.max(err)):.0e}; AᵀA trace ratio to GTSAM's {ratio:.4g}]"
 
 
 def diagnose(
@@ -125,7 +134,8 @@ def diagnose(
     Returns
     -------
     list of Finding
-        Recognised patterns, most explained first; an "unrecognised" finding for the rest.
+        Recognised patterns, most explained first; an "unrecognised" finding for the rest
+        (naming the hypotheses tried and the closest).
     """
     failing = np.asarray(failing, dtype=np.int64)
     if failing.size == 0:
@@ -152,37 +162,30 @@ def diagnose(
             )
             return findings
 
-    rows, columns = _placement_hypotheses(table, left, kind, n_poses, n_landmarks)
-    values = _value_hypotheses(table, left, kind, sigma_odom, sigma_landmark)
-    # Values before columns: for the linear model, the robot/landmark column swap and the
-    # sign flip are the same matrix, and the sign flip is the likelier story.
-    hypotheses = rows + values + columns
+    search = _Search(Counter())
+
+    def describe(hit: np.ndarray) -> str:
+        return _ids(table, hit)
+
+    rows, columns = placement_hypotheses(
+        table, left, kind, n_poses, n_landmarks, ROW_SHIFTS, describe
+    )
     explained = np.zeros(left.size, dtype=bool)
-    for hyp in hypotheses:
-        todo = ~explained if hyp.valid is None else ~explained & hyp.valid
-        if not todo.any():
-            continue
-        idx = np.flatnonzero(todo)
-        c = cut(student, hyp.pairs[idx], hyp.columns[idx])
-        moved = hyp.name == "row offset"
-        # A moved measurement may share its new rows with leftovers of the one it
-        # overwrote (COO entries add up): judge it at its own columns only.
-        err = block_errors(
-            c.gram,
-            c.grad,
-            hyp.gram[idx],
-            hyp.grad[idx],
-            None if moved else c.stray_energy,
-            None if moved else c.stray_grad,
-        )
-        ok = (err.gram <= HYPOTHESIS_RTOL) & (err.grad <= HYPOTHESIS_RTOL)
-        if moved:
-            ok &= ~c.empty  # an empty pair holds nothing
-        if not ok.any():
-            continue
-        hit = idx[ok]
-        explained[hit] = True
-        findings.append(Finding(hyp.name, hyp.message(left[hit]), int(hit.size)))
+    sigmas = (sigma_odom, sigma_landmark)
+    values = sign_and_bearing_hypotheses(table, left, kind, *sigmas, describe)
+    findings += _run(table, student, left, kind, rows + values, explained, search)
+    if kind != "prior":
+        findings += _whitening_search(table, left, kind, *sigmas, student_cut, explained, search)
+        own, _ = covariance_names(kind)
+        W = sqrt_information(sigma_odom if kind == "odometry" else sigma_landmark)
+        row_hyps = [
+            Hypothesis(name, counted(text, kind, describe), left, table.columns[left], *blocks)
+            for name, text, J, r in row_hypotheses(table, left, kind, W, own)
+            for blocks in [_rows_blocks(J, r)]
+        ]
+        findings += _run(table, student, left, kind, row_hyps + columns, explained, search)
+    else:
+        findings += _prior_findings(table, student_cut, left, explained)
 
     # -- Rows that hold nothing, and what the others hold instead. ----------------------
     empty = student_cut.empty[left]
@@ -215,8 +218,203 @@ def diagnose(
             )
             occupied = occupied[~np.isin(occupied, [p for p, _ in held])]
         if occupied.size:
-            findings.append(_unrecognised(table, student_cut, occupied, kind))
-    return sorted(findings, key=lambda f: -f.count)
+            findings.append(_unrecognised(table, student_cut, occupied, kind, search))
+    structure = _structure(table, student_cut, left, kind, sigma_odom, sigma_landmark)
+    return sorted(findings, key=lambda f: -f.count) + structure
+
+
+def _run(
+    table: FactorTable,
+    student: StudentRows,
+    left: np.ndarray,
+    kind: str,
+    hypotheses: list[Hypothesis],
+    explained: np.ndarray,
+    search: _Search,
+) -> list[Finding]:
+    """Try ``hypotheses`` in order on the unexplained measurements (updates ``explained``)."""
+    findings = []
+    for hyp in hypotheses:
+        todo = ~explained if hyp.valid is None else ~explained & hyp.valid
+        if not todo.any():
+            continue
+        idx = np.flatnonzero(todo)
+        c = cut(student, hyp.pairs[idx], hyp.columns[idx])
+        moved = hyp.name == "row offset"
+        # A moved measurement may share its new rows with leftovers of the one it
+        # overwrote (COO entries add up): judge it at its own columns only.
+        err = block_errors(
+            c.gram,
+            c.grad,
+            hyp.gram[idx],
+            hyp.grad[idx],
+            None if moved else c.stray_energy,
+            None if moved else c.stray_grad,
+        )
+        worst = np.maximum(err.gram, err.grad)
+        search.saw(hyp.name, worst, hyp.message(left[idx[:1]]).split(";")[0])
+        ok = worst <= HYPOTHESIS_RTOL
+        if moved:
+            ok &= ~c.empty  # an empty pair holds nothing
+        if not ok.any():
+            continue
+        hit = idx[ok]
+        explained[hit] = True
+        evidence = _evidence(worst[ok], c.gram[ok], table.gram[left[hit]])
+        findings.append(Finding(hyp.name, hyp.message(left[hit]) + evidence, int(hit.size)))
+    return findings
+
+
+def _whitening_search(
+    table: FactorTable,
+    left: np.ndarray,
+    kind: str,
+    sigma_odom: np.ndarray,
+    sigma_landmark: np.ndarray,
+    c_all: Cut,
+    explained: np.ndarray,
+    search: _Search,
+) -> list[Finding]:
+    """Every pair (W_A, W_b) of `hypotheses.whitening_family`: ``A = W_A H``,
+    ``b = W_b e``. ``AᵀA`` depends on W_A alone, so it is matched first and the pairs are
+    tried only where it matches (updates ``explained``)."""
+    odometry = kind == "odometry"
+    own, other = (sigma_odom, sigma_landmark) if odometry else (sigma_landmark, sigma_odom)
+    own_name, other_name = covariance_names(kind)
+    family = whitening_family(own, other, own_name, other_name)
+    H, e = table.H[left], table.error[left]
+    gram_s, grad_s = c_all.gram[left], c_all.grad[left]
+    stray_e, stray_g = c_all.stray_energy[left], c_all.stray_grad[left]
+    zeros = np.zeros_like(grad_s)
+    grams, gram_ok = [], []
+    for w in family:
+        J = np.einsum("rs,ksj->krj", w.W, H)
+        g = np.einsum("kri,krj->kij", J, J)
+        grams.append((J, g))
+        gram_ok.append(block_errors(gram_s, zeros, g, zeros, stray_e).gram <= HYPOTHESIS_RTOL)
+    pairs = []
+    for ia, a in enumerate(family):
+        for ib, b in enumerate(family):
+            if ia == ib and a.valid:
+                continue  # the correct system
+            priority = 0 if ia == ib else (1 if a.symmetric_root or b.symmetric_root else 2)
+            pairs.append((priority, ia, ib))
+    pairs.sort()
+    search.tried["whitening (A, b)"] += len(pairs)
+    findings = []
+    for _, ia, ib in pairs:
+        todo = ~explained & gram_ok[ia]
+        if not todo.any():
+            continue
+        idx = np.flatnonzero(todo)
+        J, g = grams[ia]
+        r = e[idx] @ family[ib].W.T
+        v = np.einsum("kri,kr->ki", J[idx], r)
+        err = block_errors(gram_s[idx], grad_s[idx], g[idx], v, stray_e[idx], stray_g[idx])
+        worst = np.maximum(err.gram, err.grad)
+        ok = worst <= HYPOTHESIS_RTOL
+        if not ok.any():
+            continue
+        hit = idx[ok]
+        explained[hit] = True
+        name, text = _whitening_text(family[ia], family[ib], ia == ib, kind, own, other)
+        evidence = _evidence(worst[ok], gram_s[hit], table.gram[left[hit]])
+        findings.append(
+            Finding(
+                name,
+                f"{text}; {hit.size} {kind} block(s), e.g. {_ids(table, left[hit])}{evidence}",
+                int(hit.size),
+            )
+        )
+    return findings
+
+
+def _whitening_text(a, b, same: bool, kind: str, own, other) -> tuple[str, str]:
+    own_name, other_name = covariance_names(kind)
+    if same:
+        if a.label == f"{other_name}^(-1/2)":
+            ratio = np.trace(own) / np.trace(other)
+            return (
+                "wrong covariance",
+                f"wrong covariance: {kind} rows whitened with {other_name} instead of "
+                f"{own_name} (AᵀA off by a factor {ratio:.3g} = tr {own_name} / tr {other_name})",
+            )
+        if a.label.startswith("I "):
+            return (
+                "missing whitening",
+                f"missing whitening: {kind} rows are H and z - h(x) without {own_name}^(-1/2) "
+                f"(AᵀA off by a factor ~{np.trace(own) / 2:.3g} = tr {own_name} / 2)",
+            )
+        if a.label == f"{own_name}⁻¹":
+            return (
+                "whitening power",
+                f"whitened with {own_name}⁻¹ instead of {own_name}^(-1/2) (A = Σ⁻¹ H, "
+                "b = Σ⁻¹ (z - h))",
+            )
+        return "whitening", f"{kind} rows (A and b) whitened with {a.label} instead of " + (
+            f"{own_name}^(-1/2)"
+        )
+    if a.symmetric_root and b.label.startswith("I "):
+        return (
+            "missing whitening",
+            f"b not whitened: the {kind} rows of A are whitened but b holds z - h(x) without "
+            f"{own_name}^(-1/2)",
+        )
+    if a.label.startswith("I ") and b.symmetric_root:
+        return (
+            "missing whitening",
+            f"A not whitened: b holds {own_name}^(-1/2) (z - h(x)) but the {kind} rows of A "
+            "are H without it",
+        )
+    return (
+        "whitening",
+        f"A and b whitened differently: {kind} rows of A whitened with {a.label}, b with "
+        f"{b.label} (both must use the same square root of {own_name}⁻¹)",
+    )
+
+
+def _prior_findings(
+    table: FactorTable, c: Cut, left: np.ndarray, explained: np.ndarray
+) -> list[Finding]:
+    """The prior's own mistakes: a weight that does not anchor pose 0, a wrong b."""
+    k = int(left[0])
+    if explained[0] or c.empty[k]:
+        return []
+    G = c.gram[k][:2, :2]
+    g = c.grad[k][:2]
+    eig = np.linalg.eigvalsh(0.5 * (G + G.T))
+    out = []
+    if c.stray_energy[k] > 0:
+        out.append(
+            Finding(
+                "prior columns",
+                "the prior rows (0–1) have entries outside pose 0's columns (0, 1): the prior "
+                "must anchor pose 0 only",
+                1,
+            )
+        )
+    elif eig[0] <= 1e-12 * max(eig[-1], np.finfo(float).tiny):
+        out.append(
+            Finding(
+                "prior weight",
+                f"the prior's weight is singular (AᵀA of rows 0–1 has eigenvalues "
+                f"{eig[0]:.3g}, {eig[-1]:.3g}): pose 0 is not anchored, AᵀA is singular",
+                1,
+            )
+        )
+    else:
+        r0 = -table.grad[k][:2]  # GTSAM's unit prior: g = -r0
+        expect = G @ (-r0)
+        if np.allclose(g, -expect, rtol=1e-6, atol=1e-12):
+            text = "the prior's b has the wrong sign: b = P r0 instead of P (0 - r0)"
+        else:
+            text = (
+                f"the prior's Aᵀb is {np.round(g, 6).tolist()}; with its weight it must be "
+                f"{np.round(expect, 6).tolist()} (b = P (0 - r0)) or 0 (b = 0, the course's)"
+            )
+        out.append(Finding("prior b", text, 1))
+    explained[0] = True
+    return out
 
 
 def _holders(
@@ -247,240 +445,9 @@ def _holders(
     return sorted(found.items())
 
 
-def _placement_hypotheses(
-    table: FactorTable, ks: np.ndarray, kind: str, n_poses: int, n_landmarks: int
-) -> tuple[list[Hypothesis], list[Hypothesis]]:
-    """Row-offset hypotheses, and wrong-column hypotheses."""
-    gram, grad, cols = table.gram[ks], table.grad[ks], table.columns[ks]
-    out: list[Hypothesis] = []
-    columns: list[Hypothesis] = []
-    for d in ROW_SHIFTS:
-
-        def shifted(hit: np.ndarray, d: int = d) -> str:
-            q = int(hit[0])
-            way = "earlier" if d < 0 else "later"
-            return (
-                f"row offset off by {abs(d)} measurement(s): {hit.size} {kind} block(s) sit "
-                f"{2 * abs(d)} rows {way} than the course's order, e.g. "
-                f"{table.describe(q)} is in {_rows(q + d)} instead of {_rows(q)}"
-                + (
-                    f", overwriting {table.describe(q + d)}"
-                    if 0 <= q + d < table.n and table.kind[q + d] != kind
-                    else ""
-                )
-            )
-
-        out.append(Hypothesis("row offset", shifted, ks + d, cols, gram, grad))
-    if kind == "prior":
-        return out, columns
-    pose, other = table.pose_id[ks], table.other_id[ks]
-    lm0 = 2 * n_poses
-
-    def blocks(first: np.ndarray, second: np.ndarray) -> np.ndarray:
-        return np.column_stack([first, first + 1, second, second + 1]).astype(np.int64)
-
-    if kind == "observation":
-        candidates = [
-            (
-                "landmark j placed at pose j's columns (the 2·n_poses landmark offset is missing)",
-                blocks(2 * pose, 2 * other),
-            ),
-            (
-                "pose and landmark indices swapped (pose columns from j, landmark columns from i)",
-                blocks(2 * other, lm0 + 2 * pose),
-            ),
-            (
-                "landmark columns start at 2·n_landmarks instead of 2·n_poses",
-                blocks(2 * pose, 2 * n_landmarks + 2 * other),
-            ),
-            (
-                "landmark index off by one (columns of landmark j-1)",
-                blocks(2 * pose, lm0 + 2 * (other - 1)),
-            ),
-            (
-                "landmark index off by one (columns of landmark j+1)",
-                blocks(2 * pose, lm0 + 2 * (other + 1)),
-            ),
-            (
-                "pose index off by one (columns of pose i-1)",
-                blocks(2 * (pose - 1), lm0 + 2 * other),
-            ),
-            (
-                "pose index off by one (columns of pose i+1)",
-                blocks(2 * (pose + 1), lm0 + 2 * other),
-            ),
-        ]
-    else:  # odometry t: poses (t, t+1)
-        candidates = [
-            ("odometry columns off by one pose (poses t+1, t+2)", blocks(2 * other, 2 * other + 2)),
-            ("odometry columns off by one pose (poses t-1, t)", blocks(2 * pose - 2, 2 * pose)),
-            ("odometry poses swapped (columns of t+1, then t)", blocks(2 * other, 2 * pose)),
-        ]
-    n_cols = 2 * (n_poses + n_landmarks)
-    for text, c in candidates:
-        valid = np.all((c >= 0) & (c < n_cols), axis=1) & np.any(c != cols, axis=1)
-
-        def wrong_column(hit: np.ndarray, text: str = text) -> str:
-            return f"wrong column: {text}; {hit.size} {kind} block(s), e.g. {_ids(table, hit)}"
-
-        columns.append(Hypothesis("wrong column", wrong_column, ks, c, gram, grad, valid))
-    return out, columns
-
-
-def _value_hypotheses(
-    table: FactorTable,
-    ks: np.ndarray,
-    kind: str,
-    sigma_odom: np.ndarray,
-    sigma_landmark: np.ndarray,
-) -> list[Hypothesis]:
-    cols = table.columns[ks]
-    gram_r, grad_r = table.gram[ks], table.grad[ks]
-    H, e, e_raw = table.H[ks], table.error[ks], table.raw_error[ks]
-    out: list[Hypothesis] = []
-
-    def hyp(name: str, text: str, gram: np.ndarray, grad: np.ndarray, valid=None) -> None:
-        def message(hit: np.ndarray) -> str:
-            return f"{text}; {hit.size} {kind} block(s), e.g. {_ids(table, hit)}"
-
-        out.append(Hypothesis(name, message, ks, cols, gram, grad, valid))
-
-    if kind == "prior":
-        return out
-    own, other = (
-        (sigma_odom, sigma_landmark) if kind == "odometry" else (sigma_landmark, sigma_odom)
-    )
-    own_name, other_name = (
-        ("Σ_odom", "Σ_landmark") if kind == "odometry" else ("Σ_landmark", "Σ_odom")
-    )
-    ratio = np.trace(own) / np.trace(other)
-    if not np.allclose(own, other, rtol=1e-12, atol=0):
-        g, v = _info_blocks(H, np.linalg.inv(other), e)
-        hyp(
-            "wrong covariance",
-            f"wrong covariance: {kind} rows whitened with {other_name} instead of {own_name} "
-            f"(AᵀA off by a factor {ratio:.3g} = tr {own_name} / tr {other_name})",
-            g,
-            v,
-        )
-        g, v = _info_blocks(H, np.linalg.inv(other @ other), e)
-        hyp(
-            "wrong covariance",
-            f"wrong covariance: {kind} rows whitened with {other_name}⁻¹ (instead of "
-            f"{own_name}^(-1/2))",
-            g,
-            v,
-        )
-    eye = np.eye(2)
-    W = sqrt_information(own)
-    g, v = _info_blocks(H, eye, e)
-    hyp(
-        "missing whitening",
-        f"missing whitening: {kind} rows are H and z - h(x) without {own_name}^(-1/2) "
-        f"(AᵀA off by a factor ~{np.trace(own) / 2:.3g} = tr {own_name} / 2)",
-        g,
-        v,
-    )
-    g, v = _info_blocks(H, np.linalg.inv(own @ own), e)
-    hyp(
-        "whitening power",
-        f"whitened with {own_name}⁻¹ instead of {own_name}^(-1/2) (A = Σ⁻¹ H, b = Σ⁻¹ (z - h))",
-        g,
-        v,
-    )
-    g, v = _info_blocks(H, own, e)
-    hyp(
-        "whitening power",
-        f"whitened with {own_name}^(1/2) instead of {own_name}^(-1/2)",
-        g,
-        v,
-    )
-    hyp(
-        "missing whitening",
-        f"b not whitened: the {kind} rows of A are whitened but b holds z - h(x) without "
-        f"{own_name}^(-1/2)",
-        gram_r,
-        np.einsum("kri,rs,ks->ki", H, W, e),
-    )
-    hyp(
-        "missing whitening",
-        f"A not whitened: b holds {own_name}^(-1/2) (z - h(x)) but the {kind} rows of A are "
-        "H without it",
-        np.einsum("kri,krj->kij", H, H),
-        np.einsum("kri,rs,ks->ki", H, W, e),
-    )
-    hyp(
-        "sign flip",
-        f"sign flip: AᵀA matches but Aᵀb has the opposite sign: the {kind} Jacobian is -H "
-        "(or b = h(x) - z instead of z - h(x); for a function of l - r, as both of the "
-        "course's measurements are, also what swapping the two variables' columns gives)",
-        gram_r,
-        -grad_r,
-    )
-    first, second = np.diag([-1.0, -1.0, 1.0, 1.0]), np.diag([1.0, 1.0, -1.0, -1.0])
-    names = ("pose t", "pose t+1") if kind == "odometry" else ("robot", "landmark")
-    for D, who in ((first, names[0]), (second, names[1])):
-        flipped = D @ gram_r @ D
-        hyp(
-            "sign flip",
-            f"sign flip: the {who} half of the {kind} Jacobian has the wrong sign",
-            flipped,
-            np.einsum("ij,kj->ki", D, grad_r),
-        )
-        hyp(
-            "sign flip",
-            f"sign flip: the {names[1] if who == names[0] else names[0]} half of the {kind} "
-            "Jacobian has the wrong sign (and b = h - z)",
-            flipped,
-            -np.einsum("ij,kj->ki", D, grad_r),
-        )
-    if kind == "observation":
-        info = np.linalg.inv(own)
-        for row, what in ((0, "bearing"), (1, "range")):
-            S = np.eye(2)
-            S[row, row] = -1.0
-            Hs = np.einsum("rs,ksj->krj", S, H)
-            g, v = _info_blocks(Hs, info, e)
-            hyp(
-                "sign flip",
-                f"sign flip: the {what} row of the measurement Jacobian has the wrong sign",
-                g,
-                v,
-            )
-        e_pi = e.copy()
-        e_pi[:, 0] = np.mod(e[:, 0] + 2 * np.pi, 2 * np.pi) - np.pi
-        g, v = _info_blocks(H, info, e_pi)
-        hyp(
-            "bearing off by π",
-            "the predicted bearing is off by π (arctan(dy/dx) instead of arctan2(dy, dx), or "
-            "the angle from the landmark to the robot)",
-            gram_r,
-            v,
-        )
-        e_02 = e.copy()
-        e_02[:, 0] = np.mod(e[:, 0], 2 * np.pi)
-        g, v = _info_blocks(H, info, e_02)
-        hyp(
-            "bearing wrapped to [0, 2π)",
-            "bearing residual wrapped to [0, 2π) instead of [-π, π) (check warp2pi)",
-            gram_r,
-            v,
-            e[:, 0] < 0,
-        )
-        unwrapped = np.abs(e_raw[:, 0] - e[:, 0]) > 1.0
-        g, v = _info_blocks(H, info, e_raw)
-        hyp(
-            "bearing not wrapped",
-            "bearing residual not wrapped: z_bearing - h_bearing is used as is instead of "
-            "warp2pi(...) (the residual is off by a multiple of 2π)",
-            gram_r,
-            v,
-            unwrapped,
-        )
-    return out
-
-
-def _unrecognised(table: FactorTable, c: Cut, ks: np.ndarray, kind: str) -> Finding:
+def _unrecognised(
+    table: FactorTable, c: Cut, ks: np.ndarray, kind: str, search: _Search
+) -> Finding:
     gram_r, grad_r = table.gram[ks], table.grad[ks]
     errs = block_errors(
         c.gram[ks], c.grad[ks], gram_r, grad_r, c.stray_energy[ks], c.stray_grad[ks]
@@ -497,9 +464,51 @@ def _unrecognised(table: FactorTable, c: Cut, ks: np.ndarray, kind: str) -> Find
         what = f"AᵀA off by a factor ~{ratio:.3g} (trace ratio) and Aᵀb wrong"
     else:
         what = f"AᵀA off by a factor ~{ratio:.3g} (trace ratio)"
+    tried = ", ".join(f"{n} {name}" for name, n in search.tried.items())
+    total = sum(search.tried.values())
+    closest = (
+        f"; closest: {search.best[1]} (median rel. error {search.best[0]:.2g})"
+        if np.isfinite(search.best[0])
+        else ""
+    )
     return Finding(
         "unrecognised",
         f"{ks.size} {kind} block(s) differ in a way no diagnosis recognises: {what}; "
-        f"e.g. {_ids(table, ks)}",
+        f"e.g. {_ids(table, ks)}; tried {total} hypotheses ({tried}){closest}",
         int(ks.size),
     )
+
+
+def _structure(
+    table: FactorTable,
+    c: Cut,
+    ks: np.ndarray,
+    kind: str,
+    sigma_odom: np.ndarray,
+    sigma_landmark: np.ndarray,
+) -> list[Finding]:
+    """Evidence from the non-zero pattern: the student's non-zeros per block (inside and
+    outside the measurement's columns) against those of the course's ``Σ^{-1/2} H``."""
+    if kind == "prior":
+        return []
+    W = sqrt_information(sigma_odom if kind == "odometry" else sigma_landmark)
+    course = np.abs(np.einsum("rs,ksj->krj", W, table.H[ks]))
+    floor = NNZ_RTOL * course.reshape(len(ks), -1).max(axis=1)[:, None, None]
+    expected = (course > floor).reshape(len(ks), -1).sum(axis=1)
+    inside = (c.sub[ks] != 0).reshape(len(ks), -1).sum(axis=1)
+    outside = c.stray_count[ks]
+    if np.all((inside == expected) & (outside == 0)):
+        return []
+    got_in = int(np.median(inside))
+    got_out = int(np.median(outside))
+    want = int(np.median(expected))
+    extra = f", and {got_out} outside its columns" if got_out else ""
+    return [
+        Finding(
+            "structure",
+            f"structure: a failing {kind} block holds {got_in} non-zero(s) at its columns"
+            f"{extra} where the course's {covariance_names(kind)[0]}^(-1/2) H has {want} "
+            f"(median over {len(ks)} failing blocks)",
+            0,
+        )
+    ]

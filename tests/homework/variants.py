@@ -87,7 +87,7 @@ VARIANTS: dict[str, Variant] = {
             (
                 "linear.create_linear_system",
                 "observation blocks",
-                "landmark index off by one (columns of landmark j-1)",
+                "landmark index off by one (columns of landmark j-1",
             ),
         ),
     ),
