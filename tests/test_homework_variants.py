@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 from conftest import DATA_DIR
-from homework.variants import DENSE_STYLE, EQUIVALENT, VARIANTS, make_variant
+from homework.variants import DENSE_STYLE, EQUIVALENT, EQUIVALENTS, VARIANTS, make_variant
 
 import native
 from compare.homework.check import HomeworkConfig, check_homework
@@ -53,6 +53,23 @@ def test_equivalent_variant_passes_with_remarks(datasets, tmp_path):
     assert "prior b = 0" in remarks
     assert "Σ_odom^(-1/2) (the course errata's weight" in remarks
     assert "bearings outside [-π, π]" in remarks
+
+
+@pytest.mark.parametrize("name", sorted(EQUIVALENTS))
+def test_mathematically_equivalent_variant_passes_and_says_why(name, datasets, tmp_path):
+    variant = EQUIVALENTS[name]
+    folder = make_variant(variant, tmp_path / name)
+    card = check_homework(
+        folder, datasets, HomeworkConfig(groups=variant.groups, methods=variant.methods)
+    )
+    print(card.pretty_str())
+    assert card.passed, card.pretty_str()
+    for function, check, words in variant.expect:
+        lines = [ln for ln in card.lines if ln.function == function and check in ln.check]
+        assert lines, f"no line {function} / {check!r}:\n{card.pretty_str()}"
+        assert any(words in d for ln in lines for d in ln.diagnosis), (
+            f"{function} / {check!r}: no remark mentions {words!r}:\n{card.pretty_str()}"
+        )
 
 
 def test_course_template_style_dense_system_passes(datasets, tmp_path):

@@ -156,6 +156,22 @@ def row_hypotheses(
                     r,
                 )
             )
+    difference = np.array([[-1.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 1.0]])
+    linear = bool(np.array_equal(H, np.broadcast_to(difference, H.shape)))
+    what = ("Δx", "Δy") if linear else ("bearing", "range")
+    for row in range(2):
+        for col in range(4):
+            Hf = H.copy()
+            Hf[:, row, col] *= -1
+            out.append(
+                (
+                    "sign flip",
+                    f"sign flip of one Jacobian entry: ∂{what[row]}/∂{'xyxy'[col]} of the "
+                    f"{halves[col // 2]} (H[{row}, {col}], before whitening) has the wrong sign",
+                    np.einsum("rs,ksj->krj", W, Hf),
+                    r,
+                )
+            )
     for row in range(2):
         rf = r.copy()
         rf[:, row] *= -1

@@ -223,6 +223,99 @@ VARIANTS: dict[str, Variant] = {
         ("isolation",),
         (("nonlinear.py", "depends only on its arguments", "reaches for 'sigma_landmark'"),),
     ),
+    "mixed_whitening": Variant(
+        (("linear.py", _LINEAR_ODOM_BLOCKS, _LINEAR_ODOM_BLOCKS.replace("_odom)", "_obs)")),),
+        ("linear",),
+        (
+            (
+                "linear.create_linear_system",
+                "odometry blocks",
+                "of A whitened with Σ_landmark^(-1/2), b with Σ_odom^(-1/2)",
+            ),
+        ),
+    ),
+    "diagonal_only_whitening": Variant(
+        (
+            (
+                "linear.py",
+                "H = np.hstack([-W, W])",
+                "H = np.hstack([-W * np.eye(2), W * np.eye(2)])",
+            ),
+        ),
+        ("linear",),
+        (
+            (
+                "linear.create_linear_system",
+                "odometry blocks",
+                "only the diagonal of Σ_odom^(-1/2)",
+            ),
+            (
+                "linear.create_linear_system",
+                "observation blocks",
+                "only the diagonal of Σ_landmark^(-1/2)",
+            ),
+        ),
+    ),
+    "cholesky_untransposed": Variant(
+        (
+            (
+                "linear.py",
+                "sqrt_inv_odom = np.linalg.inv(scipy.linalg.sqrtm(sigma_odom))",
+                "sqrt_inv_odom = np.linalg.cholesky(np.linalg.inv(sigma_odom))",
+            ),
+        ),
+        ("linear",),
+        (("linear.create_linear_system", "odometry blocks", "cholesky(Σ_odom⁻¹) untransposed"),),
+    ),
+    "entry_sign_flip": Variant(
+        (
+            (
+                "linear.py",
+                "H = np.hstack([-W, W])  # (2, 4)\n",
+                "H = np.hstack([-W, W])  # (2, 4)\n        H[0, 3] = -H[0, 3]\n",
+            ),
+        ),
+        ("linear",),
+        (
+            ("linear.create_linear_system", "odometry blocks", "sign flip of one entry: A[0, 3]"),
+            (
+                "linear.create_linear_system",
+                "observation blocks",
+                "sign flip of one entry: A[0, 3]",
+            ),
+        ),
+    ),
+    "jacobian_entry_sign_flip": Variant(
+        (
+            (
+                "nonlinear.py",
+                "[-dx / s, -dy / s, dx / s, dy / s],",
+                "[-dx / s, dy / s, dx / s, dy / s],",
+            ),
+        ),
+        ("nonlinear",),
+        (
+            ("nonlinear.compute_meas_obs_jacobian", "vs GTSAM", "range row"),
+            (
+                "nonlinear.create_linear_system",
+                "observation blocks",
+                "∂range/∂y of the robot (H[1, 1], before whitening) has the wrong sign",
+            ),
+        ),
+    ),
+    "transposed_blocks": Variant(
+        (
+            (
+                "nonlinear.py",
+                "put(row, [2 * i, 2 * n_poses + 2 * j], sqrt_inv_obs @ H)",
+                "J = sqrt_inv_obs @ H\n"
+                "        J = np.hstack([J[:, :2].T, J[:, 2:].T])\n"
+                "        put(row, [2 * i, 2 * n_poses + 2 * j], J)",
+            ),
+        ),
+        ("nonlinear",),
+        (("nonlinear.create_linear_system", "observation blocks", "transposed blocks"),),
+    ),
 }
 """Broken variants, one per diagnosis the checker knows, by name."""
 
@@ -303,3 +396,50 @@ def make_variant(variant: Variant, folder: Path) -> Path:
             raise AssertionError(f"{name}: edit text occurs {count} times: {old!r}")
         path.write_text(text.replace(old, new))
     return folder
+
+
+_ALL_GROUPS = ("linear", "nonlinear", "end_to_end")
+
+EQUIVALENTS: dict[str, Variant] = {
+    "prior_weight_100": Variant(
+        (
+            ("linear.py", "vals.append(np.ones(2))", "vals.append(100.0 * np.ones(2))"),
+            ("nonlinear.py", "put(0, [0], np.eye(2))", "put(0, [0], 100.0 * np.eye(2))"),
+            ("nonlinear.py", "b[0:2] = -x[0:2]", "b[0:2] = -100.0 * x[0:2]"),
+        ),
+        _ALL_GROUPS,
+        (
+            ("linear.create_linear_system", "prior rows", "prior weight 100·I, not I"),
+            ("nonlinear.create_linear_system", "prior rows", "only the marginal covariances"),
+        ),
+    ),
+    "cholesky_square_roots": Variant(
+        (
+            (
+                "linear.py",
+                "sqrt_inv_odom = np.linalg.inv(scipy.linalg.sqrtm(sigma_odom))",
+                "sqrt_inv_odom = np.linalg.cholesky(np.linalg.inv(sigma_odom)).T",
+            ),
+            (
+                "nonlinear.py",
+                "sqrt_inv_obs = np.linalg.inv(scipy.linalg.sqrtm(sigma_observation))",
+                "sqrt_inv_obs = np.linalg.inv(np.linalg.cholesky(sigma_observation))",
+            ),
+        ),
+        _ALL_GROUPS,
+    ),
+    "coo_and_csc_returns": Variant(
+        (
+            ("linear.py", "    return A.tocsr(), b\n", "    return A, b\n"),
+            ("nonlinear.py", "    return A.tocsr(), b\n", "    return A.tocsc(), b\n"),
+        ),
+        _ALL_GROUPS,
+    ),
+    "dense_return": Variant(
+        (("linear.py", "    return A.tocsr(), b\n", "    return A.toarray(), b[:, None]\n"),),
+        ("linear",),
+        (("linear.create_linear_system", "shape of (A, b)", "returned numpy.ndarray"),),
+    ),
+}
+"""Different from ``correct/`` but equivalent (`compare.homework.equivalence`): every line
+must pass; ``expect`` lists (function, check words, remark words) that must be said."""
