@@ -33,7 +33,7 @@ def test_broken_variant_is_caught_with_its_diagnosis(name, datasets, tmp_path):
     for function, check, words in variant.expect:
         lines = [ln for ln in card.failures() if ln.function == function and check in ln.check]
         assert lines, f"no failed line {function} / {check!r}:\n{card.pretty_str()}"
-        assert any(words in d for ln in lines for d in ln.diagnosis), (
+        assert any(words in d for ln in lines for d in (ln.detail, *ln.diagnosis)), (
             f"{function} / {check!r}: no diagnosis mentions {words!r}:\n{card.pretty_str()}"
         )
     # Nothing else is blamed: every failed line is about the function the variant broke.

@@ -42,6 +42,15 @@ class CheckLine:
     """Figure files written for this line, relative to the report folder."""
     seconds: float = float("nan")
     """Time the student's code took for this check, when measured."""
+    category: str = "value"
+    """What kind of check: ``value`` (numbers against GTSAM), ``contract`` (shapes, types
+    of what is returned), ``crash`` (the call raised, timed out or died), ``isolation``
+    (dependence on arguments only); orders the failures on the card."""
+    caused_by: tuple[str, ...] = ()
+    """For an end-to-end line: the student's functions it called whose own checks failed
+    (its likely causes; the line is then a consequence, not a root cause)."""
+    calls: tuple[str, ...] = ()
+    """Student functions the check's call actually ran (``module.function``), when traced."""
 
     @property
     def failed(self) -> bool:
@@ -63,6 +72,9 @@ class CheckLine:
             "diagnosis": list(self.diagnosis),
             "figures": list(self.figures),
             "seconds": self.seconds if math.isfinite(self.seconds) else None,
+            "category": self.category,
+            "caused_by": list(self.caused_by),
+            "calls": list(self.calls),
         }
 
 

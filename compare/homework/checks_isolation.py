@@ -200,6 +200,7 @@ def check_isolation(worker: Worker, modules: Sequence[str]) -> list[CheckLine]:
                     "",
                     f"{len(problems)} problem(s) in {checked} function(s)",
                     tuple(problems + remarks),
+                    category="isolation",
                 )
             )
         else:

@@ -140,6 +140,7 @@ def check_solvers(
             )
             continue
         x, factor = value
+        lines.append(x_contract_line(method, x, outcome, ref.dataset.n_cols, ref.dataset.name))
         lines.append(_solution_line(ref, method, x, outcome, check))
         lines.append(
             _factor_line(
@@ -147,6 +148,49 @@ def check_solvers(
             )
         )
     return lines
+
+
+def x_contract(x: Any, type_name: Any, n: int, shim_calls: Sequence[str] = ()) -> list[str]:
+    """Problems of a returned ``x`` against the course's contract: an ``ndarray`` of shape
+    ``(N,)`` and a real floating dtype (the loop ``x = x + dx`` needs exactly that), each
+    with its cause; empty when it holds."""
+    tname = type_name if isinstance(type_name, str) else "?"
+    if not isinstance(x, np.ndarray):
+        return [f"x is a {tname}, not a numpy array"]
+    problems = []
+    if "matrix" in tname:
+        problems.append(
+            f"x is a {tname} {x.shape}: np.matrix arithmetic (A.T @ b of a sparse matrix and "
+            "a matrix) keeps two dimensions; return np.asarray(x).ravel()"
+        )
+    elif x.shape != (n,):
+        cause = ""
+        if x.shape == (n, 1):
+            cause = "; the course loop x = x + dx then broadcasts (N,) + (N, 1) to (N, N)" + (
+                ": sparseqr.rz returns z as (N, 1) and spsolve_triangular keeps that "
+                "shape (flatten z with z.ravel())"
+                if shim_calls
+                else ": flatten it (x.ravel())"
+            )
+        problems.append(f"x has shape {x.shape}, expected ({n},){cause}")
+    if x.dtype.kind != "f":
+        problems.append(f"x has dtype {x.dtype}, expected a real float dtype")
+    return problems
+
+
+def x_contract_line(method: str, x: Any, outcome, n: int, dataset: str) -> CheckLine:
+    """The card line of `x_contract` for ``solve(A, b, method)``."""
+    tname = outcome.types[0] if isinstance(outcome.types, tuple) else outcome.types
+    problems = x_contract(x, tname, n, outcome.shim_calls)
+    return CheckLine(
+        f"solvers.solve_{method}",
+        "returns x as an (N,) float array",
+        "fail" if problems else "pass",
+        dataset,
+        problems[0].split(";")[0] if problems else f"x ({n},) {getattr(x, 'dtype', '?')}",
+        tuple(problems),
+        category="contract",
+    )
 
 
 def _small_line(worker: Worker, method: str, systems: Sequence[SmallSystem]) -> CheckLine:

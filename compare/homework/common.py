@@ -46,6 +46,7 @@ def call_failure(
         dataset,
         f"{lead}{outcome.error}{where}{item}",
         tuple(diagnosis),
+        category="crash",
     )
 
 

@@ -282,7 +282,15 @@ class Worker:
                 )
                 stage = f"iteration {it + 1}: solve(A, b, {msg['method']!r})"
                 dx, _ = solve(A, b, msg["method"])
-                x = x + np.asarray(dx, dtype=float).reshape(x.shape)
+                stage = f"iteration {it + 1}: x = x + dx"
+                shape = np.shape(x)
+                if np.broadcast_shapes(shape, np.shape(dx)) != shape:  # raises if it cannot
+                    raise ValueError(
+                        f"x = x + dx turns x of shape {shape} into "
+                        f"{np.broadcast_shapes(shape, np.shape(dx))}: solve returned dx of "
+                        f"shape {np.shape(dx)}, the loop needs {shape}"
+                    )
+                x = x + dx  # as the course's loop writes it: dx is not reshaped
                 states.append(np.asarray(x, dtype=float).reshape(-1).copy())
         except Exception as exc:
             reply["error"] = _one_line(exc)

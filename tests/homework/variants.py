@@ -316,6 +316,21 @@ VARIANTS: dict[str, Variant] = {
         ("nonlinear",),
         (("nonlinear.create_linear_system", "observation blocks", "transposed blocks"),),
     ),
+    "qr_returns_column_vector": Variant(
+        (
+            (
+                "solvers.py",
+                "x = spsolve_triangular(csr_matrix(R), np.asarray(z).reshape(-1), lower=False)",
+                "x = spsolve_triangular(csr_matrix(R), z, lower=False)",
+            ),
+        ),
+        ("solvers", "end_to_end"),
+        (
+            ("solvers.solve_qr", "returns x as an (N,)", "sparseqr.rz returns z as (N, 1)"),
+            ("nonlinear.py (script)", "Gauss-Newton", "x = x + dx turns x of shape"),
+        ),
+        ("qr",),
+    ),
 }
 """Broken variants, one per diagnosis the checker knows, by name."""
 
