@@ -167,6 +167,8 @@ def check_homework(
             failing = list(dict.fromkeys(ln.function for ln in lines if ln.failed))
             linear_suspects = [f for f in failing if f.startswith(("linear.", "solvers."))]
             nonlinear_suspects = [f for f in failing if not f.startswith("linear.")]
+            # Without a trace (the call crashed early) these lists are the fallback; with
+            # one, each line keeps only the functions it called.
             if {"linear", "solvers"} <= has:
                 for ref in linear_refs:
                     say(f"linear script on {ref.dataset.name}")

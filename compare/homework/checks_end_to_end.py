@@ -36,10 +36,24 @@ def _figure(figures: Figures, ref: Reference, x: np.ndarray, method: str, key: s
     return figures.estimate(d, [student, ref.solution], key)
 
 
-def _suspects(line: CheckLine, suspects: Sequence[str]) -> CheckLine:
+def called(function: str, calls: Sequence[str]) -> bool:
+    """Whether a card line's function (``solvers.solve_qr``, ``utils.a / b``) is among the
+    traced ``calls``."""
+    module = function.split(".", 1)[0]
+    parts = [p.strip() for p in function.split("/")]
+    return any((p if "." in p else f"{module}.{p}") in calls for p in parts)
+
+
+def _suspects(line: CheckLine, failing: Sequence[str], calls: Sequence[str]) -> CheckLine:
+    """The line with its traced calls and, when it failed, the failing functions it called
+    (all failing functions when nothing was traced) as its likely causes."""
+    line = replace(line, calls=tuple(calls))
+    suspects = [f for f in failing if called(f, calls)] if calls else list(failing)
     if not line.failed or not suspects:
         return line
-    return line.with_diagnosis(f"failing above, the likely cause: {', '.join(suspects)}")
+    line = replace(line, caused_by=tuple(suspects))
+    how = "called by this check and failing above" if calls else "failing above"
+    return line.with_diagnosis(f"{how}, the likely cause: {', '.join(suspects)}")
 
 
 def check_linear_end_to_end(
@@ -50,7 +64,8 @@ def check_linear_end_to_end(
     suspects: Sequence[str] = (),
 ) -> list[CheckLine]:
     """The linear script: the student's system solved by the student's ``solve``.
-    ``suspects``: functions whose own checks failed (named on failed lines)."""
+    ``suspects``: functions whose own checks failed; a failed line names those it called
+    (traced in the worker, `compare.homework.trace`)."""
     d = ref.dataset
     stash = f"e2e:{d.name}"
     module = "linear"
@@ -62,8 +77,10 @@ def check_linear_end_to_end(
         "create_linear_system",
         *linear_system_args(d),
         keep=stash,
+        trace=True,
     )
-    lines: list[CheckLine] = []
+    build_calls = list(built.extra.get("calls", ()))
+    lines: list[tuple[CheckLine, list[str]]] = []
     if not built.ok:
         worker.drop(stash)
         return [
@@ -72,19 +89,24 @@ def check_linear_end_to_end(
     for k, method in enumerate(methods):
         check = f"solve(A, b, {method!r}) as {module}.py calls it: x vs GTSAM"
         function = "linear.py (script)"
-        out = worker.call(module, "solve", Stash(stash, 0), Stash(stash, 1), method)
+        out = worker.call(module, "solve", Stash(stash, 0), Stash(stash, 1), method, trace=True)
+        calls = list(dict.fromkeys(build_calls + list(out.extra.get("calls", ()))))
         if not out.ok:
-            lines.append(call_failure(function, check, out, d.name))
+            lines.append((call_failure(function, check, out, d.name), calls))
             continue
         x = _state(out.value, d.n_cols)
         if x is None:
             lines.append(
-                CheckLine(
-                    function,
-                    check,
-                    "fail",
-                    d.name,
-                    f"solve returned {out.types!r}; expected (x (N,), factor)",
+                (
+                    CheckLine(
+                        function,
+                        check,
+                        "fail",
+                        d.name,
+                        f"solve returned {out.types!r}; expected (x (N,), factor)",
+                        category="contract",
+                    ),
+                    calls,
                 )
             )
             continue
@@ -92,9 +114,9 @@ def check_linear_end_to_end(
         if k == 0 or line.failed:
             figs = _figure(figures, ref, x, method, f"{d.name}-linear-{method}")
             line = replace(line, figures=figs)
-        lines.append(line)
+        lines.append((line, calls))
     worker.drop(stash)
-    return [_suspects(line, suspects) for line in lines]
+    return [_suspects(line, suspects, calls) for line, calls in lines]
 
 
 def check_gauss_newton(
@@ -106,7 +128,8 @@ def check_gauss_newton(
     suspects: Sequence[str] = (),
 ) -> list[CheckLine]:
     """The nonlinear script: the course's Gauss-Newton loop with each method.
-    ``suspects``: functions whose own checks failed (named on failed lines)."""
+    ``suspects``: functions whose own checks failed; a failed line names those that the
+    loop's first iteration called (traced in the worker)."""
     d = ref.dataset
     arrays = {
         "odom": np.array(d.odom),
@@ -117,18 +140,27 @@ def check_gauss_newton(
     lines: list[CheckLine] = []
     for k, method in enumerate(methods):
         function = "nonlinear.py (script)"
+        calls: list[str] = []
         check = f"Gauss-Newton, {iterations} iterations, {method!r}: x vs GTSAM"
         out = worker.gauss_newton(arrays, d.n_poses, d.n_landmarks, method, iterations)
         states = out.value.get("states") if isinstance(out.value, dict) else None
+        calls = list(out.extra.get("calls", ()))
         if not out.ok:
             stage = out.extra.get("stage") or ""
-            lines.append(call_failure(function, check, out, d.name, stage))
+            failure = call_failure(function, check, out, d.name, stage)
+            lines.append(_suspects(failure, suspects, calls))
             if stage in ("init_states", "vectorize_state"):
                 break  # the same for every method
             continue
         if states is None or states.shape[1] != d.n_cols:
             lines.append(
-                CheckLine(function, check, "fail", d.name, "the loop produced no state of length N")
+                _suspects(
+                    CheckLine(
+                        function, check, "fail", d.name, "the loop produced no state of length N"
+                    ),
+                    suspects,
+                    calls,
+                )
             )
             continue
         x = states[-1]
@@ -147,8 +179,8 @@ def check_gauss_newton(
         if k == 0 or line.failed:
             figs = _figure(figures, ref, x, method, f"{d.name}-gauss-newton-{method}")
             line = replace(line, figures=figs)
-        lines.append(line)
-    return [_suspects(line, suspects) for line in lines]
+        lines.append(_suspects(line, suspects, calls))
+    return lines
 
 
 def _state(value: object, n: int) -> np.ndarray | None:

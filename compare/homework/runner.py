@@ -352,6 +352,7 @@ class Worker:
         fresh: bool = False,
         keep: str | None = None,
         timeout: float | None = None,
+        trace: bool = False,
         **kwargs: Any,
     ) -> CallOutcome:
         """Call ``module.function(*args, **kwargs)`` in the child.
@@ -359,7 +360,8 @@ class Worker:
         With ``map=K`` the function is called K times, `Item` arguments taking their k-th
         value, and the K (numeric, equally shaped) results come back stacked, shape (K, ...).
         ``fresh`` re-imports the student's modules first; ``keep`` stashes the returned value
-        in the child under that name (see `Stash`).
+        in the child under that name (see `Stash`); ``trace`` records the student functions
+        the call runs (``extra['calls']``, `compare.homework.trace`).
         """
         arrays: dict[str, np.ndarray] = {}
         specs = [_spec(a, arrays, f"a{i}") for i, a in enumerate(args)]
@@ -373,6 +375,7 @@ class Worker:
             "map": map,
             "fresh": fresh,
             "keep": keep,
+            "trace": trace,
         }
         return self._request(msg, arrays=arrays, timeout=timeout)
 

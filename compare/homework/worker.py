@@ -21,6 +21,7 @@ imported into the student's process)::
 
 from __future__ import annotations
 
+import contextlib
 import dis
 import hashlib
 import importlib
@@ -37,7 +38,7 @@ from typing import Any
 import numpy as np
 
 if __package__:
-    from . import protocol, shims, standins
+    from . import protocol, shims, standins, trace
 else:  # run as a file (how the runner starts it): load the siblings without importing
     # the `compare` package, whose __init__ pulls in GTSAM and every check.
     import importlib.util
@@ -52,7 +53,9 @@ else:  # run as a file (how the runner starts it): load the siblings without imp
         spec.loader.exec_module(module)
         return module
 
-    protocol, shims, standins = (_sibling(n) for n in ("protocol", "shims", "standins"))
+    protocol, shims, standins, trace = (
+        _sibling(n) for n in ("protocol", "shims", "standins", "trace")
+    )
 
 COURSE_MODULES: tuple[str, ...] = ("linear", "solvers", "nonlinear", "utils")
 """The student's files, by module name."""
@@ -197,7 +200,10 @@ class Worker:
             args = [self.resolve(s, inputs, None) for s in arg_specs]
             kwargs = {k: self.resolve(s, inputs, None) for k, s in kw_specs.items()}
             before = [_digest(a) for a in args]
-            value = fn(*args, **kwargs)
+            tracer = trace.CallTrace(str(self.student_dir))
+            with tracer if msg.get("trace") else contextlib.nullcontext():
+                value = fn(*args, **kwargs)
+            reply["calls"] = tracer.names()
             reply["mutated"] = [i for i, a in enumerate(args) if _digest(a) != before[i]]
             reply["value"] = protocol.encode(value, arrays, "v")
             if msg.get("keep"):
@@ -270,6 +276,8 @@ class Worker:
         states: list[np.ndarray] = []
         reply: dict[str, Any] = {"notes": notes}
         stage = "init_states"
+        tracer = trace.CallTrace(str(self.student_dir))  # the first iteration's calls
+        tracer.start()
         try:
             traj, landmarks = nonlinear.init_states(odom, obs, n_poses, n_landmarks)
             stage = "vectorize_state"
@@ -291,11 +299,14 @@ class Worker:
                         f"shape {np.shape(dx)}, the loop needs {shape}"
                     )
                 x = x + dx  # as the course's loop writes it: dx is not reshaped
+                tracer.stop()
                 states.append(np.asarray(x, dtype=float).reshape(-1).copy())
         except Exception as exc:
             reply["error"] = _one_line(exc)
             reply["where"] = _where(exc, self.student_dir)
             reply["stage"] = stage
+        tracer.stop()
+        reply["calls"] = tracer.names()
         reply["seconds"] = time.perf_counter() - start
         reply["stand_ins_used"] = sorted(set(standins.used))
         reply["shim_calls"] = list(dict.fromkeys(shims.calls))
