@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from conftest import DATA_DIR
 from homework.variants import CORRECT, VARIANTS, make_variant
 
@@ -69,3 +70,22 @@ def test_unusable_folder_or_data_exits_2(tmp_path, capsys):
     bad.write_text("not a zip")
     assert main(["homework", str(CORRECT), "--data", str(bad), *QUICK]) == 2
     assert "bad.npz: not an .npz file" in capsys.readouterr().err
+
+
+def test_verbose_and_failures_only_choose_the_lines_printed(tmp_path, capsys):
+    folder = make_variant(VARIANTS["wrong_covariance"], tmp_path / "student")
+    data = ["--data", str(DATA_DIR / "sim_linear.npz")]
+    assert main(["homework", str(folder), *data, *QUICK]) == 1
+    collapsed = capsys.readouterr().out
+    assert collapsed.splitlines()[2] == "root causes:"
+    assert "PASS  linear.create_linear_system  3 checks" in collapsed
+    assert main(["homework", str(folder), *data, *QUICK, "--verbose"]) == 1
+    verbose = capsys.readouterr().out
+    assert "prior rows 0–1" in verbose
+    assert main(["homework", str(folder), *data, *QUICK, "--failures-only"]) == 1
+    only = capsys.readouterr().out
+    assert "PASS" not in only
+    assert "whitened with Σ_landmark instead of Σ_odom" in only
+    with pytest.raises(SystemExit) as exc:
+        main(["homework", str(folder), *data, *QUICK, "--verbose", "--failures-only"])
+    assert exc.value.code == 2

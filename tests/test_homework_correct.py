@@ -22,6 +22,11 @@ def test_correct_implementation_passes_every_line_on_project_data(tmp_path):
     print(card.pretty_str())
     assert card.passed, card.pretty_str()
     assert card.counts["skip"] == 0
+    clean = card.pretty_str(width=100).splitlines()
+    assert len(clean) <= 40, "\n".join(clean)  # a clean card fits on one screen
+    assert clean[-1].startswith("environment: python")
+    assert "scipy" in card.environment
+    assert "sparseqr" in card.environment
     functions = {ln.function for ln in card.lines}
     for name in (
         "linear.create_linear_system",

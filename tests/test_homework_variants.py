@@ -36,6 +36,12 @@ def test_broken_variant_is_caught_with_its_diagnosis(name, datasets, tmp_path):
         assert any(words in d for ln in lines for d in (ln.detail, *ln.diagnosis)), (
             f"{function} / {check!r}: no diagnosis mentions {words!r}:\n{card.pretty_str()}"
         )
+    # The card's first root cause names a broken function and its mistake.
+    first = card.root_causes()[0]
+    said = [words for function, _, words in variant.expect if function == first.function]
+    assert any(words in first.what for words in said), (
+        f"first root cause {first.function}: {first.what!r} is not one of {variant.expect}"
+    )
     # Nothing else is blamed: every failed line is about the function the variant broke.
     broken = {f for f, _, _ in variant.expect}
     others = [ln for ln in card.failures() if ln.function not in broken]

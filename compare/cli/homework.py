@@ -5,7 +5,7 @@
     slam-xcheck homework DIR [--data FILE ...] [--model linear|bearing_range]
                              [--report DIR] [--json FILE] [--method M ...]
                              [--checks GROUP ...] [--iterations N] [--timeout S]
-                             [--memory-limit GIB] [--quiet]
+                             [--memory-limit GIB] [--verbose | --failures-only] [--quiet]
 
 ``DIR`` holds the student's ``linear.py``, ``solvers.py``, ``nonlinear.py`` and ``utils.py``
 (unmodified; any subset). Their code runs in a child process (`compare.homework.runner`):
@@ -17,14 +17,26 @@ correlated covariances, which the course files' isotropic ones would hide); the 
 each file is decided as in ``slam-xcheck solve`` (``--model``, the file's ``model`` key, its
 name).
 
-Prints the report card (function, check, verdict, detail; diagnoses under failed lines).
+Prints the report card: a summary block first (the verdict; one line per root cause — a
+student function, what is wrong with it, how many failed checks it explains), then the
+failures most important first (wrong values, broken contracts, crashes, dependence on
+globals; root causes before the end-to-end checks they explain) with their diagnoses, then
+the passing checks collapsed to one line per function. ``--verbose`` prints every check in
+run order, ``--failures-only`` the summary and the failures.
 ``--report DIR`` writes ``DIR/report.md`` with the figures (the student's estimate against
 GTSAM's, the spy of each factor); ``--json FILE`` the card as JSON::
 
     {"folder", "passed", "counts": {"pass", "fail", "skip"}, "datasets": [name, ...],
      "lines": [{"function", "check", "verdict", "dataset", "detail", "diagnosis": [str],
-                "figures": [path], "seconds"}],
-     "notes": [str], "seconds", "environment": {"python", "numpy"}}
+                "figures": [path], "seconds", "category", "caused_by": [function],
+                "calls": [function]}],
+     "root_causes": [{"function", "what", "explains", "lines": [index], "category"}],
+     "notes": [str], "seconds",
+     "environment": {"python", "numpy", "scipy", "sparseqr"}}
+
+Every line is kept, passing ones included. ``category`` is ``value`` | ``contract`` |
+``crash`` | ``isolation``; ``calls`` are the student functions an end-to-end check ran (traced
+in the student's process), ``caused_by`` those of them whose own checks failed.
 
 Exit code 0 when every check passes, 1 when any fails, 2 when the folder or a data file
 cannot be used.
@@ -102,6 +114,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="GIB",
         help="address-space limit of the student's process (default: %(default)s GiB)",
     )
+    shown = parser.add_mutually_exclusive_group()
+    shown.add_argument(
+        "--verbose",
+        action="store_true",
+        help="print every check in run order (default: failures, then passes collapsed to "
+        "one line per function)",
+    )
+    shown.add_argument(
+        "--failures-only", action="store_true", help="print the summary and the failures only"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
 
 
@@ -138,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
         card = check_homework(args.folder, datasets, config)
     except HomeworkError as exc:
         raise UsageError(str(exc)) from None
-    print(card.pretty_str())
+    print(card.pretty_str(verbose=args.verbose, failures_only=args.failures_only))
     if args.report is not None:
         args.report.mkdir(parents=True, exist_ok=True)
         (args.report / "report.md").write_text(card.to_markdown())

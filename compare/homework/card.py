@@ -1,7 +1,14 @@
 """The report card: one line per (function, check, dataset), with verdict, figures and diagnosis.
 
-Rendered three ways: a terminal table (`ReportCard.pretty_str`), Markdown with the figures
+Rendered three ways: a terminal card (`ReportCard.pretty_str`), Markdown with the figures
 linked (`ReportCard.to_markdown`), and plain JSON (`ReportCard.to_json_dict`).
+
+The terminal card leads with a summary block: the verdict, then one line per *root cause*
+(`root_causes`: a student function and what is wrong with it, with how many failed checks
+it explains), then the failures, most important first (`importance`: wrong values, then
+broken contracts, crashes, dependence on globals; root causes before the end-to-end lines
+they explain), then the passing checks collapsed to one line per function (``verbose``
+lists every line in run order; ``failures_only`` leaves the passes out).
 """
 
 from __future__ import annotations
@@ -18,6 +25,13 @@ Verdict = Literal["pass", "fail", "skip"]
 the line says why. Skips do not fail the card."""
 
 VERDICT_MARK: dict[str, str] = {"pass": "PASS", "fail": "FAIL", "skip": "skip"}
+
+CATEGORY_RANK: dict[str, int] = {"value": 0, "contract": 1, "crash": 2, "isolation": 3}
+"""Order of failures on the card by `CheckLine.category`: a wrong number first, a crash of
+an optional path later."""
+
+MAX_REMARKS = 6
+"""Distinct remarks of passing lines shown on the collapsed card (``verbose`` shows all)."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +93,97 @@ class CheckLine:
 
 
 @dataclass(frozen=True)
+class RootCause:
+    """One mistake of one student function, and the failed checks it explains."""
+
+    function: str
+    """The student's function (``linear.create_linear_system``)."""
+    what: str
+    """What is wrong: the first diagnosis of its first failed line, up to its first ``;``
+    (the hypothesis, without counts and examples), else that line's detail."""
+    lines: tuple[int, ...]
+    """Indices (into `ReportCard.lines`) of the failed lines it explains: its own, and the
+    end-to-end lines that called the function (`CheckLine.caused_by`)."""
+    category: str = "value"
+    """The `CheckLine.category` of its own lines."""
+
+    @property
+    def explains(self) -> int:
+        """Number of failed checks it explains."""
+        return len(self.lines)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {
+            "function": self.function,
+            "what": self.what,
+            "explains": self.explains,
+            "lines": list(self.lines),
+            "category": self.category,
+        }
+
+
+def _cause_text(line: CheckLine) -> str:
+    text = line.diagnosis[0] if line.diagnosis else line.detail
+    return text.split("; ")[0].strip() or line.check
+
+
+def root_causes(lines: Sequence[CheckLine]) -> tuple[RootCause, ...]:
+    """The root causes of the failed ``lines``, most important first.
+
+    A failed line with no `CheckLine.caused_by` is a root cause's own line; lines of one
+    function with the same cause text are one root cause. A line with ``caused_by`` is a
+    consequence: it is counted by the first root cause of each function it names (and is a
+    root cause of its own only when none of them has one).
+    """
+    groups: dict[tuple[str, str], list[int]] = {}
+    categories: dict[tuple[str, str], str] = {}
+    consequences = []
+    for k, line in enumerate(lines):
+        if not line.failed:
+            continue
+        if line.caused_by:
+            consequences.append(k)
+            continue
+        key = (line.function, _cause_text(line))
+        groups.setdefault(key, []).append(k)
+        categories.setdefault(key, line.category)
+
+    def rank(key: tuple[str, str]) -> tuple[int, int, int]:
+        return (CATEGORY_RANK.get(categories[key], 9), -len(groups[key]), groups[key][0])
+
+    order = sorted(groups, key=rank)
+    first_of: dict[str, tuple[str, str]] = {}
+    for key in order:
+        first_of.setdefault(key[0], key)
+    for k in consequences:
+        owners = [first_of[f] for f in lines[k].caused_by if f in first_of]
+        if not owners:
+            key = (lines[k].function, _cause_text(lines[k]))
+            groups.setdefault(key, []).append(k)
+            categories.setdefault(key, lines[k].category)
+            if key not in order:
+                order.append(key)
+        for key in dict.fromkeys(owners):
+            groups[key].append(k)
+    return tuple(
+        RootCause(f, what, tuple(sorted(groups[(f, what)])), categories[(f, what)])
+        for f, what in order
+    )
+
+
+def importance(lines: Sequence[CheckLine]) -> list[int]:
+    """Indices of the failed ``lines``, most important first: by root cause (in
+    `root_causes` order), a root cause's own lines before its consequences, then run order."""
+    rank: dict[int, tuple[int, int]] = {}
+    for r, cause in enumerate(root_causes(lines)):
+        for k in cause.lines:
+            rank.setdefault(k, (r, 1 if lines[k].caused_by else 0))
+    failed = [k for k, line in enumerate(lines) if line.failed]
+    return sorted(failed, key=lambda k: (*rank.get(k, (len(rank), 1)), k))
+
+
+@dataclass(frozen=True)
 class ReportCard:
     """Every check of one student folder."""
 
@@ -93,7 +198,7 @@ class ReportCard:
     seconds: float = float("nan")
     """Wall time of the whole check."""
     environment: dict[str, str] = field(default_factory=dict)
-    """Versions the student's code ran with (python, numpy)."""
+    """Versions the student's code ran with (python, numpy, scipy, sparseqr)."""
 
     @property
     def passed(self) -> bool:
@@ -118,61 +223,110 @@ class ReportCard:
         verdict = "PASS" if self.passed else "FAIL"
         return f"{verdict}: {c['pass']} passed, {c['fail']} failed, {c['skip']} skipped"
 
+    def root_causes(self) -> tuple[RootCause, ...]:
+        """`root_causes` of this card's lines."""
+        return root_causes(self.lines)
+
     # -- rendering ----------------------------------------------------------------------
 
-    def pretty_str(self, *, width: int | None = None) -> str:
-        """The terminal table: verdict, function, check, dataset and the measured detail
-        (on its own line when it does not fit); diagnoses and figures under their line.
+    def pretty_str(
+        self, *, width: int | None = None, verbose: bool = False, failures_only: bool = False
+    ) -> str:
+        """The terminal card: the summary block (verdict, root causes), the failures most
+        important first with their diagnoses and figures, the passing checks collapsed to
+        one line per function, remarks, notes and the environment.
 
-        ``width`` defaults to the terminal's (100 when not a terminal)."""
-        width = width or shutil.get_terminal_size((100, 24)).columns
-        headers = ("", "function", "check", "dataset")
-        rows = [(VERDICT_MARK[ln.verdict], ln.function, ln.check, ln.dataset) for ln in self.lines]
-        widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(headers)]
-        lead = sum(widths) + 2 * len(widths)
-        indent = " " * (widths[0] + 2)
-        wrap = textwrap.TextWrapper(
-            width=max(40, width),
-            initial_indent=indent + "→ ",
-            subsequent_indent=indent + "  ",
-            break_on_hyphens=False,
-        )
-        detail_wrap = textwrap.TextWrapper(
-            width=max(40, width),
-            initial_indent=indent + "  ",
-            subsequent_indent=indent + "  ",
-            break_on_hyphens=False,
-        )
+        Parameters
+        ----------
+        width : int, optional
+            Columns; defaults to the terminal's (100 when not a terminal).
+        verbose : bool
+            Every line in run order (the full table) instead of the collapsed passes.
+        failures_only : bool
+            Leave out the passing and skipped checks and their remarks.
+        """
+        width = max(40, width or shutil.get_terminal_size((100, 24)).columns)
         out = [f"slam-xcheck homework {self.folder}"]
-        out.append("  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True)) + "  detail")
-        for line, row in zip(self.lines, rows, strict=True):
-            head = "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True))
-            if lead + len(line.detail) <= width:
-                out.append(f"{head}  {line.detail}".rstrip())
-            else:
-                out.append(head.rstrip())
-                out.extend(detail_wrap.wrap(line.detail))
-            for d in line.diagnosis:
-                out.extend(wrap.wrap(d))
-            if line.failed:
-                out.extend(f"{indent}  figure: {f}" for f in line.figures)
-        if self.notes:
+        timing = f" in {self.seconds:.1f} s" if math.isfinite(self.seconds) else ""
+        datasets = f" on {', '.join(self.datasets)}" if self.datasets else ""
+        out.append(self.summary() + timing + datasets)
+        causes = self.root_causes()
+        if causes:
+            out.append("root causes:")
+            for r, cause in enumerate(causes, 1):
+                text = (
+                    f"{r}. {cause.function}: {cause.what} (explains {cause.explains} "
+                    f"check{'s' if cause.explains != 1 else ''})"
+                )
+                out.extend(
+                    textwrap.wrap(text, width, initial_indent="  ", subsequent_indent="     ")
+                )
+        if verbose and not failures_only:
+            out.extend(_table(self.lines, width))
+        else:
+            failures = [self.lines[k] for k in importance(self.lines)]
+            if failures:
+                out.append("failures, most important first:")
+                out.extend(_table(failures, width))
+            skipped = [ln for ln in self.lines if ln.verdict == "skip"]
+            if skipped and not failures_only:
+                out.append("skipped:")
+                out.extend(_table(skipped, width))
+        if not (verbose or failures_only):
+            out.extend(self._collapsed(width))
+        if self.notes and not failures_only:
             out.append("notes:")
             for n in self.notes:
-                out.extend(
-                    textwrap.wrap(
-                        n, width=max(40, width), initial_indent="  - ", subsequent_indent="    "
-                    )
-                )
-        out.append(
-            self.summary() + (f" in {self.seconds:.1f} s" if math.isfinite(self.seconds) else "")
-        )
+                out.extend(textwrap.wrap(n, width, initial_indent="  - ", subsequent_indent="    "))
+        if self.environment:
+            env = ", ".join(f"{k} {v}" for k, v in self.environment.items())
+            out.extend(textwrap.wrap(f"environment: {env}", width, subsequent_indent="  "))
         return "\n".join(out)
+
+    def _collapsed(self, width: int) -> list[str]:
+        """One line per function of the passing checks, and their distinct remarks."""
+        passed: dict[str, int] = {}
+        for ln in self.lines:
+            if ln.verdict == "pass":
+                passed[ln.function] = passed.get(ln.function, 0) + 1
+        if not passed:
+            return []
+        out = ["passed (--verbose lists every check):"]
+        name_w = max(len(f) for f in passed)
+        out += [
+            f"  PASS  {f.ljust(name_w)}  {n} check{'s' if n != 1 else ''}"
+            for f, n in passed.items()
+        ]
+        remarks = list(
+            dict.fromkeys(
+                f"{ln.function}: {d}"
+                for ln in self.lines
+                if ln.verdict == "pass"
+                for d in ln.diagnosis
+            )
+        )
+        if remarks:
+            out.append("remarks on passing checks:")
+            for text in remarks[:MAX_REMARKS]:
+                out.extend(
+                    textwrap.wrap(text, width, initial_indent="  - ", subsequent_indent="    ")
+                )
+            if len(remarks) > MAX_REMARKS:
+                out.append(f"  ... and {len(remarks) - MAX_REMARKS} more (--verbose)")
+        return out
 
     def to_markdown(self) -> str:
         """Markdown: a summary, the table, then each failure's diagnosis and every figure
         (paths relative to the report folder)."""
         out = [f"# Homework check: `{self.folder}`", "", f"**{self.summary()}**", ""]
+        causes = self.root_causes()
+        if causes:
+            out += ["Root causes:", ""]
+            out += [
+                f"{r}. `{c.function}`: {_md_cell(c.what)} (explains {c.explains})"
+                for r, c in enumerate(causes, 1)
+            ]
+            out.append("")
         if self.datasets:
             out.append("Datasets: " + ", ".join(f"`{d}`" for d in self.datasets))
             out.append("")
@@ -182,7 +336,7 @@ class ReportCard:
             cells = [VERDICT_MARK[ln.verdict], f"`{ln.function}`", ln.check, ln.dataset, ln.detail]
             out.append("| " + " | ".join(_md_cell(c) for c in cells) + " |")
         out.append("")
-        failures = self.failures()
+        failures = [self.lines[k] for k in importance(self.lines)]
         if failures:
             out += ["## Diagnosis", ""]
             for ln in failures:
@@ -219,10 +373,46 @@ class ReportCard:
             "counts": self.counts,
             "datasets": list(self.datasets),
             "lines": [ln.to_json_dict() for ln in self.lines],
+            "root_causes": [c.to_json_dict() for c in self.root_causes()],
             "notes": list(self.notes),
             "seconds": self.seconds if math.isfinite(self.seconds) else None,
             "environment": dict(self.environment),
         }
+
+
+def _table(lines: Sequence[CheckLine], width: int) -> list[str]:
+    """Rows ``verdict function check dataset detail`` (the detail on its own line when it
+    does not fit), diagnoses and a failed line's figures under each."""
+    headers = ("", "function", "check", "dataset")
+    rows = [(VERDICT_MARK[ln.verdict], ln.function, ln.check, ln.dataset) for ln in lines]
+    widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(headers)]
+    lead = sum(widths) + 2 * len(widths)
+    indent = " " * (widths[0] + 2)
+    wrap = textwrap.TextWrapper(
+        width=width,
+        initial_indent=indent + "→ ",
+        subsequent_indent=indent + "  ",
+        break_on_hyphens=False,
+    )
+    detail_wrap = textwrap.TextWrapper(
+        width=width,
+        initial_indent=indent + "  ",
+        subsequent_indent=indent + "  ",
+        break_on_hyphens=False,
+    )
+    out = ["  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True)) + "  detail"]
+    for line, row in zip(lines, rows, strict=True):
+        head = "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True))
+        if lead + len(line.detail) <= width:
+            out.append(f"{head}  {line.detail}".rstrip())
+        else:
+            out.append(head.rstrip())
+            out.extend(detail_wrap.wrap(line.detail))
+        for d in line.diagnosis:
+            out.extend(wrap.wrap(d))
+        if line.failed:
+            out.extend(f"{indent}  figure: {f}" for f in line.figures)
+    return out
 
 
 def _md_cell(text: str) -> str:

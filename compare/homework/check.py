@@ -191,7 +191,11 @@ def check_homework(
             if "utils" in has:
                 lines.append(check_utils(worker))
         notes = _notes(worker, present)
-        environment = {"python": worker.python_version, "numpy": worker.numpy_version}
+        environment = {
+            "python": worker.python_version,
+            "numpy": worker.numpy_version,
+            **worker.versions,
+        }
     finally:
         worker.close()
     return ReportCard(

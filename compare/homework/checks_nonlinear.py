@@ -470,7 +470,7 @@ def check_warp2pi(worker: Worker) -> CheckLine:
     if problems:
         diagnosis = list(problems)
         if (y >= 0).all() and congruent.all():
-            diagnosis.append("returns [0, 2π): subtract 2π above π")
+            diagnosis.insert(0, "returns [0, 2π) instead of [-π, π): subtract 2π above π")
         return CheckLine(function, check, "fail", "", problems[0], tuple(diagnosis + remarks))
     return CheckLine(
         function,
@@ -544,7 +544,7 @@ def check_init_states(worker: Worker, dataset: Dataset) -> CheckLine:
         last = d.observations[::-1]
         _, lms_last = course_initial_state(d.odom, last, d.n_poses, d.n_landmarks)
         if np.abs(lms - lms_last).max() <= 1e-6:
-            diagnosis.append("landmarks are placed from their last observation, not their first")
+            diagnosis.insert(0, "landmarks are placed from their last observation, not their first")
     return CheckLine(
         function,
         check,

@@ -166,12 +166,13 @@ def x_contract(x: Any, type_name: Any, n: int, shim_calls: Sequence[str] = ()) -
     elif x.shape != (n,):
         cause = ""
         if x.shape == (n, 1):
-            cause = "; the course loop x = x + dx then broadcasts (N,) + (N, 1) to (N, N)" + (
-                ": sparseqr.rz returns z as (N, 1) and spsolve_triangular keeps that "
-                "shape (flatten z with z.ravel())"
+            why = (
+                "sparseqr.rz returns z as (N, 1) and spsolve_triangular keeps that shape "
+                "(flatten z with z.ravel())"
                 if shim_calls
-                else ": flatten it (x.ravel())"
+                else "flatten it (x.ravel())"
             )
+            cause = f": {why}; the course loop x = x + dx then broadcasts (N,) + (N, 1) to (N, N)"
         problems.append(f"x has shape {x.shape}, expected ({n},){cause}")
     if x.dtype.kind != "f":
         problems.append(f"x has dtype {x.dtype}, expected a real float dtype")
@@ -227,15 +228,17 @@ def _small_line(worker: Worker, method: str, systems: Sequence[SmallSystem]) -> 
         if kind is not None and kind[0] == "U":
             pivots = {sy.name for sy in systems if _pivots(sy.A, kind[1])}
             if bad <= pivots and pivots != {sy.name for sy in systems}:
-                diagnosis.append(
+                diagnosis.insert(
+                    0,
                     "exactly the systems on which SuperLU pivots rows fail: the solve ignores "
                     "the row permutation (use lu.solve, or apply perm_r and perm_c around the "
-                    "triangular solves with L and U)"
+                    "triangular solves with L and U)",
                 )
         if "colamd" in method:
-            diagnosis.append(
+            diagnosis.insert(
+                0,
                 "a column-permuted factorization solves for the permuted unknowns: map them "
-                "back (x = E y, or x[perm_c] = y)"
+                "back (x = E y, or x[perm_c] = y)",
             )
     detail = ", ".join(f"{n}: {fmt(e)}" for e, n in errs)
     return CheckLine(

@@ -139,6 +139,8 @@ class Worker:
         """Python version of the child."""
         self.numpy_version = ""
         """numpy version of the child."""
+        self.versions: dict[str, str] = {}
+        """Versions of other packages in the child (scipy, sparseqr)."""
         self.shim_calls: dict[str, None] = {}
         """Every distinct way the student's code called the ``sparseqr.rz`` shim."""
         self.stand_ins_used: dict[str, None] = {}
@@ -182,6 +184,7 @@ class Worker:
         self.files = tuple(hello.extra.get("files", ()))
         self.python_version = str(hello.extra.get("python", ""))
         self.numpy_version = str(hello.extra.get("numpy", ""))
+        self.versions = {k: str(v) for k, v in hello.extra.get("versions", {}).items()}
 
     def close(self) -> None:
         """Stop the child and remove the scratch folder."""

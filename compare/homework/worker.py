@@ -132,6 +132,7 @@ class Worker:
         return {
             "python": sys.version.split()[0],
             "numpy": np.__version__,
+            "versions": _versions(("scipy", "sparseqr")),
             "files": [m for m in COURSE_MODULES if (self.student_dir / f"{m}.py").is_file()],
             "shim": shims.installed(),
         }
@@ -450,6 +451,19 @@ def _summary(value: Any) -> str:
     if isinstance(value, (list, tuple, dict, set)):
         return f"{type(value).__name__} of {len(value)}"
     return protocol.type_name(value)
+
+
+def _versions(packages: tuple[str, ...]) -> dict[str, str]:
+    """Installed version of each distribution (``not installed`` when absent)."""
+    from importlib import metadata
+
+    out = {}
+    for name in packages:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
 
 
 def _course_vectorize_state(traj: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
