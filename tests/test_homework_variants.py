@@ -97,3 +97,22 @@ def test_absent_files_are_skipped_and_said(datasets, tmp_path):
         ("nonlinear.py (script)", "skip"),
     }
     assert "not in the folder: nonlinear.py (their checks were skipped)" in card.notes
+
+
+def test_a_main_only_global_is_reported_once_and_the_math_still_judged(datasets, tmp_path):
+    variant = VARIANTS["main_only_global"]
+    folder = make_variant(variant, tmp_path / "main_only")
+    card = check_homework(folder, datasets[:1], HomeworkConfig(groups=variant.groups))
+    print(card.pretty_str(verbose=True))
+    own = [ln for ln in card.failures() if not ln.caused_by]
+    assert [(ln.function, ln.check) for ln in own] == [
+        ("linear.create_linear_system", "runs without the script's globals")
+    ]
+    judged = [ln for ln in card.lines if "(with `sigma_landmark` supplied)" in ln.check]
+    assert {ln.check.split(" (with")[0] for ln in judged} >= {
+        "observation blocks vs GTSAM",
+        "solve(A, b, 'default') as linear.py calls it: x vs GTSAM",
+    }
+    assert all(ln.verdict == "pass" for ln in judged), card.pretty_str(verbose=True)
+    (cause,) = card.root_causes()
+    assert cause.explains == 2  # its own line and the isolation check's

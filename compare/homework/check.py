@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal, get_args
 
@@ -27,6 +27,7 @@ from .checks_solvers import METHODS, check_solvers
 from .figures import Figures
 from .reference import Reference
 from .runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT, Worker, WorkerError
+from .script_globals import ScriptGlobals
 from .standins import SCRIPT_ONLY_MODULES
 from .worker import COURSE_MODULES
 
@@ -122,6 +123,7 @@ def check_homework(
     figures = Figures(config.report_dir)
     groups = set(config.groups)
     lines: list[CheckLine] = []
+    script = ScriptGlobals()
 
     def skip(function: str, why: str) -> None:
         lines.append(CheckLine(function, "all checks", "skip", "", why))
@@ -140,7 +142,7 @@ def check_homework(
                 skip("linear.py", "no linear dataset given")
             else:
                 say("linear.create_linear_system")
-                lines += check_linear_module(worker, linear_refs)
+                lines += check_linear_module(worker, linear_refs, script)
         if "solvers" in groups:
             if "solvers" not in has:
                 skip("solvers.py", "not in the folder")
@@ -161,8 +163,8 @@ def check_homework(
                 lines += check_jacobian(worker, probes, z)
                 for ref in nonlinear_refs:
                     say(f"nonlinear.init_states, create_linear_system on {ref.dataset.name}")
-                    lines.append(check_init_states(worker, ref.dataset))
-                    lines += check_nonlinear_system(worker, ref, config.seed)
+                    lines.append(check_init_states(worker, ref.dataset, script))
+                    lines += check_nonlinear_system(worker, ref, config.seed, script)
         if "end_to_end" in groups:
             failing = list(dict.fromkeys(ln.function for ln in lines if ln.failed))
             linear_suspects = [f for f in failing if f.startswith(("linear.", "solvers."))]
@@ -173,7 +175,7 @@ def check_homework(
                 for ref in linear_refs:
                     say(f"linear script on {ref.dataset.name}")
                     lines += check_linear_end_to_end(
-                        worker, ref, config.methods, figures, linear_suspects
+                        worker, ref, config.methods, figures, linear_suspects, script
                     )
             elif linear_refs:
                 skip("linear.py (script)", "needs linear.py and solvers.py")
@@ -181,15 +183,23 @@ def check_homework(
                 for ref in nonlinear_refs:
                     say(f"Gauss-Newton on {ref.dataset.name}")
                     lines += check_gauss_newton(
-                        worker, ref, config.methods, config.iterations, figures, nonlinear_suspects
+                        worker,
+                        ref,
+                        config.methods,
+                        config.iterations,
+                        figures,
+                        nonlinear_suspects,
+                        script,
                     )
             elif nonlinear_refs:
                 skip("nonlinear.py (script)", "needs nonlinear.py and solvers.py")
         if "isolation" in groups:
             say("dependence on arguments only")
-            lines += check_isolation(worker, [m for m in COURSE_MODULES if m in has])
+            isolation = check_isolation(worker, [m for m in COURSE_MODULES if m in has])
+            lines += [_explained_by(script, line) for line in isolation]
             if "utils" in has:
                 lines.append(check_utils(worker))
+        lines += script.lines()
         notes = _notes(worker, present)
         environment = {
             "python": worker.python_version,
@@ -206,6 +216,20 @@ def check_homework(
         seconds=time.perf_counter() - start,
         environment=environment,
     )
+
+
+def _explained_by(script: ScriptGlobals, line: CheckLine) -> CheckLine:
+    """An isolation failure that names a global already reported (and supplied) by
+    ``script`` is a consequence of that report, not a root cause of its own."""
+    if not line.failed:
+        return line
+    module = line.function.removesuffix(".py")
+    owners = [
+        function
+        for function, name in script.reported
+        if function.startswith(f"{module}.") and any(f"'{name}'" in d for d in line.diagnosis)
+    ]
+    return replace(line, caused_by=tuple(dict.fromkeys(owners))) if owners else line
 
 
 def _notes(worker: Worker, present: Sequence[str]) -> list[str]:

@@ -25,6 +25,7 @@ from .common import call_failure, fmt, linear_system_args, stand_in_remarks
 from .figures import Figures
 from .reference import Reference
 from .runner import Stash, Worker
+from .script_globals import ScriptGlobals, supplied_label
 
 
 def _figure(figures: Figures, ref: Reference, x: np.ndarray, method: str, key: str):
@@ -62,6 +63,7 @@ def check_linear_end_to_end(
     methods: Sequence[str],
     figures: Figures,
     suspects: Sequence[str] = (),
+    script: ScriptGlobals | None = None,
 ) -> list[CheckLine]:
     """The linear script: the student's system solved by the student's ``solve``.
     ``suspects``: functions whose own checks failed; a failed line names those it called
@@ -72,7 +74,10 @@ def check_linear_end_to_end(
     info = worker.import_module("linear", ["solve"], fresh=True)
     if info.ok and not info.extra.get("functions", {}).get("solve"):
         module = "solvers"
-    built = worker.call(
+    script = script or ScriptGlobals()
+    built, supplied = script.call(
+        worker,
+        d,
         "linear",
         "create_linear_system",
         *linear_system_args(d),
@@ -87,7 +92,9 @@ def check_linear_end_to_end(
             call_failure("linear.py (script)", "A, b = create_linear_system(...)", built, d.name)
         ]
     for k, method in enumerate(methods):
-        check = f"solve(A, b, {method!r}) as {module}.py calls it: x vs GTSAM"
+        check = f"solve(A, b, {method!r}) as {module}.py calls it: x vs GTSAM" + supplied_label(
+            supplied
+        )
         function = "linear.py (script)"
         out = worker.call(module, "solve", Stash(stash, 0), Stash(stash, 1), method, trace=True)
         calls = list(dict.fromkeys(build_calls + list(out.extra.get("calls", ()))))
@@ -126,6 +133,7 @@ def check_gauss_newton(
     iterations: int,
     figures: Figures,
     suspects: Sequence[str] = (),
+    script: ScriptGlobals | None = None,
 ) -> list[CheckLine]:
     """The nonlinear script: the course's Gauss-Newton loop with each method.
     ``suspects``: functions whose own checks failed; a failed line names those that the
@@ -141,8 +149,12 @@ def check_gauss_newton(
     for k, method in enumerate(methods):
         function = "nonlinear.py (script)"
         calls: list[str] = []
-        check = f"Gauss-Newton, {iterations} iterations, {method!r}: x vs GTSAM"
-        out = worker.gauss_newton(arrays, d.n_poses, d.n_landmarks, method, iterations)
+        out, supplied = (script or ScriptGlobals()).gauss_newton(
+            worker, d, arrays, d.n_poses, d.n_landmarks, method, iterations
+        )
+        check = f"Gauss-Newton, {iterations} iterations, {method!r}: x vs GTSAM" + supplied_label(
+            supplied
+        )
         states = out.value.get("states") if isinstance(out.value, dict) else None
         calls = list(out.extra.get("calls", ()))
         if not out.ok:

@@ -29,6 +29,7 @@ from .diagnosis import diagnose
 from .equivalence import prior_verdict
 from .reference import Reference
 from .runner import CallOutcome, Worker
+from .script_globals import ScriptGlobals, mark
 from .tolerances import BLOCK_RTOL
 
 LINEAR_FUNCTION = "linear.create_linear_system"
@@ -269,13 +270,19 @@ def _nnz(A: object) -> int:
     return int(np.count_nonzero(A))
 
 
-def check_linear_module(worker: Worker, references: Sequence[Reference]) -> list[CheckLine]:
+def check_linear_module(
+    worker: Worker, references: Sequence[Reference], script: ScriptGlobals | None = None
+) -> list[CheckLine]:
     """``linear.create_linear_system`` on every linear dataset; the system is kept in the
-    worker (``keep='linear:<name>'``) for the end-to-end solves."""
+    worker (``keep='linear:<name>'``) for the end-to-end solves. With ``script``, a global
+    that only the script defines is supplied (and reported there) when the call needs it."""
     lines: list[CheckLine] = []
+    script = script or ScriptGlobals()
     for ref in references:
         d = ref.dataset
-        outcome = worker.call(
+        outcome, supplied = script.call(
+            worker,
+            d,
             "linear",
             "create_linear_system",
             *linear_system_args(d),
@@ -283,5 +290,5 @@ def check_linear_module(worker: Worker, references: Sequence[Reference]) -> list
             keep=f"linear:{d.name}",
         )
         result = system_lines(LINEAR_FUNCTION, d, ref.table, outcome, ref_system=ref.system)
-        lines.extend(result.lines)
+        lines.extend(mark(result.lines, supplied))
     return lines

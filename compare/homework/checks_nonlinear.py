@@ -32,6 +32,7 @@ from .checks_linear import system_lines
 from .common import call_failure, fmt, stand_in_remarks
 from .reference import Reference, bearing_range, factor_table, wrap_angle
 from .runner import Item, Worker
+from .script_globals import ScriptGlobals, mark, supplied_label
 from .tolerances import FD_ATOL, FD_STEP, FUNCTION_ATOL, FUNCTION_RTOL, INIT_ATOL
 
 PROBE_POSES = 7
@@ -482,12 +483,16 @@ def check_warp2pi(worker: Worker) -> CheckLine:
     )
 
 
-def check_init_states(worker: Worker, dataset: Dataset) -> CheckLine:
-    """``init_states`` vs the course's rule on one dataset."""
+def check_init_states(
+    worker: Worker, dataset: Dataset, script: ScriptGlobals | None = None
+) -> CheckLine:
+    """``init_states`` vs the course's rule on one dataset (``script``: see
+    `script_globals`)."""
     function = "nonlinear.init_states"
-    check = "vs the course's rule"
     d = dataset
-    out = worker.call(
+    out, supplied = (script or ScriptGlobals()).call(
+        worker,
+        d,
         "nonlinear",
         "init_states",
         np.array(d.odom),
@@ -496,6 +501,7 @@ def check_init_states(worker: Worker, dataset: Dataset) -> CheckLine:
         d.n_landmarks,
         fresh=True,
     )
+    check = "vs the course's rule" + supplied_label(supplied)
     if not out.ok:
         return call_failure(function, check, out, d.name)
     value = out.value
@@ -566,9 +572,14 @@ def shifted_bearings(dataset: Dataset, seed: int = 2) -> Dataset:
     return from_arrays(arrays, "bearing_range", name=dataset.name)
 
 
-def check_nonlinear_system(worker: Worker, ref: Reference, seed: int = 5) -> list[CheckLine]:
+def check_nonlinear_system(
+    worker: Worker, ref: Reference, seed: int = 5, script: ScriptGlobals | None = None
+) -> list[CheckLine]:
     """``nonlinear.create_linear_system`` at the initial state (one line per kind), at a
-    perturbed state and on the 2π-shifted bearings (one line each)."""
+    perturbed state, at a state whose range residuals exceed π (a range passed through the
+    angle wrap shows there) and on the 2π-shifted bearings (one line each). ``script``:
+    see `script_globals`."""
+    script = script or ScriptGlobals()
     function = "nonlinear.create_linear_system"
     d = ref.dataset
     lines: list[CheckLine] = []
@@ -582,10 +593,13 @@ def check_nonlinear_system(worker: Worker, ref: Reference, seed: int = 5) -> lis
             x0 + rng.normal(0.0, PERTURBATION, x0.shape),
             False,
         ),
+        ("at a state with range residuals beyond ±π", d, far_landmarks(d, x0), False),
         ("with bearings shifted by ±2π", shifted_bearings(d), x0, False),
     ]
     for label, data, x, detailed in points:
-        out = worker.call(
+        out, supplied = script.call(
+            worker,
+            data,
             "nonlinear",
             "create_linear_system",
             np.array(x),
@@ -599,5 +613,17 @@ def check_nonlinear_system(worker: Worker, ref: Reference, seed: int = 5) -> lis
         )
         table = ref.table if data is d and x is x0 else factor_table(data, x)
         result = system_lines(function, data, table, out, point=label, detailed=detailed)
-        lines.extend(result.lines)
+        lines.extend(mark(result.lines, supplied))
     return lines
+
+
+FAR = 5.0
+"""Shift [m] of every landmark in x and y for the range-residual probe: range residuals of
+up to ~7 m, most beyond π."""
+
+
+def far_landmarks(d: Dataset, x: np.ndarray) -> np.ndarray:
+    """``x`` with every landmark moved by (`FAR`, `FAR`) m."""
+    out = np.array(x, dtype=float)
+    out[2 * d.n_poses :] += FAR
+    return out

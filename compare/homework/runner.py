@@ -356,6 +356,7 @@ class Worker:
         keep: str | None = None,
         timeout: float | None = None,
         trace: bool = False,
+        supply: Mapping[str, Any] | None = None,
         **kwargs: Any,
     ) -> CallOutcome:
         """Call ``module.function(*args, **kwargs)`` in the child.
@@ -364,7 +365,8 @@ class Worker:
         value, and the K (numeric, equally shaped) results come back stacked, shape (K, ...).
         ``fresh`` re-imports the student's modules first; ``keep`` stashes the returned value
         in the child under that name (see `Stash`); ``trace`` records the student functions
-        the call runs (``extra['calls']``, `compare.homework.trace`).
+        the call runs (``extra['calls']``, `compare.homework.trace`); ``supply`` puts values
+        into the function's module globals for the call (`compare.homework.script_globals`).
         """
         arrays: dict[str, np.ndarray] = {}
         specs = [_spec(a, arrays, f"a{i}") for i, a in enumerate(args)]
@@ -379,6 +381,7 @@ class Worker:
             "fresh": fresh,
             "keep": keep,
             "trace": trace,
+            "supply": {k: _spec(v, arrays, f"g_{k}") for k, v in (supply or {}).items()},
         }
         return self._request(msg, arrays=arrays, timeout=timeout)
 
@@ -391,9 +394,12 @@ class Worker:
         iterations: int,
         *,
         timeout: float | None = None,
+        supply: Mapping[str, Any] | None = None,
     ) -> CallOutcome:
         """Run the course's Gauss-Newton loop with the student's functions (see
-        `worker.Worker.op_gauss_newton`); ``value['states']`` has shape (iterations+1, N)."""
+        `worker.Worker.op_gauss_newton`); ``value['states']`` has shape (iterations+1, N).
+        ``supply``: values put into ``nonlinear``'s globals for the loop."""
+        inputs = dict(arrays)
         msg = {
             "op": "gauss_newton",
             "n_poses": int(n_poses),
@@ -401,8 +407,9 @@ class Worker:
             "method": method,
             "iterations": int(iterations),
             "fresh": True,
+            "supply": {k: _spec(v, inputs, f"g_{k}") for k, v in (supply or {}).items()},
         }
-        return self._request(msg, arrays=arrays, timeout=timeout)
+        return self._request(msg, arrays=inputs, timeout=timeout)
 
     def drop(self, *names: str) -> None:
         """Forget stashed values in the child."""

@@ -202,8 +202,13 @@ class Worker:
             kwargs = {k: self.resolve(s, inputs, None) for k, s in kw_specs.items()}
             before = [_digest(a) for a in args]
             tracer = trace.CallTrace(str(self.student_dir))
-            with tracer if msg.get("trace") else contextlib.nullcontext():
-                value = fn(*args, **kwargs)
+            supply = {k: self.resolve(v, inputs, None) for k, v in msg.get("supply", {}).items()}
+            restore = _supply(fn.__globals__, supply)
+            try:
+                with tracer if msg.get("trace") else contextlib.nullcontext():
+                    value = fn(*args, **kwargs)
+            finally:
+                restore()
             reply["calls"] = tracer.names()
             reply["mutated"] = [i for i, a in enumerate(args) if _digest(a) != before[i]]
             reply["value"] = protocol.encode(value, arrays, "v")
@@ -278,6 +283,8 @@ class Worker:
         reply: dict[str, Any] = {"notes": notes}
         stage = "init_states"
         tracer = trace.CallTrace(str(self.student_dir))  # the first iteration's calls
+        supply = {k: self.resolve(v, inputs, None) for k, v in msg.get("supply", {}).items()}
+        restore = _supply(vars(nonlinear), supply)
         tracer.start()
         try:
             traj, landmarks = nonlinear.init_states(odom, obs, n_poses, n_landmarks)
@@ -307,6 +314,7 @@ class Worker:
             reply["where"] = _where(exc, self.student_dir)
             reply["stage"] = stage
         tracer.stop()
+        restore()
         reply["calls"] = tracer.names()
         reply["seconds"] = time.perf_counter() - start
         reply["stand_ins_used"] = sorted(set(standins.used))
@@ -451,6 +459,23 @@ def _summary(value: Any) -> str:
     if isinstance(value, (list, tuple, dict, set)):
         return f"{type(value).__name__} of {len(value)}"
     return protocol.type_name(value)
+
+
+def _supply(namespace: dict[str, Any], values: dict[str, Any]) -> Any:
+    """Put ``values`` into a module's globals (script variables a function reads); returns
+    the function that restores the namespace as it was."""
+    missing = object()
+    saved = {k: namespace.get(k, missing) for k in values}
+    namespace.update(values)
+
+    def restore() -> None:
+        for k, v in saved.items():
+            if v is missing:
+                namespace.pop(k, None)
+            else:
+                namespace[k] = v
+
+    return restore
 
 
 def _versions(packages: tuple[str, ...]) -> dict[str, str]:

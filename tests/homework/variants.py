@@ -331,6 +331,35 @@ VARIANTS: dict[str, Variant] = {
         ),
         ("qr",),
     ),
+    "range_wrapped": Variant(
+        (("nonlinear.py", "residual[0] = warp2pi(residual[0])", "residual = warp2pi(residual)"),),
+        ("nonlinear",),
+        (
+            (
+                "nonlinear.create_linear_system",
+                "range residuals beyond ±π",
+                "range residual wrapped like an angle",
+            ),
+        ),
+    ),
+    "main_only_global": Variant(
+        (
+            (
+                "linear.py",
+                "sqrt_inv_obs = np.linalg.inv(scipy.linalg.sqrtm(sigma_observation))",
+                "sqrt_inv_obs = np.linalg.inv(scipy.linalg.sqrtm(sigma_landmark))",
+            ),
+        ),
+        ("linear", "end_to_end", "isolation"),
+        (
+            (
+                "linear.create_linear_system",
+                "runs without the script's globals",
+                "reads the global 'sigma_landmark' that only the script's __main__ block",
+            ),
+            ("linear.py", "depends only on its arguments", "reaches for 'sigma_landmark'"),
+        ),
+    ),
 }
 """Broken variants, one per diagnosis the checker knows, by name."""
 
