@@ -9,6 +9,7 @@ import numpy as np
 from native.dataset import Dataset
 
 from .card import CheckLine
+from .removed_api import explain
 from .runner import CallOutcome
 
 
@@ -38,6 +39,9 @@ def call_failure(
             "the function reaches for a name it does not define: run on its own (imported, "
             "not as a script) the variable does not exist"
         )
+    removed = explain(outcome.error)
+    if removed:
+        diagnosis.insert(0, f"a library API the code uses no longer exists: {removed}")
     diagnosis.extend(stand_in_remarks(outcome))
     return CheckLine(
         function,
@@ -47,7 +51,20 @@ def call_failure(
         f"{lead}{outcome.error}{where}{item}",
         tuple(diagnosis),
         category="crash",
+        caused_by=_culprit(function, outcome.where),
     )
+
+
+def _culprit(function: str, where: str | None) -> tuple[str, ...]:
+    """The student function a failure happened in (``solvers.py:18 in solve_pinv`` ->
+    ``solvers.solve_pinv``), when it is not ``function`` itself: the failure is then a
+    consequence of that function's."""
+    if not where or " in " not in where:
+        return ()
+    file, name = where.rsplit(" in ", 1)
+    module = file.split(":", 1)[0].removesuffix(".py").replace("/", ".")
+    culprit = f"{module}.{name}"
+    return () if culprit == function or name.startswith("<") else (culprit,)
 
 
 def stand_in_remarks(outcome: CallOutcome) -> list[str]:

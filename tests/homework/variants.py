@@ -360,6 +360,15 @@ VARIANTS: dict[str, Variant] = {
             ("linear.py", "depends only on its arguments", "reaches for 'sigma_landmark'"),
         ),
     ),
+    "removed_sparse_A": Variant(
+        (("solvers.py", "AtA = (A.T @ A).toarray()", "AtA = (A.T @ A).A"),),
+        ("solvers",),
+        (
+            ("solvers.solve_pinv", "small general systems", "lost the .A shortcut"),
+            ("solvers.solve", "'pinv'", "lost the .A shortcut"),
+        ),
+        ("pinv",),
+    ),
 }
 """Broken variants, one per diagnosis the checker knows, by name."""
 
