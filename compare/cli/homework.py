@@ -5,7 +5,8 @@
     slam-xcheck homework DIR [--data FILE ...] [--model linear|bearing_range]
                              [--report DIR] [--json FILE] [--method M ...]
                              [--checks GROUP ...] [--iterations N] [--timeout S]
-                             [--memory-limit GIB] [--verbose | --failures-only] [--quiet]
+                             [--memory-limit GIB] [--pinv-everywhere]
+                             [--verbose | --failures-only] [--quiet]
 
 ``DIR`` holds the student's ``linear.py``, ``solvers.py``, ``nonlinear.py`` and ``utils.py``
 (unmodified; any subset). Their code runs in a child process (`compare.homework.runner`):
@@ -54,6 +55,7 @@ from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.homework.check import (
     CHECK_GROUPS,
     GAUSS_NEWTON_ITERATIONS,
+    PINV_MAX_UNKNOWNS,
     HomeworkConfig,
     HomeworkError,
     check_homework,
@@ -114,6 +116,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="GIB",
         help="address-space limit of the student's process (default: %(default)s GiB)",
     )
+    parser.add_argument(
+        "--pinv-everywhere",
+        action="store_true",
+        help=f"run the student's dense pinv on every dataset (default: only where N <= "
+        f"{PINV_MAX_UNKNOWNS})",
+    )
     shown = parser.add_mutually_exclusive_group()
     shown.add_argument(
         "--verbose",
@@ -152,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
             timeout=args.timeout,
             memory_limit=int(args.memory_limit * 2**30),
             report_dir=args.report,
+            pinv_max_unknowns=None if args.pinv_everywhere else PINV_MAX_UNKNOWNS,
             progress=None if args.quiet else progress,
         )
     except ValueError as exc:

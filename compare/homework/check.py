@@ -13,7 +13,7 @@ from native.dataset import Dataset
 from .card import CheckLine, ReportCard
 from .checks_end_to_end import check_gauss_newton, check_linear_end_to_end
 from .checks_isolation import check_isolation, check_utils
-from .checks_linear import check_linear_module
+from .checks_linear import Built, check_linear_module
 from .checks_nonlinear import (
     check_bearing_range,
     check_init_states,
@@ -41,6 +41,11 @@ CHECK_GROUPS: tuple[str, ...] = get_args(CheckGroup)
 GAUSS_NEWTON_ITERATIONS = 10
 """Iterations of the course's loop (its ``nonlinear.py`` runs 10)."""
 
+PINV_MAX_UNKNOWNS = 1000
+"""Largest N on which the student's dense ``pinv`` runs by default: an SVD of the dense
+N x N ``AᵀA`` costs O(N³) (2d_linear, N = 2200, takes tens of seconds here, and the
+end-to-end solve repeats it per dataset); the small general systems always run it."""
+
 
 class HomeworkError(Exception):
     """The folder cannot be checked at all (one line; the CLI's exit code 2)."""
@@ -64,6 +69,9 @@ class HomeworkConfig:
     """Where figures are written (None: no figures)."""
     seed: int = 16833
     """Seed of the probe states and perturbed points."""
+    pinv_max_unknowns: int | None = PINV_MAX_UNKNOWNS
+    """Run ``solve(A, b, 'pinv')`` only on datasets with at most this many unknowns N (a
+    skipped line says so); None runs it everywhere."""
     progress: Callable[[str], None] | None = field(default=None, compare=False)
     """Called with a short message before each stage (the CLI prints them to stderr)."""
 
@@ -124,6 +132,7 @@ def check_homework(
     groups = set(config.groups)
     lines: list[CheckLine] = []
     script = ScriptGlobals()
+    built: dict[str, Built] = {}
 
     def skip(function: str, why: str) -> None:
         lines.append(CheckLine(function, "all checks", "skip", "", why))
@@ -142,14 +151,22 @@ def check_homework(
                 skip("linear.py", "no linear dataset given")
             else:
                 say("linear.create_linear_system")
-                lines += check_linear_module(worker, linear_refs, script)
+                lines += check_linear_module(worker, linear_refs, script, built)
         if "solvers" in groups:
             if "solvers" not in has:
                 skip("solvers.py", "not in the folder")
             else:
                 say("solvers")
                 smallest = sorted(linear_refs, key=lambda r: r.dataset.n_rows)[:1]
-                lines += check_solvers(worker, smallest, config.methods, figures=figures)
+                lines += check_solvers(
+                    worker,
+                    smallest,
+                    config.methods,
+                    figures=figures,
+                    dataset_methods=_methods(config, smallest[0].dataset, lines)
+                    if smallest
+                    else None,
+                )
         if "nonlinear" in groups:
             if "nonlinear" not in has:
                 skip("nonlinear.py", "not in the folder")
@@ -175,7 +192,13 @@ def check_homework(
                 for ref in linear_refs:
                     say(f"linear script on {ref.dataset.name}")
                     lines += check_linear_end_to_end(
-                        worker, ref, config.methods, figures, linear_suspects, script
+                        worker,
+                        ref,
+                        _methods(config, ref.dataset, lines),
+                        figures,
+                        linear_suspects,
+                        script,
+                        built,
                     )
             elif linear_refs:
                 skip("linear.py (script)", "needs linear.py and solvers.py")
@@ -185,7 +208,7 @@ def check_homework(
                     lines += check_gauss_newton(
                         worker,
                         ref,
-                        config.methods,
+                        _methods(config, ref.dataset, lines),
                         config.iterations,
                         figures,
                         nonlinear_suspects,
@@ -216,6 +239,24 @@ def check_homework(
         seconds=time.perf_counter() - start,
         environment=environment,
     )
+
+
+def _methods(config: HomeworkConfig, d: Dataset, lines: list[CheckLine]) -> tuple[str, ...]:
+    """``config.methods`` without ``pinv`` where N exceeds ``config.pinv_max_unknowns``
+    (a skipped line in ``lines`` says so)."""
+    limit = config.pinv_max_unknowns
+    if "pinv" not in config.methods or limit is None or d.n_cols <= limit:
+        return config.methods
+    lines.append(
+        CheckLine(
+            "solvers.solve_pinv",
+            "solve(A, b, 'pinv') on the dataset",
+            "skip",
+            d.name,
+            f"not run: N = {d.n_cols} > {limit} (a dense pinv of AᵀA; --pinv-everywhere runs it)",
+        )
+    )
+    return tuple(m for m in config.methods if m != "pinv")
 
 
 def _explained_by(script: ScriptGlobals, line: CheckLine) -> CheckLine:

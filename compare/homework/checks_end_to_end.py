@@ -12,7 +12,7 @@ The final state is compared with `compare.agreement.agree` (shape, offset, cost)
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -20,6 +20,7 @@ import numpy as np
 from native.dataset import Result
 
 from .card import CheckLine
+from .checks_linear import Built
 from .checks_solvers import agreement_line
 from .common import call_failure, fmt, linear_system_args, stand_in_remarks
 from .figures import Figures
@@ -64,33 +65,40 @@ def check_linear_end_to_end(
     figures: Figures,
     suspects: Sequence[str] = (),
     script: ScriptGlobals | None = None,
+    built: Mapping[str, Built] | None = None,
 ) -> list[CheckLine]:
     """The linear script: the student's system solved by the student's ``solve``.
     ``suspects``: functions whose own checks failed; a failed line names those it called
-    (traced in the worker, `compare.homework.trace`)."""
+    (traced in the worker, `compare.homework.trace`). ``built``: systems that
+    `checks_linear.check_linear_module` already built and kept, by dataset name (reused:
+    the student's function runs once per dataset)."""
     d = ref.dataset
-    stash = f"e2e:{d.name}"
     module = "linear"
     info = worker.import_module("linear", ["solve"], fresh=True)
     if info.ok and not info.extra.get("functions", {}).get("solve"):
         module = "solvers"
-    script = script or ScriptGlobals()
-    built, supplied = script.call(
-        worker,
-        d,
-        "linear",
-        "create_linear_system",
-        *linear_system_args(d),
-        keep=stash,
-        trace=True,
-    )
-    build_calls = list(built.extra.get("calls", ()))
+    kept = (built or {}).get(d.name)
+    if kept is not None and kept.restarts == worker.restarts:
+        stash, supplied = kept.stash, kept.supplied
+        build_calls = ["linear.create_linear_system"]
+    else:
+        stash = f"e2e:{d.name}"
+        out, supplied = (script or ScriptGlobals()).call(
+            worker,
+            d,
+            "linear",
+            "create_linear_system",
+            *linear_system_args(d),
+            keep=stash,
+            trace=True,
+        )
+        build_calls = list(out.extra.get("calls", ()))
+        if not out.ok:
+            worker.drop(stash)
+            return [
+                call_failure("linear.py (script)", "A, b = create_linear_system(...)", out, d.name)
+            ]
     lines: list[tuple[CheckLine, list[str]]] = []
-    if not built.ok:
-        worker.drop(stash)
-        return [
-            call_failure("linear.py (script)", "A, b = create_linear_system(...)", built, d.name)
-        ]
     for k, method in enumerate(methods):
         check = f"solve(A, b, {method!r}) as {module}.py calls it: x vs GTSAM" + supplied_label(
             supplied

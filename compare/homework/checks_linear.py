@@ -270,12 +270,28 @@ def _nnz(A: object) -> int:
     return int(np.count_nonzero(A))
 
 
+@dataclass(frozen=True)
+class Built:
+    """A student system kept in the worker for later checks."""
+
+    stash: str
+    """Its `runner.Stash` name."""
+    supplied: tuple[str, ...]
+    """Script globals supplied to build it (`script_globals`)."""
+    restarts: int
+    """`runner.Worker.restarts` when it was built (a restart loses it)."""
+
+
 def check_linear_module(
-    worker: Worker, references: Sequence[Reference], script: ScriptGlobals | None = None
+    worker: Worker,
+    references: Sequence[Reference],
+    script: ScriptGlobals | None = None,
+    built: dict[str, Built] | None = None,
 ) -> list[CheckLine]:
     """``linear.create_linear_system`` on every linear dataset; the system is kept in the
-    worker (``keep='linear:<name>'``) for the end-to-end solves. With ``script``, a global
-    that only the script defines is supplied (and reported there) when the call needs it."""
+    worker (``keep='linear:<name>'``) and recorded in ``built`` for the end-to-end solves.
+    With ``script``, a global that only the script defines is supplied (and reported there)
+    when the call needs it."""
     lines: list[CheckLine] = []
     script = script or ScriptGlobals()
     for ref in references:
@@ -291,4 +307,6 @@ def check_linear_module(
         )
         result = system_lines(LINEAR_FUNCTION, d, ref.table, outcome, ref_system=ref.system)
         lines.extend(mark(result.lines, supplied))
+        if outcome.ok and built is not None:
+            built[d.name] = Built(f"linear:{d.name}", supplied, worker.restarts)
     return lines

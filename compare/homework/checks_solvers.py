@@ -109,8 +109,10 @@ def check_solvers(
     methods: Sequence[str] = METHODS,
     *,
     figures: Any = None,
+    dataset_methods: Sequence[str] | None = None,
 ) -> list[CheckLine]:
-    """Every method on the small systems and on the first linear dataset's GTSAM system."""
+    """Every method on the small systems, and ``dataset_methods`` (default: every method)
+    on the first linear dataset's GTSAM system."""
     lines: list[CheckLine] = []
     systems = small_systems()
     for method in methods:
@@ -121,7 +123,7 @@ def check_solvers(
     A, b = ref.system
     AtA = sp.csc_array(A.T @ A)
     logdet = _logdet(AtA)
-    for method in methods:
+    for method in methods if dataset_methods is None else dataset_methods:
         outcome = worker.call("solvers", "solve", A, b, method)
         check = f"solve(A, b, {method!r}): x vs GTSAM"
         if not outcome.ok:
