@@ -13,7 +13,7 @@ from native.dataset import Dataset
 from .card import CheckLine, ReportCard
 from .checks_end_to_end import check_gauss_newton, check_linear_end_to_end
 from .checks_isolation import check_isolation, check_utils
-from .checks_linear import Built, check_linear_module
+from .checks_linear import Built, check_coverage, check_linear_module
 from .checks_nonlinear import (
     check_bearing_range,
     check_init_states,
@@ -152,6 +152,7 @@ def check_homework(
             else:
                 say("linear.create_linear_system")
                 lines += check_linear_module(worker, linear_refs, script, built)
+                lines += check_coverage(worker, "linear", script)
         if "solvers" in groups:
             if "solvers" not in has:
                 skip("solvers.py", "not in the folder")
@@ -178,6 +179,7 @@ def check_homework(
                 br_lines, z = check_bearing_range(worker, probes)
                 lines += br_lines
                 lines += check_jacobian(worker, probes, z)
+                lines += check_coverage(worker, "bearing_range", script)
                 for ref in nonlinear_refs:
                     say(f"nonlinear.init_states, create_linear_system on {ref.dataset.name}")
                     lines.append(check_init_states(worker, ref.dataset, script))

@@ -13,10 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from native.dataset import Dataset
+from native.dataset import Dataset, from_arrays
 
 from .blocks import FactorTable, StudentRows, compare_factors, whole_system
 from .card import CheckLine
+from .checks_isolation import tiny_dataset
 from .common import (
     call_failure,
     first_failing,
@@ -91,6 +92,7 @@ def system_lines(
                     "fail",
                     name,
                     f"returned {outcome.types!r}, expected a pair (A, b)",
+                    category="contract",
                 ),
             ),
             False,
@@ -121,6 +123,7 @@ def system_lines(
         "; ".join(problems) if problems else f"A {M} x {N}, b ({M},), nnz(A) = {_nnz(A)}",
         tuple(_shape_diagnosis(problems, shape_a, dataset) + remarks),
         seconds=outcome.seconds,
+        category="contract",
     )
     if detailed or problems:
         lines.append(shape_line)
@@ -310,3 +313,38 @@ def check_linear_module(
         if outcome.ok and built is not None:
             built[d.name] = Built(f"linear:{d.name}", supplied, worker.restarts)
     return lines
+
+
+COVERAGE_POINT = "on a landmark seen once and a pose with no observation"
+
+
+def coverage_dataset(model: str) -> Dataset:
+    """A small dataset (sizes no course file has) in which landmark 2 is seen once and pose
+    4 observes nothing: rows and columns that every course file fills densely."""
+    d = tiny_dataset(model, 6, 3, 21)
+    obs = np.asarray(d.observations)
+    pose, landmark = obs[:, 0].astype(int), obs[:, 1].astype(int)
+    keep = (pose != 4) & ((landmark != 2) | (pose == 1))
+    arrays = dict(d.to_npz_dict())
+    arrays["observations"] = obs[keep]
+    return from_arrays(arrays, model, name=f"coverage_{model}")
+
+
+def check_coverage(
+    worker: Worker, model: str, script: ScriptGlobals | None = None
+) -> list[CheckLine]:
+    """``create_linear_system`` of ``linear.py`` (``model='linear'``) or ``nonlinear.py``
+    on `coverage_dataset`, against GTSAM's blocks (one line; ``script``: see
+    `script_globals`)."""
+    d = coverage_dataset(model)
+    ref = Reference.of(d)
+    if model == "linear":
+        module, args = "linear", linear_system_args(d)
+    else:
+        module, args = "nonlinear", (np.array(ref.initial), *linear_system_args(d))
+    outcome, supplied = (script or ScriptGlobals()).call(
+        worker, d, module, "create_linear_system", *args, fresh=True
+    )
+    function = f"{module}.create_linear_system"
+    result = system_lines(function, d, ref.table, outcome, point=COVERAGE_POINT, detailed=False)
+    return mark(result.lines, supplied)
