@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from compare.homework.card import CheckLine, ReportCard, importance, root_causes
+from compare.homework.removed_api import explain
 
 BUILD = "linear.create_linear_system"
 LINES = (
@@ -71,3 +72,12 @@ def test_the_card_leads_with_its_summary_and_collapses_passes():
     assert data["lines"][4]["caused_by"] == [BUILD]
     markdown = card.to_markdown()
     assert f"1. `{BUILD}`: wrong W (explains 3)" in markdown
+
+
+def test_removed_library_apis_are_explained_with_their_fix():
+    assert "use .toarray()" in explain("AttributeError: 'csr_matrix' object has no attribute 'A'")
+    assert "use .conj().T" in explain("AttributeError: 'csc_matrix' object has no attribute 'H'")
+    assert "numpy 1.24" in explain("AttributeError: module 'numpy' has no attribute 'float'")
+    assert "np.nan" in explain("AttributeError: module 'numpy' has no attribute 'NaN'")
+    assert explain("AttributeError: 'list' object has no attribute 'shape'") is None
+    assert explain(None) is None

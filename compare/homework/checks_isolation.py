@@ -28,6 +28,7 @@ from .card import CheckLine
 from .checks_solvers import METHODS, small_systems
 from .common import fmt, linear_system_args
 from .protocol import Opaque, SuperLUParts
+from .removed_api import remarks as removed_api_remarks
 from .runner import Worker
 
 API: dict[str, tuple[str, ...]] = {
@@ -158,6 +159,8 @@ def check_isolation(worker: Worker, modules: Sequence[str]) -> list[CheckLine]:
                     "fail",
                     "",
                     f"{info.error}" + (f" at {info.where}" if info.where else ""),
+                    removed_api_remarks(info.error),
+                    category="crash",
                 )
             )
             continue

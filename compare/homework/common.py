@@ -9,7 +9,7 @@ import numpy as np
 from native.dataset import Dataset
 
 from .card import CheckLine
-from .removed_api import explain
+from .removed_api import remarks
 from .runner import CallOutcome
 
 
@@ -39,9 +39,7 @@ def call_failure(
             "the function reaches for a name it does not define: run on its own (imported, "
             "not as a script) the variable does not exist"
         )
-    removed = explain(outcome.error)
-    if removed:
-        diagnosis.insert(0, f"a library API the code uses no longer exists: {removed}")
+    diagnosis[:0] = remarks(outcome.error)
     diagnosis.extend(stand_in_remarks(outcome))
     return CheckLine(
         function,

@@ -72,8 +72,8 @@ class _Search:
     tried: Counter[str]
     best: tuple[float, str] = (np.inf, "")
 
-    def saw(self, name: str, errors: np.ndarray, label: str) -> None:
-        self.tried[name] += 1
+    def saw(self, name: str, errors: np.ndarray, label: str, count: int = 1) -> None:
+        self.tried[name] += count
         if errors.size:
             e = float(np.median(errors))
             if e < self.best[0]:
@@ -291,7 +291,9 @@ def _whitening_search(
         J = np.einsum("rs,ksj->krj", w.W, H)
         g = np.einsum("kri,krj->kij", J, J)
         grams.append((J, g))
-        gram_ok.append(block_errors(gram_s, zeros, g, zeros, stray_e).gram <= HYPOTHESIS_RTOL)
+        e_gram = block_errors(gram_s, zeros, g, zeros, stray_e).gram
+        search.saw("whitening (A, b)", e_gram, f"A whitened with {w.label}", count=0)
+        gram_ok.append(e_gram <= HYPOTHESIS_RTOL)
     pairs = []
     for ia, a in enumerate(family):
         for ib, b in enumerate(family):

@@ -51,3 +51,9 @@ def explain(error: str | None) -> str | None:
         if re.search(pattern, error):
             return text
     return None
+
+
+def remarks(error: str | None) -> tuple[str, ...]:
+    """The card's remark on a removed-API error (empty when it is not one)."""
+    text = explain(error)
+    return (f"a library API the code uses no longer exists: {text}",) if text else ()
