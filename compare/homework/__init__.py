@@ -21,6 +21,7 @@ _PUBLIC: dict[str, str] = {
     "CHECK_GROUPS": "check",
     "ReportCard": "card",
     "CheckLine": "card",
+    "RootCause": "card",
     "Worker": "runner",
     "CallOutcome": "runner",
     "compat_rz": "shims",

@@ -14,6 +14,7 @@ lists every line in run order; ``failures_only`` leaves the passes out).
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import textwrap
 from collections.abc import Sequence
@@ -99,8 +100,8 @@ class RootCause:
     function: str
     """The student's function (``linear.create_linear_system``)."""
     what: str
-    """What is wrong: the first diagnosis of its first failed line, up to its first ``;``
-    (the hypothesis, without counts and examples), else that line's detail."""
+    """What is wrong: the first diagnosis of its first failed line without counts and
+    examples (up to its first ``;``, ``, e.g.`` or ``[reproduced``), else its detail."""
     lines: tuple[int, ...]
     """Indices (into `ReportCard.lines`) of the failed lines it explains: its own, and the
     end-to-end lines that called the function (`CheckLine.caused_by`)."""
@@ -123,9 +124,22 @@ class RootCause:
         }
 
 
+_NUMBER = re.compile(r"[-+]?\d+(\.\d+)?([eE][-+]?\d+)?")
+
+
 def _cause_text(line: CheckLine) -> str:
+    """The first diagnosis (else the detail) without its counts and examples: up to its
+    first ``; ``, ``, e.g.`` or `` [reproduced`` (the evidence)."""
     text = line.diagnosis[0] if line.diagnosis else line.detail
-    return text.split("; ")[0].strip() or line.check
+    for stop in ("; ", ", e.g.", " [reproduced"):
+        text = text.split(stop)[0]
+    return text.strip() or line.check
+
+
+def _cause_key(line: CheckLine) -> tuple[str, str]:
+    """Lines of one function whose causes differ only in their figures (counts, ratios,
+    indices: the same mistake on another dataset) share a root cause."""
+    return line.function, _NUMBER.sub("#", _cause_text(line))
 
 
 def root_causes(lines: Sequence[CheckLine]) -> tuple[RootCause, ...]:
@@ -138,6 +152,7 @@ def root_causes(lines: Sequence[CheckLine]) -> tuple[RootCause, ...]:
     """
     groups: dict[tuple[str, str], list[int]] = {}
     categories: dict[tuple[str, str], str] = {}
+    texts: dict[tuple[str, str], str] = {}
     consequences = []
     for k, line in enumerate(lines):
         if not line.failed:
@@ -145,9 +160,10 @@ def root_causes(lines: Sequence[CheckLine]) -> tuple[RootCause, ...]:
         if line.caused_by:
             consequences.append(k)
             continue
-        key = (line.function, _cause_text(line))
+        key = _cause_key(line)
         groups.setdefault(key, []).append(k)
         categories.setdefault(key, line.category)
+        texts.setdefault(key, _cause_text(line))
 
     def rank(key: tuple[str, str]) -> tuple[int, int, int]:
         return (CATEGORY_RANK.get(categories[key], 9), -len(groups[key]), groups[key][0])
@@ -159,16 +175,16 @@ def root_causes(lines: Sequence[CheckLine]) -> tuple[RootCause, ...]:
     for k in consequences:
         owners = [first_of[f] for f in lines[k].caused_by if f in first_of]
         if not owners:
-            key = (lines[k].function, _cause_text(lines[k]))
+            key = _cause_key(lines[k])
             groups.setdefault(key, []).append(k)
             categories.setdefault(key, lines[k].category)
+            texts.setdefault(key, _cause_text(lines[k]))
             if key not in order:
                 order.append(key)
         for key in dict.fromkeys(owners):
             groups[key].append(k)
     return tuple(
-        RootCause(f, what, tuple(sorted(groups[(f, what)])), categories[(f, what)])
-        for f, what in order
+        RootCause(key[0], texts[key], tuple(sorted(groups[key])), categories[key]) for key in order
     )
 
 

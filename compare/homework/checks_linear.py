@@ -8,7 +8,7 @@ must return the course's ``(A, b)``, row order prior / odometry / observations.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -26,7 +26,7 @@ from .common import (
     stand_in_remarks,
     type_remarks,
 )
-from .diagnosis import diagnose
+from .diagnosis import Finding, diagnose
 from .equivalence import prior_verdict
 from .reference import Reference
 from .runner import CallOutcome, Worker
@@ -168,30 +168,35 @@ def system_lines(
                 "the whole system's AᵀA and Aᵀb match GTSAM's: the rows are right but not "
                 "in the course's order (prior, odometry, observations in file order)"
             )
+    primary = {k for k, fs in findings_by_kind.items() if any(not _consequence(f) for f in fs)}
     if detailed:
         for kind in kinds:
             mask = table.kind == kind
             if not mask.any():
                 continue
-            lines.append(
-                _kind_line(
-                    function,
-                    kind,
-                    table,
-                    errors,
-                    failed,
-                    mask,
-                    suffix,
-                    name,
-                    findings_by_kind.get(kind, []),
-                    prior_note if kind == "prior" else [],
-                    order_note,
-                )
+            line = _kind_line(
+                function,
+                kind,
+                table,
+                errors,
+                failed,
+                mask,
+                suffix,
+                name,
+                findings_by_kind.get(kind, []),
+                prior_note if kind == "prior" else [],
+                order_note,
             )
+            if line.failed and kind not in primary and primary - {kind}:
+                # Rows overwritten or left empty by another kind's misplaced rows: a
+                # consequence of that kind's mistake in the same function.
+                line = replace(line, caused_by=(function,))
+            lines.append(line)
     else:
         n_fail = int(failed.sum())
         worst = errors.worst if n_fail else max(errors.worst, 0.0)
-        diag = [f.message for kind in kinds for f in findings_by_kind.get(kind, [])]
+        found = [f for kind in kinds for f in findings_by_kind.get(kind, [])]
+        diag = [f.message for f in sorted(found, key=_consequence)]
         first = first_failing(failed)
         detail = (
             f"{n_fail} of {table.n} blocks differ; first: {table.describe(first)}"
@@ -212,6 +217,15 @@ def system_lines(
             )
         )
     return SystemCheck(tuple(lines), not problems)
+
+
+CONSEQUENCE_FINDINGS = frozenset({"overwritten", "rows left zero", "structure"})
+"""Findings that follow from another mistake (a misplaced measurement overwrites or
+vacates rows) or are only evidence: never the root cause when another finding exists."""
+
+
+def _consequence(finding: Finding) -> bool:
+    return finding.name in CONSEQUENCE_FINDINGS
 
 
 def _kind_line(

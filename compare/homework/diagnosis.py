@@ -96,11 +96,11 @@ def _rows(p: int) -> str:
 
 
 def _evidence(err: np.ndarray, gram_s: np.ndarray, gram_r: np.ndarray) -> str:
-    """``reproduced to 3e-16; AᵀA trace ratio 0.944``."""
+    """`` [reproduced to 3e-16, AᵀA trace ratio to GTSAM's 0.944]``."""
     tr_s = np.trace(gram_s, axis1=1, axis2=2)
     tr_r = np.trace(gram_r, axis1=1, axis2=2)
     ratio = float(np.median(tr_s / np.where(tr_r > 0, tr_r, 1.0)))
-    return f" [reproduced to {float(np.max(err)):.0e}; AᵀA trace ratio to GTSAM's {ratio:.4g}]"
+    return f" [reproduced to {float(np.max(err)):.0e}, AᵀA trace ratio to GTSAM's {ratio:.4g}]"
 
 
 def diagnose(
