@@ -53,6 +53,8 @@ def test_the_card_leads_with_its_summary_and_collapses_passes():
     assert f"PASS  {BUILD}" in text
     assert "1 check" in text
     assert "shape of (A, b)" not in text  # collapsed
+    assert text.count("→ wrong W") == 1  # a repeated root cause is referred to
+    assert "→ root cause 1 again (as above)" in text
     assert "solvers.solve_qr: a remark" in text
     assert head[-1] == "environment: python 3, scipy 1"
     verbose = card.pretty_str(width=100, verbose=True)

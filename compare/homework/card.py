@@ -280,10 +280,14 @@ class ReportCard:
         if verbose and not failures_only:
             out.extend(_table(self.lines, width))
         else:
-            failures = [self.lines[k] for k in importance(self.lines)]
-            if failures:
+            order = importance(self.lines)
+            if order:
                 out.append("failures, most important first:")
-                out.extend(_table(failures, width))
+                out.extend(
+                    _table(
+                        [self.lines[k] for k in order], width, _repeats(causes, order, self.lines)
+                    )
+                )
             skipped = [ln for ln in self.lines if ln.verdict == "skip"]
             if skipped and not failures_only:
                 out.append("skipped:")
@@ -396,9 +400,34 @@ class ReportCard:
         }
 
 
-def _table(lines: Sequence[CheckLine], width: int) -> list[str]:
+def _repeats(
+    causes: Sequence[RootCause], order: Sequence[int], lines: Sequence[CheckLine]
+) -> dict[int, str]:
+    """Positions (in ``order``) of root-cause lines whose cause an earlier line of the same
+    root cause already explained in full: their first diagnosis shrinks to a reference."""
+    number = {}
+    for r, cause in enumerate(causes, 1):
+        for k in cause.lines:
+            if not lines[k].caused_by:
+                number.setdefault(k, r)
+    seen: set[int] = set()
+    out = {}
+    for pos, k in enumerate(order):
+        r = number.get(k)
+        if r is None:
+            continue
+        if r in seen:
+            out[pos] = f"root cause {r} again (as above)"
+        seen.add(r)
+    return out
+
+
+def _table(
+    lines: Sequence[CheckLine], width: int, short: dict[int, str] | None = None
+) -> list[str]:
     """Rows ``verdict function check dataset detail`` (the detail on its own line when it
-    does not fit), diagnoses and a failed line's figures under each."""
+    does not fit), diagnoses and a failed line's figures under each; for positions in
+    ``short``, that remark in place of the first diagnosis."""
     headers = ("", "function", "check", "dataset")
     rows = [(VERDICT_MARK[ln.verdict], ln.function, ln.check, ln.dataset) for ln in lines]
     widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(headers)]
@@ -417,14 +446,17 @@ def _table(lines: Sequence[CheckLine], width: int) -> list[str]:
         break_on_hyphens=False,
     )
     out = ["  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True)) + "  detail"]
-    for line, row in zip(lines, rows, strict=True):
+    for pos, (line, row) in enumerate(zip(lines, rows, strict=True)):
         head = "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True))
         if lead + len(line.detail) <= width:
             out.append(f"{head}  {line.detail}".rstrip())
         else:
             out.append(head.rstrip())
             out.extend(detail_wrap.wrap(line.detail))
-        for d in line.diagnosis:
+        shown = line.diagnosis
+        if short and pos in short:  # the first diagnosis is the root cause's, shown above
+            shown = (short[pos], *line.diagnosis[1:])
+        for d in shown:
             out.extend(wrap.wrap(d))
         if line.failed:
             out.extend(f"{indent}  figure: {f}" for f in line.figures)
