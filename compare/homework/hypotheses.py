@@ -9,8 +9,9 @@ symmetric ``Σ^{-1/2}`` of the measurement's own covariance)::
                 `whitening_family`: Σ^{-1/2}, the Cholesky L⁻¹, cholesky(Σ⁻¹) untransposed,
                 L⁻ᵀ, Σ⁻¹, Σ, Σ^{1/2}, diag(Σ)^{-1/2}, the diagonal or the off-diagonal of
                 Σ^{-1/2}, of Σ_odom and of Σ_landmark, and I
-    rows        sign flip of each single entry of A = W H (8) and of b = W e (2); each
-                2 x 2 half of W H transposed; only the diagonal (off-diagonal) of each half
+    rows        sign flip of each single entry of A = W H (8), of H before whitening (8)
+                and of b = W e (2); each 2 x 2 half of W H transposed; only the diagonal
+                (off-diagonal) of each half
     signs       b = h - z; the pose (landmark) half of H negated; the bearing (range)
                 row of H negated
     bearing     residual off by π, wrapped to [0, 2π), not wrapped; range residual wrapped
