@@ -11,7 +11,9 @@ Started by `compare.homework.runner.Worker`, never imported by the parent. It
 * puts the student's folder first on ``sys.path`` and imports their modules on request,
   optionally *fresh* (every module from that folder dropped from ``sys.modules`` first);
 * answers ``call`` requests: one call, or a batch ("map") of calls with per-item
-  arguments; results go to an ``.npz`` written by this module (`protocol.encode`).
+  arguments; results go to an ``.npz`` written by this module (`protocol.encode`); a call
+  may be traced (`trace`: the student functions it ran) and may have script globals put
+  into its module for its duration (``supply``, `compare.homework.script_globals`).
 
 Usage (the runner starts it as a file, so that the ``compare`` package and GTSAM are not
 imported into the student's process)::
@@ -203,7 +205,7 @@ class Worker:
             before = [_digest(a) for a in args]
             tracer = trace.CallTrace(str(self.student_dir))
             supply = {k: self.resolve(v, inputs, None) for k, v in msg.get("supply", {}).items()}
-            restore = _supply(fn.__globals__, supply)
+            restore = _supply(getattr(fn, "__globals__", {}), supply)
             try:
                 with tracer if msg.get("trace") else contextlib.nullcontext():
                     value = fn(*args, **kwargs)
