@@ -184,6 +184,7 @@ def check_homework(
                     say(f"nonlinear.init_states, create_linear_system on {ref.dataset.name}")
                     lines.append(check_init_states(worker, ref.dataset, script))
                     lines += check_nonlinear_system(worker, ref, config.seed, script)
+                lines[:] = [_helper_caused(line, lines) for line in lines]
         if "end_to_end" in groups:
             failing = list(dict.fromkeys(ln.function for ln in lines if ln.failed))
             linear_suspects = [f for f in failing if f.startswith(("linear.", "solvers."))]
@@ -259,6 +260,25 @@ def _methods(config: HomeworkConfig, d: Dataset, lines: list[CheckLine]) -> tupl
         )
     )
     return tuple(m for m in config.methods if m != "pinv")
+
+
+HELPER_SIGNS: dict[str, str] = {
+    "(check warp2pi)": "nonlinear.warp2pi",
+    "the predicted bearing is off by π": "nonlinear.bearing_range_estimation",
+    "row of the measurement Jacobian has the wrong sign": "nonlinear.compute_meas_obs_jacobian",
+}
+"""Phrases of a ``create_linear_system`` diagnosis that point at a helper it calls: when
+that helper's own probe failed too, the system's failure is its consequence."""
+
+
+def _helper_caused(line: CheckLine, lines: Sequence[CheckLine]) -> CheckLine:
+    """``line`` marked as caused by a failing helper its first diagnosis points at."""
+    if not (line.failed and line.diagnosis) or line.caused_by:
+        return line
+    failing = {ln.function for ln in lines if ln.failed}
+    owners = tuple(h for sign, h in HELPER_SIGNS.items() if sign in line.diagnosis[0])
+    owners = tuple(h for h in owners if h in failing and h != line.function)
+    return replace(line, caused_by=owners) if owners else line
 
 
 def _explained_by(script: ScriptGlobals, line: CheckLine) -> CheckLine:
