@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal, get_args
 
@@ -13,7 +13,7 @@ from native.dataset import Dataset
 from .card import CheckLine, ReportCard
 from .checks_end_to_end import check_gauss_newton, check_linear_end_to_end
 from .checks_isolation import check_isolation, check_utils
-from .checks_linear import check_linear_module
+from .checks_linear import Built, check_coverage, check_linear_module
 from .checks_nonlinear import (
     check_bearing_range,
     check_init_states,
@@ -28,6 +28,7 @@ from .figures import Figures
 from .reference import Reference
 from .runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT, Worker, WorkerError
 from .sandbox import SandboxError, probe
+from .script_globals import ScriptGlobals
 from .standins import SCRIPT_ONLY_MODULES
 from .worker import COURSE_MODULES
 
@@ -40,6 +41,11 @@ CHECK_GROUPS: tuple[str, ...] = get_args(CheckGroup)
 
 GAUSS_NEWTON_ITERATIONS = 10
 """Iterations of the course's loop (its ``nonlinear.py`` runs 10)."""
+
+PINV_MAX_UNKNOWNS = 1000
+"""Largest N on which the student's dense ``pinv`` runs by default: an SVD of the dense
+N x N ``AᵀA`` costs O(N³) (2d_linear, N = 2200, takes tens of seconds here, and the
+end-to-end solve repeats it per dataset); the small general systems always run it."""
 
 
 class HomeworkError(Exception):
@@ -68,6 +74,9 @@ class HomeworkConfig:
     """Where figures are written (None: no figures)."""
     seed: int = 16833
     """Seed of the probe states and perturbed points."""
+    pinv_max_unknowns: int | None = PINV_MAX_UNKNOWNS
+    """Run ``solve(A, b, 'pinv')`` only on datasets with at most this many unknowns N (a
+    skipped line says so); None runs it everywhere."""
     progress: Callable[[str], None] | None = field(default=None, compare=False)
     """Called with a short message before each stage (the CLI prints them to stderr)."""
 
@@ -127,6 +136,8 @@ def check_homework(
     figures = Figures(config.report_dir)
     groups = set(config.groups)
     lines: list[CheckLine] = []
+    script = ScriptGlobals()
+    built: dict[str, Built] = {}
 
     def skip(function: str, why: str) -> None:
         lines.append(CheckLine(function, "all checks", "skip", "", why))
@@ -151,14 +162,23 @@ def check_homework(
                 skip("linear.py", "no linear dataset given")
             else:
                 say("linear.create_linear_system")
-                lines += check_linear_module(worker, linear_refs)
+                lines += check_linear_module(worker, linear_refs, script, built)
+                lines += check_coverage(worker, "linear", script)
         if "solvers" in groups:
             if "solvers" not in has:
                 skip("solvers.py", "not in the folder")
             else:
                 say("solvers")
                 smallest = sorted(linear_refs, key=lambda r: r.dataset.n_rows)[:1]
-                lines += check_solvers(worker, smallest, config.methods, figures=figures)
+                lines += check_solvers(
+                    worker,
+                    smallest,
+                    config.methods,
+                    figures=figures,
+                    dataset_methods=_methods(config, smallest[0].dataset, lines)
+                    if smallest
+                    else None,
+                )
         if "nonlinear" in groups:
             if "nonlinear" not in has:
                 skip("nonlinear.py", "not in the folder")
@@ -170,19 +190,29 @@ def check_homework(
                 br_lines, z = check_bearing_range(worker, probes)
                 lines += br_lines
                 lines += check_jacobian(worker, probes, z)
+                lines += check_coverage(worker, "bearing_range", script)
                 for ref in nonlinear_refs:
                     say(f"nonlinear.init_states, create_linear_system on {ref.dataset.name}")
-                    lines.append(check_init_states(worker, ref.dataset))
-                    lines += check_nonlinear_system(worker, ref, config.seed)
+                    lines.append(check_init_states(worker, ref.dataset, script))
+                    lines += check_nonlinear_system(worker, ref, config.seed, script)
+                lines[:] = [_helper_caused(line, lines) for line in lines]
         if "end_to_end" in groups:
             failing = list(dict.fromkeys(ln.function for ln in lines if ln.failed))
             linear_suspects = [f for f in failing if f.startswith(("linear.", "solvers."))]
             nonlinear_suspects = [f for f in failing if not f.startswith("linear.")]
+            # Without a trace (the call crashed early) these lists are the fallback; with
+            # one, each line keeps only the functions it called.
             if {"linear", "solvers"} <= has:
                 for ref in linear_refs:
                     say(f"linear script on {ref.dataset.name}")
                     lines += check_linear_end_to_end(
-                        worker, ref, config.methods, figures, linear_suspects
+                        worker,
+                        ref,
+                        _methods(config, ref.dataset, lines),
+                        figures,
+                        linear_suspects,
+                        script,
+                        built,
                     )
             elif linear_refs:
                 skip("linear.py (script)", "needs linear.py and solvers.py")
@@ -190,21 +220,31 @@ def check_homework(
                 for ref in nonlinear_refs:
                     say(f"Gauss-Newton on {ref.dataset.name}")
                     lines += check_gauss_newton(
-                        worker, ref, config.methods, config.iterations, figures, nonlinear_suspects
+                        worker,
+                        ref,
+                        _methods(config, ref.dataset, lines),
+                        config.iterations,
+                        figures,
+                        nonlinear_suspects,
+                        script,
                     )
             elif nonlinear_refs:
                 skip("nonlinear.py (script)", "needs nonlinear.py and solvers.py")
         if "isolation" in groups:
             say("dependence on arguments only")
-            lines += check_isolation(worker, [m for m in COURSE_MODULES if m in has])
+            isolation = check_isolation(worker, [m for m in COURSE_MODULES if m in has])
+            lines += [_explained_by(script, line) for line in isolation]
             if "utils" in has:
                 lines.append(check_utils(worker))
+        lines += script.lines()
         notes = _notes(worker, present)
         notes.insert(0, f"UNSANDBOXED: {sandbox}" if config.unsandboxed else f"sandbox: {sandbox}")
         environment = {
             "python": worker.python_version,
             "numpy": worker.numpy_version,
-            "sandbox": sandbox,
+            **worker.versions,
+            # the short form (the note above holds the whole sentence)
+            "sandbox": sandbox.split(":", 1)[0],
         }
     finally:
         worker.close()
@@ -233,6 +273,57 @@ def _sandbox(folder: str | Path, unsandboxed: bool) -> str:
     if unsandboxed:
         return f"none (--unsandboxed; {version} was available)"
     return f"{version}: namespaces, read-only system, private scratch (README threat model)"
+
+
+def _methods(config: HomeworkConfig, d: Dataset, lines: list[CheckLine]) -> tuple[str, ...]:
+    """``config.methods`` without ``pinv`` where N exceeds ``config.pinv_max_unknowns``
+    (a skipped line in ``lines`` says so)."""
+    limit = config.pinv_max_unknowns
+    if "pinv" not in config.methods or limit is None or d.n_cols <= limit:
+        return config.methods
+    lines.append(
+        CheckLine(
+            "solvers.solve_pinv",
+            "solve(A, b, 'pinv') on the dataset",
+            "skip",
+            d.name,
+            f"not run: N = {d.n_cols} > {limit} (a dense pinv of AᵀA; --pinv-everywhere runs it)",
+        )
+    )
+    return tuple(m for m in config.methods if m != "pinv")
+
+
+HELPER_SIGNS: dict[str, str] = {
+    "(check warp2pi)": "nonlinear.warp2pi",
+    "the predicted bearing is off by π": "nonlinear.bearing_range_estimation",
+    "row of the measurement Jacobian has the wrong sign": "nonlinear.compute_meas_obs_jacobian",
+}
+"""Phrases of a ``create_linear_system`` diagnosis that point at a helper it calls: when
+that helper's own probe failed too, the system's failure is its consequence."""
+
+
+def _helper_caused(line: CheckLine, lines: Sequence[CheckLine]) -> CheckLine:
+    """``line`` marked as caused by a failing helper its first diagnosis points at."""
+    if not (line.failed and line.diagnosis) or line.caused_by:
+        return line
+    failing = {ln.function for ln in lines if ln.failed}
+    owners = tuple(h for sign, h in HELPER_SIGNS.items() if sign in line.diagnosis[0])
+    owners = tuple(h for h in owners if h in failing and h != line.function)
+    return replace(line, caused_by=owners) if owners else line
+
+
+def _explained_by(script: ScriptGlobals, line: CheckLine) -> CheckLine:
+    """An isolation failure that names a global already reported (and supplied) by
+    ``script`` is a consequence of that report, not a root cause of its own."""
+    if not line.failed:
+        return line
+    module = line.function.removesuffix(".py")
+    owners = [
+        function
+        for function, name in script.reported
+        if function.startswith(f"{module}.") and any(f"'{name}'" in d for d in line.diagnosis)
+    ]
+    return replace(line, caused_by=tuple(dict.fromkeys(owners))) if owners else line
 
 
 def _notes(worker: Worker, present: Sequence[str]) -> list[str]:

@@ -12,7 +12,7 @@ The final state is compared with `compare.checks.agreement.agree` (shape, offset
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -20,11 +20,13 @@ import numpy as np
 from native.dataset import Result, RunId
 
 from .card import CheckLine
+from .checks_linear import Built
 from .checks_solvers import agreement_line
 from .common import call_failure, fmt, linear_system_args, stand_in_remarks
 from .figures import Figures
 from .reference import Reference
 from .runner import Stash, Worker
+from .script_globals import ScriptGlobals, supplied_label
 
 
 def _figure(figures: Figures, ref: Reference, x: np.ndarray, method: str, key: str):
@@ -36,10 +38,24 @@ def _figure(figures: Figures, ref: Reference, x: np.ndarray, method: str, key: s
     return figures.estimate(d, [student, ref.solution], key)
 
 
-def _suspects(line: CheckLine, suspects: Sequence[str]) -> CheckLine:
+def called(function: str, calls: Sequence[str]) -> bool:
+    """Whether a card line's function (``solvers.solve_qr``, ``utils.a / b``) is among the
+    traced ``calls``."""
+    module = function.split(".", 1)[0]
+    parts = [p.strip() for p in function.split("/")]
+    return any((p if "." in p else f"{module}.{p}") in calls for p in parts)
+
+
+def _suspects(line: CheckLine, failing: Sequence[str], calls: Sequence[str]) -> CheckLine:
+    """The line with its traced calls and, when it failed, the failing functions it called
+    (all failing functions when nothing was traced) as its likely causes."""
+    line = replace(line, calls=tuple(calls))
+    suspects = [f for f in failing if called(f, calls)] if calls else list(failing)
     if not line.failed or not suspects:
         return line
-    return line.with_diagnosis(f"failing above, the likely cause: {', '.join(suspects)}")
+    line = replace(line, caused_by=tuple(suspects))
+    how = "called by this check and failing above" if calls else "failing above"
+    return line.with_diagnosis(f"{how}, the likely cause: {', '.join(suspects)}")
 
 
 def check_linear_end_to_end(
@@ -48,43 +64,64 @@ def check_linear_end_to_end(
     methods: Sequence[str],
     figures: Figures,
     suspects: Sequence[str] = (),
+    script: ScriptGlobals | None = None,
+    built: Mapping[str, Built] | None = None,
 ) -> list[CheckLine]:
     """The linear script: the student's system solved by the student's ``solve``.
-    ``suspects``: functions whose own checks failed (named on failed lines)."""
+    ``suspects``: functions whose own checks failed; a failed line names those it called
+    (traced in the worker, `compare.homework.trace`). ``built``: systems that
+    `checks_linear.check_linear_module` already built and kept, by dataset name (reused:
+    the student's function runs once per dataset)."""
     d = ref.dataset
-    stash = f"e2e:{d.name}"
     module = "linear"
     info = worker.import_module("linear", ["solve"], fresh=True)
     if info.ok and not info.extra.get("functions", {}).get("solve"):
         module = "solvers"
-    built = worker.call(
-        "linear",
-        "create_linear_system",
-        *linear_system_args(d),
-        keep=stash,
-    )
-    lines: list[CheckLine] = []
-    if not built.ok:
-        worker.drop(stash)
-        return [
-            call_failure("linear.py (script)", "A, b = create_linear_system(...)", built, d.name)
-        ]
-    for k, method in enumerate(methods):
-        check = f"solve(A, b, {method!r}) as {module}.py calls it: x vs GTSAM"
-        function = "linear.py (script)"
-        out = worker.call(module, "solve", Stash(stash, 0), Stash(stash, 1), method)
+    kept = (built or {}).get(d.name)
+    if kept is not None and kept.restarts == worker.restarts:
+        stash, supplied = kept.stash, kept.supplied
+        build_calls = ["linear.create_linear_system"]
+    else:
+        stash = f"e2e:{d.name}"
+        out, supplied = (script or ScriptGlobals()).call(
+            worker,
+            d,
+            "linear",
+            "create_linear_system",
+            *linear_system_args(d),
+            keep=stash,
+            trace=True,
+        )
+        build_calls = list(out.extra.get("calls", ()))
         if not out.ok:
-            lines.append(call_failure(function, check, out, d.name))
+            worker.drop(stash)
+            return [
+                call_failure("linear.py (script)", "A, b = create_linear_system(...)", out, d.name)
+            ]
+    lines: list[tuple[CheckLine, list[str]]] = []
+    for k, method in enumerate(methods):
+        check = f"solve(A, b, {method!r}) as {module}.py calls it: x vs GTSAM" + supplied_label(
+            supplied
+        )
+        function = "linear.py (script)"
+        out = worker.call(module, "solve", Stash(stash, 0), Stash(stash, 1), method, trace=True)
+        calls = list(dict.fromkeys(build_calls + list(out.extra.get("calls", ()))))
+        if not out.ok:
+            lines.append((call_failure(function, check, out, d.name), calls))
             continue
         x = _state(out.value, d.n_cols)
         if x is None:
             lines.append(
-                CheckLine(
-                    function,
-                    check,
-                    "fail",
-                    d.name,
-                    f"solve returned {out.types!r}; expected (x (N,), factor)",
+                (
+                    CheckLine(
+                        function,
+                        check,
+                        "fail",
+                        d.name,
+                        f"solve returned {out.types!r}; expected (x (N,), factor)",
+                        category="contract",
+                    ),
+                    calls,
                 )
             )
             continue
@@ -92,9 +129,9 @@ def check_linear_end_to_end(
         if k == 0 or line.failed:
             figs = _figure(figures, ref, x, method, f"{d.name}-linear-{method}")
             line = replace(line, figures=figs)
-        lines.append(line)
+        lines.append((line, calls))
     worker.drop(stash)
-    return [_suspects(line, suspects) for line in lines]
+    return [_suspects(line, suspects, calls) for line, calls in lines]
 
 
 def check_gauss_newton(
@@ -104,9 +141,11 @@ def check_gauss_newton(
     iterations: int,
     figures: Figures,
     suspects: Sequence[str] = (),
+    script: ScriptGlobals | None = None,
 ) -> list[CheckLine]:
     """The nonlinear script: the course's Gauss-Newton loop with each method.
-    ``suspects``: functions whose own checks failed (named on failed lines)."""
+    ``suspects``: functions whose own checks failed; a failed line names those that the
+    loop's first iteration called (traced in the worker)."""
     d = ref.dataset
     arrays = {
         "odom": np.array(d.odom),
@@ -117,18 +156,31 @@ def check_gauss_newton(
     lines: list[CheckLine] = []
     for k, method in enumerate(methods):
         function = "nonlinear.py (script)"
-        check = f"Gauss-Newton, {iterations} iterations, {method!r}: x vs GTSAM"
-        out = worker.gauss_newton(arrays, d.n_poses, d.n_landmarks, method, iterations)
+        calls: list[str] = []
+        out, supplied = (script or ScriptGlobals()).gauss_newton(
+            worker, d, arrays, d.n_poses, d.n_landmarks, method, iterations
+        )
+        check = f"Gauss-Newton, {iterations} iterations, {method!r}: x vs GTSAM" + supplied_label(
+            supplied
+        )
         states = out.value.get("states") if isinstance(out.value, dict) else None
+        calls = list(out.extra.get("calls", ()))
         if not out.ok:
             stage = out.extra.get("stage") or ""
-            lines.append(call_failure(function, check, out, d.name, stage))
+            failure = call_failure(function, check, out, d.name, stage)
+            lines.append(_suspects(failure, suspects, calls))
             if stage in ("init_states", "vectorize_state"):
                 break  # the same for every method
             continue
         if states is None or states.shape[1] != d.n_cols:
             lines.append(
-                CheckLine(function, check, "fail", d.name, "the loop produced no state of length N")
+                _suspects(
+                    CheckLine(
+                        function, check, "fail", d.name, "the loop produced no state of length N"
+                    ),
+                    suspects,
+                    calls,
+                )
             )
             continue
         x = states[-1]
@@ -147,8 +199,8 @@ def check_gauss_newton(
         if k == 0 or line.failed:
             figs = _figure(figures, ref, x, method, f"{d.name}-gauss-newton-{method}")
             line = replace(line, figures=figs)
-        lines.append(line)
-    return [_suspects(line, suspects) for line in lines]
+        lines.append(_suspects(line, suspects, calls))
+    return lines
 
 
 def _state(value: object, n: int) -> np.ndarray | None:

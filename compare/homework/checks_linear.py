@@ -8,16 +8,16 @@ must return the course's ``(A, b)``, row order prior / odometry / observations.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
 
-from native.dataset import Dataset
-from native.noise import sqrt_information
+from native.dataset import Dataset, from_arrays
 
-from .blocks import FactorTable, StudentRows, block_errors, compare_factors, whole_system
+from .blocks import FactorTable, StudentRows, compare_factors, whole_system
 from .card import CheckLine
+from .checks_isolation import tiny_dataset
 from .common import (
     call_failure,
     first_failing,
@@ -26,9 +26,11 @@ from .common import (
     stand_in_remarks,
     type_remarks,
 )
-from .diagnosis import diagnose
+from .diagnosis import Finding, diagnose
+from .equivalence import prior_verdict
 from .reference import Reference
 from .runner import CallOutcome, Worker
+from .script_globals import ScriptGlobals, mark
 from .tolerances import BLOCK_RTOL
 
 LINEAR_FUNCTION = "linear.create_linear_system"
@@ -91,6 +93,7 @@ def system_lines(
                     "fail",
                     name,
                     f"returned {outcome.types!r}, expected a pair (A, b)",
+                    category="contract",
                 ),
                 not_run,
             ),
@@ -122,6 +125,7 @@ def system_lines(
         "; ".join(problems) if problems else f"A {M} x {N}, b ({M},), nnz(A) = {_nnz(A)}",
         tuple(_shape_diagnosis(problems, shape_a, dataset) + remarks),
         seconds=outcome.seconds,
+        category="contract",
     )
     if detailed or problems:
         lines.append(shape_line)
@@ -140,7 +144,7 @@ def system_lines(
     student = StudentRows.from_system(A, b_arr, M)
     c, errors = compare_factors(student, table)
     failed = errors.failed
-    prior_ok, prior_note = _prior_verdict(table, c, dataset)
+    prior_ok, prior_note = prior_verdict(table, c, dataset.sigma_odom)
     failed[0] = not prior_ok
     kinds = ("prior", "odometry", "observation")
     findings_by_kind = {}
@@ -166,30 +170,35 @@ def system_lines(
                 "the whole system's AᵀA and Aᵀb match GTSAM's: the rows are right but not "
                 "in the course's order (prior, odometry, observations in file order)"
             )
+    primary = {k for k, fs in findings_by_kind.items() if any(not _consequence(f) for f in fs)}
     if detailed:
         for kind in kinds:
             mask = table.kind == kind
             if not mask.any():
                 continue
-            lines.append(
-                _kind_line(
-                    function,
-                    kind,
-                    table,
-                    errors,
-                    failed,
-                    mask,
-                    suffix,
-                    name,
-                    findings_by_kind.get(kind, []),
-                    prior_note if kind == "prior" else [],
-                    order_note,
-                )
+            line = _kind_line(
+                function,
+                kind,
+                table,
+                errors,
+                failed,
+                mask,
+                suffix,
+                name,
+                findings_by_kind.get(kind, []),
+                prior_note if kind == "prior" else [],
+                order_note,
             )
+            if line.failed and kind not in primary and primary - {kind}:
+                # Rows overwritten or left empty by another kind's misplaced rows: a
+                # consequence of that kind's mistake in the same function.
+                line = replace(line, caused_by=(function,))
+            lines.append(line)
     else:
         n_fail = int(failed.sum())
         worst = errors.worst if n_fail else max(errors.worst, 0.0)
-        diag = [f.message for kind in kinds for f in findings_by_kind.get(kind, [])]
+        found = [f for kind in kinds for f in findings_by_kind.get(kind, [])]
+        diag = [f.message for f in sorted(found, key=_consequence)]
         first = first_failing(failed)
         detail = (
             f"{n_fail} of {table.n} blocks differ; first: {table.describe(first)}"
@@ -210,6 +219,15 @@ def system_lines(
             )
         )
     return SystemCheck(tuple(lines), not problems)
+
+
+CONSEQUENCE_FINDINGS = frozenset({"overwritten", "rows left zero", "structure"})
+"""Findings that follow from another mistake (a misplaced measurement overwrites or
+vacates rows) or are only evidence: never the root cause when another finding exists."""
+
+
+def _consequence(finding: Finding) -> bool:
+    return finding.name in CONSEQUENCE_FINDINGS
 
 
 def _kind_line(
@@ -246,40 +264,6 @@ def _kind_line(
     return CheckLine(function, title + suffix, "fail" if n_bad else "pass", name, detail, diagnosis)
 
 
-def _prior_verdict(table: FactorTable, c, dataset: Dataset) -> tuple[bool, list[str]]:
-    """The prior passes as GTSAM's (unit weight, b = -r0), or as an equivalent course
-    convention: b = 0 (anchors the step, equal at the course's start r0 = 0), or the
-    errata's Σ_odom weight."""
-    gram_s, grad_s = c.gram[:1], c.grad[:1]
-    stray_e, stray_g = c.stray_energy[:1], c.stray_grad[:1]
-    gram_r, grad_r = table.gram[:1], table.grad[:1]
-    W = sqrt_information(dataset.sigma_odom)
-    info = np.zeros((1, 4, 4))
-    info[0, :2, :2] = W.T @ W
-    g_odom = np.zeros((1, 4))
-    g_odom[0, :2] = (W.T @ W) @ table.error[0]
-    variants = [
-        ("", gram_r, grad_r),
-        (
-            "prior b = 0 (anchors the step at pose 0, not the pose; the same as GTSAM's "
-            "b = -r0 wherever r0 = 0, as at the course's start)",
-            gram_r,
-            np.zeros((1, 4)),
-        ),
-        (
-            "prior whitened with Σ_odom^(-1/2) (the course errata's weight; same estimate)",
-            info,
-            g_odom,
-        ),
-        ("prior whitened with Σ_odom^(-1/2) and b = 0", info, np.zeros((1, 4))),
-    ]
-    for note, g, v in variants:
-        err = block_errors(gram_s, grad_s, g, v, stray_e, stray_g)
-        if err.gram[0] <= BLOCK_RTOL and err.grad[0] <= BLOCK_RTOL:
-            return True, [note] if note else []
-    return False, []
-
-
 def _shape_diagnosis(problems: list[str], shape_a, dataset: Dataset) -> list[str]:
     if not problems or shape_a is None or len(shape_a) != 2:
         return []
@@ -305,13 +289,35 @@ def _nnz(A: object) -> int:
     return int(np.count_nonzero(A))
 
 
-def check_linear_module(worker: Worker, references: Sequence[Reference]) -> list[CheckLine]:
+@dataclass(frozen=True)
+class Built:
+    """A student system kept in the worker for later checks."""
+
+    stash: str
+    """Its `runner.Stash` name."""
+    supplied: tuple[str, ...]
+    """Script globals supplied to build it (`script_globals`)."""
+    restarts: int
+    """`runner.Worker.restarts` when it was built (a restart loses it)."""
+
+
+def check_linear_module(
+    worker: Worker,
+    references: Sequence[Reference],
+    script: ScriptGlobals | None = None,
+    built: dict[str, Built] | None = None,
+) -> list[CheckLine]:
     """``linear.create_linear_system`` on every linear dataset; the system is kept in the
-    worker (``keep='linear:<name>'``) for the end-to-end solves."""
+    worker (``keep='linear:<name>'``) and recorded in ``built`` for the end-to-end solves.
+    With ``script``, a global that only the script defines is supplied (and reported there)
+    when the call needs it."""
     lines: list[CheckLine] = []
+    script = script or ScriptGlobals()
     for ref in references:
         d = ref.dataset
-        outcome = worker.call(
+        outcome, supplied = script.call(
+            worker,
+            d,
             "linear",
             "create_linear_system",
             *linear_system_args(d),
@@ -319,5 +325,42 @@ def check_linear_module(worker: Worker, references: Sequence[Reference]) -> list
             keep=f"linear:{d.name}",
         )
         result = system_lines(LINEAR_FUNCTION, d, ref.table, outcome, ref_system=ref.system)
-        lines.extend(result.lines)
+        lines.extend(mark(result.lines, supplied))
+        if outcome.ok and built is not None:
+            built[d.name] = Built(f"linear:{d.name}", supplied, worker.restarts)
     return lines
+
+
+COVERAGE_POINT = "on a landmark seen once and a pose with no observation"
+
+
+def coverage_dataset(model: str) -> Dataset:
+    """A small dataset (sizes no course file has) in which landmark 2 is seen once and pose
+    4 observes nothing: rows and columns that every course file fills densely."""
+    d = tiny_dataset(model, 6, 3, 21)
+    obs = np.asarray(d.observations)
+    pose, landmark = obs[:, 0].astype(int), obs[:, 1].astype(int)
+    keep = (pose != 4) & ((landmark != 2) | (pose == 1))
+    arrays = dict(d.to_npz_dict())
+    arrays["observations"] = obs[keep]
+    return from_arrays(arrays, model, name=f"coverage_{model}")
+
+
+def check_coverage(
+    worker: Worker, model: str, script: ScriptGlobals | None = None
+) -> list[CheckLine]:
+    """``create_linear_system`` of ``linear.py`` (``model='linear'``) or ``nonlinear.py``
+    on `coverage_dataset`, against GTSAM's blocks (one line; ``script``: see
+    `script_globals`)."""
+    d = coverage_dataset(model)
+    ref = Reference.of(d)
+    if model == "linear":
+        module, args = "linear", linear_system_args(d)
+    else:
+        module, args = "nonlinear", (np.array(ref.initial), *linear_system_args(d))
+    outcome, supplied = (script or ScriptGlobals()).call(
+        worker, d, module, "create_linear_system", *args, fresh=True
+    )
+    function = f"{module}.create_linear_system"
+    result = system_lines(function, d, ref.table, outcome, point=COVERAGE_POINT, detailed=False)
+    return mark(result.lines, supplied)

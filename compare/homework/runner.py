@@ -156,6 +156,8 @@ class Worker:
         """Python version of the child."""
         self.numpy_version = ""
         """numpy version of the child."""
+        self.versions: dict[str, str] = {}
+        """Versions of other packages in the child (scipy, sparseqr)."""
         self.shim_calls: dict[str, None] = {}
         """Every distinct way the student's code called the ``sparseqr.rz`` shim."""
         self.stand_ins_used: dict[str, None] = {}
@@ -214,6 +216,7 @@ class Worker:
         self.files = tuple(hello.extra.get("files", ()))
         self.python_version = str(hello.extra.get("python", ""))
         self.numpy_version = str(hello.extra.get("numpy", ""))
+        self.versions = {k: str(v) for k, v in hello.extra.get("versions", {}).items()}
 
     def close(self) -> None:
         """Stop the child (and every process it left), remove the scratch folder."""
@@ -440,6 +443,8 @@ class Worker:
         fresh: bool = False,
         keep: str | None = None,
         timeout: float | None = None,
+        trace: bool = False,
+        supply: Mapping[str, Any] | None = None,
         **kwargs: Any,
     ) -> CallOutcome:
         """Call ``module.function(*args, **kwargs)`` in the child.
@@ -447,7 +452,9 @@ class Worker:
         With ``map=K`` the function is called K times, `Item` arguments taking their k-th
         value, and the K (numeric, equally shaped) results come back stacked, shape (K, ...).
         ``fresh`` re-imports the student's modules first; ``keep`` stashes the returned value
-        in the child under that name (see `Stash`).
+        in the child under that name (see `Stash`); ``trace`` records the student functions
+        the call runs (``extra['calls']``, `compare.homework.trace`); ``supply`` puts values
+        into the function's module globals for the call (`compare.homework.script_globals`).
         """
         arrays: dict[str, np.ndarray] = {}
         specs = [_spec(a, arrays, f"a{i}") for i, a in enumerate(args)]
@@ -461,6 +468,8 @@ class Worker:
             "map": map,
             "fresh": fresh,
             "keep": keep,
+            "trace": trace,
+            "supply": {k: _spec(v, arrays, f"g_{k}") for k, v in (supply or {}).items()},
         }
         return self._request(msg, arrays=arrays, timeout=timeout)
 
@@ -473,9 +482,12 @@ class Worker:
         iterations: int,
         *,
         timeout: float | None = None,
+        supply: Mapping[str, Any] | None = None,
     ) -> CallOutcome:
         """Run the course's Gauss-Newton loop with the student's functions (see
-        `worker.Worker.op_gauss_newton`); ``value['states']`` has shape (iterations+1, N)."""
+        `worker.Worker.op_gauss_newton`); ``value['states']`` has shape (iterations+1, N).
+        ``supply``: values put into ``nonlinear``'s globals for the loop."""
+        inputs = dict(arrays)
         msg = {
             "op": "gauss_newton",
             "n_poses": int(n_poses),
@@ -483,8 +495,9 @@ class Worker:
             "method": method,
             "iterations": int(iterations),
             "fresh": True,
+            "supply": {k: _spec(v, inputs, f"g_{k}") for k, v in (supply or {}).items()},
         }
-        return self._request(msg, arrays=arrays, timeout=timeout)
+        return self._request(msg, arrays=inputs, timeout=timeout)
 
     def drop(self, *names: str) -> None:
         """Forget stashed values in the child."""

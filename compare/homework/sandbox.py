@@ -48,6 +48,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from . import worker
+
 SANDBOX_UID = 65534
 """User and group the worker runs as when the grader is root (``nobody``/``nogroup``)."""
 
@@ -65,7 +67,7 @@ HIDDEN: frozenset[str] = frozenset({"native", "compare", "slam_gtsam", "gtsam", 
 """Top-level names that must never be importable in the sandbox (`site_entries` refuses them
 even when a course distribution listed one)."""
 
-WORKER_FILES: tuple[str, ...] = ("worker.py", "protocol.py", "shims.py", "standins.py")
+WORKER_FILES: tuple[str, ...] = ("worker.py", *(f"{name}.py" for name in worker.SIBLINGS))
 """The worker and the siblings it loads by path; bound one by one, never the package."""
 
 ROOT = Path("/sandbox")

@@ -11,11 +11,13 @@ Started by `compare.homework.runner.Worker`, never imported by the parent. It
 * puts the student's folder first on ``sys.path`` and imports their modules on request,
   optionally *fresh* (every module from that folder dropped from ``sys.modules`` first);
 * answers ``call`` requests: one call, or a batch ("map") of calls with per-item
-  arguments; results go to an ``.npz`` written by this module (`protocol.encode`).
+  arguments; results go to an ``.npz`` written by this module (`protocol.encode`); a call
+  may be traced (`trace`: the student functions it ran) and may have script globals put
+  into its module for its duration (``supply``, `compare.homework.script_globals`).
 
 Usage (the runner starts it as a file, so that the ``compare`` package and GTSAM are not
-imported into the student's process; in the sandbox, `compare.homework.sandbox`, only its
-four files are visible at all)::
+imported into the student's process; in the sandbox, `compare.homework.sandbox`, only it
+and its `SIBLINGS` are visible at all)::
 
     python worker.py STUDENT_DIR WORK_DIR MEMORY_LIMIT_BYTES [--inbox DIR] [--uid UID] [--nproc N]
 
@@ -25,6 +27,7 @@ four files are visible at all)::
 
 from __future__ import annotations
 
+import contextlib
 import dis
 import hashlib
 import importlib
@@ -40,8 +43,12 @@ from typing import Any
 
 import numpy as np
 
+SIBLINGS: tuple[str, ...] = ("protocol", "shims", "standins", "trace")
+"""The modules this file loads beside itself: with it, the only files the sandbox mounts
+(`compare.homework.sandbox.WORKER_FILES`). A new sibling is added here, nowhere else."""
+
 if __package__:
-    from . import protocol, shims, standins
+    from . import protocol, shims, standins, trace
 else:  # run as a file (how the runner starts it): load the siblings without importing
     # the `compare` package, whose __init__ pulls in GTSAM and every check.
     import importlib.util
@@ -56,7 +63,7 @@ else:  # run as a file (how the runner starts it): load the siblings without imp
         spec.loader.exec_module(module)
         return module
 
-    protocol, shims, standins = (_sibling(n) for n in ("protocol", "shims", "standins"))
+    protocol, shims, standins, trace = (_sibling(n) for n in SIBLINGS)
 
 COURSE_MODULES: tuple[str, ...] = ("linear", "solvers", "nonlinear", "utils")
 """The student's files, by module name."""
@@ -135,6 +142,7 @@ class Worker:
         return {
             "python": sys.version.split()[0],
             "numpy": np.__version__,
+            "versions": _versions(("scipy", "sparseqr")),
             "files": [m for m in COURSE_MODULES if (self.student_dir / f"{m}.py").is_file()],
             "shim": shims.installed(),
         }
@@ -203,7 +211,15 @@ class Worker:
             args = [self.resolve(s, inputs, None) for s in arg_specs]
             kwargs = {k: self.resolve(s, inputs, None) for k, s in kw_specs.items()}
             before = [_digest(a) for a in args]
-            value = fn(*args, **kwargs)
+            tracer = trace.CallTrace(str(self.student_dir))
+            supply = {k: self.resolve(v, inputs, None) for k, v in msg.get("supply", {}).items()}
+            restore = _supply(getattr(fn, "__globals__", {}), supply)
+            try:
+                with tracer if msg.get("trace") else contextlib.nullcontext():
+                    value = fn(*args, **kwargs)
+            finally:
+                restore()
+            reply["calls"] = tracer.names()
             reply["mutated"] = [i for i, a in enumerate(args) if _digest(a) != before[i]]
             reply["value"] = protocol.encode(value, arrays, "v")
             if msg.get("keep"):
@@ -276,6 +292,10 @@ class Worker:
         states: list[np.ndarray] = []
         reply: dict[str, Any] = {"notes": notes}
         stage = "init_states"
+        tracer = trace.CallTrace(str(self.student_dir))  # the first iteration's calls
+        supply = {k: self.resolve(v, inputs, None) for k, v in msg.get("supply", {}).items()}
+        restore = _supply(vars(nonlinear), supply)
+        tracer.start()
         try:
             traj, landmarks = nonlinear.init_states(odom, obs, n_poses, n_landmarks)
             stage = "vectorize_state"
@@ -288,12 +308,24 @@ class Worker:
                 )
                 stage = f"iteration {it + 1}: solve(A, b, {msg['method']!r})"
                 dx, _ = solve(A, b, msg["method"])
-                x = x + np.asarray(dx, dtype=float).reshape(x.shape)
+                stage = f"iteration {it + 1}: x = x + dx"
+                shape = np.shape(x)
+                if np.broadcast_shapes(shape, np.shape(dx)) != shape:  # raises if it cannot
+                    raise ValueError(
+                        f"x = x + dx turns x of shape {shape} into "
+                        f"{np.broadcast_shapes(shape, np.shape(dx))}: solve returned dx of "
+                        f"shape {np.shape(dx)}, the loop needs {shape}"
+                    )
+                x = x + dx  # as the course's loop writes it: dx is not reshaped
+                tracer.stop()
                 states.append(np.asarray(x, dtype=float).reshape(-1).copy())
         except Exception as exc:
             reply["error"] = _one_line(exc)
             reply["where"] = _where(exc, self.student_dir)
             reply["stage"] = stage
+        tracer.stop()
+        restore()
+        reply["calls"] = tracer.names()
         reply["seconds"] = time.perf_counter() - start
         reply["stand_ins_used"] = sorted(set(standins.used))
         reply["shim_calls"] = list(dict.fromkeys(shims.calls))
@@ -440,6 +472,36 @@ def _summary(value: Any) -> str:
     if isinstance(value, (list, tuple, dict, set)):
         return f"{type(value).__name__} of {len(value)}"
     return protocol.type_name(value)
+
+
+def _supply(namespace: dict[str, Any], values: dict[str, Any]) -> Any:
+    """Put ``values`` into a module's globals (script variables a function reads); returns
+    the function that restores the namespace as it was."""
+    missing = object()
+    saved = {k: namespace.get(k, missing) for k in values}
+    namespace.update(values)
+
+    def restore() -> None:
+        for k, v in saved.items():
+            if v is missing:
+                namespace.pop(k, None)
+            else:
+                namespace[k] = v
+
+    return restore
+
+
+def _versions(packages: tuple[str, ...]) -> dict[str, str]:
+    """Installed version of each distribution (``not installed`` when absent)."""
+    from importlib import metadata
+
+    out = {}
+    for name in packages:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
 
 
 def _course_vectorize_state(traj: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
