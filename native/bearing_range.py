@@ -136,6 +136,41 @@ def bearing_range_D_pose_landmark(robot: np.ndarray, landmark: np.ndarray) -> np
     return np.concatenate([-d_l, d_l], axis=2)
 
 
+def bearing_range_with_jacobian(
+    robot: np.ndarray, landmark: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """`bearing_range` and `bearing_range_D_pose_landmark` from one pass over the pairs.
+
+    Parameters
+    ----------
+    robot, landmark : ndarray, shape (n, 2)
+        Robot and landmark positions [m].
+
+    Returns
+    -------
+    h : ndarray, shape (n, 2)
+        As `bearing_range`.
+    H : ndarray, shape (n, 2, 4)
+        As `bearing_range_D_pose_landmark` (the same numbers).
+
+    Raises
+    ------
+    ZeroRangeError
+        If some pair is closer than `MIN_RANGE`.
+    """
+    delta, q = _deltas(robot, landmark)
+    n = q.size
+    h = np.empty((n, 2))
+    np.arctan2(delta[:, 1], delta[:, 0], out=h[:, 0])
+    np.sqrt(q, out=h[:, 1])
+    H = np.empty((n, 2, 4))
+    np.divide(-delta[:, 1], q, out=H[:, 0, 2])
+    np.divide(delta[:, 0], q, out=H[:, 0, 3])
+    np.divide(delta, h[:, 1:], out=H[:, 1, 2:])
+    np.negative(H[:, :, 2:], out=H[:, :, :2])
+    return h, H
+
+
 def bearing_range_residual(measured: np.ndarray, predicted: np.ndarray) -> np.ndarray:
     """Residual ``z - h`` with the bearing component wrapped to ``[-pi, pi)``.
 

@@ -43,8 +43,16 @@ from .bearing_range import ZeroRangeError
 from .dataset import Dataset, IterationRecord, Result
 from .initialization import initial_state
 from .linear_system import PriorWeight
-from .linearization import cost, linearize
-from .solvers import SolverName, SymbolicCache, solve
+from .linearization import WhitenedBlocks, cost, linearize, linearize_blocks
+from .solvers import (
+    LinearSolution,
+    SolverName,
+    SymbolicCache,
+    solve,
+    solve_normal_equations,
+    solver_spec,
+)
+from .structure import SystemStructure, system_structure
 
 LinearizeFn = Callable[..., tuple[scipy.sparse.csr_array, np.ndarray]]
 """``(dataset, x, *, prior) -> (A, b)``, the signature of `native.linearization.linearize`."""
@@ -129,14 +137,70 @@ def _damped(
     return scipy.sparse.csr_array(A_aug), np.concatenate([b, np.zeros(n)])
 
 
-def _trial_cost(
-    dataset: Dataset, x: np.ndarray, prior: PriorWeight, cost_fn: CostFn = cost
-) -> tuple[float, str | None]:
-    """Cost at a trial point, ``inf`` (with the reason) where the model is undefined."""
-    try:
-        return cost_fn(dataset, x, prior=prior), None
-    except ZeroRangeError as exc:
-        return math.inf, str(exc)
+class _Point:
+    """One linearization: ``b``, its cost, and ``A`` or the normal equations on demand.
+
+    From blocks (the default path: normal equations straight from the blocks through the
+    dataset's fixed `SystemStructure`) or from a stand-in's ``(A, b)`` (sparse products).
+    Each is formed at most once per point, however many LM retries solve it.
+    """
+
+    def __init__(
+        self,
+        b: np.ndarray,
+        *,
+        blocks: WhitenedBlocks | None = None,
+        structure: SystemStructure | None = None,
+        A: scipy.sparse.sparray | None = None,
+    ) -> None:
+        self.b = b
+        self.cost = float(b @ b)
+        self._blocks, self._structure, self._A = blocks, structure, A
+        self._normal: tuple[scipy.sparse.csc_array, np.ndarray] | None = None
+
+    def matrix(self) -> tuple[scipy.sparse.sparray, np.ndarray]:
+        """``(A, b)``."""
+        if self._A is None:
+            assert self._blocks is not None
+            self._A, _ = self._blocks.system()
+        return self._A, self.b
+
+    def normal_equations(self) -> tuple[scipy.sparse.csc_array, np.ndarray]:
+        """``(A^T A as CSC, A^T b)``."""
+        if self._normal is None:
+            if self._blocks is not None and self._structure is not None:
+                self._normal = self._structure.normal_equations(self._blocks)
+            else:
+                A = scipy.sparse.csr_array(self.matrix()[0])
+                self._normal = (A.T @ A).tocsc(), A.T @ self.b
+        return self._normal
+
+    def gradient_cosine(self, factorizes: str) -> float:
+        """`gradient_cosine` from whichever of ``A`` / ``A^T A`` the solver factorizes."""
+        if factorizes == "A":
+            return gradient_cosine(*self.matrix())
+        b_norm = float(np.linalg.norm(self.b))
+        if b_norm == 0.0:
+            return 0.0
+        AtA, Atb = self.normal_equations()
+        col_norms = np.sqrt(AtA.diagonal())  # ||a_j|| = sqrt((A^T A)_jj)
+        safe = np.where(col_norms > 0.0, col_norms, 1.0)
+        return float(np.max(np.abs(Atb) / safe) / b_norm)
+
+    def solve(
+        self, method: str, factorizes: str, damping: float | None, reuse: SymbolicCache
+    ) -> LinearSolution:
+        """The (damped) Gauss-Newton step from this point."""
+        if factorizes == "A":
+            A, b = self.matrix()
+            A_s, b_s = (A, b) if damping is None else _damped(A, b, damping)
+            return solve(A_s, b_s, method, reuse=reuse)
+        t0 = time.perf_counter()
+        AtA, Atb = self.normal_equations()
+        if damping is not None:  # A^T A + lambda I: the normal equations of _damped
+            AtA = scipy.sparse.csc_array(AtA + damping * scipy.sparse.eye_array(AtA.shape[0]))
+        seconds = time.perf_counter() - t0
+        return solve_normal_equations(AtA, Atb, method, reuse=reuse, seconds=seconds)
 
 
 def gauss_newton(
@@ -189,25 +253,47 @@ def gauss_newton(
     else:
         x = np.array(initial, dtype=float).reshape(-1)  # a copy: never alias the caller's
         layout.split(x)  # shape check
+    factorizes = solver_spec(method).factorizes
     damping = config.initial_damping if config.lm else None
     records: list[IterationRecord] = []
     notes: list[str] = []
-    totals = {"linearize": 0.0, "solve": 0.0, "factorize": 0.0, "cost": 0.0}
+    totals = {"structure": 0.0, "linearize": 0.0, "solve": 0.0, "factorize": 0.0, "cost": 0.0}
     symbolic = SymbolicCache()  # every step has the same sparsity pattern: order once
     factor, factor_nnz = None, None
     converged, n_solves, n_rejected = False, 0, 0
     stop = ""
 
-    relinearize = True
+    structure: SystemStructure | None = None
+    if linearize_fn is linearize and cost_fn is cost:  # the real model: its fixed structure
+        t0 = time.perf_counter()
+        structure = system_structure(dataset, config.prior)
+        totals["structure"] = time.perf_counter() - t0
+
+    def linearized(at: np.ndarray) -> _Point:
+        if structure is None:
+            A, b = linearize_fn(dataset, at, prior=config.prior)
+            return _Point(b, A=A)
+        blocks = linearize_blocks(dataset, at, structure.weights)
+        return _Point(blocks.b, blocks=blocks, structure=structure)
+
+    def trial(at: np.ndarray) -> tuple[float, _Point | None, str | None]:
+        """Cost at a trial point (``inf`` and the reason where the model is undefined) and,
+        when it comes with it, its linearization: the next iteration's if accepted."""
+        try:
+            if structure is None:
+                return cost_fn(dataset, at, prior=config.prior), None, None
+            candidate = linearized(at)
+            return candidate.cost, candidate, None
+        except ZeroRangeError as exc:
+            return math.inf, None, str(exc)
+
+    t0 = time.perf_counter()
+    point = linearized(x)
+    t_linearize = time.perf_counter() - t0
+    totals["linearize"] += t_linearize
+    c = point.cost
     while True:
-        if relinearize:  # at the start and after every accepted step; LM retries reuse A, b
-            t0 = time.perf_counter()
-            A, b = linearize_fn(dataset, x, prior=config.prior)
-            t_linearize = time.perf_counter() - t0
-            totals["linearize"] += t_linearize
-            c = float(b @ b)
-            relinearize = False
-        cosine = gradient_cosine(A, b)
+        cosine = point.gradient_cosine(factorizes)
         if cosine <= config.gradient_tolerance:
             converged = True
             stop = (
@@ -221,14 +307,13 @@ def gauss_newton(
             break
 
         t0 = time.perf_counter()
-        A_s, b_s = (A, b) if damping is None else _damped(A, b, damping)
-        solution = solve(A_s, b_s, method, reuse=symbolic)
+        solution = point.solve(method, factorizes, damping, symbolic)
         t_solve = time.perf_counter() - t0
         n_solves += 1
         dx = solution.x
         x_trial = x + dx
         t0 = time.perf_counter()
-        c_trial, undefined = _trial_cost(dataset, x_trial, config.prior, cost_fn)
+        c_trial, next_point, undefined = trial(x_trial)
         t_cost = time.perf_counter() - t0
         totals["solve"] += t_solve
         totals["cost"] += t_cost
@@ -275,7 +360,12 @@ def gauss_newton(
             converged = True
             stop = f"step norm {step_norm:.2g} m <= step_tolerance {config.step_tolerance:g} (rel.)"
             break
-        relinearize = True
+        if next_point is None:  # a stand-in cost: linearize the accepted point afresh
+            t0 = time.perf_counter()
+            next_point = linearized(x)
+            t_linearize = time.perf_counter() - t0
+            totals["linearize"] += t_linearize
+        point = next_point
 
     if n_rejected:
         notes.append(

@@ -26,6 +26,7 @@ Reference: CMU 16-833 "Linear and Nonlinear SLAM Solvers", section 1 (linear SLA
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -115,6 +116,36 @@ def prior_sqrt_information(dataset: Dataset, prior: PriorWeight = "unit") -> np.
     if prior == "odom":
         return sqrt_information(dataset.sigma_odom)
     raise ValueError(f"unknown prior weight {prior!r}; choose 'unit' or 'odom'")
+
+
+@dataclass(frozen=True)
+class Whitening:
+    """The three whitening matrices of a dataset, computed (and validated) once."""
+
+    prior: np.ndarray
+    """``P`` (2, 2) of the prior on pose 0 (`prior_sqrt_information`)."""
+    odometry: np.ndarray
+    """``W_o = Sigma_odom^{-1/2}`` (2, 2)."""
+    landmark: np.ndarray
+    """``W_l = Sigma_landmark^{-1/2}`` (2, 2)."""
+
+
+def whitening(dataset: Dataset, prior: PriorWeight = "unit") -> Whitening:
+    """`Whitening` of ``dataset``: one `sqrt_information` per covariance.
+
+    Parameters
+    ----------
+    dataset : Dataset
+    prior : {'unit', 'odom'}
+        Weight of the prior on pose 0 (see `PriorWeight`).
+
+    Returns
+    -------
+    Whitening
+    """
+    w_odom = sqrt_information(dataset.sigma_odom)
+    w_prior = w_odom if prior == "odom" else prior_sqrt_information(dataset, prior)
+    return Whitening(w_prior, w_odom, sqrt_information(dataset.sigma_landmark))
 
 
 def assemble_whitened_system(
@@ -271,15 +302,15 @@ def build_linear_system(
             f"{dataset.name} holds the {dataset.model} model; build_linear_system handles the "
             "linear model only (bearing-range is solved by Gauss-Newton: native.gauss_newton)"
         )
-    w_odom = sqrt_information(dataset.sigma_odom)
-    w_lm = sqrt_information(dataset.sigma_landmark)
+    w = whitening(dataset, prior)
+    w_odom, w_lm = w.odometry, w.landmark
     h_odom = w_odom @ odometry_jacobian()  # (2, 4), the same for every odometry row
     h_obs = w_lm @ landmark_jacobian()
     n_odom, n_obs = dataset.n_odometry, dataset.n_observations
     # At x0 = 0 every prediction is 0, so the residual is the measurement itself.
     return assemble_whitened_system(
         dataset.layout,
-        prior_sqrt_information(dataset, prior),
+        w.prior,
         np.zeros(2),
         np.broadcast_to(h_odom, (n_odom, 2, 4)),
         whiten(w_odom, dataset.odom),

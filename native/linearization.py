@@ -20,26 +20,29 @@ Reference: CMU 16-833 "Linear and Nonlinear SLAM Solvers", section 2 (``create_l
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse
 
 from .bearing_range import (
     ZeroRangeError,
     bearing_range,
-    bearing_range_D_pose_landmark,
     bearing_range_residual,
+    bearing_range_with_jacobian,
 )
-from .dataset import Dataset
+from .dataset import Dataset, StateLayout
 from .linear_system import (
     PriorWeight,
+    Whitening,
     assemble_whitened_system,
     landmark_jacobian,
     landmark_measurement,
     odometry_jacobian,
     odometry_measurement,
-    prior_sqrt_information,
+    whitening,
 )
-from .noise import sqrt_information, whiten
+from .noise import whiten
 
 
 def _check_state(dataset: Dataset, x: np.ndarray) -> np.ndarray:
@@ -60,8 +63,11 @@ def _observation_blocks(
         jac = np.broadcast_to(landmark_jacobian(), (dataset.n_observations, 2, 4))
         return residual, (jac if jacobians else None)
     try:
-        residual = bearing_range_residual(dataset.measurements, bearing_range(robot, landmark))
-        jac = bearing_range_D_pose_landmark(robot, landmark) if jacobians else None
+        if jacobians:
+            predicted, jac = bearing_range_with_jacobian(robot, landmark)
+        else:
+            predicted, jac = bearing_range(robot, landmark), None
+        residual = bearing_range_residual(dataset.measurements, predicted)
     except ZeroRangeError as exc:
         k = exc.row
         raise ZeroRangeError(
@@ -74,22 +80,120 @@ def _observation_blocks(
     return residual, jac
 
 
-def _residual_parts(
-    dataset: Dataset, x: np.ndarray, prior: PriorWeight, *, jacobians: bool
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
-    """Whitened (prior, odometry, observation) residuals, observation Jacobians, W_o, W_l."""
-    trajectory, landmarks = dataset.layout.split(x)
-    w_prior = prior_sqrt_information(dataset, prior)
-    w_odom = sqrt_information(dataset.sigma_odom)
-    w_lm = sqrt_information(dataset.sigma_landmark)
-    prior_residual = w_prior @ (-trajectory[0])
-    odom_residual = whiten(
-        w_odom, dataset.odom - odometry_measurement(trajectory[:-1], trajectory[1:])
+@dataclass(frozen=True, eq=False)
+class WhitenedBlocks:
+    """One linearization as whitened per-measurement blocks, before any scatter into ``A``.
+
+    Row ``k`` of each kind is the measurement of that kind in the course order; ``b`` is
+    their residuals concatenated in the row order of `linearize`.
+    """
+
+    layout: StateLayout
+    """Column order of the state."""
+    pose_idx: np.ndarray
+    """Pose of each observation, shape (n_obs,)."""
+    landmark_idx: np.ndarray
+    """Landmark of each observation, shape (n_obs,)."""
+    prior_jacobian: np.ndarray
+    """Whitened Jacobian ``P`` (2, 2) of the prior on pose 0."""
+    odom_jacobian: np.ndarray
+    """Whitened ``W_o [-I I]`` (2, 4), the same for every odometry measurement."""
+    obs_jacobians: np.ndarray | None
+    """Whitened observation blocks (n_obs, 2, 4) on (pose | landmark); None when only the
+    residual was asked for."""
+    b: np.ndarray
+    """Whitened residuals ``(M,)``: prior (2), odometry (2 n_odom), observations (2 n_obs)."""
+
+    @property
+    def prior_residual(self) -> np.ndarray:
+        """Whitened prior residual, shape (2,)."""
+        return self.b[:2]
+
+    @property
+    def odom_residuals(self) -> np.ndarray:
+        """Whitened odometry residuals, shape (n_odom, 2) (a view of `b`)."""
+        return self.b[2 : 2 * self.layout.n_poses].reshape(-1, 2)
+
+    @property
+    def obs_residuals(self) -> np.ndarray:
+        """Whitened observation residuals, shape (n_obs, 2) (a view of `b`)."""
+        return self.b[2 * self.layout.n_poses :].reshape(-1, 2)
+
+    @property
+    def cost(self) -> float:
+        """``||b||^2``, the project cost at the linearization point."""
+        return float(self.b @ self.b)
+
+    def system(self) -> tuple[scipy.sparse.csr_array, np.ndarray]:
+        """The sparse ``A (M, N)`` and ``b (M,)`` (`assemble_whitened_system`)."""
+        if self.obs_jacobians is None:
+            raise ValueError("these blocks hold residuals only (linearized with jacobians=False)")
+        n_odom = self.layout.n_poses - 1
+        return assemble_whitened_system(
+            self.layout,
+            self.prior_jacobian,
+            self.prior_residual,
+            np.broadcast_to(self.odom_jacobian, (n_odom, 2, 4)),
+            self.odom_residuals,
+            self.pose_idx,
+            self.landmark_idx,
+            self.obs_jacobians,
+            self.obs_residuals,
+        )
+
+
+def linearize_blocks(
+    dataset: Dataset, x: np.ndarray, weights: Whitening, *, jacobians: bool = True
+) -> WhitenedBlocks:
+    """Whitened residuals (and Jacobian blocks) of every measurement at ``x``.
+
+    Parameters
+    ----------
+    dataset : Dataset
+    x : ndarray, shape (n_cols,)
+        Linearization point [m]; checked for size and finiteness. Not modified.
+    weights : Whitening
+        The dataset's whitening matrices (`native.linear_system.whitening`), computed once
+        per dataset by callers that linearize repeatedly.
+    jacobians : bool
+        Also compute the observation Jacobians (False: residuals only, for the cost).
+
+    Returns
+    -------
+    WhitenedBlocks
+
+    Raises
+    ------
+    ValueError, native.bearing_range.ZeroRangeError
+        As `linearize`.
+    """
+    x = _check_state(dataset, x)
+    layout = dataset.layout
+    off = layout.landmark_offset
+    trajectory, landmarks = x[:off].reshape(-1, 2), x[off:].reshape(-1, 2)
+    robot = np.take(trajectory, dataset.pose_idx, axis=0)
+    landmark = np.take(landmarks, dataset.landmark_idx, axis=0)
+    obs_res, obs_jac = _observation_blocks(dataset, robot, landmark, jacobians=jacobians)
+    b = np.empty(dataset.n_rows)
+    np.matmul(weights.prior, -trajectory[0], out=b[:2])
+    n = 2 * layout.n_poses
+    odom_res = dataset.odom - odometry_measurement(trajectory[:-1], trajectory[1:])
+    np.matmul(odom_res, weights.odometry.T, out=b[2:n].reshape(-1, 2))
+    np.matmul(obs_res, weights.landmark.T, out=b[n:].reshape(-1, 2))
+    if obs_jac is not None:
+        if dataset.model == "linear":  # one constant block, whitened once
+            obs_jac = np.broadcast_to(weights.landmark @ obs_jac[0], obs_jac.shape)
+        else:
+            obs_jac = whiten(weights.landmark, obs_jac)
+    return WhitenedBlocks(
+        layout=layout,
+        pose_idx=dataset.pose_idx,
+        landmark_idx=dataset.landmark_idx,
+        prior_jacobian=weights.prior,
+        odom_jacobian=weights.odometry @ odometry_jacobian(),
+        obs_jacobians=obs_jac,
+        b=b,
     )
-    robot = trajectory[dataset.pose_idx]
-    landmark = landmarks[dataset.landmark_idx]
-    obs_residual, obs_jac = _observation_blocks(dataset, robot, landmark, jacobians=jacobians)
-    return prior_residual, odom_residual, whiten(w_lm, obs_residual), obs_jac, w_odom, w_lm
 
 
 def linearize(
@@ -121,24 +225,7 @@ def linearize(
         A `ValueError`: a bearing-range observation has its landmark estimate on top of its
         robot (observation, pose and landmark named in the message).
     """
-    x = _check_state(dataset, x)
-    prior_res, odom_res, obs_res, obs_jac, w_odom, w_lm = _residual_parts(
-        dataset, x, prior, jacobians=True
-    )
-    assert obs_jac is not None
-    n_odom = dataset.n_odometry
-    odom_jac = np.broadcast_to(w_odom @ odometry_jacobian(), (n_odom, 2, 4))
-    A, b = assemble_whitened_system(
-        dataset.layout,
-        prior_sqrt_information(dataset, prior),
-        prior_res,
-        odom_jac,
-        odom_res,
-        dataset.pose_idx,
-        dataset.landmark_idx,
-        whiten(w_lm, obs_jac),
-        obs_res,
-    )
+    A, b = linearize_blocks(dataset, x, whitening(dataset, prior)).system()
     assert A.shape == (dataset.n_rows, dataset.n_cols)
     assert b.shape == (dataset.n_rows,)
     return A, b
@@ -154,9 +241,7 @@ def whitened_residual(
     ndarray, shape (M,)
         Whitened residuals in the course row order [dimensionless].
     """
-    x = _check_state(dataset, x)
-    prior_res, odom_res, obs_res, _, _, _ = _residual_parts(dataset, x, prior, jacobians=False)
-    return np.concatenate([prior_res, odom_res.reshape(-1), obs_res.reshape(-1)])
+    return linearize_blocks(dataset, x, whitening(dataset, prior), jacobians=False).b
 
 
 def cost(dataset: Dataset, x: np.ndarray, *, prior: PriorWeight = "unit") -> float:

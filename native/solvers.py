@@ -24,6 +24,7 @@ Every solver returns a `LinearSolution` with ``x`` in the *original* variable or
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib
 import time
@@ -112,6 +113,11 @@ class LinearSolution:
         return float(sum(self.timings.values()))
 
 
+SolveFn = Callable[[Any, np.ndarray, "SymbolicCache | None"], LinearSolution]
+"""``(matrix, rhs, reuse) -> LinearSolution``: ``(A, b)`` for a method that factorizes
+``A``, ``(A^T A as CSC, A^T b)`` for one that factorizes ``A^T A``."""
+
+
 # --------------------------------------------------------------------------------------
 # Helpers
 # --------------------------------------------------------------------------------------
@@ -180,7 +186,6 @@ def _superlu_substitution(lu: scipy.sparse.linalg.SuperLU, rhs: np.ndarray) -> n
 def _lu_solution(
     AtA: scipy.sparse.csc_array,
     Atb: np.ndarray,
-    t_normal: float,
     permc_spec: str,
     substitute: Callable[[scipy.sparse.linalg.SuperLU, np.ndarray], np.ndarray] = (
         _superlu_substitution
@@ -198,7 +203,7 @@ def _lu_solution(
         factor=U,
         factor_name="U",
         factor_nnz=int(U.nnz),
-        timings={"normal_equations": t_normal, "factorize": t1 - t0, "solve": t2 - t1},
+        timings={"factorize": t1 - t0, "solve": t2 - t1},
         column_permutation=np.argsort(lu.perm_c),
         row_permutation=np.asarray(lu.perm_r).copy(),
     )
@@ -267,19 +272,68 @@ def _qr_solution(A: scipy.sparse.sparray, b: np.ndarray, ordering_name: str) -> 
 # --------------------------------------------------------------------------------------
 
 
+def _default_normal(
+    AtA: scipy.sparse.csc_array, Atb: np.ndarray, reuse: SymbolicCache | None = None
+) -> LinearSolution:
+    t0 = time.perf_counter()
+    x = scipy.sparse.linalg.spsolve(AtA, Atb)
+    return LinearSolution(x=np.asarray(x, dtype=float), timings={"solve": time.perf_counter() - t0})
+
+
+def _check_pinv_memory(n: int) -> None:
+    """`ProblemTooLarge` when the dense N x N matrices of ``pinv`` would not fit."""
+    need = pinv_memory_bytes(n)
+    available = available_memory_bytes()
+    if available is not None and need > PINV_MEMORY_MARGIN * available:
+        raise ProblemTooLarge(
+            f"pinv needs dense {n} x {n} matrices (~{_bytes_text(need)}) but only "
+            f"{_bytes_text(available)} of memory are available; use lu_colamd, qr_colamd "
+            "or cholmod"
+        )
+
+
+def _pinv_normal(
+    AtA: scipy.sparse.csc_array, Atb: np.ndarray, reuse: SymbolicCache | None = None
+) -> LinearSolution:
+    _check_pinv_memory(AtA.shape[1])
+    t0 = time.perf_counter()
+    pinv = np.linalg.pinv(AtA.toarray())
+    t1 = time.perf_counter()
+    x = pinv @ Atb
+    return LinearSolution(x=x, timings={"factorize": t1 - t0, "solve": time.perf_counter() - t1})
+
+
+def _superlu(
+    permc_spec: str,
+    substitute: Callable[[scipy.sparse.linalg.SuperLU, np.ndarray], np.ndarray] = (
+        _superlu_substitution
+    ),
+) -> SolveFn:
+    """The registry's solve function of SuperLU with ``permc_spec`` on ``A^T A``."""
+
+    def solve_with_superlu(
+        AtA: scipy.sparse.csc_array, Atb: np.ndarray, reuse: SymbolicCache | None = None
+    ) -> LinearSolution:
+        return _lu_solution(AtA, Atb, permc_spec, substitute)
+
+    return solve_with_superlu
+
+
+def _with_normal_equations(
+    A: scipy.sparse.sparray, b: np.ndarray, method: str, reuse: SymbolicCache | None = None
+) -> LinearSolution:
+    """Form ``A^T A``, ``A^T b`` by a sparse product and solve them with ``method``."""
+    AtA, Atb, t_normal = _normal_equations(A, b)
+    return solve_normal_equations(AtA, Atb, method, reuse=reuse, seconds=t_normal)
+
+
 def solve_default(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     """``scipy.sparse.linalg.spsolve(A^T A, A^T b)``, the course's reference.
 
     Factorizes ``A^T A`` (SuperLU with its default COLAMD ordering) inside spsolve, so
     there is no factor to return and factorize/solve are timed together as ``solve``.
     """
-    AtA, Atb, t_normal = _normal_equations(A, b)
-    t0 = time.perf_counter()
-    x = scipy.sparse.linalg.spsolve(AtA, Atb)
-    return LinearSolution(
-        x=np.asarray(x, dtype=float),
-        timings={"normal_equations": t_normal, "solve": time.perf_counter() - t0},
-    )
+    return _with_normal_equations(A, b, "default")
 
 
 def solve_pinv(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
@@ -290,30 +344,11 @@ def solve_pinv(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     Raises
     ------
     ProblemTooLarge
-        When `pinv_memory_bytes` exceeds `PINV_MEMORY_MARGIN` of the available memory.
+        When `pinv_memory_bytes` exceeds `PINV_MEMORY_MARGIN` of the available memory
+        (checked before ``A^T A`` is formed).
     """
-    n = A.shape[1]
-    need = pinv_memory_bytes(n)
-    available = available_memory_bytes()
-    if available is not None and need > PINV_MEMORY_MARGIN * available:
-        raise ProblemTooLarge(
-            f"pinv needs dense {n} x {n} matrices (~{_bytes_text(need)}) but only "
-            f"{_bytes_text(available)} of memory are available; use lu_colamd, qr_colamd "
-            "or cholmod"
-        )
-    AtA, Atb, t_normal = _normal_equations(A, b)
-    t0 = time.perf_counter()
-    pinv = np.linalg.pinv(AtA.toarray())
-    t1 = time.perf_counter()
-    x = pinv @ Atb
-    return LinearSolution(
-        x=x,
-        timings={
-            "normal_equations": t_normal,
-            "factorize": t1 - t0,
-            "solve": time.perf_counter() - t1,
-        },
-    )
+    _check_pinv_memory(A.shape[1])
+    return _with_normal_equations(A, b, "pinv")
 
 
 def solve_lu(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
@@ -321,8 +356,7 @@ def solve_lu(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
 
     Poses are eliminated before landmarks, so U fills wherever landmarks share poses.
     """
-    AtA, Atb, t_normal = _normal_equations(A, b)
-    return _lu_solution(AtA, Atb, t_normal, "NATURAL")
+    return _with_normal_equations(A, b, "lu")
 
 
 def solve_lu_colamd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
@@ -331,8 +365,7 @@ def solve_lu_colamd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     COLAMD here orders for ``(A^T A)^T (A^T A)``, not for the symmetric ``A^T A``: on the
     course's ``2d_linear`` it fills more than NATURAL. See `solve_lu_mmd`.
     """
-    AtA, Atb, t_normal = _normal_equations(A, b)
-    return _lu_solution(AtA, Atb, t_normal, "COLAMD")
+    return _with_normal_equations(A, b, "lu_colamd")
 
 
 def solve_lu_mmd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
@@ -342,8 +375,7 @@ def solve_lu_mmd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     symmetric matrix: the least fill of the SuperLU methods (119k vs 420k nnz(U) for COLAMD
     on ``2d_linear``), though MMD itself takes longer to compute than COLAMD.
     """
-    AtA, Atb, t_normal = _normal_equations(A, b)
-    return _lu_solution(AtA, Atb, t_normal, "MMD_AT_PLUS_A")
+    return _with_normal_equations(A, b, "lu_mmd")
 
 
 def solve_lu_colamd_manual(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
@@ -354,8 +386,7 @@ def solve_lu_colamd_manual(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolu
     ``lu.solve``. Same factor as `solve_lu_colamd`; slower solve phase (Python-level
     triangular solves), identical x up to rounding.
     """
-    AtA, Atb, t_normal = _normal_equations(A, b)
-    return _lu_solution(AtA, Atb, t_normal, "COLAMD", permuted_lu_substitution)
+    return _with_normal_equations(A, b, "lu_colamd_manual")
 
 
 def solve_qr(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
@@ -402,6 +433,7 @@ class SymbolicCache:
     def __init__(self) -> None:
         self._key: tuple[Any, ...] | None = None
         self._symbolic: Any = None
+        self._arrays: tuple[np.ndarray, np.ndarray] | None = None
         self.hits = 0
         """Solves that reused a stored analysis."""
 
@@ -409,6 +441,13 @@ class SymbolicCache:
         self, cholmod: Any, AtA: scipy.sparse.csc_array, ordering: str
     ) -> tuple[Any, bool]:
         """CHOLMOD's symbolic factor of ``AtA`` (stored or new) and whether it was reused."""
+        same = self._arrays is not None and all(
+            a is b for a, b in zip(self._arrays, (AtA.indptr, AtA.indices), strict=True)
+        )
+        if same and self._key is not None and self._key[:2] == (AtA.shape, ordering):
+            self.hits += 1  # the very same index arrays (a fixed structure): no hashing
+            return self._symbolic, True
+        self._arrays = (AtA.indptr, AtA.indices)
         key = (
             AtA.shape,
             ordering,
@@ -438,12 +477,18 @@ def solve_cholmod(
     sparsity pattern is done once (timings ``analyze`` then 0). Needs scikit-sparse
     (`SolverUnavailable` otherwise).
     """
+    _import_cholmod()
+    return _with_normal_equations(A, b, "cholmod", reuse)
+
+
+def _cholmod_normal(
+    AtA: scipy.sparse.csc_array, Atb: np.ndarray, reuse: SymbolicCache | None = None
+) -> LinearSolution:
     cholmod = _import_cholmod()
-    AtA, Atb, t_normal = _normal_equations(A, b)
     ordering = "metis" if AtA.shape[1] >= CHOLMOD_METIS_MIN_COLS else "amd"
     t0 = time.perf_counter()
     cache = reuse if reuse is not None else SymbolicCache()
-    symbolic, _ = cache.analysis(cholmod, scipy.sparse.csc_array(AtA), ordering)
+    symbolic, _ = cache.analysis(cholmod, AtA, ordering)
     t1 = time.perf_counter()
     chol = symbolic.cholesky(AtA)
     L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
@@ -455,12 +500,7 @@ def solve_cholmod(
         factor=L,
         factor_name="L",
         factor_nnz=int(L.nnz),
-        timings={
-            "normal_equations": t_normal,
-            "analyze": t1 - t0,
-            "factorize": t2 - t1,
-            "solve": t3 - t2,
-        },
+        timings={"analyze": t1 - t0, "factorize": t2 - t1, "solve": t3 - t2},
         column_permutation=np.asarray(chol.P(), dtype=np.int64),
     )
 
@@ -469,44 +509,210 @@ def solve_cholmod(
 # Registry and dispatch
 # --------------------------------------------------------------------------------------
 
-_SOLVERS: dict[str, Callable[[scipy.sparse.sparray, np.ndarray], LinearSolution]] = {
-    "default": solve_default,
-    "pinv": solve_pinv,
-    "lu": solve_lu,
-    "lu_colamd": solve_lu_colamd,
-    "qr": solve_qr,
-    "qr_colamd": solve_qr_colamd,
-    "lu_colamd_manual": solve_lu_colamd_manual,
-    "lu_mmd": solve_lu_mmd,
-    "cholmod": solve_cholmod,
+
+@dataclass(frozen=True)
+class SolverSpec:
+    """One native least-squares method: the single record everything else reads."""
+
+    name: str
+    """Method name (`SolverName`), as on the command line."""
+    function: SolveFn
+    """The solve itself, on what `factorizes` says."""
+    factorizes: Literal["A", "AtA"]
+    """``A`` (QR of the tall system) or ``AtA`` (the normal equations, which callers may
+    assemble directly from per-measurement blocks: `native.structure`)."""
+    ordering: str
+    """What decides the elimination order (for fill-in tables)."""
+    library: str
+    """The library that factorizes."""
+    description: str
+    """One line for tables and ``--help``."""
+    factor: Literal["U", "R", "L"] | None = None
+    """Triangular factor kept (`LinearSolution.factor_name`); None for none."""
+    requirement: str | None = None
+    """What to install when the library is optional (an install hint), else None."""
+    module: str | None = None
+    """Module to import to check availability (None: always available)."""
+
+
+def _qr_natural(A: Any, b: np.ndarray, reuse: SymbolicCache | None = None) -> LinearSolution:
+    return solve_qr(A, b)
+
+
+def _qr_colamd(A: Any, b: np.ndarray, reuse: SymbolicCache | None = None) -> LinearSolution:
+    return solve_qr_colamd(A, b)
+
+
+_COLAMD_ATA = "SuperLU COLAMD (orders for (AᵀA)ᵀ(AᵀA))"
+SOLVERS: dict[str, SolverSpec] = {
+    spec.name: spec
+    for spec in (
+        SolverSpec(
+            "default",
+            _default_normal,
+            "AtA",
+            "SuperLU COLAMD inside spsolve (no factor returned)",
+            "scipy spsolve",
+            "scipy.sparse.linalg.spsolve on the normal equations",
+        ),
+        SolverSpec(
+            "pinv",
+            _pinv_normal,
+            "AtA",
+            "none (dense SVD)",
+            "numpy",
+            "numpy.linalg.pinv of the dense AᵀA (refused when it would not fit in memory)",
+        ),
+        SolverSpec(
+            "lu",
+            _superlu("NATURAL"),
+            "AtA",
+            "SuperLU NATURAL",
+            "SuperLU",
+            "SuperLU of AᵀA, natural order",
+            "U",
+        ),
+        SolverSpec(
+            "lu_colamd",
+            _superlu("COLAMD"),
+            "AtA",
+            _COLAMD_ATA,
+            "SuperLU",
+            "SuperLU of AᵀA, permc_spec='COLAMD' (the course's)",
+            "U",
+        ),
+        SolverSpec(
+            "qr",
+            _qr_natural,
+            "A",
+            "SPQR NATURAL",
+            "SuiteSparseQR",
+            "SuiteSparseQR of A, natural order, then R x = z",
+            "R",
+            INSTALL_SPARSEQR,
+            "sparseqr",
+        ),
+        SolverSpec(
+            "qr_colamd",
+            _qr_colamd,
+            "A",
+            "SPQR COLAMD (on the columns of A)",
+            "SuiteSparseQR",
+            "SuiteSparseQR of A with COLAMD",
+            "R",
+            INSTALL_SPARSEQR,
+            "sparseqr",
+        ),
+        SolverSpec(
+            "lu_colamd_manual",
+            _superlu("COLAMD", permuted_lu_substitution),
+            "AtA",
+            _COLAMD_ATA,
+            "SuperLU",
+            "the course bonus: SuperLU COLAMD, then our own permuted substitutions",
+            "U",
+        ),
+        SolverSpec(
+            "lu_mmd",
+            _superlu("MMD_AT_PLUS_A"),
+            "AtA",
+            "SuperLU MMD_AT_PLUS_A",
+            "SuperLU",
+            "SuperLU of AᵀA, permc_spec='MMD_AT_PLUS_A' (for a symmetric matrix)",
+            "U",
+        ),
+        SolverSpec(
+            "cholmod",
+            _cholmod_normal,
+            "AtA",
+            "CHOLMOD simplicial, AMD (METIS from 100k unknowns)",
+            "CHOLMOD",
+            "CHOLMOD simplicial Cholesky of AᵀA; symbolic analysis reused across iterations",
+            "L",
+            INSTALL_CHOLMOD,
+            "sksparse.cholmod",
+        ),
+    )
 }
-assert tuple(_SOLVERS) == METHODS
+"""The registry: one `SolverSpec` per method, in `METHODS` order."""
+assert tuple(SOLVERS) == METHODS
+
+
+def solver_spec(method: str) -> SolverSpec:
+    """The `SolverSpec` of ``method``; `ValueError` naming the choices if unknown."""
+    spec = SOLVERS.get(method)
+    if spec is None:
+        raise ValueError(f"unknown solver {method!r}; choose one of {', '.join(METHODS)}")
+    return spec
 
 
 def method_requirement(method: str) -> str | None:
     """One line saying what ``method`` needs installed, or None if it needs nothing extra."""
-    if method in ("qr", "qr_colamd"):
-        return INSTALL_SPARSEQR
-    if method == "cholmod":
-        return INSTALL_CHOLMOD
-    return None
+    spec = SOLVERS.get(method)
+    return None if spec is None else spec.requirement
 
 
 def is_available(method: str) -> bool:
     """Whether ``method``'s optional dependency (if any) can be imported."""
-    try:
-        if method in ("qr", "qr_colamd"):
-            _import_sparseqr()
-        elif method == "cholmod":
-            _import_cholmod()
-    except SolverUnavailable:
+    spec = SOLVERS.get(method)
+    if spec is None:
         return False
-    return method in _SOLVERS
+    if spec.module is None:
+        return True
+    try:
+        importlib.import_module(spec.module)
+    except (ImportError, OSError):
+        return False
+    return True
 
 
 def available_methods() -> tuple[str, ...]:
     """The methods of `METHODS` whose dependencies are installed, in display order."""
     return tuple(m for m in METHODS if is_available(m))
+
+
+def solve_normal_equations(
+    AtA: scipy.sparse.csc_array,
+    Atb: np.ndarray,
+    method: SolverName | str,
+    *,
+    reuse: SymbolicCache | None = None,
+    seconds: float = 0.0,
+) -> LinearSolution:
+    """Solve ``(A^T A) x = A^T b`` with a method that factorizes ``A^T A``.
+
+    Parameters
+    ----------
+    AtA : scipy.sparse.csc_array, shape (N, N)
+        Normal matrix, both triangles stored (CHOLMOD reads the lower one).
+    Atb : ndarray, shape (N,)
+    method : str
+        A method of `SOLVERS` with ``factorizes == 'AtA'``.
+    reuse : SymbolicCache, optional
+        As in `solve`.
+    seconds : float
+        Time spent forming ``AtA`` and ``Atb``, reported as the ``normal_equations`` phase.
+
+    Returns
+    -------
+    LinearSolution
+        Its ``normal_equations`` phase is ``seconds``.
+
+    Raises
+    ------
+    ValueError
+        Unknown method, or one that factorizes ``A`` (it needs ``A`` itself: `solve`).
+    SolverUnavailable, ProblemTooLarge
+        As in `solve`.
+    """
+    spec = solver_spec(method)
+    if spec.factorizes != "AtA":
+        raise ValueError(f"{method} factorizes A itself; call solve(A, b, {method!r})")
+    solution = spec.function(AtA, Atb, reuse)
+    timings = {"normal_equations": seconds, **solution.timings}
+    solution = dataclasses.replace(solution, timings=timings)
+    assert solution.x.shape == (AtA.shape[1],), solution.x.shape
+    return solution
 
 
 def solve(
@@ -546,9 +752,12 @@ def solve(
     b = np.asarray(b, dtype=float)
     if A.ndim != 2 or b.shape != (A.shape[0],):
         raise ValueError(f"A has shape {A.shape} and b {b.shape}; expected (M, N) and (M,)")
-    solver = _SOLVERS.get(method)
-    if solver is None:
-        raise ValueError(f"unknown solver {method!r}; choose one of {', '.join(METHODS)}")
-    solution = solve_cholmod(A, b, reuse=reuse) if method == "cholmod" else solver(A, b)
+    spec = solver_spec(method)
+    if spec.factorizes == "AtA":
+        if spec.module is not None and not is_available(method):
+            raise SolverUnavailable(spec.requirement or f"{method} is not installed")
+        solution = _with_normal_equations(A, b, method, reuse)
+    else:
+        solution = spec.function(A, b, reuse)
     assert solution.x.shape == (A.shape[1],), solution.x.shape
     return solution

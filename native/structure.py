@@ -1,0 +1,279 @@
+"""The fixed sparsity pattern of the normal equations ``A^T A``, computed once per dataset.
+
+Every measurement acts on two variables (a pose and the next pose, or a pose and a
+landmark), so ``A^T A`` has a 2x2 block on the diagonal of every variable and two blocks
+``(u, v)``, ``(v, u)`` for every measured pair. The pattern depends on the measurement
+indices only, never on the linearization point: Gauss-Newton computes it once and refills
+only the values, straight from the per-measurement blocks::
+
+    A^T A = sum_k  J_k^T J_k      J_k (2, 4): whitened block of measurement k on (u_k | v_k)
+    A^T b = sum_k  J_k^T b_k
+
+One ``bincount`` per kind scatters the ``n x 4 x 4`` products into the CSC data array
+through `NormalEquationsPattern.entries`, a map fixed by the pattern (no sparse matrix
+product, no index sorting, no format checks per iteration).
+
+The stored pattern is the *full* symmetric one in CSC with sorted row indices: SuperLU
+needs both triangles, CHOLMOD reads the lower one. Blocks that a diagonal whitening leaves
+structurally zero are stored as explicit zeros (``A^T A``'s 2x2 blocks are dense as soon as
+one measurement of the pair has a non-diagonal block).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse
+
+from .dataset import Dataset, StateLayout
+from .linear_system import (
+    PriorWeight,
+    Whitening,
+    landmark_jacobian,
+    odometry_jacobian,
+    whitening,
+)
+from .linearization import WhitenedBlocks
+
+
+@dataclass(frozen=True, eq=False)
+class NormalEquationsPattern:
+    """CSC pattern of the symmetric ``A^T A`` of one set of measurement blocks."""
+
+    n_cols: int
+    """``N``, the number of state entries (2 per variable)."""
+    indptr: np.ndarray
+    """CSC column pointers, shape (N + 1,)."""
+    indices: np.ndarray
+    """CSC row indices, sorted within each column, shape (nnz,)."""
+    diagonal: np.ndarray
+    """Position in the data array of each diagonal entry ``(c, c)``, shape (N,)."""
+
+    @property
+    def nnz(self) -> int:
+        """Stored entries of ``A^T A`` (both triangles)."""
+        return int(self.indices.size)
+
+    def matrix(self, data: np.ndarray) -> scipy.sparse.csc_array:
+        """``A^T A`` as a CSC array holding ``data`` (nnz,) on this pattern (no copy)."""
+        assert data.shape == (self.nnz,), data.shape
+        return scipy.sparse.csc_array(
+            (data, self.indices, self.indptr), shape=(self.n_cols, self.n_cols), copy=False
+        )
+
+
+@dataclass(frozen=True)
+class BlockGroup:
+    """Measurements of one kind: a 2x4 block each on variables ``(first | second)``."""
+
+    first: np.ndarray
+    """Variable (column // 2) of block columns 0:2, shape (n,), int64."""
+    second: np.ndarray
+    """Variable of block columns 2:4, shape (n,), int64."""
+    mask: np.ndarray
+    """Entries (2, 4) that may be non-zero in some block of the kind (bool); the others are
+    left out of the pattern, as a sparse product of ``A`` would leave them."""
+
+
+def normal_equations_pattern(
+    layout: StateLayout, groups: list[BlockGroup]
+) -> tuple[NormalEquationsPattern, list[np.ndarray]]:
+    """The pattern of ``A^T A = sum_k J_k^T J_k`` and where each ``J_k^T J_k`` goes.
+
+    Parameters
+    ----------
+    layout : StateLayout
+        Column order; variable ``v`` owns columns ``2 v, 2 v + 1`` (poses ``0 .. n_poses - 1``,
+        then landmarks).
+    groups : list of BlockGroup
+        The measurement kinds. Every variable also gets its diagonal entries.
+
+    Returns
+    -------
+    pattern : NormalEquationsPattern
+        Exactly the structural pattern of the sparse product ``A^T A`` (plus the diagonal).
+    entries : list of ndarray of int64, shape (n, 16)
+        Per group, the data position of entry ``(i, j)`` (flat ``4 i + j``) of each block's
+        ``J^T J`` (local columns ``first.x, first.y, second.x, second.y``); entries outside
+        the group's mask point to the extra position ``pattern.nnz``.
+    """
+    n_vars = layout.n_cols // 2
+    every = np.arange(n_vars, dtype=np.int64)
+    # Blocks (row u, column v) keyed v * n_vars + u: sorted keys are in CSC order.
+    keys = [every * n_vars + every]
+    for g in groups:
+        keys += [g.second * n_vars + g.first, g.first * n_vars + g.second]
+    unique, inverse = np.unique(np.concatenate(keys), return_inverse=True)
+    block_row, block_col = unique % n_vars, unique // n_vars
+    diag_block = inverse[:n_vars]
+    off, sub_blocks = n_vars, []  # per group: block index of sub-block (h_i, h_j)
+    for g in groups:
+        n = g.first.size
+        fs, sf = inverse[off : off + n], inverse[off + n : off + 2 * n]
+        off += 2 * n
+        sub_blocks.append(((diag_block[g.first], fs), (sf, diag_block[g.second])))
+    # has[2 r + a][block]: entry (r, a) of the 2x2 block is in the pattern.
+    has = np.zeros((4, unique.size), dtype=bool)
+    has[0, diag_block] = has[3, diag_block] = True
+    for g, sub in zip(groups, sub_blocks, strict=True):
+        local = (g.mask.T.astype(int) @ g.mask.astype(int)) > 0  # (4, 4) pattern of J^T J
+        for hi in (0, 1):
+            for hj in (0, 1):
+                for r in (0, 1):
+                    for a in (0, 1):
+                        if local[2 * hi + r, 2 * hj + a]:
+                            has[2 * r + a, sub[hi][hj]] = True
+    counts = [has[a] + has[2 + a].astype(np.int64) for a in (0, 1)]  # rows per block column
+    per_col = np.stack([np.bincount(block_col, c, minlength=n_vars) for c in counts], axis=1)
+    indptr = np.concatenate([[0], np.cumsum(per_col.ravel())]).astype(np.int64)
+    first_block = np.searchsorted(block_col, every)  # first block of each block column
+    base = []  # base[a][b]: position of block b's first row in column 2 v + a
+    for a in (0, 1):
+        before = np.cumsum(counts[a]) - counts[a]
+        base.append(indptr[2 * block_col + a] + before - before[first_block[block_col]])
+    nnz = int(indptr[-1])
+    index = np.int32 if nnz < 2**31 and layout.n_cols < 2**31 else np.int64
+    indices = np.empty(nnz, dtype=index)
+
+    def position(b: np.ndarray, r: int, a: int) -> np.ndarray:
+        return base[a][b] + (has[a, b] if r else 0)
+
+    every_block = np.arange(unique.size)
+    for r in (0, 1):
+        for a in (0, 1):
+            stored = every_block[has[2 * r + a]]
+            indices[position(stored, r, a)] = 2 * block_row[stored] + r
+    diagonal = np.stack([position(diag_block, a, a) for a in (0, 1)], axis=1).ravel()
+    entries = []
+    for g, sub in zip(groups, sub_blocks, strict=True):
+        local = (g.mask.T.astype(int) @ g.mask.astype(int)) > 0
+        e = np.full((g.first.size, 16), nnz, dtype=np.int64)
+        for i in range(4):
+            for j in range(4):
+                if local[i, j]:
+                    e[:, 4 * i + j] = position(sub[i // 2][j // 2], i % 2, j % 2)
+        entries.append(e)
+    pattern = NormalEquationsPattern(layout.n_cols, indptr.astype(index), indices, diagonal)
+    return pattern, entries
+
+
+def block_columns(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """State columns of the 4 local columns of blocks on ``(first | second)``, shape (n, 4)."""
+    first, second = 2 * first, 2 * second
+    return np.stack([first, first + 1, second, second + 1], axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class SystemStructure:
+    """Everything about a dataset's Gauss-Newton system that does not depend on ``x``.
+
+    Built once per dataset (and prior weight) by `system_structure`: the whitening
+    matrices, the pattern of ``A^T A``, where each observation's ``J^T J`` and ``J^T b`` go,
+    and the constant contribution of the prior and the odometry (whose whitened Jacobians
+    never change) to the data of ``A^T A``.
+    """
+
+    weights: Whitening
+    """Whitening matrices of the dataset."""
+    pattern: NormalEquationsPattern
+    """Pattern of ``A^T A``."""
+    obs_entries: np.ndarray
+    """Data positions of each observation's ``J^T J`` entries, flat (n_obs * 16,)
+    (`normal_equations_pattern`)."""
+    obs_columns: np.ndarray
+    """State columns of each observation's 4 block columns, flat (n_obs * 4,)."""
+    odom_columns: np.ndarray
+    """State columns of each odometry block's 4 columns, flat (n_odom * 4,)."""
+    constant_data: np.ndarray
+    """Prior and odometry part of the data of ``A^T A``, shape (nnz + 1,) (the last entry
+    collects the masked-out products, all zero)."""
+
+    def normal_equations(self, blocks: WhitenedBlocks) -> tuple[scipy.sparse.csc_array, np.ndarray]:
+        """``A^T A`` (CSC on `pattern`, a new data array) and ``A^T b`` (N,) of ``blocks``.
+
+        Parameters
+        ----------
+        blocks : WhitenedBlocks
+            A linearization of this structure's dataset, with Jacobians.
+
+        Returns
+        -------
+        AtA : scipy.sparse.csc_array, shape (N, N)
+        Atb : ndarray, shape (N,)
+        """
+        J = blocks.obs_jacobians
+        if J is None:
+            raise ValueError("normal equations need the observation Jacobians")
+        pattern = self.pattern
+        n = pattern.n_cols
+        if J.strides[0] == 0:  # the linear model: one block for every observation
+            JtJ = np.broadcast_to((J[0].T @ J[0]).ravel(), (J.shape[0], 16)).ravel()
+            Jtb = (blocks.obs_residuals @ J[0]).ravel()
+        else:
+            J0, J1 = J[:, 0, :], J[:, 1, :]
+            JtJ = (J0[:, :, None] * J0[:, None, :] + J1[:, :, None] * J1[:, None, :]).ravel()
+            r = blocks.obs_residuals
+            Jtb = (J0 * r[:, :1] + J1 * r[:, 1:]).ravel()
+        data = self.constant_data + np.bincount(self.obs_entries, JtJ, minlength=pattern.nnz + 1)
+        Atb = np.bincount(self.obs_columns, Jtb, minlength=n)
+        odom_Jtb = (blocks.odom_residuals @ blocks.odom_jacobian).ravel()
+        Atb += np.bincount(self.odom_columns, odom_Jtb, minlength=n)
+        Atb[:2] += blocks.prior_jacobian.T @ blocks.prior_residual
+        return pattern.matrix(data[: pattern.nnz]), Atb
+
+
+def system_structure(dataset: Dataset, prior: PriorWeight = "unit") -> SystemStructure:
+    """`SystemStructure` of ``dataset``: computed once, reused by every linearization.
+
+    The observation blocks' mask is that of the linear model's constant block, or all of
+    the 2x4 block for bearing-range (whose Jacobians are dense but for coincidences).
+
+    Parameters
+    ----------
+    dataset : Dataset
+    prior : {'unit', 'odom'}
+        Weight of the prior on pose 0.
+
+    Returns
+    -------
+    SystemStructure
+    """
+    layout = dataset.layout
+    weights = whitening(dataset, prior)
+    t = np.arange(dataset.n_odometry, dtype=np.int64)
+    obs_pose = np.asarray(dataset.pose_idx, dtype=np.int64)
+    obs_landmark = layout.n_poses + np.asarray(dataset.landmark_idx, dtype=np.int64)
+    odom_jacobian = weights.odometry @ odometry_jacobian()
+    prior_jacobian = np.hstack([weights.prior, np.zeros((2, 2))])
+    if dataset.model == "linear":
+        obs_mask = (weights.landmark @ landmark_jacobian()) != 0.0
+    else:
+        obs_mask = np.ones((2, 4), dtype=bool)
+    zero = np.zeros(1, dtype=np.int64)
+    pattern, (prior_entries, odom_entries, obs_entries) = normal_equations_pattern(
+        layout,
+        [
+            BlockGroup(zero, zero, prior_jacobian != 0.0),
+            BlockGroup(t, t + 1, odom_jacobian != 0.0),
+            BlockGroup(obs_pose, obs_landmark, obs_mask),
+        ],
+    )
+    constant = np.bincount(
+        np.concatenate([prior_entries.ravel(), odom_entries.ravel()]),
+        np.concatenate(
+            [
+                (prior_jacobian.T @ prior_jacobian).ravel(),
+                np.tile((odom_jacobian.T @ odom_jacobian).ravel(), t.size),
+            ]
+        ),
+        minlength=pattern.nnz + 1,
+    )
+    return SystemStructure(
+        weights=weights,
+        pattern=pattern,
+        obs_entries=obs_entries.ravel(),
+        obs_columns=block_columns(obs_pose, obs_landmark).ravel(),
+        odom_columns=block_columns(t, t + 1).ravel(),
+        constant_data=constant,
+    )

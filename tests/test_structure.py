@@ -1,0 +1,192 @@
+"""The fixed normal-equations structure, the fused bearing-range evaluation, the solver
+registry, and Gauss-Newton on the structure against Gauss-Newton on sparse products."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse
+from conftest import DATA_DIR, course_path
+
+from native import Dataset, load
+from native.bearing_range import (
+    bearing_range,
+    bearing_range_D_pose_landmark,
+    bearing_range_with_jacobian,
+)
+from native.gauss_newton import GaussNewtonConfig, gauss_newton
+from native.initialization import initial_state
+from native.linear_system import PriorWeight, whitening
+from native.linearization import cost, linearize, linearize_blocks
+from native.solvers import (
+    METHODS,
+    SOLVERS,
+    SymbolicCache,
+    available_methods,
+    solve,
+    solve_normal_equations,
+    solver_spec,
+)
+from native.structure import BlockGroup, normal_equations_pattern, system_structure
+
+PROJECT = ("sim_linear", "sim_linear_loop", "sim_bearing_range")
+
+SUM_ORDER_RTOL = 1e-13
+"""``A^T A`` summed per measurement block against scipy's sparse product: the same
+products added in another order (a few ulps of the largest entry)."""
+
+STEP_ATOL = 1e-9
+"""Two Gauss-Newton runs whose normal equations differ by summation order [m]: cond(A^T A)
+~1e9 amplifies 1e-16 relative differences to ~1e-10 m in the weak rigid offset."""
+
+
+def _project(name: str) -> Dataset:
+    return load(DATA_DIR / f"{name}.npz")
+
+
+def _perturbed(dataset: Dataset, seed: int = 3) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return initial_state(dataset) + rng.normal(0.0, 0.05, dataset.n_cols)
+
+
+def _assert_same_normal_equations(dataset: Dataset, prior: PriorWeight) -> None:
+    structure = system_structure(dataset, prior)
+    x = _perturbed(dataset)
+    AtA, Atb = structure.normal_equations(linearize_blocks(dataset, x, structure.weights))
+    A, b = linearize(dataset, x, prior=prior)
+    expected = scipy.sparse.csc_array(A.T @ A)
+    expected.sort_indices()
+    np.testing.assert_array_equal(AtA.indptr, expected.indptr)
+    np.testing.assert_array_equal(AtA.indices, expected.indices)
+    scale = float(np.abs(expected.data).max())
+    np.testing.assert_allclose(AtA.data, expected.data, rtol=0, atol=SUM_ORDER_RTOL * scale)
+    Atb_expected = A.T @ b
+    np.testing.assert_allclose(
+        Atb, Atb_expected, rtol=0, atol=SUM_ORDER_RTOL * float(np.abs(Atb_expected).max())
+    )
+    np.testing.assert_array_equal(AtA.diagonal(), AtA.data[structure.pattern.diagonal])
+
+
+@pytest.mark.parametrize("prior", ["unit", "odom"])
+@pytest.mark.parametrize("name", PROJECT)
+def test_normal_equations_from_blocks_equal_the_sparse_product(name: str, prior: str) -> None:
+    _assert_same_normal_equations(_project(name), prior)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", ["2d_linear", "2d_nonlinear"])
+def test_normal_equations_from_blocks_on_course_files(name: str) -> None:
+    # isotropic course covariances: x and y decouple, and the pattern must drop the
+    # couplings as the sparse product does (half the entries of dense 2x2 blocks)
+    _assert_same_normal_equations(load(course_path(name)), "unit")
+
+
+def test_pattern_leaves_out_masked_entries() -> None:
+    # two variables, one measurement with a diagonal whitening: x and y never couple
+    from native import StateLayout
+
+    mask = np.array([[True, False, True, False], [False, True, False, True]])
+    one = np.array([0]), np.array([1])
+    pattern, (entries,) = normal_equations_pattern(StateLayout(2, 0), [BlockGroup(*one, mask)])
+    dense = np.zeros((4, 4))
+    dense[np.array([0, 0, 2, 2]), np.array([0, 2, 0, 2])] = 1
+    dense[np.array([1, 1, 3, 3]), np.array([1, 3, 1, 3])] = 1
+    expected = scipy.sparse.csc_array(dense)
+    assert pattern.nnz == 8, pattern.nnz
+    np.testing.assert_array_equal(pattern.indptr, expected.indptr)
+    np.testing.assert_array_equal(pattern.indices, expected.indices)
+    assert int(np.sum(entries == pattern.nnz)) == 8  # the 8 couplings map to the spare bin
+
+
+def test_fused_bearing_range_equals_the_separate_functions() -> None:
+    rng = np.random.default_rng(11)
+    robot = rng.normal(0.0, 5.0, (200, 2))
+    landmark = robot + rng.normal(0.0, 3.0, (200, 2))
+    h, H = bearing_range_with_jacobian(robot, landmark)
+    np.testing.assert_allclose(h, bearing_range(robot, landmark), rtol=1e-15, atol=0)
+    np.testing.assert_allclose(
+        H, bearing_range_D_pose_landmark(robot, landmark), rtol=1e-15, atol=0
+    )
+
+
+def test_whitening_is_the_linearization_s() -> None:
+    dataset = _project("sim_bearing_range")
+    w = whitening(dataset, "odom")
+    A, _ = linearize(dataset, initial_state(dataset), prior="odom")
+    np.testing.assert_allclose(A[:2, :2].toarray(), w.prior, rtol=1e-15)
+    np.testing.assert_allclose(w.prior, w.odometry, rtol=0)
+
+
+# --------------------------------------------------------------------------------------
+# The registry
+# --------------------------------------------------------------------------------------
+
+
+def test_registry_is_the_method_list() -> None:
+    assert tuple(SOLVERS) == METHODS
+    for name, spec in SOLVERS.items():
+        assert spec.name == name
+        assert spec.factorizes in ("A", "AtA")
+        assert spec.description
+        assert spec.library
+        assert spec.ordering
+        assert (spec.requirement is None) == (spec.module is None), name
+    with pytest.raises(ValueError, match="unknown solver 'nope'"):
+        solver_spec("nope")
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_spec_says_which_factor_the_solver_keeps(method: str) -> None:
+    if method not in available_methods():
+        pytest.skip(f"{method}: {SOLVERS[method].requirement}")
+    dataset = _project("sim_linear")
+    A, b = linearize(dataset, np.zeros(dataset.n_cols))
+    solution = solve(A, b, method)
+    spec = SOLVERS[method]
+    assert solution.factor_name == spec.factor, (solution.factor_name, spec.factor)
+    if spec.factorizes == "AtA":
+        AtA = scipy.sparse.csc_array(A.T @ A)
+        direct = solve_normal_equations(AtA, A.T @ b, method, seconds=0.25)
+        np.testing.assert_allclose(direct.x, solution.x, rtol=0, atol=STEP_ATOL)
+        assert direct.timings["normal_equations"] == 0.25
+    else:
+        with pytest.raises(ValueError, match="factorizes A itself"):
+            solve_normal_equations(scipy.sparse.csc_array(A.T @ A), A.T @ b, method)
+
+
+def test_symbolic_cache_reuses_a_fixed_structure_without_hashing() -> None:
+    pytest.importorskip("sksparse.cholmod")
+    dataset = _project("sim_bearing_range")
+    structure = system_structure(dataset)
+    cache = SymbolicCache()
+    for x in (_perturbed(dataset, 1), _perturbed(dataset, 2), _perturbed(dataset, 3)):
+        AtA, Atb = structure.normal_equations(linearize_blocks(dataset, x, structure.weights))
+        solve_normal_equations(AtA, Atb, "cholmod", reuse=cache)
+    assert cache.hits == 2
+
+
+# --------------------------------------------------------------------------------------
+# Gauss-Newton: structure path against the stand-in (sparse product) path
+# --------------------------------------------------------------------------------------
+
+
+def _products_only(dataset: Dataset, x: np.ndarray, *, prior: PriorWeight = "unit"):
+    """`linearize` itself, but not by identity: gauss_newton then takes the generic path."""
+    return linearize(dataset, x, prior=prior)
+
+
+@pytest.mark.parametrize("lm", [False, True])
+@pytest.mark.parametrize("method", ["lu_colamd", "cholmod", "qr_colamd"])
+def test_gauss_newton_on_the_structure_matches_the_generic_path(method: str, lm: bool) -> None:
+    if method not in available_methods():
+        pytest.skip(f"{method}: {SOLVERS[method].requirement}")
+    dataset = _project("sim_bearing_range")
+    config = GaussNewtonConfig(lm=lm)
+    fast = gauss_newton(dataset, method=method, config=config)
+    generic = gauss_newton(dataset, method=method, config=config, linearize_fn=_products_only)
+    assert fast.iterations == generic.iterations, (fast.iterations, generic.iterations)
+    assert fast.converged
+    assert generic.converged
+    np.testing.assert_allclose(fast.state, generic.state, rtol=0, atol=STEP_ATOL)
+    np.testing.assert_allclose(fast.cost, cost(dataset, fast.state), rtol=1e-15)
+    assert fast.timings["structure"] > 0.0
+    assert generic.timings["structure"] == 0.0
