@@ -3,13 +3,18 @@
 ::
 
     python -m native.benchmark [DATA] [--repeats K] [--methods M ...] [--skip-course-build]
+                               [--nonlinear DATA]
 
 In one run: `build_linear_system` against a course-style build (a dense ``np.zeros((M, N))``
 filled per measurement in a Python loop, then converted to CSR — written here only, as the
 baseline; 1.9 GB and seconds on ``2d_linear``, so it runs once), the ratio, and each
 solver's phases (normal equations, factorization, triangular solve; QR split into SPQR's
 factorization and the back substitution), median over K repeats, with BLAS thread pools
-pinned to one thread (threadpoolctl). Ends with the issue's targets, met or not.
+pinned to one thread (threadpoolctl). Ends with the issue's targets, met or not. Then the
+end-to-end rows (load, build, solve: `native.linear.solve_linear` on a fresh load) and, on
+the bearing-range file (``--nonlinear``, default ``2d_nonlinear.npz`` beside DATA), Gauss-Newton
+to convergence per solver with its phases, and `scipy.optimize.least_squares` (trust region,
+sparse Jacobian) from the same start, the alternative a user would pick.
 
 DATA defaults to ``$SLAM_XCHECK_COURSE_DATA/2d_linear.npz``, else
 ``../shared/data/course/2d_linear.npz`` beside the repository.
@@ -26,12 +31,13 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from .dataset import Dataset, DatasetError, load
+from .dataset import Dataset, DatasetError, Result, load
 from .linear import blas_threads
 from .linear_system import build_linear_system
 from .solvers import (
@@ -238,6 +244,112 @@ def benchmark_solvers(dataset: Dataset, methods: Sequence[str], repeats: int) ->
     return lines
 
 
+GN_METHODS: tuple[str, ...] = ("cholmod", "lu_colamd", "qr_colamd")
+"""Linear solvers of the Gauss-Newton rows: the fastest, the course's, and QR."""
+
+END_TO_END_METHODS: tuple[str, ...] = ("cholmod", "lu_colamd")
+"""Solvers of the end-to-end (load, build, solve) rows of the linear dataset."""
+
+
+def benchmark_gauss_newton(dataset: Dataset, methods: Sequence[str], repeats: int) -> list[str]:
+    """Report lines: Gauss-Newton to convergence from the odometry start, per solver, and
+    `scipy.optimize.least_squares` (``trf`` with the sparse Jacobian and ``lsmr``, and with
+    the dense Jacobian and ``exact``) from the same start, with its ``ftol``/``xtol``/``gtol``
+    set to `GaussNewtonConfig`'s tolerances."""
+    import scipy.optimize
+
+    from .gauss_newton import GaussNewtonConfig, gauss_newton
+    from .initialization import initial_state
+    from .linearization import linearize, whitened_residual
+
+    x0 = initial_state(dataset)
+    config = GaussNewtonConfig()
+    header = (
+        f"{'method':<22}{'iterations':>11}{'median':>10}{'min':>10}{'cpu':>10}"
+        f"{'per iter':>10}{'structure':>11}{'linearize':>11}{'solve':>10}{'cost':>10}"
+    )
+    lines = [f"Gauss-Newton on {dataset.name} [ms], from the odometry start", header]
+    lines.append("-" * len(header))
+    reference = None
+    for method in methods:
+        try:
+            results: list[Result] = []
+            timing = time_repeats(
+                lambda m=method, out=results: out.append(
+                    gauss_newton(dataset, method=m, initial=x0)
+                ),
+                repeats + 1,  # the first call warms the caches up and is dropped below
+            )
+        except (SolverUnavailable, ProblemTooLarge) as exc:
+            lines.append(f"{method:<22}skipped: {exc}")
+            continue
+        result = results[-1]
+        reference = result.state if reference is None else reference
+        phases = {
+            p: float(np.median([r.timings.get(p, 0.0) for r in results[1:]]))
+            for p in ("structure", "linearize", "solve", "cost")
+        }
+        lines.append(
+            f"{'gn/' + method:<22}{result.iterations:>11}{timing.median * 1e3:>10.2f}"
+            f"{timing.minimum * 1e3:>10.2f}{timing.cpu * 1e3:>10.2f}"
+            f"{timing.median / max(result.iterations, 1) * 1e3:>10.3f}"
+            + "".join(f"{phases[p] * 1e3:>11.2f}" for p in ("structure", "linearize"))
+            + "".join(f"{phases[p] * 1e3:>10.2f}" for p in ("solve", "cost"))
+        )
+    n_ls = max(1, repeats // 5)
+    for solver, jac in (
+        ("lsmr", lambda x: linearize(dataset, x)[0]),  # sparse Jacobian
+        ("exact", lambda x: linearize(dataset, x)[0].toarray()),  # dense, SVD-based steps
+    ):
+        fits: list[Any] = []
+        timing = time_repeats(
+            lambda j=jac, t=solver, out=fits: out.append(
+                scipy.optimize.least_squares(
+                    lambda x: -whitened_residual(dataset, x),
+                    x0,
+                    jac=j,
+                    method="trf",
+                    tr_solver=t,
+                    ftol=config.cost_tolerance,
+                    xtol=config.step_tolerance,
+                    gtol=config.gradient_tolerance,
+                )
+            ),
+            n_ls,
+        )
+        fit = fits[-1]
+        gap = (
+            "" if reference is None else f"; max |x - x_gn| {np.abs(fit.x - reference).max():.1e} m"
+        )
+        lines.append(
+            f"{'least_squares ' + solver:<22}{fit.nfev:>11}{timing.median * 1e3:>10.2f}"
+            f"{timing.minimum * 1e3:>10.2f}{timing.cpu * 1e3:>10.2f}   (scipy trf; iterations = "
+            f"function evaluations, {n_ls} repeats; cost {2.0 * fit.cost:.10g}{gap})"
+        )
+    lines.append(
+        "structure: the fixed pattern of AᵀA (once per run); linearize: the start's; the "
+        "trial point's linearization is timed as cost and reused as the next iterate's"
+    )
+    return lines
+
+
+def benchmark_end_to_end(path: Path, methods: Sequence[str], repeats: int) -> list[str]:
+    """Report lines: load the file, build the linear system, solve it; per solver."""
+    from .linear import solve_linear
+
+    lines = [f"end to end on {path.name} (load -> build -> solve) [ms]"]
+    for method in methods:
+        try:
+            timing = time_repeats(lambda m=method: solve_linear(load(path), m), repeats)
+        except (SolverUnavailable, ProblemTooLarge) as exc:
+            lines.append(f"  {method:<12}skipped: {exc}")
+            continue
+        lines.append(f"  {method:<12}{timing.text()}")
+    load_timing = time_repeats(lambda: load(path), repeats)
+    lines.append(f"  {'load alone':<12}{load_timing.text()}")
+    return lines
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Options of the benchmark."""
     parser = argparse.ArgumentParser(
@@ -257,6 +369,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--blas-threads", type=int, default=1, metavar="N", help="BLAS threads (0: default)"
     )
+    parser.add_argument(
+        "--nonlinear",
+        type=Path,
+        metavar="DATA",
+        help="bearing-range dataset of the Gauss-Newton rows (default: 2d_nonlinear beside "
+        "the linear one; skipped when absent)",
+    )
     return parser
 
 
@@ -274,6 +393,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         dataset = load(path)
         if dataset.model != "linear":
             raise ValueError(f"{path}: the benchmark needs a linear dataset")
+        nonlinear_path = args.nonlinear or path.with_name("2d_nonlinear.npz")
+        nonlinear = None
+        if args.nonlinear is not None or nonlinear_path.is_file():
+            nonlinear = load(nonlinear_path)
+            if nonlinear.model != "bearing_range":
+                raise ValueError(f"{nonlinear_path}: --nonlinear needs a bearing-range dataset")
     except (DatasetError, ValueError) as exc:
         print(f"native.benchmark: error: {exc}", file=sys.stderr)
         return 2
@@ -293,6 +418,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print()
         for line in benchmark_solvers(dataset, methods, args.repeats):
             print(line, flush=True)
+        print()
+        e2e = [m for m in END_TO_END_METHODS if m in methods]
+        for line in benchmark_end_to_end(path, e2e, args.repeats):
+            print(line, flush=True)
+        if nonlinear is not None:
+            print()
+            gn = [m for m in GN_METHODS if m in methods]
+            for line in benchmark_gauss_newton(nonlinear, gn, args.repeats):
+                print(line, flush=True)
         print(f"load average after: {_load_average()}")
     return 0
 

@@ -3,6 +3,8 @@ registry, and Gauss-Newton on the structure against Gauss-Newton on sparse produ
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import scipy.sparse
@@ -190,3 +192,35 @@ def test_gauss_newton_on_the_structure_matches_the_generic_path(method: str, lm:
     np.testing.assert_allclose(fast.cost, cost(dataset, fast.state), rtol=1e-15)
     assert fast.timings["structure"] > 0.0
     assert generic.timings["structure"] == 0.0
+
+
+# --------------------------------------------------------------------------------------
+# The benchmark's Gauss-Newton and end-to-end rows
+# --------------------------------------------------------------------------------------
+
+
+def test_benchmark_prints_gauss_newton_and_end_to_end_rows(capsys) -> None:
+    from native.benchmark import main as benchmark_main
+
+    argv = [str(DATA_DIR / "sim_linear.npz"), "--repeats", "1", "--methods", "lu_colamd"]
+    argv += ["--skip-course-build", "--nonlinear", str(DATA_DIR / "sim_bearing_range.npz")]
+    assert benchmark_main(argv) == 0
+    out = capsys.readouterr().out
+    iterations = gauss_newton(_project("sim_bearing_range"), method="lu_colamd").iterations
+    row = re.search(r"^gn/lu_colamd\s+(\d+)\s+[0-9.]+", out, re.MULTILINE)
+    assert row is not None, out
+    assert int(row.group(1)) == iterations
+    assert re.search(r"^  lu_colamd\s+median [0-9.]+ ms", out, re.MULTILINE), out
+    gap = re.search(r"least_squares exact .*max \|x - x_gn\| ([0-9.e+-]+) m", out)
+    assert gap is not None, out
+    assert float(gap.group(1)) < 1e-6  # scipy's exact trust region reaches the same optimum
+
+
+def test_benchmark_refuses_a_linear_nonlinear_file(capsys) -> None:
+    from native.benchmark import main as benchmark_main
+
+    path = str(DATA_DIR / "sim_linear.npz")
+    assert benchmark_main([path, "--nonlinear", path, "--skip-course-build"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert "needs a bearing-range dataset" in err[0]
