@@ -18,7 +18,9 @@ evaluated at the (x, y) estimate with headings 0 (see `graph.course_cost`).
 
 Timings [s]: ``build`` (graph), ``ordering``, then ``linearize``/``eliminate``/
 ``back_substitute`` (direct) or ``optimize`` (the whole iterate loop; GTSAM's optimizers
-linearize inside ``iterate()``, so no separate ``linearize`` figure exists there), and
+linearize inside ``iterate()``, so no separate ``linearize`` figure exists there), split
+into ``iterate`` (GTSAM's own ``iterate()`` calls) and ``glue`` (ours: extracting the
+estimate from `gtsam.Values` and the project cost after every iteration), and
 ``total`` (the whole call, including validation and the cost; it excludes assembling
 `Result.factor` from the conditionals and, for iterative runs, the one extra elimination at
 the estimate that produces it).
@@ -300,11 +302,13 @@ def _solve_iterative(
         x = x0
         cost = course_cost(dataset, graph, x)
         error = optimizer.error()
+        iterate_seconds = 0.0
         while optimizer.iterations() < config.max_iterations:
             damping = optimizer.lambda_() if config.optimizer == "lm" else None
             t_iter = time.perf_counter()
             optimizer.iterate()
             elapsed = time.perf_counter() - t_iter
+            iterate_seconds += elapsed
             new_error = optimizer.error()
             values = optimizer.values()
             x_new = state_from_values(dataset, values)
@@ -336,6 +340,8 @@ def _solve_iterative(
                 break
             error = new_error
         timings["optimize"] = time.perf_counter() - t
+        timings["iterate"] = iterate_seconds  # GTSAM's own work: its iterate() calls
+        timings["glue"] = timings["optimize"] - iterate_seconds  # ours: Values <-> numpy, cost
     if not converged and math.isfinite(error):
         notes.append(
             f"{name} stopped at max_iterations={config.max_iterations} before the "

@@ -334,7 +334,11 @@ def test_trace_records_every_iteration(nonlinear_course_file):
     assert trace[0].cost_after < trace[0].cost_before
     assert all(r.damping is not None and r.damping > 0 for r in trace)
     assert all(np.isfinite(r.step_norm) and "iterate" in r.timings for r in trace)
-    assert set(result.timings) == {"build", "ordering", "optimize", "total"}
+    assert set(result.timings) == {"build", "ordering", "optimize", "iterate", "glue", "total"}
+    t = result.timings
+    assert 0.0 < t["iterate"] <= t["optimize"]
+    np.testing.assert_allclose(t["iterate"] + t["glue"], t["optimize"], rtol=1e-12)
+    assert t["iterate"] == pytest.approx(sum(r.timings["iterate"] for r in trace), rel=1e-9)
     assert result.factor_nnz > 0
     assert any("heading hold" in note for note in result.notes)
 
