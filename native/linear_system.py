@@ -162,7 +162,8 @@ def assemble_whitened_system(
     """Scatter already-whitened blocks into the sparse system ``A (M, N)``, ``b (M,)``.
 
     Model-agnostic: the linear model and the linearized bearing-range model both call it.
-    One COO build, converted to CSR at the end. Entries that are zero in every block of a
+    One set of triplets, already in CSR order, so CSR is built from them directly (the
+    same matrix as a COO build converted to CSR). Entries that are zero in every block of a
     kind (prior, odometry, observations) are not stored.
 
     Parameters
@@ -227,7 +228,11 @@ def assemble_whitened_system(
         ),
     ]
     rows, cols, vals = (np.concatenate(parts) for parts in zip(*triplets, strict=True))
-    A = scipy.sparse.coo_array((vals, (rows, cols)), shape=(m_rows, n_cols)).tocsr()
+    # The triplets are already in CSR order (rows ascending, and within a row the pose's
+    # columns before the next pose's or the landmark's): CSR straight from them, no sort.
+    indptr = np.zeros(m_rows + 1, dtype=index)
+    np.cumsum(np.bincount(rows, minlength=m_rows), out=indptr[1:])
+    A = scipy.sparse.csr_array((vals, cols, indptr), shape=(m_rows, n_cols))
     b = np.concatenate(
         [
             np.asarray(prior_residual, dtype=float).reshape(2),
