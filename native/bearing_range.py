@@ -159,16 +159,16 @@ def bearing_range_with_jacobian(
         If some pair is closer than `MIN_RANGE`.
     """
     delta, q = _deltas(robot, landmark)
-    n = q.size
-    h = np.empty((n, 2))
-    np.arctan2(delta[:, 1], delta[:, 0], out=h[:, 0])
-    np.sqrt(q, out=h[:, 1])
-    H = np.empty((n, 2, 4))
-    np.divide(-delta[:, 1], q, out=H[:, 0, 2])
-    np.divide(delta[:, 0], q, out=H[:, 0, 3])
-    np.divide(delta, h[:, 1:], out=H[:, 1, 2:])
-    np.negative(H[:, :, 2:], out=H[:, :, :2])
-    return h, H
+    dx, dy = delta[:, 0], delta[:, 1]
+    rho = np.sqrt(q)
+    h = np.column_stack([np.arctan2(dy, dx), rho])
+    H = np.empty((2, 4, q.size))  # entry (i, j) of every block contiguous; (n, 2, 4) view
+    np.divide(-dy, q, out=H[0, 2])
+    np.divide(dx, q, out=H[0, 3])
+    np.divide(dx, rho, out=H[1, 2])
+    np.divide(dy, rho, out=H[1, 3])
+    np.negative(H[:, 2:], out=H[:, :2])
+    return h, H.transpose(2, 0, 1)
 
 
 def bearing_range_residual(measured: np.ndarray, predicted: np.ndarray) -> np.ndarray:

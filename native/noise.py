@@ -56,9 +56,13 @@ def whiten(sqrt_info: np.ndarray, rows: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, same shape as ``rows``
-        ``W @ rows[i]`` for every ``i`` (a new array).
+        ``W @ rows[i]`` for every ``i`` (a new array; for blocks, a transposed view of a
+        ``(d, n, k)`` one, so that ``out[:, i]`` is contiguous).
     """
     rows = np.asarray(rows, dtype=float)
     if rows.ndim == 2:
         return rows @ sqrt_info.T
-    return np.einsum("de,nek->ndk", sqrt_info, rows)
+    n, d, k = rows.shape
+    # One (d, d) @ (d, n k) product: far fewer passes than a batched matmul of n tiny blocks.
+    stacked = np.ascontiguousarray(rows.transpose(1, 0, 2)).reshape(d, n * k)
+    return (sqrt_info @ stacked).reshape(d, n, k).transpose(1, 0, 2)  # block i: [:, i] contiguous

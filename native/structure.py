@@ -179,10 +179,10 @@ class SystemStructure:
     pattern: NormalEquationsPattern
     """Pattern of ``A^T A``."""
     obs_entries: np.ndarray
-    """Data positions of each observation's ``J^T J`` entries, flat (n_obs * 16,)
-    (`normal_equations_pattern`)."""
+    """Data positions of the observations' ``J^T J`` entries, entry-major: flat (16, n_obs)
+    (`normal_equations_pattern`, transposed)."""
     obs_columns: np.ndarray
-    """State columns of each observation's 4 block columns, flat (n_obs * 4,)."""
+    """State columns of the observations' 4 block columns, entry-major: flat (4, n_obs)."""
     odom_columns: np.ndarray
     """State columns of each odometry block's 4 columns, flat (n_odom * 4,)."""
     constant_data: np.ndarray
@@ -208,13 +208,14 @@ class SystemStructure:
         pattern = self.pattern
         n = pattern.n_cols
         if J.strides[0] == 0:  # the linear model: one block for every observation
-            JtJ = np.broadcast_to((J[0].T @ J[0]).ravel(), (J.shape[0], 16)).ravel()
-            Jtb = (blocks.obs_residuals @ J[0]).ravel()
-        else:
-            J0, J1 = J[:, 0, :], J[:, 1, :]
-            JtJ = (J0[:, :, None] * J0[:, None, :] + J1[:, :, None] * J1[:, None, :]).ravel()
+            JtJ = np.repeat((J[0].T @ J[0]).ravel(), J.shape[0])
+            Jtb = (J[0].T @ blocks.obs_residuals.T).ravel()
+        else:  # entry-major (2, 4, n): every product below runs over contiguous rows
+            Jt = np.ascontiguousarray(J.transpose(1, 2, 0))
+            J0, J1 = Jt[0], Jt[1]
+            JtJ = (J0[:, None, :] * J0[None, :, :] + J1[:, None, :] * J1[None, :, :]).ravel()
             r = blocks.obs_residuals
-            Jtb = (J0 * r[:, :1] + J1 * r[:, 1:]).ravel()
+            Jtb = (J0 * r[:, 0] + J1 * r[:, 1]).ravel()
         data = self.constant_data + np.bincount(self.obs_entries, JtJ, minlength=pattern.nnz + 1)
         Atb = np.bincount(self.obs_columns, Jtb, minlength=n)
         odom_Jtb = (blocks.odom_residuals @ blocks.odom_jacobian).ravel()
@@ -272,8 +273,8 @@ def system_structure(dataset: Dataset, prior: PriorWeight = "unit") -> SystemStr
     return SystemStructure(
         weights=weights,
         pattern=pattern,
-        obs_entries=obs_entries.ravel(),
-        obs_columns=block_columns(obs_pose, obs_landmark).ravel(),
+        obs_entries=obs_entries.T.ravel(),
+        obs_columns=block_columns(obs_pose, obs_landmark).T.ravel(),
         odom_columns=block_columns(t, t + 1).ravel(),
         constant_data=constant,
     )
