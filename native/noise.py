@@ -35,7 +35,7 @@ def sqrt_information(sigma: np.ndarray) -> np.ndarray:
     sigma = np.asarray(sigma, dtype=float)
     if sigma.ndim != 2 or sigma.shape[0] != sigma.shape[1]:
         raise ValueError(f"covariance must be square, got shape {sigma.shape}")
-    if not np.allclose(sigma, sigma.T, rtol=1e-12, atol=0.0):
+    if not np.all(np.abs(sigma - sigma.T) <= 1e-12 * np.abs(sigma.T)):  # allclose, cheaper
         raise ValueError("covariance is not symmetric")
     w, v = np.linalg.eigh(0.5 * (sigma + sigma.T))
     if w[0] <= 0.0:

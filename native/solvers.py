@@ -441,9 +441,8 @@ class SymbolicCache:
         self, cholmod: Any, AtA: scipy.sparse.csc_array, ordering: str
     ) -> tuple[Any, bool]:
         """CHOLMOD's symbolic factor of ``AtA`` (stored or new) and whether it was reused."""
-        same = self._arrays is not None and all(
-            a is b for a, b in zip(self._arrays, (AtA.indptr, AtA.indices), strict=True)
-        )
+        arrays = self._arrays
+        same = arrays is not None and arrays[0] is AtA.indptr and arrays[1] is AtA.indices
         if same and self._key is not None and self._key[:2] == (AtA.shape, ordering):
             self.hits += 1  # the very same index arrays (a fixed structure): no hashing
             return self._symbolic, True

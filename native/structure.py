@@ -21,6 +21,7 @@ one measurement of the pair has a non-diagonal block).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +50,8 @@ class NormalEquationsPattern:
     """CSC row indices, sorted within each column, shape (nnz,)."""
     diagonal: np.ndarray
     """Position in the data array of each diagonal entry ``(c, c)``, shape (N,)."""
+    template: scipy.sparse.csc_array
+    """The pattern as a CSC array (zero data), checked once by scipy; `matrix` copies it."""
 
     @property
     def nnz(self) -> int:
@@ -56,11 +59,16 @@ class NormalEquationsPattern:
         return int(self.indices.size)
 
     def matrix(self, data: np.ndarray) -> scipy.sparse.csc_array:
-        """``A^T A`` as a CSC array holding ``data`` (nnz,) on this pattern (no copy)."""
+        """``A^T A`` as a CSC array holding ``data`` (nnz,) on this pattern.
+
+        A shallow copy of `template` with its data replaced: the index arrays are shared
+        (never written to), and scipy's format and index-dtype checks, done once on the
+        template, are not repeated for every iteration's values.
+        """
         assert data.shape == (self.nnz,), data.shape
-        return scipy.sparse.csc_array(
-            (data, self.indices, self.indptr), shape=(self.n_cols, self.n_cols), copy=False
-        )
+        matrix = copy.copy(self.template)
+        matrix.data = data
+        return matrix
 
 
 @dataclass(frozen=True)
@@ -154,7 +162,10 @@ def normal_equations_pattern(
                 if local[i, j]:
                     e[:, 4 * i + j] = position(sub[i // 2][j // 2], i % 2, j % 2)
         entries.append(e)
-    pattern = NormalEquationsPattern(layout.n_cols, indptr.astype(index), indices, diagonal)
+    n = layout.n_cols
+    indptr = indptr.astype(index)
+    template = scipy.sparse.csc_array((np.zeros(nnz), indices, indptr), shape=(n, n))
+    pattern = NormalEquationsPattern(n, indptr, indices, diagonal, template)
     return pattern, entries
 
 
