@@ -84,6 +84,16 @@ class BlockGroup:
     left out of the pattern, as a sparse product of ``A`` would leave them."""
 
 
+_ENTRY_HALVES = np.array([2 * (i // 2) + j // 2 for i in range(4) for j in range(4)])
+"""For local entry ``4 i + j`` of ``J^T J``, which of the sub-blocks (ff, fs, sf, ss)."""
+_ENTRY_R = np.array([i % 2 for i in range(4) for j in range(4)])
+"""Row component (x 0, y 1) of local entry ``4 i + j`` within its 2x2 block."""
+_ENTRY_A = np.array([j % 2 for i in range(4) for j in range(4)])
+"""Column component of local entry ``4 i + j`` within its 2x2 block."""
+_ENTRY_RA = 2 * _ENTRY_R + _ENTRY_A
+"""Index ``2 r + a`` of local entry ``4 i + j`` in a 2x2 block's row-major entries."""
+
+
 def normal_equations_pattern(
     layout: StateLayout, groups: list[BlockGroup]
 ) -> tuple[NormalEquationsPattern, list[np.ndarray]]:
@@ -115,23 +125,22 @@ def normal_equations_pattern(
     unique, inverse = np.unique(np.concatenate(keys), return_inverse=True)
     block_row, block_col = unique % n_vars, unique // n_vars
     diag_block = inverse[:n_vars]
-    off, sub_blocks = n_vars, []  # per group: block index of sub-block (h_i, h_j)
+    # Per group, the block of each local entry (i, j) of J^T J, shape (n, 16), and which
+    # of the 16 entries its mask keeps; entry (i, j) is entry (r, a) = (i % 2, j % 2) of
+    # the 2x2 block (i // 2, j // 2) of (first | second) x (first | second).
+    off, entry_blocks, kept = n_vars, [], []
     for g in groups:
         n = g.first.size
         fs, sf = inverse[off : off + n], inverse[off + n : off + 2 * n]
         off += 2 * n
-        sub_blocks.append(((diag_block[g.first], fs), (sf, diag_block[g.second])))
-    # has[2 r + a][block]: entry (r, a) of the 2x2 block is in the pattern.
+        halves = np.stack([diag_block[g.first], fs, sf, diag_block[g.second]], axis=1)
+        entry_blocks.append(halves[:, _ENTRY_HALVES])
+        kept.append(((g.mask.T.astype(int) @ g.mask.astype(int)) > 0).ravel())
+    # has[2 r + a, block]: entry (r, a) of the 2x2 block is in the pattern.
     has = np.zeros((4, unique.size), dtype=bool)
     has[0, diag_block] = has[3, diag_block] = True
-    for g, sub in zip(groups, sub_blocks, strict=True):
-        local = (g.mask.T.astype(int) @ g.mask.astype(int)) > 0  # (4, 4) pattern of J^T J
-        for hi in (0, 1):
-            for hj in (0, 1):
-                for r in (0, 1):
-                    for a in (0, 1):
-                        if local[2 * hi + r, 2 * hj + a]:
-                            has[2 * r + a, sub[hi][hj]] = True
+    for blocks, keep in zip(entry_blocks, kept, strict=True):
+        has[_ENTRY_RA[keep], blocks[:, keep]] = True
     counts = [has[a] + has[2 + a].astype(np.int64) for a in (0, 1)]  # rows per block column
     per_col = np.stack([np.bincount(block_col, c, minlength=n_vars) for c in counts], axis=1)
     indptr = np.concatenate([[0], np.cumsum(per_col.ravel())]).astype(np.int64)
@@ -144,8 +153,10 @@ def normal_equations_pattern(
     index = np.int32 if nnz < 2**31 and layout.n_cols < 2**31 else np.int64
     indices = np.empty(nnz, dtype=index)
 
-    def position(b: np.ndarray, r: int, a: int) -> np.ndarray:
-        return base[a][b] + (has[a, b] if r else 0)
+    base_ra = np.stack([base[0], base[1]])  # (2, n_blocks): by the column component a
+
+    def position(b: np.ndarray, r: np.ndarray | int, a: np.ndarray | int) -> np.ndarray:
+        return base_ra[a, b] + r * has[a, b]
 
     every_block = np.arange(unique.size)
     for r in (0, 1):
@@ -153,15 +164,10 @@ def normal_equations_pattern(
             stored = every_block[has[2 * r + a]]
             indices[position(stored, r, a)] = 2 * block_row[stored] + r
     diagonal = np.stack([position(diag_block, a, a) for a in (0, 1)], axis=1).ravel()
-    entries = []
-    for g, sub in zip(groups, sub_blocks, strict=True):
-        local = (g.mask.T.astype(int) @ g.mask.astype(int)) > 0
-        e = np.full((g.first.size, 16), nnz, dtype=np.int64)
-        for i in range(4):
-            for j in range(4):
-                if local[i, j]:
-                    e[:, 4 * i + j] = position(sub[i // 2][j // 2], i % 2, j % 2)
-        entries.append(e)
+    entries = [
+        np.where(keep, position(blocks, _ENTRY_R, _ENTRY_A), nnz)
+        for blocks, keep in zip(entry_blocks, kept, strict=True)
+    ]
     n = layout.n_cols
     indptr = indptr.astype(index)
     template = scipy.sparse.csc_array((np.zeros(nnz), indices, indptr), shape=(n, n))
