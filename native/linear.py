@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .dataset import Dataset, DatasetError, Result, load
+from .dataset import Dataset, DatasetError, Result, RunId, load
 from .linear_system import PriorWeight, build_linear_system
 from .solvers import METHODS, LinearSolution, ProblemTooLarge, SolverUnavailable, solve
 
@@ -80,7 +80,7 @@ def solve_linear(
         for phase, value in {"build": t_build, **solution.timings}.items():
             phases.setdefault(phase, []).append(value)
         phases.setdefault("total", []).append(t_build + solution.seconds)
-    notes = ()
+    notes: tuple[str, ...] = ()
     if solution.factor_name is not None:
         notes = (f"factor {solution.factor_name}: {FACTOR_OF[solution.factor_name]}",)
     timings = {phase: float(np.median(values)) for phase, values in phases.items()}
@@ -101,8 +101,7 @@ def solution_result(
     residual = A @ solution.x - b
     trajectory, landmarks = dataset.layout.split(solution.x)
     return Result(
-        backend="native",
-        method=method,
+        run=RunId("native", method),
         model=dataset.model,
         trajectory=trajectory,
         landmarks=landmarks,

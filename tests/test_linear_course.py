@@ -146,7 +146,7 @@ def test_rmse_of_known_offsets() -> None:
 def test_timing_stats() -> None:
     stats = TimingStats.of([0.3, 0.1, 0.2, 0.5])
     assert (stats.median, stats.minimum, stats.maximum, stats.repeats) == (0.25, 0.1, 0.5, 4)
-    with pytest.raises(ValueError, match="no timings"):
+    with pytest.raises(ValueError, match="at least one sample"):
         TimingStats.of([])
 
 
@@ -185,3 +185,17 @@ def test_benchmark_runs_on_a_small_file(small_file: Path, capsys) -> None:
     assert "speed-up native (median) vs course-style" in out
     assert re.search(r"^lu\s+[0-9.]+\s+[0-9.]+", out, re.MULTILINE), out
     assert "BLAS threads: 1" in out
+
+
+@pytest.mark.parametrize("module", ["native.linear", "native.nonlinear", "native.simulate"])
+def test_course_entry_points_run_without_a_runtime_warning(module: str) -> None:
+    """``python -m native.linear`` once warned "found in sys.modules" on every run (the
+    package imported its own entry point)."""
+    done = subprocess.run(
+        [sys.executable, "-W", "error::RuntimeWarning", "-m", module, "--help"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "RuntimeWarning" not in done.stderr
