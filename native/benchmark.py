@@ -30,6 +30,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -251,6 +252,20 @@ END_TO_END_METHODS: tuple[str, ...] = ("cholmod", "lu_colamd")
 """Solvers of the end-to-end (load, build, solve) rows of the linear dataset."""
 
 
+def _collect(out: list[Any], fn: Callable[[], Any]) -> Callable[[], None]:
+    """``fn`` as a timed call that keeps its result in ``out``."""
+
+    def run() -> None:
+        out.append(fn())
+
+    return run
+
+
+def _solve_fresh(solve_linear: Callable[..., Any], path: Path, method: str) -> Any:
+    """Load ``path`` and solve it: one end-to-end run."""
+    return solve_linear(load(path), method)
+
+
 def benchmark_gauss_newton(dataset: Dataset, methods: Sequence[str], repeats: int) -> list[str]:
     """Report lines: Gauss-Newton to convergence from the odometry start, per solver, and
     `scipy.optimize.least_squares` (``trf`` with the sparse Jacobian and ``lsmr``, and with
@@ -274,12 +289,9 @@ def benchmark_gauss_newton(dataset: Dataset, methods: Sequence[str], repeats: in
     for method in methods:
         try:
             results: list[Result] = []
-            timing = time_repeats(
-                lambda m=method, out=results: out.append(
-                    gauss_newton(dataset, method=m, initial=x0)
-                ),
-                repeats + 1,  # the first call warms the caches up and is dropped below
-            )
+            run = partial(gauss_newton, dataset, method=method, initial=x0)
+            # the first call warms the caches up and is dropped below
+            timing = time_repeats(_collect(results, run), repeats + 1)
         except (SolverUnavailable, ProblemTooLarge) as exc:
             lines.append(f"{method:<22}skipped: {exc}")
             continue
@@ -297,26 +309,34 @@ def benchmark_gauss_newton(dataset: Dataset, methods: Sequence[str], repeats: in
             + "".join(f"{phases[p] * 1e3:>10.2f}" for p in ("solve", "cost"))
         )
     n_ls = max(1, repeats // 5)
-    for solver, jac in (
-        ("lsmr", lambda x: linearize(dataset, x)[0]),  # sparse Jacobian
-        ("exact", lambda x: linearize(dataset, x)[0].toarray()),  # dense, SVD-based steps
-    ):
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return -whitened_residual(dataset, x)
+
+    def sparse_jacobian(x: np.ndarray) -> Any:
+        return linearize(dataset, x)[0]
+
+    def dense_jacobian(x: np.ndarray) -> np.ndarray:
+        return linearize(dataset, x)[0].toarray()
+
+    jacobians: tuple[tuple[str, Callable[[np.ndarray], Any]], ...] = (
+        ("lsmr", sparse_jacobian),
+        ("exact", dense_jacobian),  # dense, SVD-based trust-region steps
+    )
+    for solver, jac in jacobians:
         fits: list[Any] = []
-        timing = time_repeats(
-            lambda j=jac, t=solver, out=fits: out.append(
-                scipy.optimize.least_squares(
-                    lambda x: -whitened_residual(dataset, x),
-                    x0,
-                    jac=j,
-                    method="trf",
-                    tr_solver=t,
-                    ftol=config.cost_tolerance,
-                    xtol=config.step_tolerance,
-                    gtol=config.gradient_tolerance,
-                )
-            ),
-            n_ls,
+        fit_once = partial(
+            scipy.optimize.least_squares,
+            residual,
+            x0,
+            jac=jac,
+            method="trf",
+            tr_solver=solver,
+            ftol=config.cost_tolerance,
+            xtol=config.step_tolerance,
+            gtol=config.gradient_tolerance,
         )
+        timing = time_repeats(_collect(fits, fit_once), n_ls)
         fit = fits[-1]
         gap = (
             "" if reference is None else f"; max |x - x_gn| {np.abs(fit.x - reference).max():.1e} m"
@@ -340,12 +360,12 @@ def benchmark_end_to_end(path: Path, methods: Sequence[str], repeats: int) -> li
     lines = [f"end to end on {path.name} (load -> build -> solve) [ms]"]
     for method in methods:
         try:
-            timing = time_repeats(lambda m=method: solve_linear(load(path), m), repeats)
+            timing = time_repeats(partial(_solve_fresh, solve_linear, path, method), repeats)
         except (SolverUnavailable, ProblemTooLarge) as exc:
             lines.append(f"  {method:<12}skipped: {exc}")
             continue
         lines.append(f"  {method:<12}{timing.text()}")
-    load_timing = time_repeats(lambda: load(path), repeats)
+    load_timing = time_repeats(partial(load, path), repeats)
     lines.append(f"  {'load alone':<12}{load_timing.text()}")
     return lines
 

@@ -76,7 +76,13 @@ import scipy.sparse
 
 from native.dataset import Dataset, load
 from native.linear_system import build_linear_system
-from native.solvers import ProblemTooLarge, SolverUnavailable, available_methods, solve
+from native.solvers import (
+    SOLVERS,
+    ProblemTooLarge,
+    SolverUnavailable,
+    available_methods,
+    solve,
+)
 from native.timing import TimingStats, measure, phase_stats, time_call
 
 from .machine import DEFAULT_BLAS_THREADS, MachineInfo, machine_info, pinned_blas_threads
@@ -87,30 +93,15 @@ SCHEMA = "slam-xcheck.bench/1"
 Progress = Callable[[str], None]
 """Receives one line of progress text (the CLI prints it on stderr)."""
 
-NATIVE_ORDERINGS: dict[str, str] = {
-    "default": "SuperLU COLAMD inside spsolve (no factor returned)",
-    "pinv": "none (dense SVD)",
-    "lu": "SuperLU NATURAL",
-    "lu_colamd": "SuperLU COLAMD (orders for (AᵀA)ᵀ(AᵀA))",
-    "lu_colamd_manual": "SuperLU COLAMD (orders for (AᵀA)ᵀ(AᵀA))",
-    "lu_mmd": "SuperLU MMD_AT_PLUS_A",
-    "qr": "SPQR NATURAL",
-    "qr_colamd": "SPQR COLAMD (on the columns of A)",
-    "cholmod": "CHOLMOD simplicial, AMD (METIS from 100k unknowns)",
-}
-"""What decides the elimination order of each native method (for the fill-in table)."""
+NATIVE_ORDERINGS: dict[str, str] = {name: spec.ordering for name, spec in SOLVERS.items()}
+"""What decides the elimination order of each native method (for the fill-in table), read
+from the registry (`native.solvers.SolverSpec.ordering`)."""
 
 NATIVE_FACTORS: dict[str, str] = {
-    "lu": "U",
-    "lu_colamd": "U",
-    "lu_colamd_manual": "U",
-    "lu_mmd": "U",
-    "qr": "R",
-    "qr_colamd": "R",
-    "cholmod": "L",
+    name: spec.factor for name, spec in SOLVERS.items() if spec.factor is not None
 }
 """Which triangular factor each native method keeps (``U`` of LU, ``R`` of QR, ``L`` of
-Cholesky); ``default`` and ``pinv`` keep none."""
+Cholesky), from the registry; ``default`` and ``pinv`` keep none."""
 
 FASTEST = "fastest"
 """End-to-end selector: the method (or configuration) with the smallest median solve time;

@@ -4,10 +4,13 @@
 
     slam-xcheck bench DATA... [--repeats K] [--json FILE] [--markdown FILE]
                               [--methods M...] [--gtsam LABEL...] [--model MODEL]
+                              [--baseline FILE]
     slam-xcheck bench --scaling [--max-measurements N] [--plot FILE] [--json FILE]
 
 Tables go to stdout, progress to stderr (``--quiet`` silences it). The JSON fields are
-documented in `compare.bench.runner` (tables) and `compare.bench.scaling` (ladder).
+documented in `compare.bench.runner` (tables) and `compare.bench.scaling` (ladder);
+``--baseline`` prints every row's median against an earlier ``--json`` document
+(`compare.bench.baseline`).
 """
 
 from __future__ import annotations
@@ -55,6 +58,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the JSON document")
     parser.add_argument("--markdown", type=Path, metavar="FILE", help="write a Markdown report")
+    parser.add_argument(
+        "--baseline",
+        type=Path,
+        metavar="FILE",
+        help="an earlier bench --json document: also print each row's median against it",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     scaling = parser.add_argument_group("scaling study")
     scaling.add_argument(
@@ -118,6 +127,14 @@ def run(args: argparse.Namespace) -> int:
     for path in args.data:
         if not path.is_file():
             raise UsageError(f"{path}: no such file")
+    baseline = None
+    if args.baseline is not None:  # read first: a bad baseline fails before the timing
+        from compare.bench.baseline import BaselineError, load_baseline
+
+        try:
+            baseline = load_baseline(args.baseline)
+        except BaselineError as exc:
+            raise UsageError(str(exc)) from None
     config = BenchConfig(
         repeats=args.repeats,
         warmup=args.warmup,
@@ -128,7 +145,12 @@ def run(args: argparse.Namespace) -> int:
     )
     report = run_bench(args.data, config, progress=progress)
     sys.stdout.write(report.text())
-    _write_json(args.json, report.to_json_dict())
+    document = report.to_json_dict()
+    if baseline is not None:
+        from compare.bench.baseline import baseline_ratios, baseline_text
+
+        sys.stdout.write("\n" + baseline_text(baseline_ratios(document, baseline), args.baseline))
+    _write_json(args.json, document)
     _write(args.markdown, report.markdown())
     return EXIT_OK
 

@@ -46,6 +46,7 @@ from native.dataset import Result
 from native.linearization import linearize
 from native.marginals import native_marginals
 from native.plots import estimate_figure
+from native.solvers import SOLVERS
 from native.summary import solve_rows
 
 from ..checks.matrix import spaced_ids, start_point
@@ -62,8 +63,9 @@ from .figures import (
 Progress = Callable[[str], None]
 """Receives one line of progress (the CLI prints it on stderr)."""
 
-QR_METHODS: frozenset[str] = frozenset({"qr", "qr_colamd"})
-"""Native methods that factor A itself; every other one works on AᵀA."""
+QR_METHODS: frozenset[str] = frozenset(n for n, s in SOLVERS.items() if s.factorizes == "A")
+"""Native methods that factor A itself (the registry's ``factorizes == "A"``); every other
+one works on AᵀA."""
 
 ELLIPSE_POSES = 25
 """Poses with an ellipse (evenly spaced); each costs two solves per backend."""
