@@ -35,7 +35,7 @@ def sqrt_information(sigma: np.ndarray) -> np.ndarray:
     sigma = np.asarray(sigma, dtype=float)
     if sigma.ndim != 2 or sigma.shape[0] != sigma.shape[1]:
         raise ValueError(f"covariance must be square, got shape {sigma.shape}")
-    if not np.allclose(sigma, sigma.T, rtol=1e-12, atol=0.0):
+    if not np.all(np.abs(sigma - sigma.T) <= 1e-12 * np.abs(sigma.T)):  # allclose, cheaper
         raise ValueError("covariance is not symmetric")
     w, v = np.linalg.eigh(0.5 * (sigma + sigma.T))
     if w[0] <= 0.0:
@@ -56,9 +56,13 @@ def whiten(sqrt_info: np.ndarray, rows: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, same shape as ``rows``
-        ``W @ rows[i]`` for every ``i`` (a new array).
+        ``W @ rows[i]`` for every ``i`` (a new array; for blocks, a transposed view of a
+        ``(d, n, k)`` one, so that ``out[:, i]`` is contiguous).
     """
     rows = np.asarray(rows, dtype=float)
     if rows.ndim == 2:
         return rows @ sqrt_info.T
-    return np.einsum("de,nek->ndk", sqrt_info, rows)
+    n, d, k = rows.shape
+    # One (d, d) @ (d, n k) product: far fewer passes than a batched matmul of n tiny blocks.
+    stacked = np.ascontiguousarray(rows.transpose(1, 0, 2)).reshape(d, n * k)
+    return (sqrt_info @ stacked).reshape(d, n, k).transpose(1, 0, 2)  # block i: [:, i] contiguous
