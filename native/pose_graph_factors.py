@@ -1,0 +1,159 @@
+"""Residuals and analytic Jacobians of the planar factors, exactly as GTSAM defines them.
+
+Every function is vectorized over ``k`` measurements and returns the unwhitened residual
+``e (k, d)`` and its Jacobians with respect to the right perturbations of the variables
+(`native.se2`: ``pose * expmap(d)``, ``landmark + d``), ``e(x (+) d) ~= e(x) + J d``::
+
+    relative pose (BetweenFactorPose2)   e = logmap(z^{-1} * (p_i^{-1} p_j))       d = 3
+        e_D_pose_j = J_r^{-1}(e),   e_D_pose_i = -J_r^{-1}(e) Ad((p_i^{-1} p_j)^{-1})
+    relative pose, g2o convention        e = toVector(z^{-1} * (p_i^{-1} p_j))     d = 3
+        (x, y, wrapped theta) of the error pose, not its logmap (g2o's EdgeSE2)
+    landmark in robot frame              e = R_i^T (l - t_i) - z   (pose.transformTo(l))
+    bearing-range (BearingRangeFactor2D) e = (wrap(bearing - z_b), range - z_r)
+        bearing = atan2(d_y, d_x), range = |d|, d = R_i^T (l - t_i)
+
+The residual sign is GTSAM's, ``h(x) (-) z``; whitened with ``R^T R = Omega`` it is
+``R e``, and ``||R e||^2`` summed is the project's cost (twice GTSAM's error). The wheel's
+``BetweenFactorPose2`` uses the exact derivative of its ``Local`` (a test checks GTSAM's
+own ``linearize`` against these blocks), so the Jacobians here are exact derivatives.
+
+Reference: GTSAM ``BetweenFactor::evaluateError``, ``Pose2::between``, ``Pose2::bearing``,
+``Pose2::range``, ``Pose2::transformTo``; g2o ``EdgeSE2::computeError``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+import numpy as np
+
+from . import se2
+from .bearing_range import ZeroRangeError
+
+Convention = Literal["gtsam", "g2o"]
+"""Residual of a relative-pose factor: GTSAM's ``logmap`` of the error pose, or g2o's
+``(x, y, theta)`` of it. They agree to first order and have slightly different optima."""
+
+CONVENTIONS: tuple[str, ...] = get_args(Convention)
+
+
+def relative_pose(
+    pose_i: np.ndarray, pose_j: np.ndarray, z: np.ndarray, convention: Convention = "gtsam"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Relative-pose residual and Jacobians.
+
+    Parameters
+    ----------
+    pose_i, pose_j : ndarray, shape (k, 3)
+        Poses ``(x, y, theta)`` [m, m, rad].
+    z : ndarray, shape (k, 3)
+        Measured pose j in the frame of pose i.
+    convention : {'gtsam', 'g2o'}
+        Residual convention (module docstring).
+
+    Returns
+    -------
+    e : ndarray, shape (k, 3)
+    e_D_pose_i, e_D_pose_j : ndarray, shape (k, 3, 3)
+    """
+    hx = se2.between(pose_i, pose_j)
+    error_pose = se2.between(z, hx)
+    if convention == "gtsam":
+        e = se2.logmap(error_pose)
+        e_D_error = se2.right_jacobian_inverse(e)
+    elif convention == "g2o":
+        e = error_pose
+        e_D_error = np.zeros((*e.shape[:-1], 3, 3))
+        e_D_error[..., :2, :2] = se2.rotation(error_pose[..., 2])
+        e_D_error[..., 2, 2] = 1.0
+    else:
+        raise ValueError(f"unknown convention {convention!r}; choose one of {CONVENTIONS}")
+    e_D_pose_i = -e_D_error @ se2.adjoint(se2.inverse(hx))
+    return e, e_D_pose_i, e_D_error
+
+
+def landmark_xy(
+    pose: np.ndarray, landmark: np.ndarray, z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Landmark-in-robot-frame residual ``transformTo(pose, l) - z`` and Jacobians.
+
+    Parameters
+    ----------
+    pose : ndarray, shape (k, 3)
+    landmark : ndarray, shape (k, 2)
+        Landmark positions [m].
+    z : ndarray, shape (k, 2)
+        Measured landmark position in the robot frame [m].
+
+    Returns
+    -------
+    e : ndarray, shape (k, 2)
+    e_D_pose : ndarray, shape (k, 2, 3)
+        ``[-I, (d_y, -d_x)^T]``.
+    e_D_landmark : ndarray, shape (k, 2, 2)
+        ``R^T``.
+    """
+    d = se2.transform_to(pose, landmark)
+    e = d - np.asarray(z, dtype=float)
+    k = e.shape[0]
+    e_D_pose = np.zeros((k, 2, 3))
+    e_D_pose[:, 0, 0] = -1.0
+    e_D_pose[:, 1, 1] = -1.0
+    e_D_pose[:, 0, 2] = d[:, 1]
+    e_D_pose[:, 1, 2] = -d[:, 0]
+    e_D_landmark = np.swapaxes(se2.rotation(np.asarray(pose)[:, 2]), -1, -2)
+    return e, e_D_pose, e_D_landmark
+
+
+def bearing_range(
+    pose: np.ndarray, landmark: np.ndarray, z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bearing-range residual (bearing relative to the heading, Rot2 chart) and Jacobians.
+
+    Parameters
+    ----------
+    pose : ndarray, shape (k, 3)
+    landmark : ndarray, shape (k, 2)
+    z : ndarray, shape (k, 2)
+        Measured ``(bearing [rad], range [m])``; bearings need not be wrapped.
+
+    Returns
+    -------
+    e : ndarray, shape (k, 2)
+        ``(wrap(bearing - z_b) [rad], range - z_r [m])``.
+    e_D_pose : ndarray, shape (k, 2, 3)
+    e_D_landmark : ndarray, shape (k, 2, 2)
+
+    Raises
+    ------
+    ZeroRangeError
+        A landmark at its robot's position (bearing undefined).
+    """
+    z = np.asarray(z, dtype=float)
+    d = se2.transform_to(pose, landmark)
+    r2 = np.einsum("ki,ki->k", d, d)
+    if np.any(r2 == 0.0):
+        k = int(np.flatnonzero(r2 == 0.0)[0])
+        raise ZeroRangeError(
+            f"bearing-range measurement {k}: landmark at its robot's position", k, 0.0
+        )
+    r = np.sqrt(r2)
+    e = np.column_stack([se2.wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - z[:, 0]), r - z[:, 1]])
+    k = e.shape[0]
+    e_D_d = np.zeros((k, 2, 2))
+    e_D_d[:, 0, 0] = -d[:, 1] / r2
+    e_D_d[:, 0, 1] = d[:, 0] / r2
+    e_D_d[:, 1, 0] = d[:, 0] / r
+    e_D_d[:, 1, 1] = d[:, 1] / r
+    e_D_pose = np.zeros((k, 2, 3))
+    e_D_pose[:, :, :2] = -e_D_d
+    e_D_pose[:, 0, 2] = -1.0
+    e_D_landmark = e_D_d @ np.swapaxes(se2.rotation(np.asarray(pose)[:, 2]), -1, -2)
+    return e, e_D_pose, e_D_landmark
+
+
+def pose_prior(pose: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Prior residual ``logmap(prior^{-1} pose)`` (GTSAM's ``PriorFactorPose2``) and its
+    Jacobian ``J_r^{-1}(e)``; shapes (3,) and (3, 3)."""
+    e = se2.local(prior, pose)
+    return e, se2.right_jacobian_inverse(e)

@@ -1,0 +1,166 @@
+"""Whitened sparse linearization of a whole pose graph, and its cost.
+
+Row order: the gauge prior (3 rows, ``gauge='prior'`` only), then the relative-pose factors
+(3 rows each), the landmark-xy factors and the bearing-range factors (2 rows each), each in
+file order. Columns: `native.pose_graph.PoseGraphLayout`; with ``gauge='fixed'`` pose 0's
+three columns are left out (its step is zero). Each factor contributes::
+
+    A_k = R_k [e_D_first | e_D_second],   b_k = -R_k e_k,    R_k^T R_k = Omega_k
+
+so that ``A delta ~= b`` is the Gauss-Newton step and ``||b||^2`` the cost at the
+linearization point. ``R_k`` is the upper Cholesky factor of the information (GTSAM's
+``noiseModel::Gaussian::Information``); any square root gives the same ``A^T A``, ``A^T b``
+and cost.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse
+
+from . import pose_graph_factors as factors
+from .pose_graph import FactorTable, PoseGraph, PoseGraphError
+
+
+def sqrt_information(table: FactorTable) -> np.ndarray:
+    """Upper-triangular ``R_k`` (k, d, d) with ``R_k^T R_k = Omega_k``."""
+    try:
+        L = np.linalg.cholesky(table.information)
+    except np.linalg.LinAlgError as exc:
+        raise PoseGraphError("an information matrix is not positive definite") from exc
+    return np.swapaxes(L, -1, -2)
+
+
+@dataclass(frozen=True, eq=False)
+class WhitenedGraph:
+    """A pose graph with its square-root informations computed once (for many linearizations)."""
+
+    graph: PoseGraph
+    """The problem."""
+    convention: factors.Convention = "gtsam"
+    """Residual convention of the relative-pose factors."""
+    prior_pose: np.ndarray | None = None
+    """Pose (3,) the gauge prior holds pose 0 at; None = pose 0's initial value, set by
+    `whiten`."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_sqrt", tuple(sqrt_information(t) for t in self.tables))
+
+    @property
+    def tables(self) -> tuple[FactorTable, FactorTable, FactorTable]:
+        """``(relative_pose, landmark_xy, bearing_range)``."""
+        g = self.graph
+        return (g.relative_pose, g.landmark_xy, g.bearing_range)
+
+    @property
+    def sqrt_informations(self) -> tuple[np.ndarray, ...]:
+        """``R_k`` per table, in the order of `tables`."""
+        return self._sqrt  # type: ignore[attr-defined,no-any-return]
+
+    @property
+    def n_cols(self) -> int:
+        """Columns of ``A``: the layout's, less pose 0's three with a fixed gauge."""
+        n = self.graph.layout.n_cols
+        return n - 3 if self.graph.gauge == "fixed" and self.graph.n_poses else n
+
+
+def whiten(
+    graph: PoseGraph, poses0: np.ndarray, convention: factors.Convention = "gtsam"
+) -> WhitenedGraph:
+    """`WhitenedGraph` of ``graph`` whose gauge prior holds pose 0 at ``poses0[0]``."""
+    prior = np.asarray(poses0, dtype=float)[0].copy() if graph.n_poses else None
+    return WhitenedGraph(graph, convention, prior)
+
+
+def residuals(
+    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray
+) -> list[tuple[np.ndarray, ...]]:
+    """Per block (prior, then the three tables): ``(e, J_first, J_second, R, first,
+    second)`` with ``e (k, d)``, Jacobians (k, d, 3) and (k, d, 3 or 2), ``R`` (k or 1, d,
+    d) and the variable indices (k,)."""
+    g = wg.graph
+    out: list[tuple[np.ndarray, ...]] = []
+    if g.gauge == "prior" and g.n_poses:
+        assert wg.prior_pose is not None
+        e, J = factors.pose_prior(poses[0], wg.prior_pose)
+        R = np.eye(3)[None] / g.prior_sigma
+        zero = np.zeros(1, dtype=np.int64)
+        out.append((e[None], J[None], np.zeros((1, 3, 0)), R, zero, zero))
+    rp, xy, br = wg.tables
+    R_rp, R_xy, R_br = wg.sqrt_informations
+    e, Ji, Jj = factors.relative_pose(poses[rp.i], poses[rp.j], rp.z, wg.convention)
+    out.append((e, Ji, Jj, R_rp, rp.i, rp.j))
+    for table, R, fn in ((xy, R_xy, factors.landmark_xy), (br, R_br, factors.bearing_range)):
+        e, Jp, Jl = fn(poses[table.i], landmarks[table.j], table.z)
+        out.append((e, Jp, Jl, R, table.i, table.j))
+    return out
+
+
+def cost(wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray) -> float:
+    """``sum_k ||R_k e_k||^2`` at ``(poses, landmarks)`` (twice GTSAM's error)."""
+    total = 0.0
+    for e, *_, R, _, _ in residuals(wg, poses, landmarks):
+        w = np.einsum("kij,kj->ki", R, e)
+        total += float(np.einsum("ki,ki->", w, w))
+    return total
+
+
+def linearize(
+    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray
+) -> tuple[scipy.sparse.csr_array, np.ndarray]:
+    """Whitened system ``A (n_rows, n_cols)``, ``b (n_rows,)`` at ``(poses, landmarks)``.
+
+    Parameters
+    ----------
+    wg : WhitenedGraph
+    poses : ndarray, shape (n_poses, 3)
+    landmarks : ndarray, shape (n_landmarks, 2)
+
+    Returns
+    -------
+    A : scipy.sparse.csr_array, shape (graph.n_rows, wg.n_cols)
+    b : ndarray, shape (graph.n_rows,)
+    """
+    g = wg.graph
+    layout = g.layout
+    assert poses.shape == (g.n_poses, 3), poses.shape
+    assert landmarks.shape == (g.n_landmarks, 2), landmarks.shape
+    blocks = residuals(wg, poses, landmarks)
+    rows, cols, vals, rhs = [], [], [], []
+    row0 = 0
+    second_is_pose = [True] * len(blocks)
+    second_is_pose[-2:] = [False, False]
+    for (e, J1, J2, R, first, second), pose_second in zip(blocks, second_is_pose, strict=True):
+        k, d = e.shape
+        if k == 0:
+            continue
+        R = np.broadcast_to(R, (k, d, d))
+        block = R @ np.concatenate([J1, J2], axis=-1)  # (k, d, 3 + w2)
+        w2 = J2.shape[-1]
+        c2 = layout.pose_columns(second) if pose_second else layout.landmark_columns(second)
+        c = np.concatenate(
+            [
+                layout.pose_columns(first)[:, None] + np.arange(3),
+                c2[:, None] + np.arange(w2),
+            ],
+            axis=1,
+        )
+        r = row0 + d * np.arange(k)[:, None] + np.arange(d)
+        rows.append(np.broadcast_to(r[:, :, None], block.shape).ravel())
+        cols.append(np.broadcast_to(c[:, None, :], block.shape).ravel())
+        vals.append(block.ravel())
+        rhs.append(-np.einsum("kij,kj->ki", R, e).ravel())
+        row0 += k * d
+    assert row0 == g.n_rows, (row0, g.n_rows)
+    row = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+    col = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
+    val = np.concatenate(vals) if vals else np.zeros(0)
+    if g.gauge == "fixed" and g.n_poses:
+        keep = col >= 3
+        row, col, val = row[keep], col[keep] - 3, val[keep]
+    A = scipy.sparse.coo_array((val, (row, col)), shape=(g.n_rows, wg.n_cols)).tocsr()
+    b = np.concatenate(rhs) if rhs else np.zeros(0)
+    assert b.shape == (g.n_rows,)
+    return A, b

@@ -1,0 +1,248 @@
+"""Gauss-Newton and Levenberg-Marquardt on the manifold for planar pose graphs, with any
+native linear solver (`native.solvers.solve`).
+
+Each iteration linearizes at ``(poses, landmarks)`` (`native.pose_graph_linearization`),
+solves the whitened least-squares problem and retracts::
+
+    A delta ~= b                                  Gauss-Newton
+    [A; sqrt(lambda) I] delta ~= [b; 0]           Levenberg-Marquardt (GTSAM's lambda I)
+    pose_i <- pose_i * expmap(delta_i)  (angle wrapped),   l_j <- l_j + delta_j
+
+Stopping rules, in this order: a step that changes the cost by at most ``cost_tolerance``
+of it (converged); a step with ``||delta|| <= step_tolerance (step_tolerance + ||x||)``
+(converged); ``max_iterations`` linear solves (not converged). A Gauss-Newton step that
+raises the cost by more than ``cost_tolerance`` is reported (``accepted=False``), the
+previous iterate kept and the run ends unconverged; LM rejects it and raises lambda.
+
+Reference: Nocedal & Wright, *Numerical Optimization* (2nd ed.), section 10.3; GTSAM
+``GaussNewtonOptimizer``, ``LevenbergMarquardtOptimizer`` (``lambdaInitial = 1e-5``,
+``lambdaFactor = 10``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import scipy.sparse
+
+from . import se2
+from .bearing_range import ZeroRangeError
+from .dataset import IterationRecord
+from .pose_graph import PoseGraph
+from .pose_graph_factors import Convention
+from .pose_graph_init import initial_values
+from .pose_graph_linearization import WhitenedGraph, cost, linearize, whiten
+from .solvers import SolverName, SymbolicCache, solve
+
+Optimizer = Literal["gn", "lm"]
+"""Gauss-Newton or Levenberg-Marquardt."""
+
+
+@dataclass(frozen=True)
+class PoseGraphSolverConfig:
+    """Stopping rules and damping of `solve_pose_graph`."""
+
+    optimizer: Optimizer = "gn"
+    """``gn`` or ``lm``."""
+    method: SolverName | str = "cholmod"
+    """Linear solver of every step (`native.solvers.METHODS`)."""
+    convention: Convention = "gtsam"
+    """Residual of the relative-pose factors (`native.pose_graph_factors.Convention`)."""
+    max_iterations: int = 100
+    """Most linear solves (LM's rejected tries included). The public files need 4-9 GN steps
+    from their own vertices; the margin is for poor starts, where LM may need dozens."""
+    cost_tolerance: float = 1e-13
+    """Converged when a step changes the cost by at most this fraction of it. Far tighter
+    than GTSAM's default ``relativeErrorTol = 1e-5`` so that the two backends are compared
+    at the optimum, not at two stopping points; above the cost's rounding (~1e-15)."""
+    step_tolerance: float = 1e-12
+    """Converged when ``||delta|| <= step_tolerance (step_tolerance + ||x||)`` (scipy's
+    ``xtol`` form on the stacked poses and landmarks): for zero-residual graphs."""
+    initial_damping: float = 1e-5
+    """LM's starting lambda (GTSAM's ``lambdaInitial``)."""
+    damping_factor: float = 10.0
+    """LM's lambda factor after a rejected (x) or accepted (/) step (GTSAM's ``lambdaFactor``)."""
+    max_damping: float = 1e10
+    """LM gives up (not converged) when lambda would exceed this."""
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in ("gn", "lm"):
+            raise ValueError(f"optimizer must be 'gn' or 'lm', got {self.optimizer!r}")
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if not self.damping_factor > 1.0:
+            raise ValueError(f"damping_factor must be > 1, got {self.damping_factor}")
+
+
+@dataclass(frozen=True, eq=False)
+class PoseGraphResult:
+    """Estimate of `solve_pose_graph`."""
+
+    poses: np.ndarray
+    """Estimated poses (n_poses, 3) ``(x, y, theta)`` [m, m, rad], theta in [-pi, pi)."""
+    landmarks: np.ndarray
+    """Estimated landmarks (n_landmarks, 2) [m]."""
+    cost: float
+    """Final ``chi2 = sum ||R e||^2`` (twice GTSAM's error), gauge prior included."""
+    initial_cost: float
+    """``chi2`` at the initial values."""
+    iterations: int
+    """Linear solves performed."""
+    converged: bool
+    """Whether a convergence test ended the run."""
+    config: PoseGraphSolverConfig
+    """The settings used."""
+    trace: tuple[IterationRecord, ...] = ()
+    """Per-iteration records."""
+    timings: Mapping[str, float] = field(default_factory=dict)
+    """Seconds: ``initialize``, ``linearize``, ``solve``, ``cost``, ``total``."""
+    notes: tuple[str, ...] = ()
+    """Remarks (a cost increase, LM giving up); the reader's are in `PoseGraph.notes`."""
+
+    @property
+    def label(self) -> str:
+        """``native:gn/cholmod`` (``+g2o`` for g2o's residual convention)."""
+        suffix = "+g2o" if self.config.convention == "g2o" else ""
+        return f"native:{self.config.optimizer}/{self.config.method}{suffix}"
+
+
+def retract(
+    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray, delta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """New ``(poses, landmarks)`` after the step ``delta (wg.n_cols,)``."""
+    layout = wg.graph.layout
+    if wg.n_cols != layout.n_cols:  # fixed gauge: pose 0 does not move
+        delta = np.concatenate([np.zeros(3), delta])
+    d_poses, d_landmarks = layout.split(delta)
+    return se2.retract(poses, d_poses), landmarks + d_landmarks
+
+
+def _damped(
+    A: scipy.sparse.csr_array, b: np.ndarray, damping: float
+) -> tuple[scipy.sparse.csr_array, np.ndarray]:
+    """``[A; sqrt(damping) I]``, ``[b; 0]``."""
+    n = A.shape[1]
+    eye = math.sqrt(damping) * scipy.sparse.eye_array(n, format="csr")
+    stacked = scipy.sparse.csr_array(scipy.sparse.vstack([A, eye], format="csr"))
+    return stacked, np.concatenate([b, np.zeros(n)])
+
+
+def _trial_cost(wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray) -> float:
+    """Cost at a trial point, inf where a bearing is undefined."""
+    try:
+        return cost(wg, poses, landmarks)
+    except ZeroRangeError:
+        return math.inf
+
+
+def solve_pose_graph(
+    graph: PoseGraph,
+    config: PoseGraphSolverConfig | None = None,
+    *,
+    initial: tuple[np.ndarray, np.ndarray] | None = None,
+) -> PoseGraphResult:
+    """Minimize the pose graph's ``chi2`` from its initial values.
+
+    Parameters
+    ----------
+    graph : PoseGraph
+    config : PoseGraphSolverConfig, optional
+    initial : (poses (n_poses, 3), landmarks (n_landmarks, 2)), optional
+        Start; default `native.pose_graph_init.initial_values` (the file's vertices, else
+        chained odometry and landmarks from their first measurement).
+
+    Returns
+    -------
+    PoseGraphResult
+    """
+    config = config or PoseGraphSolverConfig()
+    t_start = time.perf_counter()
+    notes: list[str] = []
+    if initial is None:
+        poses, landmarks = initial_values(graph)
+    else:
+        poses = np.array(initial[0], dtype=float).reshape(graph.n_poses, 3)
+        landmarks = np.array(initial[1], dtype=float).reshape(graph.n_landmarks, 2)
+    wg = whiten(graph, poses, config.convention)
+    timings = {"initialize": time.perf_counter() - t_start, "linearize": 0.0, "solve": 0.0}
+    timings["cost"] = 0.0
+    current = initial_cost = cost(wg, poses, landmarks)
+    trace: list[IterationRecord] = []
+    reuse = SymbolicCache()
+    damping = config.initial_damping
+    converged = False
+    iterations = 0
+    system: tuple[scipy.sparse.csr_array, np.ndarray] | None = None
+    while iterations < config.max_iterations:
+        t0 = time.perf_counter()
+        if system is None:
+            system = linearize(wg, poses, landmarks)
+        A, b = system
+        t1 = time.perf_counter()
+        lhs, rhs = _damped(A, b, damping) if config.optimizer == "lm" else (A, b)
+        delta = solve(lhs, rhs, config.method, reuse=reuse).x
+        t2 = time.perf_counter()
+        iterations += 1
+        trial = retract(wg, poses, landmarks, delta)
+        trial_cost = _trial_cost(wg, *trial)
+        t3 = time.perf_counter()
+        timings["linearize"] += t1 - t0
+        timings["solve"] += t2 - t1
+        timings["cost"] += t3 - t2
+        step_norm = float(np.linalg.norm(delta))
+        change = current - trial_cost
+        accepted = change >= -config.cost_tolerance * current
+        trace.append(
+            IterationRecord(
+                iteration=iterations,
+                cost_before=current,
+                cost_after=trial_cost if accepted else current,
+                step_norm=step_norm,
+                accepted=bool(accepted),
+                damping=damping if config.optimizer == "lm" else None,
+                timings={"linearize": t1 - t0, "solve": t2 - t1, "cost": t3 - t2},
+            )
+        )
+        if not accepted:
+            if config.optimizer == "gn":
+                notes.append(
+                    f"Gauss-Newton step {iterations} raised the cost from {current:.9g} to "
+                    f"{trial_cost:.9g}; stopped at the previous iterate (try --lm)"
+                )
+                break
+            damping *= config.damping_factor
+            if damping > config.max_damping:
+                notes.append(f"LM lambda exceeded {config.max_damping:g}; no descent left")
+                break
+            continue
+        x_norm = math.sqrt(float(np.sum(poses**2) + np.sum(landmarks**2)))
+        poses, landmarks = trial
+        previous, current = current, trial_cost
+        system = None
+        if config.optimizer == "lm":
+            damping = max(damping / config.damping_factor, 1e-300)
+        if abs(change) <= config.cost_tolerance * previous or step_norm <= (
+            config.step_tolerance * (config.step_tolerance + x_norm)
+        ):
+            converged = True
+            break
+    if not converged and iterations >= config.max_iterations:
+        notes.append(f"stopped after max_iterations = {config.max_iterations} linear solves")
+    timings["total"] = time.perf_counter() - t_start
+    return PoseGraphResult(
+        poses=poses,
+        landmarks=landmarks,
+        cost=current,
+        initial_cost=initial_cost,
+        iterations=iterations,
+        converged=converged,
+        config=config,
+        trace=tuple(trace),
+        timings=timings,
+        notes=tuple(notes),
+    )

@@ -1,0 +1,107 @@
+"""Native SE(2) Gauss-Newton / LM: the whole-graph linearization by central differences, the
+optimum against scipy.optimize.least_squares, every linear solver, both gauges."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+from native import se2
+from native.pose_graph_linearization import cost, linearize, whiten
+from native.pose_graph_solver import PoseGraphSolverConfig, retract, solve_pose_graph
+from native.solvers import available_methods
+from tests.pose_graph_helpers import random_pose_graph
+
+METHODS = list(available_methods())
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return random_pose_graph(np.random.default_rng(11))[0]
+
+
+def test_linearization_by_central_differences(graph) -> None:
+    wg = whiten(graph, graph.poses)
+    A, b = linearize(wg, graph.poses, graph.landmarks)
+    assert A.shape == (graph.n_rows, graph.layout.n_cols)
+    np.testing.assert_allclose(b @ b, cost(wg, graph.poses, graph.landmarks), rtol=1e-14)
+    rng = np.random.default_rng(12)
+    h = 1e-6
+    for _ in range(3):
+        d = rng.normal(size=A.shape[1])
+        hi = linearize(wg, *retract(wg, graph.poses, graph.landmarks, h * d))[1]
+        lo = linearize(wg, *retract(wg, graph.poses, graph.landmarks, -h * d))[1]
+        np.testing.assert_allclose(
+            A @ d, -(hi - lo) / (2 * h), rtol=0, atol=1e-6 * np.abs(A @ d).max()
+        )
+
+
+def _scipy_optimum(graph, x0):
+    """Independent oracle: least_squares over raw (x, y, theta, lx, ly) of the whitened residual."""
+    wg = whiten(graph, graph.poses)
+    n, m = graph.n_poses, graph.n_landmarks
+
+    def fun(x):
+        poses = x[: 3 * n].reshape(n, 3)
+        return linearize(wg, poses, x[3 * n :].reshape(m, 2))[1]
+
+    sol = scipy.optimize.least_squares(fun, x0, xtol=1e-15, ftol=1e-15, gtol=1e-15, method="lm")
+    return sol.x[: 3 * n].reshape(n, 3), sol.x[3 * n :].reshape(m, 2), 2 * sol.cost
+
+
+def test_gauss_newton_reaches_the_least_squares_optimum(graph) -> None:
+    result = solve_pose_graph(graph)
+    x0 = np.concatenate([graph.poses.ravel(), graph.landmarks.ravel()])
+    poses, landmarks, chi2 = _scipy_optimum(graph, x0)
+    assert result.converged, result.notes
+    print(f"native chi2 {result.cost:.12g}, scipy {chi2:.12g}, {result.iterations} iterations")
+    np.testing.assert_allclose(result.cost, chi2, rtol=1e-10)
+    np.testing.assert_allclose(result.poses[:, :2], poses[:, :2], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(se2.wrap_angle(result.poses[:, 2] - poses[:, 2]), 0, atol=1e-8)
+    np.testing.assert_allclose(result.landmarks, landmarks, rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("optimizer", ["gn", "lm"])
+def test_every_linear_solver_reaches_one_optimum(graph, method: str, optimizer: str) -> None:
+    reference = solve_pose_graph(graph)
+    result = solve_pose_graph(graph, PoseGraphSolverConfig(optimizer=optimizer, method=method))
+    assert result.converged, result.notes
+    np.testing.assert_allclose(result.cost, reference.cost, rtol=1e-10)
+    np.testing.assert_allclose(result.poses, reference.poses, rtol=0, atol=1e-8)
+    assert [r.cost_after for r in result.trace if r.accepted] == sorted(
+        (r.cost_after for r in result.trace if r.accepted), reverse=True
+    )
+
+
+def test_fixed_gauge_keeps_pose_zero_and_matches_the_prior(graph) -> None:
+    fixed = dataclasses.replace(graph, gauge="fixed")
+    a, b = solve_pose_graph(fixed), solve_pose_graph(graph)
+    np.testing.assert_array_equal(a.poses[0], graph.poses[0])
+    assert linearize(whiten(fixed, fixed.poses), fixed.poses, fixed.landmarks)[0].shape[1] == (
+        graph.layout.n_cols - 3
+    )
+    np.testing.assert_allclose(a.cost, b.cost, rtol=1e-9)
+    np.testing.assert_allclose(a.poses, b.poses, rtol=0, atol=1e-7)
+
+
+def test_g2o_convention_has_a_nearby_but_different_optimum(graph) -> None:
+    g, r = solve_pose_graph(graph), solve_pose_graph(graph, PoseGraphSolverConfig(convention="g2o"))
+    assert r.converged
+    assert g.converged
+    gap = abs(r.cost - g.cost) / g.cost
+    print(f"chi2 gtsam {g.cost:.10g}, g2o {r.cost:.10g}, relative gap {gap:.3g}")
+    assert 1e-12 < gap < 1e-2
+
+
+def test_unconverged_run_says_why() -> None:
+    graph, truth, _ = random_pose_graph(np.random.default_rng(13), noise=0.3)
+    wild = dataclasses.replace(
+        graph, poses=se2.retract(truth, 3.0 * np.random.default_rng(1).normal(size=truth.shape))
+    )
+    result = solve_pose_graph(wild, PoseGraphSolverConfig(max_iterations=3))
+    assert not result.converged
+    assert result.notes, "an unconverged run says why"
