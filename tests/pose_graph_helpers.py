@@ -15,7 +15,8 @@ def random_information(rng: np.random.Generator, k: int, sigmas: np.ndarray) -> 
     for n in range(k):
         q, _ = np.linalg.qr(rng.normal(size=(d, d)))
         cov = q @ np.diag((sigmas * rng.uniform(0.5, 2.0, d)) ** 2) @ q.T
-        out[n] = np.linalg.inv(cov)
+        info = np.linalg.inv(cov)
+        out[n] = 0.5 * (info + info.T)  # exactly symmetric, as files store it
     return out
 
 
