@@ -23,13 +23,14 @@ is twice GTSAM's ``graph.error(values)``. Residual orders: relative pose ``(x, y
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, get_args
 
 import numpy as np
 
-from .dataset import DatasetError
+from .dataset import Backend, DatasetError, IterationRecord
 
 Format = Literal["g2o", "toro", "isam", "gtsam"]
 """File formats of `native.io` (see its docstring for the tags and noise conventions)."""
@@ -268,3 +269,45 @@ class PoseGraph:
             f"{self.bearing_range.size} bearing-range factors"
             + (f" ({self.source_format})" if self.source_format else "")
         )
+
+
+@dataclass(frozen=True, eq=False)
+class PoseGraphEstimate:
+    """An optimized pose graph from either backend, in one shape for side-by-side checks."""
+
+    backend: Backend
+    """Pipeline that produced it."""
+    method: str
+    """Optimizer and linear solver, e.g. ``gn/cholmod`` (native, ``+g2o`` for g2o's residual
+    convention) or ``gn/colamd/multifrontal_cholesky`` (GTSAM)."""
+    poses: np.ndarray
+    """Estimated poses (n_poses, 3) ``(x, y, theta)`` [m, m, rad], theta in [-pi, pi]."""
+    landmarks: np.ndarray
+    """Estimated landmarks (n_landmarks, 2) [m]."""
+    cost: float
+    """Final ``chi2 = sum ||R e||^2`` (twice GTSAM's error), gauge prior included."""
+    initial_cost: float
+    """``chi2`` at the initial values."""
+    iterations: int
+    """Linear solves (native) or optimizer iterations (GTSAM)."""
+    converged: bool
+    """Whether a convergence test ended the run."""
+    trace: tuple[IterationRecord, ...] = ()
+    """Per-iteration records."""
+    timings: Mapping[str, float] = field(default_factory=dict)
+    """Seconds per phase, and ``total``."""
+    notes: tuple[str, ...] = ()
+    """Remarks (a cost increase, an iteration cap); the reader's are in `PoseGraph.notes`."""
+
+    def __post_init__(self) -> None:
+        n = np.asarray(self.poses).shape[0]
+        m = np.asarray(self.landmarks).shape[0]
+        object.__setattr__(self, "poses", _readonly(self.poses, float, (n, 3), "poses"))
+        object.__setattr__(self, "landmarks", _readonly(self.landmarks, float, (m, 2), "landmarks"))
+        object.__setattr__(self, "trace", tuple(self.trace))
+        object.__setattr__(self, "timings", dict(self.timings))
+
+    @property
+    def label(self) -> str:
+        """``backend:method``."""
+        return f"{self.backend}:{self.method}"

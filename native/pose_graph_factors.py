@@ -36,9 +36,47 @@ Convention = Literal["gtsam", "g2o"]
 
 CONVENTIONS: tuple[str, ...] = get_args(Convention)
 
+Derivative = Literal["exact", "gtsam"]
+"""How the derivative of GTSAM's ``logmap`` is evaluated: exactly (`native.se2`, no
+cancellation), or with GTSAM 4.3's own closed form (``Pose2::LogmapDerivative``), whose
+``1/a - cot(a/2)/2`` and ``1 - cos a`` cancel for rotation errors 1e-5 < |a| < 1e-2 (up to
+8e-5 absolute at |a| = 2e-5, where the true entry is ~v/12). GTSAM's Gauss-Newton steps use
+that formula, so its fixed point sits where *its* Jacobian is orthogonal to the residual:
+~1e-6 m from the true optimum on intel. ``gtsam`` reproduces it, to show that this is the
+whole difference; ``exact`` is the optimum of the cost itself."""
+
+DERIVATIVES: tuple[str, ...] = get_args(Derivative)
+
+GTSAM_LOGMAP_SMALL = 1e-5
+"""GTSAM's switch to its small-angle ``LogmapDerivative`` [rad]."""
+
+
+def gtsam_logmap_derivative(e: np.ndarray) -> np.ndarray:
+    """GTSAM 4.3's ``Pose2::LogmapDerivative`` at tangent vectors ``e (k, 3)``, its
+    arithmetic kept (cancellation included); (k, 3, 3)."""
+    e = np.asarray(e, dtype=float)
+    alpha, v1, v2 = e[:, 2], e[:, 0], e[:, 1]
+    big = np.abs(alpha) > GTSAM_LOGMAP_SMALL
+    a = np.where(big, alpha, 1.0)
+    alpha_inv = 1.0 / a
+    half_cot = 0.5 * np.sin(a) / (1.0 - np.cos(a))
+    out = np.zeros((e.shape[0], 3, 3))
+    out[:, 0, 0] = np.where(big, a * half_cot, 1.0)
+    out[:, 0, 1] = np.where(big, -0.5 * a, 0.0)
+    out[:, 0, 2] = np.where(big, v1 * alpha_inv - v1 * half_cot + 0.5 * v2, 0.5 * v2)
+    out[:, 1, 0] = np.where(big, 0.5 * a, 0.0)
+    out[:, 1, 1] = np.where(big, a * half_cot, 1.0)
+    out[:, 1, 2] = np.where(big, v2 * alpha_inv - 0.5 * v1 - v2 * half_cot, -0.5 * v1)
+    out[:, 2, 2] = 1.0
+    return out
+
 
 def relative_pose(
-    pose_i: np.ndarray, pose_j: np.ndarray, z: np.ndarray, convention: Convention = "gtsam"
+    pose_i: np.ndarray,
+    pose_j: np.ndarray,
+    z: np.ndarray,
+    convention: Convention = "gtsam",
+    derivative: Derivative = "exact",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Relative-pose residual and Jacobians.
 
@@ -50,6 +88,8 @@ def relative_pose(
         Measured pose j in the frame of pose i.
     convention : {'gtsam', 'g2o'}
         Residual convention (module docstring).
+    derivative : {'exact', 'gtsam'}
+        `Derivative` of GTSAM's logmap (``convention='gtsam'`` only).
 
     Returns
     -------
@@ -60,7 +100,10 @@ def relative_pose(
     error_pose = se2.between(z, hx)
     if convention == "gtsam":
         e = se2.logmap(error_pose)
-        e_D_error = se2.right_jacobian_inverse(e)
+        if derivative == "gtsam":
+            e_D_error = gtsam_logmap_derivative(e)
+        else:
+            e_D_error = se2.right_jacobian_inverse(e)
     elif convention == "g2o":
         e = error_pose
         e_D_error = np.zeros((*e.shape[:-1], 3, 3))

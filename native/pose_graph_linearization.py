@@ -41,6 +41,8 @@ class WhitenedGraph:
     """The problem."""
     convention: factors.Convention = "gtsam"
     """Residual convention of the relative-pose factors."""
+    derivative: factors.Derivative = "exact"
+    """Derivative of GTSAM's logmap (`native.pose_graph_factors.Derivative`)."""
     prior_pose: np.ndarray | None = None
     """Pose (3,) the gauge prior holds pose 0 at; None = pose 0's initial value, set by
     `whiten`."""
@@ -67,11 +69,14 @@ class WhitenedGraph:
 
 
 def whiten(
-    graph: PoseGraph, poses0: np.ndarray, convention: factors.Convention = "gtsam"
+    graph: PoseGraph,
+    poses0: np.ndarray,
+    convention: factors.Convention = "gtsam",
+    derivative: factors.Derivative = "exact",
 ) -> WhitenedGraph:
     """`WhitenedGraph` of ``graph`` whose gauge prior holds pose 0 at ``poses0[0]``."""
     prior = np.asarray(poses0, dtype=float)[0].copy() if graph.n_poses else None
-    return WhitenedGraph(graph, convention, prior)
+    return WhitenedGraph(graph, convention, derivative, prior)
 
 
 def residuals(
@@ -90,7 +95,7 @@ def residuals(
         out.append((e[None], J[None], np.zeros((1, 3, 0)), R, zero, zero))
     rp, xy, br = wg.tables
     R_rp, R_xy, R_br = wg.sqrt_informations
-    e, Ji, Jj = factors.relative_pose(poses[rp.i], poses[rp.j], rp.z, wg.convention)
+    e, Ji, Jj = factors.relative_pose(poses[rp.i], poses[rp.j], rp.z, wg.convention, wg.derivative)
     out.append((e, Ji, Jj, R_rp, rp.i, rp.j))
     for table, R, fn in ((xy, R_xy, factors.landmark_xy), (br, R_br, factors.bearing_range)):
         e, Jp, Jl = fn(poses[table.i], landmarks[table.j], table.z)

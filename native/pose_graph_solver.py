@@ -23,8 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -33,8 +32,8 @@ import scipy.sparse
 from . import se2
 from .bearing_range import ZeroRangeError
 from .dataset import IterationRecord
-from .pose_graph import PoseGraph
-from .pose_graph_factors import Convention
+from .pose_graph import PoseGraph, PoseGraphEstimate
+from .pose_graph_factors import Convention, Derivative
 from .pose_graph_init import initial_values
 from .pose_graph_linearization import WhitenedGraph, cost, linearize, whiten
 from .solvers import SolverName, SymbolicCache, solve
@@ -53,6 +52,9 @@ class PoseGraphSolverConfig:
     """Linear solver of every step (`native.solvers.METHODS`)."""
     convention: Convention = "gtsam"
     """Residual of the relative-pose factors (`native.pose_graph_factors.Convention`)."""
+    derivative: Derivative = "exact"
+    """Derivative of GTSAM's logmap in the Jacobians: ``exact``, or ``gtsam`` to reproduce
+    GTSAM 4.3's cancelling formula (`native.pose_graph_factors.Derivative`)."""
     max_iterations: int = 100
     """Most linear solves (LM's rejected tries included). The public files need 4-9 GN steps
     from their own vertices; the margin is for poor starts, where LM may need dozens."""
@@ -79,36 +81,11 @@ class PoseGraphSolverConfig:
             raise ValueError(f"damping_factor must be > 1, got {self.damping_factor}")
 
 
-@dataclass(frozen=True, eq=False)
-class PoseGraphResult:
-    """Estimate of `solve_pose_graph`."""
-
-    poses: np.ndarray
-    """Estimated poses (n_poses, 3) ``(x, y, theta)`` [m, m, rad], theta in [-pi, pi)."""
-    landmarks: np.ndarray
-    """Estimated landmarks (n_landmarks, 2) [m]."""
-    cost: float
-    """Final ``chi2 = sum ||R e||^2`` (twice GTSAM's error), gauge prior included."""
-    initial_cost: float
-    """``chi2`` at the initial values."""
-    iterations: int
-    """Linear solves performed."""
-    converged: bool
-    """Whether a convergence test ended the run."""
-    config: PoseGraphSolverConfig
-    """The settings used."""
-    trace: tuple[IterationRecord, ...] = ()
-    """Per-iteration records."""
-    timings: Mapping[str, float] = field(default_factory=dict)
-    """Seconds: ``initialize``, ``linearize``, ``solve``, ``cost``, ``total``."""
-    notes: tuple[str, ...] = ()
-    """Remarks (a cost increase, LM giving up); the reader's are in `PoseGraph.notes`."""
-
-    @property
-    def label(self) -> str:
-        """``native:gn/cholmod`` (``+g2o`` for g2o's residual convention)."""
-        suffix = "+g2o" if self.config.convention == "g2o" else ""
-        return f"native:{self.config.optimizer}/{self.config.method}{suffix}"
+def method_label(config: PoseGraphSolverConfig) -> str:
+    """``gn/cholmod``, with ``+g2o`` for g2o's residual convention."""
+    suffix = "+g2o" if config.convention == "g2o" else ""
+    suffix += "+gtsam_derivative" if config.derivative == "gtsam" else ""
+    return f"{config.optimizer}/{config.method}{suffix}"
 
 
 def retract(
@@ -145,7 +122,7 @@ def solve_pose_graph(
     config: PoseGraphSolverConfig | None = None,
     *,
     initial: tuple[np.ndarray, np.ndarray] | None = None,
-) -> PoseGraphResult:
+) -> PoseGraphEstimate:
     """Minimize the pose graph's ``chi2`` from its initial values.
 
     Parameters
@@ -158,7 +135,8 @@ def solve_pose_graph(
 
     Returns
     -------
-    PoseGraphResult
+    PoseGraphEstimate
+        ``backend='native'``, ``method`` `method_label` of ``config``.
     """
     config = config or PoseGraphSolverConfig()
     t_start = time.perf_counter()
@@ -168,7 +146,7 @@ def solve_pose_graph(
     else:
         poses = np.array(initial[0], dtype=float).reshape(graph.n_poses, 3)
         landmarks = np.array(initial[1], dtype=float).reshape(graph.n_landmarks, 2)
-    wg = whiten(graph, poses, config.convention)
+    wg = whiten(graph, poses, config.convention, config.derivative)
     timings = {"initialize": time.perf_counter() - t_start, "linearize": 0.0, "solve": 0.0}
     timings["cost"] = 0.0
     current = initial_cost = cost(wg, poses, landmarks)
@@ -234,14 +212,15 @@ def solve_pose_graph(
     if not converged and iterations >= config.max_iterations:
         notes.append(f"stopped after max_iterations = {config.max_iterations} linear solves")
     timings["total"] = time.perf_counter() - t_start
-    return PoseGraphResult(
+    return PoseGraphEstimate(
+        backend="native",
+        method=method_label(config),
         poses=poses,
         landmarks=landmarks,
         cost=current,
         initial_cost=initial_cost,
         iterations=iterations,
         converged=converged,
-        config=config,
         trace=tuple(trace),
         timings=timings,
         notes=tuple(notes),

@@ -1,0 +1,384 @@
+"""The reference side for planar pose graphs: a `native.pose_graph.PoseGraph` as a GTSAM
+factor graph, solved by GTSAM's optimizers; and GTSAM's own reading of the file.
+
+Factors are GTSAM's C++ ones: ``BetweenFactorPose2`` (relative pose),
+``BearingRangeFactor2D`` (bearing-range), ``PriorFactorPose2`` (gauge ``prior``) or
+``NonlinearEqualityPose2`` (gauge ``fixed``), each with
+``noiseModel.Gaussian.Information(Omega)``. The wrapper has no pose-to-point factor
+(``PoseToPointFactor`` is not wrapped), so the landmark-in-robot-frame factor is a
+``gtsam.CustomFactor`` whose error and Jacobians are GTSAM's C++ ``Pose2.transformTo(point,
+H_pose, H_point)`` minus the measurement: the math is GTSAM's, only the glue is Python. It
+costs a Python call per factor per linearization (~10 us each; 257 factors on
+simulation-pose-landmark).
+
+Keys: pose i -> i, landmark j -> n_poses + j, so GTSAM's sorted-key order is the native
+column order (`native.pose_graph.PoseGraphLayout`). Imports only the schema modules of
+`native` (`native.pose_graph`, `native.dataset`), never its math.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from native.dataset import IterationRecord
+from native.pose_graph import PoseGraph, PoseGraphError, PoseGraphEstimate
+
+from .config import ORDERINGS, GtsamConfig
+from .optimize import _make_optimizer, optimizer_params
+
+POSE_GRAPH_OPTIMIZERS: tuple[str, ...] = ("gn", "lm", "dogleg")
+"""GTSAM optimizers that apply to a pose graph."""
+
+
+def pose_key(graph: PoseGraph, i: int) -> int:
+    """GTSAM key of pose index ``i``."""
+    return int(i)
+
+
+def landmark_key(graph: PoseGraph, j: int) -> int:
+    """GTSAM key of landmark index ``j`` (after every pose)."""
+    return graph.n_poses + int(j)
+
+
+def _landmark_xy_factor(
+    key_pose: int, key_point: int, z: np.ndarray, noise: gtsam.noiseModel.Base
+) -> gtsam.CustomFactor:
+    """``pose.transformTo(point) - z`` as a CustomFactor over GTSAM's own Jacobians."""
+    measured = np.array(z, dtype=float)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: Any | None) -> np.ndarray:
+        pose = values.atPose2(this.keys()[0])
+        point = values.atPoint2(this.keys()[1])
+        if H is None:
+            return np.asarray(pose.transformTo(point)) - measured
+        H_pose = np.zeros((2, 3), order="F")
+        H_point = np.zeros((2, 2), order="F")
+        local = pose.transformTo(point, H_pose, H_point)
+        H[0] = H_pose
+        H[1] = H_point
+        return np.asarray(local) - measured
+
+    return gtsam.CustomFactor(noise, [key_pose, key_point], error)
+
+
+def initial_values(
+    graph: PoseGraph, poses: np.ndarray | None = None, landmarks: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Start ``(poses (n, 3), landmarks (m, 2))``: the given arrays, else the file's, else
+    chained with GTSAM's ``Pose2.compose`` in file order (as ``load2D`` does) and landmarks
+    from their first measurement (``transformFrom``)."""
+    if poses is None:
+        poses = graph.poses
+    if poses is None:
+        poses_g: dict[int, gtsam.Pose2] = {0: gtsam.Pose2()}
+        table = graph.relative_pose
+        changed = True
+        while changed and len(poses_g) < graph.n_poses:
+            changed = False
+            for i, j, z in zip(table.i, table.j, table.z, strict=True):
+                zp = gtsam.Pose2(*z)
+                if int(i) in poses_g and int(j) not in poses_g:
+                    poses_g[int(j)] = poses_g[int(i)].compose(zp)
+                    changed = True
+                elif int(j) in poses_g and int(i) not in poses_g:
+                    poses_g[int(i)] = poses_g[int(j)].compose(zp.inverse())
+                    changed = True
+        poses = np.zeros((graph.n_poses, 3))
+        for i, p in poses_g.items():
+            poses[i] = (p.x(), p.y(), p.theta())
+    if landmarks is None:
+        landmarks = graph.landmarks
+    if landmarks is None:
+        landmarks = np.zeros((graph.n_landmarks, 2))
+        seen: set[int] = set()
+        for table, bearing_range in ((graph.landmark_xy, False), (graph.bearing_range, True)):
+            for i, j, z in zip(table.i, table.j, table.z, strict=True):
+                if int(j) in seen:
+                    continue
+                local = z[1] * np.array([math.cos(z[0]), math.sin(z[0])]) if bearing_range else z
+                landmarks[j] = gtsam.Pose2(*poses[i]).transformFrom(np.asarray(local, dtype=float))
+                seen.add(int(j))
+    return np.array(poses, dtype=float), np.array(landmarks, dtype=float)
+
+
+def build_graph(graph: PoseGraph, poses0: np.ndarray) -> gtsam.NonlinearFactorGraph:
+    """The factor graph of ``graph``; the gauge holds pose 0 at ``poses0[0]``.
+
+    Factor order: gauge, relative poses, landmark-xy, bearing-range (the native row order).
+    """
+    fg = gtsam.NonlinearFactorGraph()
+    if graph.n_poses:
+        anchor = gtsam.Pose2(*poses0[0])
+        if graph.gauge == "prior":
+            sigma = gtsam.noiseModel.Isotropic.Sigma(3, graph.prior_sigma)
+            fg.add(gtsam.PriorFactorPose2(pose_key(graph, 0), anchor, sigma))
+        else:
+            fg.add(gtsam.NonlinearEqualityPose2(pose_key(graph, 0), anchor))
+    info = gtsam.noiseModel.Gaussian.Information
+    rp = graph.relative_pose
+    for i, j, z, omega in zip(rp.i, rp.j, rp.z, rp.information, strict=True):
+        fg.add(
+            gtsam.BetweenFactorPose2(
+                pose_key(graph, i), pose_key(graph, j), gtsam.Pose2(*z), info(omega)
+            )
+        )
+    xy = graph.landmark_xy
+    for i, j, z, omega in zip(xy.i, xy.j, xy.z, xy.information, strict=True):
+        fg.add(_landmark_xy_factor(pose_key(graph, i), landmark_key(graph, j), z, info(omega)))
+    br = graph.bearing_range
+    for i, j, z, omega in zip(br.i, br.j, br.z, br.information, strict=True):
+        fg.add(
+            gtsam.BearingRangeFactor2D(
+                pose_key(graph, i), landmark_key(graph, j), gtsam.Rot2(z[0]), z[1], info(omega)
+            )
+        )
+    return fg
+
+
+def to_values(graph: PoseGraph, poses: np.ndarray, landmarks: np.ndarray) -> gtsam.Values:
+    """``gtsam.Values`` of the arrays."""
+    values = gtsam.Values()
+    for i, p in enumerate(np.asarray(poses, dtype=float)):
+        values.insert(pose_key(graph, i), gtsam.Pose2(*p))
+    for j, q in enumerate(np.asarray(landmarks, dtype=float)):
+        values.insert(landmark_key(graph, j), np.asarray(q, dtype=float))
+    return values
+
+
+def from_values(graph: PoseGraph, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
+    """``(poses (n, 3), landmarks (m, 2))`` of ``values``."""
+    poses = np.zeros((graph.n_poses, 3))
+    for i in range(graph.n_poses):
+        p = values.atPose2(pose_key(graph, i))
+        poses[i] = (p.x(), p.y(), p.theta())
+    landmarks = np.zeros((graph.n_landmarks, 2))
+    for j in range(graph.n_landmarks):
+        landmarks[j] = values.atPoint2(landmark_key(graph, j))
+    return poses, landmarks
+
+
+def _ordering(name: str, graph: PoseGraph, fg: gtsam.NonlinearFactorGraph) -> gtsam.Ordering:
+    if name == "colamd":
+        return gtsam.Ordering.ColamdNonlinearFactorGraph(fg)
+    if name == "metis":
+        return gtsam.Ordering.MetisNonlinearFactorGraph(fg)
+    ordering = gtsam.Ordering()
+    for k in range(graph.n_poses + graph.n_landmarks):
+        ordering.push_back(k)
+    return ordering
+
+
+@dataclass(frozen=True)
+class PoseGraphGtsamConfig:
+    """How `solve_pose_graph_gtsam` runs GTSAM."""
+
+    optimizer: str = "gn"
+    """``gn``, ``lm`` or ``dogleg``."""
+    ordering: str = "colamd"
+    """``colamd``, ``metis`` or ``natural`` (the native column order)."""
+    linear_solver: str = "multifrontal_cholesky"
+    """`slam_gtsam.config.LINEAR_SOLVERS`."""
+    max_iterations: int = 100
+    """Iteration cap."""
+    relative_error_tol: float = 1e-14
+    """GTSAM's relative error-decrease stopping rule. Tight (GTSAM's default is 1e-5) so
+    that both backends are compared at the optimum; an error increase always stops."""
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in POSE_GRAPH_OPTIMIZERS:
+            raise ValueError(f"optimizer must be one of {POSE_GRAPH_OPTIMIZERS}")
+        if self.ordering not in ORDERINGS:
+            raise ValueError(f"ordering must be one of {ORDERINGS}")
+
+    @property
+    def label(self) -> str:
+        """``optimizer/ordering/linear_solver``."""
+        return f"{self.optimizer}/{self.ordering}/{self.linear_solver}"
+
+
+def solve_pose_graph_gtsam(
+    graph: PoseGraph,
+    config: PoseGraphGtsamConfig | None = None,
+    *,
+    initial: tuple[np.ndarray, np.ndarray] | None = None,
+) -> PoseGraphEstimate:
+    """Optimize ``graph`` with GTSAM from ``initial`` (default `initial_values`).
+
+    Returns
+    -------
+    PoseGraphEstimate
+        ``backend='gtsam'``; ``cost`` is ``2 graph.error``; ``iterations`` GTSAM's.
+    """
+    config = config or PoseGraphGtsamConfig()
+    t_start = time.perf_counter()
+    poses0, landmarks0 = initial if initial is not None else initial_values(graph)
+    fg = build_graph(graph, np.asarray(poses0, dtype=float))
+    values = to_values(graph, poses0, landmarks0)
+    t_built = time.perf_counter()
+    ordering = _ordering(config.ordering, graph, fg)
+    shared = GtsamConfig(
+        optimizer=config.optimizer,  # type: ignore[arg-type]
+        ordering=config.ordering,  # type: ignore[arg-type]
+        linear_solver=config.linear_solver,  # type: ignore[arg-type]
+        max_iterations=config.max_iterations,
+        relative_error_tol=config.relative_error_tol,
+    )
+    params = optimizer_params(shared, ordering)
+    optimizer = _make_optimizer(shared, fg, values, params)
+    initial_error = error = optimizer.error()
+    trace: list[IterationRecord] = []
+    converged = False
+    notes: list[str] = []
+    try:
+        while optimizer.iterations() < config.max_iterations:
+            t0 = time.perf_counter()
+            optimizer.iterate()
+            new_error = optimizer.error()
+            trace.append(
+                IterationRecord(
+                    iteration=len(trace) + 1,
+                    cost_before=2 * error,
+                    cost_after=2 * new_error,
+                    step_norm=math.nan,
+                    accepted=not new_error > error,
+                    timings={"iterate": time.perf_counter() - t0},
+                )
+            )
+            if gtsam.checkConvergence(params, error, new_error):
+                converged = new_error <= error * (1 + 1e-12)
+                if not converged:
+                    notes.append(f"GTSAM {config.optimizer} stopped on an error increase")
+                break
+            error = new_error
+    except RuntimeError as exc:
+        raise PoseGraphError(f"GTSAM {config.label}: {str(exc).splitlines()[0]}") from exc
+    t_end = time.perf_counter()
+    if not converged and not notes:
+        notes.append(f"stopped after max_iterations = {config.max_iterations}")
+    poses, landmarks = from_values(graph, optimizer.values())
+    return PoseGraphEstimate(
+        backend="gtsam",
+        method=config.label,
+        poses=poses,
+        landmarks=landmarks,
+        cost=2.0 * fg.error(optimizer.values()),
+        initial_cost=2.0 * initial_error,
+        iterations=int(optimizer.iterations()),
+        converged=converged,
+        trace=tuple(trace),
+        timings={"build": t_built - t_start, "optimize": t_end - t_built, "total": t_end - t_start},
+        notes=tuple(notes),
+    )
+
+
+# --------------------------------------------------------------------------------------
+# GTSAM's own reading of the file
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LoaderComparison:
+    """Our reading of a file against GTSAM's loader (`gtsam.readG2o` / `gtsam.load2D`)."""
+
+    loader: str
+    """``readG2o`` or ``load2D``."""
+    counts: dict[str, tuple[int, int]]
+    """Per factor kind (``relative_pose``, ``bearing_range``, ``landmark_xy``): (ours,
+    GTSAM's). GTSAM's loaders drop lines they do not know (``EDGE_SE2_XY``) silently."""
+    n_values: tuple[int, int]
+    """Variables with initial values: (ours, GTSAM's)."""
+    max_error_difference: dict[str, float]
+    """Per kind present on both sides: max over factors of |our error - GTSAM's error| at
+    the file's initial values, relative to max(1, |error|)."""
+    max_value_difference: float
+    """Max |ours - GTSAM's| over the initial poses and landmarks both have [m, rad]."""
+
+
+def loader_for(graph: PoseGraph) -> str | None:
+    """GTSAM's loader whose reading of ``graph``'s format is the same as ours, or None."""
+    return {"g2o": "readG2o", "gtsam": "load2D"}.get(graph.source_format or "")
+
+
+def compare_with_gtsam_loader(graph: PoseGraph, path: str | Path | None = None) -> LoaderComparison:
+    """Read ``graph``'s file with GTSAM's own loader and compare, factor by factor.
+
+    Raises
+    ------
+    ValueError
+        No GTSAM loader reads ``graph``'s format as we do (`loader_for`).
+    """
+    loader = loader_for(graph)
+    path = Path(path if path is not None else graph.path or "")
+    if loader is None:
+        raise ValueError(f"no GTSAM loader reads format {graph.source_format!r} as we do")
+    fg, values = gtsam.readG2o(str(path), False) if loader == "readG2o" else gtsam.load2D(str(path))
+    kinds: dict[str, list[Any]] = {"relative_pose": [], "bearing_range": [], "landmark_xy": []}
+    for k in range(fg.size()):
+        f = fg.at(k)
+        if isinstance(f, gtsam.BetweenFactorPose2):
+            kinds["relative_pose"].append(f)
+        elif isinstance(f, gtsam.BearingRangeFactor2D):
+            kinds["bearing_range"].append(f)
+    pose_of = {int(pid): i for i, pid in enumerate(graph.pose_ids)}
+    lm_of = {int(lid): j for j, lid in enumerate(graph.landmark_ids)}
+
+    def theirs_to_ours(key: int) -> int:
+        if key in pose_of:
+            return pose_of[key]
+        sym = gtsam.Symbol(key)
+        if chr(sym.chr()) == "l" and sym.index() in lm_of:
+            return graph.n_poses + lm_of[sym.index()]
+        if key in lm_of and loader == "readG2o":
+            return graph.n_poses + lm_of[key]
+        raise ValueError(f"GTSAM key {key} matches no pose or landmark of ours")
+
+    ours_values = initial_values(graph)
+    mine = build_graph(graph, ours_values[0])
+    ours_v = to_values(graph, *ours_values)
+    offset = 1  # the gauge factor
+    ours_by_kind = {
+        "relative_pose": range(offset, offset + graph.relative_pose.size),
+        "landmark_xy": range(
+            offset + graph.relative_pose.size,
+            offset + graph.relative_pose.size + graph.landmark_xy.size,
+        ),
+    }
+    start = offset + graph.relative_pose.size + graph.landmark_xy.size
+    ours_by_kind["bearing_range"] = range(start, start + graph.bearing_range.size)
+    max_value = 0.0
+    keys = values.keys()  # gtsam.Values is not iterable
+    for key in keys:
+        ours_key = theirs_to_ours(int(key))
+        if ours_key < graph.n_poses:
+            p = values.atPose2(key)
+            q = ours_v.atPose2(ours_key)
+            d = [p.x() - q.x(), p.y() - q.y(), math.remainder(p.theta() - q.theta(), 2 * math.pi)]
+        else:
+            p2 = np.asarray(values.atPoint2(key))
+            d = list(p2 - np.asarray(ours_v.atPoint2(ours_key)))
+        max_value = max(max_value, float(np.max(np.abs(d))))
+    differences: dict[str, float] = {}
+    for kind, factors in kinds.items():
+        ours_idx = ours_by_kind[kind]
+        if not factors or len(factors) != len(ours_idx):
+            continue
+        worst = 0.0
+        for f, k in zip(factors, ours_idx, strict=True):
+            e_theirs = f.error(values)  # type: ignore[attr-defined]
+            e_ours = mine.at(k).error(ours_v)
+            worst = max(worst, abs(e_ours - e_theirs) / max(1.0, abs(e_ours)))
+        differences[kind] = worst
+    return LoaderComparison(
+        loader=loader,
+        counts={kind: (len(ours_by_kind[kind]), len(kinds[kind])) for kind in kinds},
+        n_values=(graph.n_poses + graph.n_landmarks, int(values.size())),
+        max_error_difference=differences,
+        max_value_difference=max_value,
+    )

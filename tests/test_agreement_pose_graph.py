@@ -1,0 +1,153 @@
+"""Agreement suite for planar pose graphs: native SE(2) Gauss-Newton against GTSAM's on the
+public files and the gtsam wheel's examples, from the same start; the public reference chi2;
+our reader against GTSAM's own loaders, factor by factor.
+
+GTSAM's Gauss-Newton step is itself noisy near the optimum at the ~1e-6 m level on the
+Intel graphs: ``Pose2::Logmap`` and ``Pose2::LogmapDerivative`` compute ``cos(a) - 1`` and
+``1 - cos(a)`` directly, losing up to ~1e-8 relative for small rotation errors. Measured
+(see `test_agreement_native_optimum_is_gtsams_own_optimum`): GTSAM's own error is *lower* at
+the native estimate than at GTSAM's, and one GTSAM step from the native optimum raises it
+again while moving poses 4e-6 m (intel-freiburg). So poses are checked to what GTSAM can
+resolve per file (`SHAPE_TOLERANCE`, measured figure and margin), and on every file the
+stronger property: native's estimate is an optimum of GTSAM's own error function.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from native import io, se2
+from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
+from slam_gtsam.pose_graph import (
+    PoseGraphGtsamConfig,
+    build_graph,
+    compare_with_gtsam_loader,
+    initial_values,
+    loader_for,
+    solve_pose_graph_gtsam,
+    to_values,
+)
+from tests.public_data import GTSAM_EXAMPLES, PUBLIC_FILES, data_path, spec
+
+SLOW = ("w10000.graph", "victoria_park.txt")
+"""Files that take tens of seconds per backend: run only with ``SLAM_XCHECK_SLOW=1``."""
+
+GN_FILES = [n for n in (*PUBLIC_FILES, *GTSAM_EXAMPLES) if n != "victoria_park.txt"]
+"""Files Gauss-Newton solves from the file's start (victoria_park needs LM, see README)."""
+
+SHAPE_TOLERANCE = {
+    # file: max |native - GTSAM| of the positions after alignment at pose 0 [m]; measured
+    # figure in the comment, tolerance ~5x it. Default: the course files' 1e-7 m.
+    "intel-freiburg.g2o": 2e-5,  # 1.4e-6 (GTSAM's step noise, module docstring)
+    "intel-sesync.g2o": 2e-5,  # 3.9e-6
+    "manhattan-sesync.g2o": 5e-6,  # 8.2e-7
+    "manhattanOlson3500.txt": 2e-6,  # 2.2e-7
+    "simulation-pose-pose.g2o": 5e-7,  # 7.0e-8
+    "w100.graph": 2e-6,  # 2.6e-7
+    "w10000.graph": 5e-5,  # 7.7e-6
+}
+COST_RTOL = 1e-9
+"""Relative chi2 agreement of native and GTSAM Gauss-Newton (measured <= 1.2e-10, intel)."""
+REFERENCE_RTOL = 1e-6
+"""Agreement with the reference chi2 of ../shared/data/public/README.md (given to 8 digits)."""
+
+
+def _skip_slow(name: str) -> None:
+    if name in SLOW and os.environ.get("SLAM_XCHECK_SLOW") != "1":
+        pytest.skip(f"{name} takes tens of seconds per backend; set SLAM_XCHECK_SLOW=1")
+
+
+_CACHE: dict[str, object] = {}
+
+
+def solved(name: str):
+    """``(graph, start, native GN, GTSAM GN)`` of a file, solved once per session."""
+    _skip_slow(name)
+    if name not in _CACHE:
+        fmt, ignore, _ = spec(name)
+        graph = io.read(data_path(name), fmt, ignore_tags=ignore)
+        start = initial_values(graph)
+        native = solve_pose_graph(graph, initial=start)
+        gtsam_ = solve_pose_graph_gtsam(graph, initial=start)
+        _CACHE[name] = (graph, start, native, gtsam_)
+    return _CACHE[name]
+
+
+def aligned(poses: np.ndarray) -> np.ndarray:
+    """Poses in the frame of pose 0 (the SE(2) alignment at pose 0)."""
+    return se2.between(np.broadcast_to(poses[0], poses.shape), poses)
+
+
+@pytest.mark.parametrize("name", GN_FILES)
+def test_agreement_native_and_gtsam_gauss_newton(name: str) -> None:
+    graph, _, native, gtsam_ = solved(name)
+    shape = np.abs(aligned(native.poses)[:, :2] - aligned(gtsam_.poses)[:, :2]).max()
+    heading = np.abs(se2.wrap_angle(native.poses[:, 2] - gtsam_.poses[:, 2])).max()
+    lm = np.abs(native.landmarks - gtsam_.landmarks).max() if graph.n_landmarks else 0.0
+    rel = abs(native.cost - gtsam_.cost) / gtsam_.cost
+    print(
+        f"{name}: chi2 native {native.cost:.10g} ({native.iterations} it), GTSAM "
+        f"{gtsam_.cost:.10g} ({gtsam_.iterations} it), rel {rel:.2e}; shape {shape:.2e} m, "
+        f"heading {heading:.2e} rad, landmarks {lm:.2e} m"
+    )
+    assert native.converged, native.notes
+    tol = SHAPE_TOLERANCE.get(name, 1e-7)
+    assert shape <= tol
+    assert lm <= tol
+    assert heading <= tol
+    assert rel <= COST_RTOL
+
+
+@pytest.mark.parametrize("name", GN_FILES)
+def test_agreement_native_optimum_is_gtsams_own_optimum(name: str) -> None:
+    """GTSAM's own error is no higher at native's estimate than at GTSAM's."""
+    graph, start, native, gtsam_ = solved(name)
+    fg = build_graph(graph, start[0])
+    at_native = 2 * fg.error(to_values(graph, native.poses, native.landmarks))
+    at_gtsam = 2 * fg.error(to_values(graph, gtsam_.poses, gtsam_.landmarks))
+    print(f"{name}: GTSAM's chi2 at native's estimate {at_native:.13g}, at its own {at_gtsam:.13g}")
+    assert at_native <= at_gtsam * (1 + 1e-13)
+    np.testing.assert_allclose(at_native, native.cost, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", [n for n, s in PUBLIC_FILES.items() if s[2] is not None])
+def test_agreement_reference_chi2(name: str) -> None:
+    _, _, native, gtsam_ = solved(name)
+    reference = spec(name)[2]
+    print(f"{name}: native {native.cost:.10g}, GTSAM {gtsam_.cost:.10g}, reference {reference}")
+    np.testing.assert_allclose(native.cost, reference, rtol=REFERENCE_RTOL)
+    np.testing.assert_allclose(gtsam_.cost, reference, rtol=REFERENCE_RTOL)
+
+
+@pytest.mark.parametrize("optimizer", ["lm", "dogleg"])
+@pytest.mark.parametrize("ordering", ["colamd", "metis", "natural"])
+def test_agreement_every_gtsam_configuration(optimizer: str, ordering: str) -> None:
+    graph, start, native, _ = solved("simulation-pose-landmark.g2o")
+    config = PoseGraphGtsamConfig(optimizer=optimizer, ordering=ordering)
+    result = solve_pose_graph_gtsam(graph, config, initial=start)
+    assert abs(result.cost - native.cost) <= 1e-10 * native.cost
+    assert np.abs(aligned(result.poses)[:, :2] - aligned(native.poses)[:, :2]).max() <= 1e-7
+    lm_native = solve_pose_graph(graph, PoseGraphSolverConfig(optimizer="lm"), initial=start)
+    assert abs(lm_native.cost - native.cost) <= 1e-12 * native.cost
+
+
+@pytest.mark.parametrize("name", [n for n in (*PUBLIC_FILES, *GTSAM_EXAMPLES)])
+def test_agreement_reader_with_gtsam_loader(name: str) -> None:
+    """Factor by factor against ``gtsam.readG2o`` / ``gtsam.load2D`` where they read the
+    format as we do; GTSAM drops EDGE_SE2_XY lines silently, which the counts show."""
+    _skip_slow(name)
+    fmt, ignore, _ = spec(name)
+    graph = io.read(data_path(name), fmt, ignore_tags=ignore)
+    if loader_for(graph) is None:
+        pytest.skip(f"no GTSAM loader reads {fmt} as its format defines it")
+    cmp = compare_with_gtsam_loader(graph)
+    print(f"{name}: {cmp}")
+    for kind, (ours, theirs) in cmp.counts.items():
+        expected = 0 if kind == "landmark_xy" else ours
+        assert theirs == expected, f"{kind}: ours {ours}, GTSAM's {theirs}"
+    assert cmp.n_values[0] == cmp.n_values[1]
+    assert max(cmp.max_error_difference.values(), default=0.0) <= 1e-10
+    assert cmp.max_value_difference <= 1e-9
