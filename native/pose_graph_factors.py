@@ -77,7 +77,9 @@ def relative_pose(
     z: np.ndarray,
     convention: Convention = "gtsam",
     derivative: Derivative = "exact",
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    *,
+    jacobians: bool = True,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Relative-pose residual and Jacobians.
 
     Parameters
@@ -90,6 +92,8 @@ def relative_pose(
         Residual convention (module docstring).
     derivative : {'exact', 'gtsam'}
         `Derivative` of GTSAM's logmap (``convention='gtsam'`` only).
+    jacobians : bool
+        False returns ``(e, None, None)`` (for cost evaluations).
 
     Returns
     -------
@@ -98,26 +102,28 @@ def relative_pose(
     """
     hx = se2.between(pose_i, pose_j)
     error_pose = se2.between(z, hx)
+    if convention not in CONVENTIONS:
+        raise ValueError(f"unknown convention {convention!r}; choose one of {CONVENTIONS}")
+    if not jacobians:
+        return (se2.logmap(error_pose) if convention == "gtsam" else error_pose), None, None
     if convention == "gtsam":
         e = se2.logmap(error_pose)
         if derivative == "gtsam":
             e_D_error = gtsam_logmap_derivative(e)
         else:
             e_D_error = se2.right_jacobian_inverse(e)
-    elif convention == "g2o":
+    else:
         e = error_pose
         e_D_error = np.zeros((*e.shape[:-1], 3, 3))
         e_D_error[..., :2, :2] = se2.rotation(error_pose[..., 2])
         e_D_error[..., 2, 2] = 1.0
-    else:
-        raise ValueError(f"unknown convention {convention!r}; choose one of {CONVENTIONS}")
     e_D_pose_i = -e_D_error @ se2.adjoint(se2.inverse(hx))
     return e, e_D_pose_i, e_D_error
 
 
 def landmark_xy(
-    pose: np.ndarray, landmark: np.ndarray, z: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    pose: np.ndarray, landmark: np.ndarray, z: np.ndarray, *, jacobians: bool = True
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Landmark-in-robot-frame residual ``transformTo(pose, l) - z`` and Jacobians.
 
     Parameters
@@ -127,6 +133,8 @@ def landmark_xy(
         Landmark positions [m].
     z : ndarray, shape (k, 2)
         Measured landmark position in the robot frame [m].
+    jacobians : bool
+        False returns ``(e, None, None)``.
 
     Returns
     -------
@@ -138,6 +146,8 @@ def landmark_xy(
     """
     d = se2.transform_to(pose, landmark)
     e = d - np.asarray(z, dtype=float)
+    if not jacobians:
+        return e, None, None
     k = e.shape[0]
     e_D_pose = np.zeros((k, 2, 3))
     e_D_pose[:, 0, 0] = -1.0
@@ -149,8 +159,8 @@ def landmark_xy(
 
 
 def bearing_range(
-    pose: np.ndarray, landmark: np.ndarray, z: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    pose: np.ndarray, landmark: np.ndarray, z: np.ndarray, *, jacobians: bool = True
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Bearing-range residual (bearing relative to the heading, Rot2 chart) and Jacobians.
 
     Parameters
@@ -182,6 +192,8 @@ def bearing_range(
         )
     r = np.sqrt(r2)
     e = np.column_stack([se2.wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - z[:, 0]), r - z[:, 1]])
+    if not jacobians:
+        return e, None, None
     k = e.shape[0]
     e_D_d = np.zeros((k, 2, 2))
     e_D_d[:, 0, 0] = -d[:, 1] / r2

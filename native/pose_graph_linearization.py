@@ -16,6 +16,7 @@ and cost.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse
@@ -80,11 +81,11 @@ def whiten(
 
 
 def residuals(
-    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray
-) -> list[tuple[np.ndarray, ...]]:
+    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray, *, jacobians: bool = True
+) -> list[tuple[Any, ...]]:
     """Per block (prior, then the three tables): ``(e, J_first, J_second, R, first,
     second)`` with ``e (k, d)``, Jacobians (k, d, 3) and (k, d, 3 or 2), ``R`` (k or 1, d,
-    d) and the variable indices (k,)."""
+    d) and the variable indices (k,); the Jacobians are None unless ``jacobians``."""
     g = wg.graph
     out: list[tuple[np.ndarray, ...]] = []
     if g.gauge == "prior" and g.n_poses:
@@ -98,7 +99,7 @@ def residuals(
     e, Ji, Jj = factors.relative_pose(poses[rp.i], poses[rp.j], rp.z, wg.convention, wg.derivative)
     out.append((e, Ji, Jj, R_rp, rp.i, rp.j))
     for table, R, fn in ((xy, R_xy, factors.landmark_xy), (br, R_br, factors.bearing_range)):
-        e, Jp, Jl = fn(poses[table.i], landmarks[table.j], table.z)
+        e, Jp, Jl = fn(poses[table.i], landmarks[table.j], table.z, jacobians=jacobians)
         out.append((e, Jp, Jl, R, table.i, table.j))
     return out
 
@@ -106,7 +107,7 @@ def residuals(
 def cost(wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray) -> float:
     """``sum_k ||R_k e_k||^2`` at ``(poses, landmarks)`` (twice GTSAM's error)."""
     total = 0.0
-    for e, *_, R, _, _ in residuals(wg, poses, landmarks):
+    for e, *_, R, _, _ in residuals(wg, poses, landmarks, jacobians=False):
         w = np.einsum("kij,kj->ki", R, e)
         total += float(np.einsum("ki,ki->", w, w))
     return total

@@ -1,15 +1,17 @@
 """Tokenizing a text pose-graph file: lines grouped by tag, converted to arrays in one go,
 every problem a one-line `PoseGraphError` naming ``file:line``.
 
-Blank lines and lines starting with ``#`` are skipped. Numbers are converted per tag with one
-numpy call (the per-line Python work is the split), so a bad token costs nothing until it
-is found; then its line is looked up for the message.
+Blank lines and lines starting with ``#`` are skipped. Numbers are converted per tag by one
+``numpy.fromstring`` of all its tokens (C speed; numpy's string-array ``astype`` is ~10x
+slower); only when that stops short is the bad token looked up, for its line.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -97,40 +99,50 @@ class Source:
                 raise self.error(
                     int(number), f"{tag} has {len(tokens)} values after the tag, expected {width}"
                 )
-        cells = np.array(group.tokens, dtype=str).reshape(len(group.tokens), width)
-        ids_text = cells[:, :n_ids]
-        digits = np.char.isdigit(ids_text)
-        if not digits.all():
-            row, col = np.argwhere(~digits)[0]
-            raise self.error(
-                int(group.lines[row]),
-                f"{tag} id {str(ids_text[row, col])!r} is not a non-negative integer",
-            )
-        too_long = np.char.str_len(ids_text) > len(str(MAX_ID))
-        ids = np.where(too_long, "0", ids_text).astype(np.int64)
-        ids[too_long] = MAX_ID + 1
-        if (ids > MAX_ID).any():
-            row = int(np.argwhere(ids > MAX_ID)[0, 0])
-            raise self.error(int(group.lines[row]), f"{tag} id beyond {MAX_ID}: not a sane id")
+        k = len(group.tokens)
+        for col in range(n_ids):
+            column = [t[col] for t in group.tokens]
+            if not "".join(column).isdigit():
+                row = next(r for r, text in enumerate(column) if not text.isdigit())
+                raise self.error(
+                    int(group.lines[row]),
+                    f"{tag} id {column[row]!r} is not a non-negative integer",
+                )
         try:
-            values = cells[:, n_ids:].astype(float)
-        except ValueError:
-            for row in range(len(cells)):
-                for text in cells[row, n_ids:]:
-                    try:
-                        float(text)
-                    except ValueError:
-                        raise self.error(
-                            int(group.lines[row]), f"{tag} value {str(text)!r} is not a number"
-                        ) from None
-            raise
+            with warnings.catch_warnings():  # older numpy warns and stops at a bad token
+                warnings.simplefilter("ignore")
+                flat = np.fromstring(" ".join(chain.from_iterable(group.tokens)), sep=" ")
+        except ValueError:  # numpy 2 raises
+            flat = np.zeros(0)
+        if flat.size != k * width:
+            self._raise_non_numeric(group, n_ids)
+        table = flat.reshape(k, width)
+        too_big = table[:, :n_ids] > MAX_ID
+        if too_big.any():
+            row = int(np.argwhere(too_big)[0, 0])
+            raise self.error(int(group.lines[row]), f"{tag} id beyond {MAX_ID}: not a sane id")
+        ids = table[:, :n_ids].astype(np.int64)
+        values = table[:, n_ids:].copy()
         bad = ~np.isfinite(values)
         if bad.any():
             row, col = np.argwhere(bad)[0]
             raise self.error(
-                int(group.lines[row]), f"{tag} value {cells[row, n_ids + col]!s} is not finite"
+                int(group.lines[row]),
+                f"{tag} value {group.tokens[row][n_ids + col]} is not finite",
             )
         return ids, values, group.lines.copy()
+
+    def _raise_non_numeric(self, group: TagLines, n_ids: int) -> None:
+        """Raise naming the first value of ``group`` that is not a number."""
+        for row, tokens in enumerate(group.tokens):
+            for text in tokens[n_ids:]:
+                try:
+                    float(text)
+                except ValueError:
+                    raise self.error(
+                        int(group.lines[row]), f"{group.tag} value {text!r} is not a number"
+                    ) from None
+        raise AssertionError("numpy refused a line that float() accepts")
 
     def tables(
         self, tags: Iterable[str], n_ids: int, n_values: int
