@@ -27,5 +27,9 @@ from .linearization import linearize_factors as linearize_factors
 from .marginals import MarginalBlocks as MarginalBlocks
 from .marginals import marginals as marginals
 from .optimize import solve as solve
+from .pose_graph import LoaderComparison as LoaderComparison
+from .pose_graph import PoseGraphGtsamConfig as PoseGraphGtsamConfig
+from .pose_graph import compare_with_gtsam_loader as compare_with_gtsam_loader
+from .pose_graph import solve_pose_graph_gtsam as solve_pose_graph_gtsam
 from .values import state_from_values as state_from_values
 from .values import values_from_state as values_from_state

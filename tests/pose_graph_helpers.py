@@ -47,7 +47,7 @@ def random_pose_graph(
     z = se2.compose(
         se2.between(truth[i], truth[j]), se2.expmap(noise * rng.normal(size=(len(i), 3)))
     )
-    rel = FactorTable(i, j, z, random_information(rng, len(i), np.array([noise, noise, noise])))
+    rel = FactorTable(i, j, z, random_information(rng, len(i), np.full(3, noise or 0.05)))
     obs_i = np.concatenate(
         [np.arange(n_landmarks) % n_poses, rng.integers(0, n_poses, 2 * n_landmarks)]
     )
@@ -57,7 +57,7 @@ def random_pose_graph(
         obs_i,
         obs_l,
         local + noise * rng.normal(size=local.shape),
-        random_information(rng, len(obs_i), np.array([noise, noise])),
+        random_information(rng, len(obs_i), np.full(2, noise or 0.05)),
     )
     if bearing_range:
         b = np.column_stack([np.arctan2(local[:, 1], local[:, 0]), np.hypot(*local.T)])
@@ -65,7 +65,7 @@ def random_pose_graph(
             obs_i,
             obs_l,
             b + noise * rng.normal(size=b.shape),
-            random_information(rng, len(obs_i), np.array([noise, noise])),
+            random_information(rng, len(obs_i), np.full(2, noise or 0.05)),
         )
     else:
         br = FactorTable.empty(2)
