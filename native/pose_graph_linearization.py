@@ -87,7 +87,7 @@ def residuals(
     second)`` with ``e (k, d)``, Jacobians (k, d, 3) and (k, d, 3 or 2), ``R`` (k or 1, d,
     d) and the variable indices (k,); the Jacobians are None unless ``jacobians``."""
     g = wg.graph
-    out: list[tuple[np.ndarray, ...]] = []
+    out: list[tuple[Any, ...]] = []
     if g.gauge == "prior" and g.n_poses:
         assert wg.prior_pose is not None
         e, J = factors.pose_prior(poses[0], wg.prior_pose)
