@@ -20,6 +20,8 @@ PUBLIC_FILES = {
     "manhattan-sesync.g2o": ("g2o", (), 3549.0411),
     "manhattanOlson3500.txt": ("isam", (), None),
 }
+GROUND_TRUTH = ("manhattanOlson3500_groundtruth.txt",)
+"""Public files that are ground truth, not problems (iSAM format, noise-free edges)."""
 GTSAM_EXAMPLES = {
     "example.graph": ("gtsam", (), None),
     "w100.graph": ("gtsam", ("EQUIV",), None),
@@ -48,7 +50,7 @@ def public_dir() -> Path:
 
 def data_path(name: str) -> Path:
     """Path of a public file or gtsam example; skips with the reason when absent."""
-    if name in PUBLIC_FILES:
+    if name in PUBLIC_FILES or name in GROUND_TRUTH:
         path = public_dir() / name
         if not path.is_file():
             pytest.skip(f"public file {path} not found (set SLAM_XCHECK_PUBLIC_DATA)")
@@ -56,7 +58,7 @@ def data_path(name: str) -> Path:
     gtsam = pytest.importorskip("gtsam")
     try:
         return Path(gtsam.findExampleDataFile(name))
-    except (RuntimeError, ValueError) as exc:
+    except (RuntimeError, ValueError, FileNotFoundError) as exc:
         pytest.skip(f"gtsam example {name} not found: {exc}")
 
 
