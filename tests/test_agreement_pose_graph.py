@@ -151,3 +151,17 @@ def test_agreement_reader_with_gtsam_loader(name: str) -> None:
     assert cmp.n_values[0] == cmp.n_values[1]
     assert max(cmp.max_error_difference.values(), default=0.0) <= 1e-10
     assert cmp.max_value_difference <= 1e-9
+
+
+def test_agreement_fixed_gauge() -> None:
+    """g2o's convention of a fixed first vertex: native drops its columns, GTSAM holds it
+    with NonlinearEqualityPose2; both leave it exactly where it was."""
+    fmt, ignore, _ = spec("simulation-pose-landmark.g2o")
+    graph = io.read(data_path("simulation-pose-landmark.g2o"), fmt, gauge="fixed")
+    native = solve_pose_graph(graph)
+    gtsam_ = solve_pose_graph_gtsam(graph)
+    np.testing.assert_array_equal(native.poses[0], graph.poses[0])
+    np.testing.assert_allclose(gtsam_.poses[0], graph.poses[0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(native.cost, gtsam_.cost, rtol=1e-10)
+    np.testing.assert_allclose(native.poses, gtsam_.poses, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(native.cost, spec("simulation-pose-landmark.g2o")[2], rtol=1e-6)
