@@ -156,8 +156,7 @@ def test_agreement_reader_with_gtsam_loader(name: str) -> None:
 def test_agreement_fixed_gauge() -> None:
     """g2o's convention of a fixed first vertex: native drops its columns, GTSAM holds it
     with NonlinearEqualityPose2; both leave it exactly where it was."""
-    fmt, ignore, _ = spec("simulation-pose-landmark.g2o")
-    graph = io.read(data_path("simulation-pose-landmark.g2o"), fmt, gauge="fixed")
+    graph = io.read(data_path("simulation-pose-landmark.g2o"), gauge="fixed")
     native = solve_pose_graph(graph)
     gtsam_ = solve_pose_graph_gtsam(graph)
     np.testing.assert_array_equal(native.poses[0], graph.poses[0])
