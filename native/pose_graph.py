@@ -26,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -311,3 +311,26 @@ class PoseGraphEstimate:
     def label(self) -> str:
         """``backend:method``."""
         return f"{self.backend}:{self.method}"
+
+    def to_json_dict(self, *, include_estimate: bool = True) -> dict[str, Any]:
+        """Plain-JSON form (NaN becomes None), the shape of `native.dataset.Result`'s plus
+        ``initial_cost`` and ``poses`` (n, 3) instead of ``trajectory``."""
+        out: dict[str, Any] = {
+            "backend": self.backend,
+            "method": self.method,
+            "cost": _json_float(self.cost),
+            "initial_cost": _json_float(self.initial_cost),
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "timings": {k: float(v) for k, v in self.timings.items()},
+            "notes": list(self.notes),
+            "trace": [r.to_json_dict() for r in self.trace],
+        }
+        if include_estimate:
+            out["poses"] = self.poses.tolist()
+            out["landmarks"] = self.landmarks.tolist()
+        return out
+
+
+def _json_float(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None

@@ -105,3 +105,14 @@ def test_unconverged_run_says_why() -> None:
     result = solve_pose_graph(wild, PoseGraphSolverConfig(max_iterations=3))
     assert not result.converged
     assert result.notes, "an unconverged run says why"
+
+
+def test_estimate_to_json_is_plain(graph) -> None:
+    import json
+
+    result = solve_pose_graph(graph)
+    doc = json.loads(json.dumps(result.to_json_dict()))
+    assert doc["backend"] == "native"
+    assert doc["method"] == "gn/cholmod"
+    assert len(doc["poses"]) == graph.n_poses
+    assert doc["iterations"] == len(doc["trace"]) == result.iterations
