@@ -50,6 +50,7 @@ class WhitenedGraph:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_sqrt", tuple(sqrt_information(t) for t in self.tables))
+        object.__setattr__(self, "_cache", {})  # the CSR structure of A, set by linearize
 
     @property
     def tables(self) -> tuple[FactorTable, FactorTable, FactorTable]:
@@ -113,10 +114,71 @@ def cost(wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray) -> float:
     return total
 
 
+RELATIVE_POSE_ZEROS = ((2, 0), (2, 1), (2, 3), (2, 4))
+"""Entries of a whitened 3x6 relative-pose block that are zero by construction: the theta
+rows of ``e_D_pose_i = -J Ad`` and ``e_D_pose_j = J`` are ``(0, 0, -1)`` and ``(0, 0, 1)``
+for every convention and derivative, and the upper-triangular ``R`` keeps them so. Left
+out of ``A`` (they would only add structural fill to ``A^T A``)."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Pattern:
+    """CSR structure of ``A`` and where each computed value goes in it."""
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    order: np.ndarray
+    """``data = values[order]``."""
+    keep: tuple[np.ndarray, ...]
+    """Per block kind, the flat (d * width) entries that are stored."""
+
+
+def _pattern(wg: WhitenedGraph, blocks: list[tuple[Any, ...]]) -> _Pattern:
+    """Row/column structure of `linearize`'s ``A``; the same at every linearization point."""
+    g = wg.graph
+    layout = g.layout
+    rows, cols, keeps = [], [], []
+    row0 = 0
+    for n, (e, _, J2, _, first, second) in enumerate(blocks):
+        k, d = e.shape
+        w2 = J2.shape[-1]
+        pose_second = n < len(blocks) - 2
+        keep = np.ones((d, 3 + w2), dtype=bool)
+        if pose_second and w2 == 3:
+            for r, c in RELATIVE_POSE_ZEROS:
+                keep[r, c] = False
+        keep = keep.ravel()
+        keeps.append(keep)
+        c2 = layout.pose_columns(second) if pose_second else layout.landmark_columns(second)
+        c = np.concatenate(
+            [layout.pose_columns(first)[:, None] + np.arange(3), c2[:, None] + np.arange(w2)],
+            axis=1,
+        )
+        r = row0 + d * np.arange(k)[:, None] + np.arange(d)
+        shape = (k, d, 3 + w2)
+        flat = (k, d * (3 + w2))
+        rows.append(np.broadcast_to(r[:, :, None], shape).reshape(flat)[:, keep].ravel())
+        cols.append(np.broadcast_to(c[:, None, :], shape).reshape(flat)[:, keep].ravel())
+        row0 += k * d
+    assert row0 == g.n_rows, (row0, g.n_rows)
+    row = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+    col = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
+    if wg.n_cols != layout.n_cols:  # fixed gauge: pose 0's columns are not unknowns
+        col = col - 3
+    stored = np.flatnonzero(col >= 0)
+    order = stored[np.lexsort((col[stored], row[stored]))]
+    indptr = np.zeros(g.n_rows + 1, dtype=np.int64)
+    np.cumsum(np.bincount(row[order], minlength=g.n_rows), out=indptr[1:])
+    return _Pattern(indptr, col[order].astype(np.int32), order, tuple(keeps))
+
+
 def linearize(
     wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray
 ) -> tuple[scipy.sparse.csr_array, np.ndarray]:
     """Whitened system ``A (n_rows, n_cols)``, ``b (n_rows,)`` at ``(poses, landmarks)``.
+
+    The CSR structure is computed at the first call and kept in ``wg`` (it does not depend
+    on the linearization point); later calls only fill in the values.
 
     Parameters
     ----------
@@ -130,43 +192,24 @@ def linearize(
     b : ndarray, shape (graph.n_rows,)
     """
     g = wg.graph
-    layout = g.layout
     assert poses.shape == (g.n_poses, 3), poses.shape
     assert landmarks.shape == (g.n_landmarks, 2), landmarks.shape
     blocks = residuals(wg, poses, landmarks)
-    rows, cols, vals, rhs = [], [], [], []
-    row0 = 0
-    second_is_pose = [True] * len(blocks)
-    second_is_pose[-2:] = [False, False]
-    for (e, J1, J2, R, first, second), pose_second in zip(blocks, second_is_pose, strict=True):
+    cache = wg._cache  # type: ignore[attr-defined]
+    if "pattern" not in cache:
+        cache["pattern"] = _pattern(wg, blocks)
+    pattern: _Pattern = cache["pattern"]
+    vals, rhs = [], []
+    for (e, J1, J2, R, _, _), keep in zip(blocks, pattern.keep, strict=True):
         k, d = e.shape
-        if k == 0:
-            continue
         R = np.broadcast_to(R, (k, d, d))
         block = R @ np.concatenate([J1, J2], axis=-1)  # (k, d, 3 + w2)
-        w2 = J2.shape[-1]
-        c2 = layout.pose_columns(second) if pose_second else layout.landmark_columns(second)
-        c = np.concatenate(
-            [
-                layout.pose_columns(first)[:, None] + np.arange(3),
-                c2[:, None] + np.arange(w2),
-            ],
-            axis=1,
-        )
-        r = row0 + d * np.arange(k)[:, None] + np.arange(d)
-        rows.append(np.broadcast_to(r[:, :, None], block.shape).ravel())
-        cols.append(np.broadcast_to(c[:, None, :], block.shape).ravel())
-        vals.append(block.ravel())
+        vals.append(block.reshape(k, keep.size)[:, keep].ravel())
         rhs.append(-np.einsum("kij,kj->ki", R, e).ravel())
-        row0 += k * d
-    assert row0 == g.n_rows, (row0, g.n_rows)
-    row = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
-    col = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
     val = np.concatenate(vals) if vals else np.zeros(0)
-    if g.gauge == "fixed" and g.n_poses:
-        keep = col >= 3
-        row, col, val = row[keep], col[keep] - 3, val[keep]
-    A = scipy.sparse.coo_array((val, (row, col)), shape=(g.n_rows, wg.n_cols)).tocsr()
+    A = scipy.sparse.csr_array(
+        (val[pattern.order], pattern.indices, pattern.indptr), shape=(g.n_rows, wg.n_cols)
+    )
     b = np.concatenate(rhs) if rhs else np.zeros(0)
     assert b.shape == (g.n_rows,)
     return A, b

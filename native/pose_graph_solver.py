@@ -10,7 +10,7 @@ solves the whitened least-squares problem and retracts::
 
 Stopping rules, in this order: a step that changes the cost by at most ``cost_tolerance``
 of it (converged); a step with ``||delta|| <= step_tolerance (step_tolerance + ||x||)``
-(converged); ``max_iterations`` linear solves (not converged). A Gauss-Newton step that
+(converged); ``max_iterations`` iterations (not converged). A Gauss-Newton step that
 raises the cost by more than ``cost_tolerance`` is reported (``accepted=False``), the
 previous iterate kept and the run ends unconverged; LM rejects it and raises lambda.
 
@@ -56,8 +56,13 @@ class PoseGraphSolverConfig:
     """Derivative of GTSAM's logmap in the Jacobians: ``exact``, or ``gtsam`` to reproduce
     GTSAM 4.3's cancelling formula (`native.pose_graph_factors.Derivative`)."""
     max_iterations: int = 100
-    """Most linear solves (LM's rejected tries included). The public files need 4-9 GN steps
-    from their own vertices; the margin is for poor starts, where LM may need dozens."""
+    """Most iterations, counted as GTSAM counts them: a Gauss-Newton step, or an LM
+    iteration ending in an accepted step (its rejected tries, each a linear solve in the
+    trace, included). The public files need 4-9 GN steps from their own vertices; the
+    margin is for poor starts, where LM may need hundreds (victoria_park: ~375)."""
+    max_rejections: int = 30
+    """LM gives up after this many rejected tries in a row (lambda then grew by
+    ``damping_factor ** 30``)."""
     cost_tolerance: float = 1e-13
     """Converged when a step changes the cost by at most this fraction of it. Far tighter
     than GTSAM's default ``relativeErrorTol = 1e-5`` so that the two backends are compared
@@ -155,6 +160,7 @@ def solve_pose_graph(
     damping = config.initial_damping
     converged = False
     iterations = 0
+    rejections = 0
     system: tuple[scipy.sparse.csr_array, np.ndarray] | None = None
     while iterations < config.max_iterations:
         t0 = time.perf_counter()
@@ -165,7 +171,6 @@ def solve_pose_graph(
         lhs, rhs = _damped(A, b, damping) if config.optimizer == "lm" else (A, b)
         delta = solve(lhs, rhs, config.method, reuse=reuse).x
         t2 = time.perf_counter()
-        iterations += 1
         trial = retract(wg, poses, landmarks, delta)
         trial_cost = _trial_cost(wg, *trial)
         t3 = time.perf_counter()
@@ -177,7 +182,7 @@ def solve_pose_graph(
         accepted = change >= -config.cost_tolerance * current
         trace.append(
             IterationRecord(
-                iteration=iterations,
+                iteration=iterations + 1,
                 cost_before=current,
                 cost_after=trial_cost if accepted else current,
                 step_norm=step_norm,
@@ -187,17 +192,22 @@ def solve_pose_graph(
             )
         )
         if not accepted:
+            rejections += 1
             if config.optimizer == "gn":
+                iterations += 1
                 notes.append(
                     f"Gauss-Newton step {iterations} raised the cost from {current:.9g} to "
                     f"{trial_cost:.9g}; stopped at the previous iterate (try --lm)"
                 )
                 break
             damping *= config.damping_factor
-            if damping > config.max_damping:
-                notes.append(f"LM lambda exceeded {config.max_damping:g}; no descent left")
+            if damping > config.max_damping or rejections >= config.max_rejections:
+                iterations += 1
+                notes.append(f"LM: no descent left (lambda {damping:g}, {rejections} rejections)")
                 break
             continue
+        iterations += 1
+        rejections = 0
         x_norm = math.sqrt(float(np.sum(poses**2) + np.sum(landmarks**2)))
         poses, landmarks = trial
         previous, current = current, trial_cost
@@ -210,7 +220,7 @@ def solve_pose_graph(
             converged = True
             break
     if not converged and iterations >= config.max_iterations:
-        notes.append(f"stopped after max_iterations = {config.max_iterations} linear solves")
+        notes.append(f"stopped after max_iterations = {config.max_iterations}")
     timings["total"] = time.perf_counter() - t_start
     return PoseGraphEstimate(
         backend="native",
