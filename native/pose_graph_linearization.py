@@ -145,20 +145,20 @@ def _pattern(wg: WhitenedGraph, blocks: list[tuple[Any, ...]]) -> _Pattern:
         pose_second = n < len(blocks) - 2
         keep = np.ones((d, 3 + w2), dtype=bool)
         if pose_second and w2 == 3:
-            for r, c in RELATIVE_POSE_ZEROS:
-                keep[r, c] = False
+            for entry in RELATIVE_POSE_ZEROS:
+                keep[entry] = False
         keep = keep.ravel()
         keeps.append(keep)
         c2 = layout.pose_columns(second) if pose_second else layout.landmark_columns(second)
-        c = np.concatenate(
+        block_cols = np.concatenate(
             [layout.pose_columns(first)[:, None] + np.arange(3), c2[:, None] + np.arange(w2)],
             axis=1,
         )
-        r = row0 + d * np.arange(k)[:, None] + np.arange(d)
+        block_rows = row0 + d * np.arange(k)[:, None] + np.arange(d)
         shape = (k, d, 3 + w2)
         flat = (k, d * (3 + w2))
-        rows.append(np.broadcast_to(r[:, :, None], shape).reshape(flat)[:, keep].ravel())
-        cols.append(np.broadcast_to(c[:, None, :], shape).reshape(flat)[:, keep].ravel())
+        rows.append(np.broadcast_to(block_rows[:, :, None], shape).reshape(flat)[:, keep].ravel())
+        cols.append(np.broadcast_to(block_cols[:, None, :], shape).reshape(flat)[:, keep].ravel())
         row0 += k * d
     assert row0 == g.n_rows, (row0, g.n_rows)
     row = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
