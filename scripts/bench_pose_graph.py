@@ -3,7 +3,9 @@
 Each (file, backend) runs in a fresh child process, so that its peak RSS is its own: read the
 file, build, solve to convergence from the same start (the file's vertices, else chained
 odometry). GTSAM's best configuration is the faster of Gauss-Newton with COLAMD and METIS
-(multifrontal Cholesky); native uses CHOLMOD. ``victoria_park.txt`` diverges under
+(multifrontal Cholesky), run two ways: built from our reading (``gtsam``, Python
+factor construction) and GTSAM alone (``gtsam_loader``: ``readG2o``/``load2D``, a prior,
+its optimizer, C++ throughout); native uses CHOLMOD. ``victoria_park.txt`` diverges under
 Gauss-Newton from its chained start, so both run ``--victoria-iterations`` LM iterations
 there and the chi2 they reached is printed. Also the readers' speed (lines/s) against
 GTSAM's own loaders on the same files.
@@ -45,6 +47,8 @@ def locate(name: str) -> Path:
 def _run(job: tuple[str, str, str, int]) -> dict[str, object]:
     """One end-to-end run in this (child) process."""
     name, backend, variant, lm_iterations = job
+    if backend == "gtsam_loader":
+        return _run_gtsam_loader(name, variant, lm_iterations)
     from native import io
 
     fmt, ignore = FILES[name]
@@ -82,6 +86,46 @@ def _run(job: tuple[str, str, str, int]) -> dict[str, object]:
     }
 
 
+def _run_gtsam_loader(name: str, ordering: str, lm_iterations: int) -> dict[str, object]:
+    """GTSAM alone: its own loader, a prior on the first pose, its optimizer (C++ throughout)."""
+    import gtsam
+
+    fmt, _ = FILES[name]
+    path = str(locate(name))
+    t0 = time.perf_counter()
+    graph, values = gtsam.readG2o(path, False) if fmt == "g2o" else gtsam.load2D(path)
+    t_read = time.perf_counter() - t0
+    keys = values.keys()
+    first = min(int(k) for k in keys if gtsam.Symbol(k).chr() == 0)
+    graph.add(
+        gtsam.PriorFactorPose2(
+            first, values.atPose2(first), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)
+        )
+    )
+    lm = name == "victoria_park.txt"
+    params = gtsam.LevenbergMarquardtParams() if lm else gtsam.GaussNewtonParams()
+    params.setMaxIterations(lm_iterations if lm else 100)
+    params.setRelativeErrorTol(0.0 if lm else 1e-14)
+    params.setAbsoluteErrorTol(0.0)
+    params.setOrderingType(ordering.upper())
+    optimizer = (
+        gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+        if lm
+        else gtsam.GaussNewtonOptimizer(graph, values, params)
+    )
+    result = optimizer.optimize()
+    total = time.perf_counter() - t0
+    return {
+        "read": t_read,
+        "solve": total - t_read,
+        "total": total,
+        "iterations": optimizer.iterations(),
+        "cost": 2.0 * graph.error(result),
+        "converged": True,
+        "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    }
+
+
 def _read_speed(name: str) -> tuple[float, float, int]:
     """Seconds of our reader and of GTSAM's loader on one file, and its line count."""
     import gtsam
@@ -112,7 +156,12 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|---|---|")
     for name in args.files:
         best: dict[str, tuple[str, dict[str, object]]] = {}
-        for backend, variants in (("native", ("cholmod",)), ("gtsam", ("colamd", "metis"))):
+        configs = (
+            ("native", ("cholmod",)),
+            ("gtsam", ("colamd", "metis")),
+            ("gtsam_loader", ("colamd", "metis")),
+        )
+        for backend, variants in configs:
             for variant in variants:
                 runs = []
                 for _ in range(args.repeats):
@@ -127,8 +176,9 @@ def main(argv: list[str] | None = None) -> int:
                     f"{run['peak_mb']:.0f} |",
                     flush=True,
                 )
-                if backend not in best or float(run["total"]) < float(best[backend][1]["total"]):  # type: ignore[arg-type]
-                    best[backend] = (variant, run)
+                side = "native" if backend == "native" else "gtsam"
+                if side not in best or float(run["total"]) < float(best[side][1]["total"]):  # type: ignore[arg-type]
+                    best[side] = (f"{backend} {variant}", run)
         ratio = float(best["gtsam"][1]["total"]) / float(best["native"][1]["total"])  # type: ignore[arg-type]
         print(f"| {name} | GTSAM best ({best['gtsam'][0]}) / native | | | | {ratio:.2f}x | | | |")
     print("\n| file | lines | ours s | GTSAM loader s | ours lines/s | GTSAM lines/s |")

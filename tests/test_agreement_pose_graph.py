@@ -164,3 +164,44 @@ def test_agreement_fixed_gauge() -> None:
     np.testing.assert_allclose(native.cost, gtsam_.cost, rtol=1e-10)
     np.testing.assert_allclose(native.poses, gtsam_.poses, rtol=0, atol=1e-7)
     np.testing.assert_allclose(native.cost, spec("simulation-pose-landmark.g2o")[2], rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "name", ["simulation-pose-landmark.g2o", "example.graph", "intel-sesync.g2o"]
+)
+def test_agreement_linearization_normal_equations(name: str) -> None:
+    """Per-factor linearization, summed: ``A^T A`` and ``A^T b`` of native's whitened system
+    against GTSAM's linearized graph (``GaussianFactorGraph.hessian`` in the natural =
+    native column order) at the start; whitening square roots may differ, these may not."""
+    import gtsam
+
+    from native.pose_graph_linearization import linearize, whiten
+
+    fmt, ignore, _ = spec(name)
+    graph = io.read(data_path(name), fmt, ignore_tags=ignore)
+    poses, landmarks = initial_values(graph)
+    A, b = linearize(whiten(graph, poses), poses, landmarks)
+    fg = build_graph(graph, poses)
+    ordering = gtsam.Ordering()
+    for k in range(graph.n_poses + graph.n_landmarks):
+        ordering.push_back(k)
+    H, eta = fg.linearize(to_values(graph, poses, landmarks)).hessian(ordering)
+    AtA = (A.T @ A).toarray()
+    scale = np.abs(AtA).max()
+    print(f"{name}: max |A^T A - H| {np.abs(AtA - H).max() / scale:.2e} (relative to max)")
+    np.testing.assert_allclose(AtA, H, rtol=0, atol=1e-12 * scale)
+    if name == "intel-sesync.g2o":
+        # SE-Sync's vertices are near the optimum: A^T b is a small sum of large terms, and
+        # GTSAM's Logmap cancellation (errors up to 5e-8 relative, 4.6e-13 m absolute, on
+        # rotation errors < 1e-6 rad) dominates it. Compare the residuals themselves.
+        from native.pose_graph_factors import relative_pose
+
+        rp = graph.relative_pose
+        ours = relative_pose(poses[rp.i], poses[rp.j], rp.z, jacobians=False)[0]
+        values = to_values(graph, poses, landmarks)
+        theirs = np.array([fg.at(k + 1).unwhitenedError(values) for k in range(rp.size)])
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=2e-12)
+        return
+    # A^T b carries the residuals, where GTSAM's Logmap cancellation shows (measured: 2e-10
+    # relative on simulation-pose-landmark, 2.8e-8 on two entries of example.graph)
+    np.testing.assert_allclose(A.T @ b, eta, rtol=2e-7, atol=1e-12 * np.abs(eta).max())
