@@ -166,13 +166,16 @@ def test_agreement_fixed_gauge() -> None:
     np.testing.assert_allclose(native.cost, spec("simulation-pose-landmark.g2o")[2], rtol=1e-6)
 
 
-@pytest.mark.parametrize(
-    "name", ["simulation-pose-landmark.g2o", "example.graph", "intel-sesync.g2o"]
-)
+@pytest.mark.parametrize("name", ["simulation-pose-landmark.g2o", "example.graph", "w100.graph"])
 def test_agreement_linearization_normal_equations(name: str) -> None:
     """Per-factor linearization, summed: ``A^T A`` and ``A^T b`` of native's whitened system
     against GTSAM's linearized graph (``GaussianFactorGraph.hessian`` in the natural =
-    native column order) at the start; whitening square roots may differ, these may not."""
+    native column order) at the start; whitening square roots may differ, these may not.
+
+    Compared with ``derivative='gtsam'`` (GTSAM 4.3's ``LogmapDerivative`` formula): then
+    they agree to rounding. With the exact derivative they differ by GTSAM's cancellation
+    (measured: w100 3.7e-7 relative in ``A^T A``, intel-sesync 5e-5), printed here.
+    """
     import gtsam
 
     from native.pose_graph_linearization import linearize, whiten
@@ -180,28 +183,21 @@ def test_agreement_linearization_normal_equations(name: str) -> None:
     fmt, ignore, _ = spec(name)
     graph = io.read(data_path(name), fmt, ignore_tags=ignore)
     poses, landmarks = initial_values(graph)
-    A, b = linearize(whiten(graph, poses), poses, landmarks)
     fg = build_graph(graph, poses)
     ordering = gtsam.Ordering()
     for k in range(graph.n_poses + graph.n_landmarks):
         ordering.push_back(k)
     H, eta = fg.linearize(to_values(graph, poses, landmarks)).hessian(ordering)
-    AtA = (A.T @ A).toarray()
-    scale = np.abs(AtA).max()
-    print(f"{name}: max |A^T A - H| {np.abs(AtA - H).max() / scale:.2e} (relative to max)")
-    np.testing.assert_allclose(AtA, H, rtol=0, atol=1e-12 * scale)
-    if name == "intel-sesync.g2o":
-        # SE-Sync's vertices are near the optimum: A^T b is a small sum of large terms, and
-        # GTSAM's Logmap cancellation (errors up to 5e-8 relative, 4.6e-13 m absolute, on
-        # rotation errors < 1e-6 rad) dominates it. Compare the residuals themselves.
-        from native.pose_graph_factors import relative_pose
-
-        rp = graph.relative_pose
-        ours = relative_pose(poses[rp.i], poses[rp.j], rp.z, jacobians=False)[0]
-        values = to_values(graph, poses, landmarks)
-        theirs = np.array([fg.at(k + 1).unwhitenedError(values) for k in range(rp.size)])
-        np.testing.assert_allclose(ours, theirs, rtol=0, atol=2e-12)
-        return
-    # A^T b carries the residuals, where GTSAM's Logmap cancellation shows (measured: 2e-10
-    # relative on simulation-pose-landmark, 2.8e-8 on two entries of example.graph)
-    np.testing.assert_allclose(A.T @ b, eta, rtol=2e-7, atol=1e-12 * np.abs(eta).max())
+    off_prior = np.ones(H.shape, dtype=bool)
+    off_prior[:3, :3] = False  # the 1e12 gauge prior would dwarf every other entry
+    gaps = {}
+    for derivative in ("gtsam", "exact"):
+        A, b = linearize(whiten(graph, poses, derivative=derivative), poses, landmarks)
+        AtA = (A.T @ A).toarray()
+        gaps[derivative] = (
+            float(np.abs(AtA - H)[off_prior].max() / np.abs(H[off_prior]).max()),
+            float(np.abs(A.T @ b - eta)[3:].max() / np.abs(eta[3:]).max()),
+        )
+    print(f"{name}: relative |A^T A - H|, |A^T b - eta|: {gaps}")
+    assert gaps["gtsam"][0] <= 1e-9
+    assert gaps["gtsam"][1] <= 1e-9
