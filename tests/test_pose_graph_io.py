@@ -234,3 +234,10 @@ def test_public_g2o_files_round_trip_exactly(name: str, tmp_path: Path) -> None:
 def test_w100_equiv_lines_need_ignore_tags() -> None:
     with pytest.raises(PoseGraphError, match=r"unknown tag\(s\) EQUIV \(line \d+\)"):
         io.read(data_path("w100.graph"), "toro")
+
+
+def test_missing_file_and_unknown_format_are_one_line_errors(tmp_path: Path) -> None:
+    with pytest.raises(PoseGraphError, match=r"missing\.g2o: cannot read"):
+        io.read(tmp_path / "missing.g2o")
+    with pytest.raises(PoseGraphError, match="unknown format 'sba'; choose one of g2o"):
+        read_text(G2O, fmt="sba")
