@@ -201,3 +201,17 @@ def test_agreement_linearization_normal_equations(name: str) -> None:
     print(f"{name}: relative |A^T A - H|, |A^T b - eta|: {gaps}")
     assert gaps["gtsam"][0] <= 1e-9
     assert gaps["gtsam"][1] <= 1e-9
+
+
+@pytest.mark.parametrize(
+    "name", ["simulation-pose-landmark.g2o", "intel-freiburg.g2o", "example.graph"]
+)
+def test_agreement_per_iteration_cost(name: str) -> None:
+    """Gauss-Newton's chi2 after each of the first iterations, native against GTSAM, to the
+    project's per-iteration tolerance (1e-6 relative); later iterations sit at the optimum."""
+    _, _, native, gtsam_ = solved(name)
+    n = min(4, len(native.trace), len(gtsam_.trace))
+    ours = np.array([r.cost_after for r in native.trace[:n]])
+    theirs = np.array([r.cost_after for r in gtsam_.trace[:n]])
+    print(f"{name}: per-iteration chi2 native {ours}, GTSAM {theirs}")
+    np.testing.assert_allclose(ours, theirs, rtol=1e-6)
