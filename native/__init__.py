@@ -25,13 +25,13 @@ from .linear_system import build_linear_system as build_linear_system
 from .linearization import cost as cost
 from .linearization import linearize as linearize
 from .noise import sqrt_information as sqrt_information
+from .noise import whiten as whiten
 from .pose_graph import FactorTable as FactorTable
 from .pose_graph import PoseGraph as PoseGraph
 from .pose_graph import PoseGraphError as PoseGraphError
 from .pose_graph import PoseGraphEstimate as PoseGraphEstimate
 from .pose_graph_solver import PoseGraphSolverConfig as PoseGraphSolverConfig
 from .pose_graph_solver import solve_pose_graph as solve_pose_graph
-from .noise import whiten as whiten
 from .solvers import METHODS as METHODS
 from .solvers import LinearSolution as LinearSolution
 from .solvers import ProblemTooLarge as ProblemTooLarge

@@ -156,29 +156,34 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|---|---|")
     for name in args.files:
         best: dict[str, tuple[str, dict[str, object]]] = {}
-        configs = (
-            ("native", ("cholmod",)),
-            ("gtsam", ("colamd", "metis")),
-            ("gtsam_loader", ("colamd", "metis")),
-        )
-        for backend, variants in configs:
-            for variant in variants:
-                runs = []
-                for _ in range(args.repeats):
-                    with ctx.Pool(1) as pool:
-                        runs.append(
-                            pool.apply(_run, ((name, backend, variant, args.victoria_iterations),))
-                        )
-                run = min(runs, key=lambda r: float(r["total"]))  # type: ignore[arg-type]
-                print(
-                    f"| {name} | {backend} | {variant} | {run['read']:.3f} | {run['solve']:.3f} | "
-                    f"{run['total']:.3f} | {run['iterations']} | {run['cost']:.10g} | "
-                    f"{run['peak_mb']:.0f} |",
-                    flush=True,
-                )
-                side = "native" if backend == "native" else "gtsam"
-                if side not in best or float(run["total"]) < float(best[side][1]["total"]):  # type: ignore[arg-type]
-                    best[side] = (f"{backend} {variant}", run)
+        configs = [
+            (backend, variant)
+            for backend, variants in (
+                ("native", ("cholmod",)),
+                ("gtsam", ("colamd", "metis")),
+                ("gtsam_loader", ("colamd", "metis")),
+            )
+            for variant in variants
+        ]
+        # repeats interleaved across configurations, so that a change of machine load
+        # during the run does not favour one side
+        runs: dict[tuple[str, str], list[dict[str, object]]] = {c: [] for c in configs}
+        for _ in range(args.repeats):
+            for backend, variant in configs:
+                with ctx.Pool(1) as pool:
+                    job = (name, backend, variant, args.victoria_iterations)
+                    runs[(backend, variant)].append(pool.apply(_run, (job,)))
+        for (backend, variant), done in runs.items():
+            run = min(done, key=lambda r: float(r["total"]))  # type: ignore[arg-type]
+            print(
+                f"| {name} | {backend} | {variant} | {run['read']:.3f} | {run['solve']:.3f} | "
+                f"{run['total']:.3f} | {run['iterations']} | {run['cost']:.10g} | "
+                f"{run['peak_mb']:.0f} |",
+                flush=True,
+            )
+            side = "native" if backend == "native" else "gtsam"
+            if side not in best or float(run["total"]) < float(best[side][1]["total"]):  # type: ignore[arg-type]
+                best[side] = (f"{backend} {variant}", run)
         ratio = float(best["gtsam"][1]["total"]) / float(best["native"][1]["total"])  # type: ignore[arg-type]
         print(f"| {name} | GTSAM best ({best['gtsam'][0]}) / native | | | | {ratio:.2f}x | | | |")
     print("\n| file | lines | ours s | GTSAM loader s | ours lines/s | GTSAM lines/s |")
