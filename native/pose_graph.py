@@ -30,7 +30,8 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
-from .dataset import Backend, DatasetError, IterationRecord
+from .dataset import DatasetError
+from .results import Backend, IterationRecord
 
 Format = Literal["g2o", "toro", "isam", "gtsam"]
 """File formats of `native.io` (see its docstring for the tags and noise conventions)."""

@@ -27,8 +27,8 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from native.dataset import IterationRecord
 from native.pose_graph import PoseGraph, PoseGraphError, PoseGraphEstimate
+from native.results import IterationRecord
 
 from .config import ORDERINGS, GtsamConfig
 from .optimize import _make_optimizer, optimizer_params

@@ -1,7 +1,7 @@
 """The course's timing tables, for native and GTSAM side by side on any dataset.
 
 For every dataset `run_bench` measures, with BLAS pinned to one thread (see
-`compare.machine`), each phase ``repeats`` times after ``warmup`` untimed runs:
+`compare.bench.machine`), each phase ``repeats`` times after ``warmup`` untimed runs:
 
 - ``load``: `native.load` of the file (the same loader feeds both pipelines);
 - native build: `native.build_linear_system` (linear model) or `native.linearize` at the
@@ -32,7 +32,7 @@ Why splu's COLAMD fills so much::
 JSON document (`BenchReport.to_json_dict`; every time in seconds, every size a count)::
 
     schema              "slam-xcheck.bench/1"
-    machine             compare.machine.MachineInfo.to_json_dict(): cpu_model, logical_cores,
+    machine             compare.bench.machine.MachineInfo.to_json_dict(): cpu_model, logical_cores,
                         usable_cores, memory_total_bytes, load_average, platform, python,
                         versions {dist: version|null}, blas [{library, blas, path, threads,
                         source}], blas_thread_limit, environment {var: value}
@@ -64,10 +64,9 @@ JSON document (`BenchReport.to_json_dict`; every time in seconds, every size a c
 from __future__ import annotations
 
 import gc
-import statistics
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -78,6 +77,7 @@ import scipy.sparse
 from native.dataset import Dataset, load
 from native.linear_system import build_linear_system
 from native.solvers import ProblemTooLarge, SolverUnavailable, available_methods, solve
+from native.timing import TimingStats, measure, phase_stats, time_call
 
 from .machine import DEFAULT_BLAS_THREADS, MachineInfo, machine_info, pinned_blas_threads
 
@@ -118,95 +118,6 @@ FASTEST = "fastest"
 
 
 # --------------------------------------------------------------------------------------
-# Timing
-# --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class TimingStats:
-    """Wall-clock samples of one measured thing."""
-
-    samples: tuple[float, ...]
-    """Each repeat's time [s], in the order measured."""
-
-    @property
-    def median(self) -> float:
-        """Median of the samples [s] (the number to quote: robust to a noisy neighbour)."""
-        return float(statistics.median(self.samples))
-
-    @property
-    def min(self) -> float:
-        """Fastest sample [s]."""
-        return float(min(self.samples))
-
-    @property
-    def max(self) -> float:
-        """Slowest sample [s]."""
-        return float(max(self.samples))
-
-    @property
-    def mean(self) -> float:
-        """Average [s]: the course's "average time"."""
-        return float(statistics.fmean(self.samples))
-
-    @classmethod
-    def of(cls, samples: Iterable[float]) -> TimingStats:
-        """Stats of the given samples (at least one)."""
-        values = tuple(float(s) for s in samples)
-        if not values:
-            raise ValueError("TimingStats needs at least one sample")
-        return cls(values)
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """``{median, min, max, mean, repeats, samples}``."""
-        return {
-            "median": self.median,
-            "min": self.min,
-            "max": self.max,
-            "mean": self.mean,
-            "repeats": len(self.samples),
-            "samples": list(self.samples),
-        }
-
-
-def time_call(fn: Callable[[], Any]) -> tuple[float, Any]:
-    """Run ``fn`` once after a garbage collection; ``(seconds, its return value)``."""
-    gc.collect()
-    t0 = time.perf_counter()
-    value = fn()
-    return time.perf_counter() - t0, value
-
-
-def measure(fn: Callable[[], Any], repeats: int, warmup: int = 0) -> tuple[TimingStats, Any]:
-    """Time ``fn`` ``repeats`` times after ``warmup`` untimed calls.
-
-    Returns
-    -------
-    stats : TimingStats
-    value
-        What the last call returned (its factor, nnz, ...).
-    """
-    if repeats < 1:
-        raise ValueError(f"repeats must be >= 1, got {repeats}")
-    value = None
-    for _ in range(warmup):
-        value = fn()
-    samples = []
-    for _ in range(repeats):
-        seconds, value = time_call(fn)
-        samples.append(seconds)
-    return TimingStats.of(samples), value
-
-
-def _phase_stats(timings: Sequence[Mapping[str, float]]) -> dict[str, TimingStats]:
-    """Per-phase stats from the ``timings`` dicts of repeated runs (phases seen in all)."""
-    if not timings:
-        return {}
-    names = [k for k in timings[0] if all(k in t for t in timings)]
-    return {k: TimingStats.of(t[k] for t in timings) for k in names}
-
-
-# --------------------------------------------------------------------------------------
 # Configuration and results
 # --------------------------------------------------------------------------------------
 
@@ -227,7 +138,7 @@ class BenchConfig:
     model: str | None = None
     """Measurement model for files that do not say (``--model``); None: from the file."""
     blas_threads: int | None = DEFAULT_BLAS_THREADS
-    """BLAS/OpenMP thread limit while timing (see `compare.machine.DEFAULT_BLAS_THREADS`);
+    """BLAS/OpenMP thread limit while timing (see `compare.bench.machine.DEFAULT_BLAS_THREADS`);
     None leaves the libraries' defaults."""
     end_to_end_native: tuple[str, ...] = (FASTEST, "lu_colamd")
     """Native methods timed end to end (``fastest`` = least median solve time)."""
@@ -579,7 +490,7 @@ def _bench_native(
         method,
         ordering,
         time=stats,
-        phases=_phase_stats(timings),
+        phases=phase_stats(timings),
         factor=factor,
         factor_nnz=nnz,
         iterations=iterations,
@@ -653,7 +564,7 @@ def _bench_gtsam(
                 # slam_gtsam's own total: after it, solve() re-eliminates once to count the
                 # factor's non-zeros for iterative optimizers, which is not GTSAM's work.
                 time=TimingStats.of(t["total"] for t in timings),
-                phases=_phase_stats(timings),
+                phases=phase_stats(timings),
                 factor=_gtsam_factor(gcfg),
                 factor_nnz=result.factor_nnz,
                 iterations=result.iterations,
