@@ -61,7 +61,7 @@ class WhitenedGraph:
     @property
     def sqrt_informations(self) -> tuple[np.ndarray, ...]:
         """``R_k`` per table, in the order of `tables`."""
-        return self._sqrt  # type: ignore[attr-defined,no-any-return]
+        return self._sqrt  # type: ignore[attr-defined]
 
     @property
     def n_cols(self) -> int:

@@ -36,6 +36,11 @@ from .optimize import _make_optimizer, optimizer_params
 POSE_GRAPH_OPTIMIZERS: tuple[str, ...] = ("gn", "lm", "dogleg")
 """GTSAM optimizers that apply to a pose graph."""
 
+GTSAM_STEP_NOISE = 1e-9
+"""Relative error increase up to which GTSAM's last iteration counts as converged: its
+``Pose2::Logmap`` cancellation makes the error noisy at ~1e-10 relative near the optimum
+(intel-freiburg: +3e-11 at GN's last step), so a larger increase is a real one."""
+
 
 def pose_key(graph: PoseGraph, i: int) -> int:
     """GTSAM key of pose index ``i``."""
@@ -252,7 +257,7 @@ def solve_pose_graph_gtsam(
                 )
             )
             if gtsam.checkConvergence(params, error, new_error):
-                converged = new_error <= error * (1 + 1e-12)
+                converged = new_error <= error * (1 + GTSAM_STEP_NOISE)
                 if not converged:
                     notes.append(f"GTSAM {config.optimizer} stopped on an error increase")
                 break
@@ -371,7 +376,7 @@ def compare_with_gtsam_loader(graph: PoseGraph, path: str | Path | None = None) 
             continue
         worst = 0.0
         for f, k in zip(factors, ours_idx, strict=True):
-            e_theirs = f.error(values)  # type: ignore[attr-defined]
+            e_theirs = f.error(values)
             e_ours = mine.at(k).error(ours_v)
             worst = max(worst, abs(e_ours - e_theirs) / max(1.0, abs(e_ours)))
         differences[kind] = worst

@@ -20,6 +20,7 @@ from ..errors import UsageError
 
 SCHEMAS: dict[str, str] = {
     "solve": "slam-xcheck.solve/1",
+    "solve_pose_graph": "slam-xcheck.solve-pose-graph/1",
     "compare": "slam-xcheck.compare/1",
     "homework": "slam-xcheck.homework/1",
     "bench": "slam-xcheck.bench/1",

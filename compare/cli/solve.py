@@ -7,6 +7,10 @@
                       [--prior unit|odom] [--blas-threads N] [--show]
                       [--gauss-newton] [--lm] [--max-iterations N]
 
+A pose-graph file (g2o, TORO, iSAM, GTSAM text formats: any ``DATA`` that is not ``.npz``,
+or any ``--format``) is read by `native.io` and solved by `compare.cli.pose_graph_solve`
+(its own options and JSON document, documented there).
+
 Prints the solve table (`native.summary.solve_table`): per method the median/min/max solve
 time over K repeats, nnz of the factor, the final cost and the RMSE of poses and landmarks
 against ground truth. ``--plot DIR`` writes ``estimate.png`` and one
@@ -63,7 +67,7 @@ import numpy as np
 
 import slam_gtsam
 from compare.bench.machine import pinned_blas_threads
-from compare.cli import EXIT_OK, UsageError
+from compare.cli import EXIT_OK, UsageError, pose_graph_solve
 from compare.cli.output import write_json
 from native.dataset import MODELS, Dataset, Result, load
 from native.gauss_newton import GaussNewtonConfig
@@ -79,7 +83,11 @@ BACKENDS = ("native", "gtsam")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``slam-xcheck solve``."""
-    parser.add_argument("data", type=Path, help="dataset .npz (course schema)")
+    parser.add_argument(
+        "data",
+        type=Path,
+        help="dataset .npz (course schema), or a pose-graph file (.g2o, or any with --format)",
+    )
     parser.add_argument(
         "--method",
         nargs="+",
@@ -152,6 +160,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help=f"most Gauss-Newton steps (default {GaussNewtonConfig.max_iterations})",
     )
+    pose_graph_solve.add_arguments(parser)
 
 
 def solve_native(
@@ -275,6 +284,8 @@ def to_json_document(
 
 def run(args: argparse.Namespace) -> int:
     """Load, solve with each method, print the table, write figures and JSON."""
+    if pose_graph_solve.is_pose_graph(args):
+        return pose_graph_solve.run(args)
     if args.backend == "gtsam" and args.method is not None:
         raise UsageError(
             "--method picks native solvers; with --backend gtsam use --optimizer, --ordering "

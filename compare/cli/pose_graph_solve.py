@@ -1,0 +1,168 @@
+"""``slam-xcheck solve`` on planar pose-graph files: g2o, TORO, iSAM or GTSAM text formats.
+
+::
+
+    slam-xcheck solve FILE [--format g2o|toro|isam|gtsam] [--ignore-tags T ...]
+                      [--gauge prior|fixed] [--convention gtsam|g2o] [--initial file|chordal]
+                      [--method M ...] [--lm] [--max-iterations N]
+                      [--backend gtsam [--optimizer gn|lm|dogleg ...] [--ordering ...]
+                       [--linear-solver ...]] [--json FILE]
+
+A ``DATA`` that is not ``.npz``, or any ``--format``, selects this path (`is_pose_graph`).
+The format is inferred only from a ``.g2o`` suffix (`native.io`). Native results are
+Gauss-Newton (``--lm``: Levenberg-Marquardt) with each ``--method`` as the linear solver;
+GTSAM results one per optimizer x ordering x linear solver. Both start from the same
+values: the file's vertices (chained odometry without them) or ``--initial chordal``.
+
+JSON output (``--json FILE``)::
+
+    {
+      "dataset": {"name", "path", "format", "n_poses", "n_landmarks", "n_relative_pose",
+                  "n_landmark_xy", "n_bearing_range", "gauge", "notes"},
+      "results": [                     # PoseGraphEstimate.to_json_dict(), one per run
+        {"backend", "method", "cost",  # chi2 = sum ||R e||^2 = 2 GTSAM error
+         "initial_cost", "iterations", "converged", "timings", "notes", "trace",
+         "poses": [[x, y, theta], ...], "landmarks": [[x, y], ...]}
+      ]
+    }
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from native import io
+from native.chordal import chordal_initialization
+from native.pose_graph import FORMATS, GAUGES, PoseGraph, PoseGraphEstimate
+from native.pose_graph_factors import CONVENTIONS
+from native.pose_graph_init import initial_values
+from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
+from native.solvers import METHODS
+
+from . import EXIT_OK, UsageError
+from .output import write_json
+
+COURSE_SUFFIX = ".npz"
+"""Files with this suffix are course-schema datasets; everything else is a pose graph."""
+
+
+def is_pose_graph(args: argparse.Namespace) -> bool:
+    """Whether ``args.data`` is a pose-graph file (a ``--format``, or not ``.npz``)."""
+    return args.format is not None or Path(args.data).suffix.lower() != COURSE_SUFFIX
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The pose-graph options of ``slam-xcheck solve``."""
+    group = parser.add_argument_group("pose-graph files (g2o, TORO, iSAM, GTSAM)")
+    group.add_argument(
+        "--format",
+        choices=FORMATS,
+        help="file format; inferred only from .g2o (EDGE2 is information in toro, "
+        "square-root information in isam, covariance in gtsam)",
+    )
+    group.add_argument("--ignore-tags", nargs="+", default=(), metavar="T", help="tags to skip")
+    group.add_argument("--gauge", choices=GAUGES, default="prior", help="anchor of pose 0")
+    group.add_argument(
+        "--convention",
+        choices=CONVENTIONS,
+        default="gtsam",
+        help="relative-pose residual: GTSAM's Logmap or g2o's (x, y, theta) (native only)",
+    )
+    group.add_argument(
+        "--initial",
+        choices=("file", "chordal"),
+        default="file",
+        help="start: the file's vertices (else chained odometry), or chordal initialization",
+    )
+
+
+def _start(graph: PoseGraph, initial: str) -> tuple[np.ndarray, np.ndarray]:
+    return chordal_initialization(graph) if initial == "chordal" else initial_values(graph)
+
+
+def solve_all(graph: PoseGraph, args: argparse.Namespace) -> list[PoseGraphEstimate]:
+    """Every run the arguments ask for, from one start."""
+    start = _start(graph, args.initial)
+    if args.backend == "native":
+        methods = args.method or ["cholmod"]
+        unknown = [m for m in methods if m not in METHODS]
+        if unknown:
+            raise UsageError(f"unknown method {unknown[0]!r}; choose from {', '.join(METHODS)}")
+        return [
+            solve_pose_graph(
+                graph,
+                PoseGraphSolverConfig(
+                    optimizer="lm" if args.lm else "gn",
+                    method=m,
+                    convention=args.convention,
+                    max_iterations=args.max_iterations,
+                ),
+                initial=start,
+            )
+            for m in methods
+        ]
+    import slam_gtsam
+
+    optimizers = args.optimizer or ["gn"]
+    if "direct" in optimizers:
+        raise UsageError("optimizer 'direct' solves the linear model only; use gn, lm or dogleg")
+    return [
+        slam_gtsam.solve_pose_graph_gtsam(
+            graph,
+            slam_gtsam.PoseGraphGtsamConfig(
+                optimizer=o, ordering=r, linear_solver=s, max_iterations=args.max_iterations
+            ),
+            initial=start,
+        )
+        for o in optimizers
+        for r in args.ordering
+        for s in args.linear_solver
+    ]
+
+
+def to_json_document(graph: PoseGraph, results: list[PoseGraphEstimate]) -> dict[str, Any]:
+    """The ``--json`` document (module docstring)."""
+    return {
+        "dataset": {
+            "name": graph.name,
+            "path": None if graph.path is None else str(graph.path),
+            "format": graph.source_format,
+            "n_poses": graph.n_poses,
+            "n_landmarks": graph.n_landmarks,
+            "n_relative_pose": graph.relative_pose.size,
+            "n_landmark_xy": graph.landmark_xy.size,
+            "n_bearing_range": graph.bearing_range.size,
+            "gauge": graph.gauge,
+            "notes": list(graph.notes),
+        },
+        "results": [r.to_json_dict() for r in results],
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    """Read the file, solve it as asked, print one line per run, write JSON."""
+    if args.convention != "gtsam" and args.backend == "gtsam":
+        raise UsageError("--convention g2o is a native option (GTSAM's factors use its Logmap)")
+    graph = io.read(args.data, args.format, ignore_tags=args.ignore_tags, gauge=args.gauge)
+    print(graph.summary())
+    for note in graph.notes:
+        print(f"  {note}")
+    if args.initial == "chordal":
+        print("  start: chordal initialization (native.chordal), the same for every run")
+    results = solve_all(graph, args)
+    for r in results:
+        state = "converged" if r.converged else "NOT converged"
+        print(
+            f"{r.label}: chi2 {r.cost:.10g} (start {r.initial_cost:.6g}), {r.iterations} "
+            f"iterations, {state}, {r.timings.get('total', float('nan')):.3f} s"
+        )
+        for note in r.notes:
+            print(f"  {note}")
+    if args.json is not None:
+        write_json(args.json, "solve_pose_graph", to_json_document(graph, results), indent=1)
+        print(f"wrote {args.json}")
+    return EXIT_OK
