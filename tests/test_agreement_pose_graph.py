@@ -215,3 +215,26 @@ def test_agreement_per_iteration_cost(name: str) -> None:
     theirs = np.array([r.cost_after for r in gtsam_.trace[:n]])
     print(f"{name}: per-iteration chi2 native {ours}, GTSAM {theirs}")
     np.testing.assert_allclose(ours, theirs, rtol=1e-6)
+
+
+def test_agreement_victoria_park_levenberg_marquardt() -> None:
+    """victoria_park from chained odometry: Gauss-Newton's first step raises chi2 6x on both
+    backends; LM iterations counted alike reach the same chi2 after 30 (measured
+    237778.15 native, 237778.13-18 GTSAM by ordering: LM is not run to convergence here,
+    ~375 GTSAM iterations)."""
+    _skip_slow("victoria_park.txt")
+    graph = io.read(data_path("victoria_park.txt"), "gtsam")
+    start = initial_values(graph)
+    native = solve_pose_graph(
+        graph, PoseGraphSolverConfig(optimizer="lm", max_iterations=30), initial=start
+    )
+    gtsam_ = solve_pose_graph_gtsam(
+        graph, PoseGraphGtsamConfig(optimizer="lm", max_iterations=30), initial=start
+    )
+    print(
+        f"victoria_park after 30 LM iterations: native {native.cost:.10g}, GTSAM {gtsam_.cost:.10g}"
+    )
+    np.testing.assert_allclose(native.cost, gtsam_.cost, rtol=1e-5)
+    gn = solve_pose_graph(graph, initial=start)
+    assert not gn.converged
+    assert any("raised the cost" in n for n in gn.notes)
