@@ -387,3 +387,24 @@ def compare_with_gtsam_loader(graph: PoseGraph, path: str | Path | None = None) 
         max_error_difference=differences,
         max_value_difference=max_value,
     )
+
+
+def marginals_gtsam(
+    graph: PoseGraph,
+    poses: np.ndarray,
+    landmarks: np.ndarray,
+    pose_indices: np.ndarray | None = None,
+    landmark_indices: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """GTSAM's ``Marginals`` at ``(poses, landmarks)``: covariances (p, 3, 3), (q, 2, 2) of
+    the selected poses and landmarks (default all), in GTSAM's tangent coordinates."""
+    values = to_values(graph, poses, landmarks)
+    marginals = gtsam.Marginals(build_graph(graph, poses), values)
+    pi = range(graph.n_poses) if pose_indices is None else pose_indices
+    li = range(graph.n_landmarks) if landmark_indices is None else landmark_indices
+    pose_cov = [marginals.marginalCovariance(pose_key(graph, int(i))) for i in pi]
+    lm_cov = [marginals.marginalCovariance(landmark_key(graph, int(j))) for j in li]
+    return (
+        np.array(pose_cov, dtype=float).reshape(-1, 3, 3),
+        np.array(lm_cov, dtype=float).reshape(-1, 2, 2),
+    )

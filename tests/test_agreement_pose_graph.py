@@ -238,3 +238,28 @@ def test_agreement_victoria_park_levenberg_marquardt() -> None:
     gn = solve_pose_graph(graph, initial=start)
     assert not gn.converged
     assert any("raised the cost" in n for n in gn.notes)
+
+
+@pytest.mark.parametrize(
+    "name", ["simulation-pose-landmark.g2o", "example.graph", "intel-sesync.g2o"]
+)
+def test_agreement_marginals(name: str) -> None:
+    """Marginal covariances at the native optimum, native against GTSAM's Marginals, to the
+    project's marginals tolerance (1e-6 relative to the largest entry of each block); with
+    GTSAM's LogmapDerivative formula (``derivative='gtsam'``) for like-for-like Jacobians."""
+    from native.pose_graph_linearization import whiten
+    from native.pose_graph_marginals import marginal_covariances
+    from slam_gtsam.pose_graph import marginals_gtsam
+
+    graph, start, native, _ = solved(name)
+    pick = np.unique(np.linspace(0, graph.n_poses - 1, 25).astype(int))
+    lms = np.arange(min(graph.n_landmarks, 10))
+    wg = whiten(graph, start[0], derivative="gtsam")
+    ours = marginal_covariances(wg, native.poses, native.landmarks, pick, lms)
+    theirs = marginals_gtsam(graph, native.poses, native.landmarks, pick, lms)
+    worst = 0.0
+    for a, b in zip(ours, theirs, strict=True):
+        for x, y in zip(a, b, strict=True):
+            worst = max(worst, float(np.abs(x - y).max() / np.abs(y).max()))
+    print(f"{name}: marginals, max relative block difference {worst:.2e}")
+    assert worst <= 1e-6

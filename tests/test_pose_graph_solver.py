@@ -116,3 +116,24 @@ def test_estimate_to_json_is_plain(graph) -> None:
     assert doc["method"] == "gn/cholmod"
     assert len(doc["poses"]) == graph.n_poses
     assert doc["iterations"] == len(doc["trace"]) == result.iterations
+
+
+@pytest.mark.parametrize("gauge", ["prior", "fixed"])
+def test_marginals_are_blocks_of_the_dense_inverse(graph, gauge: str) -> None:
+    from native.pose_graph_marginals import marginal_covariances
+
+    g = dataclasses.replace(graph, gauge=gauge)
+    result = solve_pose_graph(g)
+    wg = whiten(g, g.poses)
+    A, _ = linearize(wg, result.poses, result.landmarks)
+    inverse = np.linalg.inv((A.T @ A).toarray())
+    pose_cov, lm_cov = marginal_covariances(wg, result.poses, result.landmarks)
+    shift = 3 if gauge == "fixed" else 0
+    for i in range(1, g.n_poses):
+        c = 3 * i - shift
+        np.testing.assert_allclose(pose_cov[i], inverse[c : c + 3, c : c + 3], rtol=1e-9)
+    for j in range(g.n_landmarks):
+        c = 3 * g.n_poses + 2 * j - shift
+        np.testing.assert_allclose(lm_cov[j], inverse[c : c + 2, c : c + 2], rtol=1e-9)
+    if gauge == "fixed":
+        np.testing.assert_array_equal(pose_cov[0], np.zeros((3, 3)))
