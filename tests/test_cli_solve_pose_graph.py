@@ -76,3 +76,15 @@ def test_bad_pose_graph_file_is_one_line_exit_2(
     path.write_text(text)
     code, _, err = run_cli(capsys, "solve", path, *args)
     assert_one_line_error(code, err, *fragments)
+
+
+def test_solve_plot_draws_poses_with_headings(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    code, stdout, err = run_cli(
+        capsys, "solve", data_path("simulation-pose-landmark.g2o"), "--plot", tmp_path
+    )
+    assert code == 0, err
+    png = tmp_path / "simulation-pose-landmark_poses.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"wrote {png}" in stdout

@@ -6,13 +6,15 @@
                       [--gauge prior|fixed] [--convention gtsam|g2o] [--initial file|chordal]
                       [--method M ...] [--lm] [--max-iterations N]
                       [--backend gtsam [--optimizer gn|lm|dogleg ...] [--ordering ...]
-                       [--linear-solver ...]] [--json FILE]
+                       [--linear-solver ...]] [--json FILE] [--plot DIR]
 
 A ``DATA`` that is not ``.npz``, or any ``--format``, selects this path (`is_pose_graph`).
 The format is inferred only from a ``.g2o`` suffix (`native.io`). Native results are
 Gauss-Newton (``--lm``: Levenberg-Marquardt) with each ``--method`` as the linear solver;
 GTSAM results one per optimizer x ordering x linear solver. Both start from the same
 values: the file's vertices (chained odometry without them) or ``--initial chordal``.
+``--plot DIR`` writes ``<name>_poses.png``: every estimate with heading arrows, landmarks,
+loop closures, and the start.
 
 JSON output (``--json FILE``)::
 
@@ -162,6 +164,12 @@ def run(args: argparse.Namespace) -> int:
         )
         for note in r.notes:
             print(f"  {note}")
+    if args.plot is not None:
+        from native.pose_graph_plots import write_pose_graph_figure
+
+        start = _start(graph, args.initial)[0]
+        figure = Path(args.plot) / f"{graph.name}_poses.png"
+        print(f"wrote {write_pose_graph_figure(figure, graph, results, start)}")
     if args.json is not None:
         write_json(args.json, "solve_pose_graph", to_json_document(graph, results), indent=1)
         print(f"wrote {args.json}")
