@@ -8,7 +8,8 @@
                       [--backend gtsam [--optimizer gn|lm|dogleg ...] [--ordering ...]
                        [--linear-solver ...]] [--json FILE] [--plot DIR]
 
-A ``DATA`` that is not ``.npz``, or any ``--format``, selects this path (`is_pose_graph`).
+A ``DATA`` ending in ``.g2o``, ``.graph`` or ``.txt``, or any ``--format``, selects this
+path (`is_pose_graph`).
 The format is inferred only from a ``.g2o`` suffix (`native.io`). Native results are
 Gauss-Newton (``--lm``: Levenberg-Marquardt) with each ``--method`` as the linear solver;
 GTSAM results one per optimizer x ordering x linear solver. Both start from the same
@@ -48,13 +49,15 @@ from native.solvers import METHODS
 from . import EXIT_OK, UsageError
 from .output import write_json
 
-COURSE_SUFFIX = ".npz"
-"""Files with this suffix are course-schema datasets; everything else is a pose graph."""
+POSE_GRAPH_SUFFIXES = (".g2o", ".graph", ".txt")
+"""Suffixes of the pose-graph files in circulation (g2o; TORO/GTSAM ``.graph``; iSAM and
+GTSAM ``.txt``). Only ``.g2o`` also fixes the format; the others need ``--format``."""
 
 
 def is_pose_graph(args: argparse.Namespace) -> bool:
-    """Whether ``args.data`` is a pose-graph file (a ``--format``, or not ``.npz``)."""
-    return args.format is not None or Path(args.data).suffix.lower() != COURSE_SUFFIX
+    """Whether ``args.data`` is a pose-graph file: a ``--format``, or one of
+    `POSE_GRAPH_SUFFIXES` (anything else goes to the course-schema loader and its errors)."""
+    return args.format is not None or Path(args.data).suffix.lower() in POSE_GRAPH_SUFFIXES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

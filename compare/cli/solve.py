@@ -7,8 +7,8 @@
                       [--prior unit|odom] [--blas-threads N] [--show]
                       [--gauss-newton] [--lm] [--max-iterations N]
 
-A pose-graph file (g2o, TORO, iSAM, GTSAM text formats: any ``DATA`` that is not ``.npz``,
-or any ``--format``) is read by `native.io` and solved by `compare.cli.pose_graph_solve`
+A pose-graph file (g2o, TORO, iSAM, GTSAM text formats: ``.g2o``, ``.graph``, ``.txt``,
+or any file with ``--format``) is read by `native.io` and solved by `compare.cli.pose_graph_solve`
 (its own options and JSON document, documented there).
 
 Prints the solve table (`native.summary.solve_table`): per method the median/min/max solve
