@@ -53,11 +53,13 @@ from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.cli.output import write_json
+from compare.cli.pose_graph_solve import POSE_GRAPH_SUFFIXES
 from compare.config import load_tolerances, parse_overrides
 from compare.faults import catalogue_table, fault_json_dict, get_fault
 from compare.pipeline import DatasetComparison, compare_dataset
 from compare.tolerances import Tolerances
 from native.dataset import MODELS, Dataset, load
+from native.pose_graph import FORMATS
 from native.solvers import METHODS, available_methods
 from slam_gtsam import GtsamConfig
 
@@ -80,7 +82,21 @@ def main_job_argv() -> list[str]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``slam-xcheck compare``."""
-    parser.add_argument("data", nargs="*", type=Path, metavar="DATA", help="dataset .npz files")
+    parser.add_argument(
+        "data",
+        nargs="*",
+        type=Path,
+        metavar="DATA",
+        help="dataset .npz files, or pose-graph files (.g2o, .graph, .txt; see --format)",
+    )
+    parser.add_argument(
+        "--format",
+        choices=FORMATS,
+        help="pose-graph file format (inferred only from .g2o); selects the pose-graph checks",
+    )
+    parser.add_argument(
+        "--ignore-tags", nargs="+", default=(), metavar="T", help="pose-graph tags to skip"
+    )
     parser.add_argument("--model", choices=MODELS, help="measurement model (default: per file)")
     parser.add_argument(
         "--drop-unobserved", action="store_true", help="drop landmarks no observation sees"
@@ -228,6 +244,15 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     methods = _methods(args.methods)
+    graphs = [
+        p
+        for p in args.data
+        if args.format is not None or Path(p).suffix.lower() in POSE_GRAPH_SUFFIXES
+    ]
+    if graphs:
+        if len(graphs) != len(args.data):
+            raise UsageError("pass pose-graph files and .npz datasets in separate runs")
+        return _run_pose_graphs(args, methods)
     if args.marginals < 0:
         raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
     tol = load_tolerances(overrides=parse_overrides(args.tol))
@@ -282,6 +307,43 @@ def run(args: argparse.Namespace) -> int:
         command = "slam-xcheck " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
         path = write_report(comparisons, args.report, tol=tol, command=command, progress=_progress)
         print(f"wrote {path}")
+    return EXIT_OK if passed else EXIT_DISAGREE
+
+
+def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) -> int:
+    """`compare.checks.pose_graph.compare_pose_graph` on every file; exit 0 when all agree."""
+    from compare.checks.pose_graph import compare_pose_graph
+    from native import io
+
+    if args.report is not None or args.inject is not None:
+        raise UsageError("--report and --inject apply to .npz datasets only (not pose graphs)")
+    tol = load_tolerances(overrides=parse_overrides(args.tol))
+    comparisons = []
+    for k, path in enumerate(args.data, 1):
+        graph = io.read(path, args.format, ignore_tags=args.ignore_tags)
+        _progress(f"[{k}/{len(args.data)}] {graph.name}: comparing ...")
+        comparison = compare_pose_graph(graph, tol, methods or ("cholmod",))
+        _progress(
+            f"[{k}/{len(args.data)}] {graph.name}: "
+            f"{'agree' if comparison.passed else 'DISAGREE'} ({comparison.seconds:.2f} s)"
+        )
+        comparisons.append(comparison)
+        print(comparison.table())
+        print()
+    passed = all(c.passed for c in comparisons)
+    n_bad = sum(not c.passed for c in comparisons)
+    print(
+        f"{len(comparisons)} pose graph(s): "
+        + ("everything agrees" if passed else f"{n_bad} disagree(s)")
+    )
+    if args.json is not None:
+        document = {
+            "passed": passed,
+            "tolerances": tol.to_json_dict(),
+            "pose_graphs": [c.to_json_dict() for c in comparisons],
+        }
+        write_json(args.json, "compare_pose_graph", document)
+        print(f"wrote {args.json}")
     return EXIT_OK if passed else EXIT_DISAGREE
 
 

@@ -22,6 +22,7 @@ SCHEMAS: dict[str, str] = {
     "solve": "slam-xcheck.solve/1",
     "solve_pose_graph": "slam-xcheck.solve-pose-graph/1",
     "compare": "slam-xcheck.compare/1",
+    "compare_pose_graph": "slam-xcheck.compare-pose-graph/1",
     "homework": "slam-xcheck.homework/1",
     "bench": "slam-xcheck.bench/1",
     "scaling": "slam-xcheck.scaling/1",

@@ -1,0 +1,190 @@
+"""Native against GTSAM on a planar pose graph: costs, shape and headings after aligning at
+pose 0, landmarks, and GTSAM's own reading of the file.
+
+GTSAM's Gauss-Newton is itself limited near the optimum on some public graphs (its
+``Pose2::Logmap``/``LogmapDerivative`` cancel for small rotation errors: intel-freiburg
+stops 1.4e-6 m and 1.2e-10 relative in chi2 from the true optimum). So every run is also
+checked against GTSAM's *own error function*: ``optimality`` holds when GTSAM's chi2 at the
+native estimate is no higher than at GTSAM's estimate. A shape or cost difference beyond
+the tolerances then passes as ``GTSAM-limited`` (up to `GTSAM_LIMITED_SHAPE` and
+`GTSAM_LIMITED_COST`) only if ``optimality`` shows that GTSAM, not native, is off — and the
+table says so.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from compare.tolerances import Tolerances
+from native import se2
+from native.pose_graph import PoseGraph, PoseGraphEstimate
+from native.pose_graph_factors import Convention
+from native.pose_graph_init import initial_values
+from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
+from slam_gtsam.pose_graph import (
+    LoaderComparison,
+    build_graph,
+    compare_with_gtsam_loader,
+    loader_for,
+    solve_pose_graph_gtsam,
+    to_values,
+)
+
+GTSAM_LIMITED_SHAPE = 1e-4
+"""Largest shape/heading difference [m, rad] accepted as GTSAM's own imprecision (measured
+worst: 7.7e-6 m on w10000, 3.9e-6 m on intel-sesync); beyond it a difference fails."""
+GTSAM_LIMITED_COST = 1e-8
+"""Largest relative chi2 difference accepted as GTSAM's imprecision (measured 1.2e-10)."""
+
+
+@dataclass(frozen=True)
+class PoseGraphCheck:
+    """One check of one native run against the GTSAM reference."""
+
+    run: str
+    """Label of the native run."""
+    name: str
+    """``cost``, ``shape``, ``heading``, ``landmarks``, ``optimality`` or ``reader``."""
+    value: float
+    """Measured difference (relative for cost/optimality, m or rad otherwise)."""
+    tolerance: float
+    """Its tolerance."""
+    passed: bool
+    """Whether it holds (a GTSAM-limited difference passes, see the module docstring)."""
+    detail: str = ""
+    """``GTSAM-limited`` or a remark."""
+
+
+@dataclass(frozen=True, eq=False)
+class PoseGraphComparison:
+    """The outcome of `compare_pose_graph`."""
+
+    graph: PoseGraph
+    reference: PoseGraphEstimate
+    """GTSAM Gauss-Newton, COLAMD, multifrontal Cholesky."""
+    runs: tuple[PoseGraphEstimate, ...]
+    """Native Gauss-Newton, one per linear solver."""
+    checks: tuple[PoseGraphCheck, ...]
+    loader: LoaderComparison | None = None
+    """GTSAM's own reading of the file, where its loader reads the format as we do."""
+    seconds: float = 0.0
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def passed(self) -> bool:
+        """Every check holds."""
+        return all(c.passed for c in self.checks)
+
+    def table(self) -> str:
+        """The checks as an aligned text table."""
+        lines = [
+            f"{self.graph.summary()}",
+            f"  reference {self.reference.label}: "
+            f"chi2 {self.reference.cost:.10g} ({self.reference.iterations} iterations)",
+        ]
+        for run in self.runs:
+            lines.append(f"  {run.label}: chi2 {run.cost:.10g} ({run.iterations} iterations)")
+        lines.append(f"  {'run':<28} {'check':<11} {'value':>10} {'tolerance':>10}  verdict")
+        for c in self.checks:
+            verdict = ("ok" if c.passed else "DISAGREE") + (f" ({c.detail})" if c.detail else "")
+            lines.append(
+                f"  {c.run:<28} {c.name:<11} {c.value:>10.2e} {c.tolerance:>10.1e}  {verdict}"
+            )
+        lines += [f"  {n}" for n in self.notes]
+        return "\n".join(lines)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {
+            "name": self.graph.name,
+            "path": None if self.graph.path is None else str(self.graph.path),
+            "format": self.graph.source_format,
+            "n_poses": self.graph.n_poses,
+            "n_landmarks": self.graph.n_landmarks,
+            "n_factors": self.graph.n_factors,
+            "passed": self.passed,
+            "seconds": self.seconds,
+            "reference": self.reference.to_json_dict(include_estimate=False),
+            "runs": [r.to_json_dict(include_estimate=False) for r in self.runs],
+            "checks": [c.__dict__ for c in self.checks],
+            "notes": list(self.notes),
+        }
+
+
+def _aligned(poses: np.ndarray) -> np.ndarray:
+    return se2.between(np.broadcast_to(poses[0], poses.shape), poses)
+
+
+def compare_pose_graph(
+    graph: PoseGraph,
+    tol: Tolerances,
+    methods: Sequence[str] = ("cholmod",),
+    convention: Convention = "gtsam",
+) -> PoseGraphComparison:
+    """Solve ``graph`` natively with each method and with GTSAM from one start; check.
+
+    ``convention='g2o'`` solves the native side with g2o's residual: a different optimum,
+    which these checks are expected to catch (they measure how far apart the two are).
+    """
+    t0 = time.perf_counter()
+    start = initial_values(graph)
+    reference = solve_pose_graph_gtsam(graph, initial=start)
+    fg = build_graph(graph, start[0])
+    gtsam_own = 2 * fg.error(to_values(graph, reference.poses, reference.landmarks))
+    runs, checks = [], []
+    for method in methods:
+        config = PoseGraphSolverConfig(method=method, convention=convention)
+        run = solve_pose_graph(graph, config, initial=start)
+        runs.append(run)
+        at_native = 2 * fg.error(to_values(graph, run.poses, run.landmarks))
+        optimality = (at_native - gtsam_own) / gtsam_own
+        limited = optimality <= tol.cost_rel
+        checks.append(PoseGraphCheck(run.label, "optimality", optimality, tol.cost_rel, limited))
+        extent = float(np.ptp(run.poses[:, :2], axis=0).max()) if graph.n_poses > 1 else 0.0
+        shape_tol = tol.shape_abs + tol.shape_rel * extent
+        cost = abs(run.cost - reference.cost) / reference.cost
+        shape = float(np.abs(_aligned(run.poses)[:, :2] - _aligned(reference.poses)[:, :2]).max())
+        heading = float(np.abs(se2.wrap_angle(run.poses[:, 2] - reference.poses[:, 2])).max())
+        lms = float(np.abs(run.landmarks - reference.landmarks).max()) if graph.n_landmarks else 0.0
+        for name, value, t, ceiling in (
+            ("cost", cost, tol.cost_rel, GTSAM_LIMITED_COST),
+            ("shape", shape, shape_tol, GTSAM_LIMITED_SHAPE),
+            ("heading", heading, shape_tol, GTSAM_LIMITED_SHAPE),
+            ("landmarks", lms, shape_tol, GTSAM_LIMITED_SHAPE),
+        ):
+            if value <= t:
+                checks.append(PoseGraphCheck(run.label, name, value, t, True))
+            else:
+                ok = limited and value <= ceiling
+                detail = "GTSAM-limited" if ok else ""
+                checks.append(PoseGraphCheck(run.label, name, value, t, ok, detail))
+    loader = None
+    if loader_for(graph) is not None and graph.path is not None:
+        loader = compare_with_gtsam_loader(graph)
+        worst = max(loader.max_error_difference.values(), default=0.0)
+        dropped = {k: v for k, v in loader.counts.items() if v[0] != v[1]}
+        detail = f"GTSAM's loader drops: {dropped}" if dropped else ""
+        checks.append(
+            PoseGraphCheck(
+                loader.loader,
+                "reader",
+                worst,
+                tol.linearization_rel,
+                worst <= tol.linearization_rel and set(dropped) <= {"landmark_xy"},
+                detail,
+            )
+        )
+    return PoseGraphComparison(
+        graph=graph,
+        reference=reference,
+        runs=tuple(runs),
+        checks=tuple(checks),
+        loader=loader,
+        seconds=time.perf_counter() - t0,
+        notes=graph.notes,
+    )
