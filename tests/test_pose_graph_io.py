@@ -136,9 +136,11 @@ def test_missing_vertices_are_noted() -> None:
 
 def _restricted(graph: PoseGraph, fmt: str) -> PoseGraph:
     """``graph`` with only what ``fmt`` can store (and diagonal noise where it needs it)."""
-    diag = lambda t: dataclasses.replace(  # noqa: E731
-        t, information=np.einsum("kii->ki", t.information)[:, :, None] * np.eye(t.dim)
-    )
+
+    def diag(t: FactorTable) -> FactorTable:
+        diagonal = np.einsum("kii->ki", t.information)[:, :, None] * np.eye(t.dim)
+        return dataclasses.replace(t, information=diagonal)
+
     if fmt == "g2o":  # one id space: landmarks numbered after the poses
         return dataclasses.replace(
             graph,
