@@ -14,6 +14,10 @@ of it (converged); a step with ``||delta|| <= step_tolerance (step_tolerance + |
 raises the cost by more than ``cost_tolerance`` is reported (``accepted=False``), the
 previous iterate kept and the run ends unconverged; LM rejects it and raises lambda.
 
+Gauss-Newton linearizes each trial point at once (its cost is ``||b||^2`` of that system,
+reused by the next iteration when the step is kept), so its ``cost`` timing includes that
+linearization; LM evaluates the cost alone first (it rejects more often).
+
 Reference: Nocedal & Wright, *Numerical Optimization* (2nd ed.), section 10.3; GTSAM
 ``GaussNewtonOptimizer``, ``LevenbergMarquardtOptimizer`` (``lambdaInitial = 1e-5``,
 ``lambdaFactor = 10``).
@@ -114,6 +118,17 @@ def _damped(
     return stacked, np.concatenate([b, np.zeros(n)])
 
 
+def _trial_system(
+    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray
+) -> tuple[scipy.sparse.csr_array, np.ndarray] | None:
+    """Linearization at a trial point (its cost is ``||b||^2``), None where a bearing is
+    undefined."""
+    try:
+        return linearize(wg, poses, landmarks)
+    except ZeroRangeError:
+        return None
+
+
 def _trial_cost(wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray) -> float:
     """Cost at a trial point, inf where a bearing is undefined."""
     try:
@@ -172,7 +187,14 @@ def solve_pose_graph(
         delta = solve(lhs, rhs, config.method, reuse=reuse).x
         t2 = time.perf_counter()
         trial = retract(wg, poses, landmarks, delta)
-        trial_cost = _trial_cost(wg, *trial)
+        trial_system = None
+        if config.optimizer == "gn":  # GN keeps (almost) every step: linearize it right away
+            trial_system = _trial_system(wg, *trial)
+            trial_cost = (
+                math.inf if trial_system is None else float(trial_system[1] @ trial_system[1])
+            )
+        else:
+            trial_cost = _trial_cost(wg, *trial)
         t3 = time.perf_counter()
         timings["linearize"] += t1 - t0
         timings["solve"] += t2 - t1
@@ -211,7 +233,7 @@ def solve_pose_graph(
         x_norm = math.sqrt(float(np.sum(poses**2) + np.sum(landmarks**2)))
         poses, landmarks = trial
         previous, current = current, trial_cost
-        system = None
+        system = trial_system
         if config.optimizer == "lm":
             damping = max(damping / config.damping_factor, 1e-300)
         if abs(change) <= config.cost_tolerance * previous or step_norm <= (
