@@ -1,6 +1,7 @@
 """Where the third-party planar SLAM files are: ``../shared/data/public`` beside the checkout
 (or ``$SLAM_XCHECK_PUBLIC_DATA``) and the ``gtsam`` wheel's examples. Tests skip with the
-reason when a file is absent; CI has both."""
+reason when a file is absent; with ``SLAM_XCHECK_REQUIRE_PUBLIC_DATA=1`` (CI) a missing
+public file fails instead."""
 
 from __future__ import annotations
 
@@ -53,7 +54,10 @@ def data_path(name: str) -> Path:
     if name in PUBLIC_FILES or name in GROUND_TRUTH:
         path = public_dir() / name
         if not path.is_file():
-            pytest.skip(f"public file {path} not found (set SLAM_XCHECK_PUBLIC_DATA)")
+            reason = f"public file {path} not found (set SLAM_XCHECK_PUBLIC_DATA)"
+            if os.environ.get("SLAM_XCHECK_REQUIRE_PUBLIC_DATA") == "1":
+                pytest.fail(reason)
+            pytest.skip(reason)
         return path
     gtsam = pytest.importorskip("gtsam")
     try:
