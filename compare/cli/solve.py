@@ -7,6 +7,10 @@
                       [--prior unit|odom] [--blas-threads N] [--show]
                       [--gauss-newton] [--lm] [--max-iterations N]
 
+A pose-graph file (g2o, TORO, iSAM, GTSAM text formats: ``.g2o``, ``.graph``, ``.txt``,
+or any file with ``--format``) is read by `native.io` and solved by `compare.cli.pose_graph_solve`
+(its own options and JSON document, documented there).
+
 Prints the solve table (`native.summary.solve_table`): per method the median/min/max solve
 time over K repeats, nnz of the factor, the final cost and the RMSE of poses and landmarks
 against ground truth. ``--plot DIR`` writes ``estimate.png`` and one
@@ -65,7 +69,7 @@ from typing import Any
 import slam_gtsam
 from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import start_point
-from compare.cli import EXIT_OK, UsageError
+from compare.cli import EXIT_OK, UsageError, pose_graph_solve
 from compare.cli.output import write_json
 from compare.pipeline import NUMERICAL_ERRORS, numerical_failure
 from native.conditioning import condition_number, normal_equations_warning
@@ -84,7 +88,11 @@ BACKENDS = ("native", "gtsam")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``slam-xcheck solve``."""
-    parser.add_argument("data", type=Path, help="dataset .npz (course schema)")
+    parser.add_argument(
+        "data",
+        type=Path,
+        help="dataset .npz (course schema), or a pose-graph file (.g2o, or any with --format)",
+    )
     parser.add_argument(
         "--method",
         nargs="+",
@@ -157,6 +165,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help=f"most Gauss-Newton steps (default {GaussNewtonConfig.max_iterations})",
     )
+    pose_graph_solve.add_arguments(parser)
 
 
 def solve_native(
@@ -281,6 +290,8 @@ def to_json_document(
 
 def run(args: argparse.Namespace) -> int:
     """Load, solve with each method, print the table, write figures and JSON."""
+    if pose_graph_solve.is_pose_graph(args):
+        return pose_graph_solve.run(args)
     if args.backend == "gtsam" and args.method is not None:
         raise UsageError(
             "--method picks native solvers; with --backend gtsam use --optimizer, --ordering "
