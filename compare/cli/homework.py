@@ -38,6 +38,7 @@ import sys
 import time
 from pathlib import Path
 
+from compare.batch import BatchError, add_engine_arguments, homework_batch
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.homework.check import (
     CHECK_GROUPS,
@@ -47,6 +48,7 @@ from compare.homework.check import (
     check_homework,
 )
 from compare.homework.checks_solvers import METHODS
+from compare.homework.gradescope import WeightsError, error_results, load_weights, results_json
 from compare.homework.runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT
 from native.dataset import MODELS, load
 
@@ -56,7 +58,9 @@ PROJECT_DATA = Path(__file__).resolve().parents[2] / "data"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``slam-xcheck homework``."""
-    parser.add_argument("folder", metavar="DIR", help="folder with the student's course files")
+    parser.add_argument(
+        "folder", metavar="DIR", nargs="?", help="folder with the student's course files"
+    )
     parser.add_argument(
         "--data",
         nargs="+",
@@ -103,6 +107,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="address-space limit of the student's process (default: %(default)s GiB)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
+    # -- Gradescope and batch grading (compare.homework.gradescope, compare.batch) -----
+    parser.add_argument(
+        "--gradescope", metavar="FILE", type=Path, help="write Gradescope's results.json to FILE"
+    )
+    parser.add_argument(
+        "--weights",
+        metavar="FILE",
+        type=Path,
+        help="points per check group (TOML or JSON: linear = 30, ...) for --gradescope and "
+        "the gradebook's score (default: 1 point per check)",
+    )
+    parser.add_argument(
+        "--batch",
+        metavar="SUBMISSIONS",
+        type=Path,
+        help="grade every sub-folder of SUBMISSIONS (its name is the student id); "
+        "gradebook.csv/.json, report.md and cards/ID/ go to --report DIR "
+        "(default out/gradebook)",
+    )
+    parser.add_argument(
+        "--roster", metavar="CSV", type=Path, help="with --batch: CSV with columns id,name"
+    )
+    add_engine_arguments(parser)
 
 
 def _datasets(args: argparse.Namespace) -> list:
@@ -134,10 +161,22 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if args.batch is not None:
+        try:
+            return homework_batch(args, datasets, config)
+        except BatchError as exc:
+            raise UsageError(str(exc)) from None
+    if args.folder is None:
+        raise UsageError("no DIR given: pass a student's folder, or --batch SUBMISSIONS")
+    weights = _weights(args)
     try:
         card = check_homework(args.folder, datasets, config)
     except HomeworkError as exc:
+        if args.gradescope is not None:
+            _write_gradescope(args.gradescope, error_results(str(exc)))
         raise UsageError(str(exc)) from None
+    if args.gradescope is not None:
+        _write_gradescope(args.gradescope, results_json(card.to_json_dict(), weights))
     print(card.pretty_str())
     if args.report is not None:
         args.report.mkdir(parents=True, exist_ok=True)
@@ -146,3 +185,20 @@ def run(args: argparse.Namespace) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(card.to_json_dict(), indent=2) + "\n")
     return EXIT_OK if card.passed else EXIT_DISAGREE
+
+
+def _weights(args: argparse.Namespace) -> dict[str, float] | None:
+    if args.weights is None:
+        return None
+    try:
+        return load_weights(args.weights)
+    except WeightsError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _write_gradescope(path: Path, document: dict) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(document, indent=2) + "\n")
+    except OSError as exc:
+        raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None

@@ -1,0 +1,115 @@
+"""The batch commands behind ``slam-xcheck homework --batch`` and ``compare --batch``.
+
+The CLI modules parse; these functions take the parsed options, run the batch and print
+the summary; they return the exit code (0 every row passes, 1 some row does not) and
+raise `BatchError` for bad input (exit code 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from native.dataset import Dataset
+
+from .engine import EngineConfig
+from .errors import BatchError
+from .grading import grade_class, read_roster
+
+DEFAULT_HOMEWORK_OUT = Path("out") / "gradebook"
+"""Output folder of ``homework --batch`` without ``--report`` (below the current folder)."""
+
+DEFAULT_COMPARE_OUT = Path("out") / "sweep"
+"""Output folder of ``compare --batch`` without ``--report``."""
+
+
+def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--jobs``, ``--scheduler`` and ``--force``, shared by both batch commands."""
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --batch: worker processes of the local Dask cluster (default: one per core)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="with --batch: run on an existing Dask cluster (tcp://host:8786) instead",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="with --batch: re-run unchanged items too, and write into a folder holding "
+        "another batch's gradebook",
+    )
+
+
+def engine_config(args: argparse.Namespace) -> EngineConfig:
+    """The `EngineConfig` of ``--jobs`` / ``--scheduler``."""
+    if args.jobs is not None and args.scheduler is not None:
+        raise BatchError("--jobs and --scheduler exclude each other (the cluster has its workers)")
+    if args.jobs is None:
+        return EngineConfig(scheduler=args.scheduler)
+    return EngineConfig(jobs=args.jobs, scheduler=args.scheduler)
+
+
+def _say(quiet: bool) -> Any:
+    def say(message: str) -> None:
+        if not quiet:
+            print(f"slam-xcheck: {message}", file=sys.stderr, flush=True)
+
+    return say
+
+
+def homework_batch(args: argparse.Namespace, datasets: Sequence[Dataset], config: Any) -> int:
+    """``slam-xcheck homework --batch DIR``: grade every sub-folder, write the gradebook."""
+    if args.folder is not None:
+        raise BatchError(f"give either DIR ({args.folder}) or --batch {args.batch}, not both")
+    if args.gradescope is not None:
+        raise BatchError(
+            "--gradescope writes one submission's results.json; with --batch, --weights "
+            "fills the gradebook's score columns"
+        )
+    engine = engine_config(args)
+    roster = read_roster(args.roster) if args.roster is not None else None
+    score = None
+    if args.weights is not None:
+        from compare.homework.gradescope import WeightsError, card_score, load_weights
+
+        try:
+            weights = load_weights(args.weights)
+        except WeightsError as exc:
+            raise BatchError(str(exc)) from None
+
+        def score(card: Any) -> tuple[float, float]:
+            return card_score(card, weights)
+
+    out = args.report if args.report is not None else DEFAULT_HOMEWORK_OUT
+    data_files = [Path(d.path) for d in datasets if d.path is not None]
+    result = grade_class(
+        args.batch,
+        data_files,
+        datasets,
+        config,
+        out,
+        engine=engine,
+        roster=roster,
+        force=args.force,
+        quiet=args.quiet,
+        score=score,
+        say=_say(args.quiet),
+    )
+    width = max([len(r["id"]) for r in result.rows] + [2])
+    for row in result.rows:
+        what = row["error"] or (", ".join(row["failing_functions"]) or "")
+        print(
+            f"{row['id']:<{width}}  {row['verdict']:<10}  {row['passed']:>3} passed "
+            f"{row['failed']:>3} failed  {what}".rstrip()
+        )
+    print(result.summary())
+    print(f"wrote {', '.join(str(p) for p in result.files)}")
+    return 0 if result.passed else 1

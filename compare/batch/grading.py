@@ -1,0 +1,303 @@
+"""Grade a class: every sub-folder of a submissions folder through `check_homework`.
+
+Each submission is read here (its bytes are its key and are shipped to the worker, so
+workers need no shared file system), checked on a Dask worker exactly as
+``slam-xcheck homework DIR`` checks one folder (the same child process, timeout, memory
+limit and card), and committed with its card under ``cards/ID/`` as it completes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from native.dataset import Dataset
+
+from .engine import EngineConfig, EngineStats, TaskOutcome, run_tasks
+from .errors import BatchError
+from .gradebook import card_row, counts_line, missing_row, write_gradebook
+from .keys import content_key, read_tree, tool_fingerprint
+from .progress import Progress
+from .store import ResultStore
+
+COURSE_FILES = ("linear.py", "solvers.py", "nonlinear.py", "utils.py")
+"""The course-API files a submission holds (any subset is checked)."""
+
+
+@dataclass(frozen=True)
+class ClassResult:
+    """What `grade_class` did."""
+
+    rows: tuple[dict[str, Any], ...]
+    """Gradebook rows, in id order (`compare.batch.gradebook.card_row`)."""
+    skipped: int
+    """Submissions unchanged since a committed result (not re-run)."""
+    ran: int
+    """Submissions checked in this run."""
+    files: tuple[Path, ...]
+    """Gradebook files written."""
+    engine: EngineStats | None
+    """Figures of the engine run; None when everything was skipped."""
+
+    @property
+    def passed(self) -> bool:
+        """Every row passes."""
+        return all(r["verdict"] == "pass" for r in self.rows)
+
+    def summary(self) -> str:
+        """One line: the verdict counts and how many were skipped."""
+        return (
+            f"{counts_line(self.rows)} ({self.ran} checked, {self.skipped} unchanged and "
+            "skipped; --force re-runs them)"
+        )
+
+
+def find_submissions(folder: Path, *, exclude: Path | None = None) -> dict[str, Path]:
+    """Sub-folders of ``folder`` by id (their names), hidden ones and ``exclude`` left out.
+
+    Raises
+    ------
+    BatchError
+        ``folder`` is not a folder, holds course files itself, or has no sub-folder.
+    """
+    if not folder.is_dir():
+        raise BatchError(f"--batch {folder}: not a folder")
+    if any((folder / f).is_file() for f in COURSE_FILES):
+        raise BatchError(
+            f"--batch {folder}: holds course files itself; --batch expects one sub-folder "
+            f"per student (check one folder with: slam-xcheck homework {folder})"
+        )
+    skip = exclude.resolve() if exclude is not None else None
+    found = {
+        p.name: p
+        for p in sorted(folder.iterdir())
+        if p.is_dir() and not p.name.startswith((".", "_")) and p.resolve() != skip
+    }
+    if not found:
+        raise BatchError(f"--batch {folder}: no sub-folders (one per student expected)")
+    return found
+
+
+def read_roster(path: Path) -> dict[str, str]:
+    """``id -> name`` from a CSV roster with a header holding ``id`` (and ``name``).
+
+    Raises
+    ------
+    BatchError
+        Unreadable file, no ``id`` column, an empty or duplicate id.
+    """
+    try:
+        with path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            fields = [c.strip().lower() for c in reader.fieldnames or []]
+            if "id" not in fields:
+                raise BatchError(f"--roster {path}: no 'id' column in the header")
+            rows = [
+                {k.strip().lower(): (v or "").strip() for k, v in r.items() if k} for r in reader
+            ]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise BatchError(f"--roster {path}: cannot read it ({exc})") from None
+    roster: dict[str, str] = {}
+    first_line: dict[str, int] = {}
+    for k, row in enumerate(rows, 2):
+        ident = row.get("id", "")
+        if not ident:
+            raise BatchError(f"--roster {path}: line {k} has an empty id")
+        if ident in roster:
+            raise BatchError(
+                f"--roster {path}: duplicate id {ident!r} (lines {first_line[ident]} and {k})"
+            )
+        roster[ident] = row.get("name", "")
+        first_line[ident] = k
+    return roster
+
+
+def grade_submission(
+    datasets: Sequence[Dataset], config: Any, student: str, files: Mapping[str, bytes]
+) -> dict[str, Any]:
+    """Check one submission (runs on a worker): its card JSON and card files.
+
+    Returns ``{"card": card JSON or None, "error": str or None, "files": {name: bytes}}``;
+    the files are ``report.md``, ``card.json`` and the figures.
+    """
+    from compare.homework import HomeworkError, check_homework
+
+    with tempfile.TemporaryDirectory(prefix="slam-xcheck-batch-") as tmp:
+        folder = Path(tmp) / student
+        for rel, blob in files.items():
+            (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+            (folder / rel).write_bytes(blob)
+        folder.mkdir(exist_ok=True)
+        report = Path(tmp) / "card"
+        try:
+            card = check_homework(folder, datasets, replace(config, report_dir=report))
+        except HomeworkError as exc:
+            message = str(exc).replace(str(folder), student)
+            return {
+                "card": None,
+                "error": message,
+                "files": {"report.md": _error_md(student, message)},
+            }
+        card = replace(card, folder=student)
+        document = card.to_json_dict()
+        out = {"report.md": card.to_markdown().encode(), "card.json": _json_bytes(document)}
+        if report.is_dir():
+            for path in sorted(report.rglob("*")):
+                if path.is_file():
+                    out[path.relative_to(report).as_posix()] = path.read_bytes()
+        return {"card": document, "error": None, "files": out}
+
+
+def _rescore(
+    card_file: Path, score: Callable[[Mapping[str, Any]], tuple[float, float]]
+) -> dict[str, Any]:
+    """Score columns of a committed card under the current weights."""
+    try:
+        points, maximum = score(json.loads(card_file.read_text()))
+    except (OSError, ValueError):
+        return {"score": None, "max_score": None}
+    return {"score": points, "max_score": maximum}
+
+
+def _json_bytes(document: Any) -> bytes:
+    return (json.dumps(document, indent=2) + "\n").encode()
+
+
+def _error_md(student: str, message: str) -> bytes:
+    return f"# Homework check: `{student}`\n\n**not checked**: {message}\n".encode()
+
+
+def grade_class(
+    submissions: Path,
+    data_files: Sequence[Path],
+    datasets: Sequence[Dataset],
+    config: Any,
+    out: Path,
+    *,
+    engine: EngineConfig | None = None,
+    roster: Mapping[str, str] | None = None,
+    force: bool = False,
+    quiet: bool = False,
+    score: Callable[[Mapping[str, Any]], tuple[float, float]] | None = None,
+    say: Callable[[str], None] | None = None,
+) -> ClassResult:
+    """Check every submission of ``submissions`` and write the gradebook into ``out``.
+
+    Parameters
+    ----------
+    submissions : Path
+        One sub-folder per student; the folder name is the id.
+    data_files : sequence of Path
+        The files ``datasets`` were loaded from (their bytes are part of every key).
+    datasets : sequence of Dataset
+        As for `check_homework`.
+    config : HomeworkConfig
+        As for `check_homework` (``report_dir`` is set per submission).
+    out : Path
+        Output folder: ``gradebook.csv``, ``gradebook.json``, ``report.md``, ``cards/ID/``.
+    engine : EngineConfig, optional
+        Local cluster (default) or ``--scheduler``.
+    roster : mapping of str to str, optional
+        Id -> name; roster ids without a folder get a ``missing`` row.
+    force : bool
+        Re-run everything (and take over an unrelated output folder).
+    quiet : bool
+        No progress bar.
+    score : callable, optional
+        Card JSON -> (points, maximum) for the score columns.
+    say : callable, optional
+        Receives one-line messages (what is skipped, where the engine runs).
+
+    Raises
+    ------
+    BatchError
+        Bad input: see `find_submissions`, `ResultStore`, `run_tasks`.
+    """
+    engine = EngineConfig() if engine is None else engine
+    say = say or (lambda message: None)
+    roster = dict(roster or {})
+    found = find_submissions(submissions, exclude=out)
+    store = ResultStore(out, "homework", str(submissions.resolve()), force=force)
+    data = [p.read_bytes() for p in data_files]
+    options = asdict(replace(config, progress=None, report_dir=None))
+    rows: dict[str, dict[str, Any]] = {}
+    todo: dict[str, tuple[str, dict[str, bytes]]] = {}
+    keys: dict[str, str] = {}
+    missing: dict[str, list[str]] = {}
+    skipped = 0
+    for student, folder in found.items():
+        name = roster.get(student, "")
+        try:
+            files = read_tree(folder)
+        except BatchError as exc:
+            rows[student] = card_row(student, name, None, error=str(exc))
+            continue
+        missing[student] = [f for f in COURSE_FILES if f not in files]
+        keys[student] = content_key(files, data, options)
+        committed = store.lookup(student, keys[student])
+        if committed is not None:
+            skipped += 1
+            rows[student] = {**committed, "name": name}
+            if score is not None:
+                rows[student] |= _rescore(store.card_dir(student) / "card.json", score)
+        else:
+            todo[student] = (student, files)
+    for student in roster:
+        if student not in found:
+            rows[student] = missing_row(student, roster[student])
+    if skipped:
+        say(f"{skipped} submission(s) unchanged since their committed result: skipped")
+
+    stats = None
+    if todo:
+
+        def started(workers: int) -> None:
+            say(f"checking {len(todo)} submission(s) on {engine.describe()} ({workers} workers)")
+
+        def done(outcome: TaskOutcome, bar: Progress) -> None:
+            student = outcome.name
+            name = roster.get(student, "")
+            value = outcome.value
+            if outcome.error is not None or not isinstance(value, dict):
+                rows[student] = card_row(student, name, None, error=outcome.error)
+                rows[student]["card"] = None
+            else:
+                card = value["card"]
+                row = card_row(
+                    student,
+                    name,
+                    card,
+                    missing_files=missing[student],
+                    error=value["error"],
+                    score=None if card is None or score is None else score(card),
+                )
+                store.commit(student, keys[student], row, value["files"])
+                rows[student] = row
+            bar.advance(failed=rows[student]["verdict"] != "pass", name=student)
+
+        with Progress(len(todo), "grading", quiet=quiet) as bar:
+            stats = run_tasks(
+                grade_submission,
+                todo,
+                engine,
+                shared=(tuple(datasets), replace(config, progress=None, report_dir=None)),
+                on_done=lambda outcome: done(outcome, bar),
+                on_start=started,
+            )
+    ordered = tuple(rows[s] for s in sorted(rows))
+    summary = {
+        "kind": "homework",
+        "source": str(submissions),
+        "datasets": [d.name for d in datasets],
+        "engine": engine.describe(),
+        "tool": tool_fingerprint(),
+        "skipped_unchanged": skipped,
+        "checked": len(todo),
+    }
+    paths = write_gradebook(out, ordered, summary)
+    return ClassResult(ordered, skipped, len(todo), tuple(paths), stats)
