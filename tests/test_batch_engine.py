@@ -112,3 +112,22 @@ def test_store_refuses_another_batch_and_stray_gradebooks(tmp_path):
     with pytest.raises(BatchError, match="holds a gradebook this batch did not write"):
         ResultStore(stray, "homework", "/subs")
     ResultStore(stray, "homework", "/subs", force=True)
+
+
+def test_scheduler_address_runs_the_tasks_on_that_cluster():
+    from distributed import LocalCluster
+
+    faulthandler.dump_traceback_later(HANG_GUARD, exit=True)
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        outcomes = []
+        stats = run_tasks(
+            operator.call,
+            {"a": (abs, -2), "b": (abs, -5)},
+            EngineConfig(scheduler=cluster.scheduler_address),
+            on_done=outcomes.append,
+        )
+    faulthandler.cancel_dump_traceback_later()
+    assert stats.workers == 1
+    assert sorted(o.value for o in outcomes) == [2, 5]

@@ -10,7 +10,9 @@ existing Dask cluster (``--scheduler tcp://host:8786``). Results are keyed by co
     print(result.summary())
 """
 
+from .commands import add_compare_batch_arguments as add_compare_batch_arguments
 from .commands import add_engine_arguments as add_engine_arguments
+from .commands import dataset_batch as dataset_batch
 from .commands import homework_batch as homework_batch
 from .engine import EngineConfig as EngineConfig
 from .engine import EngineStats as EngineStats
@@ -23,3 +25,7 @@ from .grading import grade_class as grade_class
 from .grading import read_roster as read_roster
 from .keys import content_key as content_key
 from .store import ResultStore as ResultStore
+from .sweep import CompareOptions as CompareOptions
+from .sweep import SweepResult as SweepResult
+from .sweep import compare_batch as compare_batch
+from .sweep import expand_source as expand_source

@@ -18,6 +18,7 @@ from native.dataset import Dataset
 from .engine import EngineConfig
 from .errors import BatchError
 from .grading import grade_class, read_roster
+from .sweep import CompareOptions, compare_batch
 
 DEFAULT_HOMEWORK_OUT = Path("out") / "gradebook"
 """Output folder of ``homework --batch`` without ``--report`` (below the current folder)."""
@@ -110,6 +111,54 @@ def homework_batch(args: argparse.Namespace, datasets: Sequence[Dataset], config
             f"{row['id']:<{width}}  {row['verdict']:<10}  {row['passed']:>3} passed "
             f"{row['failed']:>3} failed  {what}".rstrip()
         )
+    print(result.summary())
+    print(f"wrote {', '.join(str(p) for p in result.files)}")
+    return 0 if result.passed else 1
+
+
+def add_compare_batch_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--batch SOURCE``, the engine options and ``--quiet`` of ``slam-xcheck compare``."""
+    parser.add_argument(
+        "--batch",
+        metavar="SOURCE",
+        help="compare many datasets: a folder (its *.npz), a quoted glob, or a sweep spec "
+        "(.toml: [base], [grid] of simulate parameters, seeds); summary.csv/.json, "
+        "report.md and reports/NAME/ go to --report DIR (default out/sweep)",
+    )
+    add_engine_arguments(parser)
+    parser.add_argument("--quiet", action="store_true", help="with --batch: no progress bar")
+
+
+def dataset_batch(args: argparse.Namespace, options: CompareOptions) -> int:
+    """``slam-xcheck compare --batch SOURCE``: compare each dataset, write the summary."""
+    if args.data:
+        raise BatchError(
+            f"give either DATA files ({args.data[0]}, ...) or --batch {args.batch}, not both"
+        )
+    if args.json is not None:
+        raise BatchError("--json with --batch: the summary is written as summary.json")
+    out = args.report if args.report is not None else DEFAULT_COMPARE_OUT
+    result = compare_batch(
+        args.batch,
+        options,
+        out,
+        engine=engine_config(args),
+        force=args.force,
+        quiet=args.quiet,
+        say=_say(args.quiet),
+    )
+    width = max([len(r["dataset"]) for r in result.rows] + [7])
+    for r in result.rows:
+        figures = "  ".join(
+            f"{label} {r[c]:.1e}" if r[c] is not None else f"{label} -"
+            for label, c in (
+                ("shape", "worst_shape"),
+                ("offset", "worst_offset"),
+                ("cost", "worst_cost_rel"),
+            )
+        )
+        what = r["error"] or figures
+        print(f"{r['dataset']:<{width}}  {r['verdict']:<8}  {what}")
     print(result.summary())
     print(f"wrote {', '.join(str(p) for p in result.files)}")
     return 0 if result.passed else 1

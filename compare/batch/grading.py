@@ -12,49 +12,30 @@ import csv
 import json
 import tempfile
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 from native.dataset import Dataset
 
-from .engine import EngineConfig, EngineStats, TaskOutcome, run_tasks
+from .engine import EngineConfig, TaskOutcome
 from .errors import BatchError
 from .gradebook import card_row, counts_line, missing_row, write_gradebook
 from .keys import content_key, read_tree, tool_fingerprint
-from .progress import Progress
+from .progress import run_with_progress
+from .result import BatchResult
 from .store import ResultStore
 
 COURSE_FILES = ("linear.py", "solvers.py", "nonlinear.py", "utils.py")
 """The course-API files a submission holds (any subset is checked)."""
 
 
-@dataclass(frozen=True)
-class ClassResult:
-    """What `grade_class` did."""
-
-    rows: tuple[dict[str, Any], ...]
-    """Gradebook rows, in id order (`compare.batch.gradebook.card_row`)."""
-    skipped: int
-    """Submissions unchanged since a committed result (not re-run)."""
-    ran: int
-    """Submissions checked in this run."""
-    files: tuple[Path, ...]
-    """Gradebook files written."""
-    engine: EngineStats | None
-    """Figures of the engine run; None when everything was skipped."""
-
-    @property
-    def passed(self) -> bool:
-        """Every row passes."""
-        return all(r["verdict"] == "pass" for r in self.rows)
+class ClassResult(BatchResult):
+    """What `grade_class` did (rows from `compare.batch.gradebook.card_row`)."""
 
     def summary(self) -> str:
         """One line: the verdict counts and how many were skipped."""
-        return (
-            f"{counts_line(self.rows)} ({self.ran} checked, {self.skipped} unchanged and "
-            "skipped; --force re-runs them)"
-        )
+        return f"{counts_line(self.rows)} {self.reuse_line('checked')}"
 
 
 def find_submissions(folder: Path, *, exclude: Path | None = None) -> dict[str, Path]:
@@ -256,16 +237,12 @@ def grade_class(
     stats = None
     if todo:
 
-        def started(workers: int) -> None:
-            say(f"checking {len(todo)} submission(s) on {engine.describe()} ({workers} workers)")
-
-        def done(outcome: TaskOutcome, bar: Progress) -> None:
+        def handle(outcome: TaskOutcome) -> bool:
             student = outcome.name
             name = roster.get(student, "")
             value = outcome.value
             if outcome.error is not None or not isinstance(value, dict):
-                rows[student] = card_row(student, name, None, error=outcome.error)
-                rows[student]["card"] = None
+                rows[student] = {**card_row(student, name, None, error=outcome.error), "card": None}
             else:
                 card = value["card"]
                 row = card_row(
@@ -278,17 +255,19 @@ def grade_class(
                 )
                 store.commit(student, keys[student], row, value["files"])
                 rows[student] = row
-            bar.advance(failed=rows[student]["verdict"] != "pass", name=student)
+            return rows[student]["verdict"] != "pass"
 
-        with Progress(len(todo), "grading", quiet=quiet) as bar:
-            stats = run_tasks(
-                grade_submission,
-                todo,
-                engine,
-                shared=(tuple(datasets), replace(config, progress=None, report_dir=None)),
-                on_done=lambda outcome: done(outcome, bar),
-                on_start=started,
-            )
+        stats = run_with_progress(
+            grade_submission,
+            todo,
+            engine,
+            shared=(tuple(datasets), replace(config, progress=None, report_dir=None)),
+            label="checking",
+            noun="submission(s)",
+            quiet=quiet,
+            say=say,
+            handle=handle,
+        )
     ordered = tuple(rows[s] for s in sorted(rows))
     summary = {
         "kind": "homework",

@@ -7,8 +7,11 @@ the bar itself goes to stderr, so the printed summary stays clean.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable, Mapping, Sequence
 from types import TracebackType
 from typing import Any
+
+from .engine import EngineConfig, EngineStats, TaskOutcome, run_tasks
 
 
 class Progress:
@@ -54,3 +57,29 @@ class Progress:
         self.failures += int(failed)
         self._bar.set_postfix_str(f"failures {self.failures}" + (f", last {name}" if name else ""))
         self._bar.update(1)
+
+
+def run_with_progress(
+    function: Callable[..., Any],
+    items: Mapping[str, Sequence[Any]],
+    engine: EngineConfig,
+    *,
+    shared: Sequence[Any],
+    label: str,
+    noun: str,
+    quiet: bool,
+    say: Callable[[str], None],
+    handle: Callable[[TaskOutcome], bool],
+) -> EngineStats:
+    """`run_tasks` with the bar: ``handle`` stores each outcome and says whether it is a
+    failure; ``say`` gets ``checking 7 submission(s) on a local cluster (2 workers)``."""
+
+    def started(workers: int) -> None:
+        say(f"{label} {len(items)} {noun} on {engine.describe()} ({workers} workers)")
+
+    with Progress(len(items), label, quiet=quiet) as bar:
+
+        def done(outcome: TaskOutcome) -> None:
+            bar.advance(failed=handle(outcome), name=outcome.name)
+
+        return run_tasks(function, items, engine, shared=shared, on_done=done, on_start=started)

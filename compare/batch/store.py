@@ -64,6 +64,9 @@ class ResultStore:
         written for another source is unrelated.
     force : bool
         Take over an unrelated folder, and ignore committed items (re-run all).
+    items : str
+        Name of the folder of per-item files (``cards`` for homework, ``reports`` for
+        dataset comparisons).
 
     Raises
     ------
@@ -72,8 +75,11 @@ class ResultStore:
         ``force`` is false.
     """
 
-    def __init__(self, root: Path, kind: str, source: str, *, force: bool = False) -> None:
+    def __init__(
+        self, root: Path, kind: str, source: str, *, force: bool = False, items: str = CARDS
+    ) -> None:
         self.root = Path(root)
+        self.items = items
         self.kind = kind
         self.source = source
         self.force = force
@@ -107,7 +113,7 @@ class ResultStore:
 
     def _clean_temporaries(self) -> None:
         """Remove what an interrupted commit left (temporary card folders and files)."""
-        for folder in (self.root / CARDS, self.root / RESULTS):
+        for folder in (self.root / self.items, self.root / RESULTS):
             if folder.is_dir():
                 for stale in folder.glob(".*"):
                     if stale.is_dir():
@@ -116,8 +122,8 @@ class ResultStore:
                         stale.unlink(missing_ok=True)
 
     def card_dir(self, item: str) -> Path:
-        """``cards/ITEM`` (whether or not it exists)."""
-        return self.root / CARDS / item
+        """``cards/ITEM`` (or ``reports/ITEM``; whether or not it exists)."""
+        return self.root / self.items / item
 
     def lookup(self, item: str, key: str) -> dict[str, Any] | None:
         """The committed row of ``item`` if its key is ``key`` and its card is complete;
@@ -141,7 +147,7 @@ class ResultStore:
     ) -> None:
         """Store ``item``: its card files into ``cards/ITEM/`` (replaced whole), then its
         row and key into ``results/ITEM.json``; each step a rename."""
-        cards = self.root / CARDS
+        cards = self.root / self.items
         cards.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{item}.", dir=cards))
         try:

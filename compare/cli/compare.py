@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 import slam_gtsam
+from compare.batch import BatchError, CompareOptions, add_compare_batch_arguments, dataset_batch
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.config import load_tolerances, parse_overrides
 from compare.faults import (
@@ -146,6 +147,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pin BLAS thread pools to N threads (0: library default; default 1)",
     )
     parser.add_argument("--verbose", "-v", action="store_true", help="print every check in full")
+    add_compare_batch_arguments(parser)  # --batch SOURCE, --jobs, --scheduler, --force, --quiet
 
 
 def parse_gtsam_configs(labels: Sequence[str]) -> tuple[GtsamConfig, ...]:
@@ -224,6 +226,8 @@ def run(args: argparse.Namespace) -> int:
                 f"{option} took the dataset {swallowed[0]!r} as one of its values; put the "
                 f"DATA files before {option} (or end its list with --)"
             )
+    if args.batch is not None:
+        return _batch(args)
     if not args.data:
         raise UsageError(
             "no DATA given: pass one or more .npz files (slam-xcheck with no arguments "
@@ -290,6 +294,34 @@ def run(args: argparse.Namespace) -> int:
         path = write_report(comparisons, args.report, tol=tol, command=command, progress=_progress)
         print(f"wrote {path}")
     return EXIT_OK if passed else EXIT_DISAGREE
+
+
+def _batch(args: argparse.Namespace) -> int:
+    """``--batch SOURCE``: the options as `compare.batch.CompareOptions`, run by
+    `compare.batch.dataset_batch`."""
+    if args.inject is not None:
+        try:
+            get_fault(args.inject)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    if args.marginals < 0:
+        raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
+    options = CompareOptions(
+        model=args.model,
+        drop_unobserved=args.drop_unobserved,
+        methods=_methods(args.methods),
+        configs=parse_gtsam_configs(args.gtsam_configs) if args.gtsam_configs else None,
+        all_gtsam=args.all_gtsam,
+        tol=load_tolerances(overrides=parse_overrides(args.tol)),
+        fault=args.inject,
+        reference=args.reference,
+        prior=args.prior,
+        marginal_variables=args.marginals or None,
+    )
+    try:
+        return dataset_batch(args, options)
+    except BatchError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _methods(requested: Sequence[str] | None) -> tuple[str, ...] | None:
