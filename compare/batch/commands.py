@@ -75,6 +75,8 @@ def homework_batch(args: argparse.Namespace, datasets: Sequence[Dataset], config
             "--gradescope writes one submission's results.json; with --batch, --weights "
             "fills the gradebook's score columns"
         )
+    if args.json is not None:
+        raise BatchError("--json with --batch: the rows are written as gradebook.json")
     engine = engine_config(args)
     roster = read_roster(args.roster) if args.roster is not None else None
     score = None

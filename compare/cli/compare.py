@@ -6,6 +6,8 @@
                         [--inject FAULT] [--list-faults] [--methods M ...]
                         [--gtsam-configs LABEL ... | --all-gtsam] [--reference LABEL]
                         [--prior unit|odom] [--marginals N] [--blas-threads N] [--verbose]
+    slam-xcheck compare --batch SOURCE [--jobs N | --scheduler ADDRESS] [--force] [--quiet]
+                        [--report DIR] [options above]
 
 For each dataset runs `compare.matrix.run_matrix` (with ``--inject``: `compare.faults.inject`,
 the same matrix with the fault in every native run), prints its agreement table and the
@@ -20,6 +22,11 @@ Default matrix: every installed native solver (``pinv`` only up to
 default GTSAM configuration; ``--all-gtsam`` runs every configuration that applies to the
 model. Tolerances: `compare.config.load_tolerances` (``[tool.slam-xcheck]`` of the nearest
 ``pyproject.toml``), then ``--tol`` overrides. Progress goes to stderr.
+
+``--batch SOURCE`` (a folder of ``.npz``, a quoted glob, or a ``.toml`` sweep spec that
+`native.simulate` expands: parameters × seeds) compares each dataset on Dask workers and
+writes ``summary.csv``, ``summary.json``, ``report.md`` and ``reports/NAME/`` into
+``--report DIR`` (default ``out/sweep``); see `compare.batch.sweep`.
 
 ``slam-xcheck`` with no arguments runs the main job (`main_job_argv`): every ``data/*.npz``
 of the project, the report written to ``out/report/report.md`` below the current directory.

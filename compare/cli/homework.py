@@ -6,6 +6,9 @@
                              [--report DIR] [--json FILE] [--method M ...]
                              [--checks GROUP ...] [--iterations N] [--timeout S]
                              [--memory-limit GIB] [--quiet]
+                             [--gradescope FILE] [--weights FILE]
+    slam-xcheck homework --batch SUBMISSIONS [--roster CSV] [--jobs N | --scheduler ADDRESS]
+                             [--force] [--report DIR] [--weights FILE] [options above]
 
 ``DIR`` holds the student's ``linear.py``, ``solvers.py``, ``nonlinear.py`` and ``utils.py``
 (unmodified; any subset). Their code runs in a child process (`compare.homework.runner`):
@@ -26,8 +29,17 @@ GTSAM's, the spy of each factor); ``--json FILE`` the card as JSON::
                 "figures": [path], "seconds"}],
      "notes": [str], "seconds", "environment": {"python", "numpy"}}
 
-Exit code 0 when every check passes, 1 when any fails, 2 when the folder or a data file
-cannot be used.
+``--gradescope FILE`` writes Gradescope's autograder ``results.json`` (one test per line;
+points from ``--weights``, `compare.homework.gradescope`), also when the folder cannot be
+checked (score 0 and the reason).
+
+``--batch SUBMISSIONS`` checks every sub-folder the same way on Dask workers and writes
+``gradebook.csv``, ``gradebook.json``, ``report.md`` and ``cards/ID/`` into ``--report DIR``
+(default ``out/gradebook``), reusing unchanged results (`compare.batch`; README, "Grading a
+class").
+
+Exit code 0 when every check passes (with ``--batch``: every row), 1 when any fails, 2
+when the folder, a data file or the batch's input cannot be used.
 """
 
 from __future__ import annotations

@@ -1,0 +1,134 @@
+"""Batch benchmark: ``--jobs 2`` against ``--jobs 1``, side by side in one run.
+
+::
+
+    python -m compare.batch.benchmark [--submissions 8] [--datasets 20] [--trivial 200]
+
+1. ``homework --batch`` on N copies of one submission (each copy made distinct by a comment,
+   so no result is reused), once with 1 worker and once with 2, fresh output folders;
+2. ``compare --batch`` on a sweep of M small simulated datasets, likewise;
+3. the engine's own cost: cluster start-up, and per-task overhead from T trivial tasks.
+
+Prints the wall times and the ratios; nothing is asserted (figures depend on the machine
+and its load, printed with them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import operator
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from native.dataset import load
+
+from .engine import EngineConfig, run_tasks
+from .grading import grade_class
+from .sweep import CompareOptions, compare_batch
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_SUBMISSION = REPO / "tests" / "homework" / "correct"
+"""The test suite's correct course implementation, copied N times."""
+
+SWEEP_SPEC = """\
+seeds = [{seeds}]
+[base]
+model = "linear"
+n_poses = 40
+n_landmarks = 10
+area = [5.0, 5.0]
+step_length = 0.3
+sensor_radius = 3.0
+"""
+
+
+def _submissions(source: Path, n: int, root: Path) -> Path:
+    folder = root / "submissions"
+    for k in range(n):
+        target = folder / f"student{k:03d}"
+        shutil.copytree(source, target, ignore=shutil.ignore_patterns("__pycache__"))
+        with (target / "utils.py").open("a") as f:
+            f.write(f"\n# copy {k}\n")
+    return folder
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the three measurements and print them."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--submissions", type=int, default=8)
+    parser.add_argument("--datasets", type=int, default=20)
+    parser.add_argument("--trivial", type=int, default=200)
+    parser.add_argument("--submission", type=Path, default=DEFAULT_SUBMISSION)
+    parser.add_argument(
+        "--checks", nargs="+", default=["linear", "solvers", "nonlinear", "end_to_end"]
+    )
+    args = parser.parse_args(argv)
+    from compare.homework import HomeworkConfig
+
+    print(f"cores: {os.cpu_count()}, load average at start: {os.getloadavg()}")
+    datasets = [load(p) for p in sorted((REPO / "data").glob("*.npz"))]
+    config = HomeworkConfig(methods=("default",), groups=tuple(args.checks))
+    with tempfile.TemporaryDirectory(prefix="slam-xcheck-bench-") as tmp:
+        root = Path(tmp)
+        subs = _submissions(args.submission, args.submissions, root)
+        walls = {}
+        for jobs in (1, 2):
+            start = time.perf_counter()
+            result = grade_class(
+                subs,
+                [Path(d.path) for d in datasets if d.path is not None],
+                datasets,
+                config,
+                root / f"grades{jobs}",
+                engine=EngineConfig(jobs=jobs),
+                quiet=True,
+            )
+            walls[jobs] = time.perf_counter() - start
+            stats = result.engine
+            assert stats is not None
+            per_item = sum(r["seconds"] or 0 for r in result.rows) / len(result.rows)
+            print(
+                f"homework --batch, {args.submissions} submissions, --jobs {jobs}: wall "
+                f"{walls[jobs]:.1f} s (cluster start {stats.startup_seconds:.1f} s, "
+                f"tasks {stats.run_seconds:.1f} s; card time per submission {per_item:.1f} s); "
+                f"{result.summary()}"
+            )
+        print(f"homework --batch speed-up --jobs 2 / --jobs 1: {walls[1] / walls[2]:.2f}x")
+
+        spec = root / "sweep.toml"
+        spec.write_text(SWEEP_SPEC.format(seeds=", ".join(map(str, range(args.datasets)))))
+        options = CompareOptions(methods=("default", "qr"), marginal_variables=None)
+        for jobs in (1, 2):
+            start = time.perf_counter()
+            sweep = compare_batch(
+                str(spec),
+                options,
+                root / f"sweep{jobs}",
+                engine=EngineConfig(jobs=jobs),
+                quiet=True,
+            )
+            walls[jobs] = time.perf_counter() - start
+            assert sweep.engine is not None
+            print(
+                f"compare --batch, {args.datasets} datasets, --jobs {jobs}: wall "
+                f"{walls[jobs]:.1f} s (cluster start {sweep.engine.startup_seconds:.1f} s, "
+                f"tasks {sweep.engine.run_seconds:.1f} s); {sweep.summary()}"
+            )
+        print(f"compare --batch speed-up --jobs 2 / --jobs 1: {walls[1] / walls[2]:.2f}x")
+
+    items = {f"t{k}": (abs, -k) for k in range(args.trivial)}
+    for jobs in (1, 2):
+        stats = run_tasks(operator.call, items, EngineConfig(jobs=jobs))
+        print(
+            f"engine, {args.trivial} trivial tasks, --jobs {jobs}: cluster start "
+            f"{stats.startup_seconds:.2f} s, {1e3 * stats.run_seconds / args.trivial:.1f} ms "
+            "per task"
+        )
+    print(f"load average at end: {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()
