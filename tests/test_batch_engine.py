@@ -11,6 +11,7 @@ import os
 import pytest
 
 from compare.batch import BatchError, EngineConfig, ResultStore, content_key, run_tasks
+from compare.batch.engine import LOOPBACK_ANY_PORT
 from compare.batch.keys import read_tree
 
 HANG_GUARD = 180.0
@@ -119,7 +120,12 @@ def test_scheduler_address_runs_the_tasks_on_that_cluster():
 
     faulthandler.dump_traceback_later(HANG_GUARD, exit=True)
     with LocalCluster(
-        n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+        n_workers=1,
+        threads_per_worker=1,
+        host="127.0.0.1",
+        dashboard_address=None,
+        scheduler_kwargs={"dashboard_address": LOOPBACK_ANY_PORT},
+        worker_dashboard_address=LOOPBACK_ANY_PORT,
     ) as cluster:
         outcomes = []
         stats = run_tasks(

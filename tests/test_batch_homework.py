@@ -172,9 +172,6 @@ def test_killed_batch_resumes_to_the_same_gradebook(batch, tmp_path):
     assert f"{7 - len(done)} checked, {len(done)} unchanged and skipped" in rerun.stdout
     expected = {k: r for k, r in _without_times(_rows(out)).items() if k != "s99_absent"}
     got = _without_times(_rows(resumed))
-    for name in ("s04_hang", "s05_crash"):  # the remark names the worker's temp folder
-        expected[name].pop("first_failure")
-        got[name].pop("first_failure")
     assert {k: {f: v for f, v in r.items() if f != "name"} for k, r in got.items()} == {
         k: {f: v for f, v in r.items() if f != "name"} for k, r in expected.items()
     }

@@ -35,6 +35,9 @@ CONNECT_TIMEOUT = 5.0
 ALLOWED_FAILURES = 1
 """Times a task is re-run after the worker running it died (the local cluster's)."""
 
+LOOPBACK_ANY_PORT = "127.0.0.1:0"
+"""Where the local cluster's HTTP endpoints listen: nothing of it is reachable from outside."""
+
 _QUIET_LOGGERS = ("distributed", "tornado", "asyncio")
 """Loggers silenced while a batch runs (failures are reported in the rows)."""
 
@@ -222,6 +225,9 @@ def _client(config: EngineConfig) -> Iterator[Any]:
             processes=True,
             host="127.0.0.1",
             dashboard_address=None,
+            # The HTTP endpoints (health, metrics) still listen: on loopback, any port.
+            scheduler_kwargs={"dashboard_address": LOOPBACK_ANY_PORT},
+            worker_dashboard_address=LOOPBACK_ANY_PORT,
             silence_logs=logging.CRITICAL,
         ) as cluster,
         Client(cluster) as client,
