@@ -19,6 +19,7 @@ from conftest import DATA_DIR
 from helpers import assert_one_line_error, run_cli
 from homework.variants import CORRECT, VARIANTS, Variant, make_variant
 
+from compare.batch import BatchError, read_roster
 from compare.homework import HomeworkConfig, check_homework
 from native.dataset import load
 
@@ -194,6 +195,15 @@ def test_duplicate_roster_ids_are_refused(tmp_path, capsys):
     roster.write_text("id,name\na1,Ann\nb2,Bo\na1,Another Ann\n")
     code, _, err = run_cli(capsys, "homework", "--batch", submissions, "--roster", roster, *OPTIONS)
     assert_one_line_error(code, err, "duplicate id 'a1' (lines 2 and 4)")
+
+
+def test_roster_reads_spreadsheet_exports_and_needs_an_id_column(tmp_path):
+    roster = tmp_path / "roster.csv"
+    roster.write_text("\ufeffID,Name,email\na1, Ann ,a@x\nb2,Bo,b@x\n", encoding="utf-8")
+    assert read_roster(roster) == {"a1": "Ann", "b2": "Bo"}
+    roster.write_text("student,name\na1,Ann\n")
+    with pytest.raises(BatchError, match="no 'id' column"):
+        read_roster(roster)
 
 
 def _one_submission(tmp_path: Path) -> Path:

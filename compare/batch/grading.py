@@ -73,7 +73,7 @@ def read_roster(path: Path) -> dict[str, str]:
         Unreadable file, no ``id`` column, an empty or duplicate id.
     """
     try:
-        with path.open(newline="") as f:
+        with path.open(newline="", encoding="utf-8-sig") as f:
             reader = csv.DictReader(f)
             fields = [c.strip().lower() for c in reader.fieldnames or []]
             if "id" not in fields:
