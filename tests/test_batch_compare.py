@@ -57,6 +57,7 @@ def test_sweep_expands_parameters_times_seeds(tmp_path):
     assert items[0].simulation.n_poses == 12
 
 
+@pytest.mark.slow
 def test_sweep_rows_match_compare_dataset_on_the_same_simulation(sweep):
     spec, out, code = sweep
     assert code == 0
@@ -81,6 +82,7 @@ def test_sweep_rows_match_compare_dataset_on_the_same_simulation(sweep):
     assert "sweep-003" in (out / "summary.csv").read_text()
 
 
+@pytest.mark.slow
 def test_second_sweep_run_skips_everything(sweep, capsys):
     spec, out, _ = sweep
     before = _rows(out)
@@ -90,6 +92,7 @@ def test_second_sweep_run_skips_everything(sweep, capsys):
     assert _rows(out) == before
 
 
+@pytest.mark.slow
 def test_folder_with_a_corrupt_file_costs_one_row(tmp_path, capsys):
     folder = tmp_path / "datasets"
     folder.mkdir()

@@ -18,6 +18,7 @@ HANG_GUARD = 180.0
 """Seconds after which a hung cluster test aborts the run with every thread's traceback."""
 
 
+@pytest.mark.slow
 def test_local_cluster_runs_every_task_and_marks_only_the_one_that_kills_its_worker():
     # operator.call(f, *args) = f(*args): builtins pickle by reference on any worker.
     items = {f"abs{k}": (abs, -k) for k in range(6)}
@@ -44,6 +45,7 @@ def test_local_cluster_runs_every_task_and_marks_only_the_one_that_kills_its_wor
     assert outcomes["raises"].error.startswith("ValueError: invalid literal for int()")
 
 
+@pytest.mark.slow
 def test_shared_arguments_come_first():
     outcomes = []
     run_tasks(
@@ -115,6 +117,7 @@ def test_store_refuses_another_batch_and_stray_gradebooks(tmp_path):
     ResultStore(stray, "homework", "/subs", force=True)
 
 
+@pytest.mark.slow
 def test_scheduler_address_runs_the_tasks_on_that_cluster():
     from distributed import LocalCluster
 

@@ -77,6 +77,7 @@ def _without_times(rows: dict[str, dict]) -> dict[str, dict]:
     return {k: {f: v for f, v in r.items() if f != "seconds"} for k, r in rows.items()}
 
 
+@pytest.mark.slow
 def test_batch_rows_are_the_single_folder_verdicts(batch):
     submissions, out, proc, seconds = batch
     assert proc.returncode == 1, proc.stderr
@@ -115,6 +116,7 @@ def test_batch_rows_are_the_single_folder_verdicts(batch):
     assert rows["s99_absent"]["verdict"] == "missing"
 
 
+@pytest.mark.slow
 def test_gradebook_files_csv_and_worst_first_report(batch):
     _, out, _, _ = batch
     with (out / "gradebook.csv").open(newline="") as f:
@@ -132,6 +134,7 @@ def test_gradebook_files_csv_and_worst_first_report(batch):
             assert (out / row["card"]).is_file(), row["card"]
 
 
+@pytest.mark.slow
 def test_second_run_skips_every_submission(batch):
     submissions, out, _, _ = batch
     before = _rows(out)
@@ -145,6 +148,7 @@ def test_second_run_skips_every_submission(batch):
     assert _rows(out) == before
 
 
+@pytest.mark.slow
 def test_killed_batch_resumes_to_the_same_gradebook(batch, tmp_path):
     submissions, out, _, _ = batch
     resumed = tmp_path / "resumed"
@@ -231,6 +235,7 @@ def test_unreachable_scheduler_fails_fast_naming_it(tmp_path, capsys):
     assert seconds < 30, f"took {seconds:.1f} s"
 
 
+@pytest.mark.slow
 def test_unrelated_gradebook_is_refused_unless_forced(tmp_path, capsys):
     submissions = _one_submission(tmp_path)
     out = tmp_path / "out"
