@@ -5,7 +5,8 @@
     python -m compare.batch.benchmark [--submissions 8] [--datasets 20] [--trivial 200]
 
 1. ``homework --batch`` on N copies of one submission (each copy made distinct by a comment,
-   so no result is reused), once with 1 worker and once with 2, fresh output folders;
+   so no result is reused), with 1 worker and with 2, fresh output folders, in the order
+   1, 2, 2, 1 (a drifting machine load then biases neither);
 2. ``compare --batch`` on a sweep of M small simulated datasets, likewise;
 3. the engine's own cost: cluster start-up, and per-task overhead from T trivial tasks.
 
@@ -32,6 +33,9 @@ from .sweep import CompareOptions, compare_batch
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_SUBMISSION = REPO / "tests" / "homework" / "correct"
 """The test suite's correct course implementation, copied N times."""
+
+ORDER = (1, 2, 2, 1)
+"""Worker counts of the runs, in order (ABBA)."""
 
 SWEEP_SPEC = """\
 seeds = [{seeds}]
@@ -74,50 +78,57 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory(prefix="slam-xcheck-bench-") as tmp:
         root = Path(tmp)
         subs = _submissions(args.submission, args.submissions, root)
-        walls = {}
-        for jobs in (1, 2):
+        walls: dict[int, float] = {1: 0.0, 2: 0.0}
+        for k, jobs in enumerate(ORDER):
             start = time.perf_counter()
             result = grade_class(
                 subs,
                 [Path(d.path) for d in datasets if d.path is not None],
                 datasets,
                 config,
-                root / f"grades{jobs}",
+                root / f"grades{k}",
                 engine=EngineConfig(jobs=jobs),
                 quiet=True,
             )
-            walls[jobs] = time.perf_counter() - start
+            wall = time.perf_counter() - start
+            walls[jobs] += wall / 2
             stats = result.engine
             assert stats is not None
             per_item = sum(r["seconds"] or 0 for r in result.rows) / len(result.rows)
             print(
                 f"homework --batch, {args.submissions} submissions, --jobs {jobs}: wall "
-                f"{walls[jobs]:.1f} s (cluster start {stats.startup_seconds:.1f} s, "
+                f"{wall:.1f} s (cluster start {stats.startup_seconds:.1f} s, "
                 f"tasks {stats.run_seconds:.1f} s; card time per submission {per_item:.1f} s); "
                 f"{result.summary()}"
             )
-        print(f"homework --batch speed-up --jobs 2 / --jobs 1: {walls[1] / walls[2]:.2f}x")
+        print(
+            f"homework --batch speed-up, mean wall --jobs 1 / --jobs 2: {walls[1] / walls[2]:.2f}x"
+        )
 
         spec = root / "sweep.toml"
         spec.write_text(SWEEP_SPEC.format(seeds=", ".join(map(str, range(args.datasets)))))
         options = CompareOptions(methods=("default", "qr"), marginal_variables=None)
-        for jobs in (1, 2):
+        walls = {1: 0.0, 2: 0.0}
+        for k, jobs in enumerate(ORDER):
             start = time.perf_counter()
             sweep = compare_batch(
                 str(spec),
                 options,
-                root / f"sweep{jobs}",
+                root / f"sweep{k}",
                 engine=EngineConfig(jobs=jobs),
                 quiet=True,
             )
-            walls[jobs] = time.perf_counter() - start
+            wall = time.perf_counter() - start
+            walls[jobs] += wall / 2
             assert sweep.engine is not None
             print(
                 f"compare --batch, {args.datasets} datasets, --jobs {jobs}: wall "
-                f"{walls[jobs]:.1f} s (cluster start {sweep.engine.startup_seconds:.1f} s, "
+                f"{wall:.1f} s (cluster start {sweep.engine.startup_seconds:.1f} s, "
                 f"tasks {sweep.engine.run_seconds:.1f} s); {sweep.summary()}"
             )
-        print(f"compare --batch speed-up --jobs 2 / --jobs 1: {walls[1] / walls[2]:.2f}x")
+        print(
+            f"compare --batch speed-up, mean wall --jobs 1 / --jobs 2: {walls[1] / walls[2]:.2f}x"
+        )
 
     items = {f"t{k}": (abs, -k) for k in range(args.trivial)}
     for jobs in (1, 2):
