@@ -53,14 +53,17 @@ def _make_submissions(root: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def batch(tmp_path_factory):
-    """One batch run on 2 workers: (submissions, output folder, exit code, stdout, seconds)."""
+    """One batch run on 2 workers: (submissions, output folder, process, seconds)."""
     root = tmp_path_factory.mktemp("batch")
     submissions = _make_submissions(root / "submissions")
     roster = root / "roster.csv"
     roster.write_text("id,name\ns01_correct,Ada Lovelace\ns99_absent,Nobody Here\n")
+    weights = root / "weights.toml"
+    weights.write_text("linear = 20\n")
     out = root / "grades"
     start = time.perf_counter()
-    proc = _cli("--batch", submissions, "--jobs", 2, "--report", out, "--roster", roster, *OPTIONS)
+    extra = ["--roster", roster, "--weights", weights]
+    proc = _cli("--batch", submissions, "--jobs", 2, "--report", out, *extra, *OPTIONS)
     return submissions, out, proc, time.perf_counter() - start
 
 
@@ -114,6 +117,9 @@ def test_batch_rows_are_the_single_folder_verdicts(batch):
     assert rows["s06_partial"]["verdict"] == "incomplete"
     assert rows["s06_partial"]["missing_files"] == ["nonlinear.py"]
     assert rows["s99_absent"]["verdict"] == "missing"
+    assert rows["s01_correct"]["score"] == rows["s01_correct"]["max_score"] == 20.0
+    assert rows["s02_wrong_cov"]["max_score"] == 20.0
+    assert 0 < rows["s02_wrong_cov"]["score"] < 20.0
 
 
 @pytest.mark.slow
@@ -172,7 +178,10 @@ def test_killed_batch_resumes_to_the_same_gradebook(batch, tmp_path):
         record = json.loads((resumed / "results" / f"{name}.json").read_text())
         assert record["id"] == name
         assert (resumed / "cards" / name / "report.md").is_file()
-    rerun = _cli("--batch", submissions, "--jobs", 2, "--report", resumed, *OPTIONS)
+    weights = submissions.parent / "weights.toml"  # rescores the committed rows too
+    rerun = _cli(
+        "--batch", submissions, "--jobs", 2, "--report", resumed, "--weights", weights, *OPTIONS
+    )
     assert rerun.returncode == 1, rerun.stderr
     assert f"{7 - len(done)} checked, {len(done)} unchanged and skipped" in rerun.stdout
     expected = {k: r for k, r in _without_times(_rows(out)).items() if k != "s99_absent"}

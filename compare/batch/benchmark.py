@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import operator
 import os
+import resource
 import shutil
 import tempfile
 import time
@@ -59,6 +60,14 @@ def _submissions(source: Path, n: int, root: Path) -> Path:
     return folder
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and its finished children (cluster workers and the
+    students' processes they ran, once the cluster is closed) [s]."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the three measurements and print them."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -73,6 +82,7 @@ def main(argv: list[str] | None = None) -> None:
     from compare.homework import HomeworkConfig
 
     print(f"cores: {os.cpu_count()}, load average at start: {os.getloadavg()}")
+    print("'cores busy' = CPU time of the batch / wall: what the machine's load left it")
     datasets = [load(p) for p in sorted((REPO / "data").glob("*.npz"))]
     config = HomeworkConfig(methods=("default",), groups=tuple(args.checks))
     with tempfile.TemporaryDirectory(prefix="slam-xcheck-bench-") as tmp:
@@ -80,7 +90,7 @@ def main(argv: list[str] | None = None) -> None:
         subs = _submissions(args.submission, args.submissions, root)
         walls: dict[int, float] = {1: 0.0, 2: 0.0}
         for k, jobs in enumerate(ORDER):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), cpu_seconds()
             result = grade_class(
                 subs,
                 [Path(d.path) for d in datasets if d.path is not None],
@@ -91,6 +101,7 @@ def main(argv: list[str] | None = None) -> None:
                 quiet=True,
             )
             wall = time.perf_counter() - start
+            cpu = cpu_seconds() - cpu
             walls[jobs] += wall / 2
             stats = result.engine
             assert stats is not None
@@ -99,7 +110,7 @@ def main(argv: list[str] | None = None) -> None:
                 f"homework --batch, {args.submissions} submissions, --jobs {jobs}: wall "
                 f"{wall:.1f} s (cluster start {stats.startup_seconds:.1f} s, "
                 f"tasks {stats.run_seconds:.1f} s; card time per submission {per_item:.1f} s); "
-                f"{result.summary()}"
+                f"CPU {cpu:.1f} s = {cpu / wall:.2f} cores busy; {result.summary()}"
             )
         print(
             f"homework --batch speed-up, mean wall --jobs 1 / --jobs 2: {walls[1] / walls[2]:.2f}x"
@@ -110,7 +121,7 @@ def main(argv: list[str] | None = None) -> None:
         options = CompareOptions(methods=("default", "qr"), marginal_variables=None)
         walls = {1: 0.0, 2: 0.0}
         for k, jobs in enumerate(ORDER):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), cpu_seconds()
             sweep = compare_batch(
                 str(spec),
                 options,
@@ -119,12 +130,14 @@ def main(argv: list[str] | None = None) -> None:
                 quiet=True,
             )
             wall = time.perf_counter() - start
+            cpu = cpu_seconds() - cpu
             walls[jobs] += wall / 2
             assert sweep.engine is not None
             print(
                 f"compare --batch, {args.datasets} datasets, --jobs {jobs}: wall "
                 f"{wall:.1f} s (cluster start {sweep.engine.startup_seconds:.1f} s, "
-                f"tasks {sweep.engine.run_seconds:.1f} s); {sweep.summary()}"
+                f"tasks {sweep.engine.run_seconds:.1f} s); CPU {cpu:.1f} s = "
+                f"{cpu / wall:.2f} cores busy; {sweep.summary()}"
             )
         print(
             f"compare --batch speed-up, mean wall --jobs 1 / --jobs 2: {walls[1] / walls[2]:.2f}x"

@@ -216,7 +216,7 @@ def grade_class(
         try:
             files = read_tree(folder)
         except BatchError as exc:
-            rows[student] = card_row(student, name, None, error=str(exc))
+            rows[student] = {**card_row(student, name, None, error=str(exc)), "card": None}
             continue
         missing[student] = [f for f in COURSE_FILES if f not in files]
         keys[student] = content_key(files, data, options)
