@@ -140,3 +140,14 @@ def test_scheduler_address_runs_the_tasks_on_that_cluster():
     faulthandler.cancel_dump_traceback_later()
     assert stats.workers == 1
     assert sorted(o.value for o in outcomes) == [2, 5]
+
+
+def test_progress_is_quiet_off_a_terminal_and_counts_failures(capsys):
+    from compare.batch.progress import Progress
+
+    with Progress(3, "checking") as bar:
+        bar.advance(failed=True, name="a")
+        bar.advance(failed=False, name="b")
+    assert not bar.enabled  # pytest captures stdout: not a terminal
+    assert bar.failures == 1
+    assert capsys.readouterr().err == ""
