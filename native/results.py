@@ -18,7 +18,7 @@ from .layout import StateLayout
 Model = Literal["linear", "bearing_range"]
 """Measurement model of a dataset's landmark observations."""
 
-MODELS: tuple[str, ...] = get_args(Model)
+MODELS: tuple[Model, ...] = get_args(Model)
 
 Backend = Literal["native", "gtsam", "external"]
 """Which pipeline produced a result (``external``: a user's own code, e.g. homework)."""

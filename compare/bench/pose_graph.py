@@ -23,6 +23,10 @@ import os
 import resource
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # imported in the child processes only
+    import gtsam
 
 REPO = Path(__file__).resolve().parents[2]
 PUBLIC = Path(os.environ.get("SLAM_XCHECK_PUBLIC_DATA", REPO.parent / "shared" / "data" / "public"))
@@ -103,16 +107,15 @@ def _run_gtsam_loader(name: str, ordering: str, lm_iterations: int) -> dict[str,
         )
     )
     lm = name == "victoria_park.txt"
-    params = gtsam.LevenbergMarquardtParams() if lm else gtsam.GaussNewtonParams()
-    params.setMaxIterations(lm_iterations if lm else 100)
-    params.setRelativeErrorTol(0.0 if lm else 1e-14)
-    params.setAbsoluteErrorTol(0.0)
-    params.setOrderingType(ordering.upper())
-    optimizer = (
-        gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-        if lm
-        else gtsam.GaussNewtonOptimizer(graph, values, params)
-    )
+    optimizer: gtsam.NonlinearOptimizer
+    if lm:
+        lm_params = gtsam.LevenbergMarquardtParams()
+        _stopping(lm_params, lm_iterations, 0.0, ordering)
+        optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, lm_params)
+    else:
+        gn_params = gtsam.GaussNewtonParams()
+        _stopping(gn_params, 100, 1e-14, ordering)
+        optimizer = gtsam.GaussNewtonOptimizer(graph, values, gn_params)
     result = optimizer.optimize()
     total = time.perf_counter() - t0
     return {
@@ -143,6 +146,15 @@ def _read_speed(name: str) -> tuple[float, float, int]:
     else:
         gtsam.load2D(str(path))
     return t1 - t0, time.perf_counter() - t1, n_lines
+
+
+def _stopping(
+    params: gtsam.NonlinearOptimizerParams, iterations: int, relative: float, ordering: str
+) -> None:
+    params.setMaxIterations(iterations)
+    params.setRelativeErrorTol(relative)
+    params.setAbsoluteErrorTol(0.0)
+    params.setOrderingType(ordering.upper())
 
 
 def main(argv: list[str] | None = None) -> int:

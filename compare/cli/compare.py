@@ -6,6 +6,8 @@
                         [--inject FAULT] [--list-faults] [--methods M ...]
                         [--gtsam-configs LABEL ... | --all-gtsam] [--reference LABEL]
                         [--prior unit|odom] [--marginals N] [--blas-threads N] [--verbose]
+    slam-xcheck compare --batch SOURCE [--jobs N | --scheduler ADDRESS] [--force] [--quiet]
+                        [--report DIR] [options above]
 
 For each dataset runs `compare.checks.matrix.run_matrix` (with ``--inject``:
 `compare.faults.inject`, the same matrix with the fault in every native run), prints its
@@ -20,6 +22,11 @@ Default matrix: every installed native solver (``pinv`` only up to
 default GTSAM configuration; ``--all-gtsam`` runs every configuration that applies to the
 model. Tolerances: `compare.config.load_tolerances` (``[tool.slam-xcheck]`` of the nearest
 ``pyproject.toml``), then ``--tol`` overrides. Progress goes to stderr.
+
+``--batch SOURCE`` (a folder of ``.npz``, a quoted glob, or a ``.toml`` sweep spec that
+`native.simulate` expands: parameters × seeds) compares each dataset on Dask workers and
+writes ``summary.csv``, ``summary.json``, ``report.md`` and ``reports/NAME/`` into
+``--report DIR`` (default ``out/sweep``); see `compare.batch.sweep`.
 
 ``slam-xcheck`` with no arguments runs the main job (`main_job_argv`): every ``data/*.npz``
 of the project, the report written to ``out/report/report.md`` below the current directory.
@@ -50,6 +57,7 @@ from pathlib import Path
 from typing import Any
 
 import slam_gtsam
+from compare.batch import BatchError, CompareOptions, add_compare_batch_arguments, dataset_batch
 from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
@@ -161,6 +169,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pin BLAS thread pools to N threads (0: library default; default 1)",
     )
     parser.add_argument("--verbose", "-v", action="store_true", help="print every check in full")
+    add_compare_batch_arguments(parser)  # --batch SOURCE, --jobs, --scheduler, --force, --quiet
 
 
 def parse_gtsam_configs(labels: Sequence[str]) -> tuple[GtsamConfig, ...]:
@@ -239,6 +248,8 @@ def run(args: argparse.Namespace) -> int:
                 f"{option} took the dataset {swallowed[0]!r} as one of its values; put the "
                 f"DATA files before {option} (or end its list with --)"
             )
+    if args.batch is not None:
+        return _batch(args)
     if not args.data:
         raise UsageError(
             "no DATA given: pass one or more .npz files (slam-xcheck with no arguments "
@@ -351,6 +362,34 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
         write_json(args.json, "compare_pose_graph", document)
         print(f"wrote {args.json}")
     return EXIT_OK if passed else EXIT_DISAGREE
+
+
+def _batch(args: argparse.Namespace) -> int:
+    """``--batch SOURCE``: the options as `compare.batch.CompareOptions`, run by
+    `compare.batch.dataset_batch`."""
+    if args.inject is not None:
+        try:
+            get_fault(args.inject)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    if args.marginals < 0:
+        raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
+    options = CompareOptions(
+        model=args.model,
+        drop_unobserved=args.drop_unobserved,
+        methods=_methods(args.methods),
+        configs=parse_gtsam_configs(args.gtsam_configs) if args.gtsam_configs else None,
+        all_gtsam=args.all_gtsam,
+        tol=load_tolerances(overrides=parse_overrides(args.tol)),
+        fault=args.inject,
+        reference=args.reference,
+        prior=args.prior,
+        marginal_variables=args.marginals or None,
+    )
+    try:
+        return dataset_batch(args, options)
+    except BatchError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _methods(requested: Sequence[str] | None) -> tuple[str, ...] | None:

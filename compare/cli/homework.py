@@ -7,6 +7,9 @@
                              [--checks GROUP ...] [--iterations N] [--timeout S]
                              [--memory-limit GIB] [--unsandboxed] [--pinv-everywhere]
                              [--verbose | --failures-only] [--quiet]
+                             [--gradescope FILE] [--weights FILE]
+    slam-xcheck homework --batch SUBMISSIONS [--roster CSV] [--jobs N | --scheduler ADDRESS]
+                             [--force] [--report DIR] [--weights FILE] [options above]
 
 ``DIR`` holds the student's ``linear.py``, ``solvers.py``, ``nonlinear.py`` and ``utils.py``
 (unmodified; any subset). Their code runs in a child process (`compare.homework.runner`)
@@ -44,19 +47,32 @@ Every line is kept, passing ones included. ``category`` is ``value`` | ``contrac
 ``crash`` | ``isolation``; ``calls`` are the student functions an end-to-end check ran (traced
 in the student's process), ``caused_by`` those of them whose own checks failed.
 
-Exit code 0 when every check passes, 1 when any fails, 2 when the folder or a data file
-cannot be used, or the sandbox cannot be created and ``--unsandboxed`` was not given.
+``--gradescope FILE`` writes Gradescope's autograder ``results.json`` (one test per line;
+points from ``--weights``, `compare.homework.gradescope`), also when the folder cannot be
+checked (score 0 and the reason).
+
+``--batch SUBMISSIONS`` checks every sub-folder the same way on Dask workers and writes
+``gradebook.csv``, ``gradebook.json``, ``report.md`` and ``cards/ID/`` into ``--report DIR``
+(default ``out/gradebook``), reusing unchanged results (`compare.batch`; README, "Grading a
+class").
+
+Exit code 0 when every check passes (with ``--batch``: every row), 1 when any fails, 2
+when the folder, a data file or the batch's input cannot be used, or the sandbox cannot be
+created and ``--unsandboxed`` was not given.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
+from compare.batch import BatchError, add_engine_arguments, homework_batch
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
-from compare.cli.output import write_json
+from compare.cli.output import finite, write_json, write_text_atomic
 from compare.homework.check import (
     CHECK_GROUPS,
     GAUSS_NEWTON_ITERATIONS,
@@ -66,6 +82,7 @@ from compare.homework.check import (
     check_homework,
 )
 from compare.homework.checks_solvers import METHODS
+from compare.homework.gradescope import WeightsError, error_results, load_weights, results_json
 from compare.homework.runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT
 from native.dataset import MODELS, load
 
@@ -75,7 +92,9 @@ PROJECT_DATA = Path(__file__).resolve().parents[2] / "data"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``slam-xcheck homework``."""
-    parser.add_argument("folder", metavar="DIR", help="folder with the student's course files")
+    parser.add_argument(
+        "folder", metavar="DIR", nargs="?", help="folder with the student's course files"
+    )
     parser.add_argument(
         "--data",
         nargs="+",
@@ -145,6 +164,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--failures-only", action="store_true", help="print the summary and the failures only"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
+    # -- Gradescope and batch grading (compare.homework.gradescope, compare.batch) -----
+    parser.add_argument(
+        "--gradescope", metavar="FILE", type=Path, help="write Gradescope's results.json to FILE"
+    )
+    parser.add_argument(
+        "--weights",
+        metavar="FILE",
+        type=Path,
+        help="points per check group (TOML or JSON: linear = 30, ...) for --gradescope and "
+        "the gradebook's score (default: 1 point per check)",
+    )
+    parser.add_argument(
+        "--batch",
+        metavar="SUBMISSIONS",
+        type=Path,
+        help="grade every sub-folder of SUBMISSIONS (its name is the student id); "
+        "gradebook.csv/.json, report.md and cards/ID/ go to --report DIR "
+        "(default out/gradebook)",
+    )
+    parser.add_argument(
+        "--roster", metavar="CSV", type=Path, help="with --batch: CSV with columns id,name"
+    )
+    add_engine_arguments(parser)
 
 
 def _datasets(args: argparse.Namespace) -> list:
@@ -178,10 +220,22 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if args.batch is not None:
+        try:
+            return homework_batch(args, datasets, config)
+        except BatchError as exc:
+            raise UsageError(str(exc)) from None
+    if args.folder is None:
+        raise UsageError("no DIR given: pass a student's folder, or --batch SUBMISSIONS")
+    weights = _weights(args)
     try:
         card = check_homework(args.folder, datasets, config)
     except HomeworkError as exc:
+        if args.gradescope is not None:
+            _write_gradescope(args.gradescope, error_results(str(exc)))
         raise UsageError(str(exc)) from None
+    if args.gradescope is not None:
+        _write_gradescope(args.gradescope, results_json(card.to_json_dict(), weights))
     print(card.pretty_str(verbose=args.verbose, failures_only=args.failures_only))
     if args.report is not None:
         args.report.mkdir(parents=True, exist_ok=True)
@@ -189,3 +243,17 @@ def run(args: argparse.Namespace) -> int:
     if args.json is not None:
         write_json(args.json, "homework", card.to_json_dict())
     return EXIT_OK if card.passed else EXIT_DISAGREE
+
+
+def _weights(args: argparse.Namespace) -> dict[str, float] | None:
+    if args.weights is None:
+        return None
+    try:
+        return load_weights(args.weights)
+    except WeightsError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _write_gradescope(path: Path, document: dict[str, Any]) -> None:
+    """Gradescope's own format (no schema tag of ours), strict JSON, written atomically."""
+    write_text_atomic(path, json.dumps(finite(document), indent=2, allow_nan=False) + "\n")
