@@ -81,7 +81,8 @@ def test_cli_prints_ratios_against_its_own_earlier_run(
     assert main([*argv, "--baseline", str(first)]) == 0
     out = capsys.readouterr().out
     assert f"against the baseline {first}" in out, out
-    rows = [line for line in out.splitlines() if line.startswith("tiny_base ")]
+    table = out.split(f"against the baseline {first}", 1)[1]  # the ratio table, not the report
+    rows = [line for line in table.splitlines() if line.startswith("tiny_base ")]
     document = json.loads(first.read_text())
     (dataset,) = document["datasets"]
     expected = sum(

@@ -54,10 +54,12 @@ def test_checks_that_could_not_run_are_counted_as_skipped(tmp_path: Path, capsys
     assert code == 1, printed
     assert "SyntaxError: invalid syntax at linear.py:21" in printed
     card = json.loads(card_path.read_text())
-    assert card["counts"] == {"pass": 0, "fail": 1, "skip": 1}, card["counts"]
+    # each system build that failed (the dataset, and the coverage probe's dataset) leaves
+    # its comparison with GTSAM skipped, counted as such
+    assert card["counts"] == {"pass": 0, "fail": 2, "skip": 2}, card["counts"]
     skipped = [ln for ln in card["lines"] if ln["verdict"] == "skip"]
-    assert skipped[0]["check"] == "blocks vs GTSAM"
-    assert "1 failed, 1 skipped" in printed
+    assert [ln["check"].split(" on ")[0] for ln in skipped] == ["blocks vs GTSAM"] * 2
+    assert "2 failed, 2 skipped" in printed
 
 
 def test_a_solver_error_names_the_dataset_once(tmp_path: Path, capsys) -> None:
