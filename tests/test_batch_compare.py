@@ -44,7 +44,9 @@ def sweep(tmp_path_factory):
 
 
 def _rows(out):
-    return json.loads((out / "summary.json").read_text())["rows"]
+    document = json.loads((out / "summary.json").read_text())
+    assert document["schema"] == "slam-xcheck.compare-batch/1"
+    return document["rows"]
 
 
 def test_sweep_expands_parameters_times_seeds(tmp_path):

@@ -73,7 +73,9 @@ def _cli(*argv: object, timeout: float = 240) -> subprocess.CompletedProcess[str
 
 
 def _rows(out: Path) -> dict[str, dict]:
-    return {r["id"]: r for r in json.loads((out / "gradebook.json").read_text())["rows"]}
+    document = json.loads((out / "gradebook.json").read_text())
+    assert document["schema"] == "slam-xcheck.gradebook/1"
+    return {r["id"]: r for r in document["rows"]}
 
 
 def _without_times(rows: dict[str, dict]) -> dict[str, dict]:

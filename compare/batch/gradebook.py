@@ -15,6 +15,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
+from ..cli.output import with_schema
 from .store import write_atomic
 
 RowVerdict = Literal["error", "missing", "fail", "incomplete", "pass"]
@@ -161,7 +162,7 @@ def write_gradebook(
     ordered = sorted(rows, key=lambda r: r["id"])
     paths = [root / "gradebook.csv", root / "gradebook.json", root / "report.md"]
     write_atomic(paths[0], to_csv(ordered))
-    document = {**summary, "columns": list(COLUMNS), "rows": ordered}
+    document = with_schema("gradebook", {**summary, "columns": list(COLUMNS), "rows": ordered})
     write_atomic(paths[1], json.dumps(document, indent=2, allow_nan=False) + "\n")
     write_atomic(paths[2], gradebook_markdown(rows, summary))
     return paths

@@ -34,6 +34,7 @@ from typing import Any
 
 from native.simulate import SimulationConfig
 
+from ..cli.output import with_schema
 from .engine import EngineConfig, TaskOutcome
 from .errors import BatchError
 from .gradebook import to_csv
@@ -230,7 +231,7 @@ def compare_item(options: CompareOptions, item: SweepItem) -> dict[str, Any]:
             for p in sorted(report.rglob("*"))
             if p.is_file()
         }
-        document = comparison.to_json_dict()
+        document = with_schema("comparison", comparison.to_json_dict())
         files["comparison.json"] = (json.dumps(_finite(document), indent=1) + "\n").encode()
         cells = comparison.matrix.cells or comparison.matrix.versus_reference
         row = _row(
@@ -358,7 +359,9 @@ def _write_summary(
     paths = [root / "summary.csv", root / "summary.json", root / "report.md"]
     table = [{**r, "parameters": json.dumps(r["parameters"], sort_keys=True)} for r in rows]
     write_atomic(paths[0], to_csv(table, COLUMNS))
-    document = {**summary, "columns": list(COLUMNS), "rows": list(rows)}
+    document = with_schema(
+        "compare_batch", {**summary, "columns": list(COLUMNS), "rows": list(rows)}
+    )
     write_atomic(paths[1], json.dumps(document, indent=2, allow_nan=False) + "\n")
     write_atomic(paths[2], summary_markdown(rows, summary))
     return paths

@@ -61,7 +61,7 @@ from compare.batch import BatchError, CompareOptions, add_compare_batch_argument
 from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
-from compare.cli.output import write_json
+from compare.cli.output import report_folder, write_json
 from compare.cli.pose_graph_solve import POSE_GRAPH_SUFFIXES
 from compare.config import load_tolerances, parse_overrides
 from compare.faults import catalogue_table, fault_json_dict, get_fault
@@ -272,6 +272,17 @@ def run(args: argparse.Namespace) -> int:
         return _run_pose_graphs(args, methods)
     if args.marginals < 0:
         raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
+    if args.report is None:
+        return _compare(args, methods, None)
+    # A file where the folder should go, or a second writer, is refused before any work;
+    # the report replaces the previous one whole, or not at all (Ctrl-C, an error).
+    with report_folder(args.report) as folder:
+        return _compare(args, methods, folder)
+
+
+def _compare(args: argparse.Namespace, methods: tuple[str, ...] | None, report: Path | None) -> int:
+    """The .npz comparison proper; the report goes into ``report`` (a temporary folder that
+    `report_folder` puts in place of ``--report``), if given."""
     tol = load_tolerances(overrides=parse_overrides(args.tol))
     explicit = parse_gtsam_configs(args.gtsam_configs) if args.gtsam_configs else None
     datasets = [load(p, args.model, drop_unobserved=args.drop_unobserved) for p in args.data]
@@ -317,13 +328,13 @@ def run(args: argparse.Namespace) -> int:
     if args.json is not None:
         write_json(args.json, "compare", to_json_document(comparisons, tol, args.inject))
         print(f"wrote {args.json}")
-    if args.report is not None:
+    if report is not None:
         from compare.report import write_report  # matplotlib only when a report is asked for
 
         _progress(f"writing the report to {args.report} ...")
         command = "slam-xcheck " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
-        path = write_report(comparisons, args.report, tol=tol, command=command, progress=_progress)
-        print(f"wrote {path}")
+        path = write_report(comparisons, report, tol=tol, command=command, progress=_progress)
+        print(f"wrote {args.report / path.name}")
     return EXIT_OK if passed else EXIT_DISAGREE
 
 

@@ -64,6 +64,7 @@ created and ``--unsandboxed`` was not given.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -72,7 +73,7 @@ from typing import Any
 
 from compare.batch import BatchError, add_engine_arguments, homework_batch
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
-from compare.cli.output import finite, write_json, write_text_atomic
+from compare.cli.output import finite, report_folder, write_json, write_text_atomic
 from compare.homework.check import (
     CHECK_GROUPS,
     GAUSS_NEWTON_ITERATIONS,
@@ -228,6 +229,18 @@ def run(args: argparse.Namespace) -> int:
     if args.folder is None:
         raise UsageError("no DIR given: pass a student's folder, or --batch SUBMISSIONS")
     weights = _weights(args)
+    if args.report is None:
+        return _check(args, datasets, config, weights)
+    # refused before any work when a file is in the way or another run writes there; the
+    # figures go to a temporary folder that replaces --report whole at the end
+    with report_folder(args.report) as folder:
+        return _check(args, datasets, dataclasses.replace(config, report_dir=folder), weights)
+
+
+def _check(
+    args: argparse.Namespace, datasets: list[Any], config: HomeworkConfig, weights: Any
+) -> int:
+    """One folder: check, print the card, write the report, Gradescope and JSON files."""
     try:
         card = check_homework(args.folder, datasets, config)
     except HomeworkError as exc:
@@ -237,9 +250,8 @@ def run(args: argparse.Namespace) -> int:
     if args.gradescope is not None:
         _write_gradescope(args.gradescope, results_json(card.to_json_dict(), weights))
     print(card.pretty_str(verbose=args.verbose, failures_only=args.failures_only))
-    if args.report is not None:
-        args.report.mkdir(parents=True, exist_ok=True)
-        (args.report / "report.md").write_text(card.to_markdown())
+    if config.report_dir is not None:
+        write_text_atomic(config.report_dir / "report.md", card.to_markdown())
     if args.json is not None:
         write_json(args.json, "homework", card.to_json_dict())
     return EXIT_OK if card.passed else EXIT_DISAGREE

@@ -3,14 +3,19 @@
 Every JSON document the CLI writes carries ``"schema": "slam-xcheck.<kind>/<version>"``
 as its first key (`SCHEMAS`); NaN and infinities become ``null``. Files are written to a
 temporary sibling and renamed into place, so a reader never sees half a document and an
-interrupted run leaves the previous file intact.
+interrupted run leaves the previous file intact; a report folder likewise
+(`report_folder`), which also refuses a second writer.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
+import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +30,9 @@ SCHEMAS: dict[str, str] = {
     "compare_pose_graph": "slam-xcheck.compare-pose-graph/1",
     "homework": "slam-xcheck.homework/1",
     "bench": "slam-xcheck.bench/1",
+    "gradebook": "slam-xcheck.gradebook/1",
+    "compare_batch": "slam-xcheck.compare-batch/1",
+    "comparison": "slam-xcheck.comparison/1",
     "scaling": "slam-xcheck.scaling/1",
 }
 """Schema name and version of each document kind; bump the version when a field changes
@@ -79,3 +87,49 @@ def write_json(path: Path, kind: str, document: dict[str, Any], *, indent: int =
     """`with_schema`, `finite`, then `write_text_atomic` as indented strict JSON."""
     text = json.dumps(finite(with_schema(kind, document)), indent=indent, allow_nan=False)
     write_text_atomic(path, text + "\n")
+
+
+@contextlib.contextmanager
+def report_folder(path: Path) -> Iterator[Path]:
+    """A report folder written whole or not at all.
+
+    On entry (before any work is done): ``path`` must not be an existing file, and no
+    other slam-xcheck may be writing it (an exclusive ``flock`` on ``.NAME.lock`` beside
+    it, held until exit; a lock whose holder died is free again). Yields a fresh
+    temporary folder beside ``path``: write everything there. On a normal exit the
+    temporary folder replaces ``path`` (the previous report is moved aside, the new one
+    renamed in, the old one removed); on an exception or Ctrl-C it is removed and the
+    previous report stays as it was.
+
+    Raises
+    ------
+    UsageError
+        ``path`` is a file, its parent cannot be created, or another run holds the lock.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"--report {path}: it is a file, not a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path.parent / f".{path.name}.lock", "a")  # noqa: SIM115 (held for the block)
+    except OSError as exc:
+        raise UsageError(f"--report {path}: cannot write there ({exc.strerror or exc})") from None
+    with lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise UsageError(
+                f"--report {path}: another slam-xcheck is writing this folder; wait for it or "
+                "choose another"
+            ) from None
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-", dir=path.parent))
+        try:
+            yield tmp
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        old = path.parent / f".{path.name}.old-{os.getpid()}"
+        if path.exists():
+            os.replace(path, old)
+        os.replace(tmp, path)
+        shutil.rmtree(old, ignore_errors=True)
