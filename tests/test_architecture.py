@@ -135,6 +135,8 @@ def _collected(*selection: str) -> set[str]:
             "pytest",
             "--collect-only",
             "-q",
+            "-n",
+            "0",
             "-p",
             "no:cacheprovider",
             *selection,

@@ -78,17 +78,25 @@ def test_cli_prints_ratios_against_its_own_earlier_run(
     argv += ["--methods", "lu_colamd", "--gtsam", "colamd"]
     assert main([*argv, "--json", str(first)]) == 0
     capsys.readouterr()
-    assert main([*argv, "--baseline", str(first)]) == 0
+    second = tmp_path / "second.json"
+    assert main([*argv, "--baseline", str(first), "--json", str(second)]) == 0
     out = capsys.readouterr().out
     assert f"against the baseline {first}" in out, out
     table = out.split(f"against the baseline {first}", 1)[1]  # the ratio table, not the report
     rows = [line for line in table.splitlines() if line.startswith("tiny_base ")]
-    document = json.loads(first.read_text())
-    (dataset,) = document["datasets"]
-    expected = sum(
-        1 for kind in ("native", "gtsam", "end_to_end") for r in dataset[kind] if r.get("time")
-    )
-    assert len(rows) == expected >= 3, out
+
+    def timed(path: Path) -> set[tuple[str, str, str]]:
+        (dataset,) = json.loads(path.read_text())["datasets"]
+        return {
+            (kind, r["backend"], r["method"])
+            for kind in ("native", "gtsam", "end_to_end")
+            for r in dataset[kind]
+            if r.get("time")
+        }
+
+    # one row per row timed in both runs (the end-to-end "fastest" GTSAM configuration may
+    # be another one in the second run: timing decides it)
+    assert len(rows) == len(timed(first) & timed(second)) >= 3, out
 
 
 def test_cli_bad_baseline_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

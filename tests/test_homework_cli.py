@@ -56,7 +56,8 @@ def test_broken_folder_exits_1_with_the_diagnosis(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert code == 1
     assert "FAIL" in printed
-    assert "whitened with Σ_landmark instead of Σ_odom" in printed
+    # the card wraps to the terminal's width: compare the words, not the line breaks
+    assert "whitened with Σ_landmark instead of Σ_odom" in " ".join(printed.split())
 
 
 def test_unusable_folder_or_data_exits_2(tmp_path, capsys):
@@ -85,7 +86,7 @@ def test_verbose_and_failures_only_choose_the_lines_printed(tmp_path, capsys):
     assert main(["homework", str(folder), *data, *QUICK, "--failures-only"]) == 1
     only = capsys.readouterr().out
     assert "PASS" not in only
-    assert "whitened with Σ_landmark instead of Σ_odom" in only
+    assert "whitened with Σ_landmark instead of Σ_odom" in " ".join(only.split())
     with pytest.raises(SystemExit) as exc:
         main(["homework", str(folder), *data, *QUICK, "--verbose", "--failures-only"])
     assert exc.value.code == 2

@@ -179,7 +179,7 @@ class Worker:
             args = [str(sandbox.STUDENT), str(sandbox.SCRATCH), memory]
             args += ["--inbox", str(sandbox.INBOX), "--nproc", str(sandbox.MAX_PROCESSES)]
             if os.geteuid() == 0:
-                args += ["--uid", str(sandbox.SANDBOX_UID)]
+                args += ["--uid", str(self._scratch.uid)]
             here = Path(__file__).resolve().parent
             return sandbox.sandbox_command(here, self.folder, self._scratch, args), None
         env = dict(os.environ)

@@ -20,7 +20,7 @@ with no network (an empty network namespace), its own PID, IPC and UTS namespace
 environment but for `sandbox_env`, and ``--die-with-parent``: when the grader dies, bwrap
 dies, the PID namespace's init dies, and the kernel kills every process in it, including
 ``setsid`` daemons. As root, bwrap runs without a user namespace and the worker drops to
-`SANDBOX_UID` before any student code runs (``RLIMIT_NPROC`` does not apply to root);
+its own id (`Scratch.uid`) before any student code runs (``RLIMIT_NPROC`` does not apply to root);
 otherwise bwrap's user namespace maps the caller's own uid.
 
 Memory: each process has ``RLIMIT_AS = memory_limit``, the number of processes is bounded by
@@ -50,8 +50,15 @@ from pathlib import Path
 
 from . import worker
 
-SANDBOX_UID = 65534
-"""User and group the worker runs as when the grader is root (``nobody``/``nogroup``)."""
+SANDBOX_UID_BASE = 200_000
+"""First of the user/group ids the worker runs as when the grader is root: each run gets
+its own (`Scratch.uid`), so ``RLIMIT_NPROC``, which the kernel counts per user, bounds each
+submission separately: a fork bomb in one cannot starve the runs beside it (a batch's
+workers, parallel tests). The ids have no passwd entry and own nothing outside the run's
+``work`` folder."""
+
+SANDBOX_UID_SPAN = 100_000
+"""How many ids `SANDBOX_UID_BASE` starts (runs are told apart by their scratch folder)."""
 
 MAX_PROCESSES = 64
 """``RLIMIT_NPROC`` of the submission: the worker, and what the student's code starts."""
@@ -129,7 +136,7 @@ def _namespace_args() -> list[str]:
     common = ["--unshare-ipc", "--unshare-pid", "--unshare-net", "--unshare-uts"]
     common += ["--unshare-cgroup-try", "--die-with-parent", "--new-session"]
     if _privileged():
-        # No user namespace: the worker drops to SANDBOX_UID itself (so that RLIMIT_NPROC
+        # No user namespace: the worker drops to the run's own id itself (so that RLIMIT_NPROC
         # counts its processes); it needs these two capabilities for that, nothing else.
         return [*common, "--cap-add", "CAP_SETUID", "--cap-add", "CAP_SETGID"]
     return ["--unshare-user", *common]
@@ -263,6 +270,12 @@ class Scratch:
     """The folder, ``$TMPDIR/slam-xcheck-homework-XXXX``."""
 
     @property
+    def uid(self) -> int:
+        """The run's own user and group id when the grader is root (from the folder's inode,
+        which no other live scratch folder shares)."""
+        return SANDBOX_UID_BASE + self.root.stat().st_ino % SANDBOX_UID_SPAN
+
+    @property
     def inbox(self) -> Path:
         return self.root / "inbox"
 
@@ -305,7 +318,7 @@ def make_scratch(sandboxed: bool) -> tuple[Scratch, int]:
     """A new scratch folder and the descriptor holding its lock (close it to release).
 
     Stale folders of dead runs are removed first (`remove_stale`). When sandboxed as root,
-    ``work`` belongs to `SANDBOX_UID` and ``inbox`` stays the grader's.
+    ``work`` belongs to the run's own id (`Scratch.uid`) and ``inbox`` stays the grader's.
     """
     remove_stale()
     root = Path(tempfile.mkdtemp(prefix=SCRATCH_PREFIX))
@@ -316,7 +329,7 @@ def make_scratch(sandboxed: bool) -> tuple[Scratch, int]:
     scratch.work.mkdir(mode=0o700)
     root.chmod(0o711 if sandboxed else 0o700)
     if sandboxed and _privileged():
-        os.chown(scratch.work, SANDBOX_UID, SANDBOX_UID)
+        os.chown(scratch.work, scratch.uid, scratch.uid)
     return scratch, lock
 
 
