@@ -264,14 +264,15 @@ def optimizer_params(
     return params
 
 
-def _make_optimizer(
+def make_optimizer(
     config: GtsamConfig,
     graph: gtsam.NonlinearFactorGraph,
     values: gtsam.Values,
     params: gtsam.NonlinearOptimizerParams,
 ) -> gtsam.NonlinearOptimizer:
-    # `optimizer_params` made ``params`` of the optimizer's own class; the stubs only know
-    # the base class here.
+    """GTSAM's optimizer for ``config.optimizer`` (resolved) over ``graph`` from ``values``,
+    with ``params`` from `optimizer_params` (of the optimizer's own class; the stubs only
+    know the base class here). Shared by the course graphs and the pose graphs."""
     if config.optimizer == "gn":
         return gtsam.GaussNewtonOptimizer(graph, values, cast(gtsam.GaussNewtonParams, params))
     if config.optimizer == "lm":
@@ -300,7 +301,7 @@ def _solve_iterative(
     converged = False
     with gtsam_errors(dataset, name):
         t = time.perf_counter()
-        optimizer = _make_optimizer(config, graph, values_from_state(dataset, x0), params)
+        optimizer = make_optimizer(config, graph, values_from_state(dataset, x0), params)
         x = x0
         cost = course_cost(dataset, graph, x)
         error = optimizer.error()

@@ -31,7 +31,8 @@ from native.pose_graph import PoseGraph, PoseGraphError, PoseGraphEstimate
 from native.results import IterationRecord
 
 from .config import ORDERINGS, GtsamConfig
-from .optimize import _make_optimizer, optimizer_params
+from .optimize import make_optimizer, optimizer_params
+from .values import check_rows
 
 POSE_GRAPH_OPTIMIZERS: tuple[str, ...] = ("gn", "lm", "dogleg")
 """GTSAM optimizers that apply to a pose graph."""
@@ -158,14 +159,16 @@ def to_values(graph: PoseGraph, poses: np.ndarray, landmarks: np.ndarray) -> gts
 
 
 def from_values(graph: PoseGraph, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
-    """``(poses (n, 3), landmarks (m, 2))`` of ``values``."""
-    poses = np.zeros((graph.n_poses, 3))
-    for i in range(graph.n_poses):
-        p = values.atPose2(pose_key(graph, i))
-        poses[i] = (p.x(), p.y(), p.theta())
-    landmarks = np.zeros((graph.n_landmarks, 2))
-    for j in range(graph.n_landmarks):
-        landmarks[j] = values.atPoint2(landmark_key(graph, j))
+    """``(poses (n, 3), landmarks (m, 2))`` of ``values``.
+
+    Bulk extraction (`gtsam.utilities.extractPose2`/``extractPoint2``, C++ loops over the
+    sorted `Values`), as `slam_gtsam.values.state_from_values`: pose keys ``0 .. n-1`` and
+    landmark keys after them make the sorted order the index order.
+    """
+    poses = np.asarray(gtsam.utilities.extractPose2(values), dtype=float).reshape(-1, 3)
+    landmarks = np.asarray(gtsam.utilities.extractPoint2(values), dtype=float).reshape(-1, 2)
+    check_rows("Pose2", poses, graph.n_poses)
+    check_rows("Point2", landmarks, graph.n_landmarks)
     return poses, landmarks
 
 
@@ -236,7 +239,7 @@ def solve_pose_graph_gtsam(
         relative_error_tol=config.relative_error_tol,
     )
     params = optimizer_params(shared, ordering)
-    optimizer = _make_optimizer(shared, fg, values, params)
+    optimizer = make_optimizer(shared, fg, values, params)
     initial_error = error = optimizer.error()
     trace: list[IterationRecord] = []
     converged = False

@@ -47,11 +47,11 @@ def state_from_values(dataset: Dataset, values: gtsam.Values) -> np.ndarray:
     if dataset.model == "bearing_range":
         poses = gtsam.utilities.extractPose2(values)
         points = gtsam.utilities.extractPoint2(values)
-        _check_rows("Pose2", poses, dataset.n_poses)
-        _check_rows("Point2", points, dataset.n_landmarks)
+        check_rows("Pose2", poses, dataset.n_poses)
+        check_rows("Point2", points, dataset.n_landmarks)
         return dataset.layout.join(poses[:, :2], points)
     points = gtsam.utilities.extractPoint2(values)
-    _check_rows("Point2", points, dataset.n_poses + dataset.n_landmarks)
+    check_rows("Point2", points, dataset.n_poses + dataset.n_landmarks)
     return np.ascontiguousarray(points, dtype=float).reshape(-1)
 
 
@@ -60,7 +60,7 @@ def headings(dataset: Dataset, values: gtsam.Values) -> np.ndarray:
     if dataset.model != "bearing_range":
         return np.zeros(dataset.n_poses)
     poses = gtsam.utilities.extractPose2(values)
-    _check_rows("Pose2", poses, dataset.n_poses)
+    check_rows("Pose2", poses, dataset.n_poses)
     return np.array(poses[:, 2], dtype=float)
 
 
@@ -76,6 +76,7 @@ def _checked_state(dataset: Dataset, x: np.ndarray) -> np.ndarray:
     return x
 
 
-def _check_rows(kind: str, array: np.ndarray, expected: int) -> None:
+def check_rows(kind: str, array: np.ndarray, expected: int) -> None:
+    """Raise when GTSAM returned another number of ``kind`` rows than the graph has."""
     if array.shape[0] != expected:
         raise ValueError(f"Values hold {array.shape[0]} {kind} variables, expected {expected}")
