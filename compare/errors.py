@@ -40,12 +40,18 @@ class UsageError(CompareError, ValueError):
 
     @classmethod
     def about(cls, name: str, exc: BaseException) -> UsageError:
-        """``name: message`` on one line, not repeating ``name`` when the message (from
-        `slam_gtsam` or `native`) already starts with it."""
-        text = " ".join(str(exc).split())
-        return cls(text if text.startswith(f"{name}: ") else f"{name}: {text}")
+        """``exc`` as `about` ``name`` says it."""
+        return cls(about(name, exc))
 
 
 class NumericalFailure(CompareError):
     """A valid dataset whose system a solver could not factorize or solve reliably in double
     precision (exit code 4); the message names the dataset, the solver and the likely cause."""
+
+
+def about(name: str, exc: BaseException) -> str:
+    """``name: message`` on one line, not repeating ``name`` when the message (from
+    `slam_gtsam` or `native`) already starts with it; the exception's type when it has no
+    message."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if text.startswith(f"{name}: ") else f"{name}: {text}"

@@ -24,7 +24,7 @@ from native.linearization import linearize
 
 from .checks.diagnostics import Diagnosis, KindCheck, diagnose, linearization_breakdown
 from .checks.matrix import MatrixResult, run_matrix, start_point
-from .errors import NumericalFailure
+from .errors import NumericalFailure, about
 from .faults import FaultReport, inject
 from .tolerances import Tolerances
 
@@ -155,9 +155,6 @@ def numerical_failure(
     """A one-line `NumericalFailure` for ``exc`` (one of `NUMERICAL_ERRORS`) on ``dataset``:
     the dataset, the failure (which names the solver), the estimated condition number at the
     start point and which solver family still works."""
-    message = " ".join(str(exc).split()) or type(exc).__name__
-    if message.startswith(f"{dataset.name}: "):
-        message = message[len(dataset.name) + 2 :]  # GTSAM's messages name it already
     cond = float("nan")
     if not isinstance(exc, ZeroRangeError):
         A, _ = linearize(dataset, start_point(dataset), prior=prior)
@@ -179,4 +176,4 @@ def numerical_failure(
             f"estimated cond(A) = {cond:.1e}, cond(AᵀA) = {cond**2:.1e} at the start point: "
             f"the normal equations keep ~{normal:.0f} digits, {qr} ~{on_a:.0f}"
         )
-    return NumericalFailure(f"{dataset.name}: {message}; {advice}")
+    return NumericalFailure(f"{about(dataset.name, exc)}; {advice}")

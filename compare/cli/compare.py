@@ -57,7 +57,7 @@ from pathlib import Path
 from typing import Any
 
 import slam_gtsam
-from compare.batch import BatchError, CompareOptions, add_compare_batch_arguments, dataset_batch
+from compare.batch import CompareOptions, add_compare_batch_arguments, dataset_batch
 from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
@@ -248,6 +248,10 @@ def run(args: argparse.Namespace) -> int:
                 f"{option} took the dataset {swallowed[0]!r} as one of its values; put the "
                 f"DATA files before {option} (or end its list with --)"
             )
+    if args.inject is not None:
+        get_fault(args.inject)  # an unknown name is a UsageError listing the known ones
+    if args.marginals < 0:
+        raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
     if args.batch is not None:
         return _batch(args)
     if not args.data:
@@ -255,11 +259,6 @@ def run(args: argparse.Namespace) -> int:
             "no DATA given: pass one or more .npz files (slam-xcheck with no arguments "
             f"compares {REPO_DATA_DIR}/*.npz)"
         )
-    if args.inject is not None:
-        try:
-            get_fault(args.inject)
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
     methods = _methods(args.methods)
     graphs = [
         p
@@ -270,8 +269,6 @@ def run(args: argparse.Namespace) -> int:
         if len(graphs) != len(args.data):
             raise UsageError("pass pose-graph files and .npz datasets in separate runs")
         return _run_pose_graphs(args, methods)
-    if args.marginals < 0:
-        raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
     if args.report is None:
         return _compare(args, methods, None)
     # A file where the folder should go, or a second writer, is refused before any work;
@@ -378,13 +375,6 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
 def _batch(args: argparse.Namespace) -> int:
     """``--batch SOURCE``: the options as `compare.batch.CompareOptions`, run by
     `compare.batch.dataset_batch`."""
-    if args.inject is not None:
-        try:
-            get_fault(args.inject)
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
-    if args.marginals < 0:
-        raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
     options = CompareOptions(
         model=args.model,
         drop_unobserved=args.drop_unobserved,
@@ -397,10 +387,7 @@ def _batch(args: argparse.Namespace) -> int:
         prior=args.prior,
         marginal_variables=args.marginals or None,
     )
-    try:
-        return dataset_batch(args, options)
-    except BatchError as exc:
-        raise UsageError(str(exc)) from None
+    return dataset_batch(args, options)
 
 
 def _methods(requested: Sequence[str] | None) -> tuple[str, ...] | None:

@@ -71,7 +71,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from compare.batch import BatchError, add_engine_arguments, homework_batch
+from compare.batch import add_engine_arguments, homework_batch
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.cli.output import finite, report_folder, write_json, write_text_atomic
 from compare.homework.check import (
@@ -83,7 +83,7 @@ from compare.homework.check import (
     check_homework,
 )
 from compare.homework.checks_solvers import METHODS
-from compare.homework.gradescope import WeightsError, error_results, load_weights, results_json
+from compare.homework.gradescope import error_results, load_weights, results_json
 from compare.homework.runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT
 from native.dataset import MODELS, load
 
@@ -222,10 +222,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if args.batch is not None:
-        try:
-            return homework_batch(args, datasets, config)
-        except BatchError as exc:
-            raise UsageError(str(exc)) from None
+        return homework_batch(args, datasets, config)  # a BatchError is a CompareError: exit 2
     if args.folder is None:
         raise UsageError("no DIR given: pass a student's folder, or --batch SUBMISSIONS")
     weights = _weights(args)
@@ -260,10 +257,7 @@ def _check(
 def _weights(args: argparse.Namespace) -> dict[str, float] | None:
     if args.weights is None:
         return None
-    try:
-        return load_weights(args.weights)
-    except WeightsError as exc:
-        raise UsageError(str(exc)) from None
+    return load_weights(args.weights)  # a WeightsError is a CompareError: exit 2
 
 
 def _write_gradescope(path: Path, document: dict[str, Any]) -> None:

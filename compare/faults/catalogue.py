@@ -13,6 +13,7 @@ from typing import Literal, get_args
 from native.results import MODELS, FactorKind, Model
 
 from ..checks.agreement import format_table
+from ..errors import UsageError
 
 FaultName = Literal[
     "jacobian_sign",
@@ -29,7 +30,7 @@ FaultName = Literal[
 FAULT_NAMES: tuple[str, ...] = get_args(FaultName)
 
 
-class UnknownFault(ValueError):
+class UnknownFault(UsageError):
     """A fault name not in the catalogue; the message lists the known ones."""
 
 
