@@ -60,21 +60,33 @@ COURSE_FILES = ("2d_linear", "2d_linear_loop", "2d_nonlinear")
 LINEAR_COURSE_FILES = ("2d_linear", "2d_linear_loop")
 
 
+def shared_dir(kind: str) -> Path:
+    """Folder of the ``kind`` files of ``../shared/data`` (``course``, ``public``), or
+    ``$SLAM_XCHECK_<KIND>_DATA``."""
+    env = os.environ.get(f"SLAM_XCHECK_{kind.upper()}_DATA")
+    return Path(env) if env else REPO.parent / "shared" / "data" / kind
+
+
+def shared_file(kind: str, name: str) -> Path:
+    """Path of a ``kind`` file of ``../shared/data``: skips with the reason when absent, or
+    fails where ``SLAM_XCHECK_REQUIRE_<KIND>_DATA=1`` (CI)."""
+    path = shared_dir(kind) / name
+    if not path.is_file():
+        reason = f"{kind} file {path} not found (set SLAM_XCHECK_{kind.upper()}_DATA)"
+        if os.environ.get(f"SLAM_XCHECK_REQUIRE_{kind.upper()}_DATA") == "1":
+            pytest.fail(reason)
+        pytest.skip(reason)
+    return path
+
+
 def course_dir() -> Path:
     """Folder expected to hold the course ``.npz`` files."""
-    env = os.environ.get("SLAM_XCHECK_COURSE_DATA")
-    return Path(env) if env else REPO.parent / "shared" / "data" / "course"
+    return shared_dir("course")
 
 
 def course_path(name: str) -> Path:
     """Path of course file ``name`` (no suffix); fails in CI, skips elsewhere, when absent."""
-    path = course_dir() / f"{name}.npz"
-    if not path.is_file():
-        reason = f"course file {path} not found (set SLAM_XCHECK_COURSE_DATA)"
-        if os.environ.get("SLAM_XCHECK_REQUIRE_COURSE_DATA") == "1":
-            pytest.fail(reason)
-        pytest.skip(reason)
-    return path
+    return shared_file("course", f"{name}.npz")
 
 
 @pytest.fixture(params=COURSE_FILES)

@@ -5,12 +5,10 @@ public file fails instead."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
-
-from tests.conftest import REPO
+from conftest import shared_file
 
 PUBLIC_FILES = {
     # name: (format, ignore_tags, reference chi2 from the public README or None)
@@ -44,21 +42,10 @@ SMALL = (
 """Files cheap enough for the default run (each well under a second per backend)."""
 
 
-def public_dir() -> Path:
-    env = os.environ.get("SLAM_XCHECK_PUBLIC_DATA")
-    return Path(env) if env else REPO.parent / "shared" / "data" / "public"
-
-
 def data_path(name: str) -> Path:
     """Path of a public file or gtsam example; skips with the reason when absent."""
     if name in PUBLIC_FILES or name in GROUND_TRUTH:
-        path = public_dir() / name
-        if not path.is_file():
-            reason = f"public file {path} not found (set SLAM_XCHECK_PUBLIC_DATA)"
-            if os.environ.get("SLAM_XCHECK_REQUIRE_PUBLIC_DATA") == "1":
-                pytest.fail(reason)
-            pytest.skip(reason)
-        return path
+        return shared_file("public", name)
     gtsam = pytest.importorskip("gtsam")
     try:
         return Path(gtsam.findExampleDataFile(name))

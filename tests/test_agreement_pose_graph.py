@@ -18,6 +18,7 @@ import os
 
 import numpy as np
 import pytest
+from public_data import GTSAM_EXAMPLES, PUBLIC_FILES, data_path, spec
 
 from native import io, se2
 from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
@@ -30,7 +31,6 @@ from slam_gtsam.pose_graph import (
     solve_pose_graph_gtsam,
     to_values,
 )
-from tests.public_data import GTSAM_EXAMPLES, PUBLIC_FILES, data_path, spec
 
 SLOW = ("w10000.graph", "victoria_park.txt")
 """Files that take tens of seconds per backend: run only with ``SLAM_XCHECK_SLOW=1``."""

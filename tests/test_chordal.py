@@ -8,13 +8,13 @@ import dataclasses
 import gtsam
 import numpy as np
 import pytest
+from pose_graph_helpers import random_pose_graph
+from public_data import data_path
 
 from native import io, se2
 from native.chordal import chordal_initialization
 from native.pose_graph import FactorTable
 from native.pose_graph_solver import solve_pose_graph
-from tests.pose_graph_helpers import random_pose_graph
-from tests.public_data import data_path
 
 
 def test_noise_free_graph_is_recovered_exactly() -> None:

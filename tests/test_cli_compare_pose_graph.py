@@ -6,12 +6,12 @@ import json
 from pathlib import Path
 
 import pytest
+from helpers import assert_one_line_error, run_cli
+from public_data import data_path
 
 from compare.checks.pose_graph import compare_pose_graph
 from compare.tolerances import Tolerances
 from native import io
-from tests.helpers import assert_one_line_error, run_cli
-from tests.public_data import data_path
 
 
 def test_compare_pose_graphs_agree(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

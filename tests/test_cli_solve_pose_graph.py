@@ -8,9 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from tests.helpers import assert_one_line_error, run_cli
-from tests.public_data import data_path, spec
+from helpers import assert_one_line_error, run_cli
+from public_data import data_path, spec
 
 
 def test_solve_g2o_json_reports_the_reference_chi2(

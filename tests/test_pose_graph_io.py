@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pose_graph_helpers import random_pose_graph
+from public_data import data_path, spec
 
 from native import io
 from native.dataset import DatasetError
 from native.pose_graph import FactorTable, PoseGraph, PoseGraphError
-from tests.pose_graph_helpers import random_pose_graph
-from tests.public_data import data_path, spec
 
 G2O = """\
 VERTEX_SE2 0 0 0 0

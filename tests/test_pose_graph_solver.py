@@ -8,12 +8,12 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.optimize
+from pose_graph_helpers import random_pose_graph
 
 from native import se2
 from native.pose_graph_linearization import cost, linearize, whiten
 from native.pose_graph_solver import PoseGraphSolverConfig, retract, solve_pose_graph
 from native.solvers import available_methods
-from tests.pose_graph_helpers import random_pose_graph
 
 METHODS = list(available_methods())
 
