@@ -23,7 +23,9 @@ import resource
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from native.dataset import load
 
@@ -68,6 +70,31 @@ def cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
+def _side_by_side(label: str, out: Path, run: Callable[[int, Path], tuple[Any, str]]) -> float:
+    """``run(jobs, folder)`` with 1 and 2 workers in the order `ORDER` (fresh folders):
+    prints each run's wall, the engine's start-up and task time, the cores it kept busy,
+    and the mean speed-up, which it returns. ``run`` returns the batch result (its
+    ``engine`` stats and ``summary()``) and a remark for the line."""
+    walls: dict[int, float] = {1: 0.0, 2: 0.0}
+    for k, jobs in enumerate(ORDER):
+        start, cpu = time.perf_counter(), cpu_seconds()
+        result, remark = run(jobs, out.with_name(f"{out.name}{k}"))
+        wall = time.perf_counter() - start
+        cpu = cpu_seconds() - cpu
+        walls[jobs] += wall / 2
+        stats = result.engine
+        assert stats is not None
+        tasks = f"tasks {stats.run_seconds:.1f} s" + (f"; {remark}" if remark else "")
+        print(
+            f"{label}, --jobs {jobs}: wall {wall:.1f} s (cluster start "
+            f"{stats.startup_seconds:.1f} s, {tasks}); CPU {cpu:.1f} s = "
+            f"{cpu / wall:.2f} cores busy; {result.summary()}"
+        )
+    speed_up = walls[1] / walls[2]
+    print(f"{label.split(',')[0]} speed-up, mean wall --jobs 1 / --jobs 2: {speed_up:.2f}x")
+    return speed_up
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the three measurements and print them."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -88,60 +115,28 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory(prefix="slam-xcheck-bench-") as tmp:
         root = Path(tmp)
         subs = _submissions(args.submission, args.submissions, root)
-        walls: dict[int, float] = {1: 0.0, 2: 0.0}
-        for k, jobs in enumerate(ORDER):
-            start, cpu = time.perf_counter(), cpu_seconds()
+        files = [Path(d.path) for d in datasets if d.path is not None]
+
+        def homework(jobs: int, out: Path) -> tuple[Any, str]:
             result = grade_class(
-                subs,
-                [Path(d.path) for d in datasets if d.path is not None],
-                datasets,
-                config,
-                root / f"grades{k}",
-                engine=EngineConfig(jobs=jobs),
-                quiet=True,
+                subs, files, datasets, config, out, engine=EngineConfig(jobs=jobs), quiet=True
             )
-            wall = time.perf_counter() - start
-            cpu = cpu_seconds() - cpu
-            walls[jobs] += wall / 2
-            stats = result.engine
-            assert stats is not None
             per_item = sum(r["seconds"] or 0 for r in result.rows) / len(result.rows)
-            print(
-                f"homework --batch, {args.submissions} submissions, --jobs {jobs}: wall "
-                f"{wall:.1f} s (cluster start {stats.startup_seconds:.1f} s, "
-                f"tasks {stats.run_seconds:.1f} s; card time per submission {per_item:.1f} s); "
-                f"CPU {cpu:.1f} s = {cpu / wall:.2f} cores busy; {result.summary()}"
-            )
-        print(
-            f"homework --batch speed-up, mean wall --jobs 1 / --jobs 2: {walls[1] / walls[2]:.2f}x"
+            return result, f"card time per submission {per_item:.1f} s"
+
+        _side_by_side(
+            f"homework --batch, {args.submissions} submissions", root / "grades", homework
         )
 
         spec = root / "sweep.toml"
         spec.write_text(SWEEP_SPEC.format(seeds=", ".join(map(str, range(args.datasets)))))
         options = CompareOptions(methods=("default", "qr"), marginal_variables=None)
-        walls = {1: 0.0, 2: 0.0}
-        for k, jobs in enumerate(ORDER):
-            start, cpu = time.perf_counter(), cpu_seconds()
-            sweep = compare_batch(
-                str(spec),
-                options,
-                root / f"sweep{k}",
-                engine=EngineConfig(jobs=jobs),
-                quiet=True,
-            )
-            wall = time.perf_counter() - start
-            cpu = cpu_seconds() - cpu
-            walls[jobs] += wall / 2
-            assert sweep.engine is not None
-            print(
-                f"compare --batch, {args.datasets} datasets, --jobs {jobs}: wall "
-                f"{wall:.1f} s (cluster start {sweep.engine.startup_seconds:.1f} s, "
-                f"tasks {sweep.engine.run_seconds:.1f} s); CPU {cpu:.1f} s = "
-                f"{cpu / wall:.2f} cores busy; {sweep.summary()}"
-            )
-        print(
-            f"compare --batch speed-up, mean wall --jobs 1 / --jobs 2: {walls[1] / walls[2]:.2f}x"
-        )
+
+        def sweep(jobs: int, out: Path) -> tuple[Any, str]:
+            engine = EngineConfig(jobs=jobs)
+            return compare_batch(str(spec), options, out, engine=engine, quiet=True), ""
+
+        _side_by_side(f"compare --batch, {args.datasets} datasets", root / "sweep", sweep)
 
     items = {f"t{k}": (abs, -k) for k in range(args.trivial)}
     for jobs in (1, 2):
