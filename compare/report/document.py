@@ -123,6 +123,13 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
+def _embed(fig: Figure, directory: Path, file: str, alt: str, caption: str = "") -> list[str]:
+    """Save ``fig`` as ``directory/file`` and return its Markdown: the image, then the
+    caption paragraph if any."""
+    _save(fig, directory / file)
+    return [f"![{alt}]({file})", "", *([caption, ""] if caption else [])]
+
+
 # --------------------------------------------------------------------------------------
 # report.md
 # --------------------------------------------------------------------------------------
@@ -293,8 +300,9 @@ def _dataset_section(c: DatasetComparison, directory: Path) -> list[str]:
         for detail in c.diagnosis.details
     ] + [""]
     if len([r for r in m.results if r.backend == "gtsam"]) > 1 and m.cells:
-        _save(agreement_figure(m), directory / f"{name}_agreement.png")
-        lines += [f"![{name} agreement matrix]({name}_agreement.png)", ""]
+        lines += _embed(
+            agreement_figure(m), directory, f"{name}_agreement.png", f"{name} agreement matrix"
+        )
 
     lines += ["### Timing", ""]
     solve = solve_rows(d, m.results, {r.label: [r.timings.get("total", np.nan)] for r in m.results})
@@ -321,37 +329,40 @@ def _dataset_section(c: DatasetComparison, directory: Path) -> list[str]:
 
     lines += ["### Figures", ""]
     shown = ([finite[0]] if finite else []) + [ref]
-    _save(estimate_figure(d, shown), directory / f"{name}_estimate.png")
-    lines += [f"![{name} estimates]({name}_estimate.png)", ""]
-    _save(difference_figure(m), directory / f"{name}_difference.png")
-    lines += [f"![{name} per-pose difference]({name}_difference.png)", ""]
+    lines += _embed(
+        estimate_figure(d, shown), directory, f"{name}_estimate.png", f"{name} estimates"
+    )
+    lines += _embed(
+        difference_figure(m), directory, f"{name}_difference.png", f"{name} per-pose difference"
+    )
     ellipses = _ellipses(c, finite[0] if finite else None, ref)
     if ellipses is not None:
-        _save(ellipses, directory / f"{name}_ellipses.png")
-        lines += [
-            f"![{name} covariance ellipses]({name}_ellipses.png)",
-            "",
+        lines += _embed(
+            ellipses,
+            directory,
+            f"{name}_ellipses.png",
+            f"{name} covariance ellipses",
             "Ellipses: marginal covariances from native's AᵀA (solid) and `gtsam.Marginals` "
             "(dashed), minus pose 0's. The prior sees pose 0 alone and every other factor "
             "differences only, so each marginal is pose 0's (the gauge: 1 m² for the unit "
             "prior) plus the covariance relative to pose 0 drawn here.",
-            "",
-        ]
+        )
     spy = factors_figure([*natives, *_gtsam_factors(c)])
     if spy is not None:
-        _save(spy, directory / f"{name}_factors.png")
-        lines += [
-            f"![{name} factors]({name}_factors.png)",
-            "",
+        lines += _embed(
+            spy,
+            directory,
+            f"{name}_factors.png",
+            f"{name} factors",
             "Factors: native's triangular factors (U of LU, R of QR, L of CHOLMOD) on the top "
             "row(s), GTSAM's R from its elimination, one per ordering, below. Fill-in is the "
             "ordering's doing: compare the nnz in the titles.",
-            "",
-        ]
+        )
     iterative = [r for r in m.results if r.trace and np.isfinite(r.cost)]
     if d.model == "bearing_range" and iterative:
-        _save(cost_figure(iterative), directory / f"{name}_cost.png")
-        lines += [f"![{name} cost per iteration]({name}_cost.png)", ""]
+        lines += _embed(
+            cost_figure(iterative), directory, f"{name}_cost.png", f"{name} cost per iteration"
+        )
     return lines
 
 
