@@ -310,7 +310,11 @@ def test_object_arrays_are_refused_never_unpickled(tmp_path: Path, arrays, key: 
 
 def test_object_npy_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "objects.npy"
-    np.save(path, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    with path.open("wb") as f:  # an object-dtype header; no pickle is ever written or read
+        np.lib.format.write_array_header_1_0(
+            f, {"descr": "|O", "fortran_order": False, "shape": (1,)}
+        )
+        f.write(b"not a pickle")
     assert "a single .npy array" in _load_error(path, model="linear")
 
 
