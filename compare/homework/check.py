@@ -142,7 +142,7 @@ def check_homework(
     def skip(function: str, why: str) -> None:
         lines.append(CheckLine(function, "all checks", "skip", "", why))
 
-    sandbox = _sandbox(folder, config.unsandboxed)
+    sandbox, sandbox_note = _sandbox(folder, config.unsandboxed)
     try:
         worker = Worker(
             path,
@@ -238,13 +238,12 @@ def check_homework(
                 lines.append(check_utils(worker))
         lines += script.lines()
         notes = _notes(worker, present)
-        notes.insert(0, f"UNSANDBOXED: {sandbox}" if config.unsandboxed else f"sandbox: {sandbox}")
+        notes.insert(0, sandbox_note)
         environment = {
             "python": worker.python_version,
             "numpy": worker.numpy_version,
             **worker.versions,
-            # the short form (the note above holds the whole sentence)
-            "sandbox": sandbox.split(":", 1)[0],
+            "sandbox": sandbox,  # the short form; the note above holds the sentence
         }
     finally:
         worker.close()
@@ -258,9 +257,10 @@ def check_homework(
     )
 
 
-def _sandbox(folder: str | Path, unsandboxed: bool) -> str:
-    """What the student's code runs in, for the card; `HomeworkError` when the sandbox
-    cannot be created and ``unsandboxed`` does not allow running without it."""
+def _sandbox(folder: str | Path, unsandboxed: bool) -> tuple[str, str]:
+    """What the student's code runs in: ``(short form for the environment block, the
+    card's note)``; `HomeworkError` when the sandbox cannot be created and ``unsandboxed``
+    does not allow running without it."""
     try:
         version = probe()
     except SandboxError as exc:
@@ -269,10 +269,13 @@ def _sandbox(folder: str | Path, unsandboxed: bool) -> str:
                 f"{folder}: cannot sandbox the student's code: {exc}; pass --unsandboxed to "
                 "run it with your own privileges"
             ) from None
-        return f"none (--unsandboxed; the sandbox is unavailable: {exc})"
+        what = f"none (--unsandboxed; the sandbox is unavailable: {exc})"
+        return what, f"UNSANDBOXED: {what}"
     if unsandboxed:
-        return f"none (--unsandboxed; {version} was available)"
-    return f"{version}: namespaces, read-only system, private scratch (README threat model)"
+        what = f"none (--unsandboxed; {version} was available)"
+        return what, f"UNSANDBOXED: {what}"
+    sentence = f"{version}: namespaces, read-only system, private scratch (README threat model)"
+    return version, f"sandbox: {sentence}"
 
 
 def _methods(config: HomeworkConfig, d: Dataset, lines: list[CheckLine]) -> tuple[str, ...]:
