@@ -79,7 +79,7 @@ from native.linear import show_figures, solve_linear, write_figures
 from native.linearization import linearize
 from native.nonlinear import run_gauss_newton, trace_table
 from native.nonlinear import write_figures as write_convergence_figures
-from native.solvers import METHODS, ProblemTooLarge, SolverUnavailable
+from native.solvers import METHODS, SOLVERS, ProblemTooLarge, SolverUnavailable
 from native.summary import TimingStats, rmse, solve_table
 
 BACKENDS = ("native", "gtsam")
@@ -366,8 +366,9 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-NORMAL_EQUATION_METHODS = frozenset(METHODS) - {"qr", "qr_colamd"}
-"""Native methods that solve the normal equations AᵀA (they square cond(A))."""
+NORMAL_EQUATION_METHODS = frozenset(n for n, s in SOLVERS.items() if s.factorizes == "AtA")
+"""Native methods that solve the normal equations AᵀA (they square cond(A)): the
+registry's ``factorizes == "AtA"``."""
 
 
 def _conditioning_warning(
