@@ -183,7 +183,11 @@ class _Point:
         if b_norm == 0.0:
             return 0.0
         AtA, Atb = self.normal_equations()
-        col_norms = np.sqrt(AtA.diagonal())  # ||a_j|| = sqrt((A^T A)_jj)
+        if self._structure is not None:  # the diagonal's data positions are fixed
+            diagonal = AtA.data[self._structure.pattern.diagonal]
+        else:
+            diagonal = AtA.diagonal()
+        col_norms = np.sqrt(diagonal)  # ||a_j|| = sqrt((A^T A)_jj)
         safe = np.where(col_norms > 0.0, col_norms, 1.0)
         return float(np.max(np.abs(Atb) / safe) / b_norm)
 
@@ -258,8 +262,9 @@ def gauss_newton(
     records: list[IterationRecord] = []
     notes: list[str] = []
     totals = {"structure": 0.0, "linearize": 0.0, "solve": 0.0, "factorize": 0.0, "cost": 0.0}
-    symbolic = SymbolicCache()  # every step has the same sparsity pattern: order once
-    factor, factor_nnz = None, None
+    # Every step has the same sparsity pattern: order once; export only the factor kept.
+    symbolic = SymbolicCache(defer_factor=True)
+    kept: LinearSolution | None = None  # the last accepted step's solution
     converged, n_solves, n_rejected = False, 0, 0
     stop = ""
 
@@ -346,7 +351,7 @@ def gauss_newton(
 
         records.append(IterationRecord(n_solves, c, c_trial, step_norm, True, damping, timings))
         x = x_trial
-        factor, factor_nnz = solution.factor, solution.factor_nnz
+        kept = solution
         change = abs(c - c_trial)
         c = c_trial
         if damping is not None:
@@ -373,6 +378,8 @@ def gauss_newton(
             "and increased the damping"
         )
     notes.append(("converged: " if converged else "not converged: ") + stop)
+    if kept is not None:  # the one factor exported (CHOLMOD's L), inside the total
+        kept = kept.with_factor()
     trajectory, landmarks = layout.split(x)
     totals["total"] = time.perf_counter() - t_start
     return Result(
@@ -385,7 +392,7 @@ def gauss_newton(
         converged=converged,
         timings=totals,
         trace=tuple(records),
-        factor=factor,
-        factor_nnz=factor_nnz,
+        factor=None if kept is None else kept.factor,
+        factor_nnz=None if kept is None else kept.factor_nnz,
         notes=tuple(notes),
     )

@@ -20,6 +20,7 @@ Reference: CMU 16-833 "Linear and Nonlinear SLAM Solvers", section 2 (``create_l
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,11 +99,29 @@ class WhitenedBlocks:
     """Whitened Jacobian ``P`` (2, 2) of the prior on pose 0."""
     odom_jacobian: np.ndarray
     """Whitened ``W_o [-I I]`` (2, 4), the same for every odometry measurement."""
-    obs_jacobians: np.ndarray | None
-    """Whitened observation blocks (n_obs, 2, 4) on (pose | landmark); None when only the
-    residual was asked for."""
+    obs_whitening: np.ndarray
+    """Whitening matrix ``W_l`` (2, 2) of every observation."""
+    obs_model_jacobians: np.ndarray | None
+    """Unwhitened observation blocks ``H_k`` (n_obs, 2, 4) on (pose | landmark), as the
+    model returns them; None when only the residual was asked for."""
+    obs_landmark_jacobians: np.ndarray | None
+    """Bearing-range only (else None): the whitened landmark halves ``L_k = W_l H_k[:, 2:]``
+    entry-major, shape (2, 2, n_obs) (``[r, a, k]``, each ``(r, a)`` contiguous). The pose
+    half is ``-L_k``, so ``J_k^T J_k = [[M, -M], [-M, M]]`` with ``M = L_k^T L_k``: what
+    `native.structure.SystemStructure.normal_equations` scatters."""
     b: np.ndarray
     """Whitened residuals ``(M,)``: prior (2), odometry (2 n_odom), observations (2 n_obs)."""
+
+    @functools.cached_property
+    def obs_jacobians(self) -> np.ndarray | None:
+        """Whitened observation blocks ``W_l H_k`` (n_obs, 2, 4) on (pose | landmark); None
+        when only the residual was asked for. Formed on first use (the QR path's ``A``)."""
+        H = self.obs_model_jacobians
+        if H is None:
+            return None
+        if H.strides[0] == 0:  # the linear model: one constant block, whitened once
+            return np.broadcast_to(self.obs_whitening @ H[0], H.shape)
+        return whiten(self.obs_whitening, H)
 
     @property
     def prior_residual(self) -> np.ndarray:
@@ -180,18 +199,21 @@ def linearize_blocks(
     odom_res = dataset.odom - odometry_measurement(trajectory[:-1], trajectory[1:])
     np.matmul(odom_res, weights.odometry.T, out=b[2:n].reshape(-1, 2))
     np.matmul(obs_res, weights.landmark.T, out=b[n:].reshape(-1, 2))
-    if obs_jac is not None:
-        if dataset.model == "linear":  # one constant block, whitened once
-            obs_jac = np.broadcast_to(weights.landmark @ obs_jac[0], obs_jac.shape)
-        else:
-            obs_jac = whiten(weights.landmark, obs_jac)
+    landmark_half = None
+    if obs_jac is not None and dataset.model != "linear":
+        # H (n, 2, 4) is a view of an entry-major (2, 4, n) array: its landmark half is
+        # [:, 2:], whitened in one (2, 2) @ (2, 2 n) product.
+        D = np.ascontiguousarray(obs_jac.transpose(1, 2, 0)[:, 2:])
+        landmark_half = (weights.landmark @ D.reshape(2, -1)).reshape(D.shape)
     return WhitenedBlocks(
         layout=layout,
         pose_idx=dataset.pose_idx,
         landmark_idx=dataset.landmark_idx,
         prior_jacobian=weights.prior,
         odom_jacobian=weights.odometry @ odometry_jacobian(),
-        obs_jacobians=obs_jac,
+        obs_whitening=weights.landmark,
+        obs_model_jacobians=obs_jac,
+        obs_landmark_jacobians=landmark_half,
         b=b,
     )
 

@@ -106,11 +106,24 @@ class LinearSolution:
     Cholesky). None means the identity or not applicable."""
     row_permutation: np.ndarray | None = None
     """For LU: ``perm_r`` of SuperLU (row ``i`` of ``A^T A`` goes to row ``perm_r[i]``)."""
+    deferred_factor: Callable[[], Any] | None = None
+    """Set instead of `factor` (then None, as is `factor_nnz`) when the solve was asked to
+    defer exporting it (``SymbolicCache(defer_factor=True)``): returns the factor as a
+    scipy sparse array. `with_factor` calls it."""
 
     @property
     def seconds(self) -> float:
         """Total solver time, the sum of `timings` [s]."""
         return float(sum(self.timings.values()))
+
+    def with_factor(self) -> LinearSolution:
+        """This solution with a deferred factor exported (itself when there is none)."""
+        if self.deferred_factor is None:
+            return self
+        factor = self.deferred_factor()
+        return dataclasses.replace(
+            self, factor=factor, factor_nnz=int(factor.nnz), deferred_factor=None
+        )
 
 
 SolveFn = Callable[[Any, np.ndarray, "SymbolicCache | None"], LinearSolution]
@@ -436,7 +449,11 @@ class SymbolicCache:
     of the repeated analyses goes.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, defer_factor: bool = False) -> None:
+        self.defer_factor = defer_factor
+        """Leave the factor in the library and return `LinearSolution.deferred_factor`
+        instead: exporting CHOLMOD's L as a scipy array costs about a factorization at
+        course sizes, and Gauss-Newton keeps only the last accepted step's factor."""
         self._key: tuple[Any, ...] | None = None
         self._symbolic: Any = None
         self._arrays: tuple[np.ndarray, np.ndarray] | None = None
@@ -495,9 +512,16 @@ def _cholmod_normal(
     cache = reuse if reuse is not None else SymbolicCache()
     symbolic, _ = cache.analysis(cholmod, AtA, ordering)
     t1 = time.perf_counter()
+    defer = reuse is not None and reuse.defer_factor
     try:  # CHOLMOD reports a matrix that is not positive definite at L() at the latest
-        chol = symbolic.cholesky(AtA)
-        L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
+        chol = symbolic.cholesky(AtA)  # a new Factor: a deferred export stays valid
+        if defer:  # L() would fail on a pivot d <= 0 of the LDL^T factor: check d here
+            d = chol.D()
+            if not np.all(d > 0.0):
+                raise cholmod.CholmodError(f"pivot {float(np.min(d)):.3g}: not positive definite")
+            L = None
+        else:
+            L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
     except cholmod.CholmodError as exc:  # not positive definite: singular in double precision
         raise np.linalg.LinAlgError(
             f"CHOLMOD could not factorize AᵀA ({' '.join(str(exc).split())}): the normal "
@@ -510,9 +534,10 @@ def _cholmod_normal(
         x=np.asarray(x, dtype=float).ravel(),
         factor=L,
         factor_name="L",
-        factor_nnz=int(L.nnz),
+        factor_nnz=None if L is None else int(L.nnz),
         timings={"analyze": t1 - t0, "factorize": t2 - t1, "solve": t3 - t2},
         column_permutation=np.asarray(chol.P(), dtype=np.int64),
+        deferred_factor=(lambda: scipy.sparse.csc_array(chol.L())) if defer else None,
     )
 
 

@@ -92,6 +92,11 @@ _ENTRY_A = np.array([j % 2 for i in range(4) for j in range(4)])
 """Column component of local entry ``4 i + j`` within its 2x2 block."""
 _ENTRY_RA = 2 * _ENTRY_R + _ENTRY_A
 """Index ``2 r + a`` of local entry ``4 i + j`` in a 2x2 block's row-major entries."""
+_SIGNED_M = np.array(
+    [2 * (i % 2) + j % 2 + 4 * (i // 2 != j // 2) for i in range(4) for j in range(4)]
+)
+"""For local entry ``4 i + j`` of ``J^T J`` with ``J = [-L | L]``, its row in ``[M; -M]``
+(``M = L^T L`` flattened): ``+M`` on the diagonal blocks, ``-M`` off them."""
 
 
 def normal_equations_pattern(
@@ -219,26 +224,48 @@ class SystemStructure:
         AtA : scipy.sparse.csc_array, shape (N, N)
         Atb : ndarray, shape (N,)
         """
-        J = blocks.obs_jacobians
-        if J is None:
+        if blocks.obs_model_jacobians is None:
             raise ValueError("normal equations need the observation Jacobians")
         pattern = self.pattern
         n = pattern.n_cols
-        if J.strides[0] == 0:  # the linear model: one block for every observation
+        L = blocks.obs_landmark_jacobians
+        if L is None:  # the linear model: one block for every observation
+            J = blocks.obs_jacobians
+            assert J is not None
             JtJ = np.repeat((J[0].T @ J[0]).ravel(), J.shape[0])
             Jtb = (J[0].T @ blocks.obs_residuals.T).ravel()
-        else:  # entry-major (2, 4, n): every product below runs over contiguous rows
-            Jt = np.ascontiguousarray(J.transpose(1, 2, 0))
-            J0, J1 = Jt[0], Jt[1]
-            JtJ = (J0[:, None, :] * J0[None, :, :] + J1[:, None, :] * J1[None, :, :]).ravel()
-            r = blocks.obs_residuals
-            Jtb = (J0 * r[:, 0] + J1 * r[:, 1]).ravel()
+        else:  # J_k = [-L_k | L_k]: J^T J = [[M, -M], [-M, M]] with M = L_k^T L_k (2, 2)
+            JtJ, Jtb = _bearing_range_products(L, blocks.obs_residuals)
         data = self.constant_data + np.bincount(self.obs_entries, JtJ, minlength=pattern.nnz + 1)
         Atb = np.bincount(self.obs_columns, Jtb, minlength=n)
         odom_Jtb = (blocks.odom_residuals @ blocks.odom_jacobian).ravel()
         Atb += np.bincount(self.odom_columns, odom_Jtb, minlength=n)
         Atb[:2] += blocks.prior_jacobian.T @ blocks.prior_residual
         return pattern.matrix(data[: pattern.nnz]), Atb
+
+
+def _bearing_range_products(L: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Entry-major ``J_k^T J_k`` (16 n,) and ``J_k^T b_k`` (4 n,) of ``J_k = [-L_k | L_k]``,
+    from the landmark halves ``L`` (2, 2, n) and the whitened residuals ``r`` (n, 2)."""
+    n = L.shape[2]
+    (l00, l01), (l10, l11) = L
+    signed = np.empty((8, n))  # rows: M00, M01, M10, M11, then their negatives
+    np.multiply(l00, l00, out=signed[0])
+    signed[0] += l10 * l10
+    np.multiply(l00, l01, out=signed[1])
+    signed[1] += l10 * l11
+    signed[2] = signed[1]
+    np.multiply(l01, l01, out=signed[3])
+    signed[3] += l11 * l11
+    np.negative(signed[:4], out=signed[4:])
+    r0, r1 = r[:, 0], r[:, 1]
+    Jtb = np.empty((4, n))  # rows: pose x, pose y, landmark x, landmark y
+    np.multiply(l00, r0, out=Jtb[2])
+    Jtb[2] += l10 * r1
+    np.multiply(l01, r0, out=Jtb[3])
+    Jtb[3] += l11 * r1
+    np.negative(Jtb[2:], out=Jtb[:2])
+    return signed[_SIGNED_M].ravel(), Jtb.ravel()
 
 
 def system_structure(dataset: Dataset, prior: PriorWeight = "unit") -> SystemStructure:

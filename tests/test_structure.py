@@ -166,6 +166,60 @@ def test_symbolic_cache_reuses_a_fixed_structure_without_hashing() -> None:
     assert cache.hits == 2
 
 
+def test_deferred_factor_is_the_eager_one() -> None:
+    pytest.importorskip("sksparse.cholmod")
+    dataset = _project("sim_bearing_range")
+    structure = system_structure(dataset)
+    AtA, Atb = structure.normal_equations(
+        linearize_blocks(dataset, _perturbed(dataset), structure.weights)
+    )
+    eager = solve_normal_equations(AtA, Atb, "cholmod")
+    deferred = solve_normal_equations(AtA, Atb, "cholmod", reuse=SymbolicCache(defer_factor=True))
+    assert deferred.factor is None
+    assert deferred.factor_nnz is None
+    assert deferred.deferred_factor is not None
+    exported = deferred.with_factor()
+    assert exported.deferred_factor is None
+    assert exported.factor_nnz == eager.factor_nnz
+    np.testing.assert_allclose(exported.factor.toarray(), eager.factor.toarray(), rtol=1e-12)
+    np.testing.assert_allclose(deferred.x, eager.x, rtol=1e-10, atol=1e-12)
+    assert eager.with_factor() is eager
+
+
+def test_deferred_factor_still_refuses_an_indefinite_matrix() -> None:
+    pytest.importorskip("sksparse.cholmod")
+    indefinite = scipy.sparse.csc_array(np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0, 0, 1]]))
+    for cache in (SymbolicCache(), SymbolicCache(defer_factor=True)):
+        with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
+            solve_normal_equations(indefinite, np.ones(3), "cholmod", reuse=cache)
+
+
+def test_gauss_newton_exports_the_kept_factor() -> None:
+    pytest.importorskip("sksparse.cholmod")
+    result = gauss_newton(_project("sim_bearing_range"), method="cholmod")
+    assert isinstance(result.factor, scipy.sparse.csc_array)
+    assert result.factor_nnz == result.factor.nnz > 0
+
+
+def test_landmark_halves_are_the_whitened_jacobians() -> None:
+    dataset = _project("sim_bearing_range")
+    weights = whitening(dataset, "unit")
+    blocks = linearize_blocks(dataset, _perturbed(dataset), weights)
+    J, L = blocks.obs_jacobians, blocks.obs_landmark_jacobians
+    assert J is not None
+    assert L is not None
+    np.testing.assert_allclose(L.transpose(2, 0, 1), J[:, :, 2:], rtol=1e-14, atol=0)
+    np.testing.assert_array_equal(J[:, :, :2], -J[:, :, 2:])
+    assert (
+        linearize_blocks(
+            _project("sim_linear"),
+            np.zeros(_project("sim_linear").n_cols),
+            whitening(_project("sim_linear"), "unit"),
+        ).obs_landmark_jacobians
+        is None
+    )
+
+
 # --------------------------------------------------------------------------------------
 # Gauss-Newton: structure path against the stand-in (sparse product) path
 # --------------------------------------------------------------------------------------
