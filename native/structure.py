@@ -92,6 +92,9 @@ _ENTRY_A = np.array([j % 2 for i in range(4) for j in range(4)])
 """Column component of local entry ``4 i + j`` within its 2x2 block."""
 _ENTRY_RA = 2 * _ENTRY_R + _ENTRY_A
 """Index ``2 r + a`` of local entry ``4 i + j`` in a 2x2 block's row-major entries."""
+_ENTRY_POSITION = 4 * _ENTRY_HALVES + _ENTRY_RA
+"""For local entry ``4 i + j``, its column in a row of `normal_equations_pattern`'s
+``position[blocks]`` (4 blocks x 4 entries ``2 r + a``)."""
 _SIGNED_M = np.array(
     [2 * (i % 2) + j % 2 + 4 * (i // 2 != j // 2) for i in range(4) for j in range(4)]
 )
@@ -130,49 +133,44 @@ def normal_equations_pattern(
     unique, inverse = np.unique(np.concatenate(keys), return_inverse=True)
     block_row, block_col = unique % n_vars, unique // n_vars
     diag_block = inverse[:n_vars]
-    # Per group, the block of each local entry (i, j) of J^T J, shape (n, 16), and which
-    # of the 16 entries its mask keeps; entry (i, j) is entry (r, a) = (i % 2, j % 2) of
-    # the 2x2 block (i // 2, j // 2) of (first | second) x (first | second).
-    off, entry_blocks, kept = n_vars, [], []
+    # Per group, the 4 blocks (ff, fs, sf, ss) of each measurement, shape (n, 4), and
+    # which of the 16 entries of J^T J its mask keeps; entry (i, j) is entry
+    # (r, a) = (i % 2, j % 2) of the 2x2 block (i // 2, j // 2) of (first | second)^2.
+    off, group_blocks, kept = n_vars, [], []
     for g in groups:
         n = g.first.size
         fs, sf = inverse[off : off + n], inverse[off + n : off + 2 * n]
         off += 2 * n
-        halves = np.stack([diag_block[g.first], fs, sf, diag_block[g.second]], axis=1)
-        entry_blocks.append(halves[:, _ENTRY_HALVES])
+        group_blocks.append(np.stack([diag_block[g.first], fs, sf, diag_block[g.second]], axis=1))
         kept.append(((g.mask.T.astype(int) @ g.mask.astype(int)) > 0).ravel())
     # has[2 r + a, block]: entry (r, a) of the 2x2 block is in the pattern.
     has = np.zeros((4, unique.size), dtype=bool)
     has[0, diag_block] = has[3, diag_block] = True
-    for blocks, keep in zip(entry_blocks, kept, strict=True):
-        has[_ENTRY_RA[keep], blocks[:, keep]] = True
+    for blocks, keep in zip(group_blocks, kept, strict=True):
+        has[_ENTRY_RA[keep], blocks[:, _ENTRY_HALVES[keep]]] = True
     counts = [has[a] + has[2 + a].astype(np.int64) for a in (0, 1)]  # rows per block column
     per_col = np.stack([np.bincount(block_col, c, minlength=n_vars) for c in counts], axis=1)
     indptr = np.concatenate([[0], np.cumsum(per_col.ravel())]).astype(np.int64)
     first_block = np.searchsorted(block_col, every)  # first block of each block column
-    base = []  # base[a][b]: position of block b's first row in column 2 v + a
+    nnz = int(indptr[-1])
+    # position[block, 2 r + a]: data position of entry (r, a) of the block (row r after
+    # row 0 when that is stored too) in column 2 v + a.
+    position = np.empty((unique.size, 4), dtype=np.int64)
     for a in (0, 1):
         before = np.cumsum(counts[a]) - counts[a]
-        base.append(indptr[2 * block_col + a] + before - before[first_block[block_col]])
-    nnz = int(indptr[-1])
+        base = indptr[2 * block_col + a] + before - before[first_block[block_col]]
+        position[:, a] = base
+        position[:, 2 + a] = base + has[a]
     index = np.int32 if nnz < 2**31 and layout.n_cols < 2**31 else np.int64
     indices = np.empty(nnz, dtype=index)
-
-    base_ra = np.stack([base[0], base[1]])  # (2, n_blocks): by the column component a
-
-    def position(b: np.ndarray, r: np.ndarray | int, a: np.ndarray | int) -> np.ndarray:
-        return base_ra[a, b] + r * has[a, b]
-
-    every_block = np.arange(unique.size)
-    for r in (0, 1):
-        for a in (0, 1):
-            stored = every_block[has[2 * r + a]]
-            indices[position(stored, r, a)] = 2 * block_row[stored] + r
-    diagonal = np.stack([position(diag_block, a, a) for a in (0, 1)], axis=1).ravel()
-    entries = [
-        np.where(keep, position(blocks, _ENTRY_R, _ENTRY_A), nnz)
-        for blocks, keep in zip(entry_blocks, kept, strict=True)
-    ]
+    for ra in range(4):
+        stored = has[ra]
+        indices[position[stored, ra]] = 2 * block_row[stored] + ra // 2
+    diagonal = position[diag_block][:, [0, 3]].ravel()
+    entries = []
+    for blocks, keep in zip(group_blocks, kept, strict=True):
+        local = position[blocks].reshape(-1, 16)[:, _ENTRY_POSITION]  # (n, 16) by entry
+        entries.append(np.where(keep, local, nnz))
     n = layout.n_cols
     indptr = indptr.astype(index)
     template = scipy.sparse.csc_array((np.zeros(nnz), indices, indptr), shape=(n, n))
