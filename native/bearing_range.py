@@ -161,7 +161,9 @@ def bearing_range_with_jacobian(
     delta, q = _deltas(robot, landmark)
     dx, dy = delta[:, 0], delta[:, 1]
     rho = np.sqrt(q)
-    h = np.column_stack([np.arctan2(dy, dx), rho])
+    h = np.empty((q.size, 2))
+    h[:, 0] = np.arctan2(dy, dx)
+    h[:, 1] = rho
     H = np.empty((2, 4, q.size))  # entry (i, j) of every block contiguous; (n, 2, 4) view
     np.divide(-dy, q, out=H[0, 2])
     np.divide(dx, q, out=H[0, 3])
@@ -186,5 +188,6 @@ def bearing_range_residual(measured: np.ndarray, predicted: np.ndarray) -> np.nd
     ndarray, shape (n, 2)
         ``(wrap_angle(z_b - h_b) [rad], z_r - h_r [m])`` (a new array).
     """
-    diff = np.asarray(measured, dtype=float) - np.asarray(predicted, dtype=float)
-    return np.column_stack([wrap_angle(diff[:, 0]), diff[:, 1]])
+    diff = np.subtract(measured, predicted, dtype=float)
+    diff[:, 0] = wrap_angle(diff[:, 0])
+    return diff

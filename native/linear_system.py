@@ -26,6 +26,7 @@ Reference: CMU 16-833 "Linear and Nonlinear SLAM Solvers", section 1 (linear SLA
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -128,6 +129,11 @@ class Whitening:
     """``W_o = Sigma_odom^{-1/2}`` (2, 2)."""
     landmark: np.ndarray
     """``W_l = Sigma_landmark^{-1/2}`` (2, 2)."""
+
+    @functools.cached_property
+    def odometry_block(self) -> np.ndarray:
+        """Whitened odometry Jacobian ``W_o [-I I]`` (2, 4), the same for every step."""
+        return self.odometry @ odometry_jacobian()
 
 
 def whitening(dataset: Dataset, prior: PriorWeight = "unit") -> Whitening:

@@ -39,7 +39,6 @@ from .linear_system import (
     assemble_whitened_system,
     landmark_jacobian,
     landmark_measurement,
-    odometry_jacobian,
     odometry_measurement,
     whitening,
 )
@@ -210,7 +209,7 @@ def linearize_blocks(
         pose_idx=dataset.pose_idx,
         landmark_idx=dataset.landmark_idx,
         prior_jacobian=weights.prior,
-        odom_jacobian=weights.odometry @ odometry_jacobian(),
+        odom_jacobian=weights.odometry_block,
         obs_whitening=weights.landmark,
         obs_model_jacobians=obs_jac,
         obs_landmark_jacobians=landmark_half,
