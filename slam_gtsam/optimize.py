@@ -20,8 +20,10 @@ Timings [s]: ``build`` (graph), ``ordering``, then ``linearize``/``eliminate``/
 ``back_substitute`` (direct) or ``optimize`` (the whole iterate loop; GTSAM's optimizers
 linearize inside ``iterate()``, so no separate ``linearize`` figure exists there), split
 into ``iterate`` (GTSAM's own ``iterate()`` calls) and ``glue`` (ours: extracting the
-estimate from `gtsam.Values` and the project cost after every iteration), and
-``total`` (the whole call, including validation and the cost; it excludes assembling
+estimate from `gtsam.Values` after every iteration; the trace's project costs are
+evaluated after the clock stops), and
+``total`` (the whole call, including validation; it excludes our project costs of the
+result and the trace, evaluated from the estimates after the clock stops, assembling
 `Result.factor` from the conditionals and, for iterative runs, the one extra elimination at
 the estimate that produces it).
 """
@@ -106,13 +108,14 @@ def solve(
         x, (bayes, ordering), trace, converged, notes = _solve_direct(
             dataset, fg, config, x0, timings
         )
+        timings["total"] = time.perf_counter() - start
     elif optimizer in ("gn", "lm", "dogleg"):
-        x, ordering, trace, converged, notes = _solve_iterative(dataset, fg, config, x0, timings)
-        bayes = None
+        x, ordering, steps, converged, notes = _solve_iterative(dataset, fg, config, x0, timings)
+        timings["total"] = time.perf_counter() - start
+        trace, bayes = _trace(dataset, fg.graph, x0, steps), None
     else:  # pragma: no cover - resolved() never leaves None
         assert_never(optimizer)  # type: ignore[arg-type]
-    cost = course_cost(dataset, fg.graph, x)
-    timings["total"] = time.perf_counter() - start
+    cost = course_cost(dataset, fg.graph, x)  # ours, after the clock (as the trace's)
     factor = None
     if config.factor:
         if bayes is None:
@@ -281,13 +284,18 @@ def make_optimizer(
     return gtsam.DoglegOptimizer(graph, values, cast(gtsam.DoglegParams, params))
 
 
+Step = tuple[np.ndarray, float, "float | None"]
+"""One iterate() of `_solve_iterative`: the estimate after it, its seconds, LM's lambda
+before it (None for the other optimizers)."""
+
+
 def _solve_iterative(
     dataset: Dataset,
     fg: FactorGraph,
     config: GtsamConfig,
     x0: np.ndarray,
     timings: dict[str, float],
-) -> tuple[np.ndarray, gtsam.Ordering, list[IterationRecord], bool, list[str]]:
+) -> tuple[np.ndarray, gtsam.Ordering, list[Step], bool, list[str]]:
     assert config.optimizer in _OPTIMIZER_NAME
     name = _OPTIMIZER_NAME[config.optimizer]
     graph = fg.graph
@@ -296,16 +304,17 @@ def _solve_iterative(
         ordering = ordering_for(config.ordering, dataset, graph)
         timings["ordering"] = time.perf_counter() - t
     params = optimizer_params(config, ordering)
-    trace: list[IterationRecord] = []
     notes: list[str] = []
     converged = False
     with gtsam_errors(dataset, name):
         t = time.perf_counter()
         optimizer = make_optimizer(config, graph, values_from_state(dataset, x0), params)
         x = x0
-        cost = course_cost(dataset, graph, x)
         error = optimizer.error()
         iterate_seconds = 0.0
+        # The project costs of the trace are evaluated from these after the clock stops
+        # (`_trace`): they are ours, not GTSAM's work.
+        steps: list[Step] = []
         while optimizer.iterations() < config.max_iterations:
             damping = (
                 cast(gtsam.LevenbergMarquardtOptimizer, optimizer).lambda_()
@@ -317,27 +326,11 @@ def _solve_iterative(
             elapsed = time.perf_counter() - t_iter
             iterate_seconds += elapsed
             new_error = optimizer.error()
-            values = optimizer.values()
-            x_new = state_from_values(dataset, values)
-            cost_new = course_cost(dataset, graph, x_new)
-            x_before = x
-            step_norm = float(np.linalg.norm(x_new - x))
-            trace.append(
-                IterationRecord(
-                    iteration=len(trace) + 1,
-                    cost_before=cost,
-                    cost_after=cost_new,
-                    step_norm=step_norm,
-                    # LM/Dogleg leave the values unchanged when they reject every step;
-                    # plain GN always steps, and a cost increase is reported here.
-                    accepted=step_norm > 0.0 and not cost_new > cost,
-                    damping=damping,
-                    timings={"iterate": elapsed},
-                )
-            )
-            x, cost = x_new, cost_new
+            x_new = state_from_values(dataset, optimizer.values())
+            steps.append((x_new, elapsed, damping))
+            x_before, x = x, x_new
             if not math.isfinite(new_error):
-                notes.append(f"{name}: error became non-finite at iteration {len(trace)}")
+                notes.append(f"{name}: error became non-finite at iteration {len(steps)}")
                 break
             if gtsam.checkConvergence(params, error, new_error):
                 converged = True
@@ -348,7 +341,7 @@ def _solve_iterative(
             error = new_error
         timings["optimize"] = time.perf_counter() - t
         timings["iterate"] = iterate_seconds  # GTSAM's own work: its iterate() calls
-        timings["glue"] = timings["optimize"] - iterate_seconds  # ours: Values <-> numpy, cost
+        timings["glue"] = timings["optimize"] - iterate_seconds  # ours: Values -> numpy
     if not converged and math.isfinite(error):
         notes.append(
             f"{name} stopped at max_iterations={config.max_iterations} before the "
@@ -360,7 +353,34 @@ def _solve_iterative(
             f"heading hold (σθ = {config.heading_sigma:g} rad): max |θ| = "
             f"{float(np.max(np.abs(theta))):.2g} rad at the estimate"
         )
-    return x, ordering, trace, converged, notes
+    return x, ordering, steps, converged, notes
+
+
+def _trace(
+    dataset: Dataset, graph: gtsam.NonlinearFactorGraph, x0: np.ndarray, steps: list[Step]
+) -> list[IterationRecord]:
+    """The iteration records of `_solve_iterative`'s steps, with the project cost before and
+    after each (`course_cost`)."""
+    trace: list[IterationRecord] = []
+    cost, x_before = course_cost(dataset, graph, x0), x0
+    for x_new, elapsed, damping in steps:
+        cost_new = course_cost(dataset, graph, x_new)
+        step_norm = float(np.linalg.norm(x_new - x_before))
+        trace.append(
+            IterationRecord(
+                iteration=len(trace) + 1,
+                cost_before=cost,
+                cost_after=cost_new,
+                step_norm=step_norm,
+                # LM/Dogleg leave the values unchanged when they reject every step;
+                # plain GN always steps, and a cost increase is reported here.
+                accepted=step_norm > 0.0 and not cost_new > cost,
+                damping=damping,
+                timings={"iterate": elapsed},
+            )
+        )
+        cost, x_before = cost_new, x_new
+    return trace
 
 
 def _initial(dataset: Dataset, initial: np.ndarray) -> np.ndarray:
