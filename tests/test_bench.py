@@ -17,9 +17,12 @@ import pytest
 from compare.bench.machine import classify_blas, machine_info, pinned_blas_threads
 from compare.bench.runner import BenchConfig, run_bench
 from compare.bench.scaling import (
+    TARGET_MEMORY_RATIO,
+    TARGET_SPEEDUP,
     Problem,
     Run,
     ScalingConfig,
+    ScalingReport,
     fit_slope,
     simulation_config,
     skip_reason,
@@ -292,6 +295,30 @@ def test_skip_rules_give_reasons() -> None:
     assert "extrapolated peak" in (skip_reason(big, "native", "lu_colamd", fast, tight) or "")
     failed = [Run("linear", 20_000, 20_000, "native", "lu_colamd", "timeout", reason="killed")]
     assert "timeout at 20,000" in (skip_reason(big, "native", "lu_colamd", failed, config) or "")
+
+
+def test_ladder_targets_are_the_speed_up_and_memory_ratio_over_metis() -> None:
+    def run(backend: str, method: str, seconds: float, extra_mib: int) -> Run:
+        return Run(
+            "linear", 10_000, 10_000, backend, method, "ok", phases={"end_to_end": seconds},
+            peak_rss_bytes=(100 + extra_mib) * 2**20, baseline_rss_bytes=100 * 2**20,
+        )  # fmt: skip
+
+    report = ScalingReport(
+        config=ScalingConfig(models=("linear",)),
+        machine=None,  # type: ignore[arg-type]
+        problems=(_problem(10_000, 2_200),),
+        runs=(run("native", "cholmod", 0.1, 40), run("gtsam", "metis", 0.25, 100)),
+    )
+    targets = {t["name"]: t for t in report.targets()}
+    speed = targets["linear 10,000: GTSAM METIS / native cholmod end to end"]
+    assert speed["limit"] == TARGET_SPEEDUP
+    assert speed["value"] == pytest.approx(2.5)
+    assert not speed["passed"]
+    memory = targets["linear 10,000: native cholmod / GTSAM METIS peak memory"]
+    assert memory["limit"] == TARGET_MEMORY_RATIO
+    assert memory["value"] == pytest.approx(0.4)
+    assert memory["passed"]
 
 
 def test_simulation_config_hits_the_target_size() -> None:

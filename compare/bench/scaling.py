@@ -827,6 +827,11 @@ TARGET_PEAK_BYTES = 4 * 2**30
 """Peak memory of that run [bytes] (4 GB)."""
 TARGET_SLOPE = 1.3
 """Largest acceptable log-log slope of native build and COLAMD solve."""
+TARGET_SPEEDUP = 3.0
+"""Least end-to-end speed-up of the fastest native method over GTSAM METIS, every rung."""
+TARGET_MEMORY_RATIO = 0.5
+"""Largest peak memory of that native run as a fraction of GTSAM METIS's, every rung
+(peak RSS above each child's baseline after imports)."""
 
 
 def _targets(report: ScalingReport) -> list[dict[str, Any]]:
@@ -904,15 +909,33 @@ def _targets(report: ScalingReport) -> list[dict[str, Any]]:
                         f"{m} {p.target:,}: GTSAM METIS / native {native_best.method} end to end"
                     ),
                     "value": ratio,
-                    "limit": 1.0,
-                    "passed": ratio > 1.0,
+                    "limit": TARGET_SPEEDUP,
+                    "passed": ratio >= TARGET_SPEEDUP,
                     "detail": (
                         f"{metis.phases['end_to_end']:.3g} s vs "
                         f"{native_best.phases['end_to_end']:.3g} s"
                     ),
                 }
             )
+            native_peak, metis_peak = _above_baseline(native_best), _above_baseline(metis)
+            if native_peak is not None and metis_peak:
+                out.append(
+                    _target(
+                        f"{m} {p.target:,}: native {native_best.method} / GTSAM METIS peak memory",
+                        native_peak / metis_peak,
+                        TARGET_MEMORY_RATIO,
+                        f"{native_peak / 2**20:.0f} MiB vs {metis_peak / 2**20:.0f} MiB above "
+                        "each child's baseline after imports",
+                    )
+                )
     return out
+
+
+def _above_baseline(run: Run) -> int | None:
+    """Peak RSS of ``run`` above its child's baseline after imports [bytes], if measured."""
+    if run.peak_rss_bytes is None or run.baseline_rss_bytes is None:
+        return None
+    return max(run.peak_rss_bytes - run.baseline_rss_bytes, 0)
 
 
 def _target(name: str, value: float, limit: float, detail: str) -> dict[str, Any]:
