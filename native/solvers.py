@@ -438,6 +438,15 @@ Gauss-Newton's iterations it wins clearly (1e6-measurement bearing-range ladder 
 Gauss-Newton 21 s against 75 s with AMD re-analysed every step)."""
 
 
+CHOLMOD_METIS_MIN_COLS_REPEATED = 20_000
+"""The same switch for a run of factorizations of one pattern (Gauss-Newton, a
+`SymbolicCache` made with ``repeated=True``): METIS's analysis is paid once and its lower
+fill at every step. Measured (CPU, OpenBLAS) on the scaling ladder's bearing-range rung
+of 10⁵ measurements (N = 22,000): AMD analyses in 0.12 s and factorizes in 0.11 s (nnz(L)
+974k), METIS in 0.18 s and 0.054 s (865k): over 8 Gauss-Newton steps 1.0 s against 0.6 s.
+At N = 6,600 AMD stays ahead (14 + 6 ms per step against 36 + 7 ms)."""
+
+
 class SymbolicCache:
     """Keeps CHOLMOD's symbolic analysis (ordering, elimination tree) of the last sparsity
     pattern, so that a sequence of solves with one pattern — Gauss-Newton's iterations —
@@ -449,7 +458,12 @@ class SymbolicCache:
     of the repeated analyses goes.
     """
 
-    def __init__(self, *, defer_factor: bool = False) -> None:
+    def __init__(self, *, defer_factor: bool = False, repeated: bool = False) -> None:
+        self.metis_min_cols = (
+            CHOLMOD_METIS_MIN_COLS_REPEATED if repeated else CHOLMOD_METIS_MIN_COLS
+        )
+        """Unknowns from which CHOLMOD orders with METIS: lower for a run of factorizations
+        (``repeated=True``: `CHOLMOD_METIS_MIN_COLS_REPEATED`)."""
         self.defer_factor = defer_factor
         """Leave the factor in the library and return `LinearSolution.deferred_factor`
         instead: exporting CHOLMOD's L as a scipy array costs about a factorization at
@@ -491,13 +505,14 @@ def solve_cholmod(
 
     The symmetric positive-definite ``A^T A`` is what Cholesky is for: half the work of LU
     and an ordering made for symmetric matrices — AMD, or METIS from
-    `CHOLMOD_METIS_MIN_COLS` unknowns on. Simplicial rather than supernodal: at course
-    sizes the supernodal BLAS-3 path does not pay off, least of all with the reference
-    BLAS Debian's SuiteSparse links (2d_linear, CPU time: simplicial 9 ms, supernodal
-    17 ms; with OpenBLAS 11 vs 15 ms), and at 220k unknowns simplicial METIS factorizes in
-    1.1 s against supernodal's 1.6 s. With ``reuse`` the symbolic analysis of a repeated
-    sparsity pattern is done once (timings ``analyze`` then 0). Needs scikit-sparse
-    (`SolverUnavailable` otherwise).
+    `CHOLMOD_METIS_MIN_COLS` unknowns on (`CHOLMOD_METIS_MIN_COLS_REPEATED` with a
+    ``SymbolicCache(repeated=True)``, as Gauss-Newton uses). Simplicial rather than
+    supernodal: here the supernodal BLAS-3 path does not pay off (2d_linear, CPU time,
+    OpenBLAS serial: simplicial AMD factorizes in 7 ms, supernodal in 19-29 ms with AMD
+    and 2 s with the natural order; reference BLAS: 9 vs 17 ms), and at 220k unknowns
+    simplicial METIS factorizes in 1.1 s against supernodal's 1.6 s. With ``reuse`` the
+    symbolic analysis of a repeated sparsity pattern is done once (timings ``analyze``
+    then 0). Needs scikit-sparse (`SolverUnavailable` otherwise).
     """
     _import_cholmod()
     return _with_normal_equations(A, b, "cholmod", reuse)
@@ -507,7 +522,8 @@ def _cholmod_normal(
     AtA: scipy.sparse.csc_array, Atb: np.ndarray, reuse: SymbolicCache | None = None
 ) -> LinearSolution:
     cholmod = _import_cholmod()
-    ordering = "metis" if AtA.shape[1] >= CHOLMOD_METIS_MIN_COLS else "amd"
+    metis_from = reuse.metis_min_cols if reuse is not None else CHOLMOD_METIS_MIN_COLS
+    ordering = "metis" if AtA.shape[1] >= metis_from else "amd"
     t0 = time.perf_counter()
     cache = reuse if reuse is not None else SymbolicCache()
     symbolic, _ = cache.analysis(cholmod, AtA, ordering)
@@ -661,7 +677,7 @@ SOLVERS: dict[str, SolverSpec] = {
             "cholmod",
             _cholmod_normal,
             "AtA",
-            "CHOLMOD simplicial, AMD (METIS from 100k unknowns)",
+            "CHOLMOD simplicial, AMD (METIS from 100k unknowns, 20k in Gauss-Newton)",
             "CHOLMOD",
             "CHOLMOD simplicial Cholesky of AᵀA; symbolic analysis reused across iterations",
             "L",

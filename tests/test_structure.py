@@ -278,3 +278,11 @@ def test_benchmark_refuses_a_linear_nonlinear_file(capsys) -> None:
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err
     assert "needs a bearing-range dataset" in err[0]
+
+
+def test_repeated_cache_switches_to_metis_earlier() -> None:
+    from native.solvers import CHOLMOD_METIS_MIN_COLS, CHOLMOD_METIS_MIN_COLS_REPEATED
+
+    assert CHOLMOD_METIS_MIN_COLS_REPEATED < CHOLMOD_METIS_MIN_COLS
+    assert SymbolicCache().metis_min_cols == CHOLMOD_METIS_MIN_COLS
+    assert SymbolicCache(repeated=True).metis_min_cols == CHOLMOD_METIS_MIN_COLS_REPEATED
