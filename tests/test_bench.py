@@ -8,6 +8,7 @@ reason, slopes recovering a known exponent, the ladder's children measuring real
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -319,6 +320,15 @@ def test_ladder_targets_are_the_speed_up_and_memory_ratio_over_metis() -> None:
     assert memory["limit"] == TARGET_MEMORY_RATIO
     assert memory["value"] == pytest.approx(0.4)
     assert memory["passed"]
+    # a ladder of another model alone still gets its per-rung targets
+    bearing = ScalingReport(
+        config=ScalingConfig(models=("bearing_range",)),
+        machine=None,  # type: ignore[arg-type]
+        problems=(_problem(10_000, 2_200, "bearing_range"),),
+        runs=tuple(dataclasses.replace(r, model="bearing_range") for r in report.runs),
+    )
+    names = [t["name"] for t in bearing.targets()]
+    assert "bearing_range 10,000: GTSAM METIS / native cholmod end to end" in names
 
 
 def test_simulation_config_hits_the_target_size() -> None:

@@ -839,7 +839,7 @@ def _targets(report: ScalingReport) -> list[dict[str, Any]]:
     model = "linear"
     top = max((p.target for p in report.problems if p.model == model), default=None)
     if top is None:
-        return out
+        return _metis_targets(report)
     at_top = {r.series: r for r in report.runs if r.model == model and r.target == top}
     size_note = f"at {top:,} target measurements" + (
         "" if top >= TARGET_MEASUREMENTS else f" (ladder stops below {TARGET_MEASUREMENTS:,})"
@@ -889,6 +889,12 @@ def _targets(report: ScalingReport) -> list[dict[str, Any]]:
             out.append(
                 _target(name, value, TARGET_SLOPE, f"top-3-rung fit ({s.points} rungs measured)")
             )
+    return out + _metis_targets(report)
+
+
+def _metis_targets(report: ScalingReport) -> list[dict[str, Any]]:
+    """Per rung of every model: the speed-up over GTSAM METIS and the memory ratio."""
+    out: list[dict[str, Any]] = []
     for m in report.config.models:
         for p in (p for p in report.problems if p.model == m):
             native_best = _best(report, m, p.target, "native")
