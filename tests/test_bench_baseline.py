@@ -109,3 +109,22 @@ def test_cli_bad_baseline_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err
     assert "cannot read the baseline" in err[0]
+
+
+COMMITTED_BASELINE = Path(__file__).resolve().parents[1] / "compare/bench/baselines/course.json"
+"""The bench document of the three course files that later changes are compared against."""
+
+
+def test_committed_baseline_has_the_gauss_newton_and_end_to_end_rows() -> None:
+    document = load_baseline(COMMITTED_BASELINE)
+    assert {"cpu_model", "logical_cores", "load_average", "blas"} <= set(document["machine"])
+    by_name = {d["name"]: d for d in document["datasets"]}
+    assert set(by_name) == {"2d_nonlinear", "2d_linear", "2d_linear_loop"}
+    gn = {r["method"]: r for r in by_name["2d_nonlinear"]["native"]}
+    assert gn["cholmod"]["iterations"] > 1  # Gauss-Newton to convergence
+    for dataset in by_name.values():
+        e2e = {(r["backend"], r["method"]) for r in dataset["end_to_end"]}
+        assert ("native", "cholmod") in e2e
+        assert ("native", "lu_colamd") in e2e
+        assert any(backend == "gtsam" for backend, _ in e2e)
+    assert len(baseline_ratios(document, document)) > 3 * 9
