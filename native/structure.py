@@ -102,6 +102,23 @@ _SIGNED_M = np.array(
 (``M = L^T L`` flattened): ``+M`` on the diagonal blocks, ``-M`` off them."""
 
 
+DENSE_KEYS_PER_KEY = 16
+"""`_unique_inverse` marks a dense table of all possible keys instead of sorting when the
+table has at most this many entries per key (plus 2**20): a few passes over the table
+beat a sort of the keys (2d_nonlinear: 13k possible keys for 2.1k given)."""
+
+
+def _unique_inverse(keys: np.ndarray, n_possible: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(keys, return_inverse=True)`` for keys in ``[0, n_possible)``."""
+    if n_possible > DENSE_KEYS_PER_KEY * keys.size + 2**20:
+        unique, inverse = np.unique(keys, return_inverse=True)
+        return unique, inverse.reshape(-1)
+    present = np.zeros(n_possible, dtype=bool)
+    present[keys] = True
+    rank = np.cumsum(present) - 1
+    return np.flatnonzero(present), rank[keys]
+
+
 def normal_equations_pattern(
     layout: StateLayout, groups: list[BlockGroup]
 ) -> tuple[NormalEquationsPattern, list[np.ndarray]]:
@@ -130,7 +147,7 @@ def normal_equations_pattern(
     keys = [every * n_vars + every]
     for g in groups:
         keys += [g.second * n_vars + g.first, g.first * n_vars + g.second]
-    unique, inverse = np.unique(np.concatenate(keys), return_inverse=True)
+    unique, inverse = _unique_inverse(np.concatenate(keys), n_vars * n_vars)
     block_row, block_col = unique % n_vars, unique // n_vars
     diag_block = inverse[:n_vars]
     # Per group, the 4 blocks (ff, fs, sf, ss) of each measurement, shape (n, 4), and

@@ -286,3 +286,15 @@ def test_repeated_cache_switches_to_metis_earlier() -> None:
     assert CHOLMOD_METIS_MIN_COLS_REPEATED < CHOLMOD_METIS_MIN_COLS
     assert SymbolicCache().metis_min_cols == CHOLMOD_METIS_MIN_COLS
     assert SymbolicCache(repeated=True).metis_min_cols == CHOLMOD_METIS_MIN_COLS_REPEATED
+
+
+@pytest.mark.parametrize("n_possible", [50, 10**9])
+def test_unique_inverse_is_numpys(n_possible: int) -> None:
+    from native.structure import _unique_inverse
+
+    keys = np.random.default_rng(5).integers(0, 50, size=40) * (n_possible // 50)
+    unique, inverse = _unique_inverse(keys, n_possible)
+    expected, expected_inverse = np.unique(keys, return_inverse=True)
+    np.testing.assert_array_equal(unique, expected)
+    np.testing.assert_array_equal(inverse, expected_inverse)
+    np.testing.assert_array_equal(unique[inverse], keys)
