@@ -106,11 +106,24 @@ class LinearSolution:
     Cholesky). None means the identity or not applicable."""
     row_permutation: np.ndarray | None = None
     """For LU: ``perm_r`` of SuperLU (row ``i`` of ``A^T A`` goes to row ``perm_r[i]``)."""
+    deferred_factor: Callable[[], Any] | None = None
+    """Set instead of `factor` (then None, as is `factor_nnz`) when the solve was asked to
+    defer exporting it (``SymbolicCache(defer_factor=True)``): returns the factor as a
+    scipy sparse array. `with_factor` calls it."""
 
     @property
     def seconds(self) -> float:
         """Total solver time, the sum of `timings` [s]."""
         return float(sum(self.timings.values()))
+
+    def with_factor(self) -> LinearSolution:
+        """This solution with a deferred factor exported (itself when there is none)."""
+        if self.deferred_factor is None:
+            return self
+        factor = self.deferred_factor()
+        return dataclasses.replace(
+            self, factor=factor, factor_nnz=int(factor.nnz), deferred_factor=None
+        )
 
 
 SolveFn = Callable[[Any, np.ndarray, "SymbolicCache | None"], LinearSolution]
@@ -425,6 +438,15 @@ Gauss-Newton's iterations it wins clearly (1e6-measurement bearing-range ladder 
 Gauss-Newton 21 s against 75 s with AMD re-analysed every step)."""
 
 
+CHOLMOD_METIS_MIN_COLS_REPEATED = 20_000
+"""The same switch for a run of factorizations of one pattern (Gauss-Newton, a
+`SymbolicCache` made with ``repeated=True``): METIS's analysis is paid once and its lower
+fill at every step. Measured (CPU, OpenBLAS) on the scaling ladder's bearing-range rung
+of 10⁵ measurements (N = 22,000): AMD analyses in 0.12 s and factorizes in 0.11 s (nnz(L)
+974k), METIS in 0.18 s and 0.054 s (865k): over 8 Gauss-Newton steps 1.0 s against 0.6 s.
+At N = 6,600 AMD stays ahead (14 + 6 ms per step against 36 + 7 ms)."""
+
+
 class SymbolicCache:
     """Keeps CHOLMOD's symbolic analysis (ordering, elimination tree) of the last sparsity
     pattern, so that a sequence of solves with one pattern — Gauss-Newton's iterations —
@@ -436,7 +458,16 @@ class SymbolicCache:
     of the repeated analyses goes.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, defer_factor: bool = False, repeated: bool = False) -> None:
+        self.metis_min_cols = (
+            CHOLMOD_METIS_MIN_COLS_REPEATED if repeated else CHOLMOD_METIS_MIN_COLS
+        )
+        """Unknowns from which CHOLMOD orders with METIS: lower for a run of factorizations
+        (``repeated=True``: `CHOLMOD_METIS_MIN_COLS_REPEATED`)."""
+        self.defer_factor = defer_factor
+        """Leave the factor in the library and return `LinearSolution.deferred_factor`
+        instead: exporting CHOLMOD's L as a scipy array costs about a factorization at
+        course sizes, and Gauss-Newton keeps only the last accepted step's factor."""
         self._key: tuple[Any, ...] | None = None
         self._symbolic: Any = None
         self._arrays: tuple[np.ndarray, np.ndarray] | None = None
@@ -474,13 +505,14 @@ def solve_cholmod(
 
     The symmetric positive-definite ``A^T A`` is what Cholesky is for: half the work of LU
     and an ordering made for symmetric matrices — AMD, or METIS from
-    `CHOLMOD_METIS_MIN_COLS` unknowns on. Simplicial rather than supernodal: at course
-    sizes the supernodal BLAS-3 path does not pay off, least of all with the reference
-    BLAS Debian's SuiteSparse links (2d_linear, CPU time: simplicial 9 ms, supernodal
-    17 ms; with OpenBLAS 11 vs 15 ms), and at 220k unknowns simplicial METIS factorizes in
-    1.1 s against supernodal's 1.6 s. With ``reuse`` the symbolic analysis of a repeated
-    sparsity pattern is done once (timings ``analyze`` then 0). Needs scikit-sparse
-    (`SolverUnavailable` otherwise).
+    `CHOLMOD_METIS_MIN_COLS` unknowns on (`CHOLMOD_METIS_MIN_COLS_REPEATED` with a
+    ``SymbolicCache(repeated=True)``, as Gauss-Newton uses). Simplicial rather than
+    supernodal: here the supernodal BLAS-3 path does not pay off (2d_linear, CPU time,
+    OpenBLAS serial: simplicial AMD factorizes in 7 ms, supernodal in 19-29 ms with AMD
+    and 2 s with the natural order; reference BLAS: 9 vs 17 ms), and at 220k unknowns
+    simplicial METIS factorizes in 1.1 s against supernodal's 1.6 s. With ``reuse`` the
+    symbolic analysis of a repeated sparsity pattern is done once (timings ``analyze``
+    then 0). Needs scikit-sparse (`SolverUnavailable` otherwise).
     """
     _import_cholmod()
     return _with_normal_equations(A, b, "cholmod", reuse)
@@ -490,14 +522,22 @@ def _cholmod_normal(
     AtA: scipy.sparse.csc_array, Atb: np.ndarray, reuse: SymbolicCache | None = None
 ) -> LinearSolution:
     cholmod = _import_cholmod()
-    ordering = "metis" if AtA.shape[1] >= CHOLMOD_METIS_MIN_COLS else "amd"
+    metis_from = reuse.metis_min_cols if reuse is not None else CHOLMOD_METIS_MIN_COLS
+    ordering = "metis" if AtA.shape[1] >= metis_from else "amd"
     t0 = time.perf_counter()
     cache = reuse if reuse is not None else SymbolicCache()
     symbolic, _ = cache.analysis(cholmod, AtA, ordering)
     t1 = time.perf_counter()
+    defer = reuse is not None and reuse.defer_factor
     try:  # CHOLMOD reports a matrix that is not positive definite at L() at the latest
-        chol = symbolic.cholesky(AtA)
-        L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
+        chol = symbolic.cholesky(AtA)  # a new Factor: a deferred export stays valid
+        if defer:  # L() would fail on a pivot d <= 0 of the LDL^T factor: check d here
+            d = chol.D()
+            if not np.all(d > 0.0):
+                raise cholmod.CholmodError(f"pivot {float(np.min(d)):.3g}: not positive definite")
+            L = None
+        else:
+            L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
     except cholmod.CholmodError as exc:  # not positive definite: singular in double precision
         raise np.linalg.LinAlgError(
             f"CHOLMOD could not factorize AᵀA ({' '.join(str(exc).split())}): the normal "
@@ -510,9 +550,10 @@ def _cholmod_normal(
         x=np.asarray(x, dtype=float).ravel(),
         factor=L,
         factor_name="L",
-        factor_nnz=int(L.nnz),
+        factor_nnz=None if L is None else int(L.nnz),
         timings={"analyze": t1 - t0, "factorize": t2 - t1, "solve": t3 - t2},
         column_permutation=np.asarray(chol.P(), dtype=np.int64),
+        deferred_factor=(lambda: scipy.sparse.csc_array(chol.L())) if defer else None,
     )
 
 
@@ -636,7 +677,7 @@ SOLVERS: dict[str, SolverSpec] = {
             "cholmod",
             _cholmod_normal,
             "AtA",
-            "CHOLMOD simplicial, AMD (METIS from 100k unknowns)",
+            "CHOLMOD simplicial, AMD (METIS from 100k unknowns, 20k in Gauss-Newton)",
             "CHOLMOD",
             "CHOLMOD simplicial Cholesky of AᵀA; symbolic analysis reused across iterations",
             "L",

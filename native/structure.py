@@ -92,6 +92,31 @@ _ENTRY_A = np.array([j % 2 for i in range(4) for j in range(4)])
 """Column component of local entry ``4 i + j`` within its 2x2 block."""
 _ENTRY_RA = 2 * _ENTRY_R + _ENTRY_A
 """Index ``2 r + a`` of local entry ``4 i + j`` in a 2x2 block's row-major entries."""
+_ENTRY_POSITION = 4 * _ENTRY_HALVES + _ENTRY_RA
+"""For local entry ``4 i + j``, its column in a row of `normal_equations_pattern`'s
+``position[blocks]`` (4 blocks x 4 entries ``2 r + a``)."""
+_SIGNED_M = np.array(
+    [2 * (i % 2) + j % 2 + 4 * (i // 2 != j // 2) for i in range(4) for j in range(4)]
+)
+"""For local entry ``4 i + j`` of ``J^T J`` with ``J = [-L | L]``, its row in ``[M; -M]``
+(``M = L^T L`` flattened): ``+M`` on the diagonal blocks, ``-M`` off them."""
+
+
+DENSE_KEYS_PER_KEY = 16
+"""`_unique_inverse` marks a dense table of all possible keys instead of sorting when the
+table has at most this many entries per key (plus 2**20): a few passes over the table
+beat a sort of the keys (2d_nonlinear: 13k possible keys for 2.1k given)."""
+
+
+def _unique_inverse(keys: np.ndarray, n_possible: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(keys, return_inverse=True)`` for keys in ``[0, n_possible)``."""
+    if n_possible > DENSE_KEYS_PER_KEY * keys.size + 2**20:
+        unique, inverse = np.unique(keys, return_inverse=True)
+        return unique, inverse.reshape(-1)
+    present = np.zeros(n_possible, dtype=bool)
+    present[keys] = True
+    rank = np.cumsum(present) - 1
+    return np.flatnonzero(present), rank[keys]
 
 
 def normal_equations_pattern(
@@ -122,52 +147,47 @@ def normal_equations_pattern(
     keys = [every * n_vars + every]
     for g in groups:
         keys += [g.second * n_vars + g.first, g.first * n_vars + g.second]
-    unique, inverse = np.unique(np.concatenate(keys), return_inverse=True)
+    unique, inverse = _unique_inverse(np.concatenate(keys), n_vars * n_vars)
     block_row, block_col = unique % n_vars, unique // n_vars
     diag_block = inverse[:n_vars]
-    # Per group, the block of each local entry (i, j) of J^T J, shape (n, 16), and which
-    # of the 16 entries its mask keeps; entry (i, j) is entry (r, a) = (i % 2, j % 2) of
-    # the 2x2 block (i // 2, j // 2) of (first | second) x (first | second).
-    off, entry_blocks, kept = n_vars, [], []
+    # Per group, the 4 blocks (ff, fs, sf, ss) of each measurement, shape (n, 4), and
+    # which of the 16 entries of J^T J its mask keeps; entry (i, j) is entry
+    # (r, a) = (i % 2, j % 2) of the 2x2 block (i // 2, j // 2) of (first | second)^2.
+    off, group_blocks, kept = n_vars, [], []
     for g in groups:
         n = g.first.size
         fs, sf = inverse[off : off + n], inverse[off + n : off + 2 * n]
         off += 2 * n
-        halves = np.stack([diag_block[g.first], fs, sf, diag_block[g.second]], axis=1)
-        entry_blocks.append(halves[:, _ENTRY_HALVES])
+        group_blocks.append(np.stack([diag_block[g.first], fs, sf, diag_block[g.second]], axis=1))
         kept.append(((g.mask.T.astype(int) @ g.mask.astype(int)) > 0).ravel())
     # has[2 r + a, block]: entry (r, a) of the 2x2 block is in the pattern.
     has = np.zeros((4, unique.size), dtype=bool)
     has[0, diag_block] = has[3, diag_block] = True
-    for blocks, keep in zip(entry_blocks, kept, strict=True):
-        has[_ENTRY_RA[keep], blocks[:, keep]] = True
+    for blocks, keep in zip(group_blocks, kept, strict=True):
+        has[_ENTRY_RA[keep], blocks[:, _ENTRY_HALVES[keep]]] = True
     counts = [has[a] + has[2 + a].astype(np.int64) for a in (0, 1)]  # rows per block column
     per_col = np.stack([np.bincount(block_col, c, minlength=n_vars) for c in counts], axis=1)
     indptr = np.concatenate([[0], np.cumsum(per_col.ravel())]).astype(np.int64)
     first_block = np.searchsorted(block_col, every)  # first block of each block column
-    base = []  # base[a][b]: position of block b's first row in column 2 v + a
+    nnz = int(indptr[-1])
+    # position[block, 2 r + a]: data position of entry (r, a) of the block (row r after
+    # row 0 when that is stored too) in column 2 v + a.
+    position = np.empty((unique.size, 4), dtype=np.int64)
     for a in (0, 1):
         before = np.cumsum(counts[a]) - counts[a]
-        base.append(indptr[2 * block_col + a] + before - before[first_block[block_col]])
-    nnz = int(indptr[-1])
+        base = indptr[2 * block_col + a] + before - before[first_block[block_col]]
+        position[:, a] = base
+        position[:, 2 + a] = base + has[a]
     index = np.int32 if nnz < 2**31 and layout.n_cols < 2**31 else np.int64
     indices = np.empty(nnz, dtype=index)
-
-    base_ra = np.stack([base[0], base[1]])  # (2, n_blocks): by the column component a
-
-    def position(b: np.ndarray, r: np.ndarray | int, a: np.ndarray | int) -> np.ndarray:
-        return base_ra[a, b] + r * has[a, b]
-
-    every_block = np.arange(unique.size)
-    for r in (0, 1):
-        for a in (0, 1):
-            stored = every_block[has[2 * r + a]]
-            indices[position(stored, r, a)] = 2 * block_row[stored] + r
-    diagonal = np.stack([position(diag_block, a, a) for a in (0, 1)], axis=1).ravel()
-    entries = [
-        np.where(keep, position(blocks, _ENTRY_R, _ENTRY_A), nnz)
-        for blocks, keep in zip(entry_blocks, kept, strict=True)
-    ]
+    for ra in range(4):
+        stored = has[ra]
+        indices[position[stored, ra]] = 2 * block_row[stored] + ra // 2
+    diagonal = position[diag_block][:, [0, 3]].ravel()
+    entries = []
+    for blocks, keep in zip(group_blocks, kept, strict=True):
+        local = position[blocks].reshape(-1, 16)[:, _ENTRY_POSITION]  # (n, 16) by entry
+        entries.append(np.where(keep, local, nnz))
     n = layout.n_cols
     indptr = indptr.astype(index)
     template = scipy.sparse.csc_array((np.zeros(nnz), indices, indptr), shape=(n, n))
@@ -219,26 +239,48 @@ class SystemStructure:
         AtA : scipy.sparse.csc_array, shape (N, N)
         Atb : ndarray, shape (N,)
         """
-        J = blocks.obs_jacobians
-        if J is None:
+        if blocks.obs_model_jacobians is None:
             raise ValueError("normal equations need the observation Jacobians")
         pattern = self.pattern
         n = pattern.n_cols
-        if J.strides[0] == 0:  # the linear model: one block for every observation
+        L = blocks.obs_landmark_jacobians
+        if L is None:  # the linear model: one block for every observation
+            J = blocks.obs_jacobians
+            assert J is not None
             JtJ = np.repeat((J[0].T @ J[0]).ravel(), J.shape[0])
             Jtb = (J[0].T @ blocks.obs_residuals.T).ravel()
-        else:  # entry-major (2, 4, n): every product below runs over contiguous rows
-            Jt = np.ascontiguousarray(J.transpose(1, 2, 0))
-            J0, J1 = Jt[0], Jt[1]
-            JtJ = (J0[:, None, :] * J0[None, :, :] + J1[:, None, :] * J1[None, :, :]).ravel()
-            r = blocks.obs_residuals
-            Jtb = (J0 * r[:, 0] + J1 * r[:, 1]).ravel()
+        else:  # J_k = [-L_k | L_k]: J^T J = [[M, -M], [-M, M]] with M = L_k^T L_k (2, 2)
+            JtJ, Jtb = _bearing_range_products(L, blocks.obs_residuals)
         data = self.constant_data + np.bincount(self.obs_entries, JtJ, minlength=pattern.nnz + 1)
         Atb = np.bincount(self.obs_columns, Jtb, minlength=n)
         odom_Jtb = (blocks.odom_residuals @ blocks.odom_jacobian).ravel()
         Atb += np.bincount(self.odom_columns, odom_Jtb, minlength=n)
         Atb[:2] += blocks.prior_jacobian.T @ blocks.prior_residual
         return pattern.matrix(data[: pattern.nnz]), Atb
+
+
+def _bearing_range_products(L: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Entry-major ``J_k^T J_k`` (16 n,) and ``J_k^T b_k`` (4 n,) of ``J_k = [-L_k | L_k]``,
+    from the landmark halves ``L`` (2, 2, n) and the whitened residuals ``r`` (n, 2)."""
+    n = L.shape[2]
+    (l00, l01), (l10, l11) = L
+    signed = np.empty((8, n))  # rows: M00, M01, M10, M11, then their negatives
+    np.multiply(l00, l00, out=signed[0])
+    signed[0] += l10 * l10
+    np.multiply(l00, l01, out=signed[1])
+    signed[1] += l10 * l11
+    signed[2] = signed[1]
+    np.multiply(l01, l01, out=signed[3])
+    signed[3] += l11 * l11
+    np.negative(signed[:4], out=signed[4:])
+    r0, r1 = r[:, 0], r[:, 1]
+    Jtb = np.empty((4, n))  # rows: pose x, pose y, landmark x, landmark y
+    np.multiply(l00, r0, out=Jtb[2])
+    Jtb[2] += l10 * r1
+    np.multiply(l01, r0, out=Jtb[3])
+    Jtb[3] += l11 * r1
+    np.negative(Jtb[2:], out=Jtb[:2])
+    return signed[_SIGNED_M].ravel(), Jtb.ravel()
 
 
 def system_structure(dataset: Dataset, prior: PriorWeight = "unit") -> SystemStructure:
