@@ -4,12 +4,13 @@ At the solution the information matrix is ``H = AᵀA`` (whitened, so ``Σ_x = H
 marginal covariance of variable ``v`` (columns ``c, c+1``) is the 2×2 diagonal block of
 ``H⁻¹``, obtained without ever forming ``H⁻¹``::
 
-    H = P_r⁻¹ L U P_c⁻¹           one sparse factorization (SuperLU, MMD on AᵀA + (AᵀA)ᵀ)
+    P H Pᵀ = L D Lᵀ               one sparse factorization (CHOLMOD simplicial, AMD)
     H X = E                       E = the 2 unit columns of each wanted variable, in batches
     Σ_v = X[c:c+2, k:k+2]         the block of variable v (k its column in E)
 
-Cost: two triangular solves per wanted column; memory ``N × 2 batch`` doubles, never
-``N × N``.
+Cost: two sparse triangular solves per wanted column; memory ``N × 2 batch`` doubles,
+never ``N × N``. Without scikit-sparse the factorization is SuperLU's (MMD on AᵀA + (AᵀA)ᵀ,
+symmetric mode), several times slower on the course files.
 
 Reference: CMU 16-833 "Linear and Nonlinear SLAM Solvers" (Σ = (AᵀA)⁻¹ for whitened A);
 GTSAM ``Marginals`` computes the same blocks from its Bayes tree (`compare.checks.marginals`
@@ -18,8 +19,8 @@ sets the two side by side).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+import importlib
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import scipy.sparse
@@ -30,7 +31,7 @@ from .results import MarginalBlocks
 
 BATCH_VARIABLES = 256
 """Variables whose marginal blocks are solved for at once: 512 right-hand sides of N
-doubles (4.5 MB on course ``2d_linear``), enough to amortize SuperLU's per-call overhead."""
+doubles (4.5 MB on course ``2d_linear``), enough to amortize the per-call overhead."""
 
 
 def chosen_variables(
@@ -84,24 +85,54 @@ def native_marginals(
     blocks = np.empty((first_cols.size, 2, 2))
     if first_cols.size:
         A = scipy.sparse.csr_array(A)
-        H = (A.T @ A).tocsc()
-        lu = scipy.sparse.linalg.splu(
-            H, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
-        )
+        solve = _inverse_solver((A.T @ A).tocsc())
         for start in range(0, first_cols.size, batch):
-            blocks[start : start + batch] = _diagonal_blocks(lu, first_cols[start : start + batch])
+            blocks[start : start + batch] = _diagonal_blocks(
+                solve, A.shape[1], first_cols[start : start + batch]
+            )
     blocks = 0.5 * (blocks + blocks.transpose(0, 2, 1))
     n_p = pose_ids.size
     return MarginalBlocks(pose_ids, blocks[:n_p], landmark_ids, blocks[n_p:])
 
 
-def _diagonal_blocks(lu: Any, first_cols: np.ndarray) -> np.ndarray:
+def _inverse_solver(H: scipy.sparse.csc_array) -> Callable[[np.ndarray], np.ndarray]:
+    """``E -> H⁻¹ E`` for a dense (N, k) ``E``: CHOLMOD's LDLᵀ when scikit-sparse is
+    installed, SuperLU's LU otherwise.
+
+    Raises
+    ------
+    ValueError
+        ``H`` is not positive definite (singular or indefinite in double precision).
+    """
+    try:
+        cholmod = importlib.import_module("sksparse.cholmod")
+    except (ImportError, OSError):  # OSError: a missing libcholmod behind the module
+        lu = scipy.sparse.linalg.splu(
+            H, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+        )
+        return lu.solve
+    try:
+        factor = cholmod.cholesky(H, mode="simplicial", ordering_method="amd")
+    except cholmod.CholmodError as exc:
+        raise ValueError(f"AᵀA is not positive definite: {exc}") from None
+    d = factor.D()
+    if not np.all(d > 0.0):
+        raise ValueError(
+            f"AᵀA is not positive definite: LDLᵀ pivot {float(d.min()):.3e} at column "
+            f"{int(np.argmin(d))} of the AMD order"
+        )
+    return factor
+
+
+def _diagonal_blocks(
+    solve: Callable[[np.ndarray], np.ndarray], n: int, first_cols: np.ndarray
+) -> np.ndarray:
     """The 2×2 blocks of H⁻¹ at ``(c, c)`` for each first column ``c``; shape (k, 2, 2)."""
     k = first_cols.size
     cols = (first_cols[:, None] + np.arange(2)[None, :]).ravel()  # (2k,)
-    rhs = np.zeros((lu.shape[0], 2 * k))
+    rhs = np.zeros((n, 2 * k), order="F")
     rhs[cols, np.arange(2 * k)] = 1.0
-    X = lu.solve(rhs)[cols]  # (2k, 2k): rows and columns of the wanted variables
+    X = np.asarray(solve(rhs))[cols]  # (2k, 2k): rows and columns of the wanted variables
     return np.einsum("iaib->iab", X.reshape(k, 2, k, 2))
 
 

@@ -15,9 +15,9 @@ With heading 0 the pose tangent space (body frame) is the global frame, so the r
 columns are d/d(rx, ry) in the native sense; Σ_odom's block-diagonal embedding keeps the
 odometry (x, y) rows whitened by Σ_odom alone.
 
-Two access paths, for two uses: `linearize_factors` reads each `JacobianFactor` (blocks,
-keys, b), `linear_system` reads the whole graph through ``sparseJacobian_()``; a test holds
-them equal.
+Both `linearize_factors` (per-factor blocks) and `linear_system` (the whole sparse A, b)
+read the linearized graph in bulk through ``sparseJacobian_()``; a test holds the blocks
+equal to each `JacobianFactor`'s own ``jacobian()``.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from native.dataset import Dataset
 
 from .config import PriorWeight
 from .errors import check_constrained, gtsam_errors
-from .graph import build_graph
+from .graph import FactorGraph, build_graph
 from .values import values_from_state
 
 SPARSE_JACOBIAN_DROP = 1e-12
@@ -84,7 +84,13 @@ class FactorBlocks:
         return np.einsum("nri,nrj->nij", a, a), np.einsum("nri,nr->ni", a, self.rhs)
 
 
-def linearize_factors(dataset: Dataset, x: np.ndarray, prior: PriorWeight = "unit") -> FactorBlocks:
+def linearize_factors(
+    dataset: Dataset,
+    x: np.ndarray,
+    prior: PriorWeight = "unit",
+    *,
+    graph: FactorGraph | None = None,
+) -> FactorBlocks:
     """Linearize every measurement factor of ``dataset`` at state ``x`` with GTSAM.
 
     Parameters
@@ -94,46 +100,56 @@ def linearize_factors(dataset: Dataset, x: np.ndarray, prior: PriorWeight = "uni
         Linearization point in native column order [m] (headings 0).
     prior : {'unit', 'odom'}
         Weight of the prior on pose 0.
+    graph : FactorGraph, optional
+        ``build_graph(dataset, prior)`` already built (it is not modified); built here
+        otherwise.
 
     Returns
     -------
     FactorBlocks
-        Read factor by factor from each linearized `JacobianFactor` (its keys and its
-        whitened ``jacobian()`` = (A, b)); the keys of every block are checked against the
-        dataset.
+        Read in bulk from the linearized graph's ``sparseJacobian_()`` (every factor's
+        whitened ``[A | b]``, see `linear_system`): each entry goes to its factor by its
+        row and to its slot by its key, and every key is checked against the factor's
+        keys in the dataset. Jacobian entries with ``|value| <= 1e-12`` read as 0
+        (`SPARSE_JACOBIAN_DROP`); a factor whose b has such an entry (a measurement met
+        to rounding, the prior at its mean) is read from its own ``jacobian()``.
     """
     check_constrained(dataset)
-    fg = build_graph(dataset, prior)
+    fg = build_graph(dataset, prior) if graph is None else graph
+    values = values_from_state(dataset, x)
     with gtsam_errors(dataset, "linearizing"):
-        linear = fg.graph.linearize(values_from_state(dataset, x))
+        linear = fg.graph.linearize(values)
+        triplets = np.asarray(linear.sparseJacobian_())
     n = fg.n_measurement_factors
-    jacobians = np.zeros((n, 2, 4))
-    rhs = np.empty((n, 2))
-    keys = np.full((n, 2), -1, dtype=np.int64)
-    # Pose2 blocks are (x, y, θ): keep each key's first two columns and the first two rows.
-    dim = 3 if dataset.model == "bearing_range" else 2
-    n_poses = dataset.n_poses
-    at = linear.at
-    for k in range(n):
-        factor = at(k)
-        a, b = factor.jacobian()  # whitened [A | b] of this JacobianFactor, keys' order
-        factor_keys = factor.keys()
-        rhs[k] = b[:2]
-        keys[k, : len(factor_keys)] = factor_keys
-        if dim == 2:
-            jacobians[k, :, : a.shape[1]] = a
-        else:
-            second = dim if factor_keys[0] < n_poses else 2
-            jacobians[k, :, :2] = a[:2, :2]
-            if len(factor_keys) == 2:
-                jacobians[k, :, 2:] = a[:2, second : second + 2]
     kind, index, pose_id, other_id = _measurement_table(dataset)
-    expected = np.column_stack([pose_id, _other_key(dataset, kind, other_id)])
-    if not np.array_equal(keys, expected):
-        bad = int(np.flatnonzero(np.any(keys != expected, axis=1))[0])
+    keys = np.column_stack([pose_id, _other_key(dataset, kind, other_id)])  # (n, 2), -1 unused
+    row_map, _ = _row_map(dataset, n, fg.n_heading_factors)
+    col_map = _column_map(values)
+    rows = row_map[triplets[0].astype(np.int64) - 1]  # native row, -1: θ row or heading hold
+    gtsam_cols = triplets[1].astype(np.int64) - 1
+    vals = triplets[2]
+    is_b = gtsam_cols == col_map.size
+    rhs = np.zeros((n, 2))
+    read = np.zeros((n, 2), dtype=bool)
+    keep_b = is_b & (rows >= 0)
+    rhs[rows[keep_b] // 2, rows[keep_b] % 2] = vals[keep_b]
+    read[rows[keep_b] // 2, rows[keep_b] % 2] = True
+    for k in np.flatnonzero(~read.all(axis=1)).tolist():  # |b| <= 1e-12 was left out: exact
+        rhs[k] = linear.at(k).jacobian()[1][:2]
+    cols = np.where(is_b, -1, col_map[np.minimum(gtsam_cols, col_map.size - 1)])
+    keep = ~is_b & (rows >= 0) & (cols >= 0)  # θ columns dropped (-1)
+    factor, row, col, vals = rows[keep] // 2, rows[keep] % 2, cols[keep], vals[keep]
+    key = col // 2
+    second = key == keys[factor, 1]
+    stray = ~second & (key != keys[factor, 0])
+    if stray.any():
+        bad = int(factor[np.flatnonzero(stray)[0]])
         raise AssertionError(
-            f"factor {bad} has keys {keys[bad].tolist()}, expected {expected[bad].tolist()}"
+            f"factor {bad} has an entry at key {int(key[np.flatnonzero(stray)[0]])}, "
+            f"expected keys {keys[bad].tolist()}"
         )
+    jacobians = np.zeros((n, 2, 4))
+    jacobians[factor, row, 2 * second + col % 2] = vals
     # Native column of key k is 2k: poses first (2i), landmark j (key n_poses + j) at
     # 2 n_poses + 2j.
     columns = np.full((n, 4), -1, dtype=np.int64)

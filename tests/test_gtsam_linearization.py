@@ -25,6 +25,7 @@ from slam_gtsam import (
     linear_system,
     linearize_factors,
     solve,
+    values_from_state,
 )
 
 NORMAL_RTOL = 1e-10
@@ -240,6 +241,33 @@ def test_bearing_residual_is_wrapped_across_pi():
     np.testing.assert_allclose(blocks.rhs[1:, 0], [2 * delta / 0.01, 3 * delta / 0.01], rtol=1e-9)
     cost = course_cost(dataset, build_graph(dataset).graph, dataset.gt_state)
     np.testing.assert_allclose(cost, (2 * delta / 0.01) ** 2 + (3 * delta / 0.01) ** 2, rtol=1e-9)
+
+
+@pytest.mark.parametrize("model", ["linear", "bearing_range"])
+def test_bulk_factor_blocks_equal_each_jacobian_factor(model):
+    """`linearize_factors` reads ``sparseJacobian_`` in bulk: the same blocks, bit for bit
+    (no arithmetic in between), as each `JacobianFactor`'s own ``jacobian()``, b included
+    where it is below ``sparseJacobian_``'s 1e-12 cut (the prior at its mean, exact odometry)."""
+    rng = np.random.default_rng(36)
+    dataset = tiny_dataset(model, rng, n_poses=9, n_landmarks=4, full_cov=True)
+    x = initial_state(dataset)  # chained odometry: odometry residuals are ~0
+    fg = build_graph(dataset)
+    blocks = linearize_factors(dataset, x, graph=fg)
+    linear = fg.graph.linearize(values_from_state(dataset, x))
+    pose_dim = 3 if model == "bearing_range" else 2
+    for k in range(blocks.n_factors):
+        factor = linear.at(k)
+        a, b = factor.jacobian()
+        keys = list(factor.keys())
+        np.testing.assert_array_equal(blocks.rhs[k], b[:2], err_msg=f"factor {k}")
+        expected = np.zeros((2, 4))
+        expected[:, :2] = a[:2, :2]
+        if len(keys) == 2:
+            second = pose_dim if keys[0] < dataset.n_poses else 2
+            expected[:, 2:] = a[:2, second : second + 2]
+        expected[np.abs(expected) <= 1e-12] = 0.0
+        np.testing.assert_array_equal(blocks.jacobians[k], expected, err_msg=f"factor {k}")
+    assert np.any(np.abs(blocks.rhs[1 : dataset.n_poses]) < 1e-12), "an exact residual is read"
 
 
 # --------------------------------------------------------------------------------------

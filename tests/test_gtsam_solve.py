@@ -391,6 +391,20 @@ def test_course_marginals_soft_heading_correct_hard_heading_wrong(nonlinear_cour
     assert np.abs(hard.poses - diag).max() > 1e-3
 
 
+@pytest.mark.parametrize("model", ["linear", "bearing_range"])
+def test_marginals_from_the_factor_equal_gtsam_marginals(model):
+    """Triangular solves with GTSAM's R give GTSAM's own Bayes-tree marginals."""
+    rng = np.random.default_rng(48)
+    dataset = tiny_dataset(model, rng, n_poses=12, n_landmarks=5, full_cov=True)
+    x = solve(dataset).state
+    ids = {"pose_ids": [11, 0, 4, 0], "landmark_ids": [2, 4]}
+    factor = marginals(dataset, x, **ids, prior="odom")
+    bayes_tree = marginals(dataset, x, **ids, prior="odom", method="bayes_tree")
+    np.testing.assert_array_equal(factor.pose_ids, bayes_tree.pose_ids)
+    for got, want in ((factor.poses, bayes_tree.poses), (factor.landmarks, bayes_tree.landmarks)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=MARGINAL_RTOL * np.abs(want).max())
+
+
 def test_marginals_reject_unknown_ids():
     dataset = random_linear_dataset(np.random.default_rng(47))
     with pytest.raises(ValueError, match="landmark id 99"):

@@ -21,7 +21,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from functools import partial
+from functools import cache, partial
 from typing import Any
 
 import numpy as np
@@ -37,6 +37,7 @@ from native.linearization import linearize
 from native.marginals import native_marginals
 from native.solvers import ProblemTooLarge, SolverUnavailable, available_methods, solve
 from slam_gtsam import GtsamConfig
+from slam_gtsam.config import HEADING_SIGMA
 
 from ..errors import UsageError
 from ..tolerances import Tolerances
@@ -288,11 +289,19 @@ def run_matrix(
         )
     timings["compare"] = time.perf_counter() - t
 
+    # The GTSAM graph of the linearization check and of the marginals, built once for both
+    # (GTSAM's solves build their own).
+    graph = cache(partial(slam_gtsam.build_graph, dataset, prior))
     linearization = None
     if check_linearization:
         t = time.perf_counter()
         A, b = system if system is not None else native.linearize(dataset, x0, prior=prior)
-        reference_blocks = slam_gtsam.linearize_factors(dataset, x0, prior=prior)
+        reference_blocks = slam_gtsam.linearize_factors(
+            dataset,
+            x0,
+            prior=prior,
+            graph=graph(heading_sigma=HEADING_SIGMA, odometry_heading_sigma=HEADING_SIGMA),
+        )
         linearization = compare_linearization(
             A, b, reference_blocks, tol, rounding=rhs_rounding(dataset, prior)
         )
@@ -312,6 +321,7 @@ def run_matrix(
             marginal_variables,
             tol,
             skipped,
+            graph,
         )
         timings["marginals"] = time.perf_counter() - t
 
@@ -455,12 +465,14 @@ def _compare_marginals(
     count: int,
     tol: Tolerances,
     skipped: list[str],
+    graph: Callable[..., slam_gtsam.FactorGraph],
 ) -> MarginalCheck | None:
     """Native blocks from AᵀA at its own solution vs GTSAM's at its own solution.
 
     The linear model's A does not depend on the state, so the shared ``system`` is reused;
     otherwise ``linearize_fn`` gives A at the solution. A native ``AᵀA`` that cannot be
-    factorized is a skipped check (None).
+    factorized is a skipped check (None). ``graph(heading_sigma=..., odometry_heading_sigma=
+    ...)`` is GTSAM's graph of the dataset with the prior of ``config``.
     """
     pose_ids = spaced_ids(dataset.n_poses, count)
     landmark_ids = spaced_ids(dataset.n_landmarks, count)
@@ -484,6 +496,10 @@ def _compare_marginals(
         config.prior,
         heading_sigma=config.heading_sigma,
         odometry_heading_sigma=config.odometry_heading_sigma,
+        graph=graph(
+            heading_sigma=config.heading_sigma,
+            odometry_heading_sigma=config.odometry_heading_sigma,
+        ),
     )
     return compare_marginals(
         native, reference, tol, labels=(native_result.label, gtsam_result.label)
