@@ -11,14 +11,15 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from native.dataset import Dataset
 
 from .engine import EngineConfig
 from .errors import BatchError
-from .grading import grade_class, read_roster
-from .sweep import CompareOptions, compare_batch
+
+if TYPE_CHECKING:
+    from .sweep import CompareOptions
 
 DEFAULT_HOMEWORK_OUT = Path("out") / "gradebook"
 """Output folder of ``homework --batch`` without ``--report`` (below the current folder)."""
@@ -77,6 +78,8 @@ def homework_batch(args: argparse.Namespace, datasets: Sequence[Dataset], config
         )
     if args.json is not None:
         raise BatchError("--json with --batch: the rows are written as gradebook.json")
+    from .grading import grade_class, read_roster  # the grading loads on use only
+
     engine = engine_config(args)
     roster = read_roster(args.roster) if args.roster is not None else None
     score = None
@@ -139,6 +142,8 @@ def dataset_batch(args: argparse.Namespace, options: CompareOptions) -> int:
         )
     if args.json is not None:
         raise BatchError("--json with --batch: the summary is written as summary.json")
+    from .sweep import compare_batch  # the sweep (native.simulate, Dask) loads on use only
+
     out = args.report if args.report is not None else DEFAULT_COMPARE_OUT
     result = compare_batch(
         args.batch,

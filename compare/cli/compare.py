@@ -57,7 +57,7 @@ from pathlib import Path
 from typing import Any
 
 import slam_gtsam
-from compare.batch import CompareOptions, add_compare_batch_arguments, dataset_batch
+from compare.batch import add_compare_batch_arguments
 from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
@@ -375,6 +375,8 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
 def _batch(args: argparse.Namespace) -> int:
     """``--batch SOURCE``: the options as `compare.batch.CompareOptions`, run by
     `compare.batch.dataset_batch`."""
+    from compare.batch import CompareOptions, dataset_batch  # the sweep loads on use only
+
     options = CompareOptions(
         model=args.model,
         drop_unobserved=args.drop_unobserved,

@@ -38,12 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from native import io
-from native.chordal import chordal_initialization
 from native.pose_graph import FORMATS, GAUGES, PoseGraph, PoseGraphEstimate
 from native.pose_graph_factors import CONVENTIONS
-from native.pose_graph_init import initial_values
-from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
 from native.solvers import METHODS
 
 from . import EXIT_OK, UsageError
@@ -86,11 +82,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _start(graph: PoseGraph, initial: str) -> tuple[np.ndarray, np.ndarray]:
+    from native.chordal import chordal_initialization
+    from native.pose_graph_init import initial_values
+
     return chordal_initialization(graph) if initial == "chordal" else initial_values(graph)
 
 
 def solve_all(graph: PoseGraph, args: argparse.Namespace) -> list[PoseGraphEstimate]:
     """Every run the arguments ask for, from one start."""
+    from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
+
     start = _start(graph, args.initial)
     if args.backend == "native":
         methods = args.method or ["cholmod"]
@@ -152,6 +153,8 @@ def run(args: argparse.Namespace) -> int:
     """Read the file, solve it as asked, print one line per run, write JSON."""
     if args.convention != "gtsam" and args.backend == "gtsam":
         raise UsageError("--convention g2o is a native option (GTSAM's factors use its Logmap)")
+    from native import io  # the readers load on use: ``compare`` imports this module too
+
     graph = io.read(args.data, args.format, ignore_tags=args.ignore_tags, gauge=args.gauge)
     print(graph.summary())
     for note in graph.notes:
