@@ -271,3 +271,25 @@ def test_compare_course_files_agree(capsys: pytest.CaptureFixture[str]) -> None:
     assert code == 0, out
     assert "3 dataset(s): everything agrees" in out
     assert "pinv left out: N = 2200 > 1000 columns" in out
+
+
+def test_compare_leaves_spqr_out_on_the_reference_blas_with_a_note(
+    small_file: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import compare.checks.matrix as matrix
+
+    if not {"qr", "qr_colamd"} <= set(matrix.available_methods()):
+        pytest.skip("sparseqr is not installed")
+    reference = "/usr/lib/x86_64-linux-gnu/blas/libblas.so.3.11.0"
+    monkeypatch.setattr(matrix, "_mapped_blas", lambda: [reference])
+    code, out, err = run_cli(capsys, "compare", small_file, "--marginals", "3")
+    assert code == 0, out + err
+    labels = {m[0] for m in ROW.findall(out)}
+    assert "native:lu_colamd" in labels
+    assert not labels & {"native:qr", "native:qr_colamd"}, labels
+    assert f"qr left out: SPQR calls the reference BLAS here ({reference})" in out
+    assert "--methods ... qr_colamd runs it" in out
+    code, out, _ = run_cli(capsys, "compare", small_file, "--methods", "qr", "--marginals", "3")
+    assert code == 0, out
+    assert "native:qr " in out  # asked for by name: it runs
+    assert "left out" not in out

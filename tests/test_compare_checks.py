@@ -307,6 +307,26 @@ def test_matrix_reference_choice_and_cells(linear):
         run_matrix(linear, ["lu_colamd"], reference="gtsam:nope")
 
 
+@pytest.mark.parametrize(
+    ("blas", "left_out"),
+    [
+        ("/usr/lib/x86_64-linux-gnu/blas/libblas.so.3.11.0", {"qr", "qr_colamd"}),
+        ("/usr/lib/x86_64-linux-gnu/openblas-serial/libblas.so.3", set()),
+        (None, set()),  # nothing mapped (no /proc): the SPQR methods stay
+    ],
+    ids=["reference", "openblas", "unknown"],
+)
+def test_default_methods_leave_spqr_out_on_the_reference_blas(linear, monkeypatch, blas, left_out):
+    matrix = compare.checks.matrix
+    installed = set(matrix.available_methods())
+    monkeypatch.setattr(matrix, "_mapped_blas", lambda: [] if blas is None else [blas])
+    reasons = matrix.left_out_methods(linear)
+    assert set(reasons) & {"qr", "qr_colamd"} == left_out & installed
+    assert set(matrix.default_native_methods(linear)) == installed - set(reasons)
+    for method in left_out & installed:
+        assert f"reference BLAS here ({blas})" in reasons[method]
+
+
 def test_matrix_skips_what_does_not_apply(bearing, monkeypatch):
     dataset, _ = bearing
     monkeypatch.setattr(compare.checks.matrix, "PINV_MAX_COLS", 4)

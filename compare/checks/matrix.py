@@ -17,17 +17,22 @@ starts from native's `initial_state`, passed to GTSAM as ``initial``.
 
 from __future__ import annotations
 
+import contextlib
+import importlib
+import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cache, partial
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import scipy.sparse
 
 import slam_gtsam
+from compare.bench.machine import classify_blas
 from native.dataset import Dataset, Result
 from native.gauss_newton import GaussNewtonConfig, LinearizeFn, gauss_newton
 from native.initialization import initial_state
@@ -50,6 +55,11 @@ PINV_MAX_COLS = 1000
 """``pinv`` joins the default native methods only up to this many state columns: it
 inverts the dense N×N AᵀA (on ``2d_linear``, N = 2200: ~1 s and 230 MB, against ~0.1 s for
 the sparse methods). Ask for it by name to run it anyway."""
+
+SPQR_METHODS = ("qr", "qr_colamd")
+"""The native methods that factorize A with SuiteSparseQR. On the reference BLAS SPQR's
+dense fronts run unblocked: on ``2d_linear`` the two took ~1.5 s with it against ~0.5 s
+with OpenBLAS (serial); `left_out_methods` leaves them out of the default matrix there."""
 
 MARGINAL_VARIABLES = 100
 """Default number of poses and of landmarks whose marginals are compared, evenly spaced
@@ -194,8 +204,50 @@ class MatrixResult:
 
 
 def default_native_methods(dataset: Dataset) -> tuple[str, ...]:
-    """Every installed native method, without ``pinv`` above `PINV_MAX_COLS` columns."""
-    return tuple(m for m in available_methods() if m != "pinv" or dataset.n_cols <= PINV_MAX_COLS)
+    """Every installed native method but those `left_out_methods` names."""
+    left_out = left_out_methods(dataset)
+    return tuple(m for m in available_methods() if m not in left_out)
+
+
+def left_out_methods(dataset: Dataset) -> dict[str, str]:
+    """Installed methods the default matrix leaves out on ``dataset``, each with the reason.
+
+    ``pinv`` above `PINV_MAX_COLS` columns; the SPQR methods (`SPQR_METHODS`) where
+    SuiteSparse calls the reference BLAS (`spqr_on_reference_blas`). Asked for by name
+    (``--methods``), they run anyway.
+    """
+    installed = available_methods()
+    out: dict[str, str] = {}
+    if "pinv" in installed and dataset.n_cols > PINV_MAX_COLS:
+        out["pinv"] = (
+            f"N = {dataset.n_cols} > {PINV_MAX_COLS} columns makes its dense inverse the "
+            "slowest step"
+        )
+    spqr = [m for m in SPQR_METHODS if m in installed]
+    blas = spqr_on_reference_blas() if spqr else None
+    for method in spqr if blas is not None else ():
+        out[method] = (
+            f"SPQR calls the reference BLAS here ({blas}), unblocked: several times slower "
+            "than on OpenBLAS (libopenblas0-serial)"
+        )
+    return out
+
+
+def spqr_on_reference_blas() -> str | None:
+    """The real path of the BLAS SuiteSparse calls if it is the reference (Netlib) BLAS.
+
+    SPQR and CHOLMOD link the system ``libblas.so.3`` (Debian's alternative: the reference
+    BLAS or OpenBLAS), not the OpenBLAS that numpy's and scipy's wheels bundle. With
+    ``sparseqr`` loaded, that library is the ``libblas.so*`` mapped into this process
+    (``/proc/self/maps``); None when it is another BLAS or cannot be told (no /proc).
+    """
+    with contextlib.suppress(ImportError, OSError):
+        importlib.import_module("sparseqr")
+    for path in _mapped_blas():
+        real = os.path.realpath(path)
+        if classify_blas(real).startswith("reference"):
+            return real
+    return None
 
 
 def run_matrix(
@@ -338,6 +390,16 @@ def run_matrix(
         skipped=tuple(skipped),
         timings=timings,
     )
+
+
+def _mapped_blas() -> list[str]:
+    """Paths of the mapped shared libraries named ``libblas.so*`` (the system BLAS)."""
+    with contextlib.suppress(OSError):
+        maps = Path("/proc/self/maps").read_text().splitlines()
+        return sorted(
+            {p for line in maps if Path(p := line.split()[-1]).name.startswith("libblas.so")}
+        )
+    return []
 
 
 def start_point(dataset: Dataset) -> np.ndarray:

@@ -17,11 +17,13 @@ agreement table and the diagnosis, and exits with::
     1   some check disagrees (with --inject: the fault was caught)
     2   bad input or usage (one line on stderr)
 
-Default matrix: every installed native solver (``pinv`` only up to
-`compare.checks.matrix.PINV_MAX_COLS` columns; ``--methods ... pinv`` runs it anyway) against the
-default GTSAM configuration; ``--all-gtsam`` runs every configuration that applies to the
-model. Tolerances: `compare.config.load_tolerances` (``[tool.slam-xcheck]`` of the nearest
-``pyproject.toml``), then ``--tol`` overrides. Progress goes to stderr.
+Default matrix: every installed native solver but those
+`compare.checks.matrix.left_out_methods` names with a note (``pinv`` above `PINV_MAX_COLS`
+columns, ``qr`` and ``qr_colamd`` where SPQR calls the reference BLAS; ``--methods ...``
+runs them anyway) against the default GTSAM configuration; ``--all-gtsam`` runs every
+configuration that applies to the model. Tolerances: `compare.config.load_tolerances`
+(``[tool.slam-xcheck]`` of the nearest ``pyproject.toml``), then ``--tol`` overrides.
+Progress goes to stderr.
 
 ``--batch SOURCE`` (a folder of ``.npz``, a quoted glob, or a ``.toml`` sweep spec that
 `native.simulate` expands: parameters × seeds) compares each dataset on Dask workers and
@@ -59,7 +61,7 @@ from typing import Any
 import slam_gtsam
 from compare.batch import add_compare_batch_arguments
 from compare.bench.machine import pinned_blas_threads
-from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
+from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS, left_out_methods
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.cli.output import report_folder, write_json
 from compare.cli.pose_graph_solve import POSE_GRAPH_SUFFIXES
@@ -74,7 +76,7 @@ from compare.pipeline import (
 from compare.tolerances import Tolerances
 from native.dataset import MODELS, Dataset, load
 from native.pose_graph import FORMATS
-from native.solvers import METHODS, available_methods
+from native.solvers import METHODS
 from slam_gtsam import GtsamConfig
 
 REPO_DATA_DIR = Path(__file__).resolve().parents[2] / "data"
@@ -132,7 +134,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         metavar="M",
         help=f"native solvers (default: every installed one; pinv only up to {PINV_MAX_COLS} "
-        f"columns); any of {', '.join(METHODS)}",
+        f"columns, qr and qr_colamd not on the reference BLAS); any of {', '.join(METHODS)}",
     )
     configs = parser.add_mutually_exclusive_group()
     configs.add_argument(
@@ -404,13 +406,14 @@ def _methods(requested: Sequence[str] | None) -> tuple[str, ...] | None:
 def _default_notes(
     dataset: Dataset, methods: Sequence[str] | None, reference: str | None, fault: str | None
 ) -> list[str]:
-    """Say so when the default matrix leaves ``pinv`` out, or a fault overrides --reference."""
+    """Say so when the default matrix leaves a method out (`left_out_methods`), or a fault
+    overrides --reference."""
     notes = []
-    if methods is None and "pinv" in available_methods() and dataset.n_cols > PINV_MAX_COLS:
-        notes.append(
-            f"pinv left out: N = {dataset.n_cols} > {PINV_MAX_COLS} columns makes its dense "
-            "inverse the slowest step; --methods ... pinv runs it"
-        )
+    if methods is None:
+        notes += [
+            f"{method} left out: {reason}; --methods ... {method} runs it"
+            for method, reason in left_out_methods(dataset).items()
+        ]
     if reference is not None and fault is not None:
         notes.append(
             f"--reference {reference} ignored: with --inject the faulty native side is judged "
