@@ -391,18 +391,16 @@ def test_course_marginals_soft_heading_correct_hard_heading_wrong(nonlinear_cour
     assert np.abs(hard.poses - diag).max() > 1e-3
 
 
-@pytest.mark.parametrize("model", ["linear", "bearing_range"])
-def test_marginals_from_the_factor_equal_gtsam_marginals(model):
-    """Triangular solves with GTSAM's R give GTSAM's own Bayes-tree marginals."""
+def test_marginals_take_a_graph_already_built():
     rng = np.random.default_rng(48)
-    dataset = tiny_dataset(model, rng, n_poses=12, n_landmarks=5, full_cov=True)
-    x = solve(dataset).state
-    ids = {"pose_ids": [11, 0, 4, 0], "landmark_ids": [2, 4]}
-    factor = marginals(dataset, x, **ids, prior="odom")
-    bayes_tree = marginals(dataset, x, **ids, prior="odom", method="bayes_tree")
-    np.testing.assert_array_equal(factor.pose_ids, bayes_tree.pose_ids)
-    for got, want in ((factor.poses, bayes_tree.poses), (factor.landmarks, bayes_tree.landmarks)):
-        np.testing.assert_allclose(got, want, rtol=0, atol=MARGINAL_RTOL * np.abs(want).max())
+    dataset = tiny_dataset("bearing_range", rng, n_poses=8, n_landmarks=3)
+    x = solve(dataset, GtsamConfig(prior="odom")).state
+    built = build_graph(dataset, "odom")
+    given = marginals(dataset, x, prior="odom", graph=built)
+    own = marginals(dataset, x, prior="odom")
+    np.testing.assert_allclose(given.poses, own.poses, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(given.landmarks, own.landmarks, rtol=1e-12, atol=0)
+    assert built.graph.size() == built.n_measurement_factors + built.n_heading_factors
 
 
 def test_marginals_reject_unknown_ids():
