@@ -261,6 +261,34 @@ def test_native_marginals_of_chosen_variables(linear):
         native_marginals(A, linear.layout, landmarks=[9])
 
 
+def test_native_marginals_without_scikit_sparse_use_superlu(linear, monkeypatch):
+    import native.marginals
+
+    A, _ = build_linear_system(linear)
+    with_cholmod = native_marginals(A, linear.layout, poses=[0, 5], landmarks=[1])
+    real_import = native.marginals.importlib.import_module
+
+    def no_sksparse(name: str):
+        if name.startswith("sksparse"):
+            raise ImportError(name)
+        return real_import(name)
+
+    monkeypatch.setattr(native.marginals.importlib, "import_module", no_sksparse)
+    with_superlu = native_marginals(A, linear.layout, poses=[0, 5], landmarks=[1])
+    scale = np.abs(with_cholmod.poses).max()
+    np.testing.assert_allclose(with_superlu.poses, with_cholmod.poses, atol=1e-12 * scale)
+    np.testing.assert_allclose(with_superlu.landmarks, with_cholmod.landmarks, atol=1e-12 * scale)
+
+
+def test_native_marginals_refuse_a_singular_information_matrix(linear):
+    A, _ = build_linear_system(linear)
+    keep = np.ones(A.shape[1])
+    keep[linear.layout.landmark_slice(0)] = 0.0  # landmark 0 unobserved: AᵀA singular
+    unobserved = scipy.sparse.csr_array(A @ scipy.sparse.diags_array(keep))
+    with pytest.raises(ValueError, match="not positive definite"):
+        native_marginals(unobserved, linear.layout, landmarks=[0])
+
+
 def test_marginals_check_passes_and_flags_a_changed_block(bearing):
     dataset, _ = bearing
     x = gauss_newton(dataset, method="qr_colamd").state

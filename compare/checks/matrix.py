@@ -12,7 +12,8 @@ then judges::
 
 Work is not repeated: for the linear model native's whitened system is built once and
 handed to each solver (the linearization check reuses it); for bearing-range every run
-starts from native's `initial_state`, passed to GTSAM as ``initial``.
+starts from native's `initial_state`, passed to GTSAM as ``initial``. GTSAM's graph for the
+linearization check and the marginals is built once for both.
 """
 
 from __future__ import annotations
