@@ -17,7 +17,7 @@ from native.dataset import Dataset, MarginalBlocks
 
 from .config import HEADING_SIGMA, PriorWeight
 from .errors import check_constrained, gtsam_errors
-from .graph import build_graph
+from .graph import FactorGraph, build_graph
 from .keys import landmark_key
 from .values import values_from_state
 
@@ -36,6 +36,7 @@ def marginals(
     *,
     heading_sigma: float = HEADING_SIGMA,
     odometry_heading_sigma: float = HEADING_SIGMA,
+    graph: FactorGraph | None = None,
 ) -> MarginalBlocks:
     """Marginal covariances at ``x`` (the estimate) with `gtsam.Marginals`.
 
@@ -49,6 +50,9 @@ def marginals(
     prior : {'unit', 'odom'}
     heading_sigma, odometry_heading_sigma : float
         Bearing-range heading hold (`GtsamConfig` fields of the same names).
+    graph : FactorGraph, optional
+        ``build_graph(dataset, prior, heading_sigma=..., odometry_heading_sigma=...)``
+        already built (it is not modified); built here otherwise.
 
     Returns
     -------
@@ -57,12 +61,14 @@ def marginals(
     check_constrained(dataset)
     pose_ids = _ids(pose_ids, dataset.n_poses, "pose")
     landmark_ids = _ids(landmark_ids, dataset.n_landmarks, "landmark")
-    fg = build_graph(
-        dataset,
-        prior,
-        heading_sigma=heading_sigma,
-        odometry_heading_sigma=odometry_heading_sigma,
-    )
+    fg = graph
+    if fg is None:
+        fg = build_graph(
+            dataset,
+            prior,
+            heading_sigma=heading_sigma,
+            odometry_heading_sigma=odometry_heading_sigma,
+        )
     keys = np.concatenate([pose_ids, np.asarray(landmark_key(landmark_ids, dataset.n_poses))])
     with gtsam_errors(dataset, "computing marginals"):
         result = gtsam.Marginals(fg.graph, values_from_state(dataset, x))

@@ -391,6 +391,18 @@ def test_course_marginals_soft_heading_correct_hard_heading_wrong(nonlinear_cour
     assert np.abs(hard.poses - diag).max() > 1e-3
 
 
+def test_marginals_take_a_graph_already_built():
+    rng = np.random.default_rng(48)
+    dataset = tiny_dataset("bearing_range", rng, n_poses=8, n_landmarks=3)
+    x = solve(dataset, GtsamConfig(prior="odom")).state
+    built = build_graph(dataset, "odom")
+    given = marginals(dataset, x, prior="odom", graph=built)
+    own = marginals(dataset, x, prior="odom")
+    np.testing.assert_allclose(given.poses, own.poses, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(given.landmarks, own.landmarks, rtol=1e-12, atol=0)
+    assert built.graph.size() == built.n_measurement_factors + built.n_heading_factors
+
+
 def test_marginals_reject_unknown_ids():
     dataset = random_linear_dataset(np.random.default_rng(47))
     with pytest.raises(ValueError, match="landmark id 99"):
