@@ -37,6 +37,8 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
+from .spqr import qr_rz
+
 SolverName = Literal[
     "default",
     "pinv",
@@ -257,21 +259,17 @@ def permuted_lu_substitution(lu: scipy.sparse.linalg.SuperLU, rhs: np.ndarray) -
 
 
 def _qr_solution(A: scipy.sparse.sparray, b: np.ndarray, ordering_name: str) -> LinearSolution:
-    sparseqr = _import_sparseqr()
-    ordering = getattr(sparseqr.lib, f"SPQR_ORDERING_{ordering_name}")
+    _import_sparseqr()  # its error names what to install
     n = A.shape[1]
     t0 = time.perf_counter()
     # SuiteSparseQR_C with econ = N: A[:, E] = Q R, z = Q^T b (first N entries), R (N, N).
-    z, R, E, rank = sparseqr.rz(
-        scipy.sparse.coo_matrix(A), np.asarray(b, dtype=float), ordering=ordering
-    )
+    z, R, E, rank = qr_rz(A, b, ordering_name)
     t1 = time.perf_counter()
     if rank < n:
         raise np.linalg.LinAlgError(
             f"SPQR found A rank-deficient (rank {rank} < {n} columns): unobserved variables?"
         )
-    R = scipy.sparse.csr_array(R)
-    x_perm = scipy.sparse.linalg.spsolve_triangular(R, np.asarray(z).ravel(), lower=False)
+    x_perm = scipy.sparse.linalg.spsolve_triangular(R, z, lower=False)
     perm = np.arange(n) if E is None else np.asarray(E, dtype=np.int64)
     x = np.empty(n)
     x[perm] = x_perm
