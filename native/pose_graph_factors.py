@@ -100,24 +100,59 @@ def relative_pose(
     e : ndarray, shape (k, 3)
     e_D_pose_i, e_D_pose_j : ndarray, shape (k, 3, 3)
     """
-    hx = se2.between(pose_i, pose_j)
-    error_pose = se2.between(z, hx)
+    pose_i = np.asarray(pose_i, dtype=float)
+    pose_j = np.asarray(pose_j, dtype=float)
+    z = np.asarray(z, dtype=float)
     if convention not in CONVENTIONS:
         raise ValueError(f"unknown convention {convention!r}; choose one of {CONVENTIONS}")
-    if not jacobians:
-        return (se2.logmap(error_pose) if convention == "gtsam" else error_pose), None, None
+    # hx = between(pose_i, pose_j) and the error pose between(z, hx), entry by entry
+    # (the same arithmetic as `native.se2`, without its stacked temporaries)
+    ci, si = np.cos(pose_i[:, 2]), np.sin(pose_i[:, 2])
+    dx, dy = pose_j[:, 0] - pose_i[:, 0], pose_j[:, 1] - pose_i[:, 1]
+    hx_x, hx_y = ci * dx + si * dy, ci * dy - si * dx
+    hx_t = se2.wrap_angle(pose_j[:, 2] - pose_i[:, 2])
+    cz, sz = np.cos(z[:, 2]), np.sin(z[:, 2])
+    ux, uy = hx_x - z[:, 0], hx_y - z[:, 1]
+    ep_x, ep_y = cz * ux + sz * uy, cz * uy - sz * ux
+    ep_t = se2.wrap_angle(hx_t - z[:, 2])
+    k = ep_t.shape[0]
+    e = np.empty((k, 3))
     if convention == "gtsam":
-        e = se2.logmap(error_pose)
-        if derivative == "gtsam":
-            e_D_error = gtsam_logmap_derivative(e)
-        else:
-            e_D_error = se2.right_jacobian_inverse(e)
+        a, b, c2, d2 = se2._ratios(ep_t)
+        inv_det = 1.0 / (a * a + b * b)
+        e[:, 0] = (a * ep_x + b * ep_y) * inv_det
+        e[:, 1] = (a * ep_y - b * ep_x) * inv_det
     else:
-        e = error_pose
-        e_D_error = np.zeros((*e.shape[:-1], 3, 3))
-        e_D_error[..., :2, :2] = se2.rotation(error_pose[..., 2])
-        e_D_error[..., 2, 2] = 1.0
-    e_D_pose_i = -e_D_error @ se2.adjoint(se2.inverse(hx))
+        e[:, 0], e[:, 1] = ep_x, ep_y
+    e[:, 2] = ep_t
+    if not jacobians:
+        return e, None, None
+    e_D_error = np.zeros((k, 3, 3))
+    if convention == "g2o":
+        c, s = np.cos(ep_t), np.sin(ep_t)
+        e_D_error[:, 0, 0], e_D_error[:, 0, 1] = c, -s
+        e_D_error[:, 1, 0], e_D_error[:, 1, 1] = s, c
+    elif derivative == "gtsam":
+        e_D_error = gtsam_logmap_derivative(e)
+    else:  # J_r^{-1}(e), as `native.se2.right_jacobian_inverse`
+        u1 = e[:, 0] * d2 - e[:, 1] * c2
+        u2 = e[:, 0] * c2 + e[:, 1] * d2
+        m00, m01 = a * inv_det, -b * inv_det
+        e_D_error[:, 0, 0], e_D_error[:, 0, 1] = m00, m01
+        e_D_error[:, 1, 0], e_D_error[:, 1, 1] = -m01, m00
+        e_D_error[:, 0, 2] = -(m00 * u1 + m01 * u2)
+        e_D_error[:, 1, 2] = -(m00 * u2 - m01 * u1)
+    e_D_error[:, 2, 2] = 1.0
+    # e_D_pose_i = -e_D_error Ad(hx^{-1}),  Ad(hx^{-1}) = [[ch, sh, iy], [-sh, ch, -ix], [0, 0, 1]]
+    ch, sh = np.cos(hx_t), np.sin(hx_t)
+    ix, iy = -(ch * hx_x + sh * hx_y), sh * hx_x - ch * hx_y
+    e_D_pose_i = np.zeros((k, 3, 3))
+    for r in (0, 1):
+        m0, m1, m2 = e_D_error[:, r, 0], e_D_error[:, r, 1], e_D_error[:, r, 2]
+        e_D_pose_i[:, r, 0] = m1 * sh - m0 * ch
+        e_D_pose_i[:, r, 1] = -(m0 * sh + m1 * ch)
+        e_D_pose_i[:, r, 2] = m1 * ix - m0 * iy - m2
+    e_D_pose_i[:, 2, 2] = -1.0
     return e, e_D_pose_i, e_D_error
 
 
