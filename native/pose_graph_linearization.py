@@ -213,3 +213,57 @@ def linearize(
     b = np.concatenate(rhs) if rhs else np.zeros(0)
     assert b.shape == (g.n_rows,)
     return A, b
+
+
+@dataclass(frozen=True, eq=False)
+class BlockKind:
+    """The variables of one block kind of `residuals` (the prior or one factor table)."""
+
+    first: np.ndarray
+    """Pose index of local columns 0:3, shape (k,)."""
+    second: np.ndarray
+    """Pose or landmark index of local columns 3:width, shape (k,)."""
+    second_is_pose: bool
+    """Whether ``second`` indexes poses (relative pose) or landmarks."""
+    width: int
+    """Local columns: 6 (pose-pose), 5 (pose-landmark) or 3 (the gauge prior)."""
+
+
+@dataclass(frozen=True, eq=False)
+class WhitenedBlock:
+    """Whitened Jacobians and right-hand sides of one block kind at one point."""
+
+    A: np.ndarray
+    """``R_k [e_D_first | e_D_second]``, shape (k, d, width)."""
+    b: np.ndarray
+    """``-R_k e_k``, shape (k, d)."""
+
+
+def block_kinds(wg: WhitenedGraph) -> list[BlockKind]:
+    """`BlockKind` of each block of `residuals`, in its order."""
+    g = wg.graph
+    out = []
+    if g.gauge == "prior" and g.n_poses:
+        zero = np.zeros(1, dtype=np.int64)
+        out.append(BlockKind(zero, zero, True, 3))
+    rp, xy, br = wg.tables
+    out.append(BlockKind(rp.i, rp.j, True, 6))
+    out += [BlockKind(t.i, t.j, False, 5) for t in (xy, br)]
+    return out
+
+
+def whitened_blocks(
+    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray
+) -> list[WhitenedBlock]:
+    """`WhitenedBlock` of each block kind at ``(poses (n_poses, 3), landmarks (n_landmarks,
+    2))``, in the order of `block_kinds`: what ``A`` and ``b`` of `linearize` hold, per
+    factor."""
+    g = wg.graph
+    assert poses.shape == (g.n_poses, 3), poses.shape
+    assert landmarks.shape == (g.n_landmarks, 2), landmarks.shape
+    out = []
+    for e, J1, J2, R, _, _ in residuals(wg, poses, landmarks):
+        J = np.concatenate([J1, J2], axis=-1)
+        R = np.broadcast_to(R, (e.shape[0], *R.shape[1:]))
+        out.append(WhitenedBlock(A=R @ J, b=-np.einsum("kij,kj->ki", R, e)))
+    return out

@@ -2,7 +2,9 @@
 native linear solver (`native.solvers.solve`).
 
 Each iteration linearizes at ``(poses, landmarks)`` (`native.pose_graph_linearization`),
-solves the whitened least-squares problem and retracts::
+solves the whitened least-squares problem and retracts (a method that factorizes ``A^T A``
+gets it assembled on a structure fixed once per graph, `native.pose_graph_normal_equations`,
+never ``A`` itself; the others get ``A``)::
 
     A delta ~= b                                  Gauss-Newton
     [A; sqrt(lambda) I] delta ~= [b; 0]           Levenberg-Marquardt (GTSAM's lambda I)
@@ -28,7 +30,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse
@@ -40,7 +42,12 @@ from .pose_graph import PoseGraph, PoseGraphEstimate
 from .pose_graph_factors import Convention, Derivative
 from .pose_graph_init import initial_values
 from .pose_graph_linearization import WhitenedGraph, cost, linearize, whiten
-from .solvers import SolverName, SymbolicCache, solve
+from .pose_graph_normal_equations import (
+    NormalEquationsSolver,
+    normal_equations,
+    normal_equations_structure,
+)
+from .solvers import SolverName, SymbolicCache, solve, solver_spec
 
 Optimizer = Literal["gn", "lm"]
 """Gauss-Newton or Levenberg-Marquardt."""
@@ -118,13 +125,57 @@ def _damped(
     return stacked, np.concatenate([b, np.zeros(n)])
 
 
+class _JacobianSteps:
+    """Steps from the whitened ``A``, ``b`` (`linearize`): the methods that factorize ``A``."""
+
+    def __init__(self, wg: WhitenedGraph, method: str) -> None:
+        self.wg, self.method, self.reuse = wg, method, SymbolicCache()
+
+    def linearize(self, poses: np.ndarray, landmarks: np.ndarray) -> Any:
+        return linearize(self.wg, poses, landmarks)
+
+    def cost(self, system: Any) -> float:
+        return float(system[1] @ system[1])
+
+    def step(self, system: Any, damping: float) -> np.ndarray:
+        A, b = system
+        lhs, rhs = _damped(A, b, damping) if damping > 0.0 else (A, b)
+        return solve(lhs, rhs, self.method, reuse=self.reuse).x
+
+
+class _NormalSteps:
+    """Steps from ``A^T A``, ``A^T b`` assembled on a fixed structure
+    (`native.pose_graph_normal_equations`): the methods that factorize ``A^T A``."""
+
+    def __init__(self, wg: WhitenedGraph, method: str) -> None:
+        self.wg = wg
+        self.structure = normal_equations_structure(wg)
+        self.solver = NormalEquationsSolver(self.structure, method)
+
+    def linearize(self, poses: np.ndarray, landmarks: np.ndarray) -> Any:
+        return normal_equations(self.wg, self.structure, poses, landmarks)
+
+    def cost(self, system: Any) -> float:
+        return float(system.cost)
+
+    def step(self, system: Any, damping: float) -> np.ndarray:
+        return self.solver.solve(system, damping)
+
+
+def _steps(wg: WhitenedGraph, method: str) -> _JacobianSteps | _NormalSteps:
+    """`_NormalSteps` for a method that factorizes ``A^T A``, else `_JacobianSteps`."""
+    if solver_spec(method).factorizes == "AtA":
+        return _NormalSteps(wg, method)
+    return _JacobianSteps(wg, method)
+
+
 def _trial_system(
-    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray
-) -> tuple[scipy.sparse.csr_array, np.ndarray] | None:
+    steps: _JacobianSteps | _NormalSteps, poses: np.ndarray, landmarks: np.ndarray
+) -> Any:
     """Linearization at a trial point (its cost is ``||b||^2``), None where a bearing is
     undefined."""
     try:
-        return linearize(wg, poses, landmarks)
+        return steps.linearize(poses, landmarks)
     except ZeroRangeError:
         return None
 
@@ -171,28 +222,24 @@ def solve_pose_graph(
     timings["cost"] = 0.0
     current = initial_cost = cost(wg, poses, landmarks)
     trace: list[IterationRecord] = []
-    reuse = SymbolicCache()
+    steps = _steps(wg, config.method)
     damping = config.initial_damping
     converged = False
     iterations = 0
     rejections = 0
-    system: tuple[scipy.sparse.csr_array, np.ndarray] | None = None
+    system: Any = None
     while iterations < config.max_iterations:
         t0 = time.perf_counter()
         if system is None:
-            system = linearize(wg, poses, landmarks)
-        A, b = system
+            system = steps.linearize(poses, landmarks)
         t1 = time.perf_counter()
-        lhs, rhs = _damped(A, b, damping) if config.optimizer == "lm" else (A, b)
-        delta = solve(lhs, rhs, config.method, reuse=reuse).x
+        delta = steps.step(system, damping if config.optimizer == "lm" else 0.0)
         t2 = time.perf_counter()
         trial = retract(wg, poses, landmarks, delta)
         trial_system = None
         if config.optimizer == "gn":  # GN keeps (almost) every step: linearize it right away
-            trial_system = _trial_system(wg, *trial)
-            trial_cost = (
-                math.inf if trial_system is None else float(trial_system[1] @ trial_system[1])
-            )
+            trial_system = _trial_system(steps, *trial)
+            trial_cost = math.inf if trial_system is None else steps.cost(trial_system)
         else:
             trial_cost = _trial_cost(wg, *trial)
         t3 = time.perf_counter()

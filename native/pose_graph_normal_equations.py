@@ -1,0 +1,324 @@
+"""The normal equations of a planar pose graph on a sparsity structure computed once.
+
+The pattern of ``A^T A`` depends on which variables each factor links, never on the
+linearization point, so it is computed once per graph (`normal_equations_structure`),
+with the position in its data array of every entry of every factor's ``A_k^T A_k``.
+Each Gauss-Newton or LM iteration then forms the whitened blocks ``A_k``, ``b_k``
+(`native.pose_graph_linearization.whitened_blocks`) and scatters::
+
+    A^T A = sum_k A_k^T A_k        A_k (d, w): factor k's whitened Jacobian on its
+    A^T b = sum_k A_k^T b_k        w = 3 + 3 (pose-pose), 3 + 2 (pose-landmark), 3 (prior)
+
+into the fixed data array with one ``numpy.bincount`` (no sparse matrix product, no
+index sorting, no scipy format checks per iteration). Only the **lower triangle** is
+stored: CHOLMOD reads no other (`CholmodNormalSolver`), and each factor contributes the
+``w (w + 1) / 2`` entries of the upper triangle of its symmetric ``A_k^T A_k``, each of
+which lands on exactly one lower-triangular entry. `NormalEquationsStructure.full`
+mirrors it for the solvers that need both triangles (SuperLU).
+
+With ``gauge='fixed'`` pose 0's columns are not unknowns: its entries go to a discarded
+slot. The pattern always holds every diagonal entry, where LM adds its ``lambda I``.
+
+Reference: Dellaert & Kaess, *Factor Graphs for Robot Perception* (2017), section 2.4
+(the information form ``A^T A``); GTSAM ``HessianFactor``.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse
+
+from .pose_graph_linearization import WhitenedGraph, block_kinds, whitened_blocks
+from .solvers import (
+    CHOLMOD_METIS_MIN_COLS,
+    SolverName,
+    SymbolicCache,
+    solve_normal_equations,
+    solver_spec,
+)
+
+
+def _upper(width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Local ``(i, j)``, ``i <= j``, of a symmetric ``width x width`` block, row-major."""
+    i, j = np.triu_indices(width)
+    return i.astype(np.int64), j.astype(np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class NormalEquationsStructure:
+    """Lower-triangular CSC pattern of ``A^T A`` of one whitened graph and where each
+    factor's entries go."""
+
+    n_cols: int
+    """``N``, the unknowns (`WhitenedGraph.n_cols`)."""
+    indptr: np.ndarray
+    """CSC column pointers, shape (N + 1,)."""
+    indices: np.ndarray
+    """CSC row indices (``>=`` their column), sorted within each column, shape (nnz,)."""
+    diagonal: np.ndarray
+    """Position in the data array of each diagonal entry ``(c, c)``, shape (N,)."""
+    entries: np.ndarray
+    """Data position of every upper-triangular local entry of every factor's ``A_k^T
+    A_k``, blocks in the order of `whitened_blocks`, factor-major: shape (sum_k w(w+1)/2,);
+    ``nnz`` for the entries of a fixed pose 0 (discarded)."""
+    doubled: np.ndarray
+    """Positions in `entries` of the cross entries of a factor whose two variables are
+    one (a self-loop): their mirror lands on the same entry, so they count twice."""
+    columns: np.ndarray
+    """Unknown of every local column of every factor, factor-major, shape (sum_k w,);
+    ``N`` for a fixed pose 0 (discarded)."""
+    template: scipy.sparse.csc_array
+    """The lower-triangular pattern with zero data, checked once by scipy; `lower` copies it."""
+
+    @property
+    def nnz(self) -> int:
+        """Stored entries (lower triangle and diagonal)."""
+        return int(self.indices.size)
+
+    def lower(self, data: np.ndarray) -> scipy.sparse.csc_array:
+        """The lower triangle of ``A^T A`` holding ``data (nnz,)``; index arrays shared with
+        `template` (never written to), so scipy's checks are not repeated."""
+        assert data.shape == (self.nnz,), data.shape
+        matrix = copy.copy(self.template)
+        matrix.data = data
+        return matrix
+
+    def full(self, data: np.ndarray) -> scipy.sparse.csc_array:
+        """``A^T A`` with both triangles (for SuperLU), from the lower-triangular ``data``."""
+        lower = self.lower(data)
+        strict = scipy.sparse.csc_array(scipy.sparse.tril(lower, k=-1, format="csc"))
+        return scipy.sparse.csc_array(lower + strict.T)
+
+
+def _variables(wg: WhitenedGraph) -> tuple[np.ndarray, np.ndarray]:
+    """First unknown (``-3`` for a fixed pose 0) and width of each variable: poses
+    ``0 .. n_poses - 1`` (3 columns), then landmarks (2 columns)."""
+    g = wg.graph
+    shift = g.layout.n_cols - wg.n_cols  # 3 with a fixed gauge: pose 0's columns left out
+    n_p, n_l = g.n_poses, g.n_landmarks
+    first = np.concatenate([3 * np.arange(n_p), 3 * n_p + 2 * np.arange(n_l)]) - shift
+    width = np.concatenate([np.full(n_p, 3), np.full(n_l, 2)]).astype(np.int64)
+    return first.astype(np.int64), width
+
+
+def _local_sides(width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Side (0 first variable, 1 second) and component of each local column."""
+    local = np.arange(width)
+    return (local >= 3).astype(np.int64), np.where(local >= 3, local - 3, local)
+
+
+def normal_equations_structure(wg: WhitenedGraph) -> NormalEquationsStructure:
+    """`NormalEquationsStructure` of ``wg``: computed once, valid at every linearization point.
+
+    The pattern is built block by block (one variable pair each), then expanded to
+    entries: the lower triangle of each variable's diagonal block first in its columns,
+    then one full block per linked variable below it, in variable order.
+
+    Parameters
+    ----------
+    wg : WhitenedGraph
+
+    Returns
+    -------
+    NormalEquationsStructure
+    """
+    n = wg.n_cols
+    col0, width = _variables(wg)
+    n_var = col0.size
+    n_p = wg.graph.n_poses
+    kinds = block_kinds(wg)
+    pairs = [(k.first, k.second if k.second_is_pose else k.second + n_p) for k in kinds]
+    # Off-diagonal lower blocks (row variable u > column variable v), sorted by column.
+    us = np.concatenate([np.maximum(f, t) for f, t in pairs]) if pairs else np.zeros(0, np.int64)
+    vs = np.concatenate([np.minimum(f, t) for f, t in pairs]) if pairs else np.zeros(0, np.int64)
+    linked = (us != vs) & (col0[vs] >= 0)
+    blocks = np.unique(vs[linked] * n_var + us[linked])
+    bu, bv = blocks % n_var, blocks // n_var
+    height = width[bu]
+    before = np.cumsum(height) - height  # rows of the blocks before, over all columns
+    col_start = np.searchsorted(bv, bv)  # first block of the same column
+    offset = before - before[col_start]  # rows above the block, diagonal block excluded
+    below = np.bincount(bv, height, minlength=n_var).astype(np.int64)
+    present = np.flatnonzero(col0 >= 0)
+    counts = np.zeros(n, dtype=np.int64)
+    for a in range(3):
+        has = present[width[present] > a]
+        counts[col0[has] + a] = width[has] - a + below[has]
+    nnz = int(counts.sum())
+    index = np.int32 if nnz < 2**31 else np.int64
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    indices = np.empty(nnz, dtype=np.int64)
+    for a in range(3):
+        for r in range(a, 3):
+            has = present[width[present] > r]
+            indices[indptr[col0[has] + a] + r - a] = col0[has] + r
+        for r in range(3):
+            has = np.flatnonzero((width[bv] > a) & (height > r))
+            v = bv[has]
+            indices[indptr[col0[v] + a] + width[v] - a + offset[has] + r] = col0[bu[has]] + r
+    diagonal = indptr[:-1].copy()  # the diagonal entry heads every column
+    entries_, doubled_, columns_ = [], [], []
+    start = 0
+    for (f, t), kind in zip(pairs, kinds, strict=True):
+        side, comp = _local_sides(kind.width)
+        var = np.stack([f, t])[side]  # (w, k): variable of each local column
+        cols = col0[var] + comp[:, None]
+        columns_.append(np.where(cols >= 0, cols, n).ravel())
+        i, j = _upper(kind.width)
+        ci, cj = cols[i], cols[j]  # (nu, k)
+        swap = ci < cj  # entry (ci, cj) is stored as (max, min)
+        row_var = np.where(swap, var[j], var[i])
+        col_var = np.where(swap, var[i], var[j])
+        r = np.where(swap, comp[j][:, None], comp[i][:, None])
+        a = np.where(swap, comp[i][:, None], comp[j][:, None])
+        column = np.minimum(ci, cj)
+        dropped = column < 0
+        safe = np.where(dropped, 0, column)
+        same = row_var == col_var
+        # a factor links one pair of variables: one off-diagonal block, looked up once
+        key = np.minimum(f, t) * n_var + np.maximum(f, t)
+        b = np.minimum(np.searchsorted(blocks, key), max(blocks.size - 1, 0))
+        off = offset[b] if blocks.size else np.zeros_like(key)
+        pos = indptr[safe] + np.where(same, r - a, width[col_var] - a + off + r)
+        entries_.append(np.where(dropped, nnz, pos).ravel())
+        doubled_.append(start + np.flatnonzero(((ci == cj) & (i != j)[:, None] & ~dropped).ravel()))
+        start += pos.size
+    template = scipy.sparse.csc_array(
+        (np.zeros(nnz), indices.astype(index), indptr.astype(index)), shape=(n, n)
+    )
+    empty = np.zeros(0, dtype=np.int64)
+    return NormalEquationsStructure(
+        n_cols=n,
+        indptr=template.indptr,
+        indices=template.indices,
+        diagonal=diagonal,
+        entries=np.concatenate(entries_) if entries_ else empty,
+        doubled=np.concatenate(doubled_) if doubled_ else empty,
+        columns=np.concatenate(columns_) if columns_ else empty,
+        template=template,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class NormalEquations:
+    """``A^T A`` (lower triangle, on a `NormalEquationsStructure`), ``A^T b`` and the cost
+    ``||b||^2`` at one linearization point."""
+
+    data: np.ndarray
+    """Lower-triangular data of ``A^T A``, shape (nnz,)."""
+    Atb: np.ndarray
+    """``A^T b``, shape (N,)."""
+    cost: float
+    """``||b||^2``, the chi2 at the linearization point."""
+
+
+def normal_equations(
+    wg: WhitenedGraph,
+    structure: NormalEquationsStructure,
+    poses: np.ndarray,
+    landmarks: np.ndarray,
+) -> NormalEquations:
+    """`NormalEquations` at ``(poses (n_poses, 3), landmarks (n_landmarks, 2))``.
+
+    Raises
+    ------
+    native.bearing_range.ZeroRangeError
+        A bearing is undefined at this point.
+    """
+    blocks = whitened_blocks(wg, poses, landmarks)
+    products, gradients, total = [], [], 0.0
+    for block in blocks:
+        At = np.ascontiguousarray(block.A.transpose(1, 2, 0))  # (d, w, k): rows contiguous
+        bt = np.ascontiguousarray(block.b.T)  # (d, k)
+        i, j = _upper(At.shape[1])
+        products.append(np.einsum("rik,rik->ik", At[:, i], At[:, j]).ravel())
+        gradients.append(np.einsum("rik,rk->ik", At, bt).ravel())
+        total += float(np.einsum("rk,rk->", bt, bt))
+    contributions = np.concatenate(products)
+    nnz, n = structure.nnz, structure.n_cols
+    data = np.bincount(structure.entries, contributions, minlength=nnz + 1)
+    if structure.doubled.size:
+        doubled = structure.doubled
+        data += np.bincount(structure.entries[doubled], contributions[doubled], minlength=nnz + 1)
+    Atb = np.bincount(structure.columns, np.concatenate(gradients), minlength=n + 1)
+    return NormalEquations(data=data[:nnz], Atb=Atb[:n], cost=total)
+
+
+class CholmodNormalSolver:
+    """Solves ``(A^T A + lambda I) x = A^T b`` on one `NormalEquationsStructure`, again and
+    again: CHOLMOD's symbolic analysis once (`native.solvers.SymbolicCache`: AMD, METIS from
+    `native.solvers.CHOLMOD_METIS_MIN_COLS` unknowns), then a numeric refactorization in
+    place per solve, and no export of the factor.
+
+    Simplicial, as `native.solvers.solve_cholmod`: with the OpenBLAS serial the system
+    links, supernodal is no faster on w10000 (30,000 unknowns: 72 ms per factor-and-solve
+    for both) and slower on the smaller graphs (intel 11 against 7 ms, victoria_park 19
+    against 6 ms).
+    """
+
+    def __init__(self, structure: NormalEquationsStructure) -> None:
+        self.structure = structure
+        self._cache = SymbolicCache()
+        self._factor: Any = None
+
+    def solve(self, system: NormalEquations, damping: float = 0.0) -> np.ndarray:
+        """``x (N,)``; raises `numpy.linalg.LinAlgError` if the matrix is not positive
+        definite in double precision."""
+        from .solvers import _import_cholmod
+
+        cholmod = _import_cholmod()
+        matrix = self.structure.lower(_damped(self.structure, system.data, damping))
+        ordering = "metis" if self.structure.n_cols >= CHOLMOD_METIS_MIN_COLS else "amd"
+        factor, _ = self._cache.analysis(cholmod, matrix, ordering)
+        try:
+            factor.cholesky_inplace(matrix)
+            x = factor.solve_A(system.Atb)
+        except cholmod.CholmodError as exc:
+            raise np.linalg.LinAlgError(
+                f"CHOLMOD could not factorize AᵀA ({' '.join(str(exc).split())}): the normal "
+                "equations are singular or too ill-conditioned in double precision"
+            ) from exc
+        return np.asarray(x, dtype=float).ravel()
+
+
+def _damped(structure: NormalEquationsStructure, data: np.ndarray, damping: float) -> np.ndarray:
+    """``data`` of ``A^T A + damping I`` (a copy when ``damping`` > 0)."""
+    if damping == 0.0:
+        return data
+    out = data.copy()
+    out[structure.diagonal] += damping
+    return out
+
+
+class NormalEquationsSolver:
+    """One method of `native.solvers` that factorizes ``A^T A`` (``factorizes == 'AtA'``),
+    applied to `NormalEquations`: ``cholmod`` by `CholmodNormalSolver`, the others on
+    the full matrix by `native.solvers.solve_normal_equations`."""
+
+    def __init__(self, structure: NormalEquationsStructure, method: SolverName | str) -> None:
+        if solver_spec(method).factorizes != "AtA":
+            raise ValueError(f"{method} factorizes A itself, not AᵀA")
+        self.structure = structure
+        self.method = method
+        self._cholmod = CholmodNormalSolver(structure) if method == "cholmod" else None
+        self._cache = SymbolicCache()
+        self.seconds = 0.0
+        """Time spent in the solves so far."""
+
+    def solve(self, system: NormalEquations, damping: float = 0.0) -> np.ndarray:
+        """``x (N,)`` of ``(A^T A + damping I) x = A^T b``."""
+        t0 = time.perf_counter()
+        if self._cholmod is not None:
+            x = self._cholmod.solve(system, damping)
+        else:
+            full = self.structure.full(_damped(self.structure, system.data, damping))
+            x = solve_normal_equations(full, system.Atb, self.method, reuse=self._cache).x
+        self.seconds += time.perf_counter() - t0
+        assert x.shape == (self.structure.n_cols,), x.shape
+        return x
