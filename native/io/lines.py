@@ -11,12 +11,14 @@ from __future__ import annotations
 import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import cached_property
 from itertools import chain
 from pathlib import Path
 
 import numpy as np
 
 from ..pose_graph import PoseGraphError
+from .fast import group_lines, parse_numbers
 
 MAX_ID = 2**31 - 1
 """Largest vertex id accepted. Files number vertices densely from 0 (the largest public
@@ -31,8 +33,19 @@ class TagLines:
     """The line's first token."""
     lines: np.ndarray
     """Line numbers, shape (k,), int64."""
-    tokens: list[list[str]]
-    """Tokens after the tag, one list per line."""
+    body: np.ndarray | None = None
+    """The bytes after the tag of these lines, each ending in a newline (uint8), when the
+    file took the fast path (`native.io.fast.group_lines`); else None."""
+    split: list[list[str]] | None = None
+    """Tokens after the tag, one list per line, when the file took the per-line path."""
+
+    @cached_property
+    def tokens(self) -> list[list[str]]:
+        """Tokens after the tag, one list per line."""
+        if self.split is not None:
+            return self.split
+        assert self.body is not None
+        return [line.split() for line in self.body.tobytes().decode("ascii").split("\n")[:-1]]
 
 
 class Source:
@@ -45,6 +58,12 @@ class Source:
                 text = self.path.read_text(encoding="utf-8")
             except (OSError, UnicodeDecodeError) as exc:
                 raise PoseGraphError(f"{self.path}: cannot read: {exc}") from exc
+        fast = group_lines(text)
+        if fast is not None:
+            self.groups = {
+                tag: TagLines(tag, numbers, body=body) for tag, (numbers, body) in fast.items()
+            }
+            return
         groups: dict[str, tuple[list[int], list[list[str]]]] = {}
         for number, line in enumerate(text.splitlines(), start=1):
             parts = line.split()
@@ -54,7 +73,7 @@ class Source:
             numbers.append(number)
             tokens.append(parts[1:])
         self.groups = {
-            tag: TagLines(tag, np.asarray(numbers, dtype=np.int64), tokens)
+            tag: TagLines(tag, np.asarray(numbers, dtype=np.int64), split=tokens)
             for tag, (numbers, tokens) in groups.items()
         }
 
@@ -94,6 +113,29 @@ class Source:
                 np.zeros(0, dtype=np.int64),
             )
         width = n_ids + n_values
+        table = parse_numbers(group.body, width, n_ids) if group.body is not None else None
+        if table is None:
+            table = self._checked_table(group, n_ids, width)
+        too_big = table[:, :n_ids] > MAX_ID
+        if too_big.any():
+            row = int(np.argwhere(too_big)[0, 0])
+            raise self.error(int(group.lines[row]), f"{tag} id beyond {MAX_ID}: not a sane id")
+        ids = table[:, :n_ids].astype(np.int64)
+        values = table[:, n_ids:].copy()
+        bad = ~np.isfinite(values)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            raise self.error(
+                int(group.lines[row]),
+                f"{tag} value {group.tokens[row][n_ids + col]} is not finite",
+            )
+        return ids, values, group.lines.copy()
+
+    def _checked_table(self, group: TagLines, n_ids: int, width: int) -> np.ndarray:
+        """Values (k, width) of ``group`` by the per-line path: raises naming the first line
+        with a wrong token count, an id that is not a non-negative integer or a value that
+        is not a number."""
+        tag = group.tag
         for number, tokens in zip(group.lines, group.tokens, strict=True):
             if len(tokens) != width:
                 raise self.error(
@@ -116,21 +158,7 @@ class Source:
             flat = np.zeros(0)
         if flat.size != k * width:
             self._raise_non_numeric(group, n_ids)
-        table = flat.reshape(k, width)
-        too_big = table[:, :n_ids] > MAX_ID
-        if too_big.any():
-            row = int(np.argwhere(too_big)[0, 0])
-            raise self.error(int(group.lines[row]), f"{tag} id beyond {MAX_ID}: not a sane id")
-        ids = table[:, :n_ids].astype(np.int64)
-        values = table[:, n_ids:].copy()
-        bad = ~np.isfinite(values)
-        if bad.any():
-            row, col = np.argwhere(bad)[0]
-            raise self.error(
-                int(group.lines[row]),
-                f"{tag} value {group.tokens[row][n_ids + col]} is not finite",
-            )
-        return ids, values, group.lines.copy()
+        return flat.reshape(k, width)
 
     def _raise_non_numeric(self, group: TagLines, n_ids: int) -> None:
         """Raise naming the first value of ``group`` that is not a number."""

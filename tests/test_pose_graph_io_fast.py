@@ -1,0 +1,121 @@
+"""The reader's fast path (`native.io.fast`) gives exactly what the per-line path gives:
+the same groups, bit-identical numbers (``float``'s), and None — never its own error —
+for anything unusual, so that every message stays the per-line path's."""
+
+from __future__ import annotations
+
+from unittest import mock
+
+import numpy as np
+import pytest
+
+from native.io import fast, lines
+from native.io.lines import Source
+from native.pose_graph import PoseGraphError
+
+
+def _body(rows: list[str]) -> np.ndarray:
+    return np.frombuffer("".join(f" {r}\n" for r in rows).encode(), dtype=np.uint8)
+
+
+def _random_token(rng: np.random.Generator) -> str:
+    mantissa = "".join(rng.choice(list("0123456789"), rng.integers(1, 22)))
+    cut = int(rng.integers(0, len(mantissa) + 1))
+    text = mantissa if rng.random() < 0.3 else f"{mantissa[:cut]}.{mantissa[cut:]}"
+    text = rng.choice(["", "-", "+"]) + text
+    if rng.random() < 0.3:
+        text += rng.choice(["e", "E"]) + rng.choice(["", "-", "+"]) + str(rng.integers(0, 330))
+    return text
+
+
+def test_numbers_are_bit_identical_to_float() -> None:
+    rng = np.random.default_rng(5)
+    rows = [" ".join([str(rng.integers(0, 10**6)), *(_random_token(rng) for _ in range(6))])]
+    rows += [
+        " ".join([str(rng.integers(0, 10**6))] + [_random_token(rng) for _ in range(6)])
+        for _ in range(3000)
+    ]
+    values = fast.parse_numbers(_body(rows), 7, 1)
+    assert values is not None
+    expected = np.array([[float(t) for t in r.split()] for r in rows])
+    bad = values.view(np.int64) != expected.view(np.int64)
+    assert not bad.any(), [rows[i] for i in np.flatnonzero(bad.any(axis=1))[:3]]
+
+
+@pytest.mark.parametrize(
+    "row",
+    [
+        "1 2 3",
+        "1 2 3 4 5",
+        "1 2 3 x",
+        "1 2 nan 4",
+        "1 2 inf 4",
+        "1 2 1.2.3 4",
+        "1 2 1-2 4",
+        "1 2 . 4",
+        "1 2 - 4",
+        "1 2 1e 4",
+        "1 2 e5 4",
+        "1 2 1e5e5 4",
+        "1 2 --1 4",
+        "-1 2 3 4",
+        "1.0 2 3 4",
+        "1 2e1 3 4",
+        "+1 2 3 4",
+    ],
+)
+def test_unusual_lines_are_left_to_the_per_line_path(row: str) -> None:
+    assert fast.parse_numbers(_body(["1 2 3 4", row]), 4, 2) is None
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "V 1 2\r\nV 3 4\r\n",
+        "  V 1 2\n",
+        "V 1 2\n \nV 3 4\n",
+        "V 1 2\n\u00e9 1\n",
+        "A_TAG_OF_SEVENTEEN 1\n",
+    ],
+    ids=["crlf", "indented", "white_line", "non_ascii", "long_tag"],
+)
+def test_unusual_files_are_left_to_the_per_line_path(text: str) -> None:
+    assert fast.group_lines(text) is None
+
+
+def test_groups_equal_the_per_line_groups() -> None:
+    text = "# c\nB 1 2\n\nA 3\nB 4 5 6\n#x\nA_LONGER 7\nA 8"
+    quick = Source("f", text)
+    with mock.patch.object(lines, "group_lines", return_value=None):
+        slow = Source("f", text)
+    assert list(quick.groups) == list(slow.groups) == ["B", "A", "A_LONGER"]
+    for tag, group in slow.groups.items():
+        np.testing.assert_array_equal(quick.groups[tag].lines, group.lines)
+        assert quick.groups[tag].tokens == group.tokens
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        "EDGE_SE2 0 1 1 0 0 1 0 0 1 0",
+        "EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1 2",
+        "EDGE_SE2 0 x 1 0 0 1 0 0 1 0 1",
+        "EDGE_SE2 0 1 1 0 zero 1 0 0 1 0 1",
+        "EDGE_SE2 0 1 1 0 1e999 1 0 0 1 0 1",
+        "EDGE_SE2 0 -1 1 0 0 1 0 0 1 0 1",
+        "EDGE_SE2 0 99999999999 1 0 0 1 0 0 1 0 1",
+    ],
+    ids=["short", "long", "id", "word", "overflow", "negative_id", "huge_id"],
+)
+def test_messages_are_the_per_line_paths(line: str) -> None:
+    text = f"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n{line}\n"
+    with pytest.raises(PoseGraphError) as quick:
+        Source("f.g2o", text).table("EDGE_SE2", 2, 9)
+    with (
+        mock.patch.object(lines, "group_lines", return_value=None),
+        pytest.raises(PoseGraphError) as slow,
+    ):
+        Source("f.g2o", text).table("EDGE_SE2", 2, 9)
+    print(quick.value)
+    assert str(quick.value) == str(slow.value)
+    assert str(quick.value).startswith("f.g2o:4: ")
