@@ -10,10 +10,30 @@ graph that is not connected, which the readers refuse) stay at the origin.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import se2
 from .pose_graph import PoseGraph
+
+
+def _wrap(theta: float) -> float:
+    """`native.se2.wrap_angle` of one angle."""
+    return theta if -math.pi <= theta < math.pi else (theta + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _compose(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    """`native.se2.compose` of one pair, in Python floats (a walk of single steps: numpy's
+    per-call overhead would be all of its cost)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2]))
+
+
+def _inverse(a: tuple[float, ...]) -> tuple[float, ...]:
+    """`native.se2.inverse` of one pose."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (-(c * a[0] + s * a[1]), s * a[0] - c * a[1], _wrap(-a[2]))
 
 
 def chain_poses(graph: PoseGraph) -> np.ndarray:
@@ -22,24 +42,28 @@ def chain_poses(graph: PoseGraph) -> np.ndarray:
     poses = np.zeros((graph.n_poses, 3))
     if graph.n_poses == 0:
         return poses
-    known = np.zeros(graph.n_poses, dtype=bool)
-    known[0] = True
-    pending = np.arange(table.size)
-    while pending.size:
+    placed: list[tuple[float, ...] | None] = [None] * graph.n_poses
+    placed[0] = (0.0, 0.0, 0.0)
+    first, second = table.i.tolist(), table.j.tolist()
+    z = [tuple(row) for row in table.z.tolist()]
+    pending = list(range(table.size))
+    while pending:
         still: list[int] = []
         for k in pending:
-            i, j = int(table.i[k]), int(table.j[k])
-            if known[i] and not known[j]:
-                poses[j] = se2.compose(poses[i], table.z[k])
-                known[j] = True
-            elif known[j] and not known[i]:
-                poses[i] = se2.compose(poses[j], se2.inverse(table.z[k]))
-                known[i] = True
-            elif not known[i]:
-                still.append(int(k))
-        if len(still) == pending.size:
+            i, j = first[k], second[k]
+            pi, pj = placed[i], placed[j]
+            if pi is not None and pj is None:
+                placed[j] = _compose(pi, z[k])
+            elif pj is not None and pi is None:
+                placed[i] = _compose(pj, _inverse(z[k]))
+            elif pi is None:
+                still.append(k)
+        if len(still) == len(pending):
             break
-        pending = np.asarray(still, dtype=np.int64)
+        pending = still
+    for n, pose in enumerate(placed):
+        if pose is not None:
+            poses[n] = pose
     return poses
 
 

@@ -231,12 +231,14 @@ class BlockKind:
 
 @dataclass(frozen=True, eq=False)
 class WhitenedBlock:
-    """Whitened Jacobians and right-hand sides of one block kind at one point."""
+    """Whitened Jacobians and right-hand sides of one block kind at one point, entry-major
+    (each entry's ``k`` values contiguous, for the per-entry products of the normal
+    equations)."""
 
-    A: np.ndarray
-    """``R_k [e_D_first | e_D_second]``, shape (k, d, width)."""
-    b: np.ndarray
-    """``-R_k e_k``, shape (k, d)."""
+    At: np.ndarray
+    """``A_k = R_k [e_D_first | e_D_second]`` as ``At[r, c, k]``, shape (d, width, k)."""
+    bt: np.ndarray
+    """``b_k = -R_k e_k`` as ``bt[r, k]``, shape (d, k)."""
 
 
 def block_kinds(wg: WhitenedGraph) -> list[BlockKind]:
@@ -263,7 +265,18 @@ def whitened_blocks(
     assert landmarks.shape == (g.n_landmarks, 2), landmarks.shape
     out = []
     for e, J1, J2, R, _, _ in residuals(wg, poses, landmarks):
-        J = np.concatenate([J1, J2], axis=-1)
-        R = np.broadcast_to(R, (e.shape[0], *R.shape[1:]))
-        out.append(WhitenedBlock(A=R @ J, b=-np.einsum("kij,kj->ki", R, e)))
+        k, d = e.shape
+        Jt = np.ascontiguousarray(np.concatenate([J1, J2], axis=-1).transpose(1, 2, 0))
+        Rt = np.ascontiguousarray(np.broadcast_to(R, (k, d, d)).transpose(1, 2, 0))
+        et = np.ascontiguousarray(e.T)
+        At = np.empty(Jt.shape)
+        bt = np.empty((d, k))
+        for r in range(d):  # row r of R_k J_k and of -R_k e_k, one entry's k values at a time
+            np.multiply(Rt[r, 0], Jt[0], out=At[r])
+            np.multiply(Rt[r, 0], et[0], out=bt[r])
+            for c in range(1, d):
+                At[r] += Rt[r, c] * Jt[c]
+                bt[r] += Rt[r, c] * et[c]
+        np.negative(bt, out=bt)
+        out.append(WhitenedBlock(At=At, bt=bt))
     return out

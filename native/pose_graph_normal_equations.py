@@ -26,6 +26,7 @@ Reference: Dellaert & Kaess, *Factor Graphs for Robot Perception* (2017), sectio
 from __future__ import annotations
 
 import copy
+import functools
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +44,7 @@ from .solvers import (
 )
 
 
+@functools.cache
 def _upper(width: int) -> tuple[np.ndarray, np.ndarray]:
     """Local ``(i, j)``, ``i <= j``, of a symmetric ``width x width`` block, row-major."""
     i, j = np.triu_indices(width)
@@ -234,11 +236,22 @@ def normal_equations(
     blocks = whitened_blocks(wg, poses, landmarks)
     products, gradients, total = [], [], 0.0
     for block in blocks:
-        At = np.ascontiguousarray(block.A.transpose(1, 2, 0))  # (d, w, k): rows contiguous
-        bt = np.ascontiguousarray(block.b.T)  # (d, k)
-        i, j = _upper(At.shape[1])
-        products.append(np.einsum("rik,rik->ik", At[:, i], At[:, j]).ravel())
-        gradients.append(np.einsum("rik,rk->ik", At, bt).ravel())
+        At, bt = block.At, block.bt  # (d, w, k), (d, k)
+        d, w, k = At.shape
+        i, j = _upper(w)
+        product = np.empty((i.size, k))
+        for m in range(i.size):  # entry (i, j) of every A_k^T A_k: contiguous rows only
+            a, c = i[m], j[m]
+            np.multiply(At[0, a], At[0, c], out=product[m])
+            for r in range(1, d):
+                product[m] += At[r, a] * At[r, c]
+        gradient = np.empty((w, k))
+        for a in range(w):
+            np.multiply(At[0, a], bt[0], out=gradient[a])
+            for r in range(1, d):
+                gradient[a] += At[r, a] * bt[r]
+        products.append(product.ravel())
+        gradients.append(gradient.ravel())
         total += float(np.einsum("rk,rk->", bt, bt))
     contributions = np.concatenate(products)
     nnz, n = structure.nnz, structure.n_cols
