@@ -50,7 +50,7 @@ class WhitenedGraph:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_sqrt", tuple(sqrt_information(t) for t in self.tables))
-        object.__setattr__(self, "_cache", {})  # the CSR structure of A, set by linearize
+        object.__setattr__(self, "_cache", {})  # structure of A (linearize), entry-major R_k
 
     @property
     def tables(self) -> tuple[FactorTable, FactorTable, FactorTable]:
@@ -239,6 +239,9 @@ class WhitenedBlock:
     """``A_k = R_k [e_D_first | e_D_second]`` as ``At[r, c, k]``, shape (d, width, k)."""
     bt: np.ndarray
     """``b_k = -R_k e_k`` as ``bt[r, k]``, shape (d, k)."""
+    zeros: tuple[tuple[int, int], ...] = ()
+    """Entries ``(r, c)`` of every ``A_k`` that are zero by construction
+    (`RELATIVE_POSE_ZEROS` for the relative-pose block)."""
 
 
 def block_kinds(wg: WhitenedGraph) -> list[BlockKind]:
@@ -263,20 +266,27 @@ def whitened_blocks(
     g = wg.graph
     assert poses.shape == (g.n_poses, 3), poses.shape
     assert landmarks.shape == (g.n_landmarks, 2), landmarks.shape
+    kinds = block_kinds(wg)
+    cache = wg._cache  # type: ignore[attr-defined]
     out = []
-    for e, J1, J2, R, _, _ in residuals(wg, poses, landmarks):
+    for n, (e, J1, J2, R, _, _) in enumerate(residuals(wg, poses, landmarks)):
         k, d = e.shape
+        if ("Rt", n) not in cache:  # R_k entry-major, computed once per graph
+            cache[("Rt", n)] = np.ascontiguousarray(
+                np.broadcast_to(R, (k, d, d)).transpose(1, 2, 0)
+            )
+        Rt = cache[("Rt", n)]
         Jt = np.ascontiguousarray(np.concatenate([J1, J2], axis=-1).transpose(1, 2, 0))
-        Rt = np.ascontiguousarray(np.broadcast_to(R, (k, d, d)).transpose(1, 2, 0))
         et = np.ascontiguousarray(e.T)
         At = np.empty(Jt.shape)
         bt = np.empty((d, k))
-        for r in range(d):  # row r of R_k J_k and of -R_k e_k, one entry's k values at a time
-            np.multiply(Rt[r, 0], Jt[0], out=At[r])
-            np.multiply(Rt[r, 0], et[0], out=bt[r])
-            for c in range(1, d):
+        for r in range(d):  # row r of R_k J_k and of -R_k e_k (R_k upper triangular)
+            np.multiply(Rt[r, r], Jt[r], out=At[r])
+            np.multiply(Rt[r, r], et[r], out=bt[r])
+            for c in range(r + 1, d):
                 At[r] += Rt[r, c] * Jt[c]
                 bt[r] += Rt[r, c] * et[c]
         np.negative(bt, out=bt)
-        out.append(WhitenedBlock(At=At, bt=bt))
+        relative = kinds[n].second_is_pose and kinds[n].width == 6
+        out.append(WhitenedBlock(At=At, bt=bt, zeros=RELATIVE_POSE_ZEROS if relative else ()))
     return out

@@ -172,24 +172,36 @@ def normal_equations_structure(wg: WhitenedGraph) -> NormalEquationsStructure:
         var = np.stack([f, t])[side]  # (w, k): variable of each local column
         cols = col0[var] + comp[:, None]
         columns_.append(np.where(cols >= 0, cols, n).ravel())
-        i, j = _upper(kind.width)
-        ci, cj = cols[i], cols[j]  # (nu, k)
-        swap = ci < cj  # entry (ci, cj) is stored as (max, min)
-        row_var = np.where(swap, var[j], var[i])
-        col_var = np.where(swap, var[i], var[j])
-        r = np.where(swap, comp[j][:, None], comp[i][:, None])
-        a = np.where(swap, comp[i][:, None], comp[j][:, None])
-        column = np.minimum(ci, cj)
-        dropped = column < 0
-        safe = np.where(dropped, 0, column)
-        same = row_var == col_var
+        head = indptr[np.maximum(cols, 0)]  # first stored entry of each local column
         # a factor links one pair of variables: one off-diagonal block, looked up once
         key = np.minimum(f, t) * n_var + np.maximum(f, t)
         b = np.minimum(np.searchsorted(blocks, key), max(blocks.size - 1, 0))
         off = offset[b] if blocks.size else np.zeros_like(key)
-        pos = indptr[safe] + np.where(same, r - a, width[col_var] - a + off + r)
-        entries_.append(np.where(dropped, nnz, pos).ravel())
-        doubled_.append(start + np.flatnonzero(((ci == cj) & (i != j)[:, None] & ~dropped).ravel()))
+        f_row = col0[f] > col0[t]  # the first variable's rows lie below the second's
+        width_t = width[t]
+        i, j = _upper(kind.width)
+        pos = np.empty((i.size, f.size), dtype=np.int64)
+        doubled = np.zeros(pos.shape, dtype=bool)
+        loops = np.flatnonzero(f == t) if side[-1] else np.zeros(0, dtype=np.int64)
+        for m in range(i.size):
+            p, q = i[m], j[m]  # local columns, p <= q
+            if side[p] == side[q]:  # one variable's diagonal block: row comp[q], column comp[p]
+                pos[m] = head[p] + (comp[q] - comp[p])
+                gone = cols[p] < 0
+            else:  # the off-diagonal block, below the column variable's diagonal block
+                below_t = head[q] + (width_t - comp[q] + comp[p]) + off
+                below_f = head[p] + (3 - comp[p] + comp[q]) + off
+                pos[m] = np.where(f_row, below_t, below_f)
+                gone = (cols[p] < 0) | (cols[q] < 0)
+                if loops.size:  # a self-loop's cross entries land in its diagonal block
+                    lo = np.minimum(cols[p, loops], cols[q, loops])
+                    hi = np.maximum(cols[p, loops], cols[q, loops])
+                    pos[m, loops] = indptr[np.maximum(lo, 0)] + hi - lo
+                    doubled[m, loops] = lo == hi
+            pos[m, gone] = nnz
+            doubled[m, gone] = False
+        entries_.append(pos.ravel())
+        doubled_.append(start + np.flatnonzero(doubled.ravel()))
         start += pos.size
     template = scipy.sparse.csc_array(
         (np.zeros(nnz), indices.astype(index), indptr.astype(index)), shape=(n, n)
@@ -240,15 +252,18 @@ def normal_equations(
         d, w, k = At.shape
         i, j = _upper(w)
         product = np.empty((i.size, k))
+        zero = set(block.zeros)
         for m in range(i.size):  # entry (i, j) of every A_k^T A_k: contiguous rows only
             a, c = i[m], j[m]
-            np.multiply(At[0, a], At[0, c], out=product[m])
-            for r in range(1, d):
+            rows = [r for r in range(d) if (r, a) not in zero and (r, c) not in zero]
+            np.multiply(At[rows[0], a], At[rows[0], c], out=product[m])
+            for r in rows[1:]:
                 product[m] += At[r, a] * At[r, c]
         gradient = np.empty((w, k))
         for a in range(w):
-            np.multiply(At[0, a], bt[0], out=gradient[a])
-            for r in range(1, d):
+            rows = [r for r in range(d) if (r, a) not in zero]
+            np.multiply(At[rows[0], a], bt[rows[0]], out=gradient[a])
+            for r in rows[1:]:
                 gradient[a] += At[r, a] * bt[r]
         products.append(product.ravel())
         gradients.append(gradient.ravel())

@@ -98,8 +98,17 @@ def _check_duplicates(source: Source, vertices: list[Vertices]) -> None:
 def _check_positive_definite(source: Source, edges: Edges) -> None:
     if not edges.z.shape[0]:
         return
-    smallest = np.linalg.eigvalsh(edges.information)[:, 0]
-    scale = np.abs(edges.information).max(axis=(1, 2))
+    info = edges.information
+    scale = np.abs(info).max(axis=(1, 2))
+    # Gershgorin: every eigenvalue is >= a_ii - sum_j!=i |a_ij| for some i, so where that
+    # bound clears the threshold the matrix passes; eigvalsh decides only the others
+    diagonal = np.diagonal(info, axis1=1, axis2=2)
+    radius = np.abs(info).sum(axis=2) - np.abs(diagonal)
+    doubtful = np.flatnonzero(~((diagonal - radius).min(axis=1) > 1e-12 * scale))
+    if not doubtful.size:
+        return
+    smallest = np.full(scale.shape, np.inf)
+    smallest[doubtful] = np.linalg.eigvalsh(info[doubtful])[:, 0]
     bad = ~(smallest > 1e-12 * scale)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
