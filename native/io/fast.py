@@ -112,7 +112,8 @@ def parse_numbers(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None
     starts = np.flatnonzero(edge == -1)  # white space to token
     ends = np.flatnonzero(edge == 1)  # token to white space (one past the token)
     n = starts.size
-    if n != k * width or (np.searchsorted(starts, newlines) != width * np.arange(1, k + 1)).any():
+    token = np.cumsum(edge[:-1] == -1, dtype=np.int32) - 1  # token of each byte (or the last)
+    if n != k * width or (token[newlines] != width * np.arange(1, k + 1) - 1).any():
         return None  # a line with another token count
     is_digit = cls == _DIGIT
     before = np.zeros(body.size + 1, dtype=np.int32)  # digits before each byte
@@ -121,13 +122,13 @@ def parse_numbers(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None
     n_digits = before[ends] - first_digit
     special = np.zeros(n, dtype=bool)  # tokens float converts
     exponents = np.flatnonzero(cls == _EXPONENT)
-    special[np.searchsorted(starts, exponents, side="right") - 1] = True
+    special[token[exponents]] = True
     signs = np.flatnonzero(cls == _SIGN)
-    sign_token = np.searchsorted(starts, signs, side="right") - 1
+    sign_token = token[signs]
     if ((signs != starts[sign_token]) & ~special[sign_token]).any():
         return None  # a sign inside a number
     dots = np.flatnonzero(cls == _DOT)
-    dot_token = np.searchsorted(starts, dots, side="right") - 1
+    dot_token = token[dots]
     plain_dots = ~special[dot_token]
     if (np.diff(dot_token[plain_dots]) == 0).any() or ((n_digits == 0) & ~special).any():
         return None  # two dots, or no digit
