@@ -284,10 +284,10 @@ class CholmodNormalSolver:
     `native.solvers.CHOLMOD_METIS_MIN_COLS` unknowns), then a numeric refactorization in
     place per solve, and no export of the factor.
 
-    Simplicial, as `native.solvers.solve_cholmod`: with the OpenBLAS serial the system
-    links, supernodal is no faster on w10000 (30,000 unknowns: 72 ms per factor-and-solve
-    for both) and slower on the smaller graphs (intel 11 against 7 ms, victoria_park 19
-    against 6 ms).
+    Simplicial, as `native.solvers.solve_cholmod`: measured side by side with the OpenBLAS
+    serial the system links, supernodal is no faster on w10000 (30,000 unknowns, the most
+    fill of the public files) and slower on intel and victoria_park, so one mode serves
+    every size (README, pose-graph speed).
     """
 
     def __init__(self, structure: NormalEquationsStructure) -> None:
