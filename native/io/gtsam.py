@@ -82,9 +82,11 @@ def parse(source: Source) -> Records:
     ids, v, lines = source.tables(EDGE_TAGS, 2, 9)
     relative = Edges("EDGE2", ids, v[:, :3], np.zeros((len(v), 3, 3)), lines)
     if len(v):
-        relative = Edges(
-            "EDGE2", ids, v[:, :3], np.linalg.inv(_covariances(source, v[:, 3:], lines)), lines
-        )
+        # both orders load2D accepts are diagonal: the inverse is the diagonal's reciprocal
+        variances = np.diagonal(_covariances(source, v[:, 3:], lines), axis1=1, axis2=2)
+        information = np.zeros((len(v), 3, 3))
+        information[:, np.arange(3), np.arange(3)] = 1.0 / variances
+        relative = Edges("EDGE2", ids, v[:, :3], information, lines)
     br, lm = bearing_range_edges(source), _landmarks(source)
     order = np.argsort(np.concatenate([br.lines, lm.lines]), kind="stable")
     merged = Edges(
