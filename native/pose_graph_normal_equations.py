@@ -206,6 +206,7 @@ def normal_equations_structure(wg: WhitenedGraph) -> NormalEquationsStructure:
     template = scipy.sparse.csc_array(
         (np.zeros(nnz), indices.astype(index), indptr.astype(index)), shape=(n, n)
     )
+    assert template.has_sorted_indices  # checked once here; the copies keep the flag
     empty = np.zeros(0, dtype=np.int64)
     return NormalEquationsStructure(
         n_cols=n,
