@@ -115,45 +115,48 @@ def relative_pose(
     ux, uy = hx_x - z[:, 0], hx_y - z[:, 1]
     ep_x, ep_y = cz * ux + sz * uy, cz * uy - sz * ux
     ep_t = se2.wrap_angle(hx_t - z[:, 2])
+    # every array is built entry-major ((3, k), (3, 3, k): each entry's k values contiguous)
+    # and returned as a (k, ...) view, so that the whitening reads it without a copy
     k = ep_t.shape[0]
-    e = np.empty((k, 3))
+    et = np.empty((3, k))
     if convention == "gtsam":
         a, b, c2, d2 = se2._ratios(ep_t)
         inv_det = 1.0 / (a * a + b * b)
-        e[:, 0] = (a * ep_x + b * ep_y) * inv_det
-        e[:, 1] = (a * ep_y - b * ep_x) * inv_det
+        et[0] = (a * ep_x + b * ep_y) * inv_det
+        et[1] = (a * ep_y - b * ep_x) * inv_det
     else:
-        e[:, 0], e[:, 1] = ep_x, ep_y
-    e[:, 2] = ep_t
+        et[0], et[1] = ep_x, ep_y
+    et[2] = ep_t
+    e = et.T
     if not jacobians:
         return e, None, None
-    e_D_error = np.zeros((k, 3, 3))
+    Mt = np.zeros((3, 3, k))  # e_D_error
     if convention == "g2o":
         c, s = np.cos(ep_t), np.sin(ep_t)
-        e_D_error[:, 0, 0], e_D_error[:, 0, 1] = c, -s
-        e_D_error[:, 1, 0], e_D_error[:, 1, 1] = s, c
+        Mt[0, 0], Mt[0, 1] = c, -s
+        Mt[1, 0], Mt[1, 1] = s, c
     elif derivative == "gtsam":
-        e_D_error = gtsam_logmap_derivative(e)
+        Mt = np.ascontiguousarray(gtsam_logmap_derivative(e).transpose(1, 2, 0))
     else:  # J_r^{-1}(e), as `native.se2.right_jacobian_inverse`
-        u1 = e[:, 0] * d2 - e[:, 1] * c2
-        u2 = e[:, 0] * c2 + e[:, 1] * d2
+        u1 = et[0] * d2 - et[1] * c2
+        u2 = et[0] * c2 + et[1] * d2
         m00, m01 = a * inv_det, -b * inv_det
-        e_D_error[:, 0, 0], e_D_error[:, 0, 1] = m00, m01
-        e_D_error[:, 1, 0], e_D_error[:, 1, 1] = -m01, m00
-        e_D_error[:, 0, 2] = -(m00 * u1 + m01 * u2)
-        e_D_error[:, 1, 2] = -(m00 * u2 - m01 * u1)
-    e_D_error[:, 2, 2] = 1.0
+        Mt[0, 0], Mt[0, 1] = m00, m01
+        Mt[1, 0], Mt[1, 1] = -m01, m00
+        Mt[0, 2] = -(m00 * u1 + m01 * u2)
+        Mt[1, 2] = -(m00 * u2 - m01 * u1)
+    Mt[2, 2] = 1.0
     # e_D_pose_i = -e_D_error Ad(hx^{-1}),  Ad(hx^{-1}) = [[ch, sh, iy], [-sh, ch, -ix], [0, 0, 1]]
     ch, sh = np.cos(hx_t), np.sin(hx_t)
     ix, iy = -(ch * hx_x + sh * hx_y), sh * hx_x - ch * hx_y
-    e_D_pose_i = np.zeros((k, 3, 3))
+    Pt = np.zeros((3, 3, k))
     for r in (0, 1):
-        m0, m1, m2 = e_D_error[:, r, 0], e_D_error[:, r, 1], e_D_error[:, r, 2]
-        e_D_pose_i[:, r, 0] = m1 * sh - m0 * ch
-        e_D_pose_i[:, r, 1] = -(m0 * sh + m1 * ch)
-        e_D_pose_i[:, r, 2] = m1 * ix - m0 * iy - m2
-    e_D_pose_i[:, 2, 2] = -1.0
-    return e, e_D_pose_i, e_D_error
+        m0, m1, m2 = Mt[r, 0], Mt[r, 1], Mt[r, 2]
+        Pt[r, 0] = m1 * sh - m0 * ch
+        Pt[r, 1] = -(m0 * sh + m1 * ch)
+        Pt[r, 2] = m1 * ix - m0 * iy - m2
+    Pt[2, 2] = -1.0
+    return e, Pt.transpose(2, 0, 1), Mt.transpose(2, 0, 1)
 
 
 def landmark_xy(

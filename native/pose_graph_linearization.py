@@ -276,7 +276,7 @@ def whitened_blocks(
                 np.broadcast_to(R, (k, d, d)).transpose(1, 2, 0)
             )
         Rt = cache[("Rt", n)]
-        Jt = np.ascontiguousarray(np.concatenate([J1, J2], axis=-1).transpose(1, 2, 0))
+        Jt = np.concatenate([J1.transpose(1, 2, 0), J2.transpose(1, 2, 0)], axis=1)
         et = np.ascontiguousarray(e.T)
         At = np.empty(Jt.shape)
         bt = np.empty((d, k))
