@@ -29,13 +29,7 @@ CLINGER_MAX_POWER = 22
 """Largest ``|k|`` with ``10^k`` an exact double."""
 
 _SPACE, _TAB, _NEWLINE = 32, 9, 10
-_UNUSUAL_BYTES = np.zeros(256, dtype=bool)
-_UNUSUAL_BYTES[[11, 12, 13, 28, 29, 30]] = True  # line breaks of str.splitlines besides \n
-_UNUSUAL_BYTES[128:] = True  # non-ASCII: str.splitlines knows more breaks, isdigit more digits
-_UNUSUAL_BYTES[0] = True
 _POW10 = 10.0 ** np.arange(CLINGER_MAX_POWER + 1)
-_DIGIT_VALUE = np.zeros(256)
-_DIGIT_VALUE[ord("0") : ord("9") + 1] = np.arange(10.0)
 
 
 def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
@@ -50,8 +44,8 @@ def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     if not raw.endswith(b"\n"):
         raw += b"\n"
     buf = np.frombuffer(raw, dtype=np.uint8)
-    if _UNUSUAL_BYTES[buf].any():
-        return None
+    if ((buf < 32) & (buf != _TAB) & (buf != _NEWLINE)).any() or (buf >= 128).any():
+        return None  # control characters (str.splitlines breaks more lines) or non-ASCII
     ends = np.flatnonzero(buf == _NEWLINE)
     starts = np.concatenate([[0], ends[:-1] + 1])
     blank = starts == ends
@@ -75,11 +69,18 @@ def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     groups: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for g in np.argsort(first_row, kind="stable"):
         mine = np.flatnonzero(inverse == g)
-        lo, hi = tag_end[mine], ends[rows[mine]] + 1  # after the tag, through the newline
-        lengths = hi - lo
-        offsets = np.repeat(lo - (np.cumsum(lengths) - lengths), lengths)
-        body = buf[np.arange(int(lengths.sum())) + offsets]
-        groups[unique[g].decode("ascii")] = (rows[mine] + 1, body)
+        lines = rows[mine]
+        if lines[-1] - lines[0] == lines.size - 1:  # one run of lines: copy it, blank the tags
+            lo = tag_end[mine[0]]
+            body = buf[lo : ends[lines[-1]] + 1].copy()
+            width = int(tag_len[mine[0]])
+            body[(starts[lines[1:], None] - lo + np.arange(width)).ravel()] = _SPACE
+        else:  # interleaved with other tags: gather each line's bytes after its tag
+            lo, hi = tag_end[mine], ends[lines] + 1
+            lengths = hi - lo
+            offsets = np.repeat(lo - (np.cumsum(lengths) - lengths), lengths)
+            body = buf[np.arange(int(lengths.sum())) + offsets]
+        groups[unique[g].decode("ascii")] = (lines + 1, body)
     return groups
 
 
@@ -148,7 +149,7 @@ def parse_numbers(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None
     place = np.repeat(first_digit + n_digits - 1, n_digits)
     place -= np.arange(total, dtype=np.int32)
     np.minimum(place, MAX_MANTISSA_DIGITS - 1, out=place)
-    terms = _DIGIT_VALUE[body[is_digit]] * _POW10[place]
+    terms = (body[is_digit] - ord("0")) * _POW10.take(place)  # digit * 10^place, exact
     has = n_digits > 0
     mantissa = np.zeros(n)
     mantissa[has] = np.add.reduceat(terms, first_digit[has]) if total else 0.0
