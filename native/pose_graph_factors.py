@@ -100,25 +100,63 @@ def relative_pose(
     e : ndarray, shape (k, 3)
     e_D_pose_i, e_D_pose_j : ndarray, shape (k, 3, 3)
     """
-    hx = se2.between(pose_i, pose_j)
-    error_pose = se2.between(z, hx)
+    pose_i = np.asarray(pose_i, dtype=float)
+    pose_j = np.asarray(pose_j, dtype=float)
+    z = np.asarray(z, dtype=float)
     if convention not in CONVENTIONS:
         raise ValueError(f"unknown convention {convention!r}; choose one of {CONVENTIONS}")
-    if not jacobians:
-        return (se2.logmap(error_pose) if convention == "gtsam" else error_pose), None, None
+    # hx = between(pose_i, pose_j) and the error pose between(z, hx), entry by entry
+    # (the same arithmetic as `native.se2`, without its stacked temporaries)
+    ci, si = np.cos(pose_i[:, 2]), np.sin(pose_i[:, 2])
+    dx, dy = pose_j[:, 0] - pose_i[:, 0], pose_j[:, 1] - pose_i[:, 1]
+    hx_x, hx_y = ci * dx + si * dy, ci * dy - si * dx
+    hx_t = se2.wrap_angle(pose_j[:, 2] - pose_i[:, 2])
+    cz, sz = np.cos(z[:, 2]), np.sin(z[:, 2])
+    ux, uy = hx_x - z[:, 0], hx_y - z[:, 1]
+    ep_x, ep_y = cz * ux + sz * uy, cz * uy - sz * ux
+    ep_t = se2.wrap_angle(hx_t - z[:, 2])
+    # every array is built entry-major ((3, k), (3, 3, k): each entry's k values contiguous)
+    # and returned as a (k, ...) view, so that the whitening reads it without a copy
+    k = ep_t.shape[0]
+    et = np.empty((3, k))
     if convention == "gtsam":
-        e = se2.logmap(error_pose)
-        if derivative == "gtsam":
-            e_D_error = gtsam_logmap_derivative(e)
-        else:
-            e_D_error = se2.right_jacobian_inverse(e)
+        a, b, c2, d2 = se2._ratios(ep_t)
+        inv_det = 1.0 / (a * a + b * b)
+        et[0] = (a * ep_x + b * ep_y) * inv_det
+        et[1] = (a * ep_y - b * ep_x) * inv_det
     else:
-        e = error_pose
-        e_D_error = np.zeros((*e.shape[:-1], 3, 3))
-        e_D_error[..., :2, :2] = se2.rotation(error_pose[..., 2])
-        e_D_error[..., 2, 2] = 1.0
-    e_D_pose_i = -e_D_error @ se2.adjoint(se2.inverse(hx))
-    return e, e_D_pose_i, e_D_error
+        et[0], et[1] = ep_x, ep_y
+    et[2] = ep_t
+    e = et.T
+    if not jacobians:
+        return e, None, None
+    Mt = np.zeros((3, 3, k))  # e_D_error
+    if convention == "g2o":
+        c, s = np.cos(ep_t), np.sin(ep_t)
+        Mt[0, 0], Mt[0, 1] = c, -s
+        Mt[1, 0], Mt[1, 1] = s, c
+    elif derivative == "gtsam":
+        Mt = np.ascontiguousarray(gtsam_logmap_derivative(e).transpose(1, 2, 0))
+    else:  # J_r^{-1}(e), as `native.se2.right_jacobian_inverse`
+        u1 = et[0] * d2 - et[1] * c2
+        u2 = et[0] * c2 + et[1] * d2
+        m00, m01 = a * inv_det, -b * inv_det
+        Mt[0, 0], Mt[0, 1] = m00, m01
+        Mt[1, 0], Mt[1, 1] = -m01, m00
+        Mt[0, 2] = -(m00 * u1 + m01 * u2)
+        Mt[1, 2] = -(m00 * u2 - m01 * u1)
+    Mt[2, 2] = 1.0
+    # e_D_pose_i = -e_D_error Ad(hx^{-1}),  Ad(hx^{-1}) = [[ch, sh, iy], [-sh, ch, -ix], [0, 0, 1]]
+    ch, sh = np.cos(hx_t), np.sin(hx_t)
+    ix, iy = -(ch * hx_x + sh * hx_y), sh * hx_x - ch * hx_y
+    Pt = np.zeros((3, 3, k))
+    for r in (0, 1):
+        m0, m1, m2 = Mt[r, 0], Mt[r, 1], Mt[r, 2]
+        Pt[r, 0] = m1 * sh - m0 * ch
+        Pt[r, 1] = -(m0 * sh + m1 * ch)
+        Pt[r, 2] = m1 * ix - m0 * iy - m2
+    Pt[2, 2] = -1.0
+    return e, Pt.transpose(2, 0, 1), Mt.transpose(2, 0, 1)
 
 
 def landmark_xy(

@@ -50,7 +50,7 @@ class WhitenedGraph:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_sqrt", tuple(sqrt_information(t) for t in self.tables))
-        object.__setattr__(self, "_cache", {})  # the CSR structure of A, set by linearize
+        object.__setattr__(self, "_cache", {})  # structure of A (linearize), entry-major R_k
 
     @property
     def tables(self) -> tuple[FactorTable, FactorTable, FactorTable]:
@@ -213,3 +213,80 @@ def linearize(
     b = np.concatenate(rhs) if rhs else np.zeros(0)
     assert b.shape == (g.n_rows,)
     return A, b
+
+
+@dataclass(frozen=True, eq=False)
+class BlockKind:
+    """The variables of one block kind of `residuals` (the prior or one factor table)."""
+
+    first: np.ndarray
+    """Pose index of local columns 0:3, shape (k,)."""
+    second: np.ndarray
+    """Pose or landmark index of local columns 3:width, shape (k,)."""
+    second_is_pose: bool
+    """Whether ``second`` indexes poses (relative pose) or landmarks."""
+    width: int
+    """Local columns: 6 (pose-pose), 5 (pose-landmark) or 3 (the gauge prior)."""
+
+
+@dataclass(frozen=True, eq=False)
+class WhitenedBlock:
+    """Whitened Jacobians and right-hand sides of one block kind at one point, entry-major
+    (each entry's ``k`` values contiguous, for the per-entry products of the normal
+    equations)."""
+
+    At: np.ndarray
+    """``A_k = R_k [e_D_first | e_D_second]`` as ``At[r, c, k]``, shape (d, width, k)."""
+    bt: np.ndarray
+    """``b_k = -R_k e_k`` as ``bt[r, k]``, shape (d, k)."""
+    zeros: tuple[tuple[int, int], ...] = ()
+    """Entries ``(r, c)`` of every ``A_k`` that are zero by construction
+    (`RELATIVE_POSE_ZEROS` for the relative-pose block)."""
+
+
+def block_kinds(wg: WhitenedGraph) -> list[BlockKind]:
+    """`BlockKind` of each block of `residuals`, in its order."""
+    g = wg.graph
+    out = []
+    if g.gauge == "prior" and g.n_poses:
+        zero = np.zeros(1, dtype=np.int64)
+        out.append(BlockKind(zero, zero, True, 3))
+    rp, xy, br = wg.tables
+    out.append(BlockKind(rp.i, rp.j, True, 6))
+    out += [BlockKind(t.i, t.j, False, 5) for t in (xy, br)]
+    return out
+
+
+def whitened_blocks(
+    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray
+) -> list[WhitenedBlock]:
+    """`WhitenedBlock` of each block kind at ``(poses (n_poses, 3), landmarks (n_landmarks,
+    2))``, in the order of `block_kinds`: what ``A`` and ``b`` of `linearize` hold, per
+    factor."""
+    g = wg.graph
+    assert poses.shape == (g.n_poses, 3), poses.shape
+    assert landmarks.shape == (g.n_landmarks, 2), landmarks.shape
+    kinds = block_kinds(wg)
+    cache = wg._cache  # type: ignore[attr-defined]
+    out = []
+    for n, (e, J1, J2, R, _, _) in enumerate(residuals(wg, poses, landmarks)):
+        k, d = e.shape
+        if ("Rt", n) not in cache:  # R_k entry-major, computed once per graph
+            cache[("Rt", n)] = np.ascontiguousarray(
+                np.broadcast_to(R, (k, d, d)).transpose(1, 2, 0)
+            )
+        Rt = cache[("Rt", n)]
+        Jt = np.concatenate([J1.transpose(1, 2, 0), J2.transpose(1, 2, 0)], axis=1)
+        et = np.ascontiguousarray(e.T)
+        At = np.empty(Jt.shape)
+        bt = np.empty((d, k))
+        for r in range(d):  # row r of R_k J_k and of -R_k e_k (R_k upper triangular)
+            np.multiply(Rt[r, r], Jt[r], out=At[r])
+            np.multiply(Rt[r, r], et[r], out=bt[r])
+            for c in range(r + 1, d):
+                At[r] += Rt[r, c] * Jt[c]
+                bt[r] += Rt[r, c] * et[c]
+        np.negative(bt, out=bt)
+        relative = kinds[n].second_is_pose and kinds[n].width == 6
+        out.append(WhitenedBlock(At=At, bt=bt, zeros=RELATIVE_POSE_ZEROS if relative else ()))
+    return out
