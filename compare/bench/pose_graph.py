@@ -48,21 +48,26 @@ def locate(name: str) -> Path:
     return Path(gtsam.findExampleDataFile(name))
 
 
-def _run(job: tuple[str, str, str, int]) -> dict[str, object]:
-    """One end-to-end run in this (child) process."""
-    name, backend, variant, lm_iterations = job
+def _run(job: tuple[str, str, str, str, int]) -> dict[str, object]:
+    """One end-to-end run in this (child) process: the modules each side needs are imported
+    and the file located before the clock starts, as for `_run_gtsam_loader`."""
+    name, path, backend, variant, lm_iterations = job
     if backend == "gtsam_loader":
-        return _run_gtsam_loader(name, variant, lm_iterations)
+        return _run_gtsam_loader(name, path, variant, lm_iterations)
     from native import io
+    from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
+
+    if backend == "native":
+        import sksparse.cholmod  # noqa: F401  (CHOLMOD's import, otherwise on the clock)
+    else:
+        from slam_gtsam.pose_graph import PoseGraphGtsamConfig, solve_pose_graph_gtsam
 
     fmt, ignore = FILES[name]
-    t0 = time.perf_counter()
-    graph = io.read(locate(name), fmt, ignore_tags=ignore)
-    t_read = time.perf_counter() - t0
     lm = name == "victoria_park.txt"
+    t0 = time.perf_counter()
+    graph = io.read(Path(path), fmt, ignore_tags=ignore)
+    t_read = time.perf_counter() - t0
     if backend == "native":
-        from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
-
         config = PoseGraphSolverConfig(
             optimizer="lm" if lm else "gn",
             method=variant,
@@ -70,8 +75,6 @@ def _run(job: tuple[str, str, str, int]) -> dict[str, object]:
         )
         result = solve_pose_graph(graph, config)
     else:
-        from slam_gtsam.pose_graph import PoseGraphGtsamConfig, solve_pose_graph_gtsam
-
         config_g = PoseGraphGtsamConfig(
             optimizer="lm" if lm else "gn",
             ordering=variant,
@@ -90,12 +93,11 @@ def _run(job: tuple[str, str, str, int]) -> dict[str, object]:
     }
 
 
-def _run_gtsam_loader(name: str, ordering: str, lm_iterations: int) -> dict[str, object]:
+def _run_gtsam_loader(name: str, path: str, ordering: str, lm_iterations: int) -> dict[str, object]:
     """GTSAM alone: its own loader, a prior on the first pose, its optimizer (C++ throughout)."""
     import gtsam
 
     fmt, _ = FILES[name]
-    path = str(locate(name))
     t0 = time.perf_counter()
     graph, values = gtsam.readG2o(path, False) if fmt == "g2o" else gtsam.load2D(path)
     t_read = time.perf_counter() - t0
@@ -167,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| file | backend | config | read s | solve s | total s | it | chi2 | peak MB |")
     print("|---|---|---|---|---|---|---|---|---|")
     for name in args.files:
+        path = str(locate(name))
         best: dict[str, tuple[str, dict[str, object]]] = {}
         configs = [
             (backend, variant)
@@ -183,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.repeats):
             for backend, variant in configs:
                 with ctx.Pool(1) as pool:
-                    job = (name, backend, variant, args.victoria_iterations)
+                    job = (name, path, backend, variant, args.victoria_iterations)
                     runs[(backend, variant)].append(pool.apply(_run, (job,)))
         for (backend, variant), done in runs.items():
             run = min(done, key=lambda r: float(r["total"]))  # type: ignore[arg-type]
