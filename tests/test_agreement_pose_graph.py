@@ -14,8 +14,6 @@ stronger property: native's estimate is an optimum of GTSAM's own error function
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 from public_data import GTSAM_EXAMPLES, PUBLIC_FILES, data_path, spec
@@ -31,9 +29,6 @@ from slam_gtsam.pose_graph import (
     solve_pose_graph_gtsam,
     to_values,
 )
-
-SLOW = ("w10000.graph", "victoria_park.txt")
-"""Files that take tens of seconds per backend: run only with ``SLAM_XCHECK_SLOW=1``."""
 
 GN_FILES = [n for n in (*PUBLIC_FILES, *GTSAM_EXAMPLES) if n != "victoria_park.txt"]
 """Files Gauss-Newton solves from the file's start (victoria_park needs LM, see README)."""
@@ -55,17 +50,11 @@ REFERENCE_RTOL = 1e-6
 """Agreement with the reference chi2 of ../shared/data/public/README.md (given to 8 digits)."""
 
 
-def _skip_slow(name: str) -> None:
-    if name in SLOW and os.environ.get("SLAM_XCHECK_SLOW") != "1":
-        pytest.skip(f"{name} takes tens of seconds per backend; set SLAM_XCHECK_SLOW=1")
-
-
 _CACHE: dict[str, object] = {}
 
 
 def solved(name: str):
     """``(graph, start, native GN, GTSAM GN)`` of a file, solved once per session."""
-    _skip_slow(name)
     if name not in _CACHE:
         fmt, ignore, _ = spec(name)
         graph = io.read(data_path(name), fmt, ignore_tags=ignore)
@@ -138,7 +127,6 @@ def test_agreement_every_gtsam_configuration(optimizer: str, ordering: str) -> N
 def test_agreement_reader_with_gtsam_loader(name: str) -> None:
     """Factor by factor against ``gtsam.readG2o`` / ``gtsam.load2D`` where they read the
     format as we do; GTSAM drops EDGE_SE2_XY lines silently, which the counts show."""
-    _skip_slow(name)
     fmt, ignore, _ = spec(name)
     graph = io.read(data_path(name), fmt, ignore_tags=ignore)
     if loader_for(graph) is None:
@@ -222,7 +210,6 @@ def test_agreement_victoria_park_levenberg_marquardt() -> None:
     backends; LM iterations counted alike reach the same chi2 after 30 (measured
     237778.15 native, 237778.13-18 GTSAM by ordering: LM is not run to convergence here,
     ~375 GTSAM iterations)."""
-    _skip_slow("victoria_park.txt")
     graph = io.read(data_path("victoria_park.txt"), "gtsam")
     start = initial_values(graph)
     native = solve_pose_graph(
