@@ -57,7 +57,11 @@ _OPTIMIZER_NAME = {"gn": "Gauss-Newton", "lm": "Levenberg-Marquardt", "dogleg": 
 
 
 def solve(
-    dataset: Dataset, config: GtsamConfig | None = None, initial: np.ndarray | None = None
+    dataset: Dataset,
+    config: GtsamConfig | None = None,
+    initial: np.ndarray | None = None,
+    *,
+    graph: FactorGraph | None = None,
 ) -> Result:
     """Solve ``dataset`` with GTSAM.
 
@@ -71,6 +75,11 @@ def solve(
         Initial state in native column order [m]; default `initial_state` (chained
         odometry, first observation). The direct linear solve gives the same answer from
         any start (up to rounding); iterative runs start exactly here.
+    graph : FactorGraph, optional
+        ``build_graph(dataset, config.prior, heading_sigma=config.heading_sigma,
+        odometry_heading_sigma=config.odometry_heading_sigma)`` already built (it is not
+        modified), e.g. shared with the checks that run after the solve; then
+        ``timings['build']`` is 0. Built here otherwise.
 
     Returns
     -------
@@ -96,13 +105,15 @@ def solve(
     x0 = initial_state(dataset) if initial is None else _initial(dataset, initial)
     timings: dict[str, float] = {}
     t = time.perf_counter()
-    fg = build_graph(
-        dataset,
-        config.prior,
-        heading_sigma=config.heading_sigma,
-        odometry_heading_sigma=config.odometry_heading_sigma,
-    )
-    timings["build"] = time.perf_counter() - t
+    fg = graph
+    if fg is None:
+        fg = build_graph(
+            dataset,
+            config.prior,
+            heading_sigma=config.heading_sigma,
+            odometry_heading_sigma=config.odometry_heading_sigma,
+        )
+    timings["build"] = time.perf_counter() - t if graph is None else 0.0
     optimizer = config.optimizer
     if optimizer == "direct":
         x, (bayes, ordering), trace, converged, notes = _solve_direct(

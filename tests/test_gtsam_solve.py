@@ -155,6 +155,27 @@ def test_direct_timings_and_factor():
     assert 0 < result.factor_nnz < load(course_path("2d_linear_loop")).n_cols ** 2
 
 
+@pytest.mark.parametrize(("model", "optimizer"), [("linear", "direct"), ("bearing_range", "gn")])
+def test_a_given_graph_is_used_as_built_and_left_as_it_was(model, optimizer):
+    dataset = tiny_dataset(model, np.random.default_rng(7))
+    config = GtsamConfig(optimizer=optimizer).resolved(dataset.model)
+    fg = build_graph(
+        dataset,
+        config.prior,
+        heading_sigma=config.heading_sigma,
+        odometry_heading_sigma=config.odometry_heading_sigma,
+    )
+    n_factors = fg.graph.size()
+    own, shared = solve(dataset, config), solve(dataset, config, graph=fg)
+    assert shared.timings["build"] == 0.0
+    assert own.timings["build"] > 0.0
+    assert fg.graph.size() == n_factors
+    np.testing.assert_allclose(shared.trajectory, own.trajectory, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(shared.landmarks, own.landmarks, rtol=0, atol=1e-12)
+    assert shared.cost == pytest.approx(own.cost, rel=1e-12)
+    assert shared.iterations == own.iterations
+
+
 @pytest.mark.parametrize(
     "config",
     [c for c in configurations("linear") if c.optimizer == "direct" or c.ordering == "natural"],

@@ -321,7 +321,10 @@ def run_matrix(
     timings["native"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    gtsam_results, gtsam_configs_run = _gtsam_results(dataset, configs, x0, prior, skipped)
+    # One GTSAM graph per heading hold, shared by GTSAM's solves, the linearization check
+    # and the marginals (none of them modifies it).
+    graph = cache(partial(slam_gtsam.build_graph, dataset, prior))
+    gtsam_results, gtsam_configs_run = _gtsam_results(dataset, configs, x0, prior, skipped, graph)
     timings["gtsam"] = time.perf_counter() - t
 
     results = (*native_results, *gtsam_results)
@@ -342,9 +345,6 @@ def run_matrix(
         )
     timings["compare"] = time.perf_counter() - t
 
-    # The GTSAM graph of the linearization check and of the marginals, built once for both
-    # (GTSAM's solves build their own).
-    graph = cache(partial(slam_gtsam.build_graph, dataset, prior))
     linearization = None
     if check_linearization:
         t = time.perf_counter()
@@ -490,8 +490,10 @@ def _gtsam_results(
     x0: np.ndarray,
     prior: PriorWeight,
     skipped: list[str],
+    graph: Callable[..., slam_gtsam.FactorGraph],
 ) -> tuple[tuple[Result, ...], tuple[GtsamConfig, ...]]:
-    """GTSAM results and the resolved configurations that produced them."""
+    """GTSAM results and the resolved configurations that produced them; ``graph(heading_sigma=,
+    odometry_heading_sigma=)`` gives the (cached) graph of ``dataset`` with ``prior``."""
     results, used = [], []
     for config in configs:
         try:
@@ -499,7 +501,10 @@ def _gtsam_results(
         except slam_gtsam.ConfigError as exc:
             skipped.append(f"gtsam:{config.label}: {exc}")
             continue
-        results.append(slam_gtsam.solve(dataset, config, initial=x0))
+        shared = graph(
+            heading_sigma=config.heading_sigma, odometry_heading_sigma=config.odometry_heading_sigma
+        )
+        results.append(slam_gtsam.solve(dataset, config, initial=x0, graph=shared))
         used.append(config)
     return tuple(results), tuple(used)
 
