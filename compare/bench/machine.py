@@ -330,7 +330,7 @@ def _ldd(path: str) -> dict[str, str]:
     return libs
 
 
-def _mapped_libraries() -> list[str]:
+def mapped_libraries() -> list[str]:
     """Real paths of the shared libraries mapped into this process."""
     with contextlib.suppress(OSError):
         paths = {
@@ -374,13 +374,13 @@ def _suitesparse_blas() -> list[BlasUse]:
     blas_path = next((p for s, p in libs.items() if s.startswith("libblas")), None)
     source = f"ldd of the {' and '.join(found)} extensions, libspqr and libcholmod"
     if blas_path is None:
-        mapped = [p for p in _mapped_libraries() if re.search(r"lib(open)?blas|blis|mkl", p)]
+        mapped = [p for p in mapped_libraries() if re.search(r"lib(open)?blas|blis|mkl", p)]
         mapped = [p for p in mapped if "numpy" not in p and "scipy" not in p]
         if not mapped:
             return [BlasUse(library, "unknown", source=source)]
         blas_path, source = mapped[0], "/proc/self/maps"
     real = os.path.realpath(blas_path)
-    mapped_real = {os.path.realpath(p) for p in _mapped_libraries()}
+    mapped_real = {os.path.realpath(p) for p in mapped_libraries()}
     if real in mapped_real:
         source += ", confirmed in /proc/self/maps"
     label = classify_blas(real)

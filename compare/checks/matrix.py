@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse
 
 import slam_gtsam
-from compare.bench.machine import classify_blas
+from compare.bench.machine import classify_blas, mapped_libraries
 from native.dataset import Dataset, Result
 from native.gauss_newton import GaussNewtonConfig, LinearizeFn, gauss_newton
 from native.initialization import initial_state
@@ -395,12 +395,7 @@ def run_matrix(
 
 def _mapped_blas() -> list[str]:
     """Paths of the mapped shared libraries named ``libblas.so*`` (the system BLAS)."""
-    with contextlib.suppress(OSError):
-        maps = Path("/proc/self/maps").read_text().splitlines()
-        return sorted(
-            {p for line in maps if Path(p := line.split()[-1]).name.startswith("libblas.so")}
-        )
-    return []
+    return [p for p in mapped_libraries() if Path(p).name.startswith("libblas.so")]
 
 
 def start_point(dataset: Dataset) -> np.ndarray:
