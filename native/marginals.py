@@ -27,7 +27,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from .layout import StateLayout
-from .results import MarginalBlocks
+from .results import MarginalBlocks, marginal_ids
 
 BATCH_VARIABLES = 256
 """Variables whose marginal blocks are solved for at once: 512 right-hand sides of N
@@ -46,8 +46,8 @@ def chosen_variables(
     ValueError
         An index out of range (one line).
     """
-    pose_ids = _ids(poses, layout.n_poses, "pose")
-    landmark_ids = _ids(landmarks, layout.n_landmarks, "landmark")
+    pose_ids = marginal_ids(poses, layout.n_poses, "pose")
+    landmark_ids = marginal_ids(landmarks, layout.n_landmarks, "landmark")
     return pose_ids, landmark_ids
 
 
@@ -134,13 +134,3 @@ def _diagonal_blocks(
     rhs[cols, np.arange(2 * k)] = 1.0
     X = np.asarray(solve(rhs))[cols]  # (2k, 2k): rows and columns of the wanted variables
     return np.einsum("iaib->iab", X.reshape(k, 2, k, 2))
-
-
-def _ids(requested: Sequence[int] | np.ndarray | None, n: int, what: str) -> np.ndarray:
-    if requested is None:
-        return np.arange(n, dtype=np.int64)
-    ids = np.asarray(requested, dtype=np.int64).reshape(-1)
-    bad = (ids < 0) | (ids >= n)
-    if bad.any():
-        raise ValueError(f"{what} {int(ids[bad][0])} out of range [0, {n})")
-    return ids

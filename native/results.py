@@ -7,7 +7,7 @@ never parsed back.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
@@ -106,6 +106,32 @@ class MarginalBlocks:
                 f"marginal blocks: {p} pose ids with poses {np.shape(self.poses)}, "
                 f"{q} landmark ids with landmarks {np.shape(self.landmarks)}"
             )
+
+
+def marginal_ids(requested: Sequence[int] | np.ndarray | None, n: int, what: str) -> np.ndarray:
+    """The variable indices (int64, shape (k,)) whose `MarginalBlocks` are asked for.
+
+    Parameters
+    ----------
+    requested : array_like of int, optional
+        Indices in ``[0, n)``; None means all ``n``.
+    n : int
+        How many variables of the kind there are.
+    what : str
+        The kind as the error message names it (``pose``, ``landmark id``, ...).
+
+    Raises
+    ------
+    ValueError
+        An index out of range, named.
+    """
+    if requested is None:
+        return np.arange(n, dtype=np.int64)
+    ids = np.asarray(requested, dtype=np.int64).reshape(-1)
+    bad = (ids < 0) | (ids >= n)
+    if bad.any():
+        raise ValueError(f"{what} {int(ids[bad][0])} out of range [0, {n})")
+    return ids
 
 
 @dataclass(frozen=True)

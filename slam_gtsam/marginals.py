@@ -14,6 +14,7 @@ import gtsam
 import numpy as np
 
 from native.dataset import Dataset, MarginalBlocks
+from native.results import marginal_ids
 
 from .config import HEADING_SIGMA, PriorWeight
 from .errors import check_constrained, gtsam_errors
@@ -59,8 +60,8 @@ def marginals(
     MarginalBlocks
     """
     check_constrained(dataset)
-    pose_ids = _ids(pose_ids, dataset.n_poses, "pose")
-    landmark_ids = _ids(landmark_ids, dataset.n_landmarks, "landmark")
+    pose_ids = marginal_ids(pose_ids, dataset.n_poses, "pose id")
+    landmark_ids = marginal_ids(landmark_ids, dataset.n_landmarks, "landmark id")
     fg = graph
     if fg is None:
         fg = build_graph(
@@ -76,16 +77,6 @@ def marginals(
     poses = blocks[: pose_ids.size].reshape(-1, 2, 2)
     landmarks = blocks[pose_ids.size :].reshape(-1, 2, 2)
     return MarginalBlocks(pose_ids, poses, landmark_ids, landmarks)
-
-
-def _ids(ids: np.ndarray | None, n: int, what: str) -> np.ndarray:
-    if ids is None:
-        return np.arange(n, dtype=np.int64)
-    out = np.asarray(ids, dtype=np.int64).reshape(-1)
-    bad = (out < 0) | (out >= n)
-    if bad.any():
-        raise ValueError(f"{what} id {int(out[bad][0])} out of range [0, {n})")
-    return out
 
 
 def _diagonal_blocks(result: gtsam.Marginals, keys: list[int]) -> np.ndarray:
