@@ -29,21 +29,26 @@ def _bindings() -> tuple[Any, Any, Any]:
     return module.ffi, module.lib, module.cc
 
 
-def _fill(ffi: Any, pointer: Any, ctype: str, dtype: type, values: np.ndarray) -> None:
-    """Copy ``values`` into the C array at ``pointer`` (of ``len(values)`` ``ctype`` items)."""
-    n = len(values)
-    if n:
-        target: np.ndarray = np.frombuffer(
-            ffi.buffer(ffi.cast(f"{ctype}*", pointer), n * 8), dtype=dtype
-        )
-        target[:] = values
+_CTYPE = {np.dtype(np.int64): "SuiteSparse_long", np.dtype(np.float64): "double"}
 
 
-def _read(ffi: Any, pointer: Any, ctype: str, dtype: type, n: int) -> np.ndarray:
-    """A copy of the ``n`` ``ctype`` items at ``pointer``."""
+def _view(ffi: Any, pointer: Any, dtype: type, n: int) -> np.ndarray:
+    """The ``n`` items of ``dtype`` (int64 or float64) at ``pointer``, as a writable array
+    on the C memory (empty for ``n == 0``)."""
     if n == 0:
         return np.empty(0, dtype=dtype)
-    return np.frombuffer(ffi.buffer(ffi.cast(f"{ctype}*", pointer), n * 8), dtype=dtype).copy()
+    item = np.dtype(dtype)
+    return np.frombuffer(ffi.buffer(ffi.cast(f"{_CTYPE[item]}*", pointer), n * item.itemsize), item)
+
+
+def _fill(ffi: Any, pointer: Any, dtype: type, values: np.ndarray) -> None:
+    """Copy ``values`` into the C array at ``pointer``."""
+    _view(ffi, pointer, dtype, len(values))[:] = values
+
+
+def _read(ffi: Any, pointer: Any, dtype: type, n: int) -> np.ndarray:
+    """A copy of the ``n`` items at ``pointer``."""
+    return _view(ffi, pointer, dtype, n).copy()
 
 
 def qr_rz(
@@ -98,15 +103,15 @@ def qr_rz(
     R = ffi.new("cholmod_sparse**")
     E = ffi.new("SuiteSparse_long**")
     try:
-        _fill(ffi, triplet.i, "SuiteSparse_long", np.int64, coo.row)
-        _fill(ffi, triplet.j, "SuiteSparse_long", np.int64, coo.col)
-        _fill(ffi, triplet.x, "double", np.float64, coo.data)
+        _fill(ffi, triplet.i, np.int64, coo.row)
+        _fill(ffi, triplet.j, np.int64, coo.col)
+        _fill(ffi, triplet.x, np.float64, coo.data)
         triplet.nnz = nnz
         sparse_A = lib.cholmod_l_triplet_to_sparse(triplet, nnz, cc)
         dense_b = lib.cholmod_l_allocate_dense(m, 1, m, lib.CHOLMOD_REAL, cc)
         if sparse_A == ffi.NULL or dense_b == ffi.NULL:
             raise MemoryError(f"CHOLMOD could not allocate a {m} x {n} matrix of {nnz} non-zeros")
-        _fill(ffi, dense_b.x, "double", np.float64, rhs)
+        _fill(ffi, dense_b.x, np.float64, rhs)
         rank = lib.SuiteSparseQR_C(
             getattr(lib, f"SPQR_ORDERING_{ordering}"), 0.0, n, 0,
             sparse_A, ffi.NULL, dense_b,
@@ -114,18 +119,18 @@ def qr_rz(
         )  # fmt: skip
         if Z[0] == ffi.NULL or R[0] == ffi.NULL:
             raise MemoryError(f"SuiteSparseQR failed on a {m} x {n} matrix (status {cc.status})")
-        z = _read(ffi, Z[0].x, "double", np.float64, n)
+        z = _read(ffi, Z[0].x, np.float64, n)
         triplet_R = lib.cholmod_l_sparse_to_triplet(R[0], cc)
         try:
             nnz_R = int(triplet_R.nnz)
-            rows = _read(ffi, triplet_R.i, "SuiteSparse_long", np.int64, nnz_R)
-            cols = _read(ffi, triplet_R.j, "SuiteSparse_long", np.int64, nnz_R)
-            values = _read(ffi, triplet_R.x, "double", np.float64, nnz_R)
+            rows = _read(ffi, triplet_R.i, np.int64, nnz_R)
+            cols = _read(ffi, triplet_R.j, np.int64, nnz_R)
+            values = _read(ffi, triplet_R.x, np.float64, nnz_R)
         finally:
             _free(ffi, lib, cc, "cholmod_triplet", triplet_R)
         permutation = None
         if E[0] != ffi.NULL:
-            permutation = _read(ffi, E[0], "SuiteSparse_long", np.int64, n)
+            permutation = _read(ffi, E[0], np.int64, n)
     finally:
         _free(ffi, lib, cc, "cholmod_triplet", triplet)
         _free(ffi, lib, cc, "cholmod_sparse", sparse_A)
