@@ -51,6 +51,24 @@ def _upper(width: int) -> tuple[np.ndarray, np.ndarray]:
     return i.astype(np.int64), j.astype(np.int64)
 
 
+@functools.cache
+def _row_plan(
+    d: int, w: int, zeros: tuple[tuple[int, int], ...]
+) -> tuple[tuple[tuple[int, int, tuple[int, ...]], ...], tuple[tuple[int, ...], ...]]:
+    """For a block kind of ``d`` rows and ``w`` columns whose entries ``zeros`` are
+    structurally 0: per upper entry ``(a, c)`` of ``A_k^T A_k`` (row-major), the rows
+    where both columns are non-zero; per column ``a``, its non-zero rows (for ``A_k^T b_k``).
+    The same for every linearization, so computed once per kind."""
+    zero = set(zeros)
+    i, j = _upper(w)
+    products = tuple(
+        (a, c, tuple(r for r in range(d) if (r, a) not in zero and (r, c) not in zero))
+        for a, c in zip(i.tolist(), j.tolist(), strict=True)
+    )
+    gradients = tuple(tuple(r for r in range(d) if (r, a) not in zero) for a in range(w))
+    return products, gradients
+
+
 @dataclass(frozen=True, eq=False)
 class NormalEquationsStructure:
     """Lower-triangular CSC pattern of ``A^T A`` of one whitened graph and where each
@@ -251,18 +269,14 @@ def normal_equations(
     for block in blocks:
         At, bt = block.At, block.bt  # (d, w, k), (d, k)
         d, w, k = At.shape
-        i, j = _upper(w)
-        product = np.empty((i.size, k))
-        zero = set(block.zeros)
-        for m in range(i.size):  # entry (i, j) of every A_k^T A_k: contiguous rows only
-            a, c = i[m], j[m]
-            rows = [r for r in range(d) if (r, a) not in zero and (r, c) not in zero]
+        product_rows, gradient_rows = _row_plan(d, w, block.zeros)
+        product = np.empty((len(product_rows), k))
+        for m, (a, c, rows) in enumerate(product_rows):  # entry (a, c) of every A_k^T A_k
             np.multiply(At[rows[0], a], At[rows[0], c], out=product[m])
             for r in rows[1:]:
                 product[m] += At[r, a] * At[r, c]
         gradient = np.empty((w, k))
-        for a in range(w):
-            rows = [r for r in range(d) if (r, a) not in zero]
+        for a, rows in enumerate(gradient_rows):
             np.multiply(At[rows[0], a], bt[rows[0]], out=gradient[a])
             for r in rows[1:]:
                 gradient[a] += At[r, a] * bt[r]
