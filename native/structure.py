@@ -9,9 +9,12 @@ only the values, straight from the per-measurement blocks::
     A^T A = sum_k  J_k^T J_k      J_k (2, 4): whitened block of measurement k on (u_k | v_k)
     A^T b = sum_k  J_k^T b_k
 
-One ``bincount`` per kind scatters the ``n x 4 x 4`` products into the CSC data array
-through `NormalEquationsPattern.entries`, a map fixed by the pattern (no sparse matrix
-product, no index sorting, no format checks per iteration).
+Every observation's block is ``J_k = [-L_k | L_k]`` (pose | landmark; ``L_k = W_l`` for the
+linear model), so ``J_k^T J_k = [[M_k, -M_k], [-M_k, M_k]]`` with ``M_k = L_k^T L_k``
+symmetric: three numbers per observation. They are summed per variable and per
+(pose, landmark) pair with a ``bincount`` each, and the sums written to the CSC data array
+through positions fixed by the pattern (`ObservationScatter`: no sparse matrix product, no
+index sorting, no format checks per iteration, and nothing of size ``16 n_obs``).
 
 The stored pattern is the *full* symmetric one in CSC with sorted row indices: SuperLU
 needs both triangles, CHOLMOD reads the lower one. Blocks that a diagonal whitening leaves
@@ -95,13 +98,6 @@ _ENTRY_RA = 2 * _ENTRY_R + _ENTRY_A
 _ENTRY_POSITION = 4 * _ENTRY_HALVES + _ENTRY_RA
 """For local entry ``4 i + j``, its column in a row of `normal_equations_pattern`'s
 ``position[blocks]`` (4 blocks x 4 entries ``2 r + a``)."""
-_SIGNED_M = np.array(
-    [2 * (i % 2) + j % 2 + 4 * (i // 2 != j // 2) for i in range(4) for j in range(4)]
-)
-"""For local entry ``4 i + j`` of ``J^T J`` with ``J = [-L | L]``, its row in ``[M; -M]``
-(``M = L^T L`` flattened): ``+M`` on the diagonal blocks, ``-M`` off them."""
-
-
 DENSE_KEYS_PER_KEY = 16
 """`_unique_inverse` marks a dense table of all possible keys instead of sorting when the
 table has at most this many entries per key (plus 2**20): a few passes over the table
@@ -119,10 +115,48 @@ def _unique_inverse(keys: np.ndarray, n_possible: int) -> tuple[np.ndarray, np.n
     return np.flatnonzero(present), rank[keys]
 
 
+@dataclass(frozen=True, eq=False)
+class BlockPlacement:
+    """Where the blocks of `normal_equations_pattern`'s groups sit in the CSC data array."""
+
+    position: np.ndarray
+    """``position[block, 2 r + a]``: data position of entry ``(r, a)`` of each stored 2x2
+    block (rows of the pattern's blocks in CSC order), shape (n_blocks, 4)."""
+    blocks: list[np.ndarray]
+    """Per group, the blocks ``(ff, fs, sf, ss)`` of each measurement, shape (n, 4): ``fs``
+    is block (row ``first``, column ``second``), ``sf`` its transpose."""
+    kept: list[np.ndarray]
+    """Per group, which of the 16 entries (flat ``4 i + j``) of ``J^T J`` its mask keeps."""
+    diagonal_blocks: np.ndarray
+    """The diagonal block of each variable, shape (n_vars,)."""
+
+    def entries(self, group: int, nnz: int) -> np.ndarray:
+        """Data positions (n, 16) of entry ``(i, j)`` of each block's ``J^T J`` in ``group``;
+        masked-out entries point to the spare position ``nnz``."""
+        local = self.position[self.blocks[group]].reshape(-1, 16)[:, _ENTRY_POSITION]
+        return np.where(self.kept[group], local, nnz)
+
+
 def normal_equations_pattern(
     layout: StateLayout, groups: list[BlockGroup]
 ) -> tuple[NormalEquationsPattern, list[np.ndarray]]:
-    """The pattern of ``A^T A = sum_k J_k^T J_k`` and where each ``J_k^T J_k`` goes.
+    """The pattern of ``A^T A = sum_k J_k^T J_k`` and where each ``J_k^T J_k`` goes
+    (`block_placement`, with each group's entries expanded).
+
+    Returns
+    -------
+    pattern : NormalEquationsPattern
+    entries : list of ndarray of int64, shape (n, 16)
+        `BlockPlacement.entries` of each group.
+    """
+    pattern, placement = block_placement(layout, groups)
+    return pattern, [placement.entries(g, pattern.nnz) for g in range(len(groups))]
+
+
+def block_placement(
+    layout: StateLayout, groups: list[BlockGroup]
+) -> tuple[NormalEquationsPattern, BlockPlacement]:
+    """The pattern of ``A^T A = sum_k J_k^T J_k`` and where each group's blocks go.
 
     Parameters
     ----------
@@ -136,10 +170,9 @@ def normal_equations_pattern(
     -------
     pattern : NormalEquationsPattern
         Exactly the structural pattern of the sparse product ``A^T A`` (plus the diagonal).
-    entries : list of ndarray of int64, shape (n, 16)
-        Per group, the data position of entry ``(i, j)`` (flat ``4 i + j``) of each block's
-        ``J^T J`` (local columns ``first.x, first.y, second.x, second.y``); entries outside
-        the group's mask point to the extra position ``pattern.nnz``.
+    placement : BlockPlacement
+        Data positions of every block's entries, and each measurement's blocks (local
+        columns ``first.x, first.y, second.x, second.y``).
     """
     n_vars = layout.n_cols // 2
     every = np.arange(n_vars, dtype=np.int64)
@@ -184,21 +217,115 @@ def normal_equations_pattern(
         stored = has[ra]
         indices[position[stored, ra]] = 2 * block_row[stored] + ra // 2
     diagonal = position[diag_block][:, [0, 3]].ravel()
-    entries = []
-    for blocks, keep in zip(group_blocks, kept, strict=True):
-        local = position[blocks].reshape(-1, 16)[:, _ENTRY_POSITION]  # (n, 16) by entry
-        entries.append(np.where(keep, local, nnz))
     n = layout.n_cols
     indptr = indptr.astype(index)
     template = scipy.sparse.csc_array((np.zeros(nnz), indices, indptr), shape=(n, n))
     pattern = NormalEquationsPattern(n, indptr, indices, diagonal, template)
-    return pattern, entries
+    return pattern, BlockPlacement(position, group_blocks, kept, diag_block)
 
 
 def block_columns(first: np.ndarray, second: np.ndarray) -> np.ndarray:
     """State columns of the 4 local columns of blocks on ``(first | second)``, shape (n, 4)."""
     first, second = 2 * first, 2 * second
     return np.stack([first, first + 1, second, second + 1], axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class ObservationScatter:
+    """Where the observations' ``J_k^T J_k = [[M_k, -M_k], [-M_k, M_k]]`` go in the data of
+    ``A^T A``: ``+M`` summed into the diagonal block of each pose and landmark, ``-M`` into
+    the two blocks of each observed (pose, landmark) pair.
+
+    The data of the observations' part of ``A^T A`` is one ``bincount`` of the block sums
+    over `positions`; entries the observations' mask leaves out point to the spare position
+    ``nnz``.
+    """
+
+    pose: np.ndarray
+    """Pose of each observation, shape (n_obs,), int64."""
+    landmark: np.ndarray
+    """Landmark (0-based among the landmarks) of each observation, shape (n_obs,), int64."""
+    pair: np.ndarray | None
+    """Index of each observation's (pose, landmark) pair among the `n_pairs` observed
+    ones, shape (n_obs,), int64; None when no pair is observed twice (then the pairs are
+    the observations, in their order)."""
+    n_pairs: int
+    """Observed (pose, landmark) pairs."""
+    positions: np.ndarray
+    """Data positions, flat, shape (4 n_vars + 8 n_pairs,): entry ``(r, a)`` of the diagonal
+    block of each variable (poses, then landmarks) as rows ``2 r + a`` of a (4, n_vars)
+    array; then entry ``(r, a)`` of block (pose row, landmark column) of each pair as rows
+    ``2 r + a`` of a (4, n_pairs) array, and the same of the transposed blocks."""
+
+    def pair_sums(self, values: np.ndarray) -> np.ndarray:
+        """``values`` (n_obs,) summed per pair, shape (n_pairs,)."""
+        if self.pair is None:
+            return values
+        return np.bincount(self.pair, values, self.n_pairs)
+
+
+def observation_scatter(
+    placement: BlockPlacement,
+    group: int,
+    nnz: int,
+    n_poses: int,
+    pose: np.ndarray,
+    landmark: np.ndarray,
+) -> ObservationScatter:
+    """`ObservationScatter` of the observation group ``group`` of a `block_placement`.
+
+    Parameters
+    ----------
+    placement : BlockPlacement
+    group : int
+        The observations' group (``first`` the pose, ``second`` the landmark variable).
+    nnz : int
+        Stored entries of the pattern (the spare position).
+    n_poses : int
+        Variables ``0 .. n_poses - 1`` are poses, the others landmarks.
+    pose, landmark : ndarray of int64, shape (n_obs,)
+        Each observation's pose and landmark (0-based among the landmarks).
+    """
+    position, keep = placement.position, placement.kept[group].reshape(4, 4)
+    blocks = placement.blocks[group]
+
+    def positions_of(block_ids: np.ndarray, row: int, col: int) -> np.ndarray:
+        # (4, m): entry (r, a) of each block, or the spare position where the mask of
+        # J^T J's quadrant (rows row:row+2, columns col:col+2) leaves it out
+        out = position[block_ids].T.copy()
+        for ra in range(4):
+            if not keep[row + ra // 2, col + ra % 2]:
+                out[ra] = nnz
+        return out
+
+    diagonal_blocks = placement.diagonal_blocks
+    pair_blocks, pair = _unique_inverse(blocks[:, 1], position.shape[0])
+    transpose = np.empty(pair_blocks.size, dtype=np.int64)
+    transpose[pair] = blocks[:, 2]  # every observation of a pair has the same sf block
+    unique_pairs = pair_blocks.size == pair.size
+    if unique_pairs:  # each pair observed once: the pairs in observation order
+        pair_blocks, transpose = blocks[:, 1], blocks[:, 2]
+    diagonal = np.concatenate(  # poses take quadrant ff of J^T J, landmarks ss
+        [
+            positions_of(diagonal_blocks[:n_poses], 0, 0),
+            positions_of(diagonal_blocks[n_poses:], 2, 2),
+        ],
+        axis=1,
+    )
+    positions = np.concatenate(
+        [
+            diagonal.ravel(),
+            positions_of(pair_blocks, 0, 2).ravel(),
+            positions_of(transpose, 2, 0).ravel(),
+        ]
+    )
+    return ObservationScatter(
+        pose=pose,
+        landmark=landmark,
+        pair=None if unique_pairs else pair,
+        n_pairs=int(pair_blocks.size),
+        positions=positions,
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -215,11 +342,8 @@ class SystemStructure:
     """Whitening matrices of the dataset."""
     pattern: NormalEquationsPattern
     """Pattern of ``A^T A``."""
-    obs_entries: np.ndarray
-    """Data positions of the observations' ``J^T J`` entries, entry-major: flat (16, n_obs)
-    (`normal_equations_pattern`, transposed)."""
-    obs_columns: np.ndarray
-    """State columns of the observations' 4 block columns, entry-major: flat (4, n_obs)."""
+    observations: ObservationScatter
+    """Where the observations' ``J^T J`` go."""
     odom_columns: np.ndarray
     """State columns of each odometry block's 4 columns, flat (n_odom * 4,)."""
     constant_data: np.ndarray
@@ -241,46 +365,64 @@ class SystemStructure:
         """
         if blocks.obs_model_jacobians is None:
             raise ValueError("normal equations need the observation Jacobians")
-        pattern = self.pattern
+        pattern, obs = self.pattern, self.observations
         n = pattern.n_cols
+        n_poses = blocks.layout.n_poses
+        n_landmarks = n // 2 - n_poses
+        r = blocks.obs_residuals
         L = blocks.obs_landmark_jacobians
-        if L is None:  # the linear model: one block for every observation
-            J = blocks.obs_jacobians
-            assert J is not None
-            JtJ = np.repeat((J[0].T @ J[0]).ravel(), J.shape[0])
-            Jtb = (J[0].T @ blocks.obs_residuals.T).ravel()
-        else:  # J_k = [-L_k | L_k]: J^T J = [[M, -M], [-M, M]] with M = L_k^T L_k (2, 2)
-            JtJ, Jtb = _bearing_range_products(L, blocks.obs_residuals)
-        data = self.constant_data + np.bincount(self.obs_entries, JtJ, minlength=pattern.nnz + 1)
-        Atb = np.bincount(self.obs_columns, Jtb, minlength=n)
+        if L is None:  # the linear model: L_k = W_l for every observation
+            L = np.broadcast_to(blocks.obs_whitening[:, :, None], (2, 2, r.shape[0]))
+        M, g = _landmark_half_products(L, r)
+        diagonal = [
+            np.concatenate(
+                [np.bincount(obs.pose, m, n_poses), np.bincount(obs.landmark, m, n_landmarks)]
+            )
+            for m in M
+        ]
+        pair = [obs.pair_sums(m) for m in M]
+        # + the 2x2 blocks [[s00, s01], [s01, s11]] on the diagonal, - on each pair's two
+        values = np.concatenate(
+            [*_block_entries(diagonal), *_block_entries(pair), *_block_entries(pair)]
+        )
+        values[4 * (n // 2) :] *= -1.0
+        data = np.bincount(obs.positions, values, pattern.nnz + 1)
+        data += self.constant_data
         odom_Jtb = (blocks.odom_residuals @ blocks.odom_jacobian).ravel()
-        Atb += np.bincount(self.odom_columns, odom_Jtb, minlength=n)
+        Atb = np.bincount(self.odom_columns, odom_Jtb, minlength=n)
         Atb[:2] += blocks.prior_jacobian.T @ blocks.prior_residual
+        for a in (0, 1):  # J_k^T b_k = [-L_k^T r_k ; L_k^T r_k]
+            Atb[a : 2 * n_poses : 2] -= np.bincount(obs.pose, g[a], n_poses)
+            Atb[2 * n_poses + a :: 2] += np.bincount(obs.landmark, g[a], n_landmarks)
         return pattern.matrix(data[: pattern.nnz]), Atb
 
 
-def _bearing_range_products(L: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Entry-major ``J_k^T J_k`` (16 n,) and ``J_k^T b_k`` (4 n,) of ``J_k = [-L_k | L_k]``,
-    from the landmark halves ``L`` (2, 2, n) and the whitened residuals ``r`` (n, 2)."""
-    n = L.shape[2]
+def _landmark_half_products(
+    L: np.ndarray, r: np.ndarray
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """``M_k = L_k^T L_k`` as its entries ``(M00, M01, M11)`` and ``L_k^T r_k`` as
+    ``(g0, g1)``, each (n,), from the landmark halves ``L`` (2, 2, n) (``[r, a, k]``) and
+    the whitened residuals ``r`` (n, 2)."""
     (l00, l01), (l10, l11) = L
-    signed = np.empty((8, n))  # rows: M00, M01, M10, M11, then their negatives
-    np.multiply(l00, l00, out=signed[0])
-    signed[0] += l10 * l10
-    np.multiply(l00, l01, out=signed[1])
-    signed[1] += l10 * l11
-    signed[2] = signed[1]
-    np.multiply(l01, l01, out=signed[3])
-    signed[3] += l11 * l11
-    np.negative(signed[:4], out=signed[4:])
     r0, r1 = r[:, 0], r[:, 1]
-    Jtb = np.empty((4, n))  # rows: pose x, pose y, landmark x, landmark y
-    np.multiply(l00, r0, out=Jtb[2])
-    Jtb[2] += l10 * r1
-    np.multiply(l01, r0, out=Jtb[3])
-    Jtb[3] += l11 * r1
-    np.negative(Jtb[2:], out=Jtb[:2])
-    return signed[_SIGNED_M].ravel(), Jtb.ravel()
+    m00 = l00 * l00
+    m00 += l10 * l10
+    m01 = l00 * l01
+    m01 += l10 * l11
+    m11 = l01 * l01
+    m11 += l11 * l11
+    g0 = l00 * r0
+    g0 += l10 * r1
+    g1 = l01 * r0
+    g1 += l11 * r1
+    return (m00, m01, m11), (g0, g1)
+
+
+def _block_entries(sums: list[np.ndarray]) -> tuple[np.ndarray, ...]:
+    """The entries ``2 r + a`` of the 2x2 blocks ``[[s00, s01], [s01, s11]]`` of ``sums`` =
+    (s00, s01, s11), each (m,)."""
+    s00, s01, s11 = sums
+    return s00, s01, s01, s11
 
 
 def system_structure(dataset: Dataset, prior: PriorWeight = "unit") -> SystemStructure:
@@ -311,7 +453,7 @@ def system_structure(dataset: Dataset, prior: PriorWeight = "unit") -> SystemStr
     else:
         obs_mask = np.ones((2, 4), dtype=bool)
     zero = np.zeros(1, dtype=np.int64)
-    pattern, (prior_entries, odom_entries, obs_entries) = normal_equations_pattern(
+    pattern, placement = block_placement(
         layout,
         [
             BlockGroup(zero, zero, prior_jacobian != 0.0),
@@ -319,6 +461,16 @@ def system_structure(dataset: Dataset, prior: PriorWeight = "unit") -> SystemStr
             BlockGroup(obs_pose, obs_landmark, obs_mask),
         ],
     )
+    prior_entries, odom_entries = (placement.entries(g, pattern.nnz) for g in (0, 1))
+    observations = observation_scatter(
+        placement,
+        2,
+        pattern.nnz,
+        layout.n_poses,
+        obs_pose,
+        np.asarray(dataset.landmark_idx, dtype=np.int64),
+    )
+    del placement
     constant = np.bincount(
         np.concatenate([prior_entries.ravel(), odom_entries.ravel()]),
         np.concatenate(
@@ -332,8 +484,7 @@ def system_structure(dataset: Dataset, prior: PriorWeight = "unit") -> SystemStr
     return SystemStructure(
         weights=weights,
         pattern=pattern,
-        obs_entries=obs_entries.T.ravel(),
-        obs_columns=block_columns(obs_pose, obs_landmark).T.ravel(),
+        observations=observations,
         odom_columns=block_columns(t, t + 1).ravel(),
         constant_data=constant,
     )

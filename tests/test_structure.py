@@ -82,6 +82,20 @@ def test_normal_equations_from_blocks_on_course_files(name: str) -> None:
     _assert_same_normal_equations(load(course_path(name)), "unit")
 
 
+@pytest.mark.parametrize("name", ["sim_linear", "sim_bearing_range"])
+def test_normal_equations_with_pairs_observed_twice(name: str) -> None:
+    # every observation twice: each (pose, landmark) block sums two J^T J
+    from native.dataset import from_arrays
+
+    dataset = _project(name)
+    arrays = dataset.to_npz_dict()
+    arrays["observations"] = np.concatenate([arrays["observations"]] * 2)
+    twice = from_arrays(arrays, dataset.model, name=f"{name}_twice")
+    assert system_structure(twice).observations.pair is not None
+    assert system_structure(dataset).observations.pair is None
+    _assert_same_normal_equations(twice, "unit")
+
+
 def test_pattern_leaves_out_masked_entries() -> None:
     # two variables, one measurement with a diagonal whitening: x and y never couple
     from native import StateLayout
@@ -184,6 +198,28 @@ def test_deferred_factor_is_the_eager_one() -> None:
     np.testing.assert_allclose(exported.factor.toarray(), eager.factor.toarray(), rtol=1e-12)
     np.testing.assert_allclose(deferred.x, eager.x, rtol=1e-10, atol=1e-12)
     assert eager.with_factor() is eager
+
+
+def test_deferred_factor_survives_a_later_in_place_refactorization() -> None:
+    # defer_factor refactorizes one CHOLMOD factor in place: the first solution's export
+    # must still be the factor of its own matrix, not of the second one
+    pytest.importorskip("sksparse.cholmod")
+    dataset = _project("sim_bearing_range")
+    structure = system_structure(dataset)
+    cache = SymbolicCache(defer_factor=True, repeated=True)
+    systems = [
+        structure.normal_equations(linearize_blocks(dataset, x, structure.weights))
+        for x in (_perturbed(dataset, 1), _perturbed(dataset, 2))
+    ]
+    first, second = (solve_normal_equations(*system, "cholmod", reuse=cache) for system in systems)
+    for solution, system in ((first, systems[0]), (second, systems[1]), (first, systems[0])):
+        eager = solve_normal_equations(*system, "cholmod")
+        exported = solution.with_factor()
+        scale = float(np.abs(eager.factor.data).max())
+        np.testing.assert_allclose(
+            exported.factor.toarray(), eager.factor.toarray(), rtol=0, atol=1e-13 * scale
+        )
+    assert not np.allclose(first.x, second.x)
 
 
 def test_deferred_factor_still_refuses_an_indefinite_matrix() -> None:
