@@ -30,6 +30,7 @@ import importlib
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -465,9 +466,15 @@ class SymbolicCache:
         self.defer_factor = defer_factor
         """Leave the factor in the library and return `LinearSolution.deferred_factor`
         instead: exporting CHOLMOD's L as a scipy array costs about a factorization at
-        course sizes, and Gauss-Newton keeps only the last accepted step's factor."""
+        course sizes, and Gauss-Newton keeps only the last accepted step's factor. The
+        stored factor is then refactorized in place by every solve (one factor in memory,
+        not one per step); a deferred export whose factorization was overwritten since
+        refactorizes its own matrix again first."""
         self._key: tuple[Any, ...] | None = None
         self._symbolic: Any = None
+        self._numeric: object | None = None
+        """Token of the factorization the stored factor holds (``defer_factor``: it is
+        refactorized in place, so a deferred export checks it is still its own)."""
         self._arrays: tuple[np.ndarray, np.ndarray] | None = None
         self.hits = 0
         """Solves that reused a stored analysis."""
@@ -527,14 +534,20 @@ def _cholmod_normal(
     symbolic, _ = cache.analysis(cholmod, AtA, ordering)
     t1 = time.perf_counter()
     defer = reuse is not None and reuse.defer_factor
+    deferred = None
     try:  # CHOLMOD reports a matrix that is not positive definite at L() at the latest
-        chol = symbolic.cholesky(AtA)  # a new Factor: a deferred export stays valid
-        if defer:  # L() would fail on a pivot d <= 0 of the LDL^T factor: check d here
+        if defer:  # in place; L() would fail on a pivot d <= 0 of LDL^T: check d here
+            assert reuse is not None
+            chol = symbolic
+            chol.cholesky_inplace(AtA)
+            reuse._numeric = token = object()
             d = chol.D()
             if not np.all(d > 0.0):
                 raise cholmod.CholmodError(f"pivot {float(np.min(d)):.3g}: not positive definite")
+            deferred = partial(_export_factor, reuse, token, chol, AtA)
             L = None
         else:
+            chol = symbolic.cholesky(AtA)  # a new Factor: the stored analysis stays symbolic
             L = scipy.sparse.csc_array(chol.L())  # exporting the factor is part of its cost
     except cholmod.CholmodError as exc:  # not positive definite: singular in double precision
         raise np.linalg.LinAlgError(
@@ -551,8 +564,19 @@ def _cholmod_normal(
         factor_nnz=None if L is None else int(L.nnz),
         timings={"analyze": t1 - t0, "factorize": t2 - t1, "solve": t3 - t2},
         column_permutation=np.asarray(chol.P(), dtype=np.int64),
-        deferred_factor=(lambda: scipy.sparse.csc_array(chol.L())) if defer else None,
+        deferred_factor=deferred,
     )
+
+
+def _export_factor(
+    cache: SymbolicCache, token: object, chol: Any, AtA: scipy.sparse.csc_array
+) -> scipy.sparse.csc_array:
+    """CHOLMOD's L of ``AtA`` from the in-place factor ``chol``, refactorized first when a
+    later solve has overwritten it (``token`` is not the cache's latest)."""
+    if cache._numeric is not token:
+        chol.cholesky_inplace(AtA)
+        cache._numeric = token
+    return scipy.sparse.csc_array(chol.L())
 
 
 # --------------------------------------------------------------------------------------
