@@ -158,6 +158,12 @@ class _Point:
         self._blocks, self._structure, self._A = blocks, structure, A
         self._normal: tuple[scipy.sparse.csc_array, np.ndarray] | None = None
 
+    def release(self) -> None:
+        """Drop the blocks, ``A`` and the normal equations (Gauss-Newton never solves from
+        this point again: its trial point is linearized while they would still be held)."""
+        self._blocks = self._structure = self._A = None
+        self._normal = None
+
     def matrix(self) -> tuple[scipy.sparse.sparray, np.ndarray]:
         """``(A, b)``."""
         if self._A is None:
@@ -317,6 +323,8 @@ def gauss_newton(
         n_solves += 1
         dx = solution.x
         x_trial = x + dx
+        if damping is None:  # no retry from this point: free it before linearizing the next
+            point.release()
         t0 = time.perf_counter()
         c_trial, next_point, undefined = trial(x_trial)
         t_cost = time.perf_counter() - t0
