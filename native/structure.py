@@ -54,7 +54,8 @@ class NormalEquationsPattern:
     diagonal: np.ndarray
     """Position in the data array of each diagonal entry ``(c, c)``, shape (N,)."""
     template: scipy.sparse.csc_array
-    """The pattern as a CSC array (zero data), checked once by scipy; `matrix` copies it."""
+    """The pattern as a CSC array, checked once by scipy; `matrix` copies it with real data
+    (its own data is a read-only zero-stride view, holding no memory)."""
 
     @property
     def nnz(self) -> int:
@@ -197,7 +198,8 @@ def block_placement(
     has = np.zeros((4, unique.size), dtype=bool)
     has[0, diag_block] = has[3, diag_block] = True
     for blocks, keep in zip(group_blocks, kept, strict=True):
-        has[_ENTRY_RA[keep], blocks[:, _ENTRY_HALVES[keep]]] = True
+        for e in np.flatnonzero(keep):  # one (n,) index at a time, never an (n, 16) one
+            has[_ENTRY_RA[e], blocks[:, _ENTRY_HALVES[e]]] = True
     counts = [has[a] + has[2 + a].astype(np.int64) for a in (0, 1)]  # rows per block column
     per_col = np.stack([np.bincount(block_col, c, minlength=n_vars) for c in counts], axis=1)
     indptr = np.concatenate([[0], np.cumsum(per_col.ravel())]).astype(np.int64)
@@ -220,6 +222,7 @@ def block_placement(
     n = layout.n_cols
     indptr = indptr.astype(index)
     template = scipy.sparse.csc_array((np.zeros(nnz), indices, indptr), shape=(n, n))
+    template.data = np.broadcast_to(np.float64(0.0), (nnz,))  # checked; now no memory
     pattern = NormalEquationsPattern(n, indptr, indices, diagonal, template)
     return pattern, BlockPlacement(position, group_blocks, kept, diag_block)
 
@@ -346,9 +349,10 @@ class SystemStructure:
     """Where the observations' ``J^T J`` go."""
     odom_columns: np.ndarray
     """State columns of each odometry block's 4 columns, flat (n_odom * 4,)."""
-    constant_data: np.ndarray
-    """Prior and odometry part of the data of ``A^T A``, shape (nnz + 1,) (the last entry
-    collects the masked-out products, all zero)."""
+    constant_positions: np.ndarray
+    """Data positions the prior and the odometry fill, shape (n_constant,), int64."""
+    constant_values: np.ndarray
+    """Their (constant) part of ``A^T A`` there, shape (n_constant,)."""
 
     def normal_equations(self, blocks: WhitenedBlocks) -> tuple[scipy.sparse.csc_array, np.ndarray]:
         """``A^T A`` (CSC on `pattern`, a new data array) and ``A^T b`` (N,) of ``blocks``.
@@ -387,7 +391,7 @@ class SystemStructure:
         )
         values[4 * (n // 2) :] *= -1.0
         data = np.bincount(obs.positions, values, pattern.nnz + 1)
-        data += self.constant_data
+        data[self.constant_positions] += self.constant_values  # positions are distinct
         odom_Jtb = (blocks.odom_residuals @ blocks.odom_jacobian).ravel()
         Atb = np.bincount(self.odom_columns, odom_Jtb, minlength=n)
         Atb[:2] += blocks.prior_jacobian.T @ blocks.prior_residual
@@ -481,10 +485,12 @@ def system_structure(dataset: Dataset, prior: PriorWeight = "unit") -> SystemStr
         ),
         minlength=pattern.nnz + 1,
     )
+    constant_positions = np.flatnonzero(constant[: pattern.nnz])
     return SystemStructure(
         weights=weights,
         pattern=pattern,
         observations=observations,
         odom_columns=block_columns(t, t + 1).ravel(),
-        constant_data=constant,
+        constant_positions=constant_positions,
+        constant_values=constant[constant_positions],
     )
