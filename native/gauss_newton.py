@@ -269,7 +269,7 @@ def gauss_newton(
     notes: list[str] = []
     totals = {"structure": 0.0, "linearize": 0.0, "solve": 0.0, "factorize": 0.0, "cost": 0.0}
     # Every step has the same sparsity pattern: order once; export only the factor kept.
-    symbolic = SymbolicCache(defer_factor=True, repeated=True)
+    symbolic = SymbolicCache(defer_factor=True, repeated=True, variable_size=2)
     kept: LinearSolution | None = None  # the last accepted step's solution
     converged, n_solves, n_rejected = False, 0, 0
     stop = ""

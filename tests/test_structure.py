@@ -180,13 +180,18 @@ def test_symbolic_cache_reuses_a_fixed_structure_without_hashing() -> None:
     assert cache.hits == 2
 
 
-def test_deferred_factor_is_the_eager_one() -> None:
-    pytest.importorskip("sksparse.cholmod")
+def _bearing_range_normal_equations(seed: int = 3) -> tuple[scipy.sparse.csc_array, np.ndarray]:
+    """``(A^T A, A^T b)`` of sim_bearing_range at a perturbed start."""
     dataset = _project("sim_bearing_range")
     structure = system_structure(dataset)
-    AtA, Atb = structure.normal_equations(
-        linearize_blocks(dataset, _perturbed(dataset), structure.weights)
+    return structure.normal_equations(
+        linearize_blocks(dataset, _perturbed(dataset, seed), structure.weights)
     )
+
+
+def test_deferred_factor_is_the_eager_one() -> None:
+    pytest.importorskip("sksparse.cholmod")
+    AtA, Atb = _bearing_range_normal_equations()
     eager = solve_normal_equations(AtA, Atb, "cholmod")
     deferred = solve_normal_equations(AtA, Atb, "cholmod", reuse=SymbolicCache(defer_factor=True))
     assert deferred.factor is None
@@ -220,6 +225,47 @@ def test_deferred_factor_survives_a_later_in_place_refactorization() -> None:
             exported.factor.toarray(), eager.factor.toarray(), rtol=0, atol=1e-13 * scale
         )
     assert not np.allclose(first.x, second.x)
+
+
+def _nesdis_cache(**kwargs: object) -> SymbolicCache:
+    """A repeated-run cache that takes the supernodal NESDIS branch at any size."""
+    cache = SymbolicCache(repeated=True, variable_size=2, **kwargs)  # type: ignore[arg-type]
+    cache.supernodal_min_cols = 1
+    return cache
+
+
+def test_prepermutation_is_the_matrix_permuted_by_whole_variables() -> None:
+    pytest.importorskip("sksparse.cholmod")
+    import sksparse.cholmod
+
+    from native.solvers import Prepermutation
+
+    AtA, _ = _bearing_range_normal_equations()
+    pre = Prepermutation.of(sksparse.cholmod, AtA, "nesdis", 2)
+    p = pre.permutation
+    np.testing.assert_array_equal(np.sort(p), np.arange(AtA.shape[0]))
+    np.testing.assert_array_equal(p[1::2], p[0::2] + 1)  # each variable's x then y
+    assert np.all(p[0::2] % 2 == 0)
+    permuted = pre.matrix(AtA)
+    assert permuted.has_sorted_indices
+    np.testing.assert_array_equal(permuted.toarray(), AtA.toarray()[np.ix_(p, p)])
+    with pytest.raises(ValueError, match="not whole variables of 3 columns"):
+        Prepermutation.of(sksparse.cholmod, AtA, "nesdis", 3)
+
+
+def test_prepermuted_solve_is_the_direct_one() -> None:
+    # the supernodal NESDIS branch with the variable order: the same step and a factor of
+    # A^T A in the reported permutation, deferred or not
+    pytest.importorskip("sksparse.cholmod")
+    AtA, Atb = _bearing_range_normal_equations()
+    direct = solve_normal_equations(AtA, Atb, "cholmod")
+    for cache in (_nesdis_cache(), _nesdis_cache(defer_factor=True)):
+        solution = solve_normal_equations(AtA, Atb, "cholmod", reuse=cache).with_factor()
+        assert cache.prepermutation is not None
+        np.testing.assert_allclose(solution.x, direct.x, rtol=0, atol=STEP_ATOL)
+        L, P = solution.factor.toarray(), solution.column_permutation
+        expected = AtA.toarray()[np.ix_(P, P)]
+        np.testing.assert_allclose(L @ L.T, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
 
 
 def test_deferred_factor_still_refuses_an_indefinite_matrix() -> None:
@@ -322,6 +368,21 @@ def test_repeated_cache_switches_to_metis_earlier() -> None:
     assert CHOLMOD_METIS_MIN_COLS_REPEATED < CHOLMOD_METIS_MIN_COLS
     assert SymbolicCache().metis_min_cols == CHOLMOD_METIS_MIN_COLS
     assert SymbolicCache(repeated=True).metis_min_cols == CHOLMOD_METIS_MIN_COLS_REPEATED
+
+
+def test_repeated_cache_goes_supernodal_nesdis_for_large_runs() -> None:
+    from native.solvers import (
+        CHOLMOD_METIS_MIN_COLS,
+        CHOLMOD_METIS_MIN_COLS_REPEATED,
+        CHOLMOD_SUPERNODAL_MIN_COLS_REPEATED,
+    )
+
+    repeated, single = SymbolicCache(repeated=True), SymbolicCache()
+    big = max(CHOLMOD_SUPERNODAL_MIN_COLS_REPEATED, CHOLMOD_METIS_MIN_COLS)
+    assert repeated.choice(CHOLMOD_METIS_MIN_COLS_REPEATED - 1) == ("simplicial", "amd")
+    assert repeated.choice(CHOLMOD_METIS_MIN_COLS_REPEATED) == ("simplicial", "metis")
+    assert repeated.choice(big) == ("supernodal", "nesdis")
+    assert single.choice(big) == ("simplicial", "metis")  # one solve: never supernodal
 
 
 @pytest.mark.parametrize("n_possible", [50, 10**9])
