@@ -102,7 +102,9 @@ _ENTRY_POSITION = 4 * _ENTRY_HALVES + _ENTRY_RA
 DENSE_KEYS_PER_KEY = 16
 """`_unique_inverse` marks a dense table of all possible keys instead of sorting when the
 table has at most this many entries per key (plus 2**20): a few passes over the table
-beat a sort of the keys (2d_nonlinear: 13k possible keys for 2.1k given)."""
+beat a sort of the keys (2d_nonlinear: 13k possible keys for 2.1k given). The table is
+bool and the ranks come from a binary search: an int64 rank per possible key was a 10 MB
+transient on the 10⁴-measurement ladder rung."""
 
 
 def _unique_inverse(keys: np.ndarray, n_possible: int) -> tuple[np.ndarray, np.ndarray]:
@@ -110,10 +112,10 @@ def _unique_inverse(keys: np.ndarray, n_possible: int) -> tuple[np.ndarray, np.n
     if n_possible > DENSE_KEYS_PER_KEY * keys.size + 2**20:
         unique, inverse = np.unique(keys, return_inverse=True)
         return unique, inverse.reshape(-1)
-    present = np.zeros(n_possible, dtype=bool)
+    present = np.zeros(n_possible, dtype=bool)  # one byte per possible key, nothing wider
     present[keys] = True
-    rank = np.cumsum(present) - 1
-    return np.flatnonzero(present), rank[keys]
+    unique = np.flatnonzero(present)
+    return unique, np.searchsorted(unique, keys)
 
 
 @dataclass(frozen=True, eq=False)
