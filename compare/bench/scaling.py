@@ -49,6 +49,7 @@ JSON document (`ScalingReport.to_json_dict`; seconds, bytes, counts)::
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import os
@@ -763,7 +764,11 @@ PipelineStep = Callable[[Any], tuple[dict[str, float], dict[str, Any]]]
 
 def _native_pipeline(method: str) -> PipelineStep:
     from native.linear_system import build_linear_system
-    from native.solvers import solve
+    from native.solvers import solve, solver_spec
+
+    module = solver_spec(method).module
+    if module is not None:  # its library, imported before the baseline as gtsam is
+        importlib.import_module(module)
 
     def run(dataset: Any) -> tuple[dict[str, float], dict[str, Any]]:
         if dataset.model == "linear":
