@@ -42,6 +42,120 @@ def test_numbers_are_bit_identical_to_float() -> None:
     assert not bad.any(), [rows[i] for i in np.flatnonzero(bad.any(axis=1))[:3]]
 
 
+TOKENS = [
+    "0",
+    "-0",
+    "+0",
+    "0.0",
+    "-0.0",
+    ".5",
+    "-.5",
+    "5.",
+    "+1",
+    "-1",
+    "007",
+    "1.50",
+    str(2**53 - 1),
+    str(2**53),
+    str(2**53 + 1),
+    "9007199254740993.0",
+    "0.1",
+    "-0.99879",
+    "12345678",
+    "123456789",
+    "1234567890123456",
+    "12345678901234567",
+    "1.234567890123456",
+    "0.00000000000000000001",
+    "123456789012345678901234567890",
+    "1e5",
+    "1E5",
+    "1e+5",
+    "1e-5",
+    "-3.63222e-10",
+    "4e-06",
+    "1.e5",
+    ".5e1",
+    "1e0005",
+    "1e22",
+    "1e23",
+    "1e-22",
+    "1e-23",
+    "5e-324",
+    "1e308",
+    "1e400",
+    "1e-400",
+    "-1e400",
+    "2.5e-3",
+    "123456789e-30",
+    "1.7976931348623157e308",
+    "0e999",
+    "-0e-999",
+    "1e00000000001",
+    # refused by float: the per-line path names them
+    "1e",
+    "e5",
+    "-e5",
+    ".e5",
+    ".",
+    "-",
+    "+",
+    "1e5e5",
+    "1e5.3",
+    "1e+-5",
+    "1..2",
+    "1.2.3",
+    "--1",
+    "+-1",
+    "1-2",
+    "1e5-",
+    "1.5-e3",
+]
+
+
+def _float_or_none(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+@pytest.mark.parametrize("token", TOKENS)
+def test_each_token_is_float_or_refused(token: str) -> None:
+    expected = _float_or_none(token)
+    values = fast.parse_numbers(_body([f"7 1 {token} 2"]), 4, 1)
+    if expected is None:
+        assert values is None
+    else:
+        assert values is not None
+        assert values[0, 2].tobytes() == np.float64(expected).tobytes(), (values[0, 2], expected)
+        np.testing.assert_array_equal(values[0, [0, 1, 3]], [7.0, 1.0, 2.0])
+
+
+def test_all_tokens_in_one_body_are_bit_identical() -> None:
+    good = [t for t in TOKENS if _float_or_none(t) is not None]
+    values = fast.parse_numbers(_body([f"3 {t}" for t in good]), 2, 1)
+    assert values is not None
+    expected = np.array([float(t) for t in good])
+    bad = values[:, 1].view(np.int64) != expected.view(np.int64)
+    assert not bad.any(), [good[i] for i in np.flatnonzero(bad)]
+
+
+@pytest.mark.parametrize("token", ["1e2", "-1", "+1", "1.", ".1", "1.0", "1e0", "-0"])
+def test_ids_with_a_sign_dot_or_exponent_are_left_to_the_per_line_path(token: str) -> None:
+    assert fast.parse_numbers(_body(["1 2 3", f"4 {token} 5"]), 3, 2) is None
+
+
+def test_white_space_inside_lines_is_any_run_of_spaces_and_tabs() -> None:
+    body = np.frombuffer(b" 1\t2  3.5 \n\t4 5\t\t-6e1\t\n", dtype=np.uint8)
+    values = fast.parse_numbers(body, 3, 2)
+    assert values is not None
+    np.testing.assert_array_equal(values, [[1, 2, 3.5], [4, 5, -60]])
+    assert fast.parse_numbers(body[:-4].copy(), 3, 2) is None  # not newline-terminated
+    short = np.frombuffer(b" 1 2 \n 3 4 5 6\n", dtype=np.uint8)
+    assert fast.parse_numbers(short, 3, 2) is None  # 2 + 4 tokens: 6 = 2 lines * 3
+
+
 @pytest.mark.parametrize(
     "row",
     [
@@ -76,19 +190,21 @@ def test_unusual_lines_are_left_to_the_per_line_path(row: str) -> None:
         "V 1 2\n \nV 3 4\n",
         "V 1 2\n\u00e9 1\n",
         "A_TAG_OF_SEVENTEEN 1\n",
+        "V 1 2\x0b3\n",
+        "SEVENTEEN_BYTES_X\n",
     ],
-    ids=["crlf", "indented", "white_line", "non_ascii", "long_tag"],
+    ids=["crlf", "indented", "white_line", "non_ascii", "long_tag", "vertical_tab", "bare_tag"],
 )
 def test_unusual_files_are_left_to_the_per_line_path(text: str) -> None:
     assert fast.group_lines(text) is None
 
 
 def test_groups_equal_the_per_line_groups() -> None:
-    text = "# c\nB 1 2\n\nA 3\nB 4 5 6\n#x\nA_LONGER 7\nA 8"
+    text = "# c\nB 1 2\n\nA 3\nB 4 5 6\n#x\nA_LONGER 7\nA 8\nSIXTEEN_BYTES_XX\tx\nA\n"
     quick = Source("f", text)
     with mock.patch.object(lines, "group_lines", return_value=None):
         slow = Source("f", text)
-    assert list(quick.groups) == list(slow.groups) == ["B", "A", "A_LONGER"]
+    assert list(quick.groups) == list(slow.groups) == ["B", "A", "A_LONGER", "SIXTEEN_BYTES_XX"]
     for tag, group in slow.groups.items():
         np.testing.assert_array_equal(quick.groups[tag].lines, group.lines)
         assert quick.groups[tag].tokens == group.tokens

@@ -7,10 +7,11 @@ decimal number, a line with a wrong token count) makes these functions return No
 `Source` takes its per-line path, which names the line and the problem: the fast path
 never raises and never decides an error message.
 
-Numbers are converted exactly as ``float`` does (correctly rounded): a token whose decimal
-mantissa has at most 18 digits is ``m * 10^k`` with an integer ``m``; when ``m < 2^53``
-and ``|k| <= 22`` both are exact doubles and one IEEE multiplication or division rounds
-correctly (Clinger's fast path); the few other tokens go through ``float``.
+Numbers are converted exactly as ``float`` does (correctly rounded): a token is
+``m * 10^k`` with an integer mantissa ``m`` of at most 16 digits, read eight digits at a time
+from 8-byte words; when ``m < 2^53`` and ``|k| <= 22`` both are exact doubles and one IEEE
+multiplication or division rounds correctly (Clinger's fast path); the few other tokens go
+through ``float``.
 
 Reference: W. D. Clinger, "How to read floating point numbers accurately", PLDI 1990.
 """
@@ -22,14 +23,19 @@ import numpy as np
 MAX_FAST_TAG = 16
 """Longest tag [bytes] the fast grouping handles (the formats' longest is 11)."""
 
-MAX_MANTISSA_DIGITS = 18
-"""Most mantissa digits of a token converted without ``float``: ``9.99e17 < 2^63``."""
+WORD_DIGITS = 8
+"""Digits read from one 8-byte word at once; a mantissa of up to two words (16 digits) is
+converted without ``float``."""
 
 CLINGER_MAX_POWER = 22
 """Largest ``|k|`` with ``10^k`` an exact double."""
 
 _SPACE, _TAB, _NEWLINE = 32, 9, 10
 _POW10 = 10.0 ** np.arange(CLINGER_MAX_POWER + 1)
+_TAG_MASK = np.where(np.arange(MAX_FAST_TAG) < np.arange(MAX_FAST_TAG + 1)[:, None], 255, 0).astype(
+    np.uint8
+)
+"""Row ``n``: the first ``n`` bytes of a tag window kept, the others zeroed."""
 
 
 def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
@@ -44,9 +50,10 @@ def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     if not raw.endswith(b"\n"):
         raw += b"\n"
     buf = np.frombuffer(raw, dtype=np.uint8)
-    if ((buf < 32) & (buf != _TAB) & (buf != _NEWLINE)).any() or (buf >= 128).any():
-        return None  # control characters (str.splitlines breaks more lines) or non-ASCII
-    ends = np.flatnonzero(buf == _NEWLINE)
+    newline = buf == _NEWLINE
+    ends = np.flatnonzero(newline)
+    if np.count_nonzero(buf < 32) != ends.size + np.count_nonzero(buf == _TAB):
+        return None  # control characters (str.splitlines breaks more lines)
     starts = np.concatenate([[0], ends[:-1] + 1])
     blank = starts == ends
     first = buf[np.minimum(starts, buf.size - 1)]
@@ -54,20 +61,23 @@ def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     if ((first == _SPACE) | (first == _TAB))[content].any():
         return None  # an indented line (or one of white space only): the per-line path
     rows = np.flatnonzero(content)
-    is_space = (buf == _SPACE) | (buf == _TAB) | (buf == _NEWLINE)
-    breaks = np.flatnonzero(is_space)
-    tag_end = breaks[np.searchsorted(breaks, starts[rows])]
-    tag_len = tag_end - starts[rows]
-    if tag_len.size and tag_len.max() > MAX_FAST_TAG:
-        return None
-    padded = np.concatenate([buf, np.zeros(MAX_FAST_TAG, dtype=np.uint8)])
-    window = padded[starts[rows, None] + np.arange(MAX_FAST_TAG)]
-    window[np.arange(MAX_FAST_TAG) >= tag_len[:, None]] = 0
-    keys = np.ascontiguousarray(window).view(f"S{MAX_FAST_TAG}").ravel()
-    unique, first_row, inverse = np.unique(keys, return_index=True, return_inverse=True)
-    inverse = inverse.ravel()
+    if rows.size == 0:
+        return {}
+    # the tag and the byte after it; bytes past the end of the file read as newlines
+    padded = np.concatenate([buf, np.full(MAX_FAST_TAG + 1, _NEWLINE, dtype=np.uint8)])
+    window = np.lib.stride_tricks.sliding_window_view(padded, MAX_FAST_TAG + 1)[starts[rows]]
+    is_break = (window == _SPACE) | (window == _TAB) | (window == _NEWLINE)
+    tag_len = is_break.argmax(axis=1)
+    if not is_break[np.arange(rows.size), tag_len].all():
+        return None  # a tag longer than MAX_FAST_TAG
+    keys = (window[:, :MAX_FAST_TAG] & _TAG_MASK[tag_len]).view(f"S{MAX_FAST_TAG}").ravel()
+    # lines come in runs of one tag: the tags of the runs' first lines decide
+    run = np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
+    unique, first_run, run_inverse = np.unique(keys[run], return_index=True, return_inverse=True)
+    inverse = np.repeat(run_inverse.ravel(), np.diff(np.append(run, rows.size)))
+    tag_end = starts[rows] + tag_len
     groups: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for g in np.argsort(first_row, kind="stable"):
+    for g in np.argsort(first_run, kind="stable"):
         mine = np.flatnonzero(inverse == g)
         lines = rows[mine]
         if lines[-1] - lines[0] == lines.size - 1:  # one run of lines: copy it, blank the tags
@@ -84,79 +94,139 @@ def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     return groups
 
 
-_SPACE_CLASS, _DIGIT, _DOT, _SIGN, _EXPONENT, _OTHER = range(6)
-_CLASS = np.full(256, _OTHER, dtype=np.uint8)
-_CLASS[[_SPACE, _TAB, _NEWLINE]] = _SPACE_CLASS
-_CLASS[ord("0") : ord("9") + 1] = _DIGIT
-_CLASS[ord(".")] = _DOT
-_CLASS[[ord("-"), ord("+")]] = _SIGN
-_CLASS[[ord("e"), ord("E")]] = _EXPONENT
+_DOT, _MINUS, _PLUS = ord("."), ord("-"), ord("+")
+_DIGIT_BYTES = 0x0F0F0F0F0F0F0F0F
+_DIGIT_MASK = np.array(
+    [0] + [(_DIGIT_BYTES << (8 * (8 - n))) & (2**64 - 1) for n in range(1, 9)], dtype=np.uint64
+)
+"""The low nibbles of the last ``n`` bytes of a little-endian 8-byte word, ``n = 0 .. 8``."""
+_POW10_INT = 10 ** np.arange(2 * WORD_DIGITS + 1, dtype=np.uint64)
+
+
+def _eight_digits(words: np.ndarray) -> np.ndarray:
+    """The numbers (uint64) written by 8-byte little-endian ``words`` of digit values 0..9,
+    the first byte the most significant digit.
+
+    Reference: D. Lemire, "Number parsing at a gigabyte per second", Softw. Pract. Exp.
+    51(8), 2021 (``parse_eight_digits_unrolled``).
+    """
+    words = words * np.uint64(10) + (words >> np.uint64(8))
+    pairs = np.uint64(0x000000FF000000FF)
+    return (
+        (words & pairs) * np.uint64(100 + (1000000 << 32))
+        + ((words >> np.uint64(16)) & pairs) * np.uint64(1 + (10000 << 32))
+    ) >> np.uint64(32)
+
+
+def _digits(words: np.ndarray, end: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """The numbers (uint64) written by the ``count`` (0 .. 16) digits before byte ``end`` of
+    a body; ``words[j]`` is the 8-byte word of body bytes ``j - 8 .. j - 1``."""
+    out = _eight_digits(words[end] & _DIGIT_MASK[np.minimum(count, WORD_DIGITS)])
+    long = np.flatnonzero(count > WORD_DIGITS)
+    if long.size:
+        high = words[end[long] - WORD_DIGITS] & _DIGIT_MASK[count[long] - WORD_DIGITS]
+        out[long] += _eight_digits(high) * _POW10_INT[WORD_DIGITS]
+    return out
 
 
 def parse_numbers(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None:
-    """Values (k, width) of the ``k`` newline-terminated lines ``body`` (uint8), each of
-    exactly ``width`` plain decimal tokens, the first ``n_ids`` of them digits only; None
-    otherwise (the caller then names the problem).
+    """Values (k, width) of the ``k`` newline-terminated lines ``body`` (uint8, starting with
+    white space), each of exactly ``width`` decimal tokens, the first ``n_ids`` of them digits
+    only; None otherwise (the caller then names the problem).
 
-    A token is ``[sign] digits [. digits]`` (at least one digit), converted here, or one
-    with an exponent, converted by ``float`` (None if it refuses).
+    A token is ``[sign] digits [. digits] [e [sign] digits]`` (a digit before or after the
+    dot), converted here by Clinger's fast path where it applies; ``float`` converts the
+    others (None if it refuses: a misplaced sign, two dots, no digit ...).
     """
-    newlines = np.flatnonzero(body == _NEWLINE)
-    k = newlines.size
-    if k == 0:
-        return np.zeros((0, width))
-    cls = _CLASS[body]
-    if (cls == _OTHER).any():
-        return None  # letters (nan, inf, a typo): the per-line path decides
-    space = cls == _SPACE_CLASS
-    edge = np.diff(space.view(np.int8), prepend=np.int8(1), append=np.int8(1))
-    starts = np.flatnonzero(edge == -1)  # white space to token
-    ends = np.flatnonzero(edge == 1)  # token to white space (one past the token)
+    size = body.size
+    newline = body == _NEWLINE
+    k = np.count_nonzero(newline)
+    if k == 0 or not newline[-1]:
+        return np.zeros((0, width)) if size == 0 else None
+    space = (body == _SPACE) | (body == _TAB) | newline
+    digit = (body - np.uint8(ord("0"))) < 10
+    dot = body == _DOT
+    sign = (body == _MINUS) | (body == _PLUS)
+    exponent = (body | np.uint8(0x20)) == ord("e")  # e or E
+    classes = (space, digit, dot, sign, exponent)
+    if sum(np.count_nonzero(c) for c in classes) != size or not space[0]:
+        return None  # letters (nan, inf, a typo) or another byte: the per-line path decides
+    mark = dot | sign | exponent
+    edge = space[:-1] != space[1:]
+    event = np.flatnonzero(edge | mark[1:]) + 1  # token starts, token ends, marks (sorted)
+    at_edge = edge[event - 1]
+    at_space = space[event]
+    is_start = at_edge & ~at_space
+    starts = event.compress(is_start)
+    ends = event.compress(at_edge & at_space)  # one past the token
     n = starts.size
-    token = np.cumsum(edge[:-1] == -1, dtype=np.int32) - 1  # token of each byte (or the last)
-    if n != k * width or (token[newlines] != width * np.arange(1, k + 1) - 1).any():
-        return None  # a line with another token count
-    is_digit = cls == _DIGIT
-    before = np.zeros(body.size + 1, dtype=np.int32)  # digits before each byte
-    np.cumsum(is_digit, out=before[1:])
-    first_digit = before[starts]
-    n_digits = before[ends] - first_digit
+    if n != k * width:
+        return None
+    if not newline[ends[width - 1 :: width]].all():  # a line's last token not at its newline
+        found = np.searchsorted(starts, np.flatnonzero(newline))
+        if (found != width * np.arange(1, k + 1)).any():
+            return None  # a line with another token count
+    is_mark = mark[event]
+    mark_at = event.compress(is_mark)
+    mark_token = np.cumsum(is_start, dtype=np.int32).compress(is_mark) - 1
+    if n_ids and (mark_token % width < n_ids).any():
+        return None  # an id with a sign, a dot or an exponent
+    mark_byte = body[mark_at]
     special = np.zeros(n, dtype=bool)  # tokens float converts
-    exponents = np.flatnonzero(cls == _EXPONENT)
-    special[token[exponents]] = True
-    signs = np.flatnonzero(cls == _SIGN)
-    sign_token = token[signs]
-    if ((signs != starts[sign_token]) & ~special[sign_token]).any():
-        return None  # a sign inside a number
-    dots = np.flatnonzero(cls == _DOT)
-    dot_token = token[dots]
-    plain_dots = ~special[dot_token]
-    if (np.diff(dot_token[plain_dots]) == 0).any() or ((n_digits == 0) & ~special).any():
-        return None  # two dots, or no digit
-    if n_ids:
-        column = np.arange(n).reshape(k, width)[:, :n_ids].ravel()
-        odd = np.zeros(n, dtype=bool)
-        odd[sign_token] = odd[dot_token] = True
-        if (odd[column] | special[column]).any():
-            return None  # an id with a sign, a dot or an exponent
-    n_frac = np.zeros(n, dtype=np.int64)
-    n_frac[dot_token[plain_dots]] = before[ends[dot_token[plain_dots]]] - before[dots[plain_dots]]
-    long = n_digits > MAX_MANTISSA_DIGITS
-    special |= long | (n_frac > CLINGER_MAX_POWER)
-    # place of each digit in its token's mantissa (exponent digits count too: those
-    # tokens are special and their value is replaced below)
-    total = int(before[-1])
-    place = np.repeat(first_digit + n_digits - 1, n_digits)
-    place -= np.arange(total, dtype=np.int32)
-    np.minimum(place, MAX_MANTISSA_DIGITS - 1, out=place)
-    terms = (body[is_digit] - ord("0")) * _POW10.take(place)  # digit * 10^place, exact
-    has = n_digits > 0
-    mantissa = np.zeros(n)
-    mantissa[has] = np.add.reduceat(terms, first_digit[has]) if total else 0.0
-    special |= mantissa >= 2.0**53
-    values = mantissa / _POW10[np.minimum(n_frac, CLINGER_MAX_POWER)]
-    values[body[starts] == ord("-")] *= -1.0
-    for t in np.flatnonzero(special):  # exponents, long or extreme tokens: float itself
+    # where the mantissa ends: at the exponent, else at the token's end
+    is_exp = (mark_byte | np.uint8(0x20)) == ord("e")
+    exp_token, exp_at = mark_token.compress(is_exp), mark_at.compress(is_exp)
+    mantissa_end = ends.copy()
+    mantissa_end[exp_token] = exp_at
+    special[exp_token[1:][np.diff(exp_token) == 0]] = True  # two exponents
+    # where the integer digits end: at the dot, else where the mantissa ends
+    is_dot = mark_byte == _DOT
+    dot_token, dot_at = mark_token.compress(is_dot), mark_at.compress(is_dot)
+    int_end = mantissa_end.copy()
+    int_end[dot_token] = dot_at
+    special[dot_token[1:][np.diff(dot_token) == 0]] = True  # two dots
+    special[dot_token[dot_at > mantissa_end[dot_token]]] = True  # a dot in the exponent
+    is_sign = ~is_exp & ~is_dot
+    sign_token, sign_at = mark_token.compress(is_sign), mark_at.compress(is_sign)
+    leading = sign_at == starts[sign_token]
+    after_exp = sign_at == mantissa_end[sign_token] + 1
+    special[sign_token[~leading & ~after_exp]] = True  # a sign inside a number
+    signed = np.zeros(n, dtype=bool)
+    signed[sign_token[leading]] = True
+    n_int = int_end - starts - signed
+    n_frac = np.maximum(mantissa_end - int_end - 1, 0)
+    n_mantissa = n_int + n_frac
+    special |= (n_mantissa == 0) | (n_mantissa > 2 * WORD_DIGITS) | (n_int < 0)
+    np.clip(n_int, 0, 2 * WORD_DIGITS, out=n_int)
+    np.minimum(n_frac, 2 * WORD_DIGITS, out=n_frac)
+    padded = np.concatenate([np.zeros(WORD_DIGITS, dtype=np.uint8), body])
+    words = np.ndarray((size + 1,), dtype="<u8", buffer=padded, strides=(1,))
+    mantissa = _digits(words, int_end, n_int)
+    fraction = np.flatnonzero(n_frac)
+    if fraction.size:
+        mantissa[fraction] *= _POW10_INT[n_frac[fraction]]
+        mantissa[fraction] += _digits(words, mantissa_end[fraction], n_frac[fraction])
+    special |= mantissa >= np.uint64(2**53)
+    values = mantissa.astype(np.float64)
+    power = -n_frac  # the value is mantissa * 10^power
+    if exp_token.size:
+        exp_sign = np.zeros(n, dtype=bool)
+        exp_sign[sign_token[after_exp]] = True
+        n_exp = ends[exp_token] - exp_at - 1 - exp_sign[exp_token]
+        special[exp_token[(n_exp <= 0) | (n_exp > WORD_DIGITS)]] = True
+        e = _digits(words, ends[exp_token], np.clip(n_exp, 0, WORD_DIGITS)).astype(np.int64)
+        negative = body[np.minimum(exp_at + 1, size - 1)] == _MINUS
+        power[exp_token] += np.where(negative, -e, e)
+    special |= np.abs(power) > CLINGER_MAX_POWER
+    np.clip(power, -CLINGER_MAX_POWER, CLINGER_MAX_POWER, out=power)
+    up = power > 0
+    values /= _POW10[np.where(up, 0, -power)]
+    if up.any():
+        values[up] *= _POW10[power[up]]
+    minus = sign_token[leading]
+    minus = minus[body[sign_at[leading]] == _MINUS]
+    values[minus] = -values[minus]
+    for t in np.flatnonzero(special):  # long or extreme tokens, and malformed ones
         try:
             values[t] = float(body[starts[t] : ends[t]].tobytes())
         except ValueError:
