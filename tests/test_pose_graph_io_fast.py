@@ -120,6 +120,28 @@ def _float_or_none(text: str) -> float | None:
         return None
 
 
+def test_chunks_are_whole_lines(monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(7)
+    rows = [" ".join(["1", *(_random_token(rng) for _ in range(5))]) for _ in range(400)]
+    rows.append(" ".join(["2", *["-1.5e-3"] * 2000, "1", "2", "3", "4"]))  # one 16 KB line
+    width = [len(r.split()) for r in rows]
+    body = _body(rows[:-1])
+    whole = fast.parse_numbers(body, 6, 1)
+    long_line = _body(rows[-1:])
+    long_whole = fast.parse_numbers(long_line, width[-1], 1)
+    monkeypatch.setattr(fast, "CHUNK_BYTES", 100)
+    chunked = fast.parse_numbers(body, 6, 1)
+    long_chunked = fast.parse_numbers(long_line, width[-1], 1)
+    assert whole is not None
+    assert chunked is not None
+    assert chunked.tobytes() == whole.tobytes()
+    assert long_whole is not None
+    assert long_chunked is not None
+    assert long_chunked.tobytes() == long_whole.tobytes()
+    assert fast.parse_numbers(_body([*rows[:-1], "1 2 3 4 5 x"]), 6, 1) is None
+    assert fast.parse_numbers(_body([*rows[:-1], "1 2 3 4 5"]), 6, 1) is None
+
+
 @pytest.mark.parametrize("token", TOKENS)
 def test_each_token_is_float_or_refused(token: str) -> None:
     expected = _float_or_none(token)

@@ -27,6 +27,10 @@ WORD_DIGITS = 8
 """Digits read from one 8-byte word at once; a mantissa of up to two words (16 digits) is
 converted without ``float``."""
 
+CHUNK_BYTES = 1 << 17
+"""Bytes of a body converted at once (whole lines): the temporaries of one chunk stay in the
+cache, and the next chunk reuses their memory."""
+
 CLINGER_MAX_POWER = 22
 """Largest ``|k|`` with ``10^k`` an exact double."""
 
@@ -130,19 +134,48 @@ def _digits(words: np.ndarray, end: np.ndarray, count: np.ndarray) -> np.ndarray
 
 
 def parse_numbers(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None:
-    """Values (k, width) of the ``k`` newline-terminated lines ``body`` (uint8, starting with
-    white space), each of exactly ``width`` decimal tokens, the first ``n_ids`` of them digits
-    only; None otherwise (the caller then names the problem).
+    """Values (k, width) of the ``k`` newline-terminated lines ``body`` (uint8, each line
+    starting with white space, as the bytes after a tag do), each of exactly ``width``
+    decimal tokens, the first ``n_ids`` of them digits only; None otherwise (the caller then
+    names the problem).
 
     A token is ``[sign] digits [. digits] [e [sign] digits]`` (a digit before or after the
     dot), converted here by Clinger's fast path where it applies; ``float`` converts the
-    others (None if it refuses: a misplaced sign, two dots, no digit ...).
+    others (None if it refuses: a misplaced sign, two dots, no digit ...). The body is
+    converted `CHUNK_BYTES` at a time (whole lines).
     """
+    parts = []
+    lo = 0
+    while lo < body.size:
+        hi = _line_end(body, lo + CHUNK_BYTES)
+        part = _parse_chunk(body[lo:hi], width, n_ids)
+        if part is None:
+            return None
+        parts.append(part)
+        lo = hi
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.zeros((0, width))
+
+
+def _line_end(body: np.ndarray, at: int) -> int:
+    """One past the first newline of ``body`` at or after byte ``at``; else its size."""
+    step = 4096
+    while at < body.size:
+        found = np.flatnonzero(body[at : at + step] == _NEWLINE)
+        if found.size:
+            return at + int(found[0]) + 1
+        at += step
+    return body.size
+
+
+def _parse_chunk(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None:
+    """`parse_numbers` of whole lines."""
     size = body.size
     newline = body == _NEWLINE
+    if not newline[-1]:
+        return None
     k = np.count_nonzero(newline)
-    if k == 0 or not newline[-1]:
-        return np.zeros((0, width)) if size == 0 else None
     space = (body == _SPACE) | (body == _TAB) | newline
     digit = (body - np.uint8(ord("0"))) < 10
     dot = body == _DOT
