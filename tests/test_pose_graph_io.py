@@ -4,6 +4,7 @@ file:line, every supported graph round-trips."""
 from __future__ import annotations
 
 import dataclasses
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -243,3 +244,36 @@ def test_missing_file_and_unknown_format_are_one_line_errors(tmp_path: Path) -> 
         io.read(tmp_path / "missing.g2o")
     with pytest.raises(PoseGraphError, match="unknown format 'sba'; choose one of g2o"):
         read_text(G2O, fmt="sba")
+
+
+@pytest.mark.parametrize("first", [0, 3])
+def test_vertex_ids_with_gaps_or_an_offset_are_indexed_and_checked(first: int) -> None:
+    ids = [first, first + 2, first + 5] if first == 0 else [first, first + 1, first + 2]
+    vertices = "".join(f"VERTEX_SE2 {v} {k} 0 0\n" for k, v in enumerate(ids))
+    edges = "".join(f"EDGE_SE2 {i} {j} 1 0 0 1 0 0 1 0 1\n" for i, j in pairwise(ids))
+    g = read_text(vertices + edges)
+    np.testing.assert_array_equal(g.pose_ids, ids)
+    np.testing.assert_array_equal(g.relative_pose.i, [0, 1])
+    np.testing.assert_array_equal(g.relative_pose.j, [1, 2])
+    for missing in [1, 3, 6] if first == 0 else [2, 6]:
+        bad = edges + f"EDGE_SE2 {ids[0]} {missing} 1 0 0 1 0 0 1 0 1\n"
+        with pytest.raises(
+            PoseGraphError, match=f":6: EDGE_SE2 refers to undefined pose vertex {missing}$"
+        ):
+            read_text(vertices + bad)
+
+
+@pytest.mark.parametrize(
+    ("information", "positive"),
+    [("1 0.6 0.6 1 0.6 1", True), ("1 1 0 1 0 1", False), ("1 0.6 0.6 1 0.6 -1", False)],
+    ids=["gershgorin_inconclusive", "singular", "indefinite"],
+)
+def test_information_is_checked_beyond_the_gershgorin_bound(
+    information: str, positive: bool
+) -> None:
+    text = _replace(5, f"EDGE_SE2 0 1 1 0 0.1 {information}")
+    if positive:
+        assert read_text(text).relative_pose.size == 2
+    else:
+        with pytest.raises(PoseGraphError, match=":5: EDGE_SE2 information matrix is not positive"):
+            read_text(text)

@@ -6,6 +6,7 @@ never observed, connectivity).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import reduce
 from pathlib import Path
 
 import numpy as np
@@ -99,12 +100,17 @@ def _check_positive_definite(source: Source, edges: Edges) -> None:
     if not edges.z.shape[0]:
         return
     info = edges.information
-    scale = np.abs(info).max(axis=(1, 2))
+    dim = info.shape[1]
+    magnitude = np.abs(info)
+    # per entry, not numpy's reductions over the small axes (several times slower)
+    scale = reduce(np.maximum, [magnitude[:, r, s] for r in range(dim) for s in range(dim)])
     # Gershgorin: every eigenvalue is >= a_ii - sum_j!=i |a_ij| for some i, so where that
     # bound clears the threshold the matrix passes; eigvalsh decides only the others
-    diagonal = np.diagonal(info, axis1=1, axis2=2)
-    radius = np.abs(info).sum(axis=2) - np.abs(diagonal)
-    doubtful = np.flatnonzero(~((diagonal - radius).min(axis=1) > 1e-12 * scale))
+    bound = reduce(
+        np.minimum,
+        [info[:, r, r] - sum(magnitude[:, r, s] for s in range(dim) if s != r) for r in range(dim)],
+    )
+    doubtful = np.flatnonzero(~(bound > 1e-12 * scale))
     if not doubtful.size:
         return
     smallest = np.full(scale.shape, np.inf)
@@ -124,10 +130,14 @@ def _index(
 ) -> np.ndarray:
     """Indices of ``edges.ids[:, col]`` in the sorted ``known``; raises on an unknown id."""
     wanted = edges.ids[:, col]
-    pos = np.searchsorted(known, wanted)
     if known.size == 0:
+        pos = np.zeros(wanted.shape, dtype=np.int64)
         ok = np.zeros(wanted.shape, dtype=bool)
+    elif known[-1] - known[0] == known.size - 1:  # consecutive ids (most files): no search
+        pos = wanted - known[0]
+        ok = (pos >= 0) & (pos < known.size)
     else:
+        pos = np.searchsorted(known, wanted)
         ok = (pos < known.size) & (known[np.minimum(pos, known.size - 1)] == wanted)
     if not ok.all():
         k = int(np.flatnonzero(~ok)[0])
