@@ -232,6 +232,18 @@ def test_groups_equal_the_per_line_groups() -> None:
         assert quick.groups[tag].tokens == group.tokens
 
 
+@pytest.mark.parametrize("n_tags", [2, 300], ids=["two", "more_than_a_byte"])
+def test_interleaved_groups_equal_the_per_line_groups(n_tags: int) -> None:
+    text = "".join(f"T{k % n_tags} {k} {k}.5\n\n# {k}\n" for k in range(2 * n_tags + 1))
+    quick = Source("f", text)
+    with mock.patch.object(lines, "group_lines", return_value=None):
+        slow = Source("f", text)
+    assert list(quick.groups) == list(slow.groups)
+    for tag, group in slow.groups.items():
+        np.testing.assert_array_equal(quick.groups[tag].lines, group.lines)
+        assert quick.groups[tag].tokens == group.tokens
+
+
 @pytest.mark.parametrize(
     "line",
     [

@@ -81,6 +81,7 @@ def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     inverse = np.repeat(run_inverse.ravel(), np.diff(np.append(run, rows.size)))
     tag_end = starts[rows] + tag_len
     groups: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    labels = None
     for g in np.argsort(first_run, kind="stable"):
         mine = np.flatnonzero(inverse == g)
         lines = rows[mine]
@@ -89,13 +90,33 @@ def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
             body = buf[lo : ends[lines[-1]] + 1].copy()
             width = int(tag_len[mine[0]])
             body[(starts[lines[1:], None] - lo + np.arange(width)).ravel()] = _SPACE
-        else:  # interleaved with other tags: gather each line's bytes after its tag
-            lo, hi = tag_end[mine], ends[lines] + 1
-            lengths = hi - lo
-            offsets = np.repeat(lo - (np.cumsum(lengths) - lengths), lengths)
-            body = buf[np.arange(int(lengths.sum())) + offsets]
+        else:  # interleaved with other tags: the bytes labelled with this group
+            if labels is None:
+                labels = _byte_groups(starts, ends, rows, tag_end, inverse, unique.size)
+            body = buf.compress(labels == g)
         groups[unique[g].decode("ascii")] = (lines + 1, body)
     return groups
+
+
+def _byte_groups(
+    starts: np.ndarray,
+    ends: np.ndarray,
+    rows: np.ndarray,
+    tag_end: np.ndarray,
+    group: np.ndarray,
+    n_groups: int,
+) -> np.ndarray:
+    """Per byte of the file: the group of its line's bytes after the tag (up to the
+    newline), ``n_groups`` for tags and skipped lines; from the line ``starts`` and
+    ``ends`` (newlines) of all lines, and ``tag_end`` and ``group`` of the ``rows`` read."""
+    split = ends + 1  # a skipped line is tag only
+    split[rows] = tag_end
+    code = np.full(2 * starts.size, n_groups, dtype=np.uint8 if n_groups < 255 else np.int64)
+    code[2 * rows + 1] = group
+    lengths = np.empty(2 * starts.size, dtype=np.int64)
+    lengths[0::2] = split - starts
+    lengths[1::2] = ends + 1 - split
+    return np.repeat(code, lengths)
 
 
 _DOT, _MINUS, _PLUS = ord("."), ord("-"), ord("+")
