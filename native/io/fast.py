@@ -82,7 +82,7 @@ def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     tag_end = starts[rows] + tag_len
     groups: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     labels = None
-    for g in np.argsort(first_run, kind="stable"):
+    for g in np.argsort(first_run, kind="stable").tolist():
         mine = np.flatnonzero(inverse == g)
         lines = rows[mine]
         if lines[-1] - lines[0] == lines.size - 1:  # one run of lines: copy it, blank the tags
@@ -93,7 +93,7 @@ def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
         else:  # interleaved with other tags: the bytes labelled with this group
             if labels is None:
                 labels = _byte_groups(starts, ends, rows, tag_end, inverse, unique.size)
-            body = buf.compress(labels == g)
+            body = buf[labels == g]  # long runs: faster than compress, no index array
         groups[unique[g].decode("ascii")] = (lines + 1, body)
     return groups
 
@@ -120,6 +120,16 @@ def _byte_groups(
 
 
 _DOT, _MINUS, _PLUS = ord("."), ord("-"), ord("+")
+_SPACE_CLASS, _NEWLINE_CLASS, _DOT_CLASS, _SIGN_CLASS, _EXP_CLASS, _OTHER_CLASS = range(1, 7)
+_CLASS = np.full(256, _OTHER_CLASS, dtype=np.uint8)
+"""Class of each byte: 0 for a digit, then blank, newline, dot, sign, exponent, other (the
+marks dot, sign and exponent last, so that ``>= _DOT_CLASS`` finds them)."""
+_CLASS[ord("0") : ord("9") + 1] = 0
+_CLASS[[_SPACE, _TAB]] = _SPACE_CLASS
+_CLASS[_NEWLINE] = _NEWLINE_CLASS
+_CLASS[_DOT] = _DOT_CLASS
+_CLASS[[_MINUS, _PLUS]] = _SIGN_CLASS
+_CLASS[[ord("e"), ord("E")]] = _EXP_CLASS
 _DIGIT_BYTES = 0x0F0F0F0F0F0F0F0F
 _DIGIT_MASK = np.array(
     [0] + [(_DIGIT_BYTES << (8 * (8 - n))) & (2**64 - 1) for n in range(1, 9)], dtype=np.uint64
@@ -193,19 +203,13 @@ def _line_end(body: np.ndarray, at: int) -> int:
 def _parse_chunk(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None:
     """`parse_numbers` of whole lines."""
     size = body.size
-    newline = body == _NEWLINE
-    if not newline[-1]:
-        return None
-    k = np.count_nonzero(newline)
-    space = (body == _SPACE) | (body == _TAB) | newline
-    digit = (body - np.uint8(ord("0"))) < 10
-    dot = body == _DOT
-    sign = (body == _MINUS) | (body == _PLUS)
-    exponent = (body | np.uint8(0x20)) == ord("e")  # e or E
-    classes = (space, digit, dot, sign, exponent)
-    if sum(np.count_nonzero(c) for c in classes) != size or not space[0]:
+    cls = _CLASS.take(body)
+    if cls[-1] != _NEWLINE_CLASS or cls[0] > _NEWLINE_CLASS or cls.max() > _EXP_CLASS:
         return None  # letters (nan, inf, a typo) or another byte: the per-line path decides
-    mark = dot | sign | exponent
+    newline = cls == _NEWLINE_CLASS
+    k = np.count_nonzero(newline)
+    space = (cls - np.uint8(_SPACE_CLASS)) < 2  # blank or newline
+    mark = cls >= _DOT_CLASS
     edge = space[:-1] != space[1:]
     event = np.flatnonzero(edge | mark[1:]) + 1  # token starts, token ends, marks (sorted)
     at_edge = edge[event - 1]
@@ -225,32 +229,41 @@ def _parse_chunk(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None:
     mark_token = np.cumsum(is_start, dtype=np.int32).compress(is_mark) - 1
     if n_ids and (mark_token % width < n_ids).any():
         return None  # an id with a sign, a dot or an exponent
-    mark_byte = body[mark_at]
+    mark_cls = cls[mark_at]
     special = np.zeros(n, dtype=bool)  # tokens float converts
     # where the mantissa ends: at the exponent, else at the token's end
-    is_exp = (mark_byte | np.uint8(0x20)) == ord("e")
+    is_exp = mark_cls == _EXP_CLASS
     exp_token, exp_at = mark_token.compress(is_exp), mark_at.compress(is_exp)
-    mantissa_end = ends.copy()
-    mantissa_end[exp_token] = exp_at
-    special[exp_token[1:][np.diff(exp_token) == 0]] = True  # two exponents
+    if exp_token.size:
+        mantissa_end = ends.copy()
+        mantissa_end[exp_token] = exp_at
+        special[exp_token[1:][np.diff(exp_token) == 0]] = True  # two exponents
+    else:
+        mantissa_end = ends
     # where the integer digits end: at the dot, else where the mantissa ends
-    is_dot = mark_byte == _DOT
+    is_dot = mark_cls == _DOT_CLASS
     dot_token, dot_at = mark_token.compress(is_dot), mark_at.compress(is_dot)
     int_end = mantissa_end.copy()
     int_end[dot_token] = dot_at
     special[dot_token[1:][np.diff(dot_token) == 0]] = True  # two dots
-    special[dot_token[dot_at > mantissa_end[dot_token]]] = True  # a dot in the exponent
-    is_sign = ~is_exp & ~is_dot
+    is_sign = mark_cls == _SIGN_CLASS
     sign_token, sign_at = mark_token.compress(is_sign), mark_at.compress(is_sign)
     leading = sign_at == starts[sign_token]
-    after_exp = sign_at == mantissa_end[sign_token] + 1
-    special[sign_token[~leading & ~after_exp]] = True  # a sign inside a number
+    if exp_token.size:
+        special[dot_token[dot_at > mantissa_end[dot_token]]] = True  # a dot in the exponent
+        after_exp = sign_at == mantissa_end[sign_token] + 1
+        special[sign_token[~leading & ~after_exp]] = True  # a sign inside a number
+    else:
+        special[sign_token[~leading]] = True
     signed = np.zeros(n, dtype=bool)
     signed[sign_token[leading]] = True
     n_int = int_end - starts - signed
-    n_frac = np.maximum(mantissa_end - int_end - 1, 0)
+    n_frac = mantissa_end - int_end
+    n_frac -= 1
+    np.maximum(n_frac, 0, out=n_frac)
     n_mantissa = n_int + n_frac
-    special |= (n_mantissa == 0) | (n_mantissa > 2 * WORD_DIGITS) | (n_int < 0)
+    special |= (n_mantissa - 1).astype(np.uint64) >= 2 * WORD_DIGITS  # none, or too many
+    special |= n_int < 0
     np.clip(n_int, 0, 2 * WORD_DIGITS, out=n_int)
     np.minimum(n_frac, 2 * WORD_DIGITS, out=n_frac)
     padded = np.concatenate([np.zeros(WORD_DIGITS, dtype=np.uint8), body])
@@ -262,21 +275,22 @@ def _parse_chunk(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None:
         mantissa[fraction] += _digits(words, mantissa_end[fraction], n_frac[fraction])
     special |= mantissa >= np.uint64(2**53)
     values = mantissa.astype(np.float64)
-    power = -n_frac  # the value is mantissa * 10^power
     if exp_token.size:
+        power = -n_frac  # the value is mantissa * 10^power
         exp_sign = np.zeros(n, dtype=bool)
         exp_sign[sign_token[after_exp]] = True
         n_exp = ends[exp_token] - exp_at - 1 - exp_sign[exp_token]
         special[exp_token[(n_exp <= 0) | (n_exp > WORD_DIGITS)]] = True
         e = _digits(words, ends[exp_token], np.clip(n_exp, 0, WORD_DIGITS)).astype(np.int64)
-        negative = body[np.minimum(exp_at + 1, size - 1)] == _MINUS
-        power[exp_token] += np.where(negative, -e, e)
-    special |= np.abs(power) > CLINGER_MAX_POWER
-    np.clip(power, -CLINGER_MAX_POWER, CLINGER_MAX_POWER, out=power)
-    up = power > 0
-    values /= _POW10[np.where(up, 0, -power)]
-    if up.any():
+        power[exp_token] += np.where(body[exp_at + 1] == _MINUS, -e, e)
+        special |= np.abs(power) > CLINGER_MAX_POWER
+        np.clip(power, -CLINGER_MAX_POWER, CLINGER_MAX_POWER, out=power)
+        up = power > 0
+        values /= _POW10[np.where(up, 0, -power)]
         values[up] *= _POW10[power[up]]
+    else:
+        special |= n_frac > CLINGER_MAX_POWER
+        values /= _POW10.take(np.minimum(n_frac, CLINGER_MAX_POWER))
     minus = sign_token[leading]
     minus = minus[body[sign_at[leading]] == _MINUS]
     values[minus] = -values[minus]
