@@ -4,6 +4,7 @@ for anything unusual, so that every message stays the per-line path's."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from unittest import mock
 
 import numpy as np
@@ -218,7 +219,7 @@ def test_unusual_lines_are_left_to_the_per_line_path(row: str) -> None:
     ids=["crlf", "indented", "white_line", "non_ascii", "long_tag", "vertical_tab", "bare_tag"],
 )
 def test_unusual_files_are_left_to_the_per_line_path(text: str) -> None:
-    assert fast.group_lines(text) is None
+    assert fast.group_lines(text.encode()) is None
 
 
 def test_groups_equal_the_per_line_groups() -> None:
@@ -269,3 +270,38 @@ def test_messages_are_the_per_line_paths(line: str) -> None:
     print(quick.value)
     assert str(quick.value) == str(slow.value)
     assert str(quick.value).startswith("f.g2o:4: ")
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n", "\r"], ids=["lf", "crlf", "cr"])
+def test_files_read_as_text_mode_reads_them(newline: str, tmp_path: Path) -> None:
+    text = "# c\nVERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n"
+    path = tmp_path / "f.g2o"
+    path.write_bytes(text.replace("\n", newline).encode())
+    read = Source(path)
+    assert all(group.body is not None for group in read.groups.values()), "the fast path"
+    with mock.patch.object(lines, "group_lines", return_value=None):
+        slow = Source(path, path.read_text(encoding="utf-8"))
+    assert list(read.groups) == list(slow.groups)
+    for tag, group in slow.groups.items():
+        np.testing.assert_array_equal(read.groups[tag].lines, group.lines)
+        assert read.groups[tag].tokens == group.tokens
+
+
+def test_non_ascii_files_take_the_per_line_path(tmp_path: Path) -> None:
+    path = tmp_path / "f.g2o"
+    path.write_bytes("# caf\u00e9\r\nVERTEX_SE2 0 0 0 0\r\n".encode())
+    group = Source(path).groups["VERTEX_SE2"]
+    assert group.body is None
+    np.testing.assert_array_equal(group.lines, [2])
+    assert group.tokens == [["0", "0", "0", "0"]]
+    assert Source("f", "V 1\ud800\n").groups["V"].tokens == [["1\ud800"]]
+
+
+def test_undecodable_files_are_named_as_read_text_names_them(tmp_path: Path) -> None:
+    path = tmp_path / "f.g2o"
+    path.write_bytes(b"VERTEX_SE2 0 0 0 0\r\n\xff\n")
+    with pytest.raises(UnicodeDecodeError) as decoding:
+        path.read_text(encoding="utf-8")
+    with pytest.raises(PoseGraphError) as reading:
+        Source(path)
+    assert str(reading.value) == f"{path}: cannot read: {decoding.value}"

@@ -42,21 +42,22 @@ _TAG_MASK = np.where(np.arange(MAX_FAST_TAG) < np.arange(MAX_FAST_TAG + 1)[:, No
 """Row ``n``: the first ``n`` bytes of a tag window kept, the others zeroed."""
 
 
-def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
-    """Lines grouped by tag: per tag (in order of first appearance), the 1-based line
-    numbers (k,) and the bytes after the tag of those lines, each line ending in a newline
-    (uint8); None where the file is not plain (module docstring). Blank lines and lines
-    starting with ``#`` are skipped."""
-    try:
-        raw = text.encode("ascii")
-    except UnicodeEncodeError:
+def group_lines(data: bytes) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
+    """Lines of the file ``data`` grouped by tag: per tag (in order of first appearance),
+    the 1-based line numbers (k,) and the bytes after the tag of those lines, each line
+    ending in a newline (uint8); None where the file is not plain (module docstring). Blank
+    lines and lines starting with ``#`` are skipped."""
+    if not data.isascii():
         return None
-    if not raw.endswith(b"\n"):
-        raw += b"\n"
-    buf = np.frombuffer(raw, dtype=np.uint8)
+    size = len(data) + (not data.endswith(b"\n"))
+    # the file, newline-terminated, then newlines that tag windows may read past its end
+    padded = np.full(size + MAX_FAST_TAG + 1, _NEWLINE, dtype=np.uint8)
+    padded[: len(data)] = np.frombuffer(data, dtype=np.uint8)
+    buf = padded[:size]
     newline = buf == _NEWLINE
     ends = np.flatnonzero(newline)
-    if np.count_nonzero(buf < 32) != ends.size + np.count_nonzero(buf == _TAB):
+    control = np.count_nonzero(buf < 32) - ends.size
+    if control and control != np.count_nonzero(buf == _TAB):
         return None  # control characters (str.splitlines breaks more lines)
     starts = np.concatenate([[0], ends[:-1] + 1])
     blank = starts == ends
@@ -67,8 +68,7 @@ def group_lines(text: str) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     rows = np.flatnonzero(content)
     if rows.size == 0:
         return {}
-    # the tag and the byte after it; bytes past the end of the file read as newlines
-    padded = np.concatenate([buf, np.full(MAX_FAST_TAG + 1, _NEWLINE, dtype=np.uint8)])
+    # the tag and the byte after it
     window = np.lib.stride_tricks.sliding_window_view(padded, MAX_FAST_TAG + 1)[starts[rows]]
     is_break = (window == _SPACE) | (window == _TAB) | (window == _NEWLINE)
     tag_len = is_break.argmax(axis=1)

@@ -53,17 +53,27 @@ class Source:
 
     def __init__(self, path: str | Path, text: str | None = None) -> None:
         self.path = Path(path)
+        data: bytes | None = None  # ASCII, for the fast path
         if text is None:
             try:
-                text = self.path.read_text(encoding="utf-8")
-            except (OSError, UnicodeDecodeError) as exc:
+                data = self.path.read_bytes()
+            except OSError as exc:
                 raise PoseGraphError(f"{self.path}: cannot read: {exc}") from exc
-        fast = group_lines(text)
+            if not data.isascii():
+                text, data = self._decoded(data), None
+        elif text.isascii():
+            data = text.encode("ascii")
+        if data is not None and b"\r" in data:  # line ends as text mode reads them
+            data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+        fast = group_lines(data) if data is not None else None
         if fast is not None:
             self.groups = {
                 tag: TagLines(tag, numbers, body=body) for tag, (numbers, body) in fast.items()
             }
             return
+        if text is None:
+            assert data is not None
+            text = data.decode("ascii")
         groups: dict[str, tuple[list[int], list[list[str]]]] = {}
         for number, line in enumerate(text.splitlines(), start=1):
             parts = line.split()
@@ -76,6 +86,14 @@ class Source:
             tag: TagLines(tag, np.asarray(numbers, dtype=np.int64), split=tokens)
             for tag, (numbers, tokens) in groups.items()
         }
+
+    def _decoded(self, data: bytes) -> str:
+        """``data`` as UTF-8 text; raises ``cannot read`` with the decoder's message (as
+        ``Path.read_text`` would)."""
+        try:
+            return data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise PoseGraphError(f"{self.path}: cannot read: {exc}") from exc
 
     def error(self, line: int, message: str) -> PoseGraphError:
         """``PoseGraphError('<path>:<line>: <message>')``."""
