@@ -50,14 +50,16 @@ def group_lines(data: bytes) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     if not data.isascii():
         return None
     size = len(data) + (not data.endswith(b"\n"))
-    # the file, newline-terminated, then newlines that tag windows may read past its end
-    padded = np.full(size + MAX_FAST_TAG + 1, _NEWLINE, dtype=np.uint8)
+    # the file, newline-terminated, then newlines that tag windows may read past its end;
+    # one writable copy, of which the bodies are views (fresh memory is what costs most)
+    padded = np.empty(size + MAX_FAST_TAG + 1, dtype=np.uint8)
     padded[: len(data)] = np.frombuffer(data, dtype=np.uint8)
+    padded[len(data) :] = _NEWLINE
     buf = padded[:size]
-    newline = buf == _NEWLINE
-    ends = np.flatnonzero(newline)
-    control = np.count_nonzero(buf < 32) - ends.size
-    if control and control != np.count_nonzero(buf == _TAB):
+    flags = buf < 32
+    n_control = np.count_nonzero(flags)
+    ends = np.flatnonzero(np.equal(buf, _NEWLINE, out=flags))
+    if n_control != ends.size and n_control - ends.size != np.count_nonzero(buf == _TAB):
         return None  # control characters (str.splitlines breaks more lines)
     starts = np.concatenate([[0], ends[:-1] + 1])
     blank = starts == ends
@@ -70,7 +72,7 @@ def group_lines(data: bytes) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
         return {}
     # the tag and the byte after it
     window = np.lib.stride_tricks.sliding_window_view(padded, MAX_FAST_TAG + 1)[starts[rows]]
-    is_break = (window == _SPACE) | (window == _TAB) | (window == _NEWLINE)
+    is_break = window <= _SPACE  # blank or newline: the other control bytes are refused
     tag_len = is_break.argmax(axis=1)
     if not is_break[np.arange(rows.size), tag_len].all():
         return None  # a tag longer than MAX_FAST_TAG
@@ -85,11 +87,12 @@ def group_lines(data: bytes) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     for g in np.argsort(first_run, kind="stable").tolist():
         mine = np.flatnonzero(inverse == g)
         lines = rows[mine]
-        if lines[-1] - lines[0] == lines.size - 1:  # one run of lines: copy it, blank the tags
-            lo = tag_end[mine[0]]
-            body = buf[lo : ends[lines[-1]] + 1].copy()
-            width = int(tag_len[mine[0]])
-            body[(starts[lines[1:], None] - lo + np.arange(width)).ravel()] = _SPACE
+        if lines[-1] - lines[0] == lines.size - 1:  # one run of lines: blank its tags
+            body = buf[tag_end[mine[0]] : ends[lines[-1]] + 1]
+            tag = starts[lines[1:]]
+            for _ in range(int(tag_len[mine[0]])):
+                buf[tag] = _SPACE
+                tag += 1
         else:  # interleaved with other tags: the bytes labelled with this group
             if labels is None:
                 labels = _byte_groups(starts, ends, rows, tag_end, inverse, unique.size)
