@@ -14,6 +14,7 @@ from public_data import data_path, spec
 
 from native import io
 from native.dataset import DatasetError
+from native.io.build import symmetric
 from native.pose_graph import FactorTable, PoseGraph, PoseGraphError
 
 G2O = """\
@@ -277,3 +278,11 @@ def test_information_is_checked_beyond_the_gershgorin_bound(
     else:
         with pytest.raises(PoseGraphError, match=":5: EDGE_SE2 information matrix is not positive"):
             read_text(text)
+
+
+def test_symmetric_mirrors_the_named_entries_and_zeroes_the_others() -> None:
+    upper = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    full = symmetric(upper, ((0, 0), (0, 1), (1, 1)), 2)
+    np.testing.assert_array_equal(full, [[[1, 2], [2, 3]], [[4, 5], [5, 6]]])
+    diagonal = symmetric(upper[:, [0, 2]], ((0, 0), (2, 2)), 3)
+    np.testing.assert_array_equal(diagonal, [np.diag([1.0, 0, 3]), np.diag([4.0, 0, 6])])

@@ -74,11 +74,12 @@ class Records:
 def symmetric(upper: np.ndarray, order: tuple[tuple[int, int], ...], dim: int) -> np.ndarray:
     """Symmetric (k, dim, dim) matrices from ``upper (k, n)`` whose column ``c`` is entry
     ``order[c]`` (and its mirror)."""
-    out = np.zeros((upper.shape[0], dim, dim))
+    source = np.full(dim * dim, upper.shape[1])  # entries no column names: zero
     for c, (r, s) in enumerate(order):
-        out[:, r, s] = upper[:, c]
-        out[:, s, r] = upper[:, c]
-    return out
+        source[r * dim + s] = source[s * dim + r] = c
+    if (source == upper.shape[1]).any():
+        upper = np.column_stack([upper, np.zeros(upper.shape[0])])
+    return upper[:, source].reshape(-1, dim, dim)  # one gather, not dim^2 strided writes
 
 
 def _check_duplicates(source: Source, vertices: list[Vertices]) -> None:

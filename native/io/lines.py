@@ -139,10 +139,9 @@ class Source:
             row = int(np.argwhere(too_big)[0, 0])
             raise self.error(int(group.lines[row]), f"{tag} id beyond {MAX_ID}: not a sane id")
         ids = table[:, :n_ids].astype(np.int64)
-        values = table[:, n_ids:].copy()
-        bad = ~np.isfinite(values)
-        if bad.any():
-            row, col = np.argwhere(bad)[0]
+        values = table[:, n_ids:]  # a view of this call's own table
+        if not np.isfinite(values).all():
+            row, col = np.argwhere(~np.isfinite(values))[0]
             raise self.error(
                 int(group.lines[row]),
                 f"{tag} value {group.tokens[row][n_ids + col]} is not finite",
@@ -195,6 +194,9 @@ class Source:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`table` of several synonymous tags, concatenated in line order."""
         parts = [self.table(tag, n_ids, n_values) for tag in tags]
+        present = [p for p in parts if p[2].size]
+        if len(present) == 1:  # one tag of the file: already in line order
+            return present[0]
         ids = np.concatenate([p[0] for p in parts])
         values = np.concatenate([p[1] for p in parts])
         lines = np.concatenate([p[2] for p in parts])
