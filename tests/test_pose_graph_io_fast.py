@@ -94,6 +94,8 @@ TOKENS = [
     "-0e-999",
     "1e00000000001",
     # refused by float: the per-line path names them
+    "e",
+    "E",
     "1e",
     "e5",
     "-e5",

@@ -27,9 +27,11 @@ WORD_DIGITS = 8
 """Digits read from one 8-byte word at once; a mantissa of up to two words (16 digits) is
 converted without ``float``."""
 
-CHUNK_BYTES = 1 << 17
+CHUNK_BYTES = 96 * 1024
 """Bytes of a body converted at once (whole lines): the temporaries of one chunk stay in the
-cache, and the next chunk reuses their memory."""
+cache, and the next chunk reuses their memory. Larger chunks cost less Python per byte, but
+past about this size their temporaries are handed back to the system and faulted in again
+for the next chunk (glibc's allocator), which costs more."""
 
 CLINGER_MAX_POWER = 22
 """Largest ``|k|`` with ``10^k`` an exact double."""
@@ -178,18 +180,15 @@ def parse_numbers(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None
     others (None if it refuses: a misplaced sign, two dots, no digit ...). The body is
     converted `CHUNK_BYTES` at a time (whole lines).
     """
-    parts = []
-    lo = 0
+    out = np.empty((np.count_nonzero(body == _NEWLINE), width))
+    lo = row = 0
     while lo < body.size:
         hi = _line_end(body, lo + CHUNK_BYTES)
-        part = _parse_chunk(body[lo:hi], width, n_ids)
-        if part is None:
+        rows = _parse_chunk(body[lo:hi], width, n_ids, out[row:])
+        if rows is None:
             return None
-        parts.append(part)
-        lo = hi
-    if len(parts) == 1:
-        return parts[0]
-    return np.concatenate(parts) if parts else np.zeros((0, width))
+        lo, row = hi, row + rows
+    return out
 
 
 def _line_end(body: np.ndarray, at: int) -> int:
@@ -203,23 +202,16 @@ def _line_end(body: np.ndarray, at: int) -> int:
     return body.size
 
 
-def _parse_chunk(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None:
-    """`parse_numbers` of whole lines."""
-    size = body.size
+def _parse_chunk(body: np.ndarray, width: int, n_ids: int, out: np.ndarray) -> int | None:
+    """`parse_numbers` of whole lines, into the first rows of ``out``; how many lines."""
     cls = _CLASS.take(body)
     if cls[-1] != _NEWLINE_CLASS or cls[0] > _NEWLINE_CLASS or cls.max() > _EXP_CLASS:
         return None  # letters (nan, inf, a typo) or another byte: the per-line path decides
     newline = cls == _NEWLINE_CLASS
-    k = np.count_nonzero(newline)
+    k = int(np.count_nonzero(newline))
     space = (cls - np.uint8(_SPACE_CLASS)) < 2  # blank or newline
-    mark = cls >= _DOT_CLASS
-    edge = space[:-1] != space[1:]
-    event = np.flatnonzero(edge | mark[1:]) + 1  # token starts, token ends, marks (sorted)
-    at_edge = edge[event - 1]
-    at_space = space[event]
-    is_start = at_edge & ~at_space
-    starts = event.compress(is_start)
-    ends = event.compress(at_edge & at_space)  # one past the token
+    edges = np.flatnonzero(space[:-1] != space[1:]) + 1  # white space to token and back
+    starts, ends = edges[0::2], edges[1::2]  # ends: one past the token
     n = starts.size
     if n != k * width:
         return None
@@ -227,11 +219,37 @@ def _parse_chunk(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None:
         found = np.searchsorted(starts, np.flatnonzero(newline))
         if (found != width * np.arange(1, k + 1)).any():
             return None  # a line with another token count
-    is_mark = mark[event]
-    mark_at = event.compress(is_mark)
-    mark_token = np.cumsum(is_start, dtype=np.int32).compress(is_mark) - 1
-    if n_ids and (mark_token % width < n_ids).any():
-        return None  # an id with a sign, a dot or an exponent
+    values = out[:k].reshape(n)
+    short = (ends - starts) == 1  # one byte: a digit (w10000's "0" and "1") or refused
+    one = starts[short]
+    if (cls[one] != 0).any():
+        return None  # a lone sign, dot or e
+    values[short] = body[one] - np.uint8(ord("0"))
+    longer = np.flatnonzero(~short)
+    if longer.size:
+        mark_at = np.flatnonzero(cls >= _DOT_CLASS)
+        first, last = starts[longer], ends[longer]
+        mark_token = np.searchsorted(first, mark_at, "right") - 1  # among the longer ones
+        if n_ids and (longer[mark_token] % width < n_ids).any():
+            return None  # an id with a sign, a dot or an exponent
+        converted = _convert(body, cls, first, last, mark_at, mark_token)
+        if converted is None:
+            return None
+        values[longer] = converted
+    return k
+
+
+def _convert(
+    body: np.ndarray,
+    cls: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    mark_at: np.ndarray,
+    mark_token: np.ndarray,
+) -> np.ndarray | None:
+    """Values (n,) of the tokens ``body[starts:ends]``, whose marks (signs, dots, exponents)
+    are at ``mark_at`` in tokens ``mark_token``; None if ``float`` refuses one."""
+    n = starts.size
     mark_cls = cls[mark_at]
     special = np.zeros(n, dtype=bool)  # tokens float converts
     # where the mantissa ends: at the exponent, else at the token's end
@@ -270,7 +288,7 @@ def _parse_chunk(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None:
     np.clip(n_int, 0, 2 * WORD_DIGITS, out=n_int)
     np.minimum(n_frac, 2 * WORD_DIGITS, out=n_frac)
     padded = np.concatenate([np.zeros(WORD_DIGITS, dtype=np.uint8), body])
-    words = np.ndarray((size + 1,), dtype="<u8", buffer=padded, strides=(1,))
+    words = np.ndarray((body.size + 1,), dtype="<u8", buffer=padded, strides=(1,))
     mantissa = _digits(words, int_end, n_int)
     fraction = np.flatnonzero(n_frac)
     if fraction.size:
@@ -302,4 +320,4 @@ def _parse_chunk(body: np.ndarray, width: int, n_ids: int) -> np.ndarray | None:
             values[t] = float(body[starts[t] : ends[t]].tobytes())
         except ValueError:
             return None
-    return values.reshape(k, width)
+    return values
