@@ -5,13 +5,15 @@ Anything else (a carriage return or another line break ``str.splitlines`` knows,
 text, indented lines, a tag longer than `MAX_FAST_TAG` bytes, a token that is not a plain
 decimal number, a line with a wrong token count) makes these functions return None, and
 `Source` takes its per-line path, which names the line and the problem: the fast path
-never raises and never decides an error message.
+never raises and never decides an error message. (`Source` translates CR and CRLF line
+ends first, as text mode does.)
 
-Numbers are converted exactly as ``float`` does (correctly rounded): a token is
-``m * 10^k`` with an integer mantissa ``m`` of at most 16 digits, read eight digits at a time
-from 8-byte words; when ``m < 2^53`` and ``|k| <= 22`` both are exact doubles and one IEEE
-multiplication or division rounds correctly (Clinger's fast path); the few other tokens go
-through ``float``.
+Numbers are converted exactly as ``float`` does (correctly rounded), a chunk of whole lines
+at a time. A one-byte token is a digit (or refused); the others are located by their marks
+(sign, dot, exponent) and are ``m * 10^k`` with an integer mantissa ``m`` of at most 16
+digits, read eight digits at a time from 8-byte words; when ``m < 2^53`` and ``|k| <= 22``
+both are exact doubles and one IEEE multiplication or division rounds correctly (Clinger's
+fast path); the few other tokens go through ``float``.
 
 Reference: W. D. Clinger, "How to read floating point numbers accurately", PLDI 1990.
 """
