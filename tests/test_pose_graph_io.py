@@ -52,6 +52,7 @@ BAD = {
         ":5: EDGE_SE2 has 10 values",
     ),
     "non_numeric": (_replace(2, "VERTEX_SE2 1 1 zero 0.1"), ":2: VERTEX_SE2 value 'zero' is not"),
+    "underscore": (_replace(2, "VERTEX_SE2 1 1 1_0 0.1"), ":2: VERTEX_SE2 value '1_0' is not a"),
     "nan": (_replace(2, "VERTEX_SE2 1 1 nan 0.1"), ":2: VERTEX_SE2 value nan is not finite"),
     "inf": (_replace(6, "EDGE_SE2 1 2 inf 0.1 0.1 100 0 0 100 0 400"), ":6: EDGE_SE2 value inf"),
     "not_pd": (

@@ -182,6 +182,8 @@ class Source:
         for row, tokens in enumerate(group.tokens):
             for text in tokens[n_ids:]:
                 try:
+                    if "_" in text:  # float reads 1_0 as 10, numpy does not
+                        raise ValueError(text)
                     float(text)
                 except ValueError:
                     raise self.error(
