@@ -287,3 +287,15 @@ def test_symmetric_mirrors_the_named_entries_and_zeroes_the_others() -> None:
     np.testing.assert_array_equal(full, [[[1, 2], [2, 3]], [[4, 5], [5, 6]]])
     diagonal = symmetric(upper[:, [0, 2]], ((0, 0), (2, 2)), 3)
     np.testing.assert_array_equal(diagonal, [np.diag([1.0, 0, 3]), np.diag([4.0, 0, 6])])
+
+
+@pytest.mark.parametrize("fmt", ["g2o", "toro", "gtsam"])
+def test_information_matrices_are_c_ordered(fmt: str) -> None:
+    """The solvers have always been given C-ordered (k, d, d) blocks (a layout change may
+    change the order of their sums)."""
+    text = (
+        G2O if fmt == "g2o" else "VERTEX2 0 0 0 0\nVERTEX2 1 1 0 0\nEDGE2 0 1 1 0 0 1 0 1 1 0 0\n"
+    )
+    g = read_text(text, name="g.g2o" if fmt == "g2o" else "g.graph", fmt=fmt)
+    assert g.relative_pose.information.flags["C_CONTIGUOUS"]
+    assert g.relative_pose.z.strides[1] == 8

@@ -79,7 +79,8 @@ def symmetric(upper: np.ndarray, order: tuple[tuple[int, int], ...], dim: int) -
         source[r * dim + s] = source[s * dim + r] = c
     if (source == upper.shape[1]).any():
         upper = np.column_stack([upper, np.zeros(upper.shape[0])])
-    return upper[:, source].reshape(-1, dim, dim)  # one gather, not dim^2 strided writes
+    # one gather, not dim^2 strided writes; take keeps the (k, dim, dim) layout C-ordered
+    return upper.take(source, axis=1).reshape(-1, dim, dim)
 
 
 def _check_duplicates(source: Source, vertices: list[Vertices]) -> None:

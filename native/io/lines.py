@@ -139,7 +139,7 @@ class Source:
             row = int(np.argwhere(too_big)[0, 0])
             raise self.error(int(group.lines[row]), f"{tag} id beyond {MAX_ID}: not a sane id")
         ids = table[:, :n_ids].astype(np.int64)
-        values = table[:, n_ids:]  # a view of this call's own table
+        values = table[:, n_ids:].copy()  # contiguous, as the solvers have always had them
         if not np.isfinite(values).all():
             row, col = np.argwhere(~np.isfinite(values))[0]
             raise self.error(
