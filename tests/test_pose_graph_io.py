@@ -4,6 +4,7 @@ file:line, every supported graph round-trips."""
 from __future__ import annotations
 
 import dataclasses
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from public_data import data_path, spec
 
 from native import io
 from native.dataset import DatasetError
+from native.io.build import symmetric
 from native.pose_graph import FactorTable, PoseGraph, PoseGraphError
 
 G2O = """\
@@ -50,6 +52,7 @@ BAD = {
         ":5: EDGE_SE2 has 10 values",
     ),
     "non_numeric": (_replace(2, "VERTEX_SE2 1 1 zero 0.1"), ":2: VERTEX_SE2 value 'zero' is not"),
+    "underscore": (_replace(2, "VERTEX_SE2 1 1 1_0 0.1"), ":2: VERTEX_SE2 value '1_0' is not a"),
     "nan": (_replace(2, "VERTEX_SE2 1 1 nan 0.1"), ":2: VERTEX_SE2 value nan is not finite"),
     "inf": (_replace(6, "EDGE_SE2 1 2 inf 0.1 0.1 100 0 0 100 0 400"), ":6: EDGE_SE2 value inf"),
     "not_pd": (
@@ -243,3 +246,56 @@ def test_missing_file_and_unknown_format_are_one_line_errors(tmp_path: Path) -> 
         io.read(tmp_path / "missing.g2o")
     with pytest.raises(PoseGraphError, match="unknown format 'sba'; choose one of g2o"):
         read_text(G2O, fmt="sba")
+
+
+@pytest.mark.parametrize("first", [0, 3])
+def test_vertex_ids_with_gaps_or_an_offset_are_indexed_and_checked(first: int) -> None:
+    ids = [first, first + 2, first + 5] if first == 0 else [first, first + 1, first + 2]
+    vertices = "".join(f"VERTEX_SE2 {v} {k} 0 0\n" for k, v in enumerate(ids))
+    edges = "".join(f"EDGE_SE2 {i} {j} 1 0 0 1 0 0 1 0 1\n" for i, j in pairwise(ids))
+    g = read_text(vertices + edges)
+    np.testing.assert_array_equal(g.pose_ids, ids)
+    np.testing.assert_array_equal(g.relative_pose.i, [0, 1])
+    np.testing.assert_array_equal(g.relative_pose.j, [1, 2])
+    for missing in [1, 3, 6] if first == 0 else [2, 6]:
+        bad = edges + f"EDGE_SE2 {ids[0]} {missing} 1 0 0 1 0 0 1 0 1\n"
+        with pytest.raises(
+            PoseGraphError, match=f":6: EDGE_SE2 refers to undefined pose vertex {missing}$"
+        ):
+            read_text(vertices + bad)
+
+
+@pytest.mark.parametrize(
+    ("information", "positive"),
+    [("1 0.6 0.6 1 0.6 1", True), ("1 1 0 1 0 1", False), ("1 0.6 0.6 1 0.6 -1", False)],
+    ids=["gershgorin_inconclusive", "singular", "indefinite"],
+)
+def test_information_is_checked_beyond_the_gershgorin_bound(
+    information: str, positive: bool
+) -> None:
+    text = _replace(5, f"EDGE_SE2 0 1 1 0 0.1 {information}")
+    if positive:
+        assert read_text(text).relative_pose.size == 2
+    else:
+        with pytest.raises(PoseGraphError, match=":5: EDGE_SE2 information matrix is not positive"):
+            read_text(text)
+
+
+def test_symmetric_mirrors_the_named_entries_and_zeroes_the_others() -> None:
+    upper = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    full = symmetric(upper, ((0, 0), (0, 1), (1, 1)), 2)
+    np.testing.assert_array_equal(full, [[[1, 2], [2, 3]], [[4, 5], [5, 6]]])
+    diagonal = symmetric(upper[:, [0, 2]], ((0, 0), (2, 2)), 3)
+    np.testing.assert_array_equal(diagonal, [np.diag([1.0, 0, 3]), np.diag([4.0, 0, 6])])
+
+
+@pytest.mark.parametrize("fmt", ["g2o", "toro", "gtsam"])
+def test_information_matrices_are_c_ordered(fmt: str) -> None:
+    """The solvers have always been given C-ordered (k, d, d) blocks (a layout change may
+    change the order of their sums)."""
+    text = (
+        G2O if fmt == "g2o" else "VERTEX2 0 0 0 0\nVERTEX2 1 1 0 0\nEDGE2 0 1 1 0 0 1 0 1 1 0 0\n"
+    )
+    g = read_text(text, name="g.g2o" if fmt == "g2o" else "g.graph", fmt=fmt)
+    assert g.relative_pose.information.flags["C_CONTIGUOUS"]
+    assert g.relative_pose.z.strides[1] == 8
