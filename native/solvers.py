@@ -475,7 +475,9 @@ class SymbolicCache:
         self.variable_size = variable_size
         """Consecutive columns that make one variable (2: the course's (x, y) pairs). Above
         1, the NESDIS ordering (from `supernodal_min_cols`) is computed on the pattern of
-        the variables (`Prepermutation`), a matrix ``variable_size**2`` times smaller.
+        the variables (`Prepermutation`), a matrix ``variable_size**2`` times smaller,
+        where the variables' components are coupled (`coupled_variables`; otherwise the
+        run is simplicial METIS, as one solve of that size).
         Below, on 66k unknowns, it saved 0.2 s of METIS's 0.53 s analysis and kept 30%
         more memory (a permuted copy of the data each step), so it is not used there."""
         self.metis_min_cols = (
@@ -533,13 +535,33 @@ class SymbolicCache:
             return self._symbolic, True
         self.prepermutation = None
         if self.variable_size > 1 and ordering == "nesdis":
-            self.prepermutation = Prepermutation.of(cholmod, AtA, ordering, self.variable_size)
-            permuted = self.prepermutation.matrix(AtA)
-            self._symbolic = cholmod.analyze(permuted, mode=mode, ordering_method="natural")
+            if coupled_variables(AtA, self.variable_size):
+                self.prepermutation = Prepermutation.of(cholmod, AtA, ordering, self.variable_size)
+                permuted = self.prepermutation.matrix(AtA)
+                self._symbolic = cholmod.analyze(permuted, mode=mode, ordering_method="natural")
+            else:  # interleaved independent problems (the linear model): one solve's choice
+                self._symbolic = cholmod.analyze(AtA, mode="simplicial", ordering_method="metis")
         else:
             self._symbolic = cholmod.analyze(AtA, mode=mode, ordering_method=ordering)
         self._key = key
         return self._symbolic, False
+
+
+def coupled_variables(AtA: scipy.sparse.csc_array, k: int) -> bool:
+    """Whether every ``k x k`` diagonal block of the pattern of ``AtA`` (N x N, ``N`` a
+    multiple of ``k``) is fully stored: the components of each variable are coupled.
+
+    Not so for the linear model with isotropic noise, whose x and y are two independent
+    problems interleaved: ordered by whole variables, supernodal CHOLMOD then amalgamates
+    them into nearly dense supernodes (1e6-measurement linear rung: 40 s per factorization
+    against 0.36 s), and supernodal does not pay there anyway (0.49 s with NESDIS).
+    """
+    n = AtA.shape[0]
+    if n % k:
+        return False
+    lengths = np.diff(AtA.indptr)
+    block_of_column = np.repeat(np.arange(n, dtype=AtA.indices.dtype) // k, lengths)
+    return int(np.count_nonzero(AtA.indices // k == block_of_column)) == n * k
 
 
 @dataclass(frozen=True, eq=False)

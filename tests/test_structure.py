@@ -268,6 +268,30 @@ def test_prepermuted_solve_is_the_direct_one() -> None:
         np.testing.assert_allclose(L @ L.T, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
 
 
+def test_uncoupled_variables_are_not_prepermuted() -> None:
+    # the linear model's x and y are independent problems: no variable order, no
+    # supernodal (amalgamating them was 100x slower on the 1e6 rung), the same step
+    pytest.importorskip("sksparse.cholmod")
+    from native.solvers import coupled_variables
+
+    from native.dataset import from_arrays
+
+    arrays = _project("sim_linear").to_npz_dict()
+    for key in ("sigma_odom", "sigma_landmark"):  # isotropic: x and y decouple
+        arrays[key] = np.diag(np.diag(arrays[key]))
+    dataset = from_arrays(arrays, "linear", name="sim_linear_isotropic")
+    A, b = linearize(dataset, np.zeros(dataset.n_cols))
+    AtA = scipy.sparse.csc_array(A.T @ A)
+    AtA.sort_indices()
+    assert not coupled_variables(AtA, 2)
+    assert coupled_variables(_bearing_range_normal_equations()[0], 2)
+    cache = _nesdis_cache()
+    solution = solve_normal_equations(AtA, A.T @ b, "cholmod", reuse=cache)
+    assert cache.prepermutation is None
+    direct = solve_normal_equations(AtA, A.T @ b, "cholmod")
+    np.testing.assert_allclose(solution.x, direct.x, rtol=0, atol=STEP_ATOL)
+
+
 def test_deferred_factor_still_refuses_an_indefinite_matrix() -> None:
     pytest.importorskip("sksparse.cholmod")
     indefinite = scipy.sparse.csc_array(np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0, 0, 1]]))
