@@ -272,9 +272,8 @@ def test_uncoupled_variables_are_not_prepermuted() -> None:
     # the linear model's x and y are independent problems: no variable order, no
     # supernodal (amalgamating them was 100x slower on the 1e6 rung), the same step
     pytest.importorskip("sksparse.cholmod")
-    from native.solvers import coupled_variables
-
     from native.dataset import from_arrays
+    from native.solvers import coupled_variables
 
     arrays = _project("sim_linear").to_npz_dict()
     for key in ("sigma_odom", "sigma_landmark"):  # isotropic: x and y decouple
