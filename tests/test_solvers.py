@@ -288,7 +288,7 @@ def course_system(request: pytest.FixtureRequest):
 def test_course_methods_equal_each_other(course_system, method: str) -> None:
     skip_if_unavailable(method)
     dataset, A, b, reference = course_system
-    # One BLAS thread: pinv's dense SVD with OpenBLAS's 2 threads on this shared 2-core
+    # One BLAS thread: pinv's dense SVD (now eigh) with OpenBLAS's 2 threads on this 2-core
     # machine took 3.6x longer (2d_linear under load: 32 s vs 8.8 s).
     with threadpool_limits(limits=1):
         x = solve(A, b, method).x

@@ -507,8 +507,8 @@ def skip_reason(
     series = f"{backend}:{method}"
     if series == "native:pinv" and problem.model != "linear":
         return (
-            "dense pinv inside Gauss-Newton: one O(N³) dense SVD per iteration; its growth "
-            "is shown on the linear ladder"
+            "dense pinv inside Gauss-Newton: one O(N³) dense eigendecomposition per iteration; its "
+            "growth is shown on the linear ladder"
         )
     if series == "native:pinv" and problem.n_cols > config.pinv_max_cols:
         gb = 6 * 8 * problem.n_cols**2 / 1e9
