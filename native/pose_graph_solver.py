@@ -258,6 +258,7 @@ def solve_pose_graph(
                 accepted=bool(accepted),
                 damping=damping if config.optimizer == "lm" else None,
                 timings={"linearize": t1 - t0, "solve": t2 - t1, "cost": t3 - t2},
+                trial_cost=trial_cost,
             )
         )
         if not accepted:

@@ -152,10 +152,13 @@ class IterationRecord:
     """Levenberg-Marquardt λ used for the step, if any."""
     timings: Mapping[str, float] = field(default_factory=dict)
     """Seconds per phase of this iteration (e.g. ``linearize``, ``solve``)."""
+    trial_cost: float | None = None
+    """Cost at the point the step reached, kept or not (None where the solver does not
+    record it): for a rejected step, what it would have made the cost."""
 
     def to_json_dict(self) -> dict[str, Any]:
-        """Plain-JSON form (NaN becomes None)."""
-        return {
+        """Plain-JSON form (NaN becomes None; ``trial_cost`` only where recorded)."""
+        out = {
             "iteration": self.iteration,
             "cost_before": _json_float(self.cost_before),
             "cost_after": _json_float(self.cost_after),
@@ -164,6 +167,9 @@ class IterationRecord:
             "damping": self.damping,
             "timings": {k: float(v) for k, v in self.timings.items()},
         }
+        if self.trial_cost is not None:
+            out["trial_cost"] = _json_float(self.trial_cost)
+        return out
 
 
 @dataclass(frozen=True, eq=False)

@@ -257,6 +257,7 @@ def solve_pose_graph_gtsam(
                     step_norm=math.nan,
                     accepted=not new_error > error,
                     timings={"iterate": time.perf_counter() - t0},
+                    trial_cost=2 * new_error,
                 )
             )
             if gtsam.checkConvergence(params, error, new_error):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import pytest
 from helpers import assert_one_line_error, run_cli
 from public_data import data_path
 
-from compare.checks.pose_graph import compare_pose_graph
+from compare.checks.pose_graph import _divergence_checks, compare_pose_graph
 from compare.tolerances import Tolerances
 from native import io
 
@@ -51,3 +52,28 @@ def test_mixed_inputs_and_report_are_refused(
     assert_one_line_error(code, err, "separate runs")
     code, _, err = run_cli(capsys, "compare", g2o, "--report", tmp_path)
     assert_one_line_error(code, err, "--report and --inject apply to .npz datasets only")
+
+
+def test_gauss_newton_diverging_on_both_backends_is_compared_step_for_step(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """victoria_park from chained odometry: the first GN step raises chi2 6x on both
+    backends. The costs before and after that step are compared, not the estimates (native
+    keeps the previous iterate, GTSAM returns the raised one), and the table says why."""
+    path = data_path("victoria_park.txt")
+    code, stdout, err = run_cli(capsys, "compare", path, "--format", "gtsam")
+    assert code == 0, stdout + err
+    assert "Gauss-Newton step 1 raises chi2 on both backends" in stdout
+    assert "1 pose graph(s): everything agrees (1: Gauss-Newton diverges on both" in stdout
+    result = compare_pose_graph(io.read(path, "gtsam"), Tolerances())
+    assert result.diverged
+    assert {c.name for c in result.checks} == {"cost before", "divergence", "reader"}
+    # a different step would fail: GTSAM's trial cost 1% higher
+    reference = result.reference
+    last = dataclasses.replace(
+        reference.trace[-1], trial_cost=reference.trace[-1].trial_cost * 1.01
+    )
+    other = dataclasses.replace(reference, trace=(*reference.trace[:-1], last))
+    checks = {c.name: c for c in _divergence_checks(result.runs[0], other, Tolerances())}
+    assert checks["cost before"].passed
+    assert not checks["divergence"].passed

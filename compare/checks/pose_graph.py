@@ -13,6 +13,7 @@ table says so.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -49,7 +50,9 @@ class PoseGraphCheck:
     run: str
     """Label of the native run."""
     name: str
-    """``cost``, ``shape``, ``heading``, ``landmarks``, ``optimality`` or ``reader``."""
+    """``cost``, ``shape``, ``heading``, ``landmarks``, ``optimality``, ``reader``, or, where
+    Gauss-Newton raised the cost at the same step on both backends, ``cost before`` and
+    ``divergence`` (the costs before and after that step) instead of the first five."""
     value: float
     """Measured difference (relative for cost/optimality, m or rad otherwise)."""
     tolerance: float
@@ -79,6 +82,12 @@ class PoseGraphComparison:
     def passed(self) -> bool:
         """Every check holds."""
         return all(c.passed for c in self.checks)
+
+    @property
+    def diverged(self) -> bool:
+        """Gauss-Newton raised the cost on both backends (`divergence` checks instead of the
+        estimates'): the backends may agree, but neither estimate is a solution."""
+        return any(c.name == "divergence" for c in self.checks)
 
     def table(self) -> str:
         """The checks as an aligned text table."""
@@ -136,11 +145,16 @@ def compare_pose_graph(
     reference = solve_pose_graph_gtsam(graph, initial=start)
     fg = build_graph(graph, start[0])
     gtsam_own = 2 * fg.error(to_values(graph, reference.poses, reference.landmarks))
-    runs, checks = [], []
+    runs, checks, notes = [], [], list(graph.notes)
     for method in methods:
         config = PoseGraphSolverConfig(method=method, convention=convention)
         run = solve_pose_graph(graph, config, initial=start)
         runs.append(run)
+        step = _diverging_step(run)
+        if step is not None and step == _diverging_step(reference):
+            checks += _divergence_checks(run, reference, tol)
+            notes.append(_divergence_note(run, reference))
+            continue
         at_native = 2 * fg.error(to_values(graph, run.poses, run.landmarks))
         optimality = (at_native - gtsam_own) / gtsam_own
         limited = optimality <= tol.cost_rel
@@ -186,5 +200,42 @@ def compare_pose_graph(
         checks=tuple(checks),
         loader=loader,
         seconds=time.perf_counter() - t0,
-        notes=graph.notes,
+        notes=tuple(dict.fromkeys(notes)),
+    )
+
+
+def _diverging_step(estimate: PoseGraphEstimate) -> int | None:
+    """The Gauss-Newton step that raised the cost and ended ``estimate``'s run, if it ended
+    so (unconverged, its last step not accepted); None otherwise."""
+    trace = estimate.trace
+    if estimate.converged or not trace or trace[-1].accepted or trace[-1].damping is not None:
+        return None
+    return trace[-1].iteration
+
+
+def _divergence_checks(
+    run: PoseGraphEstimate, reference: PoseGraphEstimate, tol: Tolerances
+) -> list[PoseGraphCheck]:
+    """Both backends' Gauss-Newton raised the cost at the same step: the cost before it and
+    the cost it reached must agree (per-iteration tolerance); the estimates are not
+    compared (native keeps the previous iterate, GTSAM returns the raised one)."""
+    ours, theirs = run.trace[-1], reference.trace[-1]
+    out = []
+    for name, a, b in (
+        ("cost before", ours.cost_before, theirs.cost_before),
+        ("divergence", ours.trial_cost, theirs.trial_cost),
+    ):
+        value = math.inf if a is None or b is None else abs(a - b) / abs(b)
+        passed = value <= tol.iteration_cost_rel
+        out.append(PoseGraphCheck(run.label, name, value, tol.iteration_cost_rel, passed))
+    return out
+
+
+def _divergence_note(run: PoseGraphEstimate, reference: PoseGraphEstimate) -> str:
+    ours, theirs = run.trace[-1], reference.trace[-1]
+    return (
+        f"Gauss-Newton step {ours.iteration} raises chi2 on both backends "
+        f"({ours.cost_before:.9g} -> native {ours.trial_cost:.9g}, GTSAM "
+        f"{theirs.trial_cost:.9g}): the same step, and neither estimate is a solution; "
+        "`slam-xcheck solve FILE --lm` runs Levenberg-Marquardt"
     )

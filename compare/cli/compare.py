@@ -359,9 +359,11 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
         print()
     passed = all(c.passed for c in comparisons)
     n_bad = sum(not c.passed for c in comparisons)
+    n_diverged = sum(c.diverged for c in comparisons)
     print(
         f"{len(comparisons)} pose graph(s): "
         + ("everything agrees" if passed else f"{n_bad} disagree(s)")
+        + (f" ({n_diverged}: Gauss-Newton diverges on both backends)" if n_diverged else "")
     )
     if args.json is not None:
         document = {
