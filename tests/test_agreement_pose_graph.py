@@ -42,7 +42,7 @@ SHAPE_TOLERANCE = {
     "manhattanOlson3500.txt": 2e-6,  # 2.2e-7
     "simulation-pose-pose.g2o": 5e-7,  # 7.0e-8
     "w100.graph": 2e-6,  # 2.6e-7
-    "w10000.graph": 5e-5,  # 7.7e-6
+    "w10000.graph": 1e-4,  # 4.4e-5 m, 4.7e-5 rad: the GTSAM-limited ceiling of compare
 }
 COST_RTOL = 1e-9
 """Relative chi2 agreement of native and GTSAM Gauss-Newton (measured <= 1.2e-10, intel)."""

@@ -38,7 +38,8 @@ from slam_gtsam.pose_graph import (
 
 GTSAM_LIMITED_SHAPE = 1e-4
 """Largest shape/heading difference [m, rad] accepted as GTSAM's own imprecision (measured
-worst: 7.7e-6 m on w10000, 3.9e-6 m on intel-sesync); beyond it a difference fails."""
+worst: 4.4e-5 m and 4.7e-5 rad on w10000, 3.9e-6 m on intel-sesync); beyond it a difference
+fails."""
 GTSAM_LIMITED_COST = 1e-8
 """Largest relative chi2 difference accepted as GTSAM's imprecision (measured 1.2e-10)."""
 
