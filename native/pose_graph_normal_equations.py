@@ -11,7 +11,7 @@ Each Gauss-Newton or LM iteration then forms the whitened blocks ``A_k``, ``b_k`
 
 into the fixed data array with one ``numpy.bincount`` (no sparse matrix product, no
 index sorting, no scipy format checks per iteration). Only the **lower triangle** is
-stored: CHOLMOD reads no other (`CholmodNormalSolver`), and each factor contributes the
+stored: CHOLMOD reads no other (`NormalEquationsSolver`), and each factor contributes the
 ``w (w + 1) / 2`` entries of the upper triangle of its symmetric ``A_k^T A_k``, each of
 which lands on exactly one lower-triangular entry. `NormalEquationsStructure.full`
 mirrors it for the solvers that need both triangles (SuperLU).
@@ -25,23 +25,21 @@ Reference: Dellaert & Kaess, *Factor Graphs for Robot Perception* (2017), sectio
 
 from __future__ import annotations
 
-import copy
 import functools
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import scipy.sparse
 
 from .pose_graph_linearization import WhitenedGraph, block_kinds, whitened_blocks
 from .solvers import (
-    CHOLMOD_METIS_MIN_COLS,
     SolverName,
     SymbolicCache,
     solve_normal_equations,
     solver_spec,
 )
+from .structure import csc_template, on_template
 
 
 @functools.cache
@@ -93,7 +91,7 @@ class NormalEquationsStructure:
     """Unknown of every local column of every factor, factor-major, shape (sum_k w,);
     ``N`` for a fixed pose 0 (discarded)."""
     template: scipy.sparse.csc_array
-    """The lower-triangular pattern with zero data, checked once by scipy; `lower` copies it."""
+    """The lower-triangular pattern (`native.structure.csc_template`); `lower` copies it."""
 
     @property
     def nnz(self) -> int:
@@ -104,9 +102,7 @@ class NormalEquationsStructure:
         """The lower triangle of ``A^T A`` holding ``data (nnz,)``; index arrays shared with
         `template` (never written to), so scipy's checks are not repeated."""
         assert data.shape == (self.nnz,), data.shape
-        matrix = copy.copy(self.template)
-        matrix.data = data
-        return matrix
+        return on_template(self.template, data)
 
     def full(self, data: np.ndarray) -> scipy.sparse.csc_array:
         """``A^T A`` with both triangles (for SuperLU), from the lower-triangular ``data``."""
@@ -221,10 +217,7 @@ def normal_equations_structure(wg: WhitenedGraph) -> NormalEquationsStructure:
         entries_.append(pos.ravel())
         doubled_.append(start + np.flatnonzero(doubled.ravel()))
         start += pos.size
-    template = scipy.sparse.csc_array(
-        (np.zeros(nnz), indices.astype(index), indptr.astype(index)), shape=(n, n)
-    )
-    assert template.has_sorted_indices  # checked once here; the copies keep the flag
+    template = csc_template(indices.astype(index), indptr.astype(index), n)
     empty = np.zeros(0, dtype=np.int64)
     return NormalEquationsStructure(
         n_cols=n,
@@ -293,43 +286,6 @@ def normal_equations(
     return NormalEquations(data=data[:nnz], Atb=Atb[:n], cost=total)
 
 
-class CholmodNormalSolver:
-    """Solves ``(A^T A + lambda I) x = A^T b`` on one `NormalEquationsStructure`, again and
-    again: CHOLMOD's symbolic analysis once (`native.solvers.SymbolicCache`: AMD, METIS from
-    `native.solvers.CHOLMOD_METIS_MIN_COLS` unknowns), then a numeric refactorization in
-    place per solve, and no export of the factor.
-
-    Simplicial, as `native.solvers.solve_cholmod`: measured side by side with the OpenBLAS
-    serial the system links, supernodal is no faster on w10000 (30,000 unknowns, the most
-    fill of the public files) and slower on intel and victoria_park, so one mode serves
-    every size (README, pose-graph speed).
-    """
-
-    def __init__(self, structure: NormalEquationsStructure) -> None:
-        self.structure = structure
-        self._cache = SymbolicCache()
-        self._factor: Any = None
-
-    def solve(self, system: NormalEquations, damping: float = 0.0) -> np.ndarray:
-        """``x (N,)``; raises `numpy.linalg.LinAlgError` if the matrix is not positive
-        definite in double precision."""
-        from .solvers import _import_cholmod
-
-        cholmod = _import_cholmod()
-        matrix = self.structure.lower(_damped(self.structure, system.data, damping))
-        ordering = "metis" if self.structure.n_cols >= CHOLMOD_METIS_MIN_COLS else "amd"
-        factor, _ = self._cache.analysis(cholmod, matrix, ordering)
-        try:
-            factor.cholesky_inplace(matrix)
-            x = factor.solve_A(system.Atb)
-        except cholmod.CholmodError as exc:
-            raise np.linalg.LinAlgError(
-                f"CHOLMOD could not factorize AᵀA ({' '.join(str(exc).split())}): the normal "
-                "equations are singular or too ill-conditioned in double precision"
-            ) from exc
-        return np.asarray(x, dtype=float).ravel()
-
-
 def _damped(structure: NormalEquationsStructure, data: np.ndarray, damping: float) -> np.ndarray:
     """``data`` of ``A^T A + damping I`` (a copy when ``damping`` > 0)."""
     if damping == 0.0:
@@ -341,27 +297,36 @@ def _damped(structure: NormalEquationsStructure, data: np.ndarray, damping: floa
 
 class NormalEquationsSolver:
     """One method of `native.solvers` that factorizes ``A^T A`` (``factorizes == 'AtA'``),
-    applied to `NormalEquations`: ``cholmod`` by `CholmodNormalSolver`, the others on
-    the full matrix by `native.solvers.solve_normal_equations`."""
+    applied to `NormalEquations` by `native.solvers.solve_normal_equations`: ``cholmod``
+    gets the lower triangle and refactorizes one factor in place
+    (``SymbolicCache(defer_factor=True)``: analysed once, AMD or METIS from
+    `native.solvers.CHOLMOD_METIS_MIN_COLS` unknowns, the factor never exported), the
+    others both triangles.
+
+    Simplicial, as `native.solvers.solve_cholmod`: measured side by side with the OpenBLAS
+    serial the system links, supernodal is no faster on w10000 (30,000 unknowns, the most
+    fill of the public files) and slower on intel and victoria_park, so one mode serves
+    every size (README, pose-graph speed).
+    """
 
     def __init__(self, structure: NormalEquationsStructure, method: SolverName | str) -> None:
         if solver_spec(method).factorizes != "AtA":
             raise ValueError(f"{method} factorizes A itself, not AᵀA")
         self.structure = structure
         self.method = method
-        self._cholmod = CholmodNormalSolver(structure) if method == "cholmod" else None
-        self._cache = SymbolicCache()
+        self._cache = SymbolicCache(defer_factor=True)  # the other methods ignore it
         self.seconds = 0.0
         """Time spent in the solves so far."""
 
     def solve(self, system: NormalEquations, damping: float = 0.0) -> np.ndarray:
-        """``x (N,)`` of ``(A^T A + damping I) x = A^T b``."""
+        """``x (N,)`` of ``(A^T A + damping I) x = A^T b``; raises
+        `numpy.linalg.LinAlgError` where CHOLMOD finds the matrix not positive definite in
+        double precision."""
         t0 = time.perf_counter()
-        if self._cholmod is not None:
-            x = self._cholmod.solve(system, damping)
-        else:
-            full = self.structure.full(_damped(self.structure, system.data, damping))
-            x = solve_normal_equations(full, system.Atb, self.method, reuse=self._cache).x
+        data = _damped(self.structure, system.data, damping)
+        lower_only = self.method == "cholmod"  # CHOLMOD reads no other triangle
+        matrix = self.structure.lower(data) if lower_only else self.structure.full(data)
+        x = solve_normal_equations(matrix, system.Atb, self.method, reuse=self._cache).x
         self.seconds += time.perf_counter() - t0
         assert x.shape == (self.structure.n_cols,), x.shape
         return x

@@ -906,7 +906,8 @@ def solve_normal_equations(
     Parameters
     ----------
     AtA : scipy.sparse.csc_array, shape (N, N)
-        Normal matrix, both triangles stored (CHOLMOD reads the lower one).
+        Normal matrix, both triangles stored (CHOLMOD reads the lower one: for ``cholmod``
+        the lower triangle alone will do).
     Atb : ndarray, shape (N,)
     method : str
         A method of `SOLVERS` with ``factorizes == 'AtA'``.

@@ -54,8 +54,7 @@ class NormalEquationsPattern:
     diagonal: np.ndarray
     """Position in the data array of each diagonal entry ``(c, c)``, shape (N,)."""
     template: scipy.sparse.csc_array
-    """The pattern as a CSC array, checked once by scipy; `matrix` copies it with real data
-    (its own data is a read-only zero-stride view, holding no memory)."""
+    """The pattern as a CSC array (`csc_template`); `matrix` copies it with real data."""
 
     @property
     def nnz(self) -> int:
@@ -65,14 +64,28 @@ class NormalEquationsPattern:
     def matrix(self, data: np.ndarray) -> scipy.sparse.csc_array:
         """``A^T A`` as a CSC array holding ``data`` (nnz,) on this pattern.
 
-        A shallow copy of `template` with its data replaced: the index arrays are shared
-        (never written to), and scipy's format and index-dtype checks, done once on the
-        template, are not repeated for every iteration's values.
+        `on_template`: no scipy checks per iteration.
         """
         assert data.shape == (self.nnz,), data.shape
-        matrix = copy.copy(self.template)
-        matrix.data = data
-        return matrix
+        return on_template(self.template, data)
+
+
+def csc_template(indices: np.ndarray, indptr: np.ndarray, n: int) -> scipy.sparse.csc_array:
+    """An (n, n) CSC pattern (``indices`` sorted within each column) checked once by scipy,
+    for `on_template`; its own data is a read-only zero-stride view, holding no memory."""
+    template = scipy.sparse.csc_array((np.zeros(indices.size), indices, indptr), shape=(n, n))
+    assert template.has_sorted_indices  # checked once here; the copies keep the flag
+    template.data = np.broadcast_to(np.float64(0.0), (indices.size,))
+    return template
+
+
+def on_template(template: scipy.sparse.csc_array, data: np.ndarray) -> scipy.sparse.csc_array:
+    """``template``'s pattern holding ``data`` (nnz,): a shallow copy sharing its index
+    arrays (never written to), so that scipy's format and index-dtype checks, done once on
+    the template, are not repeated for every iteration's values."""
+    matrix = copy.copy(template)
+    matrix.data = data
+    return matrix
 
 
 @dataclass(frozen=True)
@@ -223,9 +236,7 @@ def block_placement(
     diagonal = position[diag_block][:, [0, 3]].ravel()
     n = layout.n_cols
     indptr = indptr.astype(index)
-    template = scipy.sparse.csc_array((np.zeros(nnz), indices, indptr), shape=(n, n))
-    template.data = np.broadcast_to(np.float64(0.0), (nnz,))  # checked; now no memory
-    pattern = NormalEquationsPattern(n, indptr, indices, diagonal, template)
+    pattern = NormalEquationsPattern(n, indptr, indices, diagonal, csc_template(indices, indptr, n))
     return pattern, BlockPlacement(position, group_blocks, kept, diag_block)
 
 
