@@ -77,3 +77,30 @@ def test_gauss_newton_diverging_on_both_backends_is_compared_step_for_step(
     checks = {c.name: c for c in _divergence_checks(result.runs[0], other, Tolerances())}
     assert checks["cost before"].passed
     assert not checks["divergence"].passed
+
+
+@pytest.mark.parametrize("command", ["solve", "compare"])
+def test_a_failed_factorization_is_one_line_and_exit_4(
+    command: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Normal equations CHOLMOD finds not positive definite (here simulated) end in the
+    documented exit code 4 with one line naming the file and what still solves it."""
+    import numpy as np
+
+    from native import pose_graph_normal_equations
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise np.linalg.LinAlgError(
+            "CHOLMOD could not factorize AᵀA (pivot -1: not positive definite)"
+        )
+
+    monkeypatch.setattr(pose_graph_normal_equations, "solve_normal_equations", refuse)
+    code, _, err = run_cli(capsys, command, data_path("intel-sesync.g2o"))
+    lines = [
+        line for line in err.strip().splitlines() if not line.startswith("slam-xcheck compare: [")
+    ]
+    assert code == 4, err
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    assert "intel-sesync: CHOLMOD could not factorize" in lines[0]
+    assert "--lm" in lines[0]

@@ -42,6 +42,7 @@ from native.pose_graph import FORMATS, GAUGES, PoseGraph, PoseGraphEstimate
 from native.pose_graph_factors import CONVENTIONS
 from native.solvers import METHODS
 
+from ..errors import NumericalFailure
 from . import EXIT_OK, UsageError
 from .output import write_json
 
@@ -149,6 +150,16 @@ def to_json_document(graph: PoseGraph, results: list[PoseGraphEstimate]) -> dict
     }
 
 
+def numerical_failure(graph: PoseGraph, exc: np.linalg.LinAlgError) -> NumericalFailure:
+    """A one-line `NumericalFailure` (exit code 4) for a factorization that failed on
+    ``graph``: CHOLMOD or SuperLU found its normal equations not positive definite."""
+    message = " ".join(str(exc).split())
+    return NumericalFailure(
+        f"{graph.name}: {message}; Levenberg-Marquardt (--lm) damps them, and QR on A "
+        "(--method qr_colamd) solves without forming them"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Read the file, solve it as asked, print one line per run, write JSON."""
     if args.convention != "gtsam" and args.backend == "gtsam":
@@ -161,7 +172,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {note}")
     if args.initial == "chordal":
         print("  start: chordal initialization (native.chordal), the same for every run")
-    results = solve_all(graph, args)
+    try:
+        results = solve_all(graph, args)
+    except np.linalg.LinAlgError as exc:
+        raise numerical_failure(graph, exc) from None
     for r in results:
         state = "converged" if r.converged else "NOT converged"
         print(
