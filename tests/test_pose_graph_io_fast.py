@@ -224,20 +224,8 @@ def test_unusual_files_are_left_to_the_per_line_path(text: str) -> None:
     assert fast.group_lines(text.encode()) is None
 
 
-def test_groups_equal_the_per_line_groups() -> None:
-    text = "# c\nB 1 2\n\nA 3\nB 4 5 6\n#x\nA_LONGER 7\nA 8\nSIXTEEN_BYTES_XX\tx\nA\n"
-    quick = Source("f", text)
-    with mock.patch.object(lines, "group_lines", return_value=None):
-        slow = Source("f", text)
-    assert list(quick.groups) == list(slow.groups) == ["B", "A", "A_LONGER", "SIXTEEN_BYTES_XX"]
-    for tag, group in slow.groups.items():
-        np.testing.assert_array_equal(quick.groups[tag].lines, group.lines)
-        assert quick.groups[tag].tokens == group.tokens
-
-
-@pytest.mark.parametrize("n_tags", [2, 300], ids=["two", "more_than_a_byte"])
-def test_interleaved_groups_equal_the_per_line_groups(n_tags: int) -> None:
-    text = "".join(f"T{k % n_tags} {k} {k}.5\n\n# {k}\n" for k in range(2 * n_tags + 1))
+def _assert_groups_are_the_per_line_groups(text: str) -> list[str]:
+    """The fast path's groups of ``text`` equal the per-line path's; their tags."""
     quick = Source("f", text)
     with mock.patch.object(lines, "group_lines", return_value=None):
         slow = Source("f", text)
@@ -245,6 +233,19 @@ def test_interleaved_groups_equal_the_per_line_groups(n_tags: int) -> None:
     for tag, group in slow.groups.items():
         np.testing.assert_array_equal(quick.groups[tag].lines, group.lines)
         assert quick.groups[tag].tokens == group.tokens
+    return list(quick.groups)
+
+
+def test_groups_equal_the_per_line_groups() -> None:
+    text = "# c\nB 1 2\n\nA 3\nB 4 5 6\n#x\nA_LONGER 7\nA 8\nSIXTEEN_BYTES_XX\tx\nA\n"
+    tags = _assert_groups_are_the_per_line_groups(text)
+    assert tags == ["B", "A", "A_LONGER", "SIXTEEN_BYTES_XX"]
+
+
+@pytest.mark.parametrize("n_tags", [2, 300], ids=["two", "more_than_a_byte"])
+def test_interleaved_groups_equal_the_per_line_groups(n_tags: int) -> None:
+    text = "".join(f"T{k % n_tags} {k} {k}.5\n\n# {k}\n" for k in range(2 * n_tags + 1))
+    _assert_groups_are_the_per_line_groups(text)
 
 
 @pytest.mark.parametrize(
