@@ -6,7 +6,7 @@ agreement engine), `faults` (mistakes injected to prove the checks can fail), `p
 exception root, `tolerances` and `config` the thresholds.
 """
 
-from native.marginals import native_marginals as native_marginals
+from native.solvers.marginals import native_marginals as native_marginals
 
 from .checks import Agreement as Agreement
 from .checks import Criterion as Criterion

@@ -16,11 +16,11 @@ from typing import Any
 import numpy as np
 
 import slam_gtsam
-from native.bearing_range import ZeroRangeError
-from native.conditioning import condition_number, digits_kept
-from native.dataset import Dataset
-from native.linear_system import PriorWeight
-from native.linearization import linearize
+from native.course.bearing_range import ZeroRangeError
+from native.course.linear_system import PriorWeight
+from native.course.linearization import linearize
+from native.schema.dataset import Dataset
+from native.solvers.conditioning import condition_number, digits_kept
 
 from .checks.diagnostics import Diagnosis, KindCheck, diagnose, linearization_breakdown
 from .checks.matrix import MatrixResult, run_matrix, start_point

@@ -1,46 +1,59 @@
 """native: a handwritten numpy/scipy pipeline for 2D SLAM least squares.
 
-Depends on numpy and scipy (and `sparseqr` for the QR solvers) only.
+Depends on numpy and scipy (and the SuiteSparse bindings for QR and CHOLMOD) only. By concept:
+
+- `native.schema`: the contract (course datasets, state layout, results, pose graphs, bounded
+  ``.npz`` reading); the only part of `native` that `slam_gtsam` imports;
+- `native.course`: the course's linear and bearing-range models (measurements, Jacobians,
+  whitening, the whitened system, its fixed structure, the odometry start);
+- `native.pose_graph`: planar pose graphs with headings (SE(2), factors, linearization, normal
+  equations, solver, starts, marginals, trajectory metrics);
+- `native.solvers`: the linear solver registry (LU, QR/SPQR, pinv, CHOLMOD) and Gauss-Newton;
+- `native.io`: pose-graph file formats (g2o, TORO, iSAM, GTSAM) in and out;
+- `native.figures`: plots and summary tables; `native.simulate`: the project's datasets;
+  `native.timing`: timing helpers;
+- `native.linear`, `native.nonlinear`, `native.benchmark`: the course's entry points
+  (``python -m native.linear ...``).
 """
 
-from .bearing_range import ZeroRangeError as ZeroRangeError
-from .bearing_range import bearing_range as bearing_range
-from .bearing_range import bearing_range_D_pose_landmark as bearing_range_D_pose_landmark
-from .bearing_range import wrap_angle as wrap_angle
-from .dataset import Dataset as Dataset
-from .dataset import DatasetError as DatasetError
-from .dataset import IterationRecord as IterationRecord
-from .dataset import Result as Result
-from .dataset import StateLayout as StateLayout
-from .dataset import from_arrays as from_arrays
-from .dataset import load as load
-from .dataset import save as save
-from .gauss_newton import GaussNewtonConfig as GaussNewtonConfig
-from .gauss_newton import gauss_newton as gauss_newton
-from .initialization import initial_state as initial_state
-from .linear_system import PriorWeight as PriorWeight
-from .linear_system import assemble_whitened_system as assemble_whitened_system
-from .linear_system import build_linear_system as build_linear_system
-from .linearization import cost as cost
-from .linearization import linearize as linearize
-from .noise import sqrt_information as sqrt_information
-from .noise import whiten as whiten
-from .pose_graph import FactorTable as FactorTable
-from .pose_graph import PoseGraph as PoseGraph
-from .pose_graph import PoseGraphError as PoseGraphError
-from .pose_graph import PoseGraphEstimate as PoseGraphEstimate
-from .pose_graph_solver import PoseGraphSolverConfig as PoseGraphSolverConfig
-from .pose_graph_solver import solve_pose_graph as solve_pose_graph
-from .solvers import METHODS as METHODS
-from .solvers import LinearSolution as LinearSolution
-from .solvers import ProblemTooLarge as ProblemTooLarge
-from .solvers import SolverName as SolverName
-from .solvers import SolverUnavailable as SolverUnavailable
-from .solvers import SymbolicCache as SymbolicCache
-from .solvers import available_methods as available_methods
-from .solvers import solve as solve
-from .summary import rmse as rmse
-from .summary import solve_table as solve_table
+from .course.bearing_range import ZeroRangeError as ZeroRangeError
+from .course.bearing_range import bearing_range as bearing_range
+from .course.bearing_range import bearing_range_D_pose_landmark as bearing_range_D_pose_landmark
+from .course.bearing_range import wrap_angle as wrap_angle
+from .course.initialization import initial_state as initial_state
+from .course.linear_system import PriorWeight as PriorWeight
+from .course.linear_system import assemble_whitened_system as assemble_whitened_system
+from .course.linear_system import build_linear_system as build_linear_system
+from .course.linearization import cost as cost
+from .course.linearization import linearize as linearize
+from .course.noise import sqrt_information as sqrt_information
+from .course.noise import whiten as whiten
+from .figures.summary import rmse as rmse
+from .figures.summary import solve_table as solve_table
+from .pose_graph.solver import PoseGraphSolverConfig as PoseGraphSolverConfig
+from .pose_graph.solver import solve_pose_graph as solve_pose_graph
+from .schema.dataset import Dataset as Dataset
+from .schema.dataset import DatasetError as DatasetError
+from .schema.dataset import IterationRecord as IterationRecord
+from .schema.dataset import Result as Result
+from .schema.dataset import StateLayout as StateLayout
+from .schema.dataset import from_arrays as from_arrays
+from .schema.dataset import load as load
+from .schema.dataset import save as save
+from .schema.pose_graph import FactorTable as FactorTable
+from .schema.pose_graph import PoseGraph as PoseGraph
+from .schema.pose_graph import PoseGraphError as PoseGraphError
+from .schema.pose_graph import PoseGraphEstimate as PoseGraphEstimate
+from .solvers.gauss_newton import GaussNewtonConfig as GaussNewtonConfig
+from .solvers.gauss_newton import gauss_newton as gauss_newton
+from .solvers.registry import METHODS as METHODS
+from .solvers.registry import LinearSolution as LinearSolution
+from .solvers.registry import ProblemTooLarge as ProblemTooLarge
+from .solvers.registry import SolverName as SolverName
+from .solvers.registry import SolverUnavailable as SolverUnavailable
+from .solvers.registry import SymbolicCache as SymbolicCache
+from .solvers.registry import available_methods as available_methods
+from .solvers.registry import solve as solve
 
 
 def __getattr__(name: str) -> object:

@@ -38,10 +38,10 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from .dataset import Dataset, DatasetError, Result, load
+from .course.linear_system import build_linear_system
 from .linear import blas_threads
-from .linear_system import build_linear_system
-from .solvers import (
+from .schema.dataset import Dataset, DatasetError, Result, load
+from .solvers.registry import (
     METHODS,
     ProblemTooLarge,
     SolverUnavailable,
@@ -273,9 +273,9 @@ def benchmark_gauss_newton(dataset: Dataset, methods: Sequence[str], repeats: in
     set to `GaussNewtonConfig`'s tolerances."""
     import scipy.optimize
 
-    from .gauss_newton import GaussNewtonConfig, gauss_newton
-    from .initialization import initial_state
-    from .linearization import linearize, whitened_residual
+    from .course.initialization import initial_state
+    from .course.linearization import linearize, whitened_residual
+    from .solvers.gauss_newton import GaussNewtonConfig, gauss_newton
 
     x0 = initial_state(dataset)
     config = GaussNewtonConfig()

@@ -9,7 +9,7 @@ Command, with the course's flags (positional data path, ``--method`` nargs+, ``-
     python -m native.linear DATA --method default pinv qr lu qr_colamd lu_colamd --repeats 1
 
 prints the course's ``Applying <method>`` / ``<method> takes <t>s on average`` lines, then the
-solve table (`native.summary.solve_table`). Figures are written only with ``--plot DIR``;
+solve table (`native.figures.summary.solve_table`). Figures are written only with ``--plot DIR``;
 windows open only with ``--show``. Bad input is one line on stderr and exit code 2.
 """
 
@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from .dataset import Dataset, DatasetError, Result, RunId, load
-from .linear_system import PriorWeight, build_linear_system
-from .solvers import METHODS, LinearSolution, ProblemTooLarge, SolverUnavailable, solve
+from .course.linear_system import PriorWeight, build_linear_system
+from .schema.dataset import Dataset, DatasetError, Result, RunId, load
+from .solvers.registry import METHODS, LinearSolution, ProblemTooLarge, SolverUnavailable, solve
 
 FACTOR_OF = {"U": "LU of A^T A", "R": "QR of A", "L": "Cholesky of A^T A"}
 """What each factor name factorizes, for result notes and figure titles."""
@@ -43,7 +43,7 @@ def solve_linear(
     dataset : Dataset
         A linear dataset.
     method : str
-        One of `native.solvers.METHODS`.
+        One of `native.solvers.registry.METHODS`.
     repeats : int
         Timed repetitions (>= 1) of build and solve; the estimate is the last one's.
     prior : {'unit', 'odom'}
@@ -63,7 +63,7 @@ def solve_linear(
     ValueError
         Unknown method, a non-linear dataset, ``repeats < 1``.
     SolverUnavailable, ProblemTooLarge
-        From `native.solvers.solve`.
+        From `native.solvers.registry.solve`.
     """
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
@@ -185,7 +185,7 @@ def figure_name(result: Result) -> str:
 
 def write_figures(dataset: Dataset, results: Sequence[Result], directory: Path) -> list[Path]:
     """``estimate.png`` (all results) and one `figure_name` spy per factor in ``directory``."""
-    from .plots import plot_estimate, plot_factor_spy
+    from .figures.plots import plot_estimate, plot_factor_spy
 
     paths = [plot_estimate(dataset, results, directory / "estimate.png")]
     for result in results:
@@ -199,7 +199,7 @@ def show_figures(dataset: Dataset, results: Sequence[Result]) -> None:
     """Open the estimate and factor figures in windows; blocks until they are closed."""
     import matplotlib.pyplot as plt
 
-    from .plots import estimate_figure, factor_spy_figure
+    from .figures.plots import estimate_figure, factor_spy_figure
 
     estimate_figure(dataset, results, figure=plt.figure(figsize=(8, 7)))
     for result in results:
@@ -210,7 +210,7 @@ def show_figures(dataset: Dataset, results: Sequence[Result]) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Course-style entry point; returns the exit code."""
-    from .summary import solve_table
+    from .figures.summary import solve_table
 
     args = build_parser().parse_args(argv)
     try:

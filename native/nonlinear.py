@@ -4,14 +4,14 @@
                                     [--model {linear,bearing_range}] [--plot DIR] [--show]
 
 Same positional argument and ``--method`` flag as the course script (default ``default``),
-plus every solver of `native.solvers.METHODS`. For each method it runs `gauss_newton` from
+plus every solver of `native.solvers.registry.METHODS`. For each method it runs `gauss_newton` from
 the course's initialization, prints the cost of every iteration, then one table over all
 methods (time to convergence, factor nnz, final cost, RMSE against ground truth). Figures
 only when asked: ``--plot DIR`` writes PNGs (before/after optimisation per method, and the
 cost per iteration), ``--show`` opens them in windows.
 
 The measurement model: ``--model`` if given, else the file's ``model`` key, else the file
-name (``*nonlinear*`` is bearing-range); see `native.dataset.resolve_model`. A linear file
+name (``*nonlinear*`` is bearing-range); see `native.schema.dataset.resolve_model`. A linear file
 also works: Gauss-Newton then converges in one step.
 """
 
@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import MODELS, Dataset, DatasetError, IterationRecord, Result, load
-from .gauss_newton import GaussNewtonConfig, gauss_newton
-from .initialization import initial_state
-from .solvers import METHODS, ProblemTooLarge, SolverUnavailable
-from .summary import solve_table
+from .course.initialization import initial_state
+from .figures.summary import solve_table
+from .schema.dataset import MODELS, Dataset, DatasetError, IterationRecord, Result, load
+from .solvers.gauss_newton import GaussNewtonConfig, gauss_newton
+from .solvers.registry import METHODS, ProblemTooLarge, SolverUnavailable
 
 EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -132,7 +132,7 @@ def write_figures(
     ``initial`` (n_cols,) is the common starting state; default the course initialization.
     Files: ``<dataset>_<gn|lm>_<method>_before_after.png`` and ``<dataset>_cost.png``.
     """
-    from .convergence_plots import plot_before_after, plot_cost
+    from .figures.convergence import plot_before_after, plot_cost
 
     start = initial_state(dataset) if initial is None else initial
     paths = []
@@ -150,7 +150,7 @@ def write_figures(
 def _show(dataset: Dataset, results: Sequence[Result]) -> None:
     import matplotlib.pyplot as plt
 
-    from .convergence_plots import before_after_figure, cost_figure
+    from .figures.convergence import before_after_figure, cost_figure
 
     start = initial_state(dataset)
     for result in results:

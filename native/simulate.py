@@ -9,7 +9,7 @@ A simulation draws, in this order and all from one ``np.random.default_rng(seed)
    ``L`` the lower Cholesky factor of the covariance (full, correlated covariances work),
    computed element-wise so that the result does not depend on the BLAS.
 
-Measurements follow the project's models (see `native.dataset`)::
+Measurements follow the project's models (see `native.schema.dataset`)::
 
     odom_t  = r_{t+1} - r_t + e_o,                      e_o ~ N(0, sigma_odom)
     linear:         z = l - r + e_l,                    e_l ~ N(0, sigma_landmark)
@@ -64,7 +64,7 @@ from typing import Literal, get_args
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .dataset import MODELS, Dataset, Model, from_arrays, save
+from .schema.dataset import MODELS, Dataset, Model, from_arrays, save
 
 Trajectory = Literal["random_walk", "loop"]
 """Shape of the ground-truth trajectory."""
@@ -472,7 +472,7 @@ def simulate(config: SimulationConfig) -> Dataset:
     Returns
     -------
     Dataset
-        Validated by `native.dataset.from_arrays`, named ``config.name``; ``r_0 = 0``.
+        Validated by `native.schema.dataset.from_arrays`, named ``config.name``; ``r_0 = 0``.
     """
     rng = np.random.default_rng(config.seed)
     trajectory = random_walk(config, rng) if config.trajectory == "random_walk" else loop(config)

@@ -1,8 +1,8 @@
 """slam_gtsam: the reference side — the same datasets solved as GTSAM factor graphs.
 
-Imports only the dataset schema (`native.dataset`) from `native`, never its math. GTSAM
+Imports only the dataset schema (`native.schema.dataset`) from `native`, never its math. GTSAM
 idiom (camelCase, pybind objects) stays inside this package: the public functions take and
-return numpy arrays and `native.dataset` types.
+return numpy arrays and `native.schema.dataset` types.
 """
 
 from .config import LINEAR_SOLVERS as LINEAR_SOLVERS

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Literal, NoReturn, get_args
 
-from native.dataset import MODELS, Model, RunId
+from native.schema import MODELS, Model, RunId
 
 Optimizer = Literal["direct", "gn", "lm", "dogleg"]
 """``direct``: linearize once and eliminate the `GaussianFactorGraph` (linear model only);

@@ -17,7 +17,7 @@ from contextlib import contextmanager
 import gtsam
 import numpy as np
 
-from native.dataset import Dataset, DatasetError
+from native.schema import Dataset, DatasetError
 
 from .keys import key_name, n_keys
 

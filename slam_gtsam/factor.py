@@ -21,7 +21,7 @@ import gtsam
 import numpy as np
 import scipy.sparse
 
-from native.dataset import Dataset
+from native.schema import Dataset
 
 
 def variable_dims(dataset: Dataset) -> np.ndarray:

@@ -33,7 +33,7 @@ from typing import NamedTuple
 import gtsam
 import numpy as np
 
-from native.dataset import Dataset
+from native.schema import Dataset
 
 from .config import HEADING_SIGMA, PriorWeight
 from .keys import landmark_key

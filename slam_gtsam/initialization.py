@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from native.dataset import Dataset
+from native.schema import Dataset
 
 
 def initial_state(dataset: Dataset) -> np.ndarray:

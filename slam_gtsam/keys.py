@@ -16,7 +16,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from native.dataset import StateLayout
+from native.schema import StateLayout
 
 
 def pose_key(i: int | np.ndarray) -> int | np.ndarray:

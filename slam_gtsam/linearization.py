@@ -28,7 +28,7 @@ import gtsam
 import numpy as np
 import scipy.sparse
 
-from native.dataset import Dataset
+from native.schema import Dataset
 
 from .config import PriorWeight
 from .errors import check_constrained, gtsam_errors

@@ -13,8 +13,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from native.dataset import Dataset, MarginalBlocks
-from native.results import marginal_ids
+from native.schema import Dataset, MarginalBlocks, marginal_ids
 
 from .config import HEADING_SIGMA, PriorWeight
 from .errors import check_constrained, gtsam_errors

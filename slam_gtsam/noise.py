@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from native.dataset import Dataset
+from native.schema import Dataset
 
 from .config import HEADING_SIGMA, PriorWeight
 

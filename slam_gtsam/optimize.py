@@ -1,4 +1,4 @@
-"""Solve a dataset with GTSAM and return the shared `native.dataset.Result`.
+"""Solve a dataset with GTSAM and return the shared `native.schema.dataset.Result`.
 
 Two paths, chosen by `GtsamConfig.optimizer` in `solve` (one dispatch):
 
@@ -37,7 +37,7 @@ from typing import cast
 import gtsam
 import numpy as np
 
-from native.dataset import Dataset, DatasetError, IterationRecord, Result
+from native.schema import Dataset, DatasetError, IterationRecord, Result
 
 from .config import ConfigError, GtsamConfig, LinearSolver, OrderingName, assert_never
 from .errors import check_constrained, gtsam_errors

@@ -1,4 +1,4 @@
-"""The reference side for planar pose graphs: a `native.pose_graph.PoseGraph` as a GTSAM
+"""The reference side for planar pose graphs: a `native.schema.pose_graph.PoseGraph` as a GTSAM
 factor graph, solved by GTSAM's optimizers; and GTSAM's own reading of the file.
 
 Factors are GTSAM's C++ ones: ``BetweenFactorPose2`` (relative pose),
@@ -12,8 +12,8 @@ costs a Python call per factor per linearization (~10 us each; 257 factors on
 simulation-pose-landmark).
 
 Keys: pose i -> i, landmark j -> n_poses + j, so GTSAM's sorted-key order is the native
-column order (`native.pose_graph.PoseGraphLayout`). Imports only the schema modules of
-`native` (`native.pose_graph`, `native.dataset`), never its math.
+column order (`native.schema.pose_graph.PoseGraphLayout`). Imports only the schema modules of
+`native` (`native.schema.pose_graph`, `native.schema.dataset`), never its math.
 """
 
 from __future__ import annotations
@@ -27,8 +27,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from native.pose_graph import PoseGraph, PoseGraphError, PoseGraphEstimate
-from native.results import IterationRecord
+from native.schema import IterationRecord, PoseGraph, PoseGraphError, PoseGraphEstimate
 
 from .config import ORDERINGS, GtsamConfig
 from .optimize import make_optimizer, optimizer_params

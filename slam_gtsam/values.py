@@ -10,7 +10,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from native.dataset import Dataset
+from native.schema import Dataset
 
 from .keys import landmark_key
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from native.dataset import Dataset, Model, from_arrays
+from native.schema.dataset import Dataset, Model, from_arrays
 from native.simulate import SimulationConfig, simulate
 
 

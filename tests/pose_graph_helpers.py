@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from native import se2
-from native.pose_graph import FactorTable, Gauge, PoseGraph
+from native.pose_graph import se2
+from native.schema.pose_graph import FactorTable, Gauge, PoseGraph
 
 
 def random_information(rng: np.random.Generator, k: int, sigmas: np.ndarray) -> np.ndarray:

@@ -34,8 +34,8 @@ import slam_gtsam
 from compare import Tolerances, assert_agreement, run_matrix
 from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import MatrixResult
-from native.dataset import Model, RunId, load
-from native.solvers import available_methods
+from native.schema.dataset import Model, RunId, load
+from native.solvers.registry import available_methods
 from slam_gtsam import GtsamConfig
 
 TOLERANCES = Tolerances()

@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 from public_data import GTSAM_EXAMPLES, PUBLIC_FILES, data_path, spec
 
-from native import io, se2
-from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
+from native import io
+from native.pose_graph import se2
+from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 from slam_gtsam.pose_graph import (
     PoseGraphGtsamConfig,
     build_graph,
@@ -166,7 +167,7 @@ def test_agreement_linearization_normal_equations(name: str) -> None:
     """
     import gtsam
 
-    from native.pose_graph_linearization import linearize, whiten
+    from native.pose_graph.linearization import linearize, whiten
 
     fmt, ignore, _ = spec(name)
     graph = io.read(data_path(name), fmt, ignore_tags=ignore)
@@ -234,8 +235,8 @@ def test_agreement_marginals(name: str) -> None:
     """Marginal covariances at the native optimum, native against GTSAM's Marginals, to the
     project's marginals tolerance (1e-6 relative to the largest entry of each block); with
     GTSAM's LogmapDerivative formula (``derivative='gtsam'``) for like-for-like Jacobians."""
-    from native.pose_graph_linearization import whiten
-    from native.pose_graph_marginals import marginal_covariances
+    from native.pose_graph.linearization import whiten
+    from native.pose_graph.marginals import marginal_covariances
     from slam_gtsam.pose_graph import marginals_gtsam
 
     graph, start, native, _ = solved(name)

@@ -1,8 +1,8 @@
 """The README's import rules, read from the sources (AST), and the agreement selection.
 
 - `native` imports neither gtsam, nor `slam_gtsam`, nor `compare`;
-- `slam_gtsam` imports from `native` only its schema modules (`SCHEMA_MODULES`), never
-  native's math, and never `compare`;
+- `slam_gtsam` imports from `native` only `native.schema` (`SCHEMA`), never native's math,
+  and never `compare`;
 - nothing outside `compare` imports `compare` (its own modules and the tests may).
 
 That independence is what the cross-check is worth: GTSAM's answer must not come from
@@ -20,10 +20,8 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-SCHEMA_MODULES = frozenset(
-    {"native.dataset", "native.layout", "native.results", "native.pose_graph"}
-)
-"""The modules of `native` that `slam_gtsam` may import: types and validation, no math."""
+SCHEMA = "native.schema"
+"""The one package of `native` that `slam_gtsam` may import: types and validation, no math."""
 
 PACKAGES = ("native", "slam_gtsam", "compare")
 
@@ -52,7 +50,7 @@ def _imports(path: Path) -> list[tuple[int, str]]:
             else:
                 module = node.module or ""
             found.append((node.lineno, module))
-            # ``from native import dataset`` imports the submodule native.dataset
+            # ``from native import dataset`` imports the submodule native.schema.dataset
             found += [(node.lineno, f"{module}.{alias.name}") for alias in node.names]
     return found
 
@@ -63,6 +61,10 @@ def _sources(package: str) -> list[Path]:
 
 def _top(module: str) -> str:
     return module.split(".", 1)[0]
+
+
+def _within(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
 
 
 def _violations(package: str) -> list[str]:
@@ -76,12 +78,8 @@ def _violations(package: str) -> list[str]:
             if package == "slam_gtsam":
                 if top == "compare":
                     out.append(where)
-                if (
-                    top == "native"
-                    and module != "native"
-                    and not any(module == m or module.startswith(m + ".") for m in SCHEMA_MODULES)
-                ):
-                    # ``from native.dataset import X`` also yields native.dataset.X: allowed
+                if top == "native" and module != "native" and not _within(module, SCHEMA):
+                    # ``from native.schema import X`` also yields native.schema.X: allowed
                     out.append(where)
                 if module == "native":
                     out.append(where + " (the package root re-exports native's math)")
@@ -113,16 +111,16 @@ def test_the_rule_checker_catches_a_violation(tmp_path: Path, monkeypatch) -> No
     (fake / "slam_gtsam").mkdir()
     (fake / "native" / "bad.py").write_text("import gtsam\n")
     (fake / "slam_gtsam" / "bad.py").write_text(
-        "from native.dataset import Dataset\nfrom native.solvers import solve\n"
-        "from native import linearization\n"
+        "from native.schema.dataset import Dataset\nfrom native.solvers.registry import solve\n"
+        "from native import course\n"
     )
     monkeypatch.setattr(sys.modules[__name__], "REPO", fake)
     assert _violations("native") == ["native/bad.py:1 imports gtsam"]
     assert _violations("slam_gtsam") == [
-        "slam_gtsam/bad.py:2 imports native.solvers",
-        "slam_gtsam/bad.py:2 imports native.solvers.solve",
+        "slam_gtsam/bad.py:2 imports native.solvers.registry",
+        "slam_gtsam/bad.py:2 imports native.solvers.registry.solve",
         "slam_gtsam/bad.py:3 imports native (the package root re-exports native's math)",
-        "slam_gtsam/bad.py:3 imports native.linearization",
+        "slam_gtsam/bad.py:3 imports native.course",
     ]
 
 

@@ -12,7 +12,7 @@ from helpers import assert_one_line_error, run_cli
 
 from compare import compare_dataset
 from compare.batch import BatchError, expand_source
-from native.dataset import save
+from native.schema.dataset import save
 from native.simulate import SimulationConfig, simulate
 
 SPEC = """\

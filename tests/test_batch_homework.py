@@ -21,7 +21,7 @@ from homework.variants import CORRECT, VARIANTS, Variant, make_variant
 
 from compare.batch import BatchError, read_roster
 from compare.homework import HomeworkConfig, check_homework
-from native.dataset import load
+from native.schema.dataset import load
 
 _DOC = '    """Whitened (A, b) of the linear problem; A is (M, N) sparse, b is (M,)."""\n'
 HANG = Variant((("linear.py", _DOC, _DOC + "    while True:\n        pass\n"),), ("linear",))

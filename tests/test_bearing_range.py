@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from native.bearing_range import (
+from native.course.bearing_range import (
     MIN_RANGE,
     ZeroRangeError,
     bearing_range,

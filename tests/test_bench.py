@@ -29,7 +29,7 @@ from compare.bench.scaling import (
     skip_reason,
 )
 from compare.cli import main
-from native.dataset import save
+from native.schema.dataset import save
 from native.simulate import SimulationConfig, simulate
 from native.timing import TimingStats, measure
 

@@ -11,10 +11,11 @@ import pytest
 from pose_graph_helpers import random_pose_graph
 from public_data import data_path
 
-from native import io, se2
-from native.chordal import chordal_initialization
-from native.pose_graph import FactorTable
-from native.pose_graph_solver import solve_pose_graph
+from native import io
+from native.pose_graph import se2
+from native.pose_graph.chordal import chordal_initialization
+from native.pose_graph.solver import solve_pose_graph
+from native.schema.pose_graph import FactorTable
 
 
 def test_noise_free_graph_is_recovered_exactly() -> None:

@@ -16,7 +16,7 @@ from helpers import assert_one_line_error, random_linear_dataset, run_cli
 import slam_gtsam
 from compare.cli import main
 from compare.faults import FAULT_NAMES
-from native.dataset import save
+from native.schema.dataset import save
 
 QUICK = ("--methods", "lu_colamd", "qr_colamd", "--marginals", "10")
 """Two solver families and a few marginals: the CLI's paths, not the numerics (those are

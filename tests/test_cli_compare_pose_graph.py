@@ -87,7 +87,7 @@ def test_a_failed_factorization_is_one_line_and_exit_4(
     documented exit code 4 with one line naming the file and what still solves it."""
     import numpy as np
 
-    from native import pose_graph_normal_equations
+    from native.pose_graph import normal_equations as pose_graph_normal_equations
 
     def refuse(*args: object, **kwargs: object) -> None:
         raise np.linalg.LinAlgError(

@@ -12,9 +12,9 @@ import pytest
 from conftest import course_path
 from helpers import assert_one_line_error, random_linear_arrays, random_linear_dataset, run_cli
 
-from native import solvers
-from native.dataset import load, save
-from native.linear_system import build_linear_system
+from native.course.linear_system import build_linear_system
+from native.schema.dataset import load, save
+from native.solvers import registry as solvers
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 COST_RTOL = 1e-12

@@ -26,11 +26,11 @@ from compare import (
     run_matrix,
 )
 from compare.checks.matrix import spaced_ids
-from native.gauss_newton import gauss_newton
-from native.initialization import initial_state
-from native.linear_system import build_linear_system
-from native.linearization import linearize
-from native.results import MarginalBlocks
+from native.course.initialization import initial_state
+from native.course.linear_system import build_linear_system
+from native.course.linearization import linearize
+from native.schema.results import MarginalBlocks
+from native.solvers.gauss_newton import gauss_newton
 
 ORACLE_ATOL = 1e-10
 """[m²] A dense inverse of a ~40×40 AᵀA vs sparse per-block solves: rounding only. Absolute
@@ -262,18 +262,18 @@ def test_native_marginals_of_chosen_variables(linear):
 
 
 def test_native_marginals_without_scikit_sparse_use_superlu(linear, monkeypatch):
-    import native.marginals
+    import native.solvers.marginals
 
     A, _ = build_linear_system(linear)
     with_cholmod = native_marginals(A, linear.layout, poses=[0, 5], landmarks=[1])
-    real_import = native.marginals.importlib.import_module
+    real_import = native.solvers.marginals.importlib.import_module
 
     def no_sksparse(name: str):
         if name.startswith("sksparse"):
             raise ImportError(name)
         return real_import(name)
 
-    monkeypatch.setattr(native.marginals.importlib, "import_module", no_sksparse)
+    monkeypatch.setattr(native.solvers.marginals.importlib, "import_module", no_sksparse)
     with_superlu = native_marginals(A, linear.layout, poses=[0, 5], landmarks=[1])
     scale = np.abs(with_cholmod.poses).max()
     np.testing.assert_allclose(with_superlu.poses, with_cholmod.poses, atol=1e-12 * scale)

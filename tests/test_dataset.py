@@ -13,7 +13,7 @@ import scipy.sparse
 from conftest import COURSE_FILES, DATA_DIR
 from helpers import npz_arrays, tiny_dataset, write_npz
 
-from native.dataset import (
+from native.schema.dataset import (
     INDEX_TOLERANCE,
     REQUIRED_KEYS,
     Dataset,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from helpers import npz_arrays, run_cli, tiny_dataset, write_npz
 
-from native.dataset import load
+from native.schema.dataset import load
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ import pytest
 
 from compare import ConfigError, Tolerances, agree, assert_agreement, load_tolerances
 from compare.config import find_pyproject, parse_overrides
-from native.dataset import Result, RunId
+from native.schema.dataset import Result, RunId
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -34,10 +34,10 @@ from compare.faults import (
     solve_with_fault,
 )
 from compare.tolerances import Tolerances
-from native.dataset import load
-from native.gauss_newton import GaussNewtonConfig
-from native.initialization import initial_state
-from native.linearization import cost, linearize
+from native.course.initialization import initial_state
+from native.course.linearization import cost, linearize
+from native.schema.dataset import load
+from native.solvers.gauss_newton import GaussNewtonConfig
 from slam_gtsam import GtsamConfig
 
 PROJECT_FILES = ("sim_linear", "sim_linear_loop", "sim_bearing_range")

@@ -12,12 +12,12 @@ import pytest
 import scipy.linalg
 
 from native import Dataset, DatasetError, from_arrays, load
-from native.bearing_range import ZeroRangeError, bearing_range, wrap_angle
-from native.gauss_newton import GaussNewtonConfig, gauss_newton, gradient_cosine
-from native.initialization import chain_odometry, initial_state
-from native.linear_system import build_linear_system
-from native.linearization import cost, linearize, whitened_residual
-from native.solvers import solve
+from native.course.bearing_range import ZeroRangeError, bearing_range, wrap_angle
+from native.course.initialization import chain_odometry, initial_state
+from native.course.linear_system import build_linear_system
+from native.course.linearization import cost, linearize, whitened_residual
+from native.solvers.gauss_newton import GaussNewtonConfig, gauss_newton, gradient_cosine
+from native.solvers.registry import solve
 
 EXACT_RTOL = 1e-12
 """Two vectorized computations of the same float expressions (order of operations may

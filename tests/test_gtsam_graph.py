@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from helpers import random_linear_dataset, tiny_dataset
 
-from native.dataset import Dataset, DatasetError, load
+from native.schema.dataset import Dataset, DatasetError, load
 from slam_gtsam import (
     ConfigError,
     GtsamConfig,

@@ -16,7 +16,7 @@ import scipy.sparse
 from conftest import course_path
 from helpers import random_linear_dataset, tiny_dataset
 
-from native.dataset import Dataset, from_arrays, load
+from native.schema.dataset import Dataset, from_arrays, load
 from slam_gtsam import (
     bearing_range,
     build_graph,

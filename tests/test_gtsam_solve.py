@@ -14,7 +14,7 @@ import scipy.sparse
 from conftest import course_path
 from helpers import random_linear_dataset, tiny_dataset
 
-from native.dataset import Dataset, DatasetError, load
+from native.schema.dataset import Dataset, DatasetError, load
 from slam_gtsam import (
     GtsamConfig,
     build_graph,

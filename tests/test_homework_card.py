@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from compare.homework.card import CheckLine, ReportCard, importance, root_causes
-from compare.homework.removed_api import explain
+from compare.homework.diagnosis.removed_api import explain
 
 BUILD = "linear.create_linear_system"
 LINES = (

@@ -8,10 +8,10 @@ import scipy.sparse as sp
 from conftest import DATA_DIR
 
 import native
-from compare.homework.checks_linear import system_lines
+from compare.homework.checks.linear import system_lines
 from compare.homework.reference import Reference
-from compare.homework.runner import CallOutcome
-from native.noise import sqrt_information
+from compare.homework.sandbox.runner import CallOutcome
+from native.course.noise import sqrt_information
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,8 @@ import numpy as np
 import scipy.sparse as sp
 from homework.variants import CORRECT
 
-from compare.homework.checks_isolation import check_isolation
-from compare.homework.runner import Item, Stash, Worker
+from compare.homework.checks.isolation import check_isolation
+from compare.homework.sandbox.runner import Item, Stash, Worker
 
 QUICK_TIMEOUT = 3.0
 """Seconds before the endless loop below is killed (a real call takes milliseconds)."""

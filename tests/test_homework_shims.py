@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from compare.homework import protocol
-from compare.homework.shims import compat_rz
+from compare.homework.sandbox.child import protocol
+from compare.homework.sandbox.child.shims import compat_rz
 
 sparseqr = pytest.importorskip("sparseqr")
 

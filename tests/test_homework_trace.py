@@ -8,10 +8,10 @@ from homework.variants import CORRECT
 
 import native
 from compare.homework.card import CheckLine
-from compare.homework.checks_end_to_end import _suspects, called
-from compare.homework.common import linear_system_args
-from compare.homework.runner import Worker
-from compare.homework.trace import CallTrace
+from compare.homework.checks.common import linear_system_args
+from compare.homework.checks.end_to_end import _suspects, called
+from compare.homework.sandbox.child.trace import CallTrace
+from compare.homework.sandbox.runner import Worker
 
 
 def test_the_worker_traces_the_student_functions_a_call_runs():

@@ -12,8 +12,8 @@ from conftest import DATA_DIR
 from helpers import npz_arrays, run_cli, tiny_dataset, write_npz
 from homework.variants import CORRECT
 
-from compare.homework import sandbox
-from compare.homework.runner import Worker
+from compare.homework.sandbox import bubblewrap as sandbox
+from compare.homework.sandbox.runner import Worker
 
 
 def _sandbox_flags() -> list[str]:

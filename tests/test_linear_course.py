@@ -12,13 +12,13 @@ import pytest
 from conftest import REPO, course_path
 from helpers import random_linear_dataset
 
-from native import solvers
 from native.benchmark import course_style_build
 from native.benchmark import main as benchmark_main
-from native.dataset import save
+from native.course.linear_system import build_linear_system
+from native.figures.summary import TimingStats, rmse, solve_table
 from native.linear import main, solve_linear
-from native.linear_system import build_linear_system
-from native.summary import TimingStats, rmse, solve_table
+from native.schema.dataset import save
+from native.solvers import registry as solvers
 
 COST_RTOL = 1e-12
 """The cost is recomputed from the same A, b and x: only summation order differs."""

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from helpers import random_linear_arrays, random_linear_dataset
 
-from native.dataset import from_arrays, load
-from native.linear_system import (
+from native.course.linear_system import (
     assemble_whitened_system,
     build_linear_system,
     landmark_jacobian,
@@ -16,7 +15,8 @@ from native.linear_system import (
     odometry_measurement,
     prior_sqrt_information,
 )
-from native.noise import sqrt_information
+from native.course.noise import sqrt_information
+from native.schema.dataset import from_arrays, load
 
 FD_STEP = 1e-6
 """Central-difference step [m]; the functions are linear, so only rounding (~1e-10) remains."""

@@ -15,11 +15,11 @@ from conftest import course_path
 
 from compare.cli import main as slam_xcheck_main
 from native import load
-from native.gauss_newton import GaussNewtonConfig, gauss_newton
-from native.linearization import linearize, whitened_residual
+from native.course.linearization import linearize, whitened_residual
+from native.figures.summary import rmse
 from native.nonlinear import main as nonlinear_main
-from native.solvers import COURSE_METHODS, available_methods
-from native.summary import rmse
+from native.solvers.gauss_newton import GaussNewtonConfig, gauss_newton
+from native.solvers.registry import COURSE_METHODS, available_methods
 
 SOLVER_STATE_ATOL = 1e-9
 """Every solver takes the same Gauss-Newton steps up to rounding (~1e-12 m per step here)."""

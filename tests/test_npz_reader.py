@@ -1,4 +1,4 @@
-"""Bounded reading (`native.npz_reader`): bombs built here, over lowered limits, are refused
+"""Bounded reading (`native.schema.npz_reader`): bombs built here, over lowered limits, are refused
 in one line before they are inflated; unused keys are never inflated."""
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from helpers import assert_one_line_error, npz_arrays, run_cli, tiny_dataset
 
-from native.dataset import DatasetError, load
-from native.npz_reader import NpzError, ReadLimits, read_npz
+from native.schema.dataset import DatasetError, load
+from native.schema.npz_reader import NpzError, ReadLimits, read_npz
 
 SMALL = ReadLimits(max_array_bytes=2**20, max_total_bytes=3 * 2**20, max_members=16)
 """Limits lowered to 1 MiB per array so that CI-sized bombs are over them."""

@@ -18,9 +18,9 @@ from helpers import random_linear_arrays, run_cli, tiny_dataset, write_npz
 
 from compare import run_matrix
 from compare.checks.linearization import compare_linearization, rhs_rounding
-from native.conditioning import digits_kept, normal_equations_warning
-from native.dataset import MAX_BEARING_MAGNITUDE, DatasetError, from_arrays, load
-from native.linearization import linearize
+from native.course.linearization import linearize
+from native.schema.dataset import MAX_BEARING_MAGNITUDE, DatasetError, from_arrays, load
+from native.solvers.conditioning import digits_kept, normal_equations_warning
 from slam_gtsam import GtsamConfig, linearize_factors
 
 

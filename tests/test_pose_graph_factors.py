@@ -6,8 +6,8 @@ import gtsam
 import numpy as np
 import pytest
 
-from native import pose_graph_factors as factors
-from native import se2
+from native.pose_graph import factors as factors
+from native.pose_graph import se2
 
 STEP = 1e-6
 """Central-difference step [m, rad]: truncation ~STEP^2 ~ 1e-12, rounding ~1e-16/STEP."""

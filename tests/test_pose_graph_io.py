@@ -13,9 +13,9 @@ from pose_graph_helpers import random_pose_graph
 from public_data import data_path, spec
 
 from native import io
-from native.dataset import DatasetError
 from native.io.build import symmetric
-from native.pose_graph import FactorTable, PoseGraph, PoseGraphError
+from native.schema.dataset import DatasetError
+from native.schema.pose_graph import FactorTable, PoseGraph, PoseGraphError
 
 G2O = """\
 VERTEX_SE2 0 0 0 0

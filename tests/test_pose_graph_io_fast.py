@@ -12,7 +12,7 @@ import pytest
 
 from native.io import fast, lines
 from native.io.lines import Source
-from native.pose_graph import PoseGraphError
+from native.schema.pose_graph import PoseGraphError
 
 
 def _body(rows: list[str]) -> np.ndarray:

@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 import scipy.sparse
 
-from native import se2
-from native.pose_graph import FactorTable
-from native.pose_graph_linearization import linearize, whiten
-from native.pose_graph_normal_equations import (
+from native.pose_graph import se2
+from native.pose_graph.linearization import linearize, whiten
+from native.pose_graph.normal_equations import (
     NormalEquationsSolver,
     normal_equations,
     normal_equations_structure,
 )
-from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
-from native.solvers import available_methods, solver_spec
+from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+from native.schema.pose_graph import FactorTable
+from native.solvers.registry import available_methods, solver_spec
 from tests.pose_graph_helpers import random_pose_graph
 
 NORMAL_METHODS = [m for m in available_methods() if solver_spec(m).factorizes == "AtA"]

@@ -10,10 +10,10 @@ import pytest
 import scipy.optimize
 from pose_graph_helpers import random_pose_graph
 
-from native import se2
-from native.pose_graph_linearization import cost, linearize, whiten
-from native.pose_graph_solver import PoseGraphSolverConfig, retract, solve_pose_graph
-from native.solvers import available_methods
+from native.pose_graph import se2
+from native.pose_graph.linearization import cost, linearize, whiten
+from native.pose_graph.solver import PoseGraphSolverConfig, retract, solve_pose_graph
+from native.solvers.registry import available_methods
 
 METHODS = list(available_methods())
 
@@ -120,7 +120,7 @@ def test_estimate_to_json_is_plain(graph) -> None:
 
 @pytest.mark.parametrize("gauge", ["prior", "fixed"])
 def test_marginals_are_blocks_of_the_dense_inverse(graph, gauge: str) -> None:
-    from native.pose_graph_marginals import marginal_covariances
+    from native.pose_graph.marginals import marginal_covariances
 
     g = dataclasses.replace(graph, gauge=gauge)
     result = solve_pose_graph(g)

@@ -1,5 +1,5 @@
-"""The homework sandbox (`compare.homework.sandbox`): each test provokes one attack from a
-student folder generated here and checks that it fails, that nothing was written outside the
+"""The homework sandbox (`compare.homework.sandbox.bubblewrap`): each test provokes one attack
+from a student folder generated here and checks that it fails, that nothing was written outside the
 scratch folder and that no process survives. Skipped with the reason where bubblewrap cannot
 create namespaces."""
 
@@ -22,9 +22,10 @@ from conftest import DATA_DIR, REPO
 from homework.variants import CORRECT
 
 from compare.cli import main
-from compare.homework import protocol, sandbox
-from compare.homework.runner import Worker, WorkerError
-from compare.homework.worker import COURSE_MODULES
+from compare.homework.sandbox import bubblewrap as sandbox
+from compare.homework.sandbox.child import protocol
+from compare.homework.sandbox.child.worker import COURSE_MODULES
+from compare.homework.sandbox.runner import Worker, WorkerError
 
 
 @pytest.fixture(scope="module")
@@ -175,7 +176,7 @@ def test_killing_the_parent_kills_nothing_outside(namespaces, tmp_path) -> None:
         f"""
         import os
         from pathlib import Path
-        from compare.homework.runner import Worker
+        from compare.homework.sandbox.runner import Worker
         with Worker(Path({str(folder)!r}), timeout=20) as worker:
             ppid = worker.call("attack", "parent").value
             first = worker.call("attack", "kill", ppid)
@@ -246,7 +247,7 @@ def test_killing_the_grader_kills_the_sandbox_and_the_next_run_cleans_up(
         f"""
         import sys
         from pathlib import Path
-        from compare.homework.runner import Worker
+        from compare.homework.sandbox.runner import Worker
         worker = Worker(Path({str(folder)!r}), timeout=600)
         worker.start()
         print(worker._scratch.root, flush=True)

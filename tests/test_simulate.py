@@ -15,9 +15,9 @@ from conftest import DATA_DIR
 from helpers import tiny_dataset
 
 from compare.cli import main as cli_main
-from native.dataset import REQUIRED_KEYS, load
-from native.linear_system import build_linear_system
-from native.noise import sqrt_information
+from native.course.linear_system import build_linear_system
+from native.course.noise import sqrt_information
+from native.schema.dataset import REQUIRED_KEYS, load
 from native.simulate import (
     PROJECT_DATASETS,
     REGENERATION_MAX_ULP,

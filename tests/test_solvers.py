@@ -12,17 +12,17 @@ from conftest import course_path
 from helpers import random_linear_dataset
 from threadpoolctl import threadpool_limits
 
-from native import solvers
-from native.dataset import load
-from native.linear_system import build_linear_system
-from native.solvers import (
+from native.course.linear_system import build_linear_system
+from native.figures.summary import rmse
+from native.schema.dataset import load
+from native.solvers import registry as solvers
+from native.solvers.registry import (
     METHODS,
     ProblemTooLarge,
     SolverUnavailable,
     available_methods,
     solve,
 )
-from native.summary import rmse
 
 LSTSQ_ATOL = 1e-9
 """Small random problems (cond(A^T A) ~1e4, |x| ~10 m): every method matches lstsq to ~1e-12;

@@ -1,4 +1,4 @@
-"""native.spqr: SuiteSparseQR with bulk copies, against the factorization identities and
+"""native.solvers.spqr: SuiteSparseQR with bulk copies, against the factorization identities and
 `sparseqr.rz` on the same input."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse
 
-from native.spqr import qr_rz
+from native.solvers.spqr import qr_rz
 
 sparseqr = pytest.importorskip("sparseqr", reason="SuiteSparseQR bindings not installed")
 

@@ -11,16 +11,17 @@ import scipy.sparse
 from conftest import DATA_DIR, course_path
 
 from native import Dataset, load
-from native.bearing_range import (
+from native.course.bearing_range import (
     bearing_range,
     bearing_range_D_pose_landmark,
     bearing_range_with_jacobian,
 )
-from native.gauss_newton import GaussNewtonConfig, gauss_newton
-from native.initialization import initial_state
-from native.linear_system import PriorWeight, whitening
-from native.linearization import cost, linearize, linearize_blocks
-from native.solvers import (
+from native.course.initialization import initial_state
+from native.course.linear_system import PriorWeight, whitening
+from native.course.linearization import cost, linearize, linearize_blocks
+from native.course.structure import BlockGroup, normal_equations_pattern, system_structure
+from native.solvers.gauss_newton import GaussNewtonConfig, gauss_newton
+from native.solvers.registry import (
     METHODS,
     SOLVERS,
     SymbolicCache,
@@ -29,7 +30,6 @@ from native.solvers import (
     solve_normal_equations,
     solver_spec,
 )
-from native.structure import BlockGroup, normal_equations_pattern, system_structure
 
 PROJECT = ("sim_linear", "sim_linear_loop", "sim_bearing_range")
 
@@ -85,7 +85,7 @@ def test_normal_equations_from_blocks_on_course_files(name: str) -> None:
 @pytest.mark.parametrize("name", ["sim_linear", "sim_bearing_range"])
 def test_normal_equations_with_pairs_observed_twice(name: str) -> None:
     # every observation twice: each (pose, landmark) block sums two J^T J
-    from native.dataset import from_arrays
+    from native.schema.dataset import from_arrays
 
     dataset = _project(name)
     arrays = dataset.to_npz_dict()
@@ -238,7 +238,7 @@ def test_prepermutation_is_the_matrix_permuted_by_whole_variables() -> None:
     pytest.importorskip("sksparse.cholmod")
     import sksparse.cholmod
 
-    from native.solvers import Prepermutation
+    from native.solvers.registry import Prepermutation
 
     AtA, _ = _bearing_range_normal_equations()
     pre = Prepermutation.of(sksparse.cholmod, AtA, "nesdis", 2)
@@ -272,8 +272,8 @@ def test_uncoupled_variables_are_not_prepermuted() -> None:
     # the linear model's x and y are independent problems: no variable order, no
     # supernodal (amalgamating them was 100x slower on the 1e6 rung), the same step
     pytest.importorskip("sksparse.cholmod")
-    from native.dataset import from_arrays
-    from native.solvers import coupled_variables
+    from native.schema.dataset import from_arrays
+    from native.solvers.registry import coupled_variables
 
     arrays = _project("sim_linear").to_npz_dict()
     for key in ("sigma_odom", "sigma_landmark"):  # isotropic: x and y decouple
@@ -386,7 +386,7 @@ def test_benchmark_refuses_a_linear_nonlinear_file(capsys) -> None:
 
 
 def test_repeated_cache_switches_to_metis_earlier() -> None:
-    from native.solvers import CHOLMOD_METIS_MIN_COLS, CHOLMOD_METIS_MIN_COLS_REPEATED
+    from native.solvers.registry import CHOLMOD_METIS_MIN_COLS, CHOLMOD_METIS_MIN_COLS_REPEATED
 
     assert CHOLMOD_METIS_MIN_COLS_REPEATED < CHOLMOD_METIS_MIN_COLS
     assert SymbolicCache().metis_min_cols == CHOLMOD_METIS_MIN_COLS
@@ -394,7 +394,7 @@ def test_repeated_cache_switches_to_metis_earlier() -> None:
 
 
 def test_repeated_cache_goes_supernodal_nesdis_for_large_runs() -> None:
-    from native.solvers import (
+    from native.solvers.registry import (
         CHOLMOD_METIS_MIN_COLS,
         CHOLMOD_METIS_MIN_COLS_REPEATED,
         CHOLMOD_SUPERNODAL_MIN_COLS_REPEATED,
@@ -410,7 +410,7 @@ def test_repeated_cache_goes_supernodal_nesdis_for_large_runs() -> None:
 
 @pytest.mark.parametrize("n_possible", [50, 10**9])
 def test_unique_inverse_is_numpys(n_possible: int) -> None:
-    from native.structure import _unique_inverse
+    from native.course.structure import _unique_inverse
 
     keys = np.random.default_rng(5).integers(0, 50, size=40) * (n_possible // 50)
     unique, inverse = _unique_inverse(keys, n_possible)

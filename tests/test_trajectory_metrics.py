@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from public_data import data_path
 
-from native import io, se2
-from native.pose_graph_init import chain_poses
-from native.pose_graph_solver import solve_pose_graph
-from native.trajectory_metrics import align_se2, ate, read_tum, rpe, write_tum
+from native import io
+from native.pose_graph import se2
+from native.pose_graph.initialization import chain_poses
+from native.pose_graph.solver import solve_pose_graph
+from native.pose_graph.trajectory_metrics import align_se2, ate, read_tum, rpe, write_tum
 
 
 def _trajectory(rng: np.random.Generator, n: int = 50) -> np.ndarray:

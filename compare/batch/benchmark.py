@@ -27,7 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from native.dataset import load
+from native.schema.dataset import load
 
 from .engine import EngineConfig, run_tasks
 from .grading import grade_class

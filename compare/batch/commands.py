@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from native.dataset import Dataset
+from native.schema.dataset import Dataset
 
 from .engine import EngineConfig
 from .errors import BatchError

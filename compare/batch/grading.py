@@ -16,7 +16,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from native.dataset import Dataset
+from native.schema.dataset import Dataset
 
 from .engine import EngineConfig, TaskOutcome
 from .errors import BatchError

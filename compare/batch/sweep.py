@@ -192,7 +192,7 @@ def compare_item(options: CompareOptions, item: SweepItem) -> dict[str, Any]:
     import slam_gtsam
     from compare import compare_dataset
     from compare.report import write_report
-    from native.dataset import DatasetError, load
+    from native.schema.dataset import DatasetError, load
     from native.simulate import simulate
 
     with tempfile.TemporaryDirectory(prefix="slam-xcheck-sweep-") as tmp:

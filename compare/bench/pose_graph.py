@@ -55,7 +55,7 @@ def _run(job: tuple[str, str, str, str, int]) -> dict[str, object]:
     if backend == "gtsam_loader":
         return _run_gtsam_loader(name, path, variant, lm_iterations)
     from native import io
-    from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
+    from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 
     if backend == "native":
         import sksparse.cholmod  # noqa: F401  (CHOLMOD's import, otherwise on the clock)

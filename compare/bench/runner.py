@@ -7,7 +7,7 @@ For every dataset `run_bench` measures, with BLAS pinned to one thread (see
 - native build: `native.build_linear_system` (linear model) or `native.linearize` at the
   course's initial state (bearing-range);
 - native solve: each method of `native.solve` on that system (linear model), or
-  `native.gauss_newton` to convergence with that method per step (bearing-range);
+  `native.solvers.gauss_newton` to convergence with that method per step (bearing-range);
 - GTSAM: `slam_gtsam.solve` for each configuration of `slam_gtsam.configurations`
   (ordering × linear solver, the ``direct`` solves for the linear model; optimizer ×
   ordering × linear solver for bearing-range), timed by its own ``total`` with its phase
@@ -74,9 +74,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse
 
-from native.dataset import Dataset, load
-from native.linear_system import build_linear_system
-from native.solvers import (
+from native.course.linear_system import build_linear_system
+from native.schema.dataset import Dataset, load
+from native.solvers.registry import (
     SOLVERS,
     ProblemTooLarge,
     SolverUnavailable,
@@ -95,7 +95,7 @@ Progress = Callable[[str], None]
 
 NATIVE_ORDERINGS: dict[str, str] = {name: spec.ordering for name, spec in SOLVERS.items()}
 """What decides the elimination order of each native method (for the fill-in table), read
-from the registry (`native.solvers.SolverSpec.ordering`)."""
+from the registry (`native.solvers.registry.SolverSpec.ordering`)."""
 
 NATIVE_FACTORS: dict[str, str] = {
     name: spec.factor for name, spec in SOLVERS.items() if spec.factor is not None
@@ -425,8 +425,8 @@ def _native_builder(dataset: Dataset) -> Callable[[], tuple[Any, np.ndarray]]:
     """The native system assembly to time: the linear system, or one linearization."""
     if dataset.model == "linear":
         return lambda: build_linear_system(dataset)
-    from native.initialization import initial_state
-    from native.linearization import linearize
+    from native.course.initialization import initial_state
+    from native.course.linearization import linearize
 
     x0 = initial_state(dataset)
     return lambda: linearize(dataset, x0)
@@ -454,7 +454,7 @@ def _bench_native(
     if dataset.model == "linear":
         run: Callable[[], Any] = lambda: solve(A, b, method)  # noqa: E731
     else:
-        from native.gauss_newton import gauss_newton
+        from native.solvers.gauss_newton import gauss_newton
 
         run = lambda: gauss_newton(dataset, method=method)  # noqa: E731
     timings: list[Mapping[str, float]] = []
@@ -634,7 +634,7 @@ def _end_to_end(
     def native_run(method: str) -> Callable[[], Any]:
         if model == "linear":
             return lambda: solve(*build_linear_system(get()), method)
-        from native.gauss_newton import gauss_newton
+        from native.solvers.gauss_newton import gauss_newton
 
         return lambda: gauss_newton(get(), method=method)
 

@@ -462,7 +462,7 @@ def _series(config: ScalingConfig, model: str) -> list[tuple[str, str]]:
 
 
 def _simulate(model: str, target: int, config: ScalingConfig, folder: Path) -> tuple[Problem, Path]:
-    from native.dataset import save
+    from native.schema.dataset import save
     from native.simulate import simulate
 
     t0 = time.perf_counter()
@@ -487,7 +487,7 @@ def _simulate(model: str, target: int, config: ScalingConfig, folder: Path) -> t
 
 def _drop_short_ranges(dataset: Any, min_range: float) -> Any:
     """The dataset without observations whose true range is below ``min_range`` [m]."""
-    from native.dataset import from_arrays
+    from native.schema.dataset import from_arrays
 
     true_range = np.linalg.norm(
         dataset.gt_landmarks[dataset.landmark_idx] - dataset.gt_traj[dataset.pose_idx], axis=1
@@ -619,7 +619,7 @@ def _run_or_skip(
 
 
 def _unavailable(method: str) -> str | None:
-    from native.solvers import METHODS, is_available, method_requirement
+    from native.solvers.registry import METHODS, is_available, method_requirement
 
     if method not in METHODS:
         return f"unknown native method {method!r}"
@@ -709,7 +709,7 @@ def _expected_failures() -> tuple[type[BaseException], ...]:
     finds the system singular; GTSAM's own failure (`slam_gtsam.GtsamError`)."""
     import numpy
 
-    from native.solvers import ProblemTooLarge, SolverUnavailable
+    from native.solvers.registry import ProblemTooLarge, SolverUnavailable
     from slam_gtsam import GtsamError
 
     return (numpy.linalg.LinAlgError, ProblemTooLarge, SolverUnavailable, GtsamError)
@@ -717,7 +717,7 @@ def _expected_failures() -> tuple[type[BaseException], ...]:
 
 def _measure_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """Load → build → solve repeatedly; medians, peak RSS."""
-    from native.dataset import load
+    from native.schema.dataset import load
 
     backend, method, model = task["backend"], task["method"], task["model"]
     path = Path(task["path"])
@@ -763,8 +763,8 @@ PipelineStep = Callable[[Any], tuple[dict[str, float], dict[str, Any]]]
 
 
 def _native_pipeline(method: str) -> PipelineStep:
-    from native.linear_system import build_linear_system
-    from native.solvers import solve, solver_spec
+    from native.course.linear_system import build_linear_system
+    from native.solvers.registry import solve, solver_spec
 
     module = solver_spec(method).module
     if module is not None:  # its library, imported before the baseline as gtsam is
@@ -781,9 +781,9 @@ def _native_pipeline(method: str) -> PipelineStep:
             phases.update({f"solver.{k}": float(v) for k, v in sol.timings.items()})
             cost = float(np.sum((A @ sol.x - b) ** 2))
             return phases, {"factor_nnz": sol.factor_nnz, "iterations": 1, "cost": cost}
-        from native.gauss_newton import gauss_newton
-        from native.initialization import initial_state
-        from native.linearization import linearize
+        from native.course.initialization import initial_state
+        from native.course.linearization import linearize
+        from native.solvers.gauss_newton import gauss_newton
 
         t0 = time.perf_counter()
         linearize(dataset, initial_state(dataset))

@@ -34,7 +34,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from native.dataset import Result
+from native.schema.dataset import Result
 
 from ..tolerances import COST_FLOOR, Tolerances
 
@@ -227,7 +227,7 @@ def agree(a: Result, b: Result, tol: Tolerances | None = None) -> Agreement:
 
     Parameters
     ----------
-    a, b : native.dataset.Result
+    a, b : native.schema.dataset.Result
         Two estimates of the same problem (same model, same numbers of poses and
         landmarks). ``b`` is the reference: it sets the map extent for `shape_rel`.
     tol : Tolerances, optional

@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse
 
 import slam_gtsam
-from native.dataset import FACTOR_KINDS, Dataset
+from native.schema.dataset import FACTOR_KINDS, Dataset
 
 from ..tolerances import Tolerances
 from .agreement import Agreement, Criterion

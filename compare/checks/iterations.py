@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from native.dataset import Result
+from native.schema.dataset import Result
 
 from ..tolerances import Tolerances
 from .agreement import Check, Criterion, json_float, relative_cost_difference
@@ -86,7 +86,7 @@ def compare_iterations(a: Result, b: Result, tol: Tolerances | None = None) -> I
 
     Parameters
     ----------
-    a, b : native.dataset.Result
+    a, b : native.schema.dataset.Result
         Runs with a trace (native `gauss_newton`, GTSAM ``gn``); ``b`` is the reference.
     tol : Tolerances, optional
         Uses ``iteration_cost_rel``.

@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse
 
-from native.dataset import Dataset
-from native.linear_system import PriorWeight
-from native.noise import sqrt_information
-from native.results import FACTOR_KINDS
+from native.course.linear_system import PriorWeight
+from native.course.noise import sqrt_information
+from native.schema.dataset import Dataset
+from native.schema.results import FACTOR_KINDS
 
 from ..tolerances import Tolerances
 from .agreement import Check, Criterion, json_float

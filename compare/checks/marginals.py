@@ -1,6 +1,6 @@
-"""Marginal covariances: native's 2×2 blocks (`native.marginals`) against GTSAM's.
+"""Marginal covariances: native's 2×2 blocks (`native.solvers.marginals`) against GTSAM's.
 
-Both sides hand over `native.results.MarginalBlocks`; `compare_marginals` judges them
+Both sides hand over `native.schema.results.MarginalBlocks`; `compare_marginals` judges them
 block by block, relative to each block's largest entry.
 """
 

@@ -34,14 +34,14 @@ import scipy.sparse
 
 import slam_gtsam
 from compare.bench.machine import classify_blas, mapped_libraries
-from native.dataset import Dataset, Result
-from native.gauss_newton import GaussNewtonConfig, LinearizeFn, gauss_newton
-from native.initialization import initial_state
+from native.course.initialization import initial_state
+from native.course.linear_system import PriorWeight, build_linear_system
+from native.course.linearization import linearize
 from native.linear import solution_result
-from native.linear_system import PriorWeight, build_linear_system
-from native.linearization import linearize
-from native.marginals import native_marginals
-from native.solvers import ProblemTooLarge, SolverUnavailable, available_methods, solve
+from native.schema.dataset import Dataset, Result
+from native.solvers.gauss_newton import GaussNewtonConfig, LinearizeFn, gauss_newton
+from native.solvers.marginals import native_marginals
+from native.solvers.registry import ProblemTooLarge, SolverUnavailable, available_methods, solve
 from slam_gtsam import GtsamConfig
 from slam_gtsam.config import HEADING_SIGMA
 
@@ -74,7 +74,7 @@ class NativeSide:
 
     solve: Callable[[str], Result]
     """``method -> Result``: one run with native linear solver ``method`` from
-    `start_point`. May raise `native.solvers.SolverUnavailable` or ``ProblemTooLarge``
+    `start_point`. May raise `native.solvers.registry.SolverUnavailable` or ``ProblemTooLarge``
     (the method is then skipped with the reason)."""
     linearize: LinearizeFn
     """``(dataset, x, *, prior) -> (A, b)``, the linearization `solve` uses: the
@@ -270,7 +270,7 @@ def run_matrix(
     ----------
     dataset : Dataset
     native_methods : sequence of str, optional
-        Native linear solvers (`native.solvers.METHODS`); for bearing-range each drives a
+        Native linear solvers (`native.solvers.registry.METHODS`); for bearing-range each drives a
         Gauss-Newton run. Default `default_native_methods`.
     gtsam_configs : sequence of GtsamConfig, optional
         GTSAM configurations; default the single default configuration. Pass
@@ -417,7 +417,7 @@ def linear_result(
     system : (A, b)
         ``A`` scipy sparse, shape (M, N), and ``b``, shape (M,): the whitened system.
     method : str
-        Native linear solver (`native.solvers.METHODS`).
+        Native linear solver (`native.solvers.registry.METHODS`).
     t_build : float
         Seconds spent building ``system``, charged to ``timings['build']`` and ``total``.
 

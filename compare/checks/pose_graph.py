@@ -22,11 +22,11 @@ from typing import Any
 import numpy as np
 
 from compare.tolerances import Tolerances
-from native import se2
-from native.pose_graph import PoseGraph, PoseGraphEstimate
-from native.pose_graph_factors import Convention
-from native.pose_graph_init import initial_values
-from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
+from native.pose_graph import se2
+from native.pose_graph.factors import Convention
+from native.pose_graph.initialization import initial_values
+from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 from slam_gtsam.pose_graph import (
     LoaderComparison,
     build_graph,

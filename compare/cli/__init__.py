@@ -20,7 +20,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from native.dataset import DatasetError
+from native.schema.dataset import DatasetError
 
 from ..errors import EXIT_BAD_INPUT as EXIT_BAD_INPUT
 from ..errors import EXIT_DISAGREE as EXIT_DISAGREE

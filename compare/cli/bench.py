@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.data:
         raise UsageError("give one or more DATA files, or --scaling")
     from compare.bench.runner import BenchConfig, run_bench
-    from native.solvers import METHODS
+    from native.solvers.registry import METHODS
 
     if args.repeats < 1:
         raise UsageError(f"--repeats must be at least 1, got {args.repeats}")

@@ -75,9 +75,9 @@ from compare.pipeline import (
     numerical_failure,
 )
 from compare.tolerances import Tolerances
-from native.dataset import MODELS, Dataset, load
-from native.pose_graph import FORMATS
-from native.solvers import METHODS
+from native.schema.dataset import MODELS, Dataset, load
+from native.schema.pose_graph import FORMATS
+from native.solvers.registry import METHODS
 from slam_gtsam import GtsamConfig
 
 REPO_DATA_DIR = Path(__file__).resolve().parents[2] / "data"

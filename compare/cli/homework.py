@@ -12,9 +12,9 @@
                              [--force] [--report DIR] [--weights FILE] [options above]
 
 ``DIR`` holds the student's ``linear.py``, ``solvers.py``, ``nonlinear.py`` and ``utils.py``
-(unmodified; any subset). Their code runs in a child process (`compare.homework.runner`)
-inside a bubblewrap sandbox (`compare.homework.sandbox`; no network, read-only system, one
-private scratch folder, an empty environment, its own PID namespace, none of this project's
+(unmodified; any subset). Their code runs in a child process (`compare.homework.sandbox.runner`)
+inside a bubblewrap sandbox (`compare.homework.sandbox.bubblewrap`; no network, read-only system,
+one private scratch folder, an empty environment, its own PID namespace, none of this project's
 packages importable; the README's "Grading untrusted submissions"): timeouts, a memory limit,
 matplotlib's Agg backend, no windows, the ``sparseqr.rz`` ``permc_spec`` shim, stand-ins for
 script-only modules such as ``tyro`` and ``ipdb``. Where the sandbox cannot be created the
@@ -82,10 +82,10 @@ from compare.homework.check import (
     HomeworkError,
     check_homework,
 )
-from compare.homework.checks_solvers import METHODS
+from compare.homework.checks.solvers import METHODS
 from compare.homework.gradescope import error_results, load_weights, results_json
-from compare.homework.runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT
-from native.dataset import MODELS, load
+from compare.homework.sandbox.runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT
+from native.schema.dataset import MODELS, load
 
 PROJECT_DATA = Path(__file__).resolve().parents[2] / "data"
 """The project's own datasets (``data/*.npz``), the default ``--data``."""

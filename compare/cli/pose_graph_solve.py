@@ -38,9 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from native.pose_graph import FORMATS, GAUGES, PoseGraph, PoseGraphEstimate
-from native.pose_graph_factors import CONVENTIONS
-from native.solvers import METHODS
+from native.pose_graph.factors import CONVENTIONS
+from native.schema.pose_graph import FORMATS, GAUGES, PoseGraph, PoseGraphEstimate
+from native.solvers.registry import METHODS
 
 from ..errors import NumericalFailure
 from . import EXIT_OK, UsageError
@@ -83,15 +83,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _start(graph: PoseGraph, initial: str) -> tuple[np.ndarray, np.ndarray]:
-    from native.chordal import chordal_initialization
-    from native.pose_graph_init import initial_values
+    from native.pose_graph.chordal import chordal_initialization
+    from native.pose_graph.initialization import initial_values
 
     return chordal_initialization(graph) if initial == "chordal" else initial_values(graph)
 
 
 def solve_all(graph: PoseGraph, args: argparse.Namespace) -> list[PoseGraphEstimate]:
     """Every run the arguments ask for, from one start."""
-    from native.pose_graph_solver import PoseGraphSolverConfig, solve_pose_graph
+    from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 
     start = _start(graph, args.initial)
     if args.backend == "native":
@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
     for note in graph.notes:
         print(f"  {note}")
     if args.initial == "chordal":
-        print("  start: chordal initialization (native.chordal), the same for every run")
+        print("  start: chordal initialization (native.pose_graph.chordal), the same for every run")
     try:
         results = solve_all(graph, args)
     except np.linalg.LinAlgError as exc:
@@ -185,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
         for note in r.notes:
             print(f"  {note}")
     if args.plot is not None:
-        from native.pose_graph_plots import write_pose_graph_figure
+        from native.figures.pose_graph import write_pose_graph_figure
 
         start = _start(graph, args.initial)[0]
         figure = Path(args.plot) / f"{graph.name}_poses.png"

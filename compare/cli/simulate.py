@@ -11,7 +11,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from native.dataset import MODELS, save
+from native.schema.dataset import MODELS, save
 from native.simulate import PROJECT_DATASETS, TRAJECTORIES, SimulationConfig, simulate
 
 from . import EXIT_OK, UsageError

@@ -11,14 +11,14 @@ A pose-graph file (g2o, TORO, iSAM, GTSAM text formats: ``.g2o``, ``.graph``, ``
 or any file with ``--format``) is read by `native.io` and solved by `compare.cli.pose_graph_solve`
 (its own options and JSON document, documented there).
 
-Prints the solve table (`native.summary.solve_table`): per method the median/min/max solve
+Prints the solve table (`native.figures.summary.solve_table`): per method the median/min/max solve
 time over K repeats, nnz of the factor, the final cost and the RMSE of poses and landmarks
 against ground truth. ``--plot DIR`` writes ``estimate.png`` and one
 ``spy_<backend>_<method>.png`` per factor; windows open only with ``--show``.
 
 The model (``--model``, else the file's ``model`` key, else its name: ``*nonlinear*`` is
 bearing-range) decides the algorithm: a bearing-range dataset is solved by Gauss-Newton
-(`native.gauss_newton`, ``--lm`` for Levenberg-Marquardt), each ``--method`` being the
+(`native.solvers.gauss_newton`, ``--lm`` for Levenberg-Marquardt), each ``--method`` being the
 linear solver of every step; ``--gauss-newton`` runs a linear dataset through the same loop
 (one step). Those results are ``gn/<method>`` (``lm/<method>``); their per-iteration trace
 is printed, their seconds are the time to convergence, and ``--plot`` adds
@@ -53,8 +53,8 @@ JSON output (``--json FILE``)::
       ]
     }
 
-Unknown methods, missing optional solvers (`native.solvers.SolverUnavailable`), ``pinv`` on
-a problem too large (`native.solvers.ProblemTooLarge`) and bad files are one line on stderr
+Unknown methods, missing optional solvers (`native.solvers.registry.SolverUnavailable`), ``pinv`` on
+a problem too large (`native.solvers.registry.ProblemTooLarge`) and bad files are one line on stderr
 and exit code 2.
 """
 
@@ -72,15 +72,15 @@ from compare.checks.matrix import start_point
 from compare.cli import EXIT_OK, UsageError, pose_graph_solve
 from compare.cli.output import write_json
 from compare.pipeline import NUMERICAL_ERRORS, numerical_failure
-from native.conditioning import condition_number, normal_equations_warning
-from native.dataset import MODELS, Dataset, Result, load
-from native.gauss_newton import GaussNewtonConfig
+from native.course.linearization import linearize
+from native.figures.summary import TimingStats, rmse, solve_table
 from native.linear import show_figures, solve_linear, write_figures
-from native.linearization import linearize
 from native.nonlinear import run_gauss_newton, trace_table
 from native.nonlinear import write_figures as write_convergence_figures
-from native.solvers import METHODS, SOLVERS, ProblemTooLarge, SolverUnavailable
-from native.summary import TimingStats, rmse, solve_table
+from native.schema.dataset import MODELS, Dataset, Result, load
+from native.solvers.conditioning import condition_number, normal_equations_warning
+from native.solvers.gauss_newton import GaussNewtonConfig
+from native.solvers.registry import METHODS, SOLVERS, ProblemTooLarge, SolverUnavailable
 
 BACKENDS = ("native", "gtsam")
 """Pipelines ``--backend`` accepts."""
@@ -374,7 +374,7 @@ registry's ``factorizes == "AtA"``."""
 def _conditioning_warning(
     dataset: Dataset, methods: Sequence[str], prior: str, backend: str
 ) -> str | None:
-    """`native.conditioning.normal_equations_warning` when a normal-equation method ran
+    """`native.solvers.conditioning.normal_equations_warning` when a normal-equation method ran
     natively (one sparse factorization and two Lanczos runs: ~0.2 s on ``2d_linear``)."""
     if backend != "native" or not NORMAL_EQUATION_METHODS.intersection(methods):
         return None

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-from native.results import MODELS, FactorKind, Model
+from native.schema.results import MODELS, FactorKind, Model
 
 from ..checks.agreement import format_table
 from ..errors import UsageError

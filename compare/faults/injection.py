@@ -1,11 +1,11 @@
 """Proving the check can fail: a fault of the catalogue injected into the native side.
 
 Each fault is a small alternative to one step of native's linearization, built from
-native's public building blocks (`native.linear_system`, `native.bearing_range`,
-`native.noise`); native's own files are never touched. The faulty linearization is then
+native's public building blocks (`native.course.linear_system`, `native.course.bearing_range`,
+`native.course.noise`); native's own files are never touched. The faulty linearization is then
 run through native's own pipeline: the linear model builds the (faulty) system once at
 ``x = 0`` and solves it with the chosen solver, the bearing-range model runs
-`native.gauss_newton.gauss_newton` with ``linearize_fn``/``cost_fn`` set to the faulty
+`native.solvers.gauss_newton.gauss_newton` with ``linearize_fn``/``cost_fn`` set to the faulty
 ones. GTSAM is never modified: it is the reference the faulty native side is judged by.
 
 The catalogue (`FAULTS`), each with the factor type a correct diagnosis must name::
@@ -47,12 +47,12 @@ from typing import Any, Literal
 import numpy as np
 
 import slam_gtsam
-from native.bearing_range import ZeroRangeError
-from native.dataset import Dataset, Result, RunId
-from native.gauss_newton import GaussNewtonConfig, gauss_newton
-from native.linear_system import PriorWeight, build_linear_system
-from native.results import Optimizer
-from native.solvers import METHODS, ProblemTooLarge, SolverUnavailable
+from native.course.bearing_range import ZeroRangeError
+from native.course.linear_system import PriorWeight, build_linear_system
+from native.schema.dataset import Dataset, Result, RunId
+from native.schema.results import Optimizer
+from native.solvers.gauss_newton import GaussNewtonConfig, gauss_newton
+from native.solvers.registry import METHODS, ProblemTooLarge, SolverUnavailable
 from slam_gtsam import GtsamConfig
 
 from ..checks.agreement import Agreement, agree
@@ -108,12 +108,12 @@ def solve_with_fault(
     fault : Fault or None
         Must apply to ``dataset.model``.
     method : str
-        Native linear solver (`native.solvers.METHODS`).
+        Native linear solver (`native.solvers.registry.METHODS`).
     prior : {'unit', 'odom'}
     gauss_newton_config : GaussNewtonConfig, optional
         Bearing-range stopping rules; its ``prior`` is replaced by ``prior``.
     initial : ndarray, shape (n_cols,), optional
-        Bearing-range start [m]; default `native.initialization.initial_state`.
+        Bearing-range start [m]; default `native.course.initialization.initial_state`.
 
     Returns
     -------
@@ -126,7 +126,7 @@ def solve_with_fault(
     Raises
     ------
     SolverUnavailable, ProblemTooLarge
-        As `native.solvers.solve` (the method cannot run at all, fault or not).
+        As `native.solvers.registry.solve` (the method cannot run at all, fault or not).
     ValueError
         A fault that does not apply to the model, or an unknown ``method``.
     """

@@ -1,8 +1,8 @@
 """The faulty linearization: native's whitened blocks with one fault injected.
 
-Built from native's public building blocks (`native.linear_system`, `native.bearing_range`,
-`native.noise`); with no fault it reproduces `native.linearization.linearize` exactly
-(tested).
+Built from native's public building blocks (`native.course.linear_system`,
+`native.course.bearing_range`, `native.course.noise`); with no fault it reproduces
+`native.course.linearization.linearize` exactly (tested).
 """
 
 from __future__ import annotations
@@ -10,13 +10,12 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse
 
-from native.bearing_range import (
+from native.course.bearing_range import (
     bearing_range,
     bearing_range_D_pose_landmark,
     bearing_range_residual,
 )
-from native.dataset import Dataset
-from native.linear_system import (
+from native.course.linear_system import (
     PriorWeight,
     assemble_whitened_system,
     landmark_jacobian,
@@ -25,7 +24,8 @@ from native.linear_system import (
     odometry_measurement,
     prior_sqrt_information,
 )
-from native.noise import sqrt_information, whiten
+from native.course.noise import sqrt_information, whiten
+from native.schema.dataset import Dataset
 
 from .catalogue import Fault
 
@@ -99,7 +99,7 @@ def _whitened_parts(
 def faulty_linearize(
     fault: Fault | None, dataset: Dataset, x: np.ndarray, *, prior: PriorWeight = "unit"
 ) -> tuple[scipy.sparse.csr_array, np.ndarray]:
-    """`native.linearization.linearize` with ``fault`` injected (None: no fault).
+    """`native.course.linearization.linearize` with ``fault`` injected (None: no fault).
 
     Parameters
     ----------

@@ -1,9 +1,9 @@
 """slam-xcheck homework: check a course-API implementation against GTSAM, function by function.
 
-The student's files run in a child process (`compare.homework.worker`, started as a file
-inside the bubblewrap sandbox of `compare.homework.sandbox`, where this package is not even
-visible); the public names are resolved lazily (PEP 562), so that importing a submodule never
-imports GTSAM or the checks::
+The student's files run in a child process (`compare.homework.sandbox.child.worker`, started as a
+file inside the bubblewrap sandbox of `compare.homework.sandbox.bubblewrap`, where this package is
+not even visible); the public names are resolved lazily (PEP 562), so that importing a submodule
+never imports GTSAM or the checks::
 
     from compare.homework import check_homework, HomeworkConfig
     card = check_homework("path/to/student", datasets, HomeworkConfig())
@@ -23,10 +23,10 @@ _PUBLIC: dict[str, str] = {
     "ReportCard": "card",
     "CheckLine": "card",
     "RootCause": "card",
-    "Worker": "runner",
-    "CallOutcome": "runner",
-    "compat_rz": "shims",
-    "SandboxError": "sandbox",
+    "Worker": "sandbox.runner",
+    "CallOutcome": "sandbox.runner",
+    "compat_rz": "sandbox.child.shims",
+    "SandboxError": "sandbox.bubblewrap",
 }
 """Public name -> the submodule that defines it."""
 

@@ -8,13 +8,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal, get_args
 
-from native.dataset import Dataset
+from native.schema.dataset import Dataset
 
 from .card import CheckLine, ReportCard
-from .checks_end_to_end import check_gauss_newton, check_linear_end_to_end
-from .checks_isolation import check_isolation, check_utils
-from .checks_linear import Built, check_coverage, check_linear_module
-from .checks_nonlinear import (
+from .checks.end_to_end import check_gauss_newton, check_linear_end_to_end
+from .checks.isolation import check_isolation, check_utils
+from .checks.linear import Built, check_coverage, check_linear_module
+from .checks.nonlinear import (
     check_bearing_range,
     check_init_states,
     check_jacobian,
@@ -23,14 +23,14 @@ from .checks_nonlinear import (
     check_warp2pi,
     probe_states,
 )
-from .checks_solvers import METHODS, check_solvers
+from .checks.script_globals import ScriptGlobals
+from .checks.solvers import METHODS, check_solvers
 from .figures import Figures
 from .reference import Reference
-from .runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT, Worker, WorkerError
-from .sandbox import SandboxError, probe
-from .script_globals import ScriptGlobals
-from .standins import SCRIPT_ONLY_MODULES
-from .worker import COURSE_MODULES
+from .sandbox.bubblewrap import SandboxError, probe
+from .sandbox.child.standins import SCRIPT_ONLY_MODULES
+from .sandbox.child.worker import COURSE_MODULES
+from .sandbox.runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT, Worker, WorkerError
 
 CheckGroup = Literal["linear", "solvers", "nonlinear", "end_to_end", "isolation"]
 """Groups of checks: ``linear`` (linear.create_linear_system), ``solvers``, ``nonlinear``
@@ -66,7 +66,7 @@ class HomeworkConfig:
     """Seconds one call of the student's code may take."""
     memory_limit: int = DEFAULT_MEMORY_LIMIT
     """Memory of the submission [bytes]: ``RLIMIT_AS`` of each process, and the bound on
-    their summed resident memory (`compare.homework.runner.Worker`)."""
+    their summed resident memory (`compare.homework.sandbox.runner.Worker`)."""
     unsandboxed: bool = False
     """Run the student's code without the sandbox, with the grader's privileges (the card
     says so). Without it, a machine that cannot create the sandbox is refused."""

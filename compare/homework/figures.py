@@ -9,8 +9,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from native.dataset import Dataset, Result
-from native.plots import plot_estimate, plot_factor_spy
+from native.figures.plots import plot_estimate, plot_factor_spy
+from native.schema.dataset import Dataset, Result
 
 
 class Figures:

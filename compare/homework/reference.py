@@ -14,9 +14,9 @@ from functools import cached_property, lru_cache
 import numpy as np
 
 import slam_gtsam
-from native.dataset import Dataset, Result
+from native.schema.dataset import Dataset, Result
 
-from .blocks import FactorTable
+from .checks.blocks import FactorTable
 
 _KIND_NAMES = {"prior": "prior", "odometry": "odometry", "landmark": "observation"}
 

@@ -39,14 +39,14 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import slam_gtsam
-from native.conditioning import condition_number
-from native.convergence_plots import cost_figure
-from native.dataset import Result
-from native.linearization import linearize
-from native.marginals import native_marginals
-from native.plots import estimate_figure
-from native.solvers import SOLVERS
-from native.summary import solve_rows
+from native.course.linearization import linearize
+from native.figures.convergence import cost_figure
+from native.figures.plots import estimate_figure
+from native.figures.summary import solve_rows
+from native.schema.dataset import Result
+from native.solvers.conditioning import condition_number
+from native.solvers.marginals import native_marginals
+from native.solvers.registry import SOLVERS
 
 from ..checks.matrix import spaced_ids, start_point
 from ..pipeline import DatasetComparison

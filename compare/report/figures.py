@@ -17,8 +17,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 from matplotlib.ticker import LogFormatter, NullFormatter
 
-from native.dataset import Dataset, MarginalBlocks, Result
-from native.plots import factor_spy_figure
+from native.figures.plots import factor_spy_figure
+from native.schema.dataset import Dataset, MarginalBlocks, Result
 
 from ..checks.matrix import MatrixResult
 from ..pipeline import DatasetComparison

@@ -5,8 +5,8 @@ The format is explicit: the same tag means different noise conventions in differ
 (``EDGE2`` is information in TORO, square-root information in iSAM, covariance for GTSAM's
 ``load2D``), so it is inferred only where that is unambiguous (`infer_format`: ``.g2o``).
 Unknown tags are an error naming them unless listed in ``ignore_tags`` (GTSAM's loaders skip
-them silently). Every problem is one `native.pose_graph.PoseGraphError` (a
-`native.dataset.DatasetError`, exit code 2 in the CLI) naming ``file:line``.
+them silently). Every problem is one `native.schema.pose_graph.PoseGraphError` (a
+`native.schema.dataset.DatasetError`, exit code 2 in the CLI) naming ``file:line``.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from ..pose_graph import FORMATS, Format, Gauge, PoseGraph, PoseGraphError
+from ..schema.pose_graph import FORMATS, Format, Gauge, PoseGraph, PoseGraphError
 from . import g2o, gtsam, isam, toro
 from .build import Records, build
 from .lines import Source

@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
 
-from ..pose_graph import FactorTable, Format, Gauge, PoseGraph
+from ..schema.pose_graph import FactorTable, Format, Gauge, PoseGraph
 from .lines import Source
 
 MAX_COMPONENTS_LISTED = 4

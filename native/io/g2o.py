@@ -18,7 +18,7 @@ initialized by chaining its edges.
 
 from __future__ import annotations
 
-from ..pose_graph import PoseGraph
+from ..schema.pose_graph import PoseGraph
 from .build import Edges, Records, Vertices, symmetric
 from .lines import Source
 from .write import fmt_row, upper, vertex_lines

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..pose_graph import PoseGraph
+from ..schema.pose_graph import PoseGraph
 from .build import Edges, Records, Vertices, symmetric
 from .lines import Source
 from .toro import TORO_ORDER, bearing_range_edges, bearing_range_lines

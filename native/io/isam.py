@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..pose_graph import PoseGraph
+from ..schema.pose_graph import PoseGraph
 from .build import Edges, Records
 from .lines import Source
 from .write import fmt_row, upper

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..pose_graph import PoseGraphError
+from ..schema.pose_graph import PoseGraphError
 from .fast import group_lines, parse_numbers
 
 MAX_ID = 2**31 - 1

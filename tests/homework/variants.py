@@ -494,5 +494,5 @@ EQUIVALENTS: dict[str, Variant] = {
         (("linear.create_linear_system", "shape of (A, b)", "returned numpy.ndarray"),),
     ),
 }
-"""Different from ``correct/`` but equivalent (`compare.homework.equivalence`): every line
+"""Different from ``correct/`` but equivalent (`compare.homework.diagnosis.equivalence`): every line
 must pass; ``expect`` lists (function, check words, remark words) that must be said."""

@@ -1,0 +1,252 @@
+"""Residuals and analytic Jacobians of the planar factors, exactly as GTSAM defines them.
+
+Every function is vectorized over ``k`` measurements and returns the unwhitened residual
+``e (k, d)`` and its Jacobians with respect to the right perturbations of the variables
+(`native.pose_graph.se2`: ``pose * expmap(d)``, ``landmark + d``), ``e(x (+) d) ~= e(x) + J d``::
+
+    relative pose (BetweenFactorPose2)   e = logmap(z^{-1} * (p_i^{-1} p_j))       d = 3
+        e_D_pose_j = J_r^{-1}(e),   e_D_pose_i = -J_r^{-1}(e) Ad((p_i^{-1} p_j)^{-1})
+    relative pose, g2o convention        e = toVector(z^{-1} * (p_i^{-1} p_j))     d = 3
+        (x, y, wrapped theta) of the error pose, not its logmap (g2o's EdgeSE2)
+    landmark in robot frame              e = R_i^T (l - t_i) - z   (pose.transformTo(l))
+    bearing-range (BearingRangeFactor2D) e = (wrap(bearing - z_b), range - z_r)
+        bearing = atan2(d_y, d_x), range = |d|, d = R_i^T (l - t_i)
+
+The residual sign is GTSAM's, ``h(x) (-) z``; whitened with ``R^T R = Omega`` it is
+``R e``, and ``||R e||^2`` summed is the project's cost (twice GTSAM's error). The wheel's
+``BetweenFactorPose2`` uses the exact derivative of its ``Local`` (a test checks GTSAM's
+own ``linearize`` against these blocks), so the Jacobians here are exact derivatives.
+
+Reference: GTSAM ``BetweenFactor::evaluateError``, ``Pose2::between``, ``Pose2::bearing``,
+``Pose2::range``, ``Pose2::transformTo``; g2o ``EdgeSE2::computeError``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+import numpy as np
+
+from ..course.bearing_range import ZeroRangeError
+from . import se2
+
+Convention = Literal["gtsam", "g2o"]
+"""Residual of a relative-pose factor: GTSAM's ``logmap`` of the error pose, or g2o's
+``(x, y, theta)`` of it. They agree to first order and have slightly different optima."""
+
+CONVENTIONS: tuple[str, ...] = get_args(Convention)
+
+Derivative = Literal["exact", "gtsam"]
+"""How the derivative of GTSAM's ``logmap`` is evaluated: exactly (`native.pose_graph.se2`, no
+cancellation), or with GTSAM 4.3's own closed form (``Pose2::LogmapDerivative``), whose
+``1/a - cot(a/2)/2`` and ``1 - cos a`` cancel for rotation errors 1e-5 < |a| < 1e-2 (up to
+8e-5 absolute at |a| = 2e-5, where the true entry is ~v/12). GTSAM's Gauss-Newton steps use
+that formula, so its fixed point sits where *its* Jacobian is orthogonal to the residual:
+~1e-6 m from the true optimum on intel. ``gtsam`` reproduces it, to show that this is the
+whole difference; ``exact`` is the optimum of the cost itself."""
+
+DERIVATIVES: tuple[str, ...] = get_args(Derivative)
+
+GTSAM_LOGMAP_SMALL = 1e-5
+"""GTSAM's switch to its small-angle ``LogmapDerivative`` [rad]."""
+
+
+def gtsam_logmap_derivative(e: np.ndarray) -> np.ndarray:
+    """GTSAM 4.3's ``Pose2::LogmapDerivative`` at tangent vectors ``e (k, 3)``, its
+    arithmetic kept (cancellation included); (k, 3, 3)."""
+    e = np.asarray(e, dtype=float)
+    alpha, v1, v2 = e[:, 2], e[:, 0], e[:, 1]
+    big = np.abs(alpha) > GTSAM_LOGMAP_SMALL
+    a = np.where(big, alpha, 1.0)
+    alpha_inv = 1.0 / a
+    half_cot = 0.5 * np.sin(a) / (1.0 - np.cos(a))
+    out = np.zeros((e.shape[0], 3, 3))
+    out[:, 0, 0] = np.where(big, a * half_cot, 1.0)
+    out[:, 0, 1] = np.where(big, -0.5 * a, 0.0)
+    out[:, 0, 2] = np.where(big, v1 * alpha_inv - v1 * half_cot + 0.5 * v2, 0.5 * v2)
+    out[:, 1, 0] = np.where(big, 0.5 * a, 0.0)
+    out[:, 1, 1] = np.where(big, a * half_cot, 1.0)
+    out[:, 1, 2] = np.where(big, v2 * alpha_inv - 0.5 * v1 - v2 * half_cot, -0.5 * v1)
+    out[:, 2, 2] = 1.0
+    return out
+
+
+def relative_pose(
+    pose_i: np.ndarray,
+    pose_j: np.ndarray,
+    z: np.ndarray,
+    convention: Convention = "gtsam",
+    derivative: Derivative = "exact",
+    *,
+    jacobians: bool = True,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Relative-pose residual and Jacobians.
+
+    Parameters
+    ----------
+    pose_i, pose_j : ndarray, shape (k, 3)
+        Poses ``(x, y, theta)`` [m, m, rad].
+    z : ndarray, shape (k, 3)
+        Measured pose j in the frame of pose i.
+    convention : {'gtsam', 'g2o'}
+        Residual convention (module docstring).
+    derivative : {'exact', 'gtsam'}
+        `Derivative` of GTSAM's logmap (``convention='gtsam'`` only).
+    jacobians : bool
+        False returns ``(e, None, None)`` (for cost evaluations).
+
+    Returns
+    -------
+    e : ndarray, shape (k, 3)
+    e_D_pose_i, e_D_pose_j : ndarray, shape (k, 3, 3)
+    """
+    pose_i = np.asarray(pose_i, dtype=float)
+    pose_j = np.asarray(pose_j, dtype=float)
+    z = np.asarray(z, dtype=float)
+    if convention not in CONVENTIONS:
+        raise ValueError(f"unknown convention {convention!r}; choose one of {CONVENTIONS}")
+    # hx = between(pose_i, pose_j) and the error pose between(z, hx), entry by entry
+    # (the same arithmetic as `native.pose_graph.se2`, without its stacked temporaries)
+    ci, si = np.cos(pose_i[:, 2]), np.sin(pose_i[:, 2])
+    dx, dy = pose_j[:, 0] - pose_i[:, 0], pose_j[:, 1] - pose_i[:, 1]
+    hx_x, hx_y = ci * dx + si * dy, ci * dy - si * dx
+    hx_t = se2.wrap_angle(pose_j[:, 2] - pose_i[:, 2])
+    cz, sz = np.cos(z[:, 2]), np.sin(z[:, 2])
+    ux, uy = hx_x - z[:, 0], hx_y - z[:, 1]
+    ep_x, ep_y = cz * ux + sz * uy, cz * uy - sz * ux
+    ep_t = se2.wrap_angle(hx_t - z[:, 2])
+    # every array is built entry-major ((3, k), (3, 3, k): each entry's k values contiguous)
+    # and returned as a (k, ...) view, so that the whitening reads it without a copy
+    k = ep_t.shape[0]
+    et = np.empty((3, k))
+    if convention == "gtsam":
+        a, b, c2, d2 = se2._ratios(ep_t)
+        inv_det = 1.0 / (a * a + b * b)
+        et[0] = (a * ep_x + b * ep_y) * inv_det
+        et[1] = (a * ep_y - b * ep_x) * inv_det
+    else:
+        et[0], et[1] = ep_x, ep_y
+    et[2] = ep_t
+    e = et.T
+    if not jacobians:
+        return e, None, None
+    Mt = np.zeros((3, 3, k))  # e_D_error
+    if convention == "g2o":
+        c, s = np.cos(ep_t), np.sin(ep_t)
+        Mt[0, 0], Mt[0, 1] = c, -s
+        Mt[1, 0], Mt[1, 1] = s, c
+    elif derivative == "gtsam":
+        Mt = np.ascontiguousarray(gtsam_logmap_derivative(e).transpose(1, 2, 0))
+    else:  # J_r^{-1}(e), as `native.pose_graph.se2.right_jacobian_inverse`
+        u1 = et[0] * d2 - et[1] * c2
+        u2 = et[0] * c2 + et[1] * d2
+        m00, m01 = a * inv_det, -b * inv_det
+        Mt[0, 0], Mt[0, 1] = m00, m01
+        Mt[1, 0], Mt[1, 1] = -m01, m00
+        Mt[0, 2] = -(m00 * u1 + m01 * u2)
+        Mt[1, 2] = -(m00 * u2 - m01 * u1)
+    Mt[2, 2] = 1.0
+    # e_D_pose_i = -e_D_error Ad(hx^{-1}),  Ad(hx^{-1}) = [[ch, sh, iy], [-sh, ch, -ix], [0, 0, 1]]
+    ch, sh = np.cos(hx_t), np.sin(hx_t)
+    ix, iy = -(ch * hx_x + sh * hx_y), sh * hx_x - ch * hx_y
+    Pt = np.zeros((3, 3, k))
+    for r in (0, 1):
+        m0, m1, m2 = Mt[r, 0], Mt[r, 1], Mt[r, 2]
+        Pt[r, 0] = m1 * sh - m0 * ch
+        Pt[r, 1] = -(m0 * sh + m1 * ch)
+        Pt[r, 2] = m1 * ix - m0 * iy - m2
+    Pt[2, 2] = -1.0
+    return e, Pt.transpose(2, 0, 1), Mt.transpose(2, 0, 1)
+
+
+def landmark_xy(
+    pose: np.ndarray, landmark: np.ndarray, z: np.ndarray, *, jacobians: bool = True
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Landmark-in-robot-frame residual ``transformTo(pose, l) - z`` and Jacobians.
+
+    Parameters
+    ----------
+    pose : ndarray, shape (k, 3)
+    landmark : ndarray, shape (k, 2)
+        Landmark positions [m].
+    z : ndarray, shape (k, 2)
+        Measured landmark position in the robot frame [m].
+    jacobians : bool
+        False returns ``(e, None, None)``.
+
+    Returns
+    -------
+    e : ndarray, shape (k, 2)
+    e_D_pose : ndarray, shape (k, 2, 3)
+        ``[-I, (d_y, -d_x)^T]``.
+    e_D_landmark : ndarray, shape (k, 2, 2)
+        ``R^T``.
+    """
+    d = se2.transform_to(pose, landmark)
+    e = d - np.asarray(z, dtype=float)
+    if not jacobians:
+        return e, None, None
+    k = e.shape[0]
+    e_D_pose = np.zeros((k, 2, 3))
+    e_D_pose[:, 0, 0] = -1.0
+    e_D_pose[:, 1, 1] = -1.0
+    e_D_pose[:, 0, 2] = d[:, 1]
+    e_D_pose[:, 1, 2] = -d[:, 0]
+    e_D_landmark = np.swapaxes(se2.rotation(np.asarray(pose)[:, 2]), -1, -2)
+    return e, e_D_pose, e_D_landmark
+
+
+def bearing_range(
+    pose: np.ndarray, landmark: np.ndarray, z: np.ndarray, *, jacobians: bool = True
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Bearing-range residual (bearing relative to the heading, Rot2 chart) and Jacobians.
+
+    Parameters
+    ----------
+    pose : ndarray, shape (k, 3)
+    landmark : ndarray, shape (k, 2)
+    z : ndarray, shape (k, 2)
+        Measured ``(bearing [rad], range [m])``; bearings need not be wrapped.
+
+    Returns
+    -------
+    e : ndarray, shape (k, 2)
+        ``(wrap(bearing - z_b) [rad], range - z_r [m])``.
+    e_D_pose : ndarray, shape (k, 2, 3)
+    e_D_landmark : ndarray, shape (k, 2, 2)
+
+    Raises
+    ------
+    ZeroRangeError
+        A landmark at its robot's position (bearing undefined).
+    """
+    z = np.asarray(z, dtype=float)
+    d = se2.transform_to(pose, landmark)
+    r2 = np.einsum("ki,ki->k", d, d)
+    if np.any(r2 == 0.0):
+        k = int(np.flatnonzero(r2 == 0.0)[0])
+        raise ZeroRangeError(
+            f"bearing-range measurement {k}: landmark at its robot's position", k, 0.0
+        )
+    r = np.sqrt(r2)
+    e = np.column_stack([se2.wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - z[:, 0]), r - z[:, 1]])
+    if not jacobians:
+        return e, None, None
+    k = e.shape[0]
+    e_D_d = np.zeros((k, 2, 2))
+    e_D_d[:, 0, 0] = -d[:, 1] / r2
+    e_D_d[:, 0, 1] = d[:, 0] / r2
+    e_D_d[:, 1, 0] = d[:, 0] / r
+    e_D_d[:, 1, 1] = d[:, 1] / r
+    e_D_pose = np.zeros((k, 2, 3))
+    e_D_pose[:, :, :2] = -e_D_d
+    e_D_pose[:, 0, 2] = -1.0
+    e_D_landmark = e_D_d @ np.swapaxes(se2.rotation(np.asarray(pose)[:, 2]), -1, -2)
+    return e, e_D_pose, e_D_landmark
+
+
+def pose_prior(pose: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Prior residual ``logmap(prior^{-1} pose)`` (GTSAM's ``PriorFactorPose2``) and its
+    Jacobian ``J_r^{-1}(e)``; shapes (3,) and (3, 3)."""
+    e = se2.local(prior, pose)
+    return e, se2.right_jacobian_inverse(e)

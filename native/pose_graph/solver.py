@@ -1,0 +1,303 @@
+"""Gauss-Newton and Levenberg-Marquardt on the manifold for planar pose graphs, with any
+native linear solver (`native.solvers.registry.solve`).
+
+Each iteration linearizes at ``(poses, landmarks)`` (`native.pose_graph.linearization`),
+solves the whitened least-squares problem and retracts (a method that factorizes ``A^T A``
+gets it assembled on a structure fixed once per graph, `native.pose_graph.normal_equations`,
+never ``A`` itself; the others get ``A``)::
+
+    A delta ~= b                                  Gauss-Newton
+    [A; sqrt(lambda) I] delta ~= [b; 0]           Levenberg-Marquardt (GTSAM's lambda I)
+    pose_i <- pose_i * expmap(delta_i)  (angle wrapped),   l_j <- l_j + delta_j
+
+Stopping rules, in this order: a step that changes the cost by at most ``cost_tolerance``
+of it (converged); a step with ``||delta|| <= step_tolerance (step_tolerance + ||x||)``
+(converged); ``max_iterations`` iterations (not converged). A Gauss-Newton step that
+raises the cost by more than ``cost_tolerance`` is reported (``accepted=False``), the
+previous iterate kept and the run ends unconverged; LM rejects it and raises lambda.
+
+Gauss-Newton linearizes each trial point at once (its cost is ``||b||^2`` of that system,
+reused by the next iteration when the step is kept), so its ``cost`` timing includes that
+linearization; LM evaluates the cost alone first (it rejects more often).
+
+Reference: Nocedal & Wright, *Numerical Optimization* (2nd ed.), section 10.3; GTSAM
+``GaussNewtonOptimizer``, ``LevenbergMarquardtOptimizer`` (``lambdaInitial = 1e-5``,
+``lambdaFactor = 10``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import scipy.sparse
+
+from ..course.bearing_range import ZeroRangeError
+from ..schema.dataset import IterationRecord
+from ..schema.pose_graph import PoseGraph, PoseGraphEstimate
+from ..solvers.registry import SolverName, SymbolicCache, solve, solver_spec
+from . import se2
+from .factors import Convention, Derivative
+from .initialization import initial_values
+from .linearization import WhitenedGraph, cost, linearize, whiten
+from .normal_equations import NormalEquationsSolver, normal_equations, normal_equations_structure
+
+Optimizer = Literal["gn", "lm"]
+"""Gauss-Newton or Levenberg-Marquardt."""
+
+
+@dataclass(frozen=True)
+class PoseGraphSolverConfig:
+    """Stopping rules and damping of `solve_pose_graph`."""
+
+    optimizer: Optimizer = "gn"
+    """``gn`` or ``lm``."""
+    method: SolverName | str = "cholmod"
+    """Linear solver of every step (`native.solvers.registry.METHODS`)."""
+    convention: Convention = "gtsam"
+    """Residual of the relative-pose factors (`native.pose_graph.factors.Convention`)."""
+    derivative: Derivative = "exact"
+    """Derivative of GTSAM's logmap in the Jacobians: ``exact``, or ``gtsam`` to reproduce
+    GTSAM 4.3's cancelling formula (`native.pose_graph.factors.Derivative`)."""
+    max_iterations: int = 100
+    """Most iterations, counted as GTSAM counts them: a Gauss-Newton step, or an LM
+    iteration ending in an accepted step (its rejected tries, each a linear solve in the
+    trace, included). The public files need 4-9 GN steps from their own vertices; the
+    margin is for poor starts, where LM may need hundreds (victoria_park: ~375)."""
+    max_rejections: int = 30
+    """LM gives up after this many rejected tries in a row (lambda then grew by
+    ``damping_factor ** 30``)."""
+    cost_tolerance: float = 1e-13
+    """Converged when a step changes the cost by at most this fraction of it. Far tighter
+    than GTSAM's default ``relativeErrorTol = 1e-5`` so that the two backends are compared
+    at the optimum, not at two stopping points; above the cost's rounding (~1e-15)."""
+    step_tolerance: float = 1e-12
+    """Converged when ``||delta|| <= step_tolerance (step_tolerance + ||x||)`` (scipy's
+    ``xtol`` form on the stacked poses and landmarks): for zero-residual graphs."""
+    initial_damping: float = 1e-5
+    """LM's starting lambda (GTSAM's ``lambdaInitial``)."""
+    damping_factor: float = 10.0
+    """LM's lambda factor after a rejected (x) or accepted (/) step (GTSAM's ``lambdaFactor``)."""
+    max_damping: float = 1e10
+    """LM gives up (not converged) when lambda would exceed this."""
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in ("gn", "lm"):
+            raise ValueError(f"optimizer must be 'gn' or 'lm', got {self.optimizer!r}")
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if not self.damping_factor > 1.0:
+            raise ValueError(f"damping_factor must be > 1, got {self.damping_factor}")
+
+
+def method_label(config: PoseGraphSolverConfig) -> str:
+    """``gn/cholmod``, with ``+g2o`` for g2o's residual convention."""
+    suffix = "+g2o" if config.convention == "g2o" else ""
+    suffix += "+gtsam_derivative" if config.derivative == "gtsam" else ""
+    return f"{config.optimizer}/{config.method}{suffix}"
+
+
+def retract(
+    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray, delta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """New ``(poses, landmarks)`` after the step ``delta (wg.n_cols,)``."""
+    layout = wg.graph.layout
+    if wg.n_cols != layout.n_cols:  # fixed gauge: pose 0 does not move
+        delta = np.concatenate([np.zeros(3), delta])
+    d_poses, d_landmarks = layout.split(delta)
+    return se2.retract(poses, d_poses), landmarks + d_landmarks
+
+
+def _damped(
+    A: scipy.sparse.csr_array, b: np.ndarray, damping: float
+) -> tuple[scipy.sparse.csr_array, np.ndarray]:
+    """``[A; sqrt(damping) I]``, ``[b; 0]``."""
+    n = A.shape[1]
+    eye = math.sqrt(damping) * scipy.sparse.eye_array(n, format="csr")
+    stacked = scipy.sparse.csr_array(scipy.sparse.vstack([A, eye], format="csr"))
+    return stacked, np.concatenate([b, np.zeros(n)])
+
+
+class _JacobianSteps:
+    """Steps from the whitened ``A``, ``b`` (`linearize`): the methods that factorize ``A``."""
+
+    def __init__(self, wg: WhitenedGraph, method: str) -> None:
+        self.wg, self.method, self.reuse = wg, method, SymbolicCache()
+
+    def linearize(self, poses: np.ndarray, landmarks: np.ndarray) -> Any:
+        return linearize(self.wg, poses, landmarks)
+
+    def cost(self, system: Any) -> float:
+        return float(system[1] @ system[1])
+
+    def step(self, system: Any, damping: float) -> np.ndarray:
+        A, b = system
+        lhs, rhs = _damped(A, b, damping) if damping > 0.0 else (A, b)
+        return solve(lhs, rhs, self.method, reuse=self.reuse).x
+
+
+class _NormalSteps:
+    """Steps from ``A^T A``, ``A^T b`` assembled on a fixed structure
+    (`native.pose_graph.normal_equations`): the methods that factorize ``A^T A``."""
+
+    def __init__(self, wg: WhitenedGraph, method: str) -> None:
+        self.wg = wg
+        self.structure = normal_equations_structure(wg)
+        self.solver = NormalEquationsSolver(self.structure, method)
+
+    def linearize(self, poses: np.ndarray, landmarks: np.ndarray) -> Any:
+        return normal_equations(self.wg, self.structure, poses, landmarks)
+
+    def cost(self, system: Any) -> float:
+        return float(system.cost)
+
+    def step(self, system: Any, damping: float) -> np.ndarray:
+        return self.solver.solve(system, damping)
+
+
+def _steps(wg: WhitenedGraph, method: str) -> _JacobianSteps | _NormalSteps:
+    """`_NormalSteps` for a method that factorizes ``A^T A``, else `_JacobianSteps`."""
+    if solver_spec(method).factorizes == "AtA":
+        return _NormalSteps(wg, method)
+    return _JacobianSteps(wg, method)
+
+
+def _trial_system(
+    steps: _JacobianSteps | _NormalSteps, poses: np.ndarray, landmarks: np.ndarray
+) -> Any:
+    """Linearization at a trial point (its cost is ``||b||^2``), None where a bearing is
+    undefined."""
+    try:
+        return steps.linearize(poses, landmarks)
+    except ZeroRangeError:
+        return None
+
+
+def _trial_cost(wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray) -> float:
+    """Cost at a trial point, inf where a bearing is undefined."""
+    try:
+        return cost(wg, poses, landmarks)
+    except ZeroRangeError:
+        return math.inf
+
+
+def solve_pose_graph(
+    graph: PoseGraph,
+    config: PoseGraphSolverConfig | None = None,
+    *,
+    initial: tuple[np.ndarray, np.ndarray] | None = None,
+) -> PoseGraphEstimate:
+    """Minimize the pose graph's ``chi2`` from its initial values.
+
+    Parameters
+    ----------
+    graph : PoseGraph
+    config : PoseGraphSolverConfig, optional
+    initial : (poses (n_poses, 3), landmarks (n_landmarks, 2)), optional
+        Start; default `native.pose_graph.initialization.initial_values` (the file's vertices, else
+        chained odometry and landmarks from their first measurement).
+
+    Returns
+    -------
+    PoseGraphEstimate
+        ``backend='native'``, ``method`` `method_label` of ``config``.
+    """
+    config = config or PoseGraphSolverConfig()
+    t_start = time.perf_counter()
+    notes: list[str] = []
+    if initial is None:
+        poses, landmarks = initial_values(graph)
+    else:
+        poses = np.array(initial[0], dtype=float).reshape(graph.n_poses, 3)
+        landmarks = np.array(initial[1], dtype=float).reshape(graph.n_landmarks, 2)
+    wg = whiten(graph, poses, config.convention, config.derivative)
+    timings = {"initialize": time.perf_counter() - t_start, "linearize": 0.0, "solve": 0.0}
+    timings["cost"] = 0.0
+    current = initial_cost = cost(wg, poses, landmarks)
+    trace: list[IterationRecord] = []
+    steps = _steps(wg, config.method)
+    damping = config.initial_damping
+    converged = False
+    iterations = 0
+    rejections = 0
+    system: Any = None
+    while iterations < config.max_iterations:
+        t0 = time.perf_counter()
+        if system is None:
+            system = steps.linearize(poses, landmarks)
+        t1 = time.perf_counter()
+        delta = steps.step(system, damping if config.optimizer == "lm" else 0.0)
+        t2 = time.perf_counter()
+        trial = retract(wg, poses, landmarks, delta)
+        trial_system = None
+        if config.optimizer == "gn":  # GN keeps (almost) every step: linearize it right away
+            trial_system = _trial_system(steps, *trial)
+            trial_cost = math.inf if trial_system is None else steps.cost(trial_system)
+        else:
+            trial_cost = _trial_cost(wg, *trial)
+        t3 = time.perf_counter()
+        timings["linearize"] += t1 - t0
+        timings["solve"] += t2 - t1
+        timings["cost"] += t3 - t2
+        step_norm = float(np.linalg.norm(delta))
+        change = current - trial_cost
+        accepted = change >= -config.cost_tolerance * current
+        trace.append(
+            IterationRecord(
+                iteration=iterations + 1,
+                cost_before=current,
+                cost_after=trial_cost if accepted else current,
+                step_norm=step_norm,
+                accepted=bool(accepted),
+                damping=damping if config.optimizer == "lm" else None,
+                timings={"linearize": t1 - t0, "solve": t2 - t1, "cost": t3 - t2},
+                trial_cost=trial_cost,
+            )
+        )
+        if not accepted:
+            rejections += 1
+            if config.optimizer == "gn":
+                iterations += 1
+                notes.append(
+                    f"Gauss-Newton step {iterations} raised the cost from {current:.9g} to "
+                    f"{trial_cost:.9g}; stopped at the previous iterate (try --lm)"
+                )
+                break
+            damping *= config.damping_factor
+            if damping > config.max_damping or rejections >= config.max_rejections:
+                iterations += 1
+                notes.append(f"LM: no descent left (lambda {damping:g}, {rejections} rejections)")
+                break
+            continue
+        iterations += 1
+        rejections = 0
+        x_norm = math.sqrt(float(np.sum(poses**2) + np.sum(landmarks**2)))
+        poses, landmarks = trial
+        previous, current = current, trial_cost
+        system = trial_system
+        if config.optimizer == "lm":
+            damping = max(damping / config.damping_factor, 1e-300)
+        if abs(change) <= config.cost_tolerance * previous or step_norm <= (
+            config.step_tolerance * (config.step_tolerance + x_norm)
+        ):
+            converged = True
+            break
+    if not converged and iterations >= config.max_iterations:
+        notes.append(f"stopped after max_iterations = {config.max_iterations}")
+    timings["total"] = time.perf_counter() - t_start
+    return PoseGraphEstimate(
+        backend="native",
+        method=method_label(config),
+        poses=poses,
+        landmarks=landmarks,
+        cost=current,
+        initial_cost=initial_cost,
+        iterations=iterations,
+        converged=converged,
+        trace=tuple(trace),
+        timings=timings,
+        notes=tuple(notes),
+    )
