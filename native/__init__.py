@@ -44,16 +44,16 @@ from .schema.pose_graph import FactorTable as FactorTable
 from .schema.pose_graph import PoseGraph as PoseGraph
 from .schema.pose_graph import PoseGraphError as PoseGraphError
 from .schema.pose_graph import PoseGraphEstimate as PoseGraphEstimate
+from .solvers.cholmod import SymbolicCache as SymbolicCache
 from .solvers.gauss_newton import GaussNewtonConfig as GaussNewtonConfig
 from .solvers.gauss_newton import gauss_newton as gauss_newton
 from .solvers.registry import METHODS as METHODS
-from .solvers.registry import LinearSolution as LinearSolution
-from .solvers.registry import ProblemTooLarge as ProblemTooLarge
 from .solvers.registry import SolverName as SolverName
-from .solvers.registry import SolverUnavailable as SolverUnavailable
-from .solvers.registry import SymbolicCache as SymbolicCache
 from .solvers.registry import available_methods as available_methods
 from .solvers.registry import solve as solve
+from .solvers.solution import LinearSolution as LinearSolution
+from .solvers.solution import ProblemTooLarge as ProblemTooLarge
+from .solvers.solution import SolverUnavailable as SolverUnavailable
 
 
 def __getattr__(name: str) -> object:

@@ -41,14 +41,8 @@ import scipy.sparse
 from .course.linear_system import build_linear_system
 from .linear import blas_threads
 from .schema.dataset import Dataset, DatasetError, Result, load
-from .solvers.registry import (
-    METHODS,
-    ProblemTooLarge,
-    SolverUnavailable,
-    available_memory_bytes,
-    available_methods,
-    solve,
-)
+from .solvers.direct import available_memory_bytes
+from .solvers.registry import METHODS, ProblemTooLarge, SolverUnavailable, available_methods, solve
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -14,6 +14,7 @@ from helpers import assert_one_line_error, random_linear_arrays, random_linear_d
 
 from native.course.linear_system import build_linear_system
 from native.schema.dataset import load, save
+from native.solvers import direct
 from native.solvers import registry as solvers
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -136,7 +137,7 @@ def test_missing_sparseqr_exits_2_saying_what_to_install(
 def test_pinv_too_large_exits_2(
     small_file: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(solvers, "available_memory_bytes", lambda: 10)
+    monkeypatch.setattr(direct, "available_memory_bytes", lambda: 10)
     code, _, err = run_cli(capsys, "solve", small_file, "--method", "pinv")
     assert_one_line_error(code, err, "pinv needs dense")
 

@@ -15,6 +15,7 @@ from threadpoolctl import threadpool_limits
 from native.course.linear_system import build_linear_system
 from native.figures.summary import rmse
 from native.schema.dataset import load
+from native.solvers import cholmod, direct
 from native.solvers import registry as solvers
 from native.solvers.registry import (
     METHODS,
@@ -182,7 +183,7 @@ def test_cholmod_orders_with_metis_on_large_problems(monkeypatch: pytest.MonkeyP
     skip_if_unavailable("cholmod")
     A, b = small_problem(9)
     amd = solve(A, b, "cholmod")
-    monkeypatch.setattr(solvers, "CHOLMOD_METIS_MIN_COLS", 1)
+    monkeypatch.setattr(cholmod, "CHOLMOD_METIS_MIN_COLS", 1)
     metis = solve(A, b, "cholmod")
     np.testing.assert_allclose(metis.x, amd.x, rtol=0, atol=LSTSQ_ATOL)
 
@@ -206,7 +207,7 @@ def test_permuted_substitution_honours_row_pivoting() -> None:
     lu = scipy.sparse.linalg.splu(M, permc_spec="COLAMD")
     assert not np.array_equal(lu.perm_r, lu.perm_c)
     rhs = rng.normal(size=30)
-    x = solvers.permuted_lu_substitution(lu, rhs)
+    x = direct.permuted_lu_substitution(lu, rhs)
     np.testing.assert_allclose(M @ x, rhs, rtol=0, atol=1e-9)
 
 
@@ -224,14 +225,14 @@ def test_mismatched_shapes_are_refused() -> None:
 
 def test_pinv_refuses_problem_that_does_not_fit(monkeypatch: pytest.MonkeyPatch) -> None:
     A, b = small_problem(0)
-    monkeypatch.setattr(solvers, "available_memory_bytes", lambda: 1000)
+    monkeypatch.setattr(direct, "available_memory_bytes", lambda: 1000)
     with pytest.raises(ProblemTooLarge, match=r"dense 26 x 26 .* available"):
         solve(A, b, "pinv")
 
 
 def test_pinv_estimate_for_a_large_problem() -> None:
     # 100k columns: 6 * 8 * 1e10 bytes = 480 GB, refused on any ordinary machine.
-    assert solvers.pinv_memory_bytes(100_000) == 480_000_000_000
+    assert direct.pinv_memory_bytes(100_000) == 480_000_000_000
 
 
 def test_qr_without_sparseqr_says_what_to_install(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -238,7 +238,7 @@ def test_prepermutation_is_the_matrix_permuted_by_whole_variables() -> None:
     pytest.importorskip("sksparse.cholmod")
     import sksparse.cholmod
 
-    from native.solvers.registry import Prepermutation
+    from native.solvers.cholmod import Prepermutation
 
     AtA, _ = _bearing_range_normal_equations()
     pre = Prepermutation.of(sksparse.cholmod, AtA, "nesdis", 2)
@@ -273,7 +273,7 @@ def test_uncoupled_variables_are_not_prepermuted() -> None:
     # supernodal (amalgamating them was 100x slower on the 1e6 rung), the same step
     pytest.importorskip("sksparse.cholmod")
     from native.schema.dataset import from_arrays
-    from native.solvers.registry import coupled_variables
+    from native.solvers.cholmod import coupled_variables
 
     arrays = _project("sim_linear").to_npz_dict()
     for key in ("sigma_odom", "sigma_landmark"):  # isotropic: x and y decouple
@@ -386,7 +386,7 @@ def test_benchmark_refuses_a_linear_nonlinear_file(capsys) -> None:
 
 
 def test_repeated_cache_switches_to_metis_earlier() -> None:
-    from native.solvers.registry import CHOLMOD_METIS_MIN_COLS, CHOLMOD_METIS_MIN_COLS_REPEATED
+    from native.solvers.cholmod import CHOLMOD_METIS_MIN_COLS, CHOLMOD_METIS_MIN_COLS_REPEATED
 
     assert CHOLMOD_METIS_MIN_COLS_REPEATED < CHOLMOD_METIS_MIN_COLS
     assert SymbolicCache().metis_min_cols == CHOLMOD_METIS_MIN_COLS
@@ -394,7 +394,7 @@ def test_repeated_cache_switches_to_metis_earlier() -> None:
 
 
 def test_repeated_cache_goes_supernodal_nesdis_for_large_runs() -> None:
-    from native.solvers.registry import (
+    from native.solvers.cholmod import (
         CHOLMOD_METIS_MIN_COLS,
         CHOLMOD_METIS_MIN_COLS_REPEATED,
         CHOLMOD_SUPERNODAL_MIN_COLS_REPEATED,
