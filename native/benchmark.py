@@ -265,14 +265,9 @@ def benchmark_gauss_newton(dataset: Dataset, methods: Sequence[str], repeats: in
     `scipy.optimize.least_squares` (``trf`` with the sparse Jacobian and ``lsmr``, and with
     the dense Jacobian and ``exact``) from the same start, with its ``ftol``/``xtol``/``gtol``
     set to `GaussNewtonConfig`'s tolerances."""
-    import scipy.optimize
-
     from .course.initialization import initial_state
-    from .course.linearization import linearize, whitened_residual
-    from .solvers.gauss_newton import GaussNewtonConfig, gauss_newton
 
     x0 = initial_state(dataset)
-    config = GaussNewtonConfig()
     header = (
         f"{'method':<22}{'iterations':>11}{'median':>10}{'min':>10}{'cpu':>10}"
         f"{'per iter':>10}{'structure':>11}{'linearize':>11}{'solve':>10}{'cost':>10}"
@@ -281,28 +276,59 @@ def benchmark_gauss_newton(dataset: Dataset, methods: Sequence[str], repeats: in
     lines.append("-" * len(header))
     reference = None
     for method in methods:
-        try:
-            results: list[Result] = []
-            run = partial(gauss_newton, dataset, method=method, initial=x0)
-            # the first call warms the caches up and is dropped below
-            timing = time_repeats(_collect(results, run), repeats + 1)
-        except (SolverUnavailable, ProblemTooLarge) as exc:
-            lines.append(f"{method:<22}skipped: {exc}")
-            continue
-        result = results[-1]
-        reference = result.state if reference is None else reference
-        phases = {
-            p: float(np.median([r.timings.get(p, 0.0) for r in results[1:]]))
-            for p in ("structure", "linearize", "solve", "cost")
-        }
-        lines.append(
-            f"{'gn/' + method:<22}{result.iterations:>11}{timing.median * 1e3:>10.2f}"
-            f"{timing.minimum * 1e3:>10.2f}{timing.cpu * 1e3:>10.2f}"
-            f"{timing.median / max(result.iterations, 1) * 1e3:>10.3f}"
-            + "".join(f"{phases[p] * 1e3:>11.2f}" for p in ("structure", "linearize"))
-            + "".join(f"{phases[p] * 1e3:>10.2f}" for p in ("solve", "cost"))
-        )
-    n_ls = max(1, repeats // 5)
+        line, state = _gauss_newton_line(dataset, x0, method, repeats)
+        lines.append(line)
+        reference = state if reference is None else reference
+    lines += _least_squares_lines(dataset, x0, reference, max(1, repeats // 5))
+    lines.append(
+        "structure: the fixed pattern of AᵀA (once per run); linearize: the start's; the "
+        "trial point's linearization is timed as cost and reused as the next iterate's"
+    )
+    return lines
+
+
+def _gauss_newton_line(
+    dataset: Dataset, x0: np.ndarray, method: str, repeats: int
+) -> tuple[str, np.ndarray | None]:
+    """One report line of `gauss_newton` with ``method`` from ``x0`` (``repeats`` timed runs
+    after a warm-up, median phases) and its final state; a ``skipped`` line and None when
+    the method cannot run."""
+    from .solvers.gauss_newton import gauss_newton
+
+    try:
+        results: list[Result] = []
+        run = partial(gauss_newton, dataset, method=method, initial=x0)
+        # the first call warms the caches up and is dropped below
+        timing = time_repeats(_collect(results, run), repeats + 1)
+    except (SolverUnavailable, ProblemTooLarge) as exc:
+        return f"{method:<22}skipped: {exc}", None
+    result = results[-1]
+    phases = {
+        p: float(np.median([r.timings.get(p, 0.0) for r in results[1:]]))
+        for p in ("structure", "linearize", "solve", "cost")
+    }
+    line = (
+        f"{'gn/' + method:<22}{result.iterations:>11}{timing.median * 1e3:>10.2f}"
+        f"{timing.minimum * 1e3:>10.2f}{timing.cpu * 1e3:>10.2f}"
+        f"{timing.median / max(result.iterations, 1) * 1e3:>10.3f}"
+        + "".join(f"{phases[p] * 1e3:>11.2f}" for p in ("structure", "linearize"))
+        + "".join(f"{phases[p] * 1e3:>10.2f}" for p in ("solve", "cost"))
+    )
+    return line, result.state
+
+
+def _least_squares_lines(
+    dataset: Dataset, x0: np.ndarray, reference: np.ndarray | None, n_ls: int
+) -> list[str]:
+    """Report lines of `scipy.optimize.least_squares` (``trf``; ``lsmr`` on the sparse
+    Jacobian, ``exact`` on the dense one) from ``x0`` with `GaussNewtonConfig`'s tolerances,
+    ``n_ls`` timed runs each, and the largest distance to Gauss-Newton's ``reference``."""
+    import scipy.optimize
+
+    from .course.linearization import linearize, whitened_residual
+    from .solvers.gauss_newton import GaussNewtonConfig
+
+    config = GaussNewtonConfig()
 
     def residual(x: np.ndarray) -> np.ndarray:
         return -whitened_residual(dataset, x)
@@ -317,6 +343,7 @@ def benchmark_gauss_newton(dataset: Dataset, methods: Sequence[str], repeats: in
         ("lsmr", sparse_jacobian),
         ("exact", dense_jacobian),  # dense, SVD-based trust-region steps
     )
+    lines = []
     for solver, jac in jacobians:
         fits: list[Any] = []
         fit_once = partial(
@@ -340,10 +367,6 @@ def benchmark_gauss_newton(dataset: Dataset, methods: Sequence[str], repeats: in
             f"{timing.minimum * 1e3:>10.2f}{timing.cpu * 1e3:>10.2f}   (scipy trf; iterations = "
             f"function evaluations, {n_ls} repeats; cost {2.0 * fit.cost:.10g}{gap})"
         )
-    lines.append(
-        "structure: the fixed pattern of AᵀA (once per run); linearize: the start's; the "
-        "trial point's linearization is timed as cost and reused as the next iterate's"
-    )
     return lines
 
 

@@ -129,27 +129,10 @@ def linearize_factors(
     gtsam_cols = triplets[1].astype(np.int64) - 1
     vals = triplets[2]
     is_b = gtsam_cols == col_map.size
-    rhs = np.zeros((n, 2))
-    read = np.zeros((n, 2), dtype=bool)
-    keep_b = is_b & (rows >= 0)
-    rhs[rows[keep_b] // 2, rows[keep_b] % 2] = vals[keep_b]
-    read[rows[keep_b] // 2, rows[keep_b] % 2] = True
-    for k in np.flatnonzero(~read.all(axis=1)).tolist():  # |b| <= 1e-12 was left out: exact
-        rhs[k] = linear.at(k).jacobian()[1][:2]
+    rhs = _factor_rhs(linear, n, rows[is_b], vals[is_b])
     cols = np.where(is_b, -1, col_map[np.minimum(gtsam_cols, col_map.size - 1)])
     keep = ~is_b & (rows >= 0) & (cols >= 0)  # θ columns dropped (-1)
-    factor, row, col, vals = rows[keep] // 2, rows[keep] % 2, cols[keep], vals[keep]
-    key = col // 2
-    second = key == keys[factor, 1]
-    stray = ~second & (key != keys[factor, 0])
-    if stray.any():
-        bad = int(factor[np.flatnonzero(stray)[0]])
-        raise AssertionError(
-            f"factor {bad} has an entry at key {int(key[np.flatnonzero(stray)[0]])}, "
-            f"expected keys {keys[bad].tolist()}"
-        )
-    jacobians = np.zeros((n, 2, 4))
-    jacobians[factor, row, 2 * second + col % 2] = vals
+    jacobians = _factor_jacobians(keys, rows[keep], cols[keep], vals[keep])
     # Native column of key k is 2k: poses first (2i), landmark j (key n_poses + j) at
     # 2 n_poses + 2j.
     columns = np.full((n, 4), -1, dtype=np.int64)
@@ -165,6 +148,44 @@ def linearize_factors(
         jacobians=jacobians,
         rhs=rhs,
     )
+
+
+def _factor_rhs(
+    linear: gtsam.GaussianFactorGraph, n: int, rows: np.ndarray, vals: np.ndarray
+) -> np.ndarray:
+    """The whitened right-hand sides ``b_i`` (n, 2) of the ``n`` measurement factors from the
+    ``b`` column's entries ``vals`` on native ``rows`` (-1: a θ row or a heading hold); a
+    factor with an entry ``sparseJacobian_`` left out (``|b| <= 1e-12``) is read from its own
+    ``jacobian()``, exactly."""
+    rhs = np.zeros((n, 2))
+    read = np.zeros((n, 2), dtype=bool)
+    keep = rows >= 0
+    rhs[rows[keep] // 2, rows[keep] % 2] = vals[keep]
+    read[rows[keep] // 2, rows[keep] % 2] = True
+    for k in np.flatnonzero(~read.all(axis=1)).tolist():
+        rhs[k] = linear.at(k).jacobian()[1][:2]
+    return rhs
+
+
+def _factor_jacobians(
+    keys: np.ndarray, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray
+) -> np.ndarray:
+    """The whitened (x, y) Jacobian blocks ``A_i`` (n, 2, 4) from the entries ``vals`` at
+    native ``rows`` and ``cols`` (θ dropped): columns 0:2 belong to the factor's first key,
+    2:4 to its second (``keys`` (n, 2)); `AssertionError` for an entry at any other key."""
+    factor, row = rows // 2, rows % 2
+    key = cols // 2
+    second = key == keys[factor, 1]
+    stray = ~second & (key != keys[factor, 0])
+    if stray.any():
+        bad = int(factor[np.flatnonzero(stray)[0]])
+        raise AssertionError(
+            f"factor {bad} has an entry at key {int(key[np.flatnonzero(stray)[0]])}, "
+            f"expected keys {keys[bad].tolist()}"
+        )
+    jacobians = np.zeros((keys.shape[0], 2, 4))
+    jacobians[factor, row, 2 * second + cols % 2] = vals
+    return jacobians
 
 
 def linear_system(

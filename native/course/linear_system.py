@@ -207,12 +207,43 @@ def assemble_whitened_system(
     assert np.shape(obs_pose_idx) == (n_obs,)
     assert np.shape(obs_landmark_idx) == (n_obs,)
     m_rows, n_cols = layout.n_rows(n_obs), layout.n_cols
-
-    # The prior's 2x2 block on rows 0:2 and pose 0; then odometry t = 0..n_odom-1 on rows
-    # 2 + 2t, acting on (pose t | pose t+1); then observation k on rows 2 n_poses + 2k,
-    # acting on (pose | landmark).
     index = np.int32 if max(m_rows, n_cols) < 2**31 and 8 * m_rows < 2**31 else np.int64
-    t = np.arange(n_odom)
+    rows, cols, vals = _system_triplets(
+        layout,
+        prior_sqrt_info,
+        odom_jacobians,
+        obs_pose_idx,
+        obs_landmark_idx,
+        obs_jacobians,
+        index,
+    )
+    A = _csr_from_row_ordered(rows, cols, vals, (m_rows, n_cols))
+    b = np.concatenate(
+        [
+            np.asarray(prior_residual, dtype=float).reshape(2),
+            np.asarray(odom_residuals, dtype=float).reshape(-1),
+            np.asarray(obs_residuals, dtype=float).reshape(-1),
+        ]
+    )
+    assert A.shape == (m_rows, n_cols)
+    assert b.shape == (m_rows,)
+    return A, b
+
+
+def _system_triplets(
+    layout: StateLayout,
+    prior_sqrt_info: np.ndarray,
+    odom_jacobians: np.ndarray,
+    obs_pose_idx: np.ndarray,
+    obs_landmark_idx: np.ndarray,
+    obs_jacobians: np.ndarray,
+    index: type[np.signedinteger],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row, column and value triplets of the whole system, in CSR order: the prior's 2x2
+    block on rows 0:2 and pose 0; then odometry t = 0..n_odom-1 on rows 2 + 2t, acting on
+    (pose t | pose t+1); then observation k on rows 2 n_poses + 2k, acting on (pose |
+    landmark). Indices of dtype ``index``."""
+    t = np.arange(layout.n_poses - 1)
     triplets = [
         _block_triplets(
             np.zeros(1, dtype=index),
@@ -227,28 +258,25 @@ def assemble_whitened_system(
             odom_jacobians,
         ),
         _block_triplets(
-            (2 * layout.n_poses + 2 * np.arange(n_obs)).astype(index),
+            (2 * layout.n_poses + 2 * np.arange(obs_jacobians.shape[0])).astype(index),
             layout.pose_columns(obs_pose_idx).astype(index),
             layout.landmark_columns(obs_landmark_idx).astype(index),
             obs_jacobians,
         ),
     ]
     rows, cols, vals = (np.concatenate(parts) for parts in zip(*triplets, strict=True))
-    # The triplets are already in CSR order (rows ascending, and within a row the pose's
-    # columns before the next pose's or the landmark's): CSR straight from them, no sort.
-    indptr = np.zeros(m_rows + 1, dtype=index)
-    np.cumsum(np.bincount(rows, minlength=m_rows), out=indptr[1:])
-    A = scipy.sparse.csr_array((vals, cols, indptr), shape=(m_rows, n_cols))
-    b = np.concatenate(
-        [
-            np.asarray(prior_residual, dtype=float).reshape(2),
-            np.asarray(odom_residuals, dtype=float).reshape(-1),
-            np.asarray(obs_residuals, dtype=float).reshape(-1),
-        ]
-    )
-    assert A.shape == (m_rows, n_cols)
-    assert b.shape == (m_rows,)
-    return A, b
+    return rows, cols, vals
+
+
+def _csr_from_row_ordered(
+    rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, shape: tuple[int, int]
+) -> scipy.sparse.csr_array:
+    """CSR straight from triplets already in CSR order (rows ascending, and within a row the
+    pose's columns before the next pose's or the landmark's): row pointers by counting, no
+    sort."""
+    indptr = np.zeros(shape[0] + 1, dtype=cols.dtype)
+    np.cumsum(np.bincount(rows, minlength=shape[0]), out=indptr[1:])
+    return scipy.sparse.csr_array((vals, cols, indptr), shape=shape)
 
 
 _ENTRY_ROW = np.array([0, 0, 0, 0, 1, 1, 1, 1])

@@ -289,13 +289,8 @@ def _convert(
     special |= n_int < 0
     np.clip(n_int, 0, 2 * WORD_DIGITS, out=n_int)
     np.minimum(n_frac, 2 * WORD_DIGITS, out=n_frac)
-    padded = np.concatenate([np.zeros(WORD_DIGITS, dtype=np.uint8), body])
-    words = np.ndarray((body.size + 1,), dtype="<u8", buffer=padded, strides=(1,))
-    mantissa = _digits(words, int_end, n_int)
-    fraction = np.flatnonzero(n_frac)
-    if fraction.size:
-        mantissa[fraction] *= _POW10_INT[n_frac[fraction]]
-        mantissa[fraction] += _digits(words, mantissa_end[fraction], n_frac[fraction])
+    words = _words(body)
+    mantissa = _mantissa(words, int_end, n_int, mantissa_end, n_frac)
     special |= mantissa >= np.uint64(2**53)
     values = mantissa.astype(np.float64)
     if exp_token.size:
@@ -317,7 +312,39 @@ def _convert(
     minus = sign_token[leading]
     minus = minus[body[sign_at[leading]] == _MINUS]
     values[minus] = -values[minus]
-    for t in np.flatnonzero(special):  # long or extreme tokens, and malformed ones
+    return _by_float(values, special, body, starts, ends)
+
+
+def _words(body: np.ndarray) -> np.ndarray:
+    """``words[j]``: the little-endian 8-byte word of body bytes ``j - 8 .. j - 1`` (zeros
+    before the body), shape (body.size + 1,), a strided view of one padded copy."""
+    padded = np.concatenate([np.zeros(WORD_DIGITS, dtype=np.uint8), body])
+    return np.ndarray((body.size + 1,), dtype="<u8", buffer=padded, strides=(1,))
+
+
+def _mantissa(
+    words: np.ndarray,
+    int_end: np.ndarray,
+    n_int: np.ndarray,
+    mantissa_end: np.ndarray,
+    n_frac: np.ndarray,
+) -> np.ndarray:
+    """The integer mantissas (uint64): the ``n_int`` digits before ``int_end`` followed by
+    the ``n_frac`` digits before ``mantissa_end`` (at most 16 in all)."""
+    mantissa = _digits(words, int_end, n_int)
+    fraction = np.flatnonzero(n_frac)
+    if fraction.size:
+        mantissa[fraction] *= _POW10_INT[n_frac[fraction]]
+        mantissa[fraction] += _digits(words, mantissa_end[fraction], n_frac[fraction])
+    return mantissa
+
+
+def _by_float(
+    values: np.ndarray, special: np.ndarray, body: np.ndarray, starts: np.ndarray, ends: np.ndarray
+) -> np.ndarray | None:
+    """``values`` with the ``special`` tokens (long or extreme, and malformed ones) converted
+    by ``float`` instead; None when ``float`` refuses one."""
+    for t in np.flatnonzero(special):
         try:
             values[t] = float(body[starts[t] : ends[t]].tobytes())
         except ValueError:

@@ -91,26 +91,20 @@ def qr_rz(
     ffi, lib, cc = _bindings()
     coo = scipy.sparse.coo_array(A)
     m, n = coo.shape
-    nnz = int(coo.nnz)
     rhs = np.ascontiguousarray(np.asarray(b, dtype=np.float64).reshape(-1))
     if rhs.shape != (m,):
         raise ValueError(f"b has {rhs.size} entries for the {m} rows of A")
-    triplet = lib.cholmod_l_allocate_triplet(m, n, nnz, 0, lib.CHOLMOD_REAL, cc)
-    if triplet == ffi.NULL:
-        raise MemoryError(f"CHOLMOD could not allocate a {m} x {n} matrix of {nnz} non-zeros")
-    sparse_A = dense_b = ffi.NULL
+    sparse_A = _cholmod_copy(ffi, lib, cc, coo)
+    dense_b = ffi.NULL
     Z = ffi.new("cholmod_dense**")
     R = ffi.new("cholmod_sparse**")
     E = ffi.new("SuiteSparse_long**")
     try:
-        _fill(ffi, triplet.i, np.int64, coo.row)
-        _fill(ffi, triplet.j, np.int64, coo.col)
-        _fill(ffi, triplet.x, np.float64, coo.data)
-        triplet.nnz = nnz
-        sparse_A = lib.cholmod_l_triplet_to_sparse(triplet, nnz, cc)
         dense_b = lib.cholmod_l_allocate_dense(m, 1, m, lib.CHOLMOD_REAL, cc)
-        if sparse_A == ffi.NULL or dense_b == ffi.NULL:
-            raise MemoryError(f"CHOLMOD could not allocate a {m} x {n} matrix of {nnz} non-zeros")
+        if dense_b == ffi.NULL:
+            raise MemoryError(
+                f"CHOLMOD could not allocate a {m} x {n} matrix of {coo.nnz} non-zeros"
+            )
         _fill(ffi, dense_b.x, np.float64, rhs)
         rank = lib.SuiteSparseQR_C(
             getattr(lib, f"SPQR_ORDERING_{ordering}"), 0.0, n, 0,
@@ -120,19 +114,11 @@ def qr_rz(
         if Z[0] == ffi.NULL or R[0] == ffi.NULL:
             raise MemoryError(f"SuiteSparseQR failed on a {m} x {n} matrix (status {cc.status})")
         z = _read(ffi, Z[0].x, np.float64, n)
-        triplet_R = lib.cholmod_l_sparse_to_triplet(R[0], cc)
-        try:
-            nnz_R = int(triplet_R.nnz)
-            rows = _read(ffi, triplet_R.i, np.int64, nnz_R)
-            cols = _read(ffi, triplet_R.j, np.int64, nnz_R)
-            values = _read(ffi, triplet_R.x, np.float64, nnz_R)
-        finally:
-            _free(ffi, lib, cc, "cholmod_triplet", triplet_R)
+        rows, cols, values = _triplets(ffi, lib, cc, R[0])
         permutation = None
         if E[0] != ffi.NULL:
             permutation = _read(ffi, E[0], np.int64, n)
     finally:
-        _free(ffi, lib, cc, "cholmod_triplet", triplet)
         _free(ffi, lib, cc, "cholmod_sparse", sparse_A)
         _free(ffi, lib, cc, "cholmod_dense", dense_b)
         _free(ffi, lib, cc, "cholmod_dense", Z[0])
@@ -141,6 +127,43 @@ def qr_rz(
             lib.cholmod_l_free(n, ffi.sizeof("SuiteSparse_long"), E[0], cc)
     R_csr = scipy.sparse.csr_array((values, (rows, cols)), shape=(n, n))
     return z, R_csr, permutation, int(rank)
+
+
+def _cholmod_copy(ffi: Any, lib: Any, cc: Any, coo: scipy.sparse.coo_array) -> Any:
+    """CHOLMOD's compressed-column copy of ``coo`` (a ``cholmod_sparse*`` for the caller to
+    free): its triplet arrays filled in bulk, then CHOLMOD's own ``triplet_to_sparse``."""
+    m, n = coo.shape
+    nnz = int(coo.nnz)
+    failure = f"CHOLMOD could not allocate a {m} x {n} matrix of {nnz} non-zeros"
+    triplet = lib.cholmod_l_allocate_triplet(m, n, nnz, 0, lib.CHOLMOD_REAL, cc)
+    if triplet == ffi.NULL:
+        raise MemoryError(failure)
+    try:
+        _fill(ffi, triplet.i, np.int64, coo.row)
+        _fill(ffi, triplet.j, np.int64, coo.col)
+        _fill(ffi, triplet.x, np.float64, coo.data)
+        triplet.nnz = nnz
+        sparse = lib.cholmod_l_triplet_to_sparse(triplet, nnz, cc)
+    finally:
+        _free(ffi, lib, cc, "cholmod_triplet", triplet)
+    if sparse == ffi.NULL:
+        raise MemoryError(failure)
+    return sparse
+
+
+def _triplets(
+    ffi: Any, lib: Any, cc: Any, sparse: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(rows, cols, values)`` copies of a ``cholmod_sparse*``, read through its triplet form."""
+    triplet = lib.cholmod_l_sparse_to_triplet(sparse, cc)
+    try:
+        nnz = int(triplet.nnz)
+        rows = _read(ffi, triplet.i, np.int64, nnz)
+        cols = _read(ffi, triplet.j, np.int64, nnz)
+        values = _read(ffi, triplet.x, np.float64, nnz)
+    finally:
+        _free(ffi, lib, cc, "cholmod_triplet", triplet)
+    return rows, cols, values
 
 
 def _free(ffi: Any, lib: Any, cc: Any, kind: str, pointer: Any) -> None:
