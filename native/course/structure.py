@@ -24,13 +24,13 @@ one measurement of the pair has a non-diagonal block).
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse
 
 from ..schema.dataset import Dataset, StateLayout
+from ..solvers.fixed_pattern import csc_template, on_template
 from .linear_system import PriorWeight, Whitening, landmark_jacobian, odometry_jacobian, whitening
 from .linearization import WhitenedBlocks
 
@@ -48,7 +48,8 @@ class NormalEquationsPattern:
     diagonal: np.ndarray
     """Position in the data array of each diagonal entry ``(c, c)``, shape (N,)."""
     template: scipy.sparse.csc_array
-    """The pattern as a CSC array (`csc_template`); `matrix` copies it with real data."""
+    """The pattern as a CSC array (`native.solvers.fixed_pattern.csc_template`); `matrix`
+    copies it with real data."""
 
     @property
     def nnz(self) -> int:
@@ -58,28 +59,10 @@ class NormalEquationsPattern:
     def matrix(self, data: np.ndarray) -> scipy.sparse.csc_array:
         """``A^T A`` as a CSC array holding ``data`` (nnz,) on this pattern.
 
-        `on_template`: no scipy checks per iteration.
+        `native.solvers.fixed_pattern.on_template`: no scipy checks per iteration.
         """
         assert data.shape == (self.nnz,), data.shape
         return on_template(self.template, data)
-
-
-def csc_template(indices: np.ndarray, indptr: np.ndarray, n: int) -> scipy.sparse.csc_array:
-    """An (n, n) CSC pattern (``indices`` sorted within each column) checked once by scipy,
-    for `on_template`; its own data is a read-only zero-stride view, holding no memory."""
-    template = scipy.sparse.csc_array((np.zeros(indices.size), indices, indptr), shape=(n, n))
-    assert template.has_sorted_indices  # checked once here; the copies keep the flag
-    template.data = np.broadcast_to(np.float64(0.0), (indices.size,))
-    return template
-
-
-def on_template(template: scipy.sparse.csc_array, data: np.ndarray) -> scipy.sparse.csc_array:
-    """``template``'s pattern holding ``data`` (nnz,): a shallow copy sharing its index
-    arrays (never written to), so that scipy's format and index-dtype checks, done once on
-    the template, are not repeated for every iteration's values."""
-    matrix = copy.copy(template)
-    matrix.data = data
-    return matrix
 
 
 @dataclass(frozen=True)

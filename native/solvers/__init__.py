@@ -3,7 +3,8 @@
 `registry` names every method (``solve(A, b, method)``, `SOLVERS`) and dispatches to
 `direct` (the LU, QR via `spqr` (SuiteSparseQR) and pseudo-inverse solutions) and `cholmod`
 (CHOLMOD, with `SymbolicCache` and `Prepermutation`); `solution` holds what a solve returns
-(`LinearSolution`) and the errors it may raise. `gauss_newton` is the Gauss-Newton /
+(`LinearSolution`) and the errors it may raise; `fixed_pattern` is the CSC pattern both models
+refill at every iteration (`csc_template`, `on_template`). `gauss_newton` is the Gauss-Newton /
 Levenberg-Marquardt loop of the course model; `conditioning` estimates how many digits the
 normal equations keep; `marginals` inverts ``AᵀA`` blocks.
 """
