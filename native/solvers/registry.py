@@ -365,7 +365,7 @@ def solve_pinv(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     Raises
     ------
     ProblemTooLarge
-        When `pinv_memory_bytes` exceeds `PINV_MEMORY_MARGIN` of the available memory
+        When `direct.pinv_memory_bytes` exceeds `direct.PINV_MEMORY_MARGIN` of the available memory
         (checked before ``A^T A`` is formed).
     """
     check_pinv_memory(A.shape[1])
@@ -402,7 +402,7 @@ def solve_lu_mmd(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
 def solve_lu_colamd_manual(A: scipy.sparse.sparray, b: np.ndarray) -> LinearSolution:
     """The course bonus: SuperLU COLAMD of ``A^T A``, then our own permuted triangular solves.
 
-    SuperLU computes ``Pr (A^T A) Pc = L U``; `permuted_lu_substitution` applies ``Pr``
+    SuperLU computes ``Pr (A^T A) Pc = L U``; `direct.permuted_lu_substitution` applies ``Pr``
     and ``Pc`` itself around `scipy.sparse.linalg.spsolve_triangular`, instead of calling
     ``lu.solve``. Same factor as `solve_lu_colamd`; slower solve phase (Python-level
     triangular solves), identical x up to rounding.
@@ -435,13 +435,13 @@ def solve_cholmod(
 
     The symmetric positive-definite ``A^T A`` is what Cholesky is for: half the work of LU
     and an ordering made for symmetric matrices — AMD, or METIS from
-    `CHOLMOD_METIS_MIN_COLS` unknowns on (`CHOLMOD_METIS_MIN_COLS_REPEATED` with a
+    `cholmod.CHOLMOD_METIS_MIN_COLS` unknowns on (`cholmod.CHOLMOD_METIS_MIN_COLS_REPEATED` with a
     ``SymbolicCache(repeated=True)``, as Gauss-Newton uses). Simplicial rather than
     supernodal: here the supernodal BLAS-3 path does not pay off (2d_linear, CPU time,
     OpenBLAS serial: simplicial AMD factorizes in 7 ms, supernodal in 19-29 ms with AMD
     and 2 s with the natural order; reference BLAS: 9 vs 17 ms), and at 220k unknowns
     simplicial METIS factorizes in 1.1 s against supernodal's 1.6 s (reference BLAS). A
-    repeated run from `CHOLMOD_SUPERNODAL_MIN_COLS_REPEATED` unknowns is supernodal with
+    repeated run from `cholmod.CHOLMOD_SUPERNODAL_MIN_COLS_REPEATED` unknowns is supernodal with
     NESDIS, where OpenBLAS makes it the faster one. With ``reuse`` the
     symbolic analysis of a repeated sparsity pattern is done once (timings ``analyze``
     then 0). Needs scikit-sparse (`SolverUnavailable` otherwise).
