@@ -1,9 +1,13 @@
 """Formatting helpers of the writers: every float written with ``repr`` (shortest text that
-reads back to the same double), so that a written file reads back to the same arrays."""
+reads back to the same double), so that a written file reads back to the same arrays; and
+the atomic file write every writer of `native.io` uses."""
 
 from __future__ import annotations
 
+import os
+import tempfile
 from collections.abc import Iterable
+from pathlib import Path
 
 import numpy as np
 
@@ -34,3 +38,24 @@ def vertex_lines(tag: str, ids: np.ndarray, values: np.ndarray | None) -> list[s
     if values is None:
         return []
     return [fmt_row(tag, [i], v) for i, v in zip(ids, values, strict=True)]
+
+
+def atomic_write(path: str | Path, data: str | bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary sibling and a rename, so that a reader
+    sees the old file or the new one, never half of it; returns ``path``.
+
+    Raises
+    ------
+    OSError
+        The folder is missing or not writable, or ``path`` is a folder; no file is left.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode("utf-8") if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

@@ -5,14 +5,17 @@ SE(2) motion minimizing the squared position error (Umeyama / Horn, no scale), t
 
     ate_k = || R p_k + t - g_k ||                              [m]
 
-RPE (relative pose error) over pose pairs ``(k, k + delta)``::
+RPE (relative pose error) over pose pairs ``(k, k + delta)``, ``k = 0, delta, 2 delta, ...``
+(evo's consecutive pairs, `rpe_pairs`)::
 
     E_k = (g_k^{-1} g_{k+delta})^{-1} (p_k^{-1} p_{k+delta})
     rpe_trans_k = || t(E_k) ||  [m],   rpe_rot_k = |theta(E_k)|  [rad]
 
 Each as `ErrorStats` (rmse, mean, median, std, min, max, like ``evo_ape`` / ``evo_rpe``).
-TUM files hold ``timestamp tx ty tz qx qy qz qw`` per line; planar poses are written with
-``z = 0`` and the yaw quaternion ``(0, 0, sin(theta/2), cos(theta/2))``, so ``evo`` reads them.
+The APE rotation is ``|wrap(theta_k + theta_T - g_theta_k)|`` after the same alignment (evo's
+``angle_rad``). TUM files hold ``timestamp tx ty tz qx qy qz qw`` per line; planar poses are
+written with ``z = 0`` and the yaw quaternion ``(0, 0, sin(theta/2), cos(theta/2))``, so
+``evo`` reads them.
 
 Reference: S. Umeyama, "Least-squares estimation of transformation parameters between two
 point patterns", IEEE TPAMI 13(4), 1991; J. Sturm et al., "A benchmark for the evaluation of
@@ -21,13 +24,13 @@ RGB-D SLAM systems", IROS 2012 (ATE, RPE, the TUM format); M. Grupp, evo (2017).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..io.estimate_text import tum_lines as tum_lines
+from ..io.write import atomic_write
 from . import se2
 
 
@@ -84,47 +87,64 @@ def ate(estimate: np.ndarray, truth: np.ndarray) -> ErrorStats:
     return ErrorStats.of(np.linalg.norm(aligned - np.asarray(truth)[:, :2], axis=1))
 
 
-def rpe(estimate: np.ndarray, truth: np.ndarray, delta: int = 1) -> tuple[ErrorStats, ErrorStats]:
-    """Relative pose error over ``(k, k + delta)``: (translation [m], rotation [rad])."""
+def ate_rotation(estimate: np.ndarray, truth: np.ndarray) -> ErrorStats:
+    """Absolute heading error ``|wrap(theta_k + theta_T - g_theta_k)|`` [rad] after
+    `align_se2` (evo's APE ``--pose_relation angle_rad``)."""
+    T = align_se2(estimate, truth)
+    e = se2.wrap_angle(np.asarray(estimate)[:, 2] + T[2] - np.asarray(truth)[:, 2])
+    return ErrorStats.of(np.abs(e))
+
+
+def rpe_pairs(n: int, delta: int, all_pairs: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs ``(k, k + delta)`` of evo's ``filter_pairs_by_index``: consecutive pairs
+    from ``k = 0, delta, 2 delta, ...`` (its default, ``evo_rpe --delta N --delta_unit f``)
+    or from every ``k`` (``--all_pairs``); arrays (p,), (p,)."""
+    if not 1 <= delta < n:
+        raise ValueError(f"need a trajectory longer than delta = {delta}, got {n} poses")
+    first = np.arange(n - delta) if all_pairs else np.arange(0, n - delta, delta)
+    return first, first + delta
+
+
+def rpe(
+    estimate: np.ndarray, truth: np.ndarray, delta: int = 1, *, all_pairs: bool = False
+) -> tuple[ErrorStats, ErrorStats]:
+    """Relative pose error over the pairs of `rpe_pairs`: (translation [m], rotation [rad])."""
     p, g = np.asarray(estimate, dtype=float), np.asarray(truth, dtype=float)
-    if p.shape != g.shape or not 1 <= delta < len(p):
-        raise ValueError(f"need matching trajectories longer than delta = {delta}")
-    rel_p = se2.between(p[:-delta], p[delta:])
-    rel_g = se2.between(g[:-delta], g[delta:])
+    if p.shape != g.shape:
+        raise ValueError(f"need matching trajectories, got {p.shape} and {g.shape}")
+    i, j = rpe_pairs(len(p), delta, all_pairs)
+    rel_p = se2.between(p[i], p[j])
+    rel_g = se2.between(g[i], g[j])
     E = se2.between(rel_g, rel_p)
     return ErrorStats.of(np.linalg.norm(E[:, :2], axis=1)), ErrorStats.of(np.abs(E[:, 2]))
 
 
-def tum_lines(poses: np.ndarray, timestamps: np.ndarray | None = None) -> list[str]:
-    """TUM lines of planar ``poses`` (n, 3); timestamps default to the pose index [s]."""
-    poses = np.asarray(poses, dtype=float)
-    stamps = np.arange(len(poses), dtype=float) if timestamps is None else np.asarray(timestamps)
-    half = 0.5 * poses[:, 2]
-    return [
-        f"{t!r} {x!r} {y!r} 0.0 0.0 0.0 {qz!r} {qw!r}"
-        for t, x, y, qz, qw in zip(
-            stamps.tolist(),
-            poses[:, 0].tolist(),
-            poses[:, 1].tolist(),
-            np.sin(half).tolist(),
-            np.cos(half).tolist(),
-            strict=True,
-        )
-    ]
+@dataclass(frozen=True)
+class TrajectoryErrors:
+    """ATE and RPE of one estimate against ground truth, as ``evo_ape -a`` and ``evo_rpe``
+    print them."""
+
+    ate_translation: ErrorStats
+    """APE translation part after SE(2) alignment [m]."""
+    ate_rotation: ErrorStats
+    """APE rotation angle after the same alignment [rad]."""
+    rpe_translation: ErrorStats
+    """RPE translation over pose-index deltas [m]."""
+    rpe_rotation: ErrorStats
+    """RPE rotation angle [rad]."""
+    delta: int
+    """Pose-index distance of the RPE pairs."""
+
+
+def trajectory_errors(estimate: np.ndarray, truth: np.ndarray, delta: int = 1) -> TrajectoryErrors:
+    """`TrajectoryErrors` of ``estimate`` (n, 3) against ``truth`` (n, 3), rows matched."""
+    trans, rot = rpe(estimate, truth, delta)
+    return TrajectoryErrors(ate(estimate, truth), ate_rotation(estimate, truth), trans, rot, delta)
 
 
 def write_tum(path: str | Path, poses: np.ndarray, timestamps: np.ndarray | None = None) -> Path:
     """Write a TUM trajectory file atomically; returns its path."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write("\n".join(tum_lines(poses, timestamps)) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, "\n".join(tum_lines(poses, timestamps)) + "\n")
 
 
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,182 @@
+"""Verify a pose-graph estimate against the optimum of the same problem.
+
+The optimum is GTSAM's (Gauss-Newton from the problem's start, Levenberg-Marquardt where GN
+does not converge); with ``convention='g2o'`` it is the native solver's in g2o's residual,
+which no GTSAM factor has. Everything at the estimate is gauge-free: the graph is taken with
+pose 0 fixed at the estimate's own pose 0 (``gauge='fixed'``), so chi2 is the measurement
+factors' alone, the same for any placement of the whole map, and the Gauss-Newton step moves
+every other pose.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from native.io.estimates import EstimateFile, MatchedEstimate, match, rounding_bound
+from native.pose_graph.chordal import chordal_initialization
+from native.pose_graph.factors import Convention
+from native.pose_graph.initialization import initial_values
+from native.pose_graph.linearization import cost, linearize, whiten
+from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
+
+from .differences import Align, differences
+from .optimality import first_order
+from .report import Precision, VerifyReport
+from .verdict import judge, tolerance
+
+
+@dataclass(frozen=True)
+class PoseGraphVerifyConfig:
+    """How an estimate is judged."""
+
+    convention: Convention = "gtsam"
+    """Residual of the relative-pose factors: GTSAM's Logmap, or g2o's ``(x, y, theta)``."""
+    align: Align = "pose0"
+    """Gauge fixing of the differences (`compare.verify.differences`)."""
+    initial: str = "file"
+    """Start of the optimum: the file's vertices (``file``) or ``chordal``."""
+    max_iterations: int = 100
+    """Iteration cap of the optimum's solver."""
+
+
+def start_values(graph: PoseGraph, initial: str) -> tuple[np.ndarray, np.ndarray]:
+    """The optimum's start: the file's vertices (else chained odometry), or chordal."""
+    if initial == "chordal":
+        return chordal_initialization(graph)
+    return initial_values(graph)
+
+
+def optimum(graph: PoseGraph, config: PoseGraphVerifyConfig) -> tuple[PoseGraphEstimate, list[str]]:
+    """The reference optimum and notes on how it was found (GN, then LM if GN fails)."""
+    start = start_values(graph, config.initial)
+    notes: list[str] = []
+    if config.convention == "g2o":
+        from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+
+        notes.append("g2o's residual has no GTSAM factor: the optimum is the native solver's")
+        for name in ("gn", "lm"):
+            run = solve_pose_graph(
+                graph,
+                PoseGraphSolverConfig(
+                    optimizer=name,  # type: ignore[arg-type]
+                    convention="g2o",
+                    max_iterations=config.max_iterations,
+                ),
+                initial=start,
+            )
+            if run.converged:
+                break
+            notes.append(f"{run.label} did not converge ({'; '.join(run.notes)})")
+        return run, notes
+    import slam_gtsam
+
+    for name in ("gn", "lm"):
+        run = slam_gtsam.solve_pose_graph_gtsam(
+            graph,
+            slam_gtsam.PoseGraphGtsamConfig(optimizer=name, max_iterations=config.max_iterations),
+            initial=start,
+        )
+        if run.converged:
+            break
+        notes.append(f"{run.label} did not converge ({'; '.join(run.notes)})")
+    return run, notes
+
+
+def verify_pose_graph(
+    graph: PoseGraph,
+    estimate: MatchedEstimate,
+    config: PoseGraphVerifyConfig | None = None,
+    *,
+    reference: tuple[PoseGraphEstimate, list[str]] | None = None,
+    label: str | None = None,
+) -> VerifyReport:
+    """Judge ``estimate`` (in ``graph``'s order, `native.io.estimates.match`).
+
+    Parameters
+    ----------
+    graph : PoseGraph
+    estimate : MatchedEstimate
+        Poses (n_poses, 3), landmarks (n_landmarks, 2), rounding (n_cols,).
+    config : PoseGraphVerifyConfig, optional
+    reference : (PoseGraphEstimate, notes), optional
+        The `optimum`, when already computed (several estimates of one problem).
+    label : str, optional
+        How the report names the estimate; default its file.
+
+    Returns
+    -------
+    VerifyReport
+    """
+    config = config or PoseGraphVerifyConfig()
+    t0 = time.perf_counter()
+    best, notes = reference if reference is not None else optimum(graph, config)
+    t1 = time.perf_counter()
+    poses, landmarks = estimate.poses, estimate.landmarks
+    fixed = replace(graph, gauge="fixed")
+    wg = whiten(fixed, poses, config.convention)
+    A, b = linearize(wg, poses, landmarks)
+    rounding = estimate.rounding[3:] if graph.n_poses else estimate.rounding
+    fo = first_order(A, b, rounding)
+    chi2_opt = cost(wg, best.poses, best.landmarks)
+    tol = tolerance(chi2_opt, fo.rounding_chi2)
+    diffs = differences(
+        poses,
+        landmarks,
+        best.poses,
+        best.landmarks,
+        pose_ids=graph.pose_ids,
+        landmark_ids=graph.landmark_ids,
+        align=config.align,
+    )
+    t2 = time.perf_counter()
+    source = estimate.source
+    return VerifyReport(
+        problem=graph.name,
+        estimate=label or str(source.path),
+        model="pose_graph",
+        convention=config.convention,
+        optimum=best.label,
+        chi2_estimate=fo.chi2,
+        chi2_optimum=chi2_opt,
+        first_order=fo,
+        precision=Precision(
+            significant_digits=source.significant_digits,
+            full_precision=source.full_precision,
+            rounding_chi2=fo.rounding_chi2,
+            rounding_gradient=fo.rounding_gradient,
+        ),
+        tolerance=tol,
+        verdict=judge(fo.chi2 - chi2_opt, fo.predicted_decrease, tol),
+        differences=diffs,
+        notes=(
+            *notes,
+            "chi2 of the measurement factors (gauge-free; solve's chi2 adds pose 0's prior)",
+        ),
+        timings={"optimum": t1 - t0, "analysis": t2 - t1, "total": t2 - t0},
+    )
+
+
+def arrays_estimate(
+    graph: PoseGraph, poses: np.ndarray, landmarks: np.ndarray | None = None
+) -> MatchedEstimate:
+    """A full-precision `MatchedEstimate` from arrays in ``graph``'s order."""
+    poses = np.asarray(poses, dtype=float)
+    lm = np.zeros((0, 2)) if landmarks is None else np.asarray(landmarks, dtype=float)
+    source = EstimateFile(
+        path=Path("<arrays>"),
+        format="npz",
+        pose_ids=graph.pose_ids,
+        poses=poses,
+        pose_lines=np.zeros(len(poses), dtype=np.int64),
+        landmark_ids=graph.landmark_ids[: len(lm)],
+        landmarks=lm,
+        landmark_lines=np.zeros(len(lm), dtype=np.int64),
+        significant_digits=None,
+        pose_rounding=rounding_bound(poses, None),
+        landmark_rounding=rounding_bound(lm, None),
+    )
+    return match(graph, source)

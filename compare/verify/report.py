@@ -1,0 +1,205 @@
+"""The result of ``verify``: numbers, differences, verdict; as text and as JSON."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from native.pose_graph.trajectory_metrics import ErrorStats, TrajectoryErrors
+
+from .differences import Differences
+from .optimality import FirstOrder
+from .verdict import Verdict
+
+
+@dataclass(frozen=True)
+class Precision:
+    """What the estimate file holds, and the chi2 gap its rounding explains."""
+
+    significant_digits: int | None
+    """Most significant digits of any value; None for a binary file (full double)."""
+    full_precision: bool
+    """Whether the values are doubles as they were."""
+    rounding_chi2: float
+    """Expected chi2 increase from rounding the optimum to the file's digits."""
+    rounding_gradient: float
+    """Expected gradient norm from that rounding."""
+
+    def text(self) -> str:
+        """One line for the report."""
+        if self.full_precision:
+            return "estimate holds full double precision"
+        return (
+            f"estimate holds {self.significant_digits} significant digits: rounding alone "
+            f"explains a chi2 gap of ~{self.rounding_chi2:.3g} and a gradient of "
+            f"~{self.rounding_gradient:.3g}; optimal is judged against that precision"
+        )
+
+
+@dataclass(frozen=True)
+class VerifyReport:
+    """An estimate judged against the optimum of the same problem (`compare.verify`)."""
+
+    problem: str
+    """Problem name (file stem)."""
+    estimate: str
+    """Where the estimate came from (a path, or ``arrays``)."""
+    model: str
+    """``pose_graph``, ``linear`` or ``bearing_range``."""
+    convention: str
+    """Residual convention of the relative-pose factors: ``gtsam`` or ``g2o`` (course: its
+    prior weight)."""
+    optimum: str
+    """The run that found the optimum, e.g. ``gtsam:gn/colamd/multifrontal_cholesky``."""
+    chi2_estimate: float
+    """chi2 at the estimate (gauge-free: measurement factors only for a pose graph)."""
+    chi2_optimum: float
+    """chi2 at the optimum, by the same function."""
+    first_order: FirstOrder
+    """Gradient and predicted decrease at the estimate."""
+    precision: Precision
+    """What the file holds."""
+    tolerance: float
+    """chi2 gap and predicted decrease up to which it is optimal (`compare.verify.verdict`)."""
+    verdict: Verdict
+    """The verdict."""
+    differences: Differences
+    """Per-variable differences from the optimum."""
+    notes: tuple[str, ...] = ()
+    """Remarks (how the optimum was found, the convention)."""
+    timings: Mapping[str, float] = field(default_factory=dict)
+    """Seconds: ``read``, ``optimum``, ``analysis``, ``total``."""
+    trajectory: TrajectoryErrors | None = None
+    """ATE/RPE against ground truth, when asked for."""
+
+    @property
+    def optimal(self) -> bool:
+        """Whether the verdict is optimal."""
+        return self.verdict == "optimal"
+
+    @property
+    def gap(self) -> float:
+        """``chi2_estimate - chi2_optimum``."""
+        return self.chi2_estimate - self.chi2_optimum
+
+    @property
+    def relative_gap(self) -> float:
+        """`gap` over ``max(chi2_optimum, 1)``."""
+        return self.gap / max(abs(self.chi2_optimum), 1.0)
+
+    def verdict_line(self) -> str:
+        """``verdict: not converged: one more Gauss-Newton step would lower chi2 by 12.3``."""
+        fo = self.first_order
+        if self.verdict == "optimal":
+            why = (
+                f"within {self.tolerance:.3g} of the optimum's chi2, predicted decrease "
+                f"{fo.predicted_decrease:.3g}"
+            )
+        elif self.verdict == "not converged":
+            why = (
+                f"one more Gauss-Newton step would lower chi2 by {fo.predicted_decrease:.6g}"
+                if fo.note is None
+                else fo.note
+            )
+        else:
+            side = "above" if self.gap > 0 else "below"
+            why = (
+                f"gradient ~ 0 (predicted decrease {fo.predicted_decrease:.3g} <= "
+                f"{self.tolerance:.3g}) but chi2 is {abs(self.gap):.6g} {side} the optimum's: "
+                "a different local minimum"
+            )
+        return f"verdict: {self.verdict}: {why}"
+
+    def pretty_str(self) -> str:
+        """The report as text (what ``slam-xcheck verify`` prints)."""
+        fo = self.first_order
+        d = self.differences
+        lines = [
+            f"{self.problem} ({self.model}), estimate {self.estimate}, "
+            f"convention {self.convention}",
+            f"  optimum: {self.optimum}",
+            f"  chi2 at the estimate {self.chi2_estimate:.10g}, at the optimum "
+            f"{self.chi2_optimum:.10g}, gap {self.gap:.3g} (relative {self.relative_gap:.3g})",
+            f"  at the estimate: gradient norm {fo.gradient_norm:.3g}, Gauss-Newton step "
+            f"{fo.step_norm:.3g}, predicted decrease {fo.predicted_decrease:.3g}",
+            f"  {self.precision.text()}",
+            f"  differences after aligning ({d.align}): poses up to {d.max_position:.3g} m, "
+            f"{d.max_heading:.3g} rad; landmarks up to {d.max_landmark:.3g} m",
+            "  worst: " + ("; ".join(w.text() for w in d.worst) or "none"),
+        ]
+        lines += [f"  note: {n}" for n in self.notes]
+        if fo.note:
+            lines.append(f"  note: {fo.note}")
+        if self.trajectory is not None:
+            lines.append(trajectory_table(self.trajectory))
+        lines.append(self.verdict_line())
+        return "\n".join(lines)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain-JSON form (the ``--json`` document)."""
+        fo = self.first_order
+        return {
+            "problem": self.problem,
+            "estimate": self.estimate,
+            "model": self.model,
+            "convention": self.convention,
+            "optimum": self.optimum,
+            "verdict": self.verdict,
+            "chi2_estimate": self.chi2_estimate,
+            "chi2_optimum": self.chi2_optimum,
+            "gap": self.gap,
+            "relative_gap": self.relative_gap,
+            "gradient_norm": fo.gradient_norm,
+            "predicted_decrease": fo.predicted_decrease,
+            "step_norm": fo.step_norm,
+            "tolerance": self.tolerance,
+            "precision": {
+                "significant_digits": self.precision.significant_digits,
+                "full_precision": self.precision.full_precision,
+                "rounding_chi2": self.precision.rounding_chi2,
+                "rounding_gradient": self.precision.rounding_gradient,
+            },
+            "differences": self.differences.to_json_dict(),
+            "notes": list(self.notes) + ([fo.note] if fo.note else []),
+            "timings": dict(self.timings),
+            "trajectory": None if self.trajectory is None else trajectory_json(self.trajectory),
+        }
+
+
+STAT_NAMES = ("rmse", "mean", "median", "std", "min", "max")
+"""Statistics in evo's order of ``evo_ape``'s output."""
+
+
+def trajectory_table(errors: TrajectoryErrors) -> str:
+    """ATE and RPE as a table, one row per metric (evo's statistics)."""
+    rows = [
+        ("ATE translation [m]", errors.ate_translation),
+        ("ATE rotation [rad]", errors.ate_rotation),
+        (f"RPE translation [m], delta {errors.delta}", errors.rpe_translation),
+        (f"RPE rotation [rad], delta {errors.delta}", errors.rpe_rotation),
+    ]
+    width = max(len(name) for name, _ in rows)
+    head = f"  {'ground truth':<{width}}  " + "  ".join(f"{s:>10}" for s in STAT_NAMES) + "       n"
+    body = [
+        f"  {name:<{width}}  "
+        + "  ".join(f"{getattr(st, s):10.4g}" for s in STAT_NAMES)
+        + f"  {st.n:6d}"
+        for name, st in rows
+    ]
+    return "\n".join([head, *body])
+
+
+def _stats_json(stats: ErrorStats) -> dict[str, float]:
+    return {s: getattr(stats, s) for s in (*STAT_NAMES, "n")}
+
+
+def trajectory_json(errors: TrajectoryErrors) -> dict[str, Any]:
+    """Plain-JSON form of `TrajectoryErrors`."""
+    return {
+        "ate_translation": _stats_json(errors.ate_translation),
+        "ate_rotation": _stats_json(errors.ate_rotation),
+        "rpe_translation": _stats_json(errors.rpe_translation),
+        "rpe_rotation": _stats_json(errors.rpe_rotation),
+        "delta": errors.delta,
+    }
