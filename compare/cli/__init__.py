@@ -43,6 +43,7 @@ SUBCOMMANDS: dict[str, str] = {
     "bench": "time native and GTSAM side by side (the course's tables), or --scaling",
     "homework": "check a course-API implementation (linear.py, solvers.py, ...) against GTSAM",
     "compare": "native vs GTSAM on datasets: agreement table, diagnosis, faults, report",
+    "verify": "judge another solver's estimate against GTSAM's optimum: optimal or not, and why",
 }
 """Subcommand name -> one-line help; the module is ``compare.cli.<name>``."""
 

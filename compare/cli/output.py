@@ -28,6 +28,7 @@ SCHEMAS: dict[str, str] = {
     "solve_pose_graph": "slam-xcheck.solve-pose-graph/1",
     "compare": "slam-xcheck.compare/1",
     "compare_pose_graph": "slam-xcheck.compare-pose-graph/1",
+    "verify": "slam-xcheck.verify/1",
     "homework": "slam-xcheck.homework/1",
     "bench": "slam-xcheck.bench/1",
     "gradebook": "slam-xcheck.gradebook/1",

@@ -43,6 +43,7 @@ from native.schema.pose_graph import FORMATS, GAUGES, PoseGraph, PoseGraphEstima
 from native.solvers.registry import METHODS
 
 from ..errors import NumericalFailure
+from ..verify import output as estimates_out
 from . import EXIT_OK, UsageError
 from .output import write_json
 
@@ -167,6 +168,9 @@ def run(args: argparse.Namespace) -> int:
     from native import io  # the readers load on use: ``compare`` imports this module too
 
     graph = io.read(args.data, args.format, ignore_tags=args.ignore_tags, gauge=args.gauge)
+    out_format = None
+    if getattr(args, "output", None) is not None:  # checked before any solving
+        out_format = estimates_out.pose_graph_format(args.output, args.output_format, graph)
     print(graph.summary())
     for note in graph.notes:
         print(f"  {note}")
@@ -184,6 +188,8 @@ def run(args: argparse.Namespace) -> int:
         )
         for note in r.notes:
             print(f"  {note}")
+    if getattr(args, "output", None) is not None or getattr(args, "ground_truth", None):
+        estimates_out.pose_graph_outputs(args, graph, results, out_format)
     if args.plot is not None:
         from native.figures.pose_graph import write_pose_graph_figure
 

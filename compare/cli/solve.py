@@ -70,6 +70,7 @@ import slam_gtsam
 from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import start_point
 from compare.cli import EXIT_OK, UsageError, pose_graph_solve
+from compare.verify import output as estimates_out
 from compare.cli.output import write_json
 from compare.pipeline import NUMERICAL_ERRORS, numerical_failure
 from native.course.linearization import linearize
@@ -166,6 +167,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"most Gauss-Newton steps (default {GaussNewtonConfig.max_iterations})",
     )
     pose_graph_solve.add_arguments(parser)
+    estimates_out.add_arguments(parser)
 
 
 def solve_native(
@@ -290,8 +292,11 @@ def to_json_document(
 
 def run(args: argparse.Namespace) -> int:
     """Load, solve with each method, print the table, write figures and JSON."""
+    estimates_out.check_output_path(args.output)
     if pose_graph_solve.is_pose_graph(args):
         return pose_graph_solve.run(args)
+    if args.output is not None:
+        estimates_out.check_course_output(args.output, args.output_format)
     if args.backend == "gtsam" and args.method is not None:
         raise UsageError(
             "--method picks native solvers; with --backend gtsam use --optimizer, --ordering "
@@ -344,6 +349,7 @@ def run(args: argparse.Namespace) -> int:
         print(trace_table(result))
         print("\n".join(f"  {note}" for note in result.notes))
     print(solve_table(dataset, results, seconds))
+    estimates_out.course_outputs(args, dataset, results)
     try:
         if args.plot is not None:
             paths = write_figures(dataset, results, args.plot)

@@ -96,7 +96,8 @@ class EstimateFile:
 
 
 def significant_digits(token: str) -> int:
-    """Significant digits of a decimal token (``-1.23457e-05`` -> 6, ``0.0100`` -> 3)."""
+    """Significant digits of a decimal token (``-1.23457e-05`` -> 6, ``0.0100`` -> 3; trailing
+    zeros count, so ``100`` -> 3: a file's precision is the most digits of any of its values)."""
     mantissa = token.lstrip("+-").split("e")[0].split("E")[0]
     digits = mantissa.replace(".", "").lstrip("0")
     return len(digits)

@@ -1,0 +1,195 @@
+"""``solve --output FILE`` (the estimate, in the field's formats) and ``--ground-truth``.
+
+Pose graphs: the format comes from ``--output-format`` or the suffix (`OUTPUT_SUFFIXES`):
+g2o with the problem's edges, TUM with the pose id as timestamp, ``id x y theta``, npz
+(`native.io.estimates`); every float by ``repr``. Course datasets: ``.npz`` (``x``, ``traj``,
+``landmarks``), ``.npy`` or ``.csv`` (`native.io.course_state`). The path is checked before
+any work (not a folder, its folder writable) and written atomically; with several methods the
+first result is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import numpy as np
+
+from compare.errors import UsageError
+from native.io.estimates import ESTIMATE_FORMATS, EstimateFormat
+from native.schema.dataset import Dataset
+from native.schema.pose_graph import PoseGraph
+
+from .ground_truth import BUILTIN
+
+OUTPUT_SUFFIXES: dict[str, EstimateFormat] = {
+    ".g2o": "g2o",
+    ".tum": "tum",
+    ".txt": "poses",
+    ".npz": "npz",
+}
+"""Pose-graph estimate format of each ``--output`` suffix (``.txt``: Ceres' ``id x y theta``)."""
+
+
+def add_output_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--output``, ``--output-format``, ``--ground-truth`` and ``--delta`` (``solve``)."""
+    group = parser.add_argument_group("estimates out, ground truth")
+    group.add_argument(
+        "--output",
+        type=Path,
+        metavar="FILE",
+        help="write the (first) optimized estimate here, atomically: pose graphs .g2o, .tum, "
+        ".txt (id x y theta), .npz; course files .npz (x, traj, landmarks), .npy, .csv",
+    )
+    group.add_argument(
+        "--output-format",
+        choices=ESTIMATE_FORMATS,
+        help="pose-graph estimate format (default: from the --output suffix)",
+    )
+    add_ground_truth_arguments(group)
+
+
+def add_ground_truth_arguments(group: argparse._ActionsContainer) -> None:
+    """``--ground-truth [FILE]`` and ``--delta N`` (``solve`` and ``verify``)."""
+    group.add_argument(
+        "--ground-truth",
+        nargs="?",
+        const=BUILTIN,
+        metavar="FILE",
+        help="print ATE/RPE as evo computes them (evo_ape -a, evo_rpe --delta N --delta_unit f) "
+        "against FILE: a TUM trajectory or a ground-truth graph (its edges chained); without "
+        "FILE, a course dataset's own gt_traj",
+    )
+    group.add_argument(
+        "--delta", type=int, default=1, metavar="N", help="RPE pose-index delta (default 1)"
+    )
+
+
+def check_output_path(path: Path | None) -> None:
+    """Refuse, before any work, an ``--output`` that is a folder or cannot be written."""
+    if path is None:
+        return
+    path = Path(path)
+    if path.is_dir():
+        raise UsageError(f"--output {path}: it is a folder; give a file name")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"--output {path}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise UsageError(f"--output {path}: not writable")
+
+
+def pose_graph_format(path: Path, fmt: str | None, graph: PoseGraph) -> EstimateFormat:
+    """The output format, checked against what ``graph`` needs (before any work)."""
+    name = fmt or OUTPUT_SUFFIXES.get(path.suffix.lower())
+    if name is None:
+        raise UsageError(
+            f"--output {path}: cannot tell the format from {path.suffix or 'no suffix'!r}; use "
+            f"{', '.join(OUTPUT_SUFFIXES)} or --output-format {'|'.join(ESTIMATE_FORMATS)}"
+        )
+    if name in ("tum", "poses") and graph.n_landmarks:
+        raise UsageError(
+            f"--output {path}: {name} holds poses only and {graph.name} has "
+            f"{graph.n_landmarks} landmarks; write .g2o or .npz"
+        )
+    if name == "g2o" and graph.bearing_range.size:
+        raise UsageError(f"--output {path}: g2o has no bearing-range edge; write .npz")
+    shared = np.intersect1d(graph.pose_ids, graph.landmark_ids)
+    if name == "g2o" and shared.size:
+        raise UsageError(
+            f"--output {path}: g2o gives poses and landmarks one id space, and {graph.name} "
+            f"uses id {int(shared[0])} for both; write .npz"
+        )
+    return name  # type: ignore[return-value]
+
+
+def write_pose_graph_estimate(
+    path: Path, fmt: EstimateFormat, graph: PoseGraph, poses: np.ndarray, landmarks: np.ndarray
+) -> Path:
+    """Write the estimate atomically (`native.io.estimates`)."""
+    from native.io.estimate_text import text_lines
+    from native.io.estimates import npz_bytes
+    from native.io.write import atomic_write
+
+    data: str | bytes
+    if fmt == "npz":
+        data = npz_bytes(graph, poses, landmarks)
+    else:
+        data = "\n".join(text_lines(graph, poses, landmarks, fmt)) + "\n"
+    try:
+        return atomic_write(path, data)
+    except OSError as exc:
+        raise UsageError(f"--output {path}: cannot write ({exc.strerror or exc})") from None
+
+
+def check_course_output(path: Path, fmt: str | None) -> None:
+    """A course ``--output`` must be .npz, .npy or .csv; ``--output-format`` does not apply."""
+    from native.io.course_state import STATE_SUFFIXES
+
+    if fmt is not None:
+        raise UsageError("--output-format applies to pose graphs; a course state is .npz/.npy/.csv")
+    if path.suffix.lower() not in STATE_SUFFIXES:
+        raise UsageError(f"--output {path}: a course estimate is {', '.join(STATE_SUFFIXES)}")
+
+
+def write_course_estimate(path: Path, dataset: Dataset, x: np.ndarray) -> Path:
+    """Write the course state atomically (`native.io.course_state`)."""
+    from native.io.course_state import write_state
+
+    try:
+        return write_state(path, dataset.layout, x)
+    except OSError as exc:
+        raise UsageError(f"--output {path}: cannot write ({exc.strerror or exc})") from None
+
+
+def ground_truth_lines(runs: list[tuple[str, np.ndarray]], truth: np.ndarray, delta: int) -> str:
+    """One ATE/RPE table (`compare.verify.report.trajectory_table`) per ``(label, poses (n,
+    3))``, against ``truth`` (n, 3)."""
+    from .ground_truth import errors_against
+    from .report import trajectory_table
+
+    out = []
+    for label, poses in runs:
+        out.append(f"{label}: trajectory error against ground truth")
+        out.append(trajectory_table(errors_against(poses, truth, delta)))
+    return "\n".join(out)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options `compare.cli.solve` adds (`add_output_arguments`)."""
+    add_output_arguments(parser)
+
+
+def course_outputs(args: argparse.Namespace, dataset: Dataset, results: list) -> None:  # type: ignore[type-arg]
+    """``--ground-truth`` tables and the ``--output`` file of a course ``solve``."""
+    from .ground_truth import course_truth
+
+    if args.ground_truth is not None:
+        truth = course_truth(dataset, args.ground_truth)
+        runs = [
+            (r.label, np.column_stack([r.trajectory, np.zeros(len(r.trajectory))])) for r in results
+        ]
+        print(ground_truth_lines(runs, truth, args.delta))
+    if args.output is not None and results:
+        first = results[0]
+        x = dataset.layout.join(first.trajectory, first.landmarks)
+        print(f"wrote {write_course_estimate(args.output, dataset, x)} ({first.label})")
+
+
+def pose_graph_outputs(
+    args: argparse.Namespace,
+    graph: PoseGraph,
+    results: list,
+    fmt: EstimateFormat | None,  # type: ignore[type-arg]
+) -> None:
+    """``--ground-truth`` tables and the ``--output`` file of a pose-graph ``solve``."""
+    from .ground_truth import pose_graph_truth
+
+    if args.ground_truth is not None:
+        truth = pose_graph_truth(graph, args.ground_truth, args.format)
+        print(ground_truth_lines([(r.label, r.poses) for r in results], truth, args.delta))
+    if args.output is not None and fmt is not None and results:
+        first = results[0]
+        path = write_pose_graph_estimate(args.output, fmt, graph, first.poses, first.landmarks)
+        print(f"wrote {path} ({first.label}, {fmt})")
