@@ -43,7 +43,7 @@ def _write(path: Path, graph, poses, landmarks, fmt: str) -> Path:  # type: igno
 
 
 @pytest.mark.parametrize(
-    "fmt, suffix, landmarks",
+    ("fmt", "suffix", "landmarks"),
     [
         ("g2o", ".g2o", True),
         ("npz", ".npz", True),
@@ -89,7 +89,7 @@ def test_digits_and_rounding_of_a_six_digit_file(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    "name, text, message",
+    ("name", "text", "message"),
     [
         (
             "a.g2o",

@@ -70,9 +70,9 @@ import slam_gtsam
 from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import start_point
 from compare.cli import EXIT_OK, UsageError, pose_graph_solve
-from compare.verify import output as estimates_out
 from compare.cli.output import write_json
 from compare.pipeline import NUMERICAL_ERRORS, numerical_failure
+from compare.verify import output as estimates_out
 from native.course.linearization import linearize
 from native.figures.summary import TimingStats, rmse, solve_table
 from native.linear import show_figures, solve_linear, write_figures

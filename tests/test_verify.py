@@ -1,0 +1,181 @@
+"""``verify`` against real clients: estimates written by GTSAM (``gtsam.writeG2o`` after its
+optimizer) and by g2o itself (g2opy: load, optimize, save) are optimal in their own
+conventions; g2o stopped after two iterations is not converged by the decrease it then
+makes; a perturbed estimate names the perturbed poses first; a second local minimum is
+stationary elsewhere; `assert_optimal` and its TypeErrors."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from public_data import data_path
+
+from compare.verify import VerifyOptions, assert_optimal, verify_files
+from compare.verify.pose_graph import arrays_estimate, verify_pose_graph
+from compare.verify.verdict import judge, tolerance
+from native import io
+from native.pose_graph import se2
+from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+from native.schema.pose_graph import FactorTable, PoseGraph
+
+FILES = ("simulation-pose-landmark.g2o", "intel-freiburg.g2o")
+
+
+def _g2o_optimize(src: Path, dst: Path, iterations: int) -> list[float]:
+    """g2o's own Gauss-Newton on ``src`` (first pose fixed), saved to ``dst``; chi2 after
+    each iteration, and after one more."""
+    g2o = pytest.importorskip("g2opy")
+    optimizer = g2o.SparseOptimizer()
+    solver = g2o.BlockSolverX(g2o.LinearSolverEigenX())
+    optimizer.set_algorithm(g2o.OptimizationAlgorithmGaussNewton(solver))
+    assert optimizer.load(str(src))
+    poses = sorted(i for i, v in optimizer.vertices().items() if isinstance(v, g2o.VertexSE2))
+    optimizer.vertex(poses[0]).set_fixed(True)
+    assert optimizer.initialize_optimization()
+    assert optimizer.optimize(iterations) == iterations
+    assert optimizer.save(str(dst))
+    optimizer.compute_active_errors()  # chi2() is the value before the last update otherwise
+    before = optimizer.chi2()
+    optimizer.optimize(1)
+    optimizer.compute_active_errors()
+    return [before, optimizer.chi2()]
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_g2o_own_estimate_is_optimal_in_g2o_convention(tmp_path: Path, name: str) -> None:
+    src = data_path(name)
+    out = tmp_path / "g2o.g2o"
+    _g2o_optimize(src, out, 20)
+    report = verify_files(src, out, VerifyOptions(convention="g2o"))
+    print(report.pretty_str())
+    assert report.verdict == "optimal"
+    assert report.precision.significant_digits == 6, "g2o's save writes 6 significant digits"
+    assert "judged against that precision" in report.pretty_str()
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_g2o_stopped_after_two_iterations_is_not_converged(tmp_path: Path, name: str) -> None:
+    src = data_path(name)
+    out = tmp_path / "g2o2.g2o"
+    before, after = _g2o_optimize(src, out, 2)
+    report = verify_files(src, out, VerifyOptions(convention="g2o"))
+    print(report.pretty_str(), f"\ng2o's third iteration: {before:.9g} -> {after:.9g}")
+    assert report.verdict == "not converged"
+    decrease = report.first_order.predicted_decrease
+    assert f"lower chi2 by {decrease:.6g}" in report.verdict_line()
+    # the Gauss-Newton model's decrease is the one g2o's next (GN) step achieves
+    np.testing.assert_allclose(decrease, before - after, rtol=0.05)
+    np.testing.assert_allclose(decrease, report.gap, rtol=0.05)
+
+
+@pytest.mark.parametrize("name", ["intel-freiburg.g2o", "simulation-pose-pose.g2o"])
+def test_gtsam_writeg2o_estimate_is_optimal(tmp_path: Path, name: str) -> None:
+    """(Pose-only files: ``gtsam.readG2o`` drops ``EDGE_SE2_XY`` lines silently.)"""
+    gtsam = pytest.importorskip("gtsam")
+    src = data_path(name)
+    graph, initial = gtsam.readG2o(str(src), False)
+    first = min(int(k) for k in initial if initial.exists(k) and _is_pose(initial, k))
+    noise = gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)
+    graph.add(gtsam.PriorFactorPose2(first, initial.atPose2(first), noise))
+    result = gtsam.LevenbergMarquardtOptimizer(graph, initial).optimize()
+    out = tmp_path / "gtsam.g2o"
+    gtsam.writeG2o(graph, result, str(out))
+    report = verify_files(src, out)
+    print(report.pretty_str())
+    assert report.verdict == "optimal"
+    assert not report.precision.full_precision
+
+
+def _is_pose(values, key) -> bool:  # type: ignore[no-untyped-def]
+    try:
+        values.atPose2(key)
+    except RuntimeError:
+        return False
+    return True
+
+
+def test_perturbed_poses_are_named_first() -> None:
+    graph = io.read(data_path("intel-sesync.g2o"))
+    best = solve_pose_graph(graph)
+    poses = best.poses.copy()
+    poses[[411, 1207]] = se2.retract(poses[[411, 1207]], np.array([[0.3, -0.2, 0.05]] * 2))
+    report = verify_pose_graph(graph, arrays_estimate(graph, poses))
+    print(report.pretty_str())
+    assert report.verdict == "not converged"
+    assert {w.id for w in report.differences.worst[:2]} == {411, 1207}
+    assert report.differences.worst[2].position < 0.1 * report.differences.worst[1].position
+
+
+def _mirror_graph() -> PoseGraph:
+    """Two poses 2 m apart ranging one landmark at (1, 1); bearings weak: the mirror image
+    (1, -1) is a second local minimum."""
+    truth = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    landmark = np.array([1.0, 1.0])
+    local = se2.transform_to(truth, landmark)
+    z = np.column_stack([np.arctan2(local[:, 1], local[:, 0]), np.hypot(*local.T)])
+    return PoseGraph(
+        pose_ids=np.arange(2),
+        landmark_ids=np.array([2]),
+        poses=truth,
+        landmarks=np.array([[1.0, 0.8]]),
+        relative_pose=FactorTable(
+            [0], [1], se2.between(truth[:1], truth[1:]), [np.diag([1e4, 1e4, 1e4])]
+        ),
+        landmark_xy=FactorTable.empty(2),
+        bearing_range=FactorTable([0, 1], [0, 0], z, np.array([np.diag([1e-2, 1e2])] * 2)),
+    )
+
+
+def test_a_second_local_minimum_is_stationary_elsewhere() -> None:
+    graph = _mirror_graph()
+    mirrored = replace(graph, landmarks=np.array([[1.0, -0.8]]))
+    other = solve_pose_graph(mirrored, PoseGraphSolverConfig(cost_tolerance=1e-15))
+    report = verify_pose_graph(graph, arrays_estimate(graph, other.poses, other.landmarks))
+    print(report.pretty_str())
+    assert other.landmarks[0, 1] < 0
+    assert report.verdict == "stationary elsewhere"
+    assert report.gap > 100 * report.tolerance
+    assert "a different local minimum" in report.verdict_line()
+
+
+def test_verdict_rules() -> None:
+    tol = tolerance(100.0, 0.0)
+    assert tol == pytest.approx(1e-6)
+    assert tolerance(100.0, 1e-3) == pytest.approx(1e-2), "rounding widens the tolerance"
+    assert judge(0.5 * tol, 0.5 * tol, tol) == "optimal"
+    assert judge(-0.5 * tol, 0.0, tol) == "optimal"
+    assert judge(10 * tol, 10 * tol, tol) == "not converged"
+    assert judge(10 * tol, 0.0, tol) == "stationary elsewhere"
+    assert judge(0.0, float("nan"), tol) == "not converged"
+
+
+def test_assert_optimal_takes_arrays_estimates_and_paths(tmp_path: Path) -> None:
+    path = data_path("simulation-pose-landmark.g2o")
+    graph = io.read(path)
+    best = solve_pose_graph(graph)
+    assert assert_optimal(graph, best).optimal
+    assert assert_optimal(path, (best.poses, best.landmarks)).optimal
+    moved = best.poses.copy()
+    moved[5, 0] += 0.5
+    with pytest.raises(AssertionError, match="verdict: not converged"):
+        assert_optimal(graph, (moved, best.landmarks))
+
+
+def test_assert_optimal_misuse_is_a_clear_type_error() -> None:
+    graph = io.read(data_path("simulation-pose-landmark.g2o"))
+    best = solve_pose_graph(graph)
+    with pytest.raises(TypeError, match="the problem comes first"):
+        assert_optimal(best, graph)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match=r"a problem: pass the problem first"):
+        assert_optimal(graph, graph)
+    with pytest.raises(TypeError, match=r"poses must have shape \(41, 3\)"):
+        assert_optimal(graph, (best.poses[:-1], best.landmarks))
+    with pytest.raises(TypeError, match=r"landmarks must have shape \(36, 2\)"):
+        assert_optimal(graph, (best.poses, best.landmarks[:3]))
+    with pytest.raises(TypeError, match="must be numbers, got dict"):
+        assert_optimal(graph, ({"x": 1}, best.landmarks))
+    with pytest.raises(TypeError, match="unexpected keyword argument 'tolerance'"):
+        assert_optimal(graph, best, tolerance=1.0)
