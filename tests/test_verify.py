@@ -77,7 +77,8 @@ def test_gtsam_writeg2o_estimate_is_optimal(tmp_path: Path, name: str) -> None:
     gtsam = pytest.importorskip("gtsam")
     src = data_path(name)
     graph, initial = gtsam.readG2o(str(src), False)
-    first = min(int(k) for k in initial if initial.exists(k) and _is_pose(initial, k))
+    keys = initial.keys()  # gtsam.Values is not iterable
+    first = min(int(k) for k in keys if _is_pose(initial, k))
     noise = gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)
     graph.add(gtsam.PriorFactorPose2(first, initial.atPose2(first), noise))
     result = gtsam.LevenbergMarquardtOptimizer(graph, initial).optimize()

@@ -50,9 +50,9 @@ def verify_files(
             from compare.errors import UsageError
 
             raise UsageError("--model applies to course datasets; this problem is a pose graph")
-        matched = match(problem, read_estimate(estimate, options.estimate_format), options.match)  # type: ignore[arg-type]
+        matched = match(problem, read_estimate(estimate, options.estimate_format), options.match)
         config = PoseGraphVerifyConfig(
-            convention=options.convention,  # type: ignore[arg-type]
+            convention=options.convention,
             align=options.align,
             initial=options.initial,
         )
@@ -60,7 +60,7 @@ def verify_files(
         if options.ground_truth is not None:
             truth = gt.pose_graph_truth(
                 problem, options.ground_truth, options.format, options.match
-            )  # type: ignore[arg-type]
+            )
             report = replace(
                 report, trajectory=gt.errors_against(matched.poses, truth, options.delta)
             )
@@ -84,7 +84,7 @@ def _verify_course_file(dataset: Dataset, estimate: Path, options: VerifyOptions
         dataset,
         x,
         rounding,
-        prior=options.prior,  # type: ignore[arg-type]
+        prior=options.prior,
         align=options.align,
         digits=digits,
         label=str(estimate),

@@ -82,7 +82,7 @@ def _pose_graph(graph: PoseGraph, estimate: Any, options: VerifyOptions) -> Veri
             f"{graph.name}, got {landmarks.shape}"
         )
     config = PoseGraphVerifyConfig(
-        convention=options.convention,  # type: ignore[arg-type]
+        convention=options.convention,
         align=options.align,
         initial=options.initial,
     )
@@ -109,6 +109,6 @@ def _course(dataset: Dataset, estimate: Any, options: VerifyOptions) -> VerifyRe
         dataset,
         x,
         np.spacing(np.abs(x)),
-        prior=options.prior,  # type: ignore[arg-type]
+        prior=options.prior,
         align=options.align,
     )

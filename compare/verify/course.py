@@ -10,6 +10,7 @@ no gauge to remove.
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,13 +23,16 @@ from .optimality import first_order
 from .report import Precision, VerifyReport
 from .verdict import judge, tolerance
 
+if TYPE_CHECKING:
+    from slam_gtsam.config import Optimizer
+
 
 def course_optimum(dataset: Dataset, prior: PriorWeight) -> tuple[Result, list[str]]:
     """GTSAM's optimum of ``dataset`` and notes (GN, then LM if GN fails)."""
     import slam_gtsam
 
     notes: list[str] = []
-    optimizers = [None] if dataset.model == "linear" else ["gn", "lm"]
+    optimizers: list[Optimizer | None] = [None] if dataset.model == "linear" else ["gn", "lm"]
     for name in optimizers:
         config = slam_gtsam.GtsamConfig(optimizer=name, prior=prior, factor=False)
         result = slam_gtsam.solve(dataset, config)

@@ -4,11 +4,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
-from native.schema.dataset import Dataset
+from native.course.linear_system import PriorWeight
+from native.io.estimates import Match
+from native.pose_graph.factors import Convention
+from native.schema.dataset import Dataset, Model
 from native.schema.pose_graph import PoseGraph
 
 from .differences import Align
+
+Initial = Literal["file", "chordal"]
+"""Start of the optimum: the problem's vertices (else chained odometry), or chordal."""
 
 POSE_GRAPH_SUFFIXES = (".g2o", ".graph", ".txt")
 """Problem suffixes read as pose graphs (``solve``'s rule, `compare.cli.pose_graph_solve`)."""
@@ -22,19 +29,19 @@ class VerifyOptions:
     """Problem format (``--format``); None: a course ``.npz``, or inferred (``.g2o``)."""
     ignore_tags: tuple[str, ...] = ()
     """Problem tags to skip."""
-    convention: str = "gtsam"
+    convention: Convention = "gtsam"
     """Relative-pose residual the estimate is judged in: ``gtsam`` or ``g2o``."""
     estimate_format: str | None = None
     """Estimate format (`native.io.estimates.ESTIMATE_FORMATS`); None: from the file."""
-    match: str = "id"
+    match: Match = "id"
     """Pair estimate poses with the problem's by ``id`` or by ``order``."""
     align: Align = "pose0"
     """Gauge fixing of the differences."""
-    initial: str = "file"
+    initial: Initial = "file"
     """Start of the optimum (pose graphs): ``file`` or ``chordal``."""
-    model: str | None = None
+    model: Model | None = None
     """Course measurement model (default: from the file)."""
-    prior: str = "unit"
+    prior: PriorWeight = "unit"
     """Course prior weight on pose 0."""
     ground_truth: str | None = None
     """Ground-truth file, or `compare.verify.ground_truth.BUILTIN` for a course file's own."""
@@ -55,4 +62,4 @@ def load_problem(path: str | Path, options: VerifyOptions) -> PoseGraph | Datase
         return io.read(path, options.format, ignore_tags=options.ignore_tags)
     from native.schema.dataset import load
 
-    return load(path, model=options.model)  # type: ignore[arg-type]
+    return load(path, model=options.model)

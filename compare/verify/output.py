@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import argparse
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from compare.errors import UsageError
 from native.io.estimates import ESTIMATE_FORMATS, EstimateFormat
-from native.schema.dataset import Dataset
-from native.schema.pose_graph import PoseGraph
+from native.schema.dataset import Dataset, Result
+from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 
 from .ground_truth import BUILTIN
 
@@ -161,7 +162,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_output_arguments(parser)
 
 
-def course_outputs(args: argparse.Namespace, dataset: Dataset, results: list) -> None:  # type: ignore[type-arg]
+def course_outputs(args: argparse.Namespace, dataset: Dataset, results: Sequence[Result]) -> None:
     """``--ground-truth`` tables and the ``--output`` file of a course ``solve``."""
     from .ground_truth import course_truth
 
@@ -180,8 +181,8 @@ def course_outputs(args: argparse.Namespace, dataset: Dataset, results: list) ->
 def pose_graph_outputs(
     args: argparse.Namespace,
     graph: PoseGraph,
-    results: list,
-    fmt: EstimateFormat | None,  # type: ignore[type-arg]
+    results: Sequence[PoseGraphEstimate],
+    fmt: EstimateFormat | None,
 ) -> None:
     """``--ground-truth`` tables and the ``--output`` file of a pose-graph ``solve``."""
     from .ground_truth import pose_graph_truth

@@ -21,10 +21,12 @@ from native.pose_graph.chordal import chordal_initialization
 from native.pose_graph.factors import Convention
 from native.pose_graph.initialization import initial_values
 from native.pose_graph.linearization import cost, linearize, whiten
+from native.pose_graph.solver import Optimizer
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 
 from .differences import Align, differences
 from .optimality import first_order
+from .options import Initial
 from .report import Precision, VerifyReport
 from .verdict import judge, tolerance
 
@@ -37,13 +39,13 @@ class PoseGraphVerifyConfig:
     """Residual of the relative-pose factors: GTSAM's Logmap, or g2o's ``(x, y, theta)``."""
     align: Align = "pose0"
     """Gauge fixing of the differences (`compare.verify.differences`)."""
-    initial: str = "file"
+    initial: Initial = "file"
     """Start of the optimum: the file's vertices (``file``) or ``chordal``."""
     max_iterations: int = 100
     """Iteration cap of the optimum's solver."""
 
 
-def start_values(graph: PoseGraph, initial: str) -> tuple[np.ndarray, np.ndarray]:
+def start_values(graph: PoseGraph, initial: Initial) -> tuple[np.ndarray, np.ndarray]:
     """The optimum's start: the file's vertices (else chained odometry), or chordal."""
     if initial == "chordal":
         return chordal_initialization(graph)
@@ -58,11 +60,12 @@ def optimum(graph: PoseGraph, config: PoseGraphVerifyConfig) -> tuple[PoseGraphE
         from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 
         notes.append("g2o's residual has no GTSAM factor: the optimum is the native solver's")
-        for name in ("gn", "lm"):
+        optimizers: tuple[Optimizer, ...] = ("gn", "lm")
+        for name in optimizers:
             run = solve_pose_graph(
                 graph,
                 PoseGraphSolverConfig(
-                    optimizer=name,  # type: ignore[arg-type]
+                    optimizer=name,
                     convention="g2o",
                     max_iterations=config.max_iterations,
                 ),
