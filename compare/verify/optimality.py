@@ -25,11 +25,18 @@ Numerical Algorithms* (2nd ed.), section 2.8.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse
 
+from native.pose_graph.linearization import WhitenedGraph
+from native.pose_graph.normal_equations import (
+    NormalEquationsSolver,
+    normal_equations,
+    normal_equations_structure,
+)
 from native.solvers.registry import SolverUnavailable, solve
 
 STEP_METHODS = ("cholmod", "lu_colamd")
@@ -59,21 +66,46 @@ class FirstOrder:
 
 
 def first_order(A: scipy.sparse.csr_array, b: np.ndarray, rounding: np.ndarray) -> FirstOrder:
-    """`FirstOrder` of the system ``A (M, N)``, ``b (M,)`` with per-column rounding ``(N,)``."""
+    """`FirstOrder` of the system ``A (M, N)``, ``b (M,)`` with per-column rounding ``(N,)``
+    (the course model: its systems are small)."""
     assert A.shape == (b.shape[0], rounding.shape[0]), (A.shape, b.shape, rounding.shape)
-    Atb = A.T @ b
-    chi2 = float(b @ b)
-    delta, note = _gauss_newton_step(A, b)
-    decrease = float(delta @ Atb) if delta is not None else math.nan
-    q2 = np.asarray(rounding, dtype=float) ** 2 / 3.0
     A_csc = scipy.sparse.csc_array(A)
-    column_norms2 = np.asarray(A_csc.multiply(A_csc).sum(axis=0)).reshape(-1)
-    N = scipy.sparse.csc_array(A_csc.T @ A_csc)
-    normal_norms2 = np.asarray(N.multiply(N).sum(axis=0)).reshape(-1)
+    normal = scipy.sparse.csc_array(A_csc.T @ A_csc)
+    delta, note = _step(lambda method: solve(A, b, method).x)
+    return from_normal_equations(float(b @ b), normal, A.T @ b, delta, rounding, note)
+
+
+def pose_graph_first_order(
+    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray, rounding: np.ndarray
+) -> FirstOrder:
+    """`FirstOrder` of a pose graph at ``(poses (n, 3), landmarks (m, 2))`` from its normal
+    equations assembled on their fixed structure (`native.pose_graph.normal_equations`, as
+    the native solver's steps: ``A`` itself is never formed); ``rounding`` (wg.n_cols,)."""
+    structure = normal_equations_structure(wg)
+    system = normal_equations(wg, structure, poses, landmarks)
+    delta, note = _step(lambda method: NormalEquationsSolver(structure, method).solve(system))
+    normal = structure.full(system.data)
+    return from_normal_equations(system.cost, normal, system.Atb, delta, rounding, note)
+
+
+def from_normal_equations(
+    chi2: float,
+    normal: scipy.sparse.csc_array,
+    Atb: np.ndarray,
+    delta: np.ndarray | None,
+    rounding: np.ndarray,
+    note: str | None = None,
+) -> FirstOrder:
+    """`FirstOrder` from ``chi2``, ``A^T A`` (N, N, both triangles), ``A^T b`` (N,), the
+    Gauss-Newton step (N,) or None, and the rounding of each unknown (N,)."""
+    assert normal.shape == (Atb.shape[0],) * 2 == (rounding.shape[0],) * 2, normal.shape
+    q2 = np.asarray(rounding, dtype=float) ** 2 / 3.0
+    column_norms2 = normal.diagonal()  # ||A e_i||^2
+    normal_norms2 = np.asarray(normal.multiply(normal).sum(axis=0)).reshape(-1)
     return FirstOrder(
         chi2=chi2,
         gradient_norm=2.0 * float(np.linalg.norm(Atb)),
-        predicted_decrease=decrease,
+        predicted_decrease=float(delta @ Atb) if delta is not None else math.nan,
         step_norm=float(np.linalg.norm(delta)) if delta is not None else math.nan,
         rounding_chi2=float(column_norms2 @ q2),
         rounding_gradient=2.0 * math.sqrt(float(normal_norms2 @ q2)),
@@ -81,13 +113,12 @@ def first_order(A: scipy.sparse.csr_array, b: np.ndarray, rounding: np.ndarray) 
     )
 
 
-def _gauss_newton_step(
-    A: scipy.sparse.csr_array, b: np.ndarray
-) -> tuple[np.ndarray | None, str | None]:
-    """The Gauss-Newton step, or None and the reason (a rank-deficient system)."""
+def _step(solve_with: Callable[[str], np.ndarray]) -> tuple[np.ndarray | None, str | None]:
+    """The Gauss-Newton step by the first available method of `STEP_METHODS`, or None and
+    the reason (a system not positive definite in double precision)."""
     for method in STEP_METHODS:
         try:
-            return solve(A, b, method).x, None
+            return solve_with(method), None
         except SolverUnavailable:
             continue
         except (np.linalg.LinAlgError, RuntimeError, ValueError) as exc:

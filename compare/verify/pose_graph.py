@@ -20,12 +20,12 @@ from native.io.estimates import EstimateFile, MatchedEstimate, match, rounding_b
 from native.pose_graph.chordal import chordal_initialization
 from native.pose_graph.factors import Convention
 from native.pose_graph.initialization import initial_values
-from native.pose_graph.linearization import cost, linearize, whiten
+from native.pose_graph.linearization import cost, whiten
 from native.pose_graph.solver import Optimizer
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 
 from .differences import Align, differences
-from .optimality import first_order
+from .optimality import pose_graph_first_order
 from .options import Initial
 from .report import Precision, VerifyReport
 from .verdict import judge, tolerance
@@ -121,9 +121,8 @@ def verify_pose_graph(
     poses, landmarks = estimate.poses, estimate.landmarks
     fixed = replace(graph, gauge="fixed")
     wg = whiten(fixed, poses, config.convention)
-    A, b = linearize(wg, poses, landmarks)
     rounding = estimate.rounding[3:] if graph.n_poses else estimate.rounding
-    fo = first_order(A, b, rounding)
+    fo = pose_graph_first_order(wg, poses, landmarks, rounding)
     chi2_opt = cost(wg, best.poses, best.landmarks)
     tol = tolerance(chi2_opt, fo.rounding_chi2)
     diffs = differences(
