@@ -7,6 +7,8 @@
                       [--method M ...] [--lm] [--max-iterations N]
                       [--backend gtsam [--optimizer gn|lm|dogleg ...] [--ordering ...]
                        [--linear-solver ...]] [--json FILE] [--plot DIR]
+                      [--output FILE [--output-format g2o|tum|poses|npz]]
+                      [--ground-truth FILE [--delta N]]
 
 A ``DATA`` ending in ``.g2o``, ``.graph`` or ``.txt``, or any ``--format``, selects this
 path (`is_pose_graph`).
@@ -14,6 +16,11 @@ The format is inferred only from a ``.g2o`` suffix (`native.io`). Native results
 Gauss-Newton (``--lm``: Levenberg-Marquardt) with each ``--method`` as the linear solver;
 GTSAM results one per optimizer x ordering x linear solver. Both start from the same
 values: the file's vertices (chained odometry without them) or ``--initial chordal``.
+``--output FILE`` writes the first result's estimate atomically in the format of
+``--output-format`` or the suffix (``.g2o`` with the problem's edges, ``.tum``, ``.txt`` = ``id
+x y theta``, ``.npz``), every float by ``repr``; it is checked (folder, writability, what the
+format can hold) before any solving. ``--ground-truth FILE`` (a TUM trajectory or a
+ground-truth graph in ``--format``) prints ATE/RPE per run (`compare.verify.output`).
 ``--plot DIR`` writes ``<name>_poses.png``: every estimate with heading arrows, landmarks,
 loop closures, and the start.
 
@@ -59,7 +66,8 @@ def is_pose_graph(args: argparse.Namespace) -> bool:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The pose-graph options of ``slam-xcheck solve``."""
+    """The pose-graph options of ``slam-xcheck solve``, and the estimate options it shares
+    with course files (``--output``, ``--ground-truth``: `compare.verify.output`)."""
     group = parser.add_argument_group("pose-graph files (g2o, TORO, iSAM, GTSAM)")
     group.add_argument(
         "--format",
@@ -81,6 +89,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="file",
         help="start: the file's vertices (else chained odometry), or chordal initialization",
     )
+    estimates_out.add_arguments(parser)
 
 
 def _start(graph: PoseGraph, initial: str) -> tuple[np.ndarray, np.ndarray]:

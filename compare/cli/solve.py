@@ -11,6 +11,11 @@ A pose-graph file (g2o, TORO, iSAM, GTSAM text formats: ``.g2o``, ``.graph``, ``
 or any file with ``--format``) is read by `native.io` and solved by `compare.cli.pose_graph_solve`
 (its own options and JSON document, documented there).
 
+``--output FILE`` writes the first result's estimate atomically (course: ``.npz`` with ``x``,
+``traj``, ``landmarks``; ``.npy``; ``.csv``), checked before any work;
+``--ground-truth [FILE] [--delta N]`` prints ATE/RPE as evo computes them, against the
+dataset's own ``gt_traj`` without FILE (`compare.verify.output`).
+
 Prints the solve table (`native.figures.summary.solve_table`): per method the median/min/max solve
 time over K repeats, nnz of the factor, the final cost and the RMSE of poses and landmarks
 against ground truth. ``--plot DIR`` writes ``estimate.png`` and one
@@ -167,7 +172,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"most Gauss-Newton steps (default {GaussNewtonConfig.max_iterations})",
     )
     pose_graph_solve.add_arguments(parser)
-    estimates_out.add_arguments(parser)
 
 
 def solve_native(

@@ -124,8 +124,9 @@ class VerifyReport:
             f"  at the estimate: gradient norm {fo.gradient_norm:.3g}, Gauss-Newton step "
             f"{fo.step_norm:.3g}, predicted decrease {fo.predicted_decrease:.3g}",
             f"  {self.precision.text()}",
-            f"  differences after aligning ({d.align}): poses up to {d.max_position:.3g} m, "
-            f"{d.max_heading:.3g} rad; landmarks up to {d.max_landmark:.3g} m",
+            f"  differences after aligning ({d.align}): poses up to {d.max_position:.3g} m"
+            + ("" if self.model != "pose_graph" else f", {d.max_heading:.3g} rad")
+            + f"; landmarks up to {d.max_landmark:.3g} m",
             "  worst: " + ("; ".join(w.text() for w in d.worst) or "none"),
         ]
         lines += [f"  note: {n}" for n in self.notes]
