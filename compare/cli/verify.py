@@ -28,7 +28,7 @@ from pathlib import Path
 from native.schema.dataset import MODELS
 from native.schema.pose_graph import FORMATS
 
-from . import EXIT_DISAGREE, EXIT_OK
+from . import EXIT_DISAGREE, EXIT_OK, UsageError
 
 EXIT_HELP = "exit codes: 0 optimal, 1 stationary elsewhere or not converged, 2 bad input"
 
@@ -89,7 +89,9 @@ def run(args: argparse.Namespace) -> int:
     from ..verify.output import check_output_path
     from .output import finite, report_folder, with_schema, write_json
 
-    check_output_path(args.json)
+    check_output_path(args.json, "--json")
+    if args.report is not None and args.report.exists() and not args.report.is_dir():
+        raise UsageError(f"--report {args.report}: it is a file, not a folder")
     options = VerifyOptions(
         format=args.format,
         ignore_tags=tuple(args.ignore_tags),

@@ -67,18 +67,19 @@ def add_ground_truth_arguments(group: argparse._ActionsContainer) -> None:
     )
 
 
-def check_output_path(path: Path | None) -> None:
-    """Refuse, before any work, an ``--output`` that is a folder or cannot be written."""
+def check_output_path(path: Path | None, option: str = "--output") -> None:
+    """Refuse, before any work, an output file (``option``) that is a folder or cannot be
+    written."""
     if path is None:
         return
     path = Path(path)
     if path.is_dir():
-        raise UsageError(f"--output {path}: it is a folder; give a file name")
+        raise UsageError(f"{option} {path}: it is a folder; give a file name")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
-        raise UsageError(f"--output {path}: folder {parent} does not exist")
+        raise UsageError(f"{option} {path}: folder {parent} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise UsageError(f"--output {path}: not writable")
+        raise UsageError(f"{option} {path}: not writable")
 
 
 def pose_graph_format(path: Path, fmt: str | None, graph: PoseGraph) -> EstimateFormat:

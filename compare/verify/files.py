@@ -1,0 +1,71 @@
+"""``verify`` on files: read the PROBLEM and the ESTIMATE, judge, add ATE/RPE if asked."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from compare.errors import UsageError
+from native.io.course_state import read_state
+from native.io.estimates import match, read_estimate
+from native.schema.dataset import Dataset
+from native.schema.pose_graph import PoseGraph
+
+from . import ground_truth as gt
+from .course import verify_course
+from .options import VerifyOptions, load_problem
+from .pose_graph import PoseGraphVerifyConfig, verify_pose_graph
+from .report import VerifyReport
+
+
+def verify_files(
+    problem: str | Path | PoseGraph | Dataset,
+    estimate: str | Path,
+    options: VerifyOptions | None = None,
+) -> VerifyReport:
+    """Read both files (or take a problem already read) and judge the estimate."""
+    options = options or VerifyOptions()
+    if isinstance(problem, str | Path):
+        problem = load_problem(problem, options)
+    if isinstance(problem, PoseGraph):
+        if options.model is not None:
+            raise UsageError("--model applies to course datasets; this problem is a pose graph")
+        matched = match(problem, read_estimate(estimate, options.estimate_format), options.match)
+        config = PoseGraphVerifyConfig(
+            convention=options.convention,
+            align=options.align,
+            initial=options.initial,
+        )
+        report = verify_pose_graph(problem, matched, config)
+        if options.ground_truth is not None:
+            truth = gt.pose_graph_truth(
+                problem, options.ground_truth, options.format, options.match
+            )
+            report = replace(
+                report, trajectory=gt.errors_against(matched.poses, truth, options.delta)
+            )
+        return report
+    return _verify_course_file(problem, Path(estimate), options)
+
+
+def _verify_course_file(dataset: Dataset, estimate: Path, options: VerifyOptions) -> VerifyReport:
+    if options.convention != "gtsam":
+        raise UsageError("--convention applies to pose graphs; the course model has no headings")
+    x, rounding, digits = read_state(estimate, dataset.layout)
+    report = verify_course(
+        dataset,
+        x,
+        rounding,
+        prior=options.prior,
+        align=options.align,
+        digits=digits,
+        label=str(estimate),
+    )
+    if options.ground_truth is not None:
+        traj, _ = dataset.layout.split(x)
+        poses = np.column_stack([traj, np.zeros(len(traj))])
+        truth = gt.course_truth(dataset, options.ground_truth)
+        report = replace(report, trajectory=gt.errors_against(poses, truth, options.delta))
+    return report
