@@ -234,3 +234,18 @@ def test_ground_truth_of_a_course_file_and_tum(capsys, tmp_path: Path) -> None: 
     trajectory = json.loads(report.read_text())["trajectory"]
     assert trajectory["ate_translation"]["max"] < 1e-9, "an estimate against itself"
     assert trajectory["rpe_rotation"]["n"] == 1727
+
+
+def test_options_that_do_not_apply_are_one_line(capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    x = tmp_path / "x.npz"
+    assert run_cli(capsys, "solve", course_path("2d_linear"), "--output", x)[0] == 0
+    code, _, err = run_cli(capsys, "verify", course_path("2d_linear"), x, "--convention", "g2o")
+    assert_one_line_error(code, err, "--convention applies to pose graphs")
+    e = tmp_path / "e.npz"
+    assert run_cli(capsys, "solve", data_path("intel-sesync.g2o"), "--output", e)[0] == 0
+    code, _, err = run_cli(capsys, "verify", data_path("intel-sesync.g2o"), e, "--model", "linear")
+    assert_one_line_error(code, err, "--model applies to course datasets")
+    code, _, err = run_cli(capsys, "verify", data_path("intel-sesync.g2o"), x)
+    assert_one_line_error(code, err, "an npz estimate needs 'poses'", "a course state")
+    code, _, err = run_cli(capsys, "verify", data_path("intel-sesync.g2o"), e, "--json", tmp_path)
+    assert_one_line_error(code, err, f"--json {tmp_path}: it is a folder")
