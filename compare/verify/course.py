@@ -91,6 +91,7 @@ def verify_course(
         model=dataset.model,
         convention=f"course (prior {prior})",
         optimum=best.label,
+        reference_converged=best.converged,
         chi2_estimate=fo.chi2,
         chi2_optimum=chi2_opt,
         first_order=fo,

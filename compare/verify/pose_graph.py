@@ -42,7 +42,10 @@ class PoseGraphVerifyConfig:
     initial: Initial = "file"
     """Start of the optimum: the file's vertices (``file``) or ``chordal``."""
     max_iterations: int = 100
-    """Iteration cap of the optimum's solver."""
+    """Iteration cap of the optimum's Gauss-Newton (the public files need 4-12 steps)."""
+    lm_max_iterations: int = 1000
+    """Iteration cap of the Levenberg-Marquardt fallback where Gauss-Newton fails: poor
+    starts need hundreds (victoria_park: ~375)."""
 
 
 def start_values(graph: PoseGraph, initial: Initial) -> tuple[np.ndarray, np.ndarray]:
@@ -50,6 +53,10 @@ def start_values(graph: PoseGraph, initial: Initial) -> tuple[np.ndarray, np.nda
     if initial == "chordal":
         return chordal_initialization(graph)
     return initial_values(graph)
+
+
+def _cap(config: PoseGraphVerifyConfig, optimizer: str) -> int:
+    return config.lm_max_iterations if optimizer == "lm" else config.max_iterations
 
 
 def optimum(graph: PoseGraph, config: PoseGraphVerifyConfig) -> tuple[PoseGraphEstimate, list[str]]:
@@ -67,7 +74,7 @@ def optimum(graph: PoseGraph, config: PoseGraphVerifyConfig) -> tuple[PoseGraphE
                 PoseGraphSolverConfig(
                     optimizer=name,
                     convention="g2o",
-                    max_iterations=config.max_iterations,
+                    max_iterations=_cap(config, name),
                 ),
                 initial=start,
             )
@@ -80,7 +87,7 @@ def optimum(graph: PoseGraph, config: PoseGraphVerifyConfig) -> tuple[PoseGraphE
     for name in ("gn", "lm"):
         run = slam_gtsam.solve_pose_graph_gtsam(
             graph,
-            slam_gtsam.PoseGraphGtsamConfig(optimizer=name, max_iterations=config.max_iterations),
+            slam_gtsam.PoseGraphGtsamConfig(optimizer=name, max_iterations=_cap(config, name)),
             initial=start,
         )
         if run.converged:
@@ -142,6 +149,7 @@ def verify_pose_graph(
         model="pose_graph",
         convention=config.convention,
         optimum=best.label,
+        reference_converged=best.converged,
         chi2_estimate=fo.chi2,
         chi2_optimum=chi2_opt,
         first_order=fo,

@@ -52,6 +52,9 @@ class VerifyReport:
     prior weight)."""
     optimum: str
     """The run that found the optimum, e.g. ``gtsam:gn/colamd/multifrontal_cholesky``."""
+    reference_converged: bool
+    """Whether the optimum's solver converged (if not, the notes say why, and a verdict is
+    relative to an unconverged reference)."""
     chi2_estimate: float
     """chi2 at the estimate (gauge-free: measurement factors only for a pose graph)."""
     chi2_optimum: float
@@ -103,12 +106,18 @@ class VerifyReport:
                 else fo.note
             )
         else:
-            side = "above" if self.gap > 0 else "below"
+            kind = (
+                "a different local minimum"
+                if self.gap > 0
+                else "a lower minimum than the reference found"
+            )
             why = (
                 f"gradient ~ 0 (predicted decrease {fo.predicted_decrease:.3g} <= "
-                f"{self.tolerance:.3g}) but chi2 is {abs(self.gap):.6g} {side} the optimum's: "
-                "a different local minimum"
+                f"{self.tolerance:.3g}) but chi2 is {abs(self.gap):.6g} "
+                f"{'above' if self.gap > 0 else 'below'} the optimum's: {kind}"
             )
+        if not self.reference_converged:
+            why += " (the reference solver did not converge: see the notes)"
         return f"verdict: {self.verdict}: {why}"
 
     def pretty_str(self) -> str:
@@ -146,6 +155,7 @@ class VerifyReport:
             "model": self.model,
             "convention": self.convention,
             "optimum": self.optimum,
+            "reference_converged": self.reference_converged,
             "verdict": self.verdict,
             "chi2_estimate": self.chi2_estimate,
             "chi2_optimum": self.chi2_optimum,
