@@ -180,3 +180,38 @@ def test_assert_optimal_misuse_is_a_clear_type_error() -> None:
         assert_optimal(graph, ({"x": 1}, best.landmarks))
     with pytest.raises(TypeError, match="unexpected keyword argument 'tolerance'"):
         assert_optimal(graph, best, tolerance=1.0)
+
+
+def test_a_rigidly_moved_estimate_is_optimal_and_its_differences_are_the_gauge() -> None:
+    from compare.verify.pose_graph import PoseGraphVerifyConfig
+
+    graph = io.read(data_path("simulation-pose-landmark.g2o"))
+    best = solve_pose_graph(graph)
+    T = np.array([3.0, -2.0, 0.7])
+    poses = se2.compose(np.broadcast_to(T, best.poses.shape), best.poses)
+    landmarks = se2.transform_from(np.broadcast_to(T, (graph.n_landmarks, 3)), best.landmarks)
+    estimate = arrays_estimate(graph, poses, landmarks)
+    for align, expected in (("pose0", 1e-8), ("se2", 1e-8), ("none", 1.0)):
+        report = verify_pose_graph(graph, estimate, PoseGraphVerifyConfig(align=align))  # type: ignore[arg-type]
+        d = report.differences
+        print(f"align {align}: {d.max_position:.3g} m, {d.max_heading:.3g} rad, landmarks", end="")
+        print(f" {d.max_landmark:.3g} m")
+        assert report.verdict == "optimal", "chi2 is gauge-free"
+        if align == "none":
+            assert d.max_position > expected
+        else:
+            assert max(d.max_position, d.max_heading, d.max_landmark) < expected
+
+
+def test_an_unconverged_reference_is_said() -> None:
+    from compare.verify.pose_graph import PoseGraphVerifyConfig
+
+    graph = io.read(data_path("intel-freiburg.g2o"))
+    best = solve_pose_graph(graph)
+    config = PoseGraphVerifyConfig(max_iterations=1, lm_max_iterations=1)
+    report = verify_pose_graph(graph, arrays_estimate(graph, best.poses), config)
+    print(report.pretty_str())
+    assert not report.reference_converged
+    assert report.to_json_dict()["reference_converged"] is False
+    assert "the reference solver did not converge" in report.verdict_line()
+    assert "gtsam:gn/colamd/multifrontal_cholesky did not converge" in report.pretty_str()
