@@ -3,6 +3,7 @@ to 1e-9 relative) and its ``evo_ape`` / ``evo_rpe`` commands (to the 6 decimals 
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from verify_clients import client
 
 from native.pose_graph import se2
 from native.pose_graph.trajectory_metrics import (
@@ -22,9 +24,9 @@ from native.pose_graph.trajectory_metrics import (
     write_tum,
 )
 
-evo_metrics = pytest.importorskip("evo.core.metrics")
-evo_sync = pytest.importorskip("evo.core.sync")
-evo_files = pytest.importorskip("evo.tools.file_interface")
+evo_metrics = client("evo.core.metrics")
+evo_sync = client("evo.core.sync")
+evo_files = client("evo.tools.file_interface")
 
 STATS = ("rmse", "mean", "median", "std", "min", "max")
 API_RTOL = 1e-9
@@ -99,7 +101,7 @@ def test_rpe_equals_evo_rpe_over_frames(tum_files, delta: int) -> None:  # type:
 def _command(name: str) -> str:
     found = shutil.which(name) or str(Path(sys.executable).with_name(name))
     if not Path(found).exists():
-        pytest.skip(f"{name} not installed")
+        (pytest.fail if os.environ.get("CI") == "true" else pytest.skip)(f"{name} not installed")
     return found
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from public_data import data_path
+from verify_clients import client
 
 from compare.verify import VerifyOptions, assert_optimal, verify_files
 from compare.verify.pose_graph import arrays_estimate, verify_pose_graph
@@ -27,7 +28,7 @@ FILES = ("simulation-pose-landmark.g2o", "intel-freiburg.g2o")
 def _g2o_optimize(src: Path, dst: Path, iterations: int) -> list[float]:
     """g2o's own Gauss-Newton on ``src`` (first pose fixed), saved to ``dst``; chi2 after
     each iteration, and after one more."""
-    g2o = pytest.importorskip("g2opy")
+    g2o = client("g2opy")
     optimizer = g2o.SparseOptimizer()
     solver = g2o.BlockSolverX(g2o.LinearSolverEigenX())
     optimizer.set_algorithm(g2o.OptimizationAlgorithmGaussNewton(solver))
@@ -74,7 +75,7 @@ def test_g2o_stopped_after_two_iterations_is_not_converged(tmp_path: Path, name:
 @pytest.mark.parametrize("name", ["intel-freiburg.g2o", "simulation-pose-pose.g2o"])
 def test_gtsam_writeg2o_estimate_is_optimal(tmp_path: Path, name: str) -> None:
     """(Pose-only files: ``gtsam.readG2o`` drops ``EDGE_SE2_XY`` lines silently.)"""
-    gtsam = pytest.importorskip("gtsam")
+    gtsam = client("gtsam")
     src = data_path(name)
     graph, initial = gtsam.readG2o(str(src), False)
     keys = initial.keys()  # gtsam.Values is not iterable

@@ -13,6 +13,7 @@ import pytest
 from conftest import course_path
 from helpers import assert_one_line_error, run_cli
 from public_data import data_path, spec
+from verify_clients import client
 
 from native.pose_graph.trajectory_metrics import write_tum
 
@@ -159,9 +160,9 @@ def test_output_format_that_cannot_hold_the_problem_is_refused(capsys, tmp_path:
 
 
 def _evo_numbers(ref: Path, est: Path, delta: int) -> dict[str, dict[str, float]]:
-    metrics = pytest.importorskip("evo.core.metrics")
-    sync = pytest.importorskip("evo.core.sync")
-    files = pytest.importorskip("evo.tools.file_interface")
+    metrics = client("evo.core.metrics")
+    sync = client("evo.core.sync")
+    files = client("evo.tools.file_interface")
     r, e = sync.associate_trajectories(
         files.read_tum_trajectory_file(str(ref)), files.read_tum_trajectory_file(str(est))
     )
