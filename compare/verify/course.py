@@ -16,6 +16,7 @@ import numpy as np
 
 from native.course.linear_system import PriorWeight
 from native.course.linearization import cost, linearize
+from native.io.estimates import FULL_PRECISION_DIGITS
 from native.schema.dataset import Dataset, Result
 
 from .differences import Align, differences
@@ -84,7 +85,7 @@ def verify_course(
         headings=False,
     )
     t2 = time.perf_counter()
-    full = digits is None or digits >= 15
+    full = digits is None or digits >= FULL_PRECISION_DIGITS
     return VerifyReport(
         problem=dataset.name,
         estimate=label,

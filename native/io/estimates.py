@@ -159,7 +159,7 @@ def read_estimate(path: str | Path, fmt: EstimateFormat | str | None = None) -> 
         reason = getattr(exc, "strerror", None) or exc
         raise PoseGraphError(f"cannot read estimate {path}: {reason}") from None
     name: EstimateFormat = fmt or sniff_format(path, text)  # type: ignore[assignment]
-    from .estimate_text import parse
+    from .estimate_text import parse  # it imports this module's constants
 
     return parse(path, text, name)
 
