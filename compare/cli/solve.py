@@ -11,6 +11,11 @@ A pose-graph file (g2o, TORO, iSAM, GTSAM text formats: ``.g2o``, ``.graph``, ``
 or any file with ``--format``) is read by `native.io` and solved by `compare.cli.pose_graph_solve`
 (its own options and JSON document, documented there).
 
+``--output FILE`` writes the first result's estimate atomically (course: ``.npz`` with ``x``,
+``traj``, ``landmarks``; ``.npy``; ``.csv``), checked before any work;
+``--ground-truth [FILE] [--delta N]`` prints ATE/RPE as evo computes them, against the
+dataset's own ``gt_traj`` without FILE (`compare.verify.output`).
+
 Prints the solve table (`native.figures.summary.solve_table`): per method the median/min/max solve
 time over K repeats, nnz of the factor, the final cost and the RMSE of poses and landmarks
 against ground truth. ``--plot DIR`` writes ``estimate.png`` and one
@@ -72,6 +77,7 @@ from compare.checks.matrix import start_point
 from compare.cli import EXIT_OK, UsageError, pose_graph_solve
 from compare.cli.output import write_json
 from compare.pipeline import NUMERICAL_ERRORS, numerical_failure
+from compare.verify import output as estimates_out
 from native.course.linearization import linearize
 from native.figures.summary import TimingStats, rmse, solve_table
 from native.linear import show_figures, solve_linear, write_figures
@@ -290,8 +296,11 @@ def to_json_document(
 
 def run(args: argparse.Namespace) -> int:
     """Load, solve with each method, print the table, write figures and JSON."""
+    estimates_out.check_output_path(args.output)
     if pose_graph_solve.is_pose_graph(args):
         return pose_graph_solve.run(args)
+    if args.output is not None:
+        estimates_out.check_course_output(args.output, args.output_format)
     if args.backend == "gtsam" and args.method is not None:
         raise UsageError(
             "--method picks native solvers; with --backend gtsam use --optimizer, --ordering "
@@ -344,6 +353,7 @@ def run(args: argparse.Namespace) -> int:
         print(trace_table(result))
         print("\n".join(f"  {note}" for note in result.notes))
     print(solve_table(dataset, results, seconds))
+    estimates_out.course_outputs(args, dataset, results)
     try:
         if args.plot is not None:
             paths = write_figures(dataset, results, args.plot)

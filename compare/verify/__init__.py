@@ -1,0 +1,78 @@
+"""Validate any solver's output: an estimate judged against GTSAM's optimum of the problem.
+
+`verify_files` reads a PROBLEM (anything ``solve`` reads) and an ESTIMATE (a pose-graph
+estimate, `native.io.estimates`; or a course state, `native.io.course_state`) and returns a
+`VerifyReport` whose verdict is optimal, stationary elsewhere or not converged
+(`compare.verify.verdict`). `assert_optimal` is the same for a user's own tests.
+
+Modules: `optimality` (gradient, predicted decrease, rounding), `verdict`, `differences`
+(gauge and per-variable differences), `pose_graph` and `course` (the two problem kinds),
+`ground_truth` (ATE/RPE), `report`, `output` (``solve --output``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from native.schema.dataset import Dataset
+from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
+
+from .differences import ALIGNS as ALIGNS
+from .files import verify_files as verify_files
+from .options import VerifyOptions as VerifyOptions
+from .options import load_problem as load_problem
+from .report import VerifyReport as VerifyReport
+from .verdict import VERDICTS as VERDICTS
+from .verdict import Verdict as Verdict
+
+
+def assert_optimal(
+    problem: str | Path | PoseGraph | Dataset,
+    estimate: Any,
+    **options: Any,
+) -> VerifyReport:
+    """Assert that ``estimate`` is optimal for ``problem``; returns the report.
+
+    Parameters
+    ----------
+    problem : path, PoseGraph or Dataset
+        The problem (a path is read as ``slam-xcheck verify`` reads it).
+    estimate : path, PoseGraphEstimate, (poses, landmarks), poses array, or state x
+        For a pose graph: an estimate file, a `PoseGraphEstimate`, poses (n_poses, 3) or
+        ``(poses, landmarks (n_landmarks, 2))``, in the problem's order. For a course
+        dataset: an estimate file or ``x`` (n_cols,).
+    **options
+        Fields of `VerifyOptions` (``convention='g2o'``, ``align='se2'``, ...).
+
+    Raises
+    ------
+    TypeError
+        ``problem`` or ``estimate`` is of a kind this does not take (named in the message),
+        or an unknown option.
+    AssertionError
+        The verdict is not optimal; the message is the whole report.
+    """
+    from .arguments import estimate_report
+
+    try:
+        opts = VerifyOptions(**options)
+    except TypeError as exc:
+        raise TypeError(f"assert_optimal: {exc}") from None
+    report = estimate_report(problem, estimate, opts)
+    if not report.optimal:
+        raise AssertionError(report.pretty_str())
+    return report
+
+
+__all__ = [
+    "ALIGNS",
+    "VERDICTS",
+    "PoseGraphEstimate",
+    "Verdict",
+    "VerifyOptions",
+    "VerifyReport",
+    "assert_optimal",
+    "load_problem",
+    "verify_files",
+]
