@@ -257,11 +257,43 @@ def agree(a: Result, b: Result, tol: Tolerances | None = None) -> Agreement:
     offset = r0_a - r0_b
     translation = np.concatenate([traj_a - traj_b, lms_a - lms_b]).mean(axis=0)
     extent = float(np.linalg.norm(np.concatenate([traj_b, lms_b]) - r0_b, axis=1).max())
+    criteria = _criteria(
+        a, b, tol, (pose_shape, landmark_shape), offset, translation, (r0_a, r0_b), extent
+    )
+    return Agreement(
+        a_label=a.label,
+        b_label=b.label,
+        criteria=criteria,
+        poses=poses,
+        landmarks=landmarks,
+        pose_shape=pose_shape,
+        landmark_shape=landmark_shape,
+        offset=(float(offset[0]), float(offset[1])),
+        translation=(float(translation[0]), float(translation[1])),
+        r0_a=(float(r0_a[0]), float(r0_a[1])),
+        r0_b=(float(r0_b[0]), float(r0_b[1])),
+        extent=extent,
+        cost_a=float(a.cost),
+        cost_b=float(b.cost),
+        tolerances=tol,
+    )
+
+
+def _criteria(
+    a: Result,
+    b: Result,
+    tol: Tolerances,
+    shapes: tuple[VariableDifference, VariableDifference],
+    offset: np.ndarray,
+    translation: np.ndarray,
+    r0: tuple[np.ndarray, np.ndarray],
+    extent: float,
+) -> tuple[Criterion, ...]:
+    """`agree`'s criteria: pose shape, landmark shape, offset, cost (module docstring)."""
+    pose_shape, landmark_shape = shapes
     shape_tol = tol.shape_tolerance(extent)
     shape_note = f"tol {tol.shape_abs:.0e} + {tol.shape_rel:.0e} x extent {extent:.3g} m"
-    cost_rel = relative_cost_difference(a.cost, b.cost)
-
-    criteria = (
+    return (
         Criterion(
             "pose shape",
             pose_shape.max_abs,
@@ -283,32 +315,15 @@ def agree(a: Result, b: Result, tol: Tolerances | None = None) -> Agreement:
             "m",
             f"r0 moved ({offset[0]:.2e}, {offset[1]:.2e}) m; mean translation "
             f"({translation[0]:.2e}, {translation[1]:.2e}) m; "
-            f"|r0| {np.hypot(*r0_a):.2e} / {np.hypot(*r0_b):.2e} m",
+            f"|r0| {np.hypot(*r0[0]):.2e} / {np.hypot(*r0[1]):.2e} m",
         ),
         Criterion(
             "cost",
-            cost_rel,
+            relative_cost_difference(a.cost, b.cost),
             tol.cost_rel,
             "",
             f"relative; cost {a.cost:.10g} vs {b.cost:.10g}",
         ),
-    )
-    return Agreement(
-        a_label=a.label,
-        b_label=b.label,
-        criteria=criteria,
-        poses=poses,
-        landmarks=landmarks,
-        pose_shape=pose_shape,
-        landmark_shape=landmark_shape,
-        offset=(float(offset[0]), float(offset[1])),
-        translation=(float(translation[0]), float(translation[1])),
-        r0_a=(float(r0_a[0]), float(r0_a[1])),
-        r0_b=(float(r0_b[0]), float(r0_b[1])),
-        extent=extent,
-        cost_a=float(a.cost),
-        cost_b=float(b.cost),
-        tolerances=tol,
     )
 
 

@@ -271,33 +271,7 @@ def diagnose(matrix: MatrixResult, kinds: Sequence[KindCheck] | None = None) -> 
     if matrix.marginals is not None and not matrix.marginals.passed:
         details.append(f"marginals: {matrix.marginals.pretty_str().splitlines()[0]}")
 
-    if matrix.passed:
-        summary = "everything agrees — " + (
-            "every factor type agrees at the start point"
-            if matrix.linearization is not None
-            else "estimates and costs agree"
-        )
-    elif differing:
-        shown = "; ".join(_first_name(firsts[k]) for k in differing if k in firsts)
-        summary = f"{_kinds_phrase(differing)} differ" + (f" (first: {shown})" if shown else "")
-        if agreeing:
-            summary += f" — the {_kinds_phrase(agreeing)} agree"
-    elif matrix.linearization is not None and not matrix.linearization.passed:
-        summary = "the linearizations cannot be matched factor by factor: " + "; ".join(
-            f"{c.name}: {c.detail}" for c in matrix.linearization.failed
-        )
-    elif matrix.linearization is not None and failing:
-        summary = (
-            "every factor agrees at the start point, so the difference arises in the solve: "
-            + _solver_phrase(matrix, failing)
-        )
-    elif failing:
-        summary = "the estimates differ: " + _solver_phrase(matrix, failing)
-    else:
-        failed = [c for c in matrix.checks if not c.passed]
-        summary = f"{len(failed)} check(s) disagree: " + "; ".join(
-            c.pretty_str().splitlines()[0] for c in failed[:3]
-        )
+    summary = _summary(matrix, differing, agreeing, firsts, failing)
     return Diagnosis(
         dataset=matrix.dataset,
         passed=matrix.passed,
@@ -308,6 +282,43 @@ def diagnose(matrix: MatrixResult, kinds: Sequence[KindCheck] | None = None) -> 
         first_divergence=first_divergence,
         failing_results=failing_labels,
         kinds=kinds,
+    )
+
+
+def _summary(
+    matrix: MatrixResult,
+    differing: tuple[str, ...],
+    agreeing: tuple[str, ...],
+    firsts: dict[str, FactorMismatch],
+    failing: Sequence[Agreement],
+) -> str:
+    """`Diagnosis.summary`: the differing factor types, else where the difference arises."""
+    if matrix.passed:
+        return "everything agrees — " + (
+            "every factor type agrees at the start point"
+            if matrix.linearization is not None
+            else "estimates and costs agree"
+        )
+    if differing:
+        shown = "; ".join(_first_name(firsts[k]) for k in differing if k in firsts)
+        summary = f"{_kinds_phrase(differing)} differ" + (f" (first: {shown})" if shown else "")
+        if agreeing:
+            summary += f" — the {_kinds_phrase(agreeing)} agree"
+        return summary
+    if matrix.linearization is not None and not matrix.linearization.passed:
+        return "the linearizations cannot be matched factor by factor: " + "; ".join(
+            f"{c.name}: {c.detail}" for c in matrix.linearization.failed
+        )
+    if matrix.linearization is not None and failing:
+        return (
+            "every factor agrees at the start point, so the difference arises in the solve: "
+            + _solver_phrase(matrix, failing)
+        )
+    if failing:
+        return "the estimates differ: " + _solver_phrase(matrix, failing)
+    failed = [c for c in matrix.checks if not c.passed]
+    return f"{len(failed)} check(s) disagree: " + "; ".join(
+        c.pretty_str().splitlines()[0] for c in failed[:3]
     )
 
 

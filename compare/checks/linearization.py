@@ -212,6 +212,67 @@ def compare_linearization(
         )
 
     columns = np.asarray(reference.columns, dtype=np.int64)  # (n, 4)
+    e = _factor_errors(A, b, reference, columns, rounding)
+    worst = np.fmax(np.fmax(e.info, e.grad), e.stray_rel)
+    worst = np.where(np.isnan(e.info + e.grad + e.stray_rel), np.nan, worst)
+    bad = np.flatnonzero(~(worst <= limit))
+
+    kind = np.asarray(reference.kind).astype(str)
+    criteria = (
+        Criterion("factor count", 0.0, 0.0, "", f"{n_ref} factors on both sides"),
+        _criterion("information AᵢᵀAᵢ", e.info, limit, reference),
+        _criterion("gradient Aᵢᵀbᵢ", e.grad, limit, reference),
+        _criterion(
+            "structure", e.stray_rel, limit, reference, "entries outside the factor's columns"
+        ),
+    )
+    by_kind = {k: int(np.count_nonzero(kind[bad] == k)) for k in FACTOR_KINDS}
+    mismatches = tuple(_mismatch(reference, columns, e, worst, int(f)) for f in bad[:max_listed])
+    return LinearizationCheck(labels[0], labels[1], criteria, by_kind, mismatches)
+
+
+def _mismatch(
+    reference: Any, columns: np.ndarray, e: _FactorErrors, worst: np.ndarray, f: int
+) -> FactorMismatch:
+    """Factor ``f`` of the reference as a `FactorMismatch` with both sides' blocks."""
+    return FactorMismatch(
+        kind=str(reference.kind[f]),
+        index=int(reference.index[f]),
+        pose_id=int(reference.pose_id[f]),
+        other_id=int(reference.other_id[f]),
+        columns=columns[f].copy(),
+        relative_error=float(worst[f]),
+        information_a=e.info_a[f],
+        information_b=e.info_b[f],
+        gradient_a=e.grad_a[f],
+        gradient_b=e.grad_b[f],
+        stray=float(e.stray[f]),
+    )
+
+
+@dataclass(frozen=True)
+class _FactorErrors:
+    """Per-factor blocks of both sides and their relative errors (`compare_linearization`)."""
+
+    info_a: np.ndarray
+    info_b: np.ndarray
+    grad_a: np.ndarray
+    grad_b: np.ndarray
+    stray: np.ndarray
+    info: np.ndarray
+    grad: np.ndarray
+    stray_rel: np.ndarray
+
+
+def _factor_errors(
+    A: scipy.sparse.csr_array,
+    b: np.ndarray,
+    reference: Any,
+    columns: np.ndarray,
+    rounding: np.ndarray | None,
+) -> _FactorErrors:
+    """Each factor's AᵢᵀAᵢ, Aᵢᵀbᵢ on both sides and the errors of the module docstring."""
+    n_ref = columns.shape[0]
     used = columns >= 0
     rows = 2 * np.arange(n_ref)[:, None, None] + np.arange(2)[None, :, None]  # (n, 2, 1)
     cols = np.where(used, columns, 0)[:, None, :]  # (n, 1, 4)
@@ -238,37 +299,7 @@ def compare_linearization(
     err_grad = grad_diff / g_scale
     # Rounding leaves ~1e-16 relative in row_sq - extracted; count only real stray entries.
     err_stray = np.where(stray > 1e-12 * row_sq, stray / h_scale, 0.0)
-    worst = np.fmax(np.fmax(err_info, err_grad), err_stray)
-    worst = np.where(np.isnan(err_info + err_grad + err_stray), np.nan, worst)
-    bad = np.flatnonzero(~(worst <= limit))
-
-    kind = np.asarray(reference.kind).astype(str)
-    criteria = (
-        Criterion("factor count", 0.0, 0.0, "", f"{n_ref} factors on both sides"),
-        _criterion("information AᵢᵀAᵢ", err_info, limit, reference),
-        _criterion("gradient Aᵢᵀbᵢ", err_grad, limit, reference),
-        _criterion(
-            "structure", err_stray, limit, reference, "entries outside the factor's columns"
-        ),
-    )
-    by_kind = {k: int(np.count_nonzero(kind[bad] == k)) for k in FACTOR_KINDS}
-    mismatches = tuple(
-        FactorMismatch(
-            kind=str(kind[f]),
-            index=int(reference.index[f]),
-            pose_id=int(reference.pose_id[f]),
-            other_id=int(reference.other_id[f]),
-            columns=columns[f].copy(),
-            relative_error=float(worst[f]),
-            information_a=info_a[f],
-            information_b=info_b[f],
-            gradient_a=grad_a[f],
-            gradient_b=grad_b[f],
-            stray=float(stray[f]),
-        )
-        for f in bad[:max_listed]
-    )
-    return LinearizationCheck(labels[0], labels[1], criteria, by_kind, mismatches)
+    return _FactorErrors(info_a, info_b, grad_a, grad_b, stray, err_info, err_grad, err_stray)
 
 
 def _normal_blocks(jacobians: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

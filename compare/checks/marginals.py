@@ -1,15 +1,25 @@
 """Marginal covariances: native's 2×2 blocks (`native.solvers.marginals`) against GTSAM's.
 
 Both sides hand over `native.schema.results.MarginalBlocks`; `compare_marginals` judges them
-block by block, relative to each block's largest entry.
+block by block, relative to each block's largest entry; `native_against_gtsam` computes both
+sides for `compare.checks.matrix.run_matrix`.
 """
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import scipy.sparse
+
+import slam_gtsam
+from native.schema.dataset import Dataset, Result
+from native.solvers.gauss_newton import LinearizeFn
+from native.solvers.marginals import native_marginals
+from slam_gtsam import GtsamConfig
 
 from ..tolerances import Tolerances
 from .agreement import Check, Criterion
@@ -155,3 +165,63 @@ def block_relative_error(blocks_a: np.ndarray, blocks_b: np.ndarray) -> np.ndarr
     diff = np.abs(blocks_a - blocks_b).max(axis=(1, 2))
     scale = np.maximum(np.abs(blocks_b).max(axis=(1, 2)), SCALE_FLOOR)
     return diff / scale
+
+
+def spaced_ids(n: int, count: int) -> np.ndarray:
+    """Up to ``count`` evenly spaced indices in ``[0, n)``, first and last included; int64."""
+    if count >= n:
+        return np.arange(n, dtype=np.int64)
+    if count <= 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.unique(np.linspace(0, n - 1, count).round().astype(np.int64))
+
+
+def native_against_gtsam(
+    dataset: Dataset,
+    native_result: Result,
+    system: tuple[scipy.sparse.csr_array, np.ndarray] | None,
+    linearize_fn: LinearizeFn,
+    gtsam_result: Result,
+    config: GtsamConfig,
+    count: int,
+    tol: Tolerances,
+    skipped: list[str],
+    graph: Callable[..., slam_gtsam.FactorGraph],
+) -> MarginalCheck | None:
+    """Native blocks from AᵀA at its own solution vs GTSAM's at its own solution.
+
+    The linear model's A does not depend on the state, so the shared ``system`` is reused;
+    otherwise ``linearize_fn`` gives A at the solution. A native ``AᵀA`` that cannot be
+    factorized is a skipped check (None). ``graph(heading_sigma=..., odometry_heading_sigma=
+    ...)`` is GTSAM's graph of the dataset with the prior of ``config``.
+    """
+    pose_ids = spaced_ids(dataset.n_poses, count)
+    landmark_ids = spaced_ids(dataset.n_landmarks, count)
+    if system is not None:
+        A = system[0]
+    else:
+        A, _ = linearize_fn(dataset, native_result.state, prior=config.prior)
+    try:
+        # A singular AᵀA (a faulty native side) warns, then returns garbage: a failure.
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            native = native_marginals(A, dataset.layout, pose_ids, landmark_ids)
+    except (RuntimeError, ValueError, Warning) as exc:
+        skipped.append(f"marginals of {native_result.label}: {' '.join(str(exc).split())}")
+        return None
+    reference = slam_gtsam.marginals(
+        dataset,
+        gtsam_result.state,
+        pose_ids,
+        landmark_ids,
+        config.prior,
+        heading_sigma=config.heading_sigma,
+        odometry_heading_sigma=config.odometry_heading_sigma,
+        graph=graph(
+            heading_sigma=config.heading_sigma,
+            odometry_heading_sigma=config.odometry_heading_sigma,
+        ),
+    )
+    return compare_marginals(
+        native, reference, tol, labels=(native_result.label, gtsam_result.label)
+    )

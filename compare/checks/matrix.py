@@ -22,7 +22,6 @@ import contextlib
 import importlib
 import os
 import time
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cache, partial
@@ -40,7 +39,6 @@ from native.course.linearization import linearize
 from native.linear import solution_result
 from native.schema.dataset import Dataset, Result
 from native.solvers.gauss_newton import GaussNewtonConfig, LinearizeFn, gauss_newton
-from native.solvers.marginals import native_marginals
 from native.solvers.registry import ProblemTooLarge, SolverUnavailable, available_methods, solve
 from slam_gtsam import GtsamConfig
 from slam_gtsam.config import HEADING_SIGMA
@@ -50,7 +48,8 @@ from ..tolerances import Tolerances
 from .agreement import Agreement, Check, Criterion, agree, format_table
 from .iterations import IterationCheck, compare_iterations
 from .linearization import LinearizationCheck, compare_linearization, rhs_rounding
-from .marginals import MarginalCheck, compare_marginals
+from .marginals import MarginalCheck, native_against_gtsam
+from .marginals import spaced_ids as spaced_ids
 
 PINV_MAX_COLS = 1000
 """``pinv`` joins the default native methods only up to this many state columns: it
@@ -309,10 +308,44 @@ def run_matrix(
     tol = Tolerances() if tol is None else tol
     methods = tuple(default_native_methods(dataset) if native_methods is None else native_methods)
     configs = tuple((GtsamConfig(),) if gtsam_configs is None else gtsam_configs)
+    x0 = start_point(dataset)
+    solved = _solve_both(dataset, methods, configs, x0, prior, gauss_newton_config, native)
+    results = (*solved.native_results, *solved.gtsam_results)
+    if not results:
+        raise UsageError(f"{dataset.name}: no method or configuration could be run")
+    ref = _pick_reference(results, reference)
+    return _judge(dataset, solved, ref, x0, tol, prior, check_linearization, marginal_variables)
+
+
+@dataclass(frozen=True, eq=False)
+class _Solved:
+    """Both backends' runs of `run_matrix`, and what the checks reuse from them."""
+
+    native: NativeSide
+    system: tuple[scipy.sparse.csr_array, np.ndarray] | None
+    """The linear model's (A, b), built once; None for bearing-range."""
+    native_results: tuple[Result, ...]
+    gtsam_results: tuple[Result, ...]
+    gtsam_configs: tuple[GtsamConfig, ...]
+    """The resolved configurations of `gtsam_results`."""
+    graph: Callable[..., slam_gtsam.FactorGraph]
+    """GTSAM's graph per heading hold, cached (`_gtsam_results`)."""
+    skipped: list[str]
+    timings: dict[str, float]
+
+
+def _solve_both(
+    dataset: Dataset,
+    methods: tuple[str, ...],
+    configs: tuple[GtsamConfig, ...],
+    x0: np.ndarray,
+    prior: PriorWeight,
+    gauss_newton_config: GaussNewtonConfig | None,
+    native: NativeSide | None,
+) -> _Solved:
+    """Every native method, then every GTSAM configuration, from ``x0``, timed."""
     skipped: list[str] = []
     timings: dict[str, float] = {}
-
-    x0 = start_point(dataset)
     t = time.perf_counter()
     system = None
     if native is None:
@@ -326,55 +359,54 @@ def run_matrix(
     graph = cache(partial(slam_gtsam.build_graph, dataset, prior))
     gtsam_results, gtsam_configs_run = _gtsam_results(dataset, configs, x0, prior, skipped, graph)
     timings["gtsam"] = time.perf_counter() - t
+    return _Solved(
+        native, system, native_results, gtsam_results, gtsam_configs_run, graph, skipped, timings
+    )
 
-    results = (*native_results, *gtsam_results)
-    if not results:
-        raise UsageError(f"{dataset.name}: no method or configuration could be run")
-    ref = _pick_reference(results, reference)
 
+def _judge(
+    dataset: Dataset,
+    solved: _Solved,
+    ref: Result,
+    x0: np.ndarray,
+    tol: Tolerances,
+    prior: PriorWeight,
+    check_linearization: bool,
+    marginal_variables: int | None,
+) -> MatrixResult:
+    """`run_matrix`'s checks of the runs in ``solved`` against ``ref`` and each other."""
+    timings, skipped = solved.timings, solved.skipped
+    natives, gtsams = solved.native_results, solved.gtsam_results
+    results = (*natives, *gtsams)
     t = time.perf_counter()
     versus = tuple(agree(r, ref, tol) for r in results if r is not ref)
-    cells = tuple(agree(n, g, tol) for n in native_results for g in gtsam_results)
-    iterations: tuple[IterationCheck, ...] = ()
-    if dataset.model == "bearing_range":
-        iterations = tuple(
-            compare_iterations(n, g, tol)
-            for n in native_results
-            for g in gtsam_results
-            if n.trace and n.run.optimizer == "gn" and g.run.optimizer == "gn"
-        )
+    cells = tuple(agree(n, g, tol) for n in natives for g in gtsams)
+    iterations = _iteration_checks(dataset, natives, gtsams, tol)
     timings["compare"] = time.perf_counter() - t
 
     linearization = None
     if check_linearization:
         t = time.perf_counter()
-        A, b = system if system is not None else native.linearize(dataset, x0, prior=prior)
-        reference_blocks = slam_gtsam.linearize_factors(
-            dataset,
-            x0,
-            prior=prior,
-            graph=graph(heading_sigma=HEADING_SIGMA, odometry_heading_sigma=HEADING_SIGMA),
-        )
-        linearization = compare_linearization(
-            A, b, reference_blocks, tol, rounding=rhs_rounding(dataset, prior)
-        )
+        system = solved.system
+        A, b = system if system is not None else solved.native.linearize(dataset, x0, prior=prior)
+        linearization = _linearization_check(dataset, x0, (A, b), prior, tol, solved.graph)
         timings["linearization"] = time.perf_counter() - t
 
     marginals = None
-    finite = [n for n in native_results if np.isfinite(n.cost)]
-    if marginal_variables is not None and finite and gtsam_results:
+    finite = [n for n in natives if np.isfinite(n.cost)]
+    if marginal_variables is not None and finite and gtsams:
         t = time.perf_counter()
-        marginals = _compare_marginals(
+        marginals = native_against_gtsam(
             dataset,
             finite[0],
-            system,
-            native.linearize,
-            gtsam_results[0],
-            gtsam_configs_run[0],
+            solved.system,
+            solved.native.linearize,
+            gtsams[0],
+            solved.gtsam_configs[0],
             marginal_variables,
             tol,
             skipped,
-            graph,
+            solved.graph,
         )
         timings["marginals"] = time.perf_counter() - t
 
@@ -391,6 +423,42 @@ def run_matrix(
         skipped=tuple(skipped),
         timings=timings,
     )
+
+
+def _iteration_checks(
+    dataset: Dataset,
+    native_results: Sequence[Result],
+    gtsam_results: Sequence[Result],
+    tol: Tolerances,
+) -> tuple[IterationCheck, ...]:
+    """Bearing-range: every native Gauss-Newton run against every GTSAM ``gn`` run."""
+    if dataset.model != "bearing_range":
+        return ()
+    return tuple(
+        compare_iterations(n, g, tol)
+        for n in native_results
+        for g in gtsam_results
+        if n.trace and n.run.optimizer == "gn" and g.run.optimizer == "gn"
+    )
+
+
+def _linearization_check(
+    dataset: Dataset,
+    x0: np.ndarray,
+    system: tuple[scipy.sparse.csr_array, np.ndarray],
+    prior: PriorWeight,
+    tol: Tolerances,
+    graph: Callable[..., slam_gtsam.FactorGraph],
+) -> LinearizationCheck:
+    """Native's ``(A, b)`` at ``x0`` against GTSAM's factors there (its cached ``graph``)."""
+    A, b = system
+    reference_blocks = slam_gtsam.linearize_factors(
+        dataset,
+        x0,
+        prior=prior,
+        graph=graph(heading_sigma=HEADING_SIGMA, odometry_heading_sigma=HEADING_SIGMA),
+    )
+    return compare_linearization(A, b, reference_blocks, tol, rounding=rhs_rounding(dataset, prior))
 
 
 def _mapped_blas() -> list[str]:
@@ -430,20 +498,6 @@ def linear_result(
     solution = solve(A, b, method)
     timings = {"build": t_build, **solution.timings, "total": t_build + solution.seconds}
     return solution_result(dataset, method, system, solution, timings)
-
-
-def spaced_ids(n: int, count: int) -> np.ndarray:
-    """Up to ``count`` evenly spaced indices in ``[0, n)``, first and last included; int64."""
-    if count >= n:
-        return np.arange(n, dtype=np.int64)
-    if count <= 0:
-        return np.zeros(0, dtype=np.int64)
-    return np.unique(np.linspace(0, n - 1, count).round().astype(np.int64))
-
-
-# --------------------------------------------------------------------------------------
-# Helpers
-# --------------------------------------------------------------------------------------
 
 
 def _native_pipeline(
@@ -515,57 +569,6 @@ def _pick_reference(results: tuple[Result, ...], reference: str | None) -> Resul
         raise UsageError(f"no {reference} result could be run to be the reference")
     raise UsageError(
         f"unknown reference {reference!r}; choose one of {', '.join(r.label for r in results)}"
-    )
-
-
-def _compare_marginals(
-    dataset: Dataset,
-    native_result: Result,
-    system: tuple[scipy.sparse.csr_array, np.ndarray] | None,
-    linearize_fn: LinearizeFn,
-    gtsam_result: Result,
-    config: GtsamConfig,
-    count: int,
-    tol: Tolerances,
-    skipped: list[str],
-    graph: Callable[..., slam_gtsam.FactorGraph],
-) -> MarginalCheck | None:
-    """Native blocks from AᵀA at its own solution vs GTSAM's at its own solution.
-
-    The linear model's A does not depend on the state, so the shared ``system`` is reused;
-    otherwise ``linearize_fn`` gives A at the solution. A native ``AᵀA`` that cannot be
-    factorized is a skipped check (None). ``graph(heading_sigma=..., odometry_heading_sigma=
-    ...)`` is GTSAM's graph of the dataset with the prior of ``config``.
-    """
-    pose_ids = spaced_ids(dataset.n_poses, count)
-    landmark_ids = spaced_ids(dataset.n_landmarks, count)
-    if system is not None:
-        A = system[0]
-    else:
-        A, _ = linearize_fn(dataset, native_result.state, prior=config.prior)
-    try:
-        # A singular AᵀA (a faulty native side) warns, then returns garbage: a failure.
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            native = native_marginals(A, dataset.layout, pose_ids, landmark_ids)
-    except (RuntimeError, ValueError, Warning) as exc:
-        skipped.append(f"marginals of {native_result.label}: {' '.join(str(exc).split())}")
-        return None
-    reference = slam_gtsam.marginals(
-        dataset,
-        gtsam_result.state,
-        pose_ids,
-        landmark_ids,
-        config.prior,
-        heading_sigma=config.heading_sigma,
-        odometry_heading_sigma=config.odometry_heading_sigma,
-        graph=graph(
-            heading_sigma=config.heading_sigma,
-            odometry_heading_sigma=config.odometry_heading_sigma,
-        ),
-    )
-    return compare_marginals(
-        native, reference, tol, labels=(native_result.label, gtsam_result.label)
     )
 
 

@@ -264,6 +264,16 @@ def _dataset_section(c: DatasetComparison, directory: Path) -> list[str]:
             f"{c.fault.fault.mistake}. Status: **{c.fault.status}**.",
             "",
         ]
+    lines += _agreement_lines(c, directory)
+    lines += _timing_lines(c)
+    lines += _figure_lines(c, directory, finite, ref)
+    return lines
+
+
+def _agreement_lines(c: DatasetComparison, directory: Path) -> list[str]:
+    """The agreement matrix table, the other checks, the diagnosis (and the cell figure)."""
+    m, name = c.matrix, c.dataset.name
+    lines: list[str] = []
     lines += ["### Agreement matrix", ""]
     rows = []
     for a in m.versus_reference:
@@ -304,6 +314,13 @@ def _dataset_section(c: DatasetComparison, directory: Path) -> list[str]:
             agreement_figure(m), directory, f"{name}_agreement.png", f"{name} agreement matrix"
         )
 
+    return lines
+
+
+def _timing_lines(c: DatasetComparison) -> list[str]:
+    """The timing table of every result."""
+    d, m = c.dataset, c.matrix
+    lines: list[str] = []
     lines += ["### Timing", ""]
     solve = solve_rows(d, m.results, {r.label: [r.timings.get("total", np.nan)] for r in m.results})
     lines += _md_table(
@@ -327,6 +344,16 @@ def _dataset_section(c: DatasetComparison, directory: Path) -> list[str]:
         "",
     ]
 
+    return lines
+
+
+def _figure_lines(
+    c: DatasetComparison, directory: Path, finite: Sequence[Result], ref: Result
+) -> list[str]:
+    """Estimates, differences, ellipses, factors and the cost per iteration."""
+    d, m, name = c.dataset, c.matrix, c.dataset.name
+    natives = [r for r in m.results if r.backend == "native"]
+    lines: list[str] = []
     lines += ["### Figures", ""]
     shown = ([finite[0]] if finite else []) + [ref]
     lines += _embed(
