@@ -286,6 +286,46 @@ def solve_pose_graph_gtsam(
     )
 
 
+def linearize_pose_graph(
+    graph: PoseGraph,
+    poses: np.ndarray,
+    landmarks: np.ndarray,
+    poses0: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """GTSAM's whitened linearization of `build_graph` at ``(poses, landmarks)``, in bulk.
+
+    Parameters
+    ----------
+    graph : PoseGraph
+    poses : ndarray, shape (n_poses, 3)
+    landmarks : ndarray, shape (n_landmarks, 2)
+    poses0 : ndarray, shape (n_poses, 3), optional
+        Where the gauge holds pose 0 (``poses0[0]``); default ``poses``.
+
+    Returns
+    -------
+    rows, cols, values : ndarray, shape (nnz,)
+        0-based triplets of the whitened ``A`` (``gtsam.GaussianFactorGraph.sparseJacobian_``):
+        rows in factor order (gauge, relative poses, landmark-xy, bearing-range; 3, 3, 2, 2
+        rows each), columns in `native.schema.pose_graph.PoseGraphLayout` order (the sorted
+        keys). Entries with ``|value| <= 1e-12`` are left out by GTSAM.
+    b : ndarray, shape (n_gtsam_rows,)
+        The whitened right-hand side, ``-R e`` (the native sign).
+    """
+    anchor = poses if poses0 is None else poses0
+    fg = build_graph(graph, np.asarray(anchor, dtype=float))
+    linear = fg.linearize(to_values(graph, poses, landmarks))
+    triplets = np.asarray(linear.sparseJacobian_())
+    rows = triplets[0].astype(np.int64) - 1
+    cols = triplets[1].astype(np.int64) - 1
+    n_rows = (3 if graph.n_poses else 0) + graph.n_rows - (3 if graph.gauge == "prior" else 0)
+    is_b = cols == graph.layout.n_cols
+    b = np.zeros(n_rows)
+    b[rows[is_b]] = triplets[2][is_b]
+    keep = ~is_b
+    return rows[keep], cols[keep], triplets[2][keep], b
+
+
 # --------------------------------------------------------------------------------------
 # GTSAM's own reading of the file
 # --------------------------------------------------------------------------------------
