@@ -51,7 +51,7 @@ def test_mixed_inputs_and_report_are_refused(
     code, _, err = run_cli(capsys, "compare", g2o, tmp_path / "x.npz")
     assert_one_line_error(code, err, "separate runs")
     code, _, err = run_cli(capsys, "compare", g2o, "--report", tmp_path)
-    assert_one_line_error(code, err, "--report and --inject apply to .npz datasets only")
+    assert_one_line_error(code, err, "--report applies to .npz datasets only")
 
 
 def test_gauss_newton_diverging_on_both_backends_is_compared_step_for_step(
@@ -67,7 +67,9 @@ def test_gauss_newton_diverging_on_both_backends_is_compared_step_for_step(
     assert "1 pose graph(s): everything agrees (1: Gauss-Newton diverges on both" in stdout
     result = compare_pose_graph(io.read(path, "gtsam"), Tolerances())
     assert result.diverged
-    assert {c.name for c in result.checks} == {"cost before", "divergence", "reader"}
+    names = {c.name for c in result.checks if c.run != "linearization"}
+    assert names == {"cost before", "divergence", "reader"}
+    assert not any(c.name.endswith("marginals") for c in result.checks)  # diverged: skipped
     # a different step would fail: GTSAM's trial cost 1% higher
     reference = result.reference
     last = dataclasses.replace(

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,7 +25,6 @@ from compare.tolerances import Tolerances
 from native.pose_graph import se2
 from native.pose_graph.factors import Convention
 from native.pose_graph.initialization import initial_values
-from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 from slam_gtsam.pose_graph import (
     LoaderComparison,
@@ -36,10 +35,23 @@ from slam_gtsam.pose_graph import (
     to_values,
 )
 
+from .pose_graph_depth import (
+    MARGINAL_POSES,
+    PoseGraphSide,
+    iteration_figure,
+    linearization_check,
+    marginal_figures,
+    native_pose_graph_side,
+)
+from .pose_graph_linearization import KindLinearization, PoseGraphLinearizationCheck
+
 GTSAM_LIMITED_SHAPE = 1e-4
 """Largest shape/heading difference [m, rad] accepted as GTSAM's own imprecision (measured
 worst: 4.4e-5 m and 4.7e-5 rad on w10000, 3.9e-6 m on intel-sesync); beyond it a difference
 fails."""
+MARGINAL_MAX_COLS = 12_000
+"""Graphs with more columns skip the marginals (one sparse LU of AᵀA per side: ~10 s on
+w10000's 30,000 columns, more than the rest of the comparison)."""
 GTSAM_LIMITED_COST = 1e-8
 """Largest relative chi2 difference accepted as GTSAM's imprecision (measured 1.2e-10)."""
 
@@ -78,11 +90,26 @@ class PoseGraphComparison:
     """GTSAM's own reading of the file, where its loader reads the format as we do."""
     seconds: float = 0.0
     notes: tuple[str, ...] = field(default_factory=tuple)
+    linearization: PoseGraphLinearizationCheck | None = None
+    """The per-factor linearization at the start (None if not run)."""
+    timings: dict[str, float] = field(default_factory=dict)
+    """Seconds per phase: ``gtsam``, ``native``, ``estimates``, ``iterations``,
+    ``marginals``, ``linearization``, ``reader``."""
+    marginal_blocks: dict[str, np.ndarray] = field(default_factory=dict)
+    """The sampled marginals (``pose_ids``, ``landmark_ids``, ``native_poses``,
+    ``gtsam_poses``, ...), empty when not computed."""
+    fault: str | None = None
+    """The fault injected into the native side, if any."""
 
     @property
     def passed(self) -> bool:
         """Every check holds."""
         return all(c.passed for c in self.checks)
+
+    @property
+    def diagnosis(self) -> str:
+        """One line: the factor kinds and blocks that differ, else where it differs."""
+        return pose_graph_diagnosis(self)
 
     @property
     def diverged(self) -> bool:
@@ -99,14 +126,20 @@ class PoseGraphComparison:
         ]
         for run in self.runs:
             lines.append(f"  {run.label}: chi2 {run.cost:.10g} ({run.iterations} iterations)")
-        lines.append(f"  {'run':<28} {'check':<11} {'value':>10} {'tolerance':>10}  verdict")
+        lines.append(f"  {'run':<28} {'check':<15} {'value':>10} {'tolerance':>10}  verdict")
         for c in self.checks:
             verdict = ("ok" if c.passed else "DISAGREE") + (f" ({c.detail})" if c.detail else "")
             lines.append(
-                f"  {c.run:<28} {c.name:<11} {c.value:>10.2e} {c.tolerance:>10.1e}  {verdict}"
+                f"  {c.run:<28} {c.name:<15} {c.value:>10.2e} {c.tolerance:>10.1e}  {verdict}"
             )
         lines += [f"  {n}" for n in self.notes]
+        lines.append(f"  diagnosis: {self.diagnosis}")
         return "\n".join(lines)
+
+    def timing_str(self) -> str:
+        """Seconds per phase, one line (``--verbose``)."""
+        phases = ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())
+        return f"  time: {phases}; total {self.seconds:.2f} s"
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
@@ -123,6 +156,12 @@ class PoseGraphComparison:
             "runs": [r.to_json_dict(include_estimate=False) for r in self.runs],
             "checks": [c.__dict__ for c in self.checks],
             "notes": list(self.notes),
+            "timings": dict(self.timings),
+            "diagnosis": self.diagnosis,
+            "fault": self.fault,
+            "linearization": None
+            if self.linearization is None
+            else self.linearization.to_json_dict(),
         }
 
 
@@ -135,74 +174,173 @@ def compare_pose_graph(
     tol: Tolerances,
     methods: Sequence[str] = ("cholmod",),
     convention: Convention = "gtsam",
+    *,
+    native: PoseGraphSide | None = None,
+    marginals: int = MARGINAL_POSES,
+    linearization: bool = True,
 ) -> PoseGraphComparison:
     """Solve ``graph`` natively with each method and with GTSAM from one start; check.
 
     ``convention='g2o'`` solves the native side with g2o's residual: a different optimum,
     which these checks are expected to catch (they measure how far apart the two are).
+    ``native`` replaces native's own pipeline (a fault, `compare.faults.pose_graph`);
+    ``marginals`` is how many poses (and landmarks) have their marginals compared (0:
+    none); ``linearization`` runs the per-factor check at the start. Work that cannot
+    inform the verdict is skipped: the marginals of a run that diverged on both backends.
     """
     t0 = time.perf_counter()
+    timings: dict[str, float] = {}
     start = initial_values(graph)
-    reference = solve_pose_graph_gtsam(graph, initial=start)
+    if marginals > 0 and graph.layout.n_cols > MARGINAL_MAX_COLS:
+        notes_first = [
+            f"marginals not compared: {graph.layout.n_cols} columns > {MARGINAL_MAX_COLS}"
+        ]
+    else:
+        notes_first = []
+    side = native_pose_graph_side(graph, start, convention) if native is None else native
+    reference = _timed(timings, "gtsam", lambda: solve_pose_graph_gtsam(graph, initial=start))
     fg = build_graph(graph, start[0])
     gtsam_own = 2 * fg.error(to_values(graph, reference.poses, reference.landmarks))
-    runs, checks, notes = [], [], list(graph.notes)
+    runs, checks, notes = [], [], [*graph.notes, *notes_first]
+    blocks: dict[str, np.ndarray] = {}
     for method in methods:
-        config = PoseGraphSolverConfig(method=method, convention=convention)
-        run = solve_pose_graph(graph, config, initial=start)
+        run = _timed(timings, "native", lambda m=method: side.solve(m, start))
         runs.append(run)
         step = _diverging_step(run)
         if step is not None and step == _diverging_step(reference):
             checks += _divergence_checks(run, reference, tol)
             notes.append(_divergence_note(run, reference))
             continue
-        at_native = 2 * fg.error(to_values(graph, run.poses, run.landmarks))
-        optimality = (at_native - gtsam_own) / gtsam_own
-        limited = optimality <= tol.cost_rel
-        checks.append(PoseGraphCheck(run.label, "optimality", optimality, tol.cost_rel, limited))
-        extent = float(np.ptp(run.poses[:, :2], axis=0).max()) if graph.n_poses > 1 else 0.0
-        shape_tol = tol.shape_abs + tol.shape_rel * extent
-        cost = abs(run.cost - reference.cost) / reference.cost
-        shape = float(np.abs(_aligned(run.poses)[:, :2] - _aligned(reference.poses)[:, :2]).max())
-        heading = float(np.abs(se2.wrap_angle(run.poses[:, 2] - reference.poses[:, 2])).max())
-        lms = float(np.abs(run.landmarks - reference.landmarks).max()) if graph.n_landmarks else 0.0
-        for name, value, t, ceiling in (
-            ("cost", cost, tol.cost_rel, GTSAM_LIMITED_COST),
-            ("shape", shape, shape_tol, GTSAM_LIMITED_SHAPE),
-            ("heading", heading, shape_tol, GTSAM_LIMITED_SHAPE),
-            ("landmarks", lms, shape_tol, GTSAM_LIMITED_SHAPE),
-        ):
-            if value <= t:
-                checks.append(PoseGraphCheck(run.label, name, value, t, True))
-            else:
-                ok = limited and value <= ceiling
-                detail = "GTSAM-limited" if ok else ""
-                checks.append(PoseGraphCheck(run.label, name, value, t, ok, detail))
-    loader = None
-    if loader_for(graph) is not None and graph.path is not None:
-        loader = compare_with_gtsam_loader(graph)
-        worst = max(loader.max_error_difference.values(), default=0.0)
-        dropped = {k: v for k, v in loader.counts.items() if v[0] != v[1]}
-        detail = f"GTSAM's loader drops: {dropped}" if dropped else ""
-        checks.append(
-            PoseGraphCheck(
-                loader.loader,
-                "reader",
-                worst,
-                tol.linearization_rel,
-                worst <= tol.linearization_rel and set(dropped) <= {"landmark_xy"},
-                detail,
-            )
+        t = time.perf_counter()
+        checks += _estimate_checks(graph, run, reference, fg, gtsam_own, tol)
+        timings["estimates"] = timings.get("estimates", 0.0) + time.perf_counter() - t
+        checks += _deep_checks(
+            graph, run, reference, start, marginals, tol, timings, blocks, checks
         )
+    lin = None
+    if linearization:
+        lin = _timed(timings, "linearization", lambda: linearization_check(graph, side, start, tol))
+        checks += [
+            PoseGraphCheck("linearization", c.name, c.value, c.tolerance, c.passed, _limited(k))
+            for c, k in zip(lin.criteria, lin.kinds, strict=True)
+        ]
+    loader = _timed(timings, "reader", lambda: _loader_check(graph, tol))
+    if loader is not None:
+        checks.append(loader[1])
     return PoseGraphComparison(
         graph=graph,
         reference=reference,
         runs=tuple(runs),
         checks=tuple(checks),
-        loader=loader,
+        loader=None if loader is None else loader[0],
         seconds=time.perf_counter() - t0,
         notes=tuple(dict.fromkeys(notes)),
+        linearization=lin,
+        timings=timings,
+        marginal_blocks=blocks,
+        fault=side.fault,
     )
+
+
+def _timed(timings: dict[str, float], phase: str, fn: Callable[[], Any]) -> Any:
+    """``fn()``, its seconds added to ``timings[phase]``."""
+    t = time.perf_counter()
+    out = fn()
+    timings[phase] = timings.get(phase, 0.0) + time.perf_counter() - t
+    return out
+
+
+def _limited(kind: KindLinearization) -> str:
+    return f"{kind.n_gtsam_limited} GTSAM-limited" if kind.passed and kind.n_gtsam_limited else ""
+
+
+def _estimate_checks(
+    graph: PoseGraph,
+    run: PoseGraphEstimate,
+    reference: PoseGraphEstimate,
+    fg: Any,
+    gtsam_own: float,
+    tol: Tolerances,
+) -> list[PoseGraphCheck]:
+    """Optimality in GTSAM's own error, then cost, shape, heading and landmarks."""
+    if not np.all(np.isfinite(run.poses)):
+        note = run.notes[-1] if run.notes else "no estimate"
+        return [PoseGraphCheck(run.label, "estimate", math.nan, 0.0, False, note)]
+    at_native = 2 * fg.error(to_values(graph, run.poses, run.landmarks))
+    optimality = (at_native - gtsam_own) / gtsam_own
+    limited = optimality <= tol.cost_rel
+    checks = [PoseGraphCheck(run.label, "optimality", optimality, tol.cost_rel, limited)]
+    extent = float(np.ptp(run.poses[:, :2], axis=0).max()) if graph.n_poses > 1 else 0.0
+    shape_tol = tol.shape_abs + tol.shape_rel * extent
+    cost = abs(run.cost - reference.cost) / reference.cost
+    shape = float(np.abs(_aligned(run.poses)[:, :2] - _aligned(reference.poses)[:, :2]).max())
+    heading = float(np.abs(se2.wrap_angle(run.poses[:, 2] - reference.poses[:, 2])).max())
+    lms = float(np.abs(run.landmarks - reference.landmarks).max()) if graph.n_landmarks else 0.0
+    for name, value, t, ceiling in (
+        ("cost", cost, tol.cost_rel, GTSAM_LIMITED_COST),
+        ("shape", shape, shape_tol, GTSAM_LIMITED_SHAPE),
+        ("heading", heading, shape_tol, GTSAM_LIMITED_SHAPE),
+        ("landmarks", lms, shape_tol, GTSAM_LIMITED_SHAPE),
+    ):
+        if value <= t:
+            checks.append(PoseGraphCheck(run.label, name, value, t, True))
+        else:
+            ok = limited and value <= ceiling
+            detail = "GTSAM-limited" if ok else ""
+            checks.append(PoseGraphCheck(run.label, name, value, t, ok, detail))
+    return checks
+
+
+def _deep_checks(
+    graph: PoseGraph,
+    run: PoseGraphEstimate,
+    reference: PoseGraphEstimate,
+    start: tuple[np.ndarray, np.ndarray],
+    marginals: int,
+    tol: Tolerances,
+    timings: dict[str, float],
+    blocks: dict[str, np.ndarray],
+    done: Sequence[PoseGraphCheck],
+) -> list[PoseGraphCheck]:
+    small = graph.layout.n_cols <= MARGINAL_MAX_COLS
+    """Per-iteration costs of a converging run, and the marginals of a sample (``done``: the
+    checks so far, for the optimality test)."""
+    out = []
+    if run.trace and reference.trace and np.isfinite(run.cost):
+        optimal = any(c.name == "optimality" and c.passed for c in done)
+        m = _timed(timings, "iterations", lambda: iteration_figure(run, reference, tol, optimal))
+        out.append(PoseGraphCheck(run.label, m.name, m.value, m.tolerance, m.passed, m.detail))
+    if marginals > 0 and not blocks and np.all(np.isfinite(run.poses)) and small:
+        found, sample = _timed(
+            timings, "marginals", lambda: marginal_figures(graph, run, start, marginals, tol)
+        )
+        blocks.update(sample)
+        out += [
+            PoseGraphCheck(run.label, m.name, m.value, m.tolerance, m.passed, m.detail)
+            for m in found
+        ]
+    return out
+
+
+def _loader_check(
+    graph: PoseGraph, tol: Tolerances
+) -> tuple[LoaderComparison, PoseGraphCheck] | None:
+    """GTSAM's own reading of the file against ours, where its loader reads the format."""
+    if loader_for(graph) is None or graph.path is None:
+        return None
+    loader = compare_with_gtsam_loader(graph)
+    worst = max(loader.max_error_difference.values(), default=0.0)
+    dropped = {k: v for k, v in loader.counts.items() if v[0] != v[1]}
+    detail = f"GTSAM's loader drops: {dropped}" if dropped else ""
+    check = PoseGraphCheck(
+        loader.loader,
+        "reader",
+        worst,
+        tol.linearization_rel,
+        worst <= tol.linearization_rel and set(dropped) <= {"landmark_xy"},
+        detail,
+    )
+    return loader, check
 
 
 def _diverging_step(estimate: PoseGraphEstimate) -> int | None:
@@ -240,3 +378,23 @@ def _divergence_note(run: PoseGraphEstimate, reference: PoseGraphEstimate) -> st
         f"{theirs.trial_cost:.9g}): the same step, and neither estimate is a solution; "
         "`slam-xcheck solve FILE --lm` runs Levenberg-Marquardt"
     )
+
+
+def pose_graph_diagnosis(c: PoseGraphComparison) -> str:
+    """`PoseGraphComparison.diagnosis`: the differing kinds and blocks first, as the course
+    model's diagnosis, then the solve."""
+    lin = c.linearization
+    if c.passed:
+        return "everything agrees" + (
+            " — every factor kind agrees at the start point" if lin is not None else ""
+        )
+    if lin is not None and not lin.passed:
+        bad = [k.summary() for k in lin.kinds if not k.passed]
+        good = [k.kind for k in lin.kinds if k.passed]
+        text = "; ".join(bad)
+        if good:
+            text += " — the " + ", ".join(k.replace("_", "-") for k in good) + " factors agree"
+        return text
+    failed = sorted({f"{x.name}" for x in c.checks if not x.passed})
+    where = "every factor agrees at the start point, so " if lin is not None else ""
+    return f"{where}the difference arises in the solve: {', '.join(failed)} disagree"

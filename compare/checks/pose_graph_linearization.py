@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse
 
+from native.pose_graph.factors import GTSAM_LOGMAP_SMALL
 from native.schema.pose_graph import PoseGraph
 
 from ..tolerances import Tolerances
@@ -461,7 +462,10 @@ def _kind_check(
         v = np.hypot(residual[:, 0], residual[:, 1])
         with np.errstate(divide="ignore"):
             bound = ROUNDING_FACTOR * np.finfo(float).eps * (1.0 + v) / a**3
-        noise = np.maximum(ROUNDING_FLOOR, bound)
+        # the cancellation is in GTSAM's closed form only, from its branch point up
+        noise = np.where(
+            a >= 0.999999 * GTSAM_LOGMAP_SMALL, np.maximum(ROUNDING_FLOOR, bound), ROUNDING_FLOOR
+        )
         limited &= explained | (worst <= noise)
     judged = np.where(limited, 0.0, worst)
     bad = np.flatnonzero(~(judged <= limit))

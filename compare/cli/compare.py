@@ -68,6 +68,7 @@ from compare.cli.pose_graph_solve import POSE_GRAPH_SUFFIXES
 from compare.cli.pose_graph_solve import numerical_failure as pose_graph_numerical_failure
 from compare.config import load_tolerances, parse_overrides
 from compare.faults import catalogue_table, fault_json_dict, get_fault
+from compare.faults.pose_graph import POSE_GRAPH_FAULTS, fault_verdict
 from compare.pipeline import (
     NUMERICAL_ERRORS,
     DatasetComparison,
@@ -251,7 +252,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{option} took the dataset {swallowed[0]!r} as one of its values; put the "
                 f"DATA files before {option} (or end its list with --)"
             )
-    if args.inject is not None:
+    if args.inject is not None and args.inject not in POSE_GRAPH_FAULTS:
         get_fault(args.inject)  # an unknown name is a UsageError listing the known ones
     if args.marginals < 0:
         raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
@@ -343,17 +344,22 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
     import numpy as np
 
     from compare.checks.pose_graph import compare_pose_graph
+    from compare.faults.pose_graph import faulty_side, get_pose_graph_fault
     from native import io
 
-    if args.report is not None or args.inject is not None:
-        raise UsageError("--report and --inject apply to .npz datasets only (not pose graphs)")
+    if args.report is not None:
+        raise UsageError("--report applies to .npz datasets only (not pose graphs, yet)")
+    fault = None if args.inject is None else get_pose_graph_fault(args.inject)
     tol = load_tolerances(overrides=parse_overrides(args.tol))
     comparisons = []
     for k, path in enumerate(args.data, 1):
         graph = io.read(path, args.format, ignore_tags=args.ignore_tags)
+        side = None if fault is None else faulty_side(fault, graph)  # refused before work
         _progress(f"[{k}/{len(args.data)}] {graph.name}: comparing ...")
         try:
-            comparison = compare_pose_graph(graph, tol, methods or ("cholmod",))
+            comparison = compare_pose_graph(
+                graph, tol, methods or ("cholmod",), native=side, marginals=min(args.marginals, 25)
+            )
         except np.linalg.LinAlgError as exc:
             raise pose_graph_numerical_failure(graph, exc) from None
         _progress(
@@ -362,6 +368,10 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
         )
         comparisons.append(comparison)
         print(comparison.table())
+        if fault is not None:
+            print(f"  {fault_verdict(fault, comparison)}")
+        if args.verbose:
+            print(comparison.timing_str())
         print()
     passed = all(c.passed for c in comparisons)
     n_bad = sum(not c.passed for c in comparisons)

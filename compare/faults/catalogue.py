@@ -148,4 +148,15 @@ def catalogue_table() -> str:
         )
         for f in FAULTS.values()
     ]
+    from .pose_graph import POSE_GRAPH_FAULTS  # the pose-graph part of the catalogue
+
+    rows += [
+        (
+            f.name,
+            "pose graphs",
+            ", ".join(f.factor_kinds),
+            f.mistake + (f" [shows only with {f.shows_when}]" if f.shows_when else ""),
+        )
+        for f in POSE_GRAPH_FAULTS.values()
+    ]
     return "\n".join(format_table(header, rows, indent=""))

@@ -1,0 +1,169 @@
+"""The deeper pose-graph checks of `compare.checks.pose_graph.compare_pose_graph`: the
+per-factor linearization at the start (`compare.checks.pose_graph_linearization`), the cost
+after every Gauss-Newton iteration, and the marginals of a sample of poses and landmarks.
+
+Marginals are compared at one point, native's estimate, on both sides (``native.pose_graph
+.marginals`` against ``gtsam.Marginals``): the estimates are judged by the other checks, and
+GTSAM's own estimate is GTSAM-limited up to 1e-4 m on w10000, which would blur the
+covariance math. Native's Jacobian takes GTSAM's ``LogmapDerivative`` formula here
+(``derivative='gtsam'``): the exact one differs by GTSAM's approximation, which the
+linearization check measures and labels; this check is of the covariance computation.
+
+Per-iteration costs: GTSAM's approximate ``LogmapDerivative`` changes its Gauss-Newton
+steps slightly (the solver converges to the same optimum), so a relative cost difference
+beyond ``iteration_cost_rel`` but within `GTSAM_LIMITED_ITERATION`, on a run whose estimate
+passed GTSAM's own optimality test, is labelled GTSAM-limited.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse
+
+from native.pose_graph.factors import Convention, Derivative, relative_pose
+from native.pose_graph.linearization import linearize, whiten
+from native.pose_graph.marginals import marginal_covariances
+from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
+from slam_gtsam.pose_graph import linearize_pose_graph, marginals_gtsam
+
+from ..tolerances import Tolerances
+from .iterations import compare_iterations
+from .marginals import block_relative_error, spaced_ids
+from .pose_graph_linearization import (
+    PoseGraphLinearizationCheck,
+    compare_pose_graph_linearization,
+    gtsam_side,
+    native_side,
+    table_information,
+)
+
+GTSAM_LIMITED_ITERATION = 1e-3
+"""Largest relative cost difference after an iteration accepted as GTSAM's approximate
+Jacobian (measured 8.8e-5 on w10000 after iteration 1, 3.6e-6 on manhattan-sesync); a fault
+changes the first iteration's cost by percent and more."""
+
+MARGINAL_POSES = 25
+"""Default sample of poses (and of landmarks) whose marginals are compared, evenly spaced,
+pose 0 included: a sample, not every pose (each is a few sparse solves per side)."""
+
+Linearize = Callable[
+    [np.ndarray, np.ndarray, Derivative], tuple[scipy.sparse.csr_array, np.ndarray]
+]
+"""``(poses, landmarks, derivative) -> (A, b)``: a side's whitened system at a point, the
+gauge held at the start (`native.pose_graph.linearization.linearize`'s rows and columns)."""
+
+
+@dataclass(frozen=True)
+class PoseGraphSide:
+    """The native side of a pose-graph comparison: native's own, or one with a fault
+    (`compare.faults.pose_graph.faulty_side`)."""
+
+    solve: Callable[[str, tuple[np.ndarray, np.ndarray]], PoseGraphEstimate]
+    """``(method, (poses, landmarks)) -> estimate``: Gauss-Newton from that start."""
+    linearize: Linearize
+    """The linearization the solve uses."""
+    information: dict[str, np.ndarray]
+    """Per kind, the information matrices it whitens with."""
+    fault: str | None = None
+    """The injected fault's name, None for native's own code."""
+
+
+def native_pose_graph_side(
+    graph: PoseGraph, start: tuple[np.ndarray, np.ndarray], convention: Convention = "gtsam"
+) -> PoseGraphSide:
+    """Native's own pipeline as a `PoseGraphSide` (gauge held at ``start``)."""
+
+    def run(method: str, initial: tuple[np.ndarray, np.ndarray]) -> PoseGraphEstimate:
+        config = PoseGraphSolverConfig(method=method, convention=convention)
+        return solve_pose_graph(graph, config, initial=initial)
+
+    def lin(
+        poses: np.ndarray, landmarks: np.ndarray, derivative: Derivative
+    ) -> tuple[scipy.sparse.csr_array, np.ndarray]:
+        return linearize(whiten(graph, start[0], convention, derivative), poses, landmarks)
+
+    return PoseGraphSide(run, lin, table_information(graph))
+
+
+def linearization_check(
+    graph: PoseGraph, side: PoseGraphSide, start: tuple[np.ndarray, np.ndarray], tol: Tolerances
+) -> PoseGraphLinearizationCheck:
+    """``side``'s per-factor linearization at ``start`` against GTSAM's own."""
+    poses, landmarks = start
+    reference = gtsam_side(linearize_pose_graph(graph, poses, landmarks), graph)
+    sides = [
+        native_side(*side.linearize(poses, landmarks, d), graph, side.information)
+        for d in ("exact", "gtsam")
+    ]
+    rp = graph.relative_pose
+    residual = relative_pose(poses[rp.i], poses[rp.j], rp.z, jacobians=False)[0]
+    return compare_pose_graph_linearization(
+        sides[0], reference, tol, gtsam_formula=sides[1], residual=residual
+    )
+
+
+@dataclass(frozen=True)
+class Measured:
+    """One measured figure of a deeper check, for the comparison's table."""
+
+    name: str
+    value: float
+    tolerance: float
+    passed: bool
+    detail: str = ""
+
+
+def iteration_figure(
+    run: PoseGraphEstimate, reference: PoseGraphEstimate, tol: Tolerances, optimal: bool
+) -> Measured:
+    """The cost after every Gauss-Newton iteration both ran, same start (`compare_iterations`);
+    ``optimal``: the run passed GTSAM's optimality test (module docstring)."""
+    check = compare_iterations(run, reference, tol)  # type: ignore[arg-type]
+    worst = max(check.relative, default=0.0)
+    judged = len(check.relative) - 1
+    where = (
+        "all within tolerance"
+        if check.first_divergence is None
+        else f"parting at iteration {check.first_divergence}"
+    )
+    detail = f"{judged} iterations judged, {where}"
+    passed = check.passed
+    if not passed and optimal and worst <= GTSAM_LIMITED_ITERATION:
+        passed, detail = True, f"GTSAM-limited; {detail}"
+    return Measured("iterations", worst, tol.iteration_cost_rel, passed, detail)
+
+
+def marginal_figures(
+    graph: PoseGraph,
+    run: PoseGraphEstimate,
+    start: tuple[np.ndarray, np.ndarray],
+    count: int,
+    tol: Tolerances,
+) -> tuple[list[Measured], dict[str, np.ndarray]]:
+    """Marginals of ``count`` spaced poses and landmarks at ``run``'s estimate, native
+    against GTSAM; the blocks (for the report's ellipses) by side."""
+    pi = spaced_ids(graph.n_poses, count)
+    li = spaced_ids(graph.n_landmarks, count)
+    theirs = marginals_gtsam(graph, run.poses, run.landmarks, pi, li)
+    figures, blocks = [], {"pose_ids": pi, "landmark_ids": li}
+    blocks["gtsam_poses"], blocks["gtsam_landmarks"] = theirs
+    wg = whiten(graph, start[0], derivative="gtsam")
+    ours = marginal_covariances(wg, run.poses, run.landmarks, pi, li)
+    blocks["native_poses"], blocks["native_landmarks"] = ours
+    for kind, a, b in zip(("pose", "landmark"), ours, theirs, strict=True):
+        errors = block_relative_error(a, b)
+        if errors.size == 0:
+            continue
+        nan = np.isnan(errors)
+        k = int(np.flatnonzero(nan)[0]) if nan.any() else int(np.argmax(errors))
+        ids = pi if kind == "pose" else li
+        passed = bool(np.all(errors <= tol.marginal_rel))
+        detail = f"worst {kind} {int(ids[k])} of {ids.size} sampled"
+        figures.append(
+            Measured(f"{kind} marginals", float(errors[k]), tol.marginal_rel, passed, detail)
+        )
+    return figures, blocks

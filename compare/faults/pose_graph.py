@@ -1,0 +1,435 @@
+"""Pose-graph faults: typical mistakes of an SE(2) implementation, injected compare-side.
+
+Each fault is a small alternative to one step of native's pose-graph linearization, built
+from native's public building blocks (`native.pose_graph.se2`, `native.pose_graph.factors`);
+native's files are never touched. `faulty_linearize` with no fault is native's
+`native.pose_graph.linearization.linearize` (tested); `solve_with_fault` runs Gauss-Newton
+on the faulty linearization with native's linear solvers (`native.solvers.registry.solve`)
+and its stopping rules. GTSAM is never modified: it is the reference.
+
+The catalogue (`POSE_GRAPH_FAULTS`), with the factor kind and the check meant to name it::
+
+    between_transposed   relative_pose   h = R_i (t_j - t_i) instead of R_iᵀ (t_j - t_i)
+    heading_unwrapped    relative_pose   θ_j - θ_i - z_θ not wrapped to [-π, π)
+    jr_inverse_dropped   relative_pose   ∂e/∂ξ = I instead of J_r⁻¹(e) (heading coupling lost)
+    landmark_xy_sign     landmark_xy     ∂e_x/∂x_i = +1 instead of -1
+    information_order    relative_pose   Ω's upper triangle (g2o order) read in TORO's order
+    gauge_wrong_pose     prior           the gauge prior holds pose 1, not pose 0
+
+Every one is caught by the per-factor linearization check at the start point
+(`compare.checks.pose_graph_linearization`), which names the kind and the block.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse
+
+from native.pose_graph import factors, se2
+from native.pose_graph.initialization import initial_values
+from native.pose_graph.linearization import sqrt_information
+from native.schema.pose_graph import PoseGraph, PoseGraphError, PoseGraphEstimate
+from native.schema.results import IterationRecord
+from native.solvers.registry import solve
+
+from ..checks.pose_graph_depth import PoseGraphSide
+from ..errors import UsageError
+
+
+@dataclass(frozen=True)
+class PoseGraphFault:
+    """One typical pose-graph implementation fault."""
+
+    name: str
+    """Catalogue name (``--inject NAME``)."""
+    title: str
+    """The mistake in a few words."""
+    mistake: str
+    """What the faulty code does."""
+    factor_kinds: tuple[str, ...]
+    """Factor kinds whose linearization the fault changes: the diagnosis must name these."""
+    block: str
+    """What the linearization check's diagnosis names for it (a column, the residual, Ω,
+    the structure)."""
+    shows_when: str = ""
+    """Condition on the data for the fault to change anything ("" when it always does)."""
+
+    models: tuple[str, ...] = ("pose_graph",)
+    """Where it applies: pose-graph files only."""
+
+    def applies_to(self, graph: PoseGraph) -> str:
+        """Empty when the fault can occur on ``graph``, else why not."""
+        if "landmark_xy" in self.factor_kinds and graph.landmark_xy.size == 0:
+            return "the graph has no landmark-xy factors"
+        if "relative_pose" in self.factor_kinds and graph.relative_pose.size == 0:
+            return "the graph has no relative-pose factors"
+        if "prior" in self.factor_kinds and (graph.gauge != "prior" or graph.n_poses < 2):
+            return "the graph's gauge is not a prior (fixed first pose)"
+        return ""
+
+
+POSE_GRAPH_FAULTS: dict[str, PoseGraphFault] = {
+    f.name: f
+    for f in (
+        PoseGraphFault(
+            "between_transposed",
+            "transposed rotation in between",
+            "computes pose j in the frame of pose i as R_i (t_j - t_i) instead of R_iᵀ (t_j - t_i)",
+            ("relative_pose",),
+            "residual and Jacobian",
+        ),
+        PoseGraphFault(
+            "heading_unwrapped",
+            "heading residual not wrapped",
+            "uses θ_j - θ_i - z_θ as is: a pair of headings on both sides of ±π reads as an "
+            "error of almost 2π",
+            ("relative_pose",),
+            "residual e_θ",
+            shows_when="a heading difference across ±π at the start",
+        ),
+        PoseGraphFault(
+            "jr_inverse_dropped",
+            "relative-pose Jacobian without J_r⁻¹",
+            "takes the derivative of logmap as the identity: ∂e/∂ξ_j = I and ∂e/∂ξ_i = "
+            "-Ad(h⁻¹), dropping the heading coupling of J_r⁻¹(e)",
+            ("relative_pose",),
+            "∂e/∂θ",
+        ),
+        PoseGraphFault(
+            "landmark_xy_sign",
+            "sign error in the landmark-xy Jacobian",
+            "∂e_x/∂x_i of the landmark-in-robot-frame factor written +1 instead of -1",
+            ("landmark_xy",),
+            "∂e/∂x_i",
+        ),
+        PoseGraphFault(
+            "information_order",
+            "information entries in TORO order",
+            "reads the relative-pose information's upper triangle, stored in g2o's order "
+            "(xx xy xθ yy yθ θθ), in TORO's (xx xy yy θθ xθ yθ); where that is not positive "
+            "definite the whitening is undefined (NaN)",
+            ("relative_pose",),
+            "Ω",
+        ),
+        PoseGraphFault(
+            "gauge_wrong_pose",
+            "gauge prior on the wrong pose",
+            "holds pose 1 at its start instead of pose 0 (an id/index off-by-one)",
+            ("prior",),
+            "structure",
+        ),
+    )
+}
+"""The pose-graph catalogue, in display order."""
+
+G2O_ORDER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+"""Entries of g2o's ``I11 I12 I13 I22 I23 I33``."""
+TORO_ORDER = ((0, 0), (0, 1), (1, 1), (2, 2), (0, 2), (1, 2))
+"""Entries of TORO's ``inf_ff inf_fs inf_ss inf_rr inf_fr inf_sr``."""
+
+
+def get_pose_graph_fault(name: str) -> PoseGraphFault:
+    """The entry ``name``; `compare.faults.UnknownFault` otherwise."""
+    from .catalogue import UnknownFault
+
+    try:
+        return POSE_GRAPH_FAULTS[name]
+    except KeyError:
+        raise UnknownFault(
+            f"unknown pose-graph fault {name!r}; choose one of {', '.join(POSE_GRAPH_FAULTS)}"
+        ) from None
+
+
+def misread_information(information: np.ndarray) -> np.ndarray:
+    """Informations (k, 3, 3) written in g2o's order and read back in TORO's."""
+    flat = np.stack([information[:, r, c] for r, c in G2O_ORDER], axis=1)
+    out = np.empty_like(information)
+    for n, (r, c) in enumerate(TORO_ORDER):
+        out[:, r, c] = out[:, c, r] = flat[:, n]
+    return out
+
+
+def faulty_information(fault: PoseGraphFault | None, graph: PoseGraph) -> dict[str, np.ndarray]:
+    """Per kind, the information matrices the (faulty) code whitens with."""
+    rp = graph.relative_pose.information
+    if fault is not None and fault.name == "information_order":
+        rp = misread_information(rp)
+    out = {
+        "relative_pose": rp,
+        "landmark_xy": graph.landmark_xy.information,
+        "bearing_range": graph.bearing_range.information,
+    }
+    if graph.gauge == "prior" and graph.n_poses:
+        out["prior"] = np.eye(3)[None] / graph.prior_sigma**2
+    return out
+
+
+def _relative_pose(
+    name: str | None,
+    pose_i: np.ndarray,
+    pose_j: np.ndarray,
+    z: np.ndarray,
+    derivative: factors.Derivative,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Relative-pose residual and Jacobians with fault ``name`` (None: native's own)."""
+    if name not in ("between_transposed", "heading_unwrapped", "jr_inverse_dropped"):
+        e, Ji, Jj = factors.relative_pose(pose_i, pose_j, z, derivative=derivative)
+        assert Ji is not None
+        assert Jj is not None
+        return e, Ji, Jj
+    hx = se2.between(pose_i, pose_j)
+    if name == "between_transposed":
+        hx[:, :2] = se2.transform_from(
+            np.column_stack([0 * pose_i[:, :2], pose_i[:, 2]]), pose_j[:, :2] - pose_i[:, :2]
+        )
+    error = se2.between(z, hx)
+    e = se2.logmap(error)
+    if name == "heading_unwrapped":
+        w = pose_j[:, 2] - pose_i[:, 2] - z[:, 2]
+        outside = (w < -math.pi) | (w >= math.pi)
+        e[outside] = _logmap_unwrapped(error[outside, :2], w[outside])
+        hx[:, 2] = pose_j[:, 2] - pose_i[:, 2]
+    if name == "jr_inverse_dropped":
+        M = np.broadcast_to(np.eye(3), (e.shape[0], 3, 3))
+    elif derivative == "gtsam":
+        M = factors.gtsam_logmap_derivative(e)
+    else:
+        M = se2.right_jacobian_inverse(e)
+    return e, -M @ se2.adjoint(se2.inverse(hx)), np.array(M)
+
+
+def _logmap_unwrapped(t: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``logmap`` of poses ``(t, w)`` keeping the angle ``w`` as is (|w| >= π here)."""
+    a, b = np.sin(w) / w, (1.0 - np.cos(w)) / w
+    det = a * a + b * b
+    v = np.column_stack([a * t[:, 0] + b * t[:, 1], -b * t[:, 0] + a * t[:, 1]]) / det[:, None]
+    return np.column_stack([v, w])
+
+
+def faulty_blocks(
+    fault: PoseGraphFault | None,
+    graph: PoseGraph,
+    poses: np.ndarray,
+    landmarks: np.ndarray,
+    poses0: np.ndarray,
+    derivative: factors.Derivative = "exact",
+) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per kind in row order: ``(kind, e (k, d), J (k, d, w), first col, second col,
+    information (k, d, d))`` of the (faulty) code, columns in layout order."""
+    name = None if fault is None else fault.name
+    layout = graph.layout
+    info = faulty_information(fault, graph)
+    out = []
+    if graph.gauge == "prior" and graph.n_poses:
+        held = 1 if name == "gauge_wrong_pose" else 0
+        e, J = factors.pose_prior(poses[held], poses0[held])
+        col = layout.pose_columns(np.array([held]))
+        out.append(("prior", e[None], J[None], col, np.array([-1]), info["prior"]))
+    rp = graph.relative_pose
+    e, Ji, Jj = _relative_pose(name, poses[rp.i], poses[rp.j], rp.z, derivative)
+    J = np.concatenate([Ji, Jj], axis=2)
+    first, second = layout.pose_columns(rp.i), layout.pose_columns(rp.j)
+    out.append(("relative_pose", e, J, first, second, info["relative_pose"]))
+    for kind, table, fn in (
+        ("landmark_xy", graph.landmark_xy, factors.landmark_xy),
+        ("bearing_range", graph.bearing_range, factors.bearing_range),
+    ):
+        e, Jp, Jl = fn(poses[table.i], landmarks[table.j], table.z)
+        assert Jp is not None
+        assert Jl is not None
+        if kind == "landmark_xy" and name == "landmark_xy_sign":
+            Jp = Jp.copy()
+            Jp[:, 0, 0] = -Jp[:, 0, 0]
+        J = np.concatenate([Jp, Jl], axis=2)
+        first, second = layout.pose_columns(table.i), layout.landmark_columns(table.j)
+        out.append((kind, e, J, first, second, info[kind]))
+    return out
+
+
+def _whitening(information: np.ndarray) -> np.ndarray:
+    """Upper ``R`` (k, d, d) with ``RᵀR = Ω``; NaN blocks where Ω is not positive definite."""
+    try:
+        return sqrt_information(_Table(information))  # type: ignore[arg-type]
+    except PoseGraphError:  # some block is not positive definite: one by one
+        out = np.full(information.shape, np.nan)
+        for k, omega in enumerate(information):
+            try:
+                out[k] = np.linalg.cholesky(omega).T
+            except np.linalg.LinAlgError:
+                continue
+        return out
+
+
+@dataclass(frozen=True)
+class _Table:
+    """Just the information of a factor table (what `sqrt_information` reads)."""
+
+    information: np.ndarray
+
+
+def faulty_linearize(
+    fault: PoseGraphFault | None,
+    graph: PoseGraph,
+    poses: np.ndarray,
+    landmarks: np.ndarray,
+    poses0: np.ndarray,
+    derivative: factors.Derivative = "exact",
+) -> tuple[scipy.sparse.csr_array, np.ndarray]:
+    """Whitened ``A (n_rows, n_cols)``, ``b (n_rows,)`` of the (faulty) code at ``(poses,
+    landmarks)``, rows and columns as `native.pose_graph.linearization.linearize` (pose
+    0's columns left out with a fixed gauge); the gauge prior holds ``poses0``."""
+    rows, cols, vals, rhs = [], [], [], []
+    row0 = 0
+    for _, e, J, first, second, info in faulty_blocks(
+        fault, graph, poses, landmarks, poses0, derivative
+    ):
+        k, d = e.shape
+        w = J.shape[2]
+        R = _whitening(info)
+        R = np.broadcast_to(R, (k, d, d))
+        A_k = R @ J
+        local = np.concatenate(
+            [first[:, None] + np.arange(3), second[:, None] + np.arange(w - 3)], axis=1
+        )
+        r = row0 + d * np.arange(k)[:, None, None] + np.arange(d)[None, :, None]
+        rows.append(np.broadcast_to(r, (k, d, w)).ravel())
+        cols.append(np.broadcast_to(local[:, None, :], (k, d, w)).ravel())
+        vals.append(A_k.ravel())
+        rhs.append(-np.einsum("kij,kj->ki", R, e).ravel())
+        row0 += k * d
+    row, col, val = (np.concatenate(x) for x in (rows, cols, vals))
+    shift = 3 if graph.gauge == "fixed" and graph.n_poses else 0
+    keep = (col >= shift) & (val != 0.0)
+    A = scipy.sparse.coo_array(
+        (val[keep], (row[keep], col[keep] - shift)), shape=(row0, graph.layout.n_cols - shift)
+    ).tocsr()
+    return A, np.concatenate(rhs)
+
+
+def solve_with_fault(
+    fault: PoseGraphFault | None,
+    graph: PoseGraph,
+    method: str,
+    initial: tuple[np.ndarray, np.ndarray],
+    *,
+    max_iterations: int = 100,
+    cost_tolerance: float = 1e-13,
+) -> PoseGraphEstimate:
+    """Gauss-Newton on the (faulty) linearization from ``initial``, native's stopping rules
+    (`native.pose_graph.solver.PoseGraphSolverConfig`'s defaults): a step that raises the
+    cost ends the run at the previous iterate. A faulty system that cannot be solved (NaN
+    whitening, a singular matrix) ends the run with NaN estimate and cost."""
+    poses0 = np.array(initial[0], dtype=float)
+    poses, landmarks = poses0.copy(), np.array(initial[1], dtype=float)
+    label = "gn/" + method + ("" if fault is None else f"[{fault.name}]")
+    A, b = faulty_linearize(fault, graph, poses, landmarks, poses0)
+    initial_cost = current = float(b @ b)
+    trace: list[IterationRecord] = []
+    converged, notes = False, [] if fault is None else [f"fault injected: {fault.title}"]
+    shift = 3 if graph.gauge == "fixed" and graph.n_poses else 0
+    try:
+        while len(trace) < max_iterations:
+            if not np.all(np.isfinite(A.data)) or not np.all(np.isfinite(b)):
+                raise FloatingPointError("the whitened system has NaN entries")
+            delta = np.concatenate([np.zeros(shift), solve(A, b, method).x])
+            d_poses, d_landmarks = graph.layout.split(delta)
+            trial = se2.retract(poses, d_poses), landmarks + d_landmarks
+            A_t, b_t = faulty_linearize(fault, graph, *trial, poses0)
+            cost = float(b_t @ b_t)
+            accepted = current - cost >= -cost_tolerance * current
+            trace.append(
+                IterationRecord(
+                    len(trace) + 1,
+                    current,
+                    cost if accepted else current,
+                    float(np.linalg.norm(delta)),
+                    bool(accepted),
+                    trial_cost=cost,
+                )
+            )
+            if not accepted:
+                notes.append(f"Gauss-Newton step {len(trace)} raised the cost")
+                break
+            change, (poses, landmarks), (A, b) = current - cost, trial, (A_t, b_t)
+            previous, current = current, cost
+            if abs(change) <= cost_tolerance * previous:
+                converged = True
+                break
+    except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+        return _failed(graph, label, initial_cost, exc)
+    return PoseGraphEstimate(
+        "native",
+        label,
+        poses,
+        landmarks,
+        current,
+        initial_cost,
+        len(trace),
+        converged,
+        tuple(trace),
+        notes=tuple(notes),
+    )
+
+
+def _failed(graph: PoseGraph, label: str, initial_cost: float, exc: BaseException) -> Any:
+    """A NaN estimate standing for a faulty run that raised ``exc``."""
+    message = " ".join(str(exc).split()) or type(exc).__name__
+    return PoseGraphEstimate(
+        "native",
+        label,
+        np.full((graph.n_poses, 3), np.nan),
+        np.full((graph.n_landmarks, 2), np.nan),
+        float("nan"),
+        initial_cost,
+        0,
+        False,
+        notes=(f"failed: {type(exc).__name__}: {message}",),
+    )
+
+
+def check_applies(fault: PoseGraphFault, graph: PoseGraph) -> None:
+    """Raise `UsageError` naming why ``fault`` cannot occur on ``graph``, if it cannot."""
+    why = fault.applies_to(graph)
+    if why:
+        raise UsageError(f"fault {fault.name} does not apply to {graph.name}: {why}")
+
+
+def faulty_side(fault: PoseGraphFault, graph: PoseGraph) -> PoseGraphSide:
+    """The native side with ``fault`` injected, for `compare.checks.pose_graph.compare_pose_graph`.
+
+    Raises
+    ------
+    UsageError
+        The fault cannot occur on ``graph`` (no factors of its kind, a fixed gauge).
+    """
+    check_applies(fault, graph)
+    poses0 = initial_values(graph)[0]
+
+    def run(method: str, initial: tuple[np.ndarray, np.ndarray]) -> PoseGraphEstimate:
+        return solve_with_fault(fault, graph, method, initial)
+
+    def lin(
+        poses: np.ndarray, landmarks: np.ndarray, derivative: factors.Derivative
+    ) -> tuple[scipy.sparse.csr_array, np.ndarray]:
+        return faulty_linearize(fault, graph, poses, landmarks, poses0, derivative)
+
+    return PoseGraphSide(run, lin, faulty_information(fault, graph), fault.name)
+
+
+def fault_verdict(fault: PoseGraphFault, comparison: Any) -> str:
+    """One line: whether the checks caught ``fault`` and the linearization named its kinds."""
+    lin = comparison.linearization
+    named = () if lin is None else lin.differing
+    if comparison.passed:
+        status = "NO EFFECT (every check passes)"
+    elif set(named) == set(fault.factor_kinds):
+        status = "DETECTED"
+    else:
+        status = f"MISDIAGNOSED (named {', '.join(named) or 'no factor kind'})"
+    kinds = ", ".join(k.replace("_", "-") for k in fault.factor_kinds)
+    expected = f"[expected: {kinds} factors, {fault.block}]"
+    return f"fault {fault.name} on {comparison.graph.name}: {status} {expected}"

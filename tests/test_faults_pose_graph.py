@@ -1,0 +1,113 @@
+"""Pose-graph faults: each is caught by the per-factor linearization check and named by kind
+and block; without a fault the harness is native's own linearization; the deeper checks
+(linearization, iterations, marginals) agree on the public files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers import assert_one_line_error, run_cli
+from pose_graph_helpers import random_pose_graph
+from public_data import data_path
+
+from compare.checks.pose_graph import compare_pose_graph
+from compare.faults.pose_graph import (
+    POSE_GRAPH_FAULTS,
+    fault_verdict,
+    faulty_linearize,
+    faulty_side,
+    misread_information,
+    solve_with_fault,
+)
+from compare.tolerances import Tolerances
+from native import io
+from native.pose_graph.initialization import initial_values
+from native.pose_graph.linearization import linearize, whiten
+from native.pose_graph.solver import solve_pose_graph
+
+EXPECTED_BLOCK = {
+    "between_transposed": "∂e/∂θ_i",
+    "heading_unwrapped": "residual",
+    "jr_inverse_dropped": "∂e/∂θ_i",
+    "landmark_xy_sign": "∂e/∂x_i",
+    "information_order": "Ω",
+    "gauge_wrong_pose": "structure",
+}
+
+
+def test_fault_harness_without_fault_is_native_linearize() -> None:
+    graph, _, _ = random_pose_graph(np.random.default_rng(3))
+    poses, landmarks = initial_values(graph)
+    A, b = linearize(whiten(graph, poses), poses, landmarks)
+    A_h, b_h = faulty_linearize(None, graph, poses, landmarks, poses)
+    np.testing.assert_allclose(A_h.toarray(), A.toarray(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b_h, b, rtol=0, atol=1e-12)
+    ours = solve_with_fault(None, graph, "cholmod", (poses, landmarks))
+    native = solve_pose_graph(graph, initial=(poses, landmarks))
+    np.testing.assert_allclose(ours.cost, native.cost, rtol=1e-12)
+
+
+def test_misread_information_reads_toro_positions() -> None:
+    omega = np.array([[[1.0, 2.0, 3.0], [2.0, 4.0, 5.0], [3.0, 5.0, 6.0]]])
+    out = misread_information(omega)[0]
+    # g2o's list (1 2 3 4 5 6) read as TORO's xx xy yy θθ xθ yθ
+    np.testing.assert_array_equal(out, [[1.0, 2.0, 5.0], [2.0, 3.0, 6.0], [5.0, 6.0, 4.0]])
+
+
+@pytest.mark.parametrize("name", list(POSE_GRAPH_FAULTS))
+@pytest.mark.parametrize("file", ["simulation-pose-landmark.g2o", "intel-freiburg.g2o"])
+def test_pose_graph_fault_caught_and_named(name: str, file: str) -> None:
+    graph = io.read(data_path(file))
+    fault = POSE_GRAPH_FAULTS[name]
+    if fault.applies_to(graph):
+        pytest.skip(fault.applies_to(graph))
+    result = compare_pose_graph(graph, Tolerances(), native=faulty_side(fault, graph), marginals=0)
+    verdict = fault_verdict(fault, result)
+    print(result.table())
+    assert not result.passed
+    assert result.linearization is not None
+    assert set(result.linearization.differing) == set(fault.factor_kinds), verdict
+    assert "DETECTED" in verdict
+    kinds = [k for k in result.linearization.kinds if not k.passed]
+    assert any(EXPECTED_BLOCK[name] in b for k in kinds for b in k.blocks), kinds[0].summary()
+    assert result.diagnosis.startswith(kinds[0].summary())
+
+
+def test_landmark_fault_on_a_graph_without_landmarks_is_refused() -> None:
+    graph = io.read(data_path("intel-sesync.g2o"))
+    assert POSE_GRAPH_FAULTS["landmark_xy_sign"].applies_to(graph)
+
+
+@pytest.mark.parametrize(
+    "file", ["simulation-pose-landmark.g2o", "intel-sesync.g2o", "example.graph"]
+)
+def test_agreement_pose_graph_deeper_checks(file: str) -> None:
+    fmt = "gtsam" if file.endswith(".graph") else None
+    graph = io.read(data_path(file), fmt)
+    result = compare_pose_graph(graph, Tolerances())
+    print(result.table())
+    print(result.timing_str())
+    names = {c.name for c in result.checks}
+    assert {"iterations", "pose marginals", "relative-pose"} <= names
+    assert result.passed, result.table()
+    assert {"linearization", "marginals", "iterations", "gtsam", "native"} <= set(result.timings)
+
+
+def test_cli_inject_pose_graph_fault(capsys: pytest.CaptureFixture[str]) -> None:
+    path = data_path("simulation-pose-landmark.g2o")
+    code, out, err = run_cli(capsys, "compare", path, "--inject", "landmark_xy_sign", "-v")
+    assert code == 1, out + err
+    assert "fault landmark_xy_sign on simulation-pose-landmark: DETECTED" in out
+    assert "landmark-xy factors: ∂e/∂x_i differs" in out
+    assert "time: gtsam" in out
+    code, _, err = run_cli(
+        capsys, "compare", data_path("intel-sesync.g2o"), "--inject", "landmark_xy_sign"
+    )
+    assert_one_line_error(code, err, "no landmark-xy factors")
+
+
+def test_cli_list_faults_has_the_pose_graph_faults(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run_cli(capsys, "compare", "--list-faults")
+    assert code == 0
+    for name in POSE_GRAPH_FAULTS:
+        assert name in out
