@@ -18,6 +18,8 @@ import numpy as np
 import pytest
 from public_data import GTSAM_EXAMPLES, PUBLIC_FILES, data_path, spec
 
+from compare.checks.pose_graph import compare_pose_graph
+from compare.tolerances import Tolerances
 from native import io
 from native.pose_graph import se2
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
@@ -251,3 +253,18 @@ def test_agreement_marginals(name: str) -> None:
             worst = max(worst, float(np.abs(x - y).max() / np.abs(y).max()))
     print(f"{name}: marginals, max relative block difference {worst:.2e}")
     assert worst <= 1e-6
+
+
+@pytest.mark.parametrize(
+    "file", ["simulation-pose-landmark.g2o", "intel-sesync.g2o", "example.graph"]
+)
+def test_agreement_pose_graph_deeper_checks(file: str) -> None:
+    fmt = "gtsam" if file.endswith(".graph") else None
+    graph = io.read(data_path(file), fmt)
+    result = compare_pose_graph(graph, Tolerances())
+    print(result.table())
+    print(result.timing_str())
+    names = {c.name for c in result.checks}
+    assert {"iterations", "pose marginals", "relative-pose"} <= names
+    assert result.passed, result.table()
+    assert {"linearization", "marginals", "iterations", "gtsam", "native"} <= set(result.timings)

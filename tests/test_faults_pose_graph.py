@@ -1,6 +1,6 @@
 """Pose-graph faults: each is caught by the per-factor linearization check and named by kind
-and block; without a fault the harness is native's own linearization; the deeper checks
-(linearization, iterations, marginals) agree on the public files."""
+and block; without a fault the harness is native's own linearization (the deeper checks'
+agreement is in tests/test_agreement_pose_graph.py)."""
 
 from __future__ import annotations
 
@@ -76,21 +76,6 @@ def test_pose_graph_fault_caught_and_named(name: str, file: str) -> None:
 def test_landmark_fault_on_a_graph_without_landmarks_is_refused() -> None:
     graph = io.read(data_path("intel-sesync.g2o"))
     assert POSE_GRAPH_FAULTS["landmark_xy_sign"].applies_to(graph)
-
-
-@pytest.mark.parametrize(
-    "file", ["simulation-pose-landmark.g2o", "intel-sesync.g2o", "example.graph"]
-)
-def test_agreement_pose_graph_deeper_checks(file: str) -> None:
-    fmt = "gtsam" if file.endswith(".graph") else None
-    graph = io.read(data_path(file), fmt)
-    result = compare_pose_graph(graph, Tolerances())
-    print(result.table())
-    print(result.timing_str())
-    names = {c.name for c in result.checks}
-    assert {"iterations", "pose marginals", "relative-pose"} <= names
-    assert result.passed, result.table()
-    assert {"linearization", "marginals", "iterations", "gtsam", "native"} <= set(result.timings)
 
 
 def test_cli_inject_pose_graph_fault(capsys: pytest.CaptureFixture[str]) -> None:

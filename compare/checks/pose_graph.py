@@ -17,6 +17,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -204,7 +205,7 @@ def compare_pose_graph(
     runs, checks, notes = [], [], [*graph.notes, *notes_first]
     blocks: dict[str, np.ndarray] = {}
     for method in methods:
-        run = _timed(timings, "native", lambda m=method: side.solve(m, start))
+        run = _timed(timings, "native", partial(side.solve, method, start))
         runs.append(run)
         step = _diverging_step(run)
         if step is not None and step == _diverging_step(reference):

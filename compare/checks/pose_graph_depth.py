@@ -95,9 +95,10 @@ def linearization_check(
     """``side``'s per-factor linearization at ``start`` against GTSAM's own."""
     poses, landmarks = start
     reference = gtsam_side(linearize_pose_graph(graph, poses, landmarks), graph)
+    derivatives: tuple[Derivative, ...] = ("exact", "gtsam")
     sides = [
         native_side(*side.linearize(poses, landmarks, d), graph, side.information)
-        for d in ("exact", "gtsam")
+        for d in derivatives
     ]
     rp = graph.relative_pose
     residual = relative_pose(poses[rp.i], poses[rp.j], rp.z, jacobians=False)[0]

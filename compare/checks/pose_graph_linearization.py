@@ -29,7 +29,6 @@ it fails that test. The table says how many factors are GTSAM-limited.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -525,7 +524,7 @@ def _where(
     """Where factor ``f`` differs (block names) and both sides' numbers, from its
     unwhitened residual and Jacobian (each side's whitening undone with its own Ω)."""
     kind = seg_b.kind
-    fmt: dict[str, Callable[..., str]] = {"float_kind": lambda v: f"{v:.6g}"}
+    fmt: Any = {"float_kind": lambda v: f"{v:.6g}"}
     A_a, b_a, stray = gather(a.rows, a.cols, a.vals, a.b, seg_a)
     A_b, b_b, _ = gather(b.rows, b.cols, b.vals, b.b, seg_b)
     if stray[f] > 0 or e.stray[f] > 0:

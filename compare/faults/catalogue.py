@@ -139,7 +139,7 @@ def get_fault(name: str) -> Fault:
 def catalogue_table() -> str:
     """The catalogue as a plain-text table (``slam-xcheck compare --list-faults``)."""
     header = ("fault", "models", "factor types", "mistake")
-    rows = [
+    rows: list[tuple[str, str, str, str]] = [
         (
             f.name,
             ", ".join(f.models),
