@@ -268,3 +268,26 @@ def test_agreement_pose_graph_deeper_checks(file: str) -> None:
     assert {"iterations", "pose marginals", "relative-pose"} <= names
     assert result.passed, result.table()
     assert {"linearization", "marginals", "iterations", "gtsam", "native"} <= set(result.timings)
+
+
+@pytest.mark.parametrize("gauge", ["prior", "fixed"])
+def test_agreement_compare_marginals_are_native_pose_graph_marginals(gauge: str) -> None:
+    """compare's CHOLMOD path (`native_marginals`) computes what
+    `native.pose_graph.marginals.marginal_covariances` (SuperLU) does."""
+    from pose_graph_helpers import random_pose_graph
+
+    from compare.checks.pose_graph_depth import native_marginals
+    from native.pose_graph.linearization import whiten
+    from native.pose_graph.marginals import marginal_covariances
+
+    graph, _, _ = random_pose_graph(np.random.default_rng(5), gauge=gauge)  # type: ignore[arg-type]
+    poses, landmarks = graph.poses, graph.landmarks
+    assert poses is not None
+    assert landmarks is not None
+    wg = whiten(graph, poses)
+    pick, lms = np.array([0, 3, 11]), np.array([0, 4])
+    ours = native_marginals(wg, poses, landmarks, pick, lms)
+    theirs = marginal_covariances(wg, poses, landmarks, pick, lms)
+    for a, b in zip(ours, theirs, strict=True):
+        print(f"{gauge}: max |CHOLMOD - SuperLU| {np.abs(a - b).max():.2e}")
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)

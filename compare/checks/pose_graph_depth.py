@@ -2,10 +2,10 @@
 per-factor linearization at the start (`compare.checks.pose_graph_linearization`), the cost
 after every Gauss-Newton iteration, and the marginals of a sample of poses and landmarks.
 
-Marginals are compared at one point, native's estimate, on both sides (``native.pose_graph
-.marginals`` against ``gtsam.Marginals``): the estimates are judged by the other checks, and
-GTSAM's own estimate is GTSAM-limited up to 1e-4 m on w10000, which would blur the
-covariance math. Native's Jacobian takes GTSAM's ``LogmapDerivative`` formula here
+Marginals are compared at one point, native's estimate, on both sides (native's
+``(AᵀA)⁻¹`` blocks, `native_marginals`, against ``gtsam.Marginals``): the estimates are
+judged by the other checks, and GTSAM's own estimate is GTSAM-limited up to 1e-4 m on
+w10000, which would blur the covariance math. Native's Jacobian takes GTSAM's ``LogmapDerivative`` formula here
 (``derivative='gtsam'``): the exact one differs by GTSAM's approximation, which the
 linearization check measures and labels; this check is of the covariance computation.
 
@@ -17,6 +17,7 @@ passed GTSAM's own optimality test, is labelled GTSAM-limited.
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -24,7 +25,7 @@ import numpy as np
 import scipy.sparse
 
 from native.pose_graph.factors import Convention, Derivative, relative_pose
-from native.pose_graph.linearization import linearize, whiten
+from native.pose_graph.linearization import WhitenedGraph, linearize, whiten
 from native.pose_graph.marginals import marginal_covariances
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
@@ -138,6 +139,53 @@ def iteration_figure(
     return Measured("iterations", worst, tol.iteration_cost_rel, passed, detail)
 
 
+def native_marginals(
+    wg: WhitenedGraph,
+    poses: np.ndarray,
+    landmarks: np.ndarray,
+    pose_ids: np.ndarray,
+    landmark_ids: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Native's marginal covariances (p, 3, 3), (q, 2, 2) of the chosen variables at
+    ``(poses, landmarks)``: the diagonal blocks of ``(AᵀA)⁻¹`` of native's whitened ``A``
+    (`native.pose_graph.linearization.linearize`), as `native.pose_graph.marginals`
+    computes them, but factorized by CHOLMOD (simplicial LDLᵀ, AMD) where scikit-sparse is
+    installed: `marginal_covariances`' SuperLU takes 1.4 s on manhattan-sesync against
+    0.01 s (tests/test_agreement_pose_graph.py holds the two equal). Without CHOLMOD,
+    `marginal_covariances` itself.
+    """
+    try:
+        cholmod = importlib.import_module("sksparse.cholmod")
+    except (ImportError, OSError):
+        return marginal_covariances(wg, poses, landmarks, pose_ids, landmark_ids)
+    layout = wg.graph.layout
+    A, _ = linearize(wg, poses, landmarks)
+    factor = cholmod.cholesky(
+        scipy.sparse.csc_array(A.T @ A), mode="simplicial", ordering_method="amd"
+    )
+    shift = layout.n_cols - wg.n_cols  # 3 with a fixed gauge: pose 0 is no column
+    firsts = [(c, 3) for c in layout.pose_columns(pose_ids)]
+    firsts += [(c, 2) for c in layout.landmark_columns(landmark_ids)]
+    cols = [c - shift + k for c, w in firsts for k in range(w)]
+    valid = [c for c in cols if c >= 0]
+    rhs = np.zeros((wg.n_cols, len(valid)), order="F")
+    rhs[valid, np.arange(len(valid))] = 1.0
+    X = np.asarray(factor(rhs)) if valid else rhs
+    where = {c: n for n, c in enumerate(valid)}
+    out = []
+    for c, w in firsts:
+        idx = [c - shift + k for k in range(w)]
+        block = np.zeros((w, w))
+        if idx[0] >= 0:
+            block = X[np.ix_(idx, [where[i] for i in idx])]
+        out.append(0.5 * (block + block.T))
+    p = len(pose_ids)
+    return (
+        np.array(out[:p]).reshape(p, 3, 3),
+        np.array(out[p:]).reshape(len(landmark_ids), 2, 2),
+    )
+
+
 def marginal_figures(
     graph: PoseGraph,
     run: PoseGraphEstimate,
@@ -153,7 +201,7 @@ def marginal_figures(
     figures, blocks = [], {"pose_ids": pi, "landmark_ids": li}
     blocks["gtsam_poses"], blocks["gtsam_landmarks"] = theirs
     wg = whiten(graph, start[0], derivative="gtsam")
-    ours = marginal_covariances(wg, run.poses, run.landmarks, pi, li)
+    ours = native_marginals(wg, run.poses, run.landmarks, pi, li)
     blocks["native_poses"], blocks["native_landmarks"] = ours
     for kind, a, b in zip(("pose", "landmark"), ours, theirs, strict=True):
         errors = block_relative_error(a, b)
