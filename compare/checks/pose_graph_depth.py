@@ -5,9 +5,10 @@ after every Gauss-Newton iteration, and the marginals of a sample of poses and l
 Marginals are compared at one point, native's estimate, on both sides (native's
 ``(AᵀA)⁻¹`` blocks, `native_marginals`, against ``gtsam.Marginals``): the estimates are
 judged by the other checks, and GTSAM's own estimate is GTSAM-limited up to 1e-4 m on
-w10000, which would blur the covariance math. Native's Jacobian takes GTSAM's ``LogmapDerivative`` formula here
-(``derivative='gtsam'``): the exact one differs by GTSAM's approximation, which the
-linearization check measures and labels; this check is of the covariance computation.
+w10000, which would blur the covariance math. Native's Jacobian takes GTSAM's
+``LogmapDerivative`` formula here (``derivative='gtsam'``): the exact one differs by
+GTSAM's approximation, which the linearization check measures and labels; this check is of
+the covariance computation.
 
 Per-iteration costs: GTSAM's approximate ``LogmapDerivative`` changes its Gauss-Newton
 steps slightly (the solver converges to the same optimum), so a relative cost difference
