@@ -26,6 +26,7 @@ from typing import Any
 
 import gtsam
 import numpy as np
+import scipy.sparse
 
 from native.schema import IterationRecord, PoseGraph, PoseGraphError, PoseGraphEstimate
 
@@ -324,6 +325,28 @@ def linearize_pose_graph(
     b[rows[is_b]] = triplets[2][is_b]
     keep = ~is_b
     return rows[keep], cols[keep], triplets[2][keep], b
+
+
+def pose_graph_factor(
+    graph: PoseGraph, poses: np.ndarray, landmarks: np.ndarray, ordering: str = "colamd"
+) -> scipy.sparse.csr_array:
+    """GTSAM's triangular factor ``R`` of the graph linearized at ``(poses, landmarks)``,
+    eliminated (multifrontal Cholesky) with ``ordering`` (``colamd``, ``metis`` or
+    ``natural``): rows and columns in elimination order, 3 per pose, 2 per landmark
+    (`slam_gtsam.factor.triangular_factor`)."""
+    from types import SimpleNamespace
+
+    from .factor import triangular_factor
+
+    fg = build_graph(graph, np.asarray(poses, dtype=float))
+    linear = fg.linearize(to_values(graph, poses, landmarks))
+    order = _ordering(ordering, graph, fg)
+    bayes = linear.eliminateMultifrontal(order)
+    # triangular_factor reads only the variables' dimensions: 3 per pose as bearing-range
+    dims = SimpleNamespace(
+        model="bearing_range", n_poses=graph.n_poses, n_landmarks=graph.n_landmarks
+    )
+    return triangular_factor(dims, bayes, order)  # type: ignore[arg-type]
 
 
 # --------------------------------------------------------------------------------------

@@ -44,14 +44,33 @@ def test_g2o_convention_is_caught() -> None:
     assert {"cost", "shape", "optimality"} <= failed
 
 
-def test_mixed_inputs_and_report_are_refused(
+def test_mixed_inputs_in_one_report_and_one_json(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
+    """A .npz dataset and a pose graph in one run: both printed, one JSON, one report with
+    the pose graph's figures."""
     g2o = data_path("simulation-pose-landmark.g2o")
-    code, _, err = run_cli(capsys, "compare", g2o, tmp_path / "x.npz")
-    assert_one_line_error(code, err, "separate runs")
-    code, _, err = run_cli(capsys, "compare", g2o, "--report", tmp_path)
-    assert_one_line_error(code, err, "--report applies to .npz datasets only")
+    npz = Path(__file__).resolve().parents[1] / "data" / "sim_linear.npz"
+    out, report = tmp_path / "c.json", tmp_path / "report"
+    code, stdout, err = run_cli(
+        capsys, "compare", npz, g2o, "--json", out, "--report", report, "--methods", "cholmod"
+    )
+    assert code == 0, stdout + err
+    assert "1 dataset(s): everything agrees" in stdout
+    assert "1 pose graph(s): everything agrees" in stdout
+    doc = json.loads(out.read_text())
+    assert doc["passed"] is True
+    assert [d["name"] for d in doc["datasets"]] == ["sim_linear"]
+    assert [g["name"] for g in doc["pose_graphs"]] == ["simulation-pose-landmark"]
+    assert set(doc["pose_graphs"][0]["timings"]) >= {"linearization", "marginals", "gtsam"}
+    text = (report / "report.md").read_text()
+    assert "## sim_linear" in text
+    assert "## simulation-pose-landmark" in text
+    for figure in ("estimate", "difference", "ellipses", "factors", "cost"):
+        assert (report / f"simulation-pose-landmark_{figure}.png").stat().st_size > 0
+        assert f"simulation-pose-landmark_{figure}.png" in text
+    code, _, err = run_cli(capsys, "compare", g2o, "--report", tmp_path / "c.json")
+    assert_one_line_error(code, err, "it is a file, not a folder")
 
 
 def test_gauss_newton_diverging_on_both_backends_is_compared_step_for_step(

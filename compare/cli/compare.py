@@ -56,7 +56,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import slam_gtsam
 from compare.batch import add_compare_batch_arguments
@@ -68,7 +68,6 @@ from compare.cli.pose_graph_solve import POSE_GRAPH_SUFFIXES
 from compare.cli.pose_graph_solve import numerical_failure as pose_graph_numerical_failure
 from compare.config import load_tolerances, parse_overrides
 from compare.faults import catalogue_table, fault_json_dict, get_fault
-from compare.faults.pose_graph import POSE_GRAPH_FAULTS, fault_verdict
 from compare.pipeline import (
     NUMERICAL_ERRORS,
     DatasetComparison,
@@ -80,6 +79,9 @@ from native.schema.dataset import MODELS, Dataset, load
 from native.schema.pose_graph import FORMATS
 from native.solvers.registry import METHODS
 from slam_gtsam import GtsamConfig
+
+if TYPE_CHECKING:
+    from compare.checks.pose_graph import PoseGraphComparison
 
 REPO_DATA_DIR = Path(__file__).resolve().parents[2] / "data"
 """The project's own datasets (``data/*.npz``), compared by ``slam-xcheck`` with no arguments."""
@@ -219,6 +221,9 @@ def format_comparison(comparison: DatasetComparison, *, verbose: bool = False) -
         lines.append(f"  {comparison.fault.headline()}")
         lines.append(f"  mistake: {comparison.fault.fault.mistake}")
     lines += ["  " + line for line in comparison.diagnosis.pretty_str().splitlines()]
+    if verbose:
+        phases = ", ".join(f"{k} {v:.2f} s" for k, v in comparison.matrix.timings.items())
+        lines.append(f"  time: {phases}; total {comparison.seconds:.2f} s")
     if verbose and details:
         lines += ["", details]
     return "\n".join(lines)
@@ -252,8 +257,11 @@ def run(args: argparse.Namespace) -> int:
                 f"{option} took the dataset {swallowed[0]!r} as one of its values; put the "
                 f"DATA files before {option} (or end its list with --)"
             )
-    if args.inject is not None and args.inject not in POSE_GRAPH_FAULTS:
-        get_fault(args.inject)  # an unknown name is a UsageError listing the known ones
+    if args.inject is not None:
+        from compare.faults.pose_graph import POSE_GRAPH_FAULTS
+
+        if args.inject not in POSE_GRAPH_FAULTS:
+            get_fault(args.inject)  # an unknown name is a UsageError listing the known ones
     if args.marginals < 0:
         raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
     if args.batch is not None:
@@ -269,24 +277,69 @@ def run(args: argparse.Namespace) -> int:
         for p in args.data
         if args.format is not None or Path(p).suffix.lower() in POSE_GRAPH_SUFFIXES
     ]
-    if graphs:
-        if len(graphs) != len(args.data):
-            raise UsageError("pass pose-graph files and .npz datasets in separate runs")
-        return _run_pose_graphs(args, methods)
+    npz = [p for p in args.data if p not in graphs]
     if args.report is None:
-        return _compare(args, methods, None)
+        return _run_all(args, methods, npz, graphs, None)
     # A file where the folder should go, or a second writer, is refused before any work;
     # the report replaces the previous one whole, or not at all (Ctrl-C, an error).
     with report_folder(args.report) as folder:
-        return _compare(args, methods, folder)
+        return _run_all(args, methods, npz, graphs, folder)
 
 
-def _compare(args: argparse.Namespace, methods: tuple[str, ...] | None, report: Path | None) -> int:
-    """The .npz comparison proper; the report goes into ``report`` (a temporary folder that
-    `report_folder` puts in place of ``--report``), if given."""
+def _run_all(
+    args: argparse.Namespace,
+    methods: tuple[str, ...] | None,
+    npz: list[Path],
+    graphs: list[Path],
+    report: Path | None,
+) -> int:
+    """The .npz datasets, then the pose graphs; one JSON document and one report for all
+    (the report into ``report``, a temporary folder `report_folder` puts in place)."""
     tol = load_tolerances(overrides=parse_overrides(args.tol))
+    comparisons: list[Any] = []
+    document: dict[str, Any] = {"passed": True, "tolerances": tol.to_json_dict()}
+    schema = "compare"
+    if npz:
+        datasets = _compare(args, methods, npz, tol)
+        comparisons += datasets
+        document = to_json_document(datasets, tol, _course_fault(args.inject))
+    if graphs:
+        pose_graphs = _run_pose_graphs(args, methods, graphs, tol)
+        comparisons += pose_graphs
+        document["passed"] = document["passed"] and all(c.passed for c in pose_graphs)
+        document["pose_graphs"] = [c.to_json_dict() for c in pose_graphs]
+        schema = "compare" if npz else "compare_pose_graph"
+    passed = all(c.matrix.passed for c in comparisons[: len(npz)]) and all(
+        c.passed for c in comparisons[len(npz) :]
+    )
+    if args.json is not None:
+        write_json(args.json, schema, document)
+        print(f"wrote {args.json}")
+    if report is not None:
+        from compare.report import write_report  # matplotlib only when a report is asked for
+
+        _progress(f"writing the report to {args.report} ...")
+        command = "slam-xcheck " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
+        path = write_report(comparisons, report, tol=tol, command=command, progress=_progress)
+        print(f"wrote {args.report / path.name}")
+    return EXIT_OK if passed else EXIT_DISAGREE
+
+
+def _course_fault(name: str | None) -> str | None:
+    """``name`` if it is a fault of the course models' catalogue (a pose-graph fault does
+    not apply to a .npz dataset)."""
+    from compare.faults.catalogue import FAULTS
+
+    return name if name in FAULTS else None
+
+
+def _compare(
+    args: argparse.Namespace, methods: tuple[str, ...] | None, files: list[Path], tol: Tolerances
+) -> list[DatasetComparison]:
+    """The .npz comparison proper: each dataset's block printed, then the summary line."""
     explicit = parse_gtsam_configs(args.gtsam_configs) if args.gtsam_configs else None
-    datasets = [load(p, args.model, drop_unobserved=args.drop_unobserved) for p in args.data]
+    datasets = [load(p, args.model, drop_unobserved=args.drop_unobserved) for p in files]
+    fault = _course_fault(args.inject)
 
     comparisons: list[DatasetComparison] = []
     with pinned_blas_threads(args.blas_threads or None):
@@ -303,7 +356,7 @@ def _compare(args: argparse.Namespace, methods: tuple[str, ...] | None, report: 
                     methods=methods,
                     configs=configs,
                     tol=tol,
-                    fault=args.inject,
+                    fault=fault,
                     reference=args.reference,
                     prior=args.prior,
                     marginal_variables=args.marginals or None,
@@ -324,38 +377,37 @@ def _compare(args: argparse.Namespace, methods: tuple[str, ...] | None, report: 
     print(
         f"{len(comparisons)} dataset(s): "
         + ("everything agrees" if passed else f"{n_bad} disagree(s)")
-        + ("" if args.inject is None else f" (fault {args.inject} injected)")
+        + ("" if fault is None else f" (fault {fault} injected)")
     )
-    if args.json is not None:
-        write_json(args.json, "compare", to_json_document(comparisons, tol, args.inject))
-        print(f"wrote {args.json}")
-    if report is not None:
-        from compare.report import write_report  # matplotlib only when a report is asked for
-
-        _progress(f"writing the report to {args.report} ...")
-        command = "slam-xcheck " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
-        path = write_report(comparisons, report, tol=tol, command=command, progress=_progress)
-        print(f"wrote {args.report / path.name}")
-    return EXIT_OK if passed else EXIT_DISAGREE
+    return comparisons
 
 
-def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) -> int:
-    """`compare.checks.pose_graph.compare_pose_graph` on every file; exit 0 when all agree."""
+def _run_pose_graphs(
+    args: argparse.Namespace, methods: tuple[str, ...] | None, files: list[Path], tol: Tolerances
+) -> list[PoseGraphComparison]:
+    """`compare.checks.pose_graph.compare_pose_graph` on every file (with ``--inject``, a
+    pose-graph fault in the native side), each table printed, then the summary line."""
     import numpy as np
 
     from compare.checks.pose_graph import compare_pose_graph
-    from compare.faults.pose_graph import faulty_side, get_pose_graph_fault
+    from compare.faults.pose_graph import (
+        POSE_GRAPH_FAULTS,
+        fault_verdict,
+        faulty_side,
+        get_pose_graph_fault,
+    )
     from native import io
 
-    if args.report is not None:
-        raise UsageError("--report applies to .npz datasets only (not pose graphs, yet)")
-    fault = None if args.inject is None else get_pose_graph_fault(args.inject)
-    tol = load_tolerances(overrides=parse_overrides(args.tol))
+    fault = None
+    if args.inject is not None and args.inject in POSE_GRAPH_FAULTS:
+        fault = get_pose_graph_fault(args.inject)
+    elif args.inject is not None:
+        print(f"note: fault {args.inject} is a course-model fault, not applicable to pose graphs")
     comparisons = []
-    for k, path in enumerate(args.data, 1):
+    for k, path in enumerate(files, 1):
         graph = io.read(path, args.format, ignore_tags=args.ignore_tags)
         side = None if fault is None else faulty_side(fault, graph)  # refused before work
-        _progress(f"[{k}/{len(args.data)}] {graph.name}: comparing ...")
+        _progress(f"[{k}/{len(files)}] {graph.name}: comparing ...")
         try:
             comparison = compare_pose_graph(
                 graph, tol, methods or ("cholmod",), native=side, marginals=min(args.marginals, 25)
@@ -363,7 +415,7 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
         except np.linalg.LinAlgError as exc:
             raise pose_graph_numerical_failure(graph, exc) from None
         _progress(
-            f"[{k}/{len(args.data)}] {graph.name}: "
+            f"[{k}/{len(files)}] {graph.name}: "
             f"{'agree' if comparison.passed else 'DISAGREE'} ({comparison.seconds:.2f} s)"
         )
         comparisons.append(comparison)
@@ -381,15 +433,7 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
         + ("everything agrees" if passed else f"{n_bad} disagree(s)")
         + (f" ({n_diverged}: Gauss-Newton diverges on both backends)" if n_diverged else "")
     )
-    if args.json is not None:
-        document = {
-            "passed": passed,
-            "tolerances": tol.to_json_dict(),
-            "pose_graphs": [c.to_json_dict() for c in comparisons],
-        }
-        write_json(args.json, "compare_pose_graph", document)
-        print(f"wrote {args.json}")
-    return EXIT_OK if passed else EXIT_DISAGREE
+    return comparisons
 
 
 def _batch(args: argparse.Namespace) -> int:

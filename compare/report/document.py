@@ -12,6 +12,9 @@
     <name>_cost.png                 bearing-range: cost per iteration, native and GTSAM
     <name>_agreement.png            with several GTSAM configurations: the cell matrix
 
+and, for a pose graph, the figures of `compare.report.pose_graph` (its estimates over the
+start, per-pose difference, ellipses, factor sparsity per ordering, chi2 per iteration).
+
 χ² consistency: with correct covariances the final cost of a least-squares problem with M
 residuals and N unknowns is χ²-distributed with M - N degrees of freedom::
 
@@ -49,6 +52,7 @@ from native.solvers.marginals import native_marginals
 from native.solvers.registry import SOLVERS
 
 from ..checks.matrix import spaced_ids, start_point
+from ..checks.pose_graph import PoseGraphComparison
 from ..pipeline import DatasetComparison
 from ..tolerances import Tolerances
 from .figures import (
@@ -58,6 +62,7 @@ from .figures import (
     ellipse_figure,
     factors_figure,
 )
+from .pose_graph import md_table, pose_graph_section, pose_graph_summary
 
 Progress = Callable[[str], None]
 """Receives one line of progress (the CLI prints it on stderr)."""
@@ -136,7 +141,7 @@ def _embed(fig: Figure, directory: Path, file: str, alt: str, caption: str = "")
 
 
 def write_report(
-    comparisons: Sequence[DatasetComparison],
+    comparisons: Sequence[DatasetComparison | PoseGraphComparison],
     directory: str | Path,
     *,
     tol: Tolerances | None = None,
@@ -147,8 +152,10 @@ def write_report(
 
     Parameters
     ----------
-    comparisons : sequence of DatasetComparison
-        One per dataset (from `compare_dataset`).
+    comparisons : sequence of DatasetComparison or PoseGraphComparison
+        One per dataset (`compare_dataset`) or pose graph
+        (`compare.checks.pose_graph.compare_pose_graph`), in any mix: datasets first, then
+        pose graphs (`compare.report.pose_graph`).
     directory : str or Path
         Created if missing; existing files of the same names are overwritten.
     tol : Tolerances, optional
@@ -178,22 +185,25 @@ def write_report(
         + " (see `compare/tolerances.py` for what each means and why).",
         "",
     ]
-    lines += _summary_section(comparisons, directory)
+    datasets = [c for c in comparisons if isinstance(c, DatasetComparison)]
+    graphs = [c for c in comparisons if isinstance(c, PoseGraphComparison)]
+    if datasets:
+        lines += _summary_section(datasets, directory)
+    if graphs:
+        lines += pose_graph_summary(graphs)
     conditions = {}
-    for c in comparisons:
+    for c in datasets:
         say(f"report: {c.dataset.name}")
         conditions[c.dataset.name] = conditioning(c)
         lines += _dataset_section(c, directory)
-    lines += _conditioning_section(comparisons, conditions)
+    if datasets:
+        lines += _conditioning_section(datasets, conditions)
+    for g in graphs:
+        say(f"report: {g.graph.name}")
+        lines += pose_graph_section(g, directory)
     path = directory / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
-
-
-def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    out = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
-    out += ["| " + " | ".join(row) + " |" for row in rows]
-    return [*out, ""]
 
 
 def _summary_section(comparisons: Sequence[DatasetComparison], directory: Path) -> list[str]:
@@ -237,7 +247,7 @@ def _summary_section(comparisons: Sequence[DatasetComparison], directory: Path) 
     return [
         "## Datasets and χ² consistency",
         "",
-        *_md_table(header, rows),
+        *md_table(header, rows),
         "With correct covariances the final cost Σ‖whitened residual‖² is χ²-distributed with "
         "M − N degrees of freedom: mean M − N, standard deviation √(2(M − N)). `z` is the "
         "final cost's distance from that mean in standard deviations; |z| ≲ 2 says the noise "
@@ -294,7 +304,7 @@ def _agreement_lines(c: DatasetComparison, directory: Path) -> list[str]:
         "cost rel",
         "‖r0‖ [m]",
     )
-    lines += _md_table((*header, "verdict"), rows)
+    lines += md_table((*header, "verdict"), rows)
     for check in (m.linearization, m.marginals):
         if check is not None:
             lines.append(f"- {check.pretty_str().splitlines()[0]}")
@@ -323,7 +333,7 @@ def _timing_lines(c: DatasetComparison) -> list[str]:
     lines: list[str] = []
     lines += ["### Timing", ""]
     solve = solve_rows(d, m.results, {r.label: [r.timings.get("total", np.nan)] for r in m.results})
-    lines += _md_table(
+    lines += md_table(
         ("method", "average seconds", "factor nnz", "cost", "RMSE poses [m]", "RMSE landmarks [m]"),
         [
             (
@@ -484,7 +494,7 @@ def _conditioning_section(
         "either way. Measured (QR: `qr`, `qr_colamd`; AᵀA: every other native solver; the "
         "reference is GTSAM's):",
         "",
-        *_md_table(header, rows),
+        *md_table(header, rows),
         *[p + "\n" for p in paragraphs],
     ]
 
