@@ -284,9 +284,11 @@ def test_agreement_compare_marginals_are_native_pose_graph_marginals(gauge: str)
     poses, landmarks = graph.poses, graph.landmarks
     assert poses is not None
     assert landmarks is not None
+    from native.pose_graph.linearization import linearize
+
     wg = whiten(graph, poses)
     pick, lms = np.array([0, 3, 11]), np.array([0, 4])
-    ours = native_marginals(wg, poses, landmarks, pick, lms)
+    ours = native_marginals(linearize(wg, poses, landmarks)[0], graph, pick, lms)
     theirs = marginal_covariances(wg, poses, landmarks, pick, lms)
     for a, b in zip(ours, theirs, strict=True):
         print(f"{gauge}: max |CHOLMOD - SuperLU| {np.abs(a - b).max():.2e}")

@@ -44,7 +44,7 @@ from .pose_graph_depth import (
     marginal_figures,
     native_pose_graph_side,
 )
-from .pose_graph_linearization import KindLinearization, PoseGraphLinearizationCheck
+from .pose_graph_linearization import KIND_NAMES, KindLinearization, PoseGraphLinearizationCheck
 
 GTSAM_LIMITED_SHAPE = 1e-4
 """Largest shape/heading difference [m, rad] accepted as GTSAM's own imprecision (measured
@@ -127,11 +127,13 @@ class PoseGraphComparison:
         ]
         for run in self.runs:
             lines.append(f"  {run.label}: chi2 {run.cost:.10g} ({run.iterations} iterations)")
-        lines.append(f"  {'run':<28} {'check':<15} {'value':>10} {'tolerance':>10}  verdict")
+        w = max([28, *(len(c.run) for c in self.checks)])
+        n = max([15, *(len(c.name) for c in self.checks)])
+        lines.append(f"  {'run':<{w}} {'check':<{n}} {'value':>10} {'tolerance':>10}  verdict")
         for c in self.checks:
             verdict = ("ok" if c.passed else "DISAGREE") + (f" ({c.detail})" if c.detail else "")
             lines.append(
-                f"  {c.run:<28} {c.name:<15} {c.value:>10.2e} {c.tolerance:>10.1e}  {verdict}"
+                f"  {c.run:<{w}} {c.name:<{n}} {c.value:>10.2e} {c.tolerance:>10.1e}  {verdict}"
             )
         lines += [f"  {n}" for n in self.notes]
         lines.append(f"  diagnosis: {self.diagnosis}")
@@ -215,9 +217,7 @@ def compare_pose_graph(
         t = time.perf_counter()
         checks += _estimate_checks(graph, run, reference, fg, gtsam_own, tol)
         timings["estimates"] = timings.get("estimates", 0.0) + time.perf_counter() - t
-        checks += _deep_checks(
-            graph, run, reference, start, marginals, tol, timings, blocks, checks
-        )
+        checks += _deep_checks(graph, run, reference, side, marginals, tol, timings, blocks, checks)
     lin = None
     if linearization:
         lin = _timed(timings, "linearization", lambda: linearization_check(graph, side, start, tol))
@@ -296,16 +296,16 @@ def _deep_checks(
     graph: PoseGraph,
     run: PoseGraphEstimate,
     reference: PoseGraphEstimate,
-    start: tuple[np.ndarray, np.ndarray],
+    side: PoseGraphSide,
     marginals: int,
     tol: Tolerances,
     timings: dict[str, float],
     blocks: dict[str, np.ndarray],
     done: Sequence[PoseGraphCheck],
 ) -> list[PoseGraphCheck]:
+    """Per-iteration costs of a converging run, and the marginals of a sample from
+    ``side``'s linearization (``done``: the checks so far, for the optimality test)."""
     small = graph.layout.n_cols <= MARGINAL_MAX_COLS
-    """Per-iteration costs of a converging run, and the marginals of a sample (``done``: the
-    checks so far, for the optimality test)."""
     out = []
     if run.trace and reference.trace and np.isfinite(run.cost):
         optimal = any(c.name == "optimality" and c.passed for c in done)
@@ -313,7 +313,7 @@ def _deep_checks(
         out.append(PoseGraphCheck(run.label, m.name, m.value, m.tolerance, m.passed, m.detail))
     if marginals > 0 and not blocks and np.all(np.isfinite(run.poses)) and small:
         found, sample = _timed(
-            timings, "marginals", lambda: marginal_figures(graph, run, start, marginals, tol)
+            timings, "marginals", lambda: marginal_figures(graph, run, side, marginals, tol)
         )
         blocks.update(sample)
         out += [
@@ -394,7 +394,9 @@ def pose_graph_diagnosis(c: PoseGraphComparison) -> str:
         good = [k.kind for k in lin.kinds if k.passed]
         text = "; ".join(bad)
         if good:
-            text += " — the " + ", ".join(k.replace("_", "-") for k in good) + " factors agree"
+            names = [KIND_NAMES[k] for k in good]
+            both = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+            text += f" — the {both} factors agree"
         return text
     failed = sorted({f"{x.name}" for x in c.checks if not x.passed})
     where = "every factor agrees at the start point, so " if lin is not None else ""

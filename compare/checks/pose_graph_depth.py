@@ -24,10 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse
+import scipy.sparse.linalg
 
 from native.pose_graph.factors import Convention, Derivative, relative_pose
-from native.pose_graph.linearization import WhitenedGraph, linearize, whiten
-from native.pose_graph.marginals import marginal_covariances
+from native.pose_graph.linearization import linearize, whiten
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 from slam_gtsam.pose_graph import linearize_pose_graph, marginals_gtsam
@@ -141,37 +141,34 @@ def iteration_figure(
 
 
 def native_marginals(
-    wg: WhitenedGraph,
-    poses: np.ndarray,
-    landmarks: np.ndarray,
+    A: scipy.sparse.sparray,
+    graph: PoseGraph,
     pose_ids: np.ndarray,
     landmark_ids: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Native's marginal covariances (p, 3, 3), (q, 2, 2) of the chosen variables at
-    ``(poses, landmarks)``: the diagonal blocks of ``(AᵀA)⁻¹`` of native's whitened ``A``
-    (`native.pose_graph.linearization.linearize`), as `native.pose_graph.marginals`
-    computes them, but factorized by CHOLMOD (simplicial LDLᵀ, AMD) where scikit-sparse is
-    installed: `marginal_covariances`' SuperLU takes 1.4 s on manhattan-sesync against
-    0.01 s (tests/test_agreement_pose_graph.py holds the two equal). Without CHOLMOD,
-    `marginal_covariances` itself.
+    """Native's marginal covariances (p, 3, 3), (q, 2, 2) of the chosen variables: the
+    diagonal blocks of ``(AᵀA)⁻¹`` of a side's whitened ``A`` at its estimate (pose 0's
+    columns absent with a fixed gauge), as `native.pose_graph.marginals` computes them from
+    native's own ``A``, but factorized by CHOLMOD (simplicial LDLᵀ, AMD) where scikit-sparse
+    is installed: `native.pose_graph.marginals`' SuperLU takes 1.4 s on manhattan-sesync
+    against 0.01 s (tests/test_agreement_pose_graph.py holds the two equal). SuperLU
+    otherwise.
     """
+    layout = graph.layout
+    H = scipy.sparse.csc_array(A.T @ A)
     try:
         cholmod = importlib.import_module("sksparse.cholmod")
+        solve = cholmod.cholesky(H, mode="simplicial", ordering_method="amd")
     except (ImportError, OSError):
-        return marginal_covariances(wg, poses, landmarks, pose_ids, landmark_ids)
-    layout = wg.graph.layout
-    A, _ = linearize(wg, poses, landmarks)
-    factor = cholmod.cholesky(
-        scipy.sparse.csc_array(A.T @ A), mode="simplicial", ordering_method="amd"
-    )
-    shift = layout.n_cols - wg.n_cols  # 3 with a fixed gauge: pose 0 is no column
+        solve = scipy.sparse.linalg.splu(H, permc_spec="MMD_AT_PLUS_A").solve
+    shift = layout.n_cols - H.shape[0]  # 3 with a fixed gauge: pose 0 is no column
     firsts = [(c, 3) for c in layout.pose_columns(pose_ids)]
     firsts += [(c, 2) for c in layout.landmark_columns(landmark_ids)]
     cols = [c - shift + k for c, w in firsts for k in range(w)]
     valid = [c for c in cols if c >= 0]
-    rhs = np.zeros((wg.n_cols, len(valid)), order="F")
+    rhs = np.zeros((H.shape[0], len(valid)), order="F")
     rhs[valid, np.arange(len(valid))] = 1.0
-    X = np.asarray(factor(rhs)) if valid else rhs
+    X = np.asarray(solve(rhs)) if valid else rhs
     where = {c: n for n, c in enumerate(valid)}
     out = []
     for c, w in firsts:
@@ -190,19 +187,19 @@ def native_marginals(
 def marginal_figures(
     graph: PoseGraph,
     run: PoseGraphEstimate,
-    start: tuple[np.ndarray, np.ndarray],
+    side: PoseGraphSide,
     count: int,
     tol: Tolerances,
 ) -> tuple[list[Measured], dict[str, np.ndarray]]:
-    """Marginals of ``count`` spaced poses and landmarks at ``run``'s estimate, native
-    against GTSAM; the blocks (for the report's ellipses) by side."""
+    """Marginals of ``count`` spaced poses and landmarks at ``run``'s estimate, from
+    ``side``'s ``A`` there against GTSAM's; the blocks (for the report's ellipses) by side."""
     pi = spaced_ids(graph.n_poses, count)
     li = spaced_ids(graph.n_landmarks, count)
     theirs = marginals_gtsam(graph, run.poses, run.landmarks, pi, li)
     figures, blocks = [], {"pose_ids": pi, "landmark_ids": li}
     blocks["gtsam_poses"], blocks["gtsam_landmarks"] = theirs
-    wg = whiten(graph, start[0], derivative="gtsam")
-    ours = native_marginals(wg, run.poses, run.landmarks, pi, li)
+    A, _ = side.linearize(run.poses, run.landmarks, "gtsam")
+    ours = native_marginals(A, graph, pi, li)
     blocks["native_poses"], blocks["native_landmarks"] = ours
     for kind, a, b in zip(("pose", "landmark"), ours, theirs, strict=True):
         errors = block_relative_error(a, b)
@@ -212,7 +209,7 @@ def marginal_figures(
         k = int(np.flatnonzero(nan)[0]) if nan.any() else int(np.argmax(errors))
         ids = pi if kind == "pose" else li
         passed = bool(np.all(errors <= tol.marginal_rel))
-        detail = f"worst {kind} {int(ids[k])} of {ids.size} sampled"
+        detail = f"worst {kind} {int(ids[k])} ({ids.size} sampled)"
         figures.append(
             Measured(f"{kind} marginals", float(errors[k]), tol.marginal_rel, passed, detail)
         )
