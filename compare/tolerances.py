@@ -12,6 +12,21 @@ Shape and offset are judged separately (see `compare.checks.agreement`)::
     shape   s_i = (a_i - a_r0) - (b_i - b_r0)            everything but the gauge
     pass    |o| <= offset_abs
             max_i |s_i| <= shape_abs + shape_rel * extent,   extent = max_i |b_i - b_r0|
+
+Pose graphs (`compare.checks.pose_graph`) are judged by the same fields: ``cost_rel``,
+``shape_abs``/``shape_rel`` (positions after aligning at pose 0, headings, landmarks),
+``linearization_rel`` (per factor, `compare.checks.pose_graph_linearization`),
+``iteration_cost_rel`` and ``marginal_rel`` (`compare.checks.pose_graph_depth`). Where
+GTSAM itself is the limit its difference passes only up to a fixed ceiling and is labelled
+``GTSAM-limited`` in the table, never silently: ``Pose2::LogmapDerivative`` is approximate
+for rotation errors below 1e-2 rad (`GTSAM_LIMITED_LINEARIZATION` = 1e-2 of a factor's
+information, measured 7.8e-3 on w10000 at GTSAM's branch point 1e-5), which moves its
+Gauss-Newton fixed point (`GTSAM_LIMITED_SHAPE` = 1e-4 m, measured 4.4e-5 m on w10000;
+`GTSAM_LIMITED_COST` = 1e-8, measured 1.2e-10) and its steps
+(`GTSAM_LIMITED_ITERATION` = 1e-3, measured 8.8e-5 after w10000's first iteration). Each
+ceiling is granted only with evidence that GTSAM, not native, is off (GTSAM's error is no
+lower at its estimate than at native's; native with GTSAM's own formula reproduces GTSAM's
+blocks), and each is far below what a fault changes (docs/compare-pose-graphs.md).
 """
 
 from __future__ import annotations

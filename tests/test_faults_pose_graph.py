@@ -96,3 +96,13 @@ def test_cli_list_faults_has_the_pose_graph_faults(capsys: pytest.CaptureFixture
     assert code == 0
     for name in POSE_GRAPH_FAULTS:
         assert name in out
+
+
+def test_heading_unwrapped_near_two_pi_is_a_finding_not_a_warning() -> None:
+    """On manhattan-sesync many unwrapped heading errors sit at ±2π exactly, where logmap's
+    V(w) is singular: the faulty blocks are inf/NaN (under filterwarnings=error a warning
+    would raise), and the check still names the relative-pose factors."""
+    graph = io.read(data_path("manhattan-sesync.g2o"))
+    fault = POSE_GRAPH_FAULTS["heading_unwrapped"]
+    result = compare_pose_graph(graph, Tolerances(), native=faulty_side(fault, graph), marginals=0)
+    assert "DETECTED" in fault_verdict(fault, result)

@@ -175,12 +175,26 @@ def _relative_pose(
     z: np.ndarray,
     derivative: factors.Derivative,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Relative-pose residual and Jacobians with fault ``name`` (None: native's own)."""
+    """Relative-pose residual and Jacobians with fault ``name`` (None: native's own). An
+    unwrapped heading error near ±2π makes logmap's V(w) singular: inf and NaN there are
+    the fault's effect, not warnings."""
     if name not in ("between_transposed", "heading_unwrapped", "jr_inverse_dropped"):
         e, Ji, Jj = factors.relative_pose(pose_i, pose_j, z, derivative=derivative)
         assert Ji is not None
         assert Jj is not None
         return e, Ji, Jj
+    with np.errstate(all="ignore"):
+        return _faulty_relative_pose(name, pose_i, pose_j, z, derivative)
+
+
+def _faulty_relative_pose(
+    name: str,
+    pose_i: np.ndarray,
+    pose_j: np.ndarray,
+    z: np.ndarray,
+    derivative: factors.Derivative,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`_relative_pose` of one of the three relative-pose faults."""
     hx = se2.between(pose_i, pose_j)
     if name == "between_transposed":
         hx[:, :2] = se2.transform_from(
@@ -289,9 +303,9 @@ def faulty_linearize(
     ):
         k, d = e.shape
         w = J.shape[2]
-        R = _whitening(info)
-        R = np.broadcast_to(R, (k, d, d))
-        A_k = R @ J
+        R = np.broadcast_to(_whitening(info), (k, d, d))
+        with np.errstate(invalid="ignore"):  # NaN whitening (information_order) stays NaN
+            A_k = R @ J
         local = np.concatenate(
             [first[:, None] + np.arange(3), second[:, None] + np.arange(w - 3)], axis=1
         )
@@ -299,7 +313,8 @@ def faulty_linearize(
         rows.append(np.broadcast_to(r, (k, d, w)).ravel())
         cols.append(np.broadcast_to(local[:, None, :], (k, d, w)).ravel())
         vals.append(A_k.ravel())
-        rhs.append(-np.einsum("kij,kj->ki", R, e).ravel())
+        with np.errstate(invalid="ignore"):
+            rhs.append(-np.einsum("kij,kj->ki", R, e).ravel())
         row0 += k * d
     row, col, val = (np.concatenate(x) for x in (rows, cols, vals))
     shift = 3 if graph.gauge == "fixed" and graph.n_poses else 0
