@@ -52,6 +52,10 @@ NATIVE_FACTORS = ("cholmod", "lu_colamd")
 GTSAM_ORDERINGS = ("colamd", "metis", "natural")
 """GTSAM orderings whose R the sparsity figure shows."""
 
+NATURAL_MAX_COLS = 3000
+"""The natural (file) ordering's R is drawn only up to this many columns: on a large graph
+with loop closures it fills in towards dense (w10000: 30,000 columns, ~1e8 entries)."""
+
 
 def _aligned(poses: np.ndarray) -> np.ndarray:
     return se2.between(np.broadcast_to(poses[0], poses.shape), poses)
@@ -124,7 +128,8 @@ def ellipse_figure(c: PoseGraphComparison) -> Figure | None:
 
 def factors_figure(c: PoseGraphComparison) -> Figure | None:
     """Spy plots of native's factors (top row) and GTSAM's R per ordering (bottom row), at
-    native's estimate; None when native has no finite estimate."""
+    native's estimate (GTSAM's natural ordering up to `NATURAL_MAX_COLS` columns); None
+    when native has no finite estimate."""
     run = next((r for r in c.runs if np.all(np.isfinite(r.poses))), None)
     if run is None:
         return None
@@ -137,6 +142,8 @@ def factors_figure(c: PoseGraphComparison) -> Figure | None:
         if solution.factor is not None:
             panels[0].append((f"native: {method} ({solution.factor_name})", solution.factor))
     for ordering in GTSAM_ORDERINGS:
+        if ordering == "natural" and graph.layout.n_cols > NATURAL_MAX_COLS:
+            continue
         factor = pose_graph_factor(graph, run.poses, run.landmarks, ordering)
         panels[1].append((f"gtsam: {ordering} (R)", factor))
     rows = [row for row in panels if row]
