@@ -4,7 +4,9 @@
 `iterations` (per-iteration cost), `marginals` (2×2 covariance blocks), `matrix` (every
 native solver × GTSAM configuration, with all of the above) and `diagnostics` (where a
 failing matrix disagrees, in words). A new check is one module here returning a
-`agreement.Check` record, called from `matrix.run_matrix`.
+`agreement.Check` record, called from `matrix.run_matrix`. Pose graphs: `pose_graph`
+(`compare_pose_graph`: estimates and the reader), `pose_graph_linearization` (per factor, by
+kind) and `pose_graph_depth` (iterations, marginals, the native side).
 """
 
 from .agreement import Agreement as Agreement

@@ -30,6 +30,14 @@ Progress goes to stderr.
 writes ``summary.csv``, ``summary.json``, ``report.md`` and ``reports/NAME/`` into
 ``--report DIR`` (default ``out/sweep``); see `compare.batch.sweep`.
 
+Pose-graph files (``.g2o``, ``.graph``, ``.txt``; see ``--format``) run
+`compare.checks.pose_graph.compare_pose_graph` instead: estimates, the per-factor
+linearization at the start, the cost per iteration, the marginals of a sample and GTSAM's
+own reading of the file (docs/compare-pose-graphs.md); ``--inject`` takes the pose-graph
+faults of ``--list-faults`` there. ``.npz`` datasets and pose graphs may be mixed: both are
+printed, then one ``--json`` document (``datasets`` and ``pose_graphs``) and one
+``--report``. ``--verbose`` prints each phase's seconds.
+
 ``slam-xcheck`` with no arguments runs the main job (`main_job_argv`): every ``data/*.npz``
 of the project, the report written to ``out/report/report.md`` below the current directory.
 
@@ -46,7 +54,10 @@ JSON output (``--json FILE``)::
          "matrix": MatrixResult.to_json_dict(),     # the figures of the printed table
          "diagnosis": Diagnosis.to_json_dict(),
          "fault_status": null | "detected" | "no effect" | "not applicable" | ...}
-      ]
+      ],
+      "pose_graphs": [                        # with pose-graph files (schema
+        PoseGraphComparison.to_json_dict()    # compare-pose-graph/1 without .npz ones):
+      ]                                       # checks, timings, diagnosis, linearization
     }
 """
 

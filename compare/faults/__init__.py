@@ -2,7 +2,8 @@
 
 `catalogue` lists them (`FAULTS`), `linearization` is native's linearization with one of
 them injected, `injection` runs the faulty native side against GTSAM and judges the
-outcome (`inject` → `FaultReport`).
+outcome (`inject` → `FaultReport`); `pose_graph` holds the pose-graph faults
+(`POSE_GRAPH_FAULTS`, `faulty_side`).
 """
 
 from .catalogue import FAULT_NAMES as FAULT_NAMES
@@ -20,3 +21,6 @@ from .injection import inject as inject
 from .injection import solve_with_fault as solve_with_fault
 from .linearization import faulty_cost as faulty_cost
 from .linearization import faulty_linearize as faulty_linearize
+from .pose_graph import POSE_GRAPH_FAULTS as POSE_GRAPH_FAULTS
+from .pose_graph import PoseGraphFault as PoseGraphFault
+from .pose_graph import faulty_side as faulty_side

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import scipy.sparse
@@ -36,6 +35,7 @@ from native.schema.pose_graph import PoseGraph, PoseGraphError, PoseGraphEstimat
 from native.schema.results import IterationRecord
 from native.solvers.registry import solve
 
+from ..checks.pose_graph import PoseGraphComparison
 from ..checks.pose_graph_depth import PoseGraphSide
 from ..errors import UsageError
 
@@ -390,7 +390,9 @@ def solve_with_fault(
     )
 
 
-def _failed(graph: PoseGraph, label: str, initial_cost: float, exc: BaseException) -> Any:
+def _failed(
+    graph: PoseGraph, label: str, initial_cost: float, exc: BaseException
+) -> PoseGraphEstimate:
     """A NaN estimate standing for a faulty run that raised ``exc``."""
     message = " ".join(str(exc).split()) or type(exc).__name__
     return PoseGraphEstimate(
@@ -435,7 +437,7 @@ def faulty_side(fault: PoseGraphFault, graph: PoseGraph) -> PoseGraphSide:
     return PoseGraphSide(run, lin, faulty_information(fault, graph), fault.name)
 
 
-def fault_verdict(fault: PoseGraphFault, comparison: Any) -> str:
+def fault_verdict(fault: PoseGraphFault, comparison: PoseGraphComparison) -> str:
     """One line: whether the checks caught ``fault`` and the linearization named its kinds."""
     lin = comparison.linearization
     named = () if lin is None else lin.differing
