@@ -106,3 +106,15 @@ def test_heading_unwrapped_near_two_pi_is_a_finding_not_a_warning() -> None:
     fault = POSE_GRAPH_FAULTS["heading_unwrapped"]
     result = compare_pose_graph(graph, Tolerances(), native=faulty_side(fault, graph), marginals=0)
     assert "DETECTED" in fault_verdict(fault, result)
+
+
+def test_a_fault_that_cannot_show_has_no_effect() -> None:
+    """example.graph has no pair of headings across ±π: the unwrapped code computes the
+    same numbers, every check passes and the verdict says why."""
+    graph = io.read(data_path("example.graph"), "gtsam")
+    fault = POSE_GRAPH_FAULTS["heading_unwrapped"]
+    result = compare_pose_graph(graph, Tolerances(), native=faulty_side(fault, graph), marginals=0)
+    assert result.passed, result.table()
+    verdict = fault_verdict(fault, result)
+    assert "NO EFFECT" in verdict
+    assert fault.shows_when in verdict

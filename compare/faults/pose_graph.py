@@ -442,7 +442,8 @@ def fault_verdict(fault: PoseGraphFault, comparison: PoseGraphComparison) -> str
     lin = comparison.linearization
     named = () if lin is None else lin.differing
     if comparison.passed:
-        status = "NO EFFECT (every check passes)"
+        why = f"; it shows only with {fault.shows_when}" if fault.shows_when else ""
+        status = f"NO EFFECT (every check passes: the fault changes nothing here{why})"
     elif set(named) == set(fault.factor_kinds):
         status = "DETECTED"
     else:
