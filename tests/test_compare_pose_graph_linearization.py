@@ -48,7 +48,7 @@ def _scaled_column(
     return dataclasses.replace(side, vals=vals)
 
 
-def test_agreement_native_and_gtsam_blocks_on_a_random_graph(sides) -> None:  # type: ignore[no-untyped-def]
+def test_native_and_gtsam_blocks_match_on_a_random_graph(sides) -> None:  # type: ignore[no-untyped-def]
     _, ours, theirs, _ = sides
     check = compare_pose_graph_linearization(ours, theirs, Tolerances())
     print(check.pretty_str())
