@@ -261,8 +261,6 @@ class PoseGraphLinearizationCheck(Check):
     """One per kind: its worst relative error (after the GTSAM-limited allowance)."""
     kinds: tuple[KindLinearization, ...] = field(default_factory=tuple)
     """The per-kind checks, in row order."""
-    failure: str = ""
-    """Why the first side could not be linearized at all (empty when it could)."""
 
     @property
     def differing(self) -> tuple[str, ...]:
@@ -272,8 +270,6 @@ class PoseGraphLinearizationCheck(Check):
     def pretty_str(self) -> str:
         """One line per kind, then the worst factor's numbers of each differing kind."""
         lines = self._header("DISAGREE", "linearization")
-        if self.failure:
-            lines.append(f"  {self.a_label} cannot be linearized: {self.failure}")
         for k in self.kinds:
             lines.append(f"  {k.summary()}")
             lines += [f"    {d}" for d in k.details]
@@ -283,7 +279,6 @@ class PoseGraphLinearizationCheck(Check):
         """Plain-JSON form."""
         return {
             **self._json_head(),
-            "failure": self.failure,
             "kinds": [k.to_json_dict() for k in self.kinds],
         }
 
@@ -384,7 +379,7 @@ def _errors(a: LinearizedSide, b: LinearizedSide, seg_a: Segment, seg_b: Segment
 
 
 def compare_pose_graph_linearization(
-    native: LinearizedSide | str,
+    native: LinearizedSide,
     reference: LinearizedSide,
     tol: Tolerances,
     *,
@@ -396,10 +391,8 @@ def compare_pose_graph_linearization(
 
     Parameters
     ----------
-    native : LinearizedSide or str
-        The first side (`native_side`); a str is why it could not be linearized (a
-        non-positive-definite information matrix): every kind then fails on the noise
-        criterion where the informations differ.
+    native : LinearizedSide
+        The first side (`native_side`).
     reference : LinearizedSide
         GTSAM's (`gtsam_side`), at the same point.
     tol : Tolerances
@@ -432,12 +425,11 @@ def compare_pose_graph_linearization(
         )
         for k in kinds
     )
-    failure = native if isinstance(native, str) else ""
-    return PoseGraphLinearizationCheck(labels[0], labels[1], criteria, tuple(kinds), failure)
+    return PoseGraphLinearizationCheck(labels[0], labels[1], criteria, tuple(kinds))
 
 
 def _kind_check(
-    native: LinearizedSide | str,
+    native: LinearizedSide,
     reference: LinearizedSide,
     seg_b: Segment,
     tol: Tolerances,
@@ -446,8 +438,6 @@ def _kind_check(
 ) -> KindLinearization:
     """`KindLinearization` of one kind (see `compare_pose_graph_linearization`)."""
     limit = tol.linearization_rel
-    if isinstance(native, str):
-        return _unlinearized(native, seg_b, limit)
     seg_a = next(s for s in native.segments if s.kind == seg_b.kind)
     e = _errors(native, reference, seg_a, seg_b)
     worst = e.worst
@@ -486,14 +476,6 @@ def _kind_check(
     ids = (int(seg_b.ids[f, 0]), int(seg_b.ids[f, 1]))
     return KindLinearization(
         seg_b.kind, seg_b.size, criteria, int(bad.size), int(limited.sum()), f, ids, blocks, details
-    )
-
-
-def _unlinearized(reason: str, seg_b: Segment, limit: float) -> KindLinearization:
-    """A kind of a side that could not be linearized: failed, the reason as its detail."""
-    criterion = Criterion("linearization", float("nan"), limit, "", reason)
-    return KindLinearization(
-        seg_b.kind, seg_b.size, (criterion,), seg_b.size, 0, None, None, (), (reason,)
     )
 
 

@@ -176,7 +176,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=MARGINAL_VARIABLES,
         metavar="N",
         help=f"compare marginals of up to N poses and N landmarks (0: skip; default "
-        f"{MARGINAL_VARIABLES})",
+        f"{MARGINAL_VARIABLES}; pose graphs: up to 25)",
     )
     parser.add_argument(
         "--blas-threads",
@@ -434,6 +434,9 @@ def _run_pose_graphs(
         if fault is not None:
             print(f"  {fault_verdict(fault, comparison)}")
         if args.verbose:
+            lin = comparison.linearization
+            if lin is not None and not lin.passed:
+                print("  " + lin.pretty_str().replace("\n", "\n  "))
             print(comparison.timing_str())
         print()
     passed = all(c.passed for c in comparisons)
