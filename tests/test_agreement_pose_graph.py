@@ -18,6 +18,8 @@ import numpy as np
 import pytest
 from public_data import GTSAM_EXAMPLES, PUBLIC_FILES, data_path, spec
 
+from compare.checks.pose_graph import compare_pose_graph
+from compare.tolerances import Tolerances
 from native import io
 from native.pose_graph import se2
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
@@ -251,3 +253,43 @@ def test_agreement_marginals(name: str) -> None:
             worst = max(worst, float(np.abs(x - y).max() / np.abs(y).max()))
     print(f"{name}: marginals, max relative block difference {worst:.2e}")
     assert worst <= 1e-6
+
+
+@pytest.mark.parametrize(
+    "file", ["simulation-pose-landmark.g2o", "intel-sesync.g2o", "example.graph"]
+)
+def test_agreement_pose_graph_deeper_checks(file: str) -> None:
+    fmt = "gtsam" if file.endswith(".graph") else None
+    graph = io.read(data_path(file), fmt)
+    result = compare_pose_graph(graph, Tolerances())
+    print(result.table())
+    print(result.timing_str())
+    names = {c.name for c in result.checks}
+    assert {"iterations", "pose marginals", "relative-pose"} <= names
+    assert result.passed, result.table()
+    assert {"linearization", "marginals", "iterations", "gtsam", "native"} <= set(result.timings)
+
+
+@pytest.mark.parametrize("gauge", ["prior", "fixed"])
+def test_agreement_compare_marginals_are_native_pose_graph_marginals(gauge: str) -> None:
+    """compare's CHOLMOD path (`native_marginals`) computes what
+    `native.pose_graph.marginals.marginal_covariances` (SuperLU) does."""
+    from pose_graph_helpers import random_pose_graph
+
+    from compare.checks.pose_graph_depth import native_marginals
+    from native.pose_graph.linearization import whiten
+    from native.pose_graph.marginals import marginal_covariances
+
+    graph, _, _ = random_pose_graph(np.random.default_rng(5), gauge=gauge)  # type: ignore[arg-type]
+    poses, landmarks = graph.poses, graph.landmarks
+    assert poses is not None
+    assert landmarks is not None
+    from native.pose_graph.linearization import linearize
+
+    wg = whiten(graph, poses)
+    pick, lms = np.array([0, 3, 11]), np.array([0, 4])
+    ours = native_marginals(linearize(wg, poses, landmarks)[0], graph, pick, lms)
+    theirs = marginal_covariances(wg, poses, landmarks, pick, lms)
+    for a, b in zip(ours, theirs, strict=True):
+        print(f"{gauge}: max |CHOLMOD - SuperLU| {np.abs(a - b).max():.2e}")
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)

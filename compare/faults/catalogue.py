@@ -139,7 +139,7 @@ def get_fault(name: str) -> Fault:
 def catalogue_table() -> str:
     """The catalogue as a plain-text table (``slam-xcheck compare --list-faults``)."""
     header = ("fault", "models", "factor types", "mistake")
-    rows = [
+    rows: list[tuple[str, str, str, str]] = [
         (
             f.name,
             ", ".join(f.models),
@@ -147,5 +147,16 @@ def catalogue_table() -> str:
             f.mistake + (f" [shows only with {f.shows_when}]" if f.shows_when else ""),
         )
         for f in FAULTS.values()
+    ]
+    from .pose_graph import POSE_GRAPH_FAULTS  # the pose-graph part of the catalogue
+
+    rows += [
+        (
+            f.name,
+            "pose graphs",
+            ", ".join(f.factor_kinds),
+            f.mistake + (f" [shows only with {f.shows_when}]" if f.shows_when else ""),
+        )
+        for f in POSE_GRAPH_FAULTS.values()
     ]
     return "\n".join(format_table(header, rows, indent=""))
