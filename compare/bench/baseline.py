@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .runner import SCHEMA
+from .report import SCHEMA
 
 ROW_KINDS: tuple[str, ...] = ("native", "gtsam", "end_to_end")
 """The row lists of a dataset entry that carry a ``time`` with a ``median``."""

@@ -8,7 +8,7 @@
     slam-xcheck bench --scaling [--max-measurements N] [--plot FILE] [--json FILE]
 
 Tables go to stdout, progress to stderr (``--quiet`` silences it). The JSON fields are
-documented in `compare.bench.runner` (tables) and `compare.bench.scaling` (ladder);
+documented in `compare.bench.report` (tables) and `compare.bench.scaling` (ladder);
 ``--baseline`` prints every row's median against an earlier ``--json`` document
 (`compare.bench.baseline`).
 """
