@@ -105,8 +105,27 @@ def relative_pose(
     z = np.asarray(z, dtype=float)
     if convention not in CONVENTIONS:
         raise ValueError(f"unknown convention {convention!r}; choose one of {CONVENTIONS}")
-    # hx = between(pose_i, pose_j) and the error pose between(z, hx), entry by entry
-    # (the same arithmetic as `native.pose_graph.se2`, without its stacked temporaries)
+    hx, ep = _between_and_error_pose(pose_i, pose_j, z)
+    # every array is built entry-major ((3, k), (3, 3, k): each entry's k values contiguous)
+    # and returned as a (k, ...) view, so that the whitening reads it without a copy
+    et, ratios = _residual_entries(ep, convention)
+    e = et.T
+    if not jacobians:
+        return e, None, None
+    Mt = _e_D_error(et, ep[2], ratios, convention, derivative)
+    Pt = _e_D_pose_i(Mt, hx)
+    return e, Pt.transpose(2, 0, 1), Mt.transpose(2, 0, 1)
+
+
+_Entries = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""The ``x``, ``y``, ``theta`` entries of k poses, each of shape (k,)."""
+
+
+def _between_and_error_pose(
+    pose_i: np.ndarray, pose_j: np.ndarray, z: np.ndarray
+) -> tuple[_Entries, _Entries]:
+    """``hx = between(pose_i, pose_j)`` and the error pose ``between(z, hx)``, entry by entry
+    (the same arithmetic as `native.pose_graph.se2`, without its stacked temporaries)."""
     ci, si = np.cos(pose_i[:, 2]), np.sin(pose_i[:, 2])
     dx, dy = pose_j[:, 0] - pose_i[:, 0], pose_j[:, 1] - pose_i[:, 1]
     hx_x, hx_y = ci * dx + si * dy, ci * dy - si * dx
@@ -115,29 +134,47 @@ def relative_pose(
     ux, uy = hx_x - z[:, 0], hx_y - z[:, 1]
     ep_x, ep_y = cz * ux + sz * uy, cz * uy - sz * ux
     ep_t = se2.wrap_angle(hx_t - z[:, 2])
-    # every array is built entry-major ((3, k), (3, 3, k): each entry's k values contiguous)
-    # and returned as a (k, ...) view, so that the whitening reads it without a copy
-    k = ep_t.shape[0]
-    et = np.empty((3, k))
+    return (hx_x, hx_y, hx_t), (ep_x, ep_y, ep_t)
+
+
+def _residual_entries(
+    ep: _Entries, convention: Convention
+) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+    """The residual, entry-major (3, k): ``logmap`` of the error pose (GTSAM) or its
+    ``(x, y, theta)`` (g2o); and, for GTSAM, ``(a, b, c2, d2, inv_det)`` of `se2._ratios`."""
+    ep_x, ep_y, ep_t = ep
+    et = np.empty((3, ep_t.shape[0]))
+    ratios = None
     if convention == "gtsam":
         a, b, c2, d2 = se2._ratios(ep_t)
         inv_det = 1.0 / (a * a + b * b)
         et[0] = (a * ep_x + b * ep_y) * inv_det
         et[1] = (a * ep_y - b * ep_x) * inv_det
+        ratios = (a, b, c2, d2, inv_det)
     else:
         et[0], et[1] = ep_x, ep_y
     et[2] = ep_t
-    e = et.T
-    if not jacobians:
-        return e, None, None
-    Mt = np.zeros((3, 3, k))  # e_D_error
+    return et, ratios
+
+
+def _e_D_error(
+    et: np.ndarray,
+    ep_t: np.ndarray,
+    ratios: tuple[np.ndarray, ...] | None,
+    convention: Convention,
+    derivative: Derivative,
+) -> np.ndarray:
+    """Derivative of the residual with respect to the error pose, entry-major (3, 3, k)."""
+    Mt = np.zeros((3, 3, ep_t.shape[0]))
     if convention == "g2o":
         c, s = np.cos(ep_t), np.sin(ep_t)
         Mt[0, 0], Mt[0, 1] = c, -s
         Mt[1, 0], Mt[1, 1] = s, c
     elif derivative == "gtsam":
-        Mt = np.ascontiguousarray(gtsam_logmap_derivative(e).transpose(1, 2, 0))
+        Mt = np.ascontiguousarray(gtsam_logmap_derivative(et.T).transpose(1, 2, 0))
     else:  # J_r^{-1}(e), as `native.pose_graph.se2.right_jacobian_inverse`
+        assert ratios is not None
+        a, b, c2, d2, inv_det = ratios
         u1 = et[0] * d2 - et[1] * c2
         u2 = et[0] * c2 + et[1] * d2
         m00, m01 = a * inv_det, -b * inv_det
@@ -146,17 +183,23 @@ def relative_pose(
         Mt[0, 2] = -(m00 * u1 + m01 * u2)
         Mt[1, 2] = -(m00 * u2 - m01 * u1)
     Mt[2, 2] = 1.0
-    # e_D_pose_i = -e_D_error Ad(hx^{-1}),  Ad(hx^{-1}) = [[ch, sh, iy], [-sh, ch, -ix], [0, 0, 1]]
+    return Mt
+
+
+def _e_D_pose_i(Mt: np.ndarray, hx: _Entries) -> np.ndarray:
+    """``e_D_pose_i = -e_D_error Ad(hx^{-1})``, entry-major (3, 3, k), with
+    ``Ad(hx^{-1}) = [[ch, sh, iy], [-sh, ch, -ix], [0, 0, 1]]``."""
+    hx_x, hx_y, hx_t = hx
     ch, sh = np.cos(hx_t), np.sin(hx_t)
     ix, iy = -(ch * hx_x + sh * hx_y), sh * hx_x - ch * hx_y
-    Pt = np.zeros((3, 3, k))
+    Pt = np.zeros((3, 3, hx_t.shape[0]))
     for r in (0, 1):
         m0, m1, m2 = Mt[r, 0], Mt[r, 1], Mt[r, 2]
         Pt[r, 0] = m1 * sh - m0 * ch
         Pt[r, 1] = -(m0 * sh + m1 * ch)
         Pt[r, 2] = m1 * ix - m0 * iy - m2
     Pt[2, 2] = -1.0
-    return e, Pt.transpose(2, 0, 1), Mt.transpose(2, 0, 1)
+    return Pt
 
 
 def landmark_xy(

@@ -28,6 +28,7 @@ from __future__ import annotations
 import functools
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse
@@ -140,10 +141,56 @@ def normal_equations_structure(wg: WhitenedGraph) -> NormalEquationsStructure:
     """
     n = wg.n_cols
     col0, width = _variables(wg)
-    n_var = col0.size
     n_p = wg.graph.n_poses
     kinds = block_kinds(wg)
     pairs = [(k.first, k.second if k.second_is_pose else k.second + n_p) for k in kinds]
+    pattern = _lower_pattern(n, col0, width, pairs)
+    entries_, doubled_, columns_ = [], [], []
+    start = 0
+    for (f, t), kind in zip(pairs, kinds, strict=True):
+        pos, doubled, columns = _kind_entries(kind.width, f, t, col0, width, pattern)
+        columns_.append(columns)
+        entries_.append(pos.ravel())
+        doubled_.append(start + np.flatnonzero(doubled.ravel()))
+        start += pos.size
+    index = np.int32 if pattern.nnz < 2**31 else np.int64
+    template = csc_template(pattern.indices.astype(index), pattern.indptr.astype(index), n)
+    empty = np.zeros(0, dtype=np.int64)
+    return NormalEquationsStructure(
+        n_cols=n,
+        indptr=template.indptr,
+        indices=template.indices,
+        diagonal=pattern.indptr[:-1].copy(),  # the diagonal entry heads every column
+        entries=np.concatenate(entries_) if entries_ else empty,
+        doubled=np.concatenate(doubled_) if doubled_ else empty,
+        columns=np.concatenate(columns_) if columns_ else empty,
+        template=template,
+    )
+
+
+class _Pattern(NamedTuple):
+    """The lower-triangular pattern and its off-diagonal variable blocks."""
+
+    indptr: np.ndarray
+    """CSC column pointers (int64), shape (N + 1,)."""
+    indices: np.ndarray
+    """CSC row indices (int64), shape (nnz,)."""
+    nnz: int
+    """Stored entries."""
+    blocks: np.ndarray
+    """Sorted keys ``v * n_var + u`` of the off-diagonal blocks (row variable u > v)."""
+    offset: np.ndarray
+    """Rows above each block in its column, the diagonal block excluded."""
+    n_var: int
+    """Variables (poses, then landmarks)."""
+
+
+def _lower_pattern(
+    n: int, col0: np.ndarray, width: np.ndarray, pairs: list[tuple[np.ndarray, np.ndarray]]
+) -> _Pattern:
+    """The pattern built block by block (one variable pair each), then expanded to entries:
+    each variable's diagonal block first in its columns, then its linked blocks below."""
+    n_var = col0.size
     # Off-diagonal lower blocks (row variable u > column variable v), sorted by column.
     us = np.concatenate([np.maximum(f, t) for f, t in pairs]) if pairs else np.zeros(0, np.int64)
     vs = np.concatenate([np.minimum(f, t) for f, t in pairs]) if pairs else np.zeros(0, np.int64)
@@ -161,7 +208,6 @@ def normal_equations_structure(wg: WhitenedGraph) -> NormalEquationsStructure:
         has = present[width[present] > a]
         counts[col0[has] + a] = width[has] - a + below[has]
     nnz = int(counts.sum())
-    index = np.int32 if nnz < 2**31 else np.int64
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
     indices = np.empty(nnz, dtype=np.int64)
@@ -173,57 +219,55 @@ def normal_equations_structure(wg: WhitenedGraph) -> NormalEquationsStructure:
             has = np.flatnonzero((width[bv] > a) & (height > r))
             v = bv[has]
             indices[indptr[col0[v] + a] + width[v] - a + offset[has] + r] = col0[bu[has]] + r
-    diagonal = indptr[:-1].copy()  # the diagonal entry heads every column
-    entries_, doubled_, columns_ = [], [], []
-    start = 0
-    for (f, t), kind in zip(pairs, kinds, strict=True):
-        side, comp = _local_sides(kind.width)
-        var = np.stack([f, t])[side]  # (w, k): variable of each local column
-        cols = col0[var] + comp[:, None]
-        columns_.append(np.where(cols >= 0, cols, n).ravel())
-        head = indptr[np.maximum(cols, 0)]  # first stored entry of each local column
-        # a factor links one pair of variables: one off-diagonal block, looked up once
-        key = np.minimum(f, t) * n_var + np.maximum(f, t)
-        b = np.minimum(np.searchsorted(blocks, key), max(blocks.size - 1, 0))
-        off = offset[b] if blocks.size else np.zeros_like(key)
-        f_row = col0[f] > col0[t]  # the first variable's rows lie below the second's
-        width_t = width[t]
-        i, j = _upper(kind.width)
-        pos = np.empty((i.size, f.size), dtype=np.int64)
-        doubled = np.zeros(pos.shape, dtype=bool)
-        loops = np.flatnonzero(f == t) if side[-1] else np.zeros(0, dtype=np.int64)
-        for m in range(i.size):
-            p, q = i[m], j[m]  # local columns, p <= q
-            if side[p] == side[q]:  # one variable's diagonal block: row comp[q], column comp[p]
-                pos[m] = head[p] + (comp[q] - comp[p])
-                gone = cols[p] < 0
-            else:  # the off-diagonal block, below the column variable's diagonal block
-                below_t = head[q] + (width_t - comp[q] + comp[p]) + off
-                below_f = head[p] + (3 - comp[p] + comp[q]) + off
-                pos[m] = np.where(f_row, below_t, below_f)
-                gone = (cols[p] < 0) | (cols[q] < 0)
-                if loops.size:  # a self-loop's cross entries land in its diagonal block
-                    lo = np.minimum(cols[p, loops], cols[q, loops])
-                    hi = np.maximum(cols[p, loops], cols[q, loops])
-                    pos[m, loops] = indptr[np.maximum(lo, 0)] + hi - lo
-                    doubled[m, loops] = lo == hi
-            pos[m, gone] = nnz
-            doubled[m, gone] = False
-        entries_.append(pos.ravel())
-        doubled_.append(start + np.flatnonzero(doubled.ravel()))
-        start += pos.size
-    template = csc_template(indices.astype(index), indptr.astype(index), n)
-    empty = np.zeros(0, dtype=np.int64)
-    return NormalEquationsStructure(
-        n_cols=n,
-        indptr=template.indptr,
-        indices=template.indices,
-        diagonal=diagonal,
-        entries=np.concatenate(entries_) if entries_ else empty,
-        doubled=np.concatenate(doubled_) if doubled_ else empty,
-        columns=np.concatenate(columns_) if columns_ else empty,
-        template=template,
-    )
+    return _Pattern(indptr, indices, nnz, blocks, offset, n_var)
+
+
+def _kind_entries(
+    w: int,
+    f: np.ndarray,
+    t: np.ndarray,
+    col0: np.ndarray,
+    width: np.ndarray,
+    pattern: _Pattern,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For one block kind of width ``w`` linking variables ``f``, ``t`` (k,): the data position
+    of each upper local entry (``(w(w+1)/2, k)``, ``nnz`` if discarded), which of them count
+    twice (self-loops), and the unknown of each local column (``(w * k,)``, ``N`` if fixed)."""
+    indptr, nnz, blocks = pattern.indptr, pattern.nnz, pattern.blocks
+    n = indptr.size - 1
+    side, comp = _local_sides(w)
+    var = np.stack([f, t])[side]  # (w, k): variable of each local column
+    cols = col0[var] + comp[:, None]
+    columns = np.where(cols >= 0, cols, n).ravel()
+    head = indptr[np.maximum(cols, 0)]  # first stored entry of each local column
+    # a factor links one pair of variables: one off-diagonal block, looked up once
+    key = np.minimum(f, t) * pattern.n_var + np.maximum(f, t)
+    b = np.minimum(np.searchsorted(blocks, key), max(blocks.size - 1, 0))
+    off = pattern.offset[b] if blocks.size else np.zeros_like(key)
+    f_row = col0[f] > col0[t]  # the first variable's rows lie below the second's
+    width_t = width[t]
+    i, j = _upper(w)
+    pos = np.empty((i.size, f.size), dtype=np.int64)
+    doubled = np.zeros(pos.shape, dtype=bool)
+    loops = np.flatnonzero(f == t) if side[-1] else np.zeros(0, dtype=np.int64)
+    for m in range(i.size):
+        p, q = i[m], j[m]  # local columns, p <= q
+        if side[p] == side[q]:  # one variable's diagonal block: row comp[q], column comp[p]
+            pos[m] = head[p] + (comp[q] - comp[p])
+            gone = cols[p] < 0
+        else:  # the off-diagonal block, below the column variable's diagonal block
+            below_t = head[q] + (width_t - comp[q] + comp[p]) + off
+            below_f = head[p] + (3 - comp[p] + comp[q]) + off
+            pos[m] = np.where(f_row, below_t, below_f)
+            gone = (cols[p] < 0) | (cols[q] < 0)
+            if loops.size:  # a self-loop's cross entries land in its diagonal block
+                lo = np.minimum(cols[p, loops], cols[q, loops])
+                hi = np.maximum(cols[p, loops], cols[q, loops])
+                pos[m, loops] = indptr[np.maximum(lo, 0)] + hi - lo
+                doubled[m, loops] = lo == hi
+        pos[m, gone] = nnz
+        doubled[m, gone] = False
+    return pos, doubled, columns
 
 
 @dataclass(frozen=True, eq=False)
