@@ -20,8 +20,6 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from native.schema.dataset import DatasetError
-
 from ..errors import EXIT_BAD_INPUT as EXIT_BAD_INPUT
 from ..errors import EXIT_DISAGREE as EXIT_DISAGREE
 from ..errors import EXIT_INTERNAL as EXIT_INTERNAL
@@ -58,6 +56,8 @@ def _version() -> str:
 
 def _input_errors() -> tuple[type[BaseException], ...]:
     """The tool's own input errors (exit 2); slam_gtsam's only if it is already imported."""
+    from native.schema.dataset import DatasetError
+
     errors: list[type[BaseException]] = [DatasetError, CompareError]
     gtsam_side = sys.modules.get("slam_gtsam")
     if gtsam_side is not None:
@@ -69,8 +69,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser with every registered subcommand.
 
     With ``command``, only that subcommand's module is imported and given its arguments
-    (the others keep their one-line help): ``slam-xcheck compare`` then does not pay for
-    importing matplotlib and the homework checker (~0.6 s).
+    (the others keep their one-line help); without one (``--version``, ``--help``, an unknown
+    command), none is. A subcommand module imports only the names its parser offers
+    (`compare.cli.choices`); what it runs is imported by its ``run``. So ``slam-xcheck
+    --version`` and ``slam-xcheck solve --help`` load neither numpy, scipy nor GTSAM
+    (tests/test_cli_startup.py).
     """
     parser = argparse.ArgumentParser(
         prog="slam-xcheck",
@@ -81,7 +84,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, help_text in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text, epilog=EXIT_CODES_HELP)
-        if command is not None and name != command:
+        if name != command:
             continue
         module = importlib.import_module(f"compare.cli.{name}")
         module.add_arguments(p)

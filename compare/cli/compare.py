@@ -56,29 +56,17 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import slam_gtsam
-from compare.batch import add_compare_batch_arguments
-from compare.bench.machine import pinned_blas_threads
-from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS, left_out_methods
-from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
-from compare.cli.output import report_folder, write_json
-from compare.cli.pose_graph_solve import POSE_GRAPH_SUFFIXES
-from compare.cli.pose_graph_solve import numerical_failure as pose_graph_numerical_failure
-from compare.config import load_tolerances, parse_overrides
-from compare.faults import catalogue_table, fault_json_dict, get_fault
-from compare.pipeline import (
-    NUMERICAL_ERRORS,
-    DatasetComparison,
-    compare_dataset,
-    numerical_failure,
-)
-from compare.tolerances import Tolerances
-from native.schema.dataset import MODELS, Dataset, load
-from native.schema.pose_graph import FORMATS
-from native.solvers.registry import METHODS
-from slam_gtsam import GtsamConfig
+if TYPE_CHECKING:
+    from compare.pipeline import (
+        DatasetComparison,
+    )
+    from compare.tolerances import Tolerances
+    from native.schema.dataset import Dataset
+    from slam_gtsam import GtsamConfig
+
+from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError, choices
 
 REPO_DATA_DIR = Path(__file__).resolve().parents[2] / "data"
 """The project's own datasets (``data/*.npz``), compared by ``slam-xcheck`` with no arguments."""
@@ -99,6 +87,9 @@ def main_job_argv() -> list[str]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``slam-xcheck compare``."""
+    from compare.batch import add_compare_batch_arguments
+    from compare.tolerances import Tolerances
+
     parser.add_argument(
         "data",
         nargs="*",
@@ -108,13 +99,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--format",
-        choices=FORMATS,
+        choices=choices.FORMATS,
         help="pose-graph file format (inferred only from .g2o); selects the pose-graph checks",
     )
     parser.add_argument(
         "--ignore-tags", nargs="+", default=(), metavar="T", help="pose-graph tags to skip"
     )
-    parser.add_argument("--model", choices=MODELS, help="measurement model (default: per file)")
+    parser.add_argument(
+        "--model", choices=choices.MODELS, help="measurement model (default: per file)"
+    )
     parser.add_argument(
         "--drop-unobserved", action="store_true", help="drop landmarks no observation sees"
     )
@@ -134,8 +127,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--methods",
         nargs="+",
         metavar="M",
-        help=f"native solvers (default: every installed one; pinv only up to {PINV_MAX_COLS} "
-        f"columns, qr and qr_colamd not on the reference BLAS); any of {', '.join(METHODS)}",
+        help="native solvers (default: every installed one; pinv only up to "
+        f"{choices.PINV_MAX_COLS} columns, qr and qr_colamd not on the reference BLAS); any of "
+        f"{', '.join(choices.METHODS)}",
     )
     configs = parser.add_mutually_exclusive_group()
     configs.add_argument(
@@ -159,10 +153,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--marginals",
         type=int,
-        default=MARGINAL_VARIABLES,
+        default=choices.MARGINAL_VARIABLES,
         metavar="N",
         help=f"compare marginals of up to N poses and N landmarks (0: skip; default "
-        f"{MARGINAL_VARIABLES})",
+        f"{choices.MARGINAL_VARIABLES})",
     )
     parser.add_argument(
         "--blas-threads",
@@ -186,6 +180,9 @@ def parse_gtsam_configs(labels: Sequence[str]) -> tuple[GtsamConfig, ...]:
     UsageError
         A part that is not a known choice (one line).
     """
+    import slam_gtsam
+    from slam_gtsam import GtsamConfig
+
     out = []
     for label in labels:
         parts = label.split("/")
@@ -227,6 +224,8 @@ def to_json_document(
     comparisons: Sequence[DatasetComparison], tol: Tolerances, fault_name: str | None
 ) -> dict[str, Any]:
     """The ``--json`` document (fields in the module docstring)."""
+    from compare.faults import fault_json_dict, get_fault
+
     return {
         "passed": all(c.matrix.passed for c in comparisons),
         "tolerances": tol.to_json_dict(),
@@ -237,6 +236,10 @@ def to_json_document(
 
 def run(args: argparse.Namespace) -> int:
     """Compare every dataset, print, write JSON and the report; map to an exit code."""
+    from compare.cli.output import report_folder
+    from compare.cli.pose_graph_solve import POSE_GRAPH_SUFFIXES
+    from compare.faults import catalogue_table, get_fault
+
     if args.list_faults:
         print(catalogue_table())
         return EXIT_OK
@@ -283,6 +286,13 @@ def run(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace, methods: tuple[str, ...] | None, report: Path | None) -> int:
     """The .npz comparison proper; the report goes into ``report`` (a temporary folder that
     `report_folder` puts in place of ``--report``), if given."""
+    import slam_gtsam
+    from compare.bench.machine import pinned_blas_threads
+    from compare.cli.output import write_json
+    from compare.config import load_tolerances, parse_overrides
+    from compare.pipeline import NUMERICAL_ERRORS, compare_dataset, numerical_failure
+    from native.schema.dataset import load
+
     tol = load_tolerances(overrides=parse_overrides(args.tol))
     explicit = parse_gtsam_configs(args.gtsam_configs) if args.gtsam_configs else None
     datasets = [load(p, args.model, drop_unobserved=args.drop_unobserved) for p in args.data]
@@ -343,6 +353,9 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
     import numpy as np
 
     from compare.checks.pose_graph import compare_pose_graph
+    from compare.cli.output import write_json
+    from compare.cli.pose_graph_solve import numerical_failure as pose_graph_numerical_failure
+    from compare.config import load_tolerances, parse_overrides
     from native import io
 
     if args.report is not None or args.inject is not None:
@@ -386,6 +399,7 @@ def _batch(args: argparse.Namespace) -> int:
     """``--batch SOURCE``: the options as `compare.batch.CompareOptions`, run by
     `compare.batch.dataset_batch`."""
     from compare.batch import CompareOptions, dataset_batch  # the sweep loads on use only
+    from compare.config import load_tolerances, parse_overrides
 
     options = CompareOptions(
         model=args.model,
@@ -403,6 +417,8 @@ def _batch(args: argparse.Namespace) -> int:
 
 
 def _methods(requested: Sequence[str] | None) -> tuple[str, ...] | None:
+    from native.solvers.registry import METHODS
+
     if requested is None:
         return None
     unknown = [m for m in requested if m not in METHODS]
@@ -416,6 +432,8 @@ def _default_notes(
 ) -> list[str]:
     """Say so when the default matrix leaves a method out (`left_out_methods`), or a fault
     overrides --reference."""
+    from compare.checks.matrix import left_out_methods
+
     notes = []
     if methods is None:
         notes += [

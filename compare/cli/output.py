@@ -19,8 +19,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..errors import UsageError
 
 SCHEMAS: dict[str, str] = {
@@ -41,12 +39,18 @@ meaning or disappears (adding a field keeps it)."""
 
 def finite(value: Any) -> Any:
     """``value`` with every NaN or infinite float replaced by None (strict JSON)."""
+    import numpy as np  # here, not at the top: parsing arguments imports no numpy
+
+    return _finite(value, np)
+
+
+def _finite(value: Any, np: Any) -> Any:
     if isinstance(value, float | np.floating):
         return float(value) if np.isfinite(value) else None
     if isinstance(value, dict):
-        return {k: finite(v) for k, v in value.items()}
+        return {k: _finite(v, np) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [finite(v) for v in value]
+        return [_finite(v, np) for v in value]
     return value
 
 

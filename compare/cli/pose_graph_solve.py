@@ -34,17 +34,16 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
-from native.pose_graph.factors import CONVENTIONS
-from native.schema.pose_graph import FORMATS, GAUGES, PoseGraph, PoseGraphEstimate
-from native.solvers.registry import METHODS
+    from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
+
 
 from ..errors import NumericalFailure
-from . import EXIT_OK, UsageError
-from .output import write_json
+from . import EXIT_OK, UsageError, choices
 
 POSE_GRAPH_SUFFIXES = (".g2o", ".graph", ".txt")
 """Suffixes of the pose-graph files in circulation (g2o; TORO/GTSAM ``.graph``; iSAM and
@@ -62,15 +61,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("pose-graph files (g2o, TORO, iSAM, GTSAM)")
     group.add_argument(
         "--format",
-        choices=FORMATS,
+        choices=choices.FORMATS,
         help="file format; inferred only from .g2o (EDGE2 is information in toro, "
         "square-root information in isam, covariance in gtsam)",
     )
     group.add_argument("--ignore-tags", nargs="+", default=(), metavar="T", help="tags to skip")
-    group.add_argument("--gauge", choices=GAUGES, default="prior", help="anchor of pose 0")
+    group.add_argument("--gauge", choices=choices.GAUGES, default="prior", help="anchor of pose 0")
     group.add_argument(
         "--convention",
-        choices=CONVENTIONS,
+        choices=choices.CONVENTIONS,
         default="gtsam",
         help="relative-pose residual: GTSAM's Logmap or g2o's (x, y, theta) (native only)",
     )
@@ -92,6 +91,7 @@ def _start(graph: PoseGraph, initial: str) -> tuple[np.ndarray, np.ndarray]:
 def solve_all(graph: PoseGraph, args: argparse.Namespace) -> list[PoseGraphEstimate]:
     """Every run the arguments ask for, from one start."""
     from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+    from native.solvers.registry import METHODS
 
     start = _start(graph, args.initial)
     if args.backend == "native":
@@ -162,6 +162,10 @@ def numerical_failure(graph: PoseGraph, exc: np.linalg.LinAlgError) -> Numerical
 
 def run(args: argparse.Namespace) -> int:
     """Read the file, solve it as asked, print one line per run, write JSON."""
+    import numpy as np
+
+    from .output import write_json
+
     if args.convention != "gtsam" and args.backend == "gtsam":
         raise UsageError("--convention g2o is a native option (GTSAM's factors use its Logmap)")
     from native import io  # the readers load on use: ``compare`` imports this module too

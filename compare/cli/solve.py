@@ -64,30 +64,21 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import slam_gtsam
-from compare.bench.machine import pinned_blas_threads
-from compare.checks.matrix import start_point
-from compare.cli import EXIT_OK, UsageError, pose_graph_solve
-from compare.cli.output import write_json
-from compare.pipeline import NUMERICAL_ERRORS, numerical_failure
-from native.course.linearization import linearize
-from native.figures.summary import TimingStats, rmse, solve_table
-from native.linear import show_figures, solve_linear, write_figures
-from native.nonlinear import run_gauss_newton, trace_table
-from native.nonlinear import write_figures as write_convergence_figures
-from native.schema.dataset import MODELS, Dataset, Result, load
-from native.solvers.conditioning import condition_number, normal_equations_warning
-from native.solvers.gauss_newton import GaussNewtonConfig
-from native.solvers.registry import METHODS, SOLVERS, ProblemTooLarge, SolverUnavailable
+from compare.cli import EXIT_OK, UsageError, choices, pose_graph_solve
+
+if TYPE_CHECKING:
+    import slam_gtsam
+    from native.schema.dataset import Dataset, Result
+    from native.solvers.gauss_newton import GaussNewtonConfig
 
 BACKENDS = ("native", "gtsam")
 """Pipelines ``--backend`` accepts."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``slam-xcheck solve``."""
+    """Options of ``slam-xcheck solve`` (names from `compare.cli.choices`: no heavy import)."""
     parser.add_argument(
         "data",
         type=Path,
@@ -98,13 +89,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         default=None,
         metavar="M",
-        help=f"native solvers, one or more of: {', '.join(METHODS)} (default: lu_colamd)",
+        help=f"native solvers, one or more of: {', '.join(choices.METHODS)} (default: lu_colamd)",
     )
     parser.add_argument("--repeats", type=int, default=1, metavar="K", help="timed repeats")
     parser.add_argument("--plot", type=Path, metavar="DIR", help="write PNG figures here")
     parser.add_argument("--json", type=Path, metavar="FILE", help="write results as JSON")
     parser.add_argument(
-        "--model", choices=MODELS, help="measurement model (default: from the file)"
+        "--model", choices=choices.MODELS, help="measurement model (default: from the file)"
     )
     parser.add_argument(
         "--drop-unobserved", action="store_true", help="drop landmarks no observation sees"
@@ -119,7 +110,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--optimizer",
         nargs="+",
-        choices=slam_gtsam.OPTIMIZERS,
+        choices=choices.GTSAM_OPTIMIZERS,
         metavar="OPT",
         help="GTSAM optimizers: direct (linear model: eliminate once), gn, lm, dogleg "
         "(default: direct for linear, gn for bearing-range)",
@@ -127,18 +118,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ordering",
         nargs="+",
-        choices=slam_gtsam.ORDERINGS,
+        choices=choices.GTSAM_ORDERINGS,
         default=["colamd"],
         metavar="ORD",
-        help=f"GTSAM elimination orderings: {', '.join(slam_gtsam.ORDERINGS)} (default colamd)",
+        help=f"GTSAM elimination orderings: {', '.join(choices.GTSAM_ORDERINGS)} (default colamd)",
     )
     parser.add_argument(
         "--linear-solver",
         nargs="+",
-        choices=slam_gtsam.LINEAR_SOLVERS,
+        choices=choices.GTSAM_LINEAR_SOLVERS,
         default=["multifrontal_cholesky"],
         metavar="LS",
-        help=f"GTSAM linear solvers: {', '.join(slam_gtsam.LINEAR_SOLVERS)} "
+        help=f"GTSAM linear solvers: {', '.join(choices.GTSAM_LINEAR_SOLVERS)} "
         "(default multifrontal_cholesky)",
     )
     parser.add_argument(
@@ -161,9 +152,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-iterations",
         type=int,
-        default=GaussNewtonConfig.max_iterations,
+        default=choices.GAUSS_NEWTON_MAX_ITERATIONS,
         metavar="N",
-        help=f"most Gauss-Newton steps (default {GaussNewtonConfig.max_iterations})",
+        help=f"most Gauss-Newton steps (default {choices.GAUSS_NEWTON_MAX_ITERATIONS})",
     )
     pose_graph_solve.add_arguments(parser)
 
@@ -177,6 +168,10 @@ def solve_native(
 ) -> tuple[Result, list[float]]:
     """One native result and its per-repeat seconds: Gauss-Newton for a bearing-range
     dataset (or whenever ``gn_config`` is given), a direct linear solve otherwise."""
+    from native.linear import solve_linear
+    from native.nonlinear import run_gauss_newton
+    from native.solvers.gauss_newton import GaussNewtonConfig
+
     if dataset.model == "bearing_range" or gn_config is not None:
         config = gn_config or GaussNewtonConfig(prior=prior)  # type: ignore[arg-type]
         return run_gauss_newton(dataset, method, config=config, repeats=repeats)
@@ -185,6 +180,8 @@ def solve_native(
 
 def gtsam_configs(args: argparse.Namespace, dataset: Dataset) -> list[slam_gtsam.GtsamConfig]:
     """Every combination of ``--optimizer`` x ``--ordering`` x ``--linear-solver``."""
+    import slam_gtsam
+
     optimizers = args.optimizer or [None]
     configs = []
     for optimizer in optimizers:
@@ -208,6 +205,8 @@ def solve_gtsam(
     dataset: Dataset, config: slam_gtsam.GtsamConfig, repeats: int
 ) -> tuple[Result, list[float]]:
     """One GTSAM result and the total seconds (build, linearize, optimize) of each repeat."""
+    import slam_gtsam
+
     samples: list[float] = []
     result = None
     for _ in range(repeats):
@@ -256,6 +255,8 @@ def to_json_document(
     blas_threads: int | None,
 ) -> dict[str, Any]:
     """The ``--json`` document (fields in the module docstring)."""
+    from native.figures.summary import TimingStats, rmse
+
     entries = []
     for result in results:
         entry = result.to_json_dict()
@@ -290,6 +291,17 @@ def to_json_document(
 
 def run(args: argparse.Namespace) -> int:
     """Load, solve with each method, print the table, write figures and JSON."""
+    from compare.bench.machine import pinned_blas_threads
+    from compare.cli.output import write_json
+    from compare.pipeline import NUMERICAL_ERRORS, numerical_failure
+    from native.figures.summary import solve_table
+    from native.linear import show_figures, write_figures
+    from native.nonlinear import trace_table
+    from native.nonlinear import write_figures as write_convergence_figures
+    from native.schema.dataset import load
+    from native.solvers.gauss_newton import GaussNewtonConfig
+    from native.solvers.registry import METHODS, ProblemTooLarge, SolverUnavailable
+
     if pose_graph_solve.is_pose_graph(args):
         return pose_graph_solve.run(args)
     if args.backend == "gtsam" and args.method is not None:
@@ -366,17 +378,19 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-NORMAL_EQUATION_METHODS = frozenset(n for n, s in SOLVERS.items() if s.factorizes == "AtA")
-"""Native methods that solve the normal equations AᵀA (they square cond(A)): the
-registry's ``factorizes == "AtA"``."""
-
-
 def _conditioning_warning(
     dataset: Dataset, methods: Sequence[str], prior: str, backend: str
 ) -> str | None:
     """`native.solvers.conditioning.normal_equations_warning` when a normal-equation method ran
     natively (one sparse factorization and two Lanczos runs: ~0.2 s on ``2d_linear``)."""
-    if backend != "native" or not NORMAL_EQUATION_METHODS.intersection(methods):
+    from compare.checks.matrix import start_point
+    from native.course.linearization import linearize
+    from native.solvers.conditioning import condition_number, normal_equations_warning
+    from native.solvers.registry import SOLVERS
+
+    # the methods that solve the normal equations AᵀA (they square cond(A))
+    normal_equation_methods = {n for n, s in SOLVERS.items() if s.factorizes == "AtA"}
+    if backend != "native" or not normal_equation_methods.intersection(methods):
         return None
     A, _ = linearize(dataset, start_point(dataset), prior=prior)  # type: ignore[arg-type]
     return normal_equations_warning(condition_number(A))

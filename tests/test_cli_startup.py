@@ -1,0 +1,116 @@
+"""Start-up: parsing arguments imports nothing heavy (issue 23, item 1).
+
+Each command runs in a fresh interpreter that prints, after ``slam-xcheck``'s own
+``main``, which of the heavy modules it loaded; the names the parsers offer without
+importing their owners (`compare.cli.choices`) are checked against those owners.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from compare.cli import choices
+
+REPO = Path(__file__).resolve().parents[1]
+
+HEAVY = (
+    "numpy",
+    "scipy",
+    "scipy.sparse",
+    "scipy.sparse.linalg",
+    "sksparse",
+    "gtsam",
+    "slam_gtsam",
+    "matplotlib",
+    "compare.checks",
+    "native.solvers.registry",
+)
+"""Modules that ``--version`` and ``solve --help`` must not load."""
+
+_PROBE = """
+import json, sys
+from compare.cli import main
+try:
+    code = main(sys.argv[1:])
+except SystemExit as exc:
+    code = exc.code
+print(json.dumps({"code": code, "loaded": [m for m in %r if m in sys.modules]}))
+"""
+
+
+def _loaded(*argv: str) -> tuple[int, list[str], str]:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run(
+        [sys.executable, "-c", _PROBE % (HEAVY,), *argv],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+        timeout=120,
+    )
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    return report["code"], report["loaded"], proc.stdout
+
+
+@pytest.mark.parametrize(
+    "argv", [("--version",), ("--help",), ("solve", "--help")], ids=lambda a: " ".join(a)
+)
+def test_parsing_loads_nothing_heavy(argv: tuple[str, ...]) -> None:
+    code, loaded, out = _loaded(*argv)
+    assert code in (0, None), out
+    assert loaded == [], f"slam-xcheck {' '.join(argv)} loaded {loaded}"
+
+
+def test_solve_help_still_lists_every_method_and_gtsam_option() -> None:
+    _code, _loaded_modules, out = _loaded("solve", "--help")
+    text = " ".join(out.split())
+    for name in (*choices.METHODS, *choices.GTSAM_ORDERINGS, *choices.GTSAM_LINEAR_SOLVERS):
+        assert name in text, f"{name} missing from solve --help"
+
+
+def test_a_subcommand_loads_what_it_runs() -> None:
+    """The probe can see heavy modules: a real solve loads the registry."""
+    data = REPO / "data" / "sim_linear.npz"
+    _code, loaded, out = _loaded("solve", str(data), "--method", "lu_colamd")
+    assert "native.solvers.registry" in loaded, out
+
+
+def test_choices_equal_their_owners() -> None:
+    import slam_gtsam
+    from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS
+    from native.pose_graph.factors import CONVENTIONS
+    from native.schema.dataset import MODELS
+    from native.schema.pose_graph import FORMATS, GAUGES
+    from native.solvers.gauss_newton import GaussNewtonConfig
+    from native.solvers.registry import METHODS
+
+    assert choices.METHODS == METHODS
+    assert choices.MODELS == MODELS
+    assert choices.FORMATS == FORMATS
+    assert choices.GAUGES == GAUGES
+    assert choices.CONVENTIONS == CONVENTIONS
+    assert choices.GTSAM_OPTIMIZERS == slam_gtsam.OPTIMIZERS
+    assert choices.GTSAM_ORDERINGS == slam_gtsam.ORDERINGS
+    assert choices.GTSAM_LINEAR_SOLVERS == slam_gtsam.LINEAR_SOLVERS
+    assert GaussNewtonConfig.max_iterations == choices.GAUSS_NEWTON_MAX_ITERATIONS
+    assert choices.PINV_MAX_COLS == PINV_MAX_COLS
+    assert choices.MARGINAL_VARIABLES == MARGINAL_VARIABLES
+
+
+def test_lazy_packages_keep_their_public_names() -> None:
+    import compare
+    import compare.bench
+    import native
+
+    for package in (native, compare, compare.bench):
+        for name in package.__all__:
+            assert getattr(package, name) is not None, f"{package.__name__}.{name}"
+        assert set(package.__all__) <= set(dir(package))
+    with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
+        _ = native.nonexistent  # type: ignore[attr-defined]
