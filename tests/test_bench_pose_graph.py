@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import pytest
 from public_data import data_path
 
@@ -18,3 +21,77 @@ def test_each_side_reaches_the_reference_chi2(backend: str, variant: str) -> Non
     assert abs(float(run["cost"]) - 359.97253) <= 1e-6 * 359.97253  # type: ignore[arg-type]
     assert 0.0 < float(run["read"]) <= float(run["total"])  # type: ignore[arg-type]
     assert int(run["iterations"]) >= 1  # type: ignore[call-overload]
+
+
+G2O_RTOL = 1e-7
+"""g2o's chi2 against native's in g2o's convention, from the same start, gauge and number of
+Gauss-Newton iterations: the same fixed point up to the rounding of two sparse Cholesky
+factorizations (~1e-11 relatively on these files); `compare.bench.g2o.CHI2_RTOL`."""
+
+
+def test_g2o_reaches_native_g2o_convention_chi2() -> None:
+    """Real g2o (g2opy) on simulation-pose-pose: its chi2 is native's ``--convention g2o``
+    chi2, and both are the published 8269 (jgsimard/RustRobotics, g2o's convention)."""
+    from compare.bench.g2o import CHI2_RTOL, chi2_agrees, run_g2o
+
+    pytest.importorskip("g2opy")
+    path = data_path("simulation-pose-pose.g2o")
+    ours = _run(("simulation-pose-pose.g2o", str(path), "native_g2o", "cholmod", 30))
+    theirs = run_g2o(path, int(ours["iterations"]))  # type: ignore[call-overload]
+    print(f"g2o chi2 {theirs['cost']!r}, native (g2o convention) {ours['cost']!r}")
+    assert CHI2_RTOL == G2O_RTOL
+    assert chi2_agrees(float(theirs["cost"]), float(ours["cost"]))  # type: ignore[arg-type]
+    np.testing.assert_allclose(float(theirs["cost"]), float(ours["cost"]), rtol=G2O_RTOL)  # type: ignore[arg-type]
+    assert abs(float(theirs["cost"]) - 8269.42) < 0.01  # type: ignore[arg-type]
+    assert theirs["iterations"] == ours["iterations"]
+    assert 0.0 < float(theirs["optimize"]) <= float(theirs["total"])  # type: ignore[arg-type]
+
+
+def test_a_different_problem_does_not_agree() -> None:
+    """The check can fail: GTSAM's convention (8271.70) is not g2o's (8269.42)."""
+    from compare.bench.g2o import chi2_agrees
+
+    assert not chi2_agrees(8271.6994, 8269.4199)
+    assert chi2_agrees(8269.41992640, 8269.41992640 * (1 + 1e-9))
+
+
+def test_manhattan_gets_vertices_written_once(tmp_path: Path) -> None:
+    """A file without vertices is written as g2o with native's start (chained odometry),
+    once; g2o's chi2 at that start is native's initial chi2 in g2o's convention."""
+    from compare.bench.g2o import g2o_file, has_vertices, run_g2o
+    from native import io
+
+    pytest.importorskip("g2opy")
+    source = data_path("manhattan-sesync.g2o")
+    assert not has_vertices(source)
+    graph = io.read(source, "g2o", gauge="fixed")
+    written = g2o_file(graph, tmp_path)
+    assert has_vertices(written)
+    lines = written.read_text().splitlines()
+    assert sum(ln.startswith("VERTEX_SE2") for ln in lines) == graph.n_poses
+    stamp = written.stat().st_mtime_ns
+    assert g2o_file(graph, tmp_path) == written
+    assert written.stat().st_mtime_ns == stamp  # not written again
+    ours = _run(("manhattan-sesync.g2o", str(source), "native_g2o", "cholmod", 30))
+    theirs = run_g2o(written, int(ours["iterations"]))  # type: ignore[call-overload]
+    np.testing.assert_allclose(
+        float(theirs["initial_cost"]),  # type: ignore[arg-type]
+        float(ours["initial_cost"]),  # type: ignore[arg-type]
+        rtol=1e-9,
+    )
+    np.testing.assert_allclose(float(theirs["cost"]), float(ours["cost"]), rtol=G2O_RTOL)  # type: ignore[arg-type]
+
+
+def test_bench_cli_prints_the_g2o_column(capsys: pytest.CaptureFixture[str]) -> None:
+    """``slam-xcheck bench FILE.g2o``: native, GTSAM and g2o rows and the chi2 verdict."""
+    from compare.cli import main
+
+    pytest.importorskip("g2opy")
+    path = data_path("simulation-pose-pose.g2o")
+    assert main(["bench", str(path), "--repeats", "1"]) == 0
+    out = capsys.readouterr().out
+    for row in ("| native | cholmod |", "| gtsam | metis |", "| native_g2o | cholmod |"):
+        assert row in out, out
+    assert "| g2o | eigen |" in out, out
+    assert "| g2o / native_g2o |" in out, out
+    assert "chi2 equal" in out, out

@@ -6,6 +6,7 @@
                               [--methods M...] [--gtsam LABEL...] [--model MODEL]
                               [--baseline FILE]
     slam-xcheck bench --scaling [--max-measurements N] [--plot FILE] [--json FILE]
+    slam-xcheck bench FILE.g2o... [--repeats K]      (pose graphs: native, GTSAM, g2o)
 
 Tables go to stdout, progress to stderr (``--quiet`` silences it). The JSON fields are
 documented in `compare.bench.report` (tables) and `compare.bench.scaling` (ladder);
@@ -22,6 +23,7 @@ from typing import Any
 
 from compare.cli import EXIT_OK, UsageError
 from compare.cli.output import SCHEMAS, write_json, write_text_atomic
+from compare.cli.pose_graph_solve import POSE_GRAPH_SUFFIXES
 
 DEFAULT_PLOT = "scaling.png"
 """Where ``--scaling`` writes its plot unless ``--plot`` says otherwise."""
@@ -29,7 +31,13 @@ DEFAULT_PLOT = "scaling.png"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``slam-xcheck bench``."""
-    parser.add_argument("data", nargs="*", type=Path, metavar="DATA", help="dataset .npz files")
+    parser.add_argument(
+        "data",
+        nargs="*",
+        type=Path,
+        metavar="DATA",
+        help="dataset .npz files, or .g2o pose graphs (native, GTSAM and g2o side by side)",
+    )
     parser.add_argument(
         "--repeats", type=int, default=5, metavar="K", help="timed runs of everything (default 5)"
     )
@@ -112,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
         return _run_scaling(args, threads, progress)
     if not args.data:
         raise UsageError("give one or more DATA files, or --scaling")
+    if any(Path(p).suffix.lower() in POSE_GRAPH_SUFFIXES for p in args.data):
+        return _run_pose_graphs(args)
     from compare.bench.runner import BenchConfig, run_bench
     from native.solvers.registry import METHODS
 
@@ -153,6 +163,22 @@ def run(args: argparse.Namespace) -> int:
     _write_json(args.json, document)
     _write(args.markdown, report.markdown())
     return EXIT_OK
+
+
+def _run_pose_graphs(args: argparse.Namespace) -> int:
+    """Pose-graph files: native, GTSAM and g2o side by side (`compare.bench.pose_graph`)."""
+    from compare.bench.pose_graph import run_files
+
+    if not all(Path(p).suffix.lower() in POSE_GRAPH_SUFFIXES for p in args.data):
+        raise UsageError("pass pose-graph files and .npz datasets in separate runs")
+    for path in args.data:
+        if not path.is_file():
+            raise UsageError(f"{path}: no such file")
+        if path.suffix.lower() != ".g2o":
+            raise UsageError(f"{path}: bench reads pose graphs in g2o format (.g2o) only")
+    if args.repeats < 1:
+        raise UsageError(f"--repeats must be at least 1, got {args.repeats}")
+    return run_files([str(p) for p in args.data], args.repeats, 30, read_speed=False)
 
 
 def _run_scaling(args: argparse.Namespace, threads: int | None, progress: Any) -> int:
