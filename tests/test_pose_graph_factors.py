@@ -190,3 +190,22 @@ def test_zero_range_is_an_error() -> None:
     pose = np.zeros((1, 3))
     with pytest.raises(factors.ZeroRangeError, match="landmark at its robot's position"):
         factors.bearing_range(pose, np.zeros((1, 2)), np.ones((1, 2)))
+
+
+@pytest.mark.parametrize("convention", ["gtsam", "g2o"])
+def test_relative_pose_of_indexed_poses_equals_relative_pose(convention: str) -> None:
+    """The per-iteration path (trigonometry once per pose, the measured headings' once per
+    graph, sum formulas for the differences) is `relative_pose` up to rounding, headings
+    beyond ±π included (their differences wrap)."""
+    rng = np.random.default_rng(23)
+    poses = rng.uniform(-4.0, 4.0, size=(30, 3))
+    poses[:, 2] = rng.uniform(-np.pi, np.pi, 30)
+    i, j = rng.integers(0, 30, 200), rng.integers(0, 30, 200)
+    z = rng.normal(size=(200, 3))
+    z[:, 2] = rng.uniform(-np.pi, np.pi, 200)
+    z_trig = (np.cos(z[:, 2]), np.sin(z[:, 2]))
+    got = factors.relative_pose_of(poses, i, j, z, z_trig, convention)  # type: ignore[arg-type]
+    want = factors.relative_pose(poses[i], poses[j], z, convention)  # type: ignore[arg-type]
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-12)
+    assert np.all(np.abs(got[0][:, 2]) <= np.pi)

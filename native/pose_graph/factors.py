@@ -103,38 +103,108 @@ def relative_pose(
     pose_i = np.asarray(pose_i, dtype=float)
     pose_j = np.asarray(pose_j, dtype=float)
     z = np.asarray(z, dtype=float)
+    ci, si = np.cos(pose_i[:, 2]), np.sin(pose_i[:, 2])
+    cj, sj = np.cos(pose_j[:, 2]), np.sin(pose_j[:, 2])
+    trig = (ci, si, cj, sj, np.cos(z[:, 2]), np.sin(z[:, 2]))
+    return _relative_pose(pose_i, pose_j, z, trig, convention, derivative, jacobians)
+
+
+def relative_pose_of(
+    poses: np.ndarray,
+    i: np.ndarray,
+    j: np.ndarray,
+    z: np.ndarray,
+    z_trig: tuple[np.ndarray, np.ndarray],
+    convention: Convention = "gtsam",
+    derivative: Derivative = "exact",
+    *,
+    jacobians: bool = True,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """`relative_pose` of ``poses[i]``, ``poses[j]`` with the trigonometry done once per pose
+    (``n_poses`` cosines, not one per factor) and ``z_trig = (cos z_theta, sin z_theta)``
+    given (the same at every linearization point: computed once per graph).
+
+    Parameters
+    ----------
+    poses : ndarray, shape (n_poses, 3)
+    i, j : ndarray of int, shape (k,)
+        Pose indices of each factor.
+    z : ndarray, shape (k, 3)
+    z_trig : (ndarray, ndarray), shapes (k,), (k,)
+    convention, derivative, jacobians
+        As for `relative_pose`.
+
+    Returns
+    -------
+    As `relative_pose`; equal to it up to rounding (~1e-16).
+    """
+    theta = poses[:, 2]
+    c, s = np.cos(theta), np.sin(theta)
+    trig = (c[i], s[i], c[j], s[j], *z_trig)
+    return _relative_pose(poses[i], poses[j], z, trig, convention, derivative, jacobians)
+
+
+_Trig = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""``(cos, sin)`` of the headings of pose i, pose j and the measurement, each (k,)."""
+
+
+def _relative_pose(
+    pose_i: np.ndarray,
+    pose_j: np.ndarray,
+    z: np.ndarray,
+    trig: _Trig,
+    convention: Convention,
+    derivative: Derivative,
+    jacobians: bool,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     if convention not in CONVENTIONS:
         raise ValueError(f"unknown convention {convention!r}; choose one of {CONVENTIONS}")
-    hx, ep = _between_and_error_pose(pose_i, pose_j, z)
+    hx, ep, ep_cs = _between_and_error_pose(pose_i, pose_j, z, trig)
     # every array is built entry-major ((3, k), (3, 3, k): each entry's k values contiguous)
     # and returned as a (k, ...) view, so that the whitening reads it without a copy
     et, ratios = _residual_entries(ep, convention)
     e = et.T
     if not jacobians:
         return e, None, None
-    Mt = _e_D_error(et, ep[2], ratios, convention, derivative)
+    Mt = _e_D_error(et, ep_cs, ratios, convention, derivative)
     Pt = _e_D_pose_i(Mt, hx)
     return e, Pt.transpose(2, 0, 1), Mt.transpose(2, 0, 1)
 
 
 _Entries = tuple[np.ndarray, np.ndarray, np.ndarray]
-"""The ``x``, ``y``, ``theta`` entries of k poses, each of shape (k,)."""
+"""``x``, ``y``, ``theta`` of k poses, each (k,)."""
+
+_Rotated = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""``x``, ``y``, ``cos theta``, ``sin theta`` of k poses, each (k,)."""
+
+
+def _wrap(theta: np.ndarray) -> np.ndarray:
+    """`se2.wrap_angle` computing the remainder only where an angle is out of [-pi, pi)."""
+    inside = (theta >= -np.pi) & (theta < np.pi)
+    if inside.all():
+        return theta
+    out = theta.copy()
+    outside = ~inside
+    out[outside] = se2.wrap_angle(theta[outside])
+    return out
 
 
 def _between_and_error_pose(
-    pose_i: np.ndarray, pose_j: np.ndarray, z: np.ndarray
-) -> tuple[_Entries, _Entries]:
-    """``hx = between(pose_i, pose_j)`` and the error pose ``between(z, hx)``, entry by entry
-    (the same arithmetic as `native.pose_graph.se2`, without its stacked temporaries)."""
-    ci, si = np.cos(pose_i[:, 2]), np.sin(pose_i[:, 2])
+    pose_i: np.ndarray, pose_j: np.ndarray, z: np.ndarray, trig: _Trig
+) -> tuple[_Rotated, _Entries, tuple[np.ndarray, np.ndarray]]:
+    """``hx = between(pose_i, pose_j)`` (its heading as cosine and sine) and the error pose
+    ``between(z, hx)``, entry by entry, with the cosine and sine of its heading: the same
+    arithmetic as `native.pose_graph.se2` without its stacked temporaries, and the angles'
+    trigonometry by the sum formulas from the poses' own (no cosine per factor)."""
+    ci, si, cj, sj, cz, sz = trig
     dx, dy = pose_j[:, 0] - pose_i[:, 0], pose_j[:, 1] - pose_i[:, 1]
     hx_x, hx_y = ci * dx + si * dy, ci * dy - si * dx
-    hx_t = se2.wrap_angle(pose_j[:, 2] - pose_i[:, 2])
-    cz, sz = np.cos(z[:, 2]), np.sin(z[:, 2])
+    ch, sh = cj * ci + sj * si, sj * ci - cj * si  # cos, sin of theta_j - theta_i
     ux, uy = hx_x - z[:, 0], hx_y - z[:, 1]
     ep_x, ep_y = cz * ux + sz * uy, cz * uy - sz * ux
-    ep_t = se2.wrap_angle(hx_t - z[:, 2])
-    return (hx_x, hx_y, hx_t), (ep_x, ep_y, ep_t)
+    ep_t = _wrap(pose_j[:, 2] - pose_i[:, 2] - z[:, 2])
+    ep_cs = (ch * cz + sh * sz, sh * cz - ch * sz)  # cos, sin of ep_t
+    return (hx_x, hx_y, ch, sh), (ep_x, ep_y, ep_t), ep_cs
 
 
 def _residual_entries(
@@ -159,15 +229,16 @@ def _residual_entries(
 
 def _e_D_error(
     et: np.ndarray,
-    ep_t: np.ndarray,
+    ep_cs: tuple[np.ndarray, np.ndarray],
     ratios: tuple[np.ndarray, ...] | None,
     convention: Convention,
     derivative: Derivative,
 ) -> np.ndarray:
-    """Derivative of the residual with respect to the error pose, entry-major (3, 3, k)."""
-    Mt = np.zeros((3, 3, ep_t.shape[0]))
+    """Derivative of the residual with respect to the error pose (whose heading has cosine
+    and sine ``ep_cs``), entry-major (3, 3, k)."""
+    Mt = np.zeros((3, 3, et.shape[1]))
     if convention == "g2o":
-        c, s = np.cos(ep_t), np.sin(ep_t)
+        c, s = ep_cs
         Mt[0, 0], Mt[0, 1] = c, -s
         Mt[1, 0], Mt[1, 1] = s, c
     elif derivative == "gtsam":
@@ -186,13 +257,12 @@ def _e_D_error(
     return Mt
 
 
-def _e_D_pose_i(Mt: np.ndarray, hx: _Entries) -> np.ndarray:
+def _e_D_pose_i(Mt: np.ndarray, hx: _Rotated) -> np.ndarray:
     """``e_D_pose_i = -e_D_error Ad(hx^{-1})``, entry-major (3, 3, k), with
     ``Ad(hx^{-1}) = [[ch, sh, iy], [-sh, ch, -ix], [0, 0, 1]]``."""
-    hx_x, hx_y, hx_t = hx
-    ch, sh = np.cos(hx_t), np.sin(hx_t)
+    hx_x, hx_y, ch, sh = hx
     ix, iy = -(ch * hx_x + sh * hx_y), sh * hx_x - ch * hx_y
-    Pt = np.zeros((3, 3, hx_t.shape[0]))
+    Pt = np.zeros((3, 3, hx_x.shape[0]))
     for r in (0, 1):
         m0, m1, m2 = Mt[r, 0], Mt[r, 1], Mt[r, 2]
         Pt[r, 0] = m1 * sh - m0 * ch

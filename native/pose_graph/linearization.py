@@ -97,10 +97,18 @@ def residuals(
         out.append((e[None], J[None], np.zeros((1, 3, 0)), R, zero, zero))
     rp, xy, br = wg.tables
     R_rp, R_xy, R_br = wg.sqrt_informations
-    e, Ji, Jj = factors.relative_pose(poses[rp.i], poses[rp.j], rp.z, wg.convention, wg.derivative)
+    cache = wg._cache  # type: ignore[attr-defined]
+    if "z_trig" not in cache:  # the measured headings' cosines: the same at every point
+        cache["z_trig"] = (np.cos(rp.z[:, 2]), np.sin(rp.z[:, 2]))
+    e, Ji, Jj = factors.relative_pose_of(
+        poses, rp.i, rp.j, rp.z, cache["z_trig"], wg.convention, wg.derivative, jacobians=jacobians
+    )
     out.append((e, Ji, Jj, R_rp, rp.i, rp.j))
     for table, R, fn in ((xy, R_xy, factors.landmark_xy), (br, R_br, factors.bearing_range)):
-        e, Jp, Jl = fn(poses[table.i], landmarks[table.j], table.z, jacobians=jacobians)
+        if table.size:
+            e, Jp, Jl = fn(poses[table.i], landmarks[table.j], table.z, jacobians=jacobians)
+        else:  # no such factor: empty blocks without the factor's numpy calls
+            e, Jp, Jl = np.zeros((0, 2)), np.zeros((0, 2, 3)), np.zeros((0, 2, 2))
         out.append((e, Jp, Jl, R, table.i, table.j))
     return out
 
@@ -271,6 +279,10 @@ def whitened_blocks(
     out = []
     for n, (e, J1, J2, R, _, _) in enumerate(residuals(wg, poses, landmarks)):
         k, d = e.shape
+        if k == 0:
+            width = kinds[n].width
+            out.append(WhitenedBlock(At=np.zeros((d, width, 0)), bt=np.zeros((d, 0))))
+            continue
         if ("Rt", n) not in cache:  # R_k entry-major, computed once per graph
             cache[("Rt", n)] = np.ascontiguousarray(
                 np.broadcast_to(R, (k, d, d)).transpose(1, 2, 0)

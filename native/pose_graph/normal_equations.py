@@ -301,6 +301,8 @@ def normal_equations(
     for block in blocks:
         At, bt = block.At, block.bt  # (d, w, k), (d, k)
         d, w, k = At.shape
+        if k == 0:  # a kind without factors has no entries in `structure.entries`
+            continue
         product_rows, gradient_rows = _row_plan(d, w, block.zeros)
         product = np.empty((len(product_rows), k))
         for m, (a, c, rows) in enumerate(product_rows):  # entry (a, c) of every A_k^T A_k
@@ -315,13 +317,14 @@ def normal_equations(
         products.append(product.ravel())
         gradients.append(gradient.ravel())
         total += float(np.einsum("rk,rk->", bt, bt))
-    contributions = np.concatenate(products)
+    contributions = np.concatenate(products) if products else np.zeros(0)
     nnz, n = structure.nnz, structure.n_cols
     data = np.bincount(structure.entries, contributions, minlength=nnz + 1)
     if structure.doubled.size:
         doubled = structure.doubled
         data += np.bincount(structure.entries[doubled], contributions[doubled], minlength=nnz + 1)
-    Atb = np.bincount(structure.columns, np.concatenate(gradients), minlength=n + 1)
+    weights = np.concatenate(gradients) if gradients else np.zeros(0)
+    Atb = np.bincount(structure.columns, weights, minlength=n + 1)
     return NormalEquations(data=data[:nnz], Atb=Atb[:n], cost=total)
 
 
