@@ -291,6 +291,8 @@ def to_json_document(
 
 def run(args: argparse.Namespace) -> int:
     """Load, solve with each method, print the table, write figures and JSON."""
+    if pose_graph_solve.is_pose_graph(args):  # before the course pipeline's imports
+        return pose_graph_solve.run(args)
     from compare.bench.machine import pinned_blas_threads
     from compare.cli.output import write_json
     from compare.pipeline import NUMERICAL_ERRORS, numerical_failure
@@ -302,8 +304,6 @@ def run(args: argparse.Namespace) -> int:
     from native.solvers.gauss_newton import GaussNewtonConfig
     from native.solvers.registry import METHODS, ProblemTooLarge, SolverUnavailable
 
-    if pose_graph_solve.is_pose_graph(args):
-        return pose_graph_solve.run(args)
     if args.backend == "gtsam" and args.method is not None:
         raise UsageError(
             "--method picks native solvers; with --backend gtsam use --optimizer, --ordering "
