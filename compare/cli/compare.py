@@ -58,15 +58,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from compare.batch import add_compare_batch_arguments
+from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError, choices
+from compare.tolerances import Tolerances
+
 if TYPE_CHECKING:
-    from compare.pipeline import (
-        DatasetComparison,
-    )
-    from compare.tolerances import Tolerances
+    from compare.pipeline import DatasetComparison
     from native.schema.dataset import Dataset
     from slam_gtsam import GtsamConfig
-
-from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError, choices
 
 REPO_DATA_DIR = Path(__file__).resolve().parents[2] / "data"
 """The project's own datasets (``data/*.npz``), compared by ``slam-xcheck`` with no arguments."""
@@ -87,9 +86,6 @@ def main_job_argv() -> list[str]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``slam-xcheck compare``."""
-    from compare.batch import add_compare_batch_arguments
-    from compare.tolerances import Tolerances
-
     parser.add_argument(
         "data",
         nargs="*",

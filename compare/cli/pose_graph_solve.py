@@ -36,14 +36,13 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ..errors import NumericalFailure
+from . import EXIT_OK, UsageError, choices
+
 if TYPE_CHECKING:
     import numpy as np
 
     from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
-
-
-from ..errors import NumericalFailure
-from . import EXIT_OK, UsageError, choices
 
 POSE_GRAPH_SUFFIXES = (".g2o", ".graph", ".txt")
 """Suffixes of the pose-graph files in circulation (g2o; TORO/GTSAM ``.graph``; iSAM and

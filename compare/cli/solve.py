@@ -302,23 +302,9 @@ def run(args: argparse.Namespace) -> int:
     from native.nonlinear import write_figures as write_convergence_figures
     from native.schema.dataset import load
     from native.solvers.gauss_newton import GaussNewtonConfig
-    from native.solvers.registry import METHODS, ProblemTooLarge, SolverUnavailable
+    from native.solvers.registry import ProblemTooLarge, SolverUnavailable
 
-    if args.backend == "gtsam" and args.method is not None:
-        raise UsageError(
-            "--method picks native solvers; with --backend gtsam use --optimizer, --ordering "
-            "and --linear-solver"
-        )
-    if args.backend == "native" and args.optimizer is not None:
-        raise UsageError("--optimizer applies to --backend gtsam only")
-    args.method = args.method or ["lu_colamd"]
-    unknown = [m for m in args.method if m not in METHODS]
-    if unknown:
-        raise UsageError(f"unknown method {unknown[0]!r}; choose from {', '.join(METHODS)}")
-    if args.repeats < 1:
-        raise UsageError(f"--repeats must be >= 1, got {args.repeats}")
-    if args.blas_threads < 0:
-        raise UsageError(f"--blas-threads must be >= 0, got {args.blas_threads}")
+    _check_arguments(args)
     dataset = load(args.data, model=args.model, drop_unobserved=args.drop_unobserved)
     configs = gtsam_configs(args, dataset) if args.backend == "gtsam" else []
     gn_config = None
@@ -376,6 +362,26 @@ def run(args: argparse.Namespace) -> int:
     if args.show:
         show_figures(dataset, results)
     return EXIT_OK
+
+
+def _check_arguments(args: argparse.Namespace) -> None:
+    """The course pipeline's option checks (one-line `UsageError`s); ``--method`` defaults
+    to lu_colamd."""
+    if args.backend == "gtsam" and args.method is not None:
+        raise UsageError(
+            "--method picks native solvers; with --backend gtsam use --optimizer, --ordering "
+            "and --linear-solver"
+        )
+    if args.backend == "native" and args.optimizer is not None:
+        raise UsageError("--optimizer applies to --backend gtsam only")
+    args.method = args.method or ["lu_colamd"]
+    unknown = [m for m in args.method if m not in choices.METHODS]
+    if unknown:
+        raise UsageError(f"unknown method {unknown[0]!r}; choose from {', '.join(choices.METHODS)}")
+    if args.repeats < 1:
+        raise UsageError(f"--repeats must be >= 1, got {args.repeats}")
+    if args.blas_threads < 0:
+        raise UsageError(f"--blas-threads must be >= 0, got {args.blas_threads}")
 
 
 def _conditioning_warning(
