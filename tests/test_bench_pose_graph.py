@@ -37,7 +37,8 @@ def test_g2o_reaches_native_g2o_convention_chi2() -> None:
     pytest.importorskip("g2opy")
     path = data_path("simulation-pose-pose.g2o")
     ours = _run(("simulation-pose-pose.g2o", str(path), "native_g2o", "cholmod", 30))
-    theirs = run_g2o(path, int(ours["iterations"]))  # type: ignore[call-overload]
+    assert ours["accepted"] == ours["iterations"]  # converged: every step kept
+    theirs = run_g2o(path, int(ours["accepted"]))  # type: ignore[call-overload]
     print(f"g2o chi2 {theirs['cost']!r}, native (g2o convention) {ours['cost']!r}")
     assert CHI2_RTOL == G2O_RTOL
     assert chi2_agrees(float(theirs["cost"]), float(ours["cost"]))  # type: ignore[arg-type]
@@ -73,7 +74,7 @@ def test_manhattan_gets_vertices_written_once(tmp_path: Path) -> None:
     assert g2o_file(graph, tmp_path) == written
     assert written.stat().st_mtime_ns == stamp  # not written again
     ours = _run(("manhattan-sesync.g2o", str(source), "native_g2o", "cholmod", 30))
-    theirs = run_g2o(written, int(ours["iterations"]))  # type: ignore[call-overload]
+    theirs = run_g2o(written, int(ours["accepted"]))  # type: ignore[call-overload]
     np.testing.assert_allclose(
         float(theirs["initial_cost"]),  # type: ignore[arg-type]
         float(ours["initial_cost"]),  # type: ignore[arg-type]

@@ -14,7 +14,8 @@ The g2o column (`compare.bench.g2o`, PyPI ``g2opy``, the ``g2o`` extra) times re
 its loader, `SparseOptimizer` with Gauss-Newton and the Eigen sparse Cholesky (the wheel
 has no CHOLMOD), the first vertex fixed, against native in g2o's residual convention
 (``native_g2o``: ``--convention g2o --gauge fixed``, CHOLMOD) from the same start, for the
-iterations native took; their chi2 must agree (`compare.bench.g2o.CHI2_RTOL`). A file g2o
+Gauss-Newton steps native kept (a step that raises the cost ends native's run unkept; g2o
+keeps every step it takes); their chi2 must agree (`compare.bench.g2o.CHI2_RTOL`). A file g2o
 cannot load as it is (no vertices, another format) is written once as g2o with the start's
 vertices (chained odometry where the file has none). Graphs with bearing-range factors have
 no g2o column.
@@ -138,6 +139,8 @@ def _run(job: tuple[str, str, str, str, int]) -> dict[str, object]:
         "solve": total - t_read,
         "total": total,
         "iterations": result.iterations,
+        # steps kept: a Gauss-Newton step that raised the cost ends the run unkept
+        "accepted": sum(record.accepted for record in result.trace),
         "initial_cost": result.initial_cost,
         "cost": result.cost,
         "converged": result.converged,
@@ -235,8 +238,8 @@ def bench_file(
     for _ in range(repeats):
         for backend, variant in configs:
             n = lm_iterations
-            if backend == "g2o":
-                n = int(runs[("native_g2o", "cholmod")][0]["iterations"])  # type: ignore[call-overload]
+            if backend == "g2o":  # the steps native kept (g2o keeps every step it takes)
+                n = int(runs[("native_g2o", "cholmod")][0]["accepted"])  # type: ignore[call-overload]
             job = (name, str(g2o_path) if backend == "g2o" else path, backend, variant, n)
             with ctx.Pool(1) as pool:
                 runs[(backend, variant)].append(pool.apply(_run, (job,)))
@@ -297,6 +300,8 @@ def render_rows(name: str, rows: list[Row]) -> list[str]:
         total = float(g2o["total"]) / float(ours["total"])  # type: ignore[arg-type]
         same = chi2_agrees(float(g2o["cost"]), float(ours["cost"]))  # type: ignore[arg-type]
         verdict = "chi2 equal" if same else "CHI2 DIFFERS"
+        if not ours["converged"]:  # the steps diverge, and so do the two retractions
+            verdict = f"native GN not converged ({verdict}; g2o retracts by SE2(d), not exp(d))"
         out.append(
             f"| {name} | g2o / native_g2o | | | {solve:.2f}x | {total:.2f}x | | {verdict} | |"
         )
