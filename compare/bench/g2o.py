@@ -5,6 +5,11 @@ the SE(2) block solver (``BlockSolverSE2`` + ``LinearSolverEigenSE2``: the wheel
 CHOLMOD), the first vertex fixed (g2o's gauge), ``optimize(iterations)`` from the file's
 vertices. Its residual is g2o's ``EdgeSE2``: ``toVector(z^{-1} (p_i^{-1} p_j))``, native's
 ``--convention g2o``; with the same start, gauge and iterations both reach the same chi2.
+The two updates agree to first order only: g2o's ``VertexSE2::oplusImpl`` adds ``(dx, dy)``
+to the translation in the world frame and ``dtheta`` to the heading, native retracts by
+``p * Expmap(d)``. Gauss-Newton's step is the same either way (the parametrizations differ
+by a rotation of the step), so converging runs reach the same fixed point; a diverging run
+(w10000 in g2o's convention from its start) takes different steps and is not compared.
 
 g2o loads only ``VERTEX_SE2``/``EDGE_SE2`` text with vertices: `g2o_file` writes any other
 pose graph (no vertices, like SE-Sync's manhattan; another format, like w10000's) once as

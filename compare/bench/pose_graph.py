@@ -300,8 +300,8 @@ def render_rows(name: str, rows: list[Row]) -> list[str]:
         total = float(g2o["total"]) / float(ours["total"])  # type: ignore[arg-type]
         same = chi2_agrees(float(g2o["cost"]), float(ours["cost"]))  # type: ignore[arg-type]
         verdict = "chi2 equal" if same else "CHI2 DIFFERS"
-        if not ours["converged"]:  # the steps diverge, and so do the two retractions
-            verdict = f"native GN not converged ({verdict}; g2o retracts by SE2(d), not exp(d))"
+        if not ours["converged"]:  # far from a minimum the two updates part (g2o.py)
+            verdict = f"native GN not converged ({verdict}: the updates differ off the optimum)"
         out.append(
             f"| {name} | g2o / native_g2o | | | {solve:.2f}x | {total:.2f}x | | {verdict} | |"
         )
