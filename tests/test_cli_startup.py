@@ -114,3 +114,14 @@ def test_lazy_packages_keep_their_public_names() -> None:
         assert set(package.__all__) <= set(dir(package))
     with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
         _ = native.nonexistent  # type: ignore[attr-defined]
+
+
+def test_version_prints_on_stdout(capsys: pytest.CaptureFixture[str]) -> None:
+    from compare.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("slam-xcheck "), out
+    assert out.strip() != "slam-xcheck"

@@ -54,6 +54,18 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: looks the version up only when asked (``importlib.metadata`` costs
+    ~20 ms of every other command's start-up otherwise)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, help="show the version and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *_args: object, **_kwargs: object) -> None:
+        print(f"slam-xcheck {_version()}")  # on stdout, as argparse's own version action
+        parser.exit()
+
+
 def _input_errors() -> tuple[type[BaseException], ...]:
     """The tool's own input errors (exit 2); slam_gtsam's only if it is already imported."""
     from native.schema.dataset import DatasetError
@@ -80,7 +92,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         description="Solve 2D SLAM least squares natively and with GTSAM, and prove they agree.",
         epilog=EXIT_CODES_HELP,
     )
-    parser.add_argument("--version", action="version", version=f"slam-xcheck {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, help_text in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text, epilog=EXIT_CODES_HELP)
