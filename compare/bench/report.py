@@ -262,7 +262,7 @@ class BenchReport:
                 width = max(len(m.method) for m in measured)
                 out.append(f"{d.name}: {backend} (average of {self.config.repeats} runs)")
                 out.append(f"  {'method':<{width}}  average time [s]")
-                out.extend(f"  {m.method:<{width}}  {m.time.mean:.6f}" for m in measured)
+                out.extend(f"  {m.method:<{width}}  {m.time.mean:.6f}" for m in measured if m.time)
                 out.append("")
         return "\n".join(out).rstrip() + "\n"
 

@@ -34,6 +34,7 @@ The configuration, the results and their JSON document are `compare.bench.report
 
 from __future__ import annotations
 
+import functools
 import gc
 import sys
 import time
@@ -274,7 +275,7 @@ def _bench_gtsam(
             for _ in range(config.warmup):
                 slam_gtsam.solve(dataset, gcfg)
             results = [
-                time_call(lambda gcfg=gcfg: slam_gtsam.solve(dataset, gcfg))[1]
+                time_call(functools.partial(slam_gtsam.solve, dataset, gcfg))[1]
                 for _ in range(config.repeats)
             ]
         except (RuntimeError, ValueError) as exc:  # GtsamError, DatasetError

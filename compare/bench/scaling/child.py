@@ -10,7 +10,7 @@ import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -184,7 +184,9 @@ def _native_pipeline(method: str) -> PipelineStep:
 def _gtsam_pipeline(ordering: str, linear_solver: str, model: str) -> PipelineStep:
     import slam_gtsam
 
-    gcfg = slam_gtsam.GtsamConfig(ordering=ordering, linear_solver=linear_solver).resolved(model)
+    # the task's strings, checked by GtsamConfig itself
+    fields: dict[str, Any] = {"ordering": ordering, "linear_solver": linear_solver}
+    gcfg = slam_gtsam.GtsamConfig(**fields).resolved(cast(Any, model))
 
     def run(dataset: Any) -> tuple[dict[str, float], dict[str, Any]]:
         result = slam_gtsam.solve(dataset, gcfg)

@@ -171,8 +171,7 @@ def skip_reason(
 
 def _local_slope(ok: Sequence[Run], value: Callable[[Run], float | None], default: float) -> float:
     """Slope from the last two measured rungs, clipped to [1, 3]; ``default`` with one."""
-    pts = [(r.n_measurements, value(r)) for r in ok]
-    pts = [(n, v) for n, v in pts if v is not None and v > 0]
+    pts = [(r.n_measurements, v) for r in ok if (v := value(r)) is not None and v > 0]
     if len(pts) < 2:
         return default
     (n1, v1), (n2, v2) = pts[-2], pts[-1]
@@ -187,7 +186,7 @@ def _run_or_skip(
     runs: Sequence[Run],
     config: ScalingConfig,
 ) -> Run:
-    base = {
+    base: dict[str, Any] = {
         "model": problem.model,
         "target": problem.target,
         "n_measurements": problem.n_measurements,

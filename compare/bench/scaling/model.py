@@ -264,6 +264,7 @@ class ScalingReport:
         for r in self.runs:
             if r.model != model or r.series != series or not r.ok:
                 continue
+            value: float | None
             if phase == "peak_rss":
                 value = r.peak_rss_bytes
             elif phase == "peak_rss_extra":  # what the run itself added to the baseline
@@ -295,11 +296,13 @@ class ScalingReport:
             series = sorted({r.series for r in self.runs if r.model == model and r.ok})
             for s in series:
                 backend, method = s.split(":", 1)
-                phases = ("ordering", "eliminate") if backend == "gtsam" else ()
-                phases += ("solve", "end_to_end", "peak_rss_extra")
+                run_phases: tuple[str, ...] = (
+                    ("ordering", "eliminate") if backend == "gtsam" else ()
+                )
+                run_phases += ("solve", "end_to_end", "peak_rss_extra")
                 if model != "linear":
-                    phases += ("solve_per_iteration",)
-                for phase in phases:
+                    run_phases += ("solve_per_iteration",)
+                for phase in run_phases:
                     out += _slope(
                         model, backend, method, phase, self.series_points(model, s, phase)
                     )
