@@ -96,3 +96,11 @@ def test_bench_cli_prints_the_g2o_column(capsys: pytest.CaptureFixture[str]) -> 
     assert "| g2o | eigen |" in out, out
     assert "| g2o / native_g2o |" in out, out
     assert "chi2 equal" in out, out
+
+
+def test_bench_cli_refuses_npz_options_for_pose_graphs(capsys: pytest.CaptureFixture[str]) -> None:
+    from compare.cli import main
+
+    path = data_path("simulation-pose-pose.g2o")
+    assert main(["bench", str(path), "--json", "out.json"]) == 2
+    assert "--json: for .npz datasets" in capsys.readouterr().err

@@ -178,6 +178,20 @@ def _run_pose_graphs(args: argparse.Namespace) -> int:
             raise UsageError(f"{path}: bench reads pose graphs in g2o format (.g2o) only")
     if args.repeats < 1:
         raise UsageError(f"--repeats must be at least 1, got {args.repeats}")
+    given = [
+        o
+        for o, v in (
+            ("--json", args.json),
+            ("--markdown", args.markdown),
+            ("--baseline", args.baseline),
+            ("--methods", args.methods),
+            ("--gtsam", args.gtsam),
+            ("--model", args.model),
+        )
+        if v
+    ]
+    if given:
+        raise UsageError(f"{', '.join(given)}: for .npz datasets; pose graphs print one table")
     return run_files([str(p) for p in args.data], args.repeats, 30, read_speed=False)
 
 
