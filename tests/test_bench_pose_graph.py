@@ -104,3 +104,16 @@ def test_bench_cli_refuses_npz_options_for_pose_graphs(capsys: pytest.CaptureFix
     path = data_path("simulation-pose-pose.g2o")
     assert main(["bench", str(path), "--json", "out.json"]) == 2
     assert "--json: for .npz datasets" in capsys.readouterr().err
+
+
+def test_g2o_with_landmarks_fixes_native_pose_0() -> None:
+    """simulation-pose-landmark shares one id space: its lowest id is a landmark. g2o fixes
+    the first pose, as native's fixed gauge, and reaches native's g2o-convention chi2 (with
+    a landmark fixed instead it would settle at 474.10026, 1.5e-6 away)."""
+    from compare.bench.g2o import run_g2o
+
+    pytest.importorskip("g2opy")
+    path = data_path("simulation-pose-landmark.g2o")
+    ours = _run(("simulation-pose-landmark.g2o", str(path), "native_g2o", "cholmod", 30))
+    theirs = run_g2o(path, int(ours["accepted"]))  # type: ignore[call-overload]
+    np.testing.assert_allclose(float(theirs["cost"]), float(ours["cost"]), rtol=G2O_RTOL)  # type: ignore[arg-type]

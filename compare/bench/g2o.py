@@ -1,8 +1,9 @@
 """Real g2o (PyPI ``g2opy``) on a pose-graph file, for the bench's third column.
 
 g2o's own loader (``SparseOptimizer.load``), Gauss-Newton with the Eigen sparse Cholesky of
-the SE(2) block solver (``BlockSolverSE2`` + ``LinearSolverEigenSE2``: the wheel has no
-CHOLMOD), the first vertex fixed (g2o's gauge), ``optimize(iterations)`` from the file's
+the SE(2) block solver (``BlockSolverSE2`` + ``LinearSolverEigenSE2``, or the variable-size
+``BlockSolverX`` when the file has ``VERTEX_XY`` landmarks; the wheel has no CHOLMOD), the
+first vertex fixed (g2o's gauge), ``optimize(iterations)`` from the file's
 vertices. Its residual is g2o's ``EdgeSE2``: ``toVector(z^{-1} (p_i^{-1} p_j))``, native's
 ``--convention g2o``; with the same start, gauge and iterations both reach the same chi2.
 The two updates agree to first order only: g2o's ``VertexSE2::oplusImpl`` adds ``(dx, dy)``
@@ -86,15 +87,21 @@ def run_g2o(path: str | Path, iterations: int) -> dict[str, object]:
     steps. Seconds of ``read`` (load), ``solve`` (initialization + optimize), ``optimize``
     alone and ``total``; the chi2 at the start and the end; peak RSS [MB]."""
     g2o = g2o_module()
+    with Path(path).open() as handle:
+        lines = [line for line in handle if line.startswith("VERTEX_")]
+    landmarks = any(line.startswith("VERTEX_XY") for line in lines)  # 2 unknowns each
+    first_pose = min(int(line.split()[1]) for line in lines if line.startswith("VERTEX_SE2"))
     t0 = time.perf_counter()
     optimizer = g2o.SparseOptimizer()
-    block_solver = g2o.BlockSolverSE2(g2o.LinearSolverEigenSE2())
+    if landmarks:
+        block_solver = g2o.BlockSolverX(g2o.LinearSolverEigenX())
+    else:
+        block_solver = g2o.BlockSolverSE2(g2o.LinearSolverEigenSE2())
     optimizer.set_algorithm(g2o.OptimizationAlgorithmGaussNewton(block_solver))
     if not optimizer.load(str(path)):
         raise ValueError(f"{path}: g2o could not load the file")
     t_read = time.perf_counter() - t0
-    vertices = optimizer.vertices()
-    vertices[min(vertices)].set_fixed(True)
+    optimizer.vertices()[first_pose].set_fixed(True)  # native's pose 0 (ids are shared)
     optimizer.initialize_optimization()
     optimizer.compute_active_errors()
     initial = optimizer.chi2()
