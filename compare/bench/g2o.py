@@ -3,7 +3,7 @@
 g2o's own loader (``SparseOptimizer.load``), Gauss-Newton with the Eigen sparse Cholesky of
 the SE(2) block solver (``BlockSolverSE2`` + ``LinearSolverEigenSE2``, or the variable-size
 ``BlockSolverX`` when the file has ``VERTEX_XY`` landmarks; the wheel has no CHOLMOD), the
-first vertex fixed (g2o's gauge), ``optimize(iterations)`` from the file's
+first pose vertex fixed (g2o's gauge), ``optimize(iterations)`` from the file's
 vertices. Its residual is g2o's ``EdgeSE2``: ``toVector(z^{-1} (p_i^{-1} p_j))``, native's
 ``--convention g2o``; with the same start, gauge and iterations both reach the same chi2.
 The two updates agree to first order only: g2o's ``VertexSE2::oplusImpl`` adds ``(dx, dy)``
@@ -83,7 +83,7 @@ def g2o_file(graph: Any, folder: Path) -> Path:
 
 
 def run_g2o(path: str | Path, iterations: int) -> dict[str, object]:
-    """One g2o run in this process: load, fix the first vertex, ``iterations`` Gauss-Newton
+    """One g2o run in this process: load, fix the first pose vertex, ``iterations`` Gauss-Newton
     steps. Seconds of ``read`` (load), ``solve`` (initialization + optimize), ``optimize``
     alone and ``total``; the chi2 at the start and the end; peak RSS [MB]."""
     g2o = g2o_module()

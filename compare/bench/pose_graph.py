@@ -12,7 +12,7 @@ GTSAM's own loaders on the same files.
 
 The g2o column (`compare.bench.g2o`, PyPI ``g2opy``, the ``g2o`` extra) times real g2o:
 its loader, `SparseOptimizer` with Gauss-Newton and the Eigen sparse Cholesky (the wheel
-has no CHOLMOD), the first vertex fixed, against native in g2o's residual convention
+has no CHOLMOD), the first pose vertex fixed, against native in g2o's residual convention
 (``native_g2o``: ``--convention g2o --gauge fixed``, CHOLMOD) from the same start, for the
 Gauss-Newton steps native kept (a step that raises the cost ends native's run unkept; g2o
 keeps every step it takes); their chi2 must agree (`compare.bench.g2o.CHI2_RTOL`). A file g2o
