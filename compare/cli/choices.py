@@ -57,3 +57,27 @@ PINV_MAX_COLS = 1000
 
 MARGINAL_VARIABLES = 100
 """`compare.checks.matrix.MARGINAL_VARIABLES`: ``compare --marginals`` default."""
+
+HOMEWORK_METHODS: tuple[str, ...] = ("default", "pinv", "lu", "lu_colamd", "qr", "qr_colamd")
+"""`compare.homework.checks.solvers.METHODS`: the course's methods ``homework`` checks."""
+
+HOMEWORK_CHECK_GROUPS: tuple[str, ...] = (
+    "linear",
+    "solvers",
+    "nonlinear",
+    "end_to_end",
+    "isolation",
+)
+"""`compare.homework.check.CHECK_GROUPS`."""
+
+HOMEWORK_GAUSS_NEWTON_ITERATIONS = 10
+"""`compare.homework.check.GAUSS_NEWTON_ITERATIONS`."""
+
+HOMEWORK_PINV_MAX_UNKNOWNS = 1000
+"""`compare.homework.check.PINV_MAX_UNKNOWNS`."""
+
+HOMEWORK_TIMEOUT = 120.0
+"""`compare.homework.sandbox.runner.DEFAULT_TIMEOUT` [s]."""
+
+HOMEWORK_MEMORY_LIMIT = 8 * 2**30
+"""`compare.homework.sandbox.runner.DEFAULT_MEMORY_LIMIT` [bytes]."""

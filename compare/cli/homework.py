@@ -69,30 +69,19 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from compare.batch import add_engine_arguments, homework_batch
-from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
-from compare.cli.output import finite, report_folder, write_json, write_text_atomic
-from compare.homework.check import (
-    CHECK_GROUPS,
-    GAUSS_NEWTON_ITERATIONS,
-    PINV_MAX_UNKNOWNS,
-    HomeworkConfig,
-    HomeworkError,
-    check_homework,
-)
-from compare.homework.checks.solvers import METHODS
-from compare.homework.gradescope import error_results, load_weights, results_json
-from compare.homework.sandbox.runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT
-from native.schema.dataset import MODELS, load
+from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError, choices
+
+if TYPE_CHECKING:
+    from compare.homework.check import HomeworkConfig
 
 PROJECT_DATA = Path(__file__).resolve().parents[2] / "data"
 """The project's own datasets (``data/*.npz``), the default ``--data``."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``slam-xcheck homework``."""
+    """Options of ``slam-xcheck homework`` (names from `compare.cli.choices`: no heavy import)."""
     parser.add_argument(
         "folder", metavar="DIR", nargs="?", help="folder with the student's course files"
     )
@@ -103,7 +92,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         help="dataset files (default: the project's data/*.npz)",
     )
-    parser.add_argument("--model", choices=MODELS, help="measurement model of every --data file")
+    parser.add_argument(
+        "--model", choices=choices.MODELS, help="measurement model of every --data file"
+    )
     parser.add_argument(
         "--report", metavar="DIR", type=Path, help="write report.md and figures into DIR"
     )
@@ -111,33 +102,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--method",
         nargs="+",
-        choices=METHODS,
-        default=list(METHODS),
+        choices=choices.HOMEWORK_METHODS,
+        default=list(choices.HOMEWORK_METHODS),
         help="solver methods to check and drive the scripts with (default: all)",
     )
     parser.add_argument(
         "--checks",
         nargs="+",
-        choices=CHECK_GROUPS,
-        default=list(CHECK_GROUPS),
+        choices=choices.HOMEWORK_CHECK_GROUPS,
+        default=list(choices.HOMEWORK_CHECK_GROUPS),
         help="check groups to run (default: all)",
     )
     parser.add_argument(
         "--iterations",
         type=int,
-        default=GAUSS_NEWTON_ITERATIONS,
+        default=choices.HOMEWORK_GAUSS_NEWTON_ITERATIONS,
         help="Gauss-Newton iterations of the course's loop (default: %(default)s)",
     )
     parser.add_argument(
         "--timeout",
         type=float,
-        default=DEFAULT_TIMEOUT,
+        default=choices.HOMEWORK_TIMEOUT,
         help="seconds one call of the student's code may take (default: %(default)s)",
     )
     parser.add_argument(
         "--memory-limit",
         type=float,
-        default=DEFAULT_MEMORY_LIMIT / 2**30,
+        default=choices.HOMEWORK_MEMORY_LIMIT / 2**30,
         metavar="GIB",
         help="memory of the submission: address space of each of its processes and their "
         "summed resident memory (default: %(default)s GiB)",
@@ -152,7 +143,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--pinv-everywhere",
         action="store_true",
         help=f"run the student's dense pinv on every dataset (default: only where N <= "
-        f"{PINV_MAX_UNKNOWNS})",
+        f"{choices.HOMEWORK_PINV_MAX_UNKNOWNS})",
     )
     shown = parser.add_mutually_exclusive_group()
     shown.add_argument(
@@ -165,7 +156,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--failures-only", action="store_true", help="print the summary and the failures only"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
-    # -- Gradescope and batch grading (compare.homework.gradescope, compare.batch) -----
+    _grading_arguments(parser)
+
+
+def _grading_arguments(parser: argparse.ArgumentParser) -> None:
+    """Gradescope and batch grading (compare.homework.gradescope, compare.batch)."""
+    from compare.batch import add_engine_arguments
+
     parser.add_argument(
         "--gradescope", metavar="FILE", type=Path, help="write Gradescope's results.json to FILE"
     )
@@ -191,6 +188,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _datasets(args: argparse.Namespace) -> list:
+    from native.schema.dataset import load
+
     files = args.data
     if files is None:
         files = sorted(PROJECT_DATA.glob("*.npz"))
@@ -201,6 +200,10 @@ def _datasets(args: argparse.Namespace) -> list:
 
 def run(args: argparse.Namespace) -> int:
     """Run the checks, print the card, write the report and JSON; the exit code."""
+    from compare.batch import homework_batch
+    from compare.cli.output import report_folder
+    from compare.homework.check import PINV_MAX_UNKNOWNS, HomeworkConfig
+
     datasets = _datasets(args)
     start = time.perf_counter()
 
@@ -238,6 +241,10 @@ def _check(
     args: argparse.Namespace, datasets: list[Any], config: HomeworkConfig, weights: Any
 ) -> int:
     """One folder: check, print the card, write the report, Gradescope and JSON files."""
+    from compare.cli.output import write_json, write_text_atomic
+    from compare.homework.check import HomeworkError, check_homework
+    from compare.homework.gradescope import error_results, results_json
+
     try:
         card = check_homework(args.folder, datasets, config)
     except HomeworkError as exc:
@@ -255,6 +262,8 @@ def _check(
 
 
 def _weights(args: argparse.Namespace) -> dict[str, float] | None:
+    from compare.homework.gradescope import load_weights
+
     if args.weights is None:
         return None
     return load_weights(args.weights)  # a WeightsError is a CompareError: exit 2
@@ -262,4 +271,6 @@ def _weights(args: argparse.Namespace) -> dict[str, float] | None:
 
 def _write_gradescope(path: Path, document: dict[str, Any]) -> None:
     """Gradescope's own format (no schema tag of ours), strict JSON, written atomically."""
+    from compare.cli.output import finite, write_text_atomic
+
     write_text_atomic(path, json.dumps(finite(document), indent=2, allow_nan=False) + "\n")
