@@ -103,6 +103,27 @@ def test_choices_equal_their_owners() -> None:
     assert choices.MARGINAL_VARIABLES == MARGINAL_VARIABLES
 
 
+def test_homework_choices_equal_their_owners() -> None:
+    from compare.homework.check import CHECK_GROUPS, GAUSS_NEWTON_ITERATIONS, PINV_MAX_UNKNOWNS
+    from compare.homework.checks.solvers import METHODS
+    from compare.homework.sandbox.runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT
+
+    assert choices.HOMEWORK_METHODS == METHODS
+    assert choices.HOMEWORK_CHECK_GROUPS == CHECK_GROUPS
+    assert choices.HOMEWORK_GAUSS_NEWTON_ITERATIONS == GAUSS_NEWTON_ITERATIONS
+    assert choices.HOMEWORK_PINV_MAX_UNKNOWNS == PINV_MAX_UNKNOWNS
+    assert choices.HOMEWORK_TIMEOUT == DEFAULT_TIMEOUT
+    assert choices.HOMEWORK_MEMORY_LIMIT == DEFAULT_MEMORY_LIMIT
+
+
+@pytest.mark.parametrize("command", ["compare", "homework", "bench"])
+def test_other_helps_load_no_gtsam_nor_linear_algebra(command: str) -> None:
+    code, loaded, out = _loaded(command, "--help")
+    assert code in (0, None), out
+    heavy = {"scipy.sparse.linalg", "gtsam", "slam_gtsam", "matplotlib", "compare.checks"}
+    assert not heavy.intersection(loaded), f"slam-xcheck {command} --help loaded {loaded}"
+
+
 def test_lazy_packages_keep_their_public_names() -> None:
     import compare
     import compare.bench
