@@ -146,3 +146,16 @@ def test_version_prints_on_stdout(capsys: pytest.CaptureFixture[str]) -> None:
     out = capsys.readouterr().out
     assert out.startswith("slam-xcheck "), out
     assert out.strip() != "slam-xcheck"
+
+
+def test_version_is_the_installed_distributions() -> None:
+    """The direct METADATA read gives what importlib.metadata gives."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from compare.cli import _version
+
+    try:
+        expected = version("slam-xcheck")
+    except PackageNotFoundError:
+        pytest.skip("slam-xcheck is not installed")
+    assert _version() == expected

@@ -46,12 +46,40 @@ SUBCOMMANDS: dict[str, str] = {
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
+    """The installed distribution's version: its ``*.dist-info/METADATA`` read directly
+    where it is on ``sys.path`` (importing ``importlib.metadata`` costs ~40 ms of
+    ``--version``'s start-up), else `importlib.metadata`."""
+    version = _dist_info_version("slam_xcheck")
+    if version is not None:
+        return version
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as metadata_version
 
     try:
-        return version("slam-xcheck")
+        return metadata_version("slam-xcheck")
     except PackageNotFoundError:  # running from a source tree that was never installed
         return "unknown (not installed)"
+
+
+def _dist_info_version(normalized: str) -> str | None:
+    """``Version:`` of the first ``<normalized>-*.dist-info`` on ``sys.path``, or None."""
+    import os
+
+    for entry in sys.path:
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        for name in names:
+            if name.startswith(f"{normalized}-") and name.endswith(".dist-info"):
+                try:
+                    with open(os.path.join(entry or ".", name, "METADATA")) as handle:
+                        for line in handle:
+                            if line.startswith("Version:"):
+                                return line.partition(":")[2].strip()
+                except OSError:
+                    continue
+    return None
 
 
 class _VersionAction(argparse.Action):
