@@ -29,45 +29,16 @@ Why splu's COLAMD fills so much::
     'MMD_AT_PLUS_A' (minimum degree on AᵀA + (AᵀA)ᵀ, made for symmetric matrices). That
     extra fill, not "reordering overhead", is why the course's lu_colamd was slower than lu.
 
-JSON document (`BenchReport.to_json_dict`; every time in seconds, every size a count)::
-
-    schema              "slam-xcheck.bench/1"
-    machine             compare.bench.machine.MachineInfo.to_json_dict(): cpu_model, logical_cores,
-                        usable_cores, memory_total_bytes, load_average, platform, python,
-                        versions {dist: version|null}, blas [{library, blas, path, threads,
-                        source}], blas_thread_limit, environment {var: value}
-    config              repeats, warmup, methods, gtsam_configs, model, blas_threads
-    datasets[]          one per input:
-      name, path, model, n_poses, n_landmarks, n_observations, n_measurements
-                        (odometry + observations), n_rows (M), n_cols (N), nnz_A,
-                        nnz_information (nnz of triu(AᵀA): the fill-in baseline)
-      phases            {load, native_build}: stats (see below)
-      native[]          one per native method:
-        backend "native", method, ordering (what orders the factor), factor ("U" of LU,
-        "R" of QR, "L" of Cholesky, null), factor_nnz, time (stats of the whole solve),
-        phases {name: stats} (native: normal_equations, factorize, solve; bearing-range:
-        the Gauss-Newton timings), iterations, cost, skipped (null, or why not measured)
-      gtsam[]           same fields, one per GTSAM configuration; phases are slam_gtsam's
-                        (build, linearize, ordering, eliminate, total, ...); ordering and
-                        method as slam_gtsam labels them
-      fill_in[]         {backend, method, ordering, factor, factor_nnz, fill_ratio
-                        (factor_nnz / nnz_information), configurations (every method or
-                        GTSAM configuration with this ordering and factor size)}
-      end_to_end[]      {backend, method, time: stats}: load → build → solve
-      ratios[]          {native, gtsam, ratio}: GTSAM's median end-to-end time over
-                        native's (>1: native is faster)
-      notes[]           remarks (skipped methods, the COLAMD explanation with its numbers)
-
-    stats = {median, min, max, mean, repeats, samples[]}
+The configuration, the results and their JSON document are `compare.bench.report`.
 """
 
 from __future__ import annotations
 
+import functools
 import gc
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -85,10 +56,9 @@ from native.solvers.registry import (
 )
 from native.timing import TimingStats, measure, phase_stats, time_call
 
-from .machine import DEFAULT_BLAS_THREADS, MachineInfo, machine_info, pinned_blas_threads
-
-SCHEMA = "slam-xcheck.bench/1"
-"""Version tag of the JSON document."""
+from .machine import machine_info, pinned_blas_threads
+from .render import ordering_notes
+from .report import FASTEST, BenchConfig, BenchReport, DatasetBench, EndToEnd, MethodBench
 
 Progress = Callable[[str], None]
 """Receives one line of progress text (the CLI prints it on stderr)."""
@@ -102,238 +72,6 @@ NATIVE_FACTORS: dict[str, str] = {
 }
 """Which triangular factor each native method keeps (``U`` of LU, ``R`` of QR, ``L`` of
 Cholesky), from the registry; ``default`` and ``pinv`` keep none."""
-
-FASTEST = "fastest"
-"""End-to-end selector: the method (or configuration) with the smallest median solve time;
-``fastest:METIS`` restricts GTSAM's choice to one ordering."""
-
-
-# --------------------------------------------------------------------------------------
-# Configuration and results
-# --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class BenchConfig:
-    """What `run_bench` measures and how often."""
-
-    repeats: int = 5
-    """Timed runs of everything (the course used 5-10); stats are over these."""
-    warmup: int = 1
-    """Untimed runs before the timed ones (first calls pay for lazy imports and caches)."""
-    methods: tuple[str, ...] | None = None
-    """Native methods to time; None: every available one (`native.available_methods`)."""
-    gtsam_configs: tuple[str, ...] | None = None
-    """GTSAM configuration labels to time (as `slam_gtsam.configurations` names them, or a
-    substring such as ``metis``); None: every configuration for the dataset's model."""
-    model: str | None = None
-    """Measurement model for files that do not say (``--model``); None: from the file."""
-    blas_threads: int | None = DEFAULT_BLAS_THREADS
-    """BLAS/OpenMP thread limit while timing (see `compare.bench.machine.DEFAULT_BLAS_THREADS`);
-    None leaves the libraries' defaults."""
-    end_to_end_native: tuple[str, ...] = (FASTEST, "lu_colamd")
-    """Native methods timed end to end (``fastest`` = least median solve time)."""
-    end_to_end_gtsam: tuple[str, ...] = (FASTEST, "fastest:METIS")
-    """GTSAM configurations timed end to end (``fastest``, ``fastest:<ORDERING>`` or a
-    label)."""
-
-    def __post_init__(self) -> None:
-        if self.repeats < 1:
-            raise ValueError(f"repeats must be >= 1, got {self.repeats}")
-        if self.warmup < 0:
-            raise ValueError(f"warmup must be >= 0, got {self.warmup}")
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """Plain-JSON form."""
-        return {
-            "repeats": self.repeats,
-            "warmup": self.warmup,
-            "methods": list(self.methods) if self.methods is not None else None,
-            "gtsam_configs": list(self.gtsam_configs) if self.gtsam_configs is not None else None,
-            "model": self.model,
-            "blas_threads": self.blas_threads,
-            "end_to_end_native": list(self.end_to_end_native),
-            "end_to_end_gtsam": list(self.end_to_end_gtsam),
-        }
-
-
-@dataclass(frozen=True)
-class MethodBench:
-    """Timings and fill-in of one method (native) or configuration (GTSAM) on one dataset."""
-
-    backend: str
-    """``native`` or ``gtsam``."""
-    method: str
-    """Native method name, or the GTSAM configuration label."""
-    ordering: str
-    """What decides the elimination order (``SuperLU COLAMD ...``, ``METIS``)."""
-    time: TimingStats | None = None
-    """Whole solve per repeat; None when skipped."""
-    phases: dict[str, TimingStats] = field(default_factory=dict)
-    """The solver's own phase split per repeat."""
-    factor: str | None = None
-    """``U`` (LU), ``R`` (QR), ``L`` (Cholesky), or None (no factor: default, pinv)."""
-    factor_nnz: int | None = None
-    """Non-zeros of the factor."""
-    iterations: int | None = None
-    """Linear solves per run (1 for a direct solve; Gauss-Newton iterations otherwise)."""
-    cost: float | None = None
-    """Final cost Σ‖whitened residual‖² (a sanity check: all methods should agree)."""
-    skipped: str | None = None
-    """Why the method was not measured, or None."""
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """Plain-JSON form (see the module docstring)."""
-        return {
-            "backend": self.backend,
-            "method": self.method,
-            "ordering": self.ordering,
-            "factor": self.factor,
-            "factor_nnz": self.factor_nnz,
-            "time": self.time.to_json_dict() if self.time is not None else None,
-            "phases": {k: v.to_json_dict() for k, v in self.phases.items()},
-            "iterations": self.iterations,
-            "cost": _json_float(self.cost),
-            "skipped": self.skipped,
-        }
-
-
-@dataclass(frozen=True)
-class EndToEnd:
-    """Load → build → solve, timed as one call."""
-
-    backend: str
-    """``native`` or ``gtsam``."""
-    method: str
-    """Method or configuration label."""
-    time: TimingStats
-    """Whole pipeline per repeat."""
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """Plain-JSON form."""
-        return {"backend": self.backend, "method": self.method, "time": self.time.to_json_dict()}
-
-
-@dataclass(frozen=True)
-class DatasetBench:
-    """Everything measured on one dataset."""
-
-    name: str
-    """Dataset name (file stem)."""
-    path: str | None
-    """File it was loaded from."""
-    model: str
-    """Measurement model."""
-    sizes: dict[str, int]
-    """n_poses, n_landmarks, n_observations, n_measurements, n_rows, n_cols, nnz_A,
-    nnz_information."""
-    phases: dict[str, TimingStats]
-    """``load`` and ``native_build``."""
-    native: tuple[MethodBench, ...]
-    """One per native method."""
-    gtsam: tuple[MethodBench, ...]
-    """One per GTSAM configuration."""
-    end_to_end: tuple[EndToEnd, ...] = ()
-    """Whole pipelines, interleaved."""
-    notes: tuple[str, ...] = ()
-    """Remarks for the reader."""
-
-    def fill_in(self) -> list[dict[str, Any]]:
-        """Rows of the fill-in table: every native method with a factor, and one row per
-        GTSAM ordering and factor size (its optimizers and linear solvers give the same
-        factor pattern, listed under ``configurations``)."""
-        base = self.sizes.get("nnz_information") or 0
-        rows: list[dict[str, Any]] = []
-        seen: dict[tuple[str, str, int], dict[str, Any]] = {}
-        for m in (*self.native, *self.gtsam):
-            if m.factor_nnz is None:
-                continue
-            key = (m.backend, m.ordering, m.factor_nnz)
-            if m.backend == "gtsam" and key in seen:
-                seen[key]["configurations"].append(m.method)
-                continue
-            row = {
-                "backend": m.backend,
-                "method": m.method,
-                "ordering": m.ordering,
-                "factor": m.factor,
-                "factor_nnz": m.factor_nnz,
-                "fill_ratio": m.factor_nnz / base if base else None,
-                "configurations": [m.method],
-            }
-            seen[key] = row
-            rows.append(row)
-        return rows
-
-    def ratios(self) -> list[dict[str, Any]]:
-        """GTSAM end-to-end median over native's, for every (native, GTSAM) pair."""
-        native = [e for e in self.end_to_end if e.backend == "native"]
-        gtsam = [e for e in self.end_to_end if e.backend == "gtsam"]
-        return [
-            {"native": n.method, "gtsam": g.method, "ratio": g.time.median / n.time.median}
-            for n in native
-            for g in gtsam
-        ]
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """Plain-JSON form (see the module docstring)."""
-        return {
-            "name": self.name,
-            "path": self.path,
-            "model": self.model,
-            **self.sizes,
-            "phases": {k: v.to_json_dict() for k, v in self.phases.items()},
-            "native": [m.to_json_dict() for m in self.native],
-            "gtsam": [m.to_json_dict() for m in self.gtsam],
-            "fill_in": self.fill_in(),
-            "end_to_end": [e.to_json_dict() for e in self.end_to_end],
-            "ratios": self.ratios(),
-            "notes": list(self.notes),
-        }
-
-
-@dataclass(frozen=True)
-class BenchReport:
-    """The result of `run_bench`: machine header, config, one `DatasetBench` per input."""
-
-    machine: MachineInfo
-    """Where and with what it ran."""
-    config: BenchConfig
-    """What was asked."""
-    datasets: tuple[DatasetBench, ...]
-    """Per dataset."""
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """The documented JSON document (see the module docstring)."""
-        return {
-            "schema": SCHEMA,
-            "machine": self.machine.to_json_dict(),
-            "config": self.config.to_json_dict(),
-            "datasets": [d.to_json_dict() for d in self.datasets],
-        }
-
-    def course_table(self) -> str:
-        """The course's format: per dataset and backend, method and average time."""
-        out = []
-        for d in self.datasets:
-            for backend, rows in (("native", d.native), ("GTSAM", d.gtsam)):
-                measured = [m for m in rows if m.time is not None]
-                if not measured:
-                    continue
-                width = max(len(m.method) for m in measured)
-                out.append(f"{d.name}: {backend} (average of {self.config.repeats} runs)")
-                out.append(f"  {'method':<{width}}  average time [s]")
-                out.extend(f"  {m.method:<{width}}  {m.time.mean:.6f}" for m in measured)
-                out.append("")
-        return "\n".join(out).rstrip() + "\n"
-
-    def text(self) -> str:
-        """Everything as plain text: header, per-dataset tables, fill-in, end to end."""
-        return _render(self, markdown=False)
-
-    def markdown(self) -> str:
-        """Everything as Markdown (tables and the fill-in explanation)."""
-        return _render(self, markdown=True)
 
 
 # --------------------------------------------------------------------------------------
@@ -402,7 +140,7 @@ def _bench_one(item: str | Path | Dataset, config: BenchConfig, say: Progress) -
     phases.update(gtsam_phases)
 
     end_to_end = _end_to_end(dataset, path, native_rows, gtsam_rows, gtsam_configs, config, say)
-    notes.extend(_ordering_notes(native_rows))
+    notes.extend(ordering_notes(native_rows))
     if dataset.model == "bearing_range" and gtsam_rows:
         notes.append(
             "GTSAM's bearing-range factor counts the held heading θ too (Pose2: 3 unknowns "
@@ -537,7 +275,7 @@ def _bench_gtsam(
             for _ in range(config.warmup):
                 slam_gtsam.solve(dataset, gcfg)
             results = [
-                time_call(lambda gcfg=gcfg: slam_gtsam.solve(dataset, gcfg))[1]
+                time_call(functools.partial(slam_gtsam.solve, dataset, gcfg))[1]
                 for _ in range(config.repeats)
             ]
         except (RuntimeError, ValueError) as exc:  # GtsamError, DatasetError
@@ -682,213 +420,6 @@ def _end_to_end(
         EndToEnd(backend, method, TimingStats.of(s))
         for (backend, method, _fn), s in zip(runs, samples, strict=True)
     )
-
-
-# --------------------------------------------------------------------------------------
-# Explanations and rendering
-# --------------------------------------------------------------------------------------
-
-
-_SUPERLU_ORDERING = {"lu": "NATURAL", "lu_mmd": "MMD_AT_PLUS_A"}
-
-CLEARLY_FASTER = 0.8
-"""The ordering note blames COLAMD's fill for a slowdown only when another SuperLU ordering
-is at least 20% faster: repeat-to-repeat noise on this shared VM is ~5-10%."""
-
-
-def _ordering_notes(rows: Sequence[MethodBench]) -> list[str]:
-    """The COLAMD explanation, with this dataset's numbers when they were measured."""
-    by = {r.method: r for r in rows if r.factor_nnz is not None and r.time is not None}
-    colamd = by.get("lu_colamd")
-    if colamd is None:
-        return []
-    assert colamd.factor_nnz is not None
-    assert colamd.time is not None
-    others = [by[m] for m in ("lu", "lu_mmd") if m in by]
-    parts = [f"{colamd.factor_nnz:,} with COLAMD"]
-    parts += [f"{r.factor_nnz:,} with {_SUPERLU_ORDERING[r.method]}" for r in others]
-    text = (
-        "splu(AᵀA, permc_spec='COLAMD') orders the columns for (AᵀA)ᵀ(AᵀA), not for the "
-        f"symmetric AᵀA: nnz(U) = {' vs '.join(parts)}."
-    )
-    least = min(others, key=lambda r: r.factor_nnz or 0, default=None)
-    if least is not None and least.factor_nnz:
-        ratio = colamd.factor_nnz / least.factor_nnz
-        text += f" COLAMD's U holds {ratio:.2f}x the non-zeros of {least.method}'s."
-        faster = [
-            r
-            for r in others
-            if r.time is not None and r.time.median < CLEARLY_FASTER * colamd.time.median
-        ]
-        if faster and ratio >= 1.5:
-            best = min(faster, key=lambda r: r.time.median)  # type: ignore[union-attr]
-            assert best.time is not None
-            text += (
-                " That fill and its flops, not reordering overhead, are why lu_colamd "
-                f"({_fmt_s(colamd.time.median)}) is slower than {best.method} "
-                f"({_fmt_s(best.time.median)}) here."
-            )
-        elif ratio >= 1.5:
-            text += (
-                f" lu_colamd ({_fmt_s(colamd.time.median)}) is still the fastest SuperLU "
-                "ordering here: at this size computing the better ordering costs more than "
-                "the fill it saves."
-            )
-    text += (
-        " MMD_AT_PLUS_A (lu_mmd) and CHOLMOD's AMD/METIS order for AᵀA itself; SPQR's COLAMD "
-        "orders the columns of A, which is right for QR."
-    )
-    return [text]
-
-
-def _fmt_s(seconds: float) -> str:
-    if seconds >= 100:
-        return f"{seconds:.0f} s"
-    if seconds >= 1:
-        return f"{seconds:.2f} s"
-    return f"{seconds * 1e3:.1f} ms"
-
-
-def _fmt_n(n: int | None) -> str:
-    return "-" if n is None else f"{n:,}"
-
-
-def _table(headers: Sequence[str], rows: Sequence[Sequence[str]], markdown: bool) -> list[str]:
-    if markdown:
-        lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
-        lines += ["| " + " | ".join(r) + " |" for r in rows]
-        return lines
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
-    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    return [fmt.format(*headers).rstrip()] + [fmt.format(*r).rstrip() for r in rows]
-
-
-def _method_rows(rows: Sequence[MethodBench]) -> list[list[str]]:
-    out = []
-    for m in rows:
-        if m.time is None:
-            out.append([m.method, "skipped", "", "", "", "", "", m.skipped or ""])
-            continue
-        phases = ", ".join(
-            f"{k} {_fmt_s(v.median)}" for k, v in m.phases.items() if k not in ("total",)
-        )
-        out.append(
-            [
-                m.method,
-                _fmt_s(m.time.median),
-                _fmt_s(m.time.min),
-                _fmt_s(m.time.max),
-                _fmt_s(m.time.mean),
-                _fmt_n(m.factor_nnz),
-                "-" if m.iterations is None else str(m.iterations),
-                phases,
-            ]
-        )
-    return out
-
-
-def _render(report: BenchReport, *, markdown: bool) -> str:
-    h = (lambda level, s: f"{'#' * level} {s}") if markdown else (lambda _level, s: s)
-    lines: list[str] = []
-    if markdown:
-        lines += [h(2, "Benchmark"), "", "```text", *report.machine.header_lines(), "```", ""]
-    else:
-        lines += [report.machine.header(), ""]
-    headers = ["method", "median", "min", "max", "mean", "nnz factor", "iter", "phases (median)"]
-    for d in report.datasets:
-        s = d.sizes
-        lines.append(
-            h(3, f"{d.name}") + f" ({d.model}: {s['n_poses']} poses, {s['n_landmarks']} landmarks, "
-            f"{s['n_measurements']:,} measurements; A {s['n_rows']:,} x {s['n_cols']:,}, "
-            f"nnz(A) {s['nnz_A']:,}; {report.config.repeats} repeats)"
-        )
-        if markdown:
-            lines.append("")
-        build = ", ".join(
-            f"{k} {_fmt_s(v.median)} [{_fmt_s(v.min)}, {_fmt_s(v.max)}]"
-            for k, v in d.phases.items()
-        )
-        lines.append(f"build phases (median [min, max]): {build}")
-        lines.append("")
-        for title, rows in (("native solvers", d.native), ("GTSAM configurations", d.gtsam)):
-            if not rows:
-                continue
-            lines.append(h(4, title) if markdown else f"{title}:")
-            if markdown:
-                lines.append("")
-            lines += _table(headers, _method_rows(rows), markdown)
-            lines.append("")
-        fill = d.fill_in()
-        if fill:
-            lines.append(h(4, "fill-in") if markdown else "fill-in (nnz of the triangular factor):")
-            if markdown:
-                lines.append("")
-            base = s["nnz_information"]
-            lines += _table(
-                ["backend", "method", "ordering", "factor", "nnz", "vs nnz(triu(AᵀA))"],
-                [
-                    [
-                        r["backend"],
-                        r["method"]
-                        + (
-                            f" (and {len(r['configurations']) - 1} more)"
-                            if len(r["configurations"]) > 1
-                            else ""
-                        ),
-                        r["ordering"],
-                        r["factor"] or "-",
-                        _fmt_n(r["factor_nnz"]),
-                        f"{r['fill_ratio']:.2f}x" if r["fill_ratio"] is not None else "-",
-                    ]
-                    for r in fill
-                ],
-                markdown,
-            )
-            if markdown:
-                lines.append("")
-            lines.append(f"(nnz(triu(AᵀA)) = {base:,}: the least a Cholesky-type factor can hold)")
-            lines.append("")
-        if d.end_to_end:
-            lines.append(h(4, "end to end") if markdown else "end to end (load -> build -> solve):")
-            if markdown:
-                lines.append("")
-            lines += _table(
-                ["backend", "method", "median", "min", "max"],
-                [
-                    [
-                        e.backend,
-                        e.method,
-                        _fmt_s(e.time.median),
-                        _fmt_s(e.time.min),
-                        _fmt_s(e.time.max),
-                    ]
-                    for e in d.end_to_end
-                ],
-                markdown,
-            )
-            if markdown:
-                lines.append("")
-            bullet = "- " if markdown else ""
-            lines += [
-                f"{bullet}GTSAM {r['gtsam']} / native {r['native']}: {r['ratio']:.1f}x"
-                for r in d.ratios()
-            ]
-            lines.append("")
-        for note in d.notes:
-            lines.append(f"{'- ' if markdown else ''}note: {note}")
-        if d.notes:
-            lines.append("")
-    if markdown:
-        lines += [h(3, "Course format"), "", "```text", report.course_table().rstrip(), "```"]
-    else:
-        lines += ["course format:", report.course_table()]
-    return "\n".join(lines).rstrip() + "\n"
-
-
-def _json_float(v: float | None) -> float | None:
-    if v is None:
-        return None
-    return float(v) if np.isfinite(v) else None
 
 
 def stderr_progress(start: float | None = None) -> Progress:

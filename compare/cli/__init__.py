@@ -20,8 +20,6 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from native.schema.dataset import DatasetError
-
 from ..errors import EXIT_BAD_INPUT as EXIT_BAD_INPUT
 from ..errors import EXIT_DISAGREE as EXIT_DISAGREE
 from ..errors import EXIT_INTERNAL as EXIT_INTERNAL
@@ -49,16 +47,58 @@ SUBCOMMANDS: dict[str, str] = {
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
+    """The installed distribution's version: its ``*.dist-info/METADATA`` read directly
+    where it is on ``sys.path`` (importing ``importlib.metadata`` costs ~40 ms of
+    ``--version``'s start-up), else `importlib.metadata`."""
+    version = _dist_info_version("slam_xcheck")
+    if version is not None:
+        return version
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as metadata_version
 
     try:
-        return version("slam-xcheck")
+        return metadata_version("slam-xcheck")
     except PackageNotFoundError:  # running from a source tree that was never installed
         return "unknown (not installed)"
 
 
+def _dist_info_version(normalized: str) -> str | None:
+    """``Version:`` of the first ``<normalized>-*.dist-info`` on ``sys.path``, or None."""
+    import os
+
+    for entry in sys.path:
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        for name in names:
+            if name.startswith(f"{normalized}-") and name.endswith(".dist-info"):
+                try:
+                    with open(os.path.join(entry or ".", name, "METADATA")) as handle:
+                        for line in handle:
+                            if line.startswith("Version:"):
+                                return line.partition(":")[2].strip()
+                except OSError:
+                    continue
+    return None
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: looks the version up only when asked (``importlib.metadata`` costs
+    ~20 ms of every other command's start-up otherwise)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, help="show the version and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *_args: object, **_kwargs: object) -> None:
+        print(f"slam-xcheck {_version()}")  # on stdout, as argparse's own version action
+        parser.exit()
+
+
 def _input_errors() -> tuple[type[BaseException], ...]:
     """The tool's own input errors (exit 2); slam_gtsam's only if it is already imported."""
+    from native.schema.dataset import DatasetError
+
     errors: list[type[BaseException]] = [DatasetError, CompareError]
     gtsam_side = sys.modules.get("slam_gtsam")
     if gtsam_side is not None:
@@ -70,19 +110,22 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser with every registered subcommand.
 
     With ``command``, only that subcommand's module is imported and given its arguments
-    (the others keep their one-line help): ``slam-xcheck compare`` then does not pay for
-    importing matplotlib and the homework checker (~0.6 s).
+    (the others keep their one-line help); without one (``--version``, ``--help``, an unknown
+    command), none is. A subcommand module imports only the names its parser offers
+    (`compare.cli.choices`); what it runs is imported by its ``run``. So ``slam-xcheck
+    --version`` and ``slam-xcheck solve --help`` load neither numpy, scipy nor GTSAM
+    (tests/test_cli_startup.py).
     """
     parser = argparse.ArgumentParser(
         prog="slam-xcheck",
         description="Solve 2D SLAM least squares natively and with GTSAM, and prove they agree.",
         epilog=EXIT_CODES_HELP,
     )
-    parser.add_argument("--version", action="version", version=f"slam-xcheck {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, help_text in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text, epilog=EXIT_CODES_HELP)
-        if command is not None and name != command:
+        if name != command:
             continue
         module = importlib.import_module(f"compare.cli.{name}")
         module.add_arguments(p)

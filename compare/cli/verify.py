@@ -25,29 +25,21 @@ import argparse
 import json
 from pathlib import Path
 
-from native.schema.dataset import MODELS
-from native.schema.pose_graph import FORMATS
-
-from . import EXIT_DISAGREE, EXIT_OK, UsageError
+from . import EXIT_DISAGREE, EXIT_OK, UsageError, choices, estimate_options
 
 EXIT_HELP = "exit codes: 0 optimal, 1 stationary elsewhere or not converged, 2 bad input"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``slam-xcheck verify``."""
-    from native.io.estimates import ESTIMATE_FORMATS
-
-    from ..verify import ALIGNS
-    from ..verify.output import add_ground_truth_arguments
-
     parser.epilog = f"{EXIT_HELP}; 3 internal error, 130 interrupted"
     parser.add_argument("problem", type=Path, help="the problem: course .npz or a pose-graph file")
     parser.add_argument("estimate", type=Path, help="the estimate to judge")
-    parser.add_argument("--format", choices=FORMATS, help="problem format (as for solve)")
+    parser.add_argument("--format", choices=choices.FORMATS, help="problem format (as for solve)")
     parser.add_argument("--ignore-tags", nargs="+", default=(), metavar="T", help="tags to skip")
     parser.add_argument(
         "--estimate-format",
-        choices=ESTIMATE_FORMATS,
+        choices=choices.ESTIMATE_FORMATS,
         help="estimate format (default: from the suffix or its lines)",
     )
     parser.add_argument(
@@ -64,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--align",
-        choices=ALIGNS,
+        choices=choices.ALIGNS,
         default="pose0",
         help="gauge of the differences: pose 0 on the optimum's, SE(2) Umeyama, or none",
     )
@@ -74,11 +66,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="file",
         help="start of the optimum: the problem's vertices, or chordal initialization",
     )
-    parser.add_argument("--model", choices=MODELS, help="course model (default: from the file)")
+    parser.add_argument(
+        "--model", choices=choices.MODELS, help="course model (default: from the file)"
+    )
     parser.add_argument(
         "--prior", choices=("unit", "odom"), default="unit", help="course prior weight on pose 0"
     )
-    add_ground_truth_arguments(parser)
+    estimate_options.add_ground_truth_arguments(parser)
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the report as JSON")
     parser.add_argument("--report", type=Path, metavar="DIR", help="write a report folder")
 

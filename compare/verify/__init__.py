@@ -7,72 +7,41 @@ estimate, `native.io.estimates`; or a course state, `native.io.course_state`) an
 
 Modules: `optimality` (gradient, predicted decrease, rounding), `verdict`, `differences`
 (gauge and per-variable differences), `pose_graph` and `course` (the two problem kinds),
-`ground_truth` (ATE/RPE), `report`, `output` (``solve --output``).
+`ground_truth` (ATE/RPE), `report`, `output` (``solve --output``), `assertion`
+(`assert_optimal`). The public names load on first use.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
-from native.schema.dataset import Dataset
-from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
+from native.lazy_exports import lazy_exports
 
-from .differences import ALIGNS as ALIGNS
-from .files import verify_files as verify_files
-from .options import VerifyOptions as VerifyOptions
-from .options import load_problem as load_problem
-from .report import VerifyReport as VerifyReport
-from .verdict import VERDICTS as VERDICTS
-from .verdict import Verdict as Verdict
+_LAZY: dict[str, tuple[str, str]] = {
+    "ALIGNS": (".differences", "ALIGNS"),
+    "VERDICTS": (".verdict", "VERDICTS"),
+    "PoseGraphEstimate": ("native.schema.pose_graph", "PoseGraphEstimate"),
+    "Verdict": (".verdict", "Verdict"),
+    "VerifyOptions": (".options", "VerifyOptions"),
+    "VerifyReport": (".report", "VerifyReport"),
+    "assert_optimal": (".assertion", "assert_optimal"),
+    "load_problem": (".options", "load_problem"),
+    "verify_files": (".files", "verify_files"),
+}
+"""Public name -> (module, attribute), imported on first use: ``solve --output`` and the
+parsers reach `compare.verify.output` without loading GTSAM."""
 
+__all__ = sorted(_LAZY)
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY)
 
-def assert_optimal(
-    problem: str | Path | PoseGraph | Dataset,
-    estimate: Any,
-    **options: Any,
-) -> VerifyReport:
-    """Assert that ``estimate`` is optimal for ``problem``; returns the report.
+if TYPE_CHECKING:
+    from native.schema.pose_graph import PoseGraphEstimate as PoseGraphEstimate
 
-    Parameters
-    ----------
-    problem : path, PoseGraph or Dataset
-        The problem (a path is read as ``slam-xcheck verify`` reads it).
-    estimate : path, PoseGraphEstimate, (poses, landmarks), poses array, or state x
-        For a pose graph: an estimate file, a `PoseGraphEstimate`, poses (n_poses, 3) or
-        ``(poses, landmarks (n_landmarks, 2))``, in the problem's order. For a course
-        dataset: an estimate file or ``x`` (n_cols,).
-    **options
-        Fields of `VerifyOptions` (``convention='g2o'``, ``align='se2'``, ...).
-
-    Raises
-    ------
-    TypeError
-        ``problem`` or ``estimate`` is of a kind this does not take (named in the message),
-        or an unknown option.
-    AssertionError
-        The verdict is not optimal; the message is the whole report.
-    """
-    from .arguments import estimate_report
-
-    try:
-        opts = VerifyOptions(**options)
-    except TypeError as exc:
-        raise TypeError(f"assert_optimal: {exc}") from None
-    report = estimate_report(problem, estimate, opts)
-    if not report.optimal:
-        raise AssertionError(report.pretty_str())
-    return report
-
-
-__all__ = [
-    "ALIGNS",
-    "VERDICTS",
-    "PoseGraphEstimate",
-    "Verdict",
-    "VerifyOptions",
-    "VerifyReport",
-    "assert_optimal",
-    "load_problem",
-    "verify_files",
-]
+    from .assertion import assert_optimal as assert_optimal
+    from .differences import ALIGNS as ALIGNS
+    from .files import verify_files as verify_files
+    from .options import VerifyOptions as VerifyOptions
+    from .options import load_problem as load_problem
+    from .report import VerifyReport as VerifyReport
+    from .verdict import VERDICTS as VERDICTS
+    from .verdict import Verdict as Verdict

@@ -22,8 +22,6 @@ from native.io.estimates import ESTIMATE_FORMATS, EstimateFormat
 from native.schema.dataset import Dataset, Result
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 
-from .ground_truth import BUILTIN
-
 OUTPUT_SUFFIXES: dict[str, EstimateFormat] = {
     ".g2o": "g2o",
     ".tum": "tum",
@@ -31,40 +29,6 @@ OUTPUT_SUFFIXES: dict[str, EstimateFormat] = {
     ".npz": "npz",
 }
 """Pose-graph estimate format of each ``--output`` suffix (``.txt``: Ceres' ``id x y theta``)."""
-
-
-def add_output_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--output``, ``--output-format``, ``--ground-truth`` and ``--delta`` (``solve``)."""
-    group = parser.add_argument_group("estimates out, ground truth")
-    group.add_argument(
-        "--output",
-        type=Path,
-        metavar="FILE",
-        help="write the (first) optimized estimate here, atomically: pose graphs .g2o, .tum, "
-        ".txt (id x y theta), .npz; course files .npz (x, traj, landmarks), .npy, .csv",
-    )
-    group.add_argument(
-        "--output-format",
-        choices=ESTIMATE_FORMATS,
-        help="pose-graph estimate format (default: from the --output suffix)",
-    )
-    add_ground_truth_arguments(group)
-
-
-def add_ground_truth_arguments(group: argparse._ActionsContainer) -> None:
-    """``--ground-truth [FILE]`` and ``--delta N`` (``solve`` and ``verify``)."""
-    group.add_argument(
-        "--ground-truth",
-        nargs="?",
-        const=BUILTIN,
-        metavar="FILE",
-        help="print ATE/RPE as evo computes them (evo_ape -a, evo_rpe --delta N --delta_unit f) "
-        "against FILE: a TUM trajectory or a ground-truth graph (its edges chained); without "
-        "FILE, a course dataset's own gt_traj",
-    )
-    group.add_argument(
-        "--delta", type=int, default=1, metavar="N", help="RPE pose-index delta (default 1)"
-    )
 
 
 def check_output_path(path: Path | None, option: str = "--output") -> None:
@@ -156,11 +120,6 @@ def ground_truth_lines(runs: list[tuple[str, np.ndarray]], truth: np.ndarray, de
         out.append(f"{label}: trajectory error against ground truth")
         out.append(trajectory_table(errors_against(poses, truth, delta)))
     return "\n".join(out)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options `compare.cli.solve` adds (`add_output_arguments`)."""
-    add_output_arguments(parser)
 
 
 def course_outputs(args: argparse.Namespace, dataset: Dataset, results: Sequence[Result]) -> None:
