@@ -34,7 +34,7 @@ from slam_gtsam.pose_graph import (
 )
 
 GN_FILES = [n for n in (*PUBLIC_FILES, *GTSAM_EXAMPLES) if n != "victoria_park.txt"]
-"""Files Gauss-Newton solves from the file's start (victoria_park needs LM, see README)."""
+"""Files Gauss-Newton solves from the file's start (victoria_park needs LM, see docs/solvers.md)."""
 
 SHAPE_TOLERANCE = {
     # file: max |native - GTSAM| of the positions after alignment at pose 0 [m]; measured

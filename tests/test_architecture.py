@@ -1,4 +1,4 @@
-"""The README's import rules, read from the sources (AST), and the agreement selection.
+"""The import rules (docs/architecture.md), read from the sources (AST); the agreement selection.
 
 - `native` imports neither gtsam, nor `slam_gtsam`, nor `compare`;
 - `slam_gtsam` imports from `native` only `native.schema` (`SCHEMA`), never native's math,

@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse
 
-from ..course.structure import csc_template, on_template
+from ..solvers.fixed_pattern import csc_template, on_template
 from ..solvers.registry import SolverName, SymbolicCache, solve_normal_equations, solver_spec
 from .linearization import WhitenedGraph, block_kinds, whitened_blocks
 
@@ -87,7 +87,8 @@ class NormalEquationsStructure:
     """Unknown of every local column of every factor, factor-major, shape (sum_k w,);
     ``N`` for a fixed pose 0 (discarded)."""
     template: scipy.sparse.csc_array
-    """The lower-triangular pattern (`native.course.structure.csc_template`); `lower` copies it."""
+    """The lower-triangular pattern (`native.solvers.fixed_pattern.csc_template`); `lower`
+    copies it."""
 
     @property
     def nnz(self) -> int:
@@ -342,13 +343,13 @@ class NormalEquationsSolver:
     applied to `NormalEquations` by `native.solvers.registry.solve_normal_equations`: ``cholmod``
     gets the lower triangle and refactorizes one factor in place
     (``SymbolicCache(defer_factor=True)``: analysed once, AMD or METIS from
-    `native.solvers.registry.CHOLMOD_METIS_MIN_COLS` unknowns, the factor never exported), the
+    `native.solvers.cholmod.CHOLMOD_METIS_MIN_COLS` unknowns, the factor never exported), the
     others both triangles.
 
     Simplicial, as `native.solvers.registry.solve_cholmod`: measured side by side with the OpenBLAS
     serial the system links, supernodal is no faster on w10000 (30,000 unknowns, the most
     fill of the public files) and slower on intel and victoria_park, so one mode serves
-    every size (README, pose-graph speed).
+    every size (docs/performance.md, "Pose graphs").
     """
 
     def __init__(self, structure: NormalEquationsStructure, method: SolverName | str) -> None:

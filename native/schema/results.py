@@ -238,7 +238,7 @@ class Result:
         )
 
     def to_json_dict(self, *, include_estimate: bool = True) -> dict[str, Any]:
-        """Plain-JSON form; field names are documented in the README ("JSON output")."""
+        """Plain-JSON form; field names are documented in docs/commands.md ("JSON output")."""
         out: dict[str, Any] = {
             "backend": self.backend,
             "method": self.method,
