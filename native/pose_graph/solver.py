@@ -184,6 +184,127 @@ def _trial_cost(wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray) -> 
         return math.inf
 
 
+class _Run:
+    """The state of one `solve_pose_graph` run, advanced one linear solve at a time."""
+
+    def __init__(
+        self,
+        wg: WhitenedGraph,
+        config: PoseGraphSolverConfig,
+        poses: np.ndarray,
+        landmarks: np.ndarray,
+        timings: dict[str, float],
+    ) -> None:
+        self.wg, self.config, self.timings = wg, config, timings
+        self.poses, self.landmarks = poses, landmarks
+        self.cost = cost(wg, poses, landmarks)
+        self.steps = _steps(wg, config.method)
+        self.damping = config.initial_damping
+        self.trace: list[IterationRecord] = []
+        self.notes: list[str] = []
+        self.iterations = self.rejections = 0
+        self.system: Any = None
+        self._timing: dict[str, float] = {}
+
+    def run(self) -> bool:
+        """Iterate until a stopping rule holds; whether the run converged."""
+        while self.iterations < self.config.max_iterations:
+            stop = self.step()
+            if stop is not None:
+                return stop
+        return False
+
+    def _try(self) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], Any, float]:
+        """One linear solve from the current linearization: ``(delta, trial point, its
+        linearization or None, its cost)``, timed into `timings`."""
+        steps, lm = self.steps, self.config.optimizer == "lm"
+        t0 = time.perf_counter()
+        if self.system is None:
+            self.system = steps.linearize(self.poses, self.landmarks)
+        t1 = time.perf_counter()
+        delta = steps.step(self.system, self.damping if lm else 0.0)
+        t2 = time.perf_counter()
+        trial = retract(self.wg, self.poses, self.landmarks, delta)
+        trial_system = None
+        if not lm:  # GN keeps (almost) every step: linearize it right away
+            trial_system = _trial_system(steps, *trial)
+            trial_cost = math.inf if trial_system is None else steps.cost(trial_system)
+        else:
+            trial_cost = _trial_cost(self.wg, *trial)
+        t3 = time.perf_counter()
+        self.timings["linearize"] += t1 - t0
+        self.timings["solve"] += t2 - t1
+        self.timings["cost"] += t3 - t2
+        self._timing = {"linearize": t1 - t0, "solve": t2 - t1, "cost": t3 - t2}
+        return delta, trial, trial_system, trial_cost
+
+    def step(self) -> bool | None:
+        """One linear solve and its trial; whether the run converged when it ends."""
+        config, current = self.config, self.cost
+        delta, trial, trial_system, trial_cost = self._try()
+        step_norm = float(np.linalg.norm(delta))
+        change = current - trial_cost
+        accepted = change >= -config.cost_tolerance * current
+        self.trace.append(
+            IterationRecord(
+                iteration=self.iterations + 1,
+                cost_before=current,
+                cost_after=trial_cost if accepted else current,
+                step_norm=step_norm,
+                accepted=bool(accepted),
+                damping=self.damping if config.optimizer == "lm" else None,
+                timings=self._timing,
+                trial_cost=trial_cost,
+            )
+        )
+        if not accepted:
+            return self._reject(trial_cost)
+        self.iterations += 1
+        self.rejections = 0
+        x_norm = math.sqrt(float(np.sum(self.poses**2) + np.sum(self.landmarks**2)))
+        self.poses, self.landmarks = trial
+        self.cost = trial_cost
+        self.system = trial_system
+        if config.optimizer == "lm":
+            self.damping = max(self.damping / config.damping_factor, 1e-300)
+        if abs(change) <= config.cost_tolerance * current or step_norm <= (
+            config.step_tolerance * (config.step_tolerance + x_norm)
+        ):
+            return True
+        return None
+
+    def _reject(self, trial_cost: float) -> bool | None:
+        """A step that raised the cost: GN stops, LM raises the damping and retries."""
+        config = self.config
+        self.rejections += 1
+        if config.optimizer == "gn":
+            self.iterations += 1
+            self.notes.append(
+                f"Gauss-Newton step {self.iterations} raised the cost from {self.cost:.9g} to "
+                f"{trial_cost:.9g}; stopped at the previous iterate (try --lm)"
+            )
+            return False
+        self.damping *= config.damping_factor
+        if self.damping > config.max_damping or self.rejections >= config.max_rejections:
+            self.iterations += 1
+            self.notes.append(
+                f"LM: no descent left (lambda {self.damping:g}, {self.rejections} rejections)"
+            )
+            return False
+        return None
+
+
+def _start(
+    graph: PoseGraph, initial: tuple[np.ndarray, np.ndarray] | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Checked copies of ``initial``, else `initial_values`."""
+    if initial is None:
+        return initial_values(graph)
+    poses = np.array(initial[0], dtype=float).reshape(graph.n_poses, 3)
+    landmarks = np.array(initial[1], dtype=float).reshape(graph.n_landmarks, 2)
+    return poses, landmarks
+
+
 def solve_pose_graph(
     graph: PoseGraph,
     config: PoseGraphSolverConfig | None = None,
@@ -207,97 +328,26 @@ def solve_pose_graph(
     """
     config = config or PoseGraphSolverConfig()
     t_start = time.perf_counter()
-    notes: list[str] = []
-    if initial is None:
-        poses, landmarks = initial_values(graph)
-    else:
-        poses = np.array(initial[0], dtype=float).reshape(graph.n_poses, 3)
-        landmarks = np.array(initial[1], dtype=float).reshape(graph.n_landmarks, 2)
+    poses, landmarks = _start(graph, initial)
     wg = whiten(graph, poses, config.convention, config.derivative)
     timings = {"initialize": time.perf_counter() - t_start, "linearize": 0.0, "solve": 0.0}
     timings["cost"] = 0.0
-    current = initial_cost = cost(wg, poses, landmarks)
-    trace: list[IterationRecord] = []
-    steps = _steps(wg, config.method)
-    damping = config.initial_damping
-    converged = False
-    iterations = 0
-    rejections = 0
-    system: Any = None
-    while iterations < config.max_iterations:
-        t0 = time.perf_counter()
-        if system is None:
-            system = steps.linearize(poses, landmarks)
-        t1 = time.perf_counter()
-        delta = steps.step(system, damping if config.optimizer == "lm" else 0.0)
-        t2 = time.perf_counter()
-        trial = retract(wg, poses, landmarks, delta)
-        trial_system = None
-        if config.optimizer == "gn":  # GN keeps (almost) every step: linearize it right away
-            trial_system = _trial_system(steps, *trial)
-            trial_cost = math.inf if trial_system is None else steps.cost(trial_system)
-        else:
-            trial_cost = _trial_cost(wg, *trial)
-        t3 = time.perf_counter()
-        timings["linearize"] += t1 - t0
-        timings["solve"] += t2 - t1
-        timings["cost"] += t3 - t2
-        step_norm = float(np.linalg.norm(delta))
-        change = current - trial_cost
-        accepted = change >= -config.cost_tolerance * current
-        trace.append(
-            IterationRecord(
-                iteration=iterations + 1,
-                cost_before=current,
-                cost_after=trial_cost if accepted else current,
-                step_norm=step_norm,
-                accepted=bool(accepted),
-                damping=damping if config.optimizer == "lm" else None,
-                timings={"linearize": t1 - t0, "solve": t2 - t1, "cost": t3 - t2},
-                trial_cost=trial_cost,
-            )
-        )
-        if not accepted:
-            rejections += 1
-            if config.optimizer == "gn":
-                iterations += 1
-                notes.append(
-                    f"Gauss-Newton step {iterations} raised the cost from {current:.9g} to "
-                    f"{trial_cost:.9g}; stopped at the previous iterate (try --lm)"
-                )
-                break
-            damping *= config.damping_factor
-            if damping > config.max_damping or rejections >= config.max_rejections:
-                iterations += 1
-                notes.append(f"LM: no descent left (lambda {damping:g}, {rejections} rejections)")
-                break
-            continue
-        iterations += 1
-        rejections = 0
-        x_norm = math.sqrt(float(np.sum(poses**2) + np.sum(landmarks**2)))
-        poses, landmarks = trial
-        previous, current = current, trial_cost
-        system = trial_system
-        if config.optimizer == "lm":
-            damping = max(damping / config.damping_factor, 1e-300)
-        if abs(change) <= config.cost_tolerance * previous or step_norm <= (
-            config.step_tolerance * (config.step_tolerance + x_norm)
-        ):
-            converged = True
-            break
-    if not converged and iterations >= config.max_iterations:
-        notes.append(f"stopped after max_iterations = {config.max_iterations}")
+    run = _Run(wg, config, poses, landmarks, timings)
+    initial_cost = run.cost
+    converged = run.run()
+    if not converged and run.iterations >= config.max_iterations:
+        run.notes.append(f"stopped after max_iterations = {config.max_iterations}")
     timings["total"] = time.perf_counter() - t_start
     return PoseGraphEstimate(
         backend="native",
         method=method_label(config),
-        poses=poses,
-        landmarks=landmarks,
-        cost=current,
+        poses=run.poses,
+        landmarks=run.landmarks,
+        cost=run.cost,
         initial_cost=initial_cost,
-        iterations=iterations,
+        iterations=run.iterations,
         converged=converged,
-        trace=tuple(trace),
+        trace=tuple(run.trace),
         timings=timings,
-        notes=tuple(notes),
+        notes=tuple(run.notes),
     )

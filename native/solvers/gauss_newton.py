@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse
@@ -213,6 +213,163 @@ class _Point:
         return solve_normal_equations(AtA, Atb, method, reuse=reuse, seconds=seconds)
 
 
+class _Model:
+    """The cost model of one run: linearizations (`_Point`) and trial costs at any state."""
+
+    def __init__(
+        self,
+        dataset: Dataset,
+        config: GaussNewtonConfig,
+        linearize_fn: LinearizeFn,
+        cost_fn: CostFn,
+        totals: dict[str, float],
+    ) -> None:
+        self.dataset, self.prior = dataset, config.prior
+        self.linearize_fn, self.cost_fn = linearize_fn, cost_fn
+        self.structure: SystemStructure | None = None
+        if linearize_fn is linearize and cost_fn is cost:  # the real model: its fixed structure
+            t0 = time.perf_counter()
+            self.structure = system_structure(dataset, config.prior)
+            totals["structure"] = time.perf_counter() - t0
+
+    def linearized(self, at: np.ndarray) -> _Point:
+        """The linearization at ``at``."""
+        if self.structure is None:
+            A, b = self.linearize_fn(self.dataset, at, prior=self.prior)
+            return _Point(b, A=A)
+        blocks = linearize_blocks(self.dataset, at, self.structure.weights)
+        return _Point(blocks.b, blocks=blocks, structure=self.structure)
+
+    def trial(self, at: np.ndarray) -> tuple[float, _Point | None, str | None]:
+        """Cost at a trial point (``inf`` and the reason where the model is undefined) and,
+        when it comes with it, its linearization: the next iteration's if accepted."""
+        try:
+            if self.structure is None:
+                return self.cost_fn(self.dataset, at, prior=self.prior), None, None
+            candidate = self.linearized(at)
+            return candidate.cost, candidate, None
+        except ZeroRangeError as exc:
+            return math.inf, None, str(exc)
+
+
+class _Run:
+    """The state of one `gauss_newton` run, advanced one linear solve at a time."""
+
+    def __init__(
+        self, model: _Model, method: str, config: GaussNewtonConfig, x: np.ndarray
+    ) -> None:
+        self.model, self.method, self.config = model, method, config
+        self.factorizes = solver_spec(method).factorizes
+        self.damping = config.initial_damping if config.lm else None
+        self.records: list[IterationRecord] = []
+        self.notes: list[str] = []
+        self.totals = {"structure": 0.0, "linearize": 0.0, "solve": 0.0, "factorize": 0.0}
+        self.totals["cost"] = 0.0
+        # Every step has the same sparsity pattern: order once; export only the factor kept.
+        self.symbolic = SymbolicCache(defer_factor=True, repeated=True, variable_size=2)
+        self.kept: LinearSolution | None = None  # the last accepted step's solution
+        self.n_solves = self.n_rejected = 0
+        self.x = x
+        t0 = time.perf_counter()
+        self.point = model.linearized(x)
+        self.t_linearize = time.perf_counter() - t0
+        self.totals["linearize"] += self.t_linearize
+        self.cost = self.point.cost
+
+    def run(self) -> tuple[bool, str]:
+        """Iterate until a stopping rule holds: ``(converged, reason)``."""
+        config = self.config
+        while True:
+            cosine = self.point.gradient_cosine(self.factorizes)
+            if cosine <= config.gradient_tolerance:
+                tol = config.gradient_tolerance
+                return True, f"gradient cosine {cosine:.2g} <= gradient_tolerance {tol:g}"
+            if self.n_solves >= config.max_iterations:
+                return False, (
+                    f"reached max_iterations={config.max_iterations} without meeting a "
+                    "convergence test"
+                )
+            stop = self.step()
+            if stop is not None:
+                return stop
+
+    def step(self) -> tuple[bool, str] | None:
+        """One linear solve and its trial: ``(converged, reason)`` when the run ends."""
+        config, c = self.config, self.cost
+        t0 = time.perf_counter()
+        solution = self.point.solve(self.method, self.factorizes, self.damping, self.symbolic)
+        t_solve = time.perf_counter() - t0
+        self.n_solves += 1
+        dx = solution.x
+        x_trial = self.x + dx
+        if self.damping is None:  # no retry from this point: free it before linearizing the next
+            self.point.release()
+        t0 = time.perf_counter()
+        c_trial, next_point, undefined = self.model.trial(x_trial)
+        t_cost = time.perf_counter() - t0
+        self.totals["solve"] += t_solve
+        self.totals["cost"] += t_cost
+        self.totals["factorize"] += float(
+            solution.timings.get("analyze", 0.0) + solution.timings.get("factorize", 0.0)
+        )
+        step_norm = float(np.linalg.norm(dx))
+        timings = {"linearize": self.t_linearize, "solve": t_solve, "cost": t_cost}
+        self.t_linearize = 0.0  # charged to the first solve of this linearization only
+        record = IterationRecord(self.n_solves, c, c, step_norm, False, self.damping, timings)
+        if not c_trial <= c * (1.0 + config.cost_tolerance):
+            self.records.append(record)
+            return self._reject(undefined or f"raised the cost from {c:.10g} to {c_trial:.10g}")
+        self.records.append(replace(record, cost_after=c_trial, accepted=True))
+        self.x, self.kept, self.cost = x_trial, solution, c_trial
+        change = abs(c - c_trial)
+        if self.damping is not None:
+            self.damping /= config.damping_factor
+        if change <= config.cost_tolerance * c:
+            rel = change / c if c > 0 else 0.0
+            return (
+                True,
+                f"relative cost change {rel:.2g} <= cost_tolerance {config.cost_tolerance:g}",
+            )
+        if step_norm <= config.step_tolerance * (config.step_tolerance + np.linalg.norm(self.x)):
+            return (
+                True,
+                f"step norm {step_norm:.2g} m <= step_tolerance {config.step_tolerance:g} (rel.)",
+            )
+        if next_point is None:  # a stand-in cost: linearize the accepted point afresh
+            t0 = time.perf_counter()
+            next_point = self.model.linearized(self.x)
+            self.t_linearize = time.perf_counter() - t0
+            self.totals["linearize"] += self.t_linearize
+        self.point = next_point
+        return None
+
+    def _reject(self, why: str) -> tuple[bool, str] | None:
+        """A step that raised the cost: GN stops, LM raises the damping and retries."""
+        if self.damping is None:
+            self.notes.append(
+                f"iteration {self.n_solves}: the Gauss-Newton step {why}; kept the previous "
+                "iterate (try Levenberg-Marquardt, --lm)"
+            )
+            return False, "stopped at a cost increase"
+        self.n_rejected += 1
+        self.damping *= self.config.damping_factor
+        if self.damping > self.config.max_damping:
+            return False, (
+                f"damping would exceed max_damping={self.config.max_damping:g}: no step lowers "
+                f"the cost (last rejected: {why})"
+            )
+        return None
+
+
+def _start(dataset: Dataset, initial: np.ndarray | None) -> np.ndarray:
+    """The starting state: a checked copy of ``initial``, else `initial_state`."""
+    if initial is None:
+        return initial_state(dataset)
+    x = np.array(initial, dtype=float).reshape(-1)  # a copy: never alias the caller's
+    dataset.layout.split(x)  # shape check
+    return x
+
+
 def gauss_newton(
     dataset: Dataset,
     *,
@@ -258,149 +415,34 @@ def gauss_newton(
         The method's optional dependency is missing.
     """
     t_start = time.perf_counter()
-    layout = dataset.layout
-    if initial is None:
-        x = initial_state(dataset)
-    else:
-        x = np.array(initial, dtype=float).reshape(-1)  # a copy: never alias the caller's
-        layout.split(x)  # shape check
-    factorizes = solver_spec(method).factorizes
-    damping = config.initial_damping if config.lm else None
-    records: list[IterationRecord] = []
-    notes: list[str] = []
-    totals = {"structure": 0.0, "linearize": 0.0, "solve": 0.0, "factorize": 0.0, "cost": 0.0}
-    # Every step has the same sparsity pattern: order once; export only the factor kept.
-    symbolic = SymbolicCache(defer_factor=True, repeated=True, variable_size=2)
-    kept: LinearSolution | None = None  # the last accepted step's solution
-    converged, n_solves, n_rejected = False, 0, 0
-    stop = ""
-
-    structure: SystemStructure | None = None
-    if linearize_fn is linearize and cost_fn is cost:  # the real model: its fixed structure
-        t0 = time.perf_counter()
-        structure = system_structure(dataset, config.prior)
-        totals["structure"] = time.perf_counter() - t0
-
-    def linearized(at: np.ndarray) -> _Point:
-        if structure is None:
-            A, b = linearize_fn(dataset, at, prior=config.prior)
-            return _Point(b, A=A)
-        blocks = linearize_blocks(dataset, at, structure.weights)
-        return _Point(blocks.b, blocks=blocks, structure=structure)
-
-    def trial(at: np.ndarray) -> tuple[float, _Point | None, str | None]:
-        """Cost at a trial point (``inf`` and the reason where the model is undefined) and,
-        when it comes with it, its linearization: the next iteration's if accepted."""
-        try:
-            if structure is None:
-                return cost_fn(dataset, at, prior=config.prior), None, None
-            candidate = linearized(at)
-            return candidate.cost, candidate, None
-        except ZeroRangeError as exc:
-            return math.inf, None, str(exc)
-
-    t0 = time.perf_counter()
-    point = linearized(x)
-    t_linearize = time.perf_counter() - t0
-    totals["linearize"] += t_linearize
-    c = point.cost
-    while True:
-        cosine = point.gradient_cosine(factorizes)
-        if cosine <= config.gradient_tolerance:
-            converged = True
-            stop = (
-                f"gradient cosine {cosine:.2g} <= gradient_tolerance {config.gradient_tolerance:g}"
-            )
-            break
-        if n_solves >= config.max_iterations:
-            stop = (
-                f"reached max_iterations={config.max_iterations} without meeting a convergence test"
-            )
-            break
-
-        t0 = time.perf_counter()
-        solution = point.solve(method, factorizes, damping, symbolic)
-        t_solve = time.perf_counter() - t0
-        n_solves += 1
-        dx = solution.x
-        x_trial = x + dx
-        if damping is None:  # no retry from this point: free it before linearizing the next
-            point.release()
-        t0 = time.perf_counter()
-        c_trial, next_point, undefined = trial(x_trial)
-        t_cost = time.perf_counter() - t0
-        totals["solve"] += t_solve
-        totals["cost"] += t_cost
-        totals["factorize"] += float(
-            solution.timings.get("analyze", 0.0) + solution.timings.get("factorize", 0.0)
-        )
-        step_norm = float(np.linalg.norm(dx))
-        timings = {"linearize": t_linearize, "solve": t_solve, "cost": t_cost}
-        t_linearize = 0.0  # charged to the first solve of this linearization only
-
-        if not c_trial <= c * (1.0 + config.cost_tolerance):
-            records.append(IterationRecord(n_solves, c, c, step_norm, False, damping, timings))
-            why = undefined or f"raised the cost from {c:.10g} to {c_trial:.10g}"
-            if damping is None:
-                notes.append(
-                    f"iteration {n_solves}: the Gauss-Newton step {why}; kept the previous "
-                    "iterate (try Levenberg-Marquardt, --lm)"
-                )
-                stop = "stopped at a cost increase"
-                break
-            n_rejected += 1
-            damping *= config.damping_factor
-            if damping > config.max_damping:
-                stop = (
-                    f"damping would exceed max_damping={config.max_damping:g}: no step lowers "
-                    f"the cost (last rejected: {why})"
-                )
-                break
-            continue
-
-        records.append(IterationRecord(n_solves, c, c_trial, step_norm, True, damping, timings))
-        x = x_trial
-        kept = solution
-        change = abs(c - c_trial)
-        c = c_trial
-        if damping is not None:
-            damping /= config.damping_factor
-        if change <= config.cost_tolerance * records[-1].cost_before:
-            converged = True
-            rel = change / records[-1].cost_before if records[-1].cost_before > 0 else 0.0
-            stop = f"relative cost change {rel:.2g} <= cost_tolerance {config.cost_tolerance:g}"
-            break
-        if step_norm <= config.step_tolerance * (config.step_tolerance + np.linalg.norm(x)):
-            converged = True
-            stop = f"step norm {step_norm:.2g} m <= step_tolerance {config.step_tolerance:g} (rel.)"
-            break
-        if next_point is None:  # a stand-in cost: linearize the accepted point afresh
-            t0 = time.perf_counter()
-            next_point = linearized(x)
-            t_linearize = time.perf_counter() - t0
-            totals["linearize"] += t_linearize
-        point = next_point
-
-    if n_rejected:
+    x = _start(dataset, initial)
+    totals: dict[str, float] = {}
+    model = _Model(dataset, config, linearize_fn, cost_fn, totals)
+    run = _Run(model, method, config, x)
+    run.totals.update(totals)
+    converged, stop = run.run()
+    notes = run.notes
+    if run.n_rejected:
         notes.append(
-            f"Levenberg-Marquardt rejected {n_rejected} step(s) that raised the cost "
+            f"Levenberg-Marquardt rejected {run.n_rejected} step(s) that raised the cost "
             "and increased the damping"
         )
     notes.append(("converged: " if converged else "not converged: ") + stop)
+    kept = run.kept
     if kept is not None:  # the one factor exported (CHOLMOD's L), inside the total
         kept = kept.with_factor()
-    trajectory, landmarks = layout.split(x)
-    totals["total"] = time.perf_counter() - t_start
+    trajectory, landmarks = dataset.layout.split(run.x)
+    run.totals["total"] = time.perf_counter() - t_start
     return Result(
         run=RunId("native", method, "lm" if config.lm else "gn"),
         model=dataset.model,
         trajectory=trajectory,
         landmarks=landmarks,
-        cost=c,
-        iterations=n_solves,
+        cost=run.cost,
+        iterations=run.n_solves,
         converged=converged,
-        timings=totals,
-        trace=tuple(records),
+        timings=run.totals,
+        trace=tuple(run.records),
         factor=None if kept is None else kept.factor,
         factor_nnz=None if kept is None else kept.factor_nnz,
         notes=tuple(notes),
