@@ -36,6 +36,7 @@ from typing import cast
 
 import gtsam
 import numpy as np
+import scipy.sparse
 
 from native.schema import Dataset, DatasetError, IterationRecord, Result
 
@@ -104,16 +105,7 @@ def solve(
     check_constrained(dataset)
     x0 = initial_state(dataset) if initial is None else _initial(dataset, initial)
     timings: dict[str, float] = {}
-    t = time.perf_counter()
-    fg = graph
-    if fg is None:
-        fg = build_graph(
-            dataset,
-            config.prior,
-            heading_sigma=config.heading_sigma,
-            odometry_heading_sigma=config.odometry_heading_sigma,
-        )
-    timings["build"] = time.perf_counter() - t if graph is None else 0.0
+    fg = _graph(dataset, config, graph, timings)
     optimizer = config.optimizer
     if optimizer == "direct":
         x, (bayes, ordering), trace, converged, notes = _solve_direct(
@@ -127,19 +119,7 @@ def solve(
     else:  # pragma: no cover - resolved() never leaves None
         assert_never(optimizer)  # type: ignore[arg-type]
     cost = course_cost(dataset, fg.graph, x)  # ours, after the clock (as the trace's)
-    factor = None
-    if config.factor:
-        if bayes is None:
-            # GTSAM's optimizers keep their Bayes tree to themselves: eliminate once more at
-            # the estimate with the same ordering and solver, after the clock has stopped.
-            with gtsam_errors(dataset, f"eliminating ({config.linear_solver})"):
-                linear = fg.graph.linearize(values_from_state(dataset, x))
-                bayes = eliminate(linear, ordering, config.linear_solver)
-        factor = triangular_factor(dataset, bayes, ordering)
-        notes.append(
-            "factor: GTSAM's R in its elimination order"
-            + (" (3 columns per pose: x, y, θ)" if dataset.model == "bearing_range" else "")
-        )
+    factor = _factor(dataset, fg, config, x, bayes, ordering, notes) if config.factor else None
     trajectory, landmarks = dataset.layout.split(x)
     return Result(
         run=config.run_id,
@@ -155,6 +135,47 @@ def solve(
         factor_nnz=None if factor is None else int(factor.nnz),
         notes=tuple(notes),
     )
+
+
+def _graph(
+    dataset: Dataset, config: GtsamConfig, graph: FactorGraph | None, timings: dict[str, float]
+) -> FactorGraph:
+    """``graph``, else the dataset's graph built now (``timings['build']``, 0 if given)."""
+    t = time.perf_counter()
+    if graph is not None:
+        timings["build"] = 0.0
+        return graph
+    fg = build_graph(
+        dataset,
+        config.prior,
+        heading_sigma=config.heading_sigma,
+        odometry_heading_sigma=config.odometry_heading_sigma,
+    )
+    timings["build"] = time.perf_counter() - t
+    return fg
+
+
+def _factor(
+    dataset: Dataset,
+    fg: FactorGraph,
+    config: GtsamConfig,
+    x: np.ndarray,
+    bayes: gtsam.GaussianBayesTree | gtsam.GaussianBayesNet | None,
+    ordering: gtsam.Ordering,
+    notes: list[str],
+) -> scipy.sparse.csr_array:
+    """GTSAM's R at ``x`` (`Result.factor`), noted in ``notes``."""
+    if bayes is None:
+        # GTSAM's optimizers keep their Bayes tree to themselves: eliminate once more at
+        # the estimate with the same ordering and solver, after the clock has stopped.
+        with gtsam_errors(dataset, f"eliminating ({config.linear_solver})"):
+            linear = fg.graph.linearize(values_from_state(dataset, x))
+            bayes = eliminate(linear, ordering, config.linear_solver)
+    notes.append(
+        "factor: GTSAM's R in its elimination order"
+        + (" (3 columns per pose: x, y, θ)" if dataset.model == "bearing_range" else "")
+    )
+    return triangular_factor(dataset, bayes, ordering)
 
 
 # --------------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ import csv
 import json
 import tempfile
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -205,63 +205,23 @@ def grade_class(
     found = find_submissions(submissions, exclude=out)
     store = ResultStore(out, "homework", str(submissions.resolve()), force=force)
     data = [p.read_bytes() for p in data_files]
-    options = asdict(replace(config, progress=None, report_dir=None))
-    rows: dict[str, dict[str, Any]] = {}
-    todo: dict[str, tuple[str, dict[str, bytes]]] = {}
-    keys: dict[str, str] = {}
-    missing: dict[str, list[str]] = {}
-    skipped = 0
-    for student, folder in found.items():
-        name = roster.get(student, "")
-        try:
-            files = read_tree(folder)
-        except BatchError as exc:
-            rows[student] = {**card_row(student, name, None, error=str(exc)), "card": None}
-            continue
-        missing[student] = [f for f in COURSE_FILES if f not in files]
-        keys[student] = content_key(files, data, options)
-        committed = store.lookup(student, keys[student])
-        if committed is not None:
-            skipped += 1
-            rows[student] = {**committed, "name": name}
-            if score is not None:
-                rows[student] |= _rescore(store.card_dir(student) / "card.json", score)
-        else:
-            todo[student] = (student, files)
-    for student in roster:
-        if student not in found:
-            rows[student] = missing_row(student, roster[student])
-    if skipped:
-        say(f"{skipped} submission(s) unchanged since their committed result: skipped")
+    plan = _plan(found, roster, store, data, asdict(_portable(config)), score)
+    if plan.skipped:
+        say(f"{plan.skipped} submission(s) unchanged since their committed result: skipped")
+    rows, todo = plan.rows, plan.todo
+
+    def handle(outcome: TaskOutcome) -> bool:
+        student = outcome.name
+        rows[student] = _graded_row(outcome, roster.get(student, ""), plan, store, score)
+        return rows[student]["verdict"] != "pass"
 
     stats = None
     if todo:
-
-        def handle(outcome: TaskOutcome) -> bool:
-            student = outcome.name
-            name = roster.get(student, "")
-            value = outcome.value
-            if outcome.error is not None or not isinstance(value, dict):
-                rows[student] = {**card_row(student, name, None, error=outcome.error), "card": None}
-            else:
-                card = value["card"]
-                row = card_row(
-                    student,
-                    name,
-                    card,
-                    missing_files=missing[student],
-                    error=value["error"],
-                    score=None if card is None or score is None else score(card),
-                )
-                store.commit(student, keys[student], row, value["files"])
-                rows[student] = row
-            return rows[student]["verdict"] != "pass"
-
         stats = run_with_progress(
             grade_submission,
             todo,
             engine,
-            shared=(tuple(datasets), replace(config, progress=None, report_dir=None)),
+            shared=(tuple(datasets), _portable(config)),
             label="checking",
             noun="submission(s)",
             quiet=quiet,
@@ -269,14 +229,98 @@ def grade_class(
             handle=handle,
         )
     ordered = tuple(rows[s] for s in sorted(rows))
-    summary = {
+    paths = write_gradebook(out, ordered, _summary(submissions, datasets, engine, plan))
+    return ClassResult(ordered, plan.skipped, len(todo), tuple(paths), stats)
+
+
+def _summary(
+    submissions: Path, datasets: Sequence[Dataset], engine: EngineConfig, plan: _Plan
+) -> dict[str, Any]:
+    """The gradebook's summary fields."""
+    return {
         "kind": "homework",
         "source": str(submissions),
         "datasets": [d.name for d in datasets],
         "engine": engine.describe(),
         "tool": tool_fingerprint(),
-        "skipped_unchanged": skipped,
-        "checked": len(todo),
+        "skipped_unchanged": plan.skipped,
+        "checked": len(plan.todo),
     }
-    paths = write_gradebook(out, ordered, summary)
-    return ClassResult(ordered, skipped, len(todo), tuple(paths), stats)
+
+
+def _portable(config: Any) -> Any:
+    """``config`` as shipped to the workers (no progress callback, no report folder)."""
+    return replace(config, progress=None, report_dir=None)
+
+
+@dataclass
+class _Plan:
+    """What `grade_class` finds before running: rows known already, work to do."""
+
+    rows: dict[str, dict[str, Any]]
+    """Rows of unreadable, unchanged and missing submissions, by id (graded ones join)."""
+    todo: dict[str, tuple[str, dict[str, bytes]]]
+    """Submissions to check: id -> (id, files)."""
+    keys: dict[str, str]
+    """Content key of every readable submission."""
+    missing: dict[str, list[str]]
+    """Course files each readable submission lacks."""
+    skipped: int
+    """Submissions unchanged since their committed result."""
+
+
+def _plan(
+    found: Mapping[str, Path],
+    roster: Mapping[str, str],
+    store: ResultStore,
+    data: Sequence[bytes],
+    options: Mapping[str, Any],
+    score: Callable[[Mapping[str, Any]], tuple[float, float]] | None,
+) -> _Plan:
+    """Read every submission, reuse committed results of unchanged ones."""
+    plan = _Plan({}, {}, {}, {}, 0)
+    for student, folder in found.items():
+        name = roster.get(student, "")
+        try:
+            files = read_tree(folder)
+        except BatchError as exc:
+            plan.rows[student] = {**card_row(student, name, None, error=str(exc)), "card": None}
+            continue
+        plan.missing[student] = [f for f in COURSE_FILES if f not in files]
+        plan.keys[student] = content_key(files, data, options)
+        committed = store.lookup(student, plan.keys[student])
+        if committed is not None:
+            plan.skipped += 1
+            plan.rows[student] = {**committed, "name": name}
+            if score is not None:
+                plan.rows[student] |= _rescore(store.card_dir(student) / "card.json", score)
+        else:
+            plan.todo[student] = (student, files)
+    for student in roster:
+        if student not in found:
+            plan.rows[student] = missing_row(student, roster[student])
+    return plan
+
+
+def _graded_row(
+    outcome: TaskOutcome,
+    name: str,
+    plan: _Plan,
+    store: ResultStore,
+    score: Callable[[Mapping[str, Any]], tuple[float, float]] | None,
+) -> dict[str, Any]:
+    """The row of one checked submission, committed with its card when it has one."""
+    student, value = outcome.name, outcome.value
+    if outcome.error is not None or not isinstance(value, dict):
+        return {**card_row(student, name, None, error=outcome.error), "card": None}
+    card = value["card"]
+    row = card_row(
+        student,
+        name,
+        card,
+        missing_files=plan.missing[student],
+        error=value["error"],
+        score=None if card is None or score is None else score(card),
+    )
+    store.commit(student, plan.keys[student], row, value["files"])
+    return row

@@ -179,6 +179,24 @@ def _check_connected(
     )
 
 
+def _check_observed(
+    source: Source,
+    landmark_ids: np.ndarray,
+    landmarks: Vertices | None,
+    observations: list[FactorTable],
+) -> None:
+    """Raise unless every landmark is the target of some observation."""
+    observed = np.zeros(landmark_ids.size, dtype=bool)
+    for table in observations:
+        observed[table.j] = True
+    if not observed.all():
+        k = int(np.flatnonzero(~observed)[0])
+        line = ""
+        if landmarks is not None:
+            line = f" (line {landmarks.lines[np.argsort(landmarks.ids)][k]})"
+        raise source.file_error(f"landmark {landmark_ids[k]}{line} is never observed")
+
+
 def build(source: Source, records: Records, fmt: Format, gauge: Gauge) -> PoseGraph:
     """Validate ``records`` and index them into a `PoseGraph`."""
     vertices = [v for v in (records.poses, records.landmarks) if v is not None]
@@ -224,15 +242,7 @@ def build(source: Source, records: Records, fmt: Format, gauge: Gauge) -> PoseGr
         tables.append(
             FactorTable(i=i, j=j, z=edges.z, information=edges.information, line=edges.lines)
         )
-    observed = np.zeros(landmark_ids.size, dtype=bool)
-    for table in tables[1:]:
-        observed[table.j] = True
-    if not observed.all():
-        k = int(np.flatnonzero(~observed)[0])
-        line = ""
-        if records.landmarks is not None:
-            line = f" (line {records.landmarks.lines[np.argsort(records.landmarks.ids)][k]})"
-        raise source.file_error(f"landmark {landmark_ids[k]}{line} is never observed")
+    _check_observed(source, landmark_ids, records.landmarks, tables[1:])
     if pose_ids.size == 0:
         raise source.file_error("no poses: the file has no vertex or edge lines")
     _check_connected(
