@@ -12,6 +12,7 @@ from .config import ConfigError as ConfigError
 from .config import GtsamConfig as GtsamConfig
 from .config import configurations as configurations
 from .errors import GtsamError as GtsamError
+from .errors import IndeterminantSystem as IndeterminantSystem
 from .errors import check_constrained as check_constrained
 from .graph import FactorGraph as FactorGraph
 from .graph import build_graph as build_graph

@@ -3,9 +3,11 @@
 GTSAM does not complain about a variable that no factor touches: an optimizer silently
 returns its initial value, and `gtsam.Marginals` then fails with an ``IndexError``.
 `check_constrained` finds such variables before any solve. GTSAM's C++ exceptions reach
-Python as multi-paragraph ``RuntimeError``s (``Indeterminate linear system detected while
-working near variable 107 (Symbol: 107) ...``); `gtsam_errors` turns them into `GtsamError`
-with one line naming the pose or landmark.
+Python as multi-paragraph ``RuntimeError``s whose first line is empty (``\\nIndeterminate
+linear system detected while working near variable\\n107 (Symbol: 107). ...``);
+`gtsam_errors` (course datasets) and `pose_graph_errors` (pose graphs, keys as the file's
+vertex ids) turn them into `GtsamError` with one line naming the pose or landmark, and an
+indeterminant system into `IndeterminantSystem` (valid input the method cannot solve).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from contextlib import contextmanager
 import gtsam
 import numpy as np
 
-from native.schema import Dataset, DatasetError
+from native.schema import Dataset, DatasetError, PoseGraph
 
 from .keys import key_name, n_keys
 
@@ -26,6 +28,12 @@ _NEAR_VARIABLE = re.compile(r"variable\s+(\d+)")
 
 class GtsamError(RuntimeError):
     """GTSAM failed on a dataset; the message is one line naming the variable if known."""
+
+
+class IndeterminantSystem(GtsamError):
+    """GTSAM's ``IndeterminantLinearSystemException`` on a dataset or graph that passed
+    validation: valid input the method cannot solve (Gauss-Newton from a poor start, or a
+    system too ill-conditioned for Cholesky); the message names the step and ``--lm``."""
 
 
 def check_constrained(dataset: Dataset, graph: gtsam.NonlinearFactorGraph | None = None) -> None:
@@ -67,7 +75,8 @@ def check_constrained(dataset: Dataset, graph: gtsam.NonlinearFactorGraph | None
 
 @contextmanager
 def gtsam_errors(dataset: Dataset, action: str) -> Iterator[None]:
-    """Re-raise GTSAM's ``RuntimeError``s inside the block as one-line `GtsamError`s.
+    """Re-raise GTSAM's ``RuntimeError``s inside the block as one-line `GtsamError`s
+    (`IndeterminantSystem` for an indeterminant linear system).
 
     Parameters
     ----------
@@ -81,20 +90,78 @@ def gtsam_errors(dataset: Dataset, action: str) -> Iterator[None]:
     except RuntimeError as exc:
         if isinstance(exc, GtsamError):
             raise
-        raise GtsamError(describe(exc, dataset, action)) from None
+        raise _error(exc, describe(exc, dataset, action)) from None
+
+
+@contextmanager
+def pose_graph_errors(graph: PoseGraph, action: str) -> Iterator[None]:
+    """`gtsam_errors` for a pose graph: the variable named by the file's vertex id."""
+    try:
+        yield
+    except RuntimeError as exc:
+        if isinstance(exc, GtsamError):
+            raise
+        raise _error(exc, describe_pose_graph(exc, graph, action)) from None
+
+
+def _error(exc: RuntimeError, message: str) -> GtsamError:
+    return IndeterminantSystem(message) if _indeterminant(first_line(exc)) else GtsamError(message)
+
+
+def first_line(exc: BaseException) -> str:
+    """The first non-empty line of ``exc``'s message (GTSAM's begin with a newline), with the
+    sentence that continues on the next lines joined (``... near variable\\n8 (Symbol:
+    8).``); the exception's type when it has no message."""
+    paragraphs = [p for p in str(exc).split("\n\n") if p.strip()]
+    if not paragraphs:
+        return type(exc).__name__
+    return " ".join(paragraphs[0].split())[:300]
+
+
+def _indeterminant(text: str) -> bool:
+    return "ndeterminant" in text or "ndeterminate" in text
+
+
+def _variable(text: str) -> int | None:
+    match = _NEAR_VARIABLE.search(text)
+    return None if match is None else int(match.group(1))
 
 
 def describe(exc: BaseException, dataset: Dataset, action: str) -> str:
     """One-line description of a GTSAM exception, naming the variable it mentions."""
-    text = " ".join(str(exc).split())
-    match = _NEAR_VARIABLE.search(text)
-    where = ""
-    if match:
-        where = " near " + key_name(int(match.group(1)), dataset.layout, dataset.landmark_ids)
-    if "ndeterminant" in text or "ndeterminate" in text:
+    text = first_line(exc)
+    key = _variable(text)
+    where = "" if key is None else " near " + key_name(key, dataset.layout, dataset.landmark_ids)
+    if _indeterminant(text):
         return (
             f"{dataset.name}: GTSAM {action}: indeterminant linear system{where} "
             "(an unconstrained or nearly unconstrained variable)"
         )
-    first = text.split(". ")[0][:200] or type(exc).__name__
-    return f"{dataset.name}: GTSAM {action}{where}: {first}"
+    return f"{dataset.name}: GTSAM {action}{where}: {text.split('. ')[0]}"
+
+
+def pose_graph_key_name(graph: PoseGraph, key: int) -> str:
+    """``vertex 17 (pose)`` / ``vertex 3 (landmark)``: a GTSAM key of `slam_gtsam.pose_graph`
+    as the file's id."""
+    if 0 <= key < graph.n_poses:
+        return f"pose vertex {int(graph.pose_ids[key])}"
+    j = key - graph.n_poses
+    if 0 <= j < graph.n_landmarks:
+        return f"landmark {int(graph.landmark_ids[j])}"
+    return f"GTSAM key {key}"
+
+
+def describe_pose_graph(exc: BaseException, graph: PoseGraph, action: str) -> str:
+    """One line for a GTSAM exception on a pose graph: what GTSAM said (its first line), the
+    variable as the file's id, and for an indeterminant system what to try."""
+    text = first_line(exc)
+    key = _variable(text)
+    where = "" if key is None else f" near {pose_graph_key_name(graph, key)}"
+    if _indeterminant(text):
+        return (
+            f"{graph.name}: GTSAM {action}: indeterminant linear system{where}: the graph is "
+            "valid, but its linearized system is singular or too ill-conditioned for Cholesky "
+            "(Gauss-Newton far from the optimum, or information matrices spanning too many "
+            "orders of magnitude); Levenberg-Marquardt (--lm) damps it"
+        )
+    return f"{graph.name}: GTSAM {action}{where}: {text.split('. ')[0]}"

@@ -27,9 +27,10 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from native.schema import IterationRecord, PoseGraph, PoseGraphError, PoseGraphEstimate
+from native.schema import IterationRecord, PoseGraph, PoseGraphEstimate
 
 from .config import ORDERINGS, GtsamConfig
+from .errors import pose_graph_errors
 from .optimize import make_optimizer, optimizer_params
 from .values import check_rows
 
@@ -222,6 +223,14 @@ def solve_pose_graph_gtsam(
     -------
     PoseGraphEstimate
         ``backend='gtsam'``; ``cost`` is ``2 graph.error``; ``iterations`` GTSAM's.
+
+    Raises
+    ------
+    slam_gtsam.errors.IndeterminantSystem
+        GTSAM found the linearized system indeterminant (one line: the iteration, the
+        vertex, ``--lm``).
+    slam_gtsam.errors.GtsamError
+        Any other GTSAM exception, by its first line.
     """
     config = config or PoseGraphGtsamConfig()
     t_start = time.perf_counter()
@@ -229,7 +238,8 @@ def solve_pose_graph_gtsam(
     fg = build_graph(graph, np.asarray(poses0, dtype=float))
     values = to_values(graph, poses0, landmarks0)
     t_built = time.perf_counter()
-    ordering = _ordering(config.ordering, graph, fg)
+    with pose_graph_errors(graph, f"computing the {config.ordering} ordering"):
+        ordering = _ordering(config.ordering, graph, fg)
     shared = GtsamConfig(
         optimizer=config.optimizer,  # type: ignore[arg-type]
         ordering=config.ordering,  # type: ignore[arg-type]
@@ -238,35 +248,34 @@ def solve_pose_graph_gtsam(
         relative_error_tol=config.relative_error_tol,
     )
     params = optimizer_params(shared, ordering)
-    optimizer = make_optimizer(shared, fg, values, params)
+    with pose_graph_errors(graph, f"{config.label} at the start"):
+        optimizer = make_optimizer(shared, fg, values, params)
     initial_error = error = optimizer.error()
     trace: list[IterationRecord] = []
     converged = False
     notes: list[str] = []
-    try:
-        while optimizer.iterations() < config.max_iterations:
-            t0 = time.perf_counter()
+    while optimizer.iterations() < config.max_iterations:
+        t0 = time.perf_counter()
+        with pose_graph_errors(graph, f"{config.label} iteration {len(trace) + 1}"):
             optimizer.iterate()
-            new_error = optimizer.error()
-            trace.append(
-                IterationRecord(
-                    iteration=len(trace) + 1,
-                    cost_before=2 * error,
-                    cost_after=2 * new_error,
-                    step_norm=math.nan,
-                    accepted=not new_error > error,
-                    timings={"iterate": time.perf_counter() - t0},
-                    trial_cost=2 * new_error,
-                )
+        new_error = optimizer.error()
+        trace.append(
+            IterationRecord(
+                iteration=len(trace) + 1,
+                cost_before=2 * error,
+                cost_after=2 * new_error,
+                step_norm=math.nan,
+                accepted=not new_error > error,
+                timings={"iterate": time.perf_counter() - t0},
+                trial_cost=2 * new_error,
             )
-            if gtsam.checkConvergence(params, error, new_error):
-                converged = new_error <= error * (1 + GTSAM_STEP_NOISE)
-                if not converged:
-                    notes.append(f"GTSAM {config.optimizer} stopped on an error increase")
-                break
-            error = new_error
-    except RuntimeError as exc:
-        raise PoseGraphError(f"GTSAM {config.label}: {str(exc).splitlines()[0]}") from exc
+        )
+        if gtsam.checkConvergence(params, error, new_error):
+            converged = new_error <= error * (1 + GTSAM_STEP_NOISE)
+            if not converged:
+                notes.append(f"GTSAM {config.optimizer} stopped on an error increase")
+            break
+        error = new_error
     t_end = time.perf_counter()
     if not converged and not notes:
         notes.append(f"stopped after max_iterations = {config.max_iterations}")
@@ -402,7 +411,8 @@ def marginals_gtsam(
     """GTSAM's ``Marginals`` at ``(poses, landmarks)``: covariances (p, 3, 3), (q, 2, 2) of
     the selected poses and landmarks (default all), in GTSAM's tangent coordinates."""
     values = to_values(graph, poses, landmarks)
-    marginals = gtsam.Marginals(build_graph(graph, poses), values)
+    with pose_graph_errors(graph, "Marginals"):
+        marginals = gtsam.Marginals(build_graph(graph, poses), values)
     pi = range(graph.n_poses) if pose_indices is None else pose_indices
     li = range(graph.n_landmarks) if landmark_indices is None else landmark_indices
     pose_cov = [marginals.marginalCovariance(pose_key(graph, int(i))) for i in pi]

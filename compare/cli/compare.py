@@ -65,6 +65,7 @@ from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS, left_out_me
 from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError
 from compare.cli.output import report_folder, write_json
 from compare.cli.pose_graph_solve import POSE_GRAPH_SUFFIXES
+from compare.cli.pose_graph_solve import numerical_errors as pose_graph_numerical_errors
 from compare.cli.pose_graph_solve import numerical_failure as pose_graph_numerical_failure
 from compare.config import load_tolerances, parse_overrides
 from compare.faults import catalogue_table, fault_json_dict, get_fault
@@ -340,7 +341,6 @@ def _compare(args: argparse.Namespace, methods: tuple[str, ...] | None, report: 
 
 def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) -> int:
     """`compare.checks.pose_graph.compare_pose_graph` on every file; exit 0 when all agree."""
-    import numpy as np
 
     from compare.checks.pose_graph import compare_pose_graph
     from native import io
@@ -354,7 +354,7 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
         _progress(f"[{k}/{len(args.data)}] {graph.name}: comparing ...")
         try:
             comparison = compare_pose_graph(graph, tol, methods or ("cholmod",))
-        except np.linalg.LinAlgError as exc:
+        except pose_graph_numerical_errors() as exc:
             raise pose_graph_numerical_failure(graph, exc) from None
         _progress(
             f"[{k}/{len(args.data)}] {graph.name}: "

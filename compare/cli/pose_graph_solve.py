@@ -33,6 +33,7 @@ JSON output (``--json FILE``)::
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -150,10 +151,24 @@ def to_json_document(graph: PoseGraph, results: list[PoseGraphEstimate]) -> dict
     }
 
 
-def numerical_failure(graph: PoseGraph, exc: np.linalg.LinAlgError) -> NumericalFailure:
+def numerical_errors() -> tuple[type[BaseException], ...]:
+    """What `numerical_failure` turns into exit code 4: a failed factorization, and GTSAM's
+    failures on a validated graph (`slam_gtsam.GtsamError`) once slam_gtsam is imported."""
+    errors: list[type[BaseException]] = [np.linalg.LinAlgError]
+    gtsam_side = sys.modules.get("slam_gtsam")
+    if gtsam_side is not None:
+        errors.append(gtsam_side.GtsamError)
+    return tuple(errors)
+
+
+def numerical_failure(graph: PoseGraph, exc: BaseException) -> NumericalFailure:
     """A one-line `NumericalFailure` (exit code 4) for a factorization that failed on
-    ``graph``: CHOLMOD or SuperLU found its normal equations not positive definite."""
+    ``graph``: CHOLMOD or SuperLU found its normal equations not positive definite, or GTSAM
+    raised (its one line, from `slam_gtsam.errors.describe_pose_graph`, already says what to
+    try)."""
     message = " ".join(str(exc).split())
+    if not isinstance(exc, np.linalg.LinAlgError):
+        return NumericalFailure(message)
     return NumericalFailure(
         f"{graph.name}: {message}; Levenberg-Marquardt (--lm) damps them, and QR on A "
         "(--method qr_colamd) solves without forming them"
@@ -174,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
         print("  start: chordal initialization (native.pose_graph.chordal), the same for every run")
     try:
         results = solve_all(graph, args)
-    except np.linalg.LinAlgError as exc:
+    except numerical_errors() as exc:
         raise numerical_failure(graph, exc) from None
     for r in results:
         state = "converged" if r.converged else "NOT converged"
