@@ -80,3 +80,45 @@ def random_pose_graph(
         gauge=gauge,
     )
     return graph, truth, lms
+
+
+def drifting_corridor(
+    n_poses: int = 300,
+    loops: int = 10,
+    walk: float = 0.6,
+    seed: int = 0,
+    loop_information: float = 100.0,
+) -> PoseGraph:
+    """A corridor walked out and back (``n_poses``), ``loops`` closures between the two legs,
+    and vertices chained from the odometry with a heading random walk of ``walk`` rad per
+    step: a start rotated far from the closures. Gauss-Newton raises chi2 at its first step
+    from there; Levenberg-Marquardt needs over a hundred accepted steps (150 for the
+    defaults, measured)."""
+    rng = np.random.default_rng(seed)
+    half = n_poses // 2
+    steps = np.tile([1.0, 0.0, 0.0], (n_poses - 1, 1))
+    steps[half - 1] = [0.0, 0.0, np.pi]  # turn round
+    steps[:, 2] += 0.002 * np.sin(np.arange(n_poses - 1) / 20)
+    truth = np.zeros((n_poses, 3))
+    start = np.zeros((n_poses, 3))
+    for t in range(1, n_poses):
+        truth[t] = se2.compose(truth[t - 1], steps[t - 1])
+        start[t] = se2.compose(
+            start[t - 1], steps[t - 1] + np.array([0.0, 0.0, rng.normal(0, walk)])
+        )
+    closures = [int((k + 1) * half / (loops + 1)) for k in range(loops)]
+    i = np.concatenate([np.arange(n_poses - 1), closures])
+    j = np.concatenate([np.arange(1, n_poses), [n_poses - 1 - c for c in closures]])
+    z = se2.between(truth[i], truth[j]) + 0.01 * rng.normal(size=(i.size, 3))
+    odometry = np.diag([100.0, 100.0, 400.0])
+    information = np.array([odometry] * (n_poses - 1) + [loop_information * np.eye(3)] * loops)
+    return PoseGraph(
+        pose_ids=np.arange(n_poses),
+        landmark_ids=np.zeros(0, dtype=np.int64),
+        poses=start,
+        landmarks=np.zeros((0, 2)),
+        relative_pose=FactorTable(i, j, z, information),
+        landmark_xy=FactorTable.empty(2),
+        bearing_range=FactorTable.empty(2),
+        gauge="prior",
+    )

@@ -425,9 +425,11 @@ def test_levenberg_marquardt_handles_the_cost_increase() -> None:
     kept = [r.cost_after for r in result.trace]
     assert all(b <= a for a, b in itertools.pairwise(kept)), kept  # LM never keeps an increase
     # Damping grows after each rejection and shrinks after each acceptance.
+    config = GaussNewtonConfig()
     for prev, nxt in zip(result.trace, result.trace[1:], strict=False):
-        factor = GaussNewtonConfig().damping_factor
-        expected = prev.damping * (factor if not prev.accepted else 1 / factor)
+        factor = config.damping_factor
+        expected = prev.damping * factor if not prev.accepted else prev.damping / factor
+        expected = max(expected, config.min_damping)  # the floor
         assert nxt.damping == pytest.approx(expected, rel=1e-12)
 
 

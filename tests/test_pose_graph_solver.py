@@ -8,12 +8,13 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.optimize
-from pose_graph_helpers import random_pose_graph
+from pose_graph_helpers import drifting_corridor, random_pose_graph
 
 from native.pose_graph import se2
 from native.pose_graph.linearization import cost, linearize, whiten
 from native.pose_graph.solver import PoseGraphSolverConfig, retract, solve_pose_graph
 from native.solvers.registry import available_methods
+from slam_gtsam.pose_graph import PoseGraphGtsamConfig, solve_pose_graph_gtsam
 
 METHODS = list(available_methods())
 
@@ -137,3 +138,49 @@ def test_marginals_are_blocks_of_the_dense_inverse(graph, gauge: str) -> None:
         np.testing.assert_allclose(lm_cov[j], inverse[c : c + 2, c : c + 2], rtol=1e-9)
     if gauge == "fixed":
         np.testing.assert_array_equal(pose_cov[0], np.zeros((3, 3)))
+
+
+def test_levenberg_marquardt_does_not_give_up_early() -> None:
+    """Over a hundred accepted steps from a start rotated far from the loop closures: lambda
+    stays within its bounds, rejections end only at its upper bound, and the run reaches
+    GTSAM's LM optimum."""
+    graph = drifting_corridor()
+    config = PoseGraphSolverConfig(optimizer="lm", max_iterations=1000)
+    result = solve_pose_graph(graph, config)
+    accepted = [r for r in result.trace if r.accepted]
+    dampings = [r.damping for r in result.trace if r.damping is not None]
+    print(f"{len(accepted)} accepted, {len(result.trace)} solves, chi2 {result.cost:.12g}")
+    assert result.converged, result.notes
+    assert len(accepted) > 100
+    assert min(dampings) >= config.min_damping
+    assert max(dampings) < config.max_damping
+    reference = solve_pose_graph_gtsam(
+        graph, PoseGraphGtsamConfig(optimizer="lm", max_iterations=1000)
+    )
+    print(f"GTSAM LM chi2 {reference.cost:.12g} after {reference.iterations} iterations")
+    assert result.cost <= reference.cost * (1 + 1e-9)
+
+
+def test_unconverged_levenberg_marquardt_says_what_to_try() -> None:
+    result = solve_pose_graph(
+        drifting_corridor(), PoseGraphSolverConfig(optimizer="lm", max_iterations=20)
+    )
+    assert not result.converged
+    assert result.iterations == 20
+    assert "--max-iterations 40" in result.notes[-1], result.notes
+    assert "--initial chordal" in result.notes[-1], result.notes
+
+
+def test_levenberg_marquardt_gives_up_at_the_damping_bound_not_a_count() -> None:
+    """A step that needs more damping than the bound allows: the run ends when lambda
+    reaches the bound (after exactly the rejections that takes), saying why."""
+    config = PoseGraphSolverConfig(
+        optimizer="lm", initial_damping=1e-10, min_damping=1e-10, max_damping=1e-6
+    )
+    result = solve_pose_graph(drifting_corridor(), config)
+    assert not result.converged
+    rejected = [r for r in result.trace if not r.accepted]
+    assert rejected, "this start needs more damping than 1e-6"
+    assert result.trace[-1].accepted is False
+    assert "upper bound" in result.notes[-1], result.notes
+    assert "--initial chordal" in result.notes[-1], result.notes

@@ -12,9 +12,19 @@ never ``A`` itself; the others get ``A``)::
 
 Stopping rules, in this order: a step that changes the cost by at most ``cost_tolerance``
 of it (converged); a step with ``||delta|| <= step_tolerance (step_tolerance + ||x||)``
-(converged); ``max_iterations`` iterations (not converged). A Gauss-Newton step that
-raises the cost by more than ``cost_tolerance`` is reported (``accepted=False``), the
-previous iterate kept and the run ends unconverged; LM rejects it and raises lambda.
+(converged); ``max_iterations`` iterations (not converged, the note says what to try). A
+Gauss-Newton step that raises the cost by more than ``cost_tolerance`` is reported
+(``accepted=False``), the previous iterate kept and the run ends unconverged.
+
+Levenberg-Marquardt is GTSAM's with a fixed lambda factor and a floor::
+
+    gain ratio  rho = (chi2 - chi2(trial)) / (||b||^2 - ||b - A delta||^2)
+    accept      rho > min_gain_ratio        lambda <- max(lambda / factor, min_damping)
+    reject      otherwise                   lambda <- lambda * factor, solve again
+    give up     lambda >= max_damping       (GTSAM's lambdaUpperBound; not converged)
+
+No count of rejections ends the search; the floor keeps lambda within ``factor ** 15`` of
+the bound, so a step that needs damping after many accepted ones finds it in a few tries.
 
 Gauss-Newton linearizes each trial point at once (its cost is ``||b||^2`` of that system,
 reused by the next iteration when the step is kept), so its ``cost`` timing includes that
@@ -22,7 +32,7 @@ linearization; LM evaluates the cost alone first (it rejects more often).
 
 Reference: Nocedal & Wright, *Numerical Optimization* (2nd ed.), section 10.3; GTSAM
 ``GaussNewtonOptimizer``, ``LevenbergMarquardtOptimizer`` (``lambdaInitial = 1e-5``,
-``lambdaFactor = 10``).
+``lambdaFactor = 10``, ``lambdaUpperBound = 1e5``, ``minModelFidelity = 1e-3``).
 """
 
 from __future__ import annotations
@@ -48,6 +58,20 @@ from .normal_equations import NormalEquationsSolver, normal_equations, normal_eq
 Optimizer = Literal["gn", "lm"]
 """Gauss-Newton or Levenberg-Marquardt."""
 
+LM_INITIAL_DAMPING = 1e-5
+"""GTSAM's ``lambdaInitial``."""
+LM_DAMPING_FACTOR = 10.0
+"""GTSAM's ``lambdaFactor``."""
+LM_MIN_DAMPING = 1e-10
+"""Floor of lambda: ``lambdaInitial / 1e5``, negligible (1e-8 relative) against any ``A^T A``
+diagonal above 1e-2, so floored steps are Gauss-Newton's; and a rejection from the floor
+reaches `LM_MAX_DAMPING` in 15 tries."""
+LM_MAX_DAMPING = 1e5
+"""GTSAM's ``lambdaUpperBound``."""
+LM_MIN_GAIN_RATIO = 1e-3
+"""GTSAM's ``minModelFidelity``."""
+_EPS = float(np.finfo(float).eps)
+
 
 @dataclass(frozen=True)
 class PoseGraphSolverConfig:
@@ -65,11 +89,9 @@ class PoseGraphSolverConfig:
     max_iterations: int = 100
     """Most iterations, counted as GTSAM counts them: a Gauss-Newton step, or an LM
     iteration ending in an accepted step (its rejected tries, each a linear solve in the
-    trace, included). The public files need 4-9 GN steps from their own vertices; the
-    margin is for poor starts, where LM may need hundreds (victoria_park: ~375)."""
-    max_rejections: int = 30
-    """LM gives up after this many rejected tries in a row (lambda then grew by
-    ``damping_factor ** 30``)."""
+    trace, included); GTSAM's default ``maxIterations``. The public files need 4-9 GN steps
+    from their own vertices; the margin is for poor starts, where LM may need hundreds
+    (victoria_park: ~320)."""
     cost_tolerance: float = 1e-13
     """Converged when a step changes the cost by at most this fraction of it. Far tighter
     than GTSAM's default ``relativeErrorTol = 1e-5`` so that the two backends are compared
@@ -77,12 +99,21 @@ class PoseGraphSolverConfig:
     step_tolerance: float = 1e-12
     """Converged when ``||delta|| <= step_tolerance (step_tolerance + ||x||)`` (scipy's
     ``xtol`` form on the stacked poses and landmarks): for zero-residual graphs."""
-    initial_damping: float = 1e-5
+    initial_damping: float = LM_INITIAL_DAMPING
     """LM's starting lambda (GTSAM's ``lambdaInitial``)."""
-    damping_factor: float = 10.0
-    """LM's lambda factor after a rejected (x) or accepted (/) step (GTSAM's ``lambdaFactor``)."""
-    max_damping: float = 1e10
-    """LM gives up (not converged) when lambda would exceed this."""
+    damping_factor: float = LM_DAMPING_FACTOR
+    """LM's lambda factor after a rejected (x) or accepted (/) step (GTSAM's ``lambdaFactor``
+    with ``useFixedLambdaFactor``)."""
+    min_damping: float = LM_MIN_DAMPING
+    """LM's floor on lambda (GTSAM's ``lambdaLowerBound``, 0 there by default): without it,
+    a hundred accepted steps take lambda to ~1e-105, and a step that then needs damping
+    waits for a hundred rejections before lambda is of any use."""
+    max_damping: float = LM_MAX_DAMPING
+    """LM gives up (not converged) when a rejection takes lambda to this (GTSAM's
+    ``lambdaUpperBound``): no rejection count ends the search, the bound does."""
+    min_gain_ratio: float = LM_MIN_GAIN_RATIO
+    """LM accepts a step when the actual cost decrease is more than this fraction of the
+    decrease its linearization predicts (GTSAM's ``minModelFidelity``)."""
 
     def __post_init__(self) -> None:
         if self.optimizer not in ("gn", "lm"):
@@ -91,6 +122,8 @@ class PoseGraphSolverConfig:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if not self.damping_factor > 1.0:
             raise ValueError(f"damping_factor must be > 1, got {self.damping_factor}")
+        if not 0.0 <= self.min_damping <= self.initial_damping < self.max_damping:
+            raise ValueError("need 0 <= min_damping <= initial_damping < max_damping")
 
 
 def method_label(config: PoseGraphSolverConfig) -> str:
@@ -133,10 +166,14 @@ class _JacobianSteps:
     def cost(self, system: Any) -> float:
         return float(system[1] @ system[1])
 
-    def step(self, system: Any, damping: float) -> np.ndarray:
+    def step(self, system: Any, damping: float) -> tuple[np.ndarray, float]:
+        """The step and the cost decrease its linearization predicts,
+        ``||b||^2 - ||b - A delta||^2``."""
         A, b = system
         lhs, rhs = _damped(A, b, damping) if damping > 0.0 else (A, b)
-        return solve(lhs, rhs, self.method, reuse=self.reuse).x
+        delta = solve(lhs, rhs, self.method, reuse=self.reuse).x
+        residual = b - A @ delta
+        return delta, float(b @ b - residual @ residual)
 
 
 class _NormalSteps:
@@ -154,8 +191,12 @@ class _NormalSteps:
     def cost(self, system: Any) -> float:
         return float(system.cost)
 
-    def step(self, system: Any, damping: float) -> np.ndarray:
-        return self.solver.solve(system, damping)
+    def step(self, system: Any, damping: float) -> tuple[np.ndarray, float]:
+        """The step and the cost decrease its linearization predicts: from
+        ``(A^T A + lambda I) delta = A^T b``, ``||b||^2 - ||b - A delta||^2 = delta^T A^T b +
+        lambda ||delta||^2`` (no product with ``A^T A``)."""
+        delta = self.solver.solve(system, damping)
+        return delta, float(delta @ system.Atb + damping * (delta @ delta))
 
 
 def _steps(wg: WhitenedGraph, method: str) -> _JacobianSteps | _NormalSteps:
@@ -196,6 +237,7 @@ class _Run:
         timings: dict[str, float],
     ) -> None:
         self.wg, self.config, self.timings = wg, config, timings
+        self.lm = config.optimizer == "lm"
         self.poses, self.landmarks = poses, landmarks
         self.cost = cost(wg, poses, landmarks)
         self.steps = _steps(wg, config.method)
@@ -214,19 +256,19 @@ class _Run:
                 return stop
         return False
 
-    def _try(self) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], Any, float]:
-        """One linear solve from the current linearization: ``(delta, trial point, its
-        linearization or None, its cost)``, timed into `timings`."""
-        steps, lm = self.steps, self.config.optimizer == "lm"
+    def _try(self) -> tuple[np.ndarray, float, tuple[np.ndarray, np.ndarray], Any, float]:
+        """One linear solve from the current linearization: ``(delta, predicted decrease,
+        trial point, its linearization or None, its cost)``, timed into `timings`."""
+        steps = self.steps
         t0 = time.perf_counter()
         if self.system is None:
             self.system = steps.linearize(self.poses, self.landmarks)
         t1 = time.perf_counter()
-        delta = steps.step(self.system, self.damping if lm else 0.0)
+        delta, predicted = steps.step(self.system, self.damping if self.lm else 0.0)
         t2 = time.perf_counter()
         trial = retract(self.wg, self.poses, self.landmarks, delta)
         trial_system = None
-        if not lm:  # GN keeps (almost) every step: linearize it right away
+        if not self.lm:  # GN keeps (almost) every step: linearize it right away
             trial_system = _trial_system(steps, *trial)
             trial_cost = math.inf if trial_system is None else steps.cost(trial_system)
         else:
@@ -236,23 +278,33 @@ class _Run:
         self.timings["solve"] += t2 - t1
         self.timings["cost"] += t3 - t2
         self._timing = {"linearize": t1 - t0, "solve": t2 - t1, "cost": t3 - t2}
-        return delta, trial, trial_system, trial_cost
+        return delta, predicted, trial, trial_system, trial_cost
+
+    def _accepts(self, trial_cost: float, predicted: float) -> bool:
+        """GN: the cost did not rise beyond ``cost_tolerance``. LM (GTSAM's rule): the gain
+        ratio, actual over predicted decrease, exceeds ``min_gain_ratio``; a step whose
+        predicted decrease is at rounding level is accepted unless the cost rose."""
+        change = self.cost - trial_cost
+        if not math.isfinite(trial_cost):
+            return False
+        if self.lm and predicted > _EPS * self.cost:
+            return change / predicted > self.config.min_gain_ratio
+        return change >= -self.config.cost_tolerance * self.cost
 
     def step(self) -> bool | None:
         """One linear solve and its trial; whether the run converged when it ends."""
         config, current = self.config, self.cost
-        delta, trial, trial_system, trial_cost = self._try()
+        delta, predicted, trial, trial_system, trial_cost = self._try()
         step_norm = float(np.linalg.norm(delta))
-        change = current - trial_cost
-        accepted = change >= -config.cost_tolerance * current
+        accepted = self._accepts(trial_cost, predicted)
         self.trace.append(
             IterationRecord(
                 iteration=self.iterations + 1,
                 cost_before=current,
                 cost_after=trial_cost if accepted else current,
                 step_norm=step_norm,
-                accepted=bool(accepted),
-                damping=self.damping if config.optimizer == "lm" else None,
+                accepted=accepted,
+                damping=self.damping if self.lm else None,
                 timings=self._timing,
                 trial_cost=trial_cost,
             )
@@ -265,19 +317,20 @@ class _Run:
         self.poses, self.landmarks = trial
         self.cost = trial_cost
         self.system = trial_system
-        if config.optimizer == "lm":
-            self.damping = max(self.damping / config.damping_factor, 1e-300)
-        if abs(change) <= config.cost_tolerance * current or step_norm <= (
+        if self.lm:  # GTSAM's decreaseLambda with a fixed factor, floored
+            self.damping = max(self.damping / config.damping_factor, config.min_damping)
+        if abs(current - trial_cost) <= config.cost_tolerance * current or step_norm <= (
             config.step_tolerance * (config.step_tolerance + x_norm)
         ):
             return True
         return None
 
     def _reject(self, trial_cost: float) -> bool | None:
-        """A step that raised the cost: GN stops, LM raises the damping and retries."""
+        """A step that raised the cost (GN: stop) or fell short of its prediction (LM: raise
+        lambda and retry, until lambda reaches its upper bound)."""
         config = self.config
         self.rejections += 1
-        if config.optimizer == "gn":
+        if not self.lm:
             self.iterations += 1
             self.notes.append(
                 f"Gauss-Newton step {self.iterations} raised the cost from {self.cost:.9g} to "
@@ -285,10 +338,12 @@ class _Run:
             )
             return False
         self.damping *= config.damping_factor
-        if self.damping > config.max_damping or self.rejections >= config.max_rejections:
+        if self.damping >= config.max_damping:
             self.iterations += 1
             self.notes.append(
-                f"LM: no descent left (lambda {self.damping:g}, {self.rejections} rejections)"
+                f"LM: no step lowers chi2 {self.cost:.9g} as predicted even with lambda at its "
+                f"upper bound {config.max_damping:g} ({self.rejections} rejections in a row): a "
+                "local minimum or a start far from the optimum; try --initial chordal"
             )
             return False
         return None
@@ -336,7 +391,11 @@ def solve_pose_graph(
     initial_cost = run.cost
     converged = run.run()
     if not converged and run.iterations >= config.max_iterations:
-        run.notes.append(f"stopped after max_iterations = {config.max_iterations}")
+        run.notes.append(
+            f"stopped after max_iterations = {config.max_iterations}, chi2 still falling: try "
+            f"more iterations (--max-iterations {2 * config.max_iterations}) or a better start "
+            "(--initial chordal)"
+        )
     timings["total"] = time.perf_counter() - t_start
     return PoseGraphEstimate(
         backend="native",

@@ -21,9 +21,18 @@ Stopping rules, checked in this order (the first that holds ends the run)::
 The first three are MINPACK's / `scipy.optimize.least_squares`' ``gtol``, ``ftol`` and
 ``xtol`` tests. A step that raises the cost by more than ``cost_tolerance`` (relative) is
 never taken silently: plain Gauss-Newton records it (``accepted=False``), keeps the previous
-iterate, stops with ``converged=False`` and says so in `Result.notes`; with ``lm=True`` the
-step is rejected, lambda grows by ``damping_factor`` and the same linearization is solved
-again (lambda shrinks by the same factor after each accepted step).
+iterate, stops with ``converged=False`` and says so in `Result.notes`.
+
+Levenberg-Marquardt (``lm=True``) follows GTSAM's ``LevenbergMarquardtOptimizer`` with a
+fixed lambda factor::
+
+    gain ratio  rho = (cost - cost(x + dx)) / (||b||^2 - ||b - A dx||^2)
+    accept      rho > min_gain_ratio         lambda <- max(lambda / factor, min_damping)
+    reject      otherwise                    lambda <- lambda * factor, solve again
+    give up     lambda >= max_damping        (not converged: no step lowers the cost)
+
+so no count of rejections ends the search, only lambda's upper bound; the floor keeps
+lambda within ``damping_factor ** 15`` of that bound.
 
 Reference: CMU 16-833 "Linear and Nonlinear SLAM Solvers", section 2; Nocedal & Wright,
 *Numerical Optimization* (2nd ed.), section 10.3 (Gauss-Newton, Levenberg-Marquardt).
@@ -54,6 +63,8 @@ from .registry import (
     solver_spec,
 )
 
+_EPS = float(np.finfo(float).eps)
+
 LinearizeFn = Callable[..., tuple[scipy.sparse.csr_array, np.ndarray]]
 """``(dataset, x, *, prior) -> (A, b)``: as `native.course.linearization.linearize`."""
 CostFn = Callable[..., float]
@@ -64,10 +75,11 @@ CostFn = Callable[..., float]
 class GaussNewtonConfig:
     """Stopping rules and damping of `gauss_newton`; the defaults suit the course files."""
 
-    max_iterations: int = 50
-    """Most linear solves (LM's rejected tries included). The course ran a fixed 10; on
-    ``2d_nonlinear`` GN meets the cost test after 6, and the margin covers poorer starts while
-    a run that never converges still ends in well under a second there."""
+    max_iterations: int = 100
+    """Most linear solves (LM's rejected tries included); GTSAM's default ``maxIterations``.
+    The course ran a fixed 10; on ``2d_nonlinear`` GN meets the cost test after 6, and the
+    margin covers poorer starts while a run that never converges still ends in about a
+    second there."""
     cost_tolerance: float = 1e-12
     """Converged when a step changes the cost by at most this fraction of it; a larger
     increase is a cost increase. Must stay above the cost's rounding level (~1e-14 relative
@@ -89,13 +101,21 @@ class GaussNewtonConfig:
     initial_damping: float = 1e-5
     """LM's starting lambda [whitened units^2, i.e. 1/m^2 for unit-whitened metres]; GTSAM's
     ``lambdaInitial``. Negligible against the course's ``A^T A`` diagonal (>= 400), so LM
-    takes GN steps until one raises the cost."""
+    takes GN steps until one falls short of its prediction."""
     damping_factor: float = 10.0
     """Factor by which lambda grows after a rejected step and shrinks after an accepted one
-    (GTSAM's ``lambdaFactor``)."""
-    max_damping: float = 1e10
-    """LM gives up (``converged=False``) when lambda would exceed this: steps are then
-    ~1e-10 of a GN step, so no descent is left to find at this precision."""
+    (GTSAM's ``lambdaFactor`` with ``useFixedLambdaFactor``)."""
+    min_damping: float = 1e-10
+    """Floor of lambda (GTSAM's ``lambdaLowerBound``, 0 there): without it, many accepted
+    steps take lambda far below any use, and a step that then needs damping waits for as
+    many rejections. 1e-10 is ~1e-12 of the course's ``A^T A`` diagonal: floored steps are
+    Gauss-Newton's."""
+    max_damping: float = 1e5
+    """LM gives up (``converged=False``) when a rejection takes lambda to this (GTSAM's
+    ``lambdaUpperBound``): no rejection count ends the search, the bound does."""
+    min_gain_ratio: float = 1e-3
+    """LM accepts a step when the cost falls by more than this fraction of the decrease its
+    linearization predicts (GTSAM's ``minModelFidelity``)."""
     prior: PriorWeight = "unit"
     """Weight of the prior on pose 0 (`native.course.linear_system.PriorWeight`)."""
 
@@ -105,8 +125,10 @@ class GaussNewtonConfig:
         for name in ("cost_tolerance", "step_tolerance", "gradient_tolerance"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if not self.initial_damping > 0.0 or not self.max_damping >= self.initial_damping:
-            raise ValueError("need 0 < initial_damping <= max_damping")
+        if not 0.0 <= self.min_damping <= self.initial_damping < self.max_damping:
+            raise ValueError("need 0 <= min_damping <= initial_damping < max_damping")
+        if not self.initial_damping > 0.0:
+            raise ValueError(f"initial_damping must be > 0, got {self.initial_damping}")
         if not self.damping_factor > 1.0:
             raise ValueError(f"damping_factor must be > 1, got {self.damping_factor}")
 
@@ -196,6 +218,17 @@ class _Point:
         col_norms = np.sqrt(diagonal)  # ||a_j|| = sqrt((A^T A)_jj)
         safe = np.where(col_norms > 0.0, col_norms, 1.0)
         return float(np.max(np.abs(Atb) / safe) / b_norm)
+
+    def predicted_decrease(self, dx: np.ndarray, factorizes: str, damping: float) -> float:
+        """``||b||^2 - ||b - A dx||^2``, the decrease the linearization predicts for the step
+        ``dx`` of ``(A^T A + damping I) dx = A^T b`` (from ``A``, or as ``dx^T A^T b +
+        damping ||dx||^2`` from the normal equations)."""
+        if factorizes == "A":
+            A, b = self.matrix()
+            residual = b - A @ dx
+            return float(b @ b - residual @ residual)
+        Atb = self.normal_equations()[1]
+        return float(dx @ Atb + damping * (dx @ dx))
 
     def solve(
         self, method: str, factorizes: str, damping: float | None, reuse: SymbolicCache
@@ -287,7 +320,7 @@ class _Run:
             if self.n_solves >= config.max_iterations:
                 return False, (
                     f"reached max_iterations={config.max_iterations} without meeting a "
-                    "convergence test"
+                    f"convergence test: try more (--max-iterations {2 * config.max_iterations})"
                 )
             stop = self.step()
             if stop is not None:
@@ -302,6 +335,9 @@ class _Run:
         self.n_solves += 1
         dx = solution.x
         x_trial = self.x + dx
+        predicted = None
+        if self.damping is not None:
+            predicted = self.point.predicted_decrease(dx, self.factorizes, self.damping)
         if self.damping is None:  # no retry from this point: free it before linearizing the next
             self.point.release()
         t0 = time.perf_counter()
@@ -316,14 +352,17 @@ class _Run:
         timings = {"linearize": self.t_linearize, "solve": t_solve, "cost": t_cost}
         self.t_linearize = 0.0  # charged to the first solve of this linearization only
         record = IterationRecord(self.n_solves, c, c, step_norm, False, self.damping, timings)
-        if not c_trial <= c * (1.0 + config.cost_tolerance):
+        if not self._accepts(c_trial, predicted):
             self.records.append(record)
-            return self._reject(undefined or f"raised the cost from {c:.10g} to {c_trial:.10g}")
+            why = f"raised the cost from {c:.10g} to {c_trial:.10g}"
+            if predicted is not None and c_trial <= c * (1.0 + config.cost_tolerance):
+                why = f"lowered the cost by {c - c_trial:.3g}, {predicted:.3g} predicted"
+            return self._reject(undefined or why)
         self.records.append(replace(record, cost_after=c_trial, accepted=True))
         self.x, self.kept, self.cost = x_trial, solution, c_trial
         change = abs(c - c_trial)
-        if self.damping is not None:
-            self.damping /= config.damping_factor
+        if self.damping is not None:  # GTSAM's decreaseLambda with a fixed factor, floored
+            self.damping = max(self.damping / config.damping_factor, config.min_damping)
         if change <= config.cost_tolerance * c:
             rel = change / c if c > 0 else 0.0
             return (
@@ -343,8 +382,20 @@ class _Run:
         self.point = next_point
         return None
 
+    def _accepts(self, c_trial: float, predicted: float | None) -> bool:
+        """GN: the cost did not rise beyond ``cost_tolerance``. LM (GTSAM's rule): the gain
+        ratio, actual over predicted decrease, exceeds ``min_gain_ratio``; a step whose
+        predicted decrease is at rounding level is accepted unless the cost rose."""
+        c = self.cost
+        if not math.isfinite(c_trial):
+            return False
+        if predicted is not None and predicted > _EPS * c:
+            return (c - c_trial) / predicted > self.config.min_gain_ratio
+        return c_trial <= c * (1.0 + self.config.cost_tolerance)
+
     def _reject(self, why: str) -> tuple[bool, str] | None:
-        """A step that raised the cost: GN stops, LM raises the damping and retries."""
+        """A rejected step: GN stops, LM raises the damping and retries until the damping
+        reaches its upper bound."""
         if self.damping is None:
             self.notes.append(
                 f"iteration {self.n_solves}: the Gauss-Newton step {why}; kept the previous "
@@ -353,10 +404,11 @@ class _Run:
             return False, "stopped at a cost increase"
         self.n_rejected += 1
         self.damping *= self.config.damping_factor
-        if self.damping > self.config.max_damping:
+        if self.damping >= self.config.max_damping:
             return False, (
-                f"damping would exceed max_damping={self.config.max_damping:g}: no step lowers "
-                f"the cost (last rejected: {why})"
+                f"damping reached its upper bound max_damping={self.config.max_damping:g}: no "
+                f"step lowers the cost as predicted (last rejected: {why}); a local minimum or "
+                "a start far from the optimum"
             )
         return None
 
@@ -424,8 +476,8 @@ def gauss_newton(
     notes = run.notes
     if run.n_rejected:
         notes.append(
-            f"Levenberg-Marquardt rejected {run.n_rejected} step(s) that raised the cost "
-            "and increased the damping"
+            f"Levenberg-Marquardt rejected {run.n_rejected} step(s) that did not lower the "
+            "cost as predicted and increased the damping"
         )
     notes.append(("converged: " if converged else "not converged: ") + stop)
     kept = run.kept
