@@ -21,6 +21,7 @@ from native.course.linear_system import PriorWeight
 from native.course.linearization import linearize
 from native.schema.dataset import Dataset
 from native.solvers.conditioning import condition_number, digits_kept
+from native.solvers.gauss_newton import GaussNewtonConfig
 
 from .checks.diagnostics import Diagnosis, KindCheck, diagnose, linearization_breakdown
 from .checks.matrix import MatrixResult, run_matrix, start_point
@@ -88,6 +89,7 @@ def compare_dataset(
     prior: PriorWeight = "unit",
     marginal_variables: int | None = None,
     notes: Sequence[str] = (),
+    gauss_newton_config: GaussNewtonConfig | None = None,
 ) -> DatasetComparison:
     """Run one dataset's matrix, or inject ``fault``, and diagnose the outcome.
 
@@ -103,6 +105,9 @@ def compare_dataset(
         and a note says so.
     notes : sequence of str
         Remarks to carry into the report.
+    gauss_newton_config : GaussNewtonConfig, optional
+        The native bearing-range runs' configuration (``compare --lm``, ``--max-iterations``;
+        not with a fault); default ``GaussNewtonConfig(prior=prior)``.
 
     Returns
     -------
@@ -137,6 +142,7 @@ def compare_dataset(
             tol,
             prior=prior,
             marginal_variables=marginal_variables,
+            gauss_newton_config=gauss_newton_config,
         )
         kinds: tuple[KindCheck, ...] = ()
         if matrix.linearization is not None and not matrix.linearization.passed:

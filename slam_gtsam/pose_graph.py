@@ -22,7 +22,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gtsam
 import numpy as np
@@ -198,6 +198,13 @@ class PoseGraphGtsamConfig:
     relative_error_tol: float = 1e-14
     """GTSAM's relative error-decrease stopping rule. Tight (GTSAM's default is 1e-5) so
     that both backends are compared at the optimum; an error increase always stops."""
+    lambda_initial: float = 1e-5
+    """LM's ``lambdaInitial`` (GTSAM's default)."""
+    lambda_lower_bound: float = 0.0
+    """LM's ``lambdaLowerBound`` (GTSAM's default 0: no floor); ``compare --lm`` sets the
+    native solver's floor here so that both sides damp alike."""
+    lambda_upper_bound: float = 1e5
+    """LM's ``lambdaUpperBound`` (GTSAM's default): LM gives up when lambda reaches it."""
 
     def __post_init__(self) -> None:
         if self.optimizer not in POSE_GRAPH_OPTIMIZERS:
@@ -209,6 +216,11 @@ class PoseGraphGtsamConfig:
     def label(self) -> str:
         """``optimizer/ordering/linear_solver``."""
         return f"{self.optimizer}/{self.ordering}/{self.linear_solver}"
+
+
+def _lambda(optimizer: gtsam.NonlinearOptimizer) -> float:
+    """LM's lambda before its next ``iterate()``."""
+    return float(cast(gtsam.LevenbergMarquardtOptimizer, optimizer).lambda_())
 
 
 def solve_pose_graph_gtsam(
@@ -248,6 +260,11 @@ def solve_pose_graph_gtsam(
         relative_error_tol=config.relative_error_tol,
     )
     params = optimizer_params(shared, ordering)
+    if config.optimizer == "lm":
+        lm_params = cast(gtsam.LevenbergMarquardtParams, params)
+        lm_params.setlambdaInitial(config.lambda_initial)
+        lm_params.setlambdaLowerBound(config.lambda_lower_bound)
+        lm_params.setlambdaUpperBound(config.lambda_upper_bound)
     with pose_graph_errors(graph, f"{config.label} at the start"):
         optimizer = make_optimizer(shared, fg, values, params)
     initial_error = error = optimizer.error()
@@ -255,6 +272,7 @@ def solve_pose_graph_gtsam(
     converged = False
     notes: list[str] = []
     while optimizer.iterations() < config.max_iterations:
+        damping = _lambda(optimizer) if config.optimizer == "lm" else None
         t0 = time.perf_counter()
         with pose_graph_errors(graph, f"{config.label} iteration {len(trace) + 1}"):
             optimizer.iterate()
@@ -266,6 +284,7 @@ def solve_pose_graph_gtsam(
                 cost_after=2 * new_error,
                 step_norm=math.nan,
                 accepted=not new_error > error,
+                damping=damping,
                 timings={"iterate": time.perf_counter() - t0},
                 trial_cost=2 * new_error,
             )

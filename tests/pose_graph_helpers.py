@@ -88,12 +88,16 @@ def drifting_corridor(
     walk: float = 0.6,
     seed: int = 0,
     loop_information: float = 100.0,
+    weak_link: int | None = None,
 ) -> PoseGraph:
     """A corridor walked out and back (``n_poses``), ``loops`` closures between the two legs,
     and vertices chained from the odometry with a heading random walk of ``walk`` rad per
     step: a start rotated far from the closures. Gauss-Newton raises chi2 at its first step
     from there; Levenberg-Marquardt needs over a hundred accepted steps (150 for the
-    defaults, measured)."""
+    defaults, measured). ``weak_link=k`` gives odometry edge ``k`` information 1e-30 I
+    (still positive definite: a valid file): with ``k = 10`` GTSAM's Gauss-Newton then
+    raises ``IndeterminantLinearSystemException`` at its first iteration, while
+    Levenberg-Marquardt solves it on both backends (48 iterations, measured)."""
     rng = np.random.default_rng(seed)
     half = n_poses // 2
     steps = np.tile([1.0, 0.0, 0.0], (n_poses - 1, 1))
@@ -112,6 +116,8 @@ def drifting_corridor(
     z = se2.between(truth[i], truth[j]) + 0.01 * rng.normal(size=(i.size, 3))
     odometry = np.diag([100.0, 100.0, 400.0])
     information = np.array([odometry] * (n_poses - 1) + [loop_information * np.eye(3)] * loops)
+    if weak_link is not None:
+        information[weak_link] = 1e-30 * np.eye(3)
     return PoseGraph(
         pose_ids=np.arange(n_poses),
         landmark_ids=np.zeros(0, dtype=np.int64),

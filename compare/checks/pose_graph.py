@@ -13,10 +13,11 @@ table says so.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -25,10 +26,11 @@ from compare.tolerances import Tolerances
 from native.pose_graph import se2
 from native.pose_graph.factors import Convention
 from native.pose_graph.initialization import initial_values
-from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+from native.pose_graph.solver import Optimizer, PoseGraphSolverConfig, solve_pose_graph
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 from slam_gtsam.pose_graph import (
     LoaderComparison,
+    PoseGraphGtsamConfig,
     build_graph,
     compare_with_gtsam_loader,
     loader_for,
@@ -135,34 +137,42 @@ def compare_pose_graph(
     tol: Tolerances,
     methods: Sequence[str] = ("cholmod",),
     convention: Convention = "gtsam",
+    *,
+    optimizer: Optimizer = "gn",
+    max_iterations: int = PoseGraphSolverConfig.max_iterations,
 ) -> PoseGraphComparison:
     """Solve ``graph`` natively with each method and with GTSAM from one start; check.
 
     ``convention='g2o'`` solves the native side with g2o's residual: a different optimum,
     which these checks are expected to catch (they measure how far apart the two are).
+    ``optimizer='lm'`` runs Levenberg-Marquardt on both sides, damped alike (`_lm_configs`);
+    a note says whether their iterations follow the same path (`_schedule_note`).
     """
     t0 = time.perf_counter()
     start = initial_values(graph)
-    reference = solve_pose_graph_gtsam(graph, initial=start)
+    native_config, gtsam_config = _lm_configs(optimizer, max_iterations)
+    reference = solve_pose_graph_gtsam(graph, gtsam_config, initial=start)
     fg = build_graph(graph, start[0])
     gtsam_own = 2 * fg.error(to_values(graph, reference.poses, reference.landmarks))
     runs, checks, notes = [], [], list(graph.notes)
     for method in methods:
-        config = PoseGraphSolverConfig(method=method, convention=convention)
+        config = replace(native_config, method=method, convention=convention)
         run = solve_pose_graph(graph, config, initial=start)
         runs.append(run)
+        if optimizer == "lm":
+            notes.append(_schedule_note(run, reference, tol))
         step = _diverging_step(run)
         if step is not None and step == _diverging_step(reference):
             checks += _divergence_checks(run, reference, tol)
             notes.append(_divergence_note(run, reference))
             continue
         at_native = 2 * fg.error(to_values(graph, run.poses, run.landmarks))
-        optimality = (at_native - gtsam_own) / gtsam_own
+        optimality = (at_native - gtsam_own) / max(gtsam_own, 1.0)  # chi2 ~ 0: absolute
         limited = optimality <= tol.cost_rel
         checks.append(PoseGraphCheck(run.label, "optimality", optimality, tol.cost_rel, limited))
         extent = float(np.ptp(run.poses[:, :2], axis=0).max()) if graph.n_poses > 1 else 0.0
         shape_tol = tol.shape_abs + tol.shape_rel * extent
-        cost = abs(run.cost - reference.cost) / reference.cost
+        cost = abs(run.cost - reference.cost) / max(reference.cost, 1.0)
         shape = float(np.abs(_aligned(run.poses)[:, :2] - _aligned(reference.poses)[:, :2]).max())
         heading = float(np.abs(se2.wrap_angle(run.poses[:, 2] - reference.poses[:, 2])).max())
         lms = float(np.abs(run.landmarks - reference.landmarks).max()) if graph.n_landmarks else 0.0
@@ -239,4 +249,55 @@ def _divergence_note(run: PoseGraphEstimate, reference: PoseGraphEstimate) -> st
         f"({ours.cost_before:.9g} -> native {ours.trial_cost:.9g}, GTSAM "
         f"{theirs.trial_cost:.9g}): the same step, and neither estimate is a solution; "
         "`slam-xcheck solve FILE --lm` runs Levenberg-Marquardt"
+    )
+
+
+def _lm_configs(
+    optimizer: Optimizer, max_iterations: int
+) -> tuple[PoseGraphSolverConfig, PoseGraphGtsamConfig]:
+    """The native and GTSAM configurations of one comparison. For ``lm`` both damp alike:
+    GTSAM's ``LevenbergMarquardtOptimizer`` gets the native lambda's start, floor and upper
+    bound, and the native relative cost tolerance as its ``relativeErrorTol`` (both accept on
+    the gain ratio with GTSAM's ``minModelFidelity``, both step lambda by 10)."""
+    native = PoseGraphSolverConfig(optimizer=optimizer, max_iterations=max_iterations)
+    if optimizer == "gn":
+        return native, PoseGraphGtsamConfig(max_iterations=max_iterations)
+    return native, PoseGraphGtsamConfig(
+        optimizer="lm",
+        max_iterations=max_iterations,
+        relative_error_tol=native.cost_tolerance,
+        lambda_initial=native.initial_damping,
+        lambda_lower_bound=native.min_damping,
+        lambda_upper_bound=native.max_damping,
+    )
+
+
+def _schedule_note(run: PoseGraphEstimate, reference: PoseGraphEstimate, tol: Tolerances) -> str:
+    """Whether the two LM runs took the same schedule: lambda at the start of each iteration
+    (native: its first try after each accepted step; GTSAM: before each ``iterate()``), and
+    the chi2 after each iteration. Where the schedules part (rounding decides a gain-ratio
+    test differently), the optima are compared, not the paths."""
+    starts = [run.trace[0].damping] if run.trace else []
+    starts += [b.damping for a, b in itertools.pairwise(run.trace) if a.accepted]
+    theirs = [r.damping for r in reference.trace]
+    same = 0
+    for a, b in zip(starts, theirs, strict=False):
+        if a is None or b is None or not math.isclose(a, b, rel_tol=1e-9):
+            break
+        same += 1
+    ours_cost = [r.cost_after for r in run.trace if r.accepted][:same]
+    rel = [
+        abs(a - b.cost_after) / max(abs(b.cost_after), 1e-300)
+        for a, b in zip(ours_cost, reference.trace, strict=False)
+    ]
+    worst = f"; chi2 after each within {max(rel):.1e} relative" if rel else ""
+    counts = f"native {len(starts)} iterations, GTSAM {len(theirs)}"
+    if same == len(starts) == len(theirs):
+        return (
+            f"{run.label}: Levenberg-Marquardt schedules agree: the same lambda at each of the "
+            f"{same} iterations{worst}"
+        )
+    return (
+        f"{run.label}: Levenberg-Marquardt schedules differ from iteration {same + 1} "
+        f"({counts}; the same lambda before{worst}): the optima are compared, not the paths"
     )

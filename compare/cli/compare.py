@@ -55,6 +55,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -78,6 +79,7 @@ from compare.pipeline import (
 from compare.tolerances import Tolerances
 from native.schema.dataset import MODELS, Dataset, load
 from native.schema.pose_graph import FORMATS
+from native.solvers.gauss_newton import GaussNewtonConfig
 from native.solvers.registry import METHODS
 from slam_gtsam import GtsamConfig
 
@@ -171,6 +173,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1,
         metavar="N",
         help="pin BLAS thread pools to N threads (0: library default; default 1)",
+    )
+    parser.add_argument(
+        "--lm",
+        action="store_true",
+        help="Levenberg-Marquardt on both sides, damped alike (pose graphs, bearing-range): for "
+        "graphs Gauss-Newton cannot solve from their start",
+    )
+    parser.add_argument(
+        "--max-iterations",
+        type=int,
+        default=None,
+        metavar="N",
+        help="iteration budget of both sides (pose graphs, bearing-range; default 100, GTSAM's)",
     )
     parser.add_argument("--verbose", "-v", action="store_true", help="print every check in full")
     add_compare_batch_arguments(parser)  # --batch SOURCE, --jobs, --scheduler, --force, --quiet
@@ -287,6 +302,7 @@ def _compare(args: argparse.Namespace, methods: tuple[str, ...] | None, report: 
     tol = load_tolerances(overrides=parse_overrides(args.tol))
     explicit = parse_gtsam_configs(args.gtsam_configs) if args.gtsam_configs else None
     datasets = [load(p, args.model, drop_unobserved=args.drop_unobserved) for p in args.data]
+    gn_config, explicit = _iterative_configs(args, datasets, explicit)
 
     comparisons: list[DatasetComparison] = []
     with pinned_blas_threads(args.blas_threads or None):
@@ -307,7 +323,9 @@ def _compare(args: argparse.Namespace, methods: tuple[str, ...] | None, report: 
                     reference=args.reference,
                     prior=args.prior,
                     marginal_variables=args.marginals or None,
-                    notes=_default_notes(dataset, methods, args.reference, args.inject),
+                    notes=_default_notes(dataset, methods, args.reference, args.inject)
+                    + _lm_notes(dataset, args),
+                    gauss_newton_config=gn_config,
                 )
             except NUMERICAL_ERRORS as exc:
                 raise numerical_failure(dataset, exc, prior=args.prior) from None
@@ -353,7 +371,13 @@ def _run_pose_graphs(args: argparse.Namespace, methods: tuple[str, ...] | None) 
         graph = io.read(path, args.format, ignore_tags=args.ignore_tags)
         _progress(f"[{k}/{len(args.data)}] {graph.name}: comparing ...")
         try:
-            comparison = compare_pose_graph(graph, tol, methods or ("cholmod",))
+            comparison = compare_pose_graph(
+                graph,
+                tol,
+                methods or ("cholmod",),
+                optimizer="lm" if args.lm else "gn",
+                max_iterations=_max_iterations(args),
+            )
         except pose_graph_numerical_errors() as exc:
             raise pose_graph_numerical_failure(graph, exc) from None
         _progress(
@@ -400,6 +424,47 @@ def _batch(args: argparse.Namespace) -> int:
         marginal_variables=args.marginals or None,
     )
     return dataset_batch(args, options)
+
+
+def _max_iterations(args: argparse.Namespace) -> int:
+    """``--max-iterations`` (default 100, GTSAM's), checked."""
+    n = 100 if args.max_iterations is None else args.max_iterations
+    if n < 1:
+        raise UsageError(f"--max-iterations must be >= 1, got {n}")
+    return n
+
+
+def _iterative_configs(
+    args: argparse.Namespace, datasets: Sequence[Dataset], explicit: tuple[GtsamConfig, ...] | None
+) -> tuple[GaussNewtonConfig | None, tuple[GtsamConfig, ...] | None]:
+    """The native Gauss-Newton configuration and the GTSAM configurations of ``--lm`` /
+    ``--max-iterations`` on .npz datasets (both None, None without them): with ``--lm`` and no
+    ``--gtsam-configs``, GTSAM's ``lm`` is the reference."""
+    if not args.lm and args.max_iterations is None:
+        return None, explicit
+    if any(d.model != "bearing_range" for d in datasets):
+        raise UsageError(
+            "--lm and --max-iterations apply to the bearing-range model and pose graphs (a "
+            "linear dataset is solved in one step)"
+        )
+    n = _max_iterations(args)
+    native = GaussNewtonConfig(max_iterations=n, lm=args.lm, prior=args.prior)
+    if explicit is None:
+        explicit = (GtsamConfig(optimizer="lm" if args.lm else "gn", max_iterations=n),)
+    return native, tuple(replace(c, max_iterations=n) for c in explicit)
+
+
+def _lm_notes(dataset: Dataset, args: argparse.Namespace) -> list[str]:
+    """With ``--lm`` on a dataset: how the two sides' Levenberg-Marquardt compare."""
+    if not args.lm:
+        return []
+    return [
+        "--lm: native Levenberg-Marquardt against GTSAM's LevenbergMarquardtOptimizer, both "
+        "from lambda 1e-5 by factor 10 up to 1e5, accepting on the gain ratio; the native "
+        "lambda has a floor (1e-10) and a relative cost stopping rule that GTSAM's course "
+        "configuration does not share, so the schedules differ: the optima are compared, "
+        "not the iterations"
+    ]
 
 
 def _methods(requested: Sequence[str] | None) -> tuple[str, ...] | None:

@@ -1,0 +1,97 @@
+"""``compare --lm`` / ``--max-iterations``: Levenberg-Marquardt on both backends, damped
+alike, agrees at the optimum of graphs that Gauss-Newton cannot solve from their start."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+from helpers import npz_arrays, run_cli, tiny_dataset, write_npz
+from pose_graph_helpers import drifting_corridor
+
+from native import io
+from native.schema.dataset import Model
+
+pytestmark = pytest.mark.agreement
+
+
+@pytest.fixture(scope="module")
+def diverging_graph(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`drifting_corridor`: Gauss-Newton raises chi2 ~9x at its first step on both backends."""
+    return io.write(drifting_corridor(), tmp_path_factory.mktemp("lm") / "diverging.g2o")
+
+
+@pytest.fixture(scope="module")
+def indeterminant_graph(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`drifting_corridor` with its weak link: GTSAM's Gauss-Newton raises an indeterminant
+    system at its first iteration."""
+    path = tmp_path_factory.mktemp("lm") / "indeterminant.g2o"
+    return io.write(drifting_corridor(weak_link=10), path)
+
+
+def test_agreement_lm_on_the_diverging_graph(
+    capsys: pytest.CaptureFixture[str], diverging_graph: Path
+) -> None:
+    code, out, err = run_cli(capsys, "compare", diverging_graph)
+    assert code == 0, out + err
+    assert "Gauss-Newton diverges on both backends" in out  # without --lm: no optimum
+    code, out, err = run_cli(capsys, "compare", diverging_graph, "--lm", "--max-iterations", 300)
+    print(out)
+    assert code == 0, out + err
+    assert "reference gtsam:lm/colamd/multifrontal_cholesky" in out
+    assert "native:lm/cholmod" in out
+    assert "Levenberg-Marquardt schedules" in out
+    assert "everything agrees" in out
+    assert "diverges" not in out
+
+
+def test_agreement_without_lm_an_indeterminant_graph_exits_4(
+    capsys: pytest.CaptureFixture[str], indeterminant_graph: Path
+) -> None:
+    code, _, err = run_cli(capsys, "compare", indeterminant_graph)
+    print(err)
+    assert code == 4, err
+    (line,) = [x for x in err.strip().splitlines() if " comparing ..." not in x]
+    assert "indeterminant linear system" in line
+    assert "iteration 1" in line
+    assert "--lm" in line
+
+
+def _tiny_npz(folder: Path, model: Model, seed: int) -> Path:
+    dataset = tiny_dataset(model, np.random.default_rng(seed))
+    return write_npz(folder / "tiny.npz", npz_arrays(dataset))
+
+
+def test_agreement_lm_on_a_bearing_range_dataset(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    path = _tiny_npz(tmp_path, "bearing_range", 24)
+    code, out, err = run_cli(capsys, "compare", path, "--lm", "--max-iterations", 200)
+    print(out)
+    assert code == 0, out + err
+    assert "lm/" in out
+    assert "the optima are compared" in out
+
+
+def test_lm_options_refused_on_a_linear_dataset(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    code, _, err = run_cli(capsys, "compare", _tiny_npz(tmp_path, "linear", 25), "--lm")
+    assert code == 2, err
+    assert "bearing-range model and pose graphs" in err
+
+
+@pytest.mark.slow
+def test_agreement_lm_on_victoria_park(capsys: pytest.CaptureFixture[str]) -> None:
+    """GTSAM's own victoria_park (7,120 poses, bearing-range landmarks): Gauss-Newton raises
+    chi2 at its first step on both backends; LM agrees at the optimum."""
+    path = gtsam.findExampleDataFile("victoria_park")
+    code, out, err = run_cli(
+        capsys, "compare", path, "--format", "gtsam", "--lm", "--max-iterations", 500
+    )
+    print(out)
+    assert code == 0, out + err
+    assert "reference gtsam:lm/colamd/multifrontal_cholesky" in out
+    assert "everything agrees" in out
