@@ -2,8 +2,8 @@
 
 ``slam-xcheck homework --batch DIR`` and ``slam-xcheck compare --batch SOURCE`` run one
 item per task on a local cluster of single-threaded worker processes (``--jobs N``) or an
-existing Dask cluster (``--scheduler tcp://host:8786``). Results are keyed by content
-(`keys`), committed atomically and reused on the next run (`store`)::
+existing Dask cluster (``--scheduler tls://host:8786``, mutual TLS: `security`). Results
+are keyed by content (`keys`), committed atomically and reused on the next run (`store`)::
 
     from compare.batch import EngineConfig, grade_class
     result = grade_class(Path("submissions"), files, datasets, HomeworkConfig(), Path("out"))
@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from .grading import grade_class as grade_class
     from .grading import read_roster as read_roster
     from .keys import content_key as content_key
+    from .security import TlsFiles as TlsFiles
     from .store import ResultStore as ResultStore
     from .sweep import CompareOptions as CompareOptions
     from .sweep import SweepResult as SweepResult
@@ -54,6 +55,7 @@ _LAZY: dict[str, str] = {
     "grade_class": ".grading",
     "read_roster": ".grading",
     "content_key": ".keys",
+    "TlsFiles": ".security",
     "ResultStore": ".store",
     "CompareOptions": ".sweep",
     "SweepResult": ".sweep",

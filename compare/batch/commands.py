@@ -15,8 +15,9 @@ from typing import TYPE_CHECKING, Any
 
 from native.schema.dataset import Dataset
 
-from .engine import EngineConfig
+from .engine import CONNECT_TIMEOUT, EngineConfig
 from .errors import BatchError
+from .security import tls_files
 
 if TYPE_CHECKING:
     from .sweep import CompareOptions
@@ -40,7 +41,40 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scheduler",
         metavar="ADDRESS",
-        help="with --batch: run on an existing Dask cluster (tcp://host:8786) instead",
+        help="with --batch: run on an existing Dask cluster instead: tls://host:8786 with "
+        "mutual TLS (docs/cluster-tls.md), or tcp:// on loopback",
+    )
+    parser.add_argument(
+        "--tls-ca-file",
+        type=Path,
+        metavar="PEM",
+        help="with --scheduler tls://: the cluster's CA certificate",
+    )
+    parser.add_argument(
+        "--tls-cert",
+        type=Path,
+        metavar="PEM",
+        help="with --scheduler tls://: this client's certificate",
+    )
+    parser.add_argument(
+        "--tls-key",
+        type=Path,
+        metavar="PEM",
+        help="with --scheduler tls://: its private key (if not in --tls-cert)",
+    )
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="with --scheduler: allow plain tcp:// off loopback (anyone reaching the port "
+        "runs code as you)",
+    )
+    parser.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=CONNECT_TIMEOUT,
+        metavar="S",
+        help="with --scheduler: seconds to connect and find a worker "
+        f"(default {CONNECT_TIMEOUT:g})",
     )
     parser.add_argument(
         "--force",
@@ -51,12 +85,18 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def engine_config(args: argparse.Namespace) -> EngineConfig:
-    """The `EngineConfig` of ``--jobs`` / ``--scheduler``."""
+    """The `EngineConfig` of ``--jobs`` / ``--scheduler`` and its TLS options."""
     if args.jobs is not None and args.scheduler is not None:
         raise BatchError("--jobs and --scheduler exclude each other (the cluster has its workers)")
+    remote = {
+        "scheduler": args.scheduler,
+        "tls": tls_files(args.tls_ca_file, args.tls_cert, args.tls_key),
+        "insecure": args.insecure,
+        "connect_timeout": args.connect_timeout,
+    }
     if args.jobs is None:
-        return EngineConfig(scheduler=args.scheduler)
-    return EngineConfig(jobs=args.jobs, scheduler=args.scheduler)
+        return EngineConfig(**remote)
+    return EngineConfig(jobs=args.jobs, **remote)
 
 
 def _say(quiet: bool) -> Any:

@@ -1,8 +1,10 @@
 """Run batch items on Dask distributed: a local cluster by default, or an existing one.
 
 By default a `distributed.LocalCluster` of ``jobs`` single-threaded worker processes on
-127.0.0.1 (no dashboard); with ``scheduler="tcp://host:8786"`` the same tasks go to a
-cluster started with ``dask scheduler`` / ``dask worker`` (README, "Grading a class").
+127.0.0.1 (no dashboard); with ``scheduler="tls://host:8786"`` the same tasks go to a
+cluster started with ``dask scheduler`` / ``dask worker`` under mutual TLS
+(`compare.batch.security`, docs/cluster-tls.md). A Dask scheduler runs whatever a client
+sends it, so a plain ``tcp://`` address off loopback is refused unless ``insecure``.
 Each task runs with BLAS and OpenMP pools pinned to one thread (the nanny's
 ``pre-spawn-environ`` sets ``OMP_NUM_THREADS=1`` and friends before the worker starts,
 and `threadpoolctl` pins the loaded libraries again around the task), so ``jobs``
@@ -25,12 +27,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from .errors import BatchError
+from .security import TlsFiles, check_address, client_security, probe_scheduler
 
 DEFAULT_JOBS = os.cpu_count() or 1
 """Worker processes of the default local cluster: one per core."""
 
-CONNECT_TIMEOUT = 5.0
-"""Seconds to reach an external scheduler and see a worker there before giving up."""
+CONNECT_TIMEOUT = 10.0
+"""Seconds to reach an external scheduler and see a worker there before giving up: a
+wrong service, a wrong protocol or a TLS mismatch ends in one line within this."""
 
 ALLOWED_FAILURES = 1
 """Times a task is re-run after the worker running it died (the local cluster's)."""
@@ -49,8 +53,14 @@ class EngineConfig:
     jobs: int = DEFAULT_JOBS
     """Worker processes of the local cluster (one thread each); ignored with `scheduler`."""
     scheduler: str | None = None
-    """Address of an existing Dask scheduler (``tcp://host:8786``); None starts a local
-    cluster."""
+    """Address of an existing Dask scheduler (``tls://host:8786``, or ``tcp://`` on loopback
+    or with `insecure`); None starts a local cluster on 127.0.0.1."""
+    tls: TlsFiles | None = None
+    """Mutual-TLS files for a ``tls://`` scheduler; None uses Dask's own security
+    configuration (``distributed.comm.tls.*``)."""
+    insecure: bool = False
+    """Allow a plain ``tcp://`` scheduler that is not on loopback (anyone who reaches that
+    port runs code as the grader on every worker)."""
     connect_timeout: float = CONNECT_TIMEOUT
     """Seconds to connect to `scheduler` and find a worker there."""
     allowed_failures: int = ALLOWED_FAILURES
@@ -59,13 +69,16 @@ class EngineConfig:
     def __post_init__(self) -> None:
         if self.jobs < 1:
             raise BatchError(f"--jobs must be at least 1, got {self.jobs}")
-        if self.scheduler is not None and "://" not in self.scheduler:
-            raise BatchError(
-                f"--scheduler {self.scheduler!r}: expected an address like tcp://host:8786"
-            )
+        if not self.connect_timeout > 0:
+            raise BatchError(f"--connect-timeout must be > 0, got {self.connect_timeout}")
+        if self.scheduler is None:
+            if self.tls is not None or self.insecure:
+                raise BatchError("--tls-* and --insecure apply to --scheduler only")
+            return
+        check_address(self.scheduler, tls=self.tls, insecure=self.insecure)
 
     def describe(self) -> str:
-        """``a local cluster`` or ``the Dask scheduler tcp://...``."""
+        """``a local cluster`` or ``the Dask scheduler tls://...``."""
         if self.scheduler is not None:
             return f"the Dask scheduler {self.scheduler}"
         return "a local cluster"
@@ -193,22 +206,7 @@ def _client(config: EngineConfig) -> Iterator[Any]:
     from distributed import Client, LocalCluster
 
     if config.scheduler is not None:
-        try:
-            client = Client(config.scheduler, timeout=config.connect_timeout)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise BatchError(
-                f"cannot reach the Dask scheduler at {config.scheduler} within "
-                f"{config.connect_timeout:g} s ({type(exc).__name__})"
-            ) from None
-        with client:
-            try:
-                client.wait_for_workers(1, timeout=config.connect_timeout)
-            except (OSError, TimeoutError) as exc:
-                raise BatchError(
-                    f"the Dask scheduler at {config.scheduler} has no worker "
-                    f"({type(exc).__name__} after {config.connect_timeout:g} s); start one "
-                    f"with: dask worker {config.scheduler} --nthreads 1"
-                ) from None
+        with _connected(config) as client:
             yield client
         return
     settings = {
@@ -233,6 +231,42 @@ def _client(config: EngineConfig) -> Iterator[Any]:
         Client(cluster) as client,
     ):
         yield client
+
+
+@contextmanager
+def _connected(config: EngineConfig) -> Iterator[Any]:
+    """A client of the external scheduler, or one `BatchError` line: unreachable, not a Dask
+    scheduler (wrong service or protocol, a TLS mismatch), or no worker."""
+    from distributed import Client
+
+    address = config.scheduler
+    assert address is not None
+    security = client_security(address, config.tls)
+    probe_scheduler(address, security, config.connect_timeout)
+    try:
+        client = Client(address, timeout=config.connect_timeout, security=security)
+    except Exception as exc:  # a foreign peer makes Dask fail in any way: one line here
+        raise BatchError(
+            f"cannot reach a Dask scheduler at {address} within {config.connect_timeout:g} s "
+            f"({_reason(exc)}): is it running, is this its address and protocol, and does "
+            "it trust this client's certificate (--tls-ca-file, --tls-cert, --tls-key)?"
+        ) from None
+    with client:
+        try:
+            client.wait_for_workers(1, timeout=config.connect_timeout)
+        except (OSError, TimeoutError) as exc:
+            raise BatchError(
+                f"the Dask scheduler at {address} has no worker "
+                f"({type(exc).__name__} after {config.connect_timeout:g} s); start one "
+                f"with: dask worker {address} --nthreads 1"
+            ) from None
+        yield client
+
+
+def _reason(exc: BaseException) -> str:
+    """``Type: first line`` of a connection failure (Dask nests the cause in the text)."""
+    text = " ".join(str(exc).split())[:160]
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 @contextmanager
