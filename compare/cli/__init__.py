@@ -18,7 +18,9 @@ import argparse
 import importlib
 import sys
 import traceback
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 from native.schema.dataset import DatasetError
 
@@ -103,6 +105,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
 
 
+@contextmanager
+def summarized_warnings() -> Iterator[None]:
+    """Numerical ``RuntimeWarning``s (numpy's "overflow encountered in multiply", with a
+    source path) inside the block become one line on stderr at its end, however it ends;
+    other warnings are shown as usual. Filters that turn warnings into errors still do."""
+    with warnings.catch_warnings(record=True) as caught:
+        try:
+            yield
+        finally:
+            numeric = [w for w in caught if issubclass(w.category, RuntimeWarning)]
+            for w in caught:
+                if not issubclass(w.category, RuntimeWarning):
+                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+            if numeric:
+                kinds = ", ".join(dict.fromkeys(str(w.message) for w in numeric))
+                print(
+                    f"slam-xcheck: warning: {len(numeric)} floating-point warning(s) during "
+                    f"the run ({kinds}): figures may hold inf or NaN",
+                    file=sys.stderr,
+                )
+
+
 def _main(argv: list[str]) -> int:
     if not argv:
         from .compare import main_job_argv
@@ -116,7 +140,8 @@ def _main(argv: list[str]) -> int:
         parser.print_help()
         return EXIT_OK
     try:
-        return int(run(args))
+        with summarized_warnings():
+            return int(run(args))
     except KeyboardInterrupt:
         raise
     except Exception as exc:

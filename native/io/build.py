@@ -19,6 +19,11 @@ from .lines import Source
 MAX_COMPONENTS_LISTED = 4
 """Components named in a "not connected" error (the rest are counted)."""
 
+MAX_SANE = float(np.sqrt(np.finfo(float).max))
+"""Largest magnitude of a measurement, vertex or information entry (~1.34e154): the cost
+squares them, and a square beyond ``finfo(float).max`` is inf (a numpy overflow warning,
+then a NaN factorization). No real map or sensor comes near it."""
+
 
 @dataclass(frozen=True)
 class Edges:
@@ -96,6 +101,32 @@ def _check_duplicates(source: Source, vertices: list[Vertices]) -> None:
             int(max(lines[first], lines[second])),
             f"duplicate vertex id {ids[first]} (also on line {min(lines[first], lines[second])})",
         )
+
+
+def _check_sane(source: Source, tag: str, values: np.ndarray, lines: np.ndarray, what: str) -> None:
+    """Raise at the first line holding a value whose square overflows double (`MAX_SANE`)."""
+    if not values.size:
+        return
+    flat = np.abs(values.reshape(values.shape[0], -1))
+    bad = np.flatnonzero(~(flat <= MAX_SANE).all(axis=1))
+    if bad.size:
+        k = int(bad[0])
+        value = flat[k][~(flat[k] <= MAX_SANE)][0]
+        raise source.error(
+            int(lines[k]),
+            f"{tag} {what} {value:.3g} is not sane: its square overflows double precision "
+            f"(|value| must be <= {MAX_SANE:.3g})",
+        )
+
+
+def _check_values(source: Source, records: Records) -> None:
+    """`_check_sane` on every vertex, measurement and information entry."""
+    for v in (records.poses, records.landmarks):
+        if v is not None:
+            _check_sane(source, v.tag, v.values, v.lines, "value")
+    for e in (records.relative_pose, records.landmark_xy, records.bearing_range):
+        _check_sane(source, e.tag, e.z, e.lines, "measurement")
+        _check_sane(source, e.tag, e.information, e.lines, "information entry")
 
 
 def _check_positive_definite(source: Source, edges: Edges) -> None:
@@ -205,6 +236,7 @@ def build(source: Source, records: Records, fmt: Format, gauge: Gauge) -> PoseGr
     else:
         for v in vertices:
             _check_duplicates(source, [v])
+    _check_values(source, records)
     rp, xy, br = records.relative_pose, records.landmark_xy, records.bearing_range
     for edges in (rp, xy, br):
         _check_positive_definite(source, edges)
