@@ -223,6 +223,45 @@ def _lambda(optimizer: gtsam.NonlinearOptimizer) -> float:
     return float(cast(gtsam.LevenbergMarquardtOptimizer, optimizer).lambda_())
 
 
+def _iterate(
+    graph: PoseGraph,
+    config: PoseGraphGtsamConfig,
+    optimizer: gtsam.NonlinearOptimizer,
+    params: gtsam.NonlinearOptimizerParams,
+) -> tuple[list[IterationRecord], bool, list[str]]:
+    """GTSAM's ``iterate()`` until ``checkConvergence`` or the cap: (trace, converged,
+    notes)."""
+    error = optimizer.error()
+    trace: list[IterationRecord] = []
+    converged = False
+    notes: list[str] = []
+    while optimizer.iterations() < config.max_iterations:
+        damping = _lambda(optimizer) if config.optimizer == "lm" else None
+        t0 = time.perf_counter()
+        with pose_graph_errors(graph, f"{config.label} iteration {len(trace) + 1}"):
+            optimizer.iterate()
+        new_error = optimizer.error()
+        trace.append(
+            IterationRecord(
+                iteration=len(trace) + 1,
+                cost_before=2 * error,
+                cost_after=2 * new_error,
+                step_norm=math.nan,
+                accepted=not new_error > error,
+                damping=damping,
+                timings={"iterate": time.perf_counter() - t0},
+                trial_cost=2 * new_error,
+            )
+        )
+        if gtsam.checkConvergence(params, error, new_error):
+            converged = new_error <= error * (1 + GTSAM_STEP_NOISE)
+            if not converged:
+                notes.append(f"GTSAM {config.optimizer} stopped on an error increase")
+            break
+        error = new_error
+    return trace, converged, notes
+
+
 def solve_pose_graph_gtsam(
     graph: PoseGraph,
     config: PoseGraphGtsamConfig | None = None,
@@ -267,37 +306,14 @@ def solve_pose_graph_gtsam(
         lm_params.setlambdaUpperBound(config.lambda_upper_bound)
     with pose_graph_errors(graph, f"{config.label} at the start"):
         optimizer = make_optimizer(shared, fg, values, params)
-    initial_error = error = optimizer.error()
-    trace: list[IterationRecord] = []
-    converged = False
-    notes: list[str] = []
-    while optimizer.iterations() < config.max_iterations:
-        damping = _lambda(optimizer) if config.optimizer == "lm" else None
-        t0 = time.perf_counter()
-        with pose_graph_errors(graph, f"{config.label} iteration {len(trace) + 1}"):
-            optimizer.iterate()
-        new_error = optimizer.error()
-        trace.append(
-            IterationRecord(
-                iteration=len(trace) + 1,
-                cost_before=2 * error,
-                cost_after=2 * new_error,
-                step_norm=math.nan,
-                accepted=not new_error > error,
-                damping=damping,
-                timings={"iterate": time.perf_counter() - t0},
-                trial_cost=2 * new_error,
-            )
-        )
-        if gtsam.checkConvergence(params, error, new_error):
-            converged = new_error <= error * (1 + GTSAM_STEP_NOISE)
-            if not converged:
-                notes.append(f"GTSAM {config.optimizer} stopped on an error increase")
-            break
-        error = new_error
+    initial_error = optimizer.error()
+    trace, converged, notes = _iterate(graph, config, optimizer, params)
     t_end = time.perf_counter()
     if not converged and not notes:
-        notes.append(f"stopped after max_iterations = {config.max_iterations}")
+        notes.append(
+            f"stopped after max_iterations = {config.max_iterations}: try more iterations "
+            f"(--max-iterations {2 * config.max_iterations}) or --initial chordal"
+        )
     poses, landmarks = from_values(graph, optimizer.values())
     return PoseGraphEstimate(
         backend="gtsam",

@@ -191,19 +191,7 @@ def compare_pose_graph(
     loader = None
     if loader_for(graph) is not None and graph.path is not None:
         loader = compare_with_gtsam_loader(graph)
-        worst = max(loader.max_error_difference.values(), default=0.0)
-        dropped = {k: v for k, v in loader.counts.items() if v[0] != v[1]}
-        detail = f"GTSAM's loader drops: {dropped}" if dropped else ""
-        checks.append(
-            PoseGraphCheck(
-                loader.loader,
-                "reader",
-                worst,
-                tol.linearization_rel,
-                worst <= tol.linearization_rel and set(dropped) <= {"landmark_xy"},
-                detail,
-            )
-        )
+        checks.append(_reader_check(loader, tol))
     return PoseGraphComparison(
         graph=graph,
         reference=reference,
@@ -213,6 +201,15 @@ def compare_pose_graph(
         seconds=time.perf_counter() - t0,
         notes=tuple(dict.fromkeys(notes)),
     )
+
+
+def _reader_check(loader: LoaderComparison, tol: Tolerances) -> PoseGraphCheck:
+    """GTSAM's own loader read the file as we did (it may drop landmark-xy lines only)."""
+    worst = max(loader.max_error_difference.values(), default=0.0)
+    dropped = {k: v for k, v in loader.counts.items() if v[0] != v[1]}
+    detail = f"GTSAM's loader drops: {dropped}" if dropped else ""
+    passed = worst <= tol.linearization_rel and set(dropped) <= {"landmark_xy"}
+    return PoseGraphCheck(loader.loader, "reader", worst, tol.linearization_rel, passed, detail)
 
 
 def _diverging_step(estimate: PoseGraphEstimate) -> int | None:

@@ -174,6 +174,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="pin BLAS thread pools to N threads (0: library default; default 1)",
     )
+    _add_iteration_arguments(parser)
+    parser.add_argument("--verbose", "-v", action="store_true", help="print every check in full")
+    add_compare_batch_arguments(parser)  # --batch SOURCE, --jobs, --scheduler, --force, --quiet
+
+
+def _add_iteration_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--lm`` and ``--max-iterations``."""
     parser.add_argument(
         "--lm",
         action="store_true",
@@ -187,8 +194,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="iteration budget of both sides (pose graphs, bearing-range; default 100, GTSAM's)",
     )
-    parser.add_argument("--verbose", "-v", action="store_true", help="print every check in full")
-    add_compare_batch_arguments(parser)  # --batch SOURCE, --jobs, --scheduler, --force, --quiet
 
 
 def parse_gtsam_configs(labels: Sequence[str]) -> tuple[GtsamConfig, ...]:
