@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import run_cli
+from helpers import run_cli, tiny_dataset
 
 from native import io
 from slam_gtsam import GtsamError, IndeterminantSystem, solve_pose_graph_gtsam
@@ -90,3 +90,29 @@ def test_marginals_of_an_indeterminant_system_are_one_line(tmp_path: Path) -> No
     print(info.value)
     assert "\n" not in str(info.value)
     assert "Marginals" in str(info.value)
+
+
+def test_course_solve_maps_an_indeterminant_system_to_exit_4(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``solve --backend gtsam`` on a course dataset: GTSAM's indeterminant system on a
+    validated dataset is a `NumericalFailure` (exit 4), its other errors stay input errors."""
+    import slam_gtsam
+    from compare.cli.solve import solve_gtsam
+    from compare.errors import NumericalFailure, UsageError
+
+    dataset = tiny_dataset("bearing_range", np.random.default_rng(21))
+
+    def indeterminant(*args: object, **kwargs: object) -> None:
+        raise IndeterminantSystem(f"{dataset.name}: GTSAM Gauss-Newton: indeterminant ...")
+
+    monkeypatch.setattr(slam_gtsam, "solve", indeterminant)
+    with pytest.raises(NumericalFailure, match="indeterminant"):
+        solve_gtsam(dataset, slam_gtsam.GtsamConfig(), 1)
+
+    def other(*args: object, **kwargs: object) -> None:
+        raise GtsamError(f"{dataset.name}: GTSAM Gauss-Newton: something else")
+
+    monkeypatch.setattr(slam_gtsam, "solve", other)
+    with pytest.raises(UsageError, match="something else"):
+        solve_gtsam(dataset, slam_gtsam.GtsamConfig(), 1)

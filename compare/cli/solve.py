@@ -71,6 +71,7 @@ from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import start_point
 from compare.cli import EXIT_OK, UsageError, pose_graph_solve
 from compare.cli.output import write_json
+from compare.errors import NumericalFailure, about
 from compare.pipeline import NUMERICAL_ERRORS, numerical_failure
 from native.course.linearization import linearize
 from native.figures.summary import TimingStats, rmse, solve_table
@@ -213,6 +214,8 @@ def solve_gtsam(
     for _ in range(repeats):
         try:
             result = slam_gtsam.solve(dataset, config)
+        except slam_gtsam.IndeterminantSystem as exc:  # a valid dataset: exit 4, not 2
+            raise NumericalFailure(about(dataset.name, exc)) from None
         except slam_gtsam.GtsamError as exc:
             raise UsageError.about(dataset.name, exc) from None
         samples.append(float(result.timings["total"]))
