@@ -61,7 +61,7 @@ def test_shared_arguments_come_first():
 def test_engine_config_refuses_bad_values():
     with pytest.raises(BatchError, match="--jobs must be at least 1"):
         EngineConfig(jobs=0)
-    with pytest.raises(BatchError, match="expected an address like tcp://host:8786"):
+    with pytest.raises(BatchError, match="expected an address like tls://host:8786"):
         EngineConfig(scheduler="localhost:8786")
 
 

@@ -242,7 +242,7 @@ def test_unreachable_scheduler_fails_fast_naming_it(tmp_path, capsys):
         *OPTIONS,
     )
     seconds = time.perf_counter() - start
-    assert_one_line_error(code, err, "cannot reach the Dask scheduler at tcp://127.0.0.1:9")
+    assert_one_line_error(code, err, "cannot reach a Dask scheduler at tcp://127.0.0.1:9")
     assert seconds < 30, f"took {seconds:.1f} s"
 
 
