@@ -22,15 +22,16 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gtsam
 import numpy as np
 import scipy.sparse
 
-from native.schema import IterationRecord, PoseGraph, PoseGraphError, PoseGraphEstimate
+from native.schema import IterationRecord, PoseGraph, PoseGraphEstimate
 
 from .config import ORDERINGS, GtsamConfig
+from .errors import pose_graph_errors
 from .optimize import make_optimizer, optimizer_params
 from .values import check_rows
 
@@ -198,6 +199,13 @@ class PoseGraphGtsamConfig:
     relative_error_tol: float = 1e-14
     """GTSAM's relative error-decrease stopping rule. Tight (GTSAM's default is 1e-5) so
     that both backends are compared at the optimum; an error increase always stops."""
+    lambda_initial: float = 1e-5
+    """LM's ``lambdaInitial`` (GTSAM's default)."""
+    lambda_lower_bound: float = 0.0
+    """LM's ``lambdaLowerBound`` (GTSAM's default 0: no floor); ``compare --lm`` sets the
+    native solver's floor here so that both sides damp alike."""
+    lambda_upper_bound: float = 1e5
+    """LM's ``lambdaUpperBound`` (GTSAM's default): LM gives up when lambda reaches it."""
 
     def __post_init__(self) -> None:
         if self.optimizer not in POSE_GRAPH_OPTIMIZERS:
@@ -209,6 +217,50 @@ class PoseGraphGtsamConfig:
     def label(self) -> str:
         """``optimizer/ordering/linear_solver``."""
         return f"{self.optimizer}/{self.ordering}/{self.linear_solver}"
+
+
+def _lambda(optimizer: gtsam.NonlinearOptimizer) -> float:
+    """LM's lambda before its next ``iterate()``."""
+    return float(cast(gtsam.LevenbergMarquardtOptimizer, optimizer).lambda_())
+
+
+def _iterate(
+    graph: PoseGraph,
+    config: PoseGraphGtsamConfig,
+    optimizer: gtsam.NonlinearOptimizer,
+    params: gtsam.NonlinearOptimizerParams,
+) -> tuple[list[IterationRecord], bool, list[str]]:
+    """GTSAM's ``iterate()`` until ``checkConvergence`` or the cap: (trace, converged,
+    notes)."""
+    error = optimizer.error()
+    trace: list[IterationRecord] = []
+    converged = False
+    notes: list[str] = []
+    while optimizer.iterations() < config.max_iterations:
+        damping = _lambda(optimizer) if config.optimizer == "lm" else None
+        t0 = time.perf_counter()
+        with pose_graph_errors(graph, f"{config.label} iteration {len(trace) + 1}"):
+            optimizer.iterate()
+        new_error = optimizer.error()
+        trace.append(
+            IterationRecord(
+                iteration=len(trace) + 1,
+                cost_before=2 * error,
+                cost_after=2 * new_error,
+                step_norm=math.nan,
+                accepted=not new_error > error,
+                damping=damping,
+                timings={"iterate": time.perf_counter() - t0},
+                trial_cost=2 * new_error,
+            )
+        )
+        if gtsam.checkConvergence(params, error, new_error):
+            converged = new_error <= error * (1 + GTSAM_STEP_NOISE)
+            if not converged:
+                notes.append(f"GTSAM {config.optimizer} stopped on an error increase")
+            break
+        error = new_error
+    return trace, converged, notes
 
 
 def solve_pose_graph_gtsam(
@@ -223,6 +275,14 @@ def solve_pose_graph_gtsam(
     -------
     PoseGraphEstimate
         ``backend='gtsam'``; ``cost`` is ``2 graph.error``; ``iterations`` GTSAM's.
+
+    Raises
+    ------
+    slam_gtsam.errors.IndeterminantSystem
+        GTSAM found the linearized system indeterminant (one line: the iteration, the
+        vertex, ``--lm``).
+    slam_gtsam.errors.GtsamError
+        Any other GTSAM exception, by its first line.
     """
     config = config or PoseGraphGtsamConfig()
     t_start = time.perf_counter()
@@ -230,7 +290,8 @@ def solve_pose_graph_gtsam(
     fg = build_graph(graph, np.asarray(poses0, dtype=float))
     values = to_values(graph, poses0, landmarks0)
     t_built = time.perf_counter()
-    ordering = _ordering(config.ordering, graph, fg)
+    with pose_graph_errors(graph, f"computing the {config.ordering} ordering"):
+        ordering = _ordering(config.ordering, graph, fg)
     shared = GtsamConfig(
         optimizer=config.optimizer,  # type: ignore[arg-type]
         ordering=config.ordering,  # type: ignore[arg-type]
@@ -239,38 +300,21 @@ def solve_pose_graph_gtsam(
         relative_error_tol=config.relative_error_tol,
     )
     params = optimizer_params(shared, ordering)
-    optimizer = make_optimizer(shared, fg, values, params)
-    initial_error = error = optimizer.error()
-    trace: list[IterationRecord] = []
-    converged = False
-    notes: list[str] = []
-    try:
-        while optimizer.iterations() < config.max_iterations:
-            t0 = time.perf_counter()
-            optimizer.iterate()
-            new_error = optimizer.error()
-            trace.append(
-                IterationRecord(
-                    iteration=len(trace) + 1,
-                    cost_before=2 * error,
-                    cost_after=2 * new_error,
-                    step_norm=math.nan,
-                    accepted=not new_error > error,
-                    timings={"iterate": time.perf_counter() - t0},
-                    trial_cost=2 * new_error,
-                )
-            )
-            if gtsam.checkConvergence(params, error, new_error):
-                converged = new_error <= error * (1 + GTSAM_STEP_NOISE)
-                if not converged:
-                    notes.append(f"GTSAM {config.optimizer} stopped on an error increase")
-                break
-            error = new_error
-    except RuntimeError as exc:
-        raise PoseGraphError(f"GTSAM {config.label}: {str(exc).splitlines()[0]}") from exc
+    if config.optimizer == "lm":
+        lm_params = cast(gtsam.LevenbergMarquardtParams, params)
+        lm_params.setlambdaInitial(config.lambda_initial)
+        lm_params.setlambdaLowerBound(config.lambda_lower_bound)
+        lm_params.setlambdaUpperBound(config.lambda_upper_bound)
+    with pose_graph_errors(graph, f"{config.label} at the start"):
+        optimizer = make_optimizer(shared, fg, values, params)
+    initial_error = optimizer.error()
+    trace, converged, notes = _iterate(graph, config, optimizer, params)
     t_end = time.perf_counter()
     if not converged and not notes:
-        notes.append(f"stopped after max_iterations = {config.max_iterations}")
+        notes.append(
+            f"stopped after max_iterations = {config.max_iterations}: try more iterations "
+            f"(--max-iterations {2 * config.max_iterations}) or --initial chordal"
+        )
     poses, landmarks = from_values(graph, optimizer.values())
     return PoseGraphEstimate(
         backend="gtsam",
@@ -465,7 +509,8 @@ def marginals_gtsam(
     """GTSAM's ``Marginals`` at ``(poses, landmarks)``: covariances (p, 3, 3), (q, 2, 2) of
     the selected poses and landmarks (default all), in GTSAM's tangent coordinates."""
     values = to_values(graph, poses, landmarks)
-    marginals = gtsam.Marginals(build_graph(graph, poses), values)
+    with pose_graph_errors(graph, "Marginals"):
+        marginals = gtsam.Marginals(build_graph(graph, poses), values)
     pi = range(graph.n_poses) if pose_indices is None else pose_indices
     li = range(graph.n_landmarks) if landmark_indices is None else landmark_indices
     pose_cov = [marginals.marginalCovariance(pose_key(graph, int(i))) for i in pi]

@@ -13,10 +13,11 @@ table says so.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any
 
@@ -26,9 +27,11 @@ from compare.tolerances import Tolerances
 from native.pose_graph import se2
 from native.pose_graph.factors import Convention
 from native.pose_graph.initialization import initial_values
+from native.pose_graph.solver import Optimizer, PoseGraphSolverConfig
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 from slam_gtsam.pose_graph import (
     LoaderComparison,
+    PoseGraphGtsamConfig,
     build_graph,
     compare_with_gtsam_loader,
     loader_for,
@@ -181,6 +184,8 @@ def compare_pose_graph(
     native: PoseGraphSide | None = None,
     marginals: int = MARGINAL_POSES,
     linearization: bool = True,
+    optimizer: Optimizer = "gn",
+    max_iterations: int = PoseGraphSolverConfig.max_iterations,
 ) -> PoseGraphComparison:
     """Solve ``graph`` natively with each method and with GTSAM from one start; check.
 
@@ -190,18 +195,21 @@ def compare_pose_graph(
     ``marginals`` is how many poses (and landmarks) have their marginals compared (0:
     none); ``linearization`` runs the per-factor check at the start. Work that cannot
     inform the verdict is skipped: the marginals of a run that diverged on both backends.
+    ``optimizer='lm'`` runs Levenberg-Marquardt on both sides, damped alike (`_lm_configs`);
+    a note says whether their iterations follow the same path (`_schedule_note`).
     """
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     start = initial_values(graph)
-    if marginals > 0 and graph.layout.n_cols > MARGINAL_MAX_COLS:
-        notes_first = [
-            f"marginals not compared: {graph.layout.n_cols} columns > {MARGINAL_MAX_COLS}"
-        ]
+    notes_first = _marginal_notes(graph, marginals)
+    native_config, gtsam_config = _lm_configs(optimizer, max_iterations)
+    if native is None:
+        side = native_pose_graph_side(graph, start, replace(native_config, convention=convention))
     else:
-        notes_first = []
-    side = native_pose_graph_side(graph, start, convention) if native is None else native
-    reference = _timed(timings, "gtsam", lambda: solve_pose_graph_gtsam(graph, initial=start))
+        side = native
+    reference = _timed(
+        timings, "gtsam", lambda: solve_pose_graph_gtsam(graph, gtsam_config, initial=start)
+    )
     fg = build_graph(graph, start[0])
     gtsam_own = 2 * fg.error(to_values(graph, reference.poses, reference.landmarks))
     runs, checks, notes = [], [], [*graph.notes, *notes_first]
@@ -209,6 +217,8 @@ def compare_pose_graph(
     for method in methods:
         run = _timed(timings, "native", partial(side.solve, method, start))
         runs.append(run)
+        if optimizer == "lm":
+            notes.append(_schedule_note(run, reference, tol))
         step = _diverging_step(run)
         if step is not None and step == _diverging_step(reference):
             checks += _divergence_checks(run, reference, tol)
@@ -243,6 +253,13 @@ def compare_pose_graph(
     )
 
 
+def _marginal_notes(graph: PoseGraph, marginals: int) -> list[str]:
+    """Say so when a graph is too large for its marginals to be compared."""
+    if marginals > 0 and graph.layout.n_cols > MARGINAL_MAX_COLS:
+        return [f"marginals not compared: {graph.layout.n_cols} columns > {MARGINAL_MAX_COLS}"]
+    return []
+
+
 def _timed(timings: dict[str, float], phase: str, fn: Callable[[], Any]) -> Any:
     """``fn()``, its seconds added to ``timings[phase]``."""
     t = time.perf_counter()
@@ -268,12 +285,12 @@ def _estimate_checks(
         note = run.notes[-1] if run.notes else "no estimate"
         return [PoseGraphCheck(run.label, "estimate", math.nan, 0.0, False, note)]
     at_native = 2 * fg.error(to_values(graph, run.poses, run.landmarks))
-    optimality = (at_native - gtsam_own) / gtsam_own
+    optimality = (at_native - gtsam_own) / max(gtsam_own, 1.0)  # chi2 ~ 0: absolute
     limited = optimality <= tol.cost_rel
     checks = [PoseGraphCheck(run.label, "optimality", optimality, tol.cost_rel, limited)]
     extent = float(np.ptp(run.poses[:, :2], axis=0).max()) if graph.n_poses > 1 else 0.0
     shape_tol = tol.shape_abs + tol.shape_rel * extent
-    cost = abs(run.cost - reference.cost) / reference.cost
+    cost = abs(run.cost - reference.cost) / max(reference.cost, 1.0)
     shape = float(np.abs(_aligned(run.poses)[:, :2] - _aligned(reference.poses)[:, :2]).max())
     heading = float(np.abs(se2.wrap_angle(run.poses[:, 2] - reference.poses[:, 2])).max())
     lms = float(np.abs(run.landmarks - reference.landmarks).max()) if graph.n_landmarks else 0.0
@@ -307,7 +324,12 @@ def _deep_checks(
     ``side``'s linearization (``done``: the checks so far, for the optimality test)."""
     small = graph.layout.n_cols <= MARGINAL_MAX_COLS
     out = []
-    if run.trace and reference.trace and np.isfinite(run.cost):
+    lm = any(r.damping is not None for r in run.trace)
+    if lm:  # the paths are compared only where both damped alike (`_schedule_note` says)
+        same, starts, theirs = _lm_schedules(run, reference)
+        compared = same == len(starts) == len(theirs)
+        run = _accepted(run)
+    if run.trace and reference.trace and np.isfinite(run.cost) and (not lm or compared):
         optimal = any(c.name == "optimality" and c.passed for c in done)
         m = _timed(timings, "iterations", lambda: iteration_figure(run, reference, tol, optimal))
         out.append(PoseGraphCheck(run.label, m.name, m.value, m.tolerance, m.passed, m.detail))
@@ -401,3 +423,70 @@ def pose_graph_diagnosis(c: PoseGraphComparison) -> str:
     failed = sorted({f"{x.name}" for x in c.checks if not x.passed})
     where = "every factor agrees at the start point, so " if lin is not None else ""
     return f"{where}the difference arises in the solve: {', '.join(failed)} disagree"
+
+
+def _lm_configs(
+    optimizer: Optimizer, max_iterations: int
+) -> tuple[PoseGraphSolverConfig, PoseGraphGtsamConfig]:
+    """The native and GTSAM configurations of one comparison. For ``lm`` both damp alike:
+    GTSAM's ``LevenbergMarquardtOptimizer`` gets the native lambda's start, floor and upper
+    bound, and the native relative cost tolerance as its ``relativeErrorTol`` (both accept on
+    the gain ratio with GTSAM's ``minModelFidelity``, both step lambda by 10)."""
+    native = PoseGraphSolverConfig(optimizer=optimizer, max_iterations=max_iterations)
+    if optimizer == "gn":
+        return native, PoseGraphGtsamConfig(max_iterations=max_iterations)
+    return native, PoseGraphGtsamConfig(
+        optimizer="lm",
+        max_iterations=max_iterations,
+        relative_error_tol=native.cost_tolerance,
+        lambda_initial=native.initial_damping,
+        lambda_lower_bound=native.min_damping,
+        lambda_upper_bound=native.max_damping,
+    )
+
+
+def _lm_schedules(
+    run: PoseGraphEstimate, reference: PoseGraphEstimate
+) -> tuple[int, list[float | None], list[float | None]]:
+    """How many LM iterations start from the same lambda on both sides, and each side's
+    lambda at the start of every iteration (native: its first try after each accepted step;
+    GTSAM: before each ``iterate()``)."""
+    starts = [run.trace[0].damping] if run.trace else []
+    starts += [b.damping for a, b in itertools.pairwise(run.trace) if a.accepted]
+    theirs = [r.damping for r in reference.trace]
+    same = 0
+    for a, b in zip(starts, theirs, strict=False):
+        if a is None or b is None or not math.isclose(a, b, rel_tol=1e-9):
+            break
+        same += 1
+    return same, starts, theirs
+
+
+def _accepted(run: PoseGraphEstimate) -> PoseGraphEstimate:
+    """``run`` with the LM trials it rejected left out of its trace: one record per
+    iteration, as GTSAM's optimizer reports them."""
+    return replace(run, trace=tuple(r for r in run.trace if r.accepted))
+
+
+def _schedule_note(run: PoseGraphEstimate, reference: PoseGraphEstimate, tol: Tolerances) -> str:
+    """Whether the two LM runs took the same schedule: lambda at the start of each iteration
+    (native: its first try after each accepted step; GTSAM: before each ``iterate()``), and
+    the chi2 after each iteration. Where the schedules part (rounding decides a gain-ratio
+    test differently), the optima are compared, not the paths."""
+    same, starts, theirs = _lm_schedules(run, reference)
+    ours_cost = [r.cost_after for r in run.trace if r.accepted][:same]
+    rel = [
+        abs(a - b.cost_after) / max(abs(b.cost_after), 1e-300)
+        for a, b in zip(ours_cost, reference.trace, strict=False)
+    ]
+    worst = f"; chi2 after each within {max(rel):.1e} relative" if rel else ""
+    counts = f"native {len(starts)} iterations, GTSAM {len(theirs)}"
+    if same == len(starts) == len(theirs):
+        return (
+            f"{run.label}: Levenberg-Marquardt schedules agree: the same lambda at each of the "
+            f"{same} iterations{worst}"
+        )
+    return (
+        f"{run.label}: Levenberg-Marquardt schedules differ from iteration {same + 1} "
+        f"({counts}; the same lambda before{worst}): the optima are compared, not the paths"
+    )

@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from native.pose_graph.factors import Convention, Derivative, relative_pose
+from native.pose_graph.factors import Derivative, relative_pose
 from native.pose_graph.linearization import linearize, whiten
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
@@ -75,13 +75,17 @@ class PoseGraphSide:
 
 
 def native_pose_graph_side(
-    graph: PoseGraph, start: tuple[np.ndarray, np.ndarray], convention: Convention = "gtsam"
+    graph: PoseGraph,
+    start: tuple[np.ndarray, np.ndarray],
+    config: PoseGraphSolverConfig | None = None,
 ) -> PoseGraphSide:
-    """Native's own pipeline as a `PoseGraphSide` (gauge held at ``start``)."""
+    """Native's own pipeline as a `PoseGraphSide` (gauge held at ``start``): ``config``'s
+    optimizer, budget and convention (default `PoseGraphSolverConfig`), each run's method."""
+    base = PoseGraphSolverConfig() if config is None else config
+    convention = base.convention
 
     def run(method: str, initial: tuple[np.ndarray, np.ndarray]) -> PoseGraphEstimate:
-        config = PoseGraphSolverConfig(method=method, convention=convention)
-        return solve_pose_graph(graph, config, initial=initial)
+        return solve_pose_graph(graph, replace(base, method=method), initial=initial)
 
     def lin(
         poses: np.ndarray, landmarks: np.ndarray, derivative: Derivative

@@ -60,7 +60,7 @@ GTSAM_LINEAR_SOLVERS: tuple[str, ...] = (
 )
 """`slam_gtsam.LINEAR_SOLVERS`."""
 
-GAUSS_NEWTON_MAX_ITERATIONS = 50
+GAUSS_NEWTON_MAX_ITERATIONS = 100
 """`native.solvers.gauss_newton.GaussNewtonConfig.max_iterations`: its default."""
 
 PINV_MAX_COLS = 1000

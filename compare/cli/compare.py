@@ -66,6 +66,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -77,6 +78,7 @@ if TYPE_CHECKING:
     from compare.checks.pose_graph import PoseGraphComparison
     from compare.pipeline import DatasetComparison
     from native.schema.dataset import Dataset
+    from native.solvers.gauss_newton import GaussNewtonConfig
     from slam_gtsam import GtsamConfig
 
 REPO_DATA_DIR = Path(__file__).resolve().parents[2] / "data"
@@ -173,8 +175,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="pin BLAS thread pools to N threads (0: library default; default 1)",
     )
+    _add_iteration_arguments(parser)
     parser.add_argument("--verbose", "-v", action="store_true", help="print every check in full")
     add_compare_batch_arguments(parser)  # --batch SOURCE, --jobs, --scheduler, --force, --quiet
+
+
+def _add_iteration_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--lm`` and ``--max-iterations``."""
+    parser.add_argument(
+        "--lm",
+        action="store_true",
+        help="Levenberg-Marquardt on both sides, damped alike (pose graphs, bearing-range): for "
+        "graphs Gauss-Newton cannot solve from their start",
+    )
+    parser.add_argument(
+        "--max-iterations",
+        type=int,
+        default=None,
+        metavar="N",
+        help="iteration budget of both sides (pose graphs, bearing-range; default 100, GTSAM's)",
+    )
 
 
 def parse_gtsam_configs(labels: Sequence[str]) -> tuple[GtsamConfig, ...]:
@@ -356,6 +376,7 @@ def _compare(
     explicit = parse_gtsam_configs(args.gtsam_configs) if args.gtsam_configs else None
     datasets = [load(p, args.model, drop_unobserved=args.drop_unobserved) for p in files]
     fault = _course_fault(args.inject)
+    gn_config, explicit = _iterative_configs(args, datasets, explicit)
 
     comparisons: list[DatasetComparison] = []
     with pinned_blas_threads(args.blas_threads or None):
@@ -376,7 +397,9 @@ def _compare(
                     reference=args.reference,
                     prior=args.prior,
                     marginal_variables=args.marginals or None,
-                    notes=_default_notes(dataset, methods, args.reference, args.inject),
+                    notes=_default_notes(dataset, methods, args.reference, args.inject)
+                    + _lm_notes(dataset, args),
+                    gauss_newton_config=gn_config,
                 )
             except NUMERICAL_ERRORS as exc:
                 raise numerical_failure(dataset, exc, prior=args.prior) from None
@@ -403,9 +426,8 @@ def _run_pose_graphs(
 ) -> list[PoseGraphComparison]:
     """`compare.checks.pose_graph.compare_pose_graph` on every file (with ``--inject``, a
     pose-graph fault in the native side), each table printed, then the summary line."""
-    import numpy as np
-
     from compare.checks.pose_graph import compare_pose_graph
+    from compare.cli.pose_graph_solve import numerical_errors as pose_graph_numerical_errors
     from compare.cli.pose_graph_solve import numerical_failure as pose_graph_numerical_failure
     from compare.faults.pose_graph import (
         POSE_GRAPH_FAULTS,
@@ -427,9 +449,15 @@ def _run_pose_graphs(
         _progress(f"[{k}/{len(files)}] {graph.name}: comparing ...")
         try:
             comparison = compare_pose_graph(
-                graph, tol, methods or ("cholmod",), native=side, marginals=min(args.marginals, 25)
+                graph,
+                tol,
+                methods or ("cholmod",),
+                native=side,
+                marginals=min(args.marginals, 25),
+                optimizer="lm" if args.lm else "gn",
+                max_iterations=_max_iterations(args),
             )
-        except np.linalg.LinAlgError as exc:
+        except pose_graph_numerical_errors() as exc:
             raise pose_graph_numerical_failure(graph, exc) from None
         _progress(
             f"[{k}/{len(files)}] {graph.name}: "
@@ -475,6 +503,50 @@ def _batch(args: argparse.Namespace) -> int:
         marginal_variables=args.marginals or None,
     )
     return dataset_batch(args, options)
+
+
+def _max_iterations(args: argparse.Namespace) -> int:
+    """``--max-iterations`` (default 100, GTSAM's), checked."""
+    n = 100 if args.max_iterations is None else args.max_iterations
+    if n < 1:
+        raise UsageError(f"--max-iterations must be >= 1, got {n}")
+    return n
+
+
+def _iterative_configs(
+    args: argparse.Namespace, datasets: Sequence[Dataset], explicit: tuple[GtsamConfig, ...] | None
+) -> tuple[GaussNewtonConfig | None, tuple[GtsamConfig, ...] | None]:
+    """The native Gauss-Newton configuration and the GTSAM configurations of ``--lm`` /
+    ``--max-iterations`` on .npz datasets (both None, None without them): with ``--lm`` and no
+    ``--gtsam-configs``, GTSAM's ``lm`` is the reference."""
+    if not args.lm and args.max_iterations is None:
+        return None, explicit
+    if any(d.model != "bearing_range" for d in datasets):
+        raise UsageError(
+            "--lm and --max-iterations apply to the bearing-range model and pose graphs (a "
+            "linear dataset is solved in one step)"
+        )
+    from native.solvers.gauss_newton import GaussNewtonConfig
+    from slam_gtsam import GtsamConfig
+
+    n = _max_iterations(args)
+    native = GaussNewtonConfig(max_iterations=n, lm=args.lm, prior=args.prior)
+    if explicit is None:
+        explicit = (GtsamConfig(optimizer="lm" if args.lm else "gn", max_iterations=n),)
+    return native, tuple(replace(c, max_iterations=n) for c in explicit)
+
+
+def _lm_notes(dataset: Dataset, args: argparse.Namespace) -> list[str]:
+    """With ``--lm`` on a dataset: how the two sides' Levenberg-Marquardt compare."""
+    if not args.lm:
+        return []
+    return [
+        "--lm: native Levenberg-Marquardt against GTSAM's LevenbergMarquardtOptimizer, both "
+        "from lambda 1e-5 by factor 10 up to 1e5, accepting on the gain ratio; the native "
+        "lambda has a floor (1e-10) and a relative cost stopping rule that GTSAM's course "
+        "configuration does not share, so the schedules differ: the optima are compared, "
+        "not the iterations"
+    ]
 
 
 def _methods(requested: Sequence[str] | None) -> tuple[str, ...] | None:

@@ -211,12 +211,15 @@ def solve_gtsam(
 ) -> tuple[Result, list[float]]:
     """One GTSAM result and the total seconds (build, linearize, optimize) of each repeat."""
     import slam_gtsam
+    from compare.errors import NumericalFailure, about
 
     samples: list[float] = []
     result = None
     for _ in range(repeats):
         try:
             result = slam_gtsam.solve(dataset, config)
+        except slam_gtsam.IndeterminantSystem as exc:  # a valid dataset: exit 4, not 2
+            raise NumericalFailure(about(dataset.name, exc)) from None
         except slam_gtsam.GtsamError as exc:
             raise UsageError.about(dataset.name, exc) from None
         samples.append(float(result.timings["total"]))

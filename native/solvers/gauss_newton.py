@@ -21,9 +21,18 @@ Stopping rules, checked in this order (the first that holds ends the run)::
 The first three are MINPACK's / `scipy.optimize.least_squares`' ``gtol``, ``ftol`` and
 ``xtol`` tests. A step that raises the cost by more than ``cost_tolerance`` (relative) is
 never taken silently: plain Gauss-Newton records it (``accepted=False``), keeps the previous
-iterate, stops with ``converged=False`` and says so in `Result.notes`; with ``lm=True`` the
-step is rejected, lambda grows by ``damping_factor`` and the same linearization is solved
-again (lambda shrinks by the same factor after each accepted step).
+iterate, stops with ``converged=False`` and says so in `Result.notes`.
+
+Levenberg-Marquardt (``lm=True``) follows GTSAM's ``LevenbergMarquardtOptimizer`` with a
+fixed lambda factor::
+
+    gain ratio  rho = (cost - cost(x + dx)) / (||b||^2 - ||b - A dx||^2)
+    accept      rho > min_gain_ratio         lambda <- max(lambda / factor, min_damping)
+    reject      otherwise                    lambda <- lambda * factor, solve again
+    give up     lambda >= max_damping        (not converged: no step lowers the cost)
+
+so no count of rejections ends the search, only lambda's upper bound; the floor keeps
+lambda within ``damping_factor ** 15`` of that bound.
 
 Reference: CMU 16-833 "Linear and Nonlinear SLAM Solvers", section 2; Nocedal & Wright,
 *Numerical Optimization* (2nd ed.), section 10.3 (Gauss-Newton, Levenberg-Marquardt).
@@ -34,7 +43,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse
@@ -54,6 +63,8 @@ from .registry import (
     solver_spec,
 )
 
+_EPS = float(np.finfo(float).eps)
+
 LinearizeFn = Callable[..., tuple[scipy.sparse.csr_array, np.ndarray]]
 """``(dataset, x, *, prior) -> (A, b)``: as `native.course.linearization.linearize`."""
 CostFn = Callable[..., float]
@@ -64,10 +75,11 @@ CostFn = Callable[..., float]
 class GaussNewtonConfig:
     """Stopping rules and damping of `gauss_newton`; the defaults suit the course files."""
 
-    max_iterations: int = 50
-    """Most linear solves (LM's rejected tries included). The course ran a fixed 10; on
-    ``2d_nonlinear`` GN meets the cost test after 6, and the margin covers poorer starts while
-    a run that never converges still ends in well under a second there."""
+    max_iterations: int = 100
+    """Most linear solves (LM's rejected tries included); GTSAM's default ``maxIterations``.
+    The course ran a fixed 10; on ``2d_nonlinear`` GN meets the cost test after 6, and the
+    margin covers poorer starts while a run that never converges still ends in about a
+    second there."""
     cost_tolerance: float = 1e-12
     """Converged when a step changes the cost by at most this fraction of it; a larger
     increase is a cost increase. Must stay above the cost's rounding level (~1e-14 relative
@@ -89,13 +101,21 @@ class GaussNewtonConfig:
     initial_damping: float = 1e-5
     """LM's starting lambda [whitened units^2, i.e. 1/m^2 for unit-whitened metres]; GTSAM's
     ``lambdaInitial``. Negligible against the course's ``A^T A`` diagonal (>= 400), so LM
-    takes GN steps until one raises the cost."""
+    takes GN steps until one falls short of its prediction."""
     damping_factor: float = 10.0
     """Factor by which lambda grows after a rejected step and shrinks after an accepted one
-    (GTSAM's ``lambdaFactor``)."""
-    max_damping: float = 1e10
-    """LM gives up (``converged=False``) when lambda would exceed this: steps are then
-    ~1e-10 of a GN step, so no descent is left to find at this precision."""
+    (GTSAM's ``lambdaFactor`` with ``useFixedLambdaFactor``)."""
+    min_damping: float = 1e-10
+    """Floor of lambda (GTSAM's ``lambdaLowerBound``, 0 there): without it, many accepted
+    steps take lambda far below any use, and a step that then needs damping waits for as
+    many rejections. 1e-10 is ~1e-12 of the course's ``A^T A`` diagonal: floored steps are
+    Gauss-Newton's."""
+    max_damping: float = 1e5
+    """LM gives up (``converged=False``) when a rejection takes lambda to this (GTSAM's
+    ``lambdaUpperBound``): no rejection count ends the search, the bound does."""
+    min_gain_ratio: float = 1e-3
+    """LM accepts a step when the cost falls by more than this fraction of the decrease its
+    linearization predicts (GTSAM's ``minModelFidelity``)."""
     prior: PriorWeight = "unit"
     """Weight of the prior on pose 0 (`native.course.linear_system.PriorWeight`)."""
 
@@ -105,8 +125,10 @@ class GaussNewtonConfig:
         for name in ("cost_tolerance", "step_tolerance", "gradient_tolerance"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if not self.initial_damping > 0.0 or not self.max_damping >= self.initial_damping:
-            raise ValueError("need 0 < initial_damping <= max_damping")
+        if not 0.0 <= self.min_damping <= self.initial_damping < self.max_damping:
+            raise ValueError("need 0 <= min_damping <= initial_damping < max_damping")
+        if not self.initial_damping > 0.0:
+            raise ValueError(f"initial_damping must be > 0, got {self.initial_damping}")
         if not self.damping_factor > 1.0:
             raise ValueError(f"damping_factor must be > 1, got {self.damping_factor}")
 
@@ -197,6 +219,17 @@ class _Point:
         safe = np.where(col_norms > 0.0, col_norms, 1.0)
         return float(np.max(np.abs(Atb) / safe) / b_norm)
 
+    def predicted_decrease(self, dx: np.ndarray, factorizes: str, damping: float) -> float:
+        """``||b||^2 - ||b - A dx||^2``, the decrease the linearization predicts for the step
+        ``dx`` of ``(A^T A + damping I) dx = A^T b`` (from ``A``, or as ``dx^T A^T b +
+        damping ||dx||^2`` from the normal equations)."""
+        if factorizes == "A":
+            A, b = self.matrix()
+            residual = b - A @ dx
+            return float(b @ b - residual @ residual)
+        Atb = self.normal_equations()[1]
+        return float(dx @ Atb + damping * (dx @ dx))
+
     def solve(
         self, method: str, factorizes: str, damping: float | None, reuse: SymbolicCache
     ) -> LinearSolution:
@@ -211,6 +244,182 @@ class _Point:
             AtA = scipy.sparse.csc_array(AtA + damping * scipy.sparse.eye_array(AtA.shape[0]))
         seconds = time.perf_counter() - t0
         return solve_normal_equations(AtA, Atb, method, reuse=reuse, seconds=seconds)
+
+
+class _Model:
+    """The cost model of one run: linearizations (`_Point`) and trial costs at any state."""
+
+    def __init__(
+        self,
+        dataset: Dataset,
+        config: GaussNewtonConfig,
+        linearize_fn: LinearizeFn,
+        cost_fn: CostFn,
+        totals: dict[str, float],
+    ) -> None:
+        self.dataset, self.prior = dataset, config.prior
+        self.linearize_fn, self.cost_fn = linearize_fn, cost_fn
+        self.structure: SystemStructure | None = None
+        if linearize_fn is linearize and cost_fn is cost:  # the real model: its fixed structure
+            t0 = time.perf_counter()
+            self.structure = system_structure(dataset, config.prior)
+            totals["structure"] = time.perf_counter() - t0
+
+    def linearized(self, at: np.ndarray) -> _Point:
+        """The linearization at ``at``."""
+        if self.structure is None:
+            A, b = self.linearize_fn(self.dataset, at, prior=self.prior)
+            return _Point(b, A=A)
+        blocks = linearize_blocks(self.dataset, at, self.structure.weights)
+        return _Point(blocks.b, blocks=blocks, structure=self.structure)
+
+    def trial(self, at: np.ndarray) -> tuple[float, _Point | None, str | None]:
+        """Cost at a trial point (``inf`` and the reason where the model is undefined) and,
+        when it comes with it, its linearization: the next iteration's if accepted."""
+        try:
+            if self.structure is None:
+                return self.cost_fn(self.dataset, at, prior=self.prior), None, None
+            candidate = self.linearized(at)
+            return candidate.cost, candidate, None
+        except ZeroRangeError as exc:
+            return math.inf, None, str(exc)
+
+
+class _Run:
+    """The state of one `gauss_newton` run, advanced one linear solve at a time."""
+
+    def __init__(
+        self, model: _Model, method: str, config: GaussNewtonConfig, x: np.ndarray
+    ) -> None:
+        self.model, self.method, self.config = model, method, config
+        self.factorizes = solver_spec(method).factorizes
+        self.damping = config.initial_damping if config.lm else None
+        self.records: list[IterationRecord] = []
+        self.notes: list[str] = []
+        self.totals = {"structure": 0.0, "linearize": 0.0, "solve": 0.0, "factorize": 0.0}
+        self.totals["cost"] = 0.0
+        # Every step has the same sparsity pattern: order once; export only the factor kept.
+        self.symbolic = SymbolicCache(defer_factor=True, repeated=True, variable_size=2)
+        self.kept: LinearSolution | None = None  # the last accepted step's solution
+        self.n_solves = self.n_rejected = 0
+        self.x = x
+        t0 = time.perf_counter()
+        self.point = model.linearized(x)
+        self.t_linearize = time.perf_counter() - t0
+        self.totals["linearize"] += self.t_linearize
+        self.cost = self.point.cost
+
+    def run(self) -> tuple[bool, str]:
+        """Iterate until a stopping rule holds: ``(converged, reason)``."""
+        config = self.config
+        while True:
+            cosine = self.point.gradient_cosine(self.factorizes)
+            if cosine <= config.gradient_tolerance:
+                tol = config.gradient_tolerance
+                return True, f"gradient cosine {cosine:.2g} <= gradient_tolerance {tol:g}"
+            if self.n_solves >= config.max_iterations:
+                return False, (
+                    f"reached max_iterations={config.max_iterations} without meeting a "
+                    f"convergence test: try more (--max-iterations {2 * config.max_iterations})"
+                )
+            stop = self.step()
+            if stop is not None:
+                return stop
+
+    def step(self) -> tuple[bool, str] | None:
+        """One linear solve and its trial: ``(converged, reason)`` when the run ends."""
+        config, c = self.config, self.cost
+        t0 = time.perf_counter()
+        solution = self.point.solve(self.method, self.factorizes, self.damping, self.symbolic)
+        t_solve = time.perf_counter() - t0
+        self.n_solves += 1
+        dx = solution.x
+        x_trial = self.x + dx
+        predicted = None
+        if self.damping is not None:
+            predicted = self.point.predicted_decrease(dx, self.factorizes, self.damping)
+        if self.damping is None:  # no retry from this point: free it before linearizing the next
+            self.point.release()
+        t0 = time.perf_counter()
+        c_trial, next_point, undefined = self.model.trial(x_trial)
+        t_cost = time.perf_counter() - t0
+        self.totals["solve"] += t_solve
+        self.totals["cost"] += t_cost
+        self.totals["factorize"] += float(
+            solution.timings.get("analyze", 0.0) + solution.timings.get("factorize", 0.0)
+        )
+        step_norm = float(np.linalg.norm(dx))
+        timings = {"linearize": self.t_linearize, "solve": t_solve, "cost": t_cost}
+        self.t_linearize = 0.0  # charged to the first solve of this linearization only
+        record = IterationRecord(self.n_solves, c, c, step_norm, False, self.damping, timings)
+        if not self._accepts(c_trial, predicted):
+            self.records.append(record)
+            why = f"raised the cost from {c:.10g} to {c_trial:.10g}"
+            if predicted is not None and c_trial <= c * (1.0 + config.cost_tolerance):
+                why = f"lowered the cost by {c - c_trial:.3g}, {predicted:.3g} predicted"
+            return self._reject(undefined or why)
+        self.records.append(replace(record, cost_after=c_trial, accepted=True))
+        self.x, self.kept, self.cost = x_trial, solution, c_trial
+        change = abs(c - c_trial)
+        if self.damping is not None:  # GTSAM's decreaseLambda with a fixed factor, floored
+            self.damping = max(self.damping / config.damping_factor, config.min_damping)
+        if change <= config.cost_tolerance * c:
+            rel = change / c if c > 0 else 0.0
+            return (
+                True,
+                f"relative cost change {rel:.2g} <= cost_tolerance {config.cost_tolerance:g}",
+            )
+        if step_norm <= config.step_tolerance * (config.step_tolerance + np.linalg.norm(self.x)):
+            return (
+                True,
+                f"step norm {step_norm:.2g} m <= step_tolerance {config.step_tolerance:g} (rel.)",
+            )
+        if next_point is None:  # a stand-in cost: linearize the accepted point afresh
+            t0 = time.perf_counter()
+            next_point = self.model.linearized(self.x)
+            self.t_linearize = time.perf_counter() - t0
+            self.totals["linearize"] += self.t_linearize
+        self.point = next_point
+        return None
+
+    def _accepts(self, c_trial: float, predicted: float | None) -> bool:
+        """GN: the cost did not rise beyond ``cost_tolerance``. LM (GTSAM's rule): the gain
+        ratio, actual over predicted decrease, exceeds ``min_gain_ratio``; a step whose
+        predicted decrease is at rounding level is accepted unless the cost rose."""
+        c = self.cost
+        if not math.isfinite(c_trial):
+            return False
+        if predicted is not None and predicted > _EPS * c:
+            return (c - c_trial) / predicted > self.config.min_gain_ratio
+        return c_trial <= c * (1.0 + self.config.cost_tolerance)
+
+    def _reject(self, why: str) -> tuple[bool, str] | None:
+        """A rejected step: GN stops, LM raises the damping and retries until the damping
+        reaches its upper bound."""
+        if self.damping is None:
+            self.notes.append(
+                f"iteration {self.n_solves}: the Gauss-Newton step {why}; kept the previous "
+                "iterate (try Levenberg-Marquardt, --lm)"
+            )
+            return False, "stopped at a cost increase"
+        self.n_rejected += 1
+        self.damping *= self.config.damping_factor
+        if self.damping >= self.config.max_damping:
+            return False, (
+                f"damping reached its upper bound max_damping={self.config.max_damping:g}: no "
+                f"step lowers the cost as predicted (last rejected: {why}); a local minimum or "
+                "a start far from the optimum"
+            )
+        return None
+
+
+def _start(dataset: Dataset, initial: np.ndarray | None) -> np.ndarray:
+    """The starting state: a checked copy of ``initial``, else `initial_state`."""
+    if initial is None:
+        return initial_state(dataset)
+    x = np.array(initial, dtype=float).reshape(-1)  # a copy: never alias the caller's
+    dataset.layout.split(x)  # shape check
+    return x
 
 
 def gauss_newton(
@@ -258,149 +467,34 @@ def gauss_newton(
         The method's optional dependency is missing.
     """
     t_start = time.perf_counter()
-    layout = dataset.layout
-    if initial is None:
-        x = initial_state(dataset)
-    else:
-        x = np.array(initial, dtype=float).reshape(-1)  # a copy: never alias the caller's
-        layout.split(x)  # shape check
-    factorizes = solver_spec(method).factorizes
-    damping = config.initial_damping if config.lm else None
-    records: list[IterationRecord] = []
-    notes: list[str] = []
-    totals = {"structure": 0.0, "linearize": 0.0, "solve": 0.0, "factorize": 0.0, "cost": 0.0}
-    # Every step has the same sparsity pattern: order once; export only the factor kept.
-    symbolic = SymbolicCache(defer_factor=True, repeated=True, variable_size=2)
-    kept: LinearSolution | None = None  # the last accepted step's solution
-    converged, n_solves, n_rejected = False, 0, 0
-    stop = ""
-
-    structure: SystemStructure | None = None
-    if linearize_fn is linearize and cost_fn is cost:  # the real model: its fixed structure
-        t0 = time.perf_counter()
-        structure = system_structure(dataset, config.prior)
-        totals["structure"] = time.perf_counter() - t0
-
-    def linearized(at: np.ndarray) -> _Point:
-        if structure is None:
-            A, b = linearize_fn(dataset, at, prior=config.prior)
-            return _Point(b, A=A)
-        blocks = linearize_blocks(dataset, at, structure.weights)
-        return _Point(blocks.b, blocks=blocks, structure=structure)
-
-    def trial(at: np.ndarray) -> tuple[float, _Point | None, str | None]:
-        """Cost at a trial point (``inf`` and the reason where the model is undefined) and,
-        when it comes with it, its linearization: the next iteration's if accepted."""
-        try:
-            if structure is None:
-                return cost_fn(dataset, at, prior=config.prior), None, None
-            candidate = linearized(at)
-            return candidate.cost, candidate, None
-        except ZeroRangeError as exc:
-            return math.inf, None, str(exc)
-
-    t0 = time.perf_counter()
-    point = linearized(x)
-    t_linearize = time.perf_counter() - t0
-    totals["linearize"] += t_linearize
-    c = point.cost
-    while True:
-        cosine = point.gradient_cosine(factorizes)
-        if cosine <= config.gradient_tolerance:
-            converged = True
-            stop = (
-                f"gradient cosine {cosine:.2g} <= gradient_tolerance {config.gradient_tolerance:g}"
-            )
-            break
-        if n_solves >= config.max_iterations:
-            stop = (
-                f"reached max_iterations={config.max_iterations} without meeting a convergence test"
-            )
-            break
-
-        t0 = time.perf_counter()
-        solution = point.solve(method, factorizes, damping, symbolic)
-        t_solve = time.perf_counter() - t0
-        n_solves += 1
-        dx = solution.x
-        x_trial = x + dx
-        if damping is None:  # no retry from this point: free it before linearizing the next
-            point.release()
-        t0 = time.perf_counter()
-        c_trial, next_point, undefined = trial(x_trial)
-        t_cost = time.perf_counter() - t0
-        totals["solve"] += t_solve
-        totals["cost"] += t_cost
-        totals["factorize"] += float(
-            solution.timings.get("analyze", 0.0) + solution.timings.get("factorize", 0.0)
-        )
-        step_norm = float(np.linalg.norm(dx))
-        timings = {"linearize": t_linearize, "solve": t_solve, "cost": t_cost}
-        t_linearize = 0.0  # charged to the first solve of this linearization only
-
-        if not c_trial <= c * (1.0 + config.cost_tolerance):
-            records.append(IterationRecord(n_solves, c, c, step_norm, False, damping, timings))
-            why = undefined or f"raised the cost from {c:.10g} to {c_trial:.10g}"
-            if damping is None:
-                notes.append(
-                    f"iteration {n_solves}: the Gauss-Newton step {why}; kept the previous "
-                    "iterate (try Levenberg-Marquardt, --lm)"
-                )
-                stop = "stopped at a cost increase"
-                break
-            n_rejected += 1
-            damping *= config.damping_factor
-            if damping > config.max_damping:
-                stop = (
-                    f"damping would exceed max_damping={config.max_damping:g}: no step lowers "
-                    f"the cost (last rejected: {why})"
-                )
-                break
-            continue
-
-        records.append(IterationRecord(n_solves, c, c_trial, step_norm, True, damping, timings))
-        x = x_trial
-        kept = solution
-        change = abs(c - c_trial)
-        c = c_trial
-        if damping is not None:
-            damping /= config.damping_factor
-        if change <= config.cost_tolerance * records[-1].cost_before:
-            converged = True
-            rel = change / records[-1].cost_before if records[-1].cost_before > 0 else 0.0
-            stop = f"relative cost change {rel:.2g} <= cost_tolerance {config.cost_tolerance:g}"
-            break
-        if step_norm <= config.step_tolerance * (config.step_tolerance + np.linalg.norm(x)):
-            converged = True
-            stop = f"step norm {step_norm:.2g} m <= step_tolerance {config.step_tolerance:g} (rel.)"
-            break
-        if next_point is None:  # a stand-in cost: linearize the accepted point afresh
-            t0 = time.perf_counter()
-            next_point = linearized(x)
-            t_linearize = time.perf_counter() - t0
-            totals["linearize"] += t_linearize
-        point = next_point
-
-    if n_rejected:
+    x = _start(dataset, initial)
+    totals: dict[str, float] = {}
+    model = _Model(dataset, config, linearize_fn, cost_fn, totals)
+    run = _Run(model, method, config, x)
+    run.totals.update(totals)
+    converged, stop = run.run()
+    notes = run.notes
+    if run.n_rejected:
         notes.append(
-            f"Levenberg-Marquardt rejected {n_rejected} step(s) that raised the cost "
-            "and increased the damping"
+            f"Levenberg-Marquardt rejected {run.n_rejected} step(s) that did not lower the "
+            "cost as predicted and increased the damping"
         )
     notes.append(("converged: " if converged else "not converged: ") + stop)
+    kept = run.kept
     if kept is not None:  # the one factor exported (CHOLMOD's L), inside the total
         kept = kept.with_factor()
-    trajectory, landmarks = layout.split(x)
-    totals["total"] = time.perf_counter() - t_start
+    trajectory, landmarks = dataset.layout.split(run.x)
+    run.totals["total"] = time.perf_counter() - t_start
     return Result(
         run=RunId("native", method, "lm" if config.lm else "gn"),
         model=dataset.model,
         trajectory=trajectory,
         landmarks=landmarks,
-        cost=c,
-        iterations=n_solves,
+        cost=run.cost,
+        iterations=run.n_solves,
         converged=converged,
-        timings=totals,
-        trace=tuple(records),
+        timings=run.totals,
+        trace=tuple(run.records),
         factor=None if kept is None else kept.factor,
         factor_nnz=None if kept is None else kept.factor_nnz,
         notes=tuple(notes),
