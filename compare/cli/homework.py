@@ -122,6 +122,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=list(CHECK_GROUPS),
         help="check groups to run (default: all)",
     )
+    _add_run_arguments(parser)
+
+
+def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """How the student's code runs: iterations, limits, sandbox, pinv, output verbosity."""
     parser.add_argument(
         "--iterations",
         type=int,
@@ -165,7 +170,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--failures-only", action="store_true", help="print the summary and the failures only"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
-    # -- Gradescope and batch grading (compare.homework.gradescope, compare.batch) -----
+    _add_grading_arguments(parser)
+
+
+def _add_grading_arguments(parser: argparse.ArgumentParser) -> None:
+    """Gradescope and batch grading options (`compare.homework.gradescope`, `compare.batch`)."""
     parser.add_argument(
         "--gradescope", metavar="FILE", type=Path, help="write Gradescope's results.json to FILE"
     )

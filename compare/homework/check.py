@@ -121,7 +121,6 @@ def check_homework(
         cannot start.
     """
     config = HomeworkConfig() if config is None else config
-    say = config.progress or (lambda message: None)
     start = time.perf_counter()
     path = Path(folder)
     if not path.is_dir():
@@ -131,17 +130,6 @@ def check_homework(
         raise HomeworkError(
             f"{folder}: none of {', '.join(m + '.py' for m in COURSE_MODULES)} is there"
         )
-    linear_refs = [Reference.of(d) for d in datasets if d.model == "linear"]
-    nonlinear_refs = [Reference.of(d) for d in datasets if d.model == "bearing_range"]
-    figures = Figures(config.report_dir)
-    groups = set(config.groups)
-    lines: list[CheckLine] = []
-    script = ScriptGlobals()
-    built: dict[str, Built] = {}
-
-    def skip(function: str, why: str) -> None:
-        lines.append(CheckLine(function, "all checks", "skip", "", why))
-
     sandbox, sandbox_note = _sandbox(folder, config.unsandboxed)
     try:
         worker = Worker(
@@ -154,89 +142,11 @@ def check_homework(
     except WorkerError as exc:
         raise HomeworkError(f"{folder}: {exc}") from None
     try:
-        has = set(worker.files)
-        if "linear" in groups:
-            if "linear" not in has:
-                skip("linear.py", "not in the folder")
-            elif not linear_refs:
-                skip("linear.py", "no linear dataset given")
-            else:
-                say("linear.create_linear_system")
-                lines += check_linear_module(worker, linear_refs, script, built)
-                lines += check_coverage(worker, "linear", script)
-        if "solvers" in groups:
-            if "solvers" not in has:
-                skip("solvers.py", "not in the folder")
-            else:
-                say("solvers")
-                smallest = sorted(linear_refs, key=lambda r: r.dataset.n_rows)[:1]
-                lines += check_solvers(
-                    worker,
-                    smallest,
-                    config.methods,
-                    figures=figures,
-                    dataset_methods=_methods(config, smallest[0].dataset, lines)
-                    if smallest
-                    else None,
-                )
-        if "nonlinear" in groups:
-            if "nonlinear" not in has:
-                skip("nonlinear.py", "not in the folder")
-            else:
-                say("nonlinear functions at probe states")
-                probes = probe_states(config.seed)
-                lines.append(check_warp2pi(worker))
-                lines.append(check_odometry(worker, probes))
-                br_lines, z = check_bearing_range(worker, probes)
-                lines += br_lines
-                lines += check_jacobian(worker, probes, z)
-                lines += check_coverage(worker, "bearing_range", script)
-                for ref in nonlinear_refs:
-                    say(f"nonlinear.init_states, create_linear_system on {ref.dataset.name}")
-                    lines.append(check_init_states(worker, ref.dataset, script))
-                    lines += check_nonlinear_system(worker, ref, config.seed, script)
-                lines[:] = [_helper_caused(line, lines) for line in lines]
-        if "end_to_end" in groups:
-            failing = list(dict.fromkeys(ln.function for ln in lines if ln.failed))
-            linear_suspects = [f for f in failing if f.startswith(("linear.", "solvers."))]
-            nonlinear_suspects = [f for f in failing if not f.startswith("linear.")]
-            # Without a trace (the call crashed early) these lists are the fallback; with
-            # one, each line keeps only the functions it called.
-            if {"linear", "solvers"} <= has:
-                for ref in linear_refs:
-                    say(f"linear script on {ref.dataset.name}")
-                    lines += check_linear_end_to_end(
-                        worker,
-                        ref,
-                        _methods(config, ref.dataset, lines),
-                        figures,
-                        linear_suspects,
-                        script,
-                        built,
-                    )
-            elif linear_refs:
-                skip("linear.py (script)", "needs linear.py and solvers.py")
-            if {"nonlinear", "solvers"} <= has:
-                for ref in nonlinear_refs:
-                    say(f"Gauss-Newton on {ref.dataset.name}")
-                    lines += check_gauss_newton(
-                        worker,
-                        ref,
-                        _methods(config, ref.dataset, lines),
-                        config.iterations,
-                        figures,
-                        nonlinear_suspects,
-                        script,
-                    )
-            elif nonlinear_refs:
-                skip("nonlinear.py (script)", "needs nonlinear.py and solvers.py")
-        if "isolation" in groups:
-            say("dependence on arguments only")
-            isolation = check_isolation(worker, [m for m in COURSE_MODULES if m in has])
-            lines += [_explained_by(script, line) for line in isolation]
-            if "utils" in has:
-                lines.append(check_utils(worker))
-        lines += script.lines()
+        run = _Run(worker, config, datasets)
+        for group in CHECK_GROUPS:
+            if group in config.groups:
+                _GROUPS[group](run)
+        lines = run.lines + run.script.lines()
         notes = _notes(worker, present)
         notes.insert(0, sandbox_note)
         environment = {
@@ -255,6 +165,145 @@ def check_homework(
         seconds=time.perf_counter() - start,
         environment=environment,
     )
+
+
+@dataclass
+class _Run:
+    """The state one `check_homework` run shares between its check groups."""
+
+    worker: Worker
+    """The child serving the student's folder."""
+    config: HomeworkConfig
+    """How the run goes."""
+    datasets: Sequence[Dataset]
+    """Every dataset given."""
+    lines: list[CheckLine] = field(default_factory=list)
+    """The card's lines so far, in run order."""
+    script: ScriptGlobals = field(default_factory=ScriptGlobals)
+    """Script globals supplied so far (and their one failure line each)."""
+    built: dict[str, Built] = field(default_factory=dict)
+    """Linear systems the linear checks kept in the child, by dataset name."""
+
+    def __post_init__(self) -> None:
+        self.linear_refs = [Reference.of(d) for d in self.datasets if d.model == "linear"]
+        self.nonlinear_refs = [
+            Reference.of(d) for d in self.datasets if d.model == "bearing_range"
+        ]
+        self.figures = Figures(self.config.report_dir)
+        self.has = set(self.worker.files)
+
+    def say(self, message: str) -> None:
+        """Report progress (when the config asks for it)."""
+        if self.config.progress is not None:
+            self.config.progress(message)
+
+    def skip(self, function: str, why: str) -> None:
+        """A skipped line for all of ``function``'s checks."""
+        self.lines.append(CheckLine(function, "all checks", "skip", "", why))
+
+    def methods(self, d: Dataset) -> tuple[str, ...]:
+        """The methods to run on ``d`` (`_methods`)."""
+        return _methods(self.config, d, self.lines)
+
+
+def _linear_group(run: _Run) -> None:
+    if "linear" not in run.has:
+        run.skip("linear.py", "not in the folder")
+    elif not run.linear_refs:
+        run.skip("linear.py", "no linear dataset given")
+    else:
+        run.say("linear.create_linear_system")
+        run.lines += check_linear_module(run.worker, run.linear_refs, run.script, run.built)
+        run.lines += check_coverage(run.worker, "linear", run.script)
+
+
+def _solvers_group(run: _Run) -> None:
+    if "solvers" not in run.has:
+        run.skip("solvers.py", "not in the folder")
+        return
+    run.say("solvers")
+    smallest = sorted(run.linear_refs, key=lambda r: r.dataset.n_rows)[:1]
+    run.lines += check_solvers(
+        run.worker,
+        smallest,
+        run.config.methods,
+        figures=run.figures,
+        dataset_methods=run.methods(smallest[0].dataset) if smallest else None,
+    )
+
+
+def _nonlinear_group(run: _Run) -> None:
+    if "nonlinear" not in run.has:
+        run.skip("nonlinear.py", "not in the folder")
+        return
+    worker, lines = run.worker, run.lines
+    run.say("nonlinear functions at probe states")
+    probes = probe_states(run.config.seed)
+    lines.append(check_warp2pi(worker))
+    lines.append(check_odometry(worker, probes))
+    br_lines, z = check_bearing_range(worker, probes)
+    lines += br_lines
+    lines += check_jacobian(worker, probes, z)
+    lines += check_coverage(worker, "bearing_range", run.script)
+    for ref in run.nonlinear_refs:
+        run.say(f"nonlinear.init_states, create_linear_system on {ref.dataset.name}")
+        lines.append(check_init_states(worker, ref.dataset, run.script))
+        lines += check_nonlinear_system(worker, ref, run.config.seed, run.script)
+    lines[:] = [_helper_caused(line, lines) for line in lines]
+
+
+def _end_to_end_group(run: _Run) -> None:
+    failing = list(dict.fromkeys(ln.function for ln in run.lines if ln.failed))
+    linear_suspects = [f for f in failing if f.startswith(("linear.", "solvers."))]
+    nonlinear_suspects = [f for f in failing if not f.startswith("linear.")]
+    # Without a trace (the call crashed early) these lists are the fallback; with
+    # one, each line keeps only the functions it called.
+    if {"linear", "solvers"} <= run.has:
+        for ref in run.linear_refs:
+            run.say(f"linear script on {ref.dataset.name}")
+            run.lines += check_linear_end_to_end(
+                run.worker,
+                ref,
+                run.methods(ref.dataset),
+                run.figures,
+                linear_suspects,
+                run.script,
+                run.built,
+            )
+    elif run.linear_refs:
+        run.skip("linear.py (script)", "needs linear.py and solvers.py")
+    if {"nonlinear", "solvers"} <= run.has:
+        for ref in run.nonlinear_refs:
+            run.say(f"Gauss-Newton on {ref.dataset.name}")
+            run.lines += check_gauss_newton(
+                run.worker,
+                ref,
+                run.methods(ref.dataset),
+                run.config.iterations,
+                run.figures,
+                nonlinear_suspects,
+                run.script,
+            )
+    elif run.nonlinear_refs:
+        run.skip("nonlinear.py (script)", "needs nonlinear.py and solvers.py")
+
+
+def _isolation_group(run: _Run) -> None:
+    run.say("dependence on arguments only")
+    isolation = check_isolation(run.worker, [m for m in COURSE_MODULES if m in run.has])
+    run.lines += [_explained_by(run.script, line) for line in isolation]
+    if "utils" in run.has:
+        run.lines.append(check_utils(run.worker))
+
+
+_GROUPS: dict[str, Callable[[_Run], None]] = {
+    "linear": _linear_group,
+    "solvers": _solvers_group,
+    "nonlinear": _nonlinear_group,
+    "end_to_end": _end_to_end_group,
+    "isolation": _isolation_group,
+}
+"""Each check group's runner, in `CHECK_GROUPS` order."""
 
 
 def _sandbox(folder: str | Path, unsandboxed: bool) -> tuple[str, str]:

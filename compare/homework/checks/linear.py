@@ -78,101 +78,86 @@ def system_lines(
     """
     suffix = f" {point}" if point else ""
     name = dataset.name
-    not_run = CheckLine(function, f"blocks vs GTSAM{suffix}", "skip", name, "no (A, b) to check")
-    if not outcome.ok:
-        return SystemCheck(
-            (call_failure(function, f"builds (A, b){suffix}", outcome, name), not_run), False
-        )
-    value = outcome.value
-    if not (isinstance(value, tuple) and len(value) == 2):
-        return SystemCheck(
-            (
-                CheckLine(
-                    function,
-                    f"returns (A, b){suffix}",
-                    "fail",
-                    name,
-                    f"returned {outcome.types!r}, expected a pair (A, b)",
-                    category="contract",
-                ),
-                not_run,
-            ),
-            False,
-        )
-    A, b = value
+    unusable = _unusable(function, outcome, suffix, name)
+    if unusable is not None:
+        return unusable
+    A, b = outcome.value
     M, N = dataset.n_rows, dataset.n_cols
-    remarks = type_remarks(outcome.types, ("scipy.sparse", "numpy.ndarray"))
-    remarks += stand_in_remarks(outcome)
     shape_a = getattr(A, "shape", None)
     b_arr = np.asarray(b, dtype=float) if isinstance(b, np.ndarray) else None
-    problems = []
-    if not (sp.issparse(A) or isinstance(A, np.ndarray)) or shape_a is None:
-        problems.append(f"A is a {outcome.types[0]!s}, not a matrix")
-    elif tuple(shape_a) != (M, N):
-        problems.append(f"A is {shape_a[0]} x {shape_a[1]}, expected M x N = {M} x {N}")
-    if b_arr is None:
-        problems.append(f"b is a {outcome.types[1]!s}, not an array")
-    elif b_arr.size != M or (b_arr.ndim == 2 and 1 not in b_arr.shape) or b_arr.ndim > 2:
-        problems.append(f"b has shape {b_arr.shape}, expected ({M},)")
-    elif b_arr.ndim == 2:
-        remarks.append(f"b has shape {b_arr.shape}; the course's is ({M},)")
+    problems, remarks = _shape_problems(A, b_arr, outcome, M, N)
     lines: list[CheckLine] = []
-    shape_line = CheckLine(
-        function,
-        f"shape of (A, b){suffix}",
-        "fail" if problems else "pass",
-        name,
-        "; ".join(problems) if problems else f"A {M} x {N}, b ({M},), nnz(A) = {_nnz(A)}",
-        tuple(_shape_diagnosis(problems, shape_a, dataset) + remarks),
-        seconds=outcome.seconds,
-        category="contract",
-    )
     if detailed or problems:
-        lines.append(shape_line)
-    can_cut = shape_a is not None and len(shape_a) == 2 and shape_a[1] == N and b_arr is not None
-    if not can_cut:
         lines.append(
             CheckLine(
                 function,
-                f"blocks vs GTSAM{suffix}",
-                "skip",
+                f"shape of (A, b){suffix}",
+                "fail" if problems else "pass",
                 name,
-                "not checkable: the number of columns differs from N",
+                "; ".join(problems) if problems else f"A {M} x {N}, b ({M},), nnz(A) = {_nnz(A)}",
+                tuple(_shape_diagnosis(problems, shape_a, dataset) + remarks),
+                seconds=outcome.seconds,
+                category="contract",
             )
         )
+    can_cut = shape_a is not None and len(shape_a) == 2 and shape_a[1] == N and b_arr is not None
+    if not can_cut:
+        why = "not checkable: the number of columns differs from N"
+        lines.append(CheckLine(function, f"blocks vs GTSAM{suffix}", "skip", name, why))
         return SystemCheck(tuple(lines), False)
-    student = StudentRows.from_system(A, b_arr, M)
+    lines += _block_lines(
+        function,
+        dataset,
+        table,
+        StudentRows.from_system(A, b_arr, M),
+        outcome,
+        suffix=suffix,
+        problems=bool(problems),
+        detailed=detailed,
+        ref_system=ref_system,
+    )
+    return SystemCheck(tuple(lines), not problems)
+
+
+def _block_lines(
+    function: str,
+    dataset: Dataset,
+    table: FactorTable,
+    student: StudentRows,
+    outcome: CallOutcome,
+    *,
+    suffix: str,
+    problems: bool,
+    detailed: bool,
+    ref_system: tuple[object, np.ndarray] | None,
+) -> list[CheckLine]:
+    """The block comparison's lines: one per row kind (``detailed``) or one for all."""
+    name = dataset.name
+    lines: list[CheckLine] = []
     c, errors = compare_factors(student, table)
     failed = errors.failed
     prior_ok, prior_note = prior_verdict(table, c, dataset.sigma_odom)
     failed[0] = not prior_ok
-    kinds = ("prior", "odometry", "observation")
-    findings_by_kind = {}
-    for kind in kinds:
-        ks = np.flatnonzero((table.kind == kind) & failed)
-        if ks.size:
-            findings_by_kind[kind] = diagnose(
-                table,
-                student,
-                ks,
-                kind=kind,
-                sigma_odom=dataset.sigma_odom,
-                sigma_landmark=dataset.sigma_landmark,
-                n_poses=dataset.n_poses,
-                n_landmarks=dataset.n_landmarks,
-                student_cut=c,
-            )
-    order_note = []
-    if failed.any() and ref_system is not None:
-        d_gram, d_grad = whole_system(student, *ref_system)
-        if d_gram <= BLOCK_RTOL and d_grad <= BLOCK_RTOL:
-            order_note.append(
-                "the whole system's AᵀA and Aᵀb match GTSAM's: the rows are right but not "
-                "in the course's order (prior, odometry, observations in file order)"
-            )
+    findings_by_kind = _findings(dataset, table, student, c, failed)
+    order_note = _order_note(student, failed, ref_system)
     primary = {k for k, fs in findings_by_kind.items() if any(not _consequence(f) for f in fs)}
-    if detailed:
-        for kind in kinds:
+    if not detailed:
+        lines.append(
+            _summary_line(
+                function,
+                table,
+                errors,
+                failed,
+                findings_by_kind,
+                suffix,
+                name,
+                outcome,
+                problems,
+                order_note + (prior_note if not failed.any() else []),
+            )
+        )
+    else:
+        for kind in KINDS:
             mask = table.kind == kind
             if not mask.any():
                 continue
@@ -189,36 +174,136 @@ def system_lines(
                 prior_note if kind == "prior" else [],
                 order_note,
             )
-            if line.failed and kind not in primary and primary - {kind}:
-                # Rows overwritten or left empty by another kind's misplaced rows: a
-                # consequence of that kind's mistake in the same function.
-                line = replace(line, caused_by=(function,))
-            lines.append(line)
-    else:
-        n_fail = int(failed.sum())
-        worst = errors.worst if n_fail else max(errors.worst, 0.0)
-        found = [f for kind in kinds for f in findings_by_kind.get(kind, [])]
-        diag = [f.message for f in sorted(found, key=_consequence)]
-        first = first_failing(failed)
-        detail = (
-            f"{n_fail} of {table.n} blocks differ; first: {table.describe(first)}"
-            if first is not None
-            else f"{table.n} blocks (prior, {int((table.kind == 'odometry').sum())} odometry, "
-            f"{int((table.kind == 'observation').sum())} observation), worst rel. error "
-            f"{fmt(worst)}"
+            lines.append(_consequence_of_others(line, function, kind, primary))
+    return lines
+
+
+def _consequence_of_others(line: CheckLine, function: str, kind: str, primary: set[str]):
+    """Rows overwritten or left empty by another kind's misplaced rows: a consequence of
+    that kind's mistake in the same function."""
+    if line.failed and kind not in primary and primary - {kind}:
+        return replace(line, caused_by=(function,))
+    return line
+
+
+def _unusable(function: str, outcome: CallOutcome, suffix: str, name: str) -> SystemCheck | None:
+    """The lines of a call that crashed or returned no pair ``(A, b)``; None otherwise."""
+    not_run = CheckLine(function, f"blocks vs GTSAM{suffix}", "skip", name, "no (A, b) to check")
+    if not outcome.ok:
+        return SystemCheck(
+            (call_failure(function, f"builds (A, b){suffix}", outcome, name), not_run), False
         )
-        lines.append(
-            CheckLine(
-                function,
-                f"blocks vs GTSAM{suffix}",
-                "fail" if n_fail or problems else "pass",
-                name,
-                detail,
-                tuple(diag + order_note + (prior_note if not n_fail else [])),
-                seconds=outcome.seconds,
+    value = outcome.value
+    if isinstance(value, tuple) and len(value) == 2:
+        return None
+    wrong = CheckLine(
+        function,
+        f"returns (A, b){suffix}",
+        "fail",
+        name,
+        f"returned {outcome.types!r}, expected a pair (A, b)",
+        category="contract",
+    )
+    return SystemCheck((wrong, not_run), False)
+
+
+KINDS = ("prior", "odometry", "observation")
+"""The row kinds of a course system, in its row order."""
+
+
+def _shape_problems(
+    A: object, b_arr: np.ndarray | None, outcome: CallOutcome, M: int, N: int
+) -> tuple[list[str], list[str]]:
+    """``(problems, remarks)`` of a returned ``(A, b)``'s types and shapes: A sparse or
+    dense (M, N), b (M,) or (M, 1) (the course's docstrings allow both; a remark)."""
+    remarks = type_remarks(outcome.types, ("scipy.sparse", "numpy.ndarray"))
+    remarks += stand_in_remarks(outcome)
+    shape_a = getattr(A, "shape", None)
+    problems = []
+    if not (sp.issparse(A) or isinstance(A, np.ndarray)) or shape_a is None:
+        problems.append(f"A is a {outcome.types[0]!s}, not a matrix")
+    elif tuple(shape_a) != (M, N):
+        problems.append(f"A is {shape_a[0]} x {shape_a[1]}, expected M x N = {M} x {N}")
+    if b_arr is None:
+        problems.append(f"b is a {outcome.types[1]!s}, not an array")
+    elif b_arr.size != M or (b_arr.ndim == 2 and 1 not in b_arr.shape) or b_arr.ndim > 2:
+        problems.append(f"b has shape {b_arr.shape}, expected ({M},)")
+    elif b_arr.ndim == 2:
+        remarks.append(f"b has shape {b_arr.shape}; the course's is ({M},)")
+    return problems, remarks
+
+
+def _findings(
+    dataset: Dataset, table: FactorTable, student: StudentRows, cut, failed: np.ndarray
+) -> dict[str, list[Finding]]:
+    """The diagnoses of each row kind's failing blocks, by kind."""
+    out = {}
+    for kind in KINDS:
+        ks = np.flatnonzero((table.kind == kind) & failed)
+        if ks.size:
+            out[kind] = diagnose(
+                table,
+                student,
+                ks,
+                kind=kind,
+                sigma_odom=dataset.sigma_odom,
+                sigma_landmark=dataset.sigma_landmark,
+                n_poses=dataset.n_poses,
+                n_landmarks=dataset.n_landmarks,
+                student_cut=cut,
             )
-        )
-    return SystemCheck(tuple(lines), not problems)
+    return out
+
+
+def _order_note(
+    student: StudentRows, failed: np.ndarray, ref_system: tuple[object, np.ndarray] | None
+) -> list[str]:
+    """A note when failing blocks are only a different row order of GTSAM's system."""
+    if not failed.any() or ref_system is None:
+        return []
+    d_gram, d_grad = whole_system(student, *ref_system)
+    if d_gram <= BLOCK_RTOL and d_grad <= BLOCK_RTOL:
+        return [
+            "the whole system's AᵀA and Aᵀb match GTSAM's: the rows are right but not "
+            "in the course's order (prior, odometry, observations in file order)"
+        ]
+    return []
+
+
+def _summary_line(
+    function: str,
+    table: FactorTable,
+    errors,
+    failed: np.ndarray,
+    findings_by_kind: dict[str, list[Finding]],
+    suffix: str,
+    name: str,
+    outcome: CallOutcome,
+    problems: bool,
+    notes: list[str],
+) -> CheckLine:
+    """One line for all of a system's blocks (the perturbed points)."""
+    n_fail = int(failed.sum())
+    worst = errors.worst if n_fail else max(errors.worst, 0.0)
+    found = [f for kind in KINDS for f in findings_by_kind.get(kind, [])]
+    diag = [f.message for f in sorted(found, key=_consequence)]
+    first = first_failing(failed)
+    detail = (
+        f"{n_fail} of {table.n} blocks differ; first: {table.describe(first)}"
+        if first is not None
+        else f"{table.n} blocks (prior, {int((table.kind == 'odometry').sum())} odometry, "
+        f"{int((table.kind == 'observation').sum())} observation), worst rel. error "
+        f"{fmt(worst)}"
+    )
+    return CheckLine(
+        function,
+        f"blocks vs GTSAM{suffix}",
+        "fail" if n_fail or problems else "pass",
+        name,
+        detail,
+        tuple(diag + notes),
+        seconds=outcome.seconds,
+    )
 
 
 CONSEQUENCE_FINDINGS = frozenset({"overwritten", "rows left zero", "structure"})
