@@ -12,11 +12,11 @@ from native.schema.dataset import Dataset
 
 from .card import CheckLine, ReportCard
 from .checks.end_to_end import check_gauss_newton, check_linear_end_to_end
+from .checks.init_states import check_init_states
 from .checks.isolation import check_isolation, check_utils
 from .checks.linear import Built, check_coverage, check_linear_module
 from .checks.nonlinear import (
     check_bearing_range,
-    check_init_states,
     check_jacobian,
     check_nonlinear_system,
     check_odometry,
@@ -186,9 +186,7 @@ class _Run:
 
     def __post_init__(self) -> None:
         self.linear_refs = [Reference.of(d) for d in self.datasets if d.model == "linear"]
-        self.nonlinear_refs = [
-            Reference.of(d) for d in self.datasets if d.model == "bearing_range"
-        ]
+        self.nonlinear_refs = [Reference.of(d) for d in self.datasets if d.model == "bearing_range"]
         self.figures = Figures(self.config.report_dir)
         self.has = set(self.worker.files)
 

@@ -5,7 +5,7 @@ A course file is a script: under ``if __name__ == '__main__'`` it defines ``n_po
 arguments works when the script runs and fails (or silently uses the wrong numbers) when
 the function is called on its own. Two checks per function, one card line per module:
 
-* static — the names the function's code loads as globals (`worker.global_references`):
+* static — the names the function's code loads as globals (`introspect.global_references`):
   a name defined nowhere (a ``NameError`` once reached: typically a script variable) or a
   module-level value named like a script variable fails; other module-level values are
   listed as remarks;

@@ -403,13 +403,27 @@ def _factor_line(
             (),
             figs,
         )
+    ok, found, notes = _identity(letter, ordering, F, A, AtA, logdet)
+    return CheckLine(
+        function, check, "pass" if ok else "fail", name, "; ".join(checks + found), notes, figs
+    )
+
+
+def _identity(
+    letter: str, ordering: str, F: sp.csr_array, A, AtA, logdet: float
+) -> tuple[bool, list[str], tuple[str, ...]]:
+    """Whether the triangular factor ``F`` (``U`` or ``R``) factors ``AᵀA`` with SuperLU's /
+    SPQR's permutations for ``ordering`` (else by its determinant): ``(ok, what was
+    checked, notes)``."""
+    N = AtA.shape[0]
+    checks: list[str] = []
     notes: list[str] = []
     if letter == "U":
         L, Pr, Pc = _superlu_reference(AtA, ordering)
         err = _rel(Pr @ AtA @ Pc - L @ F, AtA)
         if err <= FACTOR_RTOL:
             checks.append(f"Pr AᵀA Pc = L U with SuperLU's L, Pr, Pc ({ordering}): {fmt(err)}")
-            return CheckLine(function, check, "pass", name, "; ".join(checks), (), figs)
+            return True, checks, ()
         notes.append(
             f"Pr AᵀA Pc = L U does not hold with SuperLU's L, Pr, Pc for "
             f"{ordering} ({fmt(err)}): L and the permutations were not returned, so "
@@ -423,7 +437,7 @@ def _factor_line(
         err = _rel(F.T @ F - P.T @ AtA @ P, AtA)
         if err <= FACTOR_RTOL:
             checks.append(f"RᵀR = Eᵀ AᵀA E with SPQR's E ({ordering}): {fmt(err)}")
-            return CheckLine(function, check, "pass", name, "; ".join(checks), (), figs)
+            return True, checks, ()
         notes.append(
             f"RᵀR = Eᵀ AᵀA E does not hold with SPQR's E for {ordering} "
             f"({fmt(err)}): E was not returned, so only the determinant is checkable"
@@ -438,9 +452,7 @@ def _factor_line(
             f"the factor's determinant differs from det AᵀA (relative {fmt(rel)}): "
             f"it is not a factor of AᵀA"
         )
-    return CheckLine(
-        function, check, "pass" if ok else "fail", name, "; ".join(checks), tuple(notes), figs
-    )
+    return ok, checks, tuple(notes)
 
 
 def _superlu_line(function, check, lu: SuperLUParts, AtA, name, figures, method) -> CheckLine:

@@ -142,26 +142,11 @@ def diagnose(
         return []
     left = failing.copy()
     findings: list[Finding] = []
-    n_pairs_student = student.shape[0] // 2
 
-    # -- Same rows: every measurement of this kind written into one row pair. ----------
     group = np.flatnonzero(table.kind == kind)
-    if kind != "prior" and group.size > 2:
-        empty = student_cut.empty[group]
-        if empty.sum() >= group.size - 1 and failing.size >= group.size - 1:
-            holders = _holders(table, student, group, np.arange(n_pairs_student))
-            where = f"the same rows ({_rows(holders[0][0])})" if holders else "no rows at all"
-            survivor = f"; only {table.describe(holders[0][1])} survives there" if holders else ""
-            findings.append(
-                Finding(
-                    "same rows",
-                    f"{kind} rows left zero: every {kind} is written into {where} (the row index "
-                    f"does not advance with the measurement){survivor}",
-                    int(left.size),
-                )
-            )
-            return findings
-
+    same = _same_rows(table, student, failing, kind, group, student_cut)
+    if same is not None:
+        return [same]
     search = _Search(Counter())
 
     def describe(hit: np.ndarray) -> str:
@@ -187,7 +172,48 @@ def diagnose(
     else:
         findings += _prior_findings(table, student_cut, left, explained)
 
-    # -- Rows that hold nothing, and what the others hold instead. ----------------------
+    findings += _leftovers(table, student, student_cut, left, kind, group, explained, search)
+    structure = _structure(table, student_cut, left, kind, sigma_odom, sigma_landmark)
+    return sorted(findings, key=lambda f: -f.count) + structure
+
+
+def _same_rows(
+    table: FactorTable,
+    student: StudentRows,
+    failing: np.ndarray,
+    kind: str,
+    group: np.ndarray,
+    student_cut: Cut,
+) -> Finding | None:
+    """Every measurement of this kind written into one row pair, or None."""
+    if kind == "prior" or group.size <= 2:
+        return None
+    empty = student_cut.empty[group]
+    if not (empty.sum() >= group.size - 1 and failing.size >= group.size - 1):
+        return None
+    holders = _holders(table, student, group, np.arange(student.shape[0] // 2))
+    where = f"the same rows ({_rows(holders[0][0])})" if holders else "no rows at all"
+    survivor = f"; only {table.describe(holders[0][1])} survives there" if holders else ""
+    return Finding(
+        "same rows",
+        f"{kind} rows left zero: every {kind} is written into {where} (the row index "
+        f"does not advance with the measurement){survivor}",
+        int(failing.size),
+    )
+
+
+def _leftovers(
+    table: FactorTable,
+    student: StudentRows,
+    student_cut: Cut,
+    left: np.ndarray,
+    kind: str,
+    group: np.ndarray,
+    explained: np.ndarray,
+    search: _Search,
+) -> list[Finding]:
+    """Rows that hold nothing, and what the others hold instead; the rest unrecognised."""
+    findings: list[Finding] = []
     empty = student_cut.empty[left]
     if empty.any():
         ks = left[empty]
@@ -219,8 +245,7 @@ def diagnose(
             occupied = occupied[~np.isin(occupied, [p for p, _ in held])]
         if occupied.size:
             findings.append(_unrecognised(table, student_cut, occupied, kind, search))
-    structure = _structure(table, student_cut, left, kind, sigma_odom, sigma_landmark)
-    return sorted(findings, key=lambda f: -f.count) + structure
+    return findings
 
 
 def _run(

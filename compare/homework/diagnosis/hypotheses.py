@@ -240,14 +240,32 @@ def placement_hypotheses(
         out.append(Hypothesis("row offset", shifted, ks + d, cols, gram, grad))
     if kind == "prior":
         return out, columns
-    pose, other = table.pose_id[ks], table.other_id[ks]
+    candidates = _column_candidates(
+        kind, table.pose_id[ks], table.other_id[ks], n_poses, n_landmarks
+    )
+    n_cols = 2 * (n_poses + n_landmarks)
+    for text, c in candidates:
+        valid = np.all((c >= 0) & (c < n_cols), axis=1) & np.any(c != cols, axis=1)
+
+        def wrong_column(hit: np.ndarray, text: str = text) -> str:
+            return f"wrong column: {text}; {hit.size} {kind} block(s), e.g. {describe(hit)}"
+
+        columns.append(Hypothesis("wrong column", wrong_column, ks, c, gram, grad, valid))
+    return out, columns
+
+
+def _column_candidates(
+    kind: str, pose: np.ndarray, other: np.ndarray, n_poses: int, n_landmarks: int
+) -> list[tuple[str, np.ndarray]]:
+    """(what went wrong, the 4 columns each block would then have) of the wrong-column
+    mistakes for ``kind`` blocks between ``pose`` and ``other`` (landmark or next pose)."""
     lm0 = 2 * n_poses
 
     def blocks(first: np.ndarray, second: np.ndarray) -> np.ndarray:
         return np.column_stack([first, first + 1, second, second + 1]).astype(np.int64)
 
     if kind == "observation":
-        candidates = [
+        return [
             (
                 "landmark j placed at pose j's columns (the 2·n_poses landmark offset is missing)",
                 blocks(2 * pose, 2 * other),
@@ -282,21 +300,12 @@ def placement_hypotheses(
                 blocks(2 * (pose - 1), lm0 + 2 * (other - 1)),
             ),
         ]
-    else:  # odometry t: poses (t, t+1)
-        candidates = [
-            ("odometry columns off by one pose (poses t+1, t+2)", blocks(2 * other, 2 * other + 2)),
-            ("odometry columns off by one pose (poses t-1, t)", blocks(2 * pose - 2, 2 * pose)),
-            ("odometry poses swapped (columns of t+1, then t)", blocks(2 * other, 2 * pose)),
-        ]
-    n_cols = 2 * (n_poses + n_landmarks)
-    for text, c in candidates:
-        valid = np.all((c >= 0) & (c < n_cols), axis=1) & np.any(c != cols, axis=1)
-
-        def wrong_column(hit: np.ndarray, text: str = text) -> str:
-            return f"wrong column: {text}; {hit.size} {kind} block(s), e.g. {describe(hit)}"
-
-        columns.append(Hypothesis("wrong column", wrong_column, ks, c, gram, grad, valid))
-    return out, columns
+    # odometry t: poses (t, t+1)
+    return [
+        ("odometry columns off by one pose (poses t+1, t+2)", blocks(2 * other, 2 * other + 2)),
+        ("odometry columns off by one pose (poses t-1, t)", blocks(2 * pose - 2, 2 * pose)),
+        ("odometry poses swapped (columns of t+1, then t)", blocks(2 * other, 2 * pose)),
+    ]
 
 
 def info_blocks(H: np.ndarray, C_inv: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -362,7 +371,20 @@ def sign_and_bearing_hypotheses(
         )
     if kind != "observation":
         return out
-    info = np.linalg.inv(own)
+    _observation_hypotheses(hyp, H, e, e_raw, np.linalg.inv(own), gram_r)
+    return out
+
+
+def _observation_hypotheses(
+    hyp: Callable[..., None],
+    H: np.ndarray,
+    e: np.ndarray,
+    e_raw: np.ndarray,
+    info: np.ndarray,
+    gram_r: np.ndarray,
+) -> None:
+    """The bearing-range mistakes (a Jacobian row's sign, the bearing off by π or wrapped
+    wrongly, the range wrapped), each added by ``hyp(name, text, gram, grad, valid)``."""
     for row, what in ((0, "bearing"), (1, "range")):
         S = np.eye(2)
         S[row, row] = -1.0
@@ -415,4 +437,3 @@ def sign_and_bearing_hypotheses(
         v,
         np.abs(e[:, 1]) > np.pi,
     )
-    return out

@@ -430,7 +430,7 @@ class Worker:
         self, module: str, functions: Sequence[str] = (), *, fresh: bool = False
     ) -> CallOutcome:
         """Import a student module; ``extra['functions']`` describes each named function
-        (None when absent): file, signature, globals it reads (`worker.global_references`)."""
+        (None when absent): file, signature, globals it reads (`introspect.global_references`)."""
         return self._request(
             {"op": "import", "module": module, "functions": list(functions), "fresh": fresh}
         )

@@ -28,10 +28,8 @@ and its `SIBLINGS` are visible at all)::
 from __future__ import annotations
 
 import contextlib
-import dis
 import hashlib
 import importlib
-import inspect
 import os
 import resource
 import sys
@@ -55,7 +53,7 @@ SIBLINGS: tuple[str, ...] = tuple(
 (`compare.homework.sandbox.bubblewrap.WORKER_FILES`): a module added to the folder is bound."""
 
 if __package__:
-    from . import protocol, shims, standins, trace
+    from . import introspect, protocol, shims, standins, trace
 else:  # run as a file (how the runner starts it): load the siblings without importing
     # the `compare` package, whose __init__ pulls in GTSAM and every check.
     import importlib.util
@@ -71,41 +69,12 @@ else:  # run as a file (how the runner starts it): load the siblings without imp
         return module
 
     _loaded = {name: _sibling(name) for name in SIBLINGS}
-    protocol, shims, standins, trace = (
-        _loaded[name] for name in ("protocol", "shims", "standins", "trace")
+    introspect, protocol, shims, standins, trace = (
+        _loaded[name] for name in ("introspect", "protocol", "shims", "standins", "trace")
     )
 
 COURSE_MODULES: tuple[str, ...] = ("linear", "solvers", "nonlinear", "utils")
 """The student's files, by module name."""
-
-SCRIPT_NAMES: frozenset[str] = frozenset(
-    {
-        "odoms",
-        "odom",
-        "observations",
-        "sigma_odom",
-        "sigma_landmark",
-        "sigma_observation",
-        "n_poses",
-        "n_landmarks",
-        "n_odom",
-        "n_obs",
-        "data",
-        "gt_traj",
-        "gt_landmarks",
-        "traj",
-        "landmarks",
-        "x",
-        "A",
-        "b",
-        "M",
-        "N",
-        "args",
-        "method",
-        "parser",
-    }
-)
-"""Names the course scripts define under ``if __name__ == '__main__'``."""
 
 
 class Worker:
@@ -166,9 +135,9 @@ class Worker:
                 functions[name] = None
                 continue
             functions[name] = {
-                "defined_in": _defined_in(fn, self.student_dir),
-                "signature": _signature(fn),
-                "globals": global_references(fn),
+                "defined_in": introspect.defined_in(fn, self.student_dir),
+                "signature": introspect.signature(fn),
+                "globals": introspect.global_references(fn, protocol.type_name),
             }
         return {"functions": functions}
 
@@ -411,77 +380,6 @@ def _where(exc: BaseException, student_dir: Path) -> str | None:
     if isinstance(filename, str) and filename.startswith(prefix):  # the file that does not parse
         where = f"{filename[len(prefix) :]}:{exc.lineno}"  # type: ignore[attr-defined]
     return where
-
-
-def _defined_in(fn: Any, student_dir: Path) -> str | None:
-    try:
-        filename = inspect.getsourcefile(fn) or ""
-    except TypeError:
-        return None
-    prefix = str(student_dir) + os.sep
-    return filename[len(prefix) :] if filename.startswith(prefix) else filename
-
-
-def _signature(fn: Any) -> str | None:
-    try:
-        return str(inspect.signature(fn))
-    except (TypeError, ValueError):
-        return None
-
-
-def _global_names(code: types.CodeType) -> list[str]:
-    names = []
-    for ins in dis.get_instructions(code):
-        if ins.opname in ("LOAD_GLOBAL", "LOAD_NAME"):
-            names.append(str(ins.argval))
-    for const in code.co_consts:
-        if isinstance(const, types.CodeType):
-            names.extend(_global_names(const))
-    return names
-
-
-def global_references(fn: Any) -> dict[str, Any]:
-    """What a function reads from outside its arguments.
-
-    Returns ``{"data": [{"name", "type", "summary", "script_name"}], "unbound": [...]}``:
-    module-level values that are not modules, functions or classes, and names that exist
-    neither in the module nor in builtins (a ``NameError`` once reached; typically variables
-    that only the file's ``__main__`` block defines).
-    """
-    code = getattr(fn, "__code__", None)
-    if code is None:
-        return {"data": [], "unbound": []}
-    module_globals = getattr(fn, "__globals__", {})
-    builtins_ns = module_globals.get("__builtins__", {})
-    if isinstance(builtins_ns, types.ModuleType):
-        builtins_ns = vars(builtins_ns)
-    data, unbound = [], []
-    for name in dict.fromkeys(_global_names(code)):
-        if name in module_globals:
-            value = module_globals[name]
-            if isinstance(value, (types.ModuleType, type)) or callable(value):
-                continue
-            data.append(
-                {
-                    "name": name,
-                    "type": protocol.type_name(value),
-                    "summary": _summary(value),
-                    "script_name": name in SCRIPT_NAMES,
-                }
-            )
-        elif name not in builtins_ns:
-            unbound.append({"name": name, "script_name": name in SCRIPT_NAMES})
-    return {"data": data, "unbound": unbound}
-
-
-def _summary(value: Any) -> str:
-    if isinstance(value, np.ndarray):
-        return f"array {value.shape}"
-    if isinstance(value, (int, float, bool, str)):
-        return repr(value)[:40]
-    if isinstance(value, (list, tuple, dict, set)):
-        return f"{type(value).__name__} of {len(value)}"
-    return protocol.type_name(value)
 
 
 def _supply(namespace: dict[str, Any], values: dict[str, Any]) -> Any:
