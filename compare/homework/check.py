@@ -11,7 +11,6 @@ from typing import Literal, get_args
 from native.schema.dataset import Dataset
 
 from .card import CheckLine, ReportCard
-from .checks.end_to_end import check_gauss_newton, check_linear_end_to_end
 from .checks.init_states import check_init_states
 from .checks.isolation import check_isolation, check_utils
 from .checks.linear import Built, check_coverage, check_linear_module
@@ -24,6 +23,7 @@ from .checks.nonlinear import (
     probe_states,
 )
 from .checks.script_globals import ScriptGlobals
+from .checks.scripts import ScriptContext, check_script
 from .checks.solvers import METHODS, check_solvers
 from .figures import Figures
 from .reference import Reference
@@ -252,38 +252,29 @@ def _nonlinear_group(run: _Run) -> None:
 
 def _end_to_end_group(run: _Run) -> None:
     failing = list(dict.fromkeys(ln.function for ln in run.lines if ln.failed))
-    linear_suspects = [f for f in failing if f.startswith(("linear.", "solvers."))]
-    nonlinear_suspects = [f for f in failing if not f.startswith("linear.")]
-    # Without a trace (the call crashed early) these lists are the fallback; with
+    suspects = {
+        "linear": [f for f in failing if f.startswith(("linear.", "solvers."))],
+        "nonlinear": [f for f in failing if not f.startswith("linear.")],
+    }
+    # Without a trace (the script crashed early) these lists are the fallback; with
     # one, each line keeps only the functions it called.
-    if {"linear", "solvers"} <= run.has:
-        for ref in run.linear_refs:
-            run.say(f"linear script on {ref.dataset.name}")
-            run.lines += check_linear_end_to_end(
-                run.worker,
-                ref,
-                run.methods(ref.dataset),
-                run.figures,
-                linear_suspects,
-                run.script,
-                run.built,
-            )
-    elif run.linear_refs:
-        run.skip("linear.py (script)", "needs linear.py and solvers.py")
-    if {"nonlinear", "solvers"} <= run.has:
-        for ref in run.nonlinear_refs:
-            run.say(f"Gauss-Newton on {ref.dataset.name}")
-            run.lines += check_gauss_newton(
-                run.worker,
-                ref,
+    refs = {"linear": run.linear_refs, "nonlinear": run.nonlinear_refs}
+    for module in ("linear", "nonlinear"):
+        if not {module, "solvers"} <= run.has:
+            if refs[module]:
+                run.skip(f"{module}.py (script)", f"needs {module}.py and solvers.py")
+            continue
+        for ref in refs[module]:
+            run.say(f"{module}.py as a script on {ref.dataset.name}")
+            context = ScriptContext(
                 run.methods(ref.dataset),
                 run.config.iterations,
                 run.figures,
-                nonlinear_suspects,
+                suspects[module],
                 run.script,
+                run.built,
             )
-    elif run.nonlinear_refs:
-        run.skip("nonlinear.py (script)", "needs nonlinear.py and solvers.py")
+            run.lines += check_script(run.worker, ref, module, context)
 
 
 def _isolation_group(run: _Run) -> None:

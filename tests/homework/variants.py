@@ -325,11 +325,38 @@ VARIANTS: dict[str, Variant] = {
             ),
         ),
         ("solvers", "end_to_end"),
-        (
-            ("solvers.solve_qr", "returns x as an (N,)", "sparseqr.rz returns z as (N, 1)"),
-            ("nonlinear.py (script)", "Gauss-Newton", "x = x + dx turns x of shape"),
-        ),
+        (("nonlinear.py (script)", "--method qr", "x = x + dx turns x of shape"),),
         ("qr",),
+    ),
+    "lu_colamd_natural": Variant(
+        (
+            (
+                "solvers.py",
+                'splu(csc_matrix(A.T @ A), permc_spec="COLAMD")',
+                'splu(csc_matrix(A.T @ A), permc_spec="NATURAL")',
+            ),
+        ),
+        ("solvers",),
+        (("solvers.solve_lu_colamd", "returned factor", "factorizes with NATURAL, not COLAMD"),),
+        ("lu_colamd",),
+    ),
+    "lu_orders": Variant(
+        (
+            (
+                "solvers.py",
+                'splu(csc_matrix(A.T @ A), permc_spec="NATURAL")',
+                "splu(csc_matrix(A.T @ A))",
+            ),
+        ),
+        ("solvers",),
+        (("solvers.solve_lu", "returned factor", "factorizes with COLAMD, not NATURAL"),),
+        ("lu",),
+    ),
+    "qr_colamd_natural": Variant(
+        (("solvers.py", 'rz(A, b, permc_spec="COLAMD")', 'rz(A, b, permc_spec="NATURAL")'),),
+        ("solvers",),
+        (("solvers.solve_qr_colamd", "returned factor", "factorizes with NATURAL, not COLAMD"),),
+        ("qr_colamd",),
     ),
     "range_wrapped": Variant(
         (("nonlinear.py", "residual[0] = warp2pi(residual[0])", "residual = warp2pi(residual)"),),
@@ -496,3 +523,191 @@ EQUIVALENTS: dict[str, Variant] = {
 }
 """Different from ``correct/`` but equivalent (`compare.homework.diagnosis.equivalence`): every line
 must pass; ``expect`` lists (function, check words, remark words) that must be said."""
+
+
+@dataclass(frozen=True)
+class RuleVariant:
+    """A variant for one rule of docs/homework-rules.md: its verdict and what is said."""
+
+    rule: str
+    """The rule it exercises (``R1`` ... ``R5``)."""
+    variant: Variant
+    """The edits, groups and methods (``expect`` unused)."""
+    passes: bool
+    """The card's verdict."""
+    said: tuple[tuple[str, str, str], ...]
+    """(function, words of the check, words of the detail or a diagnosis) of lines that must
+    exist, whatever their verdict; a failing variant's lines must be failures."""
+    memory_limit: float | None = None
+    """``--memory-limit`` in GiB (None: the default)."""
+    timeout: float | None = None
+    """``--timeout`` in seconds (None: the default)."""
+
+
+_QR_Z = "x = spsolve_triangular(csr_matrix(R), np.asarray(z).reshape(-1), lower=False)"
+_NONLINEAR_MAIN_PLOT = "        traj, landmarks = devectorize_state(x, n_poses)  # noqa: F405\n"
+
+RULE_VARIANTS: dict[str, RuleVariant] = {
+    "column_solve_flattening_loop": RuleVariant(
+        "R2",
+        Variant(
+            (
+                ("solvers.py", _QR_Z, "x = spsolve_triangular(csr_matrix(R), z, lower=False)"),
+                ("nonlinear.py", "x = x + dx\n", "x = x.flatten() + dx.flatten()\n"),
+            ),
+            ("solvers", "end_to_end"),
+            methods=("qr",),
+        ),
+        True,
+        (
+            ("solvers.solve_qr", "returns x as N floats", "sparseqr.rz returns z as (N, 1)"),
+            ("nonlinear.py (script)", "--method qr", "own loop copes with it"),
+        ),
+    ),
+    "column_solve_starter_loop": RuleVariant(
+        "R2",
+        Variant(
+            (("solvers.py", _QR_Z, "x = spsolve_triangular(csr_matrix(R), z, lower=False)"),),
+            ("end_to_end",),
+            methods=("qr",),
+        ),
+        False,
+        (("nonlinear.py (script)", "--method qr", "does not flatten it: x = x + dx turns x"),),
+    ),
+    "lu_colamd_natural": RuleVariant(
+        "R3",
+        VARIANTS["lu_colamd_natural"],
+        False,
+        (("solvers.solve_lu_colamd", "returned factor", "U has"),),
+    ),
+    "extra_solver_raises": RuleVariant(
+        "R4",
+        Variant(
+            (
+                (
+                    "solvers.py",
+                    "def solve(A, b, method=",
+                    "def solve_mine(A, b):\n    raise NotImplementedError('my own solver')\n\n\n"
+                    "def solve(A, b, method=",
+                ),
+                (
+                    "solvers.py",
+                    '        "qr_colamd": solve_qr_colamd,\n',
+                    '        "qr_colamd": solve_qr_colamd,\n        "mine": solve_mine,\n',
+                ),
+                (
+                    "nonlinear.py",
+                    'choices=["default", "pinv", "qr", "lu", "qr_colamd", "lu_colamd"]',
+                    'choices=["default", "pinv", "qr", "lu", "qr_colamd", "lu_colamd", "mine"]',
+                ),
+            ),
+            ("end_to_end", "isolation"),
+        ),
+        True,
+        (
+            ("solvers.py", "depends only on its arguments", "also defines solve_mine: not part"),
+            ("nonlinear.py (script)", "--method default", "also offers 'mine': not part"),
+        ),
+    ),
+    "input_in_main": RuleVariant(
+        "R1",
+        Variant(
+            (
+                (
+                    "nonlinear.py",
+                    _NONLINEAR_MAIN_PLOT,
+                    "        input('press enter to plot')\n" + _NONLINEAR_MAIN_PLOT,
+                ),
+            ),
+            ("end_to_end",),
+        ),
+        True,
+        (("nonlinear.py (script)", "--method default", "input() was answered"),),
+    ),
+    "hard_coded_path": RuleVariant(
+        "R1",
+        Variant(
+            (
+                (
+                    "nonlinear.py",
+                    '    parser.add_argument("data", default="../data/2d_nonlinear.npz")\n',
+                    "",
+                ),
+                ("nonlinear.py", "np.load(args.data)", 'np.load("../data/2d_nonlinear.npz")'),
+            ),
+            ("end_to_end",),
+        ),
+        True,
+        (
+            (
+                "nonlinear.py (script)",
+                "--method default",
+                "the hard-coded data path '../data/2d_nonlinear.npz' was read",
+            ),
+        ),
+    ),
+    "data_option": RuleVariant(
+        "R1",
+        Variant(
+            (
+                (
+                    "linear.py",
+                    'parser.add_argument("data", default="../data/2d_linear.npz")',
+                    'parser.add_argument("--path", default="../data/2d_linear.npz")',
+                ),
+                ("linear.py", "np.load(args.data)", "np.load(args.path)"),
+            ),
+            ("end_to_end",),
+        ),
+        True,
+        (("linear.py (script)", "--method default", "shape"),),
+    ),
+    "densifying_qr_colamd": RuleVariant(
+        "R5",
+        Variant(
+            (
+                (
+                    "solvers.py",
+                    "def solve_qr_colamd(A, b):\n",
+                    "def solve_qr_colamd(A, b):\n    np.linalg.cond((A @ A.T).toarray())\n",
+                ),
+            ),
+            ("solvers",),
+            methods=("qr_colamd",),
+        ),
+        False,
+        (
+            (
+                "solvers.solve",
+                "solve(A, b, 'qr_colamd')",
+                "over the memory limit (--memory-limit) at solvers.py:42 in solve_qr_colamd: "
+                "`np.linalg.cond((A @ A.T).toarray())` densifies a sparse matrix",
+            ),
+        ),
+        memory_limit=0.6,
+    ),
+    "spinning_pinv": RuleVariant(
+        "R5",
+        Variant(
+            (
+                (
+                    "solvers.py",
+                    "def solve_pinv(A, b):\n",
+                    "def solve_pinv(A, b):\n    while A is not None:\n        pass\n",
+                ),
+            ),
+            ("solvers",),
+            methods=("pinv", "default"),
+        ),
+        False,
+        (
+            (
+                "solvers.solve_pinv",
+                "small general systems",
+                "over the time limit (--timeout) at solvers.py:1",
+            ),
+        ),
+        timeout=3.0,
+    ),
+}
+"""One generated variant per rule of docs/homework-rules.md (the issue's list), by name."""

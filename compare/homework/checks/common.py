@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 
 import numpy as np
@@ -32,7 +33,10 @@ def call_failure(
     item = f" (probe {outcome.item})" if outcome.item is not None else ""
     lead = f"{what}: " if what else ""
     diagnosis: list[str] = []
-    if outcome.timed_out:
+    stopped = stopped_line(outcome)
+    if stopped:
+        diagnosis.append(stopped)
+    elif outcome.timed_out:
         diagnosis.append("the call did not return within the time limit (--timeout)")
     if outcome.error and "NameError" in outcome.error:
         diagnosis.append(
@@ -51,6 +55,30 @@ def call_failure(
         category="crash",
         caused_by=_culprit(function, outcome.where),
     )
+
+
+DENSIFY = re.compile(r"\.(toarray|todense)\(|\.A\b|np\.(asarray|array)\([^)]*\bA\b")
+"""A source line that turns a sparse matrix into a dense array."""
+
+
+def stopped_line(outcome: CallOutcome) -> str | None:
+    """For a call stopped by the time or memory limit at a known line (R5 of
+    docs/homework-rules.md): ``over the memory limit at solvers.py:64 in solve_qr_colamd:
+    `np.linalg.cond(A.toarray())` densifies a sparse matrix``; None otherwise."""
+    error = outcome.error or ""
+    memory = "memory limit" in error or "MemoryError" in error
+    if not (outcome.timed_out or memory) or not outcome.where:
+        return None
+    limit = (
+        "the time limit (--timeout)" if outcome.timed_out else "the memory limit (--memory-limit)"
+    )
+    source = outcome.extra.get("source")
+    text = f"over {limit} at {outcome.where}"
+    if source:
+        text += f": `{source}`"
+        if DENSIFY.search(source):
+            text += " densifies a sparse matrix (an M x N dense array: keep it sparse)"
+    return text
 
 
 def _culprit(function: str, where: str | None) -> tuple[str, ...]:

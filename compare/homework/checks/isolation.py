@@ -46,6 +46,20 @@ API: dict[str, tuple[str, ...]] = {
 }
 """The course API, by module."""
 
+COURSE_HELPERS: dict[str, tuple[str, ...]] = {"utils": ("plot_traj_and_landmarks",)}
+"""Functions the course's files define besides `API` (not checked, not remarked on)."""
+
+
+def extra_functions(module: str, defined: Sequence[str]) -> list[str]:
+    """A remark naming the functions ``module``.py defines beyond the course's (R4 of
+    docs/homework-rules.md: listed, never checked, never failed); empty when none."""
+    known = set(API[module]) | set(COURSE_HELPERS.get(module, ()))
+    extra = [name for name in defined if name not in known]
+    if not extra:
+        return []
+    return [f"also defines {', '.join(extra)}: not part of the course API, not checked"]
+
+
 SAME_ATOL = 1e-12
 """Two calls with the same input must agree to rounding (they should agree exactly)."""
 
@@ -166,7 +180,7 @@ def check_isolation(worker: Worker, modules: Sequence[str]) -> list[CheckLine]:
             continue
         functions = info.extra.get("functions", {})
         problems: list[str] = []
-        remarks: list[str] = []
+        remarks: list[str] = extra_functions(module, info.extra.get("defined", ()))
         missing = [n for n in names if not functions.get(n)]
         if missing:
             problems.append(f"not defined: {', '.join(missing)}")

@@ -152,46 +152,53 @@ def check_solvers(
     return lines
 
 
-def x_contract(x: Any, type_name: Any, n: int, shim_calls: Sequence[str] = ()) -> list[str]:
-    """Problems of a returned ``x`` against the course's contract: an ``ndarray`` of shape
-    ``(N,)`` and a real floating dtype (the loop ``x = x + dx`` needs exactly that), each
-    with its cause; empty when it holds."""
+def x_contract(
+    x: Any, type_name: Any, n: int, shim_calls: Sequence[str] = ()
+) -> tuple[list[str], list[str]]:
+    """``(problems, remarks)`` of a returned ``x`` against the course's contract
+    (docs/homework-rules.md, R2): a numpy array of N real floats, shape ``(N,)`` or
+    ``(N, 1)`` (the course's ``solvers.py`` documents "x (N, 1) state vector"). An
+    ``(N, 1)`` or ``np.matrix`` x is a remark: whether the student's own loop copes is
+    judged by running it (`compare.homework.checks.scripts`)."""
     tname = type_name if isinstance(type_name, str) else "?"
     if not isinstance(x, np.ndarray):
-        return [f"x is a {tname}, not a numpy array"]
-    problems = []
-    if "matrix" in tname:
-        problems.append(
-            f"x is a {tname} {x.shape}: np.matrix arithmetic (A.T @ b of a sparse matrix and "
-            "a matrix) keeps two dimensions; return np.asarray(x).ravel()"
+        return [f"x is a {tname}, not a numpy array"], []
+    problems: list[str] = []
+    remarks: list[str] = []
+    if x.shape not in ((n,), (n, 1)):
+        problems.append(f"x has shape {x.shape}, expected ({n},) or ({n}, 1)")
+    elif x.shape == (n, 1):
+        why = (
+            "sparseqr.rz returns z as (N, 1) and spsolve_triangular keeps that shape"
+            if shim_calls
+            else "allowed by the course's solvers.py"
         )
-    elif x.shape != (n,):
-        cause = ""
-        if x.shape == (n, 1):
-            why = (
-                "sparseqr.rz returns z as (N, 1) and spsolve_triangular keeps that shape "
-                "(flatten z with z.ravel())"
-                if shim_calls
-                else "flatten it (x.ravel())"
-            )
-            cause = f": {why}; the course loop x = x + dx then broadcasts (N,) + (N, 1) to (N, N)"
-        problems.append(f"x has shape {x.shape}, expected ({n},){cause}")
+        remarks.append(
+            f"x has shape ({n}, 1) ({why}); the course's starter loop x = x + dx would "
+            f"broadcast it to ({n}, {n}): the scripts' own loops are judged by running them"
+        )
+    if "matrix" in tname:
+        remarks.append(
+            f"x is a {tname} {x.shape}: np.matrix arithmetic keeps two dimensions "
+            "(np.asarray(x).ravel() gives the course's (N,))"
+        )
     if x.dtype.kind != "f":
         problems.append(f"x has dtype {x.dtype}, expected a real float dtype")
-    return problems
+    return problems, remarks
 
 
 def x_contract_line(method: str, x: Any, outcome, n: int, dataset: str) -> CheckLine:
     """The card line of `x_contract` for ``solve(A, b, method)``."""
     tname = outcome.types[0] if isinstance(outcome.types, tuple) else outcome.types
-    problems = x_contract(x, tname, n, outcome.shim_calls)
+    problems, remarks = x_contract(x, tname, n, outcome.shim_calls)
+    shape = getattr(x, "shape", "?")
     return CheckLine(
         f"solvers.solve_{method}",
-        "returns x as an (N,) float array",
+        "returns x as N floats, (N,) or (N, 1)",
         "fail" if problems else "pass",
         dataset,
-        problems[0].split(";")[0] if problems else f"x ({n},) {getattr(x, 'dtype', '?')}",
-        tuple(problems),
+        problems[0] if problems else f"x {shape} {getattr(x, 'dtype', '?')}",
+        tuple(problems + remarks),
         category="contract",
     )
 
@@ -403,10 +410,51 @@ def _factor_line(
             (),
             figs,
         )
+    wrong = _wrong_ordering(function, letter, ordering, F, A, AtA)
+    if wrong is not None:
+        detail, why = wrong
+        return CheckLine(function, check, "fail", name, detail, (why,), figs, category="contract")
     ok, found, notes = _identity(letter, ordering, F, A, AtA, logdet)
     return CheckLine(
         function, check, "pass" if ok else "fail", name, "; ".join(checks + found), notes, figs
     )
+
+
+FILL_RATIO = 2.0
+"""How much more fill one ordering's factor must have than the other's before the fill
+alone tells which ordering a factor was made with (where neither identity holds)."""
+
+ORDERING_FIX: dict[str, str] = {
+    "COLAMD": "the bonus question's point is the fill-reducing ordering: pass "
+    "permc_spec='COLAMD' (or apply a COLAMD permutation yourself)",
+    "NATURAL": "the plain method must not reorder the columns (splu and the course's rz "
+    "order with COLAMD unless told otherwise): pass permc_spec='NATURAL'",
+}
+"""What to do about a factor made with the wrong ordering, by the ordering expected."""
+
+
+def _wrong_ordering(
+    function: str, letter: str, ordering: str, F: sp.csr_array, A, AtA
+) -> tuple[str, str] | None:
+    """``(detail, diagnosis)`` when the factor ``F`` was made with the other ordering than
+    ``ordering`` (docs/homework-rules.md, R3): its identity holds with the other ordering's
+    permutations, or (neither holding) its fill is that ordering's; None otherwise."""
+    if _identity_error(letter, ordering, F, A, AtA) <= FACTOR_RTOL:
+        return None
+    other = "NATURAL" if ordering == "COLAMD" else "COLAMD"
+    fill = {o: _reference_fill(letter, o, A, AtA) for o in (ordering, other)}
+    by_identity = _identity_error(letter, other, F, A, AtA) <= FACTOR_RTOL
+    apart = max(fill.values()) >= FILL_RATIO * min(fill.values())
+    nearer_other = abs(np.log(F.nnz / fill[other])) < abs(np.log(F.nnz / fill[ordering]))
+    if not (by_identity or (apart and nearer_other)):
+        return None
+    solver = function.removeprefix("solvers.")
+    how = "factorizes with" if by_identity else "has the fill of"
+    detail = (
+        f"{solver} {how} {other}, not {ordering}: {letter} has {F.nnz} non-zeros, "
+        f"{ordering}'s has {fill[ordering]}"
+    )
+    return detail, ORDERING_FIX[ordering]
 
 
 def _identity(
@@ -415,12 +463,10 @@ def _identity(
     """Whether the triangular factor ``F`` (``U`` or ``R``) factors ``AᵀA`` with SuperLU's /
     SPQR's permutations for ``ordering`` (else by its determinant): ``(ok, what was
     checked, notes)``."""
-    N = AtA.shape[0]
     checks: list[str] = []
     notes: list[str] = []
+    err = _identity_error(letter, ordering, F, A, AtA)
     if letter == "U":
-        L, Pr, Pc = _superlu_reference(AtA, ordering)
-        err = _rel(Pr @ AtA @ Pc - L @ F, AtA)
         if err <= FACTOR_RTOL:
             checks.append(f"Pr AᵀA Pc = L U with SuperLU's L, Pr, Pc ({ordering}): {fmt(err)}")
             return True, checks, ()
@@ -432,9 +478,6 @@ def _identity(
         diag = np.abs(F.diagonal())
         value = float(np.sum(np.log(diag))) if np.all(diag > 0) else -np.inf
     else:
-        E = _spqr_permutation(A, ordering)
-        P = sp.csr_array((np.ones(N), (E, np.arange(N))), shape=(N, N))
-        err = _rel(F.T @ F - P.T @ AtA @ P, AtA)
         if err <= FACTOR_RTOL:
             checks.append(f"RᵀR = Eᵀ AᵀA E with SPQR's E ({ordering}): {fmt(err)}")
             return True, checks, ()
@@ -455,6 +498,29 @@ def _identity(
     return ok, checks, tuple(notes)
 
 
+def _identity_error(letter: str, ordering: str, F: sp.csr_array, A, AtA) -> float:
+    """Relative error of ``Pr AᵀA Pc = L U`` (SuperLU's L, Pr, Pc) or ``RᵀR = Eᵀ AᵀA E``
+    (SPQR's E) for the factor ``F`` under ``ordering``."""
+    if letter == "U":
+        L, Pr, Pc = _superlu_reference(AtA, ordering)
+        return _rel(Pr @ AtA @ Pc - L @ F, AtA)
+    N = AtA.shape[0]
+    E = _spqr_permutation(A, ordering)
+    P = sp.csr_array((np.ones(N), (E, np.arange(N))), shape=(N, N))
+    return _rel(F.T @ F - P.T @ AtA @ P, AtA)
+
+
+def _reference_fill(letter: str, ordering: str, A, AtA) -> int:
+    """Non-zeros of SuperLU's ``U`` of ``AᵀA`` / SPQR's ``R`` of ``A`` under ``ordering``."""
+    if letter == "U":
+        return int(spla.splu(sp.csc_matrix(AtA), permc_spec=ordering).U.nnz)
+    import sparseqr
+
+    code = getattr(sparseqr.lib, f"SPQR_ORDERING_{ordering}")
+    _, R, _, _ = sparseqr.rz(sp.coo_matrix(A), np.zeros(A.shape[0]), ordering=code)
+    return int(R.nnz)
+
+
 def _superlu_line(function, check, lu: SuperLUParts, AtA, name, figures, method) -> CheckLine:
     L, U = sp.csr_array(lu.L), sp.csr_array(lu.U)
     N = AtA.shape[0]
@@ -463,12 +529,29 @@ def _superlu_line(function, check, lu: SuperLUParts, AtA, name, figures, method)
     err = _rel(Pr @ AtA @ Pc - L @ U, AtA)
     figs = _spy(figures, U, f"{name}-{method}-U", f"{method}: U")
     ok = err <= FACTOR_RTOL
+    detail = f"returns the SuperLU object: Pr AᵀA Pc = L U to {fmt(err)}; nnz(U) {U.nnz}"
+    ordering = FACTOR_KIND[method][1]  # type: ignore[index]
+    natural = bool(np.all(np.asarray(lu.perm_c) == np.arange(N)))
+    if ok and natural != (ordering == "NATURAL"):
+        used = "NATURAL" if natural else "a column permutation"
+        fill = _reference_fill("U", ordering, None, AtA)
+        return CheckLine(
+            function,
+            check,
+            "fail",
+            name,
+            f"{function.removeprefix('solvers.')} factorizes with {used}, not {ordering}: "
+            f"U has {U.nnz} non-zeros, {ordering}'s has {fill}",
+            (ORDERING_FIX[ordering],),
+            figs,
+            category="contract",
+        )
     return CheckLine(
         function,
         check,
         "pass" if ok else "fail",
         name,
-        f"returns the SuperLU object: Pr AᵀA Pc = L U to {fmt(err)}; nnz(U) {U.nnz}",
+        detail,
         () if ok else ("the SuperLU object does not factor AᵀA",),
         figs,
     )

@@ -28,7 +28,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +37,7 @@ import numpy as np
 from native.schema.npz_reader import NpzError, ReadLimits, read_npz
 
 from . import bubblewrap as sandbox
+from . import where
 from .child import protocol
 
 DEFAULT_TIMEOUT = 120.0
@@ -298,13 +299,19 @@ class Worker:
             proc.stdin.flush()
             line = self._read_line(proc, limit)
         except TimeoutError:
+            where = self._stopped_at(proc)
             self._kill(proc)
             self._stop()
-            return CallOutcome(False, error=f"timed out after {limit:g} s", timed_out=True)
+            return self._sourced(
+                CallOutcome(
+                    False, error=f"timed out after {limit:g} s", where=where, timed_out=True
+                )
+            )
         except _OverMemory as exc:
+            where = self._stopped_at(proc)
             self._kill(proc)
             self._stop()
-            return CallOutcome(False, error=str(exc), crashed=True)
+            return self._sourced(CallOutcome(False, error=str(exc), where=where, crashed=True))
         except protocol.ProtocolError as exc:
             self._kill(proc)
             self._stop()
@@ -320,7 +327,7 @@ class Worker:
             reply = protocol.loads(line)
             protocol.check_tree(reply)
             self.supplied.update(_text_dict(reply.pop("supplied", {})))
-            return self._outcome(reply)
+            return self._sourced(self._outcome(reply))
         except (protocol.ProtocolError, NpzError, KeyError, TypeError, ValueError) as exc:
             # The student's code can write to the protocol pipe: after a reply that is not
             # the worker's, nothing later on the stream can be trusted either.
@@ -329,6 +336,19 @@ class Worker:
             return CallOutcome(
                 False, error=f"unusable reply from the worker: {_short(exc)}", crashed=True
             )
+
+    def _stopped_at(self, proc: subprocess.Popen[bytes]) -> str | None:
+        """Where the student's code is right now (`where.stopped_at`)."""
+        pid = where.worker_pid(proc, self.sandboxed)
+        prefixes = (str(sandbox.STUDENT), str(self.folder))
+        return None if pid is None else where.stopped_at(pid, self._tmp, prefixes)
+
+    def _sourced(self, outcome: CallOutcome) -> CallOutcome:
+        """``outcome`` with the student's source line at ``where`` in ``extra['source']``."""
+        source = where.source_line(self.folder, outcome.where)
+        if source is None:
+            return outcome
+        return replace(outcome, extra={**outcome.extra, "source": _short(source)})
 
     def _death(self, code: int) -> str:
         if code < 0:
@@ -500,6 +520,30 @@ class Worker:
             "supply": {k: _spec(v, inputs, f"g_{k}") for k, v in (supply or {}).items()},
         }
         return self._request(msg, arrays=inputs, timeout=timeout)
+
+    def script(
+        self,
+        module: str,
+        data: Mapping[str, np.ndarray],
+        n_poses: int,
+        n_landmarks: int,
+        method: str | None,
+        *,
+        timeout: float | None = None,
+    ) -> CallOutcome:
+        """Run the student's ``module``.py as a script (``__main__``) on a data file holding
+        ``data`` (the course's keys) with ``method`` (None: the script's default); see
+        `worker.Worker.op_script`. ``value['x']`` is the final state, shape (N,);
+        ``extra`` holds ``captured``, ``argv``, ``method_choices``, ``has_method``,
+        ``notes``, ``solve_shapes`` and ``calls``."""
+        msg = {
+            "op": "script",
+            "module": module,
+            "method": method,
+            "n_poses": int(n_poses),
+            "n_landmarks": int(n_landmarks),
+        }
+        return self._request(msg, arrays=dict(data), timeout=timeout)
 
     def drop(self, *names: str) -> None:
         """Forget stashed values in the child."""

@@ -28,10 +28,12 @@ and its `SIBLINGS` are visible at all)::
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import hashlib
 import importlib
 import os
 import resource
+import signal
 import sys
 import time
 import traceback
@@ -53,7 +55,7 @@ SIBLINGS: tuple[str, ...] = tuple(
 (`compare.homework.sandbox.bubblewrap.WORKER_FILES`): a module added to the folder is bound."""
 
 if __package__:
-    from . import introspect, protocol, shims, standins, trace
+    from . import confine, introspect, protocol, script, shims, standins, trace
 else:  # run as a file (how the runner starts it): load the siblings without importing
     # the `compare` package, whose __init__ pulls in GTSAM and every check.
     import importlib.util
@@ -69,12 +71,21 @@ else:  # run as a file (how the runner starts it): load the siblings without imp
         return module
 
     _loaded = {name: _sibling(name) for name in SIBLINGS}
-    introspect, protocol, shims, standins, trace = (
-        _loaded[name] for name in ("introspect", "protocol", "shims", "standins", "trace")
+    confine, introspect, protocol, script = (
+        _loaded[name] for name in ("confine", "introspect", "protocol", "script")
     )
+    shims, standins, trace = (_loaded[name] for name in ("shims", "standins", "trace"))
 
 COURSE_MODULES: tuple[str, ...] = ("linear", "solvers", "nonlinear", "utils")
 """The student's files, by module name."""
+
+
+STACK_FILE = "stack.log"
+"""Where the child writes its Python stack on ``SIGUSR1`` (`faulthandler`): the runner asks
+for it before killing a call that ran out of time or memory, to name the line."""
+
+_STACKS: list[Any] = []
+"""The open stack file (kept open for `faulthandler`)."""
 
 
 class Worker:
@@ -139,7 +150,12 @@ class Worker:
                 "signature": introspect.signature(fn),
                 "globals": introspect.global_references(fn, protocol.type_name),
             }
-        return {"functions": functions}
+        defined = [
+            name
+            for name, value in vars(module).items()
+            if isinstance(value, types.FunctionType) and value.__module__ == module.__name__
+        ]
+        return {"functions": functions, "defined": defined}
 
     def resolve(self, spec: dict[str, Any], inputs: Any, item: int | None) -> Any:
         if "value" in spec:
@@ -315,6 +331,50 @@ class Worker:
             reply["outputs"] = out_path.name
         return reply
 
+    def op_script(self, msg: dict[str, Any]) -> dict[str, Any]:
+        """Run ``linear.py`` or ``nonlinear.py`` as ``__main__`` on the request's data file
+        with one method (`script.run_script`); the reply's ``x`` is the final state
+        (`script.final_state`), ``captured`` says where it was taken."""
+        self.purge()
+        data = str(self.inbox / Path(msg["inputs"]).name)
+        standins.used.clear()
+        shims.calls.clear()
+        start = time.perf_counter()
+        reply: dict[str, Any] = {}
+        run = script.ScriptRun()
+        try:
+            namespace = script.run_script(
+                run, self.student_dir, msg["module"], data, msg.get("method")
+            )
+            x, reply["captured"] = script.final_state(
+                run, namespace, int(msg["n_poses"]), int(msg["n_landmarks"])
+            )
+        except (Exception, SystemExit) as exc:
+            x = None
+            text = (
+                f"the script exited with status {exc.code!r}" if isinstance(exc, SystemExit) else ""
+            )
+            reply.update(error=text or _one_line(exc), where=_where(exc, self.student_dir))
+            reply.update(memory=isinstance(exc, MemoryError), exit=getattr(exc, "code", None))
+        self.purge()  # the run wrapped functions of the student's modules
+        reply["seconds"] = time.perf_counter() - start
+        reply.update(
+            argv=run.argv,
+            method_choices=run.method_choices,
+            has_method=run.has_method,
+            notes=run.notes,
+            solve_shapes=run.solve_shapes,
+            calls=list(run.calls),
+            stand_ins_used=sorted(set(standins.used)),
+            shim_calls=list(dict.fromkeys(shims.calls)),
+        )
+        _close_figures()
+        if x is not None:
+            out_path = self.work_dir / f"out_{msg['id']}.npz"
+            np.savez(out_path, x=x)
+            reply["outputs"] = out_path.name
+        return reply
+
     def op_drop(self, msg: dict[str, Any]) -> dict[str, Any]:
         for name in msg.get("names", []):
             self.stash.pop(name, None)
@@ -481,6 +541,7 @@ def _serve(worker: Worker, rfile: Any, wfile: Any) -> None:
                 "id": msg.get("id"),
                 "ok": False,
                 "error": _one_line(exc) or "MemoryError",
+                "where": _where(exc, worker.student_dir),
                 "memory": True,
             }
         except Exception as exc:
@@ -497,49 +558,10 @@ def _serve(worker: Worker, rfile: Any, wfile: Any) -> None:
         wfile.flush()
 
 
-def _arguments(argv: list[str]) -> Any:
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="worker.py")
-    parser.add_argument("student_dir", type=Path)
-    parser.add_argument("work_dir", type=Path)
-    parser.add_argument("memory_limit", type=int, nargs="?", default=0)
-    parser.add_argument("--inbox", type=Path, help="folder of the grader's input files")
-    parser.add_argument("--uid", type=int, help="drop to this user and group (when root)")
-    parser.add_argument("--nproc", type=int, help="RLIMIT_NPROC")
-    return parser.parse_args(argv)
-
-
-def _confine(uid: int | None, nproc: int | None) -> None:
-    """Drop root to ``uid`` (the sandbox gives exactly the capabilities for it), bound the
-    process count, and die with the parent (a change of user clears that, so it comes
-    after)."""
-    if uid is not None and os.getuid() == 0:
-        os.setgroups([])
-        os.setgid(uid)
-        os.setuid(uid)
-        if os.getuid() == 0 or os.geteuid() == 0:  # pragma: no cover - setuid never "fails"
-            raise SystemExit("worker: could not drop root")
-    if nproc is not None:
-        resource.setrlimit(resource.RLIMIT_NPROC, (nproc, nproc))
-    _die_with_parent()
-
-
-def _die_with_parent() -> None:
-    import ctypes
-    import signal
-
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # pragma: no cover - not Linux
-        pass
-
-
 def main(argv: list[str]) -> int:
     """Entry point; see the module docstring."""
-    args = _arguments(argv)
-    _confine(args.uid, args.nproc)
+    args = confine.arguments(argv)
+    confine.confine(args.uid, args.nproc)
     here = str(Path(__file__).resolve().parent)
     sys.path[:] = [p for p in sys.path if p and str(Path(p).resolve()) != here]
     student_dir = args.student_dir.resolve()
@@ -556,6 +578,8 @@ def main(argv: list[str]) -> int:
     sys.stdout = os.fdopen(1, "w", buffering=1)
     sys.stderr = os.fdopen(2, "w", buffering=1)
     os.chdir(work_dir)
+    _STACKS.append(open(work_dir / STACK_FILE, "w"))  # noqa: SIM115 - lives as long as the process
+    faulthandler.register(signal.SIGUSR1, file=_STACKS[0], all_threads=False)
     _prepare(student_dir, args.memory_limit)
     _serve(Worker(student_dir, work_dir, args.inbox), rfile, wfile)
     return 0

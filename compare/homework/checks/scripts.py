@@ -1,0 +1,222 @@
+"""End to end, the student's own way: their ``linear.py`` / ``nonlinear.py`` run as scripts.
+
+Each course method the script's ``--method`` offers is one run (`runner.Worker.script`,
+`compare.homework.sandbox.child.script`): ``python nonlinear.py DATA --method qr``, headless, in
+the sandbox, on the dataset being checked. The state the script hands to its plotting
+helper (or leaves in ``x``) is judged against GTSAM's optimum
+(`compare.checks.agreement.agree`). Their loop is theirs: a ``solve`` that returns (N, 1)
+and a loop that flattens it passes, with a remark that the course's starter loop would not
+cope (docs/homework-rules.md, rule R1 and R2).
+
+The course's loop with the student's functions (`end_to_end.check_gauss_newton`, the
+replica) never decides a verdict by itself: it runs only when the script cannot be run as
+one (nothing plotted, no state left, a parser that refuses every command line tried), and,
+as a diagnosis, when the script's own result is wrong.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..card import CheckLine
+from ..figures import Figures
+from ..reference import Reference
+from ..sandbox.runner import CallOutcome, Worker
+from .common import call_failure, stand_in_remarks
+from .end_to_end import _figure, _suspects, check_gauss_newton, check_linear_end_to_end
+from .linear import Built
+from .script_globals import ScriptGlobals
+from .solvers import METHODS, agreement_line
+
+PARSER_EXIT = 2
+"""Exit status of ``argparse`` when it refuses a command line."""
+
+
+@dataclass(frozen=True)
+class ScriptContext:
+    """What a script check needs besides the worker and the dataset."""
+
+    methods: Sequence[str]
+    """Course methods to run."""
+    iterations: int
+    """Iterations of the course's loop (for the fallback replica)."""
+    figures: Figures
+    """Where figures go."""
+    suspects: Sequence[str] = ()
+    """Functions whose own checks failed (a failed line names those the script called)."""
+    script: ScriptGlobals | None = None
+    """Script globals supplied so far (for the fallback replica)."""
+    built: Mapping[str, Built] | None = None
+    """Linear systems kept in the child (for the linear fallback)."""
+
+
+def check_script(
+    worker: Worker, ref: Reference, module: str, ctx: ScriptContext
+) -> list[CheckLine]:
+    """The lines of ``module``.py (``linear`` or ``nonlinear``) run as a script with each
+    method of ``ctx.methods`` it offers, on ``ref``'s dataset."""
+    d = ref.dataset
+    data = {k: np.asarray(v) for k, v in d.to_npz_dict().items()}
+    methods = list(ctx.methods)
+    if not methods:
+        return []
+    first = worker.script(module, data, d.n_poses, d.n_landmarks, methods[0])
+    choices = first.extra.get("method_choices")
+    offered = [m for m in methods if choices is None or m in choices]
+    if choices is not None and methods[0] not in choices and offered:
+        first = worker.script(module, data, d.n_poses, d.n_landmarks, offered[0])
+    if _undrivable(first):
+        return _fallback(worker, ref, module, ctx, _why_undrivable(first))
+    lines: list[CheckLine] = []
+    if not first.extra.get("has_method"):
+        lines.append(_judge(worker, ref, module, None, first, ctx, 0))
+        return [_remark(lines[0], f"{module}.py has no --method option: judged with its own")]
+    for k, method in enumerate(offered):
+        out = first if k == 0 else worker.script(module, data, d.n_poses, d.n_landmarks, method)
+        lines.append(_judge(worker, ref, module, method, out, ctx, k))
+    missing = [m for m in methods if m not in offered]
+    if missing:
+        lines.append(
+            CheckLine(
+                f"{module}.py (script)",
+                f"--method {' / '.join(missing)}",
+                "skip",
+                d.name,
+                f"{module}.py's --method does not offer {', '.join(map(repr, missing))} "
+                f"(choices {choices})",
+            )
+        )
+    extra = [c for c in choices or () if c not in METHODS]
+    if extra and lines:
+        lines[0] = _remark(
+            lines[0],
+            f"--method also offers {', '.join(map(repr, extra))}: not part of the course "
+            "API, not checked",
+        )
+    return lines
+
+
+def _undrivable(out: CallOutcome) -> bool:
+    """The script could not be run as one: it refused the command line, or left no state
+    and raised nothing."""
+    if out.extra.get("exit") == PARSER_EXIT:
+        return True
+    return out.ok and not isinstance(out.value, dict)
+
+
+def _why_undrivable(out: CallOutcome) -> str:
+    if out.extra.get("exit") == PARSER_EXIT:
+        argv = " ".join(out.extra.get("argv") or ())
+        return f"its argument parser refused `{argv}` (exit status 2)"
+    return str(out.extra.get("captured") or "it produced no state")
+
+
+def _fallback(
+    worker: Worker, ref: Reference, module: str, ctx: ScriptContext, why: str
+) -> list[CheckLine]:
+    """The replica of the course's pipeline with the student's functions, said so."""
+    note = (
+        f"{module}.py could not be run as a script ({why}): the course's pipeline was run "
+        "with its functions instead"
+    )
+    if module == "linear":
+        lines = check_linear_end_to_end(
+            worker, ref, ctx.methods, ctx.figures, ctx.suspects, ctx.script, ctx.built
+        )
+    else:
+        lines = check_gauss_newton(
+            worker, ref, ctx.methods, ctx.iterations, ctx.figures, ctx.suspects, ctx.script
+        )
+    return [_remark(line, note) for line in lines]
+
+
+def _label(module: str, ref: Reference, method: str | None) -> str:
+    option = f" --method {method}" if method is not None else ""
+    return f"python {module}.py {ref.dataset.name}.npz{option}: final state vs GTSAM"
+
+
+def _judge(
+    worker: Worker,
+    ref: Reference,
+    module: str,
+    method: str | None,
+    out: CallOutcome,
+    ctx: ScriptContext,
+    k: int,
+) -> CheckLine:
+    """One script run's line."""
+    d = ref.dataset
+    function = f"{module}.py (script)"
+    check = _label(module, ref, method)
+    calls = list(out.extra.get("calls", ()))
+    shapes = [tuple(s) for s in out.extra.get("solve_shapes", ())]
+    column = any(s == (d.n_cols, 1) for s in shapes)
+    notes = list(out.extra.get("notes", ())) + stand_in_remarks(out)
+    if not out.ok:
+        line = call_failure(function, check, out, d.name)
+        if column:
+            line = replace(line, diagnosis=(_column_cause(d.n_cols, out), *line.diagnosis))
+        return _suspects(line.with_diagnosis(*notes), ctx.suspects, calls)
+    x = out.value.get("x") if isinstance(out.value, dict) else None
+    if x is None or x.size != d.n_cols:
+        line = CheckLine(function, check, "fail", d.name, str(out.extra.get("captured")))
+        return _suspects(line, ctx.suspects, calls)
+    state = np.asarray(x, dtype=float).reshape(-1)
+    line = agreement_line(function, check, ref, state, method or "script", out.seconds, notes)
+    if line.failed:
+        cause = [_column_cause(d.n_cols, out)] if column else []
+        hint = _replica_hint(worker, ref, method, ctx) if module == "nonlinear" else []
+        captured = f"the state judged is the one from {out.extra.get('captured')}"
+        line = replace(line, diagnosis=(*cause, *line.diagnosis, *hint, captured))
+    elif column:
+        line = line.with_diagnosis(_column_copes(d.n_cols, module))
+    if k == 0 or line.failed:
+        key = f"{d.name}-{module}-script-{method}"
+        figs = _figure(ctx.figures, ref, state, method or "script", key)
+        line = replace(line, figures=figs)
+    return _suspects(line, ctx.suspects, calls)
+
+
+def _column_cause(n: int, out: CallOutcome) -> str:
+    rz = (
+        " (sparseqr.rz returns z as (N, 1) and spsolve_triangular keeps that shape)"
+        if out.shim_calls
+        else ""
+    )
+    return (
+        f"solve returned x of shape ({n}, 1){rz}, and the script's own loop does not "
+        f"flatten it: x = x + dx turns x of shape ({n},) into ({n}, {n})"
+    )
+
+
+def _column_copes(n: int, module: str) -> str:
+    return (
+        f"remark: solve returns x of shape ({n}, 1) (allowed: the course's solvers.py "
+        f"documents x as (N, 1)); {module}.py's own loop copes with it, the course's "
+        "starter loop x = x + dx would broadcast it to (N, N)"
+    )
+
+
+def _replica_hint(
+    worker: Worker, ref: Reference, method: str | None, ctx: ScriptContext
+) -> list[str]:
+    """Whether the course's loop with the student's functions reaches the optimum (the
+    replica as a diagnosis, never as the verdict)."""
+    if method is None:
+        return []
+    (line,) = check_gauss_newton(
+        worker, ref, [method], ctx.iterations, Figures(None), (), ctx.script
+    )
+    if not line.failed:
+        return [
+            f"with the course's loop ({ctx.iterations} iterations of x = x + dx) the same "
+            "functions reach GTSAM's optimum: the difference is in the script's own loop"
+        ]
+    return [f"the course's loop with the same functions fails too: {line.detail}"]
+
+
+def _remark(line: CheckLine, text: str) -> CheckLine:
+    return replace(line, diagnosis=(*line.diagnosis, text))
