@@ -40,7 +40,7 @@ def test_correct_implementation_passes_every_line_on_project_data(tmp_path):
     # The figures named on the card exist: estimates vs GTSAM and the factors' spy plots.
     figures = [f for ln in card.lines for f in ln.figures]
     assert any("spy" in f or "-U" in f or "-R" in f for f in figures)
-    assert any("gauss-newton" in f for f in figures)
+    assert any("nonlinear-script" in f for f in figures)
     for f in figures:
         assert (tmp_path / f).is_file(), f
     markdown = card.to_markdown()

@@ -42,9 +42,12 @@ def test_broken_variant_is_caught_with_its_diagnosis(name, datasets, tmp_path):
     assert any(words in first.what for words in said), (
         f"first root cause {first.function}: {first.what!r} is not one of {variant.expect}"
     )
-    # Nothing else is blamed: every failed line is about the function the variant broke.
+    # Nothing else is blamed: every failed line is about the function the variant broke,
+    # or (the student's own script breaking on it) is marked as its consequence.
     broken = {f for f, _, _ in variant.expect}
-    others = [ln for ln in card.failures() if ln.function not in broken]
+    others = [
+        ln for ln in card.failures() if ln.function not in broken and not set(ln.caused_by) & broken
+    ]
     assert not others, "\n".join(f"{ln.function}: {ln.check}: {ln.detail}" for ln in others)
 
 
@@ -109,10 +112,13 @@ def test_a_main_only_global_is_reported_once_and_the_math_still_judged(datasets,
         ("linear.create_linear_system", "runs without the script's globals")
     ]
     judged = [ln for ln in card.lines if "(with `sigma_landmark` supplied)" in ln.check]
-    assert {ln.check.split(" (with")[0] for ln in judged} >= {
-        "observation blocks vs GTSAM",
-        "solve(A, b, 'default') as linear.py calls it: x vs GTSAM",
-    }
+    assert {ln.check.split(" (with")[0] for ln in judged} >= {"observation blocks vs GTSAM"}
     assert all(ln.verdict == "pass" for ln in judged), card.pretty_str(verbose=True)
+    # The student's own script runs without the global too, and breaks on it: a failure
+    # that the function's line explains.
+    (script_line,) = [ln for ln in card.lines if ln.function == "linear.py (script)"]
+    assert script_line.failed
+    assert "NameError" in script_line.detail
+    assert script_line.caused_by == ("linear.create_linear_system",)
     (cause,) = card.root_causes()
-    assert cause.explains == 2  # its own line and the isolation check's
+    assert cause.explains == 3  # its own line, the isolation check's and the script's

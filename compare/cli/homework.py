@@ -21,6 +21,12 @@ script-only modules such as ``tyro`` and ``ipdb``. Where the sandbox cannot be c
 run is refused (exit 2) unless ``--unsandboxed`` is given; the card and the JSON's
 ``environment.sandbox`` say what the code ran in.
 
+The end-to-end checks run the student's own ``linear.py`` and ``nonlinear.py`` as scripts
+(``python nonlinear.py DATA --method M`` for every course method their ``--method`` offers;
+the data path given the way their parser asks for it, ``input()`` answered, the state they
+hand to ``plot_traj_and_landmarks`` judged against GTSAM); the rules, each with the course
+text it comes from, are in ``docs/homework-rules.md``.
+
 Without ``--data`` the checks run on the project's own datasets (``data/*.npz``: anisotropic,
 correlated covariances, which the course files' isotropic ones would hide); the model of
 each file is decided as in ``slam-xcheck solve`` (``--model``, the file's ``model`` key, its
@@ -131,7 +137,8 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
         "--iterations",
         type=int,
         default=GAUSS_NEWTON_ITERATIONS,
-        help="Gauss-Newton iterations of the course's loop (default: %(default)s)",
+        help="Gauss-Newton iterations of the course's loop, run where a nonlinear.py cannot "
+        "be run as a script and as a diagnosis (default: %(default)s)",
     )
     parser.add_argument(
         "--timeout",

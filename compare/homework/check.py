@@ -35,7 +35,8 @@ from .sandbox.runner import DEFAULT_MEMORY_LIMIT, DEFAULT_TIMEOUT, Worker, Worke
 CheckGroup = Literal["linear", "solvers", "nonlinear", "end_to_end", "isolation"]
 """Groups of checks: ``linear`` (linear.create_linear_system), ``solvers``, ``nonlinear``
 (function probes, init_states, create_linear_system at several points), ``end_to_end``
-(the scripts' pipelines vs GTSAM), ``isolation`` (dependence on arguments only, utils)."""
+(the student's own scripts run, their final states vs GTSAM), ``isolation`` (dependence
+on arguments only, utils)."""
 
 CHECK_GROUPS: tuple[str, ...] = get_args(CheckGroup)
 
@@ -61,7 +62,8 @@ class HomeworkConfig:
     groups: tuple[str, ...] = CHECK_GROUPS
     """Check groups to run (`CheckGroup`)."""
     iterations: int = GAUSS_NEWTON_ITERATIONS
-    """Gauss-Newton iterations of the course's loop."""
+    """Gauss-Newton iterations of the course's loop (the replica, `checks.end_to_end`: run
+    where a ``nonlinear.py`` cannot be run as a script, and as a diagnosis)."""
     timeout: float = DEFAULT_TIMEOUT
     """Seconds one call of the student's code may take."""
     memory_limit: int = DEFAULT_MEMORY_LIMIT

@@ -467,6 +467,13 @@ def make_variant(variant: Variant, folder: Path) -> Path:
     for name, old, new in variant.edits:
         path = folder / name
         text = path.read_text()
+        if old == "<course main>":  # the argparse head of the __main__ block
+            start = text.index('if __name__ == "__main__":')
+            end = text.index("    args = parser.parse_args()\n") + len(
+                "    args = parser.parse_args()\n"
+            )
+            old = text[start:end]
+            new = "from dataclasses import dataclass, field\nfrom typing import Literal\n\n\n" + new
         if old == "<whole create_linear_system>":
             start = text.index("def create_linear_system(")
             end = text.index("    return A.tocsr(), b\n", start) + len("    return A.tocsr(), b\n")
@@ -546,6 +553,19 @@ class RuleVariant:
 
 _QR_Z = "x = spsolve_triangular(csr_matrix(R), np.asarray(z).reshape(-1), lower=False)"
 _NONLINEAR_MAIN_PLOT = "        traj, landmarks = devectorize_state(x, n_poses)  # noqa: F405\n"
+
+_TYRO_MAIN = """@dataclass
+class Args:
+    data: str = "../data/2d_nonlinear.npz"
+    method: list[Literal["default", "pinv", "qr", "lu", "qr_colamd", "lu_colamd"]] = field(
+        default_factory=lambda: ["default"]
+    )
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+"""
+"""The course's newer ``__main__`` head: ``tyro.cli`` of a config dataclass."""
 
 RULE_VARIANTS: dict[str, RuleVariant] = {
     "column_solve_flattening_loop": RuleVariant(
@@ -644,6 +664,22 @@ RULE_VARIANTS: dict[str, RuleVariant] = {
                 "--method default",
                 "the hard-coded data path '../data/2d_nonlinear.npz' was read",
             ),
+        ),
+    ),
+    "tyro_args": RuleVariant(
+        "R1",
+        Variant(
+            (
+                ("nonlinear.py", "import argparse\n", "import argparse\nimport tyro\n"),
+                ("nonlinear.py", "<course main>", _TYRO_MAIN),
+            ),
+            ("end_to_end",),
+            methods=("default", "qr"),
+        ),
+        True,
+        (
+            ("nonlinear.py (script)", "--method qr", "tyro.cli(...) was answered"),
+            ("nonlinear.py (script)", "--method default", "shape"),
         ),
     ),
     "data_option": RuleVariant(

@@ -1,4 +1,8 @@
-"""End to end: the student's pipeline as their own script runs it, against GTSAM's optimum.
+"""The course's pipeline with the student's functions (the replica), against GTSAM's optimum.
+
+Not the verdict on the student's scripts: `compare.homework.checks.scripts` runs their own
+``linear.py``/``nonlinear.py`` and uses these only when a script cannot be run as one (and,
+for ``nonlinear.py``, as a diagnosis of a wrong result; docs/homework-rules.md, R1).
 
 * Linear files: ``A, b = create_linear_system(...)`` then ``x, _ = solve(A, b, method)``
   (the ``solve`` that ``linear.py`` imports) for each method.

@@ -31,6 +31,12 @@ from .linear import Built
 from .script_globals import ScriptGlobals
 from .solvers import METHODS, agreement_line
 
+SCRIPT_NAME_ERROR = (
+    "the script itself reaches for a name that neither its module nor its __main__ block "
+    "defines (NameError)"
+)
+"""The diagnosis of a script run that raised ``NameError``."""
+
 PARSER_EXIT = 2
 """Exit status of ``argparse`` when it refuses a command line."""
 
@@ -77,6 +83,14 @@ def check_script(
     for k, method in enumerate(offered):
         out = first if k == 0 else worker.script(module, data, d.n_poses, d.n_landmarks, method)
         lines.append(_judge(worker, ref, module, method, out, ctx, k))
+        if not out.ok and not out.timed_out and "solvers.solve" not in out.extra.get("calls", ()):
+            rest = offered[k + 1 :]
+            if rest:  # the method cannot matter: every other run would fail the same way
+                lines[-1] = _remark(
+                    lines[-1],
+                    f"it fails before calling solve: --method {', '.join(rest)} not run",
+                )
+            break
     missing = [m for m in methods if m not in offered]
     if missing:
         lines.append(
@@ -157,8 +171,11 @@ def _judge(
     notes = list(out.extra.get("notes", ())) + stand_in_remarks(out)
     if not out.ok:
         line = call_failure(function, check, out, d.name)
-        if column:
-            line = replace(line, diagnosis=(_column_cause(d.n_cols, out), *line.diagnosis))
+        if out.error and "NameError" in out.error:  # raised by the script itself
+            line = replace(line, diagnosis=(SCRIPT_NAME_ERROR,))
+        if column:  # the step's shape, not the function the broadcast x then broke
+            cause = _column_cause(d.n_cols, out)
+            line = replace(line, diagnosis=(cause, *line.diagnosis), caused_by=())
         return _suspects(line.with_diagnosis(*notes), ctx.suspects, calls)
     x = out.value.get("x") if isinstance(out.value, dict) else None
     if x is None or x.size != d.n_cols:
@@ -167,10 +184,10 @@ def _judge(
     state = np.asarray(x, dtype=float).reshape(-1)
     line = agreement_line(function, check, ref, state, method or "script", out.seconds, notes)
     if line.failed:
-        cause = [_column_cause(d.n_cols, out)] if column else []
+        causes = [_column_cause(d.n_cols, out)] if column else []
         hint = _replica_hint(worker, ref, method, ctx) if module == "nonlinear" else []
         captured = f"the state judged is the one from {out.extra.get('captured')}"
-        line = replace(line, diagnosis=(*cause, *line.diagnosis, *hint, captured))
+        line = replace(line, diagnosis=(*causes, *line.diagnosis, *hint, captured))
     elif column:
         line = line.with_diagnosis(_column_copes(d.n_cols, module))
     if k == 0 or line.failed:

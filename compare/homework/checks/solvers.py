@@ -413,7 +413,9 @@ def _factor_line(
     wrong = _wrong_ordering(function, letter, ordering, F, A, AtA)
     if wrong is not None:
         detail, why = wrong
-        return CheckLine(function, check, "fail", name, detail, (why,), figs, category="contract")
+        return CheckLine(
+            function, check, "fail", name, detail, (detail, why), figs, category="contract"
+        )
     ok, found, notes = _identity(letter, ordering, F, A, AtA, logdet)
     return CheckLine(
         function, check, "pass" if ok else "fail", name, "; ".join(checks + found), notes, figs

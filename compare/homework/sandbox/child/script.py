@@ -28,12 +28,15 @@ from __future__ import annotations
 
 import argparse
 import builtins
+import dataclasses
 import functools
 import importlib
+import importlib.util
 import inspect
 import os
 import runpy
 import sys
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -110,6 +113,61 @@ def _method_action(parser: argparse.ArgumentParser) -> argparse.Action | None:
     return None
 
 
+def _literal_choices(annotation: Any) -> list[str] | None:
+    """The values of a ``Literal[...]`` (or ``list[Literal[...]]``) annotation, else None."""
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) is typing.Literal:
+        return [str(a) for a in args]
+    for arg in args:
+        found = _literal_choices(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def tyro_module(run: ScriptRun, data: str, method: str | None) -> ModuleType:
+    """A ``tyro`` whose ``cli(Args)`` builds the script's config dataclass with the data
+    file and the method (for a machine without tyro: the course's newer scripts parse
+    their arguments with ``tyro.cli`` of a dataclass ``Args(data, method)``)."""
+
+    def cli(cls: Any, *args: Any, **kwargs: Any) -> Any:
+        run.notes.append(
+            "tyro is not installed: tyro.cli(...) was answered with the data file and the method"
+        )
+        values: dict[str, Any] = {}
+        hints = typing.get_type_hints(cls) if dataclasses.is_dataclass(cls) else {}
+        for f in dataclasses.fields(cls) if dataclasses.is_dataclass(cls) else ():
+            name = f.name.lower()
+            if any(w in name for w in METHOD_WORDS):
+                run.has_method = True
+                run.method_choices = _literal_choices(hints.get(f.name))
+                if method is not None:
+                    listed = typing.get_origin(hints.get(f.name)) in (list, tuple)
+                    values[f.name] = [method] if listed else method
+                    run.argv += [f"--{f.name}", method]
+            elif any(w in name for w in DATA_WORDS):
+                values[f.name] = data
+                run.argv += [f"--{f.name}", data]
+        return cls(**values)
+
+    module = ModuleType("tyro")
+    module.cli = cli  # type: ignore[attr-defined]
+    return module
+
+
+def _stood_in(name: str) -> bool:
+    """Whether module ``name`` is not installed (absent, or only the worker's stand-in,
+    `standins.StandInFinder`, would supply it)."""
+    module = sys.modules.get(name)
+    if module is not None:
+        return "StandIn" in type(module).__name__
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        return True
+    return spec is None or "StandIn" in type(spec.loader).__name__
+
+
 class _Patches:
     """``argparse``, ``input`` and ``np.load`` as a headless run of the script needs them."""
 
@@ -122,7 +180,7 @@ class _Patches:
         original_parse = argparse.ArgumentParser.parse_known_args
         original_load = np.load
 
-        def parse_known_args(parser, args=None, namespace=None):  # type: ignore[no-untyped-def]
+        def parse_known_args(parser, args=None, namespace=None):
             if args is None:
                 args = argv_for(parser, patches.data, patches.method)
                 action = _method_action(parser)
@@ -147,15 +205,22 @@ class _Patches:
             return original_load(file, *args, **kwargs)
 
         self.saved = {"parse": original_parse, "input": builtins.input, "load": original_load}
+        self.saved["tyro"] = sys.modules.get("tyro")
+        if _stood_in("tyro"):
+            sys.modules["tyro"] = tyro_module(self.run, self.data, self.method)
         argparse.ArgumentParser.parse_known_args = parse_known_args  # type: ignore[method-assign]
         builtins.input = answer_input
-        np.load = load  # type: ignore[assignment]
+        np.load = load
         return self
 
     def __exit__(self, *exc: Any) -> None:
         argparse.ArgumentParser.parse_known_args = self.saved["parse"]  # type: ignore[method-assign]
         builtins.input = self.saved["input"]
         np.load = self.saved["load"]
+        if self.saved["tyro"] is None:
+            sys.modules.pop("tyro", None)
+        else:
+            sys.modules["tyro"] = self.saved["tyro"]
 
 
 class _Capture:
