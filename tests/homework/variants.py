@@ -740,7 +740,8 @@ RULE_VARIANTS: dict[str, RuleVariant] = {
             (
                 "solvers.solve_pinv",
                 "small general systems",
-                "over the time limit (--timeout) at solvers.py:1",
+                "over the time limit (--timeout) at solvers.py:18 in solve_pinv: "
+                "`while A is not None:`",
             ),
         ),
         timeout=3.0,

@@ -77,7 +77,9 @@ def stopped_line(outcome: CallOutcome) -> str | None:
     if source:
         text += f": `{source}`"
         if DENSIFY.search(source):
-            text += " densifies a sparse matrix (an M x N dense array: keep it sparse)"
+            text += (
+                " densifies a sparse matrix (a dense copy of a SLAM-sized matrix: keep it sparse)"
+            )
     return text
 
 

@@ -210,10 +210,11 @@ def _column_cause(n: int, out: CallOutcome) -> str:
 
 
 def _column_copes(n: int, module: str) -> str:
+    copes = "own loop copes with it" if module == "nonlinear" else "copes with it"
     return (
         f"remark: solve returns x of shape ({n}, 1) (allowed: the course's solvers.py "
-        f"documents x as (N, 1)); {module}.py's own loop copes with it, the course's "
-        "starter loop x = x + dx would broadcast it to (N, N)"
+        f"documents x as (N, 1)); {module}.py {copes}, the course's starter loop "
+        "x = x + dx would broadcast it to (N, N)"
     )
 
 

@@ -413,9 +413,7 @@ def _factor_line(
     wrong = _wrong_ordering(function, letter, ordering, F, A, AtA)
     if wrong is not None:
         detail, why = wrong
-        return CheckLine(
-            function, check, "fail", name, detail, (detail, why), figs, category="contract"
-        )
+        return CheckLine(function, check, "fail", name, detail, (why,), figs, category="contract")
     ok, found, notes = _identity(letter, ordering, F, A, AtA, logdet)
     return CheckLine(
         function, check, "pass" if ok else "fail", name, "; ".join(checks + found), notes, figs
@@ -452,11 +450,8 @@ def _wrong_ordering(
         return None
     solver = function.removeprefix("solvers.")
     how = "factorizes with" if by_identity else "has the fill of"
-    detail = (
-        f"{solver} {how} {other}, not {ordering}: {letter} has {F.nnz} non-zeros, "
-        f"{ordering}'s has {fill[ordering]}"
-    )
-    return detail, ORDERING_FIX[ordering]
+    detail = f"{letter} has {F.nnz} non-zeros, {ordering}'s has {fill[ordering]}"
+    return detail, f"{solver} {how} {other}, not {ordering}: {ORDERING_FIX[ordering]}"
 
 
 def _identity(
@@ -542,9 +537,11 @@ def _superlu_line(function, check, lu: SuperLUParts, AtA, name, figures, method)
             check,
             "fail",
             name,
-            f"{function.removeprefix('solvers.')} factorizes with {used}, not {ordering}: "
             f"U has {U.nnz} non-zeros, {ordering}'s has {fill}",
-            (ORDERING_FIX[ordering],),
+            (
+                f"{function.removeprefix('solvers.')} factorizes with {used}, not {ordering}: "
+                + ORDERING_FIX[ordering],
+            ),
             figs,
             category="contract",
         )

@@ -340,8 +340,8 @@ class Worker:
     def _stopped_at(self, proc: subprocess.Popen[bytes]) -> str | None:
         """Where the student's code is right now (`where.stopped_at`)."""
         pid = where.worker_pid(proc, self.sandboxed)
-        prefixes = (str(sandbox.STUDENT), str(self.folder))
-        return None if pid is None else where.stopped_at(pid, self._tmp, prefixes)
+        at = None if pid is None else where.stopped_at(pid, self._tmp, self.folder)
+        return where.loop_header(self.folder, at)
 
     def _sourced(self, outcome: CallOutcome) -> CallOutcome:
         """``outcome`` with the student's source line at ``where`` in ``extra['source']``."""

@@ -10,13 +10,13 @@ the card names, and `source_line` reads that line from the student's file.
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import os
 import re
 import signal
 import subprocess
 import time
-from collections.abc import Sequence
 from pathlib import Path
 
 from . import bubblewrap as sandbox
@@ -52,10 +52,11 @@ def worker_pid(proc: subprocess.Popen[bytes], sandboxed: bool) -> int | None:
     return None
 
 
-def stopped_at(pid: int, work: Path, student_dirs: Sequence[str]) -> str | None:
-    """``file.py:line in function`` of the innermost frame under one of ``student_dirs``
-    in the stack the worker ``pid`` dumps into ``work``/`STACK_FILE` on ``SIGUSR1``;
-    None when it cannot be told."""
+def stopped_at(pid: int, work: Path, folder: Path) -> str | None:
+    """``file.py:line in function`` of the innermost frame in the student's ``folder`` (or
+    its sandbox mount point) in the stack the worker ``pid`` dumps into ``work``/
+    `STACK_FILE` on ``SIGUSR1``; None when it cannot be told."""
+    student_dirs = (str(sandbox.STUDENT), str(folder))
     stack = work / STACK_FILE
     before = stack.stat().st_size if stack.exists() else 0
     with contextlib.suppress(ProcessLookupError, PermissionError):
@@ -89,3 +90,28 @@ def source_line(folder: Path, where: str | None) -> str | None:
     lines = path.read_text(errors="replace").splitlines()
     number = int(match.group(2))
     return lines[number - 1].strip() if 1 <= number <= len(lines) else None
+
+
+def loop_header(folder: Path, where: str | None) -> str | None:
+    """``where`` moved to the header of the innermost ``for``/``while`` loop around its line
+    (a sample of a spinning loop lands on any of its lines; its header is the same in every
+    run, so a gradebook stays reproducible); ``where`` itself outside any loop."""
+    match = WHERE.match(where or "")
+    if match is None:
+        return where
+    path = (folder / match.group(1)).resolve()
+    try:
+        tree = ast.parse(path.read_text(errors="replace"))
+    except (OSError, SyntaxError, ValueError):
+        return where
+    line = int(match.group(2))
+    loops = [
+        node
+        for node in ast.walk(tree)
+        if isinstance(node, (ast.For, ast.While, ast.AsyncFor))
+        and node.lineno <= line <= (node.end_lineno or node.lineno)
+    ]
+    if not loops:
+        return where
+    header = max(loops, key=lambda node: node.lineno).lineno
+    return f"{match.group(1)}:{header}{where[match.end() :]}"  # type: ignore[index]

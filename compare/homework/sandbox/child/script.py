@@ -31,7 +31,6 @@ import builtins
 import dataclasses
 import functools
 import importlib
-import importlib.util
 import inspect
 import os
 import runpy
@@ -161,11 +160,15 @@ def _stood_in(name: str) -> bool:
     module = sys.modules.get(name)
     if module is not None:
         return "StandIn" in type(module).__name__
-    try:
-        spec = importlib.util.find_spec(name)
-    except (ImportError, ValueError):
-        return True
-    return spec is None or "StandIn" in type(spec.loader).__name__
+    for finder in sys.meta_path:  # not importlib.util.find_spec: the stand-in records use
+        if "StandIn" in type(finder).__name__ or not hasattr(finder, "find_spec"):
+            continue
+        try:
+            if finder.find_spec(name, None) is not None:
+                return False
+        except (ImportError, ValueError):
+            continue
+    return True
 
 
 class _Patches:
