@@ -13,7 +13,12 @@ Started by `compare.homework.sandbox.runner.Worker`, never imported by the paren
 * answers ``call`` requests: one call, or a batch ("map") of calls with per-item
   arguments; results go to an ``.npz`` written by this module (`protocol.encode`); a call
   may be traced (`trace`: the student functions it ran) and may have script globals put
-  into its module for its duration (``supply``, `compare.homework.checks.script_globals`).
+  into its module for its duration (``supply``, `compare.homework.checks.script_globals`);
+* answers ``script`` requests: the student's ``linear.py``/``nonlinear.py`` run as
+  ``__main__`` on a data file with one method (`compare.homework.sandbox.child.script`),
+  the final state they plotted sent back;
+* dumps its Python stack into `STACK_FILE` on ``SIGUSR1`` (`faulthandler`), so that a call
+  stopped for time or memory is named with its line (`compare.homework.sandbox.where`).
 
 Usage (the runner starts it as a file, so that the ``compare`` package and GTSAM are not
 imported into the student's process; in the sandbox, `compare.homework.sandbox.bubblewrap`, only it
