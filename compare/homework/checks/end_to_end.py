@@ -122,7 +122,7 @@ def check_linear_end_to_end(
                         check,
                         "fail",
                         d.name,
-                        f"solve returned {out.types!r}; expected (x (N,), factor)",
+                        f"solve returned {out.types!r}; expected (x of N floats, factor)",
                         category="contract",
                     ),
                     calls,

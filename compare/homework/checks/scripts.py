@@ -69,6 +69,22 @@ def check_script(
     methods = list(ctx.methods)
     if not methods:
         return []
+    lines = _script_lines(worker, ref, module, ctx, data, methods)
+    kept = (ctx.built or {}).get(d.name) if module == "linear" else None
+    if kept is not None:  # the linear checks' system, kept for the fallback: no longer needed
+        worker.drop(kept.stash)
+    return lines
+
+
+def _script_lines(
+    worker: Worker,
+    ref: Reference,
+    module: str,
+    ctx: ScriptContext,
+    data: dict[str, np.ndarray],
+    methods: list[str],
+) -> list[CheckLine]:
+    d = ref.dataset
     first = worker.script(module, data, d.n_poses, d.n_landmarks, methods[0])
     choices = first.extra.get("method_choices")
     offered = [m for m in methods if choices is None or m in choices]

@@ -410,11 +410,12 @@ def _factor_line(
             (),
             figs,
         )
-    wrong = _wrong_ordering(function, letter, ordering, F, A, AtA)
+    err = _identity_error(letter, ordering, F, A, AtA)
+    wrong = None if err <= FACTOR_RTOL else _wrong_ordering(function, letter, ordering, F, A, AtA)
     if wrong is not None:
         detail, why = wrong
         return CheckLine(function, check, "fail", name, detail, (why,), figs, category="contract")
-    ok, found, notes = _identity(letter, ordering, F, A, AtA, logdet)
+    ok, found, notes = _identity(letter, ordering, F, err, logdet)
     return CheckLine(
         function, check, "pass" if ok else "fail", name, "; ".join(checks + found), notes, figs
     )
@@ -436,11 +437,10 @@ ORDERING_FIX: dict[str, str] = {
 def _wrong_ordering(
     function: str, letter: str, ordering: str, F: sp.csr_array, A, AtA
 ) -> tuple[str, str] | None:
-    """``(detail, diagnosis)`` when the factor ``F`` was made with the other ordering than
-    ``ordering`` (docs/homework-rules.md, R3): its identity holds with the other ordering's
-    permutations, or (neither holding) its fill is that ordering's; None otherwise."""
-    if _identity_error(letter, ordering, F, A, AtA) <= FACTOR_RTOL:
-        return None
+    """``(detail, diagnosis)`` when the factor ``F``, whose identity does not hold under
+    ``ordering``, was made with the other ordering (docs/homework-rules.md, R3): its
+    identity holds with the other ordering's permutations, or (neither holding) its fill
+    is that ordering's; None otherwise."""
     other = "NATURAL" if ordering == "COLAMD" else "COLAMD"
     fill = {o: _reference_fill(letter, o, A, AtA) for o in (ordering, other)}
     by_identity = _identity_error(letter, other, F, A, AtA) <= FACTOR_RTOL
@@ -455,14 +455,13 @@ def _wrong_ordering(
 
 
 def _identity(
-    letter: str, ordering: str, F: sp.csr_array, A, AtA, logdet: float
+    letter: str, ordering: str, F: sp.csr_array, err: float, logdet: float
 ) -> tuple[bool, list[str], tuple[str, ...]]:
     """Whether the triangular factor ``F`` (``U`` or ``R``) factors ``AᵀA`` with SuperLU's /
-    SPQR's permutations for ``ordering`` (else by its determinant): ``(ok, what was
-    checked, notes)``."""
+    SPQR's permutations for ``ordering`` (``err``: `_identity_error`), else by its
+    determinant: ``(ok, what was checked, notes)``."""
     checks: list[str] = []
     notes: list[str] = []
-    err = _identity_error(letter, ordering, F, A, AtA)
     if letter == "U":
         if err <= FACTOR_RTOL:
             checks.append(f"Pr AᵀA Pc = L U with SuperLU's L, Pr, Pc ({ordering}): {fmt(err)}")
