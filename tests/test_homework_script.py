@@ -52,6 +52,14 @@ def test_argv_gives_the_parser_the_data_file_and_the_method(name):
     parser.parse_args(argv)  # the parser takes it
 
 
+def test_several_methods_go_to_a_method_argument_that_takes_several():
+    several = script.argv_for(_parser([(("data",), {}), METHOD]), "D.npz", ["default", "qr"])
+    assert several == ["D.npz", "--method", "default", "qr"]
+    single = (("--method",), {"default": "default"})
+    first = script.argv_for(_parser([(("data",), {}), single]), "D.npz", ["qr", "default"])
+    assert first == ["D.npz", "--method", "qr"]
+
+
 def test_final_state_is_the_last_plotted_state_of_the_dataset_shapes():
     run = script.ScriptRun()
     before = (np.zeros((3, 2)), np.zeros((2, 2)))
@@ -84,3 +92,11 @@ def test_a_stopped_loop_is_named_at_its_header(tmp_path):
         assert where.source_line(tmp_path, at) == "while A:"
     assert where.loop_header(tmp_path, "solvers.py:2 in f") == "solvers.py:2 in f"
     assert where.source_line(tmp_path, "other.py:1 in g") is None
+
+
+def test_plotted_states_keep_one_state_per_plot_of_the_dataset_shapes():
+    run = script.ScriptRun()
+    run.captures += [("p", np.full((3, 2), k), np.full((2, 2), k)) for k in range(3)]
+    run.captures += [("p", np.zeros((4, 2)), np.zeros((2, 2)))]
+    states = script.plotted_states(run, n_poses=3, n_landmarks=2)
+    assert [s[0] for s in states] == [0, 1, 2]

@@ -96,8 +96,14 @@ def _script_lines(
     if not first.extra.get("has_method"):
         lines.append(_judge(worker, ref, module, None, first, ctx, 0))
         return [_remark(lines[0], f"{module}.py has no --method option: judged with its own")]
+    together = _together(worker, ref, module, data, first, offered[1:])
     for k, method in enumerate(offered):
-        out = first if k == 0 else worker.script(module, data, d.n_poses, d.n_landmarks, method)
+        if k == 0:
+            out = first
+        elif together:
+            out = together[k - 1]
+        else:
+            out = worker.script(module, data, d.n_poses, d.n_landmarks, method)
         lines.append(_judge(worker, ref, module, method, out, ctx, k))
         if not out.ok and not out.timed_out and "solvers.solve" not in out.extra.get("calls", ()):
             rest = offered[k + 1 :]
@@ -127,6 +133,38 @@ def _script_lines(
             "API, not checked",
         )
     return lines
+
+
+def _together(
+    worker: Worker,
+    ref: Reference,
+    module: str,
+    data: dict[str, np.ndarray],
+    first: CallOutcome,
+    rest: list[str],
+) -> list[CallOutcome]:
+    """For a ``linear.py`` whose ``--method`` takes several: the ``rest`` of the methods in
+    one run (the system is built once, as the script does), one outcome per method, its
+    state the method's plot; empty when that is not possible (the caller then runs each
+    method alone)."""
+    if module != "linear" or len(rest) < 2 or not first.ok or not first.extra.get("many_methods"):
+        return []
+    d = ref.dataset
+    out = worker.script(module, data, d.n_poses, d.n_landmarks, rest)
+    xs = out.value.get("x") if out.ok and isinstance(out.value, dict) else None
+    if xs is None or xs.shape != (len(rest), d.n_cols):
+        return []
+    shapes = list(out.extra.get("solve_shapes", ()))
+    label = " ".join(rest)
+    return [
+        replace(
+            out,
+            value={"x": x},
+            seconds=out.seconds / len(rest),
+            extra={**out.extra, "solve_shapes": shapes[k : k + 1], "together": label},
+        )
+        for k, x in enumerate(xs)
+    ]
 
 
 def _undrivable(out: CallOutcome) -> bool:
@@ -181,6 +219,9 @@ def _judge(
     d = ref.dataset
     function = f"{module}.py (script)"
     check = _label(module, ref, method)
+    if out.extra.get("together"):  # one run with several methods: this one's state
+        check = f"python {module}.py {d.name}.npz --method {out.extra['together']}: the "
+        check += f"{method} state vs GTSAM"
     calls = list(out.extra.get("calls", ()))
     shapes = [tuple(s) for s in out.extra.get("solve_shapes", ())]
     column = any(s == (d.n_cols, 1) for s in shapes)

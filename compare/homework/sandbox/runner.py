@@ -527,22 +527,18 @@ class Worker:
         data: Mapping[str, np.ndarray],
         n_poses: int,
         n_landmarks: int,
-        method: str | None,
+        method: str | list[str] | None,
         *,
         timeout: float | None = None,
     ) -> CallOutcome:
         """Run the student's ``module``.py as a script (``__main__``) on a data file holding
-        ``data`` (the course's keys) with ``method`` (None: the script's default); see
-        `worker.Worker.op_script`. ``value['x']`` is the final state, shape (N,);
-        ``extra`` holds ``captured``, ``argv``, ``method_choices``, ``has_method``,
-        ``notes``, ``solve_shapes`` and ``calls``."""
-        msg = {
-            "op": "script",
-            "module": module,
-            "method": method,
-            "n_poses": int(n_poses),
-            "n_landmarks": int(n_landmarks),
-        }
+        ``data`` (the course's keys) with ``method`` (None: the script's default; a list:
+        all in one run); `worker.Worker.op_script`. ``value['x']``: the final state, (N,)
+        (for a list, one per method, (K, N)); ``extra`` holds ``captured``, ``argv``,
+        ``method_choices``, ``has_method``, ``many_methods``, ``notes``, ``solve_shapes``,
+        ``calls``."""
+        msg: dict[str, Any] = {"op": "script", "module": module, "method": method}
+        msg.update(n_poses=int(n_poses), n_landmarks=int(n_landmarks))
         return self._request(msg, arrays=dict(data), timeout=timeout)
 
     def drop(self, *names: str) -> None:

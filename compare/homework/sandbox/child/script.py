@@ -71,6 +71,8 @@ class ScriptRun:
     argument at all."""
     has_method: bool = False
     """The script's parser has a method argument."""
+    many_methods: bool = False
+    """Its method argument takes several methods at once (``nargs='+'``, a list field)."""
     notes: list[str] = field(default_factory=list)
     """What was done for the script (a hard-coded path redirected, ``input()`` answered)."""
     captures: list[tuple[str, np.ndarray, np.ndarray]] = field(default_factory=list)
@@ -82,8 +84,13 @@ class ScriptRun:
     order (as `trace.CallTrace` names them)."""
 
 
-def argv_for(parser: argparse.ArgumentParser, data: str, method: str | None) -> list[str]:
-    """The command line that gives ``parser`` the data file and the method."""
+Methods = str | list[str] | None
+"""One method, several (for a method argument that takes several), or None (the
+script's own default)."""
+
+
+def argv_for(parser: argparse.ArgumentParser, data: str, method: Methods) -> list[str]:
+    """The command line that gives ``parser`` the data file and the method(s)."""
     argv: list[str] = []
     data_given = False
     for action in parser._actions:
@@ -91,6 +98,10 @@ def argv_for(parser: argparse.ArgumentParser, data: str, method: str | None) -> 
             continue
         name = (action.dest or "").lower()
         if any(w in name for w in METHOD_WORDS):
+            if isinstance(method, list):
+                many = action.nargs in ("+", "*")
+                argv += [*action.option_strings[-1:], *(method if many else method[:1])]
+                continue
             value = method
         elif any(w in name for w in DATA_WORDS) or (not action.option_strings and not data_given):
             value = data
@@ -124,7 +135,7 @@ def _literal_choices(annotation: Any) -> list[str] | None:
     return None
 
 
-def tyro_module(run: ScriptRun, data: str, method: str | None) -> ModuleType:
+def tyro_module(run: ScriptRun, data: str, method: Methods) -> ModuleType:
     """A ``tyro`` whose ``cli(Args)`` builds the script's config dataclass with the data
     file and the method (for a machine without tyro: the course's newer scripts parse
     their arguments with ``tyro.cli`` of a dataclass ``Args(data, method)``)."""
@@ -140,10 +151,12 @@ def tyro_module(run: ScriptRun, data: str, method: str | None) -> ModuleType:
             if any(w in name for w in METHOD_WORDS):
                 run.has_method = True
                 run.method_choices = _literal_choices(hints.get(f.name))
+                listed = typing.get_origin(hints.get(f.name)) in (list, tuple)
+                run.many_methods = listed
                 if method is not None:
-                    listed = typing.get_origin(hints.get(f.name)) in (list, tuple)
-                    values[f.name] = [method] if listed else method
-                    run.argv += [f"--{f.name}", method]
+                    chosen = method if isinstance(method, list) else [method]
+                    values[f.name] = chosen if listed else chosen[0]
+                    run.argv += [f"--{f.name}", *chosen]
             elif any(w in name for w in DATA_WORDS):
                 values[f.name] = data
                 run.argv += [f"--{f.name}", data]
@@ -174,7 +187,7 @@ def _stood_in(name: str) -> bool:
 class _Patches:
     """``argparse``, ``input`` and ``np.load`` as a headless run of the script needs them."""
 
-    def __init__(self, run: ScriptRun, data: str, method: str | None) -> None:
+    def __init__(self, run: ScriptRun, data: str, method: Methods) -> None:
         self.run, self.data, self.method = run, data, method
         self.saved: dict[str, Any] = {}
 
@@ -189,6 +202,7 @@ class _Patches:
                 action = _method_action(parser)
                 patches.run.argv = list(args)
                 patches.run.has_method = action is not None
+                patches.run.many_methods = action is not None and action.nargs in ("+", "*")
                 if action is not None and action.choices is not None:
                     patches.run.method_choices = [str(c) for c in action.choices]
             return original_parse(parser, args, namespace)
@@ -322,7 +336,7 @@ def _import(name: str) -> ModuleType | None:
 
 
 def run_script(
-    run: ScriptRun, student_dir: Path, module: str, data: str, method: str | None
+    run: ScriptRun, student_dir: Path, module: str, data: str, method: Methods
 ) -> dict[str, Any]:
     """Run ``module``.py of ``student_dir`` as ``__main__`` on the data file ``data`` with
     ``method`` (None: the script's own default), recording into ``run``; returns the
@@ -377,3 +391,14 @@ def final_state(
         return np.concatenate([traj.reshape(-1), landmarks.reshape(-1)]), "the script's traj"
     what = f"x of shape {arr.shape}" if x is not None else "no x"
     return None, f"the script plotted nothing and left {what}"
+
+
+def plotted_states(run: ScriptRun, n_poses: int, n_landmarks: int) -> list[np.ndarray]:
+    """Every state the script plotted with the dataset's shapes, in call order (one per
+    method of a run given several), each shape (2·n_poses + 2·n_landmarks,)."""
+    want = ((n_poses, 2), (n_landmarks, 2))
+    return [
+        np.concatenate([traj.reshape(-1), landmarks.reshape(-1)])
+        for _, traj, landmarks in run.captures
+        if (traj.shape, landmarks.shape) == want
+    ]

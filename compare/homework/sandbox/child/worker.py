@@ -351,9 +351,11 @@ class Worker:
             namespace = script.run_script(
                 run, self.student_dir, msg["module"], data, msg.get("method")
             )
-            x, reply["captured"] = script.final_state(
-                run, namespace, int(msg["n_poses"]), int(msg["n_landmarks"])
-            )
+            sizes = int(msg["n_poses"]), int(msg["n_landmarks"])
+            x, reply["captured"] = script.final_state(run, namespace, *sizes)
+            if isinstance(msg.get("method"), list):  # one plotted state per method
+                xs = script.plotted_states(run, *sizes)
+                x = np.stack(xs) if len(xs) == len(msg["method"]) else None
         except (Exception, SystemExit) as exc:
             x = None
             text = (
@@ -367,6 +369,7 @@ class Worker:
             argv=run.argv,
             method_choices=run.method_choices,
             has_method=run.has_method,
+            many_methods=run.many_methods,
             notes=run.notes,
             solve_shapes=run.solve_shapes,
             calls=list(run.calls),
