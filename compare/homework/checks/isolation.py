@@ -5,7 +5,7 @@ A course file is a script: under ``if __name__ == '__main__'`` it defines ``n_po
 arguments works when the script runs and fails (or silently uses the wrong numbers) when
 the function is called on its own. Two checks per function, one card line per module:
 
-* static — the names the function's code loads as globals (`worker.global_references`):
+* static — the names the function's code loads as globals (`introspect.global_references`):
   a name defined nowhere (a ``NameError`` once reached: typically a script variable) or a
   module-level value named like a script variable fails; other module-level values are
   listed as remarks;
@@ -45,6 +45,20 @@ API: dict[str, tuple[str, ...]] = {
     "utils": ("vectorize_state", "devectorize_state"),
 }
 """The course API, by module."""
+
+COURSE_HELPERS: dict[str, tuple[str, ...]] = {"utils": ("plot_traj_and_landmarks",)}
+"""Functions the course's files define besides `API` (not checked, not remarked on)."""
+
+
+def extra_functions(module: str, defined: Sequence[str]) -> list[str]:
+    """A remark naming the functions ``module``.py defines beyond the course's (R4 of
+    docs/homework-rules.md: listed, never checked, never failed); empty when none."""
+    known = set(API[module]) | set(COURSE_HELPERS.get(module, ()))
+    extra = [name for name in defined if name not in known]
+    if not extra:
+        return []
+    return [f"also defines {', '.join(extra)}: not part of the course API, not checked"]
+
 
 SAME_ATOL = 1e-12
 """Two calls with the same input must agree to rounding (they should agree exactly)."""
@@ -166,7 +180,7 @@ def check_isolation(worker: Worker, modules: Sequence[str]) -> list[CheckLine]:
             continue
         functions = info.extra.get("functions", {})
         problems: list[str] = []
-        remarks: list[str] = []
+        remarks: list[str] = extra_functions(module, info.extra.get("defined", ()))
         missing = [n for n in names if not functions.get(n)]
         if missing:
             problems.append(f"not defined: {', '.join(missing)}")

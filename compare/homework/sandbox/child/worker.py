@@ -13,7 +13,12 @@ Started by `compare.homework.sandbox.runner.Worker`, never imported by the paren
 * answers ``call`` requests: one call, or a batch ("map") of calls with per-item
   arguments; results go to an ``.npz`` written by this module (`protocol.encode`); a call
   may be traced (`trace`: the student functions it ran) and may have script globals put
-  into its module for its duration (``supply``, `compare.homework.checks.script_globals`).
+  into its module for its duration (``supply``, `compare.homework.checks.script_globals`);
+* answers ``script`` requests: the student's ``linear.py``/``nonlinear.py`` run as
+  ``__main__`` on a data file with one method (`compare.homework.sandbox.child.script`),
+  the final state they plotted sent back;
+* dumps its Python stack into `STACK_FILE` on ``SIGUSR1`` (`faulthandler`), so that a call
+  stopped for time or memory is named with its line (`compare.homework.sandbox.where`).
 
 Usage (the runner starts it as a file, so that the ``compare`` package and GTSAM are not
 imported into the student's process; in the sandbox, `compare.homework.sandbox.bubblewrap`, only it
@@ -28,12 +33,12 @@ and its `SIBLINGS` are visible at all)::
 from __future__ import annotations
 
 import contextlib
-import dis
+import faulthandler
 import hashlib
 import importlib
-import inspect
 import os
 import resource
+import signal
 import sys
 import time
 import traceback
@@ -55,7 +60,7 @@ SIBLINGS: tuple[str, ...] = tuple(
 (`compare.homework.sandbox.bubblewrap.WORKER_FILES`): a module added to the folder is bound."""
 
 if __package__:
-    from . import protocol, shims, standins, trace
+    from . import confine, introspect, protocol, script, shims, standins, trace
 else:  # run as a file (how the runner starts it): load the siblings without importing
     # the `compare` package, whose __init__ pulls in GTSAM and every check.
     import importlib.util
@@ -71,41 +76,21 @@ else:  # run as a file (how the runner starts it): load the siblings without imp
         return module
 
     _loaded = {name: _sibling(name) for name in SIBLINGS}
-    protocol, shims, standins, trace = (
-        _loaded[name] for name in ("protocol", "shims", "standins", "trace")
+    confine, introspect, protocol, script = (
+        _loaded[name] for name in ("confine", "introspect", "protocol", "script")
     )
+    shims, standins, trace = (_loaded[name] for name in ("shims", "standins", "trace"))
 
 COURSE_MODULES: tuple[str, ...] = ("linear", "solvers", "nonlinear", "utils")
 """The student's files, by module name."""
 
-SCRIPT_NAMES: frozenset[str] = frozenset(
-    {
-        "odoms",
-        "odom",
-        "observations",
-        "sigma_odom",
-        "sigma_landmark",
-        "sigma_observation",
-        "n_poses",
-        "n_landmarks",
-        "n_odom",
-        "n_obs",
-        "data",
-        "gt_traj",
-        "gt_landmarks",
-        "traj",
-        "landmarks",
-        "x",
-        "A",
-        "b",
-        "M",
-        "N",
-        "args",
-        "method",
-        "parser",
-    }
-)
-"""Names the course scripts define under ``if __name__ == '__main__'``."""
+
+STACK_FILE = "stack.log"
+"""Where the child writes its Python stack on ``SIGUSR1`` (`faulthandler`): the runner asks
+for it before killing a call that ran out of time or memory, to name the line."""
+
+_STACKS: list[Any] = []
+"""The open stack file (kept open for `faulthandler`)."""
 
 
 class Worker:
@@ -166,11 +151,16 @@ class Worker:
                 functions[name] = None
                 continue
             functions[name] = {
-                "defined_in": _defined_in(fn, self.student_dir),
-                "signature": _signature(fn),
-                "globals": global_references(fn),
+                "defined_in": introspect.defined_in(fn, self.student_dir),
+                "signature": introspect.signature(fn),
+                "globals": introspect.global_references(fn, protocol.type_name),
             }
-        return {"functions": functions}
+        defined = [
+            name
+            for name, value in vars(module).items()
+            if isinstance(value, types.FunctionType) and value.__module__ == module.__name__
+        ]
+        return {"functions": functions, "defined": defined}
 
     def resolve(self, spec: dict[str, Any], inputs: Any, item: int | None) -> Any:
         if "value" in spec:
@@ -346,6 +336,53 @@ class Worker:
             reply["outputs"] = out_path.name
         return reply
 
+    def op_script(self, msg: dict[str, Any]) -> dict[str, Any]:
+        """Run ``linear.py`` or ``nonlinear.py`` as ``__main__`` on the request's data file
+        with one method (`script.run_script`); the reply's ``x`` is the final state
+        (`script.final_state`), ``captured`` says where it was taken."""
+        self.purge()
+        data = str(self.inbox / Path(msg["inputs"]).name)
+        standins.used.clear()
+        shims.calls.clear()
+        start = time.perf_counter()
+        reply: dict[str, Any] = {}
+        run = script.ScriptRun()
+        try:
+            namespace = script.run_script(
+                run, self.student_dir, msg["module"], data, msg.get("method")
+            )
+            sizes = int(msg["n_poses"]), int(msg["n_landmarks"])
+            x, reply["captured"] = script.final_state(run, namespace, *sizes)
+            if isinstance(msg.get("method"), list):  # one plotted state per method
+                xs = script.plotted_states(run, *sizes)
+                x = np.stack(xs) if len(xs) == len(msg["method"]) else None
+        except (Exception, SystemExit) as exc:
+            x = None
+            text = (
+                f"the script exited with status {exc.code!r}" if isinstance(exc, SystemExit) else ""
+            )
+            reply.update(error=text or _one_line(exc), where=_where(exc, self.student_dir))
+            reply.update(memory=isinstance(exc, MemoryError), exit=getattr(exc, "code", None))
+        self.purge()  # the run wrapped functions of the student's modules
+        reply["seconds"] = time.perf_counter() - start
+        reply.update(
+            argv=run.argv,
+            method_choices=run.method_choices,
+            has_method=run.has_method,
+            many_methods=run.many_methods,
+            notes=run.notes,
+            solve_shapes=run.solve_shapes,
+            calls=list(run.calls),
+            stand_ins_used=sorted(set(standins.used)),
+            shim_calls=list(dict.fromkeys(shims.calls)),
+        )
+        _close_figures()
+        if x is not None:
+            out_path = self.work_dir / f"out_{msg['id']}.npz"
+            np.savez(out_path, x=x)
+            reply["outputs"] = out_path.name
+        return reply
+
     def op_drop(self, msg: dict[str, Any]) -> dict[str, Any]:
         for name in msg.get("names", []):
             self.stash.pop(name, None)
@@ -411,77 +448,6 @@ def _where(exc: BaseException, student_dir: Path) -> str | None:
     if isinstance(filename, str) and filename.startswith(prefix):  # the file that does not parse
         where = f"{filename[len(prefix) :]}:{exc.lineno}"  # type: ignore[attr-defined]
     return where
-
-
-def _defined_in(fn: Any, student_dir: Path) -> str | None:
-    try:
-        filename = inspect.getsourcefile(fn) or ""
-    except TypeError:
-        return None
-    prefix = str(student_dir) + os.sep
-    return filename[len(prefix) :] if filename.startswith(prefix) else filename
-
-
-def _signature(fn: Any) -> str | None:
-    try:
-        return str(inspect.signature(fn))
-    except (TypeError, ValueError):
-        return None
-
-
-def _global_names(code: types.CodeType) -> list[str]:
-    names = []
-    for ins in dis.get_instructions(code):
-        if ins.opname in ("LOAD_GLOBAL", "LOAD_NAME"):
-            names.append(str(ins.argval))
-    for const in code.co_consts:
-        if isinstance(const, types.CodeType):
-            names.extend(_global_names(const))
-    return names
-
-
-def global_references(fn: Any) -> dict[str, Any]:
-    """What a function reads from outside its arguments.
-
-    Returns ``{"data": [{"name", "type", "summary", "script_name"}], "unbound": [...]}``:
-    module-level values that are not modules, functions or classes, and names that exist
-    neither in the module nor in builtins (a ``NameError`` once reached; typically variables
-    that only the file's ``__main__`` block defines).
-    """
-    code = getattr(fn, "__code__", None)
-    if code is None:
-        return {"data": [], "unbound": []}
-    module_globals = getattr(fn, "__globals__", {})
-    builtins_ns = module_globals.get("__builtins__", {})
-    if isinstance(builtins_ns, types.ModuleType):
-        builtins_ns = vars(builtins_ns)
-    data, unbound = [], []
-    for name in dict.fromkeys(_global_names(code)):
-        if name in module_globals:
-            value = module_globals[name]
-            if isinstance(value, (types.ModuleType, type)) or callable(value):
-                continue
-            data.append(
-                {
-                    "name": name,
-                    "type": protocol.type_name(value),
-                    "summary": _summary(value),
-                    "script_name": name in SCRIPT_NAMES,
-                }
-            )
-        elif name not in builtins_ns:
-            unbound.append({"name": name, "script_name": name in SCRIPT_NAMES})
-    return {"data": data, "unbound": unbound}
-
-
-def _summary(value: Any) -> str:
-    if isinstance(value, np.ndarray):
-        return f"array {value.shape}"
-    if isinstance(value, (int, float, bool, str)):
-        return repr(value)[:40]
-    if isinstance(value, (list, tuple, dict, set)):
-        return f"{type(value).__name__} of {len(value)}"
-    return protocol.type_name(value)
 
 
 def _supply(namespace: dict[str, Any], values: dict[str, Any]) -> Any:
@@ -583,6 +549,7 @@ def _serve(worker: Worker, rfile: Any, wfile: Any) -> None:
                 "id": msg.get("id"),
                 "ok": False,
                 "error": _one_line(exc) or "MemoryError",
+                "where": _where(exc, worker.student_dir),
                 "memory": True,
             }
         except Exception as exc:
@@ -599,49 +566,10 @@ def _serve(worker: Worker, rfile: Any, wfile: Any) -> None:
         wfile.flush()
 
 
-def _arguments(argv: list[str]) -> Any:
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="worker.py")
-    parser.add_argument("student_dir", type=Path)
-    parser.add_argument("work_dir", type=Path)
-    parser.add_argument("memory_limit", type=int, nargs="?", default=0)
-    parser.add_argument("--inbox", type=Path, help="folder of the grader's input files")
-    parser.add_argument("--uid", type=int, help="drop to this user and group (when root)")
-    parser.add_argument("--nproc", type=int, help="RLIMIT_NPROC")
-    return parser.parse_args(argv)
-
-
-def _confine(uid: int | None, nproc: int | None) -> None:
-    """Drop root to ``uid`` (the sandbox gives exactly the capabilities for it), bound the
-    process count, and die with the parent (a change of user clears that, so it comes
-    after)."""
-    if uid is not None and os.getuid() == 0:
-        os.setgroups([])
-        os.setgid(uid)
-        os.setuid(uid)
-        if os.getuid() == 0 or os.geteuid() == 0:  # pragma: no cover - setuid never "fails"
-            raise SystemExit("worker: could not drop root")
-    if nproc is not None:
-        resource.setrlimit(resource.RLIMIT_NPROC, (nproc, nproc))
-    _die_with_parent()
-
-
-def _die_with_parent() -> None:
-    import ctypes
-    import signal
-
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # pragma: no cover - not Linux
-        pass
-
-
 def main(argv: list[str]) -> int:
     """Entry point; see the module docstring."""
-    args = _arguments(argv)
-    _confine(args.uid, args.nproc)
+    args = confine.arguments(argv)
+    confine.confine(args.uid, args.nproc)
     here = str(Path(__file__).resolve().parent)
     sys.path[:] = [p for p in sys.path if p and str(Path(p).resolve()) != here]
     student_dir = args.student_dir.resolve()
@@ -658,6 +586,8 @@ def main(argv: list[str]) -> int:
     sys.stdout = os.fdopen(1, "w", buffering=1)
     sys.stderr = os.fdopen(2, "w", buffering=1)
     os.chdir(work_dir)
+    _STACKS.append(open(work_dir / STACK_FILE, "w"))  # noqa: SIM115 - lives as long as the process
+    faulthandler.register(signal.SIGUSR1, file=_STACKS[0], all_threads=False)
     _prepare(student_dir, args.memory_limit)
     _serve(Worker(student_dir, work_dir, args.inbox), rfile, wfile)
     return 0
