@@ -155,3 +155,43 @@ def test_selection_of_the_backend_suite_by_name_and_by_marker_is_the_same() -> N
     assert by_name == by_marker, sorted(by_name ^ by_marker)[:10]
     assert all("/test_agreement_" in node for node in by_name)
     # (this test's own name must not contain the word, or -k would select it)
+
+
+MAX_FUNCTION_LINES = 80
+"""Longest function (``def`` to its last line, docstring included) outside the tests."""
+
+MAX_MODULE_LINES = 600
+"""Longest module outside the tests: past it, a module is a package waiting to happen."""
+
+
+def _oversized(root: Path) -> list[str]:
+    """Every function over `MAX_FUNCTION_LINES` and module over `MAX_MODULE_LINES` below
+    ``root``'s packages, as ``path:line name (N lines)``."""
+    found = []
+    for package in PACKAGES:
+        for path in sorted((root / package).rglob("*.py")):
+            source = path.read_text()
+            where = path.relative_to(root)
+            n_lines = source.count("\n")
+            if n_lines > MAX_MODULE_LINES:
+                found.append(f"{where} ({n_lines} lines)")
+            for node in ast.walk(ast.parse(source, filename=str(path))):
+                if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                    length = (node.end_lineno or node.lineno) - node.lineno + 1
+                    if length > MAX_FUNCTION_LINES:
+                        found.append(f"{where}:{node.lineno} {node.name} ({length} lines)")
+    return found
+
+
+def test_functions_and_modules_stay_small() -> None:
+    assert not _oversized(REPO), "\n".join(_oversized(REPO))
+
+
+def test_the_size_checker_catches_a_long_function_and_module(tmp_path: Path) -> None:
+    (tmp_path / "native").mkdir()
+    body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
+    (tmp_path / "native" / "long.py").write_text(f"def f():\n{body}" + "\n" * MAX_MODULE_LINES)
+    assert _oversized(tmp_path) == [
+        f"native/long.py ({MAX_FUNCTION_LINES + 1 + MAX_MODULE_LINES} lines)",
+        f"native/long.py:1 f ({MAX_FUNCTION_LINES + 1} lines)",
+    ]
