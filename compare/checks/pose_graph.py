@@ -34,6 +34,7 @@ from slam_gtsam.pose_graph import (
     PoseGraphGtsamConfig,
     build_graph,
     compare_with_gtsam_loader,
+    linearize_pose_graph,
     loader_for,
     solve_pose_graph_gtsam,
     to_values,
@@ -225,7 +226,7 @@ def compare_pose_graph(
             notes.append(_divergence_note(run, reference))
             continue
         t = time.perf_counter()
-        checks += _estimate_checks(graph, run, reference, fg, gtsam_own, tol)
+        checks += _estimate_checks(graph, run, reference, fg, gtsam_own, tol, start[0])
         timings["estimates"] = timings.get("estimates", 0.0) + time.perf_counter() - t
         checks += _deep_checks(graph, run, reference, side, marginals, tol, timings, blocks, checks)
     lin = None
@@ -279,8 +280,14 @@ def _estimate_checks(
     fg: Any,
     gtsam_own: float,
     tol: Tolerances,
+    anchor: np.ndarray,
 ) -> list[PoseGraphCheck]:
-    """Optimality in GTSAM's own error, then cost, shape, heading and landmarks."""
+    """Optimality in GTSAM's own error, then cost, shape, heading and landmarks.
+
+    A difference beyond the shape tolerances passes when both estimates are optimal and
+    moving from GTSAM's to native's changes chi2 by no more than the cost tolerance, to second
+    order (`_chi2_between`): the data determine the estimate no better than that (a flat
+    valley, as on victoria_park under Levenberg-Marquardt), and either is the optimum."""
     if not np.all(np.isfinite(run.poses)):
         note = run.notes[-1] if run.notes else "no estimate"
         return [PoseGraphCheck(run.label, "estimate", math.nan, 0.0, False, note)]
@@ -302,11 +309,65 @@ def _estimate_checks(
     ):
         if value <= t:
             checks.append(PoseGraphCheck(run.label, name, value, t, True))
+        elif limited and value <= ceiling:
+            checks.append(PoseGraphCheck(run.label, name, value, t, True, "GTSAM-limited"))
         else:
-            ok = limited and value <= ceiling
-            detail = "GTSAM-limited" if ok else ""
-            checks.append(PoseGraphCheck(run.label, name, value, t, ok, detail))
-    return checks
+            checks.append(PoseGraphCheck(run.label, name, value, t, False))
+    return _flat_valley(graph, run, reference, tol, anchor, limited, checks)
+
+
+def _chi2_between(
+    graph: PoseGraph, run: PoseGraphEstimate, reference: PoseGraphEstimate, anchor: np.ndarray
+) -> float:
+    """``||A delta||^2``: the chi2 change, to second order, of moving from GTSAM's estimate to
+    ``run``'s, with ``A`` GTSAM's whitened Jacobian at its own estimate and ``delta`` the step
+    in its tangent space (poses ``Log(p_gtsam^-1 p_run)``, landmarks their difference). At an
+    optimum the gradient term vanishes, so this is what the data say about the difference."""
+    rows, cols, values, b = linearize_pose_graph(
+        graph, reference.poses, reference.landmarks, anchor
+    )
+    layout = graph.layout
+    delta = np.zeros(layout.n_cols)
+    ids = np.arange(graph.n_poses)
+    columns = layout.pose_columns(ids)[:, None] + np.arange(3)
+    delta[columns] = se2.local(reference.poses, run.poses)
+    if graph.n_landmarks:
+        columns = layout.landmark_columns(np.arange(graph.n_landmarks))[:, None] + np.arange(2)
+        delta[columns] = run.landmarks - reference.landmarks
+    moved = np.bincount(rows, weights=values * delta[cols], minlength=b.size)
+    return float(moved @ moved)
+
+
+def _flat_valley(
+    graph: PoseGraph,
+    run: PoseGraphEstimate,
+    reference: PoseGraphEstimate,
+    tol: Tolerances,
+    anchor: np.ndarray,
+    optimal: bool,
+    checks: list[PoseGraphCheck],
+) -> list[PoseGraphCheck]:
+    """Failing shape, heading or landmark checks that `_chi2_between` shows immaterial.
+
+    Near the optimum ``x*``, ``chi2(x) - chi2(x*) ~= ||A (x - x*)||^2``: two estimates each
+    within ``eps = cost_rel * chi2`` of the optimum lie within ``sqrt(eps)`` of ``x*`` in that
+    metric, so within ``2 sqrt(eps)`` of each other. A separation ``||A delta||^2 <= 4 eps``
+    is therefore what "both optimal to the cost tolerance" allows; beyond it, at least one
+    of them is not optimal, and the difference fails as before."""
+    failing = [c for c in checks if not c.passed and c.name in ("shape", "heading", "landmarks")]
+    cost_ok = all(c.passed for c in checks if c.name == "cost")
+    if not failing or not optimal or not cost_ok:
+        return checks
+    change = _chi2_between(graph, run, reference, anchor)
+    allowed = 4 * tol.cost_rel * max(reference.cost, 1.0)  # (2 sqrt(eps))^2
+    if not change <= allowed:
+        return checks
+    detail = (
+        f"flat valley: moving between the estimates changes chi2 by {change:.2g} "
+        f"(<= {allowed:.2g}), so the data fix them no better"
+    )
+    flat = {id(c) for c in failing}
+    return [replace(c, passed=True, detail=detail) if id(c) in flat else c for c in checks]
 
 
 def _deep_checks(
