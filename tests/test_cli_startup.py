@@ -104,13 +104,17 @@ def test_choices_equal_their_owners() -> None:
 
 
 def test_verify_choices_equal_their_owners() -> None:
+    from typing import get_args
+
     from compare.verify.differences import ALIGNS
     from compare.verify.ground_truth import BUILTIN
+    from compare.verify.options import Initial
     from native.io.estimates import ESTIMATE_FORMATS
 
     assert choices.ESTIMATE_FORMATS == ESTIMATE_FORMATS
     assert choices.GROUND_TRUTH_BUILTIN == BUILTIN
     assert choices.ALIGNS == ALIGNS
+    assert get_args(Initial) == choices.INITIALS
 
 
 def test_homework_choices_equal_their_owners() -> None:

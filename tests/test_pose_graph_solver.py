@@ -13,6 +13,7 @@ from pose_graph_helpers import drifting_corridor, random_pose_graph
 from native.pose_graph import se2
 from native.pose_graph.linearization import cost, linearize, whiten
 from native.pose_graph.solver import PoseGraphSolverConfig, retract, solve_pose_graph
+from native.schema.pose_graph import PoseGraphLayout
 from native.solvers.registry import available_methods
 from slam_gtsam.pose_graph import PoseGraphGtsamConfig, solve_pose_graph_gtsam
 
@@ -184,3 +185,15 @@ def test_levenberg_marquardt_gives_up_at_the_damping_bound_not_a_count() -> None
     assert result.trace[-1].accepted is False
     assert "upper bound" in result.notes[-1], result.notes
     assert "--initial chordal" in result.notes[-1], result.notes
+
+
+def test_layout_join_is_the_inverse_of_split() -> None:
+    """``PoseGraphLayout.join`` puts pose and landmark steps where `split` reads them."""
+    layout = PoseGraphLayout(n_poses=4, n_landmarks=3)
+    delta = np.arange(layout.n_cols, dtype=float)
+    poses, landmarks = layout.split(delta)
+    np.testing.assert_array_equal(layout.join(poses, landmarks), delta)
+    assert poses[1].tolist() == [3.0, 4.0, 5.0]
+    assert landmarks[0].tolist() == [12.0, 13.0]
+    with pytest.raises(ValueError, match="landmark steps have shape"):
+        layout.join(poses, landmarks[:2])  # a landmark missing

@@ -326,14 +326,9 @@ def _chi2_between(
     rows, cols, values, b = linearize_pose_graph(
         graph, reference.poses, reference.landmarks, anchor
     )
-    layout = graph.layout
-    delta = np.zeros(layout.n_cols)
-    ids = np.arange(graph.n_poses)
-    columns = layout.pose_columns(ids)[:, None] + np.arange(3)
-    delta[columns] = se2.local(reference.poses, run.poses)
-    if graph.n_landmarks:
-        columns = layout.landmark_columns(np.arange(graph.n_landmarks))[:, None] + np.arange(2)
-        delta[columns] = run.landmarks - reference.landmarks
+    delta = graph.layout.join(
+        se2.local(reference.poses, run.poses), run.landmarks - reference.landmarks
+    )
     moved = np.bincount(rows, weights=values * delta[cols], minlength=b.size)
     return float(moved @ moved)
 

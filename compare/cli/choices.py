@@ -43,6 +43,10 @@ GROUND_TRUTH_BUILTIN = "dataset"
 """`compare.verify.ground_truth.BUILTIN`: ``--ground-truth`` without FILE (a course file's own
 ``gt_traj``)."""
 
+INITIALS: tuple[str, ...] = ("file", "chordal")
+"""`compare.verify.options.Initial`: a pose graph's start, its vertices or chordal
+initialization (``solve``, ``verify``)."""
+
 ALIGNS: tuple[str, ...] = ("pose0", "se2", "none")
 """`compare.verify.differences.ALIGNS`: ``verify --align``."""
 

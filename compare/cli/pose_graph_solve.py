@@ -83,7 +83,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--initial",
-        choices=("file", "chordal"),
+        choices=choices.INITIALS,
         default="file",
         help="start: the file's vertices (else chained odometry), or chordal initialization",
     )

@@ -50,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--convention",
-        choices=("gtsam", "g2o"),
+        choices=choices.CONVENTIONS,
         default="gtsam",
         help="relative-pose residual to judge in: GTSAM's Logmap or g2o's (x, y, theta)",
     )
@@ -62,7 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--initial",
-        choices=("file", "chordal"),
+        choices=choices.INITIALS,
         default="file",
         help="start of the optimum: the problem's vertices, or chordal initialization",
     )

@@ -158,6 +158,19 @@ class PoseGraphLayout:
         n3 = 3 * self.n_poses
         return delta[:n3].reshape(-1, 3).copy(), delta[n3:].reshape(-1, 2).copy()
 
+    def join(self, pose_steps: np.ndarray, landmark_steps: np.ndarray) -> np.ndarray:
+        """``delta (n_cols,)`` from pose steps (n_poses, 3) and landmark steps
+        (n_landmarks, 2): the inverse of `split`."""
+        poses = np.asarray(pose_steps, dtype=float)
+        landmarks = np.asarray(landmark_steps, dtype=float)
+        for name, steps, shape in (
+            ("pose", poses, (self.n_poses, 3)),
+            ("landmark", landmarks, (self.n_landmarks, 2)),
+        ):
+            if steps.size != shape[0] * shape[1]:
+                raise ValueError(f"{name} steps have shape {steps.shape}, layout expects {shape}")
+        return np.concatenate([poses.ravel(), landmarks.ravel()])
+
 
 @dataclass(frozen=True, eq=False)
 class PoseGraph:
