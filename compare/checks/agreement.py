@@ -1,417 +1,323 @@
-"""Do two estimates of the same problem agree? `agree`, `assert_agreement` and the records.
+"""Do two estimates of the same problem agree? The rule, derived from the problem and the
+arithmetic (`compare.checks.optimality`), the same for the course model and every pose
+graph, for `compare`, `verify`, `homework` and the tests.
 
-Every factor but the prior depends on position differences only, so the map's rigid
-offset (the gauge) is weakly determined while its shape is not. The two are judged
-separately::
+Both estimates are judged in one exact cost (`compare.problem.Problem`): ``a`` the judged
+side, ``b`` the reference. With ``λ`` each one's Newton decrement, ``tau`` the resolution of
+chi2 at it, and ``δ = a ⊖ b``::
 
-    d_i     = a_i - b_i                              raw difference of variable i [m]
-    o       = a_r0 - b_r0                            offset: translation of pose 0, (2,) [m]
-    s_i     = (a_i - a_r0) - (b_i - b_r0) = d_i - o  shape difference of variable i [m]
-    t       = mean_i d_i                             mean translation (reported) [m]
-    extent  = max_i |b_i - b_r0|                     size of the reference map [m]
+    optimality             λ_a <= tau_a                   a is at the optimum, to what the
+                                                          arithmetic resolves
+    reference optimality   λ_b <= tau_b                   the same for b; beyond it b is
+                                                          *named* as not optimal (the figure
+                                                          printed) and the pair still agrees
+                                                          when a is optimal, b's run converged
+                                                          by its own rule and the separation
+                                                          is b's distance from the optimum
+    separation             s = ||A_b δ|| <= λ_a + λ_b + tau_b
+                                                          one optimum between them: near it
+                                                          ||A (x - x*)|| ~= λ(x), so two
+                                                          estimates of one stationary point
+                                                          lie within λ_a + λ_b of each other
+                                                          (triangle inequality); two distinct
+                                                          minima have λ ~ 0 and s >> 0
+    cost                   |chi2_a - chi2_b| <= 2 λ_b s + s² + eps_a + eps_b
+                                                          chi2(b + δ) - chi2(b) = -2 gᵀδ +
+                                                          ||A δ||², |gᵀδ| <= λ_b s (Cauchy-
+                                                          Schwarz in the metric), plus both
+                                                          costs' rounding
 
-with ``i`` over all poses and landmarks and ``r0`` pose 0, so every raw difference splits
-exactly into ``d_i = o + s_i``: a fault that moves one landmark shows in the shape only, a
-solver that lands the whole map elsewhere in the offset only. Criteria (`Tolerances`
-holds the limits)::
-
-    pose shape       max over poses     |s_i|  <= shape_abs + shape_rel * extent
-    landmark shape   max over landmarks |s_i|  <= shape_abs + shape_rel * extent
-    offset           |o|                       <= offset_abs
-    cost             |ca - cb| / max(|ca|, |cb|, COST_FLOOR) <= cost_rel
-
-The offset's detail also shows the mean translation ``t`` and ``|r0|`` of each estimate
-(how far each solver let the map drift from the prior's origin).
-
-Distances are Euclidean per variable (a 2-vector), in metres.
+``s`` is in standard deviations of the estimate (the whitened metric): the gauge (the map's
+rigid offset, held by a weak prior) and the shape are weighed by what the data say about
+each, so no metre or radian tolerance is needed. Metres, radians and the relative chi2
+difference are shown for people (``info`` rows); the verdict comes from the four rows above.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any, Literal
+import math
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from native.schema.dataset import Result
-
-from ..tolerances import COST_FLOOR, Tolerances
-
-VariableKind = Literal["pose", "landmark"]
-"""Which block of the state a variable belongs to."""
-
-
-@dataclass(frozen=True)
-class Criterion:
-    """One pass/fail test: a measured value against its tolerance."""
-
-    name: str
-    """Short name shown in tables (``pose shape``, ``cost``)."""
-    value: float
-    """Measured figure, in `unit`; NaN when it could not be computed (which fails)."""
-    tolerance: float
-    """Largest value that passes, in `unit`."""
-    unit: str = ""
-    """Unit of `value` and `tolerance` (``m``), empty for relative figures."""
-    detail: str = ""
-    """Where the figure comes from (the worst variable, the two costs, ...)."""
-
-    @property
-    def passed(self) -> bool:
-        """``value <= tolerance``; a NaN value fails."""
-        return bool(self.value <= self.tolerance)
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """Plain-JSON form (NaN becomes None)."""
-        return {
-            "name": self.name,
-            "value": json_float(self.value),
-            "tolerance": float(self.tolerance),
-            "unit": self.unit,
-            "passed": self.passed,
-            "detail": self.detail,
-        }
-
-
-class Check:
-    """What every check record shares (`Agreement`, `LinearizationCheck`, `IterationCheck`,
-    `MarginalCheck`): a first side judged against a reference by criteria.
-
-    Subclasses are frozen dataclasses with these three fields and a ``pretty_str()``.
-    """
-
-    a_label: str
-    """What the first side is."""
-    b_label: str
-    """What the reference is."""
-    criteria: tuple[Criterion, ...]
-    """The pass/fail tests."""
-
-    @property
-    def passed(self) -> bool:
-        """True when every criterion passed."""
-        return all(c.passed for c in self.criteria)
-
-    @property
-    def failed(self) -> tuple[Criterion, ...]:
-        """The criteria that did not pass."""
-        return tuple(c for c in self.criteria if not c.passed)
-
-    def pretty_str(self) -> str:
-        """A readable table (each check its own)."""
-        raise NotImplementedError
-
-    def __str__(self) -> str:
-        return self.pretty_str()
-
-    def _header(self, disagreement: str, title: str = "") -> list[str]:
-        """``<title> a vs b: AGREE`` (or ``disagreement``), then the criteria table."""
-        verdict = "AGREE" if self.passed else disagreement
-        prefix = f"{title} " if title else ""
-        header = f"{prefix}{self.a_label} vs {self.b_label}: {verdict}"
-        return [header, *format_criteria(self.criteria)]
-
-    def _json_head(self) -> dict[str, Any]:
-        """The JSON fields every check has: ``a``, ``b``, ``passed``, ``criteria``."""
-        return {
-            "a": self.a_label,
-            "b": self.b_label,
-            "passed": self.passed,
-            "criteria": [c.to_json_dict() for c in self.criteria],
-        }
-
-
-@dataclass(frozen=True)
-class VariableDifference:
-    """Per-variable distances between two estimates over one kind of variable."""
-
-    kind: VariableKind
-    """Poses or landmarks."""
-    count: int
-    """Number of variables of this kind."""
-    max_abs: float
-    """Largest per-variable distance ``|a_i - b_i|`` [m] (Euclidean over x, y); 0 when empty."""
-    rms: float
-    """Root mean square of the per-variable distances [m]; 0 when empty."""
-    worst_index: int | None
-    """Index (within its kind) of the variable with the largest distance; None when empty."""
-
-    def describe(self) -> str:
-        """One phrase: ``max 1.2e-09 m at pose 17 of 1000, RMS 3.0e-10 m``."""
-        if self.worst_index is None:
-            return f"no {self.kind}s"
-        return (
-            f"max {self.max_abs:.2e} m at {self.kind} {self.worst_index} of {self.count}, "
-            f"RMS {self.rms:.2e} m"
-        )
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """Plain-JSON form."""
-        return {
-            "kind": self.kind,
-            "count": self.count,
-            "max_abs": json_float(self.max_abs),
-            "rms": json_float(self.rms),
-            "worst_index": self.worst_index,
-        }
+from ..problem import Estimate, Problem
+from .criteria import (
+    COST_FLOOR as COST_FLOOR,
+)
+from .criteria import (
+    Check as Check,
+)
+from .criteria import (
+    Criterion as Criterion,
+)
+from .criteria import (
+    VariableDifference as VariableDifference,
+)
+from .criteria import (
+    VariableKind as VariableKind,
+)
+from .criteria import (
+    format_criteria as format_criteria,
+)
+from .criteria import (
+    format_table as format_table,
+)
+from .criteria import (
+    json_float as json_float,
+)
+from .criteria import (
+    relative_cost_difference as relative_cost_difference,
+)
+from .criteria import variable_difference, worst_phrase
+from .optimality import Linearized, Optimality, linearized
 
 
 @dataclass(frozen=True)
 class Agreement(Check):
-    """The verdict of `agree`: every criterion, and the figures behind them."""
+    """The verdict of `agree`: the rule's rows, the figures behind them, and the figures for
+    people (metres, radians)."""
 
     a_label: str
-    """Label of the first estimate (``native:qr_colamd``)."""
+    """Label of the judged estimate (``native:qr_colamd``)."""
     b_label: str
-    """Label of the second estimate, the reference."""
+    """Label of the reference."""
     criteria: tuple[Criterion, ...]
-    """Pose shape, landmark shape, offset and cost, in that order."""
+    """``optimality``, ``reference optimality``, ``separation``, ``cost`` (judged), then the
+    figures for people: ``pose shape``, ``heading`` (SE(2) poses), ``landmark shape``,
+    ``offset``, ``cost rel`` (``info``)."""
+    optimality_a: Optimality
+    """The judged estimate's decrement and resolution."""
+    optimality_b: Optimality
+    """The reference's."""
+    separation: float
+    """``s = ||A_b (a ⊖ b)||`` [σ]."""
     poses: VariableDifference
-    """Raw pose differences ``a_i - b_i`` (shape and offset together)."""
+    """Raw pose position differences ``a_i - b_i`` [m]."""
     landmarks: VariableDifference
-    """Raw landmark differences."""
+    """Raw landmark differences [m]."""
     pose_shape: VariableDifference
-    """Pose differences with each estimate's own pose 0 subtracted."""
+    """Pose position differences in each estimate's own pose-0 frame [m]."""
     landmark_shape: VariableDifference
-    """Landmark differences with each estimate's own pose 0 subtracted."""
+    """Landmark differences in each estimate's own pose-0 frame [m]."""
     offset: tuple[float, float]
-    """Translation of pose 0 from the reference to the first estimate, ``a_r0 - b_r0``
-    (dx, dy) [m]: the gauge difference, judged by ``offset_abs``."""
-    translation: tuple[float, float]
-    """Mean of ``a_i - b_i`` over all variables, (dx, dy) [m] (equals `offset` for a pure
-    rigid translation; reported, not judged)."""
-    r0_a: tuple[float, float]
-    """Pose 0 of the first estimate [m]; its distance from the prior's origin is the gauge."""
-    r0_b: tuple[float, float]
-    """Pose 0 of the second estimate [m]."""
-    extent: float
-    """Largest distance of a variable from pose 0 in the reference [m] (scales `shape_rel`)."""
+    """``a_r0 - b_r0`` (dx, dy) [m]: the gauge difference."""
+    heading: float
+    """Largest heading difference [rad] (0 for the course's positions)."""
     cost_a: float
-    """Final cost of the first estimate."""
+    """The judged side's reported chi2."""
     cost_b: float
-    """Final cost of the second estimate."""
-    tolerances: Tolerances
-    """The limits the criteria were judged with."""
+    """The reference's reported chi2."""
+    problem: str = ""
+    """`Problem.summary` of what was judged."""
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def named(self) -> tuple[Criterion, ...]:
+        """Rows accepted beyond their tolerance: a reference named as not optimal."""
+        return tuple(c for c in self.criteria if c.result == "named")
 
     def pretty_str(self) -> str:
-        """A readable table: a header line, one row per criterion, the raw differences."""
+        """A readable table: a header line, one row per criterion."""
         lines = self._header(f"DISAGREE ({len(self.failed)} failed)")
-        lines.append(
-            f"  raw difference (shape + offset): poses {self.poses.describe()}; "
-            f"landmarks {self.landmarks.describe()}"
-        )
+        lines += [f"  {n}" for n in self.notes]
         return "\n".join(lines)
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain-JSON form holding the same figures as `pretty_str`."""
         return {
             **self._json_head(),
+            "optimality_a": self.optimality_a.to_json_dict(),
+            "optimality_b": self.optimality_b.to_json_dict(),
+            "separation": json_float(self.separation),
             "poses": self.poses.to_json_dict(),
             "landmarks": self.landmarks.to_json_dict(),
             "pose_shape": self.pose_shape.to_json_dict(),
             "landmark_shape": self.landmark_shape.to_json_dict(),
             "offset": [json_float(v) for v in self.offset],
-            "translation": [json_float(v) for v in self.translation],
-            "r0_a": [json_float(v) for v in self.r0_a],
-            "r0_b": [json_float(v) for v in self.r0_b],
-            "extent": json_float(self.extent),
+            "heading": json_float(self.heading),
             "cost_a": json_float(self.cost_a),
             "cost_b": json_float(self.cost_b),
-            "tolerances": self.tolerances.to_json_dict(),
+            "problem": self.problem,
+            "notes": list(self.notes),
         }
 
 
-def agree(a: Result, b: Result, tol: Tolerances | None = None) -> Agreement:
-    """Compare estimate ``a`` against reference ``b``.
+class Judge:
+    """The rule on one problem, each estimate linearized once however many pairs it is in."""
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        self._cache: dict[int, tuple[object, Linearized]] = {}
+
+    def linearized(self, result: object) -> Linearized:
+        """``result``'s exact system and optimality (kept while ``result`` lives here)."""
+        key = id(result)
+        if key not in self._cache:
+            self._cache[key] = (result, linearized(self.problem, Estimate.of(result)))
+        return self._cache[key][1]
+
+    def optimality(self, result: object) -> Optimality:
+        """``result``'s `Optimality` in the problem."""
+        return self.linearized(result).optimality
+
+    def agree(self, a: object, b: object) -> Agreement:
+        """Judge ``a`` against the reference ``b`` (module docstring)."""
+        la, lb = self.linearized(a), self.linearized(b)
+        ea, eb = la.estimate, lb.estimate
+        if ea.finite and eb.finite:
+            s = float(np.linalg.norm(lb.A @ self.problem.local(ea, eb)))
+        else:
+            s = math.nan
+        cost_a = float(getattr(a, "cost", la.optimality.chi2))
+        cost_b = float(getattr(b, "cost", lb.optimality.chi2))
+        converged = bool(getattr(b, "converged", True))
+        rows = _rule_rows(la.optimality, lb.optimality, s, (cost_a, cost_b), converged)
+        figures, people = _figures(self.problem, ea, eb, (cost_a, cost_b))
+        return Agreement(
+            a_label=ea.label,
+            b_label=eb.label,
+            criteria=(*rows, *people),
+            optimality_a=la.optimality,
+            optimality_b=lb.optimality,
+            separation=s,
+            cost_a=cost_a,
+            cost_b=cost_b,
+            problem=self.problem.summary(),
+            **figures,
+        )
+
+
+def agree(a: object, b: object, problem: Problem) -> Agreement:
+    """Compare estimate ``a`` against the reference ``b`` of ``problem``.
 
     Parameters
     ----------
-    a, b : native.schema.dataset.Result
-        Two estimates of the same problem (same model, same numbers of poses and
-        landmarks). ``b`` is the reference: it sets the map extent for `shape_rel`.
-    tol : Tolerances, optional
-        Limits; the defaults when omitted.
+    a, b : native.schema.dataset.Result or native.schema.pose_graph.PoseGraphEstimate
+        Two estimates of the problem (anything with ``trajectory`` or ``poses``,
+        ``landmarks``, and optionally ``label``, ``cost``, ``converged``).
+    problem : compare.problem.Problem
+        The problem both estimate (`compare.problem.course_problem`,
+        `compare.problem.pose_graph_problem`).
 
     Returns
     -------
     Agreement
-        ``passed`` is true when every criterion holds; ``pretty_str()`` is the table.
+        ``passed`` when every judged row holds; ``pretty_str()`` is the table.
 
     Raises
     ------
     ValueError
-        When the two results are not estimates of the same problem (one line).
+        When an estimate does not fit the problem (one line).
     """
-    tol = Tolerances() if tol is None else tol
-    _check_same_problem(a, b)
-    traj_a, traj_b = a.trajectory, b.trajectory
-    lms_a, lms_b = a.landmarks, b.landmarks
-    r0_a, r0_b = traj_a[0], traj_b[0]
-
-    poses = _variable_difference("pose", traj_a - traj_b)
-    landmarks = _variable_difference("landmark", lms_a - lms_b)
-    pose_shape = _variable_difference("pose", (traj_a - r0_a) - (traj_b - r0_b))
-    landmark_shape = _variable_difference("landmark", (lms_a - r0_a) - (lms_b - r0_b))
-
-    offset = r0_a - r0_b
-    translation = np.concatenate([traj_a - traj_b, lms_a - lms_b]).mean(axis=0)
-    extent = float(np.linalg.norm(np.concatenate([traj_b, lms_b]) - r0_b, axis=1).max())
-    criteria = _criteria(
-        a, b, tol, (pose_shape, landmark_shape), offset, translation, (r0_a, r0_b), extent
-    )
-    return Agreement(
-        a_label=a.label,
-        b_label=b.label,
-        criteria=criteria,
-        poses=poses,
-        landmarks=landmarks,
-        pose_shape=pose_shape,
-        landmark_shape=landmark_shape,
-        offset=(float(offset[0]), float(offset[1])),
-        translation=(float(translation[0]), float(translation[1])),
-        r0_a=(float(r0_a[0]), float(r0_a[1])),
-        r0_b=(float(r0_b[0]), float(r0_b[1])),
-        extent=extent,
-        cost_a=float(a.cost),
-        cost_b=float(b.cost),
-        tolerances=tol,
-    )
+    return Judge(problem).agree(a, b)
 
 
-def _criteria(
-    a: Result,
-    b: Result,
-    tol: Tolerances,
-    shapes: tuple[VariableDifference, VariableDifference],
-    offset: np.ndarray,
-    translation: np.ndarray,
-    r0: tuple[np.ndarray, np.ndarray],
-    extent: float,
-) -> tuple[Criterion, ...]:
-    """`agree`'s criteria: pose shape, landmark shape, offset, cost (module docstring)."""
-    pose_shape, landmark_shape = shapes
-    shape_tol = tol.shape_tolerance(extent)
-    shape_note = f"tol {tol.shape_abs:.0e} + {tol.shape_rel:.0e} x extent {extent:.3g} m"
-    return (
-        Criterion(
-            "pose shape",
-            pose_shape.max_abs,
-            shape_tol,
-            "m",
-            f"{_worst(pose_shape)}; {shape_note}",
-        ),
-        Criterion(
-            "landmark shape",
-            landmark_shape.max_abs,
-            shape_tol,
-            "m",
-            f"{_worst(landmark_shape)}; {shape_note}",
-        ),
-        Criterion(
-            "offset",
-            float(np.hypot(*offset)),
-            tol.offset_abs,
-            "m",
-            f"r0 moved ({offset[0]:.2e}, {offset[1]:.2e}) m; mean translation "
-            f"({translation[0]:.2e}, {translation[1]:.2e}) m; "
-            f"|r0| {np.hypot(*r0[0]):.2e} / {np.hypot(*r0[1]):.2e} m",
-        ),
-        Criterion(
-            "cost",
-            relative_cost_difference(a.cost, b.cost),
-            tol.cost_rel,
-            "",
-            f"relative; cost {a.cost:.10g} vs {b.cost:.10g}",
-        ),
-    )
-
-
-def assert_agreement(a: Result, b: Result, tol: Tolerances | None = None) -> Agreement:
-    """`agree`, raising ``AssertionError`` with the table when any criterion fails.
+def assert_agreement(a: object, b: object, problem: Problem) -> Agreement:
+    """`agree`, raising ``AssertionError`` with the table when a judged row fails.
 
     Returns the `Agreement` when everything passes, so a test can print its figures.
     """
-    agreement = agree(a, b, tol)
+    agreement = agree(a, b, problem)
     if not agreement.passed:
         raise AssertionError("estimates disagree\n" + agreement.pretty_str())
     return agreement
 
 
-def format_criteria(criteria: Sequence[Criterion], indent: str = "  ") -> list[str]:
-    """Table lines (header first) for any criteria: name, value, tolerance, result, detail."""
-    rows = [
-        (
-            c.name,
-            _with_unit(c.value, c.unit),
-            _with_unit(c.tolerance, c.unit),
-            "ok" if c.passed else "FAIL",
-            c.detail,
+def _rule_rows(
+    oa: Optimality,
+    ob: Optimality,
+    s: float,
+    costs: tuple[float, float],
+    converged: bool,
+) -> tuple[Criterion, ...]:
+    """The judged rows (module docstring)."""
+    accepted = None
+    detail_b = ob.describe()
+    if (
+        not ob.optimal
+        and oa.optimal
+        and converged
+        and s <= oa.decrement + ob.decrement + ob.resolution
+    ):
+        accepted = True
+        detail_b = (
+            f"{ob.label} is not at the exact optimum, {oa.label} is: {ob.describe()}; "
+            f"its chi2 is {ob.chi2 - oa.chi2:.2e} above"
         )
-        for c in criteria
-    ]
-    return format_table(("criterion", "value", "tolerance", "result", "detail"), rows, indent)
-
-
-def format_table(
-    header: Sequence[str], rows: Sequence[Sequence[str]], indent: str = "  "
-) -> list[str]:
-    """Left-aligned text table lines, header first; the last column is not padded."""
-    widths = [max(len(r[k]) for r in (header, *rows)) for k in range(len(header) - 1)]
-    lines = []
-    for row in (header, *rows):
-        cells = "  ".join(cell.ljust(w) for cell, w in zip(row[:-1], widths, strict=True))
-        lines.append(f"{indent}{cells}  {row[-1]}")
-    return lines
-
-
-def relative_cost_difference(cost_a: float, cost_b: float) -> float:
-    """``|ca - cb| / max(|ca|, |cb|, COST_FLOOR)``; NaN when either cost is not finite."""
-    if not (np.isfinite(cost_a) and np.isfinite(cost_b)):
-        return float("nan")
-    return float(abs(cost_a - cost_b) / max(abs(cost_a), abs(cost_b), COST_FLOOR))
-
-
-def _variable_difference(kind: VariableKind, d: np.ndarray) -> VariableDifference:
-    """Max, RMS and argmax of the row norms of ``d`` (n, 2); NaN rows count as worst."""
-    n = int(d.shape[0])
-    if n == 0:
-        return VariableDifference(kind, 0, 0.0, 0.0, None)
-    dist = np.linalg.norm(d, axis=1)
-    nan = np.isnan(dist)
-    worst = int(np.flatnonzero(nan)[0]) if nan.any() else int(np.argmax(dist))
-    return VariableDifference(
-        kind=kind,
-        count=n,
-        max_abs=float(dist[worst]),
-        rms=float(np.sqrt(np.mean(dist**2))),
-        worst_index=worst,
+    elif not ob.optimal and not converged:
+        detail_b = f"{ob.label} did not converge by its own rule; {ob.describe()}"
+    allowed = oa.decrement + ob.decrement + ob.resolution
+    cost_gap = abs(costs[0] - costs[1]) if all(map(math.isfinite, costs)) else math.nan
+    cost_allowed = 2 * ob.decrement * s + s**2 + oa.chi2_rounding + ob.chi2_rounding
+    return (
+        Criterion("optimality", oa.decrement, oa.resolution, "σ", oa.describe()),
+        Criterion(
+            "reference optimality", ob.decrement, ob.resolution, "σ", detail_b, accepted=accepted
+        ),
+        Criterion(
+            "separation",
+            s,
+            allowed,
+            "σ",
+            f"||A (a ⊖ b)|| at the reference; allowed λ_a + λ_b + τ_b = {oa.decrement:.2e} + "
+            f"{ob.decrement:.2e} + {ob.resolution:.2e}: one optimum between them",
+        ),
+        Criterion(
+            "cost",
+            cost_gap,
+            cost_allowed,
+            "",
+            f"chi2 {costs[0]:.12g} vs {costs[1]:.12g}; allowed 2 λ_b s + s² + both costs' rounding",
+        ),
     )
 
 
-def _worst(diff: VariableDifference) -> str:
-    if diff.worst_index is None:
-        return f"no {diff.kind}s"
-    return f"worst {diff.kind} {diff.worst_index} of {diff.count}, RMS {diff.rms:.2e} m"
+def _figures(
+    problem: Problem, a: Estimate, b: Estimate, costs: tuple[float, float]
+) -> tuple[dict[str, Any], tuple[Criterion, ...]]:
+    """The figures for people: shape (each in its own pose-0 frame), heading, offset."""
+    pa, pb = a.poses, b.poses
+    if problem.poses.kind == "pose":
+        from native.pose_graph import se2
 
+        def frame(p: np.ndarray, x: np.ndarray) -> np.ndarray:
+            return se2.transform_to(np.broadcast_to(p[0], (len(x), 3)), x)
 
-def _check_same_problem(a: Result, b: Result) -> None:
-    if a.model != b.model:
-        raise ValueError(f"cannot compare a {a.model} estimate with a {b.model} one")
-    if a.trajectory.shape != b.trajectory.shape or a.landmarks.shape != b.landmarks.shape:
-        raise ValueError(
-            f"{a.label} has {len(a.trajectory)} poses and {len(a.landmarks)} landmarks, "
-            f"{b.label} has {len(b.trajectory)} and {len(b.landmarks)}: not the same problem"
-        )
-    if len(a.trajectory) == 0:
-        raise ValueError("cannot compare estimates without poses")
-
-
-def _with_unit(value: float, unit: str) -> str:
-    text = f"{value:.2e}" if np.isfinite(value) else "nan"
-    return f"{text} {unit}" if unit else text
-
-
-def json_float(v: float) -> float | None:
-    """``float(v)``, or None for NaN and infinities (JSON has neither)."""
-    return float(v) if np.isfinite(v) else None
+        shape_a, shape_b = frame(pa, pa[:, :2]), frame(pb, pb[:, :2])
+        lms_a, lms_b = frame(pa, a.landmarks), frame(pb, b.landmarks)
+        dh = se2.wrap_angle(pa[:, 2] - pb[:, 2]) if len(pa) else np.zeros(0)
+        heading = float(np.abs(dh).max()) if dh.size else 0.0
+    else:
+        shape_a, shape_b = pa - pa[:1], pb - pb[:1]
+        lms_a, lms_b = a.landmarks - pa[:1], b.landmarks - pb[:1]
+        heading = 0.0
+    pose_shape = variable_difference("pose", shape_a - shape_b)
+    landmark_shape = variable_difference("landmark", lms_a - lms_b)
+    offset = (pa[0, :2] - pb[0, :2]) if len(pa) else np.zeros(2)
+    figures: dict[str, Any] = {
+        "poses": variable_difference("pose", pa[:, :2] - pb[:, :2]),
+        "landmarks": variable_difference("landmark", a.landmarks - b.landmarks),
+        "pose_shape": pose_shape,
+        "landmark_shape": landmark_shape,
+        "offset": (float(offset[0]), float(offset[1])),
+        "heading": heading,
+    }
+    people = [
+        Criterion("pose shape", pose_shape.max_abs, math.nan, "m", worst_phrase(pose_shape), False),
+        Criterion(
+            "landmark shape",
+            landmark_shape.max_abs,
+            math.nan,
+            "m",
+            worst_phrase(landmark_shape),
+            False,
+        ),
+        Criterion("offset", float(np.hypot(*offset)), math.nan, "m", "pose 0 moved (gauge)", False),
+        Criterion(
+            "cost rel", relative_cost_difference(*costs), math.nan, "", "relative chi2", False
+        ),
+    ]
+    if problem.poses.kind == "pose":
+        people.insert(1, Criterion("heading", heading, math.nan, "rad", "largest", False))
+    return figures, tuple(people)
