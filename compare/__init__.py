@@ -1,9 +1,10 @@
 """compare: proves that `native` and `slam_gtsam` agree, or says where they do not.
 
-Imports both pipelines; nothing imports `compare`. Subpackages by concern: `checks` (the
-agreement engine), `faults` (mistakes injected to prove the checks can fail), `pipeline`
-(the main job's orchestration), `report`, `bench`, `homework`, `cli`; `errors` is the
-exception root, `tolerances` and `config` the thresholds.
+Imports both pipelines; nothing imports `compare`. Subpackages by concern: `problem` (the
+one problem model every check judges in), `checks` (the agreement rule and the checks),
+`faults` (mistakes injected to prove the checks can fail), `pipeline` (the main job's
+orchestration), `report`, `bench`, `homework`, `cli`; `errors` is the exception root,
+`tolerances` and `config` the thresholds.
 """
 
 from typing import TYPE_CHECKING
@@ -15,6 +16,13 @@ _LAZY: dict[str, tuple[str, str]] = {
     "Agreement": (".checks", "Agreement"),
     "Criterion": (".checks", "Criterion"),
     "Diagnosis": (".checks", "Diagnosis"),
+    "Judge": (".checks", "Judge"),
+    "Optimality": (".checks", "Optimality"),
+    "optimality": (".checks", "optimality"),
+    "Estimate": (".problem", "Estimate"),
+    "Problem": (".problem", "Problem"),
+    "course_problem": (".problem", "course_problem"),
+    "pose_graph_problem": (".problem", "pose_graph_problem"),
     "IterationCheck": (".checks", "IterationCheck"),
     "LinearizationCheck": (".checks", "LinearizationCheck"),
     "MarginalCheck": (".checks", "MarginalCheck"),
@@ -52,9 +60,11 @@ if TYPE_CHECKING:
     from .checks import Criterion as Criterion
     from .checks import Diagnosis as Diagnosis
     from .checks import IterationCheck as IterationCheck
+    from .checks import Judge as Judge
     from .checks import LinearizationCheck as LinearizationCheck
     from .checks import MarginalCheck as MarginalCheck
     from .checks import MatrixResult as MatrixResult
+    from .checks import Optimality as Optimality
     from .checks import VariableDifference as VariableDifference
     from .checks import agree as agree
     from .checks import assert_agreement as assert_agreement
@@ -62,6 +72,7 @@ if TYPE_CHECKING:
     from .checks import compare_linearization as compare_linearization
     from .checks import compare_marginals as compare_marginals
     from .checks import diagnose as diagnose
+    from .checks import optimality as optimality
     from .checks import run_matrix as run_matrix
     from .config import ConfigError as ConfigError
     from .config import load_tolerances as load_tolerances
@@ -73,4 +84,8 @@ if TYPE_CHECKING:
     from .faults import inject as inject
     from .pipeline import DatasetComparison as DatasetComparison
     from .pipeline import compare_dataset as compare_dataset
+    from .problem import Estimate as Estimate
+    from .problem import Problem as Problem
+    from .problem import course_problem as course_problem
+    from .problem import pose_graph_problem as pose_graph_problem
     from .tolerances import Tolerances as Tolerances

@@ -88,24 +88,19 @@ def test_lm_options_refused_on_a_linear_dataset(
 @pytest.mark.slow
 def test_agreement_lm_on_victoria_park() -> None:
     """GTSAM's own victoria_park (6,969 poses, 151 landmarks): Gauss-Newton raises chi2 at its
-    first step on both backends; LM on both reaches the same chi2, native's no higher under
-    GTSAM's own error, and the comparison agrees. The estimates differ by ~3e-4 m, beyond the
-    shape tolerance, in a flat valley (the native run moves 2.3 mm between stopping at 1e-13
-    and 1e-15 relative change): moving between them changes chi2 by ~2e-5 of 2.1e5, within
-    what two estimates each optimal to the cost tolerance may differ by, and the check says
-    so (`compare.checks.pose_graph._flat_valley`)."""
+    first step on both backends; LM on both, damped alike, stops where the damped step no
+    longer changes chi2. Native then polishes with Gauss-Newton steps to the exact optimum;
+    GTSAM's LM stays short of it (one more exact step would lower its chi2 by ~2e-5, beyond
+    chi2's rounding): the rule names GTSAM, with that figure, and the pair agrees."""
     graph = io.read(gtsam.findExampleDataFile("victoria_park"), "gtsam")
     comparison = compare_pose_graph(graph, Tolerances(), optimizer="lm", max_iterations=500)
     print(comparison.table())
     checks = {c.name: c for c in comparison.checks}
     assert comparison.reference.converged, comparison.reference.notes
     assert all(run.converged for run in comparison.runs)
-    assert checks["cost"].passed, checks["cost"]
+    assert any("polished" in n for run in comparison.runs for n in run.notes)
     assert checks["optimality"].passed, checks["optimality"]
-    assert checks["shape"].value < 1e-3, checks["shape"]
-    for name in ("shape", "heading", "landmarks"):
-        check = checks[name]
-        assert check.passed, check
-        if check.value > check.tolerance:
-            assert "flat valley" in check.detail or "GTSAM-limited" in check.detail, check
+    assert checks["optimality"].value <= checks["optimality"].tolerance
+    assert checks["separation"].passed, checks["separation"]
+    assert checks["GTSAM's error"].passed, checks["GTSAM's error"]
     assert comparison.passed, comparison.table()

@@ -34,6 +34,7 @@ import slam_gtsam
 from compare import Tolerances, assert_agreement, run_matrix
 from compare.bench.machine import pinned_blas_threads
 from compare.checks.matrix import MatrixResult
+from compare.problem import course_problem
 from native.schema.dataset import Model, RunId, load
 from native.solvers.registry import available_methods
 from slam_gtsam import GtsamConfig
@@ -164,10 +165,13 @@ CELLS = [
 
 @pytest.mark.parametrize(("name", "method", "config"), CELLS)
 def test_agreement_cell(name: str, method: str, config: GtsamConfig) -> None:
-    """One native solver against one GTSAM configuration: shape, offset and cost."""
+    """One native solver against one GTSAM configuration, by the agreement rule: native's
+    decrement, the separation and the costs (`compare.checks.agreement`)."""
     matrix = matrix_of(name)
     cell = matrix.cell(_native_label(CASE_BY_NAME[name], method), config.run_id.label)
-    assert_agreement(matrix.result(cell.a_label), matrix.result(cell.b_label), TOLERANCES)
+    problem = course_problem(load(CASE_BY_NAME[name].path()))
+    verdict = assert_agreement(matrix.result(cell.a_label), matrix.result(cell.b_label), problem)
+    assert verdict.criteria[0].result == "ok", "native itself must be optimal, never named"
 
 
 @pytest.mark.parametrize("name", [c.name for c in CASES])

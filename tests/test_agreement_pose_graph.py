@@ -1,15 +1,14 @@
 """Agreement suite for planar pose graphs: native SE(2) Gauss-Newton against GTSAM's on the
-public files and the gtsam wheel's examples, from the same start; the public reference chi2;
-our reader against GTSAM's own loaders, factor by factor.
+public files and the gtsam wheel's examples, from the same start, judged by the agreement
+rule (`compare.checks.agreement`: decrements, separation and costs in the exact cost, with
+tolerances derived from floating-point bounds); the public reference chi2; our reader
+against GTSAM's own loaders, factor by factor.
 
-GTSAM's Gauss-Newton step is itself noisy near the optimum at the ~1e-6 m level on the
-Intel graphs: ``Pose2::Logmap`` and ``Pose2::LogmapDerivative`` compute ``cos(a) - 1`` and
-``1 - cos(a)`` directly, losing up to ~1e-8 relative for small rotation errors. Measured
-(see `test_agreement_native_optimum_is_gtsams_own_optimum`): GTSAM's own error is *lower* at
-the native estimate than at GTSAM's, and one GTSAM step from the native optimum raises it
-again while moving poses 4e-6 m (intel-freiburg). So poses are checked to what GTSAM can
-resolve per file (`SHAPE_TOLERANCE`, measured figure and margin), and on every file the
-stronger property: native's estimate is an optimum of GTSAM's own error function.
+GTSAM 4.3's approximate ``Pose2::LogmapDerivative`` moves its Gauss-Newton fixed point off
+the exact optimum (w10000: one more exact step would lower its chi2 by 2.9e-8, three times
+chi2's rounding): the rule names GTSAM as the side that is not optimal, and the pair agrees
+because native's estimate is optimal, lower in chi2, and the separation is GTSAM's distance
+from it. No per-file table, no measured tolerance.
 """
 
 from __future__ import annotations
@@ -18,10 +17,12 @@ import numpy as np
 import pytest
 from public_data import GTSAM_EXAMPLES, PUBLIC_FILES, data_path, spec
 
+from compare.checks.agreement import Judge, assert_agreement
+from compare.checks.optimality import optimality
 from compare.checks.pose_graph import compare_pose_graph
+from compare.problem import Estimate, Problem, pose_graph_problem
 from compare.tolerances import Tolerances
 from native import io
-from native.pose_graph import se2
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 from slam_gtsam.pose_graph import (
     PoseGraphGtsamConfig,
@@ -36,21 +37,12 @@ from slam_gtsam.pose_graph import (
 GN_FILES = [n for n in (*PUBLIC_FILES, *GTSAM_EXAMPLES) if n != "victoria_park.txt"]
 """Files Gauss-Newton solves from the file's start (victoria_park needs LM, see docs/solvers.md)."""
 
-SHAPE_TOLERANCE = {
-    # file: max |native - GTSAM| of the positions after alignment at pose 0 [m]; measured
-    # figure in the comment, tolerance ~5x it. Default: the course files' 1e-7 m.
-    "intel-freiburg.g2o": 2e-5,  # 1.4e-6 (GTSAM's step noise, module docstring)
-    "intel-sesync.g2o": 2e-5,  # 3.9e-6
-    "manhattan-sesync.g2o": 5e-6,  # 8.2e-7
-    "manhattanOlson3500.txt": 2e-6,  # 2.2e-7
-    "simulation-pose-pose.g2o": 5e-7,  # 7.0e-8
-    "w100.graph": 2e-6,  # 2.6e-7
-    "w10000.graph": 1e-4,  # 4.4e-5 m, 4.7e-5 rad: the GTSAM-limited ceiling of compare
-}
-COST_RTOL = 1e-9
-"""Relative chi2 agreement of native and GTSAM Gauss-Newton (measured <= 1.2e-10, intel)."""
-REFERENCE_RTOL = 1e-6
-"""Agreement with the reference chi2 of ../shared/data/public/README.md (given to 8 digits)."""
+
+def reference_tolerance(reference: float) -> float:
+    """Half a unit in the last digit of a chi2 as printed in ../shared/data/public/README.md
+    (``474.10371``: 5e-6): the printed value is the true one rounded."""
+    digits = repr(reference).split(".")[1] if "." in repr(reference) else ""
+    return 0.5 * 10.0 ** -len(digits)
 
 
 _CACHE: dict[str, object] = {}
@@ -68,62 +60,63 @@ def solved(name: str):
     return _CACHE[name]
 
 
-def aligned(poses: np.ndarray) -> np.ndarray:
-    """Poses in the frame of pose 0 (the SE(2) alignment at pose 0)."""
-    return se2.between(np.broadcast_to(poses[0], poses.shape), poses)
+def problem_of(name: str) -> Problem:
+    """The exact cost both backends minimize on a file, gauge prior at the common start."""
+    graph, start, _, _ = solved(name)
+    return pose_graph_problem(graph, start[0])
 
 
 @pytest.mark.parametrize("name", GN_FILES)
 def test_agreement_native_and_gtsam_gauss_newton(name: str) -> None:
-    graph, _, native, gtsam_ = solved(name)
-    shape = np.abs(aligned(native.poses)[:, :2] - aligned(gtsam_.poses)[:, :2]).max()
-    heading = np.abs(se2.wrap_angle(native.poses[:, 2] - gtsam_.poses[:, 2])).max()
-    lm = np.abs(native.landmarks - gtsam_.landmarks).max() if graph.n_landmarks else 0.0
-    rel = abs(native.cost - gtsam_.cost) / gtsam_.cost
-    print(
-        f"{name}: chi2 native {native.cost:.10g} ({native.iterations} it), GTSAM "
-        f"{gtsam_.cost:.10g} ({gtsam_.iterations} it), rel {rel:.2e}; shape {shape:.2e} m, "
-        f"heading {heading:.2e} rad, landmarks {lm:.2e} m"
-    )
+    """The rule's verdict: native's estimate is optimal in the exact cost, GTSAM's is optimal
+    or named (never native), the separation is what their decrements explain."""
+    _, _, native, gtsam_ = solved(name)
     assert native.converged, native.notes
-    tol = SHAPE_TOLERANCE.get(name, 1e-7)
-    assert shape <= tol
-    assert lm <= tol
-    assert heading <= tol
-    assert rel <= COST_RTOL
+    verdict = assert_agreement(native, gtsam_, problem_of(name))
+    print(verdict.pretty_str())
+    assert verdict.criteria[0].result == "ok", "native itself must be optimal, never named"
 
 
 @pytest.mark.parametrize("name", GN_FILES)
 def test_agreement_native_optimum_is_gtsams_own_optimum(name: str) -> None:
-    """GTSAM's own error is no higher at native's estimate than at GTSAM's."""
+    """GTSAM's own error function, an oracle independent of native's exact cost: no higher at
+    native's estimate than at GTSAM's, within both chi2 roundings (the rule's bound)."""
     graph, start, native, gtsam_ = solved(name)
     fg = build_graph(graph, start[0])
     at_native = 2 * fg.error(to_values(graph, native.poses, native.landmarks))
     at_gtsam = 2 * fg.error(to_values(graph, gtsam_.poses, gtsam_.landmarks))
-    print(f"{name}: GTSAM's chi2 at native's estimate {at_native:.13g}, at its own {at_gtsam:.13g}")
-    assert at_native <= at_gtsam * (1 + 1e-13)
-    np.testing.assert_allclose(at_native, native.cost, rtol=1e-12)
+    problem = problem_of(name)
+    ours = optimality(problem, Estimate.of(native))
+    theirs = optimality(problem, Estimate.of(gtsam_))
+    rounding = ours.chi2_rounding + theirs.chi2_rounding
+    print(f"{name}: GTSAM's chi2 at native's {at_native:.13g}, at its own {at_gtsam:.13g}")
+    assert at_native - at_gtsam <= rounding
+    assert abs(at_native - ours.chi2) <= 2 * ours.chi2_rounding
 
 
 @pytest.mark.parametrize("name", [n for n, s in PUBLIC_FILES.items() if s[2] is not None])
 def test_agreement_reference_chi2(name: str) -> None:
     _, _, native, gtsam_ = solved(name)
     reference = spec(name)[2]
+    assert reference is not None
+    tol = reference_tolerance(reference)
     print(f"{name}: native {native.cost:.10g}, GTSAM {gtsam_.cost:.10g}, reference {reference}")
-    np.testing.assert_allclose(native.cost, reference, rtol=REFERENCE_RTOL)
-    np.testing.assert_allclose(gtsam_.cost, reference, rtol=REFERENCE_RTOL)
+    np.testing.assert_allclose(native.cost, reference, rtol=0, atol=tol)
+    np.testing.assert_allclose(gtsam_.cost, reference, rtol=0, atol=tol)
 
 
 @pytest.mark.parametrize("optimizer", ["lm", "dogleg"])
 @pytest.mark.parametrize("ordering", ["colamd", "metis", "natural"])
 def test_agreement_every_gtsam_configuration(optimizer: str, ordering: str) -> None:
-    graph, start, native, _ = solved("simulation-pose-landmark.g2o")
+    name = "simulation-pose-landmark.g2o"
+    graph, start, native, _ = solved(name)
     config = PoseGraphGtsamConfig(optimizer=optimizer, ordering=ordering)
     result = solve_pose_graph_gtsam(graph, config, initial=start)
-    assert abs(result.cost - native.cost) <= 1e-10 * native.cost
-    assert np.abs(aligned(result.poses)[:, :2] - aligned(native.poses)[:, :2]).max() <= 1e-7
+    judge = Judge(problem_of(name))
+    print(judge.agree(native, result).pretty_str())
+    assert judge.agree(native, result).passed
     lm_native = solve_pose_graph(graph, PoseGraphSolverConfig(optimizer="lm"), initial=start)
-    assert abs(lm_native.cost - native.cost) <= 1e-12 * native.cost
+    assert judge.agree(lm_native, result).passed
 
 
 @pytest.mark.parametrize("name", [n for n in (*PUBLIC_FILES, *GTSAM_EXAMPLES)])
@@ -147,14 +140,17 @@ def test_agreement_reader_with_gtsam_loader(name: str) -> None:
 def test_agreement_fixed_gauge() -> None:
     """g2o's convention of a fixed first vertex: native drops its columns, GTSAM holds it
     with NonlinearEqualityPose2; both leave it exactly where it was."""
-    graph = io.read(data_path("simulation-pose-landmark.g2o"), gauge="fixed")
+    name = "simulation-pose-landmark.g2o"
+    graph = io.read(data_path(name), gauge="fixed")
     native = solve_pose_graph(graph)
     gtsam_ = solve_pose_graph_gtsam(graph)
+    assert graph.poses is not None
     np.testing.assert_array_equal(native.poses[0], graph.poses[0])
-    np.testing.assert_allclose(gtsam_.poses[0], graph.poses[0], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(native.cost, gtsam_.cost, rtol=1e-10)
-    np.testing.assert_allclose(native.poses, gtsam_.poses, rtol=0, atol=1e-7)
-    np.testing.assert_allclose(native.cost, spec("simulation-pose-landmark.g2o")[2], rtol=1e-6)
+    np.testing.assert_array_max_ulp(gtsam_.poses[0], graph.poses[0], maxulp=1)
+    print(assert_agreement(native, gtsam_, pose_graph_problem(graph, graph.poses)).pretty_str())
+    reference = spec(name)[2]
+    assert reference is not None
+    np.testing.assert_allclose(native.cost, reference, rtol=0, atol=reference_tolerance(reference))
 
 
 @pytest.mark.parametrize("name", ["simulation-pose-landmark.g2o", "example.graph", "w100.graph"])

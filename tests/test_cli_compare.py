@@ -14,6 +14,7 @@ from conftest import COURSE_FILES, DATA_DIR, REPO, course_path
 from helpers import assert_one_line_error, random_linear_dataset, run_cli
 
 import slam_gtsam
+from compare.checks.matrix import SUMMARY_COLUMNS
 from compare.cli import main
 from compare.faults import FAULT_NAMES
 from native.schema.dataset import save
@@ -23,9 +24,10 @@ QUICK = ("--methods", "lu_colamd", "qr_colamd", "--marginals", "10")
 the agreement and fault tests)."""
 
 ROW = re.compile(
-    r"^\s+((?:native|gtsam):\S+)\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)\s+(ok|FAIL.*)$", re.MULTILINE
+    r"^\s+((?:native|gtsam):\S+)" + r"\s+(\S+)" * 6 + r"\s+(ok.*|FAIL.*)$", re.MULTILINE
 )
-"""A row of the printed agreement table: label, pose shape, landmark shape, offset, cost."""
+"""A row of the printed agreement table: label, decrement, separation, pose shape, landmark
+shape, offset, relative cost (`compare.checks.matrix.SUMMARY_COLUMNS`)."""
 
 
 @pytest.fixture
@@ -50,11 +52,12 @@ def test_compare_agrees_exit_0_and_json_holds_the_table(
     assert document["passed"] is True
     (entry,) = document["datasets"]
     assert entry["name"] == "sim_linear_loop"
-    printed = {m[0]: m[1:5] for m in ROW.findall(out)}
+    printed = {m[0]: m[1:7] for m in ROW.findall(out)}
     versus = entry["matrix"]["versus_reference"]
     assert set(printed) == {a["a"] for a in versus}
     for agreement in versus:
-        values = [f"{c['value']:.2e}" for c in agreement["criteria"]]
+        by_name = {c["name"]: c["value"] for c in agreement["criteria"]}
+        values = [f"{by_name[name]:.2e}" for name, _ in SUMMARY_COLUMNS]
         assert list(printed[agreement["a"]]) == values, agreement["a"]
     labels = [r["backend"] + ":" + r["method"] for r in entry["matrix"]["results"]]
     assert labels[:2] == ["native:lu_colamd", "native:qr_colamd"]
@@ -136,23 +139,32 @@ def test_compare_tolerance_overrides_and_pyproject(
     project = tmp_path / "project"
     project.mkdir()
     (project / "pyproject.toml").write_text(
-        "[tool.slam-xcheck.tolerances]\ncost_rel = 0.5\nshape_rel = 0.0\n"
+        "[tool.slam-xcheck.tolerances]\nmarginal_rel = 0.5\niteration_cost_rel = 0.0\n"
     )
     monkeypatch.chdir(project)
     json_path = tmp_path / "tol.json"
     code, out, _ = run_cli(
-        capsys, "compare", small_file, *QUICK, "--tol", "shape_abs=2e-7", "--json", json_path
+        capsys,
+        "compare",
+        small_file,
+        *QUICK,
+        "--tol",
+        "linearization_rel=2e-9",
+        "--json",
+        json_path,
     )
     assert code == 0, out
     tol = json.loads(json_path.read_text())["tolerances"]
-    assert tol["cost_rel"] == 0.5  # from the file
-    assert tol["shape_abs"] == 2e-7  # from the command line
-    assert tol["shape_rel"] == 0.0
-    # Zero tolerances flag the rounding-level differences: exit 1, not 0.
-    code, out, _ = run_cli(
-        capsys, "compare", small_file, *QUICK, "--tol", "shape_abs=0", "offset_abs=0"
-    )
+    assert tol["marginal_rel"] == 0.5  # from the file
+    assert tol["linearization_rel"] == 2e-9  # from the command line
+    assert tol["iteration_cost_rel"] == 0.0
+    # A zero tolerance flags the rounding-level differences: exit 1, not 0.
+    code, out, _ = run_cli(capsys, "compare", small_file, *QUICK, "--tol", "linearization_rel=0")
     assert code == 1, out
+    # The estimates' rule has no tolerance to override: the old names are refused.
+    code, _, err = run_cli(capsys, "compare", small_file, *QUICK, "--tol", "shape_abs=1e-6")
+    assert code == 2, err
+    assert "unknown tolerance shape_abs" in err
 
 
 def test_compare_gtsam_configurations(small_file: Path, capsys: pytest.CaptureFixture[str]) -> None:

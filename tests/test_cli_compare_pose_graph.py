@@ -41,7 +41,8 @@ def test_g2o_convention_is_caught() -> None:
     failed = {c.name for c in result.checks if not c.passed}
     print(result.table())
     assert not result.passed
-    assert {"cost", "shape", "optimality"} <= failed
+    # native's estimate is stationary in g2o's cost, not in GTSAM's, and its chi2 is g2o's
+    assert {"optimality", "reported cost", "GTSAM's error"} <= failed
 
 
 def test_mixed_inputs_in_one_report_and_one_json(

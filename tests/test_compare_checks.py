@@ -378,9 +378,10 @@ def test_matrix_json_and_worst_figures(linear):
     assert data["marginals"]["criteria"][0]["name"] == "pose marginals"
     assert len(data["cells"]) == 1
     worst = result.worst_figures()
-    assert set(worst) >= {"pose shape", "offset", "cost", "information AᵢᵀAᵢ", "pose marginals"}
+    assert set(worst) >= {"optimality", "separation", "pose shape", "offset", "cost"}
+    assert set(worst) >= {"information AᵢᵀAᵢ", "pose marginals"}
     value, pair = worst["pose shape"]
-    assert value == result.cells[0].criteria[0].value
+    assert value == next(c.value for c in result.cells[0].criteria if c.name == "pose shape")
     assert pair == "native:lu_colamd vs gtsam:direct/colamd/multifrontal_cholesky"
 
 
@@ -407,8 +408,8 @@ def test_spaced_ids(n, count):
 
 def test_tolerance_override_reaches_every_check(bearing):
     dataset, _ = bearing
-    strict = Tolerances(shape_abs=0.0, shape_rel=0.0, linearization_rel=0.0)
+    strict = Tolerances(linearization_rel=0.0)
     result = run_matrix(dataset, ["lu_colamd"], tol=strict, marginal_variables=None)
-    assert not result.cells[0].passed  # GTSAM's heading hold moves x/y by ~1e-11 m
+    assert result.cells[0].passed  # the estimates' rule has no tolerance to override
     assert result.linearization is not None
     assert result.linearization.criteria[1].tolerance == 0.0

@@ -1,206 +1,217 @@
-"""Unit tests of the comparison engine (`compare.agree`, `Tolerances`, config loading) on
-synthetic results. These are not backend-vs-backend checks, so no test name here contains
-the word that ``pytest -k`` uses to select those."""
+"""Unit tests of the agreement rule (`compare.agree`, `compare.Judge`, `compare.optimality`)
+on a small linear problem whose optimum is known exactly, and of `Tolerances` and config
+loading. These are not backend-vs-backend checks, so no test name here contains the word that
+``pytest -k`` uses to select those."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.sparse.linalg
+from helpers import tiny_dataset
 
-from compare import ConfigError, Tolerances, agree, assert_agreement, load_tolerances
+from compare import (
+    ConfigError,
+    Judge,
+    Tolerances,
+    agree,
+    assert_agreement,
+    course_problem,
+    load_tolerances,
+)
+from compare.checks.optimality import GAMMA, optimality
 from compare.config import find_pyproject, parse_overrides
+from compare.problem import Estimate
+from native.course.linearization import linearize
 from native.schema.dataset import Result, RunId
 
 REPO = Path(__file__).resolve().parents[1]
 
-N_POSES, N_LANDMARKS = 30, 12
-COST = 57.25
 
-EXACT = 1e-12
-"""Figures that should be zero or equal up to rounding of O(10 m) coordinates."""
-
-
-def _result(traj: np.ndarray, lms: np.ndarray, cost: float = COST, method: str = "ref") -> Result:
-    return Result(
-        run=RunId("native", method),
-        model="linear",
-        trajectory=traj,
-        landmarks=lms,
-        cost=cost,
-    )
+@pytest.fixture(scope="module")
+def problem_and_optimum():
+    """A tiny linear course dataset, its problem, and its optimum (a sparse least-squares solve
+    to full precision: the linear model's optimum is one solve from anywhere)."""
+    dataset = tiny_dataset("linear", np.random.default_rng(11), n_poses=12, n_landmarks=5)
+    problem = course_problem(dataset)
+    x0 = np.zeros(dataset.n_cols)
+    A, b = linearize(dataset, x0)
+    x = scipy.sparse.linalg.spsolve((A.T @ A).tocsc(), A.T @ b)
+    return dataset, problem, _result(dataset, x, "native:optimum")
 
 
-@pytest.fixture
-def reference() -> Result:
-    """A random-walk trajectory near the origin with landmarks around it."""
-    rng = np.random.default_rng(5)
-    traj = np.cumsum(rng.normal(0.0, 1.0, (N_POSES, 2)), axis=0)
-    traj -= traj[0] - rng.normal(0.0, 1e-3, 2)  # pose 0 near the prior's origin
-    lms = rng.uniform(-10.0, 10.0, (N_LANDMARKS, 2))
-    return _result(traj, lms)
+def _result(dataset, x, label="native:a", cost=None, converged=True) -> Result:
+    traj, lms = dataset.layout.split(x)
+    backend, method = label.split(":")
+    if cost is None:
+        _, r = linearize(dataset, x)
+        cost = float(r @ r)
+    return Result(RunId(backend, method), dataset.model, traj, lms, cost, converged=converged)
 
 
-def _shifted(ref: Result, pose_delta=None, landmark_delta=None, cost=None) -> Result:
-    traj = ref.trajectory + (0.0 if pose_delta is None else pose_delta)
-    lms = ref.landmarks + (0.0 if landmark_delta is None else landmark_delta)
-    return _result(traj, lms, ref.cost if cost is None else cost, method="other")
-
-
-def _criterion(agreement, name):
-    (c,) = [c for c in agreement.criteria if c.name == name]
+def _row(verdict, name):
+    (c,) = [c for c in verdict.criteria if c.name == name]
     return c
 
 
-def test_engine_identical_estimates_pass_with_zero_differences(reference):
-    verdict = agree(_shifted(reference), reference)
-    assert verdict.passed, verdict.pretty_str()
-    values = [c.value for c in verdict.criteria]
-    np.testing.assert_allclose(values, np.zeros(len(values)), atol=0.0)
-    assert [c.name for c in verdict.criteria] == ["pose shape", "landmark shape", "offset", "cost"]
-
-
-def test_engine_rigid_offset_is_reported_as_offset_not_shape(reference):
-    offset = np.array([1e-6, -2e-7])
-    moved = _shifted(reference, offset, offset)
-    verdict = agree(moved, reference)
-    assert verdict.passed, verdict.pretty_str()
-    np.testing.assert_allclose(verdict.offset, offset, rtol=1e-6)
-    np.testing.assert_allclose(verdict.translation, offset, rtol=1e-6)
-    np.testing.assert_allclose(_criterion(verdict, "offset").value, np.hypot(*offset), rtol=1e-6)
-    np.testing.assert_allclose(_criterion(verdict, "pose shape").value, 0.0, atol=EXACT)
-    np.testing.assert_allclose(_criterion(verdict, "landmark shape").value, 0.0, atol=EXACT)
-    np.testing.assert_allclose(verdict.poses.max_abs, np.hypot(*offset), rtol=1e-6)
-
-    strict = agree(moved, reference, Tolerances(offset_abs=1e-7))
-    assert [c.name for c in strict.failed] == ["offset"], strict.pretty_str()
-
-
-def test_engine_single_moved_landmark_fails_with_its_index(reference):
-    j, step = 7, np.array([3e-4, -4e-4])  # 5e-4 m
-    delta = np.zeros((N_LANDMARKS, 2))
-    delta[j] = step
-    verdict = agree(_shifted(reference, landmark_delta=delta), reference)
-    assert not verdict.passed
-    shape = _criterion(verdict, "landmark shape")
-    assert not shape.passed
-    np.testing.assert_allclose(shape.value, 5e-4, rtol=1e-9)
-    assert verdict.landmark_shape.worst_index == j
-    assert verdict.landmarks.worst_index == j
-    assert f"landmark {j} of {N_LANDMARKS}" in shape.detail
-    assert _criterion(verdict, "pose shape").passed
-    assert _criterion(verdict, "offset").passed  # pose 0 did not move: not a gauge change
-    np.testing.assert_allclose(verdict.translation, step / (N_POSES + N_LANDMARKS), rtol=1e-6)
-
-
-def test_engine_moved_pose_zero_is_seen_by_every_shape_difference(reference):
-    """Shape is measured from each estimate's own pose 0, so moving only r0 is a shape change."""
-    delta = np.zeros((N_POSES, 2))
-    delta[0] = [0.0, 1e-3]
-    verdict = agree(_shifted(reference, pose_delta=delta), reference)
-    np.testing.assert_allclose(verdict.landmark_shape.max_abs, 1e-3, rtol=1e-9)
-    np.testing.assert_allclose(verdict.landmark_shape.rms, 1e-3, rtol=1e-9)
-    np.testing.assert_allclose(verdict.offset, [0.0, 1e-3], rtol=1e-9)
-    assert not _criterion(verdict, "landmark shape").passed
-
-
-def test_engine_cost_mismatch_fails_only_the_cost(reference):
-    verdict = agree(_shifted(reference, cost=COST * (1 + 1e-6)), reference)
-    assert [c.name for c in verdict.failed] == ["cost"]
-    np.testing.assert_allclose(_criterion(verdict, "cost").value, 1e-6, rtol=1e-5)
-
-
-def test_engine_tiny_costs_compare_absolutely(reference):
-    """Noise-free data ends at a cost of ~1e-20; doubling it is not a disagreement."""
-    a = _shifted(reference, cost=1e-20)
-    b = _shifted(reference, cost=2e-20)
-    verdict = agree(a, b)
-    assert verdict.passed, verdict.pretty_str()
-    np.testing.assert_allclose(_criterion(verdict, "cost").value, 1e-20, rtol=1e-9)
-
-
-def test_engine_shape_tolerance_grows_with_the_map(reference):
-    tol = Tolerances(shape_abs=1e-9, shape_rel=1e-8)
-    verdict = agree(_shifted(reference), reference, tol)
-    extent = np.linalg.norm(
-        np.concatenate([reference.trajectory, reference.landmarks]) - reference.trajectory[0],
-        axis=1,
-    ).max()
-    np.testing.assert_allclose(verdict.extent, extent, rtol=1e-12)
-    np.testing.assert_allclose(
-        _criterion(verdict, "pose shape").tolerance, 1e-9 + 1e-8 * extent, rtol=1e-12
-    )
-
-
-def test_engine_nan_estimate_fails_and_points_at_it(reference):
-    delta = np.zeros((N_POSES, 2))
-    delta[4] = np.nan
-    verdict = agree(_shifted(reference, pose_delta=delta), reference)
-    assert not _criterion(verdict, "pose shape").passed
-    assert verdict.pose_shape.worst_index == 4
-    assert "nan" in verdict.pretty_str()
-
-
-def test_engine_assert_raises_with_the_numbers_in_the_table(reference):
-    delta = np.zeros((N_LANDMARKS, 2))
-    delta[3] = [2.5e-3, 0.0]
-    moved = _shifted(reference, landmark_delta=delta)
-    with pytest.raises(AssertionError) as info:
-        assert_agreement(moved, reference)
-    text = str(info.value)
-    assert "native:other vs native:ref: DISAGREE (1 failed)" in text
-    assert "landmark shape" in text
-    assert "FAIL" in text
-    assert "2.50e-03 m" in text
-    assert "landmark 3 of 12" in text
-    shape_tol = Tolerances().shape_tolerance(agree(moved, reference).extent)
-    assert f"{shape_tol:.2e} m" in text  # the tolerance column
-
-
-def test_engine_assert_returns_the_verdict_on_success(reference):
-    verdict = assert_agreement(_shifted(reference), reference)
+def test_engine_the_optimum_agrees_with_itself_with_zero_separation(problem_and_optimum):
+    _dataset, problem, opt = problem_and_optimum
+    verdict = agree(opt, opt, problem)
+    print(verdict.pretty_str())
     assert verdict.passed
-    assert "AGREE" in verdict.pretty_str()
+    assert _row(verdict, "separation").value == 0.0
+    assert _row(verdict, "optimality").value <= _row(verdict, "optimality").tolerance
+    assert _row(verdict, "optimality").tolerance > 0.0
 
 
-def test_engine_refuses_results_of_different_problems(reference):
-    shorter = _result(reference.trajectory[:-1], reference.landmarks)
-    with pytest.raises(ValueError, match="not the same problem"):
-        agree(shorter, reference)
-    other_model = Result(
-        run=RunId("gtsam", "multifrontal_cholesky", "gn", "colamd"),
-        model="bearing_range",
-        trajectory=reference.trajectory,
-        landmarks=reference.landmarks,
-        cost=COST,
-    )
-    with pytest.raises(ValueError, match="bearing_range"):
-        agree(other_model, reference)
+def test_engine_decrement_is_the_whitened_distance_to_the_optimum(problem_and_optimum):
+    """Linear least squares: one Gauss-Newton step lands on the optimum, so the decrement at
+    x is ||A (x - x*)|| exactly (up to rounding), and the separation of x from x* too."""
+    dataset, problem, opt = problem_and_optimum
+    rng = np.random.default_rng(3)
+    d = rng.normal(0.0, 1e-3, dataset.n_cols)
+    moved = _result(dataset, opt.state + d, "native:moved")
+    A, _ = linearize(dataset, opt.state)
+    expected = float(np.linalg.norm(A @ d))
+    lam = optimality(problem, Estimate.of(moved)).decrement
+    s = agree(moved, opt, problem).separation
+    print(f"||A d|| {expected:.6e}, decrement {lam:.6e}, separation {s:.6e}")
+    np.testing.assert_allclose([lam, s], expected, rtol=1e-9)
 
 
-def test_engine_does_not_modify_its_inputs(reference):
-    moved = _shifted(reference, landmark_delta=np.full((N_LANDMARKS, 2), 1e-3))
-    before = (reference.state.copy(), moved.state.copy())
-    agree(moved, reference)
-    np.testing.assert_array_equal(reference.state, before[0])
-    np.testing.assert_array_equal(moved.state, before[1])
+def test_engine_resolution_is_the_floating_point_bound(problem_and_optimum):
+    """tau² = 2 sum |r_i| rho_i + eps_r² + gamma_m chi2 with rho = gamma (|b| + |A||x|)."""
+    dataset, problem, opt = problem_and_optimum
+    A, b = linearize(dataset, opt.state)
+    rho = GAMMA * (np.abs(b) + abs(A) @ np.abs(opt.state))
+    m = b.size
+    gamma_m = m * 2.0**-53 / (1 - m * 2.0**-53)
+    expected = 2 * np.abs(b) @ rho + rho @ rho + gamma_m * (b @ b)
+    got = optimality(problem, Estimate.of(opt))
+    np.testing.assert_allclose(got.chi2_rounding, expected, rtol=1e-12)
+    np.testing.assert_allclose(got.resolution, np.sqrt(expected), rtol=1e-12)
 
 
-def test_engine_json_holds_the_table_figures(reference):
-    delta = np.zeros((N_LANDMARKS, 2))
-    delta[2] = [0.0, 1e-3]
-    verdict = agree(_shifted(reference, landmark_delta=delta), reference)
+def test_engine_an_estimate_off_the_optimum_fails_optimality_and_names_itself(
+    problem_and_optimum,
+):
+    dataset, problem, opt = problem_and_optimum
+    x = opt.state.copy()
+    j = dataset.layout.landmark_slice(3)
+    x[j] += 1e-4  # one landmark moved 0.1 mm
+    moved = _result(dataset, x, "native:moved")
+    verdict = agree(moved, opt, problem)
+    print(verdict.pretty_str())
+    assert not verdict.passed
+    # the separation is the judged side's own distance from the optimum: explained; the
+    # verdict is its decrement
+    assert [c.name for c in verdict.failed] == ["optimality"]
+    assert verdict.landmark_shape.worst_index == 3
+    with pytest.raises(AssertionError, match="optimality"):
+        assert_agreement(moved, opt, problem)
+
+
+def test_engine_rigid_offset_is_weighed_by_the_prior_only(problem_and_optimum):
+    """Every factor but the unit prior sees differences only: a rigid shift t of the whole
+    map is ||t|| / 1 m (the prior's sigma) standard deviations, and shape stays 0."""
+    dataset, problem, opt = problem_and_optimum
+    t = np.array([3e-5, -4e-5])
+    traj, lms = dataset.layout.split(opt.state)
+    shifted = _result(dataset, dataset.layout.join(traj + t, lms + t), "native:shifted")
+    verdict = agree(shifted, opt, problem)
+    np.testing.assert_allclose(verdict.separation, 5e-5, rtol=1e-6)
+    assert verdict.pose_shape.max_abs <= 1e-12
+    np.testing.assert_allclose(np.hypot(*verdict.offset), 5e-5, rtol=1e-9)
+
+
+def test_engine_a_reference_off_the_optimum_is_named_not_failed(problem_and_optimum):
+    """The judged side is optimal, the reference is ~20 tau short and converged by its own
+    rule: the reference is named (with its figure) and the pair agrees; a judged side just as
+    far off fails; an unconverged reference is not named."""
+    dataset, problem, opt = problem_and_optimum
+    tau = optimality(problem, Estimate.of(opt)).resolution
+    A, _ = linearize(dataset, opt.state)
+    d = np.random.default_rng(8).normal(size=dataset.n_cols)
+    d *= 20 * tau / np.linalg.norm(A @ d)
+    off = _result(dataset, opt.state + d, "gtsam:short")
+    verdict = agree(opt, off, problem)
+    print(verdict.pretty_str())
+    assert verdict.passed
+    assert [c.name for c in verdict.named] == ["reference optimality"]
+    assert "gtsam:short is not at the exact optimum" in _row(verdict, "reference optimality").detail
+    assert not agree(off, opt, problem).passed
+    unconverged = replace(off, converged=False)
+    assert not agree(opt, unconverged, problem).passed
+
+
+def test_engine_a_lower_chi2_is_required_before_the_reference_is_named(problem_and_optimum):
+    """If the judged side were optimal in a wrong exact cost, the reference would look short
+    but hold the lower chi2: never named then."""
+    dataset, problem, opt = problem_and_optimum
+    judge = Judge(problem)
+    tau = judge.optimality(opt).resolution
+    A, _ = linearize(dataset, opt.state)
+    d = np.random.default_rng(9).normal(size=dataset.n_cols)
+    d *= 20 * tau / np.linalg.norm(A @ d)
+    off = _result(dataset, opt.state + d, "gtsam:short")
+    # the judged side claims optimality (its decrement is computed, not claimed), so swap:
+    # the reference is the optimum, the judged side is off: fails, and the reference is ok.
+    verdict = judge.agree(off, opt)
+    assert _row(verdict, "reference optimality").result == "ok"
+    assert _row(verdict, "optimality").result == "FAIL"
+
+
+def test_engine_a_reported_cost_of_another_problem_fails(problem_and_optimum):
+    dataset, problem, opt = problem_and_optimum
+    other = _result(dataset, opt.state, "native:weighted", cost=opt.cost * (1 + 1e-6))
+    verdict = agree(other, opt, problem)
+    assert [c.name for c in verdict.failed] == ["reported cost"]
+
+
+def test_engine_nan_estimate_fails(problem_and_optimum):
+    dataset, problem, opt = problem_and_optimum
+    x = opt.state.copy()
+    x[5] = np.nan
+    verdict = agree(_result(dataset, x, "native:nan", cost=np.nan), opt, problem)
+    assert not verdict.passed
+    assert "optimality" in {c.name for c in verdict.failed}
+
+
+def test_engine_refuses_estimates_of_another_problem(problem_and_optimum):
+    _dataset, problem, opt = problem_and_optimum
+    short = Result(RunId("native", "x"), "linear", opt.trajectory[:-1], opt.landmarks, 1.0)
+    with pytest.raises(ValueError, match="not the same problem") as info:
+        agree(short, opt, problem)
+    assert "\n" not in str(info.value)
+
+
+def test_engine_does_not_modify_its_inputs(problem_and_optimum):
+    _dataset, problem, opt = problem_and_optimum
+    before = (opt.trajectory.copy(), opt.landmarks.copy())
+    agree(opt, opt, problem)
+    np.testing.assert_array_equal(opt.trajectory, before[0])
+    np.testing.assert_array_equal(opt.landmarks, before[1])
+
+
+def test_engine_json_holds_the_table_figures(problem_and_optimum):
+    _dataset, problem, opt = problem_and_optimum
+    verdict = agree(opt, opt, problem)
     data = json.loads(json.dumps(verdict.to_json_dict()))
-    assert data["passed"] is False
-    assert data["landmark_shape"]["worst_index"] == 2
-    for row, c in zip(data["criteria"], verdict.criteria, strict=True):
-        assert row["name"] == c.name
-        assert row["passed"] == c.passed
-        np.testing.assert_allclose(row["value"], c.value, rtol=0.0)
-        assert f"{row['value']:.2e}" in verdict.pretty_str()
-    assert data["tolerances"] == Tolerances().to_json_dict()
+    assert data["passed"] is True
+    names = [c["name"] for c in data["criteria"]]
+    assert names[:5] == [
+        "optimality",
+        "reference optimality",
+        "separation",
+        "cost",
+        "reported cost",
+    ]
+    assert {c["result"] for c in data["criteria"][5:]} == {"info"}
+    assert data["optimality_a"]["resolution"] == pytest.approx(verdict.optimality_a.resolution)
 
 
 # --------------------------------------------------------------------------------------
@@ -210,13 +221,13 @@ def test_engine_json_holds_the_table_figures(reference):
 
 @pytest.mark.parametrize("bad", [-1e-9, float("nan"), float("inf")])
 def test_engine_tolerances_reject_bad_values(bad):
-    with pytest.raises(ValueError, match="shape_abs must be finite"):
-        Tolerances(shape_abs=bad)
+    with pytest.raises(ValueError, match="marginal_rel must be finite"):
+        Tolerances(marginal_rel=bad)
 
 
 def test_engine_tolerances_reject_unknown_override():
-    with pytest.raises(ValueError, match="unknown tolerance shape_ab;"):
-        Tolerances().with_overrides({"shape_ab": 1.0})
+    with pytest.raises(ValueError, match="unknown tolerance marginal_re;"):
+        Tolerances().with_overrides({"marginal_re": 1.0})
 
 
 def _write(path: Path, text: str) -> Path:
@@ -226,26 +237,28 @@ def _write(path: Path, text: str) -> Path:
 
 
 def test_engine_config_reads_nearest_pyproject_and_overrides_win(tmp_path):
-    _write(tmp_path, "[tool.slam-xcheck.tolerances]\nshape_abs = 1.0\n")
+    _write(tmp_path, "[tool.slam-xcheck.tolerances]\nmarginal_rel = 1.0\n")
     inner = _write(
         tmp_path / "proj",
-        "[project]\nname = 'x'\n\n[tool.slam-xcheck.tolerances]\nshape_abs = 2e-6\ncost_rel = 0\n",
+        "[project]\nname = 'x'\n\n[tool.slam-xcheck.tolerances]\n"
+        "marginal_rel = 2e-6\niteration_cost_rel = 0\n",
     )
     deep = inner / "src" / "pkg"
     deep.mkdir(parents=True)
     assert find_pyproject(deep) == (inner / "pyproject.toml").resolve()
 
     tol = load_tolerances(deep)
-    assert tol == Tolerances(shape_abs=2e-6, cost_rel=0.0)
-    tol = load_tolerances(deep, overrides={"shape_abs": 3e-6, "offset_abs": 1e-4})
-    assert tol == Tolerances(shape_abs=3e-6, offset_abs=1e-4, cost_rel=0.0)
+    assert tol == Tolerances(marginal_rel=2e-6, iteration_cost_rel=0.0)
+    tol = load_tolerances(deep, overrides={"marginal_rel": 3e-6, "linearization_rel": 1e-4})
+    assert tol == Tolerances(marginal_rel=3e-6, linearization_rel=1e-4, iteration_cost_rel=0.0)
 
 
 def test_engine_config_inline_table_form(tmp_path):
     _write(
-        tmp_path, "[tool.slam-xcheck]\ntolerances = { offset_abs = 1e-4, marginal_rel = 1e-5 }\n"
+        tmp_path,
+        "[tool.slam-xcheck]\ntolerances = { linearization_rel = 1e-4, marginal_rel = 1e-5 }\n",
     )
-    assert load_tolerances(tmp_path) == Tolerances(offset_abs=1e-4, marginal_rel=1e-5)
+    assert load_tolerances(tmp_path) == Tolerances(linearization_rel=1e-4, marginal_rel=1e-5)
 
 
 def test_engine_config_without_section_gives_defaults(tmp_path):
@@ -256,10 +269,10 @@ def test_engine_config_without_section_gives_defaults(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("[tool.slam-xcheck.tolerances]\nshape_ab = 1e-7\n", "unknown tolerance shape_ab;"),
-        ("[tool.slam-xcheck]\ntolerance = { shape_abs = 1e-7 }\n", "unknown key tolerance in"),
-        ("[tool.slam-xcheck.tolerances]\nshape_abs = '1e-7'\n", "shape_abs must be a number"),
-        ("[tool.slam-xcheck.tolerances]\nshape_abs = -1.0\n", "shape_abs must be finite"),
+        ("[tool.slam-xcheck.tolerances]\nmarginal_re = 1e-7\n", "unknown tolerance marginal_re;"),
+        ("[tool.slam-xcheck]\ntolerance = { marginal_rel = 1e-7 }\n", "unknown key tolerance in"),
+        ("[tool.slam-xcheck.tolerances]\nmarginal_rel = '1e-7'\n", "marginal_rel must be a number"),
+        ("[tool.slam-xcheck.tolerances]\nmarginal_rel = -1.0\n", "marginal_rel must be finite"),
         ("[tool.slam-xcheck]\ntolerances = 3\n", "tolerances must be a table"),
         ("[tool.slam-xcheck\n", "invalid TOML"),
     ],
@@ -281,14 +294,14 @@ def test_engine_config_unknown_override_names_the_option(tmp_path):
 
 
 def test_engine_parse_overrides():
-    assert parse_overrides(["shape_abs=1e-6", " cost_rel = 0.5"]) == {
-        "shape_abs": 1e-6,
-        "cost_rel": 0.5,
+    assert parse_overrides(["marginal_rel=1e-6", " iteration_cost_rel = 0.5"]) == {
+        "marginal_rel": 1e-6,
+        "iteration_cost_rel": 0.5,
     }
     with pytest.raises(ConfigError, match="expected NAME=VALUE"):
-        parse_overrides(["shape_abs"])
+        parse_overrides(["marginal_rel"])
     with pytest.raises(ConfigError, match="'tiny' is not a number"):
-        parse_overrides(["shape_abs=tiny"])
+        parse_overrides(["marginal_rel=tiny"])
 
 
 def test_engine_repository_pyproject_section_parses():

@@ -1,9 +1,11 @@
 """The checks: each sets a native result or linearization beside GTSAM's and judges it.
 
-`agreement` (estimates and cost), `linearization` (per-factor ``AᵢᵀAᵢ``, ``Aᵢᵀbᵢ``),
-`iterations` (per-iteration cost), `marginals` (2×2 covariance blocks), `matrix` (every
-native solver × GTSAM configuration, with all of the above) and `diagnostics` (where a
-failing matrix disagrees, in words). A new check is one module here returning a
+`optimality` (an estimate's Newton decrement in the exact cost and the chi2 resolution
+there, from floating-point bounds), `agreement` (the rule: estimates and cost, any problem
+of `compare.problem`), `criteria` (the records), `linearization` (per-factor ``AᵢᵀAᵢ``,
+``Aᵢᵀbᵢ``), `iterations` (per-iteration cost), `marginals` (2×2 covariance blocks), `matrix`
+(every native solver × GTSAM configuration, with all of the above) and `diagnostics` (where
+a failing matrix disagrees, in words). A new check is one module here returning a
 `agreement.Check` record, called from `matrix.run_matrix`. Pose graphs: `pose_graph`
 (`compare_pose_graph`: estimates and the reader), `pose_graph_linearization` (per factor, by
 kind) and `pose_graph_depth` (iterations, marginals, the native side).
@@ -12,6 +14,7 @@ kind) and `pose_graph_depth` (iterations, marginals, the native side).
 from .agreement import Agreement as Agreement
 from .agreement import Check as Check
 from .agreement import Criterion as Criterion
+from .agreement import Judge as Judge
 from .agreement import VariableDifference as VariableDifference
 from .agreement import agree as agree
 from .agreement import assert_agreement as assert_agreement
@@ -25,3 +28,5 @@ from .marginals import MarginalCheck as MarginalCheck
 from .marginals import compare_marginals as compare_marginals
 from .matrix import MatrixResult as MatrixResult
 from .matrix import run_matrix as run_matrix
+from .optimality import Optimality as Optimality
+from .optimality import optimality as optimality

@@ -26,6 +26,16 @@ chi2 at it, and ``δ = a ⊖ b``::
                                                           ||A δ||², |gᵀδ| <= λ_b s (Cauchy-
                                                           Schwarz in the metric), plus both
                                                           costs' rounding
+    reported cost          |chi2 a side reports - chi2 of the problem at its estimate|
+                           <= 2 eps (each side)           the side minimized this problem's
+                                                          cost, not another (a convention, a
+                                                          weight): the problem's exact cost
+                                                          is held against each backend's own
+
+A reference is named only if the judged side's exact chi2 is no higher than its own (within
+both roundings): a fault in the exact cost's Jacobian would make the judged side look optimal
+and the reference not, but not lower in chi2; a fault in its residual would break the
+``reported cost`` row of the reference, whose chi2 is GTSAM's own error function.
 
 ``s`` is in standard deviations of the estimate (the whitened metric): the gauge (the map's
 rigid offset, held by a weak prior) and the shape are weighed by what the data say about
@@ -83,7 +93,8 @@ class Agreement(Check):
     b_label: str
     """Label of the reference."""
     criteria: tuple[Criterion, ...]
-    """``optimality``, ``reference optimality``, ``separation``, ``cost`` (judged), then the
+    """``optimality``, ``reference optimality``, ``separation``, ``cost``, ``reported cost``
+    (judged), then the
     figures for people: ``pose shape``, ``heading`` (SE(2) poses), ``landmark shape``,
     ``offset``, ``cost rel`` (``info``)."""
     optimality_a: Optimality
@@ -170,7 +181,7 @@ class Judge:
         else:
             s = math.nan
         cost_a = float(getattr(a, "cost", la.optimality.chi2))
-        cost_b = float(getattr(b, "cost", lb.optimality.chi2))
+        cost_b = float(getattr(b, "cost", lb.optimality.chi2))  # reported by each side
         converged = bool(getattr(b, "converged", True))
         rows = _rule_rows(la.optimality, lb.optimality, s, (cost_a, cost_b), converged)
         figures, people = _figures(self.problem, ea, eb, (cost_a, cost_b))
@@ -228,32 +239,31 @@ def _rule_rows(
     oa: Optimality,
     ob: Optimality,
     s: float,
-    costs: tuple[float, float],
+    reported: tuple[float, float],
     converged: bool,
 ) -> tuple[Criterion, ...]:
     """The judged rows (module docstring)."""
-    accepted = None
+    allowed = oa.decrement + ob.decrement + ob.resolution
+    both = oa.chi2_rounding + ob.chi2_rounding
+    lower = oa.chi2 <= ob.chi2 + both
+    named = not ob.optimal and oa.optimal and converged and s <= allowed and lower
     detail_b = ob.describe()
-    if (
-        not ob.optimal
-        and oa.optimal
-        and converged
-        and s <= oa.decrement + ob.decrement + ob.resolution
-    ):
-        accepted = True
+    if named:
         detail_b = (
             f"{ob.label} is not at the exact optimum, {oa.label} is: {ob.describe()}; "
             f"its chi2 is {ob.chi2 - oa.chi2:.2e} above"
         )
     elif not ob.optimal and not converged:
         detail_b = f"{ob.label} did not converge by its own rule; {ob.describe()}"
-    allowed = oa.decrement + ob.decrement + ob.resolution
-    cost_gap = abs(costs[0] - costs[1]) if all(map(math.isfinite, costs)) else math.nan
-    cost_allowed = 2 * ob.decrement * s + s**2 + oa.chi2_rounding + ob.chi2_rounding
     return (
         Criterion("optimality", oa.decrement, oa.resolution, "σ", oa.describe()),
         Criterion(
-            "reference optimality", ob.decrement, ob.resolution, "σ", detail_b, accepted=accepted
+            "reference optimality",
+            ob.decrement,
+            ob.resolution,
+            "σ",
+            detail_b,
+            accepted=True if named else None,
         ),
         Criterion(
             "separation",
@@ -265,11 +275,33 @@ def _rule_rows(
         ),
         Criterion(
             "cost",
-            cost_gap,
-            cost_allowed,
+            abs(oa.chi2 - ob.chi2),
+            2 * ob.decrement * s + s**2 + both,
             "",
-            f"chi2 {costs[0]:.12g} vs {costs[1]:.12g}; allowed 2 λ_b s + s² + both costs' rounding",
+            f"exact chi2 {oa.chi2:.12g} vs {ob.chi2:.12g}; allowed 2 λ_b s + s² + both "
+            "chi2 roundings",
         ),
+        _reported_row(oa, ob, reported),
+    )
+
+
+def _reported_row(oa: Optimality, ob: Optimality, reported: tuple[float, float]) -> Criterion:
+    """Each side's own chi2 against the problem's at its estimate: a side that minimized
+    another cost (another convention, a mis-weighted factor) reports another chi2. Both
+    evaluations round within ``eps_chi2`` each (the same operations, in either backend)."""
+
+    def ratio(pair: tuple[float, Optimality]) -> float:
+        gap = abs(pair[0] - pair[1].chi2) / (2 * pair[1].chi2_rounding)
+        return math.inf if math.isnan(gap) else gap
+
+    r, o = max(zip(reported, (oa, ob), strict=True), key=ratio)
+    return Criterion(
+        "reported cost",
+        abs(r - o.chi2) if math.isfinite(r) else math.nan,
+        2 * o.chi2_rounding,
+        "",
+        f"{o.label} reports chi2 {r:.12g}, the problem's at its estimate is {o.chi2:.12g}; "
+        "allowed: both evaluations' rounding",
     )
 
 

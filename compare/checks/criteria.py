@@ -10,10 +10,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-COST_FLOOR = 1.0
-"""Costs below this are compared absolutely in the relative figure shown for people,
-``|ca - cb| / max(|ca|, |cb|, COST_FLOOR)``: one unit of chi2 is one whitened measurement at
-one standard deviation."""
+from ..tolerances import COST_FLOOR as COST_FLOOR
 
 VariableKind = Literal["pose", "landmark"]
 """Which block of the state a variable belongs to."""

@@ -44,8 +44,9 @@ from slam_gtsam import GtsamConfig
 from slam_gtsam.config import HEADING_SIGMA
 
 from ..errors import UsageError
+from ..problem import course_problem
 from ..tolerances import Tolerances
-from .agreement import Agreement, Check, Criterion, agree, format_table
+from .agreement import Agreement, Check, Criterion, Judge, format_table
 from .iterations import IterationCheck, compare_iterations
 from .linearization import LinearizationCheck, compare_linearization, rhs_rounding
 from .marginals import MarginalCheck, native_against_gtsam
@@ -133,10 +134,7 @@ class MatrixResult:
         raise KeyError(f"no cell {native_label} x {gtsam_label}")
 
     def worst_figures(self) -> dict[str, tuple[float, str]]:
-        """Per criterion name, the largest value over every check and which pair it was.
-
-        This is how the defaults in `Tolerances` were measured.
-        """
+        """Per criterion name, the largest value over every check and which pair it was."""
         worst: dict[str, tuple[float, str]] = {}
         for check in self.checks:
             for c in check.criteria:
@@ -379,8 +377,9 @@ def _judge(
     natives, gtsams = solved.native_results, solved.gtsam_results
     results = (*natives, *gtsams)
     t = time.perf_counter()
-    versus = tuple(agree(r, ref, tol) for r in results if r is not ref)
-    cells = tuple(agree(n, g, tol) for n in natives for g in gtsams)
+    judge = Judge(course_problem(dataset, prior))
+    versus = tuple(judge.agree(r, ref) for r in results if r is not ref)
+    cells = tuple(judge.agree(n, g) for n in natives for g in gtsams)
     iterations = _iteration_checks(dataset, natives, gtsams, tol)
     timings["compare"] = time.perf_counter() - t
 
@@ -572,16 +571,34 @@ def _pick_reference(results: tuple[Result, ...], reference: str | None) -> Resul
     )
 
 
+SUMMARY_COLUMNS = (
+    ("optimality", "λ [σ]"),
+    ("separation", "s [σ]"),
+    ("pose shape", "pose shape [m]"),
+    ("landmark shape", "landmark shape [m]"),
+    ("offset", "offset [m]"),
+    ("cost rel", "cost rel"),
+)
+"""The summary table's columns: the rule's decrement and separation (in standard
+deviations), then the figures for people; the verdict comes from the rule's rows."""
+
+
 def _summary_table(agreements: Sequence[Agreement]) -> list[str]:
-    rows = [
-        (
-            a.a_label,
-            *(f"{c.value:.2e}" for c in a.criteria),
-            "ok" if a.passed else "FAIL: " + ", ".join(c.name for c in a.failed),
+    rows = []
+    for a in agreements:
+        by_name = {c.name: c for c in a.criteria}
+        named = [c.name for c in a.named]
+        verdict = "ok" if a.passed else "FAIL: " + ", ".join(c.name for c in a.failed)
+        if a.passed and named:
+            verdict += f" ({a.b_label} named: {', '.join(named)})"
+        rows.append(
+            (
+                a.a_label,
+                *(f"{by_name[name].value:.2e}" for name, _ in SUMMARY_COLUMNS),
+                verdict,
+            )
         )
-        for a in agreements
-    ]
-    header = ("versus reference", "pose shape", "landmark shape", "offset", "cost rel", "verdict")
+    header = ("versus reference", *(title for _, title in SUMMARY_COLUMNS), "verdict")
     return format_table(header, rows)
 
 

@@ -1,14 +1,13 @@
-"""Native against GTSAM on a planar pose graph: costs, shape and headings after aligning at
-pose 0, landmarks, and GTSAM's own reading of the file.
+"""Native against GTSAM on a planar pose graph: each native estimate judged against GTSAM's
+by the agreement rule (`compare.checks.agreement`, in the exact cost of
+`compare.problem.pose_graph_problem`), GTSAM's own error function at both estimates, and
+GTSAM's own reading of the file.
 
-GTSAM's Gauss-Newton is itself limited near the optimum on some public graphs (its
-``Pose2::Logmap``/``LogmapDerivative`` cancel for small rotation errors: intel-freiburg
-stops 1.4e-6 m and 1.2e-10 relative in chi2 from the true optimum). So every run is also
-checked against GTSAM's *own error function*: ``optimality`` holds when GTSAM's chi2 at the
-native estimate is no higher than at GTSAM's estimate. A shape or cost difference beyond
-the tolerances then passes as ``GTSAM-limited`` (up to `GTSAM_LIMITED_SHAPE` and
-`GTSAM_LIMITED_COST`) only if ``optimality`` shows that GTSAM, not native, is off — and the
-table says so.
+GTSAM 4.3's Gauss-Newton uses an approximate ``Pose2::LogmapDerivative`` for small rotation
+errors, so its fixed point is not the exact optimum: on w10000 one more exact step from it
+would lower chi2 by 2.9e-8, 3x more than chi2's rounding resolves. The rule names GTSAM as
+the side that is not optimal, with that figure, and the pair agrees when native's estimate
+is optimal, lower in chi2 and the separation is GTSAM's distance from it — no ceiling.
 """
 
 from __future__ import annotations
@@ -24,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from compare.tolerances import Tolerances
-from native.pose_graph import se2
 from native.pose_graph.factors import Convention
 from native.pose_graph.initialization import initial_values
 from native.pose_graph.solver import Optimizer, PoseGraphSolverConfig
@@ -34,12 +32,13 @@ from slam_gtsam.pose_graph import (
     PoseGraphGtsamConfig,
     build_graph,
     compare_with_gtsam_loader,
-    linearize_pose_graph,
     loader_for,
     solve_pose_graph_gtsam,
     to_values,
 )
 
+from ..problem import pose_graph_problem
+from .agreement import Judge
 from .pose_graph_depth import (
     MARGINAL_POSES,
     PoseGraphSide,
@@ -50,15 +49,9 @@ from .pose_graph_depth import (
 )
 from .pose_graph_linearization import KIND_NAMES, KindLinearization, PoseGraphLinearizationCheck
 
-GTSAM_LIMITED_SHAPE = 1e-4
-"""Largest shape/heading difference [m, rad] accepted as GTSAM's own imprecision (measured
-worst: 4.4e-5 m and 4.7e-5 rad on w10000, 3.9e-6 m on intel-sesync); beyond it a difference
-fails."""
 MARGINAL_MAX_COLS = 12_000
 """Graphs with more columns skip the marginals (one sparse LU of AᵀA per side: ~10 s on
 w10000's 30,000 columns, more than the rest of the comparison)."""
-GTSAM_LIMITED_COST = 1e-8
-"""Largest relative chi2 difference accepted as GTSAM's imprecision (measured 1.2e-10)."""
 
 
 @dataclass(frozen=True)
@@ -68,17 +61,23 @@ class PoseGraphCheck:
     run: str
     """Label of the native run."""
     name: str
-    """``cost``, ``shape``, ``heading``, ``landmarks``, ``optimality``, ``reader``, or, where
-    Gauss-Newton raised the cost at the same step on both backends, ``cost before`` and
-    ``divergence`` (the costs before and after that step) instead of the first five."""
+    """The agreement rule's rows (``optimality``, ``reference optimality``, ``separation``,
+    ``cost``, ``reported cost``; figures for people ``pose shape``, ``heading``,
+    ``landmark shape``, ``offset``, ``cost rel``), ``GTSAM's error``, ``reader``, the deeper
+    checks' rows, or, where Gauss-Newton raised the cost at the same step on both backends,
+    ``cost before`` and ``divergence`` (the costs before and after that step) instead."""
     value: float
-    """Measured difference (relative for cost/optimality, m or rad otherwise)."""
+    """Measured figure (σ for the rule's decrement and separation, chi2 units for costs,
+    m or rad for the figures for people)."""
     tolerance: float
-    """Its tolerance."""
+    """Its tolerance (NaN for a figure that is not judged)."""
     passed: bool
-    """Whether it holds (a GTSAM-limited difference passes, see the module docstring)."""
+    """Whether it holds (a reference *named* as not optimal passes, see the module
+    docstring)."""
     detail: str = ""
-    """``GTSAM-limited`` or a remark."""
+    """What the tolerance was derived from, ``named``, or a remark."""
+    judged: bool = True
+    """False for a figure shown for people: it never decides the verdict."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,10 +134,10 @@ class PoseGraphComparison:
         n = max([15, *(len(c.name) for c in self.checks)])
         lines.append(f"  {'run':<{w}} {'check':<{n}} {'value':>10} {'tolerance':>10}  verdict")
         for c in self.checks:
-            verdict = ("ok" if c.passed else "DISAGREE") + (f" ({c.detail})" if c.detail else "")
-            lines.append(
-                f"  {c.run:<{w}} {c.name:<{n}} {c.value:>10.2e} {c.tolerance:>10.1e}  {verdict}"
-            )
+            verdict = "info" if not c.judged else ("ok" if c.passed else "DISAGREE")
+            verdict += f" ({c.detail})" if c.detail else ""
+            tol = f"{c.tolerance:>10.1e}" if c.judged else f"{'-':>10}"
+            lines.append(f"  {c.run:<{w}} {c.name:<{n}} {c.value:>10.2e} {tol}  {verdict}")
         lines += [f"  {n}" for n in self.notes]
         lines.append(f"  diagnosis: {self.diagnosis}")
         return "\n".join(lines)
@@ -170,10 +169,6 @@ class PoseGraphComparison:
             if self.linearization is None
             else self.linearization.to_json_dict(),
         }
-
-
-def _aligned(poses: np.ndarray) -> np.ndarray:
-    return se2.between(np.broadcast_to(poses[0], poses.shape), poses)
 
 
 def compare_pose_graph(
@@ -212,7 +207,7 @@ def compare_pose_graph(
         timings, "gtsam", lambda: solve_pose_graph_gtsam(graph, gtsam_config, initial=start)
     )
     fg = build_graph(graph, start[0])
-    gtsam_own = 2 * fg.error(to_values(graph, reference.poses, reference.landmarks))
+    judge = Judge(pose_graph_problem(graph, start[0]))
     runs, checks, notes = [], [], [*graph.notes, *notes_first]
     blocks: dict[str, np.ndarray] = {}
     for method in methods:
@@ -226,7 +221,7 @@ def compare_pose_graph(
             notes.append(_divergence_note(run, reference))
             continue
         t = time.perf_counter()
-        checks += _estimate_checks(graph, run, reference, fg, gtsam_own, tol, start[0])
+        checks += _estimate_checks(graph, run, reference, fg, judge)
         timings["estimates"] = timings.get("estimates", 0.0) + time.perf_counter() - t
         checks += _deep_checks(graph, run, reference, side, marginals, tol, timings, blocks, checks)
     lin = None
@@ -278,91 +273,42 @@ def _estimate_checks(
     run: PoseGraphEstimate,
     reference: PoseGraphEstimate,
     fg: Any,
-    gtsam_own: float,
-    tol: Tolerances,
-    anchor: np.ndarray,
+    judge: Judge,
 ) -> list[PoseGraphCheck]:
-    """Optimality in GTSAM's own error, then cost, shape, heading and landmarks.
-
-    A difference beyond the shape tolerances passes when both estimates are optimal and
-    moving from GTSAM's to native's changes chi2 by no more than the cost tolerance, to second
-    order (`_chi2_between`): the data determine the estimate no better than that (a flat
-    valley, as on victoria_park under Levenberg-Marquardt), and either is the optimum."""
+    """The agreement rule's rows of ``run`` against ``reference``, then GTSAM's own error
+    function at both estimates: an oracle independent of native's exact cost (at native's
+    optimum it is no higher than at GTSAM's, within both chi2 roundings)."""
     if not np.all(np.isfinite(run.poses)):
         note = run.notes[-1] if run.notes else "no estimate"
         return [PoseGraphCheck(run.label, "estimate", math.nan, 0.0, False, note)]
+    verdict = judge.agree(run, reference)
+    checks = [
+        PoseGraphCheck(
+            run.label,
+            c.name,
+            c.value,
+            c.tolerance,
+            c.passed,
+            ("named: " if c.result == "named" else "") + (c.detail if c.judged else ""),
+            c.judged,
+        )
+        for c in verdict.criteria
+    ]
     at_native = 2 * fg.error(to_values(graph, run.poses, run.landmarks))
-    optimality = (at_native - gtsam_own) / max(gtsam_own, 1.0)  # chi2 ~ 0: absolute
-    limited = optimality <= tol.cost_rel
-    checks = [PoseGraphCheck(run.label, "optimality", optimality, tol.cost_rel, limited)]
-    extent = float(np.ptp(run.poses[:, :2], axis=0).max()) if graph.n_poses > 1 else 0.0
-    shape_tol = tol.shape_abs + tol.shape_rel * extent
-    cost = abs(run.cost - reference.cost) / max(reference.cost, 1.0)
-    shape = float(np.abs(_aligned(run.poses)[:, :2] - _aligned(reference.poses)[:, :2]).max())
-    heading = float(np.abs(se2.wrap_angle(run.poses[:, 2] - reference.poses[:, 2])).max())
-    lms = float(np.abs(run.landmarks - reference.landmarks).max()) if graph.n_landmarks else 0.0
-    for name, value, t, ceiling in (
-        ("cost", cost, tol.cost_rel, GTSAM_LIMITED_COST),
-        ("shape", shape, shape_tol, GTSAM_LIMITED_SHAPE),
-        ("heading", heading, shape_tol, GTSAM_LIMITED_SHAPE),
-        ("landmarks", lms, shape_tol, GTSAM_LIMITED_SHAPE),
-    ):
-        if value <= t:
-            checks.append(PoseGraphCheck(run.label, name, value, t, True))
-        elif limited and value <= ceiling:
-            checks.append(PoseGraphCheck(run.label, name, value, t, True, "GTSAM-limited"))
-        else:
-            checks.append(PoseGraphCheck(run.label, name, value, t, False))
-    return _flat_valley(graph, run, reference, tol, anchor, limited, checks)
-
-
-def _chi2_between(
-    graph: PoseGraph, run: PoseGraphEstimate, reference: PoseGraphEstimate, anchor: np.ndarray
-) -> float:
-    """``||A delta||^2``: the chi2 change, to second order, of moving from GTSAM's estimate to
-    ``run``'s, with ``A`` GTSAM's whitened Jacobian at its own estimate and ``delta`` the step
-    in its tangent space (poses ``Log(p_gtsam^-1 p_run)``, landmarks their difference). At an
-    optimum the gradient term vanishes, so this is what the data say about the difference."""
-    rows, cols, values, b = linearize_pose_graph(
-        graph, reference.poses, reference.landmarks, anchor
+    at_gtsam = 2 * fg.error(to_values(graph, reference.poses, reference.landmarks))
+    rounding = verdict.optimality_a.chi2_rounding + verdict.optimality_b.chi2_rounding
+    checks.append(
+        PoseGraphCheck(
+            run.label,
+            "GTSAM's error",
+            at_native - at_gtsam,
+            rounding,
+            bool(at_native - at_gtsam <= rounding),
+            f"2 x GTSAM's graph.error at native's estimate minus at its own "
+            f"({at_native:.12g} vs {at_gtsam:.12g}); allowed: both chi2 roundings",
+        )
     )
-    delta = graph.layout.join(
-        se2.local(reference.poses, run.poses), run.landmarks - reference.landmarks
-    )
-    moved = np.bincount(rows, weights=values * delta[cols], minlength=b.size)
-    return float(moved @ moved)
-
-
-def _flat_valley(
-    graph: PoseGraph,
-    run: PoseGraphEstimate,
-    reference: PoseGraphEstimate,
-    tol: Tolerances,
-    anchor: np.ndarray,
-    optimal: bool,
-    checks: list[PoseGraphCheck],
-) -> list[PoseGraphCheck]:
-    """Failing shape, heading or landmark checks that `_chi2_between` shows immaterial.
-
-    Near the optimum ``x*``, ``chi2(x) - chi2(x*) ~= ||A (x - x*)||^2``: two estimates each
-    within ``eps = cost_rel * chi2`` of the optimum lie within ``sqrt(eps)`` of ``x*`` in that
-    metric, so within ``2 sqrt(eps)`` of each other. A separation ``||A delta||^2 <= 4 eps``
-    is therefore what "both optimal to the cost tolerance" allows; beyond it, at least one
-    of them is not optimal, and the difference fails as before."""
-    failing = [c for c in checks if not c.passed and c.name in ("shape", "heading", "landmarks")]
-    cost_ok = all(c.passed for c in checks if c.name == "cost")
-    if not failing or not optimal or not cost_ok:
-        return checks
-    change = _chi2_between(graph, run, reference, anchor)
-    allowed = 4 * tol.cost_rel * max(reference.cost, 1.0)  # (2 sqrt(eps))^2
-    if not change <= allowed:
-        return checks
-    detail = (
-        f"flat valley: moving between the estimates changes chi2 by {change:.2g} "
-        f"(<= {allowed:.2g}), so the data fix them no better"
-    )
-    flat = {id(c) for c in failing}
-    return [replace(c, passed=True, detail=detail) if id(c) in flat else c for c in checks]
+    return checks
 
 
 def _deep_checks(
@@ -386,7 +332,7 @@ def _deep_checks(
         compared = same == len(starts) == len(theirs)
         run = _accepted(run)
     if run.trace and reference.trace and np.isfinite(run.cost) and (not lm or compared):
-        optimal = any(c.name == "optimality" and c.passed for c in done)
+        optimal = all(c.passed for c in done if c.name in ("optimality", "GTSAM's error"))
         m = _timed(timings, "iterations", lambda: iteration_figure(run, reference, tol, optimal))
         out.append(PoseGraphCheck(run.label, m.name, m.value, m.tolerance, m.passed, m.detail))
     if marginals > 0 and not blocks and np.all(np.isfinite(run.poses)) and small:

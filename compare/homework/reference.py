@@ -16,6 +16,8 @@ import numpy as np
 import slam_gtsam
 from native.schema.dataset import Dataset, Result
 
+from ..checks.agreement import Judge
+from ..problem import course_problem
 from .checks.blocks import FactorTable
 
 _KIND_NAMES = {"prior": "prior", "odometry": "odometry", "landmark": "observation"}
@@ -100,6 +102,11 @@ class Reference:
 
     dataset: Dataset
     """The dataset."""
+
+    @cached_property
+    def judge(self) -> Judge:
+        """The agreement rule on this dataset's exact cost (`compare.checks.agreement`)."""
+        return Judge(course_problem(self.dataset))
 
     @cached_property
     def initial(self) -> np.ndarray:

@@ -26,6 +26,14 @@ Levenberg-Marquardt is GTSAM's with a fixed lambda factor and a floor::
 No count of rejections ends the search; the floor keeps lambda within ``factor ** 15`` of
 the bound, so a step that needs damping after many accepted ones finds it in a few tries.
 
+LM's stopping rules see the *damped* step: a heavily damped step changes the cost by less
+than ``cost_tolerance`` while the gradient is far from zero (victoria_park: LM stops where
+one more Gauss-Newton step predicts a chi2 decrease of 1.5e-5, ten times chi2's rounding).
+So an LM run ends with Gauss-Newton polishing: undamped steps, each shortened by halving
+until the cost falls (at most `POLISH_HALVINGS` times), until the step's predicted decrease
+is within ``cost_tolerance`` of the cost, no shortened step lowers it, or
+`POLISH_STEPS` steps were taken (each in the trace with ``damping = 0``).
+
 Gauss-Newton linearizes each trial point at once (its cost is ``||b||^2`` of that system,
 reused by the next iteration when the step is kept), so its ``cost`` timing includes that
 linearization; LM evaluates the cost alone first (it rejects more often).
@@ -71,6 +79,11 @@ LM_MAX_DAMPING = 1e5
 LM_MIN_GAIN_RATIO = 1e-3
 """GTSAM's ``minModelFidelity``."""
 _EPS = float(np.finfo(float).eps)
+POLISH_STEPS = 20
+"""Most Gauss-Newton polishing steps after an LM run (victoria_park needs 1-4 to reach the
+optimum to chi2's rounding; each step is one linear solve)."""
+POLISH_HALVINGS = 30
+"""Most halvings of one polishing step before it is given up (2^-30 ~ 1e-9 of the step)."""
 
 
 @dataclass(frozen=True)
@@ -325,6 +338,41 @@ class _Run:
             return True
         return None
 
+    def polish(self) -> bool:
+        """Gauss-Newton steps with halving after LM (module docstring); whether the last one
+        found nothing left to gain (the predicted decrease within ``cost_tolerance``)."""
+        config, steps = self.config, self.steps
+        for _ in range(POLISH_STEPS):
+            if self.system is None:
+                self.system = steps.linearize(self.poses, self.landmarks)
+            delta, predicted = steps.step(self.system, 0.0)
+            if not predicted > config.cost_tolerance * self.cost:
+                return True
+            scale, current = 1.0, self.cost
+            for _ in range(POLISH_HALVINGS):
+                trial = retract(self.wg, self.poses, self.landmarks, scale * delta)
+                trial_cost = _trial_cost(self.wg, *trial)
+                if trial_cost < current:
+                    break
+                scale /= 2.0
+            else:
+                return False
+            self.trace.append(
+                IterationRecord(
+                    iteration=self.iterations + 1,
+                    cost_before=current,
+                    cost_after=trial_cost,
+                    step_norm=scale * float(np.linalg.norm(delta)),
+                    accepted=True,
+                    damping=0.0,
+                    trial_cost=trial_cost,
+                )
+            )
+            self.iterations += 1
+            self.poses, self.landmarks = trial
+            self.cost, self.system = trial_cost, None
+        return False
+
     def _reject(self, trial_cost: float) -> bool | None:
         """A step that raised the cost (GN: stop) or fell short of its prediction (LM: raise
         lambda and retry, until lambda reaches its upper bound)."""
@@ -390,6 +438,15 @@ def solve_pose_graph(
     run = _Run(wg, config, poses, landmarks, timings)
     initial_cost = run.cost
     converged = run.run()
+    if run.lm and np.isfinite(run.cost):
+        before, steps = run.cost, run.iterations
+        done = run.polish()
+        converged = converged or done
+        if run.iterations > steps:
+            run.notes.append(
+                f"LM polished by {run.iterations - steps} Gauss-Newton step(s): chi2 "
+                f"{before:.12g} -> {run.cost:.12g}"
+            )
     if not converged and run.iterations >= config.max_iterations:
         run.notes.append(
             f"stopped after max_iterations = {config.max_iterations}, chi2 still falling: try "

@@ -26,7 +26,6 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from compare.checks.agreement import agree
 from native.schema.dataset import Result, RunId
 
 from ..card import CheckLine
@@ -289,7 +288,9 @@ def agreement_line(
     remarks: Sequence[str] = (),
     figures: tuple[str, ...] = (),
 ) -> CheckLine:
-    """Compare a student's state with GTSAM's solution (shape, offset, cost)."""
+    """Compare a student's state with GTSAM's solution by the agreement rule (the student's
+    decrement, the separation and the cost, in standard deviations; shape, offset and the
+    relative cost shown for people)."""
     d = ref.dataset
     if not np.all(np.isfinite(x)):
         return CheckLine(
@@ -301,13 +302,13 @@ def agreement_line(
         )
     traj, lms = d.layout.split(x)
     student = Result(RunId("external", method), d.model, traj, lms, ref.cost(x))
-    verdict = agree(student, ref.solution)
-    shape = max((c.value for c in verdict.criteria if "shape" in c.name), default=np.nan)
-    offset = next((c.value for c in verdict.criteria if c.name == "offset"), np.nan)
-    cost = next((c.value for c in verdict.criteria if c.name == "cost"), np.nan)
+    verdict = ref.judge.agree(student, ref.solution)
+    by_name = {c.name: c.value for c in verdict.criteria}
+    shape = max(by_name["pose shape"], by_name["landmark shape"])
     detail = (
-        f"shape {fmt(shape)} m, offset {fmt(offset)} m, cost rel. {fmt(cost)}"
-        f" ({fmt(student.cost)} vs {fmt(ref.solution.cost)})"
+        f"λ {fmt(by_name['optimality'])} σ, separation {fmt(by_name['separation'])} σ; "
+        f"shape {fmt(shape)} m, offset {fmt(by_name['offset'])} m, cost rel. "
+        f"{fmt(by_name['cost rel'])} ({fmt(student.cost)} vs {fmt(ref.solution.cost)})"
     )
     diagnosis = list(remarks)
     if not verdict.passed:
