@@ -4,10 +4,10 @@ The nearest ``pyproject.toml`` from the starting directory upward is read (Pytho
 ``tomllib``); its ``[tool.slam-xcheck]`` section may hold::
 
     [tool.slam-xcheck.tolerances]
-    shape_abs = 1e-7        # any field of compare.Tolerances; the rest keep their defaults
+    marginal_rel = 1e-5     # any field of compare.Tolerances; the rest keep their defaults
 
 Precedence, weakest first: `Tolerances` defaults, the file, command-line overrides
-(``--tol shape_abs=1e-6``, parsed by `parse_overrides`). Unknown keys and bad values are
+(``--tol marginal_rel=1e-5``, parsed by `parse_overrides`). Unknown keys and bad values are
 a `ConfigError`: one line naming the file and the key, never silently ignored (a typo'd
 tolerance that falls back to its default would make a check pass or fail for the wrong
 reason).
@@ -106,7 +106,7 @@ def load_tolerances(
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, float]:
-    """Parse command-line ``NAME=VALUE`` items (``shape_abs=1e-6``) into a mapping.
+    """Parse command-line ``NAME=VALUE`` items (``marginal_rel=1e-5``) into a mapping.
 
     Names are checked by `load_tolerances`; here only the form and the number.
     """
@@ -115,7 +115,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, float]:
         name, sep, text = item.partition("=")
         name = name.strip()
         if not sep or not name:
-            raise ConfigError(f"--tol {item!r}: expected NAME=VALUE, e.g. shape_abs=1e-6")
+            raise ConfigError(f"--tol {item!r}: expected NAME=VALUE, e.g. marginal_rel=1e-5")
         try:
             out[name] = float(text)
         except ValueError:

@@ -51,7 +51,7 @@ from native.solvers.conditioning import condition_number
 from native.solvers.marginals import native_marginals
 from native.solvers.registry import SOLVERS
 
-from ..checks.matrix import spaced_ids, start_point
+from ..checks.matrix import SUMMARY_COLUMNS, spaced_ids, start_point
 from ..checks.pose_graph import PoseGraphComparison
 from ..pipeline import DatasetComparison
 from ..tolerances import Tolerances
@@ -180,9 +180,11 @@ def write_report(
         "",
         f"Generated {stamp}" + (f" by `{command}`" if command else "") + ".",
         "",
-        "Tolerances: "
+        "Estimates are judged by the agreement rule derived from each problem and the "
+        "arithmetic (decrement λ and separation s in standard deviations of the estimate, "
+        "tolerances from floating-point bounds: docs/agreement.md). Other thresholds: "
         + ", ".join(f"`{k}` = {v:g}" for k, v in tol.to_json_dict().items())
-        + " (see `compare/tolerances.py` for what each means and why).",
+        + " (`compare/tolerances.py`).",
         "",
     ]
     datasets = [c for c in comparisons if isinstance(c, DatasetComparison)]
@@ -288,22 +290,19 @@ def _agreement_lines(c: DatasetComparison, directory: Path) -> list[str]:
     rows = []
     for a in m.versus_reference:
         result = m.result(a.a_label)
+        by_name = {x.name: x for x in a.criteria}
+        verdict = "ok" if a.passed else "**FAIL**: " + ", ".join(x.name for x in a.failed)
+        if a.passed and a.named:
+            verdict += f" ({a.b_label} named: not at the exact optimum)"
         rows.append(
             (
                 f"`{a.a_label}`",
-                *(f"{x.value:.2e}" for x in a.criteria),
+                *(f"{by_name[n].value:.2e}" for n, _ in SUMMARY_COLUMNS),
                 f"{np.hypot(*result.trajectory[0]):.1e}",
-                "ok" if a.passed else "**FAIL**: " + ", ".join(x.name for x in a.failed),
+                verdict,
             )
         )
-    header = (
-        "result",
-        "pose shape [m]",
-        "landmark shape [m]",
-        "offset [m]",
-        "cost rel",
-        "‖r0‖ [m]",
-    )
+    header = ("result", *(title for _, title in SUMMARY_COLUMNS), "‖r0‖ [m]")
     lines += md_table((*header, "verdict"), rows)
     for check in (m.linearization, m.marginals):
         if check is not None:
