@@ -22,7 +22,7 @@ from conftest import DATA_DIR, course_path
 import slam_gtsam
 from compare.checks.diagnostics import diagnose
 from compare.checks.linearization import compare_linearization
-from compare.checks.matrix import run_matrix
+from compare.checks.matrix import NativeSide, linear_result, run_matrix
 from compare.faults import (
     FAULT_NAMES,
     FAULTS,
@@ -33,12 +33,16 @@ from compare.faults import (
     inject,
     solve_with_fault,
 )
-from compare.tolerances import Tolerances
+from compare.problem import course_problem
 from native.course.initialization import initial_state
 from native.course.linearization import cost, linearize
 from native.schema.dataset import load
 from native.solvers.gauss_newton import GaussNewtonConfig
 from slam_gtsam import GtsamConfig
+
+COURSE_FAULTS = tuple(n for n, f in FAULTS.items() if f.variables == "position")
+"""The faults of the course's code (the pose graphs' are in tests/test_faults_pose_graph.py)."""
+POSE_GRAPH_FAULTS = tuple(n for n in FAULT_NAMES if n not in COURSE_FAULTS)
 
 PROJECT_FILES = ("sim_linear", "sim_linear_loop", "sim_bearing_range")
 FAST_METHODS = ("lu_colamd", "qr_colamd")
@@ -69,7 +73,7 @@ def test_fault_harness_without_fault_reproduces_native_linearize(name: str) -> N
         np.testing.assert_allclose(faulty_cost(None, dataset, x), cost(dataset, x), rtol=1e-15)
 
 
-@pytest.mark.parametrize("fault", FAULT_NAMES)
+@pytest.mark.parametrize("fault", COURSE_FAULTS)
 def test_fault_cost_is_the_faulty_residual_norm(fault: str) -> None:
     dataset = project("sim_bearing_range")
     x = start(dataset)
@@ -78,12 +82,12 @@ def test_fault_cost_is_the_faulty_residual_norm(fault: str) -> None:
 
 
 @pytest.mark.parametrize("name", PROJECT_FILES)
-@pytest.mark.parametrize("fault", FAULT_NAMES)
+@pytest.mark.parametrize("fault", COURSE_FAULTS)
 def test_fault_detected_on_project_data(fault: str, name: str) -> None:
     dataset = project(name)
     report = inject(dataset, fault, FAST_METHODS, marginal_variables=None)
     spec = FAULTS[fault]
-    if not spec.applies_to(dataset.model):
+    if not spec.applies_to(course_problem(dataset)):
         assert report.status == "not applicable", report.headline()
         assert not report.detected
         assert report.matrix is None
@@ -98,13 +102,13 @@ def test_fault_detected_on_project_data(fault: str, name: str) -> None:
     assert set(report.diagnosis.agreeing_kinds) == set(others), report.pretty_str()
 
 
-@pytest.mark.parametrize("fault", FAULT_NAMES)
+@pytest.mark.parametrize("fault", COURSE_FAULTS)
 def test_fault_shows_on_some_project_dataset(fault: str) -> None:
     spec = FAULTS[fault]
     shown = []
     for name in PROJECT_FILES:
         dataset = project(name)
-        if not spec.applies_to(dataset.model):
+        if not spec.applies_to(course_problem(dataset)):
             continue
         faulty = solve_with_fault(dataset, spec, "lu_colamd")
         clean = solve_with_fault(dataset, None, "lu_colamd")
@@ -114,13 +118,13 @@ def test_fault_shows_on_some_project_dataset(fault: str) -> None:
     assert shown, f"{fault} changes nothing on any of {PROJECT_FILES}"
 
 
-@pytest.mark.parametrize("fault", FAULT_NAMES)
+@pytest.mark.parametrize("fault", COURSE_FAULTS)
 @pytest.mark.parametrize("name", ["2d_linear_loop", "2d_nonlinear"])
 def test_fault_on_course_file(fault: str, name: str) -> None:
     dataset = load(course_path(name))
     report = inject(dataset, fault, ("lu_colamd",), marginal_variables=None)
     spec = FAULTS[fault]
-    if not spec.applies_to(dataset.model):
+    if not spec.applies_to(course_problem(dataset)):
         assert report.status == "not applicable"
     elif report.changes_answer:
         assert report.status == "detected", report.pretty_str()
@@ -202,8 +206,34 @@ def test_fault_not_applicable_to_linear_model() -> None:
         report = inject(dataset, fault)
         assert report.status == "not applicable"
         assert "not applicable" in report.headline().lower()
-        with pytest.raises(ValueError, match="does not apply"):
+        assert "needs bearing_range factors" in report.headline(), report.headline()
+        with pytest.raises(ValueError, match="does not apply to sim_linear: it needs bearing"):
             solve_with_fault(dataset, get_fault(fault), "lu_colamd")
+
+
+@pytest.mark.parametrize("fault", POSE_GRAPH_FAULTS)
+def test_pose_graph_fault_not_applicable_to_a_course_dataset(fault: str) -> None:
+    dataset = project("sim_bearing_range")
+    report = inject(dataset, fault, FAST_METHODS, marginal_variables=None)
+    assert report.status == "not applicable", report.headline()
+    assert report.matrix is None
+    assert "robot positions without heading" in report.headline(), report.headline()
+    assert not FAULTS[fault].applies_to(course_problem(dataset))
+
+
+def test_every_fault_says_where_it_applies() -> None:
+    """One record type: each fault names its pose variables and the problem-model factor
+    kinds it changes; the diagnosis kinds follow from those."""
+    for fault in FAULTS.values():
+        assert fault.variables in ("position", "pose"), fault
+        assert fault.factors, fault
+        assert fault.factor_kinds, fault
+    assert FAULTS["odometry_reversed"].factor_kinds == ("odometry",)
+    assert FAULTS["sigma_inverse"].factor_kinds == ("odometry", "landmark")
+    assert FAULTS["landmark_xy_sign"].factor_kinds == ("landmark_xy",)
+    assert FAULTS["bearing_unwrapped"].models == ("bearing_range",)
+    assert FAULTS["jacobian_sign"].models == ("linear", "bearing_range")
+    assert FAULTS["heading_unwrapped"].models == ("pose_graph",)
 
 
 def quick_configurations(model: str) -> tuple[slam_gtsam.GtsamConfig, ...]:
@@ -235,7 +265,8 @@ def test_fault_unknown_name_lists_the_catalogue() -> None:
 def test_fault_catalogue_table_and_json(tmp_path: Path) -> None:
     table = catalogue_table()
     for name in FAULT_NAMES:
-        assert name in table
+        (line,) = [row for row in table.splitlines() if row.startswith(f"{name} ")]
+        assert f"{FAULTS[name].variables} variables" in line, line
     report = inject(project("sim_linear_loop"), "sigma_inverse", ("lu_colamd",))
     path = tmp_path / "fault.json"
     path.write_text(json.dumps(report.to_json_dict()))
@@ -243,6 +274,8 @@ def test_fault_catalogue_table_and_json(tmp_path: Path) -> None:
     assert loaded["status"] == "detected"
     assert loaded["diagnosis"]["differing_kinds"] == ["odometry", "landmark"]
     assert loaded["fault"]["name"] == "sigma_inverse"
+    assert loaded["fault"]["variables"] == "position"
+    assert loaded["fault"]["factors"] == ["displacement", "landmark", "bearing_range"]
 
 
 def test_fault_matrix_prints_each_failing_pair_once() -> None:
@@ -262,11 +295,24 @@ def test_fault_matrix_prints_each_failing_pair_once() -> None:
 
 
 def test_diagnosis_blames_the_solver_when_every_factor_agrees() -> None:
-    # pinv's dense SVD leaves ~2e-11 m in the shape of sim_linear, the sparse solvers
-    # ~3e-13 m: a 1e-12 m shape tolerance fails pinv alone, with every factor agreeing.
+    # One native solver returns its estimate moved by 1e-6 m (a solver that stopped short):
+    # the rule fails it (it is no longer the optimum), while every factor agrees at the
+    # start point and the other solvers agree: the diagnosis names that solver alone.
     dataset = project("sim_linear")
-    tol = Tolerances(shape_abs=1e-12, shape_rel=0.0)
-    matrix = run_matrix(dataset, ("pinv", "lu_colamd", "cholmod"), tol=tol, marginal_variables=None)
+    system = linearize(dataset, np.zeros(dataset.n_cols))
+
+    def solve(method: str):
+        result = linear_result(dataset, system, method)
+        if method != "pinv":
+            return result
+        moved = result.trajectory.copy()
+        moved[-1] += 1e-6
+        return dataclasses.replace(result, trajectory=moved)
+
+    side = NativeSide(solve=solve, linearize=linearize)
+    matrix = run_matrix(
+        dataset, ("pinv", "lu_colamd", "cholmod"), marginal_variables=None, native=side
+    )
     diagnosis = diagnose(matrix)
     assert matrix.linearization is not None
     assert matrix.linearization.passed

@@ -3,11 +3,12 @@
 ::
 
     slam-xcheck compare DATA... [--model M] [--json FILE] [--report DIR] [--tol NAME=VALUE ...]
-                        [--inject FAULT] [--list-faults] [--methods M ...]
+                        [--inject FAULT] [--methods M ...]
                         [--gtsam-configs LABEL ... | --all-gtsam] [--reference LABEL]
                         [--prior unit|odom] [--marginals N] [--blas-threads N] [--verbose]
     slam-xcheck compare --batch SOURCE [--jobs N | --scheduler ADDRESS] [--force] [--quiet]
                         [--report DIR] [options above]
+    slam-xcheck compare --list-faults [--separation DATA... [--json FILE] [--methods M]]
 
 For each dataset runs `compare.checks.matrix.run_matrix` (with ``--inject``:
 `compare.faults.inject`, the same matrix with the fault in every native run), prints its
@@ -34,8 +35,14 @@ Pose-graph files (``.g2o``, ``.graph``, ``.txt``; see ``--format``) run
 `compare.checks.pose_graph.compare_pose_graph` instead: estimates, the per-factor
 linearization at the start, the cost per iteration, the marginals of a sample and GTSAM's
 own reading of the file (docs/compare-pose-graphs.md); ``--inject`` takes the pose-graph
-faults of ``--list-faults`` there. ``.npz`` datasets and pose graphs may be mixed: both are
-printed, then one ``--json`` document (``datasets`` and ``pose_graphs``) and one
+faults of ``--list-faults`` there. A fault that does not apply to a dataset (a pose-graph
+fault on a ``.npz``, a bearing fault on a linear dataset, a course fault on a pose graph) is
+refused before any solving: one line naming the fault, the dataset and why, exit 2.
+``--list-faults`` lists every fault once with where it applies; with ``--separation DATA...``
+it runs each fault on each dataset it applies to and prints how far the faulty estimate lands
+from GTSAM's in the agreement rule's units (`compare.faults.separation`; inapplicable pairs
+are "not applicable" rows there, not errors). ``.npz`` datasets and pose graphs may be mixed:
+both are printed, then one ``--json`` document (``datasets`` and ``pose_graphs``) and one
 ``--report``. ``--verbose`` prints each phase's seconds.
 
 ``slam-xcheck`` with no arguments runs the main job (`main_job_argv`): every ``data/*.npz``
@@ -46,7 +53,8 @@ JSON output (``--json FILE``)::
     {
       "passed": bool,                       # the exit code is 0 exactly when true
       "tolerances": {...},                  # compare.Tolerances fields
-      "fault": null | {"name", "title", "mistake", "factor_kinds", "models", "shows_when"},
+      "fault": null | {"name", "title", "mistake", "variables", "factors", "min_poses",
+                "factor_kinds", "block", "models", "shows_when"},   # fault_json_dict
       "datasets": [
         {"name", "path", "model", "n_poses", "n_landmarks", "n_observations",
          "landmark_ids", "dropped_landmarks",       # the --drop-unobserved renumbering
@@ -71,7 +79,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from compare.batch import add_compare_batch_arguments
-from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError, choices
+from compare.cli import EXIT_DISAGREE, EXIT_OK, UsageError, choices, fault_options
 from compare.tolerances import Tolerances
 
 if TYPE_CHECKING:
@@ -131,8 +139,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME=VALUE",
         help=f"tolerance overrides; names: {', '.join(Tolerances.names())}",
     )
-    parser.add_argument("--inject", metavar="FAULT", help="inject a fault into the native side")
-    parser.add_argument("--list-faults", action="store_true", help="list the faults and exit")
+    fault_options.add_arguments(parser)  # --inject, --list-faults, --separation
     parser.add_argument(
         "--methods",
         nargs="+",
@@ -269,11 +276,9 @@ def run(args: argparse.Namespace) -> int:
     """Compare every dataset, print, write JSON and the report; map to an exit code."""
     from compare.cli.output import report_folder
     from compare.cli.pose_graph_solve import POSE_GRAPH_SUFFIXES
-    from compare.faults import catalogue_table, get_fault
 
-    if args.list_faults:
-        print(catalogue_table())
-        return EXIT_OK
+    if args.list_faults or args.separation:
+        return fault_options.list_faults(args)
     for option, values in (
         ("--tol", args.tol),
         ("--methods", args.methods),
@@ -285,11 +290,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{option} took the dataset {swallowed[0]!r} as one of its values; put the "
                 f"DATA files before {option} (or end its list with --)"
             )
-    if args.inject is not None:
-        from compare.faults.pose_graph import POSE_GRAPH_FAULTS
-
-        if args.inject not in POSE_GRAPH_FAULTS:
-            get_fault(args.inject)  # an unknown name is a UsageError listing the known ones
+    fault_options.check_inject(args)
     if args.marginals < 0:
         raise UsageError(f"--marginals must be >= 0, got {args.marginals}")
     if args.batch is not None:
@@ -306,6 +307,7 @@ def run(args: argparse.Namespace) -> int:
         if args.format is not None or Path(p).suffix.lower() in POSE_GRAPH_SUFFIXES
     ]
     npz = [p for p in args.data if p not in graphs]
+    fault_options.refuse_inapplicable(args, npz, graphs)
     if args.report is None:
         return _run_all(args, methods, npz, graphs, None)
     # A file where the folder should go, or a second writer, is refused before any work;
@@ -333,7 +335,7 @@ def _run_all(
     if npz:
         datasets = _compare(args, methods, npz, tol)
         comparisons += datasets
-        document = to_json_document(datasets, tol, _course_fault(args.inject))
+        document = to_json_document(datasets, tol, fault_options.course_fault(args.inject))
     if graphs:
         pose_graphs = _run_pose_graphs(args, methods, graphs, tol)
         comparisons += pose_graphs
@@ -356,14 +358,6 @@ def _run_all(
     return EXIT_OK if passed else EXIT_DISAGREE
 
 
-def _course_fault(name: str | None) -> str | None:
-    """``name`` if it is a fault of the course models' catalogue (a pose-graph fault does
-    not apply to a .npz dataset)."""
-    from compare.faults.catalogue import FAULTS
-
-    return name if name in FAULTS else None
-
-
 def _compare(
     args: argparse.Namespace, methods: tuple[str, ...] | None, files: list[Path], tol: Tolerances
 ) -> list[DatasetComparison]:
@@ -375,7 +369,7 @@ def _compare(
 
     explicit = parse_gtsam_configs(args.gtsam_configs) if args.gtsam_configs else None
     datasets = [load(p, args.model, drop_unobserved=args.drop_unobserved) for p in files]
-    fault = _course_fault(args.inject)
+    fault = fault_options.course_fault(args.inject)
     gn_config, explicit = _iterative_configs(args, datasets, explicit)
 
     comparisons: list[DatasetComparison] = []
@@ -429,19 +423,12 @@ def _run_pose_graphs(
     from compare.checks.pose_graph import compare_pose_graph
     from compare.cli.pose_graph_solve import numerical_errors as pose_graph_numerical_errors
     from compare.cli.pose_graph_solve import numerical_failure as pose_graph_numerical_failure
-    from compare.faults.pose_graph import (
-        POSE_GRAPH_FAULTS,
-        fault_verdict,
-        faulty_side,
-        get_pose_graph_fault,
-    )
+    from compare.faults.pose_graph import fault_verdict, faulty_side, get_pose_graph_fault
     from native import io
 
-    fault = None
-    if args.inject is not None and args.inject in POSE_GRAPH_FAULTS:
-        fault = get_pose_graph_fault(args.inject)
-    elif args.inject is not None:
-        print(f"note: fault {args.inject} is a course-model fault, not applicable to pose graphs")
+    # A course fault on a pose graph was refused before any work
+    # (`compare.cli.fault_options.refuse_inapplicable`).
+    fault = None if args.inject is None else get_pose_graph_fault(args.inject)
     comparisons = []
     for k, path in enumerate(files, 1):
         graph = io.read(path, args.format, ignore_tags=args.ignore_tags)

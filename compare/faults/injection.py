@@ -8,7 +8,8 @@ run through native's own pipeline: the linear model builds the (faulty) system o
 `native.solvers.gauss_newton.gauss_newton` with ``linearize_fn``/``cost_fn`` set to the faulty
 ones. GTSAM is never modified: it is the reference the faulty native side is judged by.
 
-The catalogue (`FAULTS`), each with the factor type a correct diagnosis must name::
+The course's part of the catalogue (`compare.faults.catalogue.FAULTS`, the entries with
+``position`` variables), each with the factor type a correct diagnosis must name::
 
     jacobian_sign          landmark    d h_x / d r_x of the observation written +1 (linear) /
                                        d bearing / d r_x with the wrong sign (bearing-range)
@@ -68,8 +69,9 @@ from ..checks.matrix import (
     start_point,
 )
 from ..errors import UsageError
+from ..problem import course_problem
 from ..tolerances import Tolerances
-from .catalogue import Fault, get_fault
+from .catalogue import Fault, check_applies, get_fault
 from .linearization import faulty_cost, faulty_linearize
 
 FAULT_EFFECTS: tuple[type[BaseException], ...] = (
@@ -127,11 +129,12 @@ def solve_with_fault(
     ------
     SolverUnavailable, ProblemTooLarge
         As `native.solvers.registry.solve` (the method cannot run at all, fault or not).
-    ValueError
-        A fault that does not apply to the model, or an unknown ``method``.
+    UsageError
+        A fault that does not apply to the dataset (`compare.faults.catalogue.check_applies`),
+        or an unknown ``method``.
     """
-    if fault is not None and not fault.applies_to(dataset.model):
-        raise ValueError(f"fault {fault.name} does not apply to the {dataset.model} model")
+    if fault is not None:
+        check_applies(fault, course_problem(dataset, prior))
     if method not in METHODS:
         raise UsageError(f"unknown solver {method!r}; choose one of {', '.join(METHODS)}")
     config = replace(gauss_newton_config or GaussNewtonConfig(), prior=prior)
@@ -277,7 +280,6 @@ def changes_answer(
     dataset: Dataset,
     fault: Fault,
     method: str,
-    tol: Tolerances | None = None,
     *,
     prior: PriorWeight = "unit",
     gauss_newton_config: GaussNewtonConfig | None = None,
@@ -286,11 +288,12 @@ def changes_answer(
     """The faulty run against the unmodified one (same method, optimizer and start): the
     fault's effect.
 
-    ``passed`` is True when the fault leaves estimate and cost within tolerance of the
-    unmodified pipeline's: it does not change the answer on this dataset. ``method`` is the
+    Judged by the agreement rule in the dataset's exact cost
+    (`compare.checks.agreement.agree` with `compare.problem.course_problem`): ``passed`` is
+    True when the faulty estimate is the unmodified pipeline's optimum to what the arithmetic
+    resolves, i.e. the fault does not change the answer on this dataset. ``method`` is the
     native linear solver; ``faulty`` may pass an already computed faulty run of it.
     """
-    tol = Tolerances() if tol is None else tol
     run = partial(
         solve_with_fault,
         dataset,
@@ -301,13 +304,14 @@ def changes_answer(
     )
     if faulty is None:
         faulty = run(fault)
-    return agree(faulty, run(None), tol)
+    return agree(faulty, run(None), course_problem(dataset, prior))
 
 
 FaultStatus = Literal["not applicable", "no effect", "detected", "misdiagnosed", "missed"]
 """Outcome of injecting a fault into one dataset::
 
-    not applicable   the fault cannot occur in this model's code (bearing faults, linear model)
+    not applicable   the fault cannot occur in this dataset's problem (a bearing fault on a
+                     linear dataset: `Fault.why_not`)
     no effect        every check passes and the answer is unchanged (nothing to detect)
     detected         a check fails and the diagnosis names exactly the fault's factor types
     misdiagnosed     a check fails but the diagnosis names other factor types
@@ -334,6 +338,8 @@ class FaultReport:
     effect: Agreement | None = None
     """Faulty against unmodified native (first method): whether the fault changes the
     answer here. None when not applicable or no native method ran."""
+    reason: str = ""
+    """Why the fault does not apply (`Fault.why_not`); "" when it does."""
 
     @property
     def detected(self) -> bool:
@@ -349,7 +355,7 @@ class FaultReport:
         """One line: fault, dataset, status and the diagnosis summary."""
         text = f"fault {self.fault.name} on {self.dataset}: {self.status.upper()}"
         if self.status == "not applicable":
-            return f"{text} (the fault exists in {', '.join(self.fault.models)} code only)"
+            return f"{text} ({self.reason or self.fault.where()})"
         if self.status == "no effect":
             why = f"; it shows only with {self.fault.shows_when}" if self.fault.shows_when else ""
             return f"{text} (the answer is unchanged on this dataset{why})"
@@ -408,8 +414,9 @@ def inject(
         fault's factor types (`FaultStatus`).
     """
     fault = get_fault(fault) if isinstance(fault, str) else fault
-    if not fault.applies_to(dataset.model):
-        return FaultReport(fault, dataset.name, dataset.model, "not applicable")
+    why = fault.why_not(course_problem(dataset, prior))
+    if why:
+        return FaultReport(fault, dataset.name, dataset.model, "not applicable", reason=why)
     tol = Tolerances() if tol is None else tol
     methods = tuple(default_native_methods(dataset) if native_methods is None else native_methods)
     matrix, kinds = _run_faulty_matrix(
@@ -430,7 +437,6 @@ def inject(
             dataset,
             fault,
             natives[0].run.solver,
-            tol,
             prior=prior,
             gauss_newton_config=gauss_newton_config,
             faulty=natives[0],
@@ -446,12 +452,18 @@ def inject(
 
 
 def fault_json_dict(fault: Fault) -> dict[str, Any]:
-    """Plain-JSON form of a catalogue entry."""
+    """Plain-JSON form of a catalogue entry: ``variables`` and ``factors`` (problem-model
+    kinds) say where it applies, ``factor_kinds`` what the diagnosis names, ``models`` the
+    datasets it can occur in (``linear``, ``bearing_range``, ``pose_graph``)."""
     return {
         "name": fault.name,
         "title": fault.title,
         "mistake": fault.mistake,
+        "variables": fault.variables,
+        "factors": list(fault.factors),
+        "min_poses": fault.min_poses,
         "factor_kinds": list(fault.factor_kinds),
+        "block": fault.block,
         "models": list(fault.models),
         "shows_when": fault.shows_when,
     }

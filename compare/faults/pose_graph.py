@@ -7,7 +7,8 @@ native's files are never touched. `faulty_linearize` with no fault is native's
 on the faulty linearization with native's linear solvers (`native.solvers.registry.solve`)
 and its stopping rules. GTSAM is never modified: it is the reference.
 
-The catalogue (`POSE_GRAPH_FAULTS`), with the factor kind and the check meant to name it::
+The pose-graph part of the catalogue (`compare.faults.catalogue.FAULTS`, the entries with
+``pose`` variables: `POSE_GRAPH_FAULTS`), with the factor kind the diagnosis names::
 
     between_transposed   relative_pose   h = R_i (t_j - t_i) instead of R_iᵀ (t_j - t_i)
     heading_unwrapped    relative_pose   θ_j - θ_i - z_θ not wrapped to [-π, π)
@@ -37,94 +38,15 @@ from native.solvers.registry import solve
 
 from ..checks.pose_graph import PoseGraphComparison
 from ..checks.pose_graph_depth import PoseGraphSide
-from ..errors import UsageError
+from ..problem import Problem, pose_graph_problem
+from .catalogue import FAULTS, Fault, UnknownFault
+from .catalogue import check_applies as check_fault
 
+POSE_GRAPH_FAULTS: dict[str, Fault] = {n: f for n, f in FAULTS.items() if f.variables == "pose"}
+"""The pose-graph part of the catalogue (`compare.faults.FAULTS`), in display order."""
 
-@dataclass(frozen=True)
-class PoseGraphFault:
-    """One typical pose-graph implementation fault."""
-
-    name: str
-    """Catalogue name (``--inject NAME``)."""
-    title: str
-    """The mistake in a few words."""
-    mistake: str
-    """What the faulty code does."""
-    factor_kinds: tuple[str, ...]
-    """Factor kinds whose linearization the fault changes: the diagnosis must name these."""
-    block: str
-    """What the linearization check's diagnosis names for it (a column, the residual, Ω,
-    the structure)."""
-    shows_when: str = ""
-    """Condition on the data for the fault to change anything ("" when it always does)."""
-
-    models: tuple[str, ...] = ("pose_graph",)
-    """Where it applies: pose-graph files only."""
-
-    def applies_to(self, graph: PoseGraph) -> str:
-        """Empty when the fault can occur on ``graph``, else why not."""
-        if "landmark_xy" in self.factor_kinds and graph.landmark_xy.size == 0:
-            return "the graph has no landmark-xy factors"
-        if "relative_pose" in self.factor_kinds and graph.relative_pose.size == 0:
-            return "the graph has no relative-pose factors"
-        if "prior" in self.factor_kinds and (graph.gauge != "prior" or graph.n_poses < 2):
-            return "the graph's gauge is not a prior (fixed first pose)"
-        return ""
-
-
-POSE_GRAPH_FAULTS: dict[str, PoseGraphFault] = {
-    f.name: f
-    for f in (
-        PoseGraphFault(
-            "between_transposed",
-            "transposed rotation in between",
-            "computes pose j in the frame of pose i as R_i (t_j - t_i) instead of R_iᵀ (t_j - t_i)",
-            ("relative_pose",),
-            "residual and Jacobian",
-        ),
-        PoseGraphFault(
-            "heading_unwrapped",
-            "heading residual not wrapped",
-            "uses θ_j - θ_i - z_θ as is: a pair of headings on both sides of ±π reads as an "
-            "error of almost 2π",
-            ("relative_pose",),
-            "residual e_θ",
-            shows_when="a heading difference across ±π at the start",
-        ),
-        PoseGraphFault(
-            "jr_inverse_dropped",
-            "relative-pose Jacobian without J_r⁻¹",
-            "takes the derivative of logmap as the identity: ∂e/∂ξ_j = I and ∂e/∂ξ_i = "
-            "-Ad(h⁻¹), dropping the heading coupling of J_r⁻¹(e)",
-            ("relative_pose",),
-            "∂e/∂θ",
-        ),
-        PoseGraphFault(
-            "landmark_xy_sign",
-            "sign error in the landmark-xy Jacobian",
-            "∂e_x/∂x_i of the landmark-in-robot-frame factor written +1 instead of -1",
-            ("landmark_xy",),
-            "∂e/∂x_i",
-        ),
-        PoseGraphFault(
-            "information_order",
-            "information entries in TORO order",
-            "reads the relative-pose information's upper triangle, stored in g2o's order "
-            "(xx xy xθ yy yθ θθ), in TORO's (xx xy yy θθ xθ yθ); where that is not positive "
-            "definite the whitening is undefined (NaN)",
-            ("relative_pose",),
-            "Ω",
-        ),
-        PoseGraphFault(
-            "gauge_wrong_pose",
-            "gauge prior on the wrong pose",
-            "holds pose 1 at its start instead of pose 0 (an id/index off-by-one)",
-            ("prior",),
-            "structure",
-        ),
-    )
-}
-"""The pose-graph catalogue, in display order."""
+PoseGraphFault = Fault
+"""The catalogue's one record type (kept for code that named the pose-graph faults' own)."""
 
 G2O_ORDER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 """Entries of g2o's ``I11 I12 I13 I22 I23 I33``."""
@@ -132,10 +54,8 @@ TORO_ORDER = ((0, 0), (0, 1), (1, 1), (2, 2), (0, 2), (1, 2))
 """Entries of TORO's ``inf_ff inf_fs inf_ss inf_rr inf_fr inf_sr``."""
 
 
-def get_pose_graph_fault(name: str) -> PoseGraphFault:
-    """The entry ``name``; `compare.faults.UnknownFault` otherwise."""
-    from .catalogue import UnknownFault
-
+def get_pose_graph_fault(name: str) -> Fault:
+    """The entry ``name`` of the pose-graph faults; `compare.faults.UnknownFault` otherwise."""
     try:
         return POSE_GRAPH_FAULTS[name]
     except KeyError:
@@ -153,7 +73,7 @@ def misread_information(information: np.ndarray) -> np.ndarray:
     return out
 
 
-def faulty_information(fault: PoseGraphFault | None, graph: PoseGraph) -> dict[str, np.ndarray]:
+def faulty_information(fault: Fault | None, graph: PoseGraph) -> dict[str, np.ndarray]:
     """Per kind, the information matrices the (faulty) code whitens with."""
     rp = graph.relative_pose.information
     if fault is not None and fault.name == "information_order":
@@ -225,7 +145,7 @@ def _logmap_unwrapped(t: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def faulty_blocks(
-    fault: PoseGraphFault | None,
+    fault: Fault | None,
     graph: PoseGraph,
     poses: np.ndarray,
     landmarks: np.ndarray,
@@ -286,7 +206,7 @@ class _Table:
 
 
 def faulty_linearize(
-    fault: PoseGraphFault | None,
+    fault: Fault | None,
     graph: PoseGraph,
     poses: np.ndarray,
     landmarks: np.ndarray,
@@ -326,7 +246,7 @@ def faulty_linearize(
 
 
 def solve_with_fault(
-    fault: PoseGraphFault | None,
+    fault: Fault | None,
     graph: PoseGraph,
     method: str,
     initial: tuple[np.ndarray, np.ndarray],
@@ -408,14 +328,20 @@ def _failed(
     )
 
 
-def check_applies(fault: PoseGraphFault, graph: PoseGraph) -> None:
+def graph_problem(graph: PoseGraph, anchor: np.ndarray | None = None) -> Problem:
+    """``graph`` as the problem both sides are judged in, the gauge prior holding pose 0 at
+    ``anchor[0]`` (default: the common start, `native.pose_graph.initialization.initial_values`)."""
+    if anchor is None:
+        anchor = initial_values(graph)[0] if graph.n_poses else np.zeros((0, 3))
+    return pose_graph_problem(graph, anchor)
+
+
+def check_applies(fault: Fault, graph: PoseGraph) -> None:
     """Raise `UsageError` naming why ``fault`` cannot occur on ``graph``, if it cannot."""
-    why = fault.applies_to(graph)
-    if why:
-        raise UsageError(f"fault {fault.name} does not apply to {graph.name}: {why}")
+    check_fault(fault, graph_problem(graph, np.zeros((graph.n_poses, 3))))
 
 
-def faulty_side(fault: PoseGraphFault, graph: PoseGraph) -> PoseGraphSide:
+def faulty_side(fault: Fault, graph: PoseGraph) -> PoseGraphSide:
     """The native side with ``fault`` injected, for `compare.checks.pose_graph.compare_pose_graph`.
 
     Raises
@@ -437,7 +363,7 @@ def faulty_side(fault: PoseGraphFault, graph: PoseGraph) -> PoseGraphSide:
     return PoseGraphSide(run, lin, faulty_information(fault, graph), fault.name)
 
 
-def fault_verdict(fault: PoseGraphFault, comparison: PoseGraphComparison) -> str:
+def fault_verdict(fault: Fault, comparison: PoseGraphComparison) -> str:
     """One line: whether the checks caught ``fault`` and the linearization named its kinds."""
     lin = comparison.linearization
     named = () if lin is None else lin.differing
