@@ -48,7 +48,12 @@ from .pose_graph_depth import (
     marginal_figures,
     native_pose_graph_side,
 )
-from .pose_graph_linearization import KIND_NAMES, KindLinearization, PoseGraphLinearizationCheck
+from .pose_graph_linearization import (
+    KIND_NAMES,
+    NAMED_AS,
+    KindLinearization,
+    PoseGraphLinearizationCheck,
+)
 
 GTSAM_LIMITED_SHAPE = 1e-4
 """Largest shape/heading difference [m, rad] accepted as GTSAM's own imprecision (measured
@@ -270,7 +275,8 @@ def _timed(timings: dict[str, float], phase: str, fn: Callable[[], Any]) -> Any:
 
 
 def _limited(kind: KindLinearization) -> str:
-    return f"{kind.n_gtsam_limited} GTSAM-limited" if kind.passed and kind.n_gtsam_limited else ""
+    """``12 named: GTSAM's approximate LogmapDerivative (...)`` for a kind with named factors."""
+    return f"{kind.n_named} named: {NAMED_AS}" if kind.passed and kind.n_named else ""
 
 
 def _estimate_checks(

@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from native.pose_graph.factors import Derivative, relative_pose
+from native.pose_graph.factors import Derivative
 from native.pose_graph.linearization import linearize, whiten
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
@@ -98,19 +98,22 @@ def native_pose_graph_side(
 def linearization_check(
     graph: PoseGraph, side: PoseGraphSide, start: tuple[np.ndarray, np.ndarray], tol: Tolerances
 ) -> PoseGraphLinearizationCheck:
-    """``side``'s per-factor linearization at ``start`` against GTSAM's own."""
+    """``side``'s per-factor linearization at ``start`` against GTSAM's own (``tol`` unused:
+    the bounds are derived, `compare.checks.factor_linearization`)."""
     poses, landmarks = start
-    reference = gtsam_side(linearize_pose_graph(graph, poses, landmarks), graph)
-    derivatives: tuple[Derivative, ...] = ("exact", "gtsam")
+    triplets = linearize_pose_graph(graph, poses, landmarks)
+    reference = gtsam_side(triplets, graph, point=start)
     sides = [
-        native_side(*side.linearize(poses, landmarks, d), graph, side.information)
-        for d in derivatives
+        native_side(
+            *side.linearize(poses, landmarks, d),
+            graph,
+            side.information,
+            point=start,
+            gtsam_formula=d == "gtsam",
+        )
+        for d in ("exact", "gtsam")
     ]
-    rp = graph.relative_pose
-    residual = relative_pose(poses[rp.i], poses[rp.j], rp.z, jacobians=False)[0]
-    return compare_pose_graph_linearization(
-        sides[0], reference, tol, gtsam_formula=sides[1], residual=residual
-    )
+    return compare_pose_graph_linearization(sides[0], reference, tol, gtsam_formula=sides[1])
 
 
 @dataclass(frozen=True)

@@ -1,45 +1,46 @@
 """Per-factor linearization of a pose graph: native's whitened rows against GTSAM's own
-``linearize`` of the same graph at the same point, by factor kind.
-
-The two sides whiten with square roots that may differ, so each factor is compared by its
-contribution to the normal equations, as for the course model
-(`compare.checks.linearization`)::
+``linearize`` of the same graph at the same point, by factor kind — the sides built here,
+compared by `compare.checks.factor_linearization` (the rule shared with the course)::
 
     H_k = A_kᵀ A_k = J_kᵀ Ω_k J_k     g_k = A_kᵀ b_k = -J_kᵀ Ω_k e_k     (w × w, w,)
-    information   max|H_a - H_b| / s_H                        s_H = max|H_b|
-    gradient      max|g_a - g_b| / (sqrt(s_H) max(max|b_b|, 1))
-    structure     (a's squared entries in the factor's rows outside its columns) / s_H
-    noise         max|Ω_a - Ω_b| / max|Ω_b|      Ω: the information each side whitens with
+    information   max|H_a - H_b| / (δH_a + δH_b)      δH: each side's rounding bound
+    gradient      max|g_a - g_b| / (δg_a + δg_b)
+    structure     a's squared entries in the factor's rows outside its columns (none pass)
+    noise         max|Ω_a - Ω_b| / max|Ω_b| (0 passes: both read the file's numbers)
 
 Kinds and their local columns (``w``): the gauge prior (x0, y0, θ0), relative pose
 (x_i, y_i, θ_i, x_j, y_j, θ_j), landmark-xy and bearing-range (x_i, y_i, θ_i, l_x, l_y).
 With a fixed gauge pose 0 is no unknown: GTSAM's equality factor and its pose-0 columns are
 left out.
 
-GTSAM-limited: GTSAM 4.3's ``Pose2::LogmapDerivative`` is approximate for rotation errors
-|a| < 1e-2 (`native.pose_graph.factors.Derivative`): below 1e-5 it drops the O(a) terms,
-above it its closed form cancels (an error of ~eps |v| / a³, up to ~3e-3 of the factor's
-information on w10000). A relative-pose factor beyond `linearization_rel` passes as
-GTSAM-limited when |a| < `CANCELLING`, its difference stays within
-`GTSAM_LIMITED_LINEARIZATION`, and native's blocks with GTSAM's own formula
-(``derivative='gtsam'``) are closer to GTSAM's by at least `FORMULA_SHARE`: GTSAM's formula
-explains the difference. A fault in native's Jacobian or residual is in both variants, so
-it fails that test. The table says how many factors are GTSAM-limited.
+Named: GTSAM 4.3's ``Pose2::LogmapDerivative`` is not the exact derivative for small
+rotation errors (`native.pose_graph.factors.Derivative`): below 1e-5 rad it drops the O(a)
+terms, above it its closed form cancels. A factor beyond the bound is *named* ("GTSAM's
+approximate LogmapDerivative") when native's blocks with GTSAM's own formula
+(``derivative='gtsam'``) match GTSAM's within the same bound, that formula's cancellation
+included on both sides (`compare.checks.gtsam_logmap`, derived per factor from its rotation
+error); otherwise it fails. A fault in native's Jacobian, residual or weights is in both of
+native's variants, so it is never named. The table says how many factors are named.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 import scipy.sparse
 
-from native.pose_graph.factors import GTSAM_LOGMAP_SMALL
+from native.pose_graph import se2
+from native.pose_graph.factors import relative_pose
 from native.schema.pose_graph import PoseGraph
 
+from ..problem import FactorBlock, FactorKind
 from ..tolerances import Tolerances
+from . import factor_linearization as fl
+from . import gtsam_logmap
 from .agreement import Check, Criterion
+from .criteria import json_float
 
 KINDS: tuple[str, ...] = ("prior", "relative_pose", "landmark_xy", "bearing_range")
 """Pose-graph factor kinds, in row order."""
@@ -68,39 +69,26 @@ RESIDUAL_NAMES: dict[str, tuple[str, ...]] = {
 }
 """Components of each kind's residual."""
 
-GTSAM_LIMITED_LINEARIZATION = 1e-2
-"""Largest per-factor relative difference of native's exact relative-pose blocks from
-GTSAM's accepted as GTSAM's ``LogmapDerivative`` cancellation (measured worst 1.25e-3,
-intel-sesync at |a| = 1.4e-5; the error grows as 1/a³ down to GTSAM's switch at 1e-5, so
-2.7x more there), and only with `GTSAM_FORMULA_REL` agreement."""
-
-FORMULA_SHARE = 0.5
-"""A factor is GTSAM-limited only if native with GTSAM's formula is at most this share of
-the exact variant's difference from GTSAM (measured worst 0.17, w10000; 2e-3 on
-intel-sesync; ~1e-5 where GTSAM truncates its series). Under a fault both variants carry
-the same error: the share is ~1."""
-
-ROUNDING_FLOOR = 1e-7
-"""Below `CANCELLING`, a relative difference up to this passes as GTSAM's rounding even
-where native's copy of GTSAM's formula rounds no closer (measured 1.2e-8, w10000 at
-|a| = 3e-3: both cancel, each its own way)."""
-
-ROUNDING_FACTOR = 10.0
-"""Below `CANCELLING`, a relative difference up to ``ROUNDING_FACTOR eps (1 + |v|) / |a|³``
-passes as the cancellation of GTSAM's closed form (``v / a - v cot(a/2) / 2`` with ``1 - cos
-a`` known to eps / (a²/2)): it covers the factors whose |a| is GTSAM's branch point 1e-5 to
-the last digit, where the two sides may take different branches (measured 7.8e-3 on
-w10000 at |a| = 1e-5, |v| = 0.06: bound 2.3, capped by `GTSAM_LIMITED_LINEARIZATION`)."""
-
-CANCELLING = 1e-2
-"""Rotation errors |a| [rad] below which GTSAM's ``LogmapDerivative`` is approximate."""
-
 BLOCK_SHARE = 0.5
 """A column is named in the diagnosis when its difference is at least this share of the
 factor's largest column difference."""
 
 SCALE_FLOOR = 1e-300
-"""Guards relative errors of all-zero blocks."""
+"""Guards the relative noise difference of an all-zero information against 0/0."""
+
+NAMED_AS = "GTSAM's approximate LogmapDerivative (native with GTSAM's formula matches GTSAM)"
+"""What a named factor is explained by."""
+
+PROBLEM_KINDS: dict[str, FactorKind] = {
+    "prior": "prior",
+    "relative_pose": "relative_pose",
+    "landmark_xy": "landmark_in_frame",
+    "bearing_range": "bearing_range",
+}
+"""Each kind as the problem model (`compare.problem.FactorKind`) names it."""
+
+BOUND = "δH, δg from gamma_64 of each Jacobian column, the residual's rho and gamma_d"
+"""What the information and gradient bounds are derived from (`factor_linearization`)."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +120,19 @@ class Segment:
         """Local columns per factor."""
         return 3 + self.width2
 
+    @property
+    def block(self) -> FactorBlock:
+        """The kind's rows as the problem model's `FactorBlock`."""
+        return FactorBlock(PROBLEM_KINDS[self.kind], self.size, self.row0, self.dim)
+
+    @property
+    def columns(self) -> np.ndarray:
+        """Each factor's layout columns, (k, width) int64."""
+        cols = [self.first[:, None] + np.arange(3)]
+        if self.width2:
+            cols.append(self.second[:, None] + np.arange(self.width2))
+        return np.concatenate(cols, axis=1).astype(np.int64)
+
 
 def segments(graph: PoseGraph, row0: int, prior_pose: int = 0) -> list[Segment]:
     """The kinds of ``graph`` in row order from ``row0``: the gauge prior (on ``prior_pose``,
@@ -161,23 +162,8 @@ def gather(
     rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray, seg: Segment
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One kind's blocks from triplets of a whitened ``A``: ``(A_k (k, d, w), b_k (k, d),
-    stray (k,))``, stray the sum of squares of the entries outside the factor's columns."""
-    k, d, w = seg.size, seg.dim, seg.width
-    blocks = np.zeros((k, d, w))
-    stray = np.zeros(k)
-    inside = (rows >= seg.row0) & (rows < seg.row0 + k * d)
-    r, c, v = rows[inside] - seg.row0, cols[inside], vals[inside]
-    f, local_row = r // d, r % d
-    slot = c - seg.first[f]
-    in_first = (slot >= 0) & (slot < 3)
-    slot2 = c - seg.second[f]
-    in_second = ~in_first & (seg.second[f] >= 0) & (slot2 >= 0) & (slot2 < seg.width2)
-    slot = np.where(in_first, slot, 3 + slot2)
-    ok = in_first | in_second
-    blocks[f[ok], local_row[ok], slot[ok]] = v[ok]
-    np.add.at(stray, f[~ok], v[~ok] ** 2)
-    rhs = b[seg.row0 : seg.row0 + k * d].reshape(k, d)
-    return blocks, rhs, stray
+    stray (k,))`` (`factor_linearization.gather` over the segment's rows and columns)."""
+    return fl.gather(rows, cols, vals, b, seg.block, seg.columns)
 
 
 @dataclass(frozen=True)
@@ -191,11 +177,11 @@ class KindLinearization:
     criteria: tuple[Criterion, ...]
     """Information, gradient, structure, noise."""
     n_mismatched: int
-    """Factors beyond tolerance (after the GTSAM-limited allowance)."""
-    n_gtsam_limited: int
-    """Factors beyond `linearization_rel` that pass as GTSAM-limited."""
+    """Factors beyond the bound and not named (failed)."""
+    n_named: int
+    """Factors beyond the bound named as GTSAM's approximate ``LogmapDerivative``."""
     worst: int | None
-    """Index (within the kind) of the worst mismatching factor, None when all agree."""
+    """Index (within the kind) of the worst failing factor, None when none fails."""
     worst_ids: tuple[int, int] | None
     """``(i, j)`` variable indices of that factor (j = -1 for the prior)."""
     blocks: tuple[str, ...] = ()
@@ -203,10 +189,12 @@ class KindLinearization:
     components, ``Ω`` (the noise weights) or ``structure``."""
     details: tuple[str, ...] = ()
     """Lines showing both sides' numbers for the worst factor."""
+    worst_ratio: float = 0.0
+    """The largest difference / bound over the kind's factors (named ones included)."""
 
     @property
     def passed(self) -> bool:
-        """Every factor of this kind agrees (GTSAM-limited ones included)."""
+        """Every factor of this kind agrees or is named."""
         return all(c.passed for c in self.criteria)
 
     def factor_name(self) -> str:
@@ -221,16 +209,16 @@ class KindLinearization:
         return f"pose {i} → landmark {j}"
 
     def summary(self) -> str:
-        """``relative-pose factors: ∂e/∂θ_i differs, worst edge 17→18 (4830 of 4830)``."""
+        """``relative-pose factors: ∂e/∂θ_i differs, worst edge 17→18 (3 of 4830 ...)``."""
         name = f"{KIND_NAMES[self.kind]} factors"
         if self.passed:
-            limited = f", {self.n_gtsam_limited} GTSAM-limited" if self.n_gtsam_limited else ""
-            return f"{name} agree ({self.n_factors}{limited})"
+            named = f", {self.n_named} named: {NAMED_AS}" if self.n_named else ""
+            return f"{name} agree ({self.n_factors}{named})"
         what = ", ".join(self.blocks) or ", ".join(c.name for c in self.criteria if not c.passed)
         verb = "differs" if len(self.blocks) == 1 else "differ"
         return (
             f"{name}: {what} {verb}, worst {self.factor_name()} "
-            f"({self.n_mismatched} of {self.n_factors} factors beyond tolerance)"
+            f"({self.n_mismatched} of {self.n_factors} factors beyond the rounding bound)"
         )
 
     def to_json_dict(self) -> dict[str, Any]:
@@ -240,7 +228,8 @@ class KindLinearization:
             "n_factors": self.n_factors,
             "passed": self.passed,
             "n_mismatched": self.n_mismatched,
-            "n_gtsam_limited": self.n_gtsam_limited,
+            "n_named": self.n_named,
+            "worst_ratio": json_float(self.worst_ratio),
             "worst": self.worst,
             "worst_ids": None if self.worst_ids is None else list(self.worst_ids),
             "blocks": list(self.blocks),
@@ -258,7 +247,8 @@ class PoseGraphLinearizationCheck(Check):
     b_label: str
     """The reference (``gtsam``)."""
     criteria: tuple[Criterion, ...]
-    """One per kind: its worst relative error (after the GTSAM-limited allowance)."""
+    """One per kind: its worst difference / rounding bound (named when only named factors
+    are beyond it)."""
     kinds: tuple[KindLinearization, ...] = field(default_factory=tuple)
     """The per-kind checks, in row order."""
 
@@ -266,6 +256,11 @@ class PoseGraphLinearizationCheck(Check):
     def differing(self) -> tuple[str, ...]:
         """Kinds that differ, in row order."""
         return tuple(k.kind for k in self.kinds if not k.passed)
+
+    @property
+    def n_named(self) -> int:
+        """Factors named in all kinds."""
+        return sum(k.n_named for k in self.kinds)
 
     def pretty_str(self) -> str:
         """One line per kind, then the worst factor's numbers of each differing kind."""
@@ -277,10 +272,7 @@ class PoseGraphLinearizationCheck(Check):
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
-        return {
-            **self._json_head(),
-            "kinds": [k.to_json_dict() for k in self.kinds],
-        }
+        return {**self._json_head(), "kinds": [k.to_json_dict() for k in self.kinds]}
 
 
 @dataclass(frozen=True)
@@ -294,6 +286,17 @@ class LinearizedSide:
     segments: list[Segment]
     information: dict[str, np.ndarray]
     """Per kind, the information matrices the side whitens with, (k, d, d)."""
+    values: dict[str, np.ndarray] = field(default_factory=dict)
+    """Per kind, the variables' values in each factor's columns at the point, (k, w) [m,
+    rad]; empty when the point is not known (the residual bound then lacks ``|A| |x|``)."""
+    measured: dict[str, np.ndarray] = field(default_factory=dict)
+    """Per kind, each measurement's whitened magnitude ``||W||₂ max|z|`` (k,)."""
+    formula: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    """Per kind, the bounds (k, d, w), (k, d) on each entry of A's and b's error from
+    GTSAM's ``LogmapDerivative`` and ``Logmap`` (`compare.checks.gtsam_logmap`); only for a
+    side that evaluates them."""
+    dropped: bool = False
+    """GTSAM's ``sparseJacobian_``: entries up to 1e-12 read as 0."""
 
 
 def native_side(
@@ -302,31 +305,44 @@ def native_side(
     graph: PoseGraph,
     information: dict[str, np.ndarray],
     prior_pose: int = 0,
+    *,
+    point: tuple[np.ndarray, np.ndarray] | None = None,
+    gtsam_formula: bool = False,
 ) -> LinearizedSide:
     """A native whitened system (``A (n_rows, n_cols)``, pose 0's columns absent with a
-    fixed gauge) as a `LinearizedSide`."""
+    fixed gauge) as a `LinearizedSide`; ``point`` (poses, landmarks) where it was
+    linearized, the gauge prior at its first pose; ``gtsam_formula``: ``A`` takes GTSAM's
+    ``LogmapDerivative`` (``derivative='gtsam'``), whose cancellation its bound carries."""
     coo = scipy.sparse.coo_array(A)
     shift = graph.layout.n_cols - A.shape[1]  # 3 with a fixed gauge, else 0
-    return LinearizedSide(
+    segs = segments(graph, 0, prior_pose)
+    side = LinearizedSide(
         coo.row.astype(np.int64),
         coo.col.astype(np.int64) + shift,
         coo.data,
         np.asarray(b, dtype=float),
-        segments(graph, 0, prior_pose),
+        segs,
         information,
     )
+    return _at_point(side, graph, point, gtsam_formula)
 
 
 def gtsam_side(
-    triplets: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], graph: PoseGraph
+    triplets: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    graph: PoseGraph,
+    *,
+    point: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> LinearizedSide:
     """`slam_gtsam.pose_graph.linearize_pose_graph`'s output as a `LinearizedSide` (with a
-    fixed gauge, the equality factor's rows and pose 0's columns left out)."""
+    fixed gauge, the equality factor's rows and pose 0's columns left out); ``point`` as
+    for `native_side`."""
     rows, cols, vals, b = triplets
     if graph.gauge == "fixed":
         keep = (rows >= 3) & (cols >= 3)
         rows, cols, vals, b = rows[keep] - 3, cols[keep], vals[keep], b[3:]
-    return LinearizedSide(rows, cols, vals, b, segments(graph, 0), table_information(graph))
+    info = table_information(graph)
+    side = LinearizedSide(rows, cols, vals, b, segments(graph, 0), info, dropped=True)
+    return _at_point(side, graph, point, True)
 
 
 def table_information(graph: PoseGraph) -> dict[str, np.ndarray]:
@@ -341,50 +357,64 @@ def table_information(graph: PoseGraph) -> dict[str, np.ndarray]:
     return out
 
 
-@dataclass(frozen=True)
-class _Errors:
-    """Per-factor relative errors of one kind."""
+def _at_point(
+    side: LinearizedSide,
+    graph: PoseGraph,
+    point: tuple[np.ndarray, np.ndarray] | None,
+    gtsam_formula: bool,
+) -> LinearizedSide:
+    """``side`` with the point's values, magnitudes and (``gtsam_formula``) the formula's
+    rounding bound per kind."""
+    if point is None:
+        return side
+    poses, landmarks = (np.asarray(p, dtype=float) for p in point)
+    x = graph.layout.join(poses, landmarks)
+    tables = {
+        "relative_pose": graph.relative_pose,
+        "landmark_xy": graph.landmark_xy,
+        "bearing_range": graph.bearing_range,
+    }
+    values: dict[str, np.ndarray] = {}
+    measured: dict[str, np.ndarray] = {}
+    formula: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for seg in side.segments:
+        cols = seg.columns
+        values[seg.kind] = np.where(cols >= 0, x[np.maximum(cols, 0)], 0.0)
+        info = side.information[seg.kind]
+        norm_w = np.sqrt(np.abs(np.linalg.eigvalsh(info)).max(axis=1, initial=0.0))
+        z = poses[seg.ids[:, 0]] if seg.kind == "prior" else tables[seg.kind].z
+        measured[seg.kind] = norm_w * np.abs(z).max(axis=1, initial=0.0)
+        if gtsam_formula and seg.kind == "relative_pose" and seg.size:
+            rp = graph.relative_pose
+            e = relative_pose(poses[rp.i], poses[rp.j], rp.z, jacobians=False)[0]
+            hx = se2.between(poses[rp.i], poses[rp.j])
+            da = gtsam_logmap.angle_rounding(poses[rp.i, 2], poses[rp.j, 2], rp.z[:, 2])
+            formula[seg.kind] = gtsam_logmap.jacobian_rounding(e, hx, info, da)
+    return replace(side, values=values, measured=measured, formula=formula)
 
-    info: np.ndarray
-    grad: np.ndarray
-    stray: np.ndarray
-    noise: np.ndarray
-    H: tuple[np.ndarray, np.ndarray]
-    g: tuple[np.ndarray, np.ndarray]
 
-    @property
-    def worst(self) -> np.ndarray:
-        out = np.fmax(np.fmax(self.info, self.grad), np.fmax(self.stray, self.noise))
-        nan = np.isnan(self.info + self.grad + self.stray + self.noise)
-        return np.where(nan, np.nan, out)
-
-
-def _errors(a: LinearizedSide, b: LinearizedSide, seg_a: Segment, seg_b: Segment) -> _Errors:
-    """Relative errors of every factor of one kind (module docstring)."""
-    A_a, b_a, stray = gather(a.rows, a.cols, a.vals, a.b, seg_a)
-    A_b, b_b, _ = gather(b.rows, b.cols, b.vals, b.b, seg_b)
-    H_a, H_b = (np.einsum("kri,krj->kij", M, M) for M in (A_a, A_b))
-    g_a = np.einsum("kri,kr->ki", A_a, b_a)
-    g_b = np.einsum("kri,kr->ki", A_b, b_b)
-    h_scale = np.maximum(np.abs(H_b).max(axis=(1, 2), initial=0.0), SCALE_FLOOR)
-    g_scale = np.sqrt(h_scale) * np.maximum(np.abs(b_b).max(axis=1, initial=0.0), 1.0)
-    info = np.abs(H_a - H_b).max(axis=(1, 2), initial=0.0) / h_scale
-    grad = np.abs(g_a - g_b).max(axis=1, initial=0.0) / g_scale
-    row_sq = (A_a**2).sum(axis=(1, 2)) + stray
-    stray_rel = np.where(stray > 1e-12 * row_sq, stray / h_scale, 0.0)
-    O_a, O_b = a.information[seg_a.kind], b.information[seg_b.kind]
-    o_scale = np.maximum(np.abs(O_b).max(axis=(1, 2), initial=0.0), SCALE_FLOOR)
-    noise = np.abs(O_a - O_b).max(axis=(1, 2), initial=0.0) / o_scale
-    return _Errors(info, grad, stray_rel, noise, (H_a, H_b), (g_a, g_b))
+def _blocks(side: LinearizedSide, seg: Segment, with_formula: bool) -> fl.SideBlocks:
+    """``side``'s blocks of ``seg``'s kind with their rounding bounds."""
+    A, b, stray = gather(side.rows, side.cols, side.vals, side.b, seg)
+    values = side.values.get(seg.kind, np.zeros((seg.size, seg.width)))
+    formula = side.formula.get(seg.kind) if with_formula else None
+    return fl.side_blocks(
+        A,
+        b,
+        stray,
+        values,
+        measured=side.measured.get(seg.kind),
+        dropped=side.dropped,
+        formula=formula,
+    )
 
 
 def compare_pose_graph_linearization(
     native: LinearizedSide,
     reference: LinearizedSide,
-    tol: Tolerances,
+    tol: Tolerances | None = None,
     *,
     gtsam_formula: LinearizedSide | None = None,
-    residual: np.ndarray | None = None,
     labels: tuple[str, str] = ("native", "gtsam"),
 ) -> PoseGraphLinearizationCheck:
     """Compare two whitened pose-graph systems factor by factor, by kind.
@@ -392,107 +422,118 @@ def compare_pose_graph_linearization(
     Parameters
     ----------
     native : LinearizedSide
-        The first side (`native_side`).
+        The first side (`native_side`, exact derivative).
     reference : LinearizedSide
         GTSAM's (`gtsam_side`), at the same point.
-    tol : Tolerances
-        ``linearization_rel``.
+    tol : Tolerances, optional
+        Unused: every bound is derived (`compare.checks.factor_linearization`).
     gtsam_formula : LinearizedSide, optional
-        The first side linearized with GTSAM's ``LogmapDerivative`` formula: where it
-        agrees, a relative-pose factor within `GTSAM_LIMITED_LINEARIZATION` is GTSAM-limited.
-    residual : ndarray, shape (n_relative_pose, 3), optional
-        Each relative-pose factor's residual ``(v_x, v_y, a)`` at the point [m, m, rad];
-        required with ``gtsam_formula`` (only factors with |a| below `CANCELLING` can be
-        GTSAM-limited).
+        The first side linearized with GTSAM's ``LogmapDerivative`` formula
+        (``native_side(..., gtsam_formula=True)``): a factor beyond the bound whose blocks
+        here match GTSAM's within the bound (the formula's cancellation included) is named.
     labels : (str, str)
 
     Returns
     -------
     PoseGraphLinearizationCheck
     """
+    del tol
     kinds = []
     for seg_b in reference.segments:
         if seg_b.size == 0:
             continue
-        kinds.append(_kind_check(native, reference, seg_b, tol, gtsam_formula, residual))
-    criteria = tuple(
-        Criterion(
-            f"{KIND_NAMES[k.kind]}",
-            max((c.value for c in k.criteria), default=0.0),
-            tol.linearization_rel,
-            "",
-            k.summary(),
-        )
-        for k in kinds
-    )
+        kinds.append(_kind_check(native, reference, seg_b, gtsam_formula))
+    criteria = tuple(_kind_criterion(k) for k in kinds)
     return PoseGraphLinearizationCheck(labels[0], labels[1], criteria, tuple(kinds))
+
+
+def _kind_criterion(k: KindLinearization) -> Criterion:
+    """One kind as one criterion: its worst ratio against 1, named when it passes only by
+    its named factors."""
+    value = k.worst_ratio if k.passed else max((c.value for c in k.criteria[:2]), default=0.0)
+    accepted = None
+    if k.n_named or not k.passed:
+        accepted = k.passed
+    return Criterion(KIND_NAMES[k.kind], value, 1.0, "", k.summary(), accepted=accepted)
+
+
+def _noise(a: LinearizedSide, b: LinearizedSide, kind: str) -> np.ndarray:
+    """``max|Ω_a - Ω_b| / max|Ω_b|`` per factor (k,)."""
+    O_a, O_b = a.information[kind], b.information[kind]
+    scale = np.maximum(np.abs(O_b).max(axis=(1, 2), initial=0.0), SCALE_FLOOR)
+    return np.asarray(np.abs(O_a - O_b).max(axis=(1, 2), initial=0.0) / scale)
 
 
 def _kind_check(
     native: LinearizedSide,
     reference: LinearizedSide,
     seg_b: Segment,
-    tol: Tolerances,
     gtsam_formula: LinearizedSide | None,
-    residual: np.ndarray | None,
 ) -> KindLinearization:
     """`KindLinearization` of one kind (see `compare_pose_graph_linearization`)."""
-    limit = tol.linearization_rel
     seg_a = next(s for s in native.segments if s.kind == seg_b.kind)
-    e = _errors(native, reference, seg_a, seg_b)
-    worst = e.worst
-    limited = np.zeros(seg_b.size, dtype=bool)
-    if gtsam_formula is not None and residual is not None and seg_b.kind == "relative_pose":
+    ref = _blocks(reference, seg_b, False)
+    exact = fl.compare_blocks(_blocks(native, seg_a, False), ref)
+    formula = None
+    if gtsam_formula is not None:
         seg_g = next(s for s in gtsam_formula.segments if s.kind == seg_b.kind)
-        formula = _errors(gtsam_formula, reference, seg_g, seg_b).worst
-        a = np.abs(residual[:, 2])
-        limited = ~(worst <= limit) & (a < CANCELLING) & (worst <= GTSAM_LIMITED_LINEARIZATION)
-        explained = formula <= np.maximum(limit, FORMULA_SHARE * worst)
-        v = np.hypot(residual[:, 0], residual[:, 1])
-        with np.errstate(divide="ignore"):
-            bound = ROUNDING_FACTOR * np.finfo(float).eps * (1.0 + v) / a**3
-        # the cancellation is in GTSAM's closed form only, from its branch point up
-        noise = np.where(
-            a >= 0.999999 * GTSAM_LOGMAP_SMALL, np.maximum(ROUNDING_FLOOR, bound), ROUNDING_FLOOR
-        )
-        limited &= explained | (worst <= noise)
-    judged = np.where(limited, 0.0, worst)
-    bad = np.flatnonzero(~(judged <= limit))
-    criteria = tuple(
-        _criterion(name, np.where(limited, 0.0, err), limit, seg_b)
-        for name, err in (
-            ("information AᵢᵀAᵢ", e.info),
-            ("gradient Aᵢᵀbᵢ", e.grad),
-            ("structure", e.stray),
-            ("noise Ω", e.noise),
-        )
+        ref_f = _blocks(reference, seg_b, True)
+        formula = fl.compare_blocks(_blocks(gtsam_formula, seg_g, True), ref_f)
+    noise = _noise(native, reference, seg_b.kind)
+    v = fl.verdicts(exact, formula)
+    failed = v.failed | ~(noise <= 0.0)
+    named = v.named & ~failed
+    where = _where_worst(seg_b, v.ratio)
+    criteria = (
+        fl.criterion("information AᵢᵀAᵢ", exact.information, v, where, NAMED_AS, BOUND),
+        fl.criterion("gradient Aᵢᵀbᵢ", exact.gradient, v, where, NAMED_AS, BOUND),
+        Criterion(
+            "structure",
+            fl.worst_of(exact.structure),
+            0.0,
+            "",
+            "squares of entries outside the factor's columns: rounding creates none",
+        ),
+        Criterion(
+            "noise Ω",
+            fl.worst_of(noise),
+            0.0,
+            "",
+            "relative; both sides whiten with the file's own numbers, no arithmetic between",
+        ),
     )
+    bad = np.flatnonzero(failed)
+    ratio = fl.worst_of(v.ratio)
     if bad.size == 0:
         return KindLinearization(
-            seg_b.kind, seg_b.size, criteria, 0, int(limited.sum()), None, None
+            seg_b.kind, seg_b.size, criteria, 0, int(named.sum()), None, None, worst_ratio=ratio
         )
-    f = int(bad[np.argmax(np.nan_to_num(judged[bad], nan=np.inf))])
-    blocks, details = _where(native, reference, seg_a, seg_b, e, f)
+    f = int(
+        bad[fl.worst_index(np.where(np.isnan(v.ratio[bad]), np.inf, v.ratio[bad] + noise[bad]))]
+    )
+    blocks, details = _where(native, reference, seg_a, seg_b, exact, noise, f)
     ids = (int(seg_b.ids[f, 0]), int(seg_b.ids[f, 1]))
     return KindLinearization(
-        seg_b.kind, seg_b.size, criteria, int(bad.size), int(limited.sum()), f, ids, blocks, details
+        seg_b.kind,
+        seg_b.size,
+        criteria,
+        int(bad.size),
+        int(named.sum()),
+        f,
+        ids,
+        blocks,
+        details,
+        worst_ratio=ratio,
     )
 
 
-def _criterion(name: str, errors: np.ndarray, limit: float, seg: Segment) -> Criterion:
-    """The worst factor of ``errors`` as a criterion, its ids in the detail."""
-    nan = np.isnan(errors)
-    f = int(np.flatnonzero(nan)[0]) if nan.any() else int(np.argmax(errors))
-    n_bad = int(np.count_nonzero(~(errors <= limit)))
+def _where_worst(seg: Segment, ratio: np.ndarray) -> str:
+    """``worst relative-pose factor 3 (4, 5)`` for the kind's largest ratio."""
+    if ratio.size == 0:
+        return "no factors"
+    f = fl.worst_index(ratio)
     i, j = (int(v) for v in seg.ids[f])
-    return Criterion(
-        name,
-        float(errors[f]),
-        limit,
-        "",
-        f"relative; worst {KIND_NAMES[seg.kind]} factor {f} ({i}, {j}); "
-        f"{n_bad} of {errors.size} beyond tolerance",
-    )
+    return f"worst {KIND_NAMES[seg.kind]} factor {f} ({i}, {j})"
 
 
 def _where(
@@ -500,19 +541,19 @@ def _where(
     b: LinearizedSide,
     seg_a: Segment,
     seg_b: Segment,
-    e: _Errors,
+    e: fl.BlockComparison,
+    noise: np.ndarray,
     f: int,
 ) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """Where factor ``f`` differs (block names) and both sides' numbers, from its
     unwhitened residual and Jacobian (each side's whitening undone with its own Ω)."""
     kind = seg_b.kind
     fmt: Any = {"float_kind": lambda v: f"{v:.6g}"}
-    A_a, b_a, stray = gather(a.rows, a.cols, a.vals, a.b, seg_a)
-    A_b, b_b, _ = gather(b.rows, b.cols, b.vals, b.b, seg_b)
-    if stray[f] > 0 or e.stray[f] > 0:
+    sa, sb = _blocks(a, seg_a, False), _blocks(b, seg_b, False)
+    if sa.stray[f] > 0:
         return ("structure",), (
             f"native has entries outside the factor's columns "
-            f"(sum of squares {stray[f]:.3g}): it acts on other variables",
+            f"(sum of squares {sa.stray[f]:.3g}): it acts on other variables",
         )
     O_a, O_b = a.information[kind][f], b.information[kind][f]
     blocks: list[str] = []
@@ -520,26 +561,25 @@ def _where(
         f"AᵢᵀAᵢ native {np.array2string(e.H[0][f], formatter=fmt)}".replace("\n", " "),
         f"AᵢᵀAᵢ gtsam  {np.array2string(e.H[1][f], formatter=fmt)}".replace("\n", " "),
     ]
-    if e.noise[f] > 0:
+    if noise[f] > 0:
         blocks.append("Ω (the noise weights)")
         details.append(f"Ω native {np.array2string(O_a, formatter=fmt)}".replace("\n", " "))
         details.append(f"Ω gtsam  {np.array2string(O_b, formatter=fmt)}".replace("\n", " "))
-    J, res = [], []
-    for A, rhs, omega in ((A_a[f], b_a[f], O_a), (A_b[f], b_b[f], O_b)):
+    J, res, R = [], [], []
+    for s, omega in ((sa, O_a), (sb, O_b)):
         try:
-            R = np.linalg.cholesky(omega).T
+            R.append(np.linalg.cholesky(omega).T)
         except np.linalg.LinAlgError:
             return tuple(blocks) or ("Ω (the noise weights)",), tuple(details)
-        J.append(np.linalg.solve(R, A))
-        res.append(-np.linalg.solve(R, rhs))
-    scale_j = max(float(np.abs(J[1]).max()), SCALE_FLOOR)
-    col = np.abs(J[0] - J[1]).max(axis=0) / scale_j
-    if col.max() > 1e-9:
+        J.append(np.linalg.solve(R[-1], s.A[f]))
+        res.append(-np.linalg.solve(R[-1], s.b[f]))
+    # differences whitened by the reference's R, against both sides' rounding bounds
+    col = _over(np.abs(R[1] @ (J[0] - J[1])), sa.A_rounding[f] + sb.A_rounding[f]).max(axis=0)
+    if e.information[f] > 1.0 and col.max() > 1.0:
         names = COLUMN_NAMES[kind]
         blocks += [f"∂e/∂{names[c]}" for c in np.flatnonzero(col >= BLOCK_SHARE * col.max())]
-    scale_e = max(float(np.abs(res[1]).max()), 1e-12)
-    comp = np.abs(res[0] - res[1]) / scale_e
-    if comp.max() > 1e-9:
+    comp = _over(np.abs(R[1] @ (res[0] - res[1])), sa.b_rounding[f] + sb.b_rounding[f])
+    if e.gradient[f] > 1.0 and comp.max() > 1.0:
         names = RESIDUAL_NAMES[kind]
         blocks += [f"residual {names[c]}" for c in np.flatnonzero(comp >= BLOCK_SHARE * comp.max())]
     details.append(
@@ -547,3 +587,9 @@ def _where(
         f"gtsam {np.array2string(res[1], formatter=fmt)}"
     )
     return tuple(blocks), tuple(details)
+
+
+def _over(diff: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """``diff / bound``, 0 where ``diff`` is 0 (inf where only the bound is)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(diff == 0.0, 0.0, diff / bound)
