@@ -8,14 +8,15 @@ contribution to the normal equations, invariant to the square root (Wᵀ W = Σ�
     g_i = A_iᵀ b_i = H_iᵀ Σ_i⁻¹ (z_i - h_i)   (4,)
 
 Factor ``f`` in measurement order (prior, odometry, observations) owns native rows
-``2f, 2f+1``. For each factor the check computes (``tol = linearization_rel``)::
+``2f, 2f+1``; the blocks are compared by `compare.checks.factor_linearization`, the rule
+the pose graphs share::
 
-    information   max|H_a - H_b| / s_H                       s_H = max|H_b|
-    gradient      max|g_a - g_b| / (sqrt(s_H) max(max|b_b|, 1))
-    structure     (sum of a's squared row entries outside the factor's columns) / s_H
+    information   max|H_a - H_b| / (δH_a + δH_b)     δH: each side's rounding bound
+    gradient      max|g_a - g_b| / (δg_a + δg_b)
+    structure     a's squared row entries outside the factor's columns (none pass)
 
-``b`` is in whitened units (standard deviations), so the floor of 1 keeps a factor with an
-exactly-met measurement (residual 0) from turning rounding into a relative error.
+A factor agrees when both ratios are <= 1. The course has no approximate formula on either
+side, so nothing is named: a factor beyond the bound fails.
 """
 
 from __future__ import annotations
@@ -31,16 +32,10 @@ from native.course.noise import sqrt_information
 from native.schema.dataset import Dataset
 from native.schema.results import FACTOR_KINDS
 
+from ..problem import FactorBlock
 from ..tolerances import Tolerances
+from . import factor_linearization as fl
 from .agreement import Check, Criterion, json_float
-
-ROUNDING_FACTOR = 8.0
-"""Multiple of the measurement's own rounding (`rhs_rounding`) that a gradient difference
-may reach before it counts: computing ``z - h`` and wrapping it each round once at the
-magnitude of ``z``; 8 leaves room for the Jacobian product."""
-
-SCALE_FLOOR = 1e-300
-"""Guards the relative errors of an all-zero factor block against 0/0."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +53,7 @@ class FactorMismatch:
     columns: np.ndarray
     """The factor's state columns, int64 (4,), -1 where unused."""
     relative_error: float
-    """Largest of the information, gradient and structure errors of this factor."""
+    """Largest of this factor's differences over their rounding bounds (inf for structure)."""
     information_a: np.ndarray
     """AᵢᵀAᵢ of the first side (native), shape (4, 4)."""
     information_b: np.ndarray
@@ -163,6 +158,7 @@ def compare_linearization(
     labels: tuple[str, str] = ("native", "gtsam"),
     max_listed: int = 5,
     rounding: np.ndarray | None = None,
+    state: np.ndarray | None = None,
 ) -> LinearizationCheck:
     """Compare a whitened system ``A, b`` factor by factor with reference factor blocks.
 
@@ -177,23 +173,24 @@ def compare_linearization(
         ``pose_id``, ``other_id`` (n,), ``columns`` (n, 4), ``jacobians`` (n, 2, 4),
         ``rhs`` (n, 2), in measurement order.
     tol : Tolerances, optional
-        Uses ``linearization_rel``.
+        Unused: the bound is derived (`compare.checks.factor_linearization`).
     labels : (str, str)
         Names of the two sides for the table.
     max_listed : int
         How many mismatching factors to keep with their blocks.
     rounding : ndarray, shape (n,), optional
-        Per factor, the rounding its whitened right-hand side carries from the magnitude of
-        its measurement (`rhs_rounding`): a gradient difference within `ROUNDING_FACTOR`
-        times ``rounding · ‖Aᵢ‖`` is rounding, not a mismatch (a bearing stored as
-        b + 2π·10⁵ carries ~1e-10 rad of it). None: no allowance.
+        Per factor, its measurement's whitened magnitude ``||W||₂ max|z|`` (`rhs_rounding`):
+        the residual is rounded at that magnitude (a bearing stored as b + 2π·10⁵ carries
+        ~1e-10 rad). None: 0.
+    state : ndarray, shape (N,), optional
+        The point both sides were linearized at (native's state order): the residual's
+        rounding grows with ``|A| |x|``. None: 0 (a stricter bound).
 
     Returns
     -------
     LinearizationCheck
     """
-    tol = Tolerances() if tol is None else tol
-    limit = tol.linearization_rel
+    del tol
     A = scipy.sparse.csr_array(A)
     b = np.asarray(b, dtype=float)
     n_ref = int(reference.kind.shape[0])
@@ -210,29 +207,46 @@ def compare_linearization(
         return LinearizationCheck(
             labels[0], labels[1], (count,), dict.fromkeys(FACTOR_KINDS, 0), ()
         )
-
     columns = np.asarray(reference.columns, dtype=np.int64)  # (n, 4)
-    e = _factor_errors(A, b, reference, columns, rounding)
-    worst = np.fmax(np.fmax(e.info, e.grad), e.stray_rel)
-    worst = np.where(np.isnan(e.info + e.grad + e.stray_rel), np.nan, worst)
-    bad = np.flatnonzero(~(worst <= limit))
-
+    e = _factor_errors(A, b, reference, columns, rounding, state)
+    v = fl.verdicts(e)
+    bad = np.flatnonzero(v.failed)
     kind = np.asarray(reference.kind).astype(str)
+    where = _where(reference, v.ratio)
     criteria = (
         Criterion("factor count", 0.0, 0.0, "", f"{n_ref} factors on both sides"),
-        _criterion("information AᵢᵀAᵢ", e.info, limit, reference),
-        _criterion("gradient Aᵢᵀbᵢ", e.grad, limit, reference),
-        _criterion(
-            "structure", e.stray_rel, limit, reference, "entries outside the factor's columns"
+        fl.criterion("information AᵢᵀAᵢ", e.information, v, where, "", BOUND),
+        fl.criterion("gradient Aᵢᵀbᵢ", e.gradient, v, where, "", BOUND),
+        Criterion(
+            "structure",
+            fl.worst_of(e.structure),
+            0.0,
+            "",
+            "squares of entries outside the factor's columns: rounding creates none",
         ),
     )
     by_kind = {k: int(np.count_nonzero(kind[bad] == k)) for k in FACTOR_KINDS}
-    mismatches = tuple(_mismatch(reference, columns, e, worst, int(f)) for f in bad[:max_listed])
+    mismatches = tuple(_mismatch(reference, columns, e, v.ratio, int(f)) for f in bad[:max_listed])
     return LinearizationCheck(labels[0], labels[1], criteria, by_kind, mismatches)
 
 
+BOUND = "δH, δg from gamma_64 of each Jacobian column, the residual's rho and gamma_d"
+"""What the bounds are derived from (`compare.checks.factor_linearization`)."""
+
+
+def _where(reference: Any, ratio: np.ndarray) -> str:
+    """``worst landmark factor 17 (pose 3, other 5)``."""
+    if ratio.size == 0:
+        return "no factors"
+    f = fl.worst_index(ratio)
+    return (
+        f"worst {reference.kind[f]} factor {int(reference.index[f])} "
+        f"(pose {int(reference.pose_id[f])}, other {int(reference.other_id[f])})"
+    )
+
+
 def _mismatch(
-    reference: Any, columns: np.ndarray, e: _FactorErrors, worst: np.ndarray, f: int
+    reference: Any, columns: np.ndarray, e: fl.BlockComparison, worst: np.ndarray, f: int
 ) -> FactorMismatch:
     """Factor ``f`` of the reference as a `FactorMismatch` with both sides' blocks."""
     return FactorMismatch(
@@ -242,26 +256,12 @@ def _mismatch(
         other_id=int(reference.other_id[f]),
         columns=columns[f].copy(),
         relative_error=float(worst[f]),
-        information_a=e.info_a[f],
-        information_b=e.info_b[f],
-        gradient_a=e.grad_a[f],
-        gradient_b=e.grad_b[f],
-        stray=float(e.stray[f]),
+        information_a=e.H[0][f],
+        information_b=e.H[1][f],
+        gradient_a=e.g[0][f],
+        gradient_b=e.g[1][f],
+        stray=float(e.structure[f]),
     )
-
-
-@dataclass(frozen=True)
-class _FactorErrors:
-    """Per-factor blocks of both sides and their relative errors (`compare_linearization`)."""
-
-    info_a: np.ndarray
-    info_b: np.ndarray
-    grad_a: np.ndarray
-    grad_b: np.ndarray
-    stray: np.ndarray
-    info: np.ndarray
-    grad: np.ndarray
-    stray_rel: np.ndarray
 
 
 def _factor_errors(
@@ -270,78 +270,36 @@ def _factor_errors(
     reference: Any,
     columns: np.ndarray,
     rounding: np.ndarray | None,
-) -> _FactorErrors:
-    """Each factor's AᵢᵀAᵢ, Aᵢᵀbᵢ on both sides and the errors of the module docstring."""
-    n_ref = columns.shape[0]
+    state: np.ndarray | None,
+) -> fl.BlockComparison:
+    """Both sides' blocks of every factor, compared (`factor_linearization.compare_blocks`)."""
+    n = columns.shape[0]
+    block = FactorBlock("prior" if n == 1 else "displacement", n, 0, 2)  # 2 rows each
+    coo = scipy.sparse.coo_array(A)
+    A_a, b_a, stray = fl.gather(
+        coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data, b, block, columns
+    )
     used = columns >= 0
-    rows = 2 * np.arange(n_ref)[:, None, None] + np.arange(2)[None, :, None]  # (n, 2, 1)
-    cols = np.where(used, columns, 0)[:, None, :]  # (n, 1, 4)
-    rows, cols = np.broadcast_arrays(rows, cols)
-    blocks_a = np.asarray(A[rows.ravel(), cols.ravel()]).reshape(n_ref, 2, 4)
-    blocks_a = np.where(used[:, None, :], blocks_a, 0.0)
-    rhs_a = b.reshape(n_ref, 2)
-    row_sq = np.asarray(A.multiply(A).sum(axis=1)).reshape(n_ref, 2).sum(axis=1)
-    stray = np.maximum(row_sq - (blocks_a**2).sum(axis=(1, 2)), 0.0)
-
-    blocks_b = np.asarray(reference.jacobians, dtype=float)
-    rhs_b = np.asarray(reference.rhs, dtype=float)
-    info_a, grad_a = _normal_blocks(blocks_a, rhs_a)
-    info_b, grad_b = _normal_blocks(blocks_b, rhs_b)
-
-    h_scale = np.maximum(np.abs(info_b).max(axis=(1, 2)), SCALE_FLOOR)
-    g_scale = np.sqrt(h_scale) * np.maximum(np.abs(rhs_b).max(axis=1), 1.0)
-    err_info = np.abs(info_a - info_b).max(axis=(1, 2)) / h_scale
-    grad_diff = np.abs(grad_a - grad_b).max(axis=1)
-    if rounding is not None:
-        allowance = ROUNDING_FACTOR * np.asarray(rounding, dtype=float)
-        allowance = allowance * np.sqrt((blocks_b**2).sum(axis=(1, 2)))
-        grad_diff = np.maximum(grad_diff - allowance, 0.0)
-    err_grad = grad_diff / g_scale
-    # Rounding leaves ~1e-16 relative in row_sq - extracted; count only real stray entries.
-    err_stray = np.where(stray > 1e-12 * row_sq, stray / h_scale, 0.0)
-    return _FactorErrors(info_a, info_b, grad_a, grad_b, stray, err_info, err_grad, err_stray)
-
-
-def _normal_blocks(jacobians: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(AᵢᵀAᵢ (n, 4, 4), Aᵢᵀbᵢ (n, 4))`` of every factor."""
-    return (
-        np.einsum("nri,nrj->nij", jacobians, jacobians),
-        np.einsum("nri,nr->ni", jacobians, rhs),
-    )
-
-
-def _criterion(
-    name: str, errors: np.ndarray, limit: float, reference: Any, what: str = "relative"
-) -> Criterion:
-    """Worst factor of ``errors`` (NaN first) as a criterion with its name in the detail."""
-    nan = np.isnan(errors)
-    f = int(np.flatnonzero(nan)[0]) if nan.any() else int(np.argmax(errors))
-    if errors[f] == 0.0:  # every factor exactly equal
-        return Criterion(name, 0.0, limit, "", f"{what}; exact on all {errors.size} factors")
-    n_bad = int(np.count_nonzero(~(errors <= limit)))
-    return Criterion(
-        name,
-        float(errors[f]),
-        limit,
-        "",
-        f"{what}; worst {reference.kind[f]} factor {int(reference.index[f])} "
-        f"(pose {int(reference.pose_id[f])}, other {int(reference.other_id[f])}); "
-        f"{n_bad} of {errors.size} beyond tolerance",
-    )
+    x = np.zeros(columns.shape) if state is None else np.asarray(state, dtype=float)
+    values = np.where(used, x[np.maximum(columns, 0)], 0.0) if state is not None else x
+    measured = None if rounding is None else np.asarray(rounding, dtype=float)
+    A_b = np.where(used[:, None, :], np.asarray(reference.jacobians, dtype=float), 0.0)
+    b_b = np.asarray(reference.rhs, dtype=float)
+    ours = fl.side_blocks(A_a, b_a, stray, values, measured=measured)
+    theirs = fl.side_blocks(A_b, b_b, np.zeros(n), values, measured=measured, dropped=True)
+    return fl.compare_blocks(ours, theirs)
 
 
 def rhs_rounding(dataset: Dataset, prior: PriorWeight = "unit") -> np.ndarray:
-    """Per factor (measurement order), the rounding of its whitened residual that the
-    magnitude of its measurement alone causes: ``eps · max|zᵢ| · ‖Wᵢ‖₂``.
-
-    Differences of that size between two correct implementations are rounding: a bearing
-    stored unwrapped as 1e6 rad is known to ~1e-10 rad only. Shape (1 + n_odometry +
-    n_observations,); the prior (z = 0) has none.
+    """Per factor (measurement order), its measurement's whitened magnitude
+    ``||W_i||₂ max|z_i|``: the residual ``W (z - h)`` is rounded at that magnitude (a
+    bearing stored unwrapped as 1e6 rad is known to ~1e-10 rad only), which
+    `compare_linearization`'s bound carries. Shape (1 + n_odometry + n_observations,); the
+    prior (z = 0) has none.
     """
-    eps = np.finfo(float).eps
     w_odom = float(np.linalg.norm(sqrt_information(dataset.sigma_odom), 2))
     w_lm = float(np.linalg.norm(sqrt_information(dataset.sigma_landmark), 2))
-    odom = eps * np.abs(dataset.odom).max(axis=1, initial=0.0) * w_odom
-    obs = eps * np.abs(dataset.measurements).max(axis=1, initial=0.0) * w_lm
+    odom = np.abs(dataset.odom).max(axis=1, initial=0.0) * w_odom
+    obs = np.abs(dataset.measurements).max(axis=1, initial=0.0) * w_lm
     del prior  # the prior's measurement is 0 whatever its weight
     return np.concatenate([[0.0], odom, obs])
