@@ -1,5 +1,6 @@
 """`compare.checks.pose_graph_linearization`: factor blocks gathered from triplets, the
-column and residual a difference is named by, and when a difference is GTSAM-limited."""
+column and residual a difference is named by, and when a difference is named as GTSAM's
+approximate ``LogmapDerivative``."""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ import pytest
 from pose_graph_helpers import random_pose_graph
 
 from compare.checks.pose_graph_linearization import (
-    GTSAM_LIMITED_LINEARIZATION,
     LinearizedSide,
     compare_pose_graph_linearization,
     gtsam_side,
@@ -29,9 +29,10 @@ def sides():  # type: ignore[no-untyped-def]
     poses, landmarks = graph.poses, graph.landmarks
     assert poses is not None
     assert landmarks is not None
+    point = (poses, landmarks)
     A, b = linearize(whiten(graph, poses, derivative="gtsam"), poses, landmarks)
-    ours = native_side(A, b, graph, table_information(graph))
-    theirs = gtsam_side(linearize_pose_graph(graph, poses, landmarks), graph)
+    ours = native_side(A, b, graph, table_information(graph), point=point, gtsam_formula=True)
+    theirs = gtsam_side(linearize_pose_graph(graph, poses, landmarks), graph, point=point)
     rp = graph.relative_pose
     residual = relative_pose(poses[rp.i], poses[rp.j], rp.z, jacobians=False)[0]
     return graph, ours, theirs, residual
@@ -50,7 +51,8 @@ def _scaled_column(
 
 def test_native_and_gtsam_blocks_match_on_a_random_graph(sides) -> None:  # type: ignore[no-untyped-def]
     _, ours, theirs, _ = sides
-    check = compare_pose_graph_linearization(ours, theirs, Tolerances())
+    # ours takes GTSAM's formula: as its own formula side, what differs is named
+    check = compare_pose_graph_linearization(ours, theirs, Tolerances(), gtsam_formula=ours)
     print(check.pretty_str())
     assert check.passed, check.pretty_str()
     assert [k.kind for k in check.kinds] == [
@@ -82,9 +84,8 @@ def test_entries_in_other_columns_are_structure(sides) -> None:  # type: ignore[
     cols = ours.cols.copy()
     hit = np.flatnonzero((ours.rows == seg.row0) & (ours.cols == seg.first[0]))
     cols[hit] = seg.first[0] + 3 if seg.first[0] + 3 != seg.second[0] else seg.first[0] + 6
-    check = compare_pose_graph_linearization(
-        dataclasses.replace(ours, cols=cols), theirs, Tolerances()
-    )
+    moved = dataclasses.replace(ours, cols=cols)
+    check = compare_pose_graph_linearization(moved, theirs, Tolerances(), gtsam_formula=moved)
     (kind,) = [k for k in check.kinds if not k.passed]
     assert kind.kind == "landmark_xy"
     assert kind.blocks == ("structure",)
@@ -94,41 +95,81 @@ def test_other_information_is_named_omega(sides) -> None:  # type: ignore[no-unt
     _, ours, theirs, _ = sides
     info = dict(ours.information)
     info["bearing_range"] = info["bearing_range"] * 2.0
-    check = compare_pose_graph_linearization(
-        dataclasses.replace(ours, information=info), theirs, Tolerances()
-    )
+    heavy = dataclasses.replace(ours, information=info)
+    check = compare_pose_graph_linearization(heavy, theirs, Tolerances(), gtsam_formula=heavy)
     (kind,) = [k for k in check.kinds if not k.passed]
     assert kind.kind == "bearing_range"
     assert "Ω (the noise weights)" in kind.blocks
 
 
-def test_gtsam_limited_only_where_gtsams_formula_explains_it(sides) -> None:  # type: ignore[no-untyped-def]
-    _, ours, theirs, residual = sides
+def test_named_only_where_gtsams_formula_explains_it(sides) -> None:  # type: ignore[no-untyped-def]
+    _, ours, theirs, _ = sides
     seg = next(s for s in ours.segments if s.kind == "relative_pose")
     f = 2
-    small = residual.copy()
-    small[:, 2] = 1e-3  # in GTSAM's approximate range
     off = _scaled_column(ours, seg.row0 + 3 * f, 3, int(seg.first[f]) + 2, 1 + 1e-4)
-    tol = Tolerances()
-    # the exact variant differs, GTSAM's formula reproduces GTSAM: GTSAM-limited
-    explained = compare_pose_graph_linearization(
-        off, theirs, tol, gtsam_formula=ours, residual=small
-    )
+    # the exact variant differs, GTSAM's formula reproduces GTSAM: named
+    explained = compare_pose_graph_linearization(off, theirs, gtsam_formula=ours)
     kind = next(k for k in explained.kinds if k.kind == "relative_pose")
+    print(explained.pretty_str())
     assert kind.passed
-    assert kind.n_gtsam_limited == 1
-    # GTSAM's formula as far off as the exact one (a fault is in both), and beyond the
-    # cancellation's bound at |a| = 1e-3 (~eps |v| / a³ ~ 1e-6): not limited
-    both = compare_pose_graph_linearization(off, theirs, tol, gtsam_formula=off, residual=small)
+    baseline = compare_pose_graph_linearization(ours, theirs, gtsam_formula=ours)
+    assert kind.n_named >= 1
+    assert kind.n_named - baseline.n_named in (0, 1)
+    assert explained.criteria[1].result == "named"
+    assert f"{kind.n_named} named" in explained.criteria[1].detail
+    # GTSAM's formula as far off as the exact one (a fault is in both): fails
+    both = compare_pose_graph_linearization(off, theirs, gtsam_formula=off)
     assert not next(k for k in both.kinds if k.kind == "relative_pose").passed
-    # a rotation error outside GTSAM's approximate range: not limited
-    large = residual.copy()
-    large[:, 2] = 0.1
-    outside = compare_pose_graph_linearization(off, theirs, tol, gtsam_formula=ours, residual=large)
-    assert not next(k for k in outside.kinds if k.kind == "relative_pose").passed
-    # beyond the ceiling: not limited either
-    far = _scaled_column(
-        ours, seg.row0 + 3 * f, 3, int(seg.first[f]) + 2, 1 + 50 * GTSAM_LIMITED_LINEARIZATION
+    assert both.criteria[1].result == "FAIL"
+    # no formula side: nothing is named
+    alone = compare_pose_graph_linearization(off, theirs)
+    assert not next(k for k in alone.kinds if k.kind == "relative_pose").passed
+
+
+@pytest.mark.parametrize("name", ["intel-sesync.g2o", "w100.graph", "simulation-pose-landmark.g2o"])
+def test_public_graphs_agree_with_named_factors_and_faults_fail(name: str) -> None:
+    """native vs GTSAM at the start passes (GTSAM's approximate factors named); one
+    Jacobian sign flipped, or every information scaled by 1 + 1e-6, fails."""
+    from public_data import data_path, spec
+
+    from compare.checks.pose_graph_depth import linearization_check, native_pose_graph_side
+    from native import io
+    from native.pose_graph.initialization import initial_values
+
+    fmt, ignore, _ = spec(name)
+    graph = io.read(data_path(name), fmt, ignore_tags=ignore)
+    start = initial_values(graph)
+    side = native_pose_graph_side(graph, start)
+    check = linearization_check(graph, side, start, Tolerances())
+    print(check.pretty_str())
+    assert check.passed, check.pretty_str()
+    assert check.n_named > 0
+
+    def flipped(poses, landmarks, derivative):  # type: ignore[no-untyped-def]
+        A, b = side.linearize(poses, landmarks, derivative)
+        A = A.tocsr(copy=True)
+        row = 3 * (graph.gauge == "prior") + 3 * 5  # relative-pose factor 5, row e_x
+        lo = A.indptr[row]
+        A.data[lo] = -A.data[lo]
+        return A, b
+
+    bad = linearization_check(
+        graph, dataclasses.replace(side, linearize=flipped), start, Tolerances()
     )
-    capped = compare_pose_graph_linearization(far, theirs, tol, gtsam_formula=ours, residual=small)
-    assert not next(k for k in capped.kinds if k.kind == "relative_pose").passed
+    assert bad.differing == ("relative_pose",), bad.pretty_str()
+    kind = next(k for k in bad.kinds if k.kind == "relative_pose")
+    assert kind.n_mismatched == 1
+    assert kind.worst == 5
+
+    scaled = {k: v * (1 + 1e-6) for k, v in side.information.items()}
+
+    def heavier(poses, landmarks, derivative):  # type: ignore[no-untyped-def]
+        A, b = side.linearize(poses, landmarks, derivative)
+        return A * np.sqrt(1 + 1e-6), b * np.sqrt(1 + 1e-6)
+
+    weighted = dataclasses.replace(side, linearize=heavier)
+    assert not linearization_check(graph, weighted, start, Tolerances()).passed
+    same_weights = dataclasses.replace(weighted, information=scaled)
+    off = linearization_check(graph, same_weights, start, Tolerances())
+    print(off.pretty_str())
+    assert not off.passed
