@@ -143,9 +143,8 @@ def test_linearization_over_whitened_odometry_flags_every_odometry_factor(linear
     )
     assert check.mismatched_by_kind == {"prior": 0, "odometry": linear.n_odometry, "landmark": 0}
     assert [m.index for m in check.mismatches] == list(range(5))
-    np.testing.assert_allclose(
-        next(c for c in check.criteria if c.name.startswith("information")).value, 8.0, rtol=1e-12
-    )
+    # (9 - 1) |H| against a bound of ~gamma |H|: some 1e13 times the rounding
+    assert next(c for c in check.criteria if c.name.startswith("information")).value > 1e12
 
 
 def test_linearization_missing_rows_fail_the_factor_count(linear):

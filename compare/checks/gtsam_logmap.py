@@ -70,7 +70,8 @@ def derivative_rounding(e: np.ndarray, angle_rounding: np.ndarray) -> np.ndarray
     u = UNIT_ROUNDOFF
     e = np.asarray(e, dtype=float)
     v1, v2, alpha = e[:, 0], e[:, 1], e[:, 2]
-    big = np.abs(alpha) > GTSAM_LOGMAP_SMALL
+    straddle = np.abs(np.abs(alpha) - GTSAM_LOGMAP_SMALL) <= angle_rounding
+    big = (np.abs(alpha) > GTSAM_LOGMAP_SMALL) | straddle  # a side may take the closed form
     a = np.where(big, alpha, 1.0)
     one_minus_cos = 1.0 - np.cos(a)
     h = 0.5 * np.sin(a) / one_minus_cos
@@ -86,7 +87,6 @@ def derivative_rounding(e: np.ndarray, angle_rounding: np.ndarray) -> np.ndarray
     slope = np.where(big, np.abs(1.0 / a - h), 0.0)
     out[:, 0, 2] += slope * dv + 0.5 * dv
     out[:, 1, 2] += slope * dv + 0.5 * dv
-    straddle = np.abs(np.abs(alpha) - GTSAM_LOGMAP_SMALL) <= angle_rounding
     if straddle.any():
         out[straddle] += _branch_difference(v1[straddle], v2[straddle], a[straddle], h[straddle])
     return out

@@ -573,15 +573,18 @@ def _where(
             return tuple(blocks) or ("Ω (the noise weights)",), tuple(details)
         J.append(np.linalg.solve(R[-1], s.A[f]))
         res.append(-np.linalg.solve(R[-1], s.b[f]))
-    # differences whitened by the reference's R, against both sides' rounding bounds
-    col = _over(np.abs(R[1] @ (J[0] - J[1])), sa.A_rounding[f] + sb.A_rounding[f]).max(axis=0)
-    if e.information[f] > 1.0 and col.max() > 1.0:
+    # whitened by the reference's R: a column (component) is named when it is beyond both
+    # sides' rounding and among the largest differences
+    dJ = np.abs(R[1] @ (J[0] - J[1]))
+    if e.information[f] > 1.0:
+        bound = sa.A_rounding[f] + sb.A_rounding[f]
         names = COLUMN_NAMES[kind]
-        blocks += [f"∂e/∂{names[c]}" for c in np.flatnonzero(col >= BLOCK_SHARE * col.max())]
-    comp = _over(np.abs(R[1] @ (res[0] - res[1])), sa.b_rounding[f] + sb.b_rounding[f])
-    if e.gradient[f] > 1.0 and comp.max() > 1.0:
+        blocks += [f"∂e/∂{names[c]}" for c in _named(dJ.max(axis=0), _over(dJ, bound).max(axis=0))]
+    de = np.abs(R[1] @ (res[0] - res[1]))
+    if e.gradient[f] > 1.0:
         names = RESIDUAL_NAMES[kind]
-        blocks += [f"residual {names[c]}" for c in np.flatnonzero(comp >= BLOCK_SHARE * comp.max())]
+        named = _named(de, _over(de, sa.b_rounding[f] + sb.b_rounding[f]))
+        blocks += [f"residual {names[c]}" for c in named]
     details.append(
         f"e native {np.array2string(res[0], formatter=fmt)}, "
         f"gtsam {np.array2string(res[1], formatter=fmt)}"
@@ -593,3 +596,13 @@ def _over(diff: np.ndarray, bound: np.ndarray) -> np.ndarray:
     """``diff / bound``, 0 where ``diff`` is 0 (inf where only the bound is)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(diff == 0.0, 0.0, diff / bound)
+
+
+def _named(diff: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+    """Indices whose ``ratio`` is beyond 1 and whose ``diff`` is at least `BLOCK_SHARE` of
+    the largest such."""
+    beyond = ratio > 1.0
+    if not beyond.any():
+        return np.zeros(0, dtype=np.int64)
+    top = float(diff[beyond].max())
+    return np.flatnonzero(beyond & (diff >= BLOCK_SHARE * top))
