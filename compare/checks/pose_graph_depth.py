@@ -103,6 +103,7 @@ def linearization_check(
     poses, landmarks = start
     triplets = linearize_pose_graph(graph, poses, landmarks)
     reference = gtsam_side(triplets, graph, point=start)
+    derivatives: tuple[Derivative, ...] = ("exact", "gtsam")
     sides = [
         native_side(
             *side.linearize(poses, landmarks, d),
@@ -111,7 +112,7 @@ def linearization_check(
             point=start,
             gtsam_formula=d == "gtsam",
         )
-        for d in ("exact", "gtsam")
+        for d in derivatives
     ]
     return compare_pose_graph_linearization(sides[0], reference, tol, gtsam_formula=sides[1])
 

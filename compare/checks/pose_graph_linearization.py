@@ -158,14 +158,6 @@ def segments(graph: PoseGraph, row0: int, prior_pose: int = 0) -> list[Segment]:
     return out
 
 
-def gather(
-    rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray, seg: Segment
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One kind's blocks from triplets of a whitened ``A``: ``(A_k (k, d, w), b_k (k, d),
-    stray (k,))`` (`factor_linearization.gather` over the segment's rows and columns)."""
-    return fl.gather(rows, cols, vals, b, seg.block, seg.columns)
-
-
 @dataclass(frozen=True)
 class KindLinearization:
     """The linearization check of one factor kind."""
@@ -395,7 +387,7 @@ def _at_point(
 
 def _blocks(side: LinearizedSide, seg: Segment, with_formula: bool) -> fl.SideBlocks:
     """``side``'s blocks of ``seg``'s kind with their rounding bounds."""
-    A, b, stray = gather(side.rows, side.cols, side.vals, side.b, seg)
+    A, b, stray = fl.gather(side.rows, side.cols, side.vals, side.b, seg.block, seg.columns)
     values = side.values.get(seg.kind, np.zeros((seg.size, seg.width)))
     formula = side.formula.get(seg.kind) if with_formula else None
     return fl.side_blocks(
@@ -503,28 +495,15 @@ def _kind_check(
         ),
     )
     bad = np.flatnonzero(failed)
+    n = (seg_b.kind, seg_b.size, criteria, int(bad.size), int(named.sum()))
     ratio = fl.worst_of(v.ratio)
     if bad.size == 0:
-        return KindLinearization(
-            seg_b.kind, seg_b.size, criteria, 0, int(named.sum()), None, None, worst_ratio=ratio
-        )
-    f = int(
-        bad[fl.worst_index(np.where(np.isnan(v.ratio[bad]), np.inf, v.ratio[bad] + noise[bad]))]
-    )
+        return KindLinearization(*n, None, None, worst_ratio=ratio)
+    pick = np.where(np.isnan(v.ratio[bad]), np.inf, v.ratio[bad] + noise[bad])
+    f = int(bad[fl.worst_index(pick)])
     blocks, details = _where(native, reference, seg_a, seg_b, exact, noise, f)
     ids = (int(seg_b.ids[f, 0]), int(seg_b.ids[f, 1]))
-    return KindLinearization(
-        seg_b.kind,
-        seg_b.size,
-        criteria,
-        int(bad.size),
-        int(named.sum()),
-        f,
-        ids,
-        blocks,
-        details,
-        worst_ratio=ratio,
-    )
+    return KindLinearization(*n, f, ids, blocks, details, worst_ratio=ratio)
 
 
 def _where_worst(seg: Segment, ratio: np.ndarray) -> str:
