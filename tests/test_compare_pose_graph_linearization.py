@@ -8,6 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import scipy.sparse
 from pose_graph_helpers import random_pose_graph
 
 from compare.checks.pose_graph_linearization import (
@@ -160,6 +161,29 @@ def test_public_graphs_agree_with_named_factors_and_faults_fail(name: str) -> No
     kind = next(k for k in bad.kinds if k.kind == "relative_pose")
     assert kind.n_mismatched == 1
     assert kind.worst == 5
+
+    # one factor's information scaled by 1 + 1e-6 (its rows by the square root): the one
+    # with the largest rotation error, where GTSAM's formula resolves 1e-6 (at |a| ~ 1e-5
+    # its cancellation does not: such a factor is named, tests/test_linearization_rule.py)
+    rp = graph.relative_pose
+    f = int(
+        np.argmax(
+            np.abs(relative_pose(start[0][rp.i], start[0][rp.j], rp.z, jacobians=False)[0][:, 2])
+        )
+    )
+    row = 3 * (graph.gauge == "prior") + 3 * f
+
+    def one_heavier(poses, landmarks, derivative):  # type: ignore[no-untyped-def]
+        A, b = side.linearize(poses, landmarks, derivative)
+        s = np.ones(A.shape[0])
+        s[row : row + 3] = np.sqrt(1 + 1e-6)
+        return scipy.sparse.diags_array(s) @ A, s * b
+
+    one = linearization_check(
+        graph, dataclasses.replace(side, linearize=one_heavier), start, Tolerances()
+    )
+    kind = next(k for k in one.kinds if k.kind == "relative_pose")
+    assert (kind.n_mismatched, kind.worst) == (1, f), one.pretty_str()
 
     scaled = {k: v * (1 + 1e-6) for k, v in side.information.items()}
 
