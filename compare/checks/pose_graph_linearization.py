@@ -76,7 +76,7 @@ factor's largest column difference."""
 SCALE_FLOOR = 1e-300
 """Guards the relative noise difference of an all-zero information against 0/0."""
 
-NAMED_AS = "GTSAM's approximate LogmapDerivative (native with GTSAM's formula matches GTSAM)"
+NAMED_AS = "GTSAM's approximate LogmapDerivative"
 """What a named factor is explained by."""
 
 PROBLEM_KINDS: dict[str, FactorKind] = {
@@ -183,6 +183,9 @@ class KindLinearization:
     """Lines showing both sides' numbers for the worst factor."""
     worst_ratio: float = 0.0
     """The largest difference / bound over the kind's factors (named ones included)."""
+    named_ratio: float = 0.0
+    """Over the named factors, the largest difference / bound of native with GTSAM's
+    formula against GTSAM (<= 1: what names them)."""
 
     @property
     def passed(self) -> bool:
@@ -204,7 +207,12 @@ class KindLinearization:
         """``relative-pose factors: ∂e/∂θ_i differs, worst edge 17→18 (3 of 4830 ...)``."""
         name = f"{KIND_NAMES[self.kind]} factors"
         if self.passed:
-            named = f", {self.n_named} named: {NAMED_AS}" if self.n_named else ""
+            named = ""
+            if self.n_named:
+                named = (
+                    f", {self.n_named} named: {NAMED_AS} (native with GTSAM's formula matches "
+                    f"GTSAM within {self.named_ratio:.2g} of the bound)"
+                )
             return f"{name} agree ({self.n_factors}{named})"
         what = ", ".join(self.blocks) or ", ".join(c.name for c in self.criteria if not c.passed)
         verb = "differs" if len(self.blocks) == 1 else "differ"
@@ -222,6 +230,7 @@ class KindLinearization:
             "n_mismatched": self.n_mismatched,
             "n_named": self.n_named,
             "worst_ratio": json_float(self.worst_ratio),
+            "named_ratio": json_float(self.named_ratio),
             "worst": self.worst,
             "worst_ids": None if self.worst_ids is None else list(self.worst_ids),
             "blocks": list(self.blocks),
@@ -496,14 +505,17 @@ def _kind_check(
     )
     bad = np.flatnonzero(failed)
     n = (seg_b.kind, seg_b.size, criteria, int(bad.size), int(named.sum()))
-    ratio = fl.worst_of(v.ratio)
+    worst_ratio = fl.worst_of(v.ratio)
+    named_ratio = fl.worst_of(formula.worst, named) if formula is not None and named.any() else 0.0
     if bad.size == 0:
-        return KindLinearization(*n, None, None, worst_ratio=ratio)
+        return KindLinearization(*n, None, None, worst_ratio=worst_ratio, named_ratio=named_ratio)
     pick = np.where(np.isnan(v.ratio[bad]), np.inf, v.ratio[bad] + noise[bad])
     f = int(bad[fl.worst_index(pick)])
     blocks, details = _where(native, reference, seg_a, seg_b, exact, noise, f)
     ids = (int(seg_b.ids[f, 0]), int(seg_b.ids[f, 1]))
-    return KindLinearization(*n, f, ids, blocks, details, worst_ratio=ratio)
+    return KindLinearization(
+        *n, f, ids, blocks, details, worst_ratio=worst_ratio, named_ratio=named_ratio
+    )
 
 
 def _where_worst(seg: Segment, ratio: np.ndarray) -> str:
