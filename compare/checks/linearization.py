@@ -32,7 +32,7 @@ from native.course.noise import sqrt_information
 from native.schema.dataset import Dataset
 from native.schema.results import FACTOR_KINDS
 
-from ..problem import FactorBlock
+from ..problem import FactorBlock, FactorKind
 from ..tolerances import Tolerances
 from . import factor_linearization as fl
 from .agreement import Check, Criterion, json_float
@@ -264,6 +264,27 @@ def _mismatch(
     )
 
 
+PROBLEM_KINDS: dict[str, FactorKind] = {
+    "prior": "prior",
+    "odometry": "displacement",
+    "landmark": "landmark",
+}
+"""Each course factor type as the problem model names it (an observation of either model is
+``landmark`` here: both are 2 rows over a pose and a landmark)."""
+
+
+def factor_blocks(kinds: np.ndarray) -> tuple[FactorBlock, ...]:
+    """The problem model's row blocks of factors of types ``kinds`` (n,) in measurement
+    order: one per run of equal types, 2 rows per factor."""
+    change = np.flatnonzero(kinds[1:] != kinds[:-1]) + 1
+    starts = np.concatenate([[0], change]).astype(int) if kinds.size else np.zeros(0, int)
+    ends = np.concatenate([starts[1:], [kinds.size]]).astype(int)
+    return tuple(
+        FactorBlock(PROBLEM_KINDS[str(kinds[a])], int(e - a), int(2 * a), 2)
+        for a, e in zip(starts, ends, strict=True)
+    )
+
+
 def _factor_errors(
     A: scipy.sparse.csr_array,
     b: np.ndarray,
@@ -274,11 +295,13 @@ def _factor_errors(
 ) -> fl.BlockComparison:
     """Both sides' blocks of every factor, compared (`factor_linearization.compare_blocks`)."""
     n = columns.shape[0]
-    block = FactorBlock("prior" if n == 1 else "displacement", n, 0, 2)  # 2 rows each
     coo = scipy.sparse.coo_array(A)
-    A_a, b_a, stray = fl.gather(
-        coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data, b, block, columns
-    )
+    triplets = (coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data, b)
+    parts = [
+        fl.gather(*triplets, blk, columns[blk.first_row // 2 :][: blk.count])
+        for blk in factor_blocks(np.asarray(reference.kind).astype(str))
+    ]
+    A_a, b_a, stray = (np.concatenate([p[i] for p in parts]) for i in range(3))
     used = columns >= 0
     x = np.zeros(columns.shape) if state is None else np.asarray(state, dtype=float)
     values = np.where(used, x[np.maximum(columns, 0)], 0.0) if state is not None else x
