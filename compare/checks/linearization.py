@@ -83,7 +83,7 @@ class FactorMismatch:
         g_a = np.array2string(self.gradient_a[used], formatter=fmt)
         g_b = np.array2string(self.gradient_b[used], formatter=fmt)
         lines = [
-            f"{self.name}: relative error {self.relative_error:.2e}, "
+            f"{self.name}: {self.relative_error:.2e} of the rounding bound, "
             f"columns {self.columns[used].tolist()}",
             "  AᵢᵀAᵢ a " + h_a.replace("\n", "\n          "),
             "  AᵢᵀAᵢ b " + h_b.replace("\n", "\n          "),
@@ -122,13 +122,13 @@ class LinearizationCheck(Check):
     criteria: tuple[Criterion, ...]
     """Factor count, information, gradient, structure."""
     mismatched_by_kind: dict[str, int]
-    """Factors beyond tolerance per type (``prior``, ``odometry``, ``landmark``)."""
+    """Factors beyond the rounding bound per type (``prior``, ``odometry``, ``landmark``)."""
     mismatches: tuple[FactorMismatch, ...]
-    """The first factors beyond tolerance, in measurement order."""
+    """The first factors beyond the rounding bound, in measurement order."""
 
     @property
     def n_mismatched(self) -> int:
-        """Factors beyond tolerance in all."""
+        """Factors beyond the rounding bound in all."""
         return sum(self.mismatched_by_kind.values())
 
     def pretty_str(self) -> str:
@@ -136,7 +136,9 @@ class LinearizationCheck(Check):
         lines = self._header("DISAGREE", "linearization")
         if self.n_mismatched:
             counts = ", ".join(f"{k} {n}" for k, n in self.mismatched_by_kind.items() if n)
-            lines.append(f"  factors beyond tolerance: {counts}; first {len(self.mismatches)}:")
+            lines.append(
+                f"  factors beyond the rounding bound: {counts}; first {len(self.mismatches)}:"
+            )
             lines += ["  " + m.describe().replace("\n", "\n  ") for m in self.mismatches]
         return "\n".join(lines)
 
