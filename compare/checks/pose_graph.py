@@ -47,7 +47,12 @@ from .pose_graph_depth import (
     marginal_figures,
     native_pose_graph_side,
 )
-from .pose_graph_linearization import KIND_NAMES, KindLinearization, PoseGraphLinearizationCheck
+from .pose_graph_linearization import (
+    KIND_NAMES,
+    NAMED_AS,
+    KindLinearization,
+    PoseGraphLinearizationCheck,
+)
 
 MARGINAL_MAX_COLS = 12_000
 """Graphs with more columns skip the marginals (one sparse LU of AᵀA per side: ~10 s on
@@ -265,7 +270,8 @@ def _timed(timings: dict[str, float], phase: str, fn: Callable[[], Any]) -> Any:
 
 
 def _limited(kind: KindLinearization) -> str:
-    return f"{kind.n_gtsam_limited} GTSAM-limited" if kind.passed and kind.n_gtsam_limited else ""
+    """``12 named: GTSAM's approximate LogmapDerivative (...)`` for a kind with named factors."""
+    return f"{kind.n_named} named: {NAMED_AS}" if kind.passed and kind.n_named else ""
 
 
 def _estimate_checks(
