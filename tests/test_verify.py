@@ -16,7 +16,6 @@ from verify_clients import client
 
 from compare.verify import VerifyOptions, assert_optimal, verify_files
 from compare.verify.pose_graph import arrays_estimate, verify_pose_graph
-from compare.verify.verdict import judge, tolerance
 from native import io
 from native.pose_graph import se2
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
@@ -139,19 +138,8 @@ def test_a_second_local_minimum_is_stationary_elsewhere() -> None:
     print(report.pretty_str())
     assert other.landmarks[0, 1] < 0
     assert report.verdict == "stationary elsewhere"
-    assert report.gap > 100 * report.tolerance
+    assert report.rule.separation > 100 * report.rule.separation_tolerance
     assert "a different local minimum" in report.verdict_line()
-
-
-def test_verdict_rules() -> None:
-    tol = tolerance(100.0, 0.0)
-    assert tol == pytest.approx(1e-6)
-    assert tolerance(100.0, 1e-3) == pytest.approx(1e-2), "rounding widens the tolerance"
-    assert judge(0.5 * tol, 0.5 * tol, tol) == "optimal"
-    assert judge(-0.5 * tol, 0.0, tol) == "optimal"
-    assert judge(10 * tol, 10 * tol, tol) == "not converged"
-    assert judge(10 * tol, 0.0, tol) == "stationary elsewhere"
-    assert judge(0.0, float("nan"), tol) == "not converged"
 
 
 def test_assert_optimal_takes_arrays_estimates_and_paths(tmp_path: Path) -> None:

@@ -2,9 +2,12 @@
 
 The optimum is GTSAM's (`slam_gtsam.solve`: one elimination for the linear model,
 Gauss-Newton for bearing-range, Levenberg-Marquardt where GN does not converge) with the
-same prior weight on pose 0. chi2 is the course cost ``||b(x)||^2``
-(`native.course.linearization.cost`), prior included: the prior fixes the frame, so there is
-no gauge to remove.
+same prior weight on pose 0, judged by the rule in the course's exact cost
+(`compare.problem.course_problem`: chi2 ``||b(x)||²``, prior included). The prior is kept, and
+the optimum is not moved onto the estimate's pose 0: the prior is one of the course's
+factors (the cost a student is asked to minimize holds pose 0 at the origin with it), so the
+optimum is unique, has no gauge, and an estimate whose pose 0 sits elsewhere is not at it.
+The course's variables are positions: the file's coordinates are the tangent (``C = I``).
 """
 
 from __future__ import annotations
@@ -14,15 +17,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from compare.checks.optimality import Linearized
+from compare.problem import Estimate, course_problem
 from native.course.linear_system import PriorWeight
-from native.course.linearization import cost, linearize
 from native.io.estimates import FULL_PRECISION_DIGITS
 from native.schema.dataset import Dataset, Result
 
 from .differences import Align, differences
-from .optimality import first_order
+from .optimality import file_rounding, first_order, tangent_D_coordinates
 from .report import Precision, VerifyReport
-from .verdict import judge, tolerance
+from .verdict import judged
 
 if TYPE_CHECKING:
     from slam_gtsam.config import Optimizer
@@ -63,13 +67,16 @@ def verify_course(
     best, notes = reference if reference is not None else course_optimum(dataset, prior)
     t1 = time.perf_counter()
     x = np.asarray(x, dtype=float).reshape(-1)
-    A, b = linearize(dataset, x, prior=prior)
-    fo = first_order(A, b, np.asarray(rounding, dtype=float))
-    layout = dataset.layout
-    x_opt = layout.join(best.trajectory, best.landmarks)
-    chi2_opt = cost(dataset, x_opt, prior=prior)
-    tol = tolerance(chi2_opt, fo.rounding_chi2)
-    traj, landmarks = layout.split(x)
+    traj, landmarks = dataset.layout.split(x)
+    problem = course_problem(dataset, prior)
+    est = Estimate(traj, landmarks, label)
+    q = np.asarray(rounding, dtype=float)
+
+    def file_term(lin: Linearized) -> float:  # positions: the tangent is the coordinates
+        return file_rounding(lin.A, tangent_D_coordinates(traj, len(landmarks)), q)
+
+    lin, rule = judged(problem, est, Estimate.of(best), file_term, best.converged)
+    fo = first_order(lin)
 
     def with_heading(t: np.ndarray) -> np.ndarray:
         return np.column_stack([t, np.zeros(len(t))])
@@ -94,11 +101,10 @@ def verify_course(
         optimum=best.label,
         reference_converged=best.converged,
         chi2_estimate=fo.chi2,
-        chi2_optimum=chi2_opt,
+        chi2_optimum=rule.optimum.chi2,
         first_order=fo,
-        precision=Precision(digits, full, fo.rounding_chi2, fo.rounding_gradient),
-        tolerance=tol,
-        verdict=judge(fo.chi2 - chi2_opt, fo.predicted_decrease, tol),
+        precision=Precision(digits, full, rule.file_rounding),
+        rule=rule,
         differences=diffs,
         notes=tuple(notes),
         timings={"optimum": t1 - t0, "analysis": t2 - t1, "total": t2 - t0},

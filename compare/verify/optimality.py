@@ -1,126 +1,137 @@
-"""First-order optimality of an estimate, and what rounding it to a file's digits explains.
+"""The figures at an estimate, and the decrement that rounding it to a file's digits explains.
 
-At the estimate the whitened system ``A delta ~= b`` (`native.pose_graph.linearization` or
-`native.course.linearization`) gives, with ``chi2 = ||b||^2``::
+The decrement ``λ``, the resolution ``tau`` and the exact system ``A, b`` at the estimate
+are the agreement rule's (`compare.checks.optimality`); this module adds what ``verify``
+needs besides: the gradient for the report, and the *file-rounding term* ``rho``.
 
-    gradient            = d chi2 / d delta = -2 A^T b
-    Gauss-Newton step   delta = (A^T A)^{-1} A^T b
-    predicted decrease  = ||b||^2 - ||b - A delta||^2 = delta^T A^T b      (>= 0)
+A file that holds few digits holds ``x = x* + u`` with ``|u_j| <= q_j`` componentwise, ``q_j``
+half a unit in the last written place of coordinate ``j`` (`native.io.estimates.rounding_bound`:
+x, y, θ of each pose, x, y of each landmark). To first order in ``u``, and in the
+Gauss-Newton model the decrement itself is defined in::
 
-Rounding each coordinate ``i`` of the optimum by ``u_i`` uniform in ``[-q_i, q_i]`` (``q_i``
-half a unit in the file's last place) raises chi2 by ``||A u||^2`` and moves the gradient to
-``2 A^T A u``; their expectations::
+    r(x* + u)  = r* + A_c u                A_c = A C: the Jacobian in the file's coordinates
+    λ(x* + u)  = ||P (r* + A_c u)||        P = A (AᵀA)⁻¹ Aᵀ, the projection onto range(A)
+               = ||A_c u||                 P r* = 0 at the optimum (Aᵀ r* = 0), P A_c = A_c
+    ||A_c u|| <= || |A_c| |u| || <= || |A_c| q || = rho       componentwise: for each row,
+                                           |sum_j a_ij u_j| <= sum_j |a_ij| q_j; the norm
+                                           is monotone in each |component|
 
-    E ||A u||^2        = sum_i ||A e_i||^2 q_i^2 / 3
-    E ||2 A^T A u||^2  = 4 sum_i ||A^T A e_i||^2 q_i^2 / 3
+so ``rho`` bounds, in the worst case over every rounding the digits allow (no expectation,
+no factor), the decrement and the separation ``||A (x - x*)||`` of a rounded optimum [σ].
+``C`` maps the file's coordinates to the tangent of `compare.problem` (``Log(x⁻¹ x')`` for
+SE(2) poses, ``x' - x`` for positions and landmarks)::
 
-Near the optimum a Gauss-Newton step undoes ``u``, so the predicted decrease of a rounded
-optimum is ``||A u||^2`` as well.
+    pose k       d tangent_k = [R(θ_k)ᵀ  0; 0  1] d (x_k, y_k, θ_k)       (first order)
+    position,    d tangent = d (x, y)
+    landmark
 
-Reference: Nocedal & Wright, *Numerical Optimization* (2nd ed.), eq. (10.23) (the
-Gauss-Newton model); the uniform rounding model of Higham, *Accuracy and Stability of
-Numerical Algorithms* (2nd ed.), section 2.8.
+The neglected term is the curvature ``sum_i r_i ∇² r_i u`` of the residual, the term
+Gauss-Newton itself neglects. For a pose graph verified with pose 0 fixed at the estimate's
+own pose 0 (``A`` without pose 0's columns), ``u`` holds pose 0's rounding too: the
+measurement residuals depend on every variable, so ``A_c`` here is the measurement rows with
+every variable's columns. Its range is the fixed system's (a rigid motion of the whole map
+leaves every residual unchanged, so pose 0's columns are combinations of the others'), hence
+``P A_c = A_c`` still.
+
+Reference: Higham, "Accuracy and Stability of Numerical Algorithms" (2nd ed., 2002), §7.2
+(componentwise perturbation bounds ``|δ(Ax)| <= |A| |δx|``); Nocedal & Wright, "Numerical
+Optimization" (2nd ed.), §10.3 (the Gauss-Newton model).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse
 
-from native.pose_graph.linearization import WhitenedGraph
-from native.pose_graph.normal_equations import (
-    NormalEquationsSolver,
-    normal_equations,
-    normal_equations_structure,
-)
-from native.solvers.registry import SolverUnavailable, solve
-
-STEP_METHODS = ("cholmod", "lu_colamd")
-"""Linear solvers of the one Gauss-Newton step, in order of preference (CHOLMOD when
-scikit-sparse is installed, SuperLU otherwise)."""
+from compare.checks.optimality import Linearized
 
 
 @dataclass(frozen=True)
 class FirstOrder:
-    """First-order quantities at one estimate."""
+    """The figures at one estimate in the exact cost (`compare.checks.optimality`)."""
 
     chi2: float
-    """``||b||^2`` at the estimate (dimensionless)."""
+    """``||b||²`` at the estimate (pose graphs: the measurement factors only)."""
     gradient_norm: float
-    """``||2 A^T b||`` (per unit of the tangent coordinates: 1/m, 1/rad)."""
-    predicted_decrease: float
-    """chi2 decrease one Gauss-Newton step from the estimate predicts; NaN when the step
-    could not be solved (then a note says why)."""
-    step_norm: float
-    """``||delta||`` of that step [m, rad mixed]."""
-    rounding_chi2: float
-    """Expected chi2 increase from the file's rounding alone (module docstring)."""
-    rounding_gradient: float
-    """Expected gradient norm from the rounding alone, ``sqrt(E ||2 A^T A u||^2)``."""
+    """``||2 Aᵀb||`` (per unit of the tangent coordinates: 1/m, 1/rad)."""
+    decrement: float
+    """``λ`` [σ]: one more exact Gauss-Newton step's length in the whitened metric; NaN when
+    the system cannot be factorized (then `note` says so)."""
+    resolution: float
+    """``tau`` [σ]: the smallest decrement the arithmetic resolves at the estimate."""
     note: str | None = None
-    """Why the step is missing, if it is."""
+    """Why the decrement is missing, if it is."""
+
+    @property
+    def predicted_decrease(self) -> float:
+        """``λ²``: the chi2 decrease one more exact Gauss-Newton step predicts."""
+        return self.decrement**2
 
 
-def first_order(A: scipy.sparse.csr_array, b: np.ndarray, rounding: np.ndarray) -> FirstOrder:
-    """`FirstOrder` of the system ``A (M, N)``, ``b (M,)`` with per-column rounding ``(N,)``
-    (the course model: its systems are small)."""
-    assert A.shape == (b.shape[0], rounding.shape[0]), (A.shape, b.shape, rounding.shape)
-    A_csc = scipy.sparse.csc_array(A)
-    normal = scipy.sparse.csc_array(A_csc.T @ A_csc)
-    delta, note = _step(lambda method: solve(A, b, method).x)
-    return from_normal_equations(float(b @ b), normal, A.T @ b, delta, rounding, note)
-
-
-def pose_graph_first_order(
-    wg: WhitenedGraph, poses: np.ndarray, landmarks: np.ndarray, rounding: np.ndarray
-) -> FirstOrder:
-    """`FirstOrder` of a pose graph at ``(poses (n, 3), landmarks (m, 2))`` from its normal
-    equations assembled on their fixed structure (`native.pose_graph.normal_equations`, as
-    the native solver's steps: ``A`` itself is never formed); ``rounding`` (wg.n_cols,)."""
-    structure = normal_equations_structure(wg)
-    system = normal_equations(wg, structure, poses, landmarks)
-    delta, note = _step(lambda method: NormalEquationsSolver(structure, method).solve(system))
-    normal = structure.full(system.data)
-    return from_normal_equations(system.cost, normal, system.Atb, delta, rounding, note)
-
-
-def from_normal_equations(
-    chi2: float,
-    normal: scipy.sparse.csc_array,
-    Atb: np.ndarray,
-    delta: np.ndarray | None,
-    rounding: np.ndarray,
-    note: str | None = None,
-) -> FirstOrder:
-    """`FirstOrder` from ``chi2``, ``A^T A`` (N, N, both triangles), ``A^T b`` (N,), the
-    Gauss-Newton step (N,) or None, and the rounding of each unknown (N,)."""
-    assert normal.shape == (Atb.shape[0],) * 2 == (rounding.shape[0],) * 2, normal.shape
-    q2 = np.asarray(rounding, dtype=float) ** 2 / 3.0
-    column_norms2 = normal.diagonal()  # ||A e_i||^2
-    normal_norms2 = np.asarray(normal.multiply(normal).sum(axis=0)).reshape(-1)
-    return FirstOrder(
-        chi2=chi2,
-        gradient_norm=2.0 * float(np.linalg.norm(Atb)),
-        predicted_decrease=float(delta @ Atb) if delta is not None else math.nan,
-        step_norm=float(np.linalg.norm(delta)) if delta is not None else math.nan,
-        rounding_chi2=float(column_norms2 @ q2),
-        rounding_gradient=2.0 * math.sqrt(float(normal_norms2 @ q2)),
-        note=note,
+def first_order(lin: Linearized) -> FirstOrder:
+    """`FirstOrder` of an estimate from its exact system (no further factorization)."""
+    opt = lin.optimality
+    note = None
+    if math.isnan(opt.decrement):
+        note = (
+            "no Gauss-Newton step at the estimate (its AᵀA is not positive definite "
+            "in double precision, or a value is not finite)"
+        )
+    gradient = (
+        2.0 * float(np.linalg.norm(lin.A.T @ lin.b)) if np.all(np.isfinite(lin.b)) else math.nan
     )
+    return FirstOrder(opt.chi2, gradient, opt.decrement, opt.resolution, note)
 
 
-def _step(solve_with: Callable[[str], np.ndarray]) -> tuple[np.ndarray | None, str | None]:
-    """The Gauss-Newton step by the first available method of `STEP_METHODS`, or None and
-    the reason (a system not positive definite in double precision)."""
-    for method in STEP_METHODS:
-        try:
-            return solve_with(method), None
-        except SolverUnavailable:
-            continue
-        except (np.linalg.LinAlgError, RuntimeError, ValueError) as exc:
-            return None, f"no Gauss-Newton step at the estimate ({' '.join(str(exc).split())})"
-    return None, "no Gauss-Newton step: no sparse solver available"
+def tangent_D_coordinates(poses: np.ndarray, n_landmarks: int) -> scipy.sparse.csr_array:
+    """``C`` (N, N) of the module docstring: tangent steps per unit of the file's coordinates.
+
+    Parameters
+    ----------
+    poses : ndarray, shape (n, 3) or (n, 2)
+        SE(2) poses ``(x, y, θ)`` [m, m, rad] (blocks ``R(θ)ᵀ`` and 1), or the course's
+        positions (identity).
+    n_landmarks : int
+        Landmarks after the poses (identity).
+
+    Returns
+    -------
+    scipy.sparse.csr_array, shape (N, N)
+        ``N = poses.size + 2 n_landmarks``, columns in `compare.problem` order.
+    """
+    n, width = poses.shape
+    size = poses.size + 2 * n_landmarks
+    if width == 2:
+        return scipy.sparse.csr_array(scipy.sparse.identity(size, format="csr"))
+    assert width == 3, poses.shape
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    base = 3 * np.arange(n)
+    # R(θ)ᵀ = [[c, s], [-s, c]] on (x, y); 1 on θ
+    rows = [base, base, base + 1, base + 1, base + 2]
+    cols = [base, base + 1, base, base + 1, base + 2]
+    vals = [c, s, -s, c, np.ones(n)]
+    lm = poses.size + np.arange(2 * n_landmarks)
+    coo = scipy.sparse.coo_array(
+        (
+            np.concatenate([*vals, np.ones(lm.size)]),
+            (np.concatenate([*rows, lm]), np.concatenate([*cols, lm])),
+        ),
+        shape=(size, size),
+    )
+    return coo.tocsr()
+
+
+def file_rounding(A: scipy.sparse.sparray, C: scipy.sparse.sparray, q: np.ndarray) -> float:
+    """``rho = || |A C| q ||`` [σ] (module docstring): the worst decrement (and separation
+    from the optimum) that rounding each file coordinate by at most ``q (N,)`` produces.
+
+    ``A`` (m, N) is the exact whitened Jacobian with every variable's columns, ``C`` (N, N)
+    `tangent_D_coordinates`; NaN when ``A`` or ``q`` is not finite.
+    """
+    q = np.asarray(q, dtype=float)
+    assert A.shape[1] == C.shape[0] == C.shape[1] == q.shape[0], (A.shape, C.shape, q.shape)
+    rows = abs(scipy.sparse.csr_array(A @ C)) @ q
+    return float(np.linalg.norm(rows))

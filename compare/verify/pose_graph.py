@@ -15,20 +15,23 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse
 
+from compare.problem import Estimate, Problem, pose_graph_problem
 from native.io.estimates import EstimateFile, MatchedEstimate, match, rounding_bound
+from native.pose_graph import se2
 from native.pose_graph.chordal import chordal_initialization
 from native.pose_graph.factors import Convention
 from native.pose_graph.initialization import initial_values
-from native.pose_graph.linearization import cost, whiten
+from native.pose_graph.linearization import WhitenedGraph, linearize, whiten
 from native.pose_graph.solver import Optimizer
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 
 from .differences import Align, differences
-from .optimality import pose_graph_first_order
+from .optimality import file_rounding, first_order, tangent_D_coordinates
 from .options import Initial
 from .report import Precision, VerifyReport
-from .verdict import judge, tolerance
+from .verdict import judged
 
 
 @dataclass(frozen=True)
@@ -126,12 +129,17 @@ def verify_pose_graph(
     best, notes = reference if reference is not None else optimum(graph, config)
     t1 = time.perf_counter()
     poses, landmarks = estimate.poses, estimate.landmarks
-    fixed = replace(graph, gauge="fixed")
-    wg = whiten(fixed, poses, config.convention)
-    rounding = estimate.rounding[3:] if graph.n_poses else estimate.rounding
-    fo = pose_graph_first_order(wg, poses, landmarks, rounding)
-    chi2_opt = cost(wg, best.poses, best.landmarks)
-    tol = tolerance(chi2_opt, fo.rounding_chi2)
+    problem, full = gauge_fixed_problem(graph, poses, config.convention)
+    source = estimate.source
+    est = Estimate(poses, landmarks, label or str(source.path))
+    opt = in_gauge_of(est, Estimate.of(best))
+
+    def rounding(_: object) -> float:
+        A, _b = linearize(full, poses, landmarks)
+        return file_rounding(A[3:], tangent_D_coordinates(poses, len(landmarks)), estimate.rounding)
+
+    lin, rule = judged(problem, est, opt, rounding, best.converged)
+    fo = first_order(lin)
     diffs = differences(
         poses,
         landmarks,
@@ -142,32 +150,61 @@ def verify_pose_graph(
         align=config.align,
     )
     t2 = time.perf_counter()
-    source = estimate.source
     return VerifyReport(
         problem=graph.name,
-        estimate=label or str(source.path),
+        estimate=est.label,
         model="pose_graph",
         convention=config.convention,
         optimum=best.label,
         reference_converged=best.converged,
         chi2_estimate=fo.chi2,
-        chi2_optimum=chi2_opt,
+        chi2_optimum=rule.optimum.chi2,
         first_order=fo,
         precision=Precision(
             significant_digits=source.significant_digits,
             full_precision=source.full_precision,
-            rounding_chi2=fo.rounding_chi2,
-            rounding_gradient=fo.rounding_gradient,
+            rounding=rule.file_rounding,
         ),
-        tolerance=tol,
-        verdict=judge(fo.chi2 - chi2_opt, fo.predicted_decrease, tol),
+        rule=rule,
         differences=diffs,
         notes=(
             *notes,
-            "chi2 of the measurement factors (gauge-free; solve's chi2 adds pose 0's prior)",
+            "chi2 of the measurement factors (gauge-free; solve's chi2 adds pose 0's prior); "
+            "the optimum moved rigidly onto the estimate's pose 0",
         ),
         timings={"optimum": t1 - t0, "analysis": t2 - t1, "total": t2 - t0},
     )
+
+
+def gauge_fixed_problem(
+    graph: PoseGraph, poses: np.ndarray, convention: Convention
+) -> tuple[Problem, WhitenedGraph]:
+    """``graph`` as a `Problem` with pose 0 fixed at each estimate's own pose 0 (no gauge
+    rows, no pose-0 columns), and the whitened prior-gauge graph its systems are cut from.
+
+    One CSR structure serves both: the fixed system is the prior-gauge system
+    (`native.pose_graph.linearization`: 3 prior rows, then the measurement rows; pose 0's 3
+    columns first) without its first 3 rows and columns, and the measurement rows with every
+    column are what `compare.verify.optimality.file_rounding` needs.
+    """
+    base = pose_graph_problem(replace(graph, gauge="fixed"), poses, convention)
+    full = whiten(replace(graph, gauge="prior"), poses, convention, "exact")
+
+    def lin(e: Estimate) -> tuple[scipy.sparse.csr_array, np.ndarray]:
+        A, b = linearize(full, e.poses, e.landmarks)
+        return scipy.sparse.csr_array(A[3:, 3:]), b[3:]
+
+    return replace(base, linearize=lin), full
+
+
+def in_gauge_of(estimate: Estimate, other: Estimate) -> Estimate:
+    """``other`` moved rigidly by ``T = e_0 o_0⁻¹`` (SE(2)), every pose and landmark, so that
+    its pose 0 is the estimate's: the same point of the gauge-free cost, in the gauge the
+    fixed problem judges both in."""
+    T = se2.compose(estimate.poses[0], se2.inverse(other.poses[0]))
+    poses = se2.compose(np.broadcast_to(T, other.poses.shape), other.poses)
+    lms = se2.transform_from(np.broadcast_to(T, (*other.landmarks.shape[:1], 3)), other.landmarks)
+    return Estimate(poses, lms, other.label)
 
 
 def arrays_estimate(

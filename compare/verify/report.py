@@ -1,4 +1,5 @@
-"""The result of ``verify``: numbers, differences, verdict; as text and as JSON."""
+"""The result of ``verify``: figures, the rule's rows, differences, verdict; as text and as
+JSON."""
 
 from __future__ import annotations
 
@@ -10,30 +11,32 @@ from native.pose_graph.trajectory_metrics import ErrorStats, TrajectoryErrors
 
 from .differences import Differences
 from .optimality import FirstOrder
-from .verdict import Verdict
+from .verdict import Rule, Verdict
 
 
 @dataclass(frozen=True)
 class Precision:
-    """What the estimate file holds, and the chi2 gap its rounding explains."""
+    """What the estimate file holds, and the decrement its rounding explains."""
 
     significant_digits: int | None
     """Most significant digits of any value; None for a binary file (full double)."""
     full_precision: bool
     """Whether the values are doubles as they were."""
-    rounding_chi2: float
-    """Expected chi2 increase from rounding the optimum to the file's digits."""
-    rounding_gradient: float
-    """Expected gradient norm from that rounding."""
+    rounding: float
+    """``rho = || |A| q ||`` [σ]: the largest decrement and separation from the optimum that
+    rounding the optimum to the file's digits can produce (`compare.verify.optimality`)."""
 
     def text(self) -> str:
         """One line for the report."""
         if self.full_precision:
-            return "estimate holds full double precision"
+            return (
+                f"estimate holds full double precision (its rounding explains ρ = "
+                f"{self.rounding:.2e} σ)"
+            )
         return (
-            f"estimate holds {self.significant_digits} significant digits: rounding alone "
-            f"explains a chi2 gap of ~{self.rounding_chi2:.3g} and a gradient of "
-            f"~{self.rounding_gradient:.3g}; optimal is judged against that precision"
+            f"estimate holds {self.significant_digits} significant digits: rounding to them "
+            f"moves the decrement and the separation by at most ρ = || |A| q || = "
+            f"{self.rounding:.3g} σ; optimal is judged against that precision"
         )
 
 
@@ -60,13 +63,11 @@ class VerifyReport:
     chi2_optimum: float
     """chi2 at the optimum, by the same function."""
     first_order: FirstOrder
-    """Gradient and predicted decrease at the estimate."""
+    """Decrement, gradient and predicted decrease at the estimate."""
     precision: Precision
     """What the file holds."""
-    tolerance: float
-    """chi2 gap and predicted decrease up to which it is optimal (`compare.verify.verdict`)."""
-    verdict: Verdict
-    """The verdict."""
+    rule: Rule
+    """The rule's rows and the verdict they give (`compare.verify.verdict`)."""
     differences: Differences
     """Per-variable differences from the optimum."""
     notes: tuple[str, ...] = ()
@@ -75,6 +76,11 @@ class VerifyReport:
     """Seconds: ``read``, ``optimum``, ``analysis``, ``total``."""
     trajectory: TrajectoryErrors | None = None
     """ATE/RPE against ground truth, when asked for."""
+
+    @property
+    def verdict(self) -> Verdict:
+        """The rule's verdict."""
+        return self.rule.verdict
 
     @property
     def optimal(self) -> bool:
@@ -93,15 +99,17 @@ class VerifyReport:
 
     def verdict_line(self) -> str:
         """``verdict: not converged: one more Gauss-Newton step would lower chi2 by 12.3``."""
-        fo = self.first_order
+        fo, rule = self.first_order, self.rule
+        lam, allowed = fo.decrement, rule.optimality_tolerance
         if self.verdict == "optimal":
             why = (
-                f"within {self.tolerance:.3g} of the optimum's chi2, predicted decrease "
-                f"{fo.predicted_decrease:.3g}"
+                f"λ {lam:.2e} σ <= τ + ρ = {allowed:.2e} σ, {rule.separation:.2e} σ from the "
+                f"optimum (allowed {rule.separation_tolerance:.2e} σ)"
             )
         elif self.verdict == "not converged":
             why = (
-                f"one more Gauss-Newton step would lower chi2 by {fo.predicted_decrease:.6g}"
+                f"one more Gauss-Newton step would lower chi2 by {fo.predicted_decrease:.6g} "
+                f"(λ {lam:.3g} σ > τ + ρ = {allowed:.3g} σ)"
                 if fo.note is None
                 else fo.note
             )
@@ -112,9 +120,10 @@ class VerifyReport:
                 else "a lower minimum than the reference found"
             )
             why = (
-                f"gradient ~ 0 (predicted decrease {fo.predicted_decrease:.3g} <= "
-                f"{self.tolerance:.3g}) but chi2 is {abs(self.gap):.6g} "
-                f"{'above' if self.gap > 0 else 'below'} the optimum's: {kind}"
+                f"gradient ~ 0 (λ {lam:.3g} σ <= {allowed:.3g} σ) but {rule.separation:.3g} σ "
+                f"from the optimum (allowed {rule.separation_tolerance:.3g} σ), chi2 "
+                f"{abs(self.gap):.6g} {'above' if self.gap > 0 else 'below'} the optimum's: "
+                f"{kind}"
             )
         if not self.reference_converged:
             why += " (the reference solver did not converge: see the notes)"
@@ -130,13 +139,14 @@ class VerifyReport:
             f"  optimum: {self.optimum}",
             f"  chi2 at the estimate {self.chi2_estimate:.10g}, at the optimum "
             f"{self.chi2_optimum:.10g}, gap {self.gap:.3g} (relative {self.relative_gap:.3g})",
-            f"  at the estimate: gradient norm {fo.gradient_norm:.3g}, Gauss-Newton step "
-            f"{fo.step_norm:.3g}, predicted decrease {fo.predicted_decrease:.3g}",
+            f"  at the estimate: gradient norm {fo.gradient_norm:.3g}, decrement λ "
+            f"{fo.decrement:.3g} σ, predicted decrease {fo.predicted_decrease:.3g}",
             f"  {self.precision.text()}",
             f"  differences after aligning ({d.align}): poses up to {d.max_position:.3g} m"
             + ("" if self.model != "pose_graph" else f", {d.max_heading:.3g} rad")
             + f"; landmarks up to {d.max_landmark:.3g} m",
             "  worst: " + ("; ".join(w.text() for w in d.worst) or "none"),
+            *self.rule.table(),
         ]
         lines += [f"  note: {n}" for n in self.notes]
         if fo.note:
@@ -163,13 +173,11 @@ class VerifyReport:
             "relative_gap": self.relative_gap,
             "gradient_norm": fo.gradient_norm,
             "predicted_decrease": fo.predicted_decrease,
-            "step_norm": fo.step_norm,
-            "tolerance": self.tolerance,
+            "rule": self.rule.to_json_dict(),
             "precision": {
                 "significant_digits": self.precision.significant_digits,
                 "full_precision": self.precision.full_precision,
-                "rounding_chi2": self.precision.rounding_chi2,
-                "rounding_gradient": self.precision.rounding_gradient,
+                "rounding": self.precision.rounding,
             },
             "differences": self.differences.to_json_dict(),
             "notes": list(self.notes) + ([fo.note] if fo.note else []),

@@ -1,51 +1,195 @@
-"""The verdict on an estimate: optimal, stationary elsewhere, or not converged.
+"""The verdict on an estimate: optimal, stationary elsewhere, or not converged, by the
+agreement rule (`compare.checks.agreement`) with one more resolution term for the judged side.
 
-::
+The estimate ``e`` and the reference optimum ``o`` are judged in one exact cost
+(`compare.problem.Problem`); ``λ`` is each one's decrement, ``tau`` the resolution of chi2
+at it (`compare.checks.optimality`), ``rho`` what the file's rounding of ``e`` explains
+(`compare.verify.optimality.file_rounding`, 0 for all practical purposes at full double
+precision), ``s = ||A_o (e ⊖ o)||`` their separation::
 
-    tolerance = max(CHI2_RTOL * max(chi2*, 1), ROUNDING_FACTOR * rounding_chi2)
-    optimal              |chi2 - chi2*| <= tolerance  and  predicted decrease <= tolerance
-    not converged        predicted decrease > tolerance   (one more step lowers chi2)
-    stationary elsewhere predicted decrease <= tolerance, |chi2 - chi2*| > tolerance
-                         (a different local minimum, or a saddle)
+    optimality             λ_e <= tau_e + rho              one more exact step from e lowers
+                                                           chi2 by no more than the arithmetic
+                                                           and the file's digits resolve
+    reference optimality   λ_o <= tau_o                    printed; beyond it the reference is
+                                                           named (its figure shown) and widens
+                                                           the separation row by λ_o
+    separation             s <= λ_e + λ_o + tau_o + rho    one optimum between them (near it
+                                                           ||A (x - x*)|| ~= λ(x), triangle
+                                                           inequality); a rounded optimum lies
+                                                           within rho of it
+    cost                   |chi2_e - chi2_o|  vs  2 λ_o s + s² + eps_e + eps_o
+                                                           shown, not judged: the quadratic
+                                                           model's prediction, tight to second
+                                                           order (it leaves out the residual's
+                                                           curvature δᵀ(sum_i r_i ∇²r_i)δ, a
+                                                           second-order term like s²); a
+                                                           rounded optimum meets it with
+                                                           equality, so it cannot decide
 
-``chi2*`` is the optimum's chi2 (GTSAM's, or the native solver's in g2o's convention),
-``rounding_chi2`` the chi2 gap that rounding the optimum to the file's digits explains
-(`compare.verify.optimality`).
+    not converged          the optimality row fails (or no decrement could be computed)
+    stationary elsewhere   it holds, but the separation row fails: a different local minimum
+                           (or saddle), or a lower one than the reference found
+    optimal                otherwise
+
+The reference's own row does not decide the estimate's verdict: a reference off the exact
+optimum (GTSAM's Gauss-Newton on w10000, 1.7e-4 σ short because of its approximate Pose2
+``LogmapDerivative``) is named, and one that did not converge by its own rule is a FAIL row
+the report points to. No figure here was measured.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Literal, get_args
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal, get_args
+
+import numpy as np
+
+from compare.checks.agreement import Judge
+from compare.checks.criteria import Criterion, format_criteria, json_float
+from compare.checks.optimality import Linearized, Optimality
+from compare.problem import Estimate, Problem
 
 Verdict = Literal["optimal", "stationary elsewhere", "not converged"]
-"""What `judge` decides."""
+"""What `Rule.verdict` decides."""
 
 VERDICTS: tuple[str, ...] = get_args(Verdict)
 
-CHI2_RTOL = 1e-8
-"""Relative chi2 gap (and predicted decrease) still called optimal for a full-precision
-estimate. The optimum itself is converged to 1e-14 relative (GTSAM's ``relativeErrorTol`` as
-`slam_gtsam.pose_graph.PoseGraphGtsamConfig` sets it) and independent solvers agree with it to
-~1e-12 on the public files; a solver stopped by GTSAM's default ``relativeErrorTol = 1e-5``
-may be left 1e-6 short, which is worth saying."""
 
-ROUNDING_FACTOR = 10.0
-"""Multiple of the expected rounding chi2 that rounding alone may produce: the chi2 increase
-of a rounded optimum is a sum of many independent squared errors, within a few times its
-expectation (at most 3x for one dominant coordinate)."""
+@dataclass(frozen=True)
+class Rule:
+    """The rule's rows on one estimate and what each tolerance was derived from."""
 
+    estimate: Optimality
+    """The estimate's decrement and resolution in the exact cost."""
+    optimum: Optimality
+    """The reference optimum's."""
+    separation: float
+    """``s = ||A_o (e ⊖ o)||`` [σ], the optimum brought into the estimate's gauge."""
+    file_rounding: float
+    """``rho`` [σ]: the decrement and separation the file's rounding explains."""
+    reference_converged: bool
+    """Whether the reference's solver converged by its own rule."""
 
-def tolerance(chi2_optimum: float, rounding_chi2: float) -> float:
-    """The chi2 gap and predicted decrease up to which an estimate is optimal."""
-    return max(CHI2_RTOL * max(abs(chi2_optimum), 1.0), ROUNDING_FACTOR * rounding_chi2)
+    @property
+    def optimality_tolerance(self) -> float:
+        """``tau_e + rho`` [σ]."""
+        return self.estimate.resolution + self.file_rounding
 
+    @property
+    def separation_tolerance(self) -> float:
+        """``λ_e + λ_o + tau_o + rho`` [σ]."""
+        e, o = self.estimate, self.optimum
+        return e.decrement + o.decrement + o.resolution + self.file_rounding
 
-def judge(gap: float, predicted_decrease: float, tol: float) -> Verdict:
-    """The verdict from the chi2 gap to the optimum, the predicted decrease and `tolerance`
-    (a NaN decrease, no step at the estimate, counts as not stationary)."""
-    if math.isnan(predicted_decrease) or predicted_decrease > tol:
-        return "not converged"
-    if abs(gap) <= tol:
+    @property
+    def cost_tolerance(self) -> float:
+        """``2 λ_o s + s² + eps_e + eps_o`` (chi2 units): the cost row's prediction."""
+        s, o = self.separation, self.optimum
+        return 2 * o.decrement * s + s**2 + self.estimate.chi2_rounding + o.chi2_rounding
+
+    @property
+    def criteria(self) -> tuple[Criterion, ...]:
+        """``optimality``, ``reference optimality``, ``separation`` (judged), ``cost``
+        (shown)."""
+        e, o, rho = self.estimate, self.optimum, self.file_rounding
+        s = self.separation
+        return (
+            Criterion(
+                "optimality",
+                e.decrement,
+                self.optimality_tolerance,
+                "σ",
+                f"{e.describe()}; allowed τ + ρ = {e.resolution:.2e} + {rho:.2e} σ, ρ = "
+                "|| |A| q || the file's rounding q",
+            ),
+            self._reference_row(),
+            Criterion(
+                "separation",
+                s,
+                self.separation_tolerance,
+                "σ",
+                f"||A (estimate ⊖ optimum)|| at the optimum; allowed λ_e + λ_o + τ_o + ρ = "
+                f"{e.decrement:.2e} + {o.decrement:.2e} + {o.resolution:.2e} + {rho:.2e}: "
+                "one optimum between them",
+            ),
+            Criterion(
+                "cost",
+                abs(e.chi2 - o.chi2),
+                math.nan,
+                "",
+                f"exact chi2 {e.chi2:.12g} vs {o.chi2:.12g}; the quadratic model predicts up "
+                f"to 2 λ_o s + s² + both chi2 roundings = {self.cost_tolerance:.2e}",
+                judged=False,
+            ),
+        )
+
+    def _reference_row(self) -> Criterion:
+        o = self.optimum
+        if o.optimal:
+            detail = o.describe()
+        elif self.reference_converged:
+            detail = f"{o.label} is not at the exact optimum (named): {o.describe()}"
+        else:
+            detail = f"{o.label} did not converge by its own rule: {o.describe()}"
+        named = not o.optimal and self.reference_converged
+        return Criterion(
+            "reference optimality",
+            o.decrement,
+            o.resolution,
+            "σ",
+            detail,
+            accepted=True if named else None,
+        )
+
+    @property
+    def verdict(self) -> Verdict:
+        """The verdict (module docstring)."""
+        rows = {c.name: c for c in self.criteria}
+        if not rows["optimality"].passed:
+            return "not converged"
+        if not rows["separation"].passed:
+            return "stationary elsewhere"
         return "optimal"
-    return "stationary elsewhere"
+
+    def table(self) -> list[str]:
+        """The rows as table lines (`compare.checks.criteria.format_criteria`)."""
+        return format_criteria(self.criteria)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain-JSON form: the rows and the figures behind them."""
+        return {
+            "decrement": json_float(self.estimate.decrement),
+            "resolution": json_float(self.estimate.resolution),
+            "file_rounding": json_float(self.file_rounding),
+            "optimality_tolerance": json_float(self.optimality_tolerance),
+            "separation": json_float(self.separation),
+            "separation_tolerance": json_float(self.separation_tolerance),
+            "optimum_decrement": json_float(self.optimum.decrement),
+            "optimum_resolution": json_float(self.optimum.resolution),
+            "estimate": self.estimate.to_json_dict(),
+            "optimum": self.optimum.to_json_dict(),
+            "criteria": [c.to_json_dict() for c in self.criteria],
+        }
+
+
+def judged(
+    problem: Problem,
+    estimate: Estimate,
+    optimum: Estimate,
+    file_rounding: Callable[[Linearized], float],
+    reference_converged: bool = True,
+) -> tuple[Linearized, Rule]:
+    """Both sides linearized once each (one factorization each, `compare.checks.agreement.
+    Judge`), their separation, and the `Rule`; ``file_rounding`` gives ``rho`` from the
+    estimate's exact system. ``optimum`` must be in the estimate's gauge (a fixed pose 0 at
+    the estimate's own)."""
+    judge = Judge(problem)
+    le, lo = judge.linearized(estimate), judge.linearized(optimum)
+    if estimate.finite and optimum.finite:
+        s = float(np.linalg.norm(lo.A @ problem.local(estimate, optimum)))
+    else:
+        s = math.nan
+    rule = Rule(le.optimality, lo.optimality, s, file_rounding(le), reference_converged)
+    return le, rule
