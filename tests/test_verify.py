@@ -6,6 +6,7 @@ stationary elsewhere; `assert_optimal` and its TypeErrors."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from verify_clients import client
 from compare.verify import VerifyOptions, assert_optimal, verify_files
 from compare.verify.pose_graph import arrays_estimate, verify_pose_graph
 from native import io
+from native.io.estimates import match, read_estimate
 from native.pose_graph import se2
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 from native.schema.pose_graph import FactorTable, PoseGraph
@@ -204,3 +206,153 @@ def test_an_unconverged_reference_is_said() -> None:
     assert report.to_json_dict()["reference_converged"] is False
     assert "the reference solver did not converge" in report.verdict_line()
     assert "gtsam:gn/colamd/multifrontal_cholesky did not converge" in report.pretty_str()
+
+
+def test_the_rule_rows_decide_the_verdict() -> None:
+    """The rows of `compare.verify.verdict.Rule` on constructed figures: the file-rounding
+    term widens the optimality and separation rows; a reference off the optimum is named
+    when it converged by its own rule and a FAIL row when it did not, without changing the
+    estimate's verdict."""
+    from compare.checks.optimality import Optimality
+    from compare.verify.verdict import Rule
+
+    tau2 = 1e-10  # chi2 rounding: tau = 1e-5 σ
+    at = Optimality("optimum", 100.0, 1e-9, 1e-6, tau2)
+    est = Optimality("estimate", 100.0, 3e-5, 1e-6, tau2)
+    assert Rule(est, at, 1e-6, 0.0).verdict == "not converged"
+    widened = Rule(est, at, 1e-6, 5e-5)
+    assert widened.optimality_tolerance == pytest.approx(1e-5 + 5e-5)
+    assert widened.verdict == "optimal", "the file's digits explain λ"
+    far = Rule(Optimality("e", 100.0, 1e-9, 1e-6, tau2), at, 1.0, 5e-5)
+    assert far.verdict == "stationary elsewhere"
+    assert far.separation_tolerance == pytest.approx(1e-9 + 1e-9 + 1e-5 + 5e-5)
+    off = Optimality("gtsam", 100.0, 2e-5, 1e-6, tau2)
+    named = Rule(Optimality("e", 100.0, 1e-9, 1e-6, tau2), off, 2e-5, 0.0)
+    rows = {c.name: c for c in named.criteria}
+    assert rows["reference optimality"].result == "named"
+    assert "gtsam is not at the exact optimum (named)" in rows["reference optimality"].detail
+    assert named.verdict == "optimal"
+    unconverged = Rule(Optimality("e", 100.0, 1e-9, 1e-6, tau2), off, 2e-5, 0.0, False)
+    assert {c.name: c for c in unconverged.criteria}["reference optimality"].result == "FAIL"
+    assert unconverged.verdict == "optimal", "the reference's row does not judge the estimate"
+    nan = Optimality("e", math.nan, math.nan, math.nan, math.nan)
+    assert Rule(nan, at, math.nan, 0.0).verdict == "not converged"
+    assert rows["cost"].result == "info"
+
+
+def test_gauge_fixed_problem_is_the_fixed_graph_sliced() -> None:
+    """The problem verify judges in is `compare.problem.pose_graph_problem` of the graph with
+    pose 0 fixed (its linearization cut from the prior-gauge system), and the full-column
+    rows are the prior-gauge system's measurement rows."""
+    from compare.problem import Estimate, pose_graph_problem
+    from compare.verify.pose_graph import gauge_fixed_problem
+
+    graph = io.read(data_path("simulation-pose-landmark.g2o"))
+    best = solve_pose_graph(graph)
+    est = Estimate(best.poses, best.landmarks, "native")
+    problem, A_all = gauge_fixed_problem(graph, est, "gtsam")
+    fixed = replace(graph, gauge="fixed")
+    reference = pose_graph_problem(fixed, best.poses)
+    moved = Estimate(se2.retract(best.poses, np.full(best.poses.shape, 0.01)), best.landmarks)
+    for e in (est, moved):
+        A, b = problem.linearize(e)
+        A_ref, b_ref = reference.linearize(e)
+        assert A.shape == A_ref.shape == (fixed.n_rows, 3 * (graph.n_poses - 1) + 72)
+        np.testing.assert_allclose(A.toarray(), A_ref.toarray(), rtol=1e-14, atol=1e-12)
+        np.testing.assert_allclose(b, b_ref, rtol=1e-14, atol=1e-12)
+    assert A_all.shape == (fixed.n_rows, graph.layout.n_cols)
+    A, _ = problem.linearize(est)
+    np.testing.assert_allclose(A_all[:, 3:].toarray(), A.toarray(), rtol=1e-14, atol=1e-12)
+
+
+def _residual(problem, poses: np.ndarray, landmarks: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+    from compare.problem import Estimate
+
+    return problem.linearize(Estimate(poses, landmarks))[1]
+
+
+def test_file_rounding_is_the_componentwise_bound_in_the_file_coordinates() -> None:
+    """``rho = || |A C| q ||`` equals the same bound on the Jacobian of the whitened residual
+    in the file's coordinates (x, y, θ of every pose, pose 0 included; x, y of every
+    landmark) by central differences; no rounding ``|u| <= q`` exceeds it, and a sign pattern
+    of a single row attains that row's share."""
+    from compare.problem import Estimate
+    from compare.verify.optimality import file_rounding, tangent_D_coordinates
+    from compare.verify.pose_graph import gauge_fixed_problem
+
+    graph = _mirror_graph()
+    rng = np.random.default_rng(7)
+    poses = graph.poses + rng.normal(scale=0.1, size=graph.poses.shape)
+    poses[:, 2] += np.array([2.0, -1.0])  # headings far from 0: R(θ)ᵀ is no identity
+    landmarks = graph.landmarks + 0.1
+    problem, A_all = gauge_fixed_problem(graph, Estimate(poses, landmarks), "gtsam")
+    q = rng.uniform(1e-4, 1e-3, size=graph.layout.n_cols)
+    C = tangent_D_coordinates(poses, graph.n_landmarks)
+    rho = file_rounding(A_all, C, q)
+
+    x = np.concatenate([poses.ravel(), landmarks.ravel()])
+    n = poses.size
+    h = 1e-6
+    columns = []
+    for j in range(x.size):
+        step = np.zeros_like(x)
+        step[j] = h
+        hi, lo = x + step, x - step
+        r_hi = _residual(problem, hi[:n].reshape(-1, 3), hi[n:].reshape(-1, 2))
+        r_lo = _residual(problem, lo[:n].reshape(-1, 3), lo[n:].reshape(-1, 2))
+        columns.append((r_hi - r_lo) / (2 * h))
+    J = np.column_stack(columns)  # d r / d (file coordinates), every variable
+    np.testing.assert_allclose(abs(A_all @ C).toarray(), np.abs(J), rtol=1e-6, atol=1e-6)
+    oracle = float(np.linalg.norm(np.abs(J) @ q))
+    print(f"rho {rho:.6e} σ, central differences {oracle:.6e} σ")
+    np.testing.assert_allclose(rho, oracle, rtol=1e-6)
+    u = rng.uniform(-1.0, 1.0, size=(200, q.size)) * q
+    worst = float(np.linalg.norm(u @ J.T, axis=1).max())
+    assert worst <= rho, (worst, rho)
+    row = int(np.argmax(np.abs(J) @ q))
+    attained = np.sign(J[row]) * q
+    np.testing.assert_allclose(abs(J[row] @ attained), np.abs(J[row]) @ q, rtol=1e-12)
+
+
+def _g2o_vertices(graph: PoseGraph, poses: np.ndarray, landmarks: np.ndarray, digits: int) -> str:
+    lines = [
+        f"VERTEX_SE2 {int(i)} " + " ".join(f"{v:.{digits}g}" for v in p)
+        for i, p in zip(graph.pose_ids, poses, strict=True)
+    ]
+    lines += [
+        f"VERTEX_XY {int(i)} " + " ".join(f"{v:.{digits}g}" for v in p)
+        for i, p in zip(graph.landmark_ids, landmarks, strict=True)
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def test_a_truncated_optimum_is_optimal_and_ten_half_units_off_is_not(tmp_path: Path) -> None:
+    """The optimum written with 4 significant digits is optimal against that precision (its
+    λ and separation within ``rho = || |A| q ||``); the same digits moved by 10 half-units
+    each (5 units in the last place, random signs: a file those digits can hold) are not
+    converged."""
+    src = data_path("simulation-pose-landmark.g2o")
+    graph = io.read(src)
+    best = solve_pose_graph(graph)
+    truncated = tmp_path / "truncated.g2o"
+    truncated.write_text(_g2o_vertices(graph, best.poses, best.landmarks, 4))
+    ok = verify_files(src, truncated)
+    print(ok.pretty_str())
+    assert ok.precision.significant_digits == 4
+    assert ok.verdict == "optimal"
+    assert ok.rule.separation <= ok.rule.file_rounding, "a rounded optimum lies within rho"
+    assert ok.first_order.decrement <= ok.rule.file_rounding
+
+    read = match(graph, read_estimate(truncated))
+    rng = np.random.default_rng(0)
+    signs = rng.choice([-1.0, 1.0], size=read.rounding.shape)
+    x = np.concatenate([read.poses.ravel(), read.landmarks.ravel()]) + 10 * read.rounding * signs
+    n = read.poses.size
+    moved = tmp_path / "moved.g2o"
+    moved.write_text(_g2o_vertices(graph, x[:n].reshape(-1, 3), x[n:].reshape(-1, 2), 4))
+    off = verify_files(src, moved)
+    print(off.pretty_str())
+    assert off.precision.significant_digits == 4
+    np.testing.assert_allclose(off.rule.file_rounding, ok.rule.file_rounding, rtol=0.05)
+    assert off.verdict == "not converged"
+    assert off.first_order.decrement > 2 * off.rule.optimality_tolerance

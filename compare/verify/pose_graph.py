@@ -23,7 +23,7 @@ from native.pose_graph import se2
 from native.pose_graph.chordal import chordal_initialization
 from native.pose_graph.factors import Convention
 from native.pose_graph.initialization import initial_values
-from native.pose_graph.linearization import WhitenedGraph, linearize, whiten
+from native.pose_graph.linearization import linearize, whiten
 from native.pose_graph.solver import Optimizer
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 
@@ -129,14 +129,14 @@ def verify_pose_graph(
     best, notes = reference if reference is not None else optimum(graph, config)
     t1 = time.perf_counter()
     poses, landmarks = estimate.poses, estimate.landmarks
-    problem, full = gauge_fixed_problem(graph, poses, config.convention)
     source = estimate.source
     est = Estimate(poses, landmarks, label or str(source.path))
+    problem, A_all = gauge_fixed_problem(graph, est, config.convention)
     opt = in_gauge_of(est, Estimate.of(best))
+    C = tangent_D_coordinates(poses, len(landmarks))
 
     def rounding(_: object) -> float:
-        A, _b = linearize(full, poses, landmarks)
-        return file_rounding(A[3:], tangent_D_coordinates(poses, len(landmarks)), estimate.rounding)
+        return file_rounding(A_all, C, estimate.rounding)
 
     lin, rule = judged(problem, est, opt, rounding, best.converged)
     fo = first_order(lin)
@@ -177,24 +177,27 @@ def verify_pose_graph(
 
 
 def gauge_fixed_problem(
-    graph: PoseGraph, poses: np.ndarray, convention: Convention
-) -> tuple[Problem, WhitenedGraph]:
+    graph: PoseGraph, estimate: Estimate, convention: Convention
+) -> tuple[Problem, scipy.sparse.csr_array]:
     """``graph`` as a `Problem` with pose 0 fixed at each estimate's own pose 0 (no gauge
-    rows, no pose-0 columns), and the whitened prior-gauge graph its systems are cut from.
+    rows, no pose-0 columns), and the measurement rows of the exact Jacobian at ``estimate``
+    with every column, pose 0's too (n_rows, 3 n_poses + 2 n_landmarks), for
+    `compare.verify.optimality.file_rounding`.
 
-    One CSR structure serves both: the fixed system is the prior-gauge system
-    (`native.pose_graph.linearization`: 3 prior rows, then the measurement rows; pose 0's 3
-    columns first) without its first 3 rows and columns, and the measurement rows with every
-    column are what `compare.verify.optimality.file_rounding` needs.
+    One CSR structure and one linearization at the estimate serve both: the fixed system is
+    the prior-gauge system (`native.pose_graph.linearization`: 3 prior rows, then the
+    measurement rows; pose 0's 3 columns first) without its first 3 rows and columns.
     """
-    base = pose_graph_problem(replace(graph, gauge="fixed"), poses, convention)
-    full = whiten(replace(graph, gauge="prior"), poses, convention, "exact")
+    base = pose_graph_problem(replace(graph, gauge="fixed"), estimate.poses, convention)
+    full = whiten(replace(graph, gauge="prior"), estimate.poses, convention, "exact")
+    A_est, b_est = linearize(full, estimate.poses, estimate.landmarks)
 
     def lin(e: Estimate) -> tuple[scipy.sparse.csr_array, np.ndarray]:
-        A, b = linearize(full, e.poses, e.landmarks)
+        same = e.poses is estimate.poses and e.landmarks is estimate.landmarks
+        A, b = (A_est, b_est) if same else linearize(full, e.poses, e.landmarks)
         return scipy.sparse.csr_array(A[3:, 3:]), b[3:]
 
-    return replace(base, linearize=lin), full
+    return replace(base, linearize=lin), scipy.sparse.csr_array(A_est[3:])
 
 
 def in_gauge_of(estimate: Estimate, other: Estimate) -> Estimate:

@@ -69,7 +69,7 @@ class Rule:
     """``s = ||A_o (e ⊖ o)||`` [σ], the optimum brought into the estimate's gauge."""
     file_rounding: float
     """``rho`` [σ]: the decrement and separation the file's rounding explains."""
-    reference_converged: bool
+    reference_converged: bool = True
     """Whether the reference's solver converged by its own rule."""
 
     @property
