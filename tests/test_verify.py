@@ -356,3 +356,37 @@ def test_a_truncated_optimum_is_optimal_and_ten_half_units_off_is_not(tmp_path: 
     np.testing.assert_allclose(off.rule.file_rounding, ok.rule.file_rounding, rtol=0.05)
     assert off.verdict == "not converged"
     assert off.first_order.decrement > 2 * off.rule.optimality_tolerance
+
+
+def test_a_truncated_course_optimum_is_optimal_and_ten_half_units_off_is_not(
+    tmp_path: Path,
+) -> None:
+    """The course model, prior kept (no gauge): GTSAM's optimum of 2d_nonlinear written with 5
+    significant digits is optimal against that precision; moved by 10 half-units each it is
+    not converged."""
+    from conftest import course_path
+
+    from compare.verify.course import course_optimum
+    from native.io.course_state import read_state
+    from native.schema.dataset import load
+
+    problem = course_path("2d_nonlinear")
+    dataset = load(problem)
+    best, _ = course_optimum(dataset, "unit")
+    x = dataset.layout.join(best.trajectory, best.landmarks)
+    truncated = tmp_path / "x5.csv"
+    np.savetxt(truncated, x, fmt="%.5g")
+    ok = verify_files(problem, truncated)
+    print(ok.pretty_str())
+    assert ok.precision.significant_digits == 5
+    assert ok.verdict == "optimal"
+    assert ok.rule.separation <= ok.rule.file_rounding
+    x5, q, _ = read_state(truncated, dataset.layout)
+    signs = np.random.default_rng(1).choice([-1.0, 1.0], size=q.shape)
+    moved = tmp_path / "moved.csv"
+    np.savetxt(moved, x5 + 10 * q * signs, fmt="%.5g")
+    off = verify_files(problem, moved)
+    print(off.pretty_str())
+    assert off.precision.significant_digits == 5
+    assert off.verdict == "not converged"
+    assert off.first_order.decrement > 2 * off.rule.optimality_tolerance

@@ -94,6 +94,23 @@ def test_perturbed_course_estimate_exit_1_and_json(capsys, tmp_path: Path) -> No
     }
     # linear model: the Gauss-Newton step lands on the optimum, so its decrease is the gap
     np.testing.assert_allclose(doc["predicted_decrease"], doc["gap"], rtol=1e-6)
+    rule = doc["rule"]
+    assert [c["name"] for c in rule["criteria"]] == [
+        "optimality",
+        "reference optimality",
+        "separation",
+        "cost",
+    ]
+    assert rule["criteria"][0]["result"] == "FAIL"
+    np.testing.assert_allclose(rule["decrement"] ** 2, doc["predicted_decrease"], rtol=1e-12)
+    assert rule["decrement"] > rule["optimality_tolerance"]
+    np.testing.assert_allclose(
+        rule["optimality_tolerance"], rule["resolution"] + rule["file_rounding"], rtol=1e-12
+    )
+    assert 0 < rule["file_rounding"] < rule["resolution"], "a binary file: rounding of ulps"
+    # linear model: the step from the estimate reaches the optimum, so s = λ
+    np.testing.assert_allclose(rule["separation"], rule["decrement"], rtol=1e-6)
+    assert doc["precision"]["rounding"] == rule["file_rounding"]
 
 
 def test_report_folder(capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -102,6 +119,8 @@ def test_report_folder(capsys, tmp_path: Path) -> None:  # type: ignore[no-untyp
     code, stdout, err = run_cli(capsys, "verify", problem, out, "--report", tmp_path / "rep")
     assert code == 0, err
     assert (tmp_path / "rep" / "verify.txt").read_text().strip() in stdout
+    for row in ("optimality", "reference optimality", "separation", "cost"):
+        assert f"\n  {row} " in stdout, row
     assert json.loads((tmp_path / "rep" / "verify.json").read_text())["verdict"] == "optimal"
 
 
