@@ -2,11 +2,13 @@
 
 `verify_files` reads a PROBLEM (anything ``solve`` reads) and an ESTIMATE (a pose-graph
 estimate, `native.io.estimates`; or a course state, `native.io.course_state`) and returns a
-`VerifyReport` whose verdict is optimal, stationary elsewhere or not converged
-(`compare.verify.verdict`). `assert_optimal` is the same for a user's own tests.
+`VerifyReport` whose verdict is optimal, stationary elsewhere or not converged: the
+agreement rule (`compare.checks.agreement`) with the file's rounding as one more resolution
+term (`compare.verify.verdict`). `assert_optimal` is the same for a user's own tests.
 
-Modules: `optimality` (gradient, predicted decrease, rounding), `verdict`, `differences`
-(gauge and per-variable differences), `pose_graph` and `course` (the two problem kinds),
+Modules: `optimality` (the figures at the estimate; the file-rounding term ``|| |A| q ||``),
+`verdict` (the rule's rows), `differences` (gauge and per-variable differences, for people),
+`pose_graph` and `course` (the two problem kinds),
 `ground_truth` (ATE/RPE), `report`, `output` (``solve --output``), `assertion`
 (`assert_optimal`). The public names load on first use.
 """
@@ -21,6 +23,7 @@ _LAZY: dict[str, tuple[str, str]] = {
     "ALIGNS": (".differences", "ALIGNS"),
     "VERDICTS": (".verdict", "VERDICTS"),
     "PoseGraphEstimate": ("native.schema.pose_graph", "PoseGraphEstimate"),
+    "Rule": (".verdict", "Rule"),
     "Verdict": (".verdict", "Verdict"),
     "VerifyOptions": (".options", "VerifyOptions"),
     "VerifyReport": (".report", "VerifyReport"),
@@ -44,4 +47,5 @@ if TYPE_CHECKING:
     from .options import load_problem as load_problem
     from .report import VerifyReport as VerifyReport
     from .verdict import VERDICTS as VERDICTS
+    from .verdict import Rule as Rule
     from .verdict import Verdict as Verdict

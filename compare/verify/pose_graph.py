@@ -5,7 +5,9 @@ does not converge); with ``convention='g2o'`` it is the native solver's in g2o's
 which no GTSAM factor has. Everything at the estimate is gauge-free: the graph is taken with
 pose 0 fixed at the estimate's own pose 0 (``gauge='fixed'``), so chi2 is the measurement
 factors' alone, the same for any placement of the whole map, and the Gauss-Newton step moves
-every other pose.
+every other pose. The optimum, which has a pose 0 of its own, is moved rigidly onto the
+estimate's (`in_gauge_of`) before the two are judged, so their separation does not count the
+gauge (`compare.verify.verdict`).
 """
 
 from __future__ import annotations
