@@ -206,6 +206,10 @@ def test_an_unconverged_reference_is_said() -> None:
     assert report.to_json_dict()["reference_converged"] is False
     assert "the reference solver did not converge" in report.verdict_line()
     assert "gtsam:gn/colamd/multifrontal_cholesky did not converge" in report.pretty_str()
+    rows = {c.name: c for c in report.rule.criteria}
+    assert rows["reference optimality"].result == "FAIL"
+    assert rows["separation"].result == "info", "no optimum to be separated from"
+    assert report.verdict == "optimal", "judged by its own decrement"
 
 
 def test_the_rule_rows_decide_the_verdict() -> None:
@@ -233,8 +237,12 @@ def test_the_rule_rows_decide_the_verdict() -> None:
     assert "gtsam is not at the exact optimum (named)" in rows["reference optimality"].detail
     assert named.verdict == "optimal"
     unconverged = Rule(Optimality("e", 100.0, 1e-9, 1e-6, tau2), off, 2e-5, 0.0, False)
-    assert {c.name: c for c in unconverged.criteria}["reference optimality"].result == "FAIL"
+    unconverged_rows = {c.name: c for c in unconverged.criteria}
+    assert unconverged_rows["reference optimality"].result == "FAIL"
     assert unconverged.verdict == "optimal", "the reference's row does not judge the estimate"
+    far_from_unconverged = Rule(Optimality("e", 100.0, 1e-9, 1e-6, tau2), off, 1.0, 0.0, False)
+    assert unconverged_rows["separation"].result == "info", "no optimum to be separated from"
+    assert far_from_unconverged.verdict == "optimal"
     nan = Optimality("e", math.nan, math.nan, math.nan, math.nan)
     assert Rule(nan, at, math.nan, 0.0).verdict == "not converged"
     assert rows["cost"].result == "info"

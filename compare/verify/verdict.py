@@ -34,7 +34,9 @@ precision), ``s = ||A_o (e ⊖ o)||`` their separation::
 The reference's own row does not decide the estimate's verdict: a reference off the exact
 optimum (GTSAM's Gauss-Newton on w10000, 1.7e-4 σ short because of its approximate Pose2
 ``LogmapDerivative``) is named, and one that did not converge by its own rule is a FAIL row
-the report points to. No figure here was measured.
+the report points to; there is then no optimum to be separated from, so the separation row
+is shown, not judged, and the estimate is judged by its own decrement. No figure here was
+measured.
 """
 
 from __future__ import annotations
@@ -71,6 +73,13 @@ class Rule:
     """``rho`` [σ]: the decrement and separation the file's rounding explains."""
     reference_converged: bool = True
     """Whether the reference's solver converged by its own rule."""
+
+    @property
+    def has_optimum(self) -> bool:
+        """Whether the reference is an optimum to measure the separation from: at the exact
+        optimum, or converged by its own rule (if neither, the estimate is judged by its own
+        decrement alone)."""
+        return self.optimum.optimal or self.reference_converged
 
     @property
     def optimality_tolerance(self) -> float:
@@ -112,7 +121,14 @@ class Rule:
                 "σ",
                 f"||A (estimate ⊖ optimum)|| at the optimum; allowed λ_e + λ_o + τ_o + ρ = "
                 f"{e.decrement:.2e} + {o.decrement:.2e} + {o.resolution:.2e} + {rho:.2e}: "
-                "one optimum between them",
+                "one optimum between them"
+                + (
+                    ""
+                    if self.has_optimum
+                    else "; not judged: the reference did not converge, so there is no "
+                    "optimum to be separated from"
+                ),
+                judged=self.has_optimum,
             ),
             Criterion(
                 "cost",
