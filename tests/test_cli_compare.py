@@ -14,7 +14,7 @@ from conftest import COURSE_FILES, DATA_DIR, REPO, course_path
 from helpers import assert_one_line_error, random_linear_dataset, run_cli
 
 import slam_gtsam
-from compare.checks.matrix import SUMMARY_COLUMNS
+from compare.checks.summary import SUMMARY_COLUMNS
 from compare.cli import main
 from compare.faults import FAULT_NAMES
 from native.schema.dataset import save
@@ -27,7 +27,7 @@ ROW = re.compile(
     r"^\s+((?:native|gtsam):\S+)" + r"\s+(\S+)" * 6 + r"\s+(ok.*|FAIL.*)$", re.MULTILINE
 )
 """A row of the printed agreement table: label, decrement, separation, pose shape, landmark
-shape, offset, relative cost (`compare.checks.matrix.SUMMARY_COLUMNS`)."""
+shape, offset, relative cost (`compare.checks.summary.SUMMARY_COLUMNS`)."""
 
 
 @pytest.fixture
@@ -85,13 +85,16 @@ def test_compare_injected_fault_exits_1_with_the_diagnosis(
     assert entry["diagnosis"]["differing_kinds"] == ["odometry"]
 
 
-def test_compare_fault_not_applicable_runs_unmodified(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, _ = run_cli(
+def test_compare_fault_not_applicable_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    """A fault the dataset's model cannot have is refused before any work, in one line, exit 2
+    (it used to run the unmodified code and print "everything agrees")."""
+    code, out, err = run_cli(
         capsys, "compare", DATA_DIR / "sim_linear.npz", *QUICK, "--inject", "bearing_unwrapped"
     )
-    assert code == 0, out
-    assert "NOT APPLICABLE" in out
-    assert "ran the unmodified code" in out
+    assert code == 2, out + err
+    (line,) = err.strip().splitlines()
+    assert "bearing_unwrapped does not apply to sim_linear" in line
+    assert "agrees" not in out
 
 
 def test_compare_list_faults(capsys: pytest.CaptureFixture[str]) -> None:

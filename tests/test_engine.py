@@ -27,6 +27,7 @@ from compare.checks.optimality import GAMMA, optimality
 from compare.config import find_pyproject, parse_overrides
 from compare.problem import Estimate
 from native.course.linearization import linearize
+from native.course.noise import sqrt_information
 from native.schema.dataset import Result, RunId
 
 REPO = Path(__file__).resolve().parents[1]
@@ -84,10 +85,16 @@ def test_engine_decrement_is_the_whitened_distance_to_the_optimum(problem_and_op
 
 
 def test_engine_resolution_is_the_floating_point_bound(problem_and_optimum):
-    """tau² = 2 sum |r_i| rho_i + eps_r² + gamma_m chi2 with rho = gamma (|b| + |A||x|)."""
+    """tau² = 2 sum |r_i| rho_i + eps_r² + gamma_m chi2 with rho = gamma (|b| + |A||x| +
+    |W||z|), the measurements' whitened magnitudes from the dataset's own covariances."""
     dataset, problem, opt = problem_and_optimum
     A, b = linearize(dataset, opt.state)
-    rho = GAMMA * (np.abs(b) + abs(A) @ np.abs(opt.state))
+    w_odom = np.abs(sqrt_information(dataset.sigma_odom))
+    w_obs = np.abs(sqrt_information(dataset.sigma_landmark))
+    odom = (np.abs(dataset.odom) @ w_odom.T).ravel()
+    obs = (np.abs(dataset.measurements) @ w_obs.T).ravel()
+    measured = np.concatenate([np.zeros(2), odom, obs])
+    rho = GAMMA * (np.abs(b) + abs(A) @ np.abs(opt.state) + measured)
     m = b.size
     gamma_m = m * 2.0**-53 / (1 - m * 2.0**-53)
     expected = 2 * np.abs(b) @ rho + rho @ rho + gamma_m * (b @ b)
@@ -146,6 +153,21 @@ def test_engine_a_reference_off_the_optimum_is_named_not_failed(problem_and_opti
     assert not agree(off, opt, problem).passed
     unconverged = replace(off, converged=False)
     assert not agree(opt, unconverged, problem).passed
+
+
+def test_engine_a_reference_a_standard_deviation_off_is_not_named(problem_and_optimum):
+    """Named only below one standard deviation: a converged reference 1.5 σ from the optimum
+    is material to the data, and the pair disagrees with the reference named as the cause."""
+    dataset, problem, opt = problem_and_optimum
+    A, _ = linearize(dataset, opt.state)
+    d = np.random.default_rng(8).normal(size=dataset.n_cols)
+    far = _result(dataset, opt.state + d * 1.5 / np.linalg.norm(A @ d), "gtsam:far")
+    verdict = agree(opt, far, problem)
+    print(verdict.pretty_str())
+    assert [c.name for c in verdict.failed] == ["reference optimality"]
+    assert "material to the data" in _row(verdict, "reference optimality").detail
+    near = _result(dataset, opt.state + d * 0.5 / np.linalg.norm(A @ d), "gtsam:near")
+    assert agree(opt, near, problem).passed
 
 
 def test_engine_a_lower_chi2_is_required_before_the_reference_is_named(problem_and_optimum):

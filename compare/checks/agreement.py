@@ -11,9 +11,12 @@ chi2 at it, and ``δ = a ⊖ b``::
     reference optimality   λ_b <= tau_b                   the same for b; beyond it b is
                                                           *named* as not optimal (the figure
                                                           printed) and the pair still agrees
-                                                          when a is optimal, b's run converged
-                                                          by its own rule and the separation
-                                                          is b's distance from the optimum
+                                                          when a is optimal and lower in chi2,
+                                                          b's run converged by its own rule,
+                                                          the separation is b's distance from
+                                                          the optimum and that distance is
+                                                          below one standard deviation
+                                                          (`MATERIAL`)
     separation             s = ||A_b δ|| <= λ_a + λ_b + tau_b
                                                           one optimum between them: near it
                                                           ||A (x - x*)|| ~= λ(x), so two
@@ -21,11 +24,12 @@ chi2 at it, and ``δ = a ⊖ b``::
                                                           lie within λ_a + λ_b of each other
                                                           (triangle inequality); two distinct
                                                           minima have λ ~ 0 and s >> 0
-    cost                   |chi2_a - chi2_b| <= 2 λ_b s + s² + eps_a + eps_b
+    cost (shown)           |chi2_a - chi2_b| against 2 λ_b s + s² + eps_a + eps_b, what
+                                                          Gauss-Newton's model predicts:
                                                           chi2(b + δ) - chi2(b) = -2 gᵀδ +
-                                                          ||A δ||², |gᵀδ| <= λ_b s (Cauchy-
-                                                          Schwarz in the metric), plus both
-                                                          costs' rounding
+                                                          ||A δ||² + (the residuals' own
+                                                          curvature, the same order: not
+                                                          judged), |gᵀδ| <= λ_b s
     reported cost          |chi2 a side reports - chi2 of the problem at its estimate|
                            <= 2 eps (each side)           the side minimized this problem's
                                                           cost, not another (a convention, a
@@ -40,7 +44,7 @@ and the reference not, but not lower in chi2; a fault in its residual would brea
 ``s`` is in standard deviations of the estimate (the whitened metric): the gauge (the map's
 rigid offset, held by a weak prior) and the shape are weighed by what the data say about
 each, so no metre or radian tolerance is needed. Metres, radians and the relative chi2
-difference are shown for people (``info`` rows); the verdict comes from the four rows above.
+difference are shown for people (``info`` rows); the verdict comes from the judged rows above.
 """
 
 from __future__ import annotations
@@ -93,8 +97,8 @@ class Agreement(Check):
     b_label: str
     """Label of the reference."""
     criteria: tuple[Criterion, ...]
-    """``optimality``, ``reference optimality``, ``separation``, ``cost``, ``reported cost``
-    (judged), then the
+    """``optimality``, ``reference optimality``, ``separation``, ``reported cost`` (judged),
+    ``cost`` (its Gauss-Newton prediction shown), then the
     figures for people: ``pose shape``, ``heading`` (SE(2) poses), ``landmark shape``,
     ``offset``, ``cost rel`` (``info``)."""
     optimality_a: Optimality
@@ -152,6 +156,13 @@ class Agreement(Check):
             "problem": self.problem,
             "notes": list(self.notes),
         }
+
+
+MATERIAL = 1.0
+"""A reference whose decrement reaches this [σ] is not named but fails: one standard
+deviation of the estimate, the boundary of its 1σ confidence region along the step, is
+where a shortfall becomes material to the data (below it the data cannot tell the reference
+from the optimum at one sigma; above it they can)."""
 
 
 class Judge:
@@ -246,9 +257,16 @@ def _rule_rows(
     allowed = oa.decrement + ob.decrement + ob.resolution
     both = oa.chi2_rounding + ob.chi2_rounding
     lower = oa.chi2 <= ob.chi2 + both
+    material = not ob.decrement < MATERIAL
     named = not ob.optimal and oa.optimal and converged and s <= allowed and lower
+    named = named and not material
     detail_b = ob.describe()
-    if named:
+    if not ob.optimal and material:
+        detail_b = (
+            f"{ob.label} is {ob.decrement:.2e} σ from the exact optimum, at least one standard "
+            f"deviation: material to the data; {ob.describe()}"
+        )
+    elif named:
         detail_b = (
             f"{ob.label} is not at the exact optimum, {oa.label} is: {ob.describe()}; "
             f"its chi2 is {ob.chi2 - oa.chi2:.2e} above"
@@ -278,8 +296,10 @@ def _rule_rows(
             abs(oa.chi2 - ob.chi2),
             2 * ob.decrement * s + s**2 + both,
             "",
-            f"exact chi2 {oa.chi2:.12g} vs {ob.chi2:.12g}; allowed 2 λ_b s + s² + both "
-            "chi2 roundings",
+            f"exact chi2 {oa.chi2:.12g} vs {ob.chi2:.12g}; Gauss-Newton's model predicts at "
+            "most 2 λ_b s + s² + both roundings (shown, not judged: the residuals' own "
+            "curvature adds a term of the same order)",
+            judged=False,
         ),
         _reported_row(oa, ob, reported),
     )

@@ -46,11 +46,12 @@ from slam_gtsam.config import HEADING_SIGMA
 from ..errors import UsageError
 from ..problem import course_problem
 from ..tolerances import Tolerances
-from .agreement import Agreement, Check, Criterion, Judge, format_table
+from .agreement import Agreement, Check, Judge
 from .iterations import IterationCheck, compare_iterations
 from .linearization import LinearizationCheck, compare_linearization, rhs_rounding
 from .marginals import MarginalCheck, native_against_gtsam
 from .marginals import spaced_ids as spaced_ids
+from .summary import figures, summary_table, worst_shape
 
 PINV_MAX_COLS = 1000
 """``pinv`` joins the default native methods only up to this many state columns: it
@@ -151,17 +152,17 @@ class MatrixResult:
             f"{self.dataset} ({self.model}): {verdict} — {n_native} native x {n_gtsam} GTSAM, "
             f"reference {self.reference}"
         ]
-        lines += _summary_table(self.versus_reference)
+        lines += summary_table(self.versus_reference)
         failing_cells = [c for c in self.cells if not c.passed]
         lines.append(
             f"  cells native x GTSAM: {len(self.cells) - len(failing_cells)} of "
             f"{len(self.cells)} agree"
-            + (f"; worst shape {_worst_shape(self.cells):.2e} m" if self.cells else "")
+            + (f"; worst shape {worst_shape(self.cells):.2e} m" if self.cells else "")
         )
         for check in (self.linearization, self.marginals):
             if check is not None:
                 first = check.pretty_str().splitlines()[0]
-                lines.append(f"  {first} ({_figures(check.criteria)})")
+                lines.append(f"  {first} ({figures(check.criteria)})")
         if self.iterations:
             bad = [c for c in self.iterations if not c.passed]
             worst = max(max(c.relative) for c in self.iterations)
@@ -457,7 +458,9 @@ def _linearization_check(
         prior=prior,
         graph=graph(heading_sigma=HEADING_SIGMA, odometry_heading_sigma=HEADING_SIGMA),
     )
-    return compare_linearization(A, b, reference_blocks, tol, rounding=rhs_rounding(dataset, prior))
+    return compare_linearization(
+        A, b, reference_blocks, tol, rounding=rhs_rounding(dataset, prior), state=x0
+    )
 
 
 def _mapped_blas() -> list[str]:
@@ -571,44 +574,5 @@ def _pick_reference(results: tuple[Result, ...], reference: str | None) -> Resul
     )
 
 
-SUMMARY_COLUMNS = (
-    ("optimality", "λ [σ]"),
-    ("separation", "s [σ]"),
-    ("pose shape", "pose shape [m]"),
-    ("landmark shape", "landmark shape [m]"),
-    ("offset", "offset [m]"),
-    ("cost rel", "cost rel"),
-)
-"""The summary table's columns: the rule's decrement and separation (in standard
-deviations), then the figures for people; the verdict comes from the rule's rows."""
-
-
-def _summary_table(agreements: Sequence[Agreement]) -> list[str]:
-    rows = []
-    for a in agreements:
-        by_name = {c.name: c for c in a.criteria}
-        named = [c.name for c in a.named]
-        verdict = "ok" if a.passed else "FAIL: " + ", ".join(c.name for c in a.failed)
-        if a.passed and named:
-            verdict += f" ({a.b_label} named: {', '.join(named)})"
-        rows.append(
-            (
-                a.a_label,
-                *(f"{by_name[name].value:.2e}" for name, _ in SUMMARY_COLUMNS),
-                verdict,
-            )
-        )
-    header = ("versus reference", *(title for _, title in SUMMARY_COLUMNS), "verdict")
-    return format_table(header, rows)
-
-
-def _worst_shape(agreements: Sequence[Agreement]) -> float:
-    return max(max(a.pose_shape.max_abs, a.landmark_shape.max_abs) for a in agreements)
-
-
 def _json_or_none(check: LinearizationCheck | MarginalCheck | None) -> dict[str, Any] | None:
     return None if check is None else check.to_json_dict()
-
-
-def _figures(criteria: Sequence[Criterion]) -> str:
-    return ", ".join(f"{c.name} {c.value:.2e}" for c in criteria if c.name != "factor count")

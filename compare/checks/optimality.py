@@ -9,11 +9,13 @@ At an estimate ``x`` with the exact whitened system ``A, b = r(x)`` (`compare.pr
                whitened metric (standard deviations of the estimate)
 
 Rounding: each whitened residual component ``r_i`` is computed from operands of whitened
-magnitude ``|b_i|`` (the result) and ``(|A| |x|)_i`` (each variable's value times the
-row's sensitivity to it, headings in rad), through at most `ROUNDINGS` floating-point
-operations, so (Higham, "Accuracy and Stability of Numerical Algorithms", 2002, §3.1)::
+magnitude ``|b_i|`` (the result), ``(|A| |x|)_i`` (each variable's value times the row's
+sensitivity to it, headings in rad) and ``(|W| |z|)_i`` (the measurement), through at most
+`ROUNDINGS` floating-point operations, so (Higham, "Accuracy and Stability of Numerical
+Algorithms", 2002, §3.1)::
 
-    |fl(r_i) - r_i| <= rho_i = gamma_k (|b_i| + (|A| |x|)_i),   gamma_k = k u / (1 - k u)
+    |fl(r_i) - r_i| <= rho_i = gamma_k (|b_i| + (|A| |x|)_i + (|W| |z|)_i)
+    gamma_k = k u / (1 - k u)
     eps_r    = ||rho||                                      rounding of r, in σ
     eps_chi2 = 2 sum_i |r_i| rho_i + eps_r² + gamma_m chi2  rounding of chi2 = ||r||²: its
                                                             terms', then their sum (m rows,
@@ -123,10 +125,15 @@ class Linearized:
     optimality: Optimality
 
 
-def rounding(A: scipy.sparse.sparray, b: np.ndarray, x: np.ndarray) -> np.ndarray:
+def rounding(
+    A: scipy.sparse.sparray, b: np.ndarray, x: np.ndarray, measured: np.ndarray | None = None
+) -> np.ndarray:
     """``rho (n_rows,)``: the bound on each whitened residual component's rounding (module
-    docstring), from the system ``A, b`` at the state ``x`` (`Problem.state`)."""
+    docstring), from the system ``A, b`` at the state ``x`` (`Problem.state`) and the
+    whitened measurement magnitudes ``|W| |z|`` (`Problem.measured`, None: 0)."""
     magnitude = np.abs(b) + abs(A) @ np.abs(x)
+    if measured is not None:
+        magnitude = magnitude + measured
     return GAMMA * magnitude
 
 
@@ -146,7 +153,7 @@ def linearized(problem: Problem, estimate: Estimate) -> Linearized:
         return Linearized(estimate, empty, np.full(problem.n_rows, nan), opt)
     A, b = problem.linearize(estimate)
     A = scipy.sparse.csr_array(A)
-    rho = rounding(A, b, problem.state(estimate))
+    rho = rounding(A, b, problem.state(estimate), problem.measured)
     eps_r = float(np.linalg.norm(rho))
     chi2 = float(b @ b)
     m = b.size
@@ -184,9 +191,9 @@ def _factorize(H: scipy.sparse.csc_array) -> Callable[[np.ndarray], np.ndarray]:
     try:
         cholmod = importlib.import_module("sksparse.cholmod")
     except (ImportError, OSError):
-        return scipy.sparse.linalg.splu(H, permc_spec="MMD_AT_PLUS_A").solve  # type: ignore[no-any-return]
+        return scipy.sparse.linalg.splu(H, permc_spec="MMD_AT_PLUS_A").solve
     try:
-        return cholmod.cholesky(H, ordering_method="amd")  # type: ignore[no-any-return]
+        return cholmod.cholesky(H, ordering_method="amd")
     except cholmod.CholmodNotPositiveDefiniteError as exc:
         raise ValueError("not positive definite") from exc
 

@@ -269,7 +269,7 @@ def _run_faulty_matrix(
     blocks = slam_gtsam.linearize_factors(dataset, x0, prior=prior)
     rounding = rhs_rounding(dataset, prior)
     linearization = compare_linearization(
-        A, b, blocks, tol, labels=("native", "gtsam"), rounding=rounding
+        A, b, blocks, tol, labels=("native", "gtsam"), rounding=rounding, state=x0
     )
     kinds = linearization_by_kind(A, b, blocks, tol, rounding=rounding)
     timings = {**matrix.timings, "linearization": time.perf_counter() - t}

@@ -7,11 +7,15 @@ which the linearization check holds against GTSAM's factors block by block.
 
 from __future__ import annotations
 
+import numpy as np
+import scipy.sparse
+
 from native.course.linear_system import PriorWeight
 from native.course.linearization import linearize
+from native.course.noise import sqrt_information
 from native.schema.dataset import Dataset
 
-from .model import Estimate, FactorBlock, Problem, VariableBlock
+from .model import Estimate, FactorBlock, FactorKind, Problem, VariableBlock
 
 
 def course_problem(dataset: Dataset, prior: PriorWeight = "unit") -> Problem:
@@ -25,7 +29,7 @@ def course_problem(dataset: Dataset, prior: PriorWeight = "unit") -> Problem:
         Weight of the prior on pose 0 (`native.course.linear_system.PriorWeight`).
     """
     n, m = dataset.n_poses, dataset.n_landmarks
-    observation = "landmark" if dataset.model == "linear" else "bearing_range"
+    observation: FactorKind = "landmark" if dataset.model == "linear" else "bearing_range"
     n_obs = dataset.n_observations
     factors = (
         FactorBlock("prior", 1, 0, 2),
@@ -34,7 +38,7 @@ def course_problem(dataset: Dataset, prior: PriorWeight = "unit") -> Problem:
     )
     layout = dataset.layout
 
-    def lin(estimate: Estimate):  # type: ignore[no-untyped-def]
+    def lin(estimate: Estimate) -> tuple[scipy.sparse.csr_array, np.ndarray]:
         return linearize(dataset, layout.join(estimate.poses, estimate.landmarks), prior=prior)
 
     return Problem(
@@ -45,4 +49,20 @@ def course_problem(dataset: Dataset, prior: PriorWeight = "unit") -> Problem:
         n_cols=dataset.n_cols,
         linearize=lin,
         convention=f"course ({dataset.model}, {prior} prior)",
+        measured=_measured(dataset),
     )
+
+
+def _measured(dataset: Dataset) -> np.ndarray:
+    """``|W| |z|`` per row: 0 for the prior (it measures the origin), then the odometry, then
+    the observations (`compare.problem.Problem.measured`)."""
+    w_odom = np.abs(sqrt_information(dataset.sigma_odom))
+    w_obs = np.abs(sqrt_information(dataset.sigma_landmark))
+    parts = [
+        np.zeros(2),
+        (np.abs(dataset.odom) @ w_odom.T).ravel(),
+        (np.abs(dataset.measurements) @ w_obs.T).ravel(),
+    ]
+    out = np.concatenate(parts)
+    assert out.shape == (dataset.n_rows,), out.shape
+    return out

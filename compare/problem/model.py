@@ -135,6 +135,10 @@ class Problem:
     linearization check)."""
     convention: str = "exact"
     """Which cost this is (``course``, ``gtsam`` residual of relative poses)."""
+    measured: np.ndarray | None = None
+    """``|W_k| |z_k|`` per row (n_rows,): the whitened magnitude of each measurement, an
+    operand of its residual whose rounding `compare.checks.optimality` bounds (a bearing
+    stored as ``z + 2π·10⁵`` rounds at that size); None counts it as 0."""
 
     @property
     def poses(self) -> VariableBlock:

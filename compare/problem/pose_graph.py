@@ -11,9 +11,10 @@ never as a tolerance (`compare.checks.optimality`).
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse
 
 from native.pose_graph.factors import Convention
-from native.pose_graph.linearization import linearize, whiten
+from native.pose_graph.linearization import WhitenedGraph, linearize, whiten
 from native.schema.pose_graph import PoseGraph
 
 from .model import Estimate, FactorBlock, FactorKind, Problem, VariableBlock
@@ -51,7 +52,7 @@ def pose_graph_problem(
     fixed = 1 if graph.gauge == "fixed" and graph.n_poses else 0
     n_pose_cols = 3 * (graph.n_poses - fixed)
 
-    def lin(estimate: Estimate):  # type: ignore[no-untyped-def]
+    def lin(estimate: Estimate) -> tuple[scipy.sparse.csr_array, np.ndarray]:
         return linearize(wg, estimate.poses, estimate.landmarks)
 
     return Problem(
@@ -65,4 +66,21 @@ def pose_graph_problem(
         n_cols=wg.n_cols,
         linearize=lin,
         convention=f"{convention} relative-pose residual, exact Logmap derivative",
+        measured=_measured(wg),
     )
+
+
+def _measured(wg: WhitenedGraph) -> np.ndarray:
+    """``|R_k| |z_k|`` per row, in `native.pose_graph.linearization`'s row order: the gauge
+    prior's pose, then each table's measurements (`compare.problem.Problem.measured`)."""
+    parts = []
+    graph = wg.graph
+    if graph.gauge == "prior" and graph.n_poses:
+        assert wg.prior_pose is not None
+        parts.append(np.abs(wg.prior_pose) / graph.prior_sigma)
+    for table, R in zip(wg.tables, wg.sqrt_informations, strict=True):
+        if table.size:
+            parts.append(np.einsum("kij,kj->ki", np.abs(R), np.abs(table.z)).ravel())
+    out = np.concatenate(parts) if parts else np.zeros(0)
+    assert out.shape == (graph.n_rows,), out.shape
+    return out

@@ -51,8 +51,9 @@ from native.solvers.conditioning import condition_number
 from native.solvers.marginals import native_marginals
 from native.solvers.registry import SOLVERS
 
-from ..checks.matrix import SUMMARY_COLUMNS, spaced_ids, start_point
+from ..checks.matrix import spaced_ids, start_point
 from ..checks.pose_graph import PoseGraphComparison
+from ..checks.summary import SUMMARY_COLUMNS
 from ..pipeline import DatasetComparison
 from ..tolerances import Tolerances
 from .figures import (

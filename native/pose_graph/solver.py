@@ -29,10 +29,12 @@ the bound, so a step that needs damping after many accepted ones finds it in a f
 LM's stopping rules see the *damped* step: a heavily damped step changes the cost by less
 than ``cost_tolerance`` while the gradient is far from zero (victoria_park: LM stops where
 one more Gauss-Newton step predicts a chi2 decrease of 1.5e-5, ten times chi2's rounding).
-So an LM run ends with Gauss-Newton polishing: undamped steps, each shortened by halving
-until the cost falls (at most `POLISH_HALVINGS` times), until the step's predicted decrease
-is within ``cost_tolerance`` of the cost, no shortened step lowers it, or
-`POLISH_STEPS` steps were taken (each in the trace with ``damping = 0``).
+So an LM run that converged by its own rules ends with Gauss-Newton polishing: undamped
+steps, each shortened by halving until the cost falls (at most `POLISH_HALVINGS` times),
+until the step's predicted decrease is within ``cost_tolerance`` of the cost, no shortened
+step lowers it, or `POLISH_STEPS` steps were taken (each in the trace with
+``damping = 0``). An LM run that gave up (lambda at its bound, the iteration cap) is left
+as it stopped, with its note.
 
 Gauss-Newton linearizes each trial point at once (its cost is ``||b||^2`` of that system,
 reused by the next iteration when the step is kept), so its ``cost`` timing includes that
@@ -339,8 +341,9 @@ class _Run:
         return None
 
     def polish(self) -> bool:
-        """Gauss-Newton steps with halving after LM (module docstring); whether the last one
-        found nothing left to gain (the predicted decrease within ``cost_tolerance``)."""
+        """Gauss-Newton steps with halving after a converged LM run (module docstring);
+        whether the last one found nothing left to gain (the predicted decrease within
+        ``cost_tolerance``)."""
         config, steps = self.config, self.steps
         for _ in range(POLISH_STEPS):
             if self.system is None:
@@ -438,10 +441,9 @@ def solve_pose_graph(
     run = _Run(wg, config, poses, landmarks, timings)
     initial_cost = run.cost
     converged = run.run()
-    if run.lm and np.isfinite(run.cost):
+    if run.lm and converged:  # an LM run that gave up stays as it stopped, with its note
         before, steps = run.cost, run.iterations
-        done = run.polish()
-        converged = converged or done
+        run.polish()
         if run.iterations > steps:
             run.notes.append(
                 f"LM polished by {run.iterations - steps} Gauss-Newton step(s): chi2 "
