@@ -65,7 +65,7 @@ def _check_caught(rows, variables: str) -> None:
         assert row.applicable, row.reason
         assert row.caught, row.cells()
         value, which = row.estimate
-        assert which.split(" ")[0] in RULE_ROWS
+        assert any(which == r or which.startswith(r + " ") for r in RULE_ROWS), which
         assert value > 1.0 or not row.linearization.passed, row.cells()
 
 

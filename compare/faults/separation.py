@@ -7,10 +7,10 @@ For every fault of the catalogue on every dataset it applies to, the faulty nati
 against GTSAM's ``b`` by the rule (`compare.checks.agreement.Judge`, in the dataset's exact
 cost, `compare.problem`). The figure is the largest judged ratio::
 
-    ratio = max over the rows optimality, separation, cost of  value / tolerance
-            optimality   λ_a / τ_a                       the faulty estimate is not the optimum
-            separation   ||A_b (a ⊖ b)|| / (λ_a + λ_b + τ_b)
-            cost         |chi2_a - chi2_b| / (2 λ_b s + s² + eps_a + eps_b)
+    ratio = max over the rows optimality, separation, reported cost of  value / tolerance
+            optimality     λ_a / τ_a                     the faulty estimate is not the optimum
+            separation     ||A_b (a ⊖ b)|| / (λ_a + λ_b + τ_b)
+            reported cost  |chi2 a side reports - the problem's| / (2 eps)
 
 ``ratio > 1`` is the estimate disagreeing: the fault is caught by the estimate, and the
 ratio says by how much (100 means the fault's effect is 100 times what the arithmetic can
@@ -27,7 +27,8 @@ diverge), the estimates measure no fault: those rows count as caught only by the
 linearization check, and say so.
 
 Nothing here is a tolerance of its own: every denominator is the rule's
-(`compare.checks.optimality`), every linearization tolerance ``linearization_rel``.
+(`compare.checks.optimality`), every linearization bound the per-factor rounding bound
+(`compare.checks.factor_linearization`).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from ..problem import Problem, course_problem, pose_graph_problem
 from ..tolerances import Tolerances
 from .catalogue import FAULTS, Fault
 
-RULE_ROWS = ("optimality", "separation", "cost")
+RULE_ROWS = ("optimality", "separation", "reported cost")
 """The judged rows of `compare.checks.agreement` the figure is taken from (the reference's
 own optimality says nothing about the fault)."""
 
