@@ -1,8 +1,21 @@
-"""Marginal covariances: native's 2×2 blocks (`native.solvers.marginals`) against GTSAM's.
+"""Marginal covariances: native's blocks (`native.solvers.marginals`) against GTSAM's.
 
-Both sides hand over `native.schema.results.MarginalBlocks`; `compare_marginals` judges them
-block by block, relative to each block's largest entry; `native_against_gtsam` computes both
-sides for `compare.checks.matrix.run_matrix`.
+Both sides hand over `native.schema.results.MarginalBlocks` (or (k, w, w) arrays);
+`compare_marginals` judges them block by block relative to the covariance itself, and
+`native_against_gtsam` computes both sides for `compare.checks.matrix.run_matrix`::
+
+    e = ||Σ_b^{-1/2} Σ_a Σ_b^{-1/2} - I||_2 = max_i |eig_i(Σ_b⁻¹ Σ_a) - 1|
+        the largest relative change of the variance along any direction (unit-free: a
+        pose's (x, y, θ) block is judged as a whole)
+    e <= 2 mu                                  mu: the first-order bound on the relative
+                                               error of a diagonal block of (AᵀA)⁻¹ computed
+                                               by a backward-stable Cholesky
+                                               (`compare.checks.solve_bounds`); both sides'
+                                               errors add
+
+``mu`` is derived from native's factor of the ``A`` the blocks were computed from (its
+column count, its growth, the scaled condition number); GTSAM eliminates the same ``AᵀA``
+in its own (COLAMD) order, whose factor is taken to grow alike. No figure is measured.
 """
 
 from __future__ import annotations
@@ -23,9 +36,7 @@ from slam_gtsam import GtsamConfig
 
 from ..tolerances import Tolerances
 from .agreement import Check, Criterion
-
-SCALE_FLOOR = 1e-300
-"""Guards the relative error of an all-zero block against 0/0."""
+from .solve_bounds import SolveBound, solve_bound
 
 
 @dataclass(frozen=True)
@@ -37,11 +48,11 @@ class BlockMismatch:
     index: int
     """The variable's index within its kind."""
     relative_error: float
-    """``max |Σ_a - Σ_b| / max |Σ_b|`` over the block."""
+    """``||Σ_b^{-1/2} Σ_a Σ_b^{-1/2} - I||_2`` (module docstring)."""
     block_a: np.ndarray
-    """The first side's block (native), shape (2, 2) [m²]."""
+    """The first side's block (native), shape (w, w) [m², rad²]."""
     block_b: np.ndarray
-    """The reference's block (GTSAM), shape (2, 2) [m²]."""
+    """The reference's block (GTSAM), shape (w, w)."""
 
     def describe(self) -> str:
         """One line with both blocks."""
@@ -98,8 +109,10 @@ def compare_marginals(
     *,
     labels: tuple[str, str] = ("native", "gtsam"),
     max_listed: int = 5,
+    system: scipy.sparse.sparray | None = None,
+    bound: SolveBound | None = None,
 ) -> MarginalCheck:
-    """Compare marginal blocks block by block, relative to each reference block's largest entry.
+    """Compare marginal blocks block by block, relative to the reference covariance.
 
     Parameters
     ----------
@@ -107,11 +120,15 @@ def compare_marginals(
         Blocks of the same variables (``pose_ids``, ``poses``, ``landmark_ids``,
         ``landmarks``); ``b`` is the reference.
     tol : Tolerances, optional
-        Uses ``marginal_rel``.
+        Unused: the tolerance is derived (module docstring).
     labels : (str, str)
         Names of the two sides for the table.
     max_listed : int
         How many mismatching blocks to keep.
+    system : sparse array, shape (m, n), optional
+        The whitened ``A`` whose ``(AᵀA)⁻¹`` the blocks are of: the tolerance's source.
+    bound : SolveBound, optional
+        `solve_bound` of ``system``, when already computed (one of the two is needed).
 
     Returns
     -------
@@ -120,13 +137,20 @@ def compare_marginals(
     Raises
     ------
     ValueError
-        When the two sets are not of the same variables.
+        When the two sets are not of the same variables, or neither ``system`` nor
+        ``bound`` is given.
     """
-    tol = Tolerances() if tol is None else tol
+    del tol
     if not (
         np.array_equal(a.pose_ids, b.pose_ids) and np.array_equal(a.landmark_ids, b.landmark_ids)
     ):
         raise ValueError("marginal blocks of different variables cannot be compared")
+    if bound is None:
+        if system is None:
+            raise ValueError("marginals: the system or its bound is needed for the tolerance")
+        bound = solve_bound(system)
+    limit = 2.0 * bound.relative
+    source = f"2 mu, both sides' rounding; {bound.describe()}"
     criteria = []
     mismatches: list[BlockMismatch] = []
     n_bad = 0
@@ -136,19 +160,19 @@ def compare_marginals(
     ):
         rel = block_relative_error(blocks_a, blocks_b)
         if rel.size == 0:
-            criteria.append(Criterion(f"{kind} marginals", 0.0, tol.marginal_rel, "", "none"))
+            criteria.append(Criterion(f"{kind} marginals", 0.0, limit, "", "none"))
             continue
         worst = int(np.flatnonzero(np.isnan(rel))[0]) if np.isnan(rel).any() else int(rel.argmax())
-        bad = np.flatnonzero(~(rel <= tol.marginal_rel))
+        bad = np.flatnonzero(~(rel <= limit))
         n_bad += bad.size
         criteria.append(
             Criterion(
                 f"{kind} marginals",
                 float(rel[worst]),
-                tol.marginal_rel,
+                limit,
                 "",
-                f"relative, worst {kind} {int(ids[worst])} of {ids.size} compared; "
-                f"{bad.size} beyond tolerance",
+                f"relative to the covariance, worst {kind} {int(ids[worst])} of {ids.size} "
+                f"compared; {bad.size} beyond tolerance; tolerance {source}",
             )
         )
         for i in bad[: max(0, max_listed - len(mismatches))]:
@@ -161,10 +185,27 @@ def compare_marginals(
 
 
 def block_relative_error(blocks_a: np.ndarray, blocks_b: np.ndarray) -> np.ndarray:
-    """``max |a - b| / max |b|`` per block; shape (k,) for (k, 2, 2) inputs. NaN stays NaN."""
-    diff = np.abs(blocks_a - blocks_b).max(axis=(1, 2))
-    scale = np.maximum(np.abs(blocks_b).max(axis=(1, 2)), SCALE_FLOOR)
-    return diff / scale
+    """``||Σ_b^{-1/2} Σ_a Σ_b^{-1/2} - I||_2`` per block; shape (k,) for (k, w, w) inputs.
+
+    NaN where either block is not finite or ``Σ_b`` is not positive definite.
+    """
+    blocks_a = np.asarray(blocks_a, dtype=float)
+    blocks_b = np.asarray(blocks_b, dtype=float)
+    out = np.full(blocks_a.shape[0], np.nan)
+    finite = np.isfinite(blocks_a).all(axis=(1, 2)) & np.isfinite(blocks_b).all(axis=(1, 2))
+    if not finite.any():
+        return out
+    sym_b = 0.5 * (blocks_b[finite] + np.swapaxes(blocks_b[finite], 1, 2))
+    w, V = np.linalg.eigh(sym_b)
+    ok = (w > 0).all(axis=1)
+    root = np.where(w > 0, w, np.nan) ** -0.5
+    inv_sqrt = V @ (root[:, :, None] * np.swapaxes(V, 1, 2))
+    sym_a = 0.5 * (blocks_a[finite] + np.swapaxes(blocks_a[finite], 1, 2))
+    M = inv_sqrt @ sym_a @ inv_sqrt
+    eig = np.linalg.eigvalsh(np.where(ok[:, None, None], M, 0.0))
+    rel = np.abs(eig - 1.0).max(axis=1)
+    out[np.flatnonzero(finite)] = np.where(ok, rel, np.nan)
+    return out
 
 
 def spaced_ids(n: int, count: int) -> np.ndarray:
@@ -223,5 +264,5 @@ def native_against_gtsam(
         ),
     )
     return compare_marginals(
-        native, reference, tol, labels=(native_result.label, gtsam_result.label)
+        native, reference, tol, labels=(native_result.label, gtsam_result.label), system=A
     )

@@ -42,6 +42,7 @@ from .pose_graph_linearization import (
     native_side,
     table_information,
 )
+from .solve_bounds import solve_bound
 
 GTSAM_LIMITED_ITERATION = 1e-3
 """Largest relative cost difference after an iteration accepted as GTSAM's approximate
@@ -193,10 +194,15 @@ def marginal_figures(
     run: PoseGraphEstimate,
     side: PoseGraphSide,
     count: int,
-    tol: Tolerances,
+    tol: Tolerances | None = None,
 ) -> tuple[list[Measured], dict[str, np.ndarray]]:
     """Marginals of ``count`` spaced poses and landmarks at ``run``'s estimate, from
-    ``side``'s ``A`` there against GTSAM's; the blocks (for the report's ellipses) by side."""
+    ``side``'s ``A`` there against GTSAM's; the blocks (for the report's ellipses) by side.
+
+    Each block is judged relative to GTSAM's covariance, ``||Σ_g^{-1/2} Σ_n Σ_g^{-1/2} -
+    I||_2``, against ``2 mu`` from the rounding of a Cholesky of ``AᵀA``
+    (`compare.checks.marginals`); ``tol`` is unused."""
+    del tol
     pi = spaced_ids(graph.n_poses, count)
     li = spaced_ids(graph.n_landmarks, count)
     theirs = marginals_gtsam(graph, run.poses, run.landmarks, pi, li)
@@ -205,6 +211,8 @@ def marginal_figures(
     A, _ = side.linearize(run.poses, run.landmarks, "gtsam")
     ours = native_marginals(A, graph, pi, li)
     blocks["native_poses"], blocks["native_landmarks"] = ours
+    bound = solve_bound(A)
+    limit = 2.0 * bound.relative
     for kind, a, b in zip(("pose", "landmark"), ours, theirs, strict=True):
         errors = block_relative_error(a, b)
         if errors.size == 0:
@@ -212,9 +220,10 @@ def marginal_figures(
         nan = np.isnan(errors)
         k = int(np.flatnonzero(nan)[0]) if nan.any() else int(np.argmax(errors))
         ids = pi if kind == "pose" else li
-        passed = bool(np.all(errors <= tol.marginal_rel))
-        detail = f"worst {kind} {int(ids[k])} ({ids.size} sampled)"
-        figures.append(
-            Measured(f"{kind} marginals", float(errors[k]), tol.marginal_rel, passed, detail)
+        passed = bool(np.all(errors <= limit))
+        detail = (
+            f"relative to GTSAM's covariance, worst {kind} {int(ids[k])} ({ids.size} sampled); "
+            f"tolerance 2 mu (both sides): {bound.describe()}"
         )
+        figures.append(Measured(f"{kind} marginals", float(errors[k]), limit, passed, detail))
     return figures, blocks

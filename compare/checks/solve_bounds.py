@@ -1,0 +1,203 @@
+"""Floating-point error bounds of what a backend computes from ``H = AᵀA``: one Gauss-Newton
+step ``d = H⁻¹ Aᵀ b`` and the blocks of the covariance ``H⁻¹``. The per-iteration and the
+marginals checks take their tolerances from here (`compare.checks.iterations`,
+`compare.checks.marginals`).
+
+Cholesky is backward stable, and its error is invariant under a diagonal scaling: with
+``D = diag(H)^{1/2}``, ``H_s = D⁻¹ H D⁻¹`` (unit diagonal) and ``R_s`` its computed
+factor, each solve is exact for ``H + D E D`` with (Higham, "Accuracy and Stability of
+Numerical Algorithms", 2002, Thm 10.3 and §10.1.1; forming ``AᵀA`` adds the inner-product
+bound of §3.1)::
+
+    |E| <= gamma_{c+1} |R_sᵀ| |R_s| + (gamma_{m_c} + 2 gamma_32) |A_s|ᵀ |A_s|
+            c      the largest column count of the factor (the length of its inner
+                   products), m_c the most rows of A in one column, A_s = A D⁻¹, and
+                   gamma_32 the rounding of each Jacobian entry (`optimality.ROUNDINGS`)
+    eta = ||E||_2 <= gamma_{c+1} || |R_sᵀ||R_s| ||_2 + (...) || |A_s|ᵀ|A_s| ||_2
+
+The two norms are of non-negative symmetric matrices, taken by power iteration (their
+Perron root, a few sparse products): the growth the factor actually has, not the worst case
+``c ||H_s||``. With ``kappa_s = λmax(H_s) / λmin(H_s)`` (Lanczos: ``λmax`` directly,
+``λmin`` by shift-invert on the same factor) and ``mu = eta / λmin(H_s)``::
+
+    covariance    ||Σ^{-1/2} (Σ̂ - Σ) Σ^{-1/2}||_2 <= mu       for any diagonal block Σ
+                  of H⁻¹ (V = H⁻¹ E_i Σ^{-1/2} has VᵀHV = I, so ||D V||² <= 1/λmin(H_s))
+    step          ||A (d̂ - d)|| <= mu ||A d̂|| + ||D⁻¹ δg|| / sqrt(λmin(H_s)) + eps_r
+                  δg = fl(Aᵀb) - Aᵀb, |δg| <= (gamma_{m_c} + gamma_32) |A|ᵀ|b|; eps_r the
+                  residual's rounding (`optimality`), which the projection A H⁻¹ Aᵀ does
+                  not amplify
+
+``mu`` is first order (``mu << 1``); where it is not, the bound says that the arithmetic
+cannot resolve the covariance at all. No figure here was measured.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
+
+from .optimality import GAMMA, UNIT_ROUNDOFF
+
+POWER_STEPS = 20
+"""Power iterations before the Collatz-Wielandt bound of a Perron root is read (`_perron`):
+more only tighten it; the bound holds after any number."""
+
+LANCZOS_TOL = 1e-3
+"""Relative accuracy asked of ARPACK for the extreme eigenvalues of ``H_s``: a condition
+number to three digits is all a bound needs."""
+
+
+def gamma(k: int) -> float:
+    """``gamma_k = k u / (1 - k u)`` (Higham §3.1)."""
+    return k * UNIT_ROUNDOFF / (1.0 - k * UNIT_ROUNDOFF)
+
+
+@dataclass(frozen=True)
+class SolveBound:
+    """What the rounding of a Cholesky solve with ``H = AᵀA`` can change, and what from."""
+
+    column_count: int
+    """``c``: the largest number of non-zeros in a column of the factor."""
+    rows_per_column: int
+    """``m_c``: the most rows of ``A`` in one column."""
+    growth: float
+    """``|| |R_sᵀ||R_s| ||_2`` of the scaled factor (at least ``λmax(H_s)``)."""
+    jacobian_growth: float
+    """``|| |A_s|ᵀ|A_s| ||_2``."""
+    lambda_min: float
+    """``λmin(H_s)`` of the scaled information matrix."""
+    lambda_max: float
+    """``λmax(H_s)``."""
+
+    @property
+    def eta(self) -> float:
+        """``||E||_2`` bound: the scaled backward error of one solve."""
+        chol = gamma(self.column_count + 1) * self.growth
+        return chol + (gamma(self.rows_per_column) + 2 * GAMMA) * self.jacobian_growth
+
+    @property
+    def kappa(self) -> float:
+        """``kappa_s``: the scaled condition number of ``H``."""
+        return self.lambda_max / self.lambda_min
+
+    @property
+    def relative(self) -> float:
+        """``mu = eta / λmin(H_s)``: the relative error of a covariance block (one side)."""
+        return self.eta / self.lambda_min
+
+    def describe(self) -> str:
+        """``c 42, kappa_s 8.8e+07, growth 3.1 (Cholesky, Higham Thm 10.3): mu 4.1e-06``."""
+        return (
+            f"column count c {self.column_count}, scaled cond(AᵀA) {self.kappa:.1e}, factor "
+            f"growth {self.growth:.2g}, Jacobian growth {self.jacobian_growth:.2g} "
+            f"(Cholesky, Higham Thm 10.3): mu {self.relative:.1e}"
+        )
+
+
+def solve_bound(A: scipy.sparse.sparray) -> SolveBound:
+    """The `SolveBound` of ``H = AᵀA`` (module docstring) from the whitened ``A`` (m, n).
+
+    Raises
+    ------
+    ValueError
+        When ``AᵀA`` is not positive definite (one line).
+    """
+    A = scipy.sparse.csc_array(A)
+    H = scipy.sparse.csc_array(A.T @ A)
+    diag = H.diagonal()
+    if not np.all(diag > 0):
+        raise ValueError("AᵀA has an empty column: not positive definite")
+    d_inv = scipy.sparse.diags_array(1.0 / np.sqrt(diag))
+    A_s = scipy.sparse.csc_array(A @ d_inv)
+    H_s = scipy.sparse.csc_array(d_inv @ H @ d_inv)
+    L, solve = _cholesky(H_s)
+    abs_L, abs_A = abs(L), abs(A_s)
+    growth = _perron(lambda v: abs_L @ (abs_L.T @ v), H.shape[0])
+    jacobian = _perron(lambda v: abs_A.T @ (abs_A @ v), H.shape[0])
+    lmax, lmin = _extremes(H_s, solve)
+    return SolveBound(
+        column_count=int(np.diff(scipy.sparse.csc_array(L).indptr).max(initial=0)),
+        rows_per_column=int(np.diff(A.indptr).max(initial=0)),
+        growth=max(growth, lmax),
+        jacobian_growth=max(jacobian, lmax),
+        lambda_min=lmin,
+        lambda_max=lmax,
+    )
+
+
+def step_bound(bound: SolveBound, A: scipy.sparse.sparray, b: np.ndarray, eps_r: float) -> float:
+    """``||A (d̂ - d)||`` bound [σ] for one side's Gauss-Newton step of ``(A, b)`` (module
+    docstring), with ``||A d̂||`` taken from the computed step."""
+    A = scipy.sparse.csc_array(A)
+    H = A.T @ A
+    d_inv = 1.0 / np.sqrt(H.diagonal())
+    _, solve = _cholesky(scipy.sparse.csc_array(H))
+    d = np.asarray(solve(A.T @ b)).reshape(-1)
+    length = float(np.linalg.norm(A @ d))
+    dg = (gamma(bound.rows_per_column) + GAMMA) * (abs(A).T @ np.abs(b))
+    return (
+        bound.relative * length
+        + float(np.linalg.norm(d_inv * dg)) / math.sqrt(bound.lambda_min)
+        + eps_r
+    )
+
+
+def _perron(matvec: Callable[[np.ndarray], np.ndarray], n: int) -> float:
+    """An upper bound of the largest eigenvalue of a non-negative matrix ``M`` with a positive
+    diagonal: ``max_i (M v)_i / v_i`` for the positive ``v`` that `POWER_STEPS` power
+    iterations from the all-ones vector reach (Collatz-Wielandt: it holds for any positive
+    ``v``, and approaches the eigenvalue as ``v`` does its Perron vector)."""
+    v = np.ones(n)
+    for _ in range(POWER_STEPS):
+        w = matvec(v)
+        top = float(w.max(initial=0.0))
+        if not top > 0.0:
+            return 0.0
+        v = np.maximum(w / top, np.finfo(float).tiny)
+    return float(np.max(matvec(v) / v, initial=0.0))
+
+
+def _extremes(
+    H_s: scipy.sparse.csc_array, solve: Callable[[np.ndarray], np.ndarray]
+) -> tuple[float, float]:
+    """``(λmax, λmin)`` of ``H_s`` by Lanczos (shift-invert on the factor for ``λmin``)."""
+    n = H_s.shape[0]
+    if n <= 2:
+        w = np.linalg.eigvalsh(H_s.toarray())
+        return float(w[-1]), float(w[0])
+    eigsh = scipy.sparse.linalg.eigsh
+    lmax = float(eigsh(H_s, k=1, which="LA", tol=LANCZOS_TOL, return_eigenvectors=False)[0])
+    inverse = scipy.sparse.linalg.LinearOperator(
+        H_s.shape, matvec=lambda v: np.asarray(solve(v)).reshape(-1), dtype=float
+    )
+    lmin = float(
+        eigsh(H_s, k=1, sigma=0.0, OPinv=inverse, tol=LANCZOS_TOL, return_eigenvectors=False)[0]
+    )
+    return lmax * (1 + LANCZOS_TOL), lmin * (1 - LANCZOS_TOL)
+
+
+def _cholesky(
+    H: scipy.sparse.csc_array,
+) -> tuple[scipy.sparse.csc_array, Callable[[np.ndarray], np.ndarray]]:
+    """``(L, solve)`` of ``H = L Lᵀ`` (permuted): CHOLMOD (AMD) where scikit-sparse is
+    installed, a dense or SuperLU factor otherwise (its ``U`` scaled to ``Lᵀ``)."""
+    try:
+        cholmod = importlib.import_module("sksparse.cholmod")
+    except (ImportError, OSError):
+        lu = scipy.sparse.linalg.splu(H, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0)
+        u = lu.U.diagonal()
+        if not np.all(u > 0):
+            raise ValueError("AᵀA is not positive definite") from None
+        L = scipy.sparse.csc_array(lu.L @ scipy.sparse.diags_array(np.sqrt(u)))
+        return L, lu.solve
+    try:
+        factor = cholmod.cholesky(H, ordering_method="amd")
+    except cholmod.CholmodNotPositiveDefiniteError as exc:
+        raise ValueError("AᵀA is not positive definite") from exc
+    return scipy.sparse.csc_array(factor.L()), factor
