@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -34,6 +35,10 @@ from .config import ORDERINGS, GtsamConfig
 from .errors import pose_graph_errors
 from .optimize import make_optimizer, optimizer_params
 from .values import check_rows
+
+Iterated = Callable[[int, np.ndarray, np.ndarray], None]
+"""``(iteration, poses (n, 3), landmarks (m, 2)) -> None``: sees GTSAM's iterate after each
+``iterate()`` of `solve_pose_graph_gtsam`."""
 
 POSE_GRAPH_OPTIMIZERS: tuple[str, ...] = ("gn", "lm", "dogleg")
 """GTSAM optimizers that apply to a pose graph."""
@@ -229,9 +234,10 @@ def _iterate(
     config: PoseGraphGtsamConfig,
     optimizer: gtsam.NonlinearOptimizer,
     params: gtsam.NonlinearOptimizerParams,
+    on_iterate: Iterated | None = None,
 ) -> tuple[list[IterationRecord], bool, list[str]]:
     """GTSAM's ``iterate()`` until ``checkConvergence`` or the cap: (trace, converged,
-    notes)."""
+    notes); ``on_iterate`` sees each iterate."""
     error = optimizer.error()
     trace: list[IterationRecord] = []
     converged = False
@@ -242,6 +248,8 @@ def _iterate(
         with pose_graph_errors(graph, f"{config.label} iteration {len(trace) + 1}"):
             optimizer.iterate()
         new_error = optimizer.error()
+        if on_iterate is not None:
+            on_iterate(len(trace) + 1, *from_values(graph, optimizer.values()))
         trace.append(
             IterationRecord(
                 iteration=len(trace) + 1,
@@ -268,8 +276,11 @@ def solve_pose_graph_gtsam(
     config: PoseGraphGtsamConfig | None = None,
     *,
     initial: tuple[np.ndarray, np.ndarray] | None = None,
+    on_iterate: Iterated | None = None,
 ) -> PoseGraphEstimate:
-    """Optimize ``graph`` with GTSAM from ``initial`` (default `initial_values`).
+    """Optimize ``graph`` with GTSAM from ``initial`` (default `initial_values`);
+    ``on_iterate(k, poses, landmarks)`` is called with the iterate after each iteration
+    (the points a per-iteration check steps from, `compare.checks.iterations`).
 
     Returns
     -------
@@ -308,7 +319,7 @@ def solve_pose_graph_gtsam(
     with pose_graph_errors(graph, f"{config.label} at the start"):
         optimizer = make_optimizer(shared, fg, values, params)
     initial_error = optimizer.error()
-    trace, converged, notes = _iterate(graph, config, optimizer, params)
+    trace, converged, notes = _iterate(graph, config, optimizer, params, on_iterate)
     t_end = time.perf_counter()
     if not converged and not notes:
         notes.append(

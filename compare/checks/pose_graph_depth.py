@@ -10,15 +10,19 @@ w10000, which would blur the covariance math. Native's Jacobian takes GTSAM's
 GTSAM's approximation, which the linearization check measures and labels; this check is of
 the covariance computation.
 
-Per-iteration costs: GTSAM's approximate ``LogmapDerivative`` changes its Gauss-Newton
-steps slightly (the solver converges to the same optimum), so a relative cost difference
-beyond ``iteration_cost_rel`` but within `GTSAM_LIMITED_ITERATION`, on a run whose estimate
-passed GTSAM's own optimality test, is labelled GTSAM-limited.
+Per-iteration costs (`iteration_figure`): at each of GTSAM's iterates both sides take one
+step, native's with GTSAM's ``LogmapDerivative`` formula, the step GTSAM takes; the two must
+agree to both sides' rounding of one step and chi2 to what their difference can change it
+by (`compare.checks.iterations`). The exact derivative's steps differ by GTSAM's
+approximation: not a rounding matter, judged where it ends, at the estimate, by the
+agreement rule (GTSAM named as not optimal). Marginals are judged relative to the
+covariance against the rounding bound of a Cholesky of ``AᵀA`` (`compare.checks.marginals`).
 """
 
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -26,15 +30,39 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from native.pose_graph.factors import Derivative, relative_pose
-from native.pose_graph.linearization import linearize, whiten
+from native.pose_graph import se2
+from native.pose_graph.factors import (
+    GTSAM_LOGMAP_SMALL,
+    Derivative,
+    gtsam_logmap_derivative,
+    relative_pose,
+)
+from native.pose_graph.initialization import initial_values
+from native.pose_graph.linearization import linearize, sqrt_information, whiten
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
-from slam_gtsam.pose_graph import linearize_pose_graph, marginals_gtsam
+from native.solvers.registry import solve
+from slam_gtsam.pose_graph import (
+    PoseGraphGtsamConfig,
+    build_graph,
+    linearize_pose_graph,
+    marginals_gtsam,
+    solve_pose_graph_gtsam,
+    to_values,
+)
 
+from ..problem import Estimate, pose_graph_problem
 from ..tolerances import Tolerances
-from .iterations import compare_iterations
+from .agreement import relative_cost_difference
+from .iterations import (
+    TRIG_ULPS,
+    judge_step,
+    retraction_term,
+    start_criterion,
+    step_criteria,
+)
 from .marginals import block_relative_error, spaced_ids
+from .optimality import UNIT_ROUNDOFF
 from .pose_graph_linearization import (
     PoseGraphLinearizationCheck,
     compare_pose_graph_linearization,
@@ -44,10 +72,11 @@ from .pose_graph_linearization import (
 )
 from .solve_bounds import solve_bound
 
-GTSAM_LIMITED_ITERATION = 1e-3
-"""Largest relative cost difference after an iteration accepted as GTSAM's approximate
-Jacobian (measured 8.8e-5 on w10000 after iteration 1, 3.6e-6 on manhattan-sesync); a fault
-changes the first iteration's cost by percent and more."""
+FORMULA_NOTE = (
+    "sigma includes both evaluations' rounding of GTSAM's cancelling LogmapDerivative "
+    "(logmap_derivative_rounding) and of its Pose2 retraction (retraction_term)"
+)
+"""What the iteration rows add for pose graphs."""
 
 MARGINAL_POSES = 25
 """Default sample of poses (and of landmarks) whose marginals are compared, evenly spaced,
@@ -126,23 +155,166 @@ class Measured:
 
 
 def iteration_figure(
-    run: PoseGraphEstimate, reference: PoseGraphEstimate, tol: Tolerances, optimal: bool
+    run: PoseGraphEstimate,
+    reference: PoseGraphEstimate,
+    tol: Tolerances | None = None,
+    optimal: bool = False,
+    *,
+    graph: PoseGraph | None = None,
+    side: PoseGraphSide | None = None,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
+    method: str = "cholmod",
+    config: PoseGraphGtsamConfig | None = None,
 ) -> Measured:
-    """The cost after every Gauss-Newton iteration both ran, same start (`compare_iterations`);
-    ``optimal``: the run passed GTSAM's optimality test (module docstring)."""
-    check = compare_iterations(run, reference, tol)  # type: ignore[arg-type]
-    worst = max(check.relative, default=0.0)
-    judged = len(check.relative) - 1
-    where = (
-        "all within tolerance"
-        if check.first_divergence is None
-        else f"parting at iteration {check.first_divergence}"
+    """Both sides' step from each of GTSAM's iterates (`compare.checks.iterations`): GTSAM's
+    read while it runs again from ``start``, native's by ``side``'s linearization with
+    GTSAM's ``LogmapDerivative`` formula (the step GTSAM takes; the exact one differs by
+    GTSAM's approximation, which the agreement rule names at the estimate) and ``method``.
+
+    ``graph`` and ``side`` are needed to derive the tolerances (without them the figure is
+    shown, not judged); ``start`` defaults to `initial_values`, ``config`` to GTSAM's
+    Gauss-Newton for ``reference``'s iterations (Levenberg-Marquardt needs the comparison's
+    own, and ``run``'s accepted steps' damping); ``tol`` and ``optimal`` are unused.
+    """
+    del tol, optimal
+    worst = max(_relative(run, reference), default=0.0)
+    lm = any(r.damping is not None for r in run.trace)
+    if graph is None or side is None or (lm and config is None):
+        why = "not judged: graph, side (and for LM the GTSAM config) derive the tolerance"
+        return Measured("iterations", worst, math.nan, True, why)
+    start = initial_values(graph) if start is None else start
+    problem = pose_graph_problem(graph, start[0])
+    if config is None:
+        config = PoseGraphGtsamConfig(max_iterations=max(1, len(reference.trace)))
+    points = [Estimate(*start, "start")]
+    theirs: list[tuple[Estimate, float]] = []
+
+    def keep(k: int, poses: np.ndarray, landmarks: np.ndarray) -> None:
+        est = Estimate(poses, landmarks, f"gtsam iterate {k}")
+        points.append(est)
+        theirs.append((est, float(2.0 * fg.error(to_values(graph, poses, landmarks)))))
+
+    fg = build_graph(graph, start[0])
+    solve_pose_graph_gtsam(graph, config, initial=start, on_iterate=keep)
+    steps = []
+    for k, reached in enumerate(theirs, start=1):
+        damping = run.trace[k - 1].damping if lm and k <= len(run.trace) else None
+        system, ours = _native_step(graph, side, points[k - 1], method, damping)
+        x = points[k - 1]
+        E_A = logmap_derivative_rounding(graph, x.poses, problem.n_cols)
+        moved = retraction_term(problem, system[0], problem.local(ours[0], x))
+        steps.append(judge_step(problem, k, x, system, ours, reached, moved, E_A))
+    first = start_criterion(problem, points[0], run.initial_cost, reference.initial_cost)
+    rows = (first, *step_criteria(steps, FORMULA_NOTE))
+    bad = [c for c in rows if not c.passed]
+    shown = max(rows, key=lambda c: c.value / c.tolerance if c.tolerance > 0 else math.inf)
+    shown = bad[0] if bad else shown
+    detail = "; ".join(f"{c.name} {c.value:.2e} <= {c.tolerance:.2e}: {c.detail}" for c in rows)
+    own = f"native's own run (exact derivative): chi2 {run.cost:.10g}, GTSAM {reference.cost:.10g}"
+    return Measured("iterations", shown.value, shown.tolerance, not bad, f"{detail}; {own}")
+
+
+def _native_step(
+    graph: PoseGraph,
+    side: PoseGraphSide,
+    x: Estimate,
+    method: str,
+    damping: float | None,
+) -> tuple[tuple[scipy.sparse.csr_array, np.ndarray], tuple[Estimate, float]]:
+    """``side``'s step from ``x`` with GTSAM's derivative formula (damped by ``damping``):
+    the system it solved, and the point it reached with its chi2 there."""
+    A, b = side.linearize(x.poses, x.landmarks, "gtsam")
+    A = scipy.sparse.csr_array(A)
+    if damping is not None:
+        n = A.shape[1]
+        eye = math.sqrt(damping) * scipy.sparse.eye_array(n, format="csr")
+        A = scipy.sparse.csr_array(scipy.sparse.vstack([A, eye], format="csr"))
+        b = np.concatenate([b, np.zeros(n)])
+    delta = solve(A, b, method).x
+    shift = graph.layout.n_cols - A.shape[1]  # 3 with a fixed gauge: pose 0 does not move
+    d_poses, d_landmarks = graph.layout.split(np.concatenate([np.zeros(shift), delta]))
+    poses, landmarks = se2.retract(x.poses, d_poses), x.landmarks + d_landmarks
+    r = side.linearize(poses, landmarks, "gtsam")[1]
+    return (A, b), (Estimate(poses, landmarks, "native step"), float(r @ r))
+
+
+def logmap_derivative_rounding(
+    graph: PoseGraph, poses: np.ndarray, n_cols: int
+) -> scipy.sparse.csr_array:
+    """``E_A (graph.n_rows, n_cols)``: an entrywise bound on how far two evaluations of the
+    relative-pose Jacobians with GTSAM's ``LogmapDerivative`` formula (GTSAM's and native's
+    ``derivative='gtsam'``) can differ by rounding at ``poses``; other rows are 0 (their
+    rounding is `compare.checks.solve_bounds`' ``gamma_32``).
+
+    The formula (`native.pose_graph.factors.gtsam_logmap_derivative`) cancels: with ``a``
+    the rotation error, ``h = sin a / (2 (1 - cos a))`` has relative error
+    ``eps_h <= 4u / (1 - cos a) + 6u`` (``cos`` and ``sin`` within `TRIG_ULPS` ulp, ``1 -
+    cos a`` then exact by Sterbenz, one division), so per factor, for ``|a| >`` GTSAM's
+    switch::
+
+        M_00, M_11   |a h| (eps_h + u)
+        M_02         |v1/a| u + |v1 h| (eps_h + u) + gamma_2 (|v1/a| + |v1 h| + |v2/2|)
+        M_12         the same with v1, v2 exchanged
+        |δA_k|       <= 2 |R_k| E_M |M⁻¹ J_k|      both evaluations; R_k the whitening,
+                                                   M⁻¹ J_k the error pose's derivative
+
+    (below the switch the entries are exact). The inputs' own rounding moves the entries
+    by ``|v| |δa| / 12`` at most: second order, left out.
+    """
+    rp = graph.relative_pose
+    rows0 = 3 if graph.gauge == "prior" and graph.n_poses else 0
+    k = rp.size
+    if k == 0:
+        return scipy.sparse.csr_array((graph.n_rows, n_cols))
+    e, J_i, J_j = relative_pose(poses[rp.i], poses[rp.j], rp.z, "gtsam", "gtsam")
+    assert J_i is not None
+    assert J_j is not None
+    M = gtsam_logmap_derivative(e)
+    E = _formula_rounding(e)
+    R = np.abs(sqrt_information(rp))
+    shift = graph.layout.n_cols - n_cols
+    rows, cols, vals = [], [], []
+    base = rows0 + 3 * np.arange(k)
+    for pose, J in ((rp.i, J_i), (rp.j, J_j)):
+        block = 2.0 * R @ E @ np.abs(np.linalg.solve(M, J))  # (k, 3, 3)
+        first = 3 * pose - shift
+        r = base[:, None, None] + np.arange(3)[None, :, None]
+        c = first[:, None, None] + np.arange(3)[None, None, :]
+        keep = np.broadcast_to(first[:, None, None] >= 0, block.shape)
+        rows.append(np.broadcast_to(r, block.shape)[keep])
+        cols.append(np.broadcast_to(c, block.shape)[keep])
+        vals.append(block[keep])
+    coo = scipy.sparse.coo_array(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(graph.n_rows, n_cols),
     )
-    detail = f"{judged} iterations judged, {where}"
-    passed = check.passed
-    if not passed and optimal and worst <= GTSAM_LIMITED_ITERATION:
-        passed, detail = True, f"GTSAM-limited; {detail}"
-    return Measured("iterations", worst, tol.iteration_cost_rel, passed, detail)
+    return scipy.sparse.csr_array(coo)
+
+
+def _formula_rounding(e: np.ndarray) -> np.ndarray:
+    """``E_M (k, 3, 3)`` of `logmap_derivative_rounding` at residuals ``e (k, 3)``."""
+    u = UNIT_ROUNDOFF
+    alpha, v1, v2 = e[:, 2], e[:, 0], e[:, 1]
+    big = np.abs(alpha) > GTSAM_LOGMAP_SMALL
+    a = np.where(big, alpha, 1.0)
+    h = 0.5 * np.sin(a) / (1.0 - np.cos(a))
+    eps_h = TRIG_ULPS * u / (1.0 - np.cos(a)) + (TRIG_ULPS + 2) * u
+    g2 = 2 * u / (1 - 2 * u)
+    out = np.zeros((e.shape[0], 3, 3))
+    diag = np.abs(a * h) * (eps_h + u)
+    for row, (p, q) in enumerate(((v1, v2), (v2, v1))):
+        t1, t2 = np.abs(p / a), np.abs(p * h)
+        entry = t1 * u + t2 * (eps_h + u) + g2 * (t1 + t2 + 0.5 * np.abs(q))
+        out[:, row, 2] = np.where(big, entry, 0.0)
+        out[:, row, row] = np.where(big, diag, 0.0)
+    return out
+
+
+def _relative(run: PoseGraphEstimate, reference: PoseGraphEstimate) -> list[float]:
+    """Relative cost differences of the two runs' own traces, for people."""
+    a = [run.initial_cost, *(r.cost_after for r in run.trace)]
+    b = [reference.initial_cost, *(r.cost_after for r in reference.trace)]
+    return [relative_cost_difference(x, y) for x, y in zip(a, b, strict=False)]
 
 
 def native_marginals(

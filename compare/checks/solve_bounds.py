@@ -6,14 +6,14 @@ marginals checks take their tolerances from here (`compare.checks.iterations`,
 Cholesky is backward stable, and its error is invariant under a diagonal scaling: with
 ``D = diag(H)^{1/2}``, ``H_s = D⁻¹ H D⁻¹`` (unit diagonal) and ``R_s`` its computed
 factor, each solve is exact for ``H + D E D`` with (Higham, "Accuracy and Stability of
-Numerical Algorithms", 2002, Thm 10.3 and §10.1.1; forming ``AᵀA`` adds the inner-product
-bound of §3.1)::
+Numerical Algorithms", 2002, Thm 10.3 and 10.4: the factorization and both triangular
+solves, §10.1.1; forming ``AᵀA`` adds the inner-product bound of §3.1)::
 
-    |E| <= gamma_{c+1} |R_sᵀ| |R_s| + (gamma_{m_c} + 2 gamma_32) |A_s|ᵀ |A_s|
+    |E| <= gamma_{3c+1} |R_sᵀ| |R_s| + (gamma_{m_c} + 2 gamma_32) |A_s|ᵀ |A_s|
             c      the largest column count of the factor (the length of its inner
                    products), m_c the most rows of A in one column, A_s = A D⁻¹, and
                    gamma_32 the rounding of each Jacobian entry (`optimality.ROUNDINGS`)
-    eta = ||E||_2 <= gamma_{c+1} || |R_sᵀ||R_s| ||_2 + (...) || |A_s|ᵀ|A_s| ||_2
+    eta = ||E||_2 <= gamma_{3c+1} || |R_sᵀ||R_s| ||_2 + (...) || |A_s|ᵀ|A_s| ||_2
 
 The two norms are of non-negative symmetric matrices, taken by power iteration (their
 Perron root, a few sparse products): the growth the factor actually has, not the worst case
@@ -22,7 +22,9 @@ Perron root, a few sparse products): the growth the factor actually has, not the
 
     covariance    ||Σ^{-1/2} (Σ̂ - Σ) Σ^{-1/2}||_2 <= mu       for any diagonal block Σ
                   of H⁻¹ (V = H⁻¹ E_i Σ^{-1/2} has VᵀHV = I, so ||D V||² <= 1/λmin(H_s))
-    step          ||A (d̂ - d)|| <= mu ||A d̂|| + ||D⁻¹ δg|| / sqrt(λmin(H_s)) + eps_r
+    step          ||A (d̂ - d)|| <= max_{|v|<=w} ||H^{-1/2} v|| + max_{|v|<=|δg|} (...) + eps_r
+                  w the componentwise bound of |δH d̂| (`step_bound`; at most mu ||A d̂||
+                  in norm), `covariance_norm_bound` for the maxima
                   δg = fl(Aᵀb) - Aᵀb, |δg| <= (gamma_{m_c} + gamma_32) |A|ᵀ|b|; eps_r the
                   residual's rounding (`optimality`), which the projection A H⁻¹ Aᵀ does
                   not amplify
@@ -37,6 +39,7 @@ import importlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse
@@ -48,9 +51,21 @@ POWER_STEPS = 20
 """Power iterations before the Collatz-Wielandt bound of a Perron root is read (`_perron`):
 more only tighten it; the bound holds after any number."""
 
+DIRECT_COLUMNS = 256
+"""Columns of ``H⁻¹`` solved for in `covariance_norm_bound`: those carrying the largest part
+of the bounded vector; the rest are bounded through ``λmin``. More only tighten the bound."""
+
 LANCZOS_TOL = 1e-3
 """Relative accuracy asked of ARPACK for the extreme eigenvalues of ``H_s``: a condition
 number to three digits is all a bound needs."""
+
+
+class Factor(NamedTuple):
+    """A Cholesky factor of ``H``: ``H[perm][:, perm] = L Lᵀ``, and a solver of ``H x = y``."""
+
+    L: scipy.sparse.csc_array
+    perm: np.ndarray
+    solve: Callable[[np.ndarray], np.ndarray]
 
 
 def gamma(k: int) -> float:
@@ -78,7 +93,7 @@ class SolveBound:
     @property
     def eta(self) -> float:
         """``||E||_2`` bound: the scaled backward error of one solve."""
-        chol = gamma(self.column_count + 1) * self.growth
+        chol = gamma(3 * self.column_count + 1) * self.growth
         return chol + (gamma(self.rows_per_column) + 2 * GAMMA) * self.jacobian_growth
 
     @property
@@ -92,11 +107,11 @@ class SolveBound:
         return self.eta / self.lambda_min
 
     def describe(self) -> str:
-        """``c 42, kappa_s 8.8e+07, growth 3.1 (Cholesky, Higham Thm 10.3): mu 4.1e-06``."""
+        """``c 42, kappa_s 8.8e+07, growth 3.1 (Cholesky, Higham Thm 10.3-10.4): mu 4.1e-06``."""
         return (
             f"column count c {self.column_count}, scaled cond(AᵀA) {self.kappa:.1e}, factor "
             f"growth {self.growth:.2g}, Jacobian growth {self.jacobian_growth:.2g} "
-            f"(Cholesky, Higham Thm 10.3): mu {self.relative:.1e}"
+            f"(Cholesky, Higham Thm 10.3-10.4): mu {self.relative:.1e}"
         )
 
 
@@ -116,7 +131,7 @@ def solve_bound(A: scipy.sparse.sparray) -> SolveBound:
     d_inv = scipy.sparse.diags_array(1.0 / np.sqrt(diag))
     A_s = scipy.sparse.csc_array(A @ d_inv)
     H_s = scipy.sparse.csc_array(d_inv @ H @ d_inv)
-    L, solve = _cholesky(H_s)
+    L, _, solve = _cholesky(H_s)
     abs_L, abs_A = abs(L), abs(A_s)
     growth = _perron(lambda v: abs_L @ (abs_L.T @ v), H.shape[0])
     jacobian = _perron(lambda v: abs_A.T @ (abs_A @ v), H.shape[0])
@@ -133,19 +148,71 @@ def solve_bound(A: scipy.sparse.sparray) -> SolveBound:
 
 def step_bound(bound: SolveBound, A: scipy.sparse.sparray, b: np.ndarray, eps_r: float) -> float:
     """``||A (d̂ - d)||`` bound [σ] for one side's Gauss-Newton step of ``(A, b)`` (module
-    docstring), with ``||A d̂||`` taken from the computed step."""
+    docstring), componentwise: ``|δH d̂| <= w``, ``w = gamma_{3c+1} |Rᵀ||R| |d̂| + (gamma_{m_c}
+    + 2 gamma_32) |A|ᵀ|A| |d̂|`` (Higham Thm 10.4: factorization and both triangular solves),
+    then `covariance_norm_bound` of ``w`` and of ``|δg|``."""
     A = scipy.sparse.csc_array(A)
-    H = A.T @ A
-    d_inv = 1.0 / np.sqrt(H.diagonal())
-    _, solve = _cholesky(scipy.sparse.csc_array(H))
-    d = np.asarray(solve(A.T @ b)).reshape(-1)
-    length = float(np.linalg.norm(A @ d))
-    dg = (gamma(bound.rows_per_column) + GAMMA) * (abs(A).T @ np.abs(b))
+    H = scipy.sparse.csc_array(A.T @ A)
+    factor = _cholesky(H)
+    d = np.asarray(factor.solve(A.T @ b)).reshape(-1)
+    abs_A, abs_L, abs_d = abs(A), abs(factor.L), np.abs(d)
+    through_factor = np.empty_like(abs_d)
+    through_factor[factor.perm] = abs_L @ (abs_L.T @ abs_d[factor.perm])
+    w = gamma(3 * bound.column_count + 1) * through_factor
+    w += (gamma(bound.rows_per_column) + 2 * GAMMA) * (abs_A.T @ (abs_A @ abs_d))
+    dg = (gamma(bound.rows_per_column) + GAMMA) * (abs_A.T @ np.abs(b))
+    solve = factor.solve
     return (
-        bound.relative * length
-        + float(np.linalg.norm(d_inv * dg)) / math.sqrt(bound.lambda_min)
+        covariance_norm_bound(H, solve, bound, w)
+        + covariance_norm_bound(H, solve, bound, dg)
         + eps_r
     )
+
+
+def covariance_norm_bound(
+    H: scipy.sparse.csc_array,
+    solve: Callable[[np.ndarray], np.ndarray],
+    bound: SolveBound,
+    w: np.ndarray,
+) -> float:
+    """``max ||H^{-1/2} v||`` over ``|v| <= w`` entrywise, bounded [σ]: split ``w`` into the
+    `DIRECT_COLUMNS` largest entries ``B`` and the rest ``R``::
+
+        ||H^{-1/2} v|| <= sqrt(w_Bᵀ |H⁻¹|_BB w_B) + ||D⁻¹ w_R|| / sqrt(λmin(H_s))
+
+    (triangle inequality; ``vᵀ Σ v <= |v|ᵀ |Σ| |v|``; ``H⁻¹ = D⁻¹ H_s⁻¹ D⁻¹``)."""
+    d_inv = 1.0 / np.sqrt(H.diagonal())
+    scaled = d_inv * w
+    order = np.argsort(-scaled)
+    k = min(DIRECT_COLUMNS, int(np.count_nonzero(w)))
+    big, rest = order[:k], order[k:]
+    direct = 0.0
+    if k:
+        rhs = np.zeros((H.shape[0], k), order="F")
+        rhs[big, np.arange(k)] = 1.0
+        block = np.asarray(solve(rhs)).reshape(H.shape[0], k)[big]
+        direct = math.sqrt(max(float(w[big] @ np.abs(block) @ w[big]), 0.0))
+    return direct + float(np.linalg.norm(scaled[rest])) / math.sqrt(bound.lambda_min)
+
+
+def jacobian_term(
+    bound: SolveBound, A: scipy.sparse.sparray, b: np.ndarray, E_A: scipy.sparse.sparray
+) -> float:
+    """``||A (d' - d)||`` bound [σ] when the other side's Jacobian differs from ``A`` by at
+    most ``E_A`` entrywise (its first rows; damping rows below are the same)::
+
+        d' - d = H⁻¹ (δAᵀ r - Aᵀ δA d),   r = b - A d
+        ||A (d' - d)|| <= max_{|v| <= E_Aᵀ|r|} ||H^{-1/2} v|| + ||E_A |d|||
+
+    to first order in ``δA`` (the first term by `covariance_norm_bound`)."""
+    A = scipy.sparse.csc_array(A)
+    H = scipy.sparse.csc_array(A.T @ A)
+    _, _, solve = _cholesky(H)
+    d = np.asarray(solve(A.T @ b)).reshape(-1)
+    E = scipy.sparse.csr_array(E_A)
+    r = np.abs(b - A @ d)[: E.shape[0]]
+    gradient = covariance_norm_bound(H, solve, bound, E.T @ r)
+    return gradient + float(np.linalg.norm(E @ np.abs(d)))
 
 
 def _perron(matvec: Callable[[np.ndarray], np.ndarray], n: int) -> float:
@@ -182,22 +249,22 @@ def _extremes(
     return lmax * (1 + LANCZOS_TOL), lmin * (1 - LANCZOS_TOL)
 
 
-def _cholesky(
-    H: scipy.sparse.csc_array,
-) -> tuple[scipy.sparse.csc_array, Callable[[np.ndarray], np.ndarray]]:
-    """``(L, solve)`` of ``H = L Lᵀ`` (permuted): CHOLMOD (AMD) where scikit-sparse is
-    installed, a dense or SuperLU factor otherwise (its ``U`` scaled to ``Lᵀ``)."""
+def _cholesky(H: scipy.sparse.csc_array) -> Factor:
+    """The `Factor` of ``H``: CHOLMOD (AMD) where scikit-sparse is installed, SuperLU
+    otherwise (no pivoting, symmetric ordering: its ``U`` scaled to ``Lᵀ``)."""
     try:
         cholmod = importlib.import_module("sksparse.cholmod")
     except (ImportError, OSError):
-        lu = scipy.sparse.linalg.splu(H, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0)
+        lu = scipy.sparse.linalg.splu(
+            H, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+        )
         u = lu.U.diagonal()
         if not np.all(u > 0):
             raise ValueError("AᵀA is not positive definite") from None
         L = scipy.sparse.csc_array(lu.L @ scipy.sparse.diags_array(np.sqrt(u)))
-        return L, lu.solve
+        return Factor(L, np.asarray(lu.perm_c), lu.solve)
     try:
         factor = cholmod.cholesky(H, ordering_method="amd")
     except cholmod.CholmodNotPositiveDefiniteError as exc:
         raise ValueError("AᵀA is not positive definite") from exc
-    return scipy.sparse.csc_array(factor.L()), factor
+    return Factor(scipy.sparse.csc_array(factor.L()), np.asarray(factor.P()), factor)
