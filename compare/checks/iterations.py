@@ -53,7 +53,7 @@ from ..problem import Estimate, Problem, course_problem
 from ..tolerances import Tolerances
 from .agreement import Check, Criterion, json_float, relative_cost_difference
 from .optimality import UNIT_ROUNDOFF, linearized, rounding
-from .solve_bounds import jacobian_term, solve_bound, step_bound
+from .solve_bounds import conditioned, jacobian_term, step_bound
 
 TRIG_ULPS = 4
 """Ulps within which ``cos`` and ``sin`` are taken to be computed, on either side (numpy's
@@ -228,19 +228,21 @@ def judge_step(
     A_x, b_x = A[: problem.n_rows, :], b[: problem.n_rows]
     eps_r = float(np.linalg.norm(rounding(A_x, b_x, problem.state(start))))
     try:
-        bound = solve_bound(A)
+        system_x = conditioned(A)
     except ValueError:
         return StepJudgement(iteration, cost_a, cost_b, nan, nan, nan, nan, nan)
     if jacobian_error is not None:
-        model += jacobian_term(bound, A, b, jacobian_error)
-    sigma = 2.0 * step_bound(bound, A, b, eps_r) + model
+        model += jacobian_term(system_x, b, jacobian_error)
+    sigma = 2.0 * step_bound(system_x, b, eps_r) + model
     s = float(np.linalg.norm(A_x @ (problem.local(y_a, start) - problem.local(y_b, start))))
     lin_b = linearized(problem, y_b)
     s_b = float(np.linalg.norm(lin_b.A @ problem.local(y_a, y_b)))
     lam = lin_b.optimality.decrement
     eps = chi2_rounding(problem, y_a) + lin_b.optimality.chi2_rounding
     tolerance = 2.0 * lam * s_b + s_b**2 + eps
-    return StepJudgement(iteration, cost_a, cost_b, s, sigma, tolerance, lam, bound.kappa, model)
+    return StepJudgement(
+        iteration, cost_a, cost_b, s, sigma, tolerance, lam, system_x.bound.kappa, model
+    )
 
 
 def start_criterion(problem: Problem, start: Estimate, cost_a: float, cost_b: float) -> Criterion:

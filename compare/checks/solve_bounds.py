@@ -115,8 +115,54 @@ class SolveBound:
         )
 
 
-def solve_bound(A: scipy.sparse.sparray) -> SolveBound:
-    """The `SolveBound` of ``H = AᵀA`` (module docstring) from the whitened ``A`` (m, n).
+@dataclass(frozen=True, eq=False)
+class Conditioned:
+    """``H = AᵀA`` of a whitened ``A``, factorized once, and its `SolveBound`: what the step
+    and covariance bounds below are computed from."""
+
+    A: scipy.sparse.csc_array
+    """The whitened system matrix (m, n)."""
+    H: scipy.sparse.csc_array
+    """``AᵀA`` (n, n)."""
+    d_inv: np.ndarray
+    """``diag(H)^{-1/2}`` (n,)."""
+    factor: Factor
+    """Cholesky factor of ``H``."""
+    bound: SolveBound
+    """Its rounding figures."""
+
+    def solve(self, y: np.ndarray) -> np.ndarray:
+        """``H⁻¹ y`` for ``y`` (n,) or (n, k)."""
+        return np.asarray(self.factor.solve(y)).reshape(y.shape)
+
+    def step(self, b: np.ndarray) -> np.ndarray:
+        """The Gauss-Newton step ``H⁻¹ Aᵀ b`` (n,)."""
+        return self.solve(self.A.T @ b)
+
+    def covariance_norm_bound(self, w: np.ndarray) -> float:
+        """``max ||H^{-1/2} v||`` over ``|v| <= w`` entrywise, bounded [σ]: split ``w`` into
+        the `DIRECT_COLUMNS` largest (scaled) entries ``B`` and the rest ``R``::
+
+            ||H^{-1/2} v|| <= sqrt(w_Bᵀ |H⁻¹|_BB w_B) + ||D⁻¹ w_R|| / sqrt(λmin(H_s))
+
+        (triangle inequality; ``vᵀ Σ v <= |v|ᵀ |Σ| |v|``; ``H⁻¹ = D⁻¹ H_s⁻¹ D⁻¹``)."""
+        n = self.H.shape[0]
+        scaled = self.d_inv * w
+        order = np.argsort(-scaled)
+        k = min(DIRECT_COLUMNS, int(np.count_nonzero(w)))
+        big, rest = order[:k], order[k:]
+        direct = 0.0
+        if k:
+            rhs = np.zeros((n, k), order="F")
+            rhs[big, np.arange(k)] = 1.0
+            block = self.solve(rhs)[big]
+            direct = math.sqrt(max(float(w[big] @ np.abs(block) @ w[big]), 0.0))
+        return direct + float(np.linalg.norm(scaled[rest])) / math.sqrt(self.bound.lambda_min)
+
+
+def conditioned(A: scipy.sparse.sparray) -> Conditioned:
+    """Factorize ``AᵀA`` of the whitened ``A`` (m, n) once and take its `SolveBound` (module
+    docstring): the scaled factor is ``L_s = D⁻¹ L`` (rows permuted alike).
 
     Raises
     ------
@@ -128,91 +174,70 @@ def solve_bound(A: scipy.sparse.sparray) -> SolveBound:
     diag = H.diagonal()
     if not np.all(diag > 0):
         raise ValueError("AᵀA has an empty column: not positive definite")
-    d_inv = scipy.sparse.diags_array(1.0 / np.sqrt(diag))
-    A_s = scipy.sparse.csc_array(A @ d_inv)
-    H_s = scipy.sparse.csc_array(d_inv @ H @ d_inv)
-    L, _, solve = _cholesky(H_s)
-    abs_L, abs_A = abs(L), abs(A_s)
-    growth = _perron(lambda v: abs_L @ (abs_L.T @ v), H.shape[0])
-    jacobian = _perron(lambda v: abs_A.T @ (abs_A @ v), H.shape[0])
-    lmax, lmin = _extremes(H_s, solve)
-    return SolveBound(
-        column_count=int(np.diff(scipy.sparse.csc_array(L).indptr).max(initial=0)),
+    d_inv = 1.0 / np.sqrt(diag)
+    factor = _cholesky(H)
+    abs_L = abs(scipy.sparse.diags_array(d_inv[factor.perm]) @ factor.L)
+    abs_A = abs(A @ scipy.sparse.diags_array(d_inv))
+    n = H.shape[0]
+    growth = _perron(lambda v: abs_L @ (abs_L.T @ v), n)
+    jacobian = _perron(lambda v: abs_A.T @ (abs_A @ v), n)
+    H_s = scipy.sparse.csc_array(
+        scipy.sparse.diags_array(d_inv) @ H @ scipy.sparse.diags_array(d_inv)
+    )
+
+    def solve_s(v: np.ndarray) -> np.ndarray:  # H_s⁻¹ = D H⁻¹ D
+        return np.asarray(factor.solve(v / d_inv)).reshape(-1) / d_inv
+
+    lmax, lmin = _extremes(H_s, solve_s)
+    bound = SolveBound(
+        column_count=int(np.diff(scipy.sparse.csc_array(factor.L).indptr).max(initial=0)),
         rows_per_column=int(np.diff(A.indptr).max(initial=0)),
         growth=max(growth, lmax),
         jacobian_growth=max(jacobian, lmax),
         lambda_min=lmin,
         lambda_max=lmax,
     )
+    return Conditioned(A, H, d_inv, factor, bound)
 
 
-def step_bound(bound: SolveBound, A: scipy.sparse.sparray, b: np.ndarray, eps_r: float) -> float:
+def solve_bound(A: scipy.sparse.sparray) -> SolveBound:
+    """The `SolveBound` of ``H = AᵀA`` from the whitened ``A`` (m, n) (`conditioned`).
+
+    Raises
+    ------
+    ValueError
+        When ``AᵀA`` is not positive definite (one line).
+    """
+    return conditioned(A).bound
+
+
+def step_bound(c: Conditioned, b: np.ndarray, eps_r: float) -> float:
     """``||A (d̂ - d)||`` bound [σ] for one side's Gauss-Newton step of ``(A, b)`` (module
     docstring), componentwise: ``|δH d̂| <= w``, ``w = gamma_{3c+1} |Rᵀ||R| |d̂| + (gamma_{m_c}
     + 2 gamma_32) |A|ᵀ|A| |d̂|`` (Higham Thm 10.4: factorization and both triangular solves),
-    then `covariance_norm_bound` of ``w`` and of ``|δg|``."""
-    A = scipy.sparse.csc_array(A)
-    H = scipy.sparse.csc_array(A.T @ A)
-    factor = _cholesky(H)
-    d = np.asarray(factor.solve(A.T @ b)).reshape(-1)
-    abs_A, abs_L, abs_d = abs(A), abs(factor.L), np.abs(d)
+    then the covariance norm bound of ``w`` and of ``|δg|``."""
+    bound, factor = c.bound, c.factor
+    abs_A, abs_L, abs_d = abs(c.A), abs(factor.L), np.abs(c.step(b))
     through_factor = np.empty_like(abs_d)
     through_factor[factor.perm] = abs_L @ (abs_L.T @ abs_d[factor.perm])
     w = gamma(3 * bound.column_count + 1) * through_factor
     w += (gamma(bound.rows_per_column) + 2 * GAMMA) * (abs_A.T @ (abs_A @ abs_d))
     dg = (gamma(bound.rows_per_column) + GAMMA) * (abs_A.T @ np.abs(b))
-    solve = factor.solve
-    return (
-        covariance_norm_bound(H, solve, bound, w)
-        + covariance_norm_bound(H, solve, bound, dg)
-        + eps_r
-    )
+    return c.covariance_norm_bound(w) + c.covariance_norm_bound(dg) + eps_r
 
 
-def covariance_norm_bound(
-    H: scipy.sparse.csc_array,
-    solve: Callable[[np.ndarray], np.ndarray],
-    bound: SolveBound,
-    w: np.ndarray,
-) -> float:
-    """``max ||H^{-1/2} v||`` over ``|v| <= w`` entrywise, bounded [σ]: split ``w`` into the
-    `DIRECT_COLUMNS` largest entries ``B`` and the rest ``R``::
-
-        ||H^{-1/2} v|| <= sqrt(w_Bᵀ |H⁻¹|_BB w_B) + ||D⁻¹ w_R|| / sqrt(λmin(H_s))
-
-    (triangle inequality; ``vᵀ Σ v <= |v|ᵀ |Σ| |v|``; ``H⁻¹ = D⁻¹ H_s⁻¹ D⁻¹``)."""
-    d_inv = 1.0 / np.sqrt(H.diagonal())
-    scaled = d_inv * w
-    order = np.argsort(-scaled)
-    k = min(DIRECT_COLUMNS, int(np.count_nonzero(w)))
-    big, rest = order[:k], order[k:]
-    direct = 0.0
-    if k:
-        rhs = np.zeros((H.shape[0], k), order="F")
-        rhs[big, np.arange(k)] = 1.0
-        block = np.asarray(solve(rhs)).reshape(H.shape[0], k)[big]
-        direct = math.sqrt(max(float(w[big] @ np.abs(block) @ w[big]), 0.0))
-    return direct + float(np.linalg.norm(scaled[rest])) / math.sqrt(bound.lambda_min)
-
-
-def jacobian_term(
-    bound: SolveBound, A: scipy.sparse.sparray, b: np.ndarray, E_A: scipy.sparse.sparray
-) -> float:
+def jacobian_term(c: Conditioned, b: np.ndarray, E_A: scipy.sparse.sparray) -> float:
     """``||A (d' - d)||`` bound [σ] when the other side's Jacobian differs from ``A`` by at
     most ``E_A`` entrywise (its first rows; damping rows below are the same)::
 
         d' - d = H⁻¹ (δAᵀ r - Aᵀ δA d),   r = b - A d
         ||A (d' - d)|| <= max_{|v| <= E_Aᵀ|r|} ||H^{-1/2} v|| + ||E_A |d|||
 
-    to first order in ``δA`` (the first term by `covariance_norm_bound`)."""
-    A = scipy.sparse.csc_array(A)
-    H = scipy.sparse.csc_array(A.T @ A)
-    _, _, solve = _cholesky(H)
-    d = np.asarray(solve(A.T @ b)).reshape(-1)
+    to first order in ``δA`` (the first term by `Conditioned.covariance_norm_bound`)."""
+    d = c.step(b)
     E = scipy.sparse.csr_array(E_A)
-    r = np.abs(b - A @ d)[: E.shape[0]]
-    gradient = covariance_norm_bound(H, solve, bound, E.T @ r)
-    return gradient + float(np.linalg.norm(E @ np.abs(d)))
+    r = np.abs(b - c.A @ d)[: E.shape[0]]
+    return c.covariance_norm_bound(E.T @ r) + float(np.linalg.norm(E @ np.abs(d)))
 
 
 def _perron(matvec: Callable[[np.ndarray], np.ndarray], n: int) -> float:
