@@ -13,9 +13,11 @@ Both sides hand over `native.schema.results.MarginalBlocks` (or (k, w, w) arrays
                                                (`compare.checks.solve_bounds`); both sides'
                                                errors add
 
-``mu`` is derived from native's factor of the ``A`` the blocks were computed from (its
-column count, its growth, the scaled condition number); GTSAM eliminates the same ``AᵀA``
-in its own (COLAMD) order, whose factor is taken to grow alike. No figure is measured.
+Each block's bound is derived from native's factor of the ``A`` the blocks were computed
+from, componentwise (`compare.checks.solve_bounds.block_relative_bounds`: the block's own
+columns of ``(AᵀA)⁻¹`` through ``|Rᵀ||R|``, at most the normwise ``mu`` of its column count,
+growth and scaled condition number); GTSAM eliminates the same ``AᵀA`` in its own (COLAMD)
+order, whose factor is taken to grow alike. No figure is measured.
 """
 
 from __future__ import annotations
@@ -30,13 +32,14 @@ import scipy.sparse
 
 import slam_gtsam
 from native.schema.dataset import Dataset, Result
+from native.schema.layout import StateLayout
 from native.solvers.gauss_newton import LinearizeFn
 from native.solvers.marginals import native_marginals
 from slam_gtsam import GtsamConfig
 
 from ..tolerances import Tolerances
 from .agreement import Check, Criterion
-from .solve_bounds import SolveBound, solve_bound
+from .solve_bounds import block_relative_bounds, conditioned
 
 
 @dataclass(frozen=True)
@@ -110,7 +113,8 @@ def compare_marginals(
     labels: tuple[str, str] = ("native", "gtsam"),
     max_listed: int = 5,
     system: scipy.sparse.sparray | None = None,
-    bound: SolveBound | None = None,
+    layout: StateLayout | None = None,
+    limits: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> MarginalCheck:
     """Compare marginal blocks block by block, relative to the reference covariance.
 
@@ -126,9 +130,13 @@ def compare_marginals(
     max_listed : int
         How many mismatching blocks to keep.
     system : sparse array, shape (m, n), optional
-        The whitened ``A`` whose ``(AᵀA)⁻¹`` the blocks are of: the tolerance's source.
-    bound : SolveBound, optional
-        `solve_bound` of ``system``, when already computed (one of the two is needed).
+        The whitened ``A`` whose ``(AᵀA)⁻¹`` the blocks are of: the tolerances' source.
+    layout : StateLayout, optional
+        The course's column layout of ``system``: with it each block gets its own
+        (componentwise) tolerance, without it every block the normwise ``2 mu``.
+    limits : (ndarray, ndarray), optional
+        Per pose and per landmark block, the tolerance, already derived (pose graphs,
+        `compare.checks.pose_graph_depth.marginal_figures`).
 
     Returns
     -------
@@ -138,38 +146,38 @@ def compare_marginals(
     ------
     ValueError
         When the two sets are not of the same variables, or neither ``system`` nor
-        ``bound`` is given.
+        ``limits`` is given.
     """
     del tol
     if not (
         np.array_equal(a.pose_ids, b.pose_ids) and np.array_equal(a.landmark_ids, b.landmark_ids)
     ):
         raise ValueError("marginal blocks of different variables cannot be compared")
-    if bound is None:
+    if limits is None:
         if system is None:
-            raise ValueError("marginals: the system or its bound is needed for the tolerance")
-        bound = solve_bound(system)
-    limit = 2.0 * bound.relative
-    source = f"2 mu, both sides' rounding; {bound.describe()}"
+            raise ValueError("marginals: the system or the limits are needed for a tolerance")
+        limits, source = derived_limits(system, a.pose_ids, a.landmark_ids, layout)
+    else:
+        source = "2 x each block's componentwise rounding bound (given)"
     criteria = []
     mismatches: list[BlockMismatch] = []
     n_bad = 0
-    for kind, ids, blocks_a, blocks_b in (
-        ("pose", a.pose_ids, a.poses, b.poses),
-        ("landmark", a.landmark_ids, a.landmarks, b.landmarks),
+    for kind, ids, blocks_a, blocks_b, limit in (
+        ("pose", a.pose_ids, a.poses, b.poses, limits[0]),
+        ("landmark", a.landmark_ids, a.landmarks, b.landmarks, limits[1]),
     ):
         rel = block_relative_error(blocks_a, blocks_b)
         if rel.size == 0:
-            criteria.append(Criterion(f"{kind} marginals", 0.0, limit, "", "none"))
+            criteria.append(Criterion(f"{kind} marginals", 0.0, 0.0, "", "none"))
             continue
-        worst = int(np.flatnonzero(np.isnan(rel))[0]) if np.isnan(rel).any() else int(rel.argmax())
+        worst = worst_block(rel, limit)
         bad = np.flatnonzero(~(rel <= limit))
         n_bad += bad.size
         criteria.append(
             Criterion(
                 f"{kind} marginals",
                 float(rel[worst]),
-                limit,
+                float(limit[worst]),
                 "",
                 f"relative to the covariance, worst {kind} {int(ids[worst])} of {ids.size} "
                 f"compared; {bad.size} beyond tolerance; tolerance {source}",
@@ -184,10 +192,46 @@ def compare_marginals(
     return MarginalCheck(labels[0], labels[1], tuple(criteria), tuple(mismatches), n_bad)
 
 
+def derived_limits(
+    system: scipy.sparse.sparray,
+    pose_ids: np.ndarray,
+    landmark_ids: np.ndarray,
+    layout: StateLayout | None,
+) -> tuple[tuple[np.ndarray, np.ndarray], str]:
+    """Per block, ``2 x`` its rounding bound (both sides; `solve_bounds`), and what it was
+    derived from: componentwise per block with the course's ``layout``, else ``2 mu``."""
+    c = conditioned(system)
+    if layout is None:
+        limit = 2.0 * c.bound.relative
+        return (
+            (np.full(len(pose_ids), limit), np.full(len(landmark_ids), limit)),
+            f"2 mu, both sides' rounding; {c.bound.describe()}",
+        )
+    blocks = [np.arange(c.H.shape[0])[layout.pose_slice(int(i))] for i in pose_ids]
+    blocks += [np.arange(c.H.shape[0])[layout.landmark_slice(int(j))] for j in landmark_ids]
+    mu = 2.0 * block_relative_bounds(c, blocks)
+    p = len(pose_ids)
+    return (mu[:p], mu[p:]), (
+        "2 x the block's componentwise rounding bound (both sides; block_relative_bounds, "
+        f"at most 2 mu = {2 * c.bound.relative:.1e}); {c.bound.describe()}"
+    )
+
+
+def worst_block(rel: np.ndarray, limit: np.ndarray) -> int:
+    """The block with the largest error against its tolerance (NaN first)."""
+    nan = np.isnan(rel) | np.isnan(limit)
+    if nan.any():
+        return int(np.flatnonzero(nan)[0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(limit > 0, rel / limit, np.where(rel > 0, np.inf, 0.0))
+    return int(np.argmax(ratio))
+
+
 def block_relative_error(blocks_a: np.ndarray, blocks_b: np.ndarray) -> np.ndarray:
     """``||Σ_b^{-1/2} Σ_a Σ_b^{-1/2} - I||_2`` per block; shape (k,) for (k, w, w) inputs.
 
-    NaN where either block is not finite or ``Σ_b`` is not positive definite.
+    NaN where either block is not finite or ``Σ_b`` is not positive definite; 0 where both
+    are zero (a variable that is no unknown).
     """
     blocks_a = np.asarray(blocks_a, dtype=float)
     blocks_b = np.asarray(blocks_b, dtype=float)
@@ -205,6 +249,8 @@ def block_relative_error(blocks_a: np.ndarray, blocks_b: np.ndarray) -> np.ndarr
     eig = np.linalg.eigvalsh(np.where(ok[:, None, None], M, 0.0))
     rel = np.abs(eig - 1.0).max(axis=1)
     out[np.flatnonzero(finite)] = np.where(ok, rel, np.nan)
+    fixed = (blocks_a == 0).all(axis=(1, 2)) & (blocks_b == 0).all(axis=(1, 2))
+    out[fixed] = 0.0  # a variable that is no unknown (a fixed gauge's pose 0): no covariance
     return out
 
 
@@ -264,5 +310,10 @@ def native_against_gtsam(
         ),
     )
     return compare_marginals(
-        native, reference, tol, labels=(native_result.label, gtsam_result.label), system=A
+        native,
+        reference,
+        tol,
+        labels=(native_result.label, gtsam_result.label),
+        system=A,
+        layout=dataset.layout,
     )

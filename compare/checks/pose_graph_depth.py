@@ -61,7 +61,7 @@ from .iterations import (
     start_criterion,
     step_criteria,
 )
-from .marginals import block_relative_error, spaced_ids
+from .marginals import block_relative_error, spaced_ids, worst_block
 from .optimality import UNIT_ROUNDOFF
 from .pose_graph_linearization import (
     PoseGraphLinearizationCheck,
@@ -70,7 +70,7 @@ from .pose_graph_linearization import (
     native_side,
     table_information,
 )
-from .solve_bounds import solve_bound
+from .solve_bounds import block_relative_bounds, conditioned
 
 FORMULA_NOTE = (
     "sigma includes both evaluations' rounding of GTSAM's cancelling LogmapDerivative "
@@ -383,19 +383,28 @@ def marginal_figures(
     A, _ = side.linearize(run.poses, run.landmarks, "gtsam")
     ours = native_marginals(A, graph, pi, li)
     blocks["native_poses"], blocks["native_landmarks"] = ours
-    bound = solve_bound(A)
-    limit = 2.0 * bound.relative
-    for kind, a, b in zip(("pose", "landmark"), ours, theirs, strict=True):
+    c = conditioned(A)
+    shift = graph.layout.n_cols - A.shape[1]  # 3 with a fixed gauge: pose 0 is no column
+    columns = [c0 - shift + np.arange(3) for c0 in graph.layout.pose_columns(pi)]
+    columns += [c0 - shift + np.arange(2) for c0 in graph.layout.landmark_columns(li)]
+    columns = [cols if cols[0] >= 0 else cols[:0] for cols in columns]
+    limits = 2.0 * block_relative_bounds(c, columns)
+    for kind, a, b, limit in zip(
+        ("pose", "landmark"), ours, theirs, (limits[: pi.size], limits[pi.size :]), strict=True
+    ):
         errors = block_relative_error(a, b)
         if errors.size == 0:
             continue
-        nan = np.isnan(errors)
-        k = int(np.flatnonzero(nan)[0]) if nan.any() else int(np.argmax(errors))
+        k = worst_block(errors, limit)
         ids = pi if kind == "pose" else li
         passed = bool(np.all(errors <= limit))
         detail = (
-            f"relative to GTSAM's covariance, worst {kind} {int(ids[k])} ({ids.size} sampled); "
-            f"tolerance 2 mu (both sides): {bound.describe()}"
+            f"relative to GTSAM's covariance, worst {kind} {int(ids[k])} ({ids.size} sampled) "
+            "against its tolerance, 2 x its componentwise rounding bound (both sides; "
+            f"block_relative_bounds, at most 2 mu = {2 * c.bound.relative:.1e}); "
+            f"{c.bound.describe()}"
         )
-        figures.append(Measured(f"{kind} marginals", float(errors[k]), limit, passed, detail))
+        figures.append(
+            Measured(f"{kind} marginals", float(errors[k]), float(limit[k]), passed, detail)
+        )
     return figures, blocks

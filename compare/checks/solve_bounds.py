@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -238,6 +238,54 @@ def jacobian_term(c: Conditioned, b: np.ndarray, E_A: scipy.sparse.sparray) -> f
     E = scipy.sparse.csr_array(E_A)
     r = np.abs(b - c.A @ d)[: E.shape[0]]
     return c.covariance_norm_bound(E.T @ r) + float(np.linalg.norm(E @ np.abs(d)))
+
+
+def block_relative_bounds(c: Conditioned, blocks: Sequence[np.ndarray]) -> np.ndarray:
+    """Per diagonal block of ``H⁻¹`` (its column indices), a bound on one side's relative
+    error ``||Σ^{-1/2} (Σ̂ - Σ) Σ^{-1/2}||_2``, componentwise (shape (len(blocks),))::
+
+        Σ̂ - Σ ~= -E_Bᵀ H⁻¹ δH H⁻¹ E_B,   V = H⁻¹ E_B Σ^{-1/2}   (n, w)
+        error <= || |V|ᵀ W_H |V| ||_2,  W_H = gamma_{3c+1} |Rᵀ||R| + (gamma_{m_c} +
+                                              2 gamma_32) |A|ᵀ|A|
+
+    (Higham Thm 10.3-10.4, first order), at most ``mu`` (`SolveBound.relative`) and usually far
+    below it. An empty block has bound 0; a block whose ``Σ`` is not positive definite NaN."""
+    out = np.zeros(len(blocks))
+    sizes = [len(b) for b in blocks]
+    if not sum(sizes):
+        return out
+    n = c.H.shape[0]
+    cols = np.concatenate([np.asarray(b, dtype=np.int64) for b in blocks if len(b)])
+    rhs = np.zeros((n, cols.size), order="F")
+    rhs[cols, np.arange(cols.size)] = 1.0
+    X = c.solve(rhs)
+    V = np.zeros_like(X)
+    start = 0
+    for k, idx in enumerate(blocks):
+        w = len(idx)
+        if not w:
+            continue
+        part = slice(start, start + w)
+        sigma = 0.5 * (X[idx, part] + X[idx, part].T)
+        vals, vecs = np.linalg.eigh(sigma)
+        if not np.all(vals > 0):
+            out[k] = np.nan
+        else:
+            V[:, part] = X[:, part] @ (vecs / np.sqrt(vals)) @ vecs.T
+        start += w
+    bound, factor = c.bound, c.factor
+    abs_V, abs_L, abs_A = np.abs(V), abs(factor.L), abs(c.A)
+    through = np.empty_like(abs_V)
+    through[factor.perm] = abs_L @ (abs_L.T @ abs_V[factor.perm])
+    W = gamma(3 * bound.column_count + 1) * through
+    W += (gamma(bound.rows_per_column) + 2 * GAMMA) * (abs_A.T @ (abs_A @ abs_V))
+    start = 0
+    for k, w in enumerate(sizes):
+        if w and not np.isnan(out[k]):
+            part = slice(start, start + w)
+            out[k] = float(np.linalg.norm(abs_V[:, part].T @ W[:, part], 2))
+        start += w
+    return out
 
 
 def _perron(matvec: Callable[[np.ndarray], np.ndarray], n: int) -> float:
