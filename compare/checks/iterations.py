@@ -416,25 +416,31 @@ def heading_hold_bound(
     measured in pose t's frame) and hold rows ``C``; eliminating the headings gives::
 
         d' - d = -H⁻¹ A_pᵀ A_θ N⁻¹ A_θᵀ (b - A_p d'),    N = A_θᵀA_θ + CᵀC >= σθ⁻² I
-        ||A_p (d' - d)|| <= rho / (1 - rho) ||b - A_p d||,  rho = σθ² ||A_θ||²
+        ||A_p (d' - d)|| <= rho / (1 - rho) ||b - A_p d||    rho = `heading_hold_rho`
 
-    ``A_θᵀA_θ`` is diagonal (each row holds one heading): pose i's entry is its bearings'
-    ``(Σ_lm⁻¹)_bb`` plus ``||Σ_odom^{-1/2} (v_y, -v_x)||²`` for its odometry ``v = r[i+1]
-    - r[i]`` (the derivative of ``R(θ_i)ᵀ v`` at 0). ``residual`` is ``||b - A_p d||``
-    after the course's step; 1 (rho >= 1) means the hold does not bound the step at all.
-    """
-    layout = dataset.layout
-    poses, _ = layout.split(np.asarray(x, dtype=float))
+    ``residual`` is ``||b - A_p d||`` after the course's step; inf when rho >= 1 (the hold
+    does not bound the step at all)."""
+    rho = heading_hold_rho(dataset, x, heading_sigma)
+    return rho / (1.0 - rho) * residual if rho < 1.0 else math.inf
+
+
+def heading_hold_rho(dataset: Dataset, x: np.ndarray, heading_sigma: float) -> float:
+    """``rho = σθ² ||A_θ||²``: GTSAM's heading hold against the course model at ``x``.
+
+    ``A_θᵀA_θ`` is diagonal at headings 0 (each row holds one heading): pose i's entry is
+    its bearings' ``(Σ_lm⁻¹)_bb`` plus ``||Σ_odom^{-1/2} (v_y, -v_x)||²`` for its odometry
+    ``v = r[i+1] - r[i]`` (the derivative of ``R(θ_i)ᵀ v`` at 0). The same ``rho`` bounds
+    GTSAM's covariance: eliminating the headings subtracts ``S = A_pᵀ A_θ N⁻¹ A_θᵀ A_p <=
+    rho H`` (Loewner order), so each marginal block grows by a factor in ``[1, 1/(1 -
+    rho)]``."""
+    poses, _ = dataset.layout.split(np.asarray(x, dtype=float))
     info_lm = np.linalg.inv(dataset.sigma_landmark)
     info_odom = np.linalg.inv(dataset.sigma_odom)
     h = np.bincount(dataset.pose_idx, minlength=dataset.n_poses) * float(info_lm[0, 0])
     v = np.diff(poses, axis=0)
     turned = np.column_stack([v[:, 1], -v[:, 0]])
     h[:-1] += np.einsum("ki,ij,kj->k", turned, info_odom, turned)
-    rho = heading_sigma**2 * float(h.max(initial=0.0))
-    if not rho < 1.0:
-        return math.inf
-    return rho / (1.0 - rho) * residual
+    return heading_sigma**2 * float(h.max(initial=0.0))
 
 
 def _check(

@@ -22,6 +22,7 @@ order, whose factor is taken to grow alike. No figure is measured.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -39,6 +40,7 @@ from slam_gtsam import GtsamConfig
 
 from ..tolerances import Tolerances
 from .agreement import Check, Criterion
+from .iterations import heading_hold_rho
 from .solve_bounds import block_relative_bounds, conditioned
 
 
@@ -115,6 +117,7 @@ def compare_marginals(
     system: scipy.sparse.sparray | None = None,
     layout: StateLayout | None = None,
     limits: tuple[np.ndarray, np.ndarray] | None = None,
+    model: tuple[float, str] = (0.0, ""),
 ) -> MarginalCheck:
     """Compare marginal blocks block by block, relative to the reference covariance.
 
@@ -137,6 +140,10 @@ def compare_marginals(
     limits : (ndarray, ndarray), optional
         Per pose and per landmark block, the tolerance, already derived (pose graphs,
         `compare.checks.pose_graph_depth.marginal_figures`).
+    model : (float, str)
+        A bound on the relative difference of the two sides' covariances that their models
+        make (GTSAM's heading hold on the course), added to every block's tolerance, and
+        what it is.
 
     Returns
     -------
@@ -159,37 +166,51 @@ def compare_marginals(
         limits, source = derived_limits(system, a.pose_ids, a.landmark_ids, layout)
     else:
         source = "2 x each block's componentwise rounding bound (given)"
+    if model[0]:
+        limits = (limits[0] + model[0], limits[1] + model[0])
+        source = f"{source}; plus {model[0]:.1e} for {model[1]}"
     criteria = []
     mismatches: list[BlockMismatch] = []
-    n_bad = 0
     for kind, ids, blocks_a, blocks_b, limit in (
         ("pose", a.pose_ids, a.poses, b.poses, limits[0]),
         ("landmark", a.landmark_ids, a.landmarks, b.landmarks, limits[1]),
     ):
-        rel = block_relative_error(blocks_a, blocks_b)
-        if rel.size == 0:
-            criteria.append(Criterion(f"{kind} marginals", 0.0, 0.0, "", "none"))
-            continue
-        worst = worst_block(rel, limit)
-        bad = np.flatnonzero(~(rel <= limit))
-        n_bad += bad.size
-        criteria.append(
-            Criterion(
-                f"{kind} marginals",
-                float(rel[worst]),
-                float(limit[worst]),
-                "",
-                f"relative to the covariance, worst {kind} {int(ids[worst])} of {ids.size} "
-                f"compared; {bad.size} beyond tolerance; tolerance {source}",
-            )
-        )
-        for i in bad[: max(0, max_listed - len(mismatches))]:
-            mismatches.append(
-                BlockMismatch(
-                    kind, int(ids[i]), float(rel[i]), blocks_a[i].copy(), blocks_b[i].copy()
-                )
-            )
-    return MarginalCheck(labels[0], labels[1], tuple(criteria), tuple(mismatches), n_bad)
+        row, found = _judge_blocks(kind, ids, blocks_a, blocks_b, limit, source)
+        criteria.append(row)
+        mismatches += found
+    n_bad = len(mismatches)
+    return MarginalCheck(
+        labels[0], labels[1], tuple(criteria), tuple(mismatches[:max_listed]), n_bad
+    )
+
+
+def _judge_blocks(
+    kind: str,
+    ids: np.ndarray,
+    blocks_a: np.ndarray,
+    blocks_b: np.ndarray,
+    limit: np.ndarray,
+    source: str,
+) -> tuple[Criterion, list[BlockMismatch]]:
+    """One kind's criterion (its worst block against its tolerance) and its mismatches."""
+    rel = block_relative_error(blocks_a, blocks_b)
+    if rel.size == 0:
+        return Criterion(f"{kind} marginals", 0.0, 0.0, "", "none"), []
+    worst = worst_block(rel, limit)
+    bad = np.flatnonzero(~(rel <= limit))
+    row = Criterion(
+        f"{kind} marginals",
+        float(rel[worst]),
+        float(limit[worst]),
+        "",
+        f"relative to the covariance, worst {kind} {int(ids[worst])} of {ids.size} "
+        f"compared; {bad.size} beyond tolerance; tolerance {source}",
+    )
+    found = [
+        BlockMismatch(kind, int(ids[i]), float(rel[i]), blocks_a[i].copy(), blocks_b[i].copy())
+        for i in bad
+    ]
+    return row, found
 
 
 def derived_limits(
@@ -209,7 +230,7 @@ def derived_limits(
         )
     blocks = [np.arange(c.H.shape[0])[layout.pose_slice(int(i))] for i in pose_ids]
     blocks += [np.arange(c.H.shape[0])[layout.landmark_slice(int(j))] for j in landmark_ids]
-    mu = 2.0 * block_relative_bounds(c, blocks)
+    mu = 2.0 * block_relative_bounds(c, blocks)[0]
     p = len(pose_ids)
     return (mu[:p], mu[p:]), (
         "2 x the block's componentwise rounding bound (both sides; block_relative_bounds, "
@@ -275,7 +296,10 @@ def native_against_gtsam(
     skipped: list[str],
     graph: Callable[..., slam_gtsam.FactorGraph],
 ) -> MarginalCheck | None:
-    """Native blocks from AᵀA at its own solution vs GTSAM's at its own solution.
+    """Native blocks from AᵀA at its solution vs GTSAM's ``Marginals`` at the same point.
+
+    One point for both sides, as for pose graphs (`compare.checks.pose_graph_depth`): the
+    estimates are judged by the agreement rule, this check is of the covariance computation.
 
     The linear model's A does not depend on the state, so the shared ``system`` is reused;
     otherwise ``linearize_fn`` gives A at the solution. A native ``AᵀA`` that cannot be
@@ -298,7 +322,7 @@ def native_against_gtsam(
         return None
     reference = slam_gtsam.marginals(
         dataset,
-        gtsam_result.state,
+        native_result.state,
         pose_ids,
         landmark_ids,
         config.prior,
@@ -309,6 +333,11 @@ def native_against_gtsam(
             odometry_heading_sigma=config.odometry_heading_sigma,
         ),
     )
+    hold = (0.0, "")
+    if dataset.model == "bearing_range":
+        rho = heading_hold_rho(dataset, native_result.state, config.heading_sigma)
+        why = f"GTSAM's heading hold (σθ {config.heading_sigma:g} rad, heading_hold_rho)"
+        hold = (rho / (1.0 - rho) if rho < 1.0 else math.inf, why)
     return compare_marginals(
         native,
         reference,
@@ -316,4 +345,5 @@ def native_against_gtsam(
         labels=(native_result.label, gtsam_result.label),
         system=A,
         layout=dataset.layout,
+        model=hold,
     )

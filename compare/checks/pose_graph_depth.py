@@ -70,7 +70,7 @@ from .pose_graph_linearization import (
     native_side,
     table_information,
 )
-from .solve_bounds import block_relative_bounds, conditioned
+from .solve_bounds import Conditioned, block_relative_bounds, conditioned
 
 FORMULA_NOTE = (
     "sigma includes both evaluations' rounding of GTSAM's cancelling LogmapDerivative "
@@ -212,6 +212,25 @@ def iteration_figure(
     detail = "; ".join(f"{c.name} {c.value:.2e} <= {c.tolerance:.2e}: {c.detail}" for c in rows)
     own = f"native's own run (exact derivative): chi2 {run.cost:.10g}, GTSAM {reference.cost:.10g}"
     return Measured("iterations", shown.value, shown.tolerance, not bad, f"{detail}; {own}")
+
+
+def _marginal_bounds(
+    graph: PoseGraph,
+    poses: np.ndarray,
+    A: scipy.sparse.sparray,
+    pose_ids: np.ndarray,
+    landmark_ids: np.ndarray,
+) -> tuple[Conditioned, np.ndarray, np.ndarray]:
+    """``A``'s `Conditioned` and, per sampled block (poses, then landmarks), one side's
+    rounding bound and the bound of GTSAM's formula's rounding (`block_relative_bounds`)."""
+    c = conditioned(A)
+    shift = graph.layout.n_cols - A.shape[1]  # 3 with a fixed gauge: pose 0 is no column
+    columns = [c0 - shift + np.arange(3) for c0 in graph.layout.pose_columns(pose_ids)]
+    columns += [c0 - shift + np.arange(2) for c0 in graph.layout.landmark_columns(landmark_ids)]
+    columns = [cols if cols[0] >= 0 else cols[:0] for cols in columns]
+    E_A = logmap_derivative_rounding(graph, poses, A.shape[1])
+    rounding, formula = block_relative_bounds(c, columns, E_A)
+    return c, rounding, formula
 
 
 def _native_step(
@@ -372,8 +391,9 @@ def marginal_figures(
     ``side``'s ``A`` there against GTSAM's; the blocks (for the report's ellipses) by side.
 
     Each block is judged relative to GTSAM's covariance, ``||Σ_g^{-1/2} Σ_n Σ_g^{-1/2} -
-    I||_2``, against ``2 mu`` from the rounding of a Cholesky of ``AᵀA``
-    (`compare.checks.marginals`); ``tol`` is unused."""
+    I||_2``, against twice its componentwise bound from the rounding of a Cholesky of
+    ``AᵀA`` plus the rounding of GTSAM's cancelling ``LogmapDerivative`` in ``A``
+    (`compare.checks.marginals`, `logmap_derivative_rounding`); ``tol`` is unused."""
     del tol
     pi = spaced_ids(graph.n_poses, count)
     li = spaced_ids(graph.n_landmarks, count)
@@ -383,14 +403,16 @@ def marginal_figures(
     A, _ = side.linearize(run.poses, run.landmarks, "gtsam")
     ours = native_marginals(A, graph, pi, li)
     blocks["native_poses"], blocks["native_landmarks"] = ours
-    c = conditioned(A)
-    shift = graph.layout.n_cols - A.shape[1]  # 3 with a fixed gauge: pose 0 is no column
-    columns = [c0 - shift + np.arange(3) for c0 in graph.layout.pose_columns(pi)]
-    columns += [c0 - shift + np.arange(2) for c0 in graph.layout.landmark_columns(li)]
-    columns = [cols if cols[0] >= 0 else cols[:0] for cols in columns]
-    limits = 2.0 * block_relative_bounds(c, columns)
-    for kind, a, b, limit in zip(
-        ("pose", "landmark"), ours, theirs, (limits[: pi.size], limits[pi.size :]), strict=True
+    c, rounding, formula = _marginal_bounds(graph, run.poses, A, pi, li)
+    limits = 2.0 * rounding + formula
+    p = pi.size
+    for kind, a, b, limit, jac in zip(
+        ("pose", "landmark"),
+        ours,
+        theirs,
+        (limits[:p], limits[p:]),
+        (formula[:p], formula[p:]),
+        strict=True,
     ):
         errors = block_relative_error(a, b)
         if errors.size == 0:
@@ -401,8 +423,9 @@ def marginal_figures(
         detail = (
             f"relative to GTSAM's covariance, worst {kind} {int(ids[k])} ({ids.size} sampled) "
             "against its tolerance, 2 x its componentwise rounding bound (both sides; "
-            f"block_relative_bounds, at most 2 mu = {2 * c.bound.relative:.1e}); "
-            f"{c.bound.describe()}"
+            f"block_relative_bounds, at most 2 mu = {2 * c.bound.relative:.1e}) plus both "
+            "evaluations' rounding of GTSAM's cancelling LogmapDerivative "
+            f"(logmap_derivative_rounding, {jac[k]:.1e} here); {c.bound.describe()}"
         )
         figures.append(
             Measured(f"{kind} marginals", float(errors[k]), float(limit[k]), passed, detail)

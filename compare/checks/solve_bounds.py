@@ -240,20 +240,27 @@ def jacobian_term(c: Conditioned, b: np.ndarray, E_A: scipy.sparse.sparray) -> f
     return c.covariance_norm_bound(E.T @ r) + float(np.linalg.norm(E @ np.abs(d)))
 
 
-def block_relative_bounds(c: Conditioned, blocks: Sequence[np.ndarray]) -> np.ndarray:
-    """Per diagonal block of ``H⁻¹`` (its column indices), a bound on one side's relative
-    error ``||Σ^{-1/2} (Σ̂ - Σ) Σ^{-1/2}||_2``, componentwise (shape (len(blocks),))::
+def block_relative_bounds(
+    c: Conditioned,
+    blocks: Sequence[np.ndarray],
+    jacobian_error: scipy.sparse.sparray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per diagonal block of ``H⁻¹`` (its column indices), bounds on the relative error
+    ``||Σ^{-1/2} (Σ̂ - Σ) Σ^{-1/2}||_2``, componentwise, each shape (len(blocks),)::
 
         Σ̂ - Σ ~= -E_Bᵀ H⁻¹ δH H⁻¹ E_B,   V = H⁻¹ E_B Σ^{-1/2}   (n, w)
-        error <= || |V|ᵀ W_H |V| ||_2,  W_H = gamma_{3c+1} |Rᵀ||R| + (gamma_{m_c} +
-                                              2 gamma_32) |A|ᵀ|A|
+        error <= || |V|ᵀ W |V| ||_2
+        rounding   W = gamma_{3c+1} |Rᵀ||R| + (gamma_{m_c} + 2 gamma_32) |A|ᵀ|A|   one side
+        jacobian   W = E_Aᵀ|A| + |A|ᵀE_A     the other side's Jacobian differing from A by
+                                              at most E_A entrywise (``jacobian_error``)
 
-    (Higham Thm 10.3-10.4, first order), at most ``mu`` (`SolveBound.relative`) and usually far
-    below it. An empty block has bound 0; a block whose ``Σ`` is not positive definite NaN."""
+    (Higham Thm 10.3-10.4, first order); the rounding one is at most ``mu``
+    (`SolveBound.relative`) and usually far below it. An empty block has bounds 0; a block
+    whose ``Σ`` is not positive definite NaN."""
     out = np.zeros(len(blocks))
     sizes = [len(b) for b in blocks]
     if not sum(sizes):
-        return out
+        return out, out.copy()
     n = c.H.shape[0]
     cols = np.concatenate([np.asarray(b, dtype=np.int64) for b in blocks if len(b)])
     rhs = np.zeros((n, cols.size), order="F")
@@ -279,13 +286,20 @@ def block_relative_bounds(c: Conditioned, blocks: Sequence[np.ndarray]) -> np.nd
     through[factor.perm] = abs_L @ (abs_L.T @ abs_V[factor.perm])
     W = gamma(3 * bound.column_count + 1) * through
     W += (gamma(bound.rows_per_column) + 2 * GAMMA) * (abs_A.T @ (abs_A @ abs_V))
+    W_J = np.zeros_like(abs_V)
+    if jacobian_error is not None:
+        E = scipy.sparse.csr_array(jacobian_error)
+        rows = E.shape[0]
+        W_J = E.T @ (abs_A[:rows] @ abs_V) + abs_A[:rows].T @ (E @ abs_V)
+    jac = out.copy()
     start = 0
     for k, w in enumerate(sizes):
         if w and not np.isnan(out[k]):
             part = slice(start, start + w)
             out[k] = float(np.linalg.norm(abs_V[:, part].T @ W[:, part], 2))
+            jac[k] = float(np.linalg.norm(abs_V[:, part].T @ W_J[:, part], 2))
         start += w
-    return out
+    return out, jac
 
 
 def _perron(matvec: Callable[[np.ndarray], np.ndarray], n: int) -> float:
