@@ -7,7 +7,6 @@ name here contains the word ``pytest -k`` selects those by."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import numpy as np
@@ -183,29 +182,28 @@ def gn_runs(bearing):
     return native, gtsam
 
 
-def test_iterations_agree_from_the_same_start(gn_runs):
+def test_iterations_agree_from_the_same_start(gn_runs, bearing):
+    dataset, x0 = bearing
     native, gtsam = gn_runs
-    check = compare_iterations(native, gtsam)
+    check = compare_iterations(native, gtsam, dataset=dataset, initial=x0)
     assert check.passed, check.pretty_str()
     assert check.first_divergence is None
-    assert len(check.relative) == min(len(native.trace), len(gtsam.trace)) + 1
+    assert len(check.relative) == len(gtsam.trace) + 1
+    assert all(c.judged and "tolerance" in c.detail for c in check.criteria)
 
 
-def _scaled_trace(result, k: int, factor: float):
-    """The result with the cost after iteration k (1-based) and every later one scaled."""
-    trace = list(result.trace)
-    for i in range(k - 1, len(trace)):
-        cost_before = trace[i].cost_before * (factor if i >= k else 1.0)
-        trace[i] = dataclasses.replace(
-            trace[i], cost_before=cost_before, cost_after=trace[i].cost_after * factor
-        )
-    return dataclasses.replace(result, trace=tuple(trace))
-
-
-def test_iterations_locate_the_first_divergence(gn_runs):
+def test_iterations_locate_the_first_divergence(gn_runs, bearing):
+    dataset, x0 = bearing
     native, gtsam = gn_runs
-    assert len(native.trace) >= 3
-    check = compare_iterations(_scaled_trace(native, 2, 1.01), gtsam)
+    assert len(gtsam.trace) >= 3
+
+    def steps_off_after_the_first(d, x, *, prior="unit"):
+        A, b = linearize(d, x, prior=prior)
+        return (A, b) if np.array_equal(x, x0) else (scipy.sparse.csr_array(A * 1.01), b)
+
+    check = compare_iterations(
+        native, gtsam, dataset=dataset, initial=x0, linearize_fn=steps_off_after_the_first
+    )
     assert not check.passed
     assert check.first_divergence == 2
     assert "DISAGREE from iteration 2" in check.pretty_str()
@@ -216,7 +214,7 @@ def test_iterations_different_start_is_iteration_zero(gn_runs, bearing):
     dataset, x0 = bearing
     _, gtsam = gn_runs
     other = gauss_newton(dataset, method="lu_colamd", initial=x0 + 0.05)
-    check = compare_iterations(other, gtsam)
+    check = compare_iterations(other, gtsam, dataset=dataset, initial=x0)
     assert check.first_divergence == 0
     assert not check.criteria[0].passed
 
@@ -295,13 +293,13 @@ def test_marginals_check_passes_and_flags_a_changed_block(bearing):
     A, _ = linearize(dataset, x)
     native = native_marginals(A, dataset.layout)
     gtsam = slam_gtsam.marginals(dataset, x)
-    check = compare_marginals(native, gtsam)
+    check = compare_marginals(native, gtsam, system=A, layout=dataset.layout)
     assert check.passed, check.pretty_str()
 
     landmarks = native.landmarks.copy()
     landmarks[2] *= 1.0 + 1e-4
     broken = MarginalBlocks(native.pose_ids, native.poses, native.landmark_ids, landmarks)
-    check = compare_marginals(broken, gtsam)
+    check = compare_marginals(broken, gtsam, system=A, layout=dataset.layout)
     assert not check.passed
     assert [(m.kind, m.index) for m in check.mismatches] == [("landmark", 2)]
     np.testing.assert_allclose(check.mismatches[0].relative_error, 1e-4, rtol=1e-3)

@@ -491,7 +491,7 @@ def _course_start(dataset: Dataset) -> np.ndarray:
 
 
 def _model(j: StepJudgement) -> str:
-    return f", of which {j.model:.2e} σ the models' difference" if j.model else ""
+    return f", of which {j.model:.2e} σ from the known differences named below" if j.model else ""
 
 
 def _worst(
