@@ -262,7 +262,7 @@ def block_relative_error(blocks_a: np.ndarray, blocks_b: np.ndarray) -> np.ndarr
         return out
     sym_b = 0.5 * (blocks_b[finite] + np.swapaxes(blocks_b[finite], 1, 2))
     w, V = np.linalg.eigh(sym_b)
-    ok = (w > 0).all(axis=1)
+    ok = np.asarray((w > 0).all(axis=1))
     root = np.where(w > 0, w, np.nan) ** -0.5
     inv_sqrt = V @ (root[:, :, None] * np.swapaxes(V, 1, 2))
     sym_a = 0.5 * (blocks_a[finite] + np.swapaxes(blocks_a[finite], 1, 2))
