@@ -6,6 +6,7 @@ its Pose2 retraction, its cancelling LogmapDerivative) are checked against an or
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -259,3 +260,32 @@ def test_logmap_derivative_rounding_only_in_relative_pose_rows() -> None:
     assert rows.min() >= first
     assert rows.max() < first + 3 * graph.relative_pose.size
     assert np.all(E.data >= 0)
+
+
+def test_pose_graph_levenberg_marquardt_steps_are_judged_with_their_damping() -> None:
+    from native.pose_graph.solver import PoseGraphSolverConfig
+
+    fmt, ignore, _ = spec("simulation-pose-landmark.g2o")
+    graph = read(data_path("simulation-pose-landmark.g2o"), fmt, ignore_tags=ignore)
+    start = initial_values(graph)
+    native = PoseGraphSolverConfig(optimizer="lm")
+    config = PoseGraphGtsamConfig(
+        optimizer="lm",
+        relative_error_tol=native.cost_tolerance,
+        lambda_initial=native.initial_damping,
+        lambda_lower_bound=native.min_damping,
+        lambda_upper_bound=native.max_damping,
+    )
+    side = native_pose_graph_side(graph, start, native)
+    run = side.solve("cholmod", start)
+    reference = solve_pose_graph_gtsam(graph, config, initial=start)
+    accepted = [r for r in run.trace if r.accepted]
+    assert all(r.damping is not None for r in accepted)
+    run = dataclasses.replace(run, trace=tuple(accepted))
+    figure = iteration_figure(
+        run, reference, None, True, graph=graph, side=side, start=start, config=config
+    )
+    print(f"{figure.value:.2e} <= {figure.tolerance:.2e}; {figure.detail}")
+    assert figure.passed, figure.detail
+    unjudged = iteration_figure(run, reference, None, True, graph=graph, side=side, start=start)
+    assert unjudged.detail.startswith("not judged")  # LM needs the comparison's GTSAM config
