@@ -73,8 +73,9 @@ from .pose_graph_linearization import (
 from .solve_bounds import Conditioned, block_relative_bounds, conditioned
 
 FORMULA_NOTE = (
-    "sigma includes both evaluations' rounding of GTSAM's cancelling LogmapDerivative "
-    "(logmap_derivative_rounding) and of its Pose2 retraction (retraction_term)"
+    "sigma includes both evaluations' rounding of GTSAM's cancelling LogmapDerivative, as "
+    "far as their Jacobians differ (formula_difference), and of its Pose2 retraction "
+    "(retraction_term)"
 )
 """What the iteration rows add for pose graphs."""
 
@@ -201,7 +202,7 @@ def iteration_figure(
         damping = run.trace[k - 1].damping if lm and k <= len(run.trace) else None
         system, ours = _native_step(graph, side, points[k - 1], method, damping)
         x = points[k - 1]
-        E_A = logmap_derivative_rounding(graph, x.poses, problem.n_cols)
+        E_A = formula_difference(graph, x, start[0], system[0][: problem.n_rows])
         moved = retraction_term(problem, system[0], problem.local(ours[0], x))
         steps.append(judge_step(problem, k, x, system, ours, reached, moved, E_A))
     first = start_criterion(problem, points[0], run.initial_cost, reference.initial_cost)
@@ -216,10 +217,11 @@ def iteration_figure(
 
 def _marginal_bounds(
     graph: PoseGraph,
-    poses: np.ndarray,
+    x: Estimate,
     A: scipy.sparse.sparray,
     pose_ids: np.ndarray,
     landmark_ids: np.ndarray,
+    anchor: np.ndarray,
 ) -> tuple[Conditioned, np.ndarray, np.ndarray]:
     """``A``'s `Conditioned` and, per sampled block (poses, then landmarks), one side's
     rounding bound and the bound of GTSAM's formula's rounding (`block_relative_bounds`)."""
@@ -228,7 +230,7 @@ def _marginal_bounds(
     columns = [c0 - shift + np.arange(3) for c0 in graph.layout.pose_columns(pose_ids)]
     columns += [c0 - shift + np.arange(2) for c0 in graph.layout.landmark_columns(landmark_ids)]
     columns = [cols if cols[0] >= 0 else cols[:0] for cols in columns]
-    E_A = logmap_derivative_rounding(graph, poses, A.shape[1])
+    E_A = formula_difference(graph, x, anchor, A)
     rounding, formula = block_relative_bounds(c, columns, E_A)
     return c, rounding, formula
 
@@ -310,6 +312,30 @@ def logmap_derivative_rounding(
     return scipy.sparse.csr_array(coo)
 
 
+def formula_difference(
+    graph: PoseGraph,
+    x: Estimate,
+    anchor: np.ndarray,
+    A: scipy.sparse.sparray,
+) -> scipy.sparse.csr_array:
+    """The part of the two sides' Jacobians' difference at ``x`` that GTSAM's formula's
+    rounding can explain: ``min(|A_gtsam - A|, E_A)`` entrywise, with GTSAM's own whitened
+    Jacobian there (`slam_gtsam.pose_graph.linearize_pose_graph`, gauge held at ``anchor``)
+    and `logmap_derivative_rounding`'s ``E_A``. Rounding that did not happen is not granted;
+    a difference beyond ``E_A`` (a fault) is not explained."""
+    n_rows, n_cols = A.shape[0], A.shape[1]
+    E = logmap_derivative_rounding(graph, x.poses, n_cols)
+    rows, cols, vals, _ = linearize_pose_graph(graph, x.poses, x.landmarks, anchor)
+    skip_rows = 3 if graph.gauge == "fixed" and graph.n_poses else 0  # GTSAM's own gauge
+    skip_cols = graph.layout.n_cols - n_cols
+    keep = (rows >= skip_rows) & (cols >= skip_cols)
+    theirs = scipy.sparse.coo_array(
+        (vals[keep], (rows[keep] - skip_rows, cols[keep] - skip_cols)), shape=(n_rows, n_cols)
+    )
+    difference = abs(scipy.sparse.csr_array(theirs) - scipy.sparse.csr_array(A))
+    return scipy.sparse.csr_array(E.minimum(difference[: E.shape[0]]))
+
+
 def _formula_rounding(e: np.ndarray) -> np.ndarray:
     """``E_M (k, 3, 3)`` of `logmap_derivative_rounding` at residuals ``e (k, 3)``."""
     u = UNIT_ROUNDOFF
@@ -386,6 +412,8 @@ def marginal_figures(
     side: PoseGraphSide,
     count: int,
     tol: Tolerances | None = None,
+    *,
+    anchor: np.ndarray | None = None,
 ) -> tuple[list[Measured], dict[str, np.ndarray]]:
     """Marginals of ``count`` spaced poses and landmarks at ``run``'s estimate, from
     ``side``'s ``A`` there against GTSAM's; the blocks (for the report's ellipses) by side.
@@ -393,8 +421,11 @@ def marginal_figures(
     Each block is judged relative to GTSAM's covariance, ``||Σ_g^{-1/2} Σ_n Σ_g^{-1/2} -
     I||_2``, against twice its componentwise bound from the rounding of a Cholesky of
     ``AᵀA`` plus the rounding of GTSAM's cancelling ``LogmapDerivative`` in ``A``
-    (`compare.checks.marginals`, `logmap_derivative_rounding`); ``tol`` is unused."""
+    (`compare.checks.marginals`, `formula_difference`); ``anchor`` is where ``side`` holds
+    the gauge (default `initial_values`, as `compare.checks.pose_graph.compare_pose_graph`);
+    ``tol`` is unused."""
     del tol
+    anchor = initial_values(graph)[0] if anchor is None else anchor
     pi = spaced_ids(graph.n_poses, count)
     li = spaced_ids(graph.n_landmarks, count)
     theirs = marginals_gtsam(graph, run.poses, run.landmarks, pi, li)
@@ -403,7 +434,8 @@ def marginal_figures(
     A, _ = side.linearize(run.poses, run.landmarks, "gtsam")
     ours = native_marginals(A, graph, pi, li)
     blocks["native_poses"], blocks["native_landmarks"] = ours
-    c, rounding, formula = _marginal_bounds(graph, run.poses, A, pi, li)
+    at = Estimate(run.poses, run.landmarks, run.label)
+    c, rounding, formula = _marginal_bounds(graph, at, A, pi, li, anchor)
     limits = 2.0 * rounding + formula
     p = pi.size
     for kind, a, b, limit, jac in zip(
@@ -424,8 +456,8 @@ def marginal_figures(
             f"relative to GTSAM's covariance, worst {kind} {int(ids[k])} ({ids.size} sampled) "
             "against its tolerance, 2 x its componentwise rounding bound (both sides; "
             f"block_relative_bounds, at most 2 mu = {2 * c.bound.relative:.1e}) plus both "
-            "evaluations' rounding of GTSAM's cancelling LogmapDerivative "
-            f"(logmap_derivative_rounding, {jac[k]:.1e} here); {c.bound.describe()}"
+            "evaluations' rounding of GTSAM's cancelling LogmapDerivative, as far as their "
+            f"Jacobians differ (formula_difference, {jac[k]:.1e} here); {c.bound.describe()}"
         )
         figures.append(
             Measured(f"{kind} marginals", float(errors[k]), float(limit[k]), passed, detail)

@@ -251,8 +251,10 @@ def block_relative_bounds(
         Σ̂ - Σ ~= -E_Bᵀ H⁻¹ δH H⁻¹ E_B,   V = H⁻¹ E_B Σ^{-1/2}   (n, w)
         error <= || |V|ᵀ W |V| ||_2
         rounding   W = gamma_{3c+1} |Rᵀ||R| + (gamma_{m_c} + 2 gamma_32) |A|ᵀ|A|   one side
-        jacobian   W = E_Aᵀ|A| + |A|ᵀE_A     the other side's Jacobian differing from A by
-                                              at most E_A entrywise (``jacobian_error``)
+        jacobian   error <= 2 ||E_A |V|||_2    the other side's Jacobian differing from A by
+                                              at most E_A entrywise (``jacobian_error``):
+                                              Vᵀ δH V = (δA V)ᵀ(A V) + (A V)ᵀ(δA V), and
+                                              ||A V|| = 1 (VᵀHV = I)
 
     (Higham Thm 10.3-10.4, first order); the rounding one is at most ``mu``
     (`SolveBound.relative`) and usually far below it. An empty block has bounds 0; a block
@@ -286,18 +288,17 @@ def block_relative_bounds(
     through[factor.perm] = abs_L @ (abs_L.T @ abs_V[factor.perm])
     W = gamma(3 * bound.column_count + 1) * through
     W += (gamma(bound.rows_per_column) + 2 * GAMMA) * (abs_A.T @ (abs_A @ abs_V))
-    W_J = np.zeros_like(abs_V)
+    E_V = None
     if jacobian_error is not None:
-        E = scipy.sparse.csr_array(jacobian_error)
-        rows = E.shape[0]
-        W_J = E.T @ (abs_A[:rows] @ abs_V) + abs_A[:rows].T @ (E @ abs_V)
+        E_V = scipy.sparse.csr_array(jacobian_error) @ abs_V
     jac = out.copy()
     start = 0
     for k, w in enumerate(sizes):
         if w and not np.isnan(out[k]):
             part = slice(start, start + w)
             out[k] = float(np.linalg.norm(abs_V[:, part].T @ W[:, part], 2))
-            jac[k] = float(np.linalg.norm(abs_V[:, part].T @ W_J[:, part], 2))
+            if E_V is not None:
+                jac[k] = 2.0 * float(np.linalg.norm(E_V[:, part], 2))
         start += w
     return out, jac
 
