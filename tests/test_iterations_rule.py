@@ -220,7 +220,7 @@ def test_pose_graph_perturbed_step_fails(pose_graph_runs) -> None:  # type: igno
 
     def shrunk(poses, landmarks, derivative):  # type: ignore[no-untyped-def]
         A, b = side.linearize(poses, landmarks, derivative)
-        return scipy.sparse.csr_array(A * 1.1), b  # every step 9% short
+        return scipy.sparse.csr_array(A * (1 + 1e-2)), b  # every step 1% short
 
     faulty = PoseGraphSide(side.solve, shrunk, side.information, "shrunk steps")
     figure = iteration_figure(run, reference, None, True, graph=graph, side=faulty, start=start)
@@ -245,6 +245,21 @@ def test_gtsam_iterates_are_handed_out(pose_graph_runs) -> None:  # type: ignore
     assert [k for k, _ in seen] == list(range(1, len(again.trace) + 1))
     np.testing.assert_allclose(seen[-1][1], again.poses, rtol=0, atol=1e-12)
     assert len(again.trace) == len(reference.trace)
+
+
+def test_formula_difference_grants_only_rounding_that_happened(pose_graph_runs) -> None:  # type: ignore[no-untyped-def]
+    from compare.checks.pose_graph_depth import formula_difference
+    from compare.problem import Estimate
+
+    graph, start, side, run, _ = pose_graph_runs
+    x = Estimate(run.poses, run.landmarks)
+    A, _ = side.linearize(run.poses, run.landmarks, "gtsam")
+    E = logmap_derivative_rounding(graph, run.poses, A.shape[1])
+    granted = formula_difference(graph, x, start[0], A)
+    assert np.all((E - granted).tocoo().data >= 0)  # never more than the formula's bound
+    faulty = scipy.sparse.csr_array(A * 1.01)
+    assert formula_difference(graph, x, start[0], faulty).sum() <= E.sum()  # not absorbed
+    print(f"{graph.name}: granted {granted.max():.2e} of E {E.max():.2e}")
 
 
 def test_logmap_derivative_rounding_only_in_relative_pose_rows() -> None:
