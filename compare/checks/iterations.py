@@ -10,9 +10,16 @@ each one both sides take one step (`judge_step`)::
     y_a    the judged side's step from x (its own linearization and linear solver)
     y_b    the reference's iterate k
     s      = ||A_x ((y_a ⊖ x) - (y_b ⊖ x))||        the two steps' difference [σ]
-    sigma  = 2 (mu ||A_x d|| + max_{|v|<=|δg|} ||H^{-1/2} v|| + eps_r)
-                                                    both sides' rounding of one step
-                                                    (`compare.checks.solve_bounds`)
+    sigma  = 2 (max_{|v|<=w} ||H^{-1/2} v|| + max_{|v|<=|δg|} ||H^{-1/2} v|| + eps_r)
+             + known differences of the two sides   both sides' rounding of one step, w
+                                                    the componentwise bound of |δH d|
+                                                    (`compare.checks.solve_bounds`); the
+                                                    known differences are GTSAM's heading
+                                                    hold and Pose2 retraction (course,
+                                                    `heading_hold_bound`, `retraction_term`)
+                                                    or its cancelling LogmapDerivative and
+                                                    Pose2 retraction (pose graphs,
+                                                    `compare.checks.pose_graph_depth`)
     step   s <= sigma
     cost   |chi2_a(y_a) - chi2_b(y_b)| <= 2 λ_b s' + s'² + eps_a + eps_b
                                                     s' = ||A_b (y_a ⊖ y_b)||, λ_b the

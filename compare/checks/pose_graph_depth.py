@@ -12,11 +12,14 @@ the covariance computation.
 
 Per-iteration costs (`iteration_figure`): at each of GTSAM's iterates both sides take one
 step, native's with GTSAM's ``LogmapDerivative`` formula, the step GTSAM takes; the two must
-agree to both sides' rounding of one step and chi2 to what their difference can change it
-by (`compare.checks.iterations`). The exact derivative's steps differ by GTSAM's
-approximation: not a rounding matter, judged where it ends, at the estimate, by the
-agreement rule (GTSAM named as not optimal). Marginals are judged relative to the
-covariance against the rounding bound of a Cholesky of ``AᵀA`` (`compare.checks.marginals`).
+agree to both sides' rounding of one step, plus the rounding of GTSAM's cancelling formula
+as far as the two Jacobians differ (`formula_difference`) and of its ``Pose2`` retraction,
+and chi2 to what their difference can change it by (`compare.checks.iterations`). The
+exact derivative's steps differ by GTSAM's approximation: not a rounding matter, judged
+where it ends, at the estimate, by the agreement rule (GTSAM named as not optimal).
+Marginals are judged relative to the covariance, each block against twice its
+componentwise rounding bound of a Cholesky of ``AᵀA`` plus the formula's rounding
+(`compare.checks.marginals`, `compare.checks.solve_bounds`).
 """
 
 from __future__ import annotations
