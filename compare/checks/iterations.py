@@ -63,9 +63,9 @@ from .optimality import UNIT_ROUNDOFF, linearized, rounding
 from .solve_bounds import conditioned, jacobian_term, step_bound
 
 TRIG_ULPS = 4
-"""Ulps within which ``cos`` and ``sin`` are taken to be computed, on either side (numpy's
-SIMD double ``sin``/``cos`` are documented within 4 ulp, glibc's within 1): near ``cos a ~
-1`` an ulp is ``u``."""
+"""Ulps within which ``cos`` and ``sin`` are taken to be computed, on either side: numpy's
+AVX-512 double ``sin``/``cos`` come from SVML, whose stated maximum error is 4 ulp
+(numpy/numpy#19478); glibc's, GTSAM's, are within 1. Near ``cos a ~ 1`` an ulp is ``u``."""
 
 GTSAM_EXPMAP_SMALL = 1e-10
 """``Pose2::Expmap``'s switch [rad] to its small-angle form (GTSAM's source): above it the
