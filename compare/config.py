@@ -1,16 +1,11 @@
-"""Tolerances from ``pyproject.toml`` and the command line.
+"""Tolerances from ``pyproject.toml`` and the command line — of which none is left.
 
 The nearest ``pyproject.toml`` from the starting directory upward is read (Python 3.11's
-``tomllib``); its ``[tool.slam-xcheck]`` section may hold::
-
-    [tool.slam-xcheck.tolerances]
-    marginal_rel = 1e-5     # any field of compare.Tolerances; the rest keep their defaults
-
-Precedence, weakest first: `Tolerances` defaults, the file, command-line overrides
-(``--tol marginal_rel=1e-5``, parsed by `parse_overrides`). Unknown keys and bad values are
-a `ConfigError`: one line naming the file and the key, never silently ignored (a typo'd
-tolerance that falls back to its default would make a check pass or fail for the wrong
-reason).
+``tomllib``); its ``[tool.slam-xcheck]`` section may hold a ``tolerances`` table, and the
+command line ``--tol NAME=VALUE`` items (parsed by `parse_overrides`). Every tolerance of the
+checker is now derived (`compare.tolerances`), so any name there is a `ConfigError`: one
+line naming the file (or ``--tol``) and the key, never silently ignored (an old
+configuration must not appear to change something it no longer changes).
 """
 
 from __future__ import annotations
@@ -22,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import UsageError
-from .tolerances import Tolerances
+from .tolerances import DERIVED, Tolerances
 
 SECTION = "slam-xcheck"
 """Name of the table under ``[tool]``."""
@@ -106,7 +101,7 @@ def load_tolerances(
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, float]:
-    """Parse command-line ``NAME=VALUE`` items (``marginal_rel=1e-5``) into a mapping.
+    """Parse command-line ``NAME=VALUE`` items (``shape_abs=1e-6``) into a mapping.
 
     Names are checked by `load_tolerances`; here only the form and the number.
     """
@@ -115,7 +110,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, float]:
         name, sep, text = item.partition("=")
         name = name.strip()
         if not sep or not name:
-            raise ConfigError(f"--tol {item!r}: expected NAME=VALUE, e.g. marginal_rel=1e-5")
+            raise ConfigError(f"--tol {item!r}: expected NAME=VALUE, e.g. shape_abs=1e-6")
         try:
             out[name] = float(text)
         except ValueError:
@@ -126,10 +121,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, float]:
 def _apply(tol: Tolerances, values: dict[str, Any], where: str) -> Tolerances:
     unknown = sorted(set(values) - set(Tolerances.names()))
     if unknown:
-        raise ConfigError(
-            f"{where}: unknown tolerance {', '.join(unknown)}; "
-            f"known: {', '.join(Tolerances.names())}"
-        )
+        raise ConfigError(f"{where}: unknown tolerance {', '.join(unknown)}: {DERIVED}")
     for name, value in values.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: {name} must be a number, got {value!r}")

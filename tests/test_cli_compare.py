@@ -133,41 +133,25 @@ def test_compare_bad_input_exits_2_with_one_line(
     assert_one_line_error(code, err, *fragments)
 
 
-def test_compare_tolerance_overrides_and_pyproject(
+def test_compare_refuses_tolerance_overrides_in_one_line(
     small_file: Path,
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    project = tmp_path / "project"
-    project.mkdir()
-    (project / "pyproject.toml").write_text(
-        "[tool.slam-xcheck.tolerances]\nmarginal_rel = 0.5\niteration_cost_rel = 0.0\n"
-    )
-    monkeypatch.chdir(project)
-    json_path = tmp_path / "tol.json"
-    code, out, _ = run_cli(
-        capsys,
-        "compare",
-        small_file,
-        *QUICK,
-        "--tol",
-        "linearization_rel=2e-9",
-        "--json",
-        json_path,
-    )
-    assert code == 0, out
-    tol = json.loads(json_path.read_text())["tolerances"]
-    assert tol["marginal_rel"] == 0.5  # from the file
-    assert tol["linearization_rel"] == 2e-9  # from the command line
-    assert tol["iteration_cost_rel"] == 0.0
-    # A zero tolerance flags the rounding-level differences: exit 1, not 0.
-    code, out, _ = run_cli(capsys, "compare", small_file, *QUICK, "--tol", "linearization_rel=0")
-    assert code == 1, out
-    # The estimates' rule has no tolerance to override: the old names are refused.
+    """Every tolerance is derived: an old ``--tol`` or pyproject key is refused, exit 2, before
+    any work, never silently ignored."""
     code, _, err = run_cli(capsys, "compare", small_file, *QUICK, "--tol", "shape_abs=1e-6")
     assert code == 2, err
-    assert "unknown tolerance shape_abs" in err
+    (line,) = err.strip().splitlines()
+    assert "--tol: unknown tolerance shape_abs: every tolerance is derived" in line
+    project = tmp_path / "project"
+    project.mkdir()
+    (project / "pyproject.toml").write_text("[tool.slam-xcheck.tolerances]\ncost_rel = 0.5\n")
+    monkeypatch.chdir(project)
+    code, _, err = run_cli(capsys, "compare", small_file, *QUICK)
+    assert code == 2, err
+    assert "unknown tolerance cost_rel" in err
 
 
 def test_compare_gtsam_configurations(small_file: Path, capsys: pytest.CaptureFixture[str]) -> None:

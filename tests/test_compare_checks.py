@@ -17,7 +17,6 @@ from helpers import tiny_dataset
 import compare.checks.matrix
 import slam_gtsam
 from compare import (
-    Tolerances,
     compare_iterations,
     compare_linearization,
     compare_marginals,
@@ -188,7 +187,9 @@ def test_iterations_agree_from_the_same_start(gn_runs, bearing):
     assert check.passed, check.pretty_str()
     assert check.first_divergence is None
     assert len(check.relative) == len(gtsam.trace) + 1
-    assert all(c.judged and "tolerance" in c.detail for c in check.criteria)
+    assert all("tolerance" in c.detail or "prediction" in c.detail for c in check.criteria)
+    judged = {c.name: c.judged for c in check.criteria}
+    assert judged == {"start cost": True, "iteration steps": True, "iteration costs": False}
 
 
 def test_iterations_locate_the_first_divergence(gn_runs, bearing):
@@ -401,12 +402,3 @@ def test_spaced_ids(n, count):
     if ids.size:
         assert ids[0] == 0
         assert ids[-1] == n - 1 or ids.size == 1
-
-
-def test_tolerance_override_reaches_every_check(bearing):
-    dataset, _ = bearing
-    strict = Tolerances(linearization_rel=0.0)
-    result = run_matrix(dataset, ["lu_colamd"], tol=strict, marginal_variables=None)
-    assert result.cells[0].passed  # the estimates' rule has no tolerance to override
-    assert result.linearization is not None
-    assert result.linearization.criteria[1].tolerance == 0.0

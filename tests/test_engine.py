@@ -237,19 +237,15 @@ def test_engine_json_holds_the_table_figures(problem_and_optimum):
 
 
 # --------------------------------------------------------------------------------------
-# Tolerances and configuration
+# Tolerances and configuration: nothing left to override
 # --------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("bad", [-1e-9, float("nan"), float("inf")])
-def test_engine_tolerances_reject_bad_values(bad):
-    with pytest.raises(ValueError, match="marginal_rel must be finite"):
-        Tolerances(marginal_rel=bad)
-
-
-def test_engine_tolerances_reject_unknown_override():
-    with pytest.raises(ValueError, match="unknown tolerance marginal_re;"):
-        Tolerances().with_overrides({"marginal_re": 1.0})
+def test_engine_tolerances_have_nothing_to_override():
+    assert Tolerances.names() == ()
+    assert Tolerances().with_overrides({}) == Tolerances()
+    with pytest.raises(ValueError, match="unknown tolerance shape_abs: every tolerance is derived"):
+        Tolerances().with_overrides({"shape_abs": 1.0})
 
 
 def _write(path: Path, text: str) -> Path:
@@ -258,47 +254,39 @@ def _write(path: Path, text: str) -> Path:
     return path
 
 
-def test_engine_config_reads_nearest_pyproject_and_overrides_win(tmp_path):
-    _write(tmp_path, "[tool.slam-xcheck.tolerances]\nmarginal_rel = 1.0\n")
+def test_engine_config_reads_the_nearest_pyproject_and_refuses_its_old_keys(tmp_path):
+    _write(tmp_path, "[project]\nname = 'outer'\n")
     inner = _write(
         tmp_path / "proj",
-        "[project]\nname = 'x'\n\n[tool.slam-xcheck.tolerances]\n"
-        "marginal_rel = 2e-6\niteration_cost_rel = 0\n",
+        "[project]\nname = 'x'\n\n[tool.slam-xcheck.tolerances]\nshape_abs = 2e-6\n",
     )
     deep = inner / "src" / "pkg"
     deep.mkdir(parents=True)
     assert find_pyproject(deep) == (inner / "pyproject.toml").resolve()
-
-    tol = load_tolerances(deep)
-    assert tol == Tolerances(marginal_rel=2e-6, iteration_cost_rel=0.0)
-    tol = load_tolerances(deep, overrides={"marginal_rel": 3e-6, "linearization_rel": 1e-4})
-    assert tol == Tolerances(marginal_rel=3e-6, linearization_rel=1e-4, iteration_cost_rel=0.0)
-
-
-def test_engine_config_inline_table_form(tmp_path):
-    _write(
-        tmp_path,
-        "[tool.slam-xcheck]\ntolerances = { linearization_rel = 1e-4, marginal_rel = 1e-5 }\n",
-    )
-    assert load_tolerances(tmp_path) == Tolerances(linearization_rel=1e-4, marginal_rel=1e-5)
+    with pytest.raises(ConfigError) as info:
+        load_tolerances(deep)
+    message = str(info.value)
+    assert "unknown tolerance shape_abs: every tolerance is derived" in message
+    assert str(inner / "pyproject.toml") in message
+    assert "\n" not in message
 
 
 def test_engine_config_without_section_gives_defaults(tmp_path):
     _write(tmp_path, "[project]\nname = 'homework'\n")
+    assert load_tolerances(tmp_path) == Tolerances()
+    _write(tmp_path, "[tool.slam-xcheck.tolerances]\n")
     assert load_tolerances(tmp_path) == Tolerances()
 
 
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("[tool.slam-xcheck.tolerances]\nmarginal_re = 1e-7\n", "unknown tolerance marginal_re;"),
-        ("[tool.slam-xcheck]\ntolerance = { marginal_rel = 1e-7 }\n", "unknown key tolerance in"),
-        ("[tool.slam-xcheck.tolerances]\nmarginal_rel = '1e-7'\n", "marginal_rel must be a number"),
-        ("[tool.slam-xcheck.tolerances]\nmarginal_rel = -1.0\n", "marginal_rel must be finite"),
+        ("[tool.slam-xcheck.tolerances]\nmarginal_rel = 1e-7\n", "unknown tolerance marginal_rel"),
+        ("[tool.slam-xcheck]\ntolerance = { shape_abs = 1e-7 }\n", "unknown key tolerance in"),
         ("[tool.slam-xcheck]\ntolerances = 3\n", "tolerances must be a table"),
         ("[tool.slam-xcheck\n", "invalid TOML"),
     ],
-    ids=["unknown-tolerance", "unknown-key", "string-value", "negative", "not-a-table", "bad-toml"],
+    ids=["old-tolerance", "unknown-key", "not-a-table", "bad-toml"],
 )
 def test_engine_config_errors_are_one_line(tmp_path, text, message):
     _write(tmp_path, text)
@@ -309,23 +297,23 @@ def test_engine_config_errors_are_one_line(tmp_path, text, message):
     assert str(tmp_path / "pyproject.toml") in str(info.value)
 
 
-def test_engine_config_unknown_override_names_the_option(tmp_path):
+def test_engine_config_an_override_names_the_option(tmp_path):
     _write(tmp_path, "")
-    with pytest.raises(ConfigError, match=r"^--tol: unknown tolerance bogus;"):
+    with pytest.raises(ConfigError, match=r"^--tol: unknown tolerance bogus: every tolerance"):
         load_tolerances(tmp_path, overrides={"bogus": 1.0})
 
 
 def test_engine_parse_overrides():
-    assert parse_overrides(["marginal_rel=1e-6", " iteration_cost_rel = 0.5"]) == {
-        "marginal_rel": 1e-6,
-        "iteration_cost_rel": 0.5,
+    assert parse_overrides(["shape_abs=1e-6", " cost_rel = 0.5"]) == {
+        "shape_abs": 1e-6,
+        "cost_rel": 0.5,
     }
     with pytest.raises(ConfigError, match="expected NAME=VALUE"):
-        parse_overrides(["marginal_rel"])
+        parse_overrides(["shape_abs"])
     with pytest.raises(ConfigError, match="'tiny' is not a number"):
-        parse_overrides(["marginal_rel=tiny"])
+        parse_overrides(["shape_abs=tiny"])
 
 
 def test_engine_repository_pyproject_section_parses():
     assert find_pyproject(REPO) == REPO / "pyproject.toml"
-    assert isinstance(load_tolerances(REPO), Tolerances)
+    assert load_tolerances(REPO) == Tolerances()

@@ -69,10 +69,10 @@ def test_course_iterations_pass_with_derived_tolerances(course_runs) -> None:  #
     assert check.first_divergence is None
     assert len(check.steps) == len(gtsam.trace)
     for row in check.criteria:
-        assert row.judged
+        assert row.judged == (row.name != "iteration costs"), row  # the cost is shown
         assert math.isfinite(row.tolerance), row
         assert row.tolerance > 0, row
-        assert "tolerance" in row.detail, row.detail
+        assert "tolerance" in row.detail or "prediction" in row.detail, row.detail
     steps = {c.name: c for c in check.criteria}["iteration steps"]
     assert "compare.checks.solve_bounds" in steps.detail
     assert "iteration" in check.pretty_str()

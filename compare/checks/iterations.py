@@ -106,10 +106,10 @@ class StepJudgement:
 
     @property
     def passed(self) -> bool:
-        """Both the step and the cost within their bounds."""
-        return bool(self.separation <= self.step_bound) and bool(
-            self.difference <= self.cost_tolerance
-        )
+        """The step within its bound (the cost after it is shown against Gauss-Newton's
+        prediction, not judged: the residuals' own curvature is of the same order, as for the
+        agreement rule's ``cost``)."""
+        return bool(self.separation <= self.step_bound)
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
@@ -272,7 +272,7 @@ def step_criteria(steps: Sequence[StepJudgement], note: str = "") -> tuple[Crite
         empty = f"none judged{'; ' + note if note else ''}"
         return (
             Criterion("iteration steps", 0.0, 0.0, "σ", empty),
-            Criterion("iteration costs", 0.0, 0.0, "", empty),
+            Criterion("iteration costs", 0.0, 0.0, "", empty, judged=False),
         )
     beyond = [j.iteration for j in steps if not j.passed]
     where = "all within their bounds" if not beyond else f"first beyond: iteration {beyond[0]}"
@@ -294,8 +294,10 @@ def step_criteria(steps: Sequence[StepJudgement], note: str = "") -> tuple[Crite
             c.difference,
             c.cost_tolerance,
             "",
-            f"worst at iteration {c.iteration}: |Δchi2| after both steps; tolerance "
-            f"2 λ_b s' + s'² + eps_a + eps_b (λ_b {c.decrement:.2e} σ); {tail}",
+            f"worst at iteration {c.iteration}: |Δchi2| after both steps against "
+            f"Gauss-Newton's prediction 2 λ_b s' + s'² + eps_a + eps_b (λ_b {c.decrement:.2e} σ;"
+            f" shown, not judged: the residuals' curvature is of the same order); {tail}",
+            judged=False,
         ),
     )
 

@@ -381,7 +381,7 @@ def _judge(
     judge = Judge(course_problem(dataset, prior))
     versus = tuple(judge.agree(r, ref) for r in results if r is not ref)
     cells = tuple(judge.agree(n, g) for n in natives for g in gtsams)
-    iterations = _iteration_checks(dataset, natives, gtsams, tol)
+    iterations = _iteration_checks(dataset, solved, x0, prior, tol)
     timings["compare"] = time.perf_counter() - t
 
     linearization = None
@@ -427,17 +427,29 @@ def _judge(
 
 def _iteration_checks(
     dataset: Dataset,
-    native_results: Sequence[Result],
-    gtsam_results: Sequence[Result],
+    solved: _Solved,
+    x0: np.ndarray,
+    prior: PriorWeight,
     tol: Tolerances,
 ) -> tuple[IterationCheck, ...]:
-    """Bearing-range: every native Gauss-Newton run against every GTSAM ``gn`` run."""
+    """Bearing-range: every native Gauss-Newton run against every GTSAM ``gn`` run, step by
+    step from GTSAM's iterates (`compare.checks.iterations`)."""
     if dataset.model != "bearing_range":
         return ()
+    pairs = list(zip(solved.gtsam_results, solved.gtsam_configs, strict=True))
     return tuple(
-        compare_iterations(n, g, tol)
-        for n in native_results
-        for g in gtsam_results
+        compare_iterations(
+            n,
+            g,
+            tol,
+            dataset=dataset,
+            prior=prior,
+            initial=x0,
+            config=config,
+            linearize_fn=solved.native.linearize,
+        )
+        for n in solved.native_results
+        for g, config in pairs
         if n.trace and n.run.optimizer == "gn" and g.run.optimizer == "gn"
     )
 

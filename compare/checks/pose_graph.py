@@ -39,8 +39,10 @@ from slam_gtsam.pose_graph import (
 
 from ..problem import pose_graph_problem
 from .agreement import Judge
+from .optimality import GAMMA
 from .pose_graph_depth import (
     MARGINAL_POSES,
+    Measured,
     PoseGraphSide,
     iteration_figure,
     linearization_check,
@@ -222,13 +224,14 @@ def compare_pose_graph(
             notes.append(_schedule_note(run, reference, tol))
         step = _diverging_step(run)
         if step is not None and step == _diverging_step(reference):
-            checks += _divergence_checks(run, reference, tol)
+            checks += _divergence_checks(run, reference, judge)
             notes.append(_divergence_note(run, reference))
             continue
         t = time.perf_counter()
         checks += _estimate_checks(graph, run, reference, fg, judge)
         timings["estimates"] = timings.get("estimates", 0.0) + time.perf_counter() - t
-        checks += _deep_checks(graph, run, reference, side, marginals, tol, timings, blocks, checks)
+        deep = _Deep(graph, side, start, gtsam_config, marginals, tol, timings, blocks)
+        checks += _deep_checks(deep, run, reference, method, checks)
     lin = None
     if linearization:
         lin = _timed(timings, "linearization", lambda: linearization_check(graph, side, start, tol))
@@ -236,7 +239,7 @@ def compare_pose_graph(
             PoseGraphCheck("linearization", c.name, c.value, c.tolerance, c.passed, _limited(k))
             for c, k in zip(lin.criteria, lin.kinds, strict=True)
         ]
-    loader = _timed(timings, "reader", lambda: _loader_check(graph, tol))
+    loader = _timed(timings, "reader", lambda: _loader_check(graph))
     if loader is not None:
         checks.append(loader[1])
     return PoseGraphComparison(
@@ -255,9 +258,11 @@ def compare_pose_graph(
 
 
 def _marginal_notes(graph: PoseGraph, marginals: int) -> list[str]:
-    """Say so when a graph is too large for its marginals to be compared."""
-    if marginals > 0 and graph.layout.n_cols > MARGINAL_MAX_COLS:
-        return [f"marginals not compared: {graph.layout.n_cols} columns > {MARGINAL_MAX_COLS}"]
+    """Say so when a graph is too large for its marginals and per-iteration steps to be
+    compared (each a factorization per side and iterate)."""
+    if graph.layout.n_cols > MARGINAL_MAX_COLS:
+        what = "marginals and per-iteration steps" if marginals > 0 else "per-iteration steps"
+        return [f"{what} not compared: {graph.layout.n_cols} columns > {MARGINAL_MAX_COLS}"]
     return []
 
 
@@ -317,19 +322,31 @@ def _estimate_checks(
     return checks
 
 
+@dataclass(frozen=True, eq=False)
+class _Deep:
+    """What the deeper checks of one comparison share (`_deep_checks`)."""
+
+    graph: PoseGraph
+    side: PoseGraphSide
+    start: tuple[np.ndarray, np.ndarray]
+    gtsam_config: PoseGraphGtsamConfig
+    marginals: int
+    tol: Tolerances
+    timings: dict[str, float]
+    blocks: dict[str, np.ndarray]
+
+
 def _deep_checks(
-    graph: PoseGraph,
+    deep: _Deep,
     run: PoseGraphEstimate,
     reference: PoseGraphEstimate,
-    side: PoseGraphSide,
-    marginals: int,
-    tol: Tolerances,
-    timings: dict[str, float],
-    blocks: dict[str, np.ndarray],
+    method: str,
     done: Sequence[PoseGraphCheck],
 ) -> list[PoseGraphCheck]:
-    """Per-iteration costs of a converging run, and the marginals of a sample from
-    ``side``'s linearization (``done``: the checks so far, for the optimality test)."""
+    """Per-iteration steps of a converging run from GTSAM's iterates (graphs up to
+    `MARGINAL_MAX_COLS` columns: one step per iterate and side), and the marginals of a
+    sample from the side's linearization (``done``: the checks so far)."""
+    graph, timings = deep.graph, deep.timings
     small = graph.layout.n_cols <= MARGINAL_MAX_COLS
     out = []
     lm = any(r.damping is not None for r in run.trace)
@@ -337,15 +354,42 @@ def _deep_checks(
         same, starts, theirs = _lm_schedules(run, reference)
         compared = same == len(starts) == len(theirs)
         run = _accepted(run)
-    if run.trace and reference.trace and np.isfinite(run.cost) and (not lm or compared):
+    if run.trace and reference.trace and np.isfinite(run.cost) and (not lm or compared) and small:
         optimal = all(c.passed for c in done if c.name in ("optimality", "GTSAM's error"))
-        m = _timed(timings, "iterations", lambda: iteration_figure(run, reference, tol, optimal))
-        out.append(PoseGraphCheck(run.label, m.name, m.value, m.tolerance, m.passed, m.detail))
-    if marginals > 0 and not blocks and np.all(np.isfinite(run.poses)) and small:
-        found, sample = _timed(
-            timings, "marginals", lambda: marginal_figures(graph, run, side, marginals, tol)
+        config = deep.gtsam_config if lm else None
+
+        def figure() -> Measured:
+            return iteration_figure(
+                run,
+                reference,
+                deep.tol,
+                optimal,
+                graph=graph,
+                side=deep.side,
+                start=deep.start,
+                method=method,
+                config=config,
+            )
+
+        m = _timed(timings, "iterations", figure)
+        out.append(
+            PoseGraphCheck(
+                run.label,
+                m.name,
+                m.value,
+                m.tolerance,
+                m.passed,
+                m.detail,
+                math.isfinite(m.tolerance),
+            )
         )
-        blocks.update(sample)
+    if deep.marginals > 0 and not deep.blocks and np.all(np.isfinite(run.poses)) and small:
+        found, sample = _timed(
+            timings,
+            "marginals",
+            lambda: marginal_figures(graph, run, deep.side, deep.marginals, deep.tol),
+        )
+        deep.blocks.update(sample)
         out += [
             PoseGraphCheck(run.label, m.name, m.value, m.tolerance, m.passed, m.detail)
             for m in found
@@ -353,22 +397,29 @@ def _deep_checks(
     return out
 
 
-def _loader_check(
-    graph: PoseGraph, tol: Tolerances
-) -> tuple[LoaderComparison, PoseGraphCheck] | None:
-    """GTSAM's own reading of the file against ours, where its loader reads the format."""
+def _loader_check(graph: PoseGraph) -> tuple[LoaderComparison, PoseGraphCheck] | None:
+    """GTSAM's own reading of the file against ours, where its loader reads the format: each
+    factor's error at the file's values, relative to ``max(1, |error|)``, may differ by the
+    two evaluations' rounding, amplified by the loader's conversion of the information
+    matrix (inverted and factorized again: its condition number), ``2 gamma_32 max_k
+    cond(Omega_k)`` (`compare.checks.optimality`)."""
     if loader_for(graph) is None or graph.path is None:
         return None
     loader = compare_with_gtsam_loader(graph)
     worst = max(loader.max_error_difference.values(), default=0.0)
     dropped = {k: v for k, v in loader.counts.items() if v[0] != v[1]}
-    detail = f"GTSAM's loader drops: {dropped}" if dropped else ""
+    tables = [t for t in (graph.relative_pose, graph.landmark_xy, graph.bearing_range) if t.size]
+    cond = max((float(np.linalg.cond(t.information).max()) for t in tables), default=1.0)
+    bound = 2 * GAMMA * cond
+    detail = f"allowed 2 gamma_32 cond(Omega) = 2 x {GAMMA:.1e} x {cond:.2g}"
+    if dropped:
+        detail += f"; GTSAM's loader drops: {dropped}"
     check = PoseGraphCheck(
         loader.loader,
         "reader",
         worst,
-        tol.linearization_rel,
-        worst <= tol.linearization_rel and set(dropped) <= {"landmark_xy"},
+        bound,
+        worst <= bound and set(dropped) <= {"landmark_xy"},
         detail,
     )
     return loader, check
@@ -384,21 +435,32 @@ def _diverging_step(estimate: PoseGraphEstimate) -> int | None:
 
 
 def _divergence_checks(
-    run: PoseGraphEstimate, reference: PoseGraphEstimate, tol: Tolerances
+    run: PoseGraphEstimate, reference: PoseGraphEstimate, judge: Judge
 ) -> list[PoseGraphCheck]:
-    """Both backends' Gauss-Newton raised the cost at the same step: the cost before it and
-    the cost it reached must agree (per-iteration tolerance); the estimates are not
-    compared (native keeps the previous iterate, GTSAM returns the raised one)."""
+    """Both backends' Gauss-Newton raised the cost at the same step: the cost before it (at
+    native's estimate, which is that iterate) must agree to both sides' chi2 rounding there
+    (`compare.checks.optimality`); the cost it reached is shown (the trial points differ by
+    each side's step from an iterate far from any optimum); the estimates are not compared
+    (native keeps the previous iterate, GTSAM returns the raised one)."""
     ours, theirs = run.trace[-1], reference.trace[-1]
-    out = []
-    for name, a, b in (
-        ("cost before", ours.cost_before, theirs.cost_before),
-        ("divergence", ours.trial_cost, theirs.trial_cost),
-    ):
-        value = math.inf if a is None or b is None else abs(a - b) / abs(b)
-        passed = value <= tol.iteration_cost_rel
-        out.append(PoseGraphCheck(run.label, name, value, tol.iteration_cost_rel, passed))
-    return out
+    rounding = 2 * judge.optimality(run).chi2_rounding
+    before = (
+        math.inf
+        if ours.cost_before is None or theirs.cost_before is None
+        else abs(ours.cost_before - theirs.cost_before)
+    )
+    after = (
+        math.inf
+        if ours.trial_cost is None or theirs.trial_cost is None
+        else abs(ours.trial_cost - theirs.trial_cost) / abs(theirs.trial_cost)
+    )
+    detail = "chi2 before the step on both sides; allowed: both sides' chi2 rounding there"
+    return [
+        PoseGraphCheck(run.label, "cost before", before, rounding, before <= rounding, detail),
+        PoseGraphCheck(
+            run.label, "divergence", after, math.nan, True, "relative; shown, not judged", False
+        ),
+    ]
 
 
 def _divergence_note(run: PoseGraphEstimate, reference: PoseGraphEstimate) -> str:

@@ -22,8 +22,8 @@ Default matrix: every installed native solver but those
 `compare.checks.matrix.left_out_methods` names with a note (``pinv`` above `PINV_MAX_COLS`
 columns, ``qr`` and ``qr_colamd`` where SPQR calls the reference BLAS; ``--methods ...``
 runs them anyway) against the default GTSAM configuration; ``--all-gtsam`` runs every
-configuration that applies to the model. Tolerances: `compare.config.load_tolerances`
-(``[tool.slam-xcheck]`` of the nearest ``pyproject.toml``), then ``--tol`` overrides.
+configuration that applies to the model. Every tolerance is derived (docs/agreement.md):
+``--tol`` and a ``[tool.slam-xcheck.tolerances]`` key are refused in one line.
 Progress goes to stderr.
 
 ``--batch SOURCE`` (a folder of ``.npz``, a quoted glob, or a ``.toml`` sweep spec that
@@ -137,7 +137,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="extend",
         default=[],
         metavar="NAME=VALUE",
-        help=f"tolerance overrides; names: {', '.join(Tolerances.names())}",
+        help="refused: every tolerance is derived from the problem and the arithmetic "
+        "(docs/agreement.md), there is nothing to override",
     )
     fault_options.add_arguments(parser)  # --inject, --list-faults, --separation
     parser.add_argument(

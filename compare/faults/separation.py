@@ -131,7 +131,7 @@ class SeparationRow:
 
     @property
     def linearization_ratio(self) -> tuple[float, str]:
-        """``(ratio, criterion)`` of the linearization check (value / ``linearization_rel``)."""
+        """``(ratio, criterion)`` of the linearization check (difference / its rounding bound)."""
         if self.linearization is None:
             return math.nan, ""
         return worst_ratio(self.linearization.criteria)

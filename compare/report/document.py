@@ -181,11 +181,10 @@ def write_report(
         "",
         f"Generated {stamp}" + (f" by `{command}`" if command else "") + ".",
         "",
-        "Estimates are judged by the agreement rule derived from each problem and the "
-        "arithmetic (decrement λ and separation s in standard deviations of the estimate, "
-        "tolerances from floating-point bounds: docs/agreement.md). Other thresholds: "
-        + ", ".join(f"`{k}` = {v:g}" for k, v in tol.to_json_dict().items())
-        + " (`compare/tolerances.py`).",
+        "Every verdict comes from the rule derived from each problem and the arithmetic "
+        "(decrement λ and separation s in standard deviations of the estimate, tolerances "
+        "from floating-point error bounds, each row saying what its tolerance was derived "
+        "from: docs/agreement.md).",
         "",
     ]
     datasets = [c for c in comparisons if isinstance(c, DatasetComparison)]
