@@ -10,9 +10,12 @@ import pytest
 from helpers import assert_one_line_error, run_cli
 from public_data import data_path
 
+from compare.checks.agreement import Judge
 from compare.checks.pose_graph import _divergence_checks, compare_pose_graph
+from compare.problem import pose_graph_problem
 from compare.tolerances import Tolerances
 from native import io
+from native.pose_graph.initialization import initial_values
 
 
 def test_compare_pose_graphs_agree(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -90,15 +93,19 @@ def test_gauss_newton_diverging_on_both_backends_is_compared_step_for_step(
     names = {c.name for c in result.checks if c.run != "linearization"}
     assert names == {"cost before", "divergence", "reader"}
     assert not any(c.name.endswith("marginals") for c in result.checks)  # diverged: skipped
-    # a different step would fail: GTSAM's trial cost 1% higher
+    # a different cost before the step would fail (GTSAM's 1e-9 higher); the raised cost is
+    # shown, not judged (each side's step from a point far from any optimum)
     reference = result.reference
     last = dataclasses.replace(
-        reference.trace[-1], trial_cost=reference.trace[-1].trial_cost * 1.01
+        reference.trace[-1], cost_before=reference.trace[-1].cost_before * (1 + 1e-9)
     )
     other = dataclasses.replace(reference, trace=(*reference.trace[:-1], last))
-    checks = {c.name: c for c in _divergence_checks(result.runs[0], other, Tolerances())}
-    assert checks["cost before"].passed
-    assert not checks["divergence"].passed
+    judge = Judge(pose_graph_problem(result.graph, initial_values(result.graph)[0]))
+    checks = {c.name: c for c in _divergence_checks(result.runs[0], result.reference, judge)}
+    assert checks["cost before"].passed, checks["cost before"]
+    assert not checks["divergence"].judged
+    checks = {c.name: c for c in _divergence_checks(result.runs[0], other, judge)}
+    assert not checks["cost before"].passed, checks["cost before"]
 
 
 @pytest.mark.parametrize("command", ["solve", "compare"])

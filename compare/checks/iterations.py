@@ -59,7 +59,7 @@ from native.solvers.registry import solve
 from ..problem import Estimate, Problem, course_problem
 from ..tolerances import Tolerances
 from .agreement import Check, Criterion, json_float, relative_cost_difference
-from .optimality import UNIT_ROUNDOFF, linearized, rounding
+from .optimality import UNIT_ROUNDOFF, linearized, rounding, rounding_bounds
 from .solve_bounds import conditioned, jacobian_term, step_bound
 
 TRIG_ULPS = 4
@@ -190,10 +190,7 @@ def chi2_rounding(problem: Problem, estimate: Estimate) -> float:
     if not estimate.finite:
         return math.nan
     A, b = problem.linearize(estimate)
-    rho = rounding(scipy.sparse.csr_array(A), b, problem.state(estimate))
-    m = b.size
-    sum_rounding = m * UNIT_ROUNDOFF / (1 - m * UNIT_ROUNDOFF) * float(b @ b)
-    return float(2.0 * np.abs(b) @ rho + float(rho @ rho) + sum_rounding)
+    return rounding_bounds(problem, estimate, scipy.sparse.csr_array(A), b)[1]
 
 
 def judge_step(
@@ -233,7 +230,7 @@ def judge_step(
         return StepJudgement(iteration, cost_a, cost_b, nan, nan, nan, nan, nan)
     A, b = scipy.sparse.csr_array(system[0]), np.asarray(system[1], dtype=float)
     A_x, b_x = A[: problem.n_rows, :], b[: problem.n_rows]
-    eps_r = float(np.linalg.norm(rounding(A_x, b_x, problem.state(start))))
+    eps_r = float(np.linalg.norm(rounding(A_x, b_x, problem.state(start), problem.measured)))
     try:
         system_x = conditioned(A)
     except ValueError:

@@ -137,6 +137,17 @@ def rounding(
     return GAMMA * magnitude
 
 
+def rounding_bounds(
+    problem: Problem, estimate: Estimate, A: scipy.sparse.sparray, b: np.ndarray
+) -> tuple[float, float]:
+    """``(eps_r, eps_chi2)`` at ``estimate`` from its system ``A, b`` (module docstring)."""
+    rho = rounding(A, b, problem.state(estimate), problem.measured)
+    eps_r = float(np.linalg.norm(rho))
+    m = b.size
+    summation = m * UNIT_ROUNDOFF / (1 - m * UNIT_ROUNDOFF) * float(b @ b)
+    return eps_r, float(2.0 * np.abs(b) @ rho + eps_r**2 + summation)
+
+
 def linearized(problem: Problem, estimate: Estimate) -> Linearized:
     """``estimate``'s exact system and its `Optimality` in ``problem``.
 
@@ -153,13 +164,8 @@ def linearized(problem: Problem, estimate: Estimate) -> Linearized:
         return Linearized(estimate, empty, np.full(problem.n_rows, nan), opt)
     A, b = problem.linearize(estimate)
     A = scipy.sparse.csr_array(A)
-    rho = rounding(A, b, problem.state(estimate), problem.measured)
-    eps_r = float(np.linalg.norm(rho))
     chi2 = float(b @ b)
-    m = b.size
-    eps_chi2 = float(
-        2.0 * np.abs(b) @ rho + eps_r**2 + m * UNIT_ROUNDOFF / (1 - m * UNIT_ROUNDOFF) * chi2
-    )
+    eps_r, eps_chi2 = rounding_bounds(problem, estimate, A, b)
     decrement = _decrement(A, b)
     opt = Optimality(estimate.label, chi2, decrement, eps_r, eps_chi2)
     return Linearized(estimate, A, np.asarray(b, dtype=float), opt)

@@ -343,9 +343,15 @@ def _cholesky(H: scipy.sparse.csc_array) -> Factor:
     try:
         cholmod = importlib.import_module("sksparse.cholmod")
     except (ImportError, OSError):
-        lu = scipy.sparse.linalg.splu(
-            H, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
-        )
+        try:
+            lu = scipy.sparse.linalg.splu(
+                H,
+                permc_spec="MMD_AT_PLUS_A",
+                diag_pivot_thresh=0.0,
+                options={"SymmetricMode": True},
+            )
+        except RuntimeError as exc:  # "Factor is exactly singular"
+            raise ValueError("AᵀA is singular") from exc
         u = lu.U.diagonal()
         if not np.all(u > 0):
             raise ValueError("AᵀA is not positive definite") from None
@@ -353,6 +359,7 @@ def _cholesky(H: scipy.sparse.csc_array) -> Factor:
         return Factor(L, np.asarray(lu.perm_c), lu.solve)
     try:
         factor = cholmod.cholesky(H, ordering_method="amd")
+        L = factor.L()  # an LDLᵀ with a negative D is refused only here
     except cholmod.CholmodNotPositiveDefiniteError as exc:
         raise ValueError("AᵀA is not positive definite") from exc
-    return Factor(scipy.sparse.csc_array(factor.L()), np.asarray(factor.P()), factor)
+    return Factor(scipy.sparse.csc_array(L), np.asarray(factor.P()), factor)
