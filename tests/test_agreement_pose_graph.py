@@ -13,13 +13,20 @@ from it. No per-file table, no measured tolerance.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from public_data import GTSAM_EXAMPLES, PUBLIC_FILES, data_path, spec
 
 from compare.checks.agreement import Judge, assert_agreement
-from compare.checks.optimality import optimality
+from compare.checks.optimality import GAMMA, optimality
 from compare.checks.pose_graph import compare_pose_graph
+from compare.checks.pose_graph_depth import (
+    iteration_figure,
+    marginal_figures,
+    native_pose_graph_side,
+)
 from compare.problem import Estimate, Problem, pose_graph_problem
 from compare.tolerances import Tolerances
 from native import io
@@ -133,8 +140,16 @@ def test_agreement_reader_with_gtsam_loader(name: str) -> None:
         expected = 0 if kind == "landmark_xy" else ours
         assert theirs == expected, f"{kind}: ours {ours}, GTSAM's {theirs}"
     assert cmp.n_values[0] == cmp.n_values[1]
-    assert max(cmp.max_error_difference.values(), default=0.0) <= 1e-10
-    assert cmp.max_value_difference <= 1e-9
+    # the rule's bound (compare.checks.pose_graph._loader_check): both evaluations' rounding,
+    # amplified by the loader's conversion of each information matrix
+    tables = [t for t in (graph.relative_pose, graph.landmark_xy, graph.bearing_range) if t.size]
+    cond = max(float(np.linalg.cond(t.information).max()) for t in tables)
+    assert max(cmp.max_error_difference.values(), default=0.0) <= 2 * GAMMA * cond
+    # values read from the same digits, or chained by each reader from the same odometry
+    # (where the file has no vertices): n compositions, each within gamma_32 of its magnitude
+    poses, landmarks = initial_values(graph)
+    scale = max(float(np.abs(poses).max()), float(np.abs(landmarks).max(initial=0.0)), 1.0)
+    assert cmp.max_value_difference <= GAMMA * graph.n_poses * scale
 
 
 def test_agreement_fixed_gauge() -> None:
@@ -194,14 +209,14 @@ def test_agreement_linearization_normal_equations(name: str) -> None:
     "name", ["simulation-pose-landmark.g2o", "intel-freiburg.g2o", "example.graph"]
 )
 def test_agreement_per_iteration_cost(name: str) -> None:
-    """Gauss-Newton's chi2 after each of the first iterations, native against GTSAM, to the
-    project's per-iteration tolerance (1e-6 relative); later iterations sit at the optimum."""
-    _, _, native, gtsam_ = solved(name)
-    n = min(4, len(native.trace), len(gtsam_.trace))
-    ours = np.array([r.cost_after for r in native.trace[:n]])
-    theirs = np.array([r.cost_after for r in gtsam_.trace[:n]])
-    print(f"{name}: per-iteration chi2 native {ours}, GTSAM {theirs}")
-    np.testing.assert_allclose(ours, theirs, rtol=1e-6)
+    """Gauss-Newton step by step from GTSAM's iterates, both sides' steps within both sides'
+    rounding of one Cholesky step (`compare.checks.iterations`, the derived rule)."""
+    graph, start, native, gtsam_ = solved(name)
+    side = native_pose_graph_side(graph, start)
+    m = iteration_figure(native, gtsam_, graph=graph, side=side, start=start)
+    print(f"{name}: {m.name} {m.value:.2e} <= {m.tolerance:.2e} ({m.detail})")
+    assert math.isfinite(m.tolerance), m
+    assert m.passed, m
 
 
 def test_agreement_victoria_park_levenberg_marquardt() -> None:
@@ -230,25 +245,16 @@ def test_agreement_victoria_park_levenberg_marquardt() -> None:
     "name", ["simulation-pose-landmark.g2o", "example.graph", "intel-sesync.g2o"]
 )
 def test_agreement_marginals(name: str) -> None:
-    """Marginal covariances at the native optimum, native against GTSAM's Marginals, to the
-    project's marginals tolerance (1e-6 relative to the largest entry of each block); with
-    GTSAM's LogmapDerivative formula (``derivative='gtsam'``) for like-for-like Jacobians."""
-    from native.pose_graph.linearization import whiten
-    from native.pose_graph.marginals import marginal_covariances
-    from slam_gtsam.pose_graph import marginals_gtsam
-
+    """Marginal covariances at the native optimum, native against GTSAM's ``Marginals``, each
+    block relative to GTSAM's own covariance against twice its componentwise rounding bound
+    (`compare.checks.marginals`, the derived rule)."""
     graph, start, native, _ = solved(name)
-    pick = np.unique(np.linspace(0, graph.n_poses - 1, 25).astype(int))
-    lms = np.arange(min(graph.n_landmarks, 10))
-    wg = whiten(graph, start[0], derivative="gtsam")
-    ours = marginal_covariances(wg, native.poses, native.landmarks, pick, lms)
-    theirs = marginals_gtsam(graph, native.poses, native.landmarks, pick, lms)
-    worst = 0.0
-    for a, b in zip(ours, theirs, strict=True):
-        for x, y in zip(a, b, strict=True):
-            worst = max(worst, float(np.abs(x - y).max() / np.abs(y).max()))
-    print(f"{name}: marginals, max relative block difference {worst:.2e}")
-    assert worst <= 1e-6
+    side = native_pose_graph_side(graph, start)
+    figures, _ = marginal_figures(graph, native, side, 25, anchor=start[0])
+    assert figures
+    for m in figures:
+        print(f"{name}: {m.name} {m.value:.2e} <= {m.tolerance:.2e}")
+        assert m.passed, m
 
 
 @pytest.mark.parametrize(
