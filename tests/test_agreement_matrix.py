@@ -198,7 +198,9 @@ def test_agreement_iterations(name: str) -> None:
     """Bearing-range: the cost after every Gauss-Newton iteration, native vs GTSAM ``gn``."""
     matrix = matrix_of(name)
     n_gn = sum(c.optimizer == "gn" for c in CASE_BY_NAME[name].configs)
-    assert len(matrix.iterations) == len(CASE_BY_NAME[name].methods) * n_gn
+    # every native run against the first GTSAM gn run, every other GTSAM gn run against the
+    # first native run (`compare.checks.matrix._iteration_checks`)
+    assert len(matrix.iterations) == len(CASE_BY_NAME[name].methods) + n_gn - 1
     failing = [c.pretty_str() for c in matrix.iterations if not c.passed]
     assert not failing, "\n\n".join(failing)
 

@@ -432,11 +432,22 @@ def _iteration_checks(
     prior: PriorWeight,
     tol: Tolerances,
 ) -> tuple[IterationCheck, ...]:
-    """Bearing-range: every native Gauss-Newton run against every GTSAM ``gn`` run, step by
-    step from GTSAM's iterates (`compare.checks.iterations`)."""
+    """Bearing-range: native Gauss-Newton runs against GTSAM ``gn`` runs, step by step from
+    GTSAM's iterates (`compare.checks.iterations`): every native run against the first GTSAM
+    ``gn`` configuration, and every other GTSAM ``gn`` configuration against the first native
+    run — each run judged, without the full product (each pair costs a factorization and a
+    GTSAM iteration per iterate)."""
     if dataset.model != "bearing_range":
         return ()
-    pairs = list(zip(solved.gtsam_results, solved.gtsam_configs, strict=True))
+    natives = [n for n in solved.native_results if n.trace and n.run.optimizer == "gn"]
+    gtsams = [
+        (g, c)
+        for g, c in zip(solved.gtsam_results, solved.gtsam_configs, strict=True)
+        if g.run.optimizer == "gn"
+    ]
+    if not natives or not gtsams:
+        return ()
+    pairs = [(n, gtsams[0]) for n in natives] + [(natives[0], gc) for gc in gtsams[1:]]
     return tuple(
         compare_iterations(
             n,
@@ -448,9 +459,7 @@ def _iteration_checks(
             config=config,
             linearize_fn=solved.native.linearize,
         )
-        for n in solved.native_results
-        for g, config in pairs
-        if n.trace and n.run.optimizer == "gn" and g.run.optimizer == "gn"
+        for n, (g, config) in pairs
     )
 
 
