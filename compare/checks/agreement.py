@@ -183,18 +183,22 @@ class Judge:
         """``result``'s `Optimality` in the problem."""
         return self.linearized(result).optimality
 
+    def separation(self, la: Linearized, lb: Linearized) -> float:
+        """``s = ||A_b (a ⊖ b)||`` [σ] of two linearized estimates; NaN unless both finite."""
+        ea, eb = la.estimate, lb.estimate
+        if not (ea.finite and eb.finite):
+            return math.nan
+        return float(np.linalg.norm(lb.A @ self.problem.local(ea, eb)))
+
     def agree(self, a: object, b: object) -> Agreement:
         """Judge ``a`` against the reference ``b`` (module docstring)."""
         la, lb = self.linearized(a), self.linearized(b)
         ea, eb = la.estimate, lb.estimate
-        if ea.finite and eb.finite:
-            s = float(np.linalg.norm(lb.A @ self.problem.local(ea, eb)))
-        else:
-            s = math.nan
+        s = self.separation(la, lb)
         cost_a = float(getattr(a, "cost", la.optimality.chi2))
         cost_b = float(getattr(b, "cost", lb.optimality.chi2))  # reported by each side
         converged = bool(getattr(b, "converged", True))
-        rows = _rule_rows(la.optimality, lb.optimality, s, (cost_a, cost_b), converged)
+        rows = rule_rows(la.optimality, lb.optimality, s, converged, reported=(cost_a, cost_b))
         figures, people = _figures(self.problem, ea, eb, (cost_a, cost_b))
         return Agreement(
             a_label=ea.label,
@@ -246,19 +250,29 @@ def assert_agreement(a: object, b: object, problem: Problem) -> Agreement:
     return agreement
 
 
-def _rule_rows(
+def rule_rows(
     oa: Optimality,
     ob: Optimality,
     s: float,
-    reported: tuple[float, float],
     converged: bool,
+    *,
+    reported: tuple[float, float] | None = None,
+    rounding: float = 0.0,
 ) -> tuple[Criterion, ...]:
-    """The judged rows (module docstring)."""
-    allowed = oa.decrement + ob.decrement + ob.resolution
+    """The rule's rows (module docstring) for the judged side ``oa`` against the reference
+    ``ob``, ``s`` apart, ``converged``: whether the reference's run converged by its own rule.
+
+    ``reported``: each side's own chi2, for the ``reported cost`` row (None: no such row, an
+    estimate read from a file reports none). ``rounding``: ``rho`` [σ], what the judged side's
+    stored precision explains (`compare.verify`: the file's digits), added to its optimality
+    tolerance and to the separation's."""
+    tolerance_a = oa.resolution + rounding
+    allowed = oa.decrement + ob.decrement + ob.resolution + rounding
     both = oa.chi2_rounding + ob.chi2_rounding
     lower = oa.chi2 <= ob.chi2 + both
     material = not ob.decrement < MATERIAL
-    named = not ob.optimal and oa.optimal and converged and s <= allowed and lower
+    optimal_a = bool(oa.decrement <= tolerance_a)
+    named = not ob.optimal and optimal_a and converged and s <= allowed and lower
     named = named and not material
     detail_b = ob.describe()
     if not ob.optimal and material:
@@ -268,13 +282,19 @@ def _rule_rows(
         )
     elif named:
         detail_b = (
-            f"{ob.label} is not at the exact optimum, {oa.label} is: {ob.describe()}; "
+            f"{ob.label} is not at the exact optimum (named), {oa.label} is: {ob.describe()}; "
             f"its chi2 is {ob.chi2 - oa.chi2:.2e} above"
         )
     elif not ob.optimal and not converged:
         detail_b = f"{ob.label} did not converge by its own rule; {ob.describe()}"
-    return (
-        Criterion("optimality", oa.decrement, oa.resolution, "σ", oa.describe()),
+    widened = (
+        f"; allowed τ + ρ = {oa.resolution:.2e} + {rounding:.2e} σ, ρ what the stored "
+        "precision explains"
+        if rounding
+        else ""
+    )
+    rows = (
+        Criterion("optimality", oa.decrement, tolerance_a, "σ", oa.describe() + widened),
         Criterion(
             "reference optimality",
             ob.decrement,
@@ -288,8 +308,11 @@ def _rule_rows(
             s,
             allowed,
             "σ",
-            f"||A (a ⊖ b)|| at the reference; allowed λ_a + λ_b + τ_b = {oa.decrement:.2e} + "
-            f"{ob.decrement:.2e} + {ob.resolution:.2e}: one optimum between them",
+            "||A (a ⊖ b)|| at the reference; allowed λ_a + λ_b + τ_b"
+            + (" + ρ" if rounding else "")
+            + f" = {oa.decrement:.2e} + {ob.decrement:.2e} + {ob.resolution:.2e}"
+            + (f" + {rounding:.2e}" if rounding else "")
+            + ": one optimum between them",
         ),
         Criterion(
             "cost",
@@ -301,8 +324,8 @@ def _rule_rows(
             "curvature adds a term of the same order)",
             judged=False,
         ),
-        _reported_row(oa, ob, reported),
     )
+    return rows if reported is None else (*rows, _reported_row(oa, ob, reported))
 
 
 def _reported_row(oa: Optimality, ob: Optimality, reported: tuple[float, float]) -> Criterion:

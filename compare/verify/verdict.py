@@ -1,5 +1,6 @@
 """The verdict on an estimate: optimal, stationary elsewhere, or not converged, by the
-agreement rule (`compare.checks.agreement`) with one more resolution term for the judged side.
+agreement rule's own rows (`compare.checks.agreement.rule_rows`) with one more resolution
+term for the judged side, the file's rounding ``rho``.
 
 The estimate ``e`` and the reference optimum ``o`` are judged in one exact cost
 (`compare.problem.Problem`); ``λ`` is each one's decrement, ``tau`` the resolution of chi2
@@ -11,8 +12,9 @@ precision), ``s = ||A_o (e ⊖ o)||`` their separation::
                                                            chi2 by no more than the arithmetic
                                                            and the file's digits resolve
     reference optimality   λ_o <= tau_o                    printed; beyond it the reference is
-                                                           named (its figure shown) and widens
-                                                           the separation row by λ_o
+                                                           named as the agreement rule names it
+                                                           (its figure shown) and widens the
+                                                           separation row by λ_o
     separation             s <= λ_e + λ_o + tau_o + rho    one optimum between them (near it
                                                            ||A (x - x*)|| ~= λ(x), triangle
                                                            inequality); a rounded optimum lies
@@ -41,14 +43,11 @@ measured.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal, get_args
 
-import numpy as np
-
-from compare.checks.agreement import Judge
+from compare.checks.agreement import Judge, rule_rows
 from compare.checks.criteria import Criterion, format_criteria, json_float
 from compare.checks.optimality import Linearized, Optimality
 from compare.problem import Estimate, Problem
@@ -84,80 +83,44 @@ class Rule:
     @property
     def optimality_tolerance(self) -> float:
         """``tau_e + rho`` [σ]."""
-        return self.estimate.resolution + self.file_rounding
+        return self._row("optimality").tolerance
 
     @property
     def separation_tolerance(self) -> float:
         """``λ_e + λ_o + tau_o + rho`` [σ]."""
-        e, o = self.estimate, self.optimum
-        return e.decrement + o.decrement + o.resolution + self.file_rounding
+        return self._row("separation").tolerance
 
     @property
     def cost_tolerance(self) -> float:
         """``2 λ_o s + s² + eps_e + eps_o`` (chi2 units): the cost row's prediction."""
-        s, o = self.separation, self.optimum
-        return 2 * o.decrement * s + s**2 + self.estimate.chi2_rounding + o.chi2_rounding
+        return self._row("cost").tolerance
 
     @property
     def criteria(self) -> tuple[Criterion, ...]:
         """``optimality``, ``reference optimality``, ``separation`` (judged), ``cost``
-        (shown)."""
-        e, o, rho = self.estimate, self.optimum, self.file_rounding
-        s = self.separation
-        return (
-            Criterion(
-                "optimality",
-                e.decrement,
-                self.optimality_tolerance,
-                "σ",
-                f"{e.describe()}; allowed τ + ρ = {e.resolution:.2e} + {rho:.2e} σ, ρ = "
-                "|| |A| q || the file's rounding q",
-            ),
-            self._reference_row(),
-            Criterion(
-                "separation",
-                s,
-                self.separation_tolerance,
-                "σ",
-                f"||A (estimate ⊖ optimum)|| at the optimum; allowed λ_e + λ_o + τ_o + ρ = "
-                f"{e.decrement:.2e} + {o.decrement:.2e} + {o.resolution:.2e} + {rho:.2e}: "
-                "one optimum between them"
-                + (
-                    ""
-                    if self.has_optimum
-                    else "; not judged: the reference did not converge, so there is no "
-                    "optimum to be separated from"
-                ),
-                judged=self.has_optimum,
-            ),
-            Criterion(
-                "cost",
-                abs(e.chi2 - o.chi2),
-                math.nan,
-                "",
-                f"exact chi2 {e.chi2:.12g} vs {o.chi2:.12g}; the quadratic model predicts up "
-                f"to 2 λ_o s + s² + both chi2 roundings = {self.cost_tolerance:.2e}",
-                judged=False,
-            ),
+        (shown): the agreement rule's rows (`compare.checks.agreement.rule_rows`) with the
+        file's rounding as the estimate's extra resolution; without an optimum to be
+        separated from, the separation is shown, not judged."""
+        rows = rule_rows(
+            self.estimate,
+            self.optimum,
+            self.separation,
+            self.reference_converged,
+            rounding=self.file_rounding,
+        )
+        if self.has_optimum:
+            return rows
+        why = (
+            "; not judged: the reference did not converge, so there is no optimum to be "
+            "separated from"
+        )
+        return tuple(
+            replace(c, judged=False, detail=c.detail + why) if c.name == "separation" else c
+            for c in rows
         )
 
-    def _reference_row(self) -> Criterion:
-        o = self.optimum
-        if o.optimal:
-            detail = o.describe()
-        elif self.reference_converged:
-            detail = f"{o.label} is not at the exact optimum (named): {o.describe()}"
-        else:
-            detail = f"{o.label} did not converge by its own rule: {o.describe()}"
-        named = not o.optimal and self.reference_converged
-        return Criterion(
-            "reference optimality",
-            o.decrement,
-            o.resolution,
-            "σ",
-            detail,
-            accepted=True if named else None,
-        )
+    def _row(self, name: str) -> Criterion:
+        return next(c for c in self.criteria if c.name == name)
 
     @property
     def verdict(self) -> Verdict:
@@ -203,9 +166,6 @@ def judged(
     the estimate's own)."""
     judge = Judge(problem)
     le, lo = judge.linearized(estimate), judge.linearized(optimum)
-    if estimate.finite and optimum.finite:
-        s = float(np.linalg.norm(lo.A @ problem.local(estimate, optimum)))
-    else:
-        s = math.nan
+    s = judge.separation(le, lo)
     rule = Rule(le.optimality, lo.optimality, s, file_rounding(le), reference_converged)
     return le, rule
