@@ -200,17 +200,6 @@ def conditioned(A: scipy.sparse.sparray) -> Conditioned:
     return Conditioned(A, H, d_inv, factor, bound)
 
 
-def solve_bound(A: scipy.sparse.sparray) -> SolveBound:
-    """The `SolveBound` of ``H = AᵀA`` from the whitened ``A`` (m, n) (`conditioned`).
-
-    Raises
-    ------
-    ValueError
-        When ``AᵀA`` is not positive definite (one line).
-    """
-    return conditioned(A).bound
-
-
 def step_bound(c: Conditioned, b: np.ndarray, eps_r: float) -> float:
     """``||A (d̂ - d)||`` bound [σ] for one side's Gauss-Newton step of ``(A, b)`` (module
     docstring), componentwise: ``|δH d̂| <= w``, ``w = gamma_{3c+1} |Rᵀ||R| |d̂| + (gamma_{m_c}

@@ -182,16 +182,6 @@ class Problem:
         poses = estimate.poses[self.poses.fixed :]
         return np.concatenate([poses.ravel(), estimate.landmarks.ravel()])
 
-    def factor_of_row(self, rows: np.ndarray) -> list[tuple[FactorKind, int]]:
-        """``(kind, index within kind)`` of each row."""
-        out = []
-        for r in np.asarray(rows, dtype=np.int64):
-            for f in self.factors:
-                if f.first_row <= r < f.first_row + f.count * f.rows:
-                    out.append((f.kind, int((r - f.first_row) // f.rows)))
-                    break
-        return out
-
     def summary(self) -> str:
         """``name: 100 pose, 20 landmark; 99 relative_pose, 300 landmark_in_frame``."""
         v = ", ".join(f"{b.count} {b.kind}" for b in self.variables if b.count)
