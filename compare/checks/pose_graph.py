@@ -210,10 +210,9 @@ def compare_pose_graph(
         side = native_pose_graph_side(graph, start, replace(native_config, convention=convention))
     else:
         side = native
-    reference = _timed(
-        timings, "gtsam", lambda: solve_pose_graph_gtsam(graph, gtsam_config, initial=start)
-    )
+    reference, iterates = _timed(timings, "gtsam", lambda: _reference(graph, gtsam_config, start))
     fg = build_graph(graph, start[0])
+    at_gtsam = 2 * fg.error(to_values(graph, reference.poses, reference.landmarks))
     judge = Judge(pose_graph_problem(graph, start[0]))
     runs, checks, notes = [], [], [*graph.notes, *notes_first]
     blocks: dict[str, np.ndarray] = {}
@@ -228,9 +227,9 @@ def compare_pose_graph(
             notes.append(_divergence_note(run, reference))
             continue
         t = time.perf_counter()
-        checks += _estimate_checks(graph, run, reference, fg, judge)
+        checks += _estimate_checks(graph, run, reference, fg, at_gtsam, judge)
         timings["estimates"] = timings.get("estimates", 0.0) + time.perf_counter() - t
-        deep = _Deep(graph, side, start, gtsam_config, marginals, tol, timings, blocks)
+        deep = _Deep(graph, side, start, gtsam_config, marginals, tol, timings, blocks, iterates)
         checks += _deep_checks(deep, run, reference, method, checks)
     lin = None
     if linearization:
@@ -255,6 +254,23 @@ def compare_pose_graph(
         marginal_blocks=blocks,
         fault=side.fault,
     )
+
+
+def _reference(
+    graph: PoseGraph, config: PoseGraphGtsamConfig, start: tuple[np.ndarray, np.ndarray]
+) -> tuple[PoseGraphEstimate, list[tuple[np.ndarray, np.ndarray]]]:
+    """GTSAM's solve from ``start``, and its iterates where the per-iteration steps will step
+    from them (graphs up to `MARGINAL_MAX_COLS` columns)."""
+    iterates: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def keep(_k: int, poses: np.ndarray, landmarks: np.ndarray) -> None:
+        iterates.append((poses, landmarks))
+
+    small = graph.layout.n_cols <= MARGINAL_MAX_COLS
+    estimate = solve_pose_graph_gtsam(
+        graph, config, initial=start, on_iterate=keep if small else None
+    )
+    return estimate, iterates
 
 
 def _marginal_notes(graph: PoseGraph, marginals: int) -> list[str]:
@@ -284,11 +300,13 @@ def _estimate_checks(
     run: PoseGraphEstimate,
     reference: PoseGraphEstimate,
     fg: Any,
+    at_gtsam: float,
     judge: Judge,
 ) -> list[PoseGraphCheck]:
     """The agreement rule's rows of ``run`` against ``reference``, then GTSAM's own error
-    function at both estimates: an oracle independent of native's exact cost (at native's
-    optimum it is no higher than at GTSAM's, within both chi2 roundings)."""
+    function ``fg`` at native's estimate against ``at_gtsam``, its chi2 at its own: an oracle
+    independent of native's exact cost (at native's optimum it is no higher than at GTSAM's,
+    within both chi2 roundings)."""
     if not np.all(np.isfinite(run.poses)):
         note = run.notes[-1] if run.notes else "no estimate"
         return [PoseGraphCheck(run.label, "estimate", math.nan, 0.0, False, note)]
@@ -306,7 +324,6 @@ def _estimate_checks(
         for c in verdict.criteria
     ]
     at_native = 2 * fg.error(to_values(graph, run.poses, run.landmarks))
-    at_gtsam = 2 * fg.error(to_values(graph, reference.poses, reference.landmarks))
     rounding = verdict.optimality_a.chi2_rounding + verdict.optimality_b.chi2_rounding
     checks.append(
         PoseGraphCheck(
@@ -334,6 +351,8 @@ class _Deep:
     tol: Tolerances
     timings: dict[str, float]
     blocks: dict[str, np.ndarray]
+    iterates: list[tuple[np.ndarray, np.ndarray]]
+    """GTSAM's iterates, kept while the reference was solved."""
 
 
 def _deep_checks(
@@ -369,6 +388,7 @@ def _deep_checks(
                 start=deep.start,
                 method=method,
                 config=config,
+                iterates=deep.iterates,
             )
 
         m = _timed(timings, "iterations", figure)

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -41,7 +41,7 @@ from native.pose_graph.factors import (
     relative_pose,
 )
 from native.pose_graph.initialization import initial_values
-from native.pose_graph.linearization import linearize, sqrt_information, whiten
+from native.pose_graph.linearization import WhitenedGraph, linearize, sqrt_information, whiten
 from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 from native.solvers.registry import solve
@@ -121,10 +121,14 @@ def native_pose_graph_side(
     def run(method: str, initial: tuple[np.ndarray, np.ndarray]) -> PoseGraphEstimate:
         return solve_pose_graph(graph, replace(base, method=method), initial=initial)
 
+    whitened: dict[Derivative, WhitenedGraph] = {}  # square roots and A's pattern, once each
+
     def lin(
         poses: np.ndarray, landmarks: np.ndarray, derivative: Derivative
     ) -> tuple[scipy.sparse.csr_array, np.ndarray]:
-        return linearize(whiten(graph, start[0], convention, derivative), poses, landmarks)
+        if derivative not in whitened:
+            whitened[derivative] = whiten(graph, start[0], convention, derivative)
+        return linearize(whitened[derivative], poses, landmarks)
 
     return PoseGraphSide(run, lin, table_information(graph))
 
@@ -173,6 +177,7 @@ def iteration_figure(
     start: tuple[np.ndarray, np.ndarray] | None = None,
     method: str = "cholmod",
     config: PoseGraphGtsamConfig | None = None,
+    iterates: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> Measured:
     """Both sides' step from each of GTSAM's iterates (`compare.checks.iterations`): GTSAM's
     read while it runs again from ``start``, native's by ``side``'s linearization with
@@ -182,7 +187,10 @@ def iteration_figure(
     ``graph`` and ``side`` are needed to derive the tolerances (without them the figure is
     shown, not judged); ``start`` defaults to `initial_values`, ``config`` to GTSAM's
     Gauss-Newton for ``reference``'s iterations (Levenberg-Marquardt needs the comparison's
-    own, and ``run``'s accepted steps' damping); ``tol`` and ``optimal`` are unused.
+    own, and ``run``'s accepted steps' damping); ``iterates``: GTSAM's ``(poses,
+    landmarks)`` after each of ``reference``'s iterations, kept while it was solved
+    (`solve_pose_graph_gtsam`'s ``on_iterate``), else GTSAM runs again from ``start`` to give
+    them; ``tol`` and ``optimal`` are unused.
     """
     del tol, optimal
     worst = max(_relative(run, reference), default=0.0)
@@ -203,7 +211,11 @@ def iteration_figure(
         theirs.append((est, float(2.0 * fg.error(to_values(graph, poses, landmarks)))))
 
     fg = build_graph(graph, start[0])
-    solve_pose_graph_gtsam(graph, config, initial=start, on_iterate=keep)
+    if iterates is None:
+        solve_pose_graph_gtsam(graph, config, initial=start, on_iterate=keep)
+    else:
+        for k, (poses, landmarks) in enumerate(iterates, start=1):
+            keep(k, poses, landmarks)
     steps = []
     for k, reached in enumerate(theirs, start=1):
         damping = run.trace[k - 1].damping if lm and k <= len(run.trace) else None

@@ -315,6 +315,7 @@ def course_separation(
     x0 = start_point(dataset)
     initial = None if dataset.model == "linear" else x0
     blocks: list[Any] = []
+    rounding = rhs_rounding(dataset, prior)
 
     def reference() -> Any:
         blocks.append(slam_gtsam.linearize_factors(dataset, x0, prior=prior))
@@ -323,8 +324,7 @@ def course_separation(
     def side(fault: Fault | None) -> tuple[Any, Any]:
         run = solve_with_fault(dataset, fault, method, prior=prior, initial=initial)
         A, b = faulty_linearize(fault, dataset, x0, prior=prior)
-        rounding = rhs_rounding(dataset, prior)
-        return run, compare_linearization(A, b, blocks[0], tol, rounding=rounding)
+        return run, compare_linearization(A, b, blocks[0], tol, rounding=rounding, state=x0)
 
     problem = course_problem(dataset, prior)
     return _rows(problem, faults, reference, side, method, progress)
@@ -384,6 +384,6 @@ def separation_summary(rows: Sequence[SeparationRow]) -> str:
         f"{len(applicable) - caught} not; {len(faulty) - len(applicable)} not applicable; "
         + (f"without a fault {', '.join(baseline)} already disagree(s). " if baseline else "")
         + "ratio: the largest judged value/tolerance of the rule's optimality, separation and "
-        "cost rows (> 1: the estimate disagrees); lin ratio: the per-factor linearization "
-        "check's largest value/tolerance"
+        "reported cost rows (> 1: the estimate disagrees); lin ratio: the per-factor "
+        "linearization check's largest value/tolerance"
     )
