@@ -44,6 +44,7 @@ SUBCOMMANDS: dict[str, str] = {
     "homework": "check a course-API implementation (linear.py, solvers.py, ...) against GTSAM",
     "compare": "native vs GTSAM on datasets: agreement table, diagnosis, faults, report",
     "verify": "judge another solver's estimate against GTSAM's optimum: optimal or not, and why",
+    "certify": "is a planar graph's estimate the global optimum? certificate, escape, lower chi2",
 }
 """Subcommand name -> one-line help; the module is ``compare.cli.<name>``."""
 

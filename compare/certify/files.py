@@ -1,0 +1,149 @@
+"""``certify`` on files: read the graph and the estimate, certify, write what was asked."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from native.schema.dataset import Dataset
+from native.schema.pose_graph import PoseGraph
+
+from ..errors import UsageError
+from .relaxation import not_applicable
+from .report import pretty_str, to_json_dict
+from .run import CertifyConfig, CertifyReport, certify_estimate
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What the command prints and returns."""
+
+    text: str
+    """The report."""
+    written: tuple[str, ...]
+    """``wrote PATH`` lines."""
+    exit_code: int
+    """0 certified, 1 not."""
+
+
+def certify_files(args: argparse.Namespace) -> Outcome:
+    """``slam-xcheck certify`` after its arguments are checked (`compare.cli.certify`)."""
+    from ..verify import VerifyOptions
+    from ..verify.options import load_problem
+
+    options = VerifyOptions(format=args.format, ignore_tags=tuple(args.ignore_tags))
+    problem = load_problem(args.graph, options)
+    if isinstance(problem, Dataset):
+        return _course(problem, args)
+    reason = not_applicable(problem)
+    if reason is not None:
+        raise UsageError(f"not applicable to {problem.name}: {reason}")
+    fmt = _output_format(args, problem)
+    poses, landmarks, label = _estimate(problem, args)
+    timings: dict[str, float] = {}
+    if args.verbose:
+        timings["gauss_newton"] = _gauss_newton_seconds(problem, args.convention)
+    config = CertifyConfig(convention=args.convention, max_rank=args.max_rank)
+    report = certify_estimate(problem, poses, landmarks, config, label=label)
+    report = replace(report, timings={**report.timings, **timings})
+    text = pretty_str(report, verbose=args.verbose)
+    return Outcome(text, _write(args, problem, report, text, fmt), report.exit_code)
+
+
+def _output_format(args: argparse.Namespace, graph: PoseGraph) -> str | None:
+    """The ``--output`` format (default: g2o for a g2o graph, else from the suffix), checked
+    before any work."""
+    if args.output is None:
+        return None
+    from ..verify.output import pose_graph_format
+
+    fmt = args.output_format
+    if fmt is None and graph.source_format == "g2o" and args.output.suffix.lower() != ".npz":
+        fmt = "g2o" if args.output.suffix.lower() in ("", ".g2o") else None
+    return pose_graph_format(args.output, fmt, graph)
+
+
+def _estimate(graph: PoseGraph, args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, str]:
+    """The estimate's poses, landmarks and label: the file, else native's own optimum."""
+    if args.estimate is not None:
+        from native.io.estimates import match, read_estimate
+
+        matched = match(graph, read_estimate(args.estimate, args.estimate_format), args.match)
+        return matched.poses, matched.landmarks, str(args.estimate)
+    from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+
+    from ..verify.pose_graph import start_values
+
+    start = start_values(graph, args.initial)
+    config = PoseGraphSolverConfig(optimizer="lm", convention=args.convention, max_iterations=300)
+    run = solve_pose_graph(graph, config, initial=start)
+    return run.poses, run.landmarks, f"native {run.label} from the {args.initial} start"
+
+
+def _gauss_newton_seconds(graph: PoseGraph, convention: str) -> float:
+    """Seconds of one native Gauss-Newton solve of ``graph`` from its start (``--verbose``)."""
+    from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+
+    t0 = time.perf_counter()
+    solve_pose_graph(graph, PoseGraphSolverConfig(optimizer="gn", convention=convention))  # type: ignore[arg-type]
+    return time.perf_counter() - t0
+
+
+def _write(
+    args: argparse.Namespace, graph: PoseGraph, report: CertifyReport, text: str, fmt: str | None
+) -> tuple[str, ...]:
+    from ..cli.output import finite, report_folder, with_schema, write_json
+
+    written = []
+    document = to_json_dict(report)
+    if args.output is not None and fmt is not None:
+        from ..verify.output import write_pose_graph_estimate
+
+        poses, landmarks = report.best
+        write_pose_graph_estimate(args.output, fmt, graph, poses, landmarks)  # type: ignore[arg-type]
+        what = "the lower chi2 found" if report.lower_found else "the estimate (nothing lower)"
+        written.append(f"wrote {args.output}: {what}")
+    if args.json is not None:
+        write_json(args.json, "certify", document)
+        written.append(f"wrote {args.json}")
+    if args.report is not None:
+        with report_folder(args.report) as folder:
+            (folder / "certify.txt").write_text(text + "\n", encoding="utf-8")
+            body = json.dumps(finite(with_schema("certify", document)), indent=2, allow_nan=False)
+            (folder / "certify.json").write_text(body + "\n", encoding="utf-8")
+            from .figures import trajectories_figure
+
+            trajectories_figure(report, folder / "certify.png")
+        written.append(f"wrote {args.report}")
+    return tuple(written)
+
+
+def _course(dataset: Dataset, args: argparse.Namespace) -> Outcome:
+    """A course dataset: convex (linear) or not covered (bearing-range)."""
+    if dataset.model != "linear":
+        raise UsageError(
+            f"not applicable to {dataset.name}: the course's {dataset.model} model has "
+            "range measurements, which have no SE-Sync-style relaxation"
+        )
+    line = (
+        "globally optimal: linear least squares (the course's linear model is convex: its "
+        "one stationary point is the global optimum)"
+    )
+    if args.estimate is None:
+        return Outcome(line, (), 0)
+    from ..verify import VerifyOptions, verify_files
+
+    report = verify_files(dataset, Path(args.estimate), VerifyOptions())
+    if report.optimal:
+        return Outcome(f"{report.pretty_str()}\n{line}; the estimate is that optimum", (), 0)
+    return Outcome(
+        f"{report.pretty_str()}\nnot optimal: linear least squares is convex, and the "
+        "estimate is not its optimum",
+        (),
+        1,
+    )

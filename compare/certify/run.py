@@ -1,0 +1,255 @@
+"""``certify``: is an estimate of a planar graph the global optimum, and if not, a lower one.
+
+1. The relaxed cost of the graph (`compare.certify.relaxation`) at the estimate, descended
+   to its nearest stationary point (`compare.certify.local_search`), and that point's
+   certificate (`compare.certify.certificate`).
+2. Not certified: the staircase (`compare.certify.staircase`) climbs out and rounds back.
+3. The certified (or last) relaxed point is moved onto the estimate's pose 0 and refined in
+   the exact chi2 by native Levenberg-Marquardt; the estimate and that refinement are judged
+   by the agreement rule (`compare.checks.agreement`).
+
+Verdicts (`CertifyReport.verdict`) and exit codes::
+
+    globally optimal   0  certified, and the estimate agrees with the certified point's
+                          refinement in chi2 by the agreement rule
+    certified          0  certified; the refinement is another stationary point of chi2,
+                          no lower than the estimate (the relaxation's optimum and chi2's
+                          differ on this graph: docs/certificate.md)
+    not optimal        1  certified elsewhere: the certified point refines to a lower chi2
+    not certified      1  the budget ended without a certified point; the line says
+                          whether a lower chi2 was found
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from native.pose_graph import se2
+from native.pose_graph.factors import Convention
+from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
+
+from ..checks.agreement import Agreement, Judge
+from ..problem import Estimate
+from .certificate import Certificate, certify_point
+from .local_search import Stationary, descend
+from .relaxation import Relaxation, relaxation
+from .staircase import MAX_RANK, Escape, escape
+
+Verdict = Literal["globally optimal", "certified", "not optimal", "not certified"]
+"""What `certify_estimate` concludes (module docstring)."""
+
+REFINE_ITERATIONS = 300
+"""Most LM iterations of the exact refinement (the certified point is in the optimum's
+basin, where LM needs a handful; a rounded uncertified point may need more)."""
+
+
+@dataclass(frozen=True)
+class CertifyConfig:
+    """Options of `certify_estimate`."""
+
+    convention: Convention = "gtsam"
+    """Relative-pose residual of the exact chi2 the estimate is judged in."""
+    max_rank: int = MAX_RANK
+    """Highest rank of the staircase (the escape's budget)."""
+    seed: int = 0
+    """Seed of the eigensolver's start vectors."""
+
+
+@dataclass(frozen=True, eq=False)
+class CertifyReport:
+    """What ``certify`` found (`compare.certify.report` prints it)."""
+
+    problem: str
+    """Graph name."""
+    estimate: str
+    """Where the estimate came from."""
+    convention: str
+    """Residual convention of the exact chi2."""
+    n_poses: int
+    """Poses."""
+    n_landmarks: int
+    """Landmarks."""
+    stationary: Stationary
+    """The relaxed stationary point nearest the estimate."""
+    certificate: Certificate
+    """Its certificate."""
+    escape: Escape | None
+    """The staircase, when the certificate failed."""
+    chi2_estimate: float
+    """Exact chi2 of the estimate (measurement factors; gauge-free)."""
+    refined: PoseGraphEstimate
+    """The certified (or last) relaxed point refined in the exact chi2."""
+    chi2_refined: float
+    """Its exact chi2."""
+    agreement: Agreement
+    """The estimate judged against ``refined`` by the agreement rule."""
+    verdict: Verdict
+    """Module docstring."""
+    timings: dict[str, float] = field(default_factory=dict)
+    """Seconds per phase: ``relaxation``, ``descent``, ``certificate``, ``escape``,
+    ``refinement``, ``agreement``, ``total``; with ``--verbose`` also ``gauss_newton``: one
+    native Gauss-Newton solve of the graph from its start, measured in the same run."""
+    notes: tuple[str, ...] = ()
+    """Remarks."""
+
+    @property
+    def final_certificate(self) -> Certificate:
+        """The certificate of the point that was refined."""
+        return self.escape.certificate if self.escape is not None else self.certificate
+
+    @property
+    def lower_found(self) -> bool:
+        """The refinement is a lower chi2 than the estimate, beyond the agreement rule."""
+        return not self.agreement.passed and self.chi2_refined < self.chi2_estimate
+
+    @property
+    def best(self) -> tuple[np.ndarray, np.ndarray]:
+        """Poses and landmarks of the lowest chi2 found (the estimate, unless lower found)."""
+        if self.lower_found:
+            return self.refined.poses, self.refined.landmarks
+        return self.agreement_estimate
+
+    agreement_estimate: tuple[np.ndarray, np.ndarray] = field(
+        default=(np.zeros((0, 3)), np.zeros((0, 2))), repr=False
+    )
+    """The estimate's own poses and landmarks."""
+
+    @property
+    def exit_code(self) -> int:
+        """0 globally optimal or certified, 1 otherwise."""
+        return 0 if self.verdict in ("globally optimal", "certified") else 1
+
+
+def _verdict(cert: Certificate, agrees: bool, lower: bool) -> Verdict:
+    if cert.certified:
+        if agrees:
+            return "globally optimal"
+        return "not optimal" if lower else "certified"
+    return "not certified"
+
+
+def _refine(
+    graph: PoseGraph, rel: Relaxation, U: np.ndarray, anchor: np.ndarray, config: CertifyConfig
+) -> PoseGraphEstimate:
+    """The rank-1 relaxed point ``U`` moved onto ``anchor`` (pose 0) and refined by native LM."""
+    from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+
+    poses, landmarks = rel.poses_of(U[:, 0])
+    T = se2.compose(anchor, se2.inverse(poses[0]))
+    poses = se2.compose(np.broadcast_to(T, poses.shape), poses)
+    landmarks = se2.transform_from(np.broadcast_to(T, (len(landmarks), 3)), landmarks)
+    solver = PoseGraphSolverConfig(
+        optimizer="lm", convention=config.convention, max_iterations=REFINE_ITERATIONS
+    )
+    return solve_pose_graph(graph, solver, initial=(poses, landmarks))
+
+
+def certify_estimate(
+    graph: PoseGraph,
+    poses: np.ndarray,
+    landmarks: np.ndarray,
+    config: CertifyConfig | None = None,
+    *,
+    label: str = "estimate",
+) -> CertifyReport:
+    """Certify an estimate of ``graph``, escape if it is not, refine, judge.
+
+    Parameters
+    ----------
+    graph : PoseGraph
+        Relative-pose and landmark-in-frame factors only (`relaxation.not_applicable`).
+    poses : ndarray, shape (n_poses, 3)
+        The estimate [m, m, rad], in ``graph``'s order.
+    landmarks : ndarray, shape (n_landmarks, 2)
+        [m].
+    config : CertifyConfig, optional
+    label : str
+        How the report names the estimate.
+
+    Returns
+    -------
+    CertifyReport
+    """
+    from ..verify.pose_graph import gauge_fixed_problem, in_gauge_of
+
+    config = config or CertifyConfig()
+    t = {"start": time.perf_counter()}
+    rel = relaxation(graph)
+    t["relaxation"] = time.perf_counter()
+    st = descend(rel, rel.lift(poses, landmarks))
+    t["descent"] = time.perf_counter()
+    cert = certify_point(rel, st.U, seed=config.seed)
+    t["certificate"] = time.perf_counter()
+    esc = None if cert.certified else escape(rel, st.U, cert, max_rank=config.max_rank)
+    t["escape"] = time.perf_counter()
+    point = st.U if esc is None else esc.rounded.U
+    refined = _refine(graph, rel, point, np.asarray(poses[0], dtype=float), config)
+    t["refinement"] = time.perf_counter()
+    est = Estimate(np.asarray(poses, dtype=float), np.asarray(landmarks, dtype=float), label)
+    problem, _ = gauge_fixed_problem(graph, est, config.convention)
+    ref = in_gauge_of(est, Estimate(refined.poses, refined.landmarks, "certified point, refined"))
+    agreement = Judge(problem).agree(est, _Converged(ref, refined.converged))
+    t["agreement"] = time.perf_counter()
+    chi2_est, chi2_ref = agreement.optimality_a.chi2, agreement.optimality_b.chi2
+    final = esc.certificate if esc is not None else cert
+    lower = not agreement.passed and chi2_ref < chi2_est
+    names = ("relaxation", "descent", "certificate", "escape", "refinement", "agreement")
+    timings = {k: t[k] - t[p] for p, k in zip(("start", *names[:-1]), names, strict=True)}
+    timings["total"] = t["agreement"] - t["start"]
+    return CertifyReport(
+        problem=graph.name,
+        estimate=label,
+        convention=config.convention,
+        n_poses=graph.n_poses,
+        n_landmarks=graph.n_landmarks,
+        stationary=st,
+        certificate=cert,
+        escape=esc,
+        chi2_estimate=chi2_est,
+        refined=refined,
+        chi2_refined=chi2_ref,
+        agreement=agreement,
+        verdict=_verdict(final, agreement.passed, lower),
+        timings=timings,
+        notes=_notes(st, esc),
+        agreement_estimate=(est.poses, est.landmarks),
+    )
+
+
+@dataclass(frozen=True)
+class _Converged:
+    """An `Estimate` with the ``converged`` flag the agreement rule reads."""
+
+    estimate: Estimate
+    converged: bool
+
+    @property
+    def poses(self) -> np.ndarray:
+        return self.estimate.poses
+
+    @property
+    def landmarks(self) -> np.ndarray:
+        return self.estimate.landmarks
+
+    @property
+    def label(self) -> str:
+        return self.estimate.label
+
+
+def _notes(st: Stationary, esc: Escape | None) -> tuple[str, ...]:
+    notes = []
+    if not st.converged:
+        notes.append(
+            f"the relaxed descent from the estimate stopped after {st.steps} steps above "
+            "stationarity: the certificate's tolerance eta carries the distance"
+        )
+    if esc is not None and esc.budget_hit:
+        notes.append(
+            f"the staircase reached its budget (rank {esc.rungs[-1].rank if esc.rungs else 1}) "
+            "without a certified rung: --max-rank raises it"
+        )
+    return tuple(notes)
