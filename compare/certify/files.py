@@ -44,12 +44,12 @@ def certify_files(args: argparse.Namespace) -> Outcome:
     if reason is not None:
         raise UsageError(f"not applicable to {problem.name}: {reason}")
     fmt = _output_format(args, problem)
-    poses, landmarks, label = _estimate(problem, args)
+    poses, landmarks, label, rounding = _estimate(problem, args)
     timings: dict[str, float] = {}
     if args.verbose:
         timings["gauss_newton"] = _gauss_newton_seconds(problem, args.convention)
     config = CertifyConfig(convention=args.convention, max_rank=args.max_rank)
-    report = certify_estimate(problem, poses, landmarks, config, label=label)
+    report = certify_estimate(problem, poses, landmarks, config, label=label, rounding=rounding)
     report = replace(report, timings={**report.timings, **timings})
     text = pretty_str(report, verbose=args.verbose)
     return Outcome(text, _write(args, problem, report, text, fmt), report.exit_code)
@@ -68,13 +68,16 @@ def _output_format(args: argparse.Namespace, graph: PoseGraph) -> str | None:
     return pose_graph_format(args.output, fmt, graph)
 
 
-def _estimate(graph: PoseGraph, args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, str]:
-    """The estimate's poses, landmarks and label: the file, else native's own optimum."""
+def _estimate(
+    graph: PoseGraph, args: argparse.Namespace
+) -> tuple[np.ndarray, np.ndarray, str, np.ndarray | None]:
+    """The estimate's poses, landmarks, label and rounding: the file, else native's own
+    optimum (full precision)."""
     if args.estimate is not None:
         from native.io.estimates import match, read_estimate
 
         matched = match(graph, read_estimate(args.estimate, args.estimate_format), args.match)
-        return matched.poses, matched.landmarks, str(args.estimate)
+        return matched.poses, matched.landmarks, str(args.estimate), matched.rounding
     from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 
     from ..verify.pose_graph import start_values
@@ -82,7 +85,7 @@ def _estimate(graph: PoseGraph, args: argparse.Namespace) -> tuple[np.ndarray, n
     start = start_values(graph, args.initial)
     config = PoseGraphSolverConfig(optimizer="lm", convention=args.convention, max_iterations=300)
     run = solve_pose_graph(graph, config, initial=start)
-    return run.poses, run.landmarks, f"native {run.label} from the {args.initial} start"
+    return run.poses, run.landmarks, f"native {run.label} from the {args.initial} start", None
 
 
 def _gauss_newton_seconds(graph: PoseGraph, convention: str) -> float:

@@ -71,7 +71,8 @@ def pretty_str(report: CertifyReport, *, verbose: bool = False) -> str:
         f"  refined in chi2 (native LM, {report.refined.iterations} iterations): "
         f"{report.chi2_refined:.10g}; estimate {report.chi2_estimate:.10g}"
     )
-    lines += ["  " + row for row in report.agreement.pretty_str().splitlines()]
+    lines.append(f"  the estimate against the refined certified point ({report.rule.verdict}):")
+    lines += ["  " + row for row in report.rule.table()]
     lines += [f"  note: {n}" for n in report.notes]
     if verbose:
         lines.append("  " + timing_line(report))
@@ -140,7 +141,7 @@ def to_json_dict(report: CertifyReport) -> dict[str, Any]:
             "iterations": report.refined.iterations,
             "converged": report.refined.converged,
         },
-        "agreement": report.agreement.to_json_dict(),
+        "rule": report.rule.to_json_dict(),
         "seconds": dict(report.timings),
         "notes": list(report.notes),
     }

@@ -32,8 +32,8 @@ from native.pose_graph import se2
 from native.pose_graph.factors import Convention
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 
-from ..checks.agreement import Agreement, Judge
 from ..problem import Estimate
+from ..verify.verdict import Rule
 from .certificate import Certificate, certify_point
 from .local_search import Stationary, descend
 from .relaxation import Relaxation, relaxation
@@ -85,8 +85,9 @@ class CertifyReport:
     """The certified (or last) relaxed point refined in the exact chi2."""
     chi2_refined: float
     """Its exact chi2."""
-    agreement: Agreement
-    """The estimate judged against ``refined`` by the agreement rule."""
+    rule: Rule
+    """The estimate judged against ``refined`` by the agreement rule, with the estimate
+    file's rounding as its extra resolution (`compare.verify.verdict`)."""
     verdict: Verdict
     """Module docstring."""
     timings: dict[str, float] = field(default_factory=dict)
@@ -102,9 +103,14 @@ class CertifyReport:
         return self.escape.certificate if self.escape is not None else self.certificate
 
     @property
+    def agrees(self) -> bool:
+        """The estimate is the refined certified point, by the rule (verify's ``optimal``)."""
+        return self.rule.verdict == "optimal"
+
+    @property
     def lower_found(self) -> bool:
         """The refinement is a lower chi2 than the estimate, beyond the agreement rule."""
-        return not self.agreement.passed and self.chi2_refined < self.chi2_estimate
+        return not self.agrees and self.chi2_refined < self.chi2_estimate
 
     @property
     def best(self) -> tuple[np.ndarray, np.ndarray]:
@@ -155,6 +161,7 @@ def certify_estimate(
     config: CertifyConfig | None = None,
     *,
     label: str = "estimate",
+    rounding: np.ndarray | None = None,
 ) -> CertifyReport:
     """Certify an estimate of ``graph``, escape if it is not, refine, judge.
 
@@ -169,12 +176,17 @@ def certify_estimate(
     config : CertifyConfig, optional
     label : str
         How the report names the estimate.
+    rounding : ndarray, shape (3 n_poses + 2 n_landmarks,), optional
+        The estimate file's rounding per coordinate
+        (`native.io.estimates.MatchedEstimate.rounding`); None: full double precision.
 
     Returns
     -------
     CertifyReport
     """
+    from ..verify.optimality import file_rounding, tangent_D_coordinates
     from ..verify.pose_graph import gauge_fixed_problem, in_gauge_of
+    from ..verify.verdict import judged
 
     config = config or CertifyConfig()
     t = {"start": time.perf_counter()}
@@ -190,13 +202,20 @@ def certify_estimate(
     refined = _refine(graph, rel, point, np.asarray(poses[0], dtype=float), config)
     t["refinement"] = time.perf_counter()
     est = Estimate(np.asarray(poses, dtype=float), np.asarray(landmarks, dtype=float), label)
-    problem, _ = gauge_fixed_problem(graph, est, config.convention)
+    problem, A_all = gauge_fixed_problem(graph, est, config.convention)
     ref = in_gauge_of(est, Estimate(refined.poses, refined.landmarks, "certified point, refined"))
-    agreement = Judge(problem).agree(est, _Converged(ref, refined.converged))
+    q = np.zeros(A_all.shape[1]) if rounding is None else np.asarray(rounding, dtype=float)
+    C = tangent_D_coordinates(est.poses, len(est.landmarks))
+
+    def resolution(_: object) -> float:
+        return file_rounding(A_all, C, q) if rounding is not None else 0.0
+
+    _, rule = judged(problem, est, ref, resolution, refined.converged)
     t["agreement"] = time.perf_counter()
-    chi2_est, chi2_ref = agreement.optimality_a.chi2, agreement.optimality_b.chi2
+    chi2_est, chi2_ref = rule.estimate.chi2, rule.optimum.chi2
     final = esc.certificate if esc is not None else cert
-    lower = not agreement.passed and chi2_ref < chi2_est
+    agrees = rule.verdict == "optimal"
+    lower = not agrees and chi2_ref < chi2_est
     names = ("relaxation", "descent", "certificate", "escape", "refinement", "agreement")
     timings = {k: t[k] - t[p] for p, k in zip(("start", *names[:-1]), names, strict=True)}
     timings["total"] = t["agreement"] - t["start"]
@@ -212,32 +231,12 @@ def certify_estimate(
         chi2_estimate=chi2_est,
         refined=refined,
         chi2_refined=chi2_ref,
-        agreement=agreement,
-        verdict=_verdict(final, agreement.passed, lower),
+        rule=rule,
+        verdict=_verdict(final, agrees, lower),
         timings=timings,
         notes=_notes(st, esc),
         agreement_estimate=(est.poses, est.landmarks),
     )
-
-
-@dataclass(frozen=True)
-class _Converged:
-    """An `Estimate` with the ``converged`` flag the agreement rule reads."""
-
-    estimate: Estimate
-    converged: bool
-
-    @property
-    def poses(self) -> np.ndarray:
-        return self.estimate.poses
-
-    @property
-    def landmarks(self) -> np.ndarray:
-        return self.estimate.landmarks
-
-    @property
-    def label(self) -> str:
-        return self.estimate.label
 
 
 def _notes(st: Stationary, esc: Escape | None) -> tuple[str, ...]:

@@ -27,6 +27,7 @@ SCHEMAS: dict[str, str] = {
     "compare": "slam-xcheck.compare/1",
     "compare_pose_graph": "slam-xcheck.compare-pose-graph/1",
     "verify": "slam-xcheck.verify/1",
+    "certify": "slam-xcheck.certify/1",
     "homework": "slam-xcheck.homework/1",
     "bench": "slam-xcheck.bench/1",
     "gradebook": "slam-xcheck.gradebook/1",
