@@ -105,7 +105,8 @@ def test_native_optimum_is_certified_globally_optimal(landmark_graph: PoseGraph)
     print(report.verdict, report.certificate)
     assert report.verdict == "globally optimal"
     c = report.certificate
-    assert c.certified and c.lambda_min >= -c.eta, c
+    assert c.certified, c
+    assert c.lambda_min >= -c.eta, c
     assert report.agrees
     # the multipliers make S x = 0 at the stationary point, up to its stationarity
     rel = relaxation(landmark_graph)
@@ -163,14 +164,17 @@ def test_local_minimum_is_refused_and_escaped(
 def test_bearing_range_is_not_applicable() -> None:
     graph = io.read(data_path("victoria_park.txt"), fmt="gtsam")
     reason = not_applicable(graph)
-    assert reason is not None and "bearing-range" in reason
+    assert reason is not None
+    assert "bearing-range" in reason
 
 
 def test_cli_not_applicable_and_course_models(capsys: pytest.CaptureFixture[str]) -> None:
     path = str(data_path("victoria_park.txt"))
     assert main(["certify", path, "--format", "gtsam"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "not applicable" in err[0] and "bearing-range" in err[0], err
+    assert len(err) == 1, err
+    assert "not applicable" in err[0], err
+    assert "bearing-range" in err[0], err
     linear = Path(__file__).resolve().parents[1] / "data" / "sim_linear.npz"
     if linear.exists():
         assert main(["certify", str(linear)]) == 0
@@ -195,7 +199,8 @@ def test_cli_local_minimum_json_and_output(tmp_path: Path, landmark_graph: PoseG
     assert code == 1
     doc = json.loads(doc_path.read_text())
     assert doc["schema"] == "slam-xcheck.certify/1"
-    assert doc["verdict"] == "not optimal" and doc["lower_found"]
+    assert doc["verdict"] == "not optimal"
+    assert doc["lower_found"]
     assert doc["chi2_certified"] < doc["chi2_estimate"]
     for key in ("lambda_min", "eta", "seconds"):
         assert key in doc
@@ -264,5 +269,7 @@ def test_certificate_of_a_rank_two_point_is_rank_two(landmark_graph: PoseGraph) 
     x = descend(rel, rel.lift(best.poses, best.landmarks)).U
     lifted = np.hstack([x, np.zeros_like(x)])
     c1, c2 = certify_point(rel, x), certify_point(rel, lifted)
-    assert c1.certified and c2.certified and c2.rank == 2
+    assert c1.certified
+    assert c2.certified
+    assert c2.rank == 2
     np.testing.assert_allclose(c2.lambda_min, c1.lambda_min, atol=c1.eta + c2.eta)

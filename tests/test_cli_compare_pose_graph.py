@@ -91,7 +91,10 @@ def test_gauss_newton_diverging_on_both_backends_is_compared_step_for_step(
     result = compare_pose_graph(io.read(path, "gtsam"), Tolerances())
     assert result.diverged
     names = {c.name for c in result.checks if c.run != "linearization"}
-    assert names == {"cost before", "divergence", "reader"}
+    assert names == {"cost before", "divergence", "reader", "global"}
+    row = next(c for c in result.checks if c.name == "global")
+    assert not row.judged, row  # bearing-range: not applicable, shown with its reason
+    assert "bearing-range" in row.detail
     assert not any(c.name.endswith("marginals") for c in result.checks)  # diverged: skipped
     # a different cost before the step would fail (GTSAM's 1e-9 higher); the raised cost is
     # shown, not judged (each side's step from a point far from any optimum)

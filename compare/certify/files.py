@@ -150,3 +150,34 @@ def _course(dataset: Dataset, args: argparse.Namespace) -> Outcome:
         (),
         1,
     )
+
+
+def certify_for_verify(
+    problem: PoseGraph | Dataset, estimate: Path, options: object
+) -> CertifyReport | str:
+    """``verify --certify``: the certificate of the estimate ``verify`` judged (its file's
+    rounding as its resolution), or the one line of a convex course model; `UsageError`
+    where it is not applicable."""
+    from native.io.estimates import match, read_estimate
+
+    if isinstance(problem, Dataset):
+        if problem.model != "linear":
+            raise UsageError(
+                f"--certify: not applicable to {problem.name}: the course's {problem.model} "
+                "model has range measurements, which have no SE-Sync-style relaxation"
+            )
+        return "globally optimal: linear least squares (convex): optimal is global here"
+    reason = not_applicable(problem)
+    if reason is not None:
+        raise UsageError(f"--certify: not applicable to {problem.name}: {reason}")
+    est_format = getattr(options, "estimate_format", None)
+    matched = match(problem, read_estimate(estimate, est_format), getattr(options, "match", "id"))
+    config = CertifyConfig(convention=getattr(options, "convention", "gtsam"))
+    return certify_estimate(
+        problem,
+        matched.poses,
+        matched.landmarks,
+        config,
+        label=str(estimate),
+        rounding=matched.rounding,
+    )

@@ -184,10 +184,6 @@ def certify_estimate(
     -------
     CertifyReport
     """
-    from ..verify.optimality import file_rounding, tangent_D_coordinates
-    from ..verify.pose_graph import gauge_fixed_problem, in_gauge_of
-    from ..verify.verdict import judged
-
     config = config or CertifyConfig()
     t = {"start": time.perf_counter()}
     rel = relaxation(graph)
@@ -202,15 +198,7 @@ def certify_estimate(
     refined = _refine(graph, rel, point, np.asarray(poses[0], dtype=float), config)
     t["refinement"] = time.perf_counter()
     est = Estimate(np.asarray(poses, dtype=float), np.asarray(landmarks, dtype=float), label)
-    problem, A_all = gauge_fixed_problem(graph, est, config.convention)
-    ref = in_gauge_of(est, Estimate(refined.poses, refined.landmarks, "certified point, refined"))
-    q = np.zeros(A_all.shape[1]) if rounding is None else np.asarray(rounding, dtype=float)
-    C = tangent_D_coordinates(est.poses, len(est.landmarks))
-
-    def resolution(_: object) -> float:
-        return file_rounding(A_all, C, q) if rounding is not None else 0.0
-
-    _, rule = judged(problem, est, ref, resolution, refined.converged)
+    rule = _judge(graph, est, refined, config.convention, rounding)
     t["agreement"] = time.perf_counter()
     chi2_est, chi2_ref = rule.estimate.chi2, rule.optimum.chi2
     final = esc.certificate if esc is not None else cert
@@ -237,6 +225,31 @@ def certify_estimate(
         notes=_notes(st, esc),
         agreement_estimate=(est.poses, est.landmarks),
     )
+
+
+def _judge(
+    graph: PoseGraph,
+    est: Estimate,
+    refined: PoseGraphEstimate,
+    convention: Convention,
+    rounding: np.ndarray | None,
+) -> Rule:
+    """The estimate against the refined certified point (moved onto the estimate's pose 0),
+    by verify's rule with the file's rounding (`compare.verify.verdict.judged`)."""
+    from ..verify.optimality import file_rounding, tangent_D_coordinates
+    from ..verify.pose_graph import gauge_fixed_problem, in_gauge_of
+    from ..verify.verdict import judged
+
+    problem, A_all = gauge_fixed_problem(graph, est, convention)
+    ref = in_gauge_of(est, Estimate(refined.poses, refined.landmarks, "certified point, refined"))
+    C = tangent_D_coordinates(est.poses, len(est.landmarks))
+
+    def resolution(_: object) -> float:
+        if rounding is None:
+            return 0.0
+        return file_rounding(A_all, C, np.asarray(rounding, dtype=float))
+
+    return judged(problem, est, ref, resolution, refined.converged)[1]
 
 
 def _notes(st: Stationary, esc: Escape | None) -> tuple[str, ...]:

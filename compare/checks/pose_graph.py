@@ -39,6 +39,7 @@ from slam_gtsam.pose_graph import (
 
 from ..problem import pose_graph_problem
 from .agreement import Judge
+from .global_optimum import global_check
 from .optimality import GAMMA
 from .pose_graph_depth import (
     MARGINAL_POSES,
@@ -189,6 +190,7 @@ def compare_pose_graph(
     linearization: bool = True,
     optimizer: Optimizer = "gn",
     max_iterations: int = PoseGraphSolverConfig.max_iterations,
+    certify: bool | None = None,
 ) -> PoseGraphComparison:
     """Solve ``graph`` natively with each method and with GTSAM from one start; check.
 
@@ -200,6 +202,7 @@ def compare_pose_graph(
     inform the verdict is skipped: the marginals of a run that diverged on both backends.
     ``optimizer='lm'`` runs Levenberg-Marquardt on both sides, damped alike (`_lm_configs`);
     a note says whether their iterations follow the same path (`_schedule_note`).
+    ``certify`` adds the ``global`` row (`global_check`; default: without a fault).
     """
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
@@ -241,6 +244,9 @@ def compare_pose_graph(
     loader = _timed(timings, "reader", lambda: _loader_check(graph))
     if loader is not None:
         checks.append(loader[1])
+    if native is None if certify is None else certify:
+        row = partial(global_check, graph, runs, convention)
+        checks.append(_timed(timings, "certificate", row))
     return PoseGraphComparison(
         graph=graph,
         reference=reference,
@@ -511,6 +517,9 @@ def pose_graph_diagnosis(c: PoseGraphComparison) -> str:
             text += f" — the {both} factors agree"
         return text
     failed = sorted({f"{x.name}" for x in c.checks if not x.passed})
+    if failed == ["global"]:
+        row = next(x for x in c.checks if x.name == "global")
+        return f"the backends agree, at a point that is not the global optimum: {row.detail}"
     where = "every factor agrees at the start point, so " if lin is not None else ""
     return f"{where}the difference arises in the solve: {', '.join(failed)} disagree"
 

@@ -203,6 +203,12 @@ def _add_iteration_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="iteration budget of both sides (pose graphs, bearing-range; default 100, GTSAM's)",
     )
+    parser.add_argument(
+        "--no-certify",
+        action="store_true",
+        help="pose graphs: skip the global row (the certificate of native's optimum, "
+        "docs/certificate.md)",
+    )
 
 
 def parse_gtsam_configs(labels: Sequence[str]) -> tuple[GtsamConfig, ...]:
@@ -444,6 +450,7 @@ def _run_pose_graphs(
                 marginals=min(args.marginals, 25),
                 optimizer="lm" if args.lm else "gn",
                 max_iterations=_max_iterations(args),
+                certify=False if args.no_certify else None,
             )
         except pose_graph_numerical_errors() as exc:
             raise pose_graph_numerical_failure(graph, exc) from None

@@ -7,6 +7,7 @@
                        [--convention gtsam|g2o] [--align pose0|se2|none] [--initial file|chordal]
                        [--model linear|bearing_range] [--prior unit|odom]
                        [--ground-truth [FILE]] [--delta N] [--json FILE] [--report DIR]
+                       [--certify]
 
 PROBLEM is anything ``solve`` reads; ESTIMATE a pose-graph estimate (g2o vertices, TUM,
 ``id x y theta``, npz: `native.io.estimates`) or a course state (``x`` in .npz/.npy/.csv,
@@ -14,6 +15,9 @@ or ``traj`` and ``landmarks`` in .npz: `native.io.course_state`). Prints the rep
 (`compare.verify.report.VerifyReport.pretty_str`) and exits 0 when the verdict is optimal,
 1 when it is stationary elsewhere or not converged, 2 for bad input (one line naming the
 first offending id or line; nothing is written).
+
+``--certify`` adds the certificate of the estimate (`compare.certify`: is it the global
+optimum?) and exits 0 only when the estimate is optimal and certified globally optimal.
 
 ``--json FILE`` writes ``{"schema": "slam-xcheck.verify/1", ...VerifyReport.to_json_dict()}``;
 ``--report DIR`` a folder with ``verify.txt`` (the printed report) and ``verify.json``.
@@ -27,7 +31,10 @@ from pathlib import Path
 
 from . import EXIT_DISAGREE, EXIT_OK, UsageError, choices, estimate_options
 
-EXIT_HELP = "exit codes: 0 optimal, 1 stationary elsewhere or not converged, 2 bad input"
+EXIT_HELP = (
+    "exit codes: 0 optimal (with --certify: and globally optimal), 1 stationary elsewhere, "
+    "not converged (or not certified), 2 bad input"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -75,6 +82,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     estimate_options.add_ground_truth_arguments(parser)
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the report as JSON")
     parser.add_argument("--report", type=Path, metavar="DIR", help="write a report folder")
+    parser.add_argument(
+        "--certify",
+        action="store_true",
+        help="also certify the estimate: is it the global optimum? (docs/certificate.md)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,10 +111,16 @@ def run(args: argparse.Namespace) -> int:
         ground_truth=args.ground_truth,
         delta=args.delta,
     )
-    report = verify_files(args.problem, args.estimate, options)
+    from ..verify.options import load_problem
+
+    problem = load_problem(args.problem, options)
+    report = verify_files(problem, args.estimate, options)
     text = report.pretty_str()
-    print(text)
     document = report.to_json_dict()
+    certified = True
+    if args.certify:
+        text, certified = _with_certificate(problem, args, options, text, document)
+    print(text)
     if args.json is not None:
         write_json(args.json, "verify", document)
         print(f"wrote {args.json}")
@@ -112,4 +130,19 @@ def run(args: argparse.Namespace) -> int:
             body = json.dumps(finite(with_schema("verify", document)), indent=2, allow_nan=False)
             (folder / "verify.json").write_text(body + "\n", encoding="utf-8")
         print(f"wrote {args.report}")
-    return EXIT_OK if report.optimal else EXIT_DISAGREE
+    return EXIT_OK if report.optimal and certified else EXIT_DISAGREE
+
+
+def _with_certificate(
+    problem: object, args: argparse.Namespace, options: object, text: str, document: dict
+) -> tuple[str, bool]:
+    """``--certify``: the certificate's report after verify's, and in the JSON."""
+    from ..certify.files import certify_for_verify
+    from ..certify.report import pretty_str, to_json_dict
+
+    cert = certify_for_verify(problem, args.estimate, options)  # type: ignore[arg-type]
+    if isinstance(cert, str):
+        document["certificate"] = {"verdict": "globally optimal", "reason": cert}
+        return f"{text}\ncertificate: {cert}", True
+    document["certificate"] = to_json_dict(cert)
+    return f"{text}\ncertificate:\n{pretty_str(cert)}", cert.exit_code == 0

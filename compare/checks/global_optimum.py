@@ -1,0 +1,46 @@
+"""The ``global`` row of a pose-graph comparison: the certificate of native's optimum.
+
+Both backends start from the same point; when that point lies in the basin of a local
+minimum, both converge to it and agree. The row asks `compare.certify` whether the common
+optimum is the global one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from native.pose_graph.factors import Convention
+from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
+
+if TYPE_CHECKING:
+    from .pose_graph import PoseGraphCheck
+
+
+def global_check(
+    graph: PoseGraph, runs: Sequence[PoseGraphEstimate], convention: Convention
+) -> PoseGraphCheck:
+    """The ``global`` row: is the first converged native run the global optimum?
+
+    `compare.certify.certify_estimate` on it: ``lambda_min`` of the certificate against
+    ``-eta`` (judged: a local minimum both backends agree on fails here, with the lower
+    chi2 the escape found). Not applicable (bearing-range factors) or no converged run: a
+    row shown, not judged, saying why.
+    """
+    from ..certify import not_applicable
+    from ..certify.report import verdict_line
+    from ..certify.run import CertifyConfig, certify_estimate
+    from .pose_graph import PoseGraphCheck
+
+    reason = not_applicable(graph)
+    run = next((r for r in runs if r.converged), None)
+    if reason is not None or run is None:
+        why = reason if reason is not None else "no native run converged"
+        return PoseGraphCheck("certificate", "global", math.nan, math.nan, True, why, False)
+    report = certify_estimate(
+        graph, run.poses, run.landmarks, CertifyConfig(convention=convention), label=run.label
+    )
+    c = report.final_certificate
+    passed = report.exit_code == 0
+    return PoseGraphCheck(run.label, "global", c.lambda_min, c.eta, passed, verdict_line(report))
