@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -49,7 +50,9 @@ def certify_files(args: argparse.Namespace) -> Outcome:
     if args.verbose:
         timings["gauss_newton"] = _gauss_newton_seconds(problem, args.convention)
     config = CertifyConfig(convention=args.convention, max_rank=args.max_rank)
-    report = certify_estimate(problem, poses, landmarks, config, label=label, rounding=rounding)
+    report = certify_estimate(
+        problem, poses, landmarks, config, label=label, rounding=rounding, progress=_progress
+    )
     report = replace(report, timings={**report.timings, **timings})
     text = pretty_str(report, verbose=args.verbose)
     return Outcome(text, _write(args, problem, report, text, fmt), report.exit_code)
@@ -82,10 +85,15 @@ def _estimate(
 
     from ..verify.pose_graph import start_values
 
+    _progress(f"solving {graph.name} natively (LM from the {args.initial} start)")
     start = start_values(graph, args.initial)
     config = PoseGraphSolverConfig(optimizer="lm", convention=args.convention, max_iterations=300)
     run = solve_pose_graph(graph, config, initial=start)
     return run.poses, run.landmarks, f"native {run.label} from the {args.initial} start", None
+
+
+def _progress(message: str) -> None:
+    print(f"slam-xcheck certify: {message}", file=sys.stderr, flush=True)
 
 
 def _gauss_newton_seconds(graph: PoseGraph, convention: str) -> float:

@@ -23,6 +23,7 @@ Verdicts (`CertifyReport.verdict`) and exit codes::
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -162,6 +163,7 @@ def certify_estimate(
     *,
     label: str = "estimate",
     rounding: np.ndarray | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> CertifyReport:
     """Certify an estimate of ``graph``, escape if it is not, refine, judge.
 
@@ -179,22 +181,31 @@ def certify_estimate(
     rounding : ndarray, shape (3 n_poses + 2 n_landmarks,), optional
         The estimate file's rounding per coordinate
         (`native.io.estimates.MatchedEstimate.rounding`); None: full double precision.
+    progress : callable, optional
+        Called with one line as each phase starts (``certify`` prints them on stderr).
 
     Returns
     -------
     CertifyReport
     """
     config = config or CertifyConfig()
+    say = progress or (lambda _: None)
     t = {"start": time.perf_counter()}
     rel = relaxation(graph)
     t["relaxation"] = time.perf_counter()
+    say(f"descending the relaxed cost from the estimate ({graph.n_poses} poses)")
     st = descend(rel, rel.lift(poses, landmarks))
     t["descent"] = time.perf_counter()
+    say(f"certificate of the stationary point ({st.steps} Newton steps)")
     cert = certify_point(rel, st.U, seed=config.seed)
     t["certificate"] = time.perf_counter()
-    esc = None if cert.certified else escape(rel, st.U, cert, max_rank=config.max_rank)
+    esc = None
+    if not cert.certified:
+        say(f"not certified (lambda_min {cert.lambda_min:.3g}): escaping")
+        esc = escape(rel, st.U, cert, max_rank=config.max_rank, progress=say)
     t["escape"] = time.perf_counter()
     point = st.U if esc is None else esc.rounded.U
+    say("refining the certified point in chi2 (native LM)")
     refined = _refine(graph, rel, point, np.asarray(poses[0], dtype=float), config)
     t["refinement"] = time.perf_counter()
     est = Estimate(np.asarray(poses, dtype=float), np.asarray(landmarks, dtype=float), label)

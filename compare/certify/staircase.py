@@ -20,6 +20,7 @@ constraints* (2015).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,7 +111,11 @@ def round_to_rank_one(rel: Relaxation, U: np.ndarray) -> np.ndarray:
 
 
 def _climb(
-    rel: Relaxation, U: np.ndarray, cert: Certificate, max_rank: int
+    rel: Relaxation,
+    U: np.ndarray,
+    cert: Certificate,
+    max_rank: int,
+    say: Callable[[str], None],
 ) -> tuple[list[Rung], np.ndarray, bool]:
     """Lift and descend until a converged rung is certified or ``max_rank``; the rungs,
     the last point, and whether it is certified."""
@@ -118,6 +123,7 @@ def _climb(
     current, ok = U, False
     while current.shape[1] < max_rank:
         start, start_cost = _lift_step(rel, current, cert)
+        say(f"escape: rank {current.shape[1] + 1}, relaxed cost {start_cost:.10g}")
         st = descend(rel, start, max_steps=RUNG_STEPS)
         cert = certify_point(rel, st.U)
         current = st.U
@@ -135,15 +141,18 @@ def escape(
     *,
     max_rank: int = MAX_RANK,
     max_rounds: int = MAX_ROUNDS,
+    progress: Callable[[str], None] | None = None,
 ) -> Escape:
     """Climb from the uncertified stationary point ``U`` (certificate ``cert``) to a
     certified rung or ``max_rank``, round to rank 1, descend and certify; again from the
     rounded point, up to ``max_rounds`` times, while the rank-1 point is not certified."""
+    say = progress or (lambda _: None)
     rungs: list[Rung] = []
     climbed_ok = False
     for _ in range(max_rounds):
-        new, top, climbed_ok = _climb(rel, U, cert, max_rank)
+        new, top, climbed_ok = _climb(rel, U, cert, max_rank, say)
         rungs += new
+        say(f"escape: rounding rank {top.shape[1]} to rank 1")
         rounded = descend(rel, round_to_rank_one(rel, top))
         cert = certify_point(rel, rounded.U)
         if cert.certified and rounded.converged:

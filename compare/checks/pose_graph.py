@@ -199,7 +199,8 @@ def compare_pose_graph(
     ``native`` replaces native's own pipeline (a fault, `compare.faults.pose_graph`);
     ``marginals`` is how many poses (and landmarks) have their marginals compared (0:
     none); ``linearization`` runs the per-factor check at the start (the marginals of a
-    run that diverged on both backends are skipped). ``optimizer='lm'`` runs Levenberg-Marquardt on both sides, damped alike (`_lm_configs`);
+    run that diverged on both backends are skipped). ``optimizer='lm'`` runs
+    Levenberg-Marquardt on both sides, damped alike (`_lm_configs`);
     a note says whether their iterations follow the same path (`_schedule_note`).
     ``certify`` adds the ``global`` row (`global_check`; default: without a fault).
     """
