@@ -214,10 +214,6 @@ def certify_estimate(
     chi2_est, chi2_ref = rule.estimate.chi2, rule.optimum.chi2
     final = esc.certificate if esc is not None else cert
     agrees = rule.verdict == "optimal"
-    lower = not agrees and chi2_ref < chi2_est
-    names = ("relaxation", "descent", "certificate", "escape", "refinement", "agreement")
-    timings = {k: t[k] - t[p] for p, k in zip(("start", *names[:-1]), names, strict=True)}
-    timings["total"] = t["agreement"] - t["start"]
     return CertifyReport(
         problem=graph.name,
         estimate=label,
@@ -231,11 +227,19 @@ def certify_estimate(
         refined=refined,
         chi2_refined=chi2_ref,
         rule=rule,
-        verdict=_verdict(final, agrees, lower),
-        timings=timings,
+        verdict=_verdict(final, agrees, not agrees and chi2_ref < chi2_est),
+        timings=_phases(t),
         notes=_notes(st, esc),
         agreement_estimate=(est.poses, est.landmarks),
     )
+
+
+def _phases(t: dict[str, float]) -> dict[str, float]:
+    """Seconds per phase from the clock readings at each phase's end."""
+    names = ("relaxation", "descent", "certificate", "escape", "refinement", "agreement")
+    out = {k: t[k] - t[p] for p, k in zip(("start", *names[:-1]), names, strict=True)}
+    out["total"] = t["agreement"] - t["start"]
+    return out
 
 
 def _judge(

@@ -39,7 +39,7 @@ from slam_gtsam.pose_graph import (
 
 from ..problem import pose_graph_problem
 from .agreement import Judge
-from .global_optimum import global_check
+from .global_optimum import append_global
 from .optimality import GAMMA
 from .pose_graph_depth import (
     MARGINAL_POSES,
@@ -112,6 +112,8 @@ class PoseGraphComparison:
     ``gtsam_poses``, ...), empty when not computed."""
     fault: str | None = None
     """The fault injected into the native side, if any."""
+    certificate: Any = None
+    """The `compare.certify.CertifyReport` behind the ``global`` row (None without one)."""
 
     @property
     def passed(self) -> bool:
@@ -244,9 +246,7 @@ def compare_pose_graph(
     loader = _timed(timings, "reader", lambda: _loader_check(graph))
     if loader is not None:
         checks.append(loader[1])
-    if native is None if certify is None else certify:
-        row = partial(global_check, graph, runs, convention)
-        checks.append(_timed(timings, "certificate", row))
+    certificate = append_global(graph, runs, convention, timings, checks, certify, native is None)
     return PoseGraphComparison(
         graph=graph,
         reference=reference,
@@ -259,6 +259,7 @@ def compare_pose_graph(
         timings=timings,
         marginal_blocks=blocks,
         fault=side.fault,
+        certificate=certificate,
     )
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from . import EXIT_DISAGREE, EXIT_OK, UsageError, choices, estimate_options
 
@@ -117,9 +118,9 @@ def run(args: argparse.Namespace) -> int:
     report = verify_files(problem, args.estimate, options)
     text = report.pretty_str()
     document = report.to_json_dict()
-    certified = True
+    certified, certificate = True, None
     if args.certify:
-        text, certified = _with_certificate(problem, args, options, text, document)
+        text, certified, certificate = _with_certificate(problem, args, options, text, document)
     print(text)
     if args.json is not None:
         write_json(args.json, "verify", document)
@@ -127,6 +128,10 @@ def run(args: argparse.Namespace) -> int:
     if args.report is not None:
         with report_folder(args.report) as folder:
             (folder / "verify.txt").write_text(text + "\n", encoding="utf-8")
+            if certificate is not None:
+                from ..certify.figures import trajectories_figure
+
+                trajectories_figure(certificate, folder / "certify.png")
             body = json.dumps(finite(with_schema("verify", document)), indent=2, allow_nan=False)
             (folder / "verify.json").write_text(body + "\n", encoding="utf-8")
         print(f"wrote {args.report}")
@@ -135,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _with_certificate(
     problem: object, args: argparse.Namespace, options: object, text: str, document: dict
-) -> tuple[str, bool]:
+) -> tuple[str, bool, Any]:
     """``--certify``: the certificate's report after verify's, and in the JSON."""
     from ..certify.files import certify_for_verify
     from ..certify.report import pretty_str, to_json_dict
@@ -143,6 +148,6 @@ def _with_certificate(
     cert = certify_for_verify(problem, args.estimate, options)  # type: ignore[arg-type]
     if isinstance(cert, str):
         document["certificate"] = {"verdict": "globally optimal", "reason": cert}
-        return f"{text}\ncertificate: {cert}", True
+        return f"{text}\ncertificate: {cert}", True, None
     document["certificate"] = to_json_dict(cert)
-    return f"{text}\ncertificate:\n{pretty_str(cert)}", cert.exit_code == 0
+    return f"{text}\ncertificate:\n{pretty_str(cert)}", cert.exit_code == 0, cert

@@ -8,6 +8,8 @@
                              (CHOLMOD's L of AᵀA, LU's U with COLAMD) and GTSAM's R (COLAMD,
                              METIS, natural)
     <name>_cost.png          chi2 per Gauss-Newton iteration, native and GTSAM
+    <name>_global.png        at a local minimum: native's estimate and the certified
+                             optimum refined in chi2 (`compare.certify`)
 
 Every figure is drawn from what the comparison holds, except the factors: they are computed
 here at native's estimate (the comparison's runs keep no factor).
@@ -192,6 +194,27 @@ def pose_graph_section(c: PoseGraphComparison, directory: Path) -> list[str]:
         if fig is not None:
             fig.savefig(directory / f"{name}_{key}.png", dpi=100)
             lines += [f"![{name} {alt}]({name}_{key}.png)", ""]
+    return lines + _certificate_lines(c, directory)
+
+
+def _certificate_lines(c: PoseGraphComparison, directory: Path) -> list[str]:
+    """The certificate behind the ``global`` row; for a local minimum, both trajectories."""
+    report = c.certificate
+    if report is None:
+        return []
+    from ..certify.figures import trajectories_figure
+    from ..certify.report import verdict_line
+
+    cert = report.final_certificate
+    lines = [
+        f"**Global optimality** (docs/certificate.md): λ_min(S) = {cert.lambda_min:.3g} against "
+        f"−η = {-cert.eta:.3g} at rank {cert.rank}; {verdict_line(report)}.",
+        "",
+    ]
+    if report.lower_found:
+        name = c.graph.name
+        trajectories_figure(report, directory / f"{name}_global.png")
+        lines += [f"![{name}: the local minimum and the certified optimum]({name}_global.png)", ""]
     return lines
 
 
