@@ -11,10 +11,13 @@ rotation rows, 0 elsewhere)::
 Each step solves ``Bᵀ (S ⊗ I_r) B d + mu d = -Bᵀ vec(S U)`` with ``B`` an orthonormal basis
 of the tangent space (a Householder basis per rotation block), by sparse Cholesky; a step
 is accepted when the cost falls by a positive share of what the model predicts, then
-retracted (each rotation block normalized). ``mu`` grows until the damped Hessian is
-positive definite and shrinks after good steps: near a non-degenerate minimum this is
-Newton's method, quadratically convergent, which is what the certificate needs (its
-tolerance grows with the distance from stationarity, `compare.certify.certificate`).
+retracted (each rotation block normalized). ``mu`` grows by 10 until the damped Hessian is
+positive definite (its floor rises to the last value that failed) and shrinks after good
+steps (the floor by 3); at rank 1 the first step starts above the curvature of the rotation
+gauge (the whole map turned about pose 0), slightly negative away from stationarity, which
+no smaller damping survives. Near a non-degenerate minimum this is Newton's method,
+quadratically convergent, which is what the certificate needs (its tolerance grows with the
+distance from stationarity, `compare.certify.certificate`).
 
 Reference: Absil, Mahony, Sepulchre, *Optimization Algorithms on Matrix Manifolds* (2008),
 ch. 6-7 (Riemannian Newton and trust regions); Boumal, *An Introduction to Optimization on
@@ -33,6 +36,10 @@ from .relaxation import Relaxation
 MAX_STEPS = 60
 """Most accepted steps of one local search. Newton from a point of the same basin needs a
 handful; a search that started at a saddle (a staircase lift) tens."""
+
+MAX_DAMPING = 1e12
+"""The search stops (not converged) when the damping reaches this multiple of ``M``'s
+largest diagonal entry: the step is then below the cost's resolution in every direction."""
 
 GAIN = 1e-4
 """A step is accepted when the cost falls by more than this share of the model's predicted
@@ -119,7 +126,10 @@ def _basis(rel: Relaxation, U: np.ndarray) -> np.ndarray:
 
 
 class _Hessian:
-    """``Bᵀ (S ⊗ I_r) B`` as a CSC matrix without the rotations' padding columns; its
+    """``Bᵀ (S ⊗ I_r) B`` as a CSC matrix without the rotations' padding columns and pose
+    0's translation (the translation gauge: a linear one, so fixing it changes no step;
+    the rotation gauge is left to the damping, since fixing a heading makes the search
+    turn the whole map about pose 0 instead of meeting it halfway); its
     pattern (from the block structure of ``M``) and the map from block entries to CSC
     entries are computed once per rank, so that each step only refills the values."""
 
@@ -129,7 +139,8 @@ class _Hessian:
         codes = np.arange(1, len(blocks.rows) * w * w + 1, dtype=float).reshape(-1, w, w)
         bsr = scipy.sparse.bsr_array((codes, blocks.indices, blocks.indptr), shape=(n, n))
         pad = (blocks.first_rot + np.arange(blocks.n_blocks - blocks.first_rot)) * w + w - 1
-        keep = np.setdiff1d(np.arange(n), pad)
+        gauge = np.arange(w)  # pose 0's translation: the translation gauge
+        keep = np.setdiff1d(np.arange(n), np.concatenate([pad, gauge]))
         csc = scipy.sparse.csc_array(bsr.tocsc()[keep][:, keep])
         self.map = csc.data.astype(np.int64) - 1
         self.keep = keep
@@ -147,6 +158,23 @@ class _Hessian:
         return out
 
 
+def _gauge_curvature(
+    rel: Relaxation, U: np.ndarray, B: np.ndarray, H: scipy.sparse.csc_array, keep: np.ndarray
+) -> float:
+    """``vᵀ H v / vᵀ v`` for the rank-1 rotation gauge ``v``: every translation turned about
+    pose 0 (``J (p - p_0)``), every heading by the same angle (``J u_i`` in its basis)."""
+    x = U[:, 0]
+    n_t = rel.n_poses + rel.n_landmarks
+    p = x[: 2 * n_t].reshape(-1, 2) - x[0:2]
+    u = x[rel.rotation_rows].reshape(-1, 2)
+    full = np.zeros(rel.n_rows)
+    full[: 2 * n_t] = np.column_stack([-p[:, 1], p[:, 0]]).ravel()
+    Ju = np.column_stack([-u[:, 1], u[:, 0]])
+    full[2 * n_t :: 2] = np.sum(B[n_t:, :, 0, 0] * Ju, axis=1)
+    v = full[keep]
+    return float(v @ (H @ v) / (v @ v))
+
+
 def descend(rel: Relaxation, U: np.ndarray, *, max_steps: int = MAX_STEPS) -> Stationary:
     """Riemannian Newton-Levenberg from ``U (2N, r)`` to a stationary point."""
     from .cholesky import Cholesky
@@ -158,7 +186,7 @@ def descend(rel: Relaxation, U: np.ndarray, *, max_steps: int = MAX_STEPS) -> St
     hessian = _Hessian(blocks, w)
     cost = rel.cost(U)
     scale = float(rel.M.diagonal().max())
-    mu_floor = 1e3 * EPS * scale
+    mu_floor = base_floor = 1e3 * EPS * scale
     mu, nu = mu_floor, 2.0
     steps, converged, chol = 0, False, None
     while steps < max_steps:
@@ -173,10 +201,13 @@ def descend(rel: Relaxation, U: np.ndarray, *, max_steps: int = MAX_STEPS) -> St
         H = hessian(S_data, B)
         if chol is None:
             chol = Cholesky(H)
+        if r == 1 and steps == 0:
+            mu = max(mu, -2.0 * _gauge_curvature(rel, U, B, H, hessian.keep))
         accepted = False
-        while mu < 1e12 * scale:
-            if not chol.refactor(mu, H):
-                mu, nu = mu * nu, nu * 2.0
+        while mu < MAX_DAMPING * scale:
+            if not chol.refactor(mu, H):  # not positive definite: damp more
+                mu_floor = max(mu, mu_floor)
+                mu = 10.0 * mu_floor
                 continue
             d = -chol.solve(g)
             predicted = -(2.0 * g @ d + d @ (H @ d))
@@ -191,6 +222,7 @@ def descend(rel: Relaxation, U: np.ndarray, *, max_steps: int = MAX_STEPS) -> St
             rho = (cost - new) / predicted
             if rho > GAIN:
                 U, cost, accepted = trial, new, True
+                mu_floor = max(mu_floor / 3.0, base_floor)
                 mu = max(mu * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), mu_floor)
                 nu = 2.0
                 break
