@@ -41,6 +41,9 @@ MAX_DAMPING = 1e12
 """The search stops (not converged) when the damping reaches this multiple of ``M``'s
 largest diagonal entry: the step is then below the cost's resolution in every direction."""
 
+MAX_EXTRAPOLATIONS = 10
+"""Doublings of an accepted step tried along its direction (`_extrapolate`)."""
+
 GAIN = 1e-4
 """A step is accepted when the cost falls by more than this share of the model's predicted
 decrease (Nocedal & Wright's trust-region ``eta``)."""
@@ -175,6 +178,23 @@ def _gauge_curvature(
     return float(v @ (H @ v) / (v @ v))
 
 
+def _extrapolate(
+    rel: Relaxation, U: np.ndarray, xi: np.ndarray, trial: np.ndarray, cost: float
+) -> tuple[np.ndarray, float]:
+    """``R(U + 2^k xi)`` for the largest ``k <= MAX_EXTRAPOLATIONS`` up to which each
+    doubling lowered the cost: near a saddle the damped step follows negative curvature,
+    along which the cost keeps falling well past the damped length."""
+    alpha = 1.0
+    for _ in range(MAX_EXTRAPOLATIONS):
+        alpha *= 2.0
+        further = normalize(rel, U + alpha * xi)
+        value = rel.cost(further)
+        if not value < cost:
+            break
+        trial, cost = further, value
+    return trial, cost
+
+
 def descend(rel: Relaxation, U: np.ndarray, *, max_steps: int = MAX_STEPS) -> Stationary:
     """Riemannian Newton-Levenberg from ``U (2N, r)`` to a stationary point."""
     from .cholesky import Cholesky
@@ -221,6 +241,8 @@ def descend(rel: Relaxation, U: np.ndarray, *, max_steps: int = MAX_STEPS) -> St
             new = rel.cost(trial)
             rho = (cost - new) / predicted
             if rho > GAIN:
+                if rho > 0.75:  # the model holds: go on along d while the cost falls
+                    trial, new = _extrapolate(rel, U, xi, trial, new)
                 U, cost, accepted = trial, new, True
                 mu_floor = max(mu_floor / 3.0, base_floor)
                 mu = max(mu * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), mu_floor)
