@@ -273,3 +273,25 @@ def test_certificate_of_a_rank_two_point_is_rank_two(landmark_graph: PoseGraph) 
     assert c2.certified
     assert c2.rank == 2
     np.testing.assert_allclose(c2.lambda_min, c1.lambda_min, atol=c1.eta + c2.eta)
+
+
+def test_compare_flags_a_local_minimum_both_backends_agree_on(
+    tmp_path: Path, landmark_graph: PoseGraph, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The brief's case: both solvers start in the basin of a local minimum (the file's
+    vertices are a bad start) and agree there; the ``global`` row refuses it and names the
+    lower chi2, so ``compare`` exits 1 with that diagnosis."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(2)
+    poses, landmarks = initial_values(landmark_graph)
+    poses = poses.copy()
+    poses[:, 2] += rng.normal(0.0, 1.5, len(poses))
+    bad = tmp_path / "bad_start.g2o"
+    io.write(replace(landmark_graph, poses=poses, landmarks=landmarks), bad, "g2o")
+    code = main(["compare", str(bad), "--marginals", "0", "--lm"])
+    out = capsys.readouterr().out
+    print(out)
+    assert code == 1
+    assert "the backends agree, at a point that is not the global optimum" in out
+    assert "a lower chi2 was found" in out
