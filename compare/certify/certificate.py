@@ -58,6 +58,11 @@ U_ROUND = EPS / 2
 BRACKET = 4.0
 """Factor by which the shift moves down while the factorization fails."""
 
+NCV = 8
+"""Lanczos vectors of the shift-invert eigensolver (ARPACK's ``ncv``; its default is 20):
+with the shift just below ``lambda_min`` the wanted eigenvalue of ``(S + sigma I)⁻¹``
+dominates the rest by orders of magnitude, and a short basis converges in a few solves."""
+
 MAX_BRACKETS = 60
 """Shifts tried before ``lambda_min`` is reported from the last one alone (``4^60 eta``
 exceeds any Gershgorin bound of a double-precision matrix's spectrum)."""
@@ -223,7 +228,7 @@ def _lambda_min(anchored: _Anchored, seed: int) -> tuple[float, np.ndarray, floa
     inv = scipy.sparse.linalg.LinearOperator((n, n), matvec=anchored.full.solve, dtype=float)
     v0 = np.random.default_rng(seed).standard_normal(n)
     vals, vecs = scipy.sparse.linalg.eigsh(
-        S, k=1, sigma=-anchored.sigma, OPinv=inv, which="LM", v0=v0, tol=1e-10
+        S, k=1, sigma=-anchored.sigma, OPinv=inv, which="LM", v0=v0, tol=1e-10, ncv=NCV
     )
     v = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
     value = float(vals[0])
