@@ -15,7 +15,7 @@ def trajectories_figure(report: CertifyReport, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    est_poses, est_landmarks = report.agreement_estimate
+    est_poses, est_landmarks = report.values
     ref = report.refined
     fig, ax = plt.subplots(figsize=(7, 6))
     ax.plot(

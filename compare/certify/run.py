@@ -97,6 +97,10 @@ class CertifyReport:
     native Gauss-Newton solve of the graph from its start, measured in the same run."""
     notes: tuple[str, ...] = ()
     """Remarks."""
+    values: tuple[np.ndarray, np.ndarray] = field(
+        default=(np.zeros((0, 3)), np.zeros((0, 2))), repr=False
+    )
+    """The estimate's own poses (n_poses, 3) and landmarks (n_landmarks, 2)."""
 
     @property
     def final_certificate(self) -> Certificate:
@@ -118,12 +122,7 @@ class CertifyReport:
         """Poses and landmarks of the lowest chi2 found (the estimate, unless lower found)."""
         if self.lower_found:
             return self.refined.poses, self.refined.landmarks
-        return self.agreement_estimate
-
-    agreement_estimate: tuple[np.ndarray, np.ndarray] = field(
-        default=(np.zeros((0, 3)), np.zeros((0, 2))), repr=False
-    )
-    """The estimate's own poses and landmarks."""
+        return self.values
 
     @property
     def exit_code(self) -> int:
@@ -230,7 +229,7 @@ def certify_estimate(
         verdict=_verdict(final, agrees, not agrees and chi2_ref < chi2_est),
         timings=_phases(t),
         notes=_notes(st, esc),
-        agreement_estimate=(est.poses, est.landmarks),
+        values=(est.poses, est.landmarks),
     )
 
 
