@@ -295,3 +295,28 @@ def test_compare_flags_a_local_minimum_both_backends_agree_on(
     assert code == 1
     assert "the backends agree, at a point that is not the global optimum" in out
     assert "a lower chi2 was found" in out
+
+
+@pytest.mark.parametrize(
+    ("start", "final", "agrees", "lower", "verdict"),
+    [
+        (True, True, True, False, "globally optimal"),
+        (True, True, False, True, "not optimal"),
+        (True, True, False, False, "certified"),
+        (False, True, True, False, "globally optimal"),  # escaped, refined back to it
+        (False, True, False, True, "not optimal"),
+        (False, True, False, False, "not certified"),  # the estimate's own basin failed
+        (False, False, False, True, "not certified"),  # budget: lower found, not certified
+    ],
+)
+def test_verdicts(start: bool, final: bool, agrees: bool, lower: bool, verdict: str) -> None:
+    from dataclasses import replace
+
+    from compare.certify.run import _verdict
+
+    rel = relaxation(io.read(data_path("simulation-pose-landmark.g2o")))
+    U = np.zeros((rel.n_rows, 1))
+    U[rel.rotation_rows] = np.tile([[1.0], [0.0]], (rel.n_poses, 1))
+    base = certify_point(rel, U)
+    a, b = replace(base, certified=start), replace(base, certified=final)
+    assert _verdict(a, b, agrees, lower) == verdict

@@ -130,12 +130,14 @@ class CertifyReport:
         return 0 if self.verdict in ("globally optimal", "certified") else 1
 
 
-def _verdict(cert: Certificate, agrees: bool, lower: bool) -> Verdict:
-    if cert.certified:
-        if agrees:
-            return "globally optimal"
-        return "not optimal" if lower else "certified"
-    return "not certified"
+def _verdict(start: Certificate, final: Certificate, agrees: bool, lower: bool) -> Verdict:
+    """Module docstring: ``start`` certifies the estimate's own basin, ``final`` the point
+    that was refined (the same one unless the escape ran)."""
+    if final.certified and agrees:
+        return "globally optimal"
+    if final.certified and lower:
+        return "not optimal"
+    return "certified" if start.certified else "not certified"
 
 
 def _refine(
@@ -226,7 +228,7 @@ def certify_estimate(
         refined=refined,
         chi2_refined=chi2_ref,
         rule=rule,
-        verdict=_verdict(final, agrees, not agrees and chi2_ref < chi2_est),
+        verdict=_verdict(cert, final, agrees, not agrees and chi2_ref < chi2_est),
         timings=_phases(t),
         notes=_notes(st, esc),
         values=(est.poses, est.landmarks),
