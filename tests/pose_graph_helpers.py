@@ -94,7 +94,8 @@ def drifting_corridor(
     and vertices chained from the odometry with a heading random walk of ``walk`` rad per
     step: a start rotated far from the closures. Gauss-Newton raises chi2 at its first step
     from there; Levenberg-Marquardt needs over a hundred accepted steps (150 for the
-    defaults, measured). ``weak_link=k`` gives odometry edge ``k`` information 1e-30 I
+    defaults, measured), to a local minimum (chi2 ~6709; the certificate's escape finds the
+    optimum, chi2 ~0.63: tests/test_agreement_lm.py). ``weak_link=k`` gives odometry edge ``k`` information 1e-30 I
     (still positive definite: a valid file): with ``k = 10`` GTSAM's Gauss-Newton then
     raises ``IndeterminantLinearSystemException`` at its first iteration, while
     Levenberg-Marquardt solves it on both backends (48 iterations, measured)."""

@@ -1,5 +1,7 @@
 """``compare --lm`` / ``--max-iterations``: Levenberg-Marquardt on both backends, damped
-alike, agrees at the optimum of graphs that Gauss-Newton cannot solve from their start."""
+alike, agrees at the same point of graphs that Gauss-Newton cannot solve from their start;
+the ``global`` row says whether that point is the global optimum (on the drifting corridor
+it is not: both reach a local minimum from the rotated start)."""
 
 from __future__ import annotations
 
@@ -41,12 +43,21 @@ def test_agreement_lm_on_the_diverging_graph(
     assert "Gauss-Newton diverges on both backends" in out  # without --lm: no optimum
     code, out, err = run_cli(capsys, "compare", diverging_graph, "--lm", "--max-iterations", 300)
     print(out)
-    assert code == 0, out + err
     assert "reference gtsam:lm/colamd/multifrontal_cholesky" in out
     assert "native:lm/cholmod" in out
     assert "Levenberg-Marquardt schedules" in out
-    assert "everything agrees" in out
     assert "diverges" not in out
+    # Both backends' LM, damped alike, reach the same point (chi2 ~6709) and agree on every
+    # row; the certificate refuses it: the start's rotated headings led both into a local
+    # minimum, and the escape finds the corridor's optimum (chi2 ~0.63). compare exits 1.
+    assert code == 1, out + err
+    assert "the backends agree, at a point that is not the global optimum" in out
+    assert "a lower chi2 was found" in out
+    code, out, err = run_cli(
+        capsys, "compare", diverging_graph, "--lm", "--max-iterations", 300, "--no-certify"
+    )
+    assert code == 0, out + err
+    assert "everything agrees" in out
 
 
 def test_agreement_without_lm_an_indeterminant_graph_exits_4(
