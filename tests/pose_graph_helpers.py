@@ -95,9 +95,10 @@ def drifting_corridor(
     step: a start rotated far from the closures. Gauss-Newton raises chi2 at its first step
     from there; Levenberg-Marquardt needs over a hundred accepted steps (150 for the
     defaults, measured), to a local minimum (chi2 ~6709; the certificate's escape finds the
-    optimum, chi2 ~0.63: tests/test_agreement_lm.py). ``weak_link=k`` gives odometry edge ``k`` information 1e-30 I
-    (still positive definite: a valid file): with ``k = 10`` GTSAM's Gauss-Newton then
-    raises ``IndeterminantLinearSystemException`` at its first iteration, while
+    optimum, chi2 ~0.63: tests/test_agreement_lm.py). ``weak_link=k`` gives odometry edge
+    ``k`` information 1e-30 I (still positive definite: a valid file): with ``k = 10``
+    GTSAM's Gauss-Newton then raises ``IndeterminantLinearSystemException`` at its first
+    iteration, while
     Levenberg-Marquardt solves it on both backends (48 iterations, measured)."""
     rng = np.random.default_rng(seed)
     half = n_poses // 2
