@@ -87,3 +87,39 @@ def test_solve_plot_draws_poses_with_headings(
     png = tmp_path / "simulation-pose-landmark_poses.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert f"wrote {png}" in stdout
+
+
+def test_max_iterations_zero_writes_the_start(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """``--max-iterations 0`` asks for the start written out: the file's own vertices, their
+    chi2 as both start and result, no iteration, unconverged, exit 0."""
+    from native import io
+    from native.pose_graph.initialization import initial_values
+    from native.pose_graph.linearization import cost, whiten
+
+    path = data_path("simulation-pose-pose.g2o")
+    out, doc_path = tmp_path / "start.g2o", tmp_path / "start.json"
+    argv = ("solve", path, "--max-iterations", "0", "--output", out, "--json", doc_path)
+    code, stdout, err = run_cli(capsys, *argv)
+    assert code == 0, err
+    assert "0 iterations, NOT converged" in stdout
+    graph = io.read(path)
+    poses, landmarks = initial_values(graph)
+    (result,) = json.loads(doc_path.read_text())["results"]
+    expected = cost(whiten(graph, poses), poses, landmarks)
+    assert (result["iterations"], result["converged"], result["trace"]) == (0, False, [])
+    np.testing.assert_allclose([result["cost"], result["initial_cost"]], expected, rtol=1e-12)
+    np.testing.assert_allclose(io.read(out).poses, graph.poses, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [(("--max-iterations", "-1"), "must be >= 0"), (("--backend", "gtsam"), "native run")],
+)
+def test_max_iterations_zero_or_below_refused_in_one_line(
+    capsys: pytest.CaptureFixture[str], args: tuple[str, ...], fragment: str
+) -> None:
+    argv = ("--max-iterations", "0", *args)
+    code, _, err = run_cli(capsys, "solve", data_path("simulation-pose-pose.g2o"), *argv)
+    assert_one_line_error(code, err, fragment)

@@ -102,6 +102,8 @@ def solve_all(graph: PoseGraph, args: argparse.Namespace) -> list[PoseGraphEstim
     from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
     from native.solvers.registry import METHODS
 
+    if args.max_iterations < 0:
+        raise UsageError(f"--max-iterations must be >= 0, got {args.max_iterations}")
     start = _start(graph, args.initial)
     if args.backend == "native":
         methods = args.method or ["cholmod"]
@@ -124,6 +126,11 @@ def solve_all(graph: PoseGraph, args: argparse.Namespace) -> list[PoseGraphEstim
     import slam_gtsam
 
     optimizers = args.optimizer or ["gn"]
+    if args.max_iterations == 0:
+        raise UsageError(
+            "--max-iterations 0 (the start written out) is a native run; GTSAM's "
+            "optimizers take at least one iteration"
+        )
     if "direct" in optimizers:
         raise UsageError("optimizer 'direct' solves the linear model only; use gn, lm or dogleg")
     return [

@@ -106,7 +106,8 @@ class PoseGraphSolverConfig:
     iteration ending in an accepted step (its rejected tries, each a linear solve in the
     trace, included); GTSAM's default ``maxIterations``. The public files need 4-9 GN steps
     from their own vertices; the margin is for poor starts, where LM may need hundreds
-    (victoria_park: ~320)."""
+    (victoria_park: ~320). ``0`` returns the start itself, with its chi2, unconverged (a
+    user asking for the start written out)."""
     cost_tolerance: float = 1e-13
     """Converged when a step changes the cost by at most this fraction of it. Far tighter
     than GTSAM's default ``relativeErrorTol = 1e-5`` so that the two backends are compared
@@ -133,8 +134,8 @@ class PoseGraphSolverConfig:
     def __post_init__(self) -> None:
         if self.optimizer not in ("gn", "lm"):
             raise ValueError(f"optimizer must be 'gn' or 'lm', got {self.optimizer!r}")
-        if self.max_iterations < 1:
-            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if self.max_iterations < 0:
+            raise ValueError(f"max_iterations must be >= 0, got {self.max_iterations}")
         if not self.damping_factor > 1.0:
             raise ValueError(f"damping_factor must be > 1, got {self.damping_factor}")
         if not 0.0 <= self.min_damping <= self.initial_damping < self.max_damping:
@@ -449,7 +450,9 @@ def solve_pose_graph(
                 f"LM polished by {run.iterations - steps} Gauss-Newton step(s): chi2 "
                 f"{before:.12g} -> {run.cost:.12g}"
             )
-    if not converged and run.iterations >= config.max_iterations:
+    if config.max_iterations == 0:
+        run.notes.append("max_iterations = 0: the start, not solved")
+    elif not converged and run.iterations >= config.max_iterations:
         run.notes.append(
             f"stopped after max_iterations = {config.max_iterations}, chi2 still falling: try "
             f"more iterations (--max-iterations {2 * config.max_iterations}) or a better start "
