@@ -81,6 +81,73 @@ def test_a_subcommand_loads_what_it_runs() -> None:
     assert "native.solvers.registry" in loaded, out
 
 
+UNUSED_BY_A_POSE_GRAPH_SOLVE = (
+    "scipy.linalg",
+    "scipy.sparse.linalg",
+    "scipy.sparse.csgraph",
+    "gtsam",
+    "slam_gtsam",
+    "matplotlib",
+    "compare.checks",
+)
+"""What ``solve FILE.g2o --method cholmod`` runs without (issue 30, item 1): CHOLMOD needs
+numpy, scipy.sparse and scikit-sparse only."""
+
+UNUSED_BY_A_POSE_GRAPH_VERIFY = (
+    "scipy.linalg",
+    "scipy.sparse.linalg",
+    "scipy.sparse.csgraph",
+    "matplotlib",
+    "compare.checks.matrix",
+    "compare.checks.diagnostics",
+    "native.io.course_state",
+)
+"""What ``verify FILE.g2o ESTIMATE`` runs without: GTSAM's reference and the rule's
+CHOLMOD decrement, not the course matrix, figures or SciPy's LU/iterative solvers."""
+
+
+def _probe(argv: tuple[str, ...], modules: tuple[str, ...]) -> tuple[int, list[str], str]:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run(
+        [sys.executable, "-c", _PROBE % (modules,), *argv],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+        timeout=300,
+    )
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    return report["code"], report["loaded"], proc.stdout + proc.stderr
+
+
+@pytest.fixture(scope="module")
+def small_estimate(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """simulation-pose-pose.g2o and native's estimate of it (written by ``solve``)."""
+    from public_data import data_path
+
+    problem = data_path("simulation-pose-pose.g2o")
+    estimate = tmp_path_factory.mktemp("startup") / "estimate.g2o"
+    code, _, out = _probe(("solve", str(problem), "--output", str(estimate)), ())
+    assert code == 0, out
+    return problem, estimate
+
+
+def test_pose_graph_solve_loads_only_what_cholmod_runs(small_estimate: tuple[Path, Path]) -> None:
+    problem, _ = small_estimate
+    modules = (*UNUSED_BY_A_POSE_GRAPH_SOLVE, "sksparse.cholmod", "scipy.sparse")
+    code, loaded, out = _probe(("solve", str(problem), "--method", "cholmod"), modules)
+    assert code == 0, out
+    assert sorted(loaded) == ["scipy.sparse", "sksparse.cholmod"], out
+
+
+def test_pose_graph_verify_loads_only_what_it_runs(small_estimate: tuple[Path, Path]) -> None:
+    problem, estimate = small_estimate
+    modules = (*UNUSED_BY_A_POSE_GRAPH_VERIFY, "gtsam", "sksparse.cholmod")
+    code, loaded, out = _probe(("verify", str(problem), str(estimate)), modules)
+    assert code == 0, out
+    assert sorted(loaded) == ["gtsam", "sksparse.cholmod"], out
+
+
 def test_choices_equal_their_owners() -> None:
     import slam_gtsam
     from compare.checks.matrix import MARGINAL_VARIABLES, PINV_MAX_COLS

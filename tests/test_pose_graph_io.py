@@ -299,3 +299,25 @@ def test_information_matrices_are_c_ordered(fmt: str) -> None:
     g = read_text(text, name="g.g2o" if fmt == "g2o" else "g.graph", fmt=fmt)
     assert g.relative_pose.information.flags["C_CONTIGUOUS"]
     assert g.relative_pose.z.strides[1] == 8
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_connected_components_match_scipy_csgraph(seed: int) -> None:
+    """The reader's own components (it does not import csgraph) are csgraph's: same count,
+    same labels (numbered by smallest node), on random sparse graphs with chains."""
+    import scipy.sparse
+    import scipy.sparse.csgraph
+
+    from native.io.build import connected_components
+
+    rng = np.random.default_rng(seed)
+    n = 300
+    chain = np.flatnonzero(rng.random(n - 1) < 0.97)  # odometry with a few breaks
+    loops = rng.integers(0, n, size=(2, 20))
+    i = np.concatenate([chain, loops[0]])
+    j = np.concatenate([chain + 1, loops[1]])
+    adjacency = scipy.sparse.coo_array((np.ones(i.size), (i, j)), shape=(n, n))
+    expected = scipy.sparse.csgraph.connected_components(adjacency, directed=False)
+    count, labels = connected_components(n, i, j)
+    assert count == expected[0]
+    np.testing.assert_array_equal(labels, expected[1])

@@ -41,7 +41,6 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse
-import scipy.sparse.linalg
 
 from ..problem import Estimate, Problem
 
@@ -197,6 +196,8 @@ def _factorize(H: scipy.sparse.csc_array) -> Callable[[np.ndarray], np.ndarray]:
     try:
         cholmod = importlib.import_module("sksparse.cholmod")
     except (ImportError, OSError):
+        import scipy.sparse.linalg  # only without CHOLMOD: start-up of verify
+
         return scipy.sparse.linalg.splu(H, permc_spec="MMD_AT_PLUS_A").solve
     try:
         return cholmod.cholesky(H, ordering_method="amd")

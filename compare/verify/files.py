@@ -8,13 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from compare.errors import UsageError
-from native.io.course_state import read_state
 from native.io.estimates import match, read_estimate
 from native.schema.dataset import Dataset
 from native.schema.pose_graph import PoseGraph
 
 from . import ground_truth as gt
-from .course import verify_course
 from .options import VerifyOptions, load_problem
 from .pose_graph import PoseGraphVerifyConfig, verify_pose_graph
 from .report import VerifyReport
@@ -51,6 +49,10 @@ def verify_files(
 
 
 def _verify_course_file(dataset: Dataset, estimate: Path, options: VerifyOptions) -> VerifyReport:
+    from native.io.course_state import read_state  # course files only: their models
+
+    from .course import verify_course
+
     if options.convention != "gtsam":
         raise UsageError("--convention applies to pose graphs; the course model has no headings")
     x, rounding, digits = read_state(estimate, dataset.layout)

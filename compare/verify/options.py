@@ -4,15 +4,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
-from native.course.linear_system import PriorWeight
 from native.io.estimates import Match
 from native.pose_graph.factors import Convention
 from native.schema.dataset import Dataset, Model
 from native.schema.pose_graph import PoseGraph
 
 from .differences import Align
+
+if TYPE_CHECKING:  # a pose-graph verify loads none of the course models
+    from native.course.linear_system import PriorWeight
 
 Initial = Literal["file", "chordal"]
 """Start of the optimum: the problem's vertices (else chained odometry), or chordal."""

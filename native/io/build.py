@@ -10,8 +10,6 @@ from functools import reduce
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse
-import scipy.sparse.csgraph
 
 from ..schema.pose_graph import FactorTable, Format, Gauge, PoseGraph
 from .lines import Source
@@ -180,6 +178,37 @@ def _index(
     return pos
 
 
+def connected_components(n_nodes: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.ndarray]:
+    """Components of the undirected graph with edges ``(i[k], j[k])`` on ``n_nodes`` nodes:
+    their count and each node's label, numbered by their smallest node (as
+    ``scipy.sparse.csgraph.connected_components`` numbers them, without importing scipy's
+    sparse linear algebra for it).
+
+    Min-label hooking with pointer jumping: each root takes the smallest root across its
+    edges, then every node jumps to its root; O(log n) sweeps over the edges (a chain of
+    odometry hooks in one sweep and collapses in ``log2 n`` jumps).
+
+    Reference: Shiloach & Vishkin, "An O(log n) parallel connectivity algorithm" (1982).
+    """
+    root = np.arange(n_nodes, dtype=np.int64)
+    while True:
+        ri, rj = root[i], root[j]
+        differ = ri != rj
+        if not differ.any():
+            break
+        ri, rj = ri[differ], rj[differ]
+        low = np.minimum(ri, rj)
+        np.minimum.at(root, ri, low)
+        np.minimum.at(root, rj, low)
+        while True:  # pointer jumping: every node to its root
+            jumped = root[root]
+            if np.array_equal(jumped, root):
+                break
+            root = jumped
+    roots, labels = np.unique(root, return_inverse=True)
+    return int(roots.size), labels
+
+
 def _check_connected(
     source: Source, n_poses: int, pose_ids: np.ndarray, tables: list[tuple[FactorTable, bool]]
 ) -> None:
@@ -189,8 +218,7 @@ def _check_connected(
         edges_j.append(table.j if to_pose else n_poses + table.j)
     i, j = np.concatenate(edges_i), np.concatenate(edges_j)
     n_nodes = int(max(n_poses, (j.max() + 1) if j.size else 0))
-    adjacency = scipy.sparse.coo_array((np.ones(i.size), (i, j)), shape=(n_nodes, n_nodes))
-    n_comp, labels = scipy.sparse.csgraph.connected_components(adjacency, directed=False)
+    n_comp, labels = connected_components(n_nodes, i, j)
     if n_comp <= 1:
         return
     parts = []

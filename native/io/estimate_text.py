@@ -85,9 +85,14 @@ def _integer(path: Path, line: int, token: str, what: str) -> int:
         raise PoseGraphError(f"{path}:{line}: {what} {token!r} is not an integer") from None
 
 
-def _data_lines(text: str) -> list[tuple[int, list[str]]]:
+def _data_lines(text: str, skipped: tuple[str, ...] = ()) -> list[tuple[int, list[str]]]:
+    """``(line number, tokens)`` of the lines that are neither blank, comments, nor start with
+    a ``skipped`` prefix (those are not split: a g2o estimate written with its problem's
+    edges is mostly edges)."""
     out = []
     for number, line in enumerate(text.splitlines(), start=1):
+        if skipped and line.lstrip().startswith(skipped):
+            continue
         tokens = line.split()
         if tokens and not tokens[0].startswith("#"):
             out.append((number, tokens))
@@ -100,7 +105,7 @@ def parse(path: Path, text: str, fmt: EstimateFormat) -> EstimateFile:
     landmarks = _Rows(path, "landmark", 2)
     quaternion_rounding: list[float] = []
     stamps: list[float] = []
-    for line, tokens in _data_lines(text):
+    for line, tokens in _data_lines(text, SKIPPED_G2O_TAGS if fmt == "g2o" else ()):
         if fmt == "g2o":
             _g2o_line(path, line, tokens, poses, landmarks)
         elif fmt == "poses":

@@ -8,8 +8,26 @@ the starts (`initialization` chains odometry, `chordal` relaxes rotations), `mar
 `trajectory_metrics` (ATE/RPE, TUM files).
 """
 
-from .chordal import chordal_initialization as chordal_initialization
-from .initialization import initial_values as initial_values
-from .marginals import marginal_covariances as marginal_covariances
-from .solver import PoseGraphSolverConfig as PoseGraphSolverConfig
-from .solver import solve_pose_graph as solve_pose_graph
+from typing import TYPE_CHECKING
+
+from ..lazy_exports import lazy_exports
+
+_LAZY: dict[str, tuple[str, str]] = {
+    "chordal_initialization": (".chordal", "chordal_initialization"),
+    "initial_values": (".initialization", "initial_values"),
+    "marginal_covariances": (".marginals", "marginal_covariances"),
+    "PoseGraphSolverConfig": (".solver", "PoseGraphSolverConfig"),
+    "solve_pose_graph": (".solver", "solve_pose_graph"),
+}
+"""Public name -> (module, attribute), imported on first use (`native.lazy_exports`): a
+solve loads neither the chordal start nor the marginals' sparse linear algebra."""
+
+__all__ = sorted(_LAZY)
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY)
+
+if TYPE_CHECKING:
+    from .chordal import chordal_initialization as chordal_initialization
+    from .initialization import initial_values as initial_values
+    from .marginals import marginal_covariances as marginal_covariances
+    from .solver import PoseGraphSolverConfig as PoseGraphSolverConfig
+    from .solver import solve_pose_graph as solve_pose_graph

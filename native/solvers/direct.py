@@ -15,11 +15,13 @@ import importlib
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse
-import scipy.sparse.linalg
+
+if TYPE_CHECKING:  # imported by the functions that use it: a CHOLMOD solve needs none of it
+    import scipy.sparse.linalg
 
 from .cholmod import SymbolicCache
 from .solution import LinearSolution, ProblemTooLarge, SolveFn, SolverUnavailable
@@ -101,6 +103,8 @@ def _lu_solution(
     ),
 ) -> LinearSolution:
     """Factorize ``A^T A`` with SuperLU and solve with ``substitute(lu, A^T b)``."""
+    import scipy.sparse.linalg
+
     t0 = time.perf_counter()
     try:
         lu = scipy.sparse.linalg.splu(AtA, permc_spec=permc_spec)
@@ -145,6 +149,8 @@ def permuted_lu_substitution(lu: scipy.sparse.linalg.SuperLU, rhs: np.ndarray) -
     -------
     ndarray, shape (N,)
     """
+    import scipy.sparse.linalg
+
     permuted_rhs = np.empty_like(rhs)
     permuted_rhs[lu.perm_r] = rhs  # Pr rhs
     w = scipy.sparse.linalg.spsolve_triangular(lu.L, permuted_rhs, lower=True, unit_diagonal=True)
@@ -155,6 +161,8 @@ def permuted_lu_substitution(lu: scipy.sparse.linalg.SuperLU, rhs: np.ndarray) -
 def spqr_solution(A: scipy.sparse.sparray, b: np.ndarray, ordering_name: str) -> LinearSolution:
     """SuiteSparseQR of ``A`` (M x N) with ``ordering_name`` (``NATURAL``, ``COLAMD``), then
     ``R x' = z`` and ``x = E x'``; `numpy.linalg.LinAlgError` when ``A`` is rank-deficient."""
+    import scipy.sparse.linalg
+
     _import_sparseqr()  # its error names what to install
     n = A.shape[1]
     t0 = time.perf_counter()
@@ -189,6 +197,8 @@ def spsolve_normal(
     AtA: scipy.sparse.csc_array, Atb: np.ndarray, reuse: SymbolicCache | None = None
 ) -> LinearSolution:
     """``scipy.sparse.linalg.spsolve(AtA, Atb)``: factorize and solve timed together."""
+    import scipy.sparse.linalg
+
     t0 = time.perf_counter()
     x = scipy.sparse.linalg.spsolve(AtA, Atb)
     return LinearSolution(x=np.asarray(x, dtype=float), timings={"solve": time.perf_counter() - t0})
