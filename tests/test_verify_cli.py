@@ -232,6 +232,44 @@ def test_ground_truth_graph_numbers_equal_evo(capsys, tmp_path: Path) -> None:  
             )
 
 
+def test_solve_json_carries_ate_rpe_equal_to_evo_and_to_the_table(capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """``solve --ground-truth --json``: each run's ATE/RPE at full precision, evo's numbers on
+    the TUM files of the estimate and of the chained ground truth, and the printed table's
+    (4 digits) when rounded as it prints them."""
+    from native import io
+    from native.pose_graph.initialization import chain_poses
+
+    problem = data_path("manhattanOlson3500.txt")
+    truth_file = data_path("manhattanOlson3500_groundtruth.txt")
+    est, doc = tmp_path / "est.tum", tmp_path / "solve.json"
+    code, stdout, err = run_cli(
+        capsys, "solve", problem, "--format", "isam", "--output", est, "--json", doc,
+        "--ground-truth", truth_file, "--delta", "10",
+    )  # fmt: skip
+    print(stdout)
+    assert code == 0, err
+    (result,) = json.loads(doc.read_text())["results"]
+    ours = result["trajectory"]
+    assert ours["delta"] == 10
+    ref = write_tum(tmp_path / "ref.tum", chain_poses(io.read(truth_file, "isam")))
+    theirs = _evo_numbers(ref, est, 10)
+    rows = {
+        "ate_translation": "ATE translation [m]",
+        "ate_rotation": "ATE rotation [rad]",
+        "rpe_translation": "RPE translation [m], delta 10",
+        "rpe_rotation": "RPE rotation [rad], delta 10",
+    }
+    for metric, stats in theirs.items():
+        printed = next(line for line in stdout.splitlines() if rows[metric] in line)
+        figures = printed.split(rows[metric])[1].split()
+        for k, s in enumerate(("rmse", "mean", "median", "std", "min", "max")):
+            np.testing.assert_allclose(
+                ours[metric][s], stats[s], rtol=1e-9, atol=1e-12, err_msg=f"{metric} {s}"
+            )
+            assert f"{ours[metric][s]:.4g}" == figures[k], (metric, s, printed)
+        assert ours[metric]["n"] == int(figures[6])
+
+
 def test_ground_truth_of_a_course_file_and_tum(capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     problem = course_path("2d_nonlinear")
     code, stdout, err = run_cli(capsys, "solve", problem, "--ground-truth", "--delta", "3")

@@ -32,7 +32,11 @@ JSON output (``--json FILE``)::
       "results": [                     # PoseGraphEstimate.to_json_dict(), one per run
         {"backend", "method", "cost",  # chi2 = sum ||R e||^2 = 2 GTSAM error
          "initial_cost", "iterations", "converged", "timings", "notes", "trace",
-         "poses": [[x, y, theta], ...], "landmarks": [[x, y], ...]}
+         "poses": [[x, y, theta], ...], "landmarks": [[x, y], ...],
+         "trajectory": {               # with --ground-truth only (compare.verify.report)
+           "ate_translation", "ate_rotation", "rpe_translation", "rpe_rotation":
+               {"rmse", "mean", "median", "std", "min", "max", "n"},   # m, rad; full precision
+           "delta"}}
       ]
     }
 """
@@ -50,6 +54,7 @@ from . import EXIT_OK, UsageError, choices, estimate_options
 if TYPE_CHECKING:
     import numpy as np
 
+    from native.pose_graph.trajectory_metrics import TrajectoryErrors
     from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 
 POSE_GRAPH_SUFFIXES = (".g2o", ".graph", ".txt")
@@ -147,8 +152,18 @@ def solve_all(graph: PoseGraph, args: argparse.Namespace) -> list[PoseGraphEstim
     ]
 
 
-def to_json_document(graph: PoseGraph, results: list[PoseGraphEstimate]) -> dict[str, Any]:
-    """The ``--json`` document (module docstring)."""
+def to_json_document(
+    graph: PoseGraph,
+    results: list[PoseGraphEstimate],
+    trajectories: list[TrajectoryErrors] | None = None,
+) -> dict[str, Any]:
+    """The ``--json`` document (module docstring); ``trajectories``: each run's ATE/RPE
+    against ``--ground-truth``, written at full precision as ``trajectory``."""
+    from ..verify.report import trajectory_json
+
+    runs = [r.to_json_dict() for r in results]
+    for run, errors in zip(runs, trajectories or [], strict=False):
+        run["trajectory"] = trajectory_json(errors)
     return {
         "dataset": {
             "name": graph.name,
@@ -162,7 +177,7 @@ def to_json_document(graph: PoseGraph, results: list[PoseGraphEstimate]) -> dict
             "gauge": graph.gauge,
             "notes": list(graph.notes),
         },
-        "results": [r.to_json_dict() for r in results],
+        "results": runs,
     }
 
 
@@ -224,8 +239,9 @@ def run(args: argparse.Namespace) -> int:
         )
         for note in r.notes:
             print(f"  {note}")
+    trajectories = None
     if getattr(args, "output", None) is not None or getattr(args, "ground_truth", None):
-        estimates_out.pose_graph_outputs(args, graph, results, out_format)
+        trajectories = estimates_out.pose_graph_outputs(args, graph, results, out_format)
     if args.plot is not None:
         from native.figures.pose_graph import write_pose_graph_figure
 
@@ -233,6 +249,7 @@ def run(args: argparse.Namespace) -> int:
         figure = Path(args.plot) / f"{graph.name}_poses.png"
         print(f"wrote {write_pose_graph_figure(figure, graph, results, start)}")
     if args.json is not None:
-        write_json(args.json, "solve_pose_graph", to_json_document(graph, results), indent=1)
+        document = to_json_document(graph, results, trajectories)
+        write_json(args.json, "solve_pose_graph", document, indent=1)
         print(f"wrote {args.json}")
     return EXIT_OK

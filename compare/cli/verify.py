@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     """Read, verify, print; exit 0 for optimal, 1 otherwise."""
     from ..verify import VerifyOptions, verify_files
     from ..verify.output import check_output_path
+    from ..verify.progress import Progress
     from .output import finite, report_folder, with_schema, write_json
 
     check_output_path(args.json, "--json")
@@ -99,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         ground_truth=args.ground_truth,
         delta=args.delta,
     )
-    report = verify_files(args.problem, args.estimate, options)
+    report = verify_files(args.problem, args.estimate, options, progress=Progress())
     text = report.pretty_str()
     print(text)
     document = report.to_json_dict()

@@ -15,6 +15,7 @@ from native.schema.pose_graph import PoseGraph
 from . import ground_truth as gt
 from .options import VerifyOptions, load_problem
 from .pose_graph import PoseGraphVerifyConfig, verify_pose_graph
+from .progress import SILENT, Progress
 from .report import VerifyReport
 
 
@@ -22,21 +23,27 @@ def verify_files(
     problem: str | Path | PoseGraph | Dataset,
     estimate: str | Path,
     options: VerifyOptions | None = None,
+    *,
+    progress: Progress = SILENT,
 ) -> VerifyReport:
-    """Read both files (or take a problem already read) and judge the estimate."""
+    """Read both files (or take a problem already read) and judge the estimate; phases over
+    a second (pose graphs) are said on ``progress``."""
     options = options or VerifyOptions()
     if isinstance(problem, str | Path):
-        problem = load_problem(problem, options)
+        with progress.phase(f"reading {problem}"):
+            problem = load_problem(problem, options)
     if isinstance(problem, PoseGraph):
         if options.model is not None:
             raise UsageError("--model applies to course datasets; this problem is a pose graph")
-        matched = match(problem, read_estimate(estimate, options.estimate_format), options.match)
+        with progress.phase(f"reading {estimate}"):
+            read = read_estimate(estimate, options.estimate_format)
+        matched = match(problem, read, options.match)
         config = PoseGraphVerifyConfig(
             convention=options.convention,
             align=options.align,
             initial=options.initial,
         )
-        report = verify_pose_graph(problem, matched, config)
+        report = verify_pose_graph(problem, matched, config, progress=progress)
         if options.ground_truth is not None:
             truth = gt.pose_graph_truth(
                 problem, options.ground_truth, options.format, options.match

@@ -14,6 +14,7 @@ import argparse
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from compare.errors import UsageError
 from native.io.estimates import ESTIMATE_FORMATS, EstimateFormat
 from native.schema.dataset import Dataset, Result
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
+
+if TYPE_CHECKING:
+    from native.pose_graph.trajectory_metrics import TrajectoryErrors
 
 OUTPUT_SUFFIXES: dict[str, EstimateFormat] = {
     ".g2o": "g2o",
@@ -109,16 +113,22 @@ def write_course_estimate(path: Path, dataset: Dataset, x: np.ndarray) -> Path:
         raise UsageError(f"--output {path}: cannot write ({exc.strerror or exc})") from None
 
 
-def ground_truth_lines(runs: list[tuple[str, np.ndarray]], truth: np.ndarray, delta: int) -> str:
+def ground_truth_lines(
+    runs: list[tuple[str, np.ndarray]],
+    truth: np.ndarray,
+    delta: int,
+    errors: Sequence[TrajectoryErrors] | None = None,
+) -> str:
     """One ATE/RPE table (`compare.verify.report.trajectory_table`) per ``(label, poses (n,
-    3))``, against ``truth`` (n, 3)."""
+    3))``, against ``truth`` (n, 3); ``errors``: each run's, when already computed."""
     from .ground_truth import errors_against
     from .report import trajectory_table
 
     out = []
-    for label, poses in runs:
+    for k, (label, poses) in enumerate(runs):
         out.append(f"{label}: trajectory error against ground truth")
-        out.append(trajectory_table(errors_against(poses, truth, delta)))
+        run_errors = errors_against(poses, truth, delta) if errors is None else errors[k]
+        out.append(trajectory_table(run_errors))
     return "\n".join(out)
 
 
@@ -143,14 +153,19 @@ def pose_graph_outputs(
     graph: PoseGraph,
     results: Sequence[PoseGraphEstimate],
     fmt: EstimateFormat | None,
-) -> None:
-    """``--ground-truth`` tables and the ``--output`` file of a pose-graph ``solve``."""
-    from .ground_truth import pose_graph_truth
+) -> list[TrajectoryErrors] | None:
+    """``--ground-truth`` tables and the ``--output`` file of a pose-graph ``solve``; each
+    run's ATE/RPE (for the JSON document), None without ``--ground-truth``."""
+    from .ground_truth import errors_against, pose_graph_truth
 
+    errors = None
     if args.ground_truth is not None:
         truth = pose_graph_truth(graph, args.ground_truth, args.format)
-        print(ground_truth_lines([(r.label, r.poses) for r in results], truth, args.delta))
+        errors = [errors_against(r.poses, truth, args.delta) for r in results]
+        runs = [(r.label, r.poses) for r in results]
+        print(ground_truth_lines(runs, truth, args.delta, errors))
     if args.output is not None and fmt is not None and results:
         first = results[0]
         path = write_pose_graph_estimate(args.output, fmt, graph, first.poses, first.landmarks)
         print(f"wrote {path} ({first.label}, {fmt})")
+    return errors

@@ -1,13 +1,17 @@
 """Verify a pose-graph estimate against the optimum of the same problem.
 
-The optimum is GTSAM's (Gauss-Newton from the problem's start, Levenberg-Marquardt where GN
-does not converge); with ``convention='g2o'`` it is the native solver's in g2o's residual,
-which no GTSAM factor has. Everything at the estimate is gauge-free: the graph is taken with
-pose 0 fixed at the estimate's own pose 0 (``gauge='fixed'``), so chi2 is the measurement
-factors' alone, the same for any placement of the whole map, and the Gauss-Newton step moves
-every other pose. The optimum, which has a pose 0 of its own, is moved rigidly onto the
-estimate's (`in_gauge_of`) before the two are judged, so their separation does not count the
-gauge (`compare.verify.verdict`).
+The optimum is GTSAM's (Gauss-Newton, Levenberg-Marquardt where GN does not converge), in
+the basin the problem's start leads to, reached along the native solver's path (`optimum`);
+from the estimate itself when the estimate is not converged, which no reference can change
+(`verify_pose_graph`); with ``convention='g2o'`` it is the native solver's in g2o's
+residual, which no GTSAM factor has. Phases over a second say so on a `Progress`.
+
+Everything at the estimate is gauge-free: the graph is taken with pose 0 fixed at the
+estimate's own pose 0 (``gauge='fixed'``), so chi2 is the measurement factors' alone, the
+same for any placement of the whole map, and the Gauss-Newton step moves every other pose.
+The optimum, which has a pose 0 of its own, is moved rigidly onto the estimate's
+(`in_gauge_of`) before the two are judged, so their separation does not count the gauge
+(`compare.verify.verdict`).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse
 
+from compare.checks.agreement import Judge
 from compare.problem import Estimate, Problem, pose_graph_problem
 from native.io.estimates import EstimateFile, MatchedEstimate, match, rounding_bound
 from native.pose_graph import se2
@@ -32,8 +37,9 @@ from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 from .differences import Align, differences
 from .optimality import file_rounding, first_order, tangent_D_coordinates
 from .options import Initial
+from .progress import SILENT, Progress
 from .report import Precision, VerifyReport
-from .verdict import judged
+from .verdict import Rule
 
 
 @dataclass(frozen=True)
@@ -64,41 +70,100 @@ def _cap(config: PoseGraphVerifyConfig, optimizer: str) -> int:
     return config.lm_max_iterations if optimizer == "lm" else config.max_iterations
 
 
-def optimum(graph: PoseGraph, config: PoseGraphVerifyConfig) -> tuple[PoseGraphEstimate, list[str]]:
-    """The reference optimum and notes on how it was found (GN, then LM if GN fails)."""
-    start = start_values(graph, config.initial)
-    notes: list[str] = []
-    if config.convention == "g2o":
-        from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+Start = tuple[np.ndarray, np.ndarray]
+"""Poses (n_poses, 3) and landmarks (n_landmarks, 2)."""
 
-        notes.append("g2o's residual has no GTSAM factor: the optimum is the native solver's")
-        optimizers: tuple[Optimizer, ...] = ("gn", "lm")
-        for name in optimizers:
-            run = solve_pose_graph(
-                graph,
-                PoseGraphSolverConfig(
-                    optimizer=name,
-                    convention="g2o",
-                    max_iterations=_cap(config, name),
-                ),
-                initial=start,
-            )
-            if run.converged:
-                break
-            notes.append(f"{run.label} did not converge ({'; '.join(run.notes)})")
-        return run, notes
+
+def _native_optimum(
+    graph: PoseGraph,
+    config: PoseGraphVerifyConfig,
+    start: Start,
+    where: str,
+    progress: Progress,
+) -> tuple[PoseGraphEstimate, list[str]]:
+    """The native solver's optimum from ``start``: Gauss-Newton, then LM if GN fails."""
+    from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
+
+    notes: list[str] = []
+    optimizers: tuple[Optimizer, ...] = ("gn", "lm")
+    for name in optimizers:
+        solver = PoseGraphSolverConfig(
+            optimizer=name, convention=config.convention, max_iterations=_cap(config, name)
+        )
+        with progress.phase(f"reference: native {name}/cholmod from {where}"):
+            run = solve_pose_graph(graph, solver, initial=start, on_iteration=progress.iteration)
+        if run.converged:
+            break
+        notes.append(f"{run.label} from {where} did not converge ({'; '.join(run.notes)})")
+    return run, notes
+
+
+def _gtsam_optimum(
+    graph: PoseGraph,
+    config: PoseGraphVerifyConfig,
+    start: Start,
+    where: str,
+    progress: Progress,
+) -> tuple[PoseGraphEstimate, list[str]]:
+    """GTSAM's optimum from ``start``: Gauss-Newton, then LM if GN fails."""
     import slam_gtsam
 
+    notes: list[str] = []
     for name in ("gn", "lm"):
-        run = slam_gtsam.solve_pose_graph_gtsam(
-            graph,
-            slam_gtsam.PoseGraphGtsamConfig(optimizer=name, max_iterations=_cap(config, name)),
-            initial=start,
-        )
+        with progress.phase(f"reference: GTSAM {name} from {where}"):
+            run = slam_gtsam.solve_pose_graph_gtsam(
+                graph,
+                slam_gtsam.PoseGraphGtsamConfig(optimizer=name, max_iterations=_cap(config, name)),
+                initial=start,
+                on_iterate=lambda k, *_: progress.iteration(k, None),
+            )
         if run.converged:
             break
         notes.append(f"{run.label} did not converge ({'; '.join(run.notes)})")
     return run, notes
+
+
+def optimum(
+    graph: PoseGraph,
+    config: PoseGraphVerifyConfig,
+    *,
+    progress: Progress = SILENT,
+    start: Start | None = None,
+) -> tuple[PoseGraphEstimate, list[str]]:
+    """The reference optimum and notes on how it was found.
+
+    From the problem's start (``start`` None): the native solver's Gauss-Newton (LM where
+    GN does not converge) finds the optimum that start leads to, and GTSAM's Gauss-Newton
+    (LM where it fails) takes it from there to GTSAM's own optimum, in a few iterations
+    instead of the whole path (victoria_park: 390 LM iterations in GTSAM, 84 s, against
+    373 native ones, 12 s); where the native solver does not converge, GTSAM goes the whole
+    way from the start. The reference is GTSAM's stationary point either way, in the basin
+    the start leads Gauss-Newton (or LM) to. From a given ``start`` (an unconverged
+    estimate, `verify_pose_graph`): GTSAM from there. With ``convention='g2o'``, which no
+    GTSAM factor has, the native solver's optimum alone.
+    """
+    where = "the file's start" if start is None else "the estimate"
+    if start is None:
+        start = start_values(graph, config.initial)
+    if config.convention == "g2o":
+        run, notes = _native_optimum(graph, config, start, where, progress)
+        notes.insert(0, "g2o's residual has no GTSAM factor: the optimum is the native solver's")
+        return run, notes
+    if where == "the estimate":
+        return _gtsam_optimum(graph, config, start, where, progress)
+    path, notes = _native_optimum(graph, config, start, where, progress)
+    if not path.converged:
+        more_notes = ["GTSAM goes the whole way from the file's start"]
+        run, gtsam_notes = _gtsam_optimum(graph, config, start, where, progress)
+        return run, [*notes, *more_notes, *gtsam_notes]
+    run, gtsam_notes = _gtsam_optimum(
+        graph, config, (path.poses, path.landmarks), f"{path.label}'s optimum", progress
+    )
+    notes.append(
+        f"reference path: {path.label} from the file's start ({path.iterations} iterations), "
+        f"then GTSAM from its optimum ({run.iterations} iterations)"
+    )
+    return run, [*notes, *gtsam_notes]
 
 
 def verify_pose_graph(
@@ -108,8 +173,15 @@ def verify_pose_graph(
     *,
     reference: tuple[PoseGraphEstimate, list[str]] | None = None,
     label: str | None = None,
+    progress: Progress = SILENT,
 ) -> VerifyReport:
     """Judge ``estimate`` (in ``graph``'s order, `native.io.estimates.match`).
+
+    The estimate is linearized and factorized first (once: its decrement, the file's
+    rounding). If it fails the rule's optimality row (``λ > tau + rho``) the verdict is
+    *not converged* whatever the reference, so the reference starts from the estimate (the
+    differences are then from the optimum nearest it); otherwise from the problem's start
+    (`optimum`), which tells *optimal* from *stationary elsewhere*.
 
     Parameters
     ----------
@@ -121,6 +193,8 @@ def verify_pose_graph(
         The `optimum`, when already computed (several estimates of one problem).
     label : str, optional
         How the report names the estimate; default its file.
+    progress : Progress, optional
+        Where phases over a second are said (`compare.verify.progress`; default silent).
 
     Returns
     -------
@@ -128,20 +202,34 @@ def verify_pose_graph(
     """
     config = config or PoseGraphVerifyConfig()
     t0 = time.perf_counter()
-    best, notes = reference if reference is not None else optimum(graph, config)
-    t1 = time.perf_counter()
     poses, landmarks = estimate.poses, estimate.landmarks
     source = estimate.source
     est = Estimate(poses, landmarks, label or str(source.path))
-    problem, A_all = gauge_fixed_problem(graph, est, config.convention)
-    opt = in_gauge_of(est, Estimate.of(best))
-    C = tangent_D_coordinates(poses, len(landmarks))
-
-    def rounding(_: object) -> float:
-        return file_rounding(A_all, C, estimate.rounding)
-
-    lin, rule = judged(problem, est, opt, rounding, best.converged)
-    fo = first_order(lin)
+    with progress.phase("linearizing and factorizing at the estimate"):
+        problem, A_all = gauge_fixed_problem(graph, est, config.convention)
+        judge = Judge(problem)
+        le = judge.linearized(est)
+        rho = file_rounding(A_all, tangent_D_coordinates(poses, len(landmarks)), estimate.rounding)
+    # the rule's optimality row (compare.checks.agreement.rule_rows): λ_e <= tau_e + rho
+    stationary = bool(le.optimality.decrement <= le.optimality.resolution + rho)
+    t1 = time.perf_counter()
+    if reference is not None:
+        best, notes = reference
+    elif stationary:
+        best, notes = optimum(graph, config, progress=progress)
+    else:
+        best, notes = optimum(graph, config, progress=progress, start=(poses, landmarks))
+        notes = [
+            "the estimate is not converged, whatever the reference: the reference started "
+            "from the estimate (its nearest optimum)",
+            *notes,
+        ]
+    t2 = time.perf_counter()
+    with progress.phase("linearizing and factorizing at the reference"):
+        opt = in_gauge_of(est, Estimate.of(best))
+        lo = judge.linearized(opt)
+        rule = Rule(le.optimality, lo.optimality, judge.separation(le, lo), rho, best.converged)
+    fo = first_order(le)
     diffs = differences(
         poses,
         landmarks,
@@ -151,7 +239,7 @@ def verify_pose_graph(
         landmark_ids=graph.landmark_ids,
         align=config.align,
     )
-    t2 = time.perf_counter()
+    t3 = time.perf_counter()
     return VerifyReport(
         problem=graph.name,
         estimate=est.label,
@@ -174,7 +262,7 @@ def verify_pose_graph(
             "chi2 of the measurement factors (gauge-free; solve's chi2 adds pose 0's prior); "
             "the optimum moved rigidly onto the estimate's pose 0",
         ),
-        timings={"optimum": t1 - t0, "analysis": t2 - t1, "total": t2 - t0},
+        timings={"optimum": t2 - t1, "analysis": (t1 - t0) + (t3 - t2), "total": t3 - t0},
     )
 
 

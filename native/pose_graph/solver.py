@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -264,10 +265,13 @@ class _Run:
         self.system: Any = None
         self._timing: dict[str, float] = {}
 
-    def run(self) -> bool:
-        """Iterate until a stopping rule holds; whether the run converged."""
+    def run(self, on_iteration: Callable[[int, float], None] | None = None) -> bool:
+        """Iterate until a stopping rule holds; whether the run converged.
+        ``on_iteration(k, chi2)`` sees each linear solve's outcome (k iterations so far)."""
         while self.iterations < self.config.max_iterations:
             stop = self.step()
+            if on_iteration is not None:
+                on_iteration(self.iterations, self.cost)
             if stop is not None:
                 return stop
         return False
@@ -417,6 +421,7 @@ def solve_pose_graph(
     config: PoseGraphSolverConfig | None = None,
     *,
     initial: tuple[np.ndarray, np.ndarray] | None = None,
+    on_iteration: Callable[[int, float], None] | None = None,
 ) -> PoseGraphEstimate:
     """Minimize the pose graph's ``chi2`` from its initial values.
 
@@ -427,6 +432,9 @@ def solve_pose_graph(
     initial : (poses (n_poses, 3), landmarks (n_landmarks, 2)), optional
         Start; default `native.pose_graph.initialization.initial_values` (the file's vertices, else
         chained odometry and landmarks from their first measurement).
+    on_iteration : callable (int, float) -> None, optional
+        Called after every linear solve with the iterations so far and the current chi2
+        (progress of a long run; the polishing steps are not reported).
 
     Returns
     -------
@@ -441,7 +449,7 @@ def solve_pose_graph(
     timings["cost"] = 0.0
     run = _Run(wg, config, poses, landmarks, timings)
     initial_cost = run.cost
-    converged = run.run()
+    converged = run.run(on_iteration)
     if run.lm and converged:  # an LM run that gave up stays as it stopped, with its note
         before, steps = run.cost, run.iterations
         run.polish()
