@@ -26,39 +26,51 @@ ID_TOLERANCE = 1e-9
 
 
 class _Rows:
-    """Vertices collected line by line: ids, values, lines and the most digits seen."""
+    """Vertices collected line by line: ids, value tokens, lines; converted to numbers (and
+    their digits counted) once, for all of them, by `arrays`."""
 
     def __init__(self, path: Path, kind: str, width: int) -> None:
         self.path, self.kind, self.width = path, kind, width
         self.ids: list[int] = []
-        self.values: list[list[float]] = []
+        self.tokens: list[list[str]] = []
+        self.counted: list[list[str]] = []
         self.lines: list[int] = []
         self.seen: dict[int, int] = {}
         self.digits = 0
 
     def add(
         self, line: int, ident: int, tokens: list[str], digits_of: list[str] | None = None
-    ) -> list[float]:
+    ) -> None:
         """Add one vertex; its digits are counted over ``digits_of`` (default ``tokens``)."""
-        values = _numbers(self.path, line, tokens)
-        if not all(math.isfinite(v) for v in values):
-            raise PoseGraphError(
-                f"{self.path}:{line}: {self.kind} {ident} is not finite: {' '.join(tokens)}"
-            )
         if ident in self.seen:
             raise PoseGraphError(
                 f"{self.path}:{line}: {self.kind} id {ident} repeats line {self.seen[ident]}"
             )
         self.seen[ident] = line
         self.ids.append(ident)
-        self.values.append(values)
+        self.tokens.append(tokens)
         self.lines.append(line)
-        counted = tokens if digits_of is None else digits_of
-        self.digits = max(self.digits, *(significant_digits(t) for t in counted))
-        return values
+        if digits_of is not None:
+            self.counted.append(digits_of)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        values = np.array(self.values, dtype=float).reshape(-1, self.width)
+        """``(ids (n,), values (n, width), lines (n,))``, and `digits` set; the first value
+        that is not a number, or not finite, is an error naming its line."""
+        try:
+            values = np.array(self.tokens, dtype=float).reshape(-1, self.width)
+        except ValueError:
+            for line, tokens in zip(self.lines, self.tokens, strict=True):
+                _numbers(self.path, line, tokens)  # raises on the first bad token
+            raise
+        bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+        if bad.size:
+            k = int(bad[0])
+            raise PoseGraphError(
+                f"{self.path}:{self.lines[k]}: {self.kind} {self.ids[k]} is not finite: "
+                f"{' '.join(self.tokens[k])}"
+            )
+        counted = self.counted or self.tokens
+        self.digits = max((significant_digits(t) for row in counted for t in row), default=0)
         return np.array(self.ids, dtype=np.int64), values, np.array(self.lines, dtype=np.int64)
 
 
