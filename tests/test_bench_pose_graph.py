@@ -117,3 +117,25 @@ def test_g2o_with_landmarks_fixes_native_pose_0() -> None:
     ours = _run(("simulation-pose-landmark.g2o", str(path), "native_g2o", "cholmod", 30))
     theirs = run_g2o(path, int(ours["accepted"]))  # type: ignore[call-overload]
     np.testing.assert_allclose(float(theirs["cost"]), float(ours["cost"]), rtol=G2O_RTOL)  # type: ignore[arg-type]
+
+
+def test_whole_process_rows_time_what_a_user_runs(tmp_path: Path) -> None:
+    """solve and verify of simulation-pose-pose in fresh interpreters: both rows, the ratio
+    is verify's time over solve's, and the table prints them (no speed is asserted)."""
+    from compare.bench.whole_process import pose_graph_rows, render
+
+    path = data_path("simulation-pose-pose.g2o")
+    solve, verify = pose_graph_rows("simulation-pose-pose.g2o", path, 1, tmp_path)
+    print("\n".join(render([solve, verify])))
+    assert solve.label == "solve simulation-pose-pose.g2o --method cholmod"
+    assert verify.label.startswith("verify simulation-pose-pose.g2o ")
+    assert (tmp_path / "simulation-pose-pose_estimate.npz").is_file()
+    assert verify.ratio == pytest.approx(verify.seconds / solve.seconds)
+    assert render([solve])[2].startswith("| `solve simulation-pose-pose.g2o --method cholmod` |")
+
+
+def test_whole_process_reports_a_failing_command(tmp_path: Path) -> None:
+    from compare.bench.whole_process import wall_seconds
+
+    with pytest.raises(RuntimeError, match="exit 2"):
+        wall_seconds(["solve", str(tmp_path / "missing.g2o")])

@@ -20,7 +20,7 @@ cannot load as it is (no vertices, another format) is written once as g2o with t
 vertices (chained odometry where the file has none). Graphs with bearing-range factors have
 no g2o column.
 
-    .venv/bin/python -m compare.bench.pose_graph [--repeats K] [--files NAME...]
+    .venv/bin/python -m compare.bench.pose_graph [--repeats K] [--files NAME...] [--whole-process]
     slam-xcheck bench FILE.g2o ...     (the same table for any pose-graph files)
 
 Figures depend on the machine and its load; the ratios are measured side by side.
@@ -280,10 +280,11 @@ def render_rows(name: str, rows: list[Row]) -> list[str]:
     out = []
     by = {(b, v): r for b, v, r in rows}
     for backend, variant, run in rows:
+        per_iteration = 1e3 * float(run["solve"]) / max(int(run["iterations"]), 1)  # type: ignore[call-overload]
         out.append(
             f"| {name} | {backend} | {variant} | {run['read']:.3f} | {run['solve']:.3f} | "
-            f"{run['total']:.3f} | {run['iterations']} | {run['cost']:.10g} | "
-            f"{run['peak_mb']:.0f} |"
+            f"{per_iteration:.2f} | {run['total']:.3f} | {run['iterations']} | "
+            f"{run['cost']:.10g} | {run['peak_mb']:.0f} |"
         )
     native = by[("native", "cholmod")]
     gtsam = min(
@@ -292,7 +293,7 @@ def render_rows(name: str, rows: list[Row]) -> list[str]:
     )
     ratio = float(gtsam[2]["total"]) / float(native["total"])  # type: ignore[arg-type]
     out.append(
-        f"| {name} | GTSAM best ({gtsam[0]} {gtsam[1]}) / native | | | | {ratio:.2f}x | | | |"
+        f"| {name} | GTSAM best ({gtsam[0]} {gtsam[1]}) / native | | | | | {ratio:.2f}x | | | |"
     )
     g2o, ours = by.get(("g2o", SOLVER)), by[("native_g2o", "cholmod")]
     if g2o is not None:
@@ -303,15 +304,20 @@ def render_rows(name: str, rows: list[Row]) -> list[str]:
         if not ours["converged"]:  # far from a minimum the two updates part (g2o.py)
             verdict = f"native GN not converged ({verdict}: the updates differ off the optimum)"
         out.append(
-            f"| {name} | g2o / native_g2o | | | {solve:.2f}x | {total:.2f}x | | {verdict} | |"
+            f"| {name} | g2o / native_g2o | | | {solve:.2f}x | {solve:.2f}x | {total:.2f}x | | "
+            f"{verdict} | |"
         )
     return out
 
 
 HEADER = (
-    "| file | backend | config | read s | solve s | total s | it | chi2 | peak MB |",
-    "|---|---|---|---|---|---|---|---|---|",
+    "| file | backend | config | read s | solve s | ms/it | total s | it | chi2 | peak MB |",
+    "|---|---|---|---|---|---|---|---|---|---|",
 )
+"""``solve s`` is the optimizer from the read graph (g2o: initialization and ``optimize``),
+``ms/it`` that over the iterations, ``total s`` reading included; the ratio rows divide the
+other side's time by native's (above 1: native is faster). g2o and ``native_g2o`` run the
+same iterations, so their per-iteration ratio is their solve ratio."""
 
 
 def run_files(names: list[str], repeats: int, lm_iterations: int, *, read_speed: bool) -> int:
@@ -344,8 +350,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=1, help="runs per configuration (min kept)")
     parser.add_argument("--files", nargs="*", default=list(FILES), choices=list(FILES))
     parser.add_argument("--victoria-iterations", type=int, default=30)
+    parser.add_argument(
+        "--whole-process",
+        action="store_true",
+        help="also time solve, verify and compare as a user runs them (whole_process)",
+    )
     args = parser.parse_args(argv)
-    return run_files(args.files, args.repeats, args.victoria_iterations, read_speed=True)
+    code = run_files(args.files, args.repeats, args.victoria_iterations, read_speed=True)
+    if args.whole_process:
+        from .whole_process import render, run
+
+        course = Path(os.environ.get("SLAM_XCHECK_COURSE_DATA", REPO.parent / "shared/data/course"))
+        rows = run(args.files, args.repeats, sorted(course.glob("*.npz")))
+        print("\n" + "\n".join(render(rows)), flush=True)
+    return code
 
 
 if __name__ == "__main__":
