@@ -143,6 +143,15 @@ class PoseGraphSolverConfig:
             raise ValueError("need 0 <= min_damping <= initial_damping < max_damping")
 
 
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``a . b`` of two vectors without BLAS: OpenBLAS threads ``ddot`` from 10,000 entries,
+    and a threaded call between two iterations' other work waits for its sleeping threads
+    (median 0.1 ms, up to 12 ms on a loaded 2-core machine, against 0.05 ms on one
+    thread), a cost paid at every step of graphs with that many unknowns (manhattan,
+    w10000)."""
+    return float(np.einsum("i,i->", a, b))
+
+
 def method_label(config: PoseGraphSolverConfig) -> str:
     """``gn/cholmod``, with ``+g2o`` for g2o's residual convention."""
     suffix = "+g2o" if config.convention == "g2o" else ""
@@ -181,7 +190,7 @@ class _JacobianSteps:
         return linearize(self.wg, poses, landmarks)
 
     def cost(self, system: Any) -> float:
-        return float(system[1] @ system[1])
+        return _dot(system[1], system[1])
 
     def step(self, system: Any, damping: float) -> tuple[np.ndarray, float]:
         """The step and the cost decrease its linearization predicts,
@@ -190,7 +199,7 @@ class _JacobianSteps:
         lhs, rhs = _damped(A, b, damping) if damping > 0.0 else (A, b)
         delta = solve(lhs, rhs, self.method, reuse=self.reuse).x
         residual = b - A @ delta
-        return delta, float(b @ b - residual @ residual)
+        return delta, _dot(b, b) - _dot(residual, residual)
 
 
 class _NormalSteps:
@@ -213,7 +222,7 @@ class _NormalSteps:
         ``(A^T A + lambda I) delta = A^T b``, ``||b||^2 - ||b - A delta||^2 = delta^T A^T b +
         lambda ||delta||^2`` (no product with ``A^T A``)."""
         delta = self.solver.solve(system, damping)
-        return delta, float(delta @ system.Atb + damping * (delta @ delta))
+        return delta, _dot(delta, system.Atb) + damping * _dot(delta, delta)
 
 
 def _steps(wg: WhitenedGraph, method: str) -> _JacobianSteps | _NormalSteps:
@@ -315,7 +324,7 @@ class _Run:
         """One linear solve and its trial; whether the run converged when it ends."""
         config, current = self.config, self.cost
         delta, predicted, trial, trial_system, trial_cost = self._try()
-        step_norm = float(np.linalg.norm(delta))
+        step_norm = math.sqrt(_dot(delta, delta))
         accepted = self._accepts(trial_cost, predicted)
         self.trace.append(
             IterationRecord(
@@ -370,7 +379,7 @@ class _Run:
                     iteration=self.iterations + 1,
                     cost_before=current,
                     cost_after=trial_cost,
-                    step_norm=scale * float(np.linalg.norm(delta)),
+                    step_norm=scale * math.sqrt(_dot(delta, delta)),
                     accepted=True,
                     damping=0.0,
                     trial_cost=trial_cost,
