@@ -280,7 +280,8 @@ def render_rows(name: str, rows: list[Row]) -> list[str]:
     out = []
     by = {(b, v): r for b, v, r in rows}
     for backend, variant, run in rows:
-        per_iteration = 1e3 * float(run["solve"]) / max(int(run["iterations"]), 1)  # type: ignore[call-overload]
+        seconds, iterations = float(str(run["solve"])), int(str(run["iterations"]))
+        per_iteration = 1e3 * seconds / max(iterations, 1)
         out.append(
             f"| {name} | {backend} | {variant} | {run['read']:.3f} | {run['solve']:.3f} | "
             f"{per_iteration:.2f} | {run['total']:.3f} | {run['iterations']} | "

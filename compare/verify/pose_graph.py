@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse
 
 from compare.checks.agreement import Judge
+from compare.checks.optimality import Linearized
 from compare.problem import Estimate, Problem, pose_graph_problem
 from native.io.estimates import EstimateFile, MatchedEstimate, match, rounding_bound
 from native.pose_graph import se2
@@ -34,8 +35,8 @@ from native.pose_graph.linearization import linearize, whiten
 from native.pose_graph.solver import Optimizer
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 
-from .differences import Align, differences
-from .optimality import file_rounding, first_order, tangent_D_coordinates
+from .differences import Align, Differences, differences
+from .optimality import FirstOrder, file_rounding, first_order, tangent_D_coordinates
 from .options import Initial
 from .progress import SILENT, Progress
 from .report import Precision, VerifyReport
@@ -203,33 +204,18 @@ def verify_pose_graph(
     config = config or PoseGraphVerifyConfig()
     t0 = time.perf_counter()
     poses, landmarks = estimate.poses, estimate.landmarks
-    source = estimate.source
-    est = Estimate(poses, landmarks, label or str(source.path))
+    est = Estimate(poses, landmarks, label or str(estimate.source.path))
     with progress.phase("linearizing and factorizing at the estimate"):
         problem, A_all = gauge_fixed_problem(graph, est, config.convention)
         judge = Judge(problem)
         le = judge.linearized(est)
         rho = file_rounding(A_all, tangent_D_coordinates(poses, len(landmarks)), estimate.rounding)
-    # the rule's optimality row (compare.checks.agreement.rule_rows): λ_e <= tau_e + rho
-    stationary = bool(le.optimality.decrement <= le.optimality.resolution + rho)
     t1 = time.perf_counter()
-    if reference is not None:
-        best, notes = reference
-    elif stationary:
-        best, notes = optimum(graph, config, progress=progress)
-    else:
-        best, notes = optimum(graph, config, progress=progress, start=(poses, landmarks))
-        notes = [
-            "the estimate is not converged, whatever the reference: the reference started "
-            "from the estimate (its nearest optimum)",
-            *notes,
-        ]
+    best, notes = reference or _reference(graph, config, est, le, rho, progress)
     t2 = time.perf_counter()
     with progress.phase("linearizing and factorizing at the reference"):
-        opt = in_gauge_of(est, Estimate.of(best))
-        lo = judge.linearized(opt)
+        lo = judge.linearized(in_gauge_of(est, Estimate.of(best)))
         rule = Rule(le.optimality, lo.optimality, judge.separation(le, lo), rho, best.converged)
-    fo = first_order(le)
     diffs = differences(
         poses,
         landmarks,
@@ -240,9 +226,46 @@ def verify_pose_graph(
         align=config.align,
     )
     t3 = time.perf_counter()
+    timings = {"optimum": t2 - t1, "analysis": (t1 - t0) + (t3 - t2), "total": t3 - t0}
+    return _report(graph, estimate, config, best, notes, first_order(le), rule, diffs, timings)
+
+
+def _reference(
+    graph: PoseGraph,
+    config: PoseGraphVerifyConfig,
+    est: Estimate,
+    le: Linearized,
+    rho: float,
+    progress: Progress,
+) -> tuple[PoseGraphEstimate, list[str]]:
+    """The `optimum` from the problem's start, or from the estimate when it fails the rule's
+    optimality row (``compare.checks.agreement.rule_rows``: ``λ_e <= tau_e + rho``)."""
+    if bool(le.optimality.decrement <= le.optimality.resolution + rho):
+        return optimum(graph, config, progress=progress)
+    best, notes = optimum(graph, config, progress=progress, start=(est.poses, est.landmarks))
+    first = (
+        "the estimate is not converged, whatever the reference: the reference started from "
+        "the estimate (its nearest optimum)"
+    )
+    return best, [first, *notes]
+
+
+def _report(
+    graph: PoseGraph,
+    estimate: MatchedEstimate,
+    config: PoseGraphVerifyConfig,
+    best: PoseGraphEstimate,
+    notes: list[str],
+    fo: FirstOrder,
+    rule: Rule,
+    diffs: Differences,
+    timings: dict[str, float],
+) -> VerifyReport:
+    """The `VerifyReport` of `verify_pose_graph`'s figures."""
+    source = estimate.source
     return VerifyReport(
         problem=graph.name,
-        estimate=est.label,
+        estimate=rule.estimate.label,
         model="pose_graph",
         convention=config.convention,
         optimum=best.label,
@@ -262,7 +285,7 @@ def verify_pose_graph(
             "chi2 of the measurement factors (gauge-free; solve's chi2 adds pose 0's prior); "
             "the optimum moved rigidly onto the estimate's pose 0",
         ),
-        timings={"optimum": t2 - t1, "analysis": (t1 - t0) + (t3 - t2), "total": t3 - t0},
+        timings=timings,
     )
 
 
