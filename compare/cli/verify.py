@@ -94,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     """Read, verify, print; exit 0 for optimal, 1 otherwise."""
     from ..verify import VerifyOptions, verify_files
     from ..verify.output import check_output_path
+    from ..verify.progress import Progress
     from .output import finite, report_folder, with_schema, write_json
 
     check_output_path(args.json, "--json")
@@ -114,8 +115,10 @@ def run(args: argparse.Namespace) -> int:
     )
     from ..verify.options import load_problem
 
-    problem = load_problem(args.problem, options)
-    report = verify_files(problem, args.estimate, options)
+    progress = Progress()
+    with progress.phase(f"reading {args.problem}"):
+        problem = load_problem(args.problem, options)
+    report = verify_files(problem, args.estimate, options, progress=progress)
     text = report.pretty_str()
     document = report.to_json_dict()
     certified, certificate = True, None

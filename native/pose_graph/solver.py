@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -106,7 +107,8 @@ class PoseGraphSolverConfig:
     iteration ending in an accepted step (its rejected tries, each a linear solve in the
     trace, included); GTSAM's default ``maxIterations``. The public files need 4-9 GN steps
     from their own vertices; the margin is for poor starts, where LM may need hundreds
-    (victoria_park: ~320)."""
+    (victoria_park: ~320). ``0`` returns the start itself, with its chi2, unconverged (a
+    user asking for the start written out)."""
     cost_tolerance: float = 1e-13
     """Converged when a step changes the cost by at most this fraction of it. Far tighter
     than GTSAM's default ``relativeErrorTol = 1e-5`` so that the two backends are compared
@@ -133,12 +135,21 @@ class PoseGraphSolverConfig:
     def __post_init__(self) -> None:
         if self.optimizer not in ("gn", "lm"):
             raise ValueError(f"optimizer must be 'gn' or 'lm', got {self.optimizer!r}")
-        if self.max_iterations < 1:
-            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if self.max_iterations < 0:
+            raise ValueError(f"max_iterations must be >= 0, got {self.max_iterations}")
         if not self.damping_factor > 1.0:
             raise ValueError(f"damping_factor must be > 1, got {self.damping_factor}")
         if not 0.0 <= self.min_damping <= self.initial_damping < self.max_damping:
             raise ValueError("need 0 <= min_damping <= initial_damping < max_damping")
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``a . b`` of two vectors without BLAS: OpenBLAS threads ``ddot`` from 10,000 entries,
+    and a threaded call between two iterations' other work waits for its sleeping threads
+    (median 0.1 ms, up to 12 ms on a loaded 2-core machine, against 0.05 ms on one
+    thread), a cost paid at every step of graphs with that many unknowns (manhattan,
+    w10000)."""
+    return float(np.einsum("i,i->", a, b))
 
 
 def method_label(config: PoseGraphSolverConfig) -> str:
@@ -179,7 +190,7 @@ class _JacobianSteps:
         return linearize(self.wg, poses, landmarks)
 
     def cost(self, system: Any) -> float:
-        return float(system[1] @ system[1])
+        return _dot(system[1], system[1])
 
     def step(self, system: Any, damping: float) -> tuple[np.ndarray, float]:
         """The step and the cost decrease its linearization predicts,
@@ -188,7 +199,7 @@ class _JacobianSteps:
         lhs, rhs = _damped(A, b, damping) if damping > 0.0 else (A, b)
         delta = solve(lhs, rhs, self.method, reuse=self.reuse).x
         residual = b - A @ delta
-        return delta, float(b @ b - residual @ residual)
+        return delta, _dot(b, b) - _dot(residual, residual)
 
 
 class _NormalSteps:
@@ -211,7 +222,7 @@ class _NormalSteps:
         ``(A^T A + lambda I) delta = A^T b``, ``||b||^2 - ||b - A delta||^2 = delta^T A^T b +
         lambda ||delta||^2`` (no product with ``A^T A``)."""
         delta = self.solver.solve(system, damping)
-        return delta, float(delta @ system.Atb + damping * (delta @ delta))
+        return delta, _dot(delta, system.Atb) + damping * _dot(delta, delta)
 
 
 def _steps(wg: WhitenedGraph, method: str) -> _JacobianSteps | _NormalSteps:
@@ -263,10 +274,13 @@ class _Run:
         self.system: Any = None
         self._timing: dict[str, float] = {}
 
-    def run(self) -> bool:
-        """Iterate until a stopping rule holds; whether the run converged."""
+    def run(self, on_iteration: Callable[[int, float], None] | None = None) -> bool:
+        """Iterate until a stopping rule holds; whether the run converged.
+        ``on_iteration(k, chi2)`` sees each linear solve's outcome (k iterations so far)."""
         while self.iterations < self.config.max_iterations:
             stop = self.step()
+            if on_iteration is not None:
+                on_iteration(self.iterations, self.cost)
             if stop is not None:
                 return stop
         return False
@@ -310,7 +324,7 @@ class _Run:
         """One linear solve and its trial; whether the run converged when it ends."""
         config, current = self.config, self.cost
         delta, predicted, trial, trial_system, trial_cost = self._try()
-        step_norm = float(np.linalg.norm(delta))
+        step_norm = math.sqrt(_dot(delta, delta))
         accepted = self._accepts(trial_cost, predicted)
         self.trace.append(
             IterationRecord(
@@ -365,7 +379,7 @@ class _Run:
                     iteration=self.iterations + 1,
                     cost_before=current,
                     cost_after=trial_cost,
-                    step_norm=scale * float(np.linalg.norm(delta)),
+                    step_norm=scale * math.sqrt(_dot(delta, delta)),
                     accepted=True,
                     damping=0.0,
                     trial_cost=trial_cost,
@@ -416,6 +430,7 @@ def solve_pose_graph(
     config: PoseGraphSolverConfig | None = None,
     *,
     initial: tuple[np.ndarray, np.ndarray] | None = None,
+    on_iteration: Callable[[int, float], None] | None = None,
 ) -> PoseGraphEstimate:
     """Minimize the pose graph's ``chi2`` from its initial values.
 
@@ -426,6 +441,9 @@ def solve_pose_graph(
     initial : (poses (n_poses, 3), landmarks (n_landmarks, 2)), optional
         Start; default `native.pose_graph.initialization.initial_values` (the file's vertices, else
         chained odometry and landmarks from their first measurement).
+    on_iteration : callable (int, float) -> None, optional
+        Called after every linear solve with the iterations so far and the current chi2
+        (progress of a long run; the polishing steps are not reported).
 
     Returns
     -------
@@ -440,7 +458,7 @@ def solve_pose_graph(
     timings["cost"] = 0.0
     run = _Run(wg, config, poses, landmarks, timings)
     initial_cost = run.cost
-    converged = run.run()
+    converged = run.run(on_iteration)
     if run.lm and converged:  # an LM run that gave up stays as it stopped, with its note
         before, steps = run.cost, run.iterations
         run.polish()
@@ -449,7 +467,9 @@ def solve_pose_graph(
                 f"LM polished by {run.iterations - steps} Gauss-Newton step(s): chi2 "
                 f"{before:.12g} -> {run.cost:.12g}"
             )
-    if not converged and run.iterations >= config.max_iterations:
+    if config.max_iterations == 0:
+        run.notes.append("max_iterations = 0: the start, not solved")
+    elif not converged and run.iterations >= config.max_iterations:
         run.notes.append(
             f"stopped after max_iterations = {config.max_iterations}, chi2 still falling: try "
             f"more iterations (--max-iterations {2 * config.max_iterations}) or a better start "
