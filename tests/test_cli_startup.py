@@ -197,7 +197,7 @@ def test_homework_choices_equal_their_owners() -> None:
     assert choices.HOMEWORK_MEMORY_LIMIT == DEFAULT_MEMORY_LIMIT
 
 
-@pytest.mark.parametrize("command", ["compare", "homework", "bench", "verify"])
+@pytest.mark.parametrize("command", ["compare", "homework", "bench", "verify", "certify"])
 def test_other_helps_load_no_gtsam_nor_linear_algebra(command: str) -> None:
     code, loaded, out = _loaded(command, "--help")
     assert code in (0, None), out
