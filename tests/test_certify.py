@@ -320,3 +320,41 @@ def test_verdicts(start: bool, final: bool, agrees: bool, lower: bool, verdict: 
     base = certify_point(rel, U)
     a, b = replace(base, certified=start), replace(base, certified=final)
     assert _verdict(a, b, agrees, lower) == verdict
+
+
+def _covariance_reading(graph: PoseGraph) -> PoseGraph:
+    """victoria_park's iSAM lines with their six (three) noise numbers read as the upper
+    triangle of a covariance, as GTSAM reads that file's noise (σ = 1 cm, 2 mm, 2 mrad on
+    odometry; iSAM's own square-root-information reading makes them σ = 10 km): the graph
+    the issue measured (native LM from the odometry at chi2 646,386; the certified 6,184.12).
+    The reader gives ``Omega = Rᵀ R`` with ``R`` those numbers; they are read back from it."""
+    from dataclasses import replace
+
+    def table(t):  # type: ignore[no-untyped-def]
+        R = np.swapaxes(np.linalg.cholesky(t.information), -1, -2)
+        upper = np.triu(R)
+        cov = upper + np.swapaxes(upper, -1, -2) - upper * np.eye(t.dim)
+        return replace(t, information=np.linalg.inv(cov))
+
+    return replace(
+        graph, relative_pose=table(graph.relative_pose), landmark_xy=table(graph.landmark_xy)
+    )
+
+
+@pytest.mark.slow
+def test_victoria_park_local_minimum_is_refused_and_escaped() -> None:
+    """The issue's 7,000-pose landmark graph (landmark-in-frame factors): native LM from the
+    file's odometry converges at a local minimum (chi2 ~6.5e5); the certificate refuses it
+    (lambda_min ~ -292), the staircase certifies a rank-2 point whose rounding is certified
+    at rank 1, and its refinement is chi2 6,184.12, as the issue's independent certificate
+    found."""
+    graph = _covariance_reading(io.read(data_path("victoria_park.txt"), fmt="isam"))
+    local = solve_pose_graph(graph, PoseGraphSolverConfig(optimizer="lm", max_iterations=500))
+    assert local.converged, local.notes
+    report = certify_estimate(graph, local.poses, local.landmarks, label="native LM")
+    print(report.verdict, report.chi2_estimate, report.chi2_refined, report.timings)
+    assert report.verdict == "not optimal"
+    assert not report.certificate.certified
+    assert report.final_certificate.certified
+    assert report.chi2_estimate > 100 * report.chi2_refined
+    np.testing.assert_allclose(report.chi2_refined, 6184.12, rtol=1e-6)
