@@ -11,7 +11,7 @@ a rank-1 ``U`` is the global optimum of the relaxed cost: for every feasible ``Y
 so that pose 0 is at the origin, whereupon its global-rotation null vector survives), so
 that at an exact stationary point ``lambda_min = 0`` exactly.
 
-**The test** is a sparse Cholesky factorization of ``S + sigma I``: it succeeds iff
+**The test** is a sparse ``LDLᵀ`` factorization of ``S + sigma I``, all pivots positive iff
 ``lambda_min(S) > -sigma``, up to its rounding. The tolerance ``eta`` is derived, never
 chosen:
 
@@ -21,8 +21,8 @@ chosen:
   the file's);
 - ``eps_form = gamma_k (||(|A|ᵀ|A|)||_inf + max |lambda|)``: the rounding of forming ``S``
   (``k`` = `compare.checks.optimality.ROUNDINGS`);
-- ``eps_chol = gamma_{c+1} || |L| |L|ᵀ ||_inf`` from the computed factor (``c`` its largest
-  column count): Higham's backward error of the factorization (Thm 10.3).
+- ``eps_chol = gamma_{c+1} || |L| D |L|ᵀ ||_inf`` from the computed factor (``c`` its
+  largest column count): Higham's backward error of the factorization (Thm 10.3).
 
 ``eta = eta_stat + eps_form + 2 eps_chol``; certified when the factorization of
 ``S + (eta_stat + eps_form + eps_chol) I`` succeeds (the shift is raised by factors of 4
@@ -145,11 +145,13 @@ class _Anchored:
 
 
 def _factor_rounding(chol: Cholesky) -> float:
-    """``gamma_{c+1} || |L| |L|ᵀ ||_inf`` of the last factor (Higham Thm 10.3)."""
-    L = abs(chol.L())
+    """``gamma_{c+1} || |L| D |L|ᵀ ||_inf`` of the last factor, all ``D > 0`` (Higham Thm
+    10.3 for the Cholesky factor ``L D^½``)."""
+    L, D = chol.LD()
+    L = abs(L)
     counts = np.diff(L.indptr)
     ones = np.ones(L.shape[0])
-    return gamma(int(counts.max()) + 1) * float(np.max(L @ (L.T @ ones)))
+    return gamma(int(counts.max()) + 1) * float(np.max(L @ (D * (L.T @ ones))))
 
 
 def certify_point(rel: Relaxation, U: np.ndarray, *, seed: int = 0) -> Certificate:
