@@ -25,8 +25,8 @@ def global_check(
 ) -> tuple[PoseGraphCheck, CertifyReport | None]:
     """The ``global`` row: is the first converged native run the global optimum?
 
-    `compare.certify.certify_estimate` on it: ``lambda_min`` of the certificate against
-    ``-eta`` (judged: a local minimum both backends agree on fails here, with the lower
+    `compare.certify.certify_estimate` on it: ``lambda_min`` of its own certificate (its
+    relaxed basin's) against ``-eta`` (judged: a local minimum both backends agree on fails here, with the lower
     chi2 the escape found). Not applicable (bearing-range factors) or no converged run: a
     row shown, not judged, saying why. Returns the row and the certificate's report (None
     where there is none).
@@ -44,7 +44,7 @@ def global_check(
     report = certify_estimate(
         graph, run.poses, run.landmarks, CertifyConfig(convention=convention), label=run.label
     )
-    c = report.final_certificate
+    c = report.certificate  # the estimate's own: negative lambda_min where it is refused
     passed = report.exit_code == 0
     row = PoseGraphCheck(run.label, "global", c.lambda_min, c.eta, passed, verdict_line(report))
     return row, report
