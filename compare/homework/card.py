@@ -66,6 +66,10 @@ class CheckLine:
     (its likely causes; the line is then a consequence, not a root cause)."""
     calls: tuple[str, ...] = ()
     """Student functions the check's call actually ran (``module.function``), when traced."""
+    inherits: tuple[str, ...] = ()
+    """For a line that fails on its own: the failing callees whose mistakes it inherits
+    too (the run with their references in place still failed, differently;
+    `compare.homework.checks.substitution`)."""
 
     @property
     def failed(self) -> bool:
@@ -90,6 +94,7 @@ class CheckLine:
             "category": self.category,
             "caused_by": list(self.caused_by),
             "calls": list(self.calls),
+            "inherits": list(self.inherits),
         }
 
 
@@ -107,11 +112,28 @@ class RootCause:
     end-to-end lines that called the function (`CheckLine.caused_by`)."""
     category: str = "value"
     """The `CheckLine.category` of its own lines."""
+    consequences: tuple[str, ...] = ()
+    """Other functions whose failed checks it explains (its callers', inherited), in order."""
+    inherits: tuple[str, ...] = ()
+    """Callees whose mistakes its function inherits besides this one of its own."""
 
     @property
     def explains(self) -> int:
         """Number of failed checks it explains."""
         return len(self.lines)
+
+    def summary(self) -> str:
+        """``explains 9 checks, including nonlinear.create_linear_system's blocks, ...``
+        and, when its function inherits too, which mistakes."""
+        text = f"explains {self.explains} check{'s' if self.explains != 1 else ''}"
+        if self.consequences:
+            text += ", including " + ", ".join(_owned(f) for f in self.consequences)
+        if self.inherits:
+            text += (
+                f"; {self.function} fails on its own and also inherits the mistake of "
+                + ", ".join(self.inherits)
+            )
+        return text
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
@@ -121,7 +143,18 @@ class RootCause:
             "explains": self.explains,
             "lines": list(self.lines),
             "category": self.category,
+            "consequences": list(self.consequences),
+            "inherits": list(self.inherits),
         }
+
+
+def _owned(function: str) -> str:
+    """``create_linear_system's blocks``, ``nonlinear.py (script)``'s runs."""
+    if function.endswith("(script)"):
+        return f"the runs of {function.removesuffix(' (script)')}"
+    if function.endswith("create_linear_system"):
+        return f"{function}'s blocks"
+    return f"{function}'s checks"
 
 
 _NUMBER = re.compile(r"[-+]?\d+(\.\d+)?([eE][-+]?\d+)?")
@@ -172,8 +205,19 @@ def root_causes(lines: Sequence[CheckLine]) -> tuple[RootCause, ...]:
     first_of: dict[str, tuple[str, str]] = {}
     for key in order:
         first_of.setdefault(key[0], key)
+    inherited = {lines[k].function: lines[k].caused_by for k in consequences}
+
+    def roots(function: str, seen: frozenset[str] = frozenset()) -> list[tuple[str, str]]:
+        """The root causes a consequence naming ``function`` counts under: that
+        function's first, or (a function whose failures are all inherited) its causes'."""
+        if function in first_of:
+            return [first_of[function]]
+        if function in seen or function not in inherited:
+            return []
+        return [r for f in inherited[function] for r in roots(f, seen | {function})]
+
     for k in consequences:
-        owners = [first_of[f] for f in lines[k].caused_by if f in first_of]
+        owners = [r for f in lines[k].caused_by for r in roots(f)]
         if not owners:
             key = _cause_key(lines[k])
             groups.setdefault(key, []).append(k)
@@ -183,9 +227,13 @@ def root_causes(lines: Sequence[CheckLine]) -> tuple[RootCause, ...]:
                 order.append(key)
         for key in dict.fromkeys(owners):
             groups[key].append(k)
-    return tuple(
-        RootCause(key[0], texts[key], tuple(sorted(groups[key])), categories[key]) for key in order
-    )
+    out = []
+    for key in order:
+        ks = sorted(groups[key])
+        others = tuple(dict.fromkeys(lines[k].function for k in ks if lines[k].function != key[0]))
+        inherits = tuple(dict.fromkeys(f for k in ks for f in lines[k].inherits))
+        out.append(RootCause(key[0], texts[key], tuple(ks), categories[key], others, inherits))
+    return tuple(out)
 
 
 def importance(lines: Sequence[CheckLine]) -> list[int]:
@@ -270,10 +318,7 @@ class ReportCard:
         if causes:
             out.append("root causes:")
             for r, cause in enumerate(causes, 1):
-                text = (
-                    f"{r}. {cause.function}: {cause.what} (explains {cause.explains} "
-                    f"check{'s' if cause.explains != 1 else ''})"
-                )
+                text = f"{r}. {cause.function}: {cause.what} ({cause.summary()})"
                 out.extend(
                     textwrap.wrap(text, width, initial_indent="  ", subsequent_indent="     ")
                 )
@@ -343,7 +388,7 @@ class ReportCard:
         if causes:
             out += ["Root causes:", ""]
             out += [
-                f"{r}. `{c.function}`: {_md_cell(c.what)} (explains {c.explains})"
+                f"{r}. `{c.function}`: {_md_cell(c.what)} ({_md_cell(c.summary())})"
                 for r, c in enumerate(causes, 1)
             ]
             out.append("")

@@ -17,6 +17,7 @@ from .checks.linear import Built, check_coverage, check_linear_module
 from .checks.nonlinear import (
     check_bearing_range,
     check_jacobian,
+    check_nonlinear_coverage,
     check_nonlinear_system,
     check_odometry,
     check_warp2pi,
@@ -25,6 +26,7 @@ from .checks.nonlinear import (
 from .checks.script_globals import ScriptGlobals
 from .checks.scripts import ScriptContext, check_script
 from .checks.solvers import METHODS, check_solvers
+from .checks.substitution import failing_callees
 from .figures import Figures
 from .reference import Reference
 from .sandbox.bubblewrap import SandboxError, probe
@@ -243,12 +245,13 @@ def _nonlinear_group(run: _Run) -> None:
     lines.append(check_odometry(worker, probes))
     br_lines, z = check_bearing_range(worker, probes)
     lines += br_lines
-    lines += check_jacobian(worker, probes, z)
-    lines += check_coverage(worker, "bearing_range", run.script)
+    lines += check_jacobian(worker, probes, z, not any(ln.failed for ln in br_lines))
+    callees = failing_callees("nonlinear.create_linear_system", lines)
+    lines += check_nonlinear_coverage(worker, run.script, callees)
     for ref in run.nonlinear_refs:
         run.say(f"nonlinear.init_states, create_linear_system on {ref.dataset.name}")
         lines.append(check_init_states(worker, ref.dataset, run.script))
-        lines += check_nonlinear_system(worker, ref, run.config.seed, run.script)
+        lines += check_nonlinear_system(worker, ref, run.config.seed, run.script, callees)
     lines[:] = [_helper_caused(line, lines) for line in lines]
 
 

@@ -31,6 +31,7 @@ from .common import call_failure, fmt, linear_system_args, stand_in_remarks
 from .linear import Built
 from .script_globals import ScriptGlobals, supplied_label
 from .solvers import agreement_line
+from .substitution import reference_names
 
 
 def _figure(figures: Figures, ref: Reference, x: np.ndarray, method: str, key: str):
@@ -146,10 +147,13 @@ def check_gauss_newton(
     figures: Figures,
     suspects: Sequence[str] = (),
     script: ScriptGlobals | None = None,
+    substitute: Sequence[str] = (),
 ) -> list[CheckLine]:
     """The nonlinear script: the course's Gauss-Newton loop with each method.
     ``suspects``: functions whose own checks failed; a failed line names those that the
-    loop's first iteration called (traced in the worker)."""
+    loop's first iteration called (traced in the worker). ``substitute``: course functions
+    (``nonlinear.create_linear_system``, ...) run as their references in the loop
+    (`checks.substitution`)."""
     d = ref.dataset
     arrays = {
         "odom": np.array(d.odom),
@@ -162,7 +166,14 @@ def check_gauss_newton(
         function = "nonlinear.py (script)"
         calls: list[str] = []
         out, supplied = (script or ScriptGlobals()).gauss_newton(
-            worker, d, arrays, d.n_poses, d.n_landmarks, method, iterations
+            worker,
+            d,
+            arrays,
+            d.n_poses,
+            d.n_landmarks,
+            method,
+            iterations,
+            substitute=reference_names(substitute),
         )
         check = f"Gauss-Newton, {iterations} iterations, {method!r}: x vs GTSAM" + supplied_label(
             supplied

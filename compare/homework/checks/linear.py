@@ -56,6 +56,7 @@ def system_lines(
     point: str = "",
     detailed: bool = True,
     ref_system: tuple[object, np.ndarray] | None = None,
+    find_mistakes: bool = True,
 ) -> SystemCheck:
     """Card lines for one returned ``(A, b)`` against the reference ``table``.
 
@@ -75,6 +76,9 @@ def system_lines(
         line for all of it (False; the perturbed points).
     ref_system : (A, b), optional
         GTSAM's whole system, to tell a different row order from wrong blocks.
+    find_mistakes : bool
+        Match failing blocks against the candidate mistakes (False: verdicts and figures
+        only, for a call judged again with reference callees, `checks.substitution`).
     """
     suffix = f" {point}" if point else ""
     name = dataset.name
@@ -115,6 +119,7 @@ def system_lines(
         problems=bool(problems),
         detailed=detailed,
         ref_system=ref_system,
+        find_mistakes=find_mistakes,
     )
     return SystemCheck(tuple(lines), not problems)
 
@@ -130,6 +135,7 @@ def _block_lines(
     problems: bool,
     detailed: bool,
     ref_system: tuple[object, np.ndarray] | None,
+    find_mistakes: bool = True,
 ) -> list[CheckLine]:
     """The block comparison's lines: one per row kind (``detailed``) or one for all."""
     name = dataset.name
@@ -138,7 +144,7 @@ def _block_lines(
     failed = errors.failed
     prior_ok, prior_note = prior_verdict(table, c, dataset.sigma_odom)
     failed[0] = not prior_ok
-    findings_by_kind = _findings(dataset, table, student, c, failed)
+    findings_by_kind = _findings(dataset, table, student, c, failed) if find_mistakes else {}
     order_note = _order_note(student, failed, ref_system)
     primary = {k for k, fs in findings_by_kind.items() if any(not _consequence(f) for f in fs)}
     if not detailed:

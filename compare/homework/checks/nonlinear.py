@@ -21,19 +21,22 @@ landmark) in one batch and compared, vectorized, with:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
 from native.schema.dataset import Dataset, from_arrays
 
 from ..card import CheckLine
+from ..diagnosis.jacobian_forms import Geometry, jacobian_forms
 from ..reference import Reference, bearing_range, factor_table, wrap_angle
-from ..sandbox.runner import Item, Worker
+from ..sandbox.runner import CallOutcome, Item, Worker
 from ..tolerances import FD_ATOL, FD_STEP, FUNCTION_ATOL, FUNCTION_RTOL
-from .common import call_failure, fmt, stand_in_remarks
-from .linear import system_lines
+from .common import call_failure, fmt, linear_system_args, stand_in_remarks
+from .linear import COVERAGE_POINT, coverage_dataset, system_lines
 from .script_globals import ScriptGlobals, mark
+from .substitution import reference_names, settle
 
 PROBE_POSES = 7
 PROBE_LANDMARKS = 5
@@ -239,9 +242,12 @@ def _bearing_diagnosis(z, z_ref, probes: Probes, bad) -> list[str]:
     return out
 
 
-def check_jacobian(worker: Worker, probes: Probes, z_student: np.ndarray | None) -> list[CheckLine]:
+def check_jacobian(
+    worker: Worker, probes: Probes, z_student: np.ndarray | None, prediction_ok: bool = False
+) -> list[CheckLine]:
     """``compute_meas_obs_jacobian`` vs GTSAM and vs central differences of the student's
-    ``bearing_range_estimation``."""
+    ``bearing_range_estimation`` (``prediction_ok``: that one passed its own check, so a
+    failure against the differences is the Jacobian's mistake vs GTSAM again)."""
     function = "nonlinear.compute_meas_obs_jacobian"
     K = probes.states.shape[0]
     out = worker.call(
@@ -272,39 +278,27 @@ def check_jacobian(worker: Worker, probes: Probes, z_student: np.ndarray | None)
             bad,
             probes,
             worst,
-            _jacobian_diagnosis(J, H, bad) + stand_in_remarks(out),
+            _jacobian_diagnosis(J, H, bad, probes, worker.folder / "nonlinear.py")
+            + stand_in_remarks(out),
         )
     ]
-    lines.append(_fd_line(worker, probes, J, z_student))
+    fd = _fd_line(worker, probes, J, z_student)
+    if fd.failed and lines[0].failed and prediction_ok:
+        note = (
+            "the same mistake as vs GTSAM (its bearing_range_estimation is right): not a second one"
+        )
+        fd = replace(fd, diagnosis=(note,), caused_by=(function,))
+    lines.append(fd)
     return lines
 
 
-def _jacobian_diagnosis(J, H, bad) -> list[str]:
+def _jacobian_diagnosis(J, H, bad, probes: Probes, source: Path) -> list[str]:
+    """The exact form of the wrong rows (`jacobian_forms`), with their lines in
+    ``source``."""
     if not bad.any():
         return []
-    sign = {
-        "the bearing row has the wrong sign": np.array([-1.0, 1.0])[:, None],
-        "the range row has the wrong sign": np.array([1.0, -1.0])[:, None],
-        "both rows have the wrong sign (d(h)/d(x) of h = r - l?)": -np.ones((2, 1)),
-    }
-    alts = {k: v * H for k, v in sign.items()}
-    alts["robot and landmark columns swapped"] = np.concatenate([H[:, :, 2:], H[:, :, :2]], 2)
-    alts["the rows are swapped (range first)"] = H[:, ::-1, :]
-    out = []
-    for text, alt in alts.items():
-        ok = np.abs(J - alt).reshape(len(J), -1).max(axis=1) <= 1e-6 * (
-            1 + np.abs(alt).reshape(len(J), -1).max(axis=1)
-        )
-        if ok.mean() >= HYPOTHESIS_SHARE:
-            out.append(f"{text} ({int((ok & bad).sum())} of {int(bad.sum())} failing probes)")
-    if not out:
-        rows = [
-            "bearing" if (np.abs(J[bad, 0] - H[bad, 0]) > 1e-6).any() else "",
-            "range" if (np.abs(J[bad, 1] - H[bad, 1]) > 1e-6).any() else "",
-        ]
-        which = " and ".join(r for r in rows if r)
-        out.append(f"the {which} row(s) differ from d(bearing, range)/d(rx, ry, lx, ly)")
-    return out
+    form = jacobian_forms(J, H, Geometry.of(probes.robots, probes.landmarks), source)
+    return [form] if form else []
 
 
 def _fd_line(worker: Worker, probes: Probes, J: np.ndarray, z_student) -> CheckLine:
@@ -476,14 +470,18 @@ def shifted_bearings(dataset: Dataset, seed: int = 2) -> Dataset:
 
 
 def check_nonlinear_system(
-    worker: Worker, ref: Reference, seed: int = 5, script: ScriptGlobals | None = None
+    worker: Worker,
+    ref: Reference,
+    seed: int = 5,
+    script: ScriptGlobals | None = None,
+    callees: Sequence[str] = (),
 ) -> list[CheckLine]:
     """``nonlinear.create_linear_system`` at the initial state (one line per kind), at a
     perturbed state, at a state whose range residuals exceed π (a range passed through the
     angle wrap shows there) and on the 2π-shifted bearings (one line each). ``script``:
-    see `script_globals`."""
+    see `script_globals`; ``callees``: its failing callees, put in its place by their
+    references when it fails too (`checks.substitution`)."""
     script = script or ScriptGlobals()
-    function = "nonlinear.create_linear_system"
     d = ref.dataset
     lines: list[CheckLine] = []
     rng = np.random.default_rng(seed)
@@ -500,24 +498,73 @@ def check_nonlinear_system(
         ("with bearings shifted by ±2π", shifted_bearings(d), x0, False),
     ]
     for label, data, x, detailed in points:
+        table = ref.table if data is d and x is x0 else factor_table(data, x)
+        args = (np.array(x), *linear_system_args(data))
+        lines += system_with_references(
+            worker, script, data, args, callees, table=table, point=label, detailed=detailed
+        )
+    return lines
+
+
+def check_nonlinear_coverage(
+    worker: Worker, script: ScriptGlobals | None = None, callees: Sequence[str] = ()
+) -> list[CheckLine]:
+    """``nonlinear.create_linear_system`` on `linear.coverage_dataset` (a landmark seen once,
+    a pose with no observation) against GTSAM's blocks, one line (``callees``: as in
+    `check_nonlinear_system`)."""
+    d = coverage_dataset("bearing_range")
+    ref = Reference.of(d)
+    args = (np.array(ref.initial), *linear_system_args(d))
+    return system_with_references(
+        worker,
+        script or ScriptGlobals(),
+        d,
+        args,
+        callees,
+        table=ref.table,
+        point=COVERAGE_POINT,
+        detailed=False,
+    )
+
+
+def system_with_references(
+    worker: Worker,
+    script: ScriptGlobals,
+    data: Dataset,
+    args: tuple,
+    callees: Sequence[str],
+    **how,
+) -> list[CheckLine]:
+    """The lines of ``nonlinear.create_linear_system(*args)`` on ``data`` against
+    ``how['table']`` (`linear.system_lines` with ``how``); when they fail and ``callees``
+    fail too, decided by a second call with the reference callees (`substitution.settle`)."""
+    function = "nonlinear.create_linear_system"
+    table = how.pop("table")
+
+    def run(substitute: Sequence[str], find: bool) -> tuple[CallOutcome, list[CheckLine]]:
         out, supplied = script.call(
             worker,
             data,
             "nonlinear",
             "create_linear_system",
-            np.array(x),
-            np.array(data.odom),
-            np.array(data.observations),
-            np.array(data.sigma_odom),
-            np.array(data.sigma_landmark),
-            data.n_poses,
-            data.n_landmarks,
+            *args,
             fresh=True,
+            substitute=reference_names(substitute),
         )
-        table = ref.table if data is d and x is x0 else factor_table(data, x)
-        result = system_lines(function, data, table, out, point=label, detailed=detailed)
-        lines.extend(mark(result.lines, supplied))
-    return lines
+        result = system_lines(function, data, table, out, find_mistakes=find, **how)
+        return out, mark(result.lines, supplied)
+
+    out, own = run((), not callees)
+    if not callees or not any(line.failed for line in own):
+        return own
+    _, again = run(callees, True)
+    settled = settle(own, again, callees)
+    if settled == own:  # not comparable: the student's own run, diagnosed
+        return mark(
+            system_lines(function, data, table, out, **how).lines,
+            (),
+        )
+    return settled
 
 
 FAR = 5.0

@@ -17,7 +17,7 @@ as a diagnosis, when the script's own result is wrong.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -30,6 +30,7 @@ from .end_to_end import _figure, _suspects, check_gauss_newton, check_linear_end
 from .linear import Built
 from .script_globals import ScriptGlobals
 from .solvers import METHODS, agreement_line
+from .substitution import CALLEES
 
 SCRIPT_NAME_ERROR = (
     "the script itself reaches for a name that neither its module nor its __main__ block "
@@ -57,6 +58,9 @@ class ScriptContext:
     """Script globals supplied so far (for the fallback replica)."""
     built: Mapping[str, Built] | None = None
     """Linear systems kept in the child (for the linear fallback)."""
+    verified: dict[tuple[str, tuple[str, ...]], bool] = field(default_factory=dict)
+    """(dataset, substituted functions) -> the loop with their references passed: run
+    once per dataset, not per method."""
 
 
 def check_script(
@@ -242,9 +246,13 @@ def _judge(
     line = agreement_line(function, check, ref, state, method or "script", out.seconds, notes)
     if line.failed:
         causes = [_column_cause(d.n_cols, out)] if column else []
-        hint = _replica_hint(worker, ref, method, ctx) if module == "nonlinear" else []
+        hint, inherited = (
+            _replica_hint(worker, ref, method, ctx) if module == "nonlinear" else ([], None)
+        )
         captured = f"the state judged is the one from {out.extra.get('captured')}"
         line = replace(line, diagnosis=(*causes, *line.diagnosis, *hint, captured))
+        if inherited:
+            return replace(line, calls=tuple(calls), caused_by=inherited)
     elif column:
         line = line.with_diagnosis(_column_copes(d.n_cols, module))
     if k == 0 or line.failed:
@@ -277,11 +285,14 @@ def _column_copes(n: int, module: str) -> str:
 
 def _replica_hint(
     worker: Worker, ref: Reference, method: str | None, ctx: ScriptContext
-) -> list[str]:
+) -> tuple[list[str], tuple[str, ...] | None]:
     """Whether the course's loop with the student's functions reaches the optimum (the
-    replica as a diagnosis, never as the verdict)."""
+    replica as a diagnosis, never as the verdict) and, when it does not, whether it does
+    with the reference in place of each failing function it calls
+    (`substitution.CALLEES`): ``(remarks, inherited)``, ``inherited`` the functions whose
+    references fix it (None: the run fails on its own, or nothing was substituted)."""
     if method is None:
-        return []
+        return [], None
     (line,) = check_gauss_newton(
         worker, ref, [method], ctx.iterations, Figures(None), (), ctx.script
     )
@@ -289,8 +300,25 @@ def _replica_hint(
         return [
             f"with the course's loop ({ctx.iterations} iterations of x = x + dx) the same "
             "functions reach GTSAM's optimum: the difference is in the script's own loop"
-        ]
-    return [f"the course's loop with the same functions fails too: {line.detail}"]
+        ], None
+    hints = [f"the course's loop with the same functions fails too: {line.detail}"]
+    callees = tuple(f for f in CALLEES["nonlinear.py (script)"] if f in ctx.suspects)
+    if not callees:
+        return hints, None
+    key = (ref.dataset.name, callees)
+    if key not in ctx.verified:  # one run per dataset: the references do not depend on it
+        (again,) = check_gauss_newton(
+            worker, ref, [method], ctx.iterations, Figures(None), (), ctx.script, callees
+        )
+        ctx.verified[key] = not again.failed
+    names = ", ".join(callees)
+    if ctx.verified[key]:
+        return [
+            *hints,
+            f"with the reference {names} in place of the student's, the course's loop "
+            "reaches GTSAM's optimum: inherited, not a mistake of the script's",
+        ], callees
+    return [*hints, f"it fails with the reference {names} in place too: its own mistake"], None
 
 
 def _remark(line: CheckLine, text: str) -> CheckLine:

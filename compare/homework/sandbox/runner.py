@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import math
 import os
 import select
 import shutil
@@ -39,6 +40,9 @@ from native.schema.npz_reader import NpzError, ReadLimits, read_npz
 from . import bubblewrap as sandbox
 from . import where
 from .child import protocol
+from .specs import Item as Item
+from .specs import Stash as Stash
+from .specs import spec as _spec
 
 DEFAULT_TIMEOUT = 120.0
 """Seconds one request may take (a dense ``pinv`` of the course's 2d_linear takes tens)."""
@@ -59,24 +63,6 @@ MAX_TEXT = 500
 REPLY_LIMITS = ReadLimits(max_array_bytes=2**30, max_total_bytes=2 * 2**30, max_members=4096)
 """What the grader reads of the arrays a reply names: a course ``A`` of 10**6 rows travels
 as ~50 MB of triplets; more than this is refused before it is inflated."""
-
-
-@dataclass(frozen=True)
-class Item:
-    """A per-item argument of a map call: item ``k`` gets ``values[k]``."""
-
-    values: np.ndarray
-    """Stacked per-item values, shape (K, ...); integer arrays arrive as Python ints."""
-
-
-@dataclass(frozen=True)
-class Stash:
-    """A value the child kept from an earlier call, or one element of it."""
-
-    name: str
-    """The ``keep=`` name of the earlier call."""
-    part: int | None = None
-    """Index into a returned tuple (``0`` for ``A`` of ``(A, b)``), or None for all of it."""
 
 
 @dataclass(frozen=True)
@@ -164,6 +150,9 @@ class Worker:
         """Every distinct way the student's code called the ``sparseqr.rz`` shim."""
         self.stand_ins_used: dict[str, None] = {}
         """Stand-in attributes any call used."""
+        self.student_seconds = 0.0
+        """Seconds the child spent in calls of the student's code so far (each reply's
+        ``seconds``; the whole wait for a call that timed out, crashed or sent none)."""
 
     # -- lifetime -----------------------------------------------------------------------
 
@@ -273,6 +262,20 @@ class Worker:
         *,
         arrays: Mapping[str, np.ndarray] | None = None,
         timeout: float | None = None,
+    ) -> CallOutcome:
+        start = time.perf_counter()
+        outcome = self._exchange(msg, arrays, timeout)
+        if msg.get("op") in ("call", "gauss_newton", "script", "import"):
+            waited = time.perf_counter() - start
+            inside = outcome.seconds if math.isfinite(outcome.seconds) else waited
+            self.student_seconds += min(inside, waited)
+        return outcome
+
+    def _exchange(
+        self,
+        msg: dict[str, Any],
+        arrays: Mapping[str, np.ndarray] | None,
+        timeout: float | None,
     ) -> CallOutcome:
         if self._proc is None or self._proc.poll() is not None:
             if self._proc is not None:
@@ -466,6 +469,7 @@ class Worker:
         timeout: float | None = None,
         trace: bool = False,
         supply: Mapping[str, Any] | None = None,
+        substitute: Sequence[str] = (),
         **kwargs: Any,
     ) -> CallOutcome:
         """Call ``module.function(*args, **kwargs)`` in the child.
@@ -476,7 +480,9 @@ class Worker:
         in the child under that name (see `Stash`); ``trace`` records the student functions
         the call runs (``extra['calls']``, `compare.homework.sandbox.child.trace`); ``supply`` puts
         values into the function's module globals for the call
-        (`compare.homework.checks.script_globals`).
+        (`compare.homework.checks.script_globals`); ``substitute`` names course functions
+        whose reference versions (`compare.homework.sandbox.child.course`) replace the
+        student's in those globals for the call (`compare.homework.checks.substitution`).
         """
         arrays: dict[str, np.ndarray] = {}
         specs = [_spec(a, arrays, f"a{i}") for i, a in enumerate(args)]
@@ -492,6 +498,7 @@ class Worker:
             "keep": keep,
             "trace": trace,
             "supply": {k: _spec(v, arrays, f"g_{k}") for k, v in (supply or {}).items()},
+            "substitute": list(substitute),
         }
         return self._request(msg, arrays=arrays, timeout=timeout)
 
@@ -505,10 +512,12 @@ class Worker:
         *,
         timeout: float | None = None,
         supply: Mapping[str, Any] | None = None,
+        substitute: Sequence[str] = (),
     ) -> CallOutcome:
         """Run the course's Gauss-Newton loop with the student's functions (see
         `worker.Worker.op_gauss_newton`); ``value['states']`` has shape (iterations+1, N).
-        ``supply``: values put into ``nonlinear``'s globals for the loop."""
+        ``supply``: values put into ``nonlinear``'s globals for the loop; ``substitute``:
+        course functions replaced by their references there (as in `call`)."""
         inputs = dict(arrays)
         msg = {
             "op": "gauss_newton",
@@ -518,6 +527,7 @@ class Worker:
             "iterations": int(iterations),
             "fresh": True,
             "supply": {k: _spec(v, inputs, f"g_{k}") for k, v in (supply or {}).items()},
+            "substitute": list(substitute),
         }
         return self._request(msg, arrays=inputs, timeout=timeout)
 
@@ -568,29 +578,3 @@ def _text_dict(value: Any) -> dict[str, str]:
     if not isinstance(value, dict):
         return {}
     return {_short(k): _short(v) for k, v in value.items()}
-
-
-def _spec(value: Any, arrays: dict[str, np.ndarray], key: str) -> dict[str, Any]:
-    import scipy.sparse as sp
-
-    if isinstance(value, Item):
-        arrays[key] = np.asarray(value.values)
-        return {"item": key}
-    if isinstance(value, Stash):
-        return {"stash": value.name, "part": value.part}
-    if sp.issparse(value):
-        csr = sp.csr_array(value)
-        csr.sum_duplicates()
-        arrays[f"{key}.data"] = csr.data
-        arrays[f"{key}.indices"] = csr.indices
-        arrays[f"{key}.indptr"] = csr.indptr
-        arrays[f"{key}.shape"] = np.asarray(csr.shape, dtype=np.int64)
-        return {"csr": key}
-    if isinstance(value, np.ndarray):
-        arrays[key] = value
-        return {"array": key}
-    if isinstance(value, (np.integer, np.floating)):
-        return {"value": value.item()}
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return {"value": value}
-    raise TypeError(f"cannot send a {type(value).__name__} to the worker")

@@ -12,8 +12,8 @@ Started by `compare.homework.sandbox.runner.Worker`, never imported by the paren
   optionally *fresh* (every module from that folder dropped from ``sys.modules`` first);
 * answers ``call`` requests: one call, or a batch ("map") of calls with per-item
   arguments; results go to an ``.npz`` written by this module (`protocol.encode`); a call
-  may be traced (`trace`: the student functions it ran) and may have script globals put
-  into its module for its duration (``supply``, `compare.homework.checks.script_globals`);
+  may be traced (`trace`), may have script globals (``supply``) or the course's reference
+  functions in place of the student's (``substitute``, `course`) put into its module;
 * answers ``script`` requests: the student's ``linear.py``/``nonlinear.py`` run as
   ``__main__`` on a data file with one method (`compare.homework.sandbox.child.script`),
   the final state they plotted sent back;
@@ -60,7 +60,7 @@ SIBLINGS: tuple[str, ...] = tuple(
 (`compare.homework.sandbox.bubblewrap.WORKER_FILES`): a module added to the folder is bound."""
 
 if __package__:
-    from . import confine, introspect, protocol, script, shims, standins, trace
+    from . import confine, course, introspect, protocol, script, shims, standins, trace
 else:  # run as a file (how the runner starts it): load the siblings without importing
     # the `compare` package, whose __init__ pulls in GTSAM and every check.
     import importlib.util
@@ -80,6 +80,7 @@ else:  # run as a file (how the runner starts it): load the siblings without imp
         _loaded[name] for name in ("confine", "introspect", "protocol", "script")
     )
     shims, standins, trace = (_loaded[name] for name in ("shims", "standins", "trace"))
+    course = _loaded["course"]
 
 COURSE_MODULES: tuple[str, ...] = ("linear", "solvers", "nonlinear", "utils")
 """The student's files, by module name."""
@@ -213,6 +214,7 @@ class Worker:
             before = [_digest(a) for a in args]
             tracer = trace.CallTrace(str(self.student_dir))
             supply = {k: self.resolve(v, inputs, None) for k, v in msg.get("supply", {}).items()}
+            supply.update(course.references(msg.get("substitute", ())))
             restore = _supply(getattr(fn, "__globals__", {}), supply)
             try:
                 with tracer if msg.get("trace") else contextlib.nullcontext():
@@ -280,11 +282,18 @@ class Worker:
             try:
                 vectorize = self.module("utils", False).vectorize_state
             except (ImportError, AttributeError):
-                vectorize = _course_vectorize_state
+                vectorize = course.vectorize_state
                 notes.append("no vectorize_state in nonlinear.py or utils.py: used the course's")
+        supply = {k: self.resolve(v, inputs, None) for k, v in msg.get("supply", {}).items()}
+        supply.update(course.references(msg.get("substitute", ())))
+        restore = _supply(vars(nonlinear), supply)
         solve = getattr(nonlinear, "solve", None)
         if solve is None:
-            solve = self.module("solvers", False).solve
+            try:
+                solve = self.module("solvers", False).solve
+            except BaseException:
+                restore()
+                raise
             notes.append("nonlinear.py does not import solve: used solvers.solve")
         standins.used.clear()
         shims.calls.clear()
@@ -293,8 +302,6 @@ class Worker:
         reply: dict[str, Any] = {"notes": notes}
         stage = "init_states"
         tracer = trace.CallTrace(str(self.student_dir))  # the first iteration's calls
-        supply = {k: self.resolve(v, inputs, None) for k, v in msg.get("supply", {}).items()}
-        restore = _supply(vars(nonlinear), supply)
         tracer.start()
         try:
             traj, landmarks = nonlinear.init_states(odom, obs, n_poses, n_landmarks)
@@ -478,10 +485,6 @@ def _versions(packages: tuple[str, ...]) -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     return out
-
-
-def _course_vectorize_state(traj: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
-    return np.concatenate((np.asarray(traj).flatten(), np.asarray(landmarks).flatten()))
 
 
 def _close_figures() -> None:
