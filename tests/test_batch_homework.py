@@ -79,7 +79,8 @@ def _rows(out: Path) -> dict[str, dict]:
 
 
 def _without_times(rows: dict[str, dict]) -> dict[str, dict]:
-    return {k: {f: v for f, v in r.items() if f != "seconds"} for k, r in rows.items()}
+    timed = ("seconds", "theirs_seconds", "ours_seconds")
+    return {k: {f: v for f, v in r.items() if f not in timed} for k, r in rows.items()}
 
 
 @pytest.mark.slow

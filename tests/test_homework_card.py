@@ -48,7 +48,7 @@ def test_the_card_leads_with_its_summary_and_collapses_passes():
     head = text.splitlines()
     assert head[1].startswith("FAIL: 2 passed, 4 failed, 1 skipped")
     assert head[2] == "root causes:"
-    assert head[3] == f"  1. {BUILD}: wrong W (explains 3 checks)"
+    assert head[3] == f"  1. {BUILD}: wrong W (explains 3 checks, including the runs of linear.py)"
     assert text.index("odometry blocks") < text.index("FAIL  nonlinear.warp2pi")
     assert f"PASS  {BUILD}" in text
     assert "1 check" in text
@@ -70,10 +70,12 @@ def test_the_card_leads_with_its_summary_and_collapses_passes():
         "explains": 3,
         "lines": [2, 3, 4],
         "category": "value",
+        "consequences": ["linear.py (script)"],
+        "inherits": [],
     }
     assert data["lines"][4]["caused_by"] == [BUILD]
     markdown = card.to_markdown()
-    assert f"1. `{BUILD}`: wrong W (explains 3)" in markdown
+    assert f"1. `{BUILD}`: wrong W (explains 3 checks, including the runs of linear.py)" in markdown
 
 
 def test_removed_library_apis_are_explained_with_their_fix():

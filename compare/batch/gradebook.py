@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -38,12 +39,23 @@ COLUMNS = (
     "missing_files",
     "failing_functions",
     "root_causes",
+    "cause_ids",
     "first_failure",
     "seconds",
+    "theirs_seconds",
+    "ours_seconds",
     "error",
     "card",
 )
-"""Columns of ``gradebook.csv``, in order (lists joined with ``; ``)."""
+"""Columns of ``gradebook.csv``, in order (lists joined with ``; ``). ``cause_ids`` are the
+student's root causes as numbered in the class overview (`class_overview`,
+``root_causes.csv``); ``theirs_seconds`` / ``ours_seconds`` split ``seconds`` into the
+student's code and the checker's."""
+
+CAUSE_COLUMNS = ("cause", "function", "mistake", "students", "ids")
+"""Columns of ``root_causes.csv``: one row per root cause of the class, most common first."""
+
+_NUMBER = re.compile(r"[-+]?\d+(\.\d+)?([eE][-+]?\d+)?")
 
 
 def card_row(
@@ -97,7 +109,9 @@ def card_row(
         "first_failure": None
         if first is None
         else f"{first.get('function')}: {first.get('detail')}",
+        "cause_ids": [],
         "seconds": None if card is None else card.get("seconds"),
+        **_split(card),
         "error": error,
         "card": f"cards/{student}/report.md" if card is not None or error is not None else None,
     }
@@ -109,14 +123,25 @@ def missing_row(student: str, name: str) -> dict[str, Any]:
     return {**row, "verdict": "missing", "card": None}
 
 
+def _split(card: Mapping[str, Any] | None) -> dict[str, float | None]:
+    """``theirs_seconds`` and ``ours_seconds`` of a card's ``timing`` (None without)."""
+    timing = card.get("timing") if card is not None else None
+    if not isinstance(timing, Mapping):
+        return {"theirs_seconds": None, "ours_seconds": None}
+    return {"theirs_seconds": timing.get("theirs"), "ours_seconds": timing.get("ours")}
+
+
 def _root_causes(card: Mapping[str, Any] | None) -> list[str]:
-    """The card's root causes when it has them (strings, or objects with a title)."""
+    """The card's root causes when it has them (strings, ``{function, what}`` objects, or
+    objects with a title)."""
     causes = card.get("root_causes") if card is not None else None
     if not isinstance(causes, list):
         return []
     out = []
     for cause in causes:
-        if isinstance(cause, Mapping):
+        if isinstance(cause, Mapping) and "function" in cause and "what" in cause:
+            text = f"{cause['function']}: {cause['what']}"
+        elif isinstance(cause, Mapping):
             text = next(
                 (str(cause[k]) for k in ("title", "summary", "cause", "text") if k in cause),
                 json.dumps(cause, sort_keys=True),
@@ -125,6 +150,56 @@ def _root_causes(card: Mapping[str, Any] | None) -> list[str]:
             text = str(cause)
         out.append(text)
     return out
+
+
+def cause_key(text: str) -> str:
+    """A root cause with its figures (counts, ratios, line numbers) as ``#``: the same
+    mistake of two students is one entry of the overview."""
+    return _NUMBER.sub("#", text)
+
+
+def class_overview(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per root cause of the class, how many students have it and who, most common first.
+
+    Returns
+    -------
+    list of dict
+        ``cause`` (``C1``, ...), ``function``, ``mistake`` (the first student's wording),
+        ``students`` (count), ``ids`` (sorted).
+    """
+    found: dict[str, dict[str, Any]] = {}
+    for row in sorted(rows, key=lambda r: r["id"]):
+        for text in row.get("root_causes") or ():
+            entry = found.setdefault(cause_key(text), {"text": text, "ids": []})
+            if row["id"] not in entry["ids"]:
+                entry["ids"].append(row["id"])
+    ordered = sorted(found.values(), key=lambda e: (-len(e["ids"]), e["text"]))
+    out = []
+    for k, entry in enumerate(ordered, 1):
+        function, _, mistake = entry["text"].partition(": ")
+        out.append(
+            {
+                "cause": f"C{k}",
+                "function": function,
+                "mistake": mistake,
+                "students": len(entry["ids"]),
+                "ids": entry["ids"],
+            }
+        )
+    return out
+
+
+def with_cause_ids(
+    rows: Sequence[Mapping[str, Any]], overview: Sequence[Mapping[str, Any]]
+) -> list[dict[str, Any]]:
+    """``rows`` with ``cause_ids`` filled from the overview's numbering."""
+    number = {
+        cause_key(f"{c['function']}: {c['mistake']}" if c["mistake"] else c["function"]): c["cause"]
+        for c in overview
+    }
+    return [
+        {**r, "cause_ids": [number[cause_key(t)] for t in r.get("root_causes") or ()]} for r in rows
+    ]
 
 
 def worst_first(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
@@ -155,16 +230,23 @@ def _cell(value: Any) -> str:
 def write_gradebook(
     root: Path, rows: Sequence[Mapping[str, Any]], summary: Mapping[str, Any]
 ) -> list[Path]:
-    """Write ``gradebook.csv``, ``gradebook.json`` and ``report.md`` into ``root``
-    (each atomically); rows in id order in the CSV and JSON, worst first in the report.
+    """Write ``gradebook.csv``, ``gradebook.json``, ``report.md`` and ``root_causes.csv``
+    (the class overview, `class_overview`) into ``root`` (each atomically); rows in id
+    order in the CSVs and JSON, worst first in the report.
 
     Returns the paths written."""
+    overview = class_overview(rows)
+    rows = with_cause_ids(rows, overview)
     ordered = sorted(rows, key=lambda r: r["id"])
-    paths = [root / "gradebook.csv", root / "gradebook.json", root / "report.md"]
+    paths = [root / n for n in ("gradebook.csv", "gradebook.json", "report.md", "root_causes.csv")]
     write_atomic(paths[0], to_csv(ordered))
-    document = with_schema("gradebook", {**summary, "columns": list(COLUMNS), "rows": ordered})
+    document = with_schema(
+        "gradebook",
+        {**summary, "columns": list(COLUMNS), "rows": ordered, "root_causes": overview},
+    )
     write_atomic(paths[1], json.dumps(document, indent=2, allow_nan=False) + "\n")
-    write_atomic(paths[2], gradebook_markdown(rows, summary))
+    write_atomic(paths[2], gradebook_markdown(rows, summary, overview))
+    write_atomic(paths[3], to_csv(overview, CAUSE_COLUMNS))
     return paths
 
 
@@ -175,14 +257,29 @@ def counts_line(rows: Sequence[Mapping[str, Any]]) -> str:
     return f"{len(rows)} submission(s): " + ", ".join(parts)
 
 
-def gradebook_markdown(rows: Sequence[Mapping[str, Any]], summary: Mapping[str, Any]) -> str:
-    """``report.md``: the counts, then a table worst first linking each card."""
+def gradebook_markdown(
+    rows: Sequence[Mapping[str, Any]],
+    summary: Mapping[str, Any],
+    overview: Sequence[Mapping[str, Any]] | None = None,
+) -> str:
+    """``report.md``: the counts, the class overview (per root cause, how many students
+    and who), then a table worst first linking each card."""
     out = ["# Gradebook", "", f"**{counts_line(rows)}**", ""]
     for key in ("source", "datasets", "engine", "tool"):
         if summary.get(key):
             value = summary[key]
             text = ", ".join(f"`{v}`" for v in value) if isinstance(value, list) else f"`{value}`"
             out.append(f"- {key}: {text}")
+    overview = class_overview(rows) if overview is None else overview
+    if overview:
+        out += ["", "## Common mistakes", "", "| cause | root cause | students | who |"]
+        out.append("| --- | --- | --- | --- |")
+        for c in overview:
+            who = ", ".join(c["ids"])
+            text = f"`{c['function']}`: {c['mistake']}" if c["mistake"] else f"`{c['function']}`"
+            cells = [c["cause"], text, str(c["students"]), who]
+            out.append("| " + " | ".join(_md(x) for x in cells) + " |")
+        out += ["", "## Students"]
     headers: tuple[str, ...] = ("id", "name", "verdict", "passed", "failed", "skipped")
     headers += ("failing functions", "first failure", "error")
     out += ["", "| " + " | ".join(headers) + " |", "|" + " --- |" * len(headers)]
@@ -199,8 +296,10 @@ def gradebook_markdown(rows: Sequence[Mapping[str, Any]], summary: Mapping[str, 
             r.get("first_failure") or "",
             r.get("error") or "",
         ]
-        out.append(
-            "| " + " | ".join(c.replace("|", "\\|").replace("\n", " ") for c in cells) + " |"
-        )
+        out.append("| " + " | ".join(_md(c) for c in cells) + " |")
     out.append("")
     return "\n".join(out)
+
+
+def _md(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")

@@ -99,14 +99,23 @@ def read_roster(path: Path) -> dict[str, str]:
 
 
 def grade_submission(
-    datasets: Sequence[Dataset], config: Any, student: str, files: Mapping[str, bytes]
+    datasets: Sequence[Dataset],
+    config: Any,
+    references: Sequence[Any],
+    student: str,
+    files: Mapping[str, bytes],
 ) -> dict[str, Any]:
     """Check one submission (runs on a worker): its card JSON and card files.
 
+    ``references``: each dataset's `compare.homework.reference.Reference`, computed once
+    for the batch (`warm_references`) and adopted here, so that no student pays for it.
     Returns ``{"card": card JSON or None, "error": str or None, "files": {name: bytes}}``;
     the files are ``report.md``, ``card.json`` and the figures.
     """
     from compare.homework import HomeworkError, check_homework
+    from compare.homework.reference import Reference
+
+    Reference.adopt(references)
 
     with tempfile.TemporaryDirectory(prefix="slam-xcheck-batch-") as tmp:
         folder = Path(tmp) / student
@@ -221,7 +230,7 @@ def grade_class(
             grade_submission,
             todo,
             engine,
-            shared=(tuple(datasets), _portable(config)),
+            shared=(tuple(datasets), _portable(config), warm_references(datasets)),
             label="checking",
             noun="submission(s)",
             quiet=quiet,
@@ -231,6 +240,14 @@ def grade_class(
     ordered = tuple(rows[s] for s in sorted(rows))
     paths = write_gradebook(out, ordered, _summary(submissions, datasets, engine, plan))
     return ClassResult(ordered, plan.skipped, len(todo), tuple(paths), stats)
+
+
+def warm_references(datasets: Sequence[Dataset]) -> tuple[Any, ...]:
+    """Every dataset's GTSAM reference (`compare.homework.reference.Reference.warm`),
+    computed here once per batch and shipped with the shared arguments."""
+    from compare.homework.reference import Reference
+
+    return tuple(Reference.of(d).warm() for d in datasets)
 
 
 def _summary(

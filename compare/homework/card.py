@@ -248,6 +248,43 @@ def importance(lines: Sequence[CheckLine]) -> list[int]:
 
 
 @dataclass(frozen=True)
+class PhaseTime:
+    """Where one phase of a check spent its time: in the student's code, or in ours."""
+
+    phase: str
+    """``start`` (the sandbox and the child), ``reference`` (GTSAM's answers), a check
+    group (``linear``, ``solvers``, ``nonlinear``, ``end_to_end``, ``isolation``), or
+    ``close``."""
+    seconds: float
+    """Wall time of the phase [s]."""
+    theirs: float
+    """Of it, seconds inside calls of the student's code in the child [s] (the child's own
+    measure of each call; a call that timed out or died counts whole)."""
+
+    @property
+    def ours(self) -> float:
+        """The rest [s]: the grader (references, comparisons, diagnoses, transfers)."""
+        return max(0.0, self.seconds - self.theirs)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {
+            "phase": self.phase,
+            "seconds": self.seconds,
+            "theirs": self.theirs,
+            "ours": self.ours,
+        }
+
+
+def timing_line(timing: Sequence[PhaseTime]) -> str:
+    """``time: theirs 6.2 s, ours 4.6 s; per phase (theirs/ours): start 0.0/1.4, ...``."""
+    theirs = sum(p.theirs for p in timing)
+    ours = sum(p.ours for p in timing)
+    phases = ", ".join(f"{p.phase} {p.theirs:.1f}/{p.ours:.1f}" for p in timing)
+    return f"time: theirs {theirs:.1f} s, ours {ours:.1f} s; per phase (theirs/ours s): {phases}"
+
+
+@dataclass(frozen=True)
 class ReportCard:
     """Every check of one student folder."""
 
@@ -263,6 +300,8 @@ class ReportCard:
     """Wall time of the whole check."""
     environment: dict[str, str] = field(default_factory=dict)
     """Versions the student's code ran with (python, numpy, scipy, sparseqr)."""
+    timing: tuple[PhaseTime, ...] = ()
+    """The time of each phase, split into the student's and ours."""
 
     @property
     def passed(self) -> bool:
@@ -343,6 +382,8 @@ class ReportCard:
             out.append("notes:")
             for n in self.notes:
                 out.extend(textwrap.wrap(n, width, initial_indent="  - ", subsequent_indent="    "))
+        if self.timing:
+            out.extend(textwrap.wrap(timing_line(self.timing), width, subsequent_indent="  "))
         if self.environment:
             env = ", ".join(f"{k} {v}" for k, v in self.environment.items())
             out.extend(textwrap.wrap(f"environment: {env}", width, subsequent_indent="  "))
@@ -384,6 +425,8 @@ class ReportCard:
         """Markdown: a summary, the table, then each failure's diagnosis and every figure
         (paths relative to the report folder)."""
         out = [f"# Homework check: `{self.folder}`", "", f"**{self.summary()}**", ""]
+        if self.timing:
+            out += [timing_line(self.timing), ""]
         causes = self.root_causes()
         if causes:
             out += ["Root causes:", ""]
@@ -441,6 +484,11 @@ class ReportCard:
             "root_causes": [c.to_json_dict() for c in self.root_causes()],
             "notes": list(self.notes),
             "seconds": self.seconds if math.isfinite(self.seconds) else None,
+            "timing": {
+                "theirs": sum(p.theirs for p in self.timing),
+                "ours": sum(p.ours for p in self.timing),
+                "phases": [p.to_json_dict() for p in self.timing],
+            },
             "environment": dict(self.environment),
         }
 

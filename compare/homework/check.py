@@ -10,7 +10,7 @@ from typing import Literal, get_args
 
 from native.schema.dataset import Dataset
 
-from .card import CheckLine, ReportCard
+from .card import CheckLine, PhaseTime, ReportCard
 from .checks.init_states import check_init_states
 from .checks.isolation import check_isolation, check_utils
 from .checks.linear import Built, check_coverage, check_linear_module
@@ -145,11 +145,17 @@ def check_homework(
         worker.start()
     except WorkerError as exc:
         raise HomeworkError(f"{folder}: {exc}") from None
+    clock = _Clock(worker, start)
+    clock.lap("start")
     try:
         run = _Run(worker, config, datasets)
+        for ref in (*run.linear_refs, *run.nonlinear_refs):
+            ref.warm()  # once per batch when the batch shared them (`Reference.adopt`)
+        clock.lap("reference")
         for group in CHECK_GROUPS:
             if group in config.groups:
                 _GROUPS[group](run)
+                clock.lap(group)
         lines = run.lines + run.script.lines()
         notes = _notes(worker, present)
         notes.insert(0, sandbox_note)
@@ -161,6 +167,7 @@ def check_homework(
         }
     finally:
         worker.close()
+    clock.lap("close")
     return ReportCard(
         folder=str(folder),
         datasets=tuple(d.name for d in datasets),
@@ -168,7 +175,24 @@ def check_homework(
         notes=tuple(notes),
         seconds=time.perf_counter() - start,
         environment=environment,
+        timing=tuple(clock.phases),
     )
+
+
+@dataclass
+class _Clock:
+    """Laps of a check: each phase's wall time and the student's share of it
+    (`Worker.student_seconds`)."""
+
+    worker: Worker
+    last: float
+    theirs: float = 0.0
+    phases: list[PhaseTime] = field(default_factory=list)
+
+    def lap(self, phase: str) -> None:
+        now, theirs = time.perf_counter(), self.worker.student_seconds
+        self.phases.append(PhaseTime(phase, now - self.last, theirs - self.theirs))
+        self.last, self.theirs = now, theirs
 
 
 @dataclass

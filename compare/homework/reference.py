@@ -8,8 +8,10 @@ measurements for the function probes.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -19,6 +21,9 @@ from native.schema.dataset import Dataset, Result
 from ..checks.agreement import Judge
 from ..problem import course_problem
 from .checks.blocks import FactorTable
+
+_ADOPTED: dict[int, Reference] = {}
+"""References `Reference.adopt` was given, by ``id`` of their dataset (each kept alive)."""
 
 _KIND_NAMES = {"prior": "prior", "odometry": "odometry", "landmark": "observation"}
 
@@ -139,8 +144,29 @@ class Reference:
     @lru_cache(maxsize=16)
     def of(dataset: Dataset) -> Reference:
         """The `Reference` of a dataset object, shared by every check of it (datasets are
-        immutable and hashed by identity)."""
-        return Reference(dataset)
+        immutable and hashed by identity): one `adopt` gave, else a new one."""
+        return _ADOPTED.get(id(dataset)) or Reference(dataset)
+
+    def warm(self) -> Reference:
+        """This reference with everything a homework check asks of it computed (the
+        course's start, GTSAM's blocks, system and optimum): done once per batch and
+        shipped to every worker (`compare.batch.grading`). Returns itself."""
+        for name in ("linearization_point", "table", "system", "solution", "judge"):
+            getattr(self, name)
+        return self
+
+    @staticmethod
+    def adopt(references: Sequence[Reference]) -> None:
+        """Make `of` answer with these (warmed elsewhere) for their datasets, in this
+        process."""
+        for ref in references:
+            _ADOPTED[id(ref.dataset)] = ref
+        Reference.of.cache_clear()
+
+    def __getstate__(self) -> dict[str, Any]:
+        """What travels: the dataset and the computed answers, not the `judge` (it holds
+        local functions; rebuilt in a millisecond)."""
+        return {k: v for k, v in self.__dict__.items() if k != "judge"}
 
     def cost(self, x: np.ndarray) -> float:
         """The project's cost Σ‖whitened residual‖² at ``x`` (twice GTSAM's error)."""

@@ -125,11 +125,15 @@ VARIANTS: dict[str, Variant] = {
         ),
         ("nonlinear",),
         (
-            ("nonlinear.compute_meas_obs_jacobian", "vs GTSAM", "bearing row has the wrong sign"),
+            (
+                "nonlinear.compute_meas_obs_jacobian",
+                "vs GTSAM",
+                "the bearing row (nonlinear.py:60): the whole row's sign flipped",
+            ),
             (
                 "nonlinear.create_linear_system",
                 "observation blocks",
-                "bearing row of the measurement Jacobian",
+                "inherited from nonlinear.compute_meas_obs_jacobian, not a mistake of its own",
             ),
         ),
     ),
@@ -155,7 +159,11 @@ VARIANTS: dict[str, Variant] = {
         ("nonlinear",),
         (
             ("nonlinear.bearing_range_estimation", "vs GTSAM", "arctan(dy / dx)"),
-            ("nonlinear.create_linear_system", "observation blocks", "off by π"),
+            (
+                "nonlinear.create_linear_system",
+                "observation blocks",
+                "inherited from nonlinear.bearing_range_estimation",
+            ),
         ),
     ),
     "init_from_last_observation": Variant(
@@ -181,7 +189,11 @@ VARIANTS: dict[str, Variant] = {
         ("nonlinear",),
         (
             ("nonlinear.warp2pi", "range", "[0, 2π)"),
-            ("nonlinear.create_linear_system", "observation blocks", "wrapped to [0, 2π)"),
+            (
+                "nonlinear.create_linear_system",
+                "observation blocks",
+                "inherited from nonlinear.warp2pi",
+            ),
         ),
     ),
     "lu_ignores_row_pivoting": Variant(
@@ -295,11 +307,15 @@ VARIANTS: dict[str, Variant] = {
         ),
         ("nonlinear",),
         (
-            ("nonlinear.compute_meas_obs_jacobian", "vs GTSAM", "range row"),
+            (
+                "nonlinear.compute_meas_obs_jacobian",
+                "vs GTSAM",
+                "the range row (nonlinear.py:61): the sign of ∂/∂ry flipped",
+            ),
             (
                 "nonlinear.create_linear_system",
                 "observation blocks",
-                "∂range/∂y of the robot (H[1, 1], before whitening) has the wrong sign",
+                "inherited from nonlinear.compute_meas_obs_jacobian",
             ),
         ),
     ),
