@@ -141,6 +141,20 @@ def test_gradebook_files_csv_and_worst_first_report(batch):
     for row in _rows(out).values():
         if row["card"]:
             assert (out / row["card"]).is_file(), row["card"]
+    # The class overview: per root cause, how many students and who.
+    with (out / "root_causes.csv").open(newline="") as f:
+        causes = {r["cause"]: r for r in csv.DictReader(f)}
+    by_id = {r["id"]: r for r in table}
+    for student in ("s02_wrong_cov", "s03_sign_flip"):
+        ids = by_id[student]["cause_ids"].split("; ")
+        assert ids != [""], student
+        for cause in ids:
+            assert student in causes[cause]["ids"].split("; ")
+            assert int(causes[cause]["students"]) == len(causes[cause]["ids"].split("; "))
+    assert by_id["s01_correct"]["cause_ids"] == ""
+    assert "## Common mistakes" in report
+    overview = json.loads((out / "gradebook.json").read_text())["root_causes"]
+    assert [c["cause"] for c in overview] == sorted(causes, key=lambda c: int(c[1:]))
 
 
 @pytest.mark.slow

@@ -10,8 +10,8 @@ writes, built from ``H`` and the geometry (`row_forms`):
   ``2``, ``1/2``);
 * a sign per entry (the landmark columns carrying the pose columns' sign, one entry);
 * the other row in its place (rows swapped);
-* derivatives with respect to the wrong variable: the pose and landmark columns swapped,
-  ``x`` and ``y`` swapped;
+* derivatives with respect to the wrong variable: ``x`` and ``y`` swapped, the pose and
+  landmark columns swapped (for this ``H`` the same as the row's sign flipped);
 
 and their combinations of one of each kind. A form *reproduces* the row when every probe
 agrees to within `rounding_bound`, a bound derived from the arithmetic (never measured):
@@ -45,10 +45,11 @@ COLUMN_NAMES = ("∂/∂rx", "∂/∂ry", "∂/∂lx", "∂/∂ly")
 
 _COLUMN_ORDERS: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("", (0, 1, 2, 3)),
-    ("pose and landmark columns swapped (w.r.t. the landmark for the pose)", (2, 3, 0, 1)),
     ("x and y columns swapped (derivative w.r.t. y for x)", (1, 0, 3, 2)),
 )
-"""Column orders of the wrong-variable forms: (name, columns of H taken)."""
+"""Column orders of the wrong-variable forms: (name, columns of H taken). The pose and
+landmark columns swapped is no order of its own: the course's ``H`` has ``H[:, :2] =
+-H[:, 2:]``, so it is the whole row's sign flipped (`_sign_name` says both)."""
 
 
 @dataclass(frozen=True)
@@ -98,7 +99,10 @@ def _sign_name(signs: tuple[int, ...]) -> str:
     if not flipped:
         return ""
     if flipped == [0, 1, 2, 3]:
-        return "the whole row's sign flipped"
+        return (
+            "the whole row's sign flipped (the same as the pose and landmark columns swapped: "
+            "derivatives w.r.t. the landmark for the pose)"
+        )
     if flipped == [2, 3]:
         return "the landmark columns carry the pose columns' sign"
     if flipped == [0, 1]:
@@ -130,10 +134,13 @@ def rounding_bound(values: np.ndarray, form: np.ndarray, g: Geometry) -> np.ndar
 
 def exact_form(J: np.ndarray, H: np.ndarray, g: Geometry, row: int) -> str | None:
     """The simplest form reproducing row ``row`` of the student's ``J`` (K, 2, 4) at every
-    probe within `rounding_bound`; None when no form does."""
+    probe within `rounding_bound`; None when the row is right (some forms are identities of
+    the course's ``H``: the range row is the bearing row with x and y swapped, times r, two
+    signs flipped) or when no form reproduces it."""
     values = J[:, row, :]
     finite = np.isfinite(values).all(axis=1) & (g.q > 0)
-    if not finite.any():
+    right = np.max(np.abs(values - H[:, row, :]), axis=1)
+    if not finite.any() or np.all(right <= rounding_bound(values, H[:, row, :], g)):
         return None
     best: tuple[int, str] | None = None
     for parts, name, form in row_forms(H, g, row):
