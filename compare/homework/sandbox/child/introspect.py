@@ -115,3 +115,16 @@ def _summary(value: Any, type_name: Callable[[Any], str]) -> str:
     if isinstance(value, (list, tuple, dict, set)):
         return f"{type(value).__name__} of {len(value)}"
     return type_name(value)
+
+
+def versions(packages: tuple[str, ...]) -> dict[str, str]:
+    """Installed version of each distribution (``not installed`` when absent)."""
+    from importlib import metadata
+
+    out = {}
+    for name in packages:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out

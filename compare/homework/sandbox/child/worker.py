@@ -138,7 +138,7 @@ class Worker:
         return {
             "python": sys.version.split()[0],
             "numpy": np.__version__,
-            "versions": _versions(("scipy", "sparseqr")),
+            "versions": introspect.versions(("scipy", "sparseqr")),
             "files": [m for m in COURSE_MODULES if (self.student_dir / f"{m}.py").is_file()],
             "shim": shims.installed(),
         }
@@ -277,24 +277,11 @@ class Worker:
         s_odom, s_obs = np.array(inputs["sigma_odom"]), np.array(inputs["sigma_landmark"])
         n_poses, n_landmarks = int(msg["n_poses"]), int(msg["n_landmarks"])
         notes = []
-        vectorize = getattr(nonlinear, "vectorize_state", None)
-        if vectorize is None:
-            try:
-                vectorize = self.module("utils", False).vectorize_state
-            except (ImportError, AttributeError):
-                vectorize = course.vectorize_state
-                notes.append("no vectorize_state in nonlinear.py or utils.py: used the course's")
+        vectorize, solve = self._loop_helpers(nonlinear, notes)
         supply = {k: self.resolve(v, inputs, None) for k, v in msg.get("supply", {}).items()}
         supply.update(course.references(msg.get("substitute", ())))
+        solve = supply.get("solve", solve)
         restore = _supply(vars(nonlinear), supply)
-        solve = getattr(nonlinear, "solve", None)
-        if solve is None:
-            try:
-                solve = self.module("solvers", False).solve
-            except BaseException:
-                restore()
-                raise
-            notes.append("nonlinear.py does not import solve: used solvers.solve")
         standins.used.clear()
         shims.calls.clear()
         start = time.perf_counter()
@@ -342,6 +329,22 @@ class Worker:
             np.savez(out_path, states=np.stack(states))
             reply["outputs"] = out_path.name
         return reply
+
+    def _loop_helpers(self, nonlinear: types.ModuleType, notes: list[str]) -> tuple[Any, Any]:
+        """``vectorize_state`` and ``solve`` for the course's loop: the student's, else the
+        course's / ``solvers.solve`` (``notes`` says so)."""
+        vectorize = getattr(nonlinear, "vectorize_state", None)
+        if vectorize is None:
+            try:
+                vectorize = self.module("utils", False).vectorize_state
+            except (ImportError, AttributeError):
+                vectorize = course.vectorize_state
+                notes.append("no vectorize_state in nonlinear.py or utils.py: used the course's")
+        solve = getattr(nonlinear, "solve", None)
+        if solve is None:
+            solve = self.module("solvers", False).solve
+            notes.append("nonlinear.py does not import solve: used solvers.solve")
+        return vectorize, solve
 
     def op_script(self, msg: dict[str, Any]) -> dict[str, Any]:
         """Run ``linear.py`` or ``nonlinear.py`` as ``__main__`` on the request's data file
@@ -472,19 +475,6 @@ def _supply(namespace: dict[str, Any], values: dict[str, Any]) -> Any:
                 namespace[k] = v
 
     return restore
-
-
-def _versions(packages: tuple[str, ...]) -> dict[str, str]:
-    """Installed version of each distribution (``not installed`` when absent)."""
-    from importlib import metadata
-
-    out = {}
-    for name in packages:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
 
 
 def _close_figures() -> None:
