@@ -106,7 +106,8 @@ def overview(out: Path) -> None:
     print("class overview (root_causes.csv):")
     with (out / "root_causes.csv").open(newline="") as f:
         for r in csv.DictReader(f):
-            print(f"  {r['cause']:4} {r['students']:>2} student(s)  {r['function']}: {r['mistake']}")
+            what = f"{r['function']}: {r['mistake']}"
+            print(f"  {r['cause']:4} {r['students']:>2} student(s)  {what}")
             print(f"       who: {r['ids']}")
 
 

@@ -276,7 +276,7 @@ class Worker:
         odom, obs = np.array(inputs["odom"]), np.array(inputs["observations"])
         s_odom, s_obs = np.array(inputs["sigma_odom"]), np.array(inputs["sigma_landmark"])
         n_poses, n_landmarks = int(msg["n_poses"]), int(msg["n_landmarks"])
-        notes = []
+        notes: list[str] = []
         vectorize, solve = self._loop_helpers(nonlinear, notes)
         supply = {k: self.resolve(v, inputs, None) for k, v in msg.get("supply", {}).items()}
         supply.update(course.references(msg.get("substitute", ())))
