@@ -8,10 +8,12 @@ limit and card), and committed with its card under ``cards/ID/`` as it completes
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import tempfile
-from collections.abc import Callable, Mapping, Sequence
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -226,20 +228,30 @@ def grade_class(
 
     stats = None
     if todo:
-        stats = run_with_progress(
-            grade_submission,
-            todo,
-            engine,
-            shared=(tuple(datasets), _portable(config), warm_references(datasets)),
-            label="checking",
-            noun="submission(s)",
-            quiet=quiet,
-            say=say,
-            handle=handle,
-        )
+        with _large_graph_expected():
+            stats = run_with_progress(
+                grade_submission,
+                todo,
+                engine,
+                shared=(tuple(datasets), _portable(config), warm_references(datasets)),
+                label="checking",
+                noun="submission(s)",
+                quiet=quiet,
+                say=say,
+                handle=handle,
+            )
     ordered = tuple(rows[s] for s in sorted(rows))
     paths = write_gradebook(out, ordered, _summary(submissions, datasets, engine, plan))
     return ClassResult(ordered, plan.skipped, len(todo), tuple(paths), stats)
+
+
+@contextlib.contextmanager
+def _large_graph_expected() -> Iterator[None]:
+    """Dask's "Sending large graph" warning silenced: the shared arguments carry the warmed
+    references (~25 MB for the course files) on purpose, once per batch."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Sending large graph", category=UserWarning)
+        yield
 
 
 def warm_references(datasets: Sequence[Dataset]) -> tuple[Any, ...]:
