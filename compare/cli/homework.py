@@ -44,21 +44,30 @@ GTSAM's, the spy of each factor); ``--json FILE`` the card as JSON::
     {"folder", "passed", "counts": {"pass", "fail", "skip"}, "datasets": [name, ...],
      "lines": [{"function", "check", "verdict", "dataset", "detail", "diagnosis": [str],
                 "figures": [path], "seconds", "category", "caused_by": [function],
-                "calls": [function]}],
-     "root_causes": [{"function", "what", "explains", "lines": [index], "category"}],
+                "calls": [function], "inherits": [function]}],
+     "root_causes": [{"function", "what", "explains", "lines": [index], "category",
+                      "consequences": [function], "inherits": [function]}],
      "notes": [str], "seconds",
+     "timing": {"theirs", "ours", "phases": [{"phase", "seconds", "theirs", "ours"}]},
      "environment": {"python", "numpy", "scipy", "sparseqr", "sandbox"}}
 
 Every line is kept, passing ones included. ``category`` is ``value`` | ``contract`` |
 ``crash`` | ``isolation``; ``calls`` are the student functions an end-to-end check ran (traced
-in the student's process), ``caused_by`` those of them whose own checks failed.
+in the student's process), ``caused_by`` the failing functions its failure is inherited from
+(verified by running it with their references in place where the course's call graph allows,
+`compare.homework.checks.substitution`), ``inherits`` those whose mistakes a line failing on
+its own inherits too. A root cause's ``consequences`` are the other functions whose failed
+lines it explains. ``timing`` splits the wall seconds of each phase (``start``,
+``reference``, each check group, ``close``) into the student's code (``theirs``: inside calls
+into it) and the checker's (``ours``).
 
 ``--gradescope FILE`` writes Gradescope's autograder ``results.json`` (one test per line;
 points from ``--weights``, `compare.homework.gradescope`), also when the folder cannot be
 checked (score 0 and the reason).
 
 ``--batch SUBMISSIONS`` checks every sub-folder the same way on Dask workers and writes
-``gradebook.csv``, ``gradebook.json``, ``report.md`` and ``cards/ID/`` into ``--report DIR``
+``gradebook.csv``, ``gradebook.json``, ``report.md`` (with the class overview: per root
+cause, how many students and who), ``root_causes.csv`` and ``cards/ID/`` into ``--report DIR``
 (default ``out/gradebook``), reusing unchanged results (`compare.batch`; README, "Grading a
 class").
 
