@@ -118,6 +118,9 @@ def grade_submission(
     from compare.homework.reference import Reference
 
     Reference.adopt(references)
+    # Their own datasets: Dask may ship the shared tuple's items one by one, and a
+    # reference is found by its dataset object (`Reference.of`).
+    datasets = [ref.dataset for ref in references] if references else datasets
 
     with tempfile.TemporaryDirectory(prefix="slam-xcheck-batch-") as tmp:
         folder = Path(tmp) / student

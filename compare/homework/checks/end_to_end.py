@@ -202,7 +202,7 @@ def check_gauss_newton(
         remarks = list(out.extra.get("notes", [])) + stand_in_remarks(out)
         line = agreement_line(function, check, ref, x, method, out.seconds, remarks)
         if line.failed:
-            costs = [ref.cost(s) for s in states]
+            costs = [ref.cost(s) if np.isfinite(s).all() else float("nan") for s in states]
             trace = ", ".join(fmt(c) for c in costs)
             extra = [f"cost per iteration: {trace}"]
             if any(b > a * (1 + 1e-9) for a, b in itertools.pairwise(costs)):

@@ -239,13 +239,22 @@ def _shape_problems(
     return problems, remarks
 
 
+MAX_DIAGNOSED = 2048
+"""Failing blocks of one kind the diagnosis searches at most (evenly spread over them): the
+hypotheses cost time per block, and a student's mistake is the same in every block it
+touches (2d_linear has 52,566 observations; every project dataset fewer than this)."""
+
+
 def _findings(
     dataset: Dataset, table: FactorTable, student: StudentRows, cut, failed: np.ndarray
 ) -> dict[str, list[Finding]]:
     """The diagnoses of each row kind's failing blocks, by kind."""
     out = {}
     for kind in KINDS:
-        ks = np.flatnonzero((table.kind == kind) & failed)
+        every = np.flatnonzero((table.kind == kind) & failed)
+        ks = every
+        if every.size > MAX_DIAGNOSED:  # evenly spread: a mistake of the function shows
+            ks = np.unique(every[np.linspace(0, every.size - 1, MAX_DIAGNOSED).astype(int)])
         if ks.size:
             out[kind] = diagnose(
                 table,
@@ -258,6 +267,9 @@ def _findings(
                 n_landmarks=dataset.n_landmarks,
                 student_cut=cut,
             )
+        if ks.size < every.size:
+            note = f" (diagnosed on {ks.size} of the {every.size} failing {kind} blocks, spread)"
+            out[kind] = [replace(f, message=f.message + note) for f in out[kind]]
     return out
 
 
