@@ -111,6 +111,7 @@ def test_a_wrong_callee_is_root_cause_one_with_its_consequences_under_it(
     for p in timing["phases"]:
         assert 0.0 <= p["theirs"] <= p["seconds"]
         assert p["ours"] == pytest.approx(p["seconds"] - p["theirs"])
+        assert p["ours_cpu"] >= 0.0
     assert timing["theirs"] + timing["ours"] <= card.seconds
     assert "time: theirs" in text
 

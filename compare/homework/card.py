@@ -260,6 +260,9 @@ class PhaseTime:
     theirs: float
     """Of it, seconds inside calls of the student's code in the child [s] (the child's own
     measure of each call; a call that timed out or died counts whole)."""
+    cpu: float = float("nan")
+    """CPU seconds the grading process itself used in the phase [s]: our share as the
+    machine's load leaves it out (wall time includes waiting for a core)."""
 
     @property
     def ours(self) -> float:
@@ -273,6 +276,7 @@ class PhaseTime:
             "seconds": self.seconds,
             "theirs": self.theirs,
             "ours": self.ours,
+            "ours_cpu": self.cpu if math.isfinite(self.cpu) else None,
         }
 
 
@@ -487,6 +491,7 @@ class ReportCard:
             "timing": {
                 "theirs": sum(p.theirs for p in self.timing),
                 "ours": sum(p.ours for p in self.timing),
+                "ours_cpu": sum(p.cpu for p in self.timing if math.isfinite(p.cpu)),
                 "phases": [p.to_json_dict() for p in self.timing],
             },
             "environment": dict(self.environment),

@@ -125,7 +125,7 @@ def check_homework(
         cannot start.
     """
     config = HomeworkConfig() if config is None else config
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     path = Path(folder)
     if not path.is_dir():
         raise HomeworkError(f"{folder}: not a folder")
@@ -145,7 +145,7 @@ def check_homework(
         worker.start()
     except WorkerError as exc:
         raise HomeworkError(f"{folder}: {exc}") from None
-    clock = _Clock(worker, start)
+    clock = _Clock(worker, start, cpu=start_cpu)
     clock.lap("start")
     try:
         run = _Run(worker, config, datasets)
@@ -187,12 +187,13 @@ class _Clock:
     worker: Worker
     last: float
     theirs: float = 0.0
+    cpu: float = field(default_factory=time.process_time)
     phases: list[PhaseTime] = field(default_factory=list)
 
     def lap(self, phase: str) -> None:
-        now, theirs = time.perf_counter(), self.worker.student_seconds
-        self.phases.append(PhaseTime(phase, now - self.last, theirs - self.theirs))
-        self.last, self.theirs = now, theirs
+        now, theirs, cpu = time.perf_counter(), self.worker.student_seconds, time.process_time()
+        self.phases.append(PhaseTime(phase, now - self.last, theirs - self.theirs, cpu - self.cpu))
+        self.last, self.theirs, self.cpu = now, theirs, cpu
 
 
 @dataclass

@@ -9,8 +9,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from native.figures.plots import plot_estimate, plot_factor_spy
+from native.figures.plots import estimate_figure, factor_spy_figure
 from native.schema.dataset import Dataset, Result
+
+DPI = 100
+"""Resolution of the report's PNGs: drawn once, without a tight bounding box (which draws
+every figure twice): a class's worth of figures is the checker's largest cost after the
+student's code."""
 
 
 class Figures:
@@ -30,16 +35,23 @@ class Figures:
         if self.directory is None:
             return ()
         path, rel = self._path(key)
-        plot_estimate(dataset, results, path)
+        _save(estimate_figure(dataset, results), path)
         return (rel,)
 
     def spy(self, factor: Any, key: str, title: str) -> str:
         """The sparsity of a factor (call only when a report is written)."""
         path, rel = self._path(key)
-        plot_factor_spy(factor, path, title)
+        _save(factor_spy_figure(factor, title), path)
         return rel
 
     @property
     def enabled(self) -> bool:
         """True when figures are written."""
         return self.directory is not None
+
+
+def _save(fig: Any, path: Path) -> None:
+    """``fig`` as a PNG at ``path`` (its folder made), laid out once."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.1, top=0.9)
+    fig.savefig(path, dpi=DPI)

@@ -81,8 +81,11 @@ def grade(folder: Path, out: Path, jobs: int, datasets, files) -> tuple[float, l
 
 def split_table(out: Path, rows: list[dict]) -> None:
     """Per solution: seconds, theirs, ours, ours per phase; then the largest and median."""
-    print(f"{'solution':34} {'verdict':8} {'card s':>7} {'theirs':>7} {'ours':>6}  ours per phase")
-    ours = []
+    print(
+        f"{'solution':34} {'verdict':8} {'card s':>7} {'theirs':>7} {'ours':>6} {'ours CPU':>8}"
+        "  ours per phase (wall)"
+    )
+    ours, cpu = [], []
     for row in rows:
         card_file = out / "cards" / row["id"] / "card.json"
         if not card_file.is_file():
@@ -90,14 +93,16 @@ def split_table(out: Path, rows: list[dict]) -> None:
             continue
         timing = json.loads(card_file.read_text())["timing"]
         ours.append(timing["ours"])
+        cpu.append(timing["ours_cpu"])
         phases = " ".join(f"{p['phase']} {p['ours']:.1f}" for p in timing["phases"])
         print(
             f"{row['id']:34} {row['verdict']:8} {row['seconds']:7.1f} {timing['theirs']:7.1f} "
-            f"{timing['ours']:6.1f}  {phases}"
+            f"{timing['ours']:6.1f} {timing['ours_cpu']:8.1f}  {phases}"
         )
     print(
-        f"ours per solution: largest {max(ours):.1f} s, median {statistics.median(ours):.1f} s "
-        f"over {len(ours)} cards"
+        f"ours per solution (wall): largest {max(ours):.1f} s, median "
+        f"{statistics.median(ours):.1f} s; (CPU of the grading process): largest "
+        f"{max(cpu):.1f} s, median {statistics.median(cpu):.1f} s; over {len(ours)} cards"
     )
 
 

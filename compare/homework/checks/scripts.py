@@ -58,6 +58,9 @@ class ScriptContext:
     """Script globals supplied so far (for the fallback replica)."""
     built: Mapping[str, Built] | None = None
     """Linear systems kept in the child (for the linear fallback)."""
+    drawn: set[tuple[str, str]] = field(default_factory=set)
+    """(dataset, module) of the failing script runs already drawn: the other methods' runs
+    show the same mistake, their figures would repeat it (the first run is always drawn)."""
     verified: dict[tuple[str, tuple[str, ...]], bool] = field(default_factory=dict)
     """(dataset, substituted functions) -> the loop with their references passed: run
     once per dataset, not per method."""
@@ -255,10 +258,13 @@ def _judge(
             return replace(line, calls=tuple(calls), caused_by=inherited)
     elif column:
         line = line.with_diagnosis(_column_copes(d.n_cols, module))
-    if k == 0 or line.failed:
+    drawn = (d.name, module)
+    if k == 0 or (line.failed and drawn not in ctx.drawn):  # one figure of a failing script
         key = f"{d.name}-{module}-script-{method}"
         figs = _figure(ctx.figures, ref, state, method or "script", key)
         line = replace(line, figures=figs)
+        if line.failed:
+            ctx.drawn.add(drawn)
     return _suspects(line, ctx.suspects, calls)
 
 
