@@ -245,6 +245,12 @@ hypotheses cost time per block, and a student's mistake is the same in every blo
 touches (2d_linear has 52,566 observations; every project dataset fewer than this)."""
 
 
+def _sampled(finding: Finding, kind: str, sample: int) -> str:
+    """A finding's message with its count of blocks said to be of the ``sample``."""
+    count = f"{finding.count} {kind} block(s)"
+    return finding.message.replace(count, f"{finding.count} of {sample} sampled {kind} block(s)")
+
+
 def _findings(
     dataset: Dataset, table: FactorTable, student: StudentRows, cut, failed: np.ndarray
 ) -> dict[str, list[Finding]]:
@@ -269,7 +275,7 @@ def _findings(
             )
         if ks.size < every.size:
             note = f" (diagnosed on {ks.size} of the {every.size} failing {kind} blocks, spread)"
-            out[kind] = [replace(f, message=f.message + note) for f in out[kind]]
+            out[kind] = [replace(f, message=_sampled(f, kind, ks.size) + note) for f in out[kind]]
     return out
 
 
