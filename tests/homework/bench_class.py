@@ -14,8 +14,8 @@ with a wrong callee (the range row of the Jacobian scaled by r; the same with a
 1. The whole class with ``--jobs 2``: per solution, the wall seconds of its card and its
    split (theirs / ours, and ours per phase), then the largest and median of ours, and the
    class overview (``root_causes.csv``).
-2. The first ``--speedup`` solutions with ``--jobs 1`` and ``--jobs 2``, side by side in
-   the order 1, 2, 2, 1 (fresh folders: nothing reused), and the mean speed-up.
+2. The first ``--speedup`` solutions (but `SLOW`) with ``--jobs 1`` and ``--jobs 2``, side
+   by side in the order 1, 2, 2, 1 (fresh folders: nothing reused), and the mean speed-up.
 
 Prints the figures; asserts nothing (they depend on the machine and its load, printed
 with them). Not collected by pytest (its name does not start with ``test_``).
@@ -57,6 +57,10 @@ WRONG_CALLEES = {
     "range_row_and_not_wrapped": Variant((RANGE_ROW, NOT_WRAPPED), ()),
 }
 """Solutions whose create_linear_system calls a wrong Jacobian (and one that is wrong too)."""
+
+SLOW = "dense_return"
+"""Left out of the 1-vs-2 runs: its dense ``A`` runs into the memory limit for ~100 s, one
+task longer than all the others together, which bounds any split of a small subset."""
 
 
 def make_class(root: Path) -> Path:
@@ -121,6 +125,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--speedup", type=int, default=8, help="solutions in the 1-vs-2 runs")
     parser.add_argument("--skip-speedup", action="store_true")
+    parser.add_argument("--skip-class", action="store_true", help="only the 1-vs-2 runs")
     args = parser.parse_args(argv)
     course = Path(os.environ.get("SLAM_XCHECK_COURSE_DATA", "data/course"))
     files = sorted(course.glob("*.npz"))
@@ -130,15 +135,17 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory(prefix="slam-xcheck-class-") as tmp:
         root = Path(tmp)
         folder = make_class(root)
-        wall, rows = grade(folder, root / "grades", 2, datasets, files)
-        print(f"class of {len(rows)} on --jobs 2: wall {wall:.1f} s")
-        split_table(root / "grades", rows)
-        overview(root / "grades")
+        if not args.skip_class:
+            wall, rows = grade(folder, root / "grades", 2, datasets, files)
+            print(f"class of {len(rows)} on --jobs 2: wall {wall:.1f} s")
+            split_table(root / "grades", rows)
+            overview(root / "grades")
         if args.skip_speedup:
             return
         subset = root / "subset"
         subset.mkdir()
-        for path in sorted(folder.iterdir())[: args.speedup]:
+        even = [p for p in sorted(folder.iterdir()) if not p.name.endswith(SLOW)]
+        for path in even[: args.speedup]:
             path.rename(subset / path.name)
         walls = {1: 0.0, 2: 0.0}
         for k, jobs in enumerate((1, 2, 2, 1)):
