@@ -9,7 +9,7 @@ from conftest import course_path
 from homework.variants import Variant, make_variant
 
 import native
-from compare.homework.card import CheckLine, root_causes
+from compare.homework.card import CheckLine, ReportCard, root_causes
 from compare.homework.check import HomeworkConfig, check_homework
 from compare.homework.checks.substitution import failing_callees, settle
 from compare.homework.reference import Reference, bearing_range, factor_table
@@ -78,14 +78,20 @@ def test_the_reference_callees_agree_with_gtsam(nonlinear_course):
         course.references(["nope"])
 
 
+def _card(variant: Variant, dataset: native.Dataset, tmp_path) -> tuple[ReportCard, str]:
+    """The card of ``variant`` on ``dataset`` (its groups, the default method) and its text."""
+    folder = make_variant(variant, tmp_path / "student")
+    config = HomeworkConfig(groups=variant.groups, methods=("default",))
+    card = check_homework(folder, [dataset], config)
+    text = card.pretty_str(width=100)
+    print(text)
+    return card, text
+
+
 def test_a_wrong_callee_is_root_cause_one_with_its_consequences_under_it(
     nonlinear_course, tmp_path
 ):
-    folder = make_variant(RANGE_ROW_SCALED, tmp_path / "student")
-    config = HomeworkConfig(groups=RANGE_ROW_SCALED.groups, methods=("default",))
-    card = check_homework(folder, [nonlinear_course], config)
-    text = card.pretty_str(width=100)
-    print(text)
+    card, text = _card(RANGE_ROW_SCALED, nonlinear_course, tmp_path)
     causes = card.root_causes()
     assert len(causes) == 1, text
     (first,) = causes
@@ -119,11 +125,7 @@ def test_a_wrong_callee_is_root_cause_one_with_its_consequences_under_it(
 def test_a_caller_with_its_own_mistake_is_its_own_cause_and_inherits_too(
     nonlinear_course, tmp_path
 ):
-    folder = make_variant(OWN_AND_INHERITED, tmp_path / "student")
-    config = HomeworkConfig(groups=OWN_AND_INHERITED.groups, methods=("default",))
-    card = check_homework(folder, [nonlinear_course], config)
-    text = card.pretty_str(width=100)
-    print(text)
+    card, text = _card(OWN_AND_INHERITED, nonlinear_course, tmp_path)
     by_function = {c.function: c for c in card.root_causes()}
     assert set(by_function) == {JACOBIAN, SYSTEM}
     own = by_function[SYSTEM]
