@@ -8,10 +8,12 @@ limit and card), and committed with its card under ``cards/ID/`` as it completes
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import tempfile
-from collections.abc import Callable, Mapping, Sequence
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -99,14 +101,26 @@ def read_roster(path: Path) -> dict[str, str]:
 
 
 def grade_submission(
-    datasets: Sequence[Dataset], config: Any, student: str, files: Mapping[str, bytes]
+    datasets: Sequence[Dataset],
+    config: Any,
+    references: Sequence[Any],
+    student: str,
+    files: Mapping[str, bytes],
 ) -> dict[str, Any]:
     """Check one submission (runs on a worker): its card JSON and card files.
 
+    ``references``: each dataset's `compare.homework.reference.Reference`, computed once
+    for the batch (`warm_references`) and adopted here, so that no student pays for it.
     Returns ``{"card": card JSON or None, "error": str or None, "files": {name: bytes}}``;
     the files are ``report.md``, ``card.json`` and the figures.
     """
     from compare.homework import HomeworkError, check_homework
+    from compare.homework.reference import Reference
+
+    Reference.adopt(references)
+    # Their own datasets: Dask may ship the shared tuple's items one by one, and a
+    # reference is found by its dataset object (`Reference.of`).
+    datasets = [ref.dataset for ref in references] if references else datasets
 
     with tempfile.TemporaryDirectory(prefix="slam-xcheck-batch-") as tmp:
         folder = Path(tmp) / student
@@ -217,20 +231,38 @@ def grade_class(
 
     stats = None
     if todo:
-        stats = run_with_progress(
-            grade_submission,
-            todo,
-            engine,
-            shared=(tuple(datasets), _portable(config)),
-            label="checking",
-            noun="submission(s)",
-            quiet=quiet,
-            say=say,
-            handle=handle,
-        )
+        with _large_graph_expected():
+            stats = run_with_progress(
+                grade_submission,
+                todo,
+                engine,
+                shared=(tuple(datasets), _portable(config), warm_references(datasets)),
+                label="checking",
+                noun="submission(s)",
+                quiet=quiet,
+                say=say,
+                handle=handle,
+            )
     ordered = tuple(rows[s] for s in sorted(rows))
     paths = write_gradebook(out, ordered, _summary(submissions, datasets, engine, plan))
     return ClassResult(ordered, plan.skipped, len(todo), tuple(paths), stats)
+
+
+@contextlib.contextmanager
+def _large_graph_expected() -> Iterator[None]:
+    """Dask's "Sending large graph" warning silenced: the shared arguments carry the warmed
+    references (~25 MB for the course files) on purpose, once per batch."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Sending large graph", category=UserWarning)
+        yield
+
+
+def warm_references(datasets: Sequence[Dataset]) -> tuple[Any, ...]:
+    """Every dataset's GTSAM reference (`compare.homework.reference.Reference.warm`),
+    computed here once per batch and shipped with the shared arguments."""
+    from compare.homework.reference import Reference
+
+    return tuple(Reference.of(d).warm() for d in datasets)
 
 
 def _summary(

@@ -10,13 +10,14 @@ from typing import Literal, get_args
 
 from native.schema.dataset import Dataset
 
-from .card import CheckLine, ReportCard
+from .card import CheckLine, PhaseTime, ReportCard
 from .checks.init_states import check_init_states
 from .checks.isolation import check_isolation, check_utils
 from .checks.linear import Built, check_coverage, check_linear_module
 from .checks.nonlinear import (
     check_bearing_range,
     check_jacobian,
+    check_nonlinear_coverage,
     check_nonlinear_system,
     check_odometry,
     check_warp2pi,
@@ -25,6 +26,7 @@ from .checks.nonlinear import (
 from .checks.script_globals import ScriptGlobals
 from .checks.scripts import ScriptContext, check_script
 from .checks.solvers import METHODS, check_solvers
+from .checks.substitution import failing_callees
 from .figures import Figures
 from .reference import Reference
 from .sandbox.bubblewrap import SandboxError, probe
@@ -123,7 +125,7 @@ def check_homework(
         cannot start.
     """
     config = HomeworkConfig() if config is None else config
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     path = Path(folder)
     if not path.is_dir():
         raise HomeworkError(f"{folder}: not a folder")
@@ -143,11 +145,17 @@ def check_homework(
         worker.start()
     except WorkerError as exc:
         raise HomeworkError(f"{folder}: {exc}") from None
+    clock = _Clock(worker, start, cpu=start_cpu)
+    clock.lap("start")
     try:
         run = _Run(worker, config, datasets)
+        for ref in (*run.linear_refs, *run.nonlinear_refs):
+            ref.warm()  # once per batch when the batch shared them (`Reference.adopt`)
+        clock.lap("reference")
         for group in CHECK_GROUPS:
             if group in config.groups:
                 _GROUPS[group](run)
+                clock.lap(group)
         lines = run.lines + run.script.lines()
         notes = _notes(worker, present)
         notes.insert(0, sandbox_note)
@@ -159,6 +167,7 @@ def check_homework(
         }
     finally:
         worker.close()
+    clock.lap("close")
     return ReportCard(
         folder=str(folder),
         datasets=tuple(d.name for d in datasets),
@@ -166,7 +175,25 @@ def check_homework(
         notes=tuple(notes),
         seconds=time.perf_counter() - start,
         environment=environment,
+        timing=tuple(clock.phases),
     )
+
+
+@dataclass
+class _Clock:
+    """Laps of a check: each phase's wall time and the student's share of it
+    (`Worker.student_seconds`)."""
+
+    worker: Worker
+    last: float
+    theirs: float = 0.0
+    cpu: float = field(default_factory=time.process_time)
+    phases: list[PhaseTime] = field(default_factory=list)
+
+    def lap(self, phase: str) -> None:
+        now, theirs, cpu = time.perf_counter(), self.worker.student_seconds, time.process_time()
+        self.phases.append(PhaseTime(phase, now - self.last, theirs - self.theirs, cpu - self.cpu))
+        self.last, self.theirs, self.cpu = now, theirs, cpu
 
 
 @dataclass
@@ -243,12 +270,13 @@ def _nonlinear_group(run: _Run) -> None:
     lines.append(check_odometry(worker, probes))
     br_lines, z = check_bearing_range(worker, probes)
     lines += br_lines
-    lines += check_jacobian(worker, probes, z)
-    lines += check_coverage(worker, "bearing_range", run.script)
+    lines += check_jacobian(worker, probes, z, not any(ln.failed for ln in br_lines))
+    callees = failing_callees("nonlinear.create_linear_system", lines)
+    lines += check_nonlinear_coverage(worker, run.script, callees)
     for ref in run.nonlinear_refs:
         run.say(f"nonlinear.init_states, create_linear_system on {ref.dataset.name}")
         lines.append(check_init_states(worker, ref.dataset, run.script))
-        lines += check_nonlinear_system(worker, ref, run.config.seed, run.script)
+        lines += check_nonlinear_system(worker, ref, run.config.seed, run.script, callees)
     lines[:] = [_helper_caused(line, lines) for line in lines]
 
 
