@@ -26,10 +26,10 @@ def global_check(
     """The ``global`` row: is the first converged native run the global optimum?
 
     `compare.certify.certify_estimate` on it: ``lambda_min`` of its own certificate (its
-    relaxed basin's) against ``-eta`` (judged: a local minimum both backends agree on fails here, with the lower
-    chi2 the escape found). Not applicable (bearing-range factors) or no converged run: a
-    row shown, not judged, saying why. Returns the row and the certificate's report (None
-    where there is none).
+    relaxed basin's) against ``-eta`` (judged: a local minimum both backends agree on fails
+    here, with the lower chi2 the escape found). Not applicable (bearing-range factors) or
+    no converged run: a row shown, not judged, saying why. Returns the row and the
+    certificate's report (None where there is none).
     """
     from ..certify import not_applicable
     from ..certify.report import verdict_line
