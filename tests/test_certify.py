@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from public_data import data_path, spec
-from verify_clients import client
+from verify_clients import client, g2o_optimize
 
 from compare.certify import certify_estimate, certify_point, not_applicable, relaxation
 from compare.certify.local_search import certificate_matrix, descend, multipliers, normalize
@@ -246,18 +246,9 @@ def test_gtsam_writeg2o_estimate_is_certified(tmp_path: Path, name: str) -> None
 
 def test_g2o_estimate_is_certified(tmp_path: Path) -> None:
     """Real g2o (g2opy: load, Gauss-Newton, save) in its own residual convention."""
-    g2o = client("g2opy")
     src = data_path("simulation-pose-landmark.g2o")
-    optimizer = g2o.SparseOptimizer()
-    solver = g2o.BlockSolverX(g2o.LinearSolverEigenX())
-    optimizer.set_algorithm(g2o.OptimizationAlgorithmGaussNewton(solver))
-    assert optimizer.load(str(src))
-    poses = sorted(i for i, v in optimizer.vertices().items() if isinstance(v, g2o.VertexSE2))
-    optimizer.vertex(poses[0]).set_fixed(True)
-    assert optimizer.initialize_optimization()
-    optimizer.optimize(20)
     out = tmp_path / "g2o.g2o"
-    assert optimizer.save(str(out))
+    g2o_optimize(src, out, 20)
     assert main(["certify", str(src), str(out), "--convention", "g2o"]) == 0
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from public_data import data_path
-from verify_clients import client
+from verify_clients import client, g2o_optimize
 
 from compare.verify import VerifyOptions, assert_optimal, verify_files
 from compare.verify.pose_graph import arrays_estimate, verify_pose_graph
@@ -26,31 +26,11 @@ from native.schema.pose_graph import FactorTable, PoseGraph
 FILES = ("simulation-pose-landmark.g2o", "intel-freiburg.g2o")
 
 
-def _g2o_optimize(src: Path, dst: Path, iterations: int) -> list[float]:
-    """g2o's own Gauss-Newton on ``src`` (first pose fixed), saved to ``dst``; chi2 after
-    each iteration, and after one more."""
-    g2o = client("g2opy")
-    optimizer = g2o.SparseOptimizer()
-    solver = g2o.BlockSolverX(g2o.LinearSolverEigenX())
-    optimizer.set_algorithm(g2o.OptimizationAlgorithmGaussNewton(solver))
-    assert optimizer.load(str(src))
-    poses = sorted(i for i, v in optimizer.vertices().items() if isinstance(v, g2o.VertexSE2))
-    optimizer.vertex(poses[0]).set_fixed(True)
-    assert optimizer.initialize_optimization()
-    assert optimizer.optimize(iterations) == iterations
-    assert optimizer.save(str(dst))
-    optimizer.compute_active_errors()  # chi2() is the value before the last update otherwise
-    before = optimizer.chi2()
-    optimizer.optimize(1)
-    optimizer.compute_active_errors()
-    return [before, optimizer.chi2()]
-
-
 @pytest.mark.parametrize("name", FILES)
 def test_g2o_own_estimate_is_optimal_in_g2o_convention(tmp_path: Path, name: str) -> None:
     src = data_path(name)
     out = tmp_path / "g2o.g2o"
-    _g2o_optimize(src, out, 20)
+    g2o_optimize(src, out, 20)
     report = verify_files(src, out, VerifyOptions(convention="g2o"))
     print(report.pretty_str())
     assert report.verdict == "optimal"
@@ -62,7 +42,7 @@ def test_g2o_own_estimate_is_optimal_in_g2o_convention(tmp_path: Path, name: str
 def test_g2o_stopped_after_two_iterations_is_not_converged(tmp_path: Path, name: str) -> None:
     src = data_path(name)
     out = tmp_path / "g2o2.g2o"
-    before, after = _g2o_optimize(src, out, 2)
+    before, after = g2o_optimize(src, out, 2)
     report = verify_files(src, out, VerifyOptions(convention="g2o"))
     print(report.pretty_str(), f"\ng2o's third iteration: {before:.9g} -> {after:.9g}")
     assert report.verdict == "not converged"
