@@ -179,6 +179,8 @@ def test_cli_not_applicable_and_course_models(capsys: pytest.CaptureFixture[str]
     if linear.exists():
         assert main(["certify", str(linear)]) == 0
         assert "globally optimal: linear least squares" in capsys.readouterr().out
+        assert main(["certify", str(linear), "--output", "x.npz"]) == 2
+        assert "solve --output" in capsys.readouterr().err
     bearing = Path(__file__).resolve().parents[1] / "data" / "sim_bearing_range.npz"
     if bearing.exists():
         assert main(["certify", str(bearing)]) == 2

@@ -40,7 +40,28 @@ def certify_files(args: argparse.Namespace) -> Outcome:
     options = VerifyOptions(format=args.format, ignore_tags=tuple(args.ignore_tags))
     problem = load_problem(args.graph, options)
     if isinstance(problem, Dataset):
-        return _course(problem, args)
+        if args.output is not None or args.report is not None:
+            what = "--output" if args.output is not None else "--report"
+            raise UsageError(
+                f"{what}: certify writes pose-graph estimates and reports; a course file's "
+                "optimum is written by solve --output, its report by compare --report"
+            )
+        outcome = _course(problem, args)
+        if args.json is not None:
+            from ..cli.output import write_json
+
+            verdict = "globally optimal" if outcome.exit_code == 0 else "not optimal"
+            write_json(
+                args.json,
+                "certify",
+                {
+                    "problem": problem.name,
+                    "verdict": verdict,
+                    "reason": outcome.text.splitlines()[-1],
+                },
+            )
+            return replace(outcome, written=(*outcome.written, f"wrote {args.json}"))
+        return outcome
     reason = not_applicable(problem)
     if reason is not None:
         raise UsageError(f"not applicable to {problem.name}: {reason}")
