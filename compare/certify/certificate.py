@@ -48,6 +48,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from ..checks.optimality import ROUNDINGS
+from ..errors import NumericalFailure
 from .cholesky import Cholesky
 from .local_search import certificate_matrix, multipliers
 from .relaxation import Relaxation
@@ -179,6 +180,11 @@ def certify_point(rel: Relaxation, U: np.ndarray, *, seed: int = 0) -> Certifica
         float(np.max(absA.T @ (absA @ np.ones(absA.shape[1])))) + float(np.max(np.abs(lam)))
     )
     certified, eta, chol_round = _test(anchored, eta_stat + form)
+    if not anchored.full.ok:
+        raise NumericalFailure(
+            f"certificate: no shift up to 4^{MAX_BRACKETS} times the tolerance made S + sigma I "
+            "positive definite: the point or the relaxation's data are not finite"
+        )
     value, vector, residual = _lambda_min(anchored, seed)
     direction = np.concatenate([np.zeros(2), vector])
     return Certificate(
