@@ -351,3 +351,11 @@ def test_victoria_park_local_minimum_is_refused_and_escaped() -> None:
     assert report.final_certificate.certified
     assert report.chi2_estimate > 100 * report.chi2_refined
     np.testing.assert_allclose(report.chi2_refined, 6184.12, rtol=1e-6)
+
+
+def test_a_point_that_is_not_finite_is_a_numerical_failure(landmark_graph: PoseGraph) -> None:
+    from compare.errors import NumericalFailure
+
+    rel = relaxation(landmark_graph)
+    with pytest.raises(NumericalFailure, match="not finite"):
+        certify_point(rel, np.full((rel.n_rows, 1), np.nan))
