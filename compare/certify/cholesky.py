@@ -14,7 +14,6 @@ Stability of Numerical Algorithms* (2002), Thm 10.3 (the backward error of the f
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -73,11 +72,3 @@ class Cholesky:
         """The factor's unit lower ``L`` and pivots ``D`` (rows permuted by CHOLMOD's ``P``)."""
         L, D = self._factor.L_D()
         return scipy.sparse.csc_array(L), np.asarray(D.diagonal())
-
-
-def factor(
-    A: scipy.sparse.sparray, shift: float = 0.0
-) -> Callable[[np.ndarray], np.ndarray] | None:
-    """``b -> (A + shift I)⁻¹ b``, or None when ``A + shift I`` is not positive definite."""
-    chol = Cholesky(A)
-    return chol.solve if chol.refactor(shift) else None

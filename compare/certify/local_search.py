@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse
 
+from .cholesky import Cholesky
 from .relaxation import Relaxation
 
 MAX_STEPS = 60
@@ -197,8 +198,6 @@ def _extrapolate(
 
 def descend(rel: Relaxation, U: np.ndarray, *, max_steps: int = MAX_STEPS) -> Stationary:
     """Riemannian Newton-Levenberg from ``U (2N, r)`` to a stationary point."""
-    from .cholesky import Cholesky
-
     blocks = _Blocks(rel)
     U = normalize(rel, U)
     r = U.shape[1]
