@@ -29,7 +29,6 @@ from typing import Literal
 
 import numpy as np
 
-from native.pose_graph import se2
 from native.pose_graph.factors import Convention
 from native.schema.pose_graph import PoseGraph, PoseGraphEstimate
 
@@ -80,27 +79,34 @@ class CertifyReport:
     """Its certificate."""
     escape: Escape | None
     """The staircase, when the certificate failed."""
-    chi2_estimate: float
-    """Exact chi2 of the estimate (measurement factors; gauge-free)."""
     refined: PoseGraphEstimate
     """The certified (or last) relaxed point refined in the exact chi2."""
-    chi2_refined: float
-    """Its exact chi2."""
     rule: Rule
     """The estimate judged against ``refined`` by the agreement rule, with the estimate
     file's rounding as its extra resolution (`compare.verify.verdict`)."""
-    verdict: Verdict
-    """Module docstring."""
+    values: tuple[np.ndarray, np.ndarray] = field(repr=False)
+    """The estimate's own poses (n_poses, 3) and landmarks (n_landmarks, 2)."""
     timings: dict[str, float] = field(default_factory=dict)
     """Seconds per phase: ``relaxation``, ``descent``, ``certificate``, ``escape``,
     ``refinement``, ``agreement``, ``total``; with ``--verbose`` also ``gauss_newton``: one
     native Gauss-Newton solve of the graph from its start, measured in the same run."""
     notes: tuple[str, ...] = ()
     """Remarks."""
-    values: tuple[np.ndarray, np.ndarray] = field(
-        default=(np.zeros((0, 3)), np.zeros((0, 2))), repr=False
-    )
-    """The estimate's own poses (n_poses, 3) and landmarks (n_landmarks, 2)."""
+
+    @property
+    def chi2_estimate(self) -> float:
+        """Exact chi2 of the estimate (measurement factors; gauge-free)."""
+        return self.rule.estimate.chi2
+
+    @property
+    def chi2_refined(self) -> float:
+        """Exact chi2 of `refined`."""
+        return self.rule.optimum.chi2
+
+    @property
+    def verdict(self) -> Verdict:
+        """Module docstring (`_verdict`)."""
+        return _verdict(self.certificate, self.final_certificate, self.agrees, self.lower_found)
 
     @property
     def final_certificate(self) -> Certificate:
@@ -143,17 +149,17 @@ def _verdict(start: Certificate, final: Certificate, agrees: bool, lower: bool) 
 def _refine(
     graph: PoseGraph, rel: Relaxation, U: np.ndarray, anchor: np.ndarray, config: CertifyConfig
 ) -> PoseGraphEstimate:
-    """The rank-1 relaxed point ``U`` moved onto ``anchor`` (pose 0) and refined by native LM."""
+    """The rank-1 relaxed point ``U`` moved rigidly onto pose 0 of ``anchor (n_poses, 3)``
+    and refined by native LM."""
     from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 
-    poses, landmarks = rel.poses_of(U[:, 0])
-    T = se2.compose(anchor, se2.inverse(poses[0]))
-    poses = se2.compose(np.broadcast_to(T, poses.shape), poses)
-    landmarks = se2.transform_from(np.broadcast_to(T, (len(landmarks), 3)), landmarks)
+    from ..verify.pose_graph import in_gauge_of
+
+    moved = in_gauge_of(Estimate(anchor, np.zeros((0, 2))), Estimate(*rel.poses_of(U[:, 0])))
     solver = PoseGraphSolverConfig(
         optimizer="lm", convention=config.convention, max_iterations=REFINE_ITERATIONS
     )
-    return solve_pose_graph(graph, solver, initial=(poses, landmarks))
+    return solve_pose_graph(graph, solver, initial=(moved.poses, moved.landmarks))
 
 
 def certify_estimate(
@@ -207,14 +213,11 @@ def certify_estimate(
     t["escape"] = time.perf_counter()
     point = st.U if esc is None else esc.rounded.U
     say("refining the certified point in chi2 (native LM)")
-    refined = _refine(graph, rel, point, np.asarray(poses[0], dtype=float), config)
+    refined = _refine(graph, rel, point, np.asarray(poses, dtype=float), config)
     t["refinement"] = time.perf_counter()
     est = Estimate(np.asarray(poses, dtype=float), np.asarray(landmarks, dtype=float), label)
     rule = _judge(graph, est, refined, config.convention, rounding)
     t["agreement"] = time.perf_counter()
-    chi2_est, chi2_ref = rule.estimate.chi2, rule.optimum.chi2
-    final = esc.certificate if esc is not None else cert
-    agrees = rule.verdict == "optimal"
     return CertifyReport(
         problem=graph.name,
         estimate=label,
@@ -224,14 +227,11 @@ def certify_estimate(
         stationary=st,
         certificate=cert,
         escape=esc,
-        chi2_estimate=chi2_est,
         refined=refined,
-        chi2_refined=chi2_ref,
         rule=rule,
-        verdict=_verdict(cert, final, agrees, not agrees and chi2_ref < chi2_est),
+        values=(est.poses, est.landmarks),
         timings=_phases(t),
         notes=_notes(st, esc),
-        values=(est.poses, est.landmarks),
     )
 
 
