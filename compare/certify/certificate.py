@@ -175,10 +175,7 @@ def certify_point(rel: Relaxation, U: np.ndarray, *, seed: int = 0) -> Certifica
     Q = _orthonormal_range(V[2:])  # pose 0 at the origin: range(U) survives the anchoring
     anchored = _Anchored(rel, S)
     eta_stat = 2.0 * float(np.linalg.norm(anchored.S @ Q))
-    absA = abs(rel.A)
-    form = gamma(ROUNDINGS) * (
-        float(np.max(absA.T @ (absA @ np.ones(absA.shape[1])))) + float(np.max(np.abs(lam)))
-    )
+    form = gamma(ROUNDINGS) * (rel.gram_bound + float(np.max(np.abs(lam))))
     certified, eta, chol_round = _test(anchored, eta_stat + form)
     if not anchored.full.ok:
         raise NumericalFailure(

@@ -39,6 +39,7 @@ pose-landmark problem as a quadratic in unit complex numbers, which is this one.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse
@@ -62,6 +63,13 @@ class Relaxation:
     """Whitened residual matrix, shape (2 (n_relative_pose x 2 + n_landmark_xy), 2N)."""
     M: scipy.sparse.csc_array
     """``AᵀA``, shape (2N, 2N), ``N = 2n + m``."""
+
+    @cached_property
+    def gram_bound(self) -> float:
+        """``|| |A|ᵀ|A| ||_inf``: the largest row sum of ``|A|ᵀ|A|``, which bounds ``|M|``'s
+        spectral norm and, times ``gamma_k``, the rounding of forming ``M`` (once per graph)."""
+        absA = abs(self.A)
+        return float(np.max(absA.T @ (absA @ np.ones(absA.shape[1]))))
 
     @property
     def n_rows(self) -> int:

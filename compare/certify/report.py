@@ -11,11 +11,11 @@ SCHEMA = "slam-xcheck.certify/1"
 """``schema`` of the JSON document."""
 
 
-def _certificate_line(c: Certificate) -> str:
+def _certificate_line(c: Certificate, *, rank: bool = True) -> str:
     parts = ", ".join(f"{k} {v:.2g}" for k, v in c.eta_parts.items())
     verdict = "certified" if c.certified else "NOT certified"
-    return (
-        f"rank {c.rank}: lambda_min(S) = {c.lambda_min:.6g} against -eta = {-c.eta:.3g} "
+    return (f"rank {c.rank}: " if rank else "") + (
+        f"lambda_min(S) = {c.lambda_min:.6g} against -eta = {-c.eta:.3g} "
         f"({parts}; eigensolver residual {c.residual:.2g}) -> {verdict}; relaxed cost "
         f"{c.cost:.10g}"
         + (
@@ -64,7 +64,7 @@ def pretty_str(report: CertifyReport, *, verbose: bool = False) -> str:
             lines.append(
                 f"  escape to rank {rung.rank}: relaxed cost {rung.start_cost:.10g} -> "
                 f"{rung.stationary.cost:.10g} ({rung.stationary.steps} steps); "
-                + _certificate_line(rung.certificate).split(": ", 1)[1]
+                + _certificate_line(rung.certificate, rank=False)
             )
         lines.append("  rounded to rank 1: " + _certificate_line(report.escape.certificate))
     lines.append(
