@@ -15,6 +15,7 @@ from native.schema.dataset import Dataset
 from native.schema.pose_graph import PoseGraph
 
 from ..errors import UsageError
+from ..verify.options import VerifyOptions, load_problem
 from .relaxation import not_applicable
 from .report import pretty_str, to_json_dict
 from .run import CertifyConfig, CertifyReport, certify_estimate
@@ -34,9 +35,6 @@ class Outcome:
 
 def certify_files(args: argparse.Namespace) -> Outcome:
     """``slam-xcheck certify`` after its arguments are checked (`compare.cli.certify`)."""
-    from ..verify import VerifyOptions
-    from ..verify.options import load_problem
-
     options = VerifyOptions(format=args.format, ignore_tags=tuple(args.ignore_tags))
     problem = load_problem(args.graph, options)
     if isinstance(problem, Dataset):
@@ -80,15 +78,15 @@ def certify_files(args: argparse.Namespace) -> Outcome:
 
 
 def _output_format(args: argparse.Namespace, graph: PoseGraph) -> str | None:
-    """The ``--output`` format (default: g2o for a g2o graph, else from the suffix), checked
-    before any work."""
+    """The ``--output`` format: ``--output-format``, else the suffix (a g2o graph's output
+    without one: g2o), checked before any work."""
     if args.output is None:
         return None
     from ..verify.output import pose_graph_format
 
     fmt = args.output_format
-    if fmt is None and graph.source_format == "g2o" and args.output.suffix.lower() != ".npz":
-        fmt = "g2o" if args.output.suffix.lower() in ("", ".g2o") else None
+    if fmt is None and graph.source_format == "g2o" and not args.output.suffix:
+        fmt = "g2o"  # the input's format for a name without a suffix
     return pose_graph_format(args.output, fmt, graph)
 
 
@@ -168,7 +166,7 @@ def _course(dataset: Dataset, args: argparse.Namespace) -> Outcome:
     )
     if args.estimate is None:
         return Outcome(line, (), 0)
-    from ..verify import VerifyOptions, verify_files
+    from ..verify import verify_files
 
     report = verify_files(dataset, Path(args.estimate), VerifyOptions())
     if report.optimal:
@@ -182,7 +180,7 @@ def _course(dataset: Dataset, args: argparse.Namespace) -> Outcome:
 
 
 def certify_for_verify(
-    problem: PoseGraph | Dataset, estimate: Path, options: object
+    problem: PoseGraph | Dataset, estimate: Path, options: VerifyOptions
 ) -> CertifyReport | str:
     """``verify --certify``: the certificate of the estimate ``verify`` judged (its file's
     rounding as its resolution), or the one line of a convex course model; `UsageError`
@@ -199,9 +197,8 @@ def certify_for_verify(
     reason = not_applicable(problem)
     if reason is not None:
         raise UsageError(f"--certify: not applicable to {problem.name}: {reason}")
-    est_format = getattr(options, "estimate_format", None)
-    matched = match(problem, read_estimate(estimate, est_format), getattr(options, "match", "id"))
-    config = CertifyConfig(convention=getattr(options, "convention", "gtsam"))
+    matched = match(problem, read_estimate(estimate, options.estimate_format), options.match)
+    config = CertifyConfig(convention=options.convention)
     return certify_estimate(
         problem,
         matched.poses,

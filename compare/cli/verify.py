@@ -28,7 +28,14 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from native.schema.dataset import Dataset
+    from native.schema.pose_graph import PoseGraph
+
+    from ..certify.run import CertifyReport
+    from ..verify import VerifyOptions
 
 from . import EXIT_DISAGREE, EXIT_OK, UsageError, choices, estimate_options
 
@@ -142,13 +149,17 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _with_certificate(
-    problem: object, args: argparse.Namespace, options: object, text: str, document: dict
-) -> tuple[str, bool, Any]:
+    problem: PoseGraph | Dataset,
+    args: argparse.Namespace,
+    options: VerifyOptions,
+    text: str,
+    document: dict[str, Any],
+) -> tuple[str, bool, CertifyReport | None]:
     """``--certify``: the certificate's report after verify's, and in the JSON."""
     from ..certify.files import certify_for_verify
     from ..certify.report import pretty_str, to_json_dict
 
-    cert = certify_for_verify(problem, args.estimate, options)  # type: ignore[arg-type]
+    cert = certify_for_verify(problem, args.estimate, options)
     if isinstance(cert, str):
         document["certificate"] = {"verdict": "globally optimal", "reason": cert}
         return f"{text}\ncertificate: {cert}", True, None
