@@ -17,6 +17,7 @@ The optimum, which has a pose 0 of its own, is moved rigidly onto the estimate's
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -75,6 +76,21 @@ Start = tuple[np.ndarray, np.ndarray]
 """Poses (n_poses, 3) and landmarks (n_landmarks, 2)."""
 
 
+def _first_converged(
+    solve: Callable[[Optimizer], PoseGraphEstimate], why: Callable[[PoseGraphEstimate], str]
+) -> tuple[PoseGraphEstimate, list[str]]:
+    """``solve('gn')``, then ``solve('lm')`` if it did not converge; a note (``why``) for
+    each run that did not."""
+    notes: list[str] = []
+    optimizers: tuple[Optimizer, ...] = ("gn", "lm")
+    for name in optimizers:
+        run = solve(name)
+        if run.converged:
+            break
+        notes.append(why(run))
+    return run, notes
+
+
 def _native_optimum(
     graph: PoseGraph,
     config: PoseGraphVerifyConfig,
@@ -85,18 +101,16 @@ def _native_optimum(
     """The native solver's optimum from ``start``: Gauss-Newton, then LM if GN fails."""
     from native.pose_graph.solver import PoseGraphSolverConfig, solve_pose_graph
 
-    notes: list[str] = []
-    optimizers: tuple[Optimizer, ...] = ("gn", "lm")
-    for name in optimizers:
+    def solve(name: Optimizer) -> PoseGraphEstimate:
         solver = PoseGraphSolverConfig(
             optimizer=name, convention=config.convention, max_iterations=_cap(config, name)
         )
         with progress.phase(f"reference: native {name}/cholmod from {where}"):
-            run = solve_pose_graph(graph, solver, initial=start, on_iteration=progress.iteration)
-        if run.converged:
-            break
-        notes.append(f"{run.label} from {where} did not converge ({'; '.join(run.notes)})")
-    return run, notes
+            return solve_pose_graph(graph, solver, initial=start, on_iteration=progress.iteration)
+
+    return _first_converged(
+        solve, lambda run: f"{run.label} from {where} did not converge ({'; '.join(run.notes)})"
+    )
 
 
 def _gtsam_optimum(
@@ -109,19 +123,21 @@ def _gtsam_optimum(
     """GTSAM's optimum from ``start``: Gauss-Newton, then LM if GN fails."""
     import slam_gtsam
 
-    notes: list[str] = []
-    for name in ("gn", "lm"):
+    def solve(name: Optimizer) -> PoseGraphEstimate:
+        gtsam_config = slam_gtsam.PoseGraphGtsamConfig(
+            optimizer=name, max_iterations=_cap(config, name)
+        )
         with progress.phase(f"reference: GTSAM {name} from {where}"):
-            run = slam_gtsam.solve_pose_graph_gtsam(
+            return slam_gtsam.solve_pose_graph_gtsam(
                 graph,
-                slam_gtsam.PoseGraphGtsamConfig(optimizer=name, max_iterations=_cap(config, name)),
+                gtsam_config,
                 initial=start,
                 on_iterate=lambda k, *_: progress.iteration(k, None),
             )
-        if run.converged:
-            break
-        notes.append(f"{run.label} did not converge ({'; '.join(run.notes)})")
-    return run, notes
+
+    return _first_converged(
+        solve, lambda run: f"{run.label} did not converge ({'; '.join(run.notes)})"
+    )
 
 
 def optimum(
