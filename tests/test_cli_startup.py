@@ -45,17 +45,8 @@ print(json.dumps({"code": code, "loaded": [m for m in %r if m in sys.modules]}))
 
 
 def _loaded(*argv: str) -> tuple[int, list[str], str]:
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.run(
-        [sys.executable, "-c", _PROBE % (HEAVY,), *argv],
-        capture_output=True,
-        text=True,
-        env=env,
-        check=False,
-        timeout=120,
-    )
-    report = json.loads(proc.stdout.strip().splitlines()[-1])
-    return report["code"], report["loaded"], proc.stdout
+    """Exit code, the `HEAVY` modules ``slam-xcheck argv`` loaded, and its output."""
+    return _probe(argv, HEAVY)
 
 
 @pytest.mark.parametrize(
