@@ -75,8 +75,8 @@ class Escape:
 
 
 def _lift_step(rel: Relaxation, U: np.ndarray, cert: Certificate) -> tuple[np.ndarray, float]:
-    """``[U, 0] + alpha [0, v]`` retracted, with the largest ``alpha = sqrt(n) / 2^k`` that
-    lowers the cost; the point and its cost."""
+    """``[U, 0] + alpha [0, v]`` retracted, with the largest ``alpha = sqrt(n) / 2^k``
+    (``v`` of unit norm) that lowers the cost; the point and its cost."""
     base = np.hstack([U, np.zeros((U.shape[0], 1))])
     xi = np.zeros_like(base)
     xi[:, -1] = cert.direction * np.sqrt(rel.n_poses)
@@ -86,9 +86,9 @@ def _lift_step(rel: Relaxation, U: np.ndarray, cert: Certificate) -> tuple[np.nd
         trial = normalize(rel, base + alpha * xi)
         cost = rel.cost(trial)
         if cost < f0:
-            return trial, cost
+            break
         alpha /= 2.0
-    return normalize(rel, base + alpha * xi), rel.cost(normalize(rel, base + alpha * xi))
+    return trial, cost  # the last (smallest) step when none lowered the cost
 
 
 def round_to_rank_one(rel: Relaxation, U: np.ndarray) -> np.ndarray:
